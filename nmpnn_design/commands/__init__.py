@@ -1,0 +1,1 @@
+"""Subcommands of the ``nmpnn-design`` CLI, one module each (see :mod:`nmpnn_design.cli`)."""

@@ -1,0 +1,95 @@
+"""Run every design step and every check of a spec, claim by claim.
+
+This is the pipeline behind ``nmpnn-design example`` and ``nmpnn-design
+design``: spec → plant → designs → checks.  Each check becomes a
+:class:`Claim` with a verdict (``holds`` True / False / None = undecided),
+the method that decided it (``exact``, ``proved``, ``sampled``, ``numeric``),
+a one-line summary and the full result as a dict.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+from . import __version__
+from .results import to_jsonable
+from .spec import DesignSpec
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One hypothesis of the paper checked for one design."""
+
+    key: str
+    title: str
+    holds: Optional[bool]
+    method: str
+    summary: str
+    details: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"key": self.key, "title": self.title, "holds": self.holds, "method": self.method,
+                "summary": self.summary, "details": to_jsonable(self.details)}
+
+
+@dataclass(frozen=True)
+class DesignReport:
+    """All claims of one design, in pipeline order."""
+
+    spec_name: str
+    claims: tuple
+
+    def to_dict(self) -> dict:
+        return {"spec": self.spec_name, "toolbox_version": __version__,
+                "claims": [c.to_dict() for c in self.claims]}
+
+    def table(self) -> str:
+        """A fixed-width verdict table for the terminal."""
+        rows = [("claim", "verdict", "method", "summary")]
+        for c in self.claims:
+            verdict = {True: "holds", False: "FAILS", None: "undecided"}[c.holds]
+            rows.append((c.title, verdict, c.method, c.summary))
+        widths = [max(len(r[i]) for r in rows) for i in range(3)]
+        lines = []
+        for i, r in enumerate(rows):
+            lines.append("  ".join(r[j].ljust(widths[j]) for j in range(3)) + "  " + r[3])
+            if i == 0:
+                lines.append("-" * (sum(widths) + 6 + 7))
+        return "\n".join(lines)
+
+
+def _plant_claims(spec: DesignSpec) -> list:
+    plant = spec.plant
+    stab = plant.stabilizability
+    sign = plant.check_input_sign(spec.sets.full)
+    return [
+        Claim("assumption1.stabilizability", "Assumption 1: (F, g) stabilizable", stab.holds,
+              "numeric", stab.reason, stab.to_dict()),
+        Claim("assumption2.input_sign", "Assumption 2: sign of db/du", sign.holds, sign.method,
+              sign.reason, sign.to_dict()),
+    ]
+
+
+#: The pipeline stages in order; each maps a spec to a list of claims.
+STAGES: tuple = (_plant_claims,)
+
+
+def run_design(spec: DesignSpec, stages: tuple = STAGES,
+               progress: Optional[Callable[[str], None]] = None) -> DesignReport:
+    """Run every stage on ``spec`` and collect the claims."""
+    claims = []
+    for stage in stages:
+        if progress:
+            progress(stage.__name__.strip("_"))
+        claims.extend(stage(spec))
+    return DesignReport(spec.name, tuple(claims))
+
+
+def write_report(report: DesignReport, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report.to_dict(), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+    return path
