@@ -54,7 +54,7 @@ _TOKEN = re.compile(r"""
 """, re.VERBOSE)
 
 _MAX_LENGTH = 10_000
-_MAX_DEPTH = 200
+_MAX_DEPTH = 100
 
 
 class _Token:
