@@ -194,11 +194,14 @@ class NormalFormPlant:
     f_eta : casadi.SX (n_eta×1)
         F η + g z1 + Δη(z1, η).
     stabilizability : StabilizabilityResult
+    input_sign : InputSignResult or None
+        Assumption 2 decided on the ``box`` given at construction (a result,
+        never an exception), None without a box.
     """
 
     def __init__(self, symbols: NormalFormSymbols, b, F, g, delta_eta, *,
                  derived: bool = False, require_stabilizable: bool = True,
-                 expressions: Optional[dict] = None):
+                 expressions: Optional[dict] = None, box: Optional[Box] = None):
         if not isinstance(symbols, NormalFormSymbols):
             raise InputError("must be a NormalFormSymbols instance", "symbols")
         self.symbols = symbols
@@ -235,6 +238,8 @@ class NormalFormPlant:
         self.state = x
         self.dynamics_function = ca.Function("plant", [x, self.u], [xdot, z1],
                                              ["x", "u"], ["xdot", "y"])
+        #: Assumption 2 on ``box`` when one was given at construction, else None.
+        self.input_sign = None if box is None else self.check_input_sign(box)
 
     # -- constructors --------------------------------------------------------------
     @classmethod

@@ -189,3 +189,13 @@ def test_random_shapes_nan_and_inf_raise_only_package_errors(F, g, n_eta):
     except NmpnnError:
         return
     assert plant.F.shape == (n_eta, n_eta) and np.all(np.isfinite(plant.F))
+
+
+def test_assumption2_is_a_result_at_construction_when_a_box_is_given():
+    s = NormalFormSymbols(2, 1)
+    z1, eta, u = s.z[0], s.eta[0], s.u
+    plant = NormalFormPlant.from_internal_dynamics(s, s.z[1] + u - ca.exp(-z1 ** 2) * u,
+                                                   z1 + 0.8 * eta, box=BOX)
+    assert plant.input_sign is not None and not plant.input_sign.holds
+    assert plant.input_sign.witness["z1"] == 0.0
+    assert paper_plant().input_sign is None
