@@ -21,18 +21,38 @@ from .spec import DesignSpec
 
 @dataclass(frozen=True)
 class Claim:
-    """One hypothesis of the paper checked for one design."""
+    """One hypothesis of the paper checked for one design.
+
+    Attributes
+    ----------
+    key : str
+        Stable identifier (``"assumption2.input_sign"``), used by the verifier.
+    holds : bool or None
+        The verdict; None is *undecided*.
+    method : str
+        ``exact``, ``proved``, ``sampled`` or ``numeric``.
+    numbers : dict
+        The publishable numbers of the claim (floats or arrays), stored
+        losslessly in certificates and re-checked by ``verify``.
+    witness : dict or None
+        The counterexample (or the point that decided the claim).
+    details : dict
+        The full result object as a dict (diagnostics, not re-checked).
+    """
 
     key: str
     title: str
     holds: Optional[bool]
     method: str
     summary: str
+    numbers: dict = field(default_factory=dict)
+    witness: Optional[dict] = None
     details: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {"key": self.key, "title": self.title, "holds": self.holds, "method": self.method,
-                "summary": self.summary, "details": to_jsonable(self.details)}
+                "summary": self.summary, "numbers": to_jsonable(self.numbers),
+                "witness": to_jsonable(self.witness), "details": to_jsonable(self.details)}
 
 
 @dataclass(frozen=True)
@@ -67,9 +87,12 @@ def _plant_claims(spec: DesignSpec) -> list:
     sign = plant.check_input_sign(spec.sets.full)
     return [
         Claim("assumption1.stabilizability", "Assumption 1: (F, g) stabilizable", stab.holds,
-              "numeric", stab.reason, stab.to_dict()),
+              "numeric", stab.reason, numbers={"F": plant.F, "g": plant.g},
+              witness=None if stab.witness is None else {"eigenvalue": stab.witness},
+              details=stab.to_dict()),
         Claim("assumption2.input_sign", "Assumption 2: sign of db/du", sign.holds, sign.method,
-              sign.reason, sign.to_dict()),
+              sign.reason, numbers={"min_abs_value": sign.min_abs_value, "sign": sign.sign},
+              witness=sign.witness, details=sign.to_dict()),
     ]
 
 

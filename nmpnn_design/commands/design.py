@@ -1,0 +1,26 @@
+"""``nmpnn-design design SPEC.toml -o CERT.json``: every design step and check, as a certificate."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..certificate import build_certificate, write_certificate
+from ..design import run_design
+from ..examples import resolve_spec
+
+HELP = "run every design step and check of a spec and write a certificate"
+
+
+def add_arguments(parser):
+    parser.add_argument("spec", help="spec file (TOML) or a built-in example name")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="certificate JSON to write")
+
+
+def run(args) -> int:
+    spec = resolve_spec(args.spec)
+    report = run_design(spec, progress=lambda s: print(f"[{s}]", file=sys.stderr))
+    path = write_certificate(build_certificate(spec, report), args.output)
+    print(report.table())
+    print(f"\ncertificate written to {path}")
+    return 0
