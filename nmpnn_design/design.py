@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from . import __version__
+from .contraction import check_spec_contraction
 from .results import to_jsonable
 from .spec import DesignSpec
 
@@ -96,8 +97,19 @@ def _plant_claims(spec: DesignSpec) -> list:
     ]
 
 
+def _contraction_claims(spec: DesignSpec) -> list:
+    result = check_spec_contraction(spec)
+    numbers = {name: value for name, value in (("sign_margin", result.sign_margin),
+                                               ("ratio_margin", result.ratio_margin),
+                                               ("contraction_bound", result.contraction_bound))
+               if value is not None}
+    method = "proved" if result.holds is not None else "undecided"
+    return [Claim("assumption3.contraction", "Assumption 3: contraction (23)", result.holds, method,
+                  result.reason, numbers=numbers, witness=result.witness, details=result.to_dict())]
+
+
 #: The pipeline stages in order; each maps a spec to a list of claims.
-STAGES: tuple = (_plant_claims,)
+STAGES: tuple = (_plant_claims, _contraction_claims)
 
 
 def run_design(spec: DesignSpec, stages: tuple = STAGES,

@@ -155,8 +155,13 @@ class InputSignResult:
         ∂b/∂u at the witness.
     min_abs_value : float
         Smallest |∂b/∂u| over the evaluated points (signed margin of the sign found).
+    proved_lower_bound : float or None
+        Rigorous lower bound of sign·∂b/∂u over the whole box when ``method == "proved"``
+        and the assumption holds.
     n_points : int
         Number of points evaluated.
+    method : str
+        ``"proved"`` (interval branch and bound decided it) or ``"sampled"``.
     """
 
     holds: bool
@@ -164,6 +169,7 @@ class InputSignResult:
     witness: Optional[dict]
     witness_value: Optional[float]
     min_abs_value: float
+    proved_lower_bound: Optional[float]
     n_points: int
     method: str
     box: dict
@@ -302,15 +308,18 @@ class NormalFormPlant:
         return self.r + self.n_eta
 
     # -- Assumption 2 --------------------------------------------------------------
-    def check_input_sign(self, box: Box, *, points_per_axis: int = 21, n_random: int = 20000,
-                         seed: int = 0) -> InputSignResult:
+    def check_input_sign(self, box: Box, *, points_per_axis: int = 11, n_random: int = 5000,
+                         seed: int = 0, max_seconds: float = 5.0) -> InputSignResult:
         """Assumption 2: is ∂b/∂u strictly positive or strictly negative on ``box``?
 
-        The check is *sampled*: a tensor grid (which always contains 0 on every
-        axis whose range contains it), the corners, ``n_random`` random points,
-        and a local minimisation of sign·∂b/∂u started from the best points.
-        A wrong-signed or zero value is a counterexample (``holds=False``); no
-        counterexample is evidence, not a proof (``method="sampled"``).
+        First sampled: a tensor grid (which always contains 0 on every axis whose
+        range contains it), the corners, ``n_random`` random points, and a local
+        minimisation of sign·∂b/∂u started from the best points; a wrong-signed
+        or zero value is a counterexample (``holds=False``).  Without one,
+        sign·∂b/∂u > 0 is proved on the whole box with the interval prover
+        (:func:`nmpnn_design.interval.prove`, budget ``max_seconds``):
+        ``method="proved"`` when it succeeds, ``"sampled"`` (evidence, not a
+        proof) when it stays undecided.
 
         Parameters
         ----------
@@ -350,19 +359,42 @@ class NormalFormPlant:
                 signed = np.append(signed, sign * best_value)
                 best = len(values) - 1
         if signed[best] > 0:
-            return self._sign_result(True, sign, box, None, None, float(signed[best]), len(values),
-                                     f"∂b/∂u {'>' if sign > 0 else '<'} 0 at all {len(values)} "
-                                     f"sampled points (min |∂b/∂u| = {signed[best]:.6g}); "
-                                     "sampled, not proved")
+            return self._prove_sign(fn, sign, box, float(signed[best]), len(values), max_seconds)
         kind = "vanishes" if values[best] == 0 else "changes sign"
         return self._sign_result(False, sign, box, points[best], float(values[best]), float(signed[best]),
                                  len(values), f"∂b/∂u {kind}: {values[best]:.6g} at the witness "
                                               f"while {center_value:.6g} at the center")
 
-    def _sign_result(self, holds, sign, box, point, value, margin, n, reason) -> InputSignResult:
+    def _prove_sign(self, fn, sign, box, sampled_min, n, max_seconds) -> InputSignResult:
+        """No sampled counterexample: try to prove sign·∂b/∂u > 0 on the whole box."""
+        from .interval import prove
+
+        x = ca.SX.sym("x", box.dim)
+        proof = prove(ca.Function("signed_db_du", [x], [sign * fn(x)]), box, ">", 0.0,
+                      max_seconds=max_seconds)
+        rel = ">" if sign > 0 else "<"
+        if proof.is_proved:
+            return self._sign_result(True, sign, box, None, None, sampled_min, n,
+                                     f"∂b/∂u {rel} 0 proved on the box (interval branch and bound, "
+                                     f"{proof.n_boxes} boxes, rigorous lower bound of |∂b/∂u| "
+                                     f"{proof.min_margin:.6g}; smallest sampled {sampled_min:.6g})",
+                                     method="proved", proved_bound=proof.min_margin)
+        if proof.is_refuted:
+            point = np.array([proof.witness[name] for name in box.names])
+            return self._sign_result(False, sign, box, point, sign * proof.witness_value, 0.0, n,
+                                     f"∂b/∂u {rel} 0 refuted by branch and bound: "
+                                     f"{sign * proof.witness_value:.6g} at the witness", method="proved")
+        return self._sign_result(True, sign, box, None, None, sampled_min, n,
+                                 f"∂b/∂u {rel} 0 at all {n} sampled points (min |∂b/∂u| = "
+                                 f"{sampled_min:.6g}); the rigorous proof was undecided within "
+                                 f"{max_seconds:g} s: sampled, not proved")
+
+    def _sign_result(self, holds, sign, box, point, value, margin, n, reason, method="sampled",
+                     proved_bound=None) -> InputSignResult:
         witness = None if point is None else dict(zip(box.names, map(float, point)))
         return InputSignResult(bool(holds), int(sign), witness, None if value is None else float(value),
-                               float(margin), int(n), "sampled", box.to_dict(), reason)
+                               float(margin), None if proved_bound is None else float(proved_bound),
+                               int(n), method, box.to_dict(), reason)
 
     # -- misc -----------------------------------------------------------------------
     def expression_strings(self) -> dict:

@@ -16,6 +16,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .certificate import TamperedNumber, decode, plant_hash
+from .contraction import check_spec_contraction, contraction_functions, spec_contraction_inputs
 from .errors import NmpnnError
 from .plant import check_stabilizability
 from .spec import load_spec
@@ -112,10 +113,32 @@ def _verify_input_sign(spec, claim, claims) -> tuple:
     return result.holds, result.reason
 
 
+def _verify_contraction(spec, claim, claims) -> tuple:
+    """Re-prove (23) on the spec's box (the prover is deterministic for a decided verdict) and
+    check that a stored witness really violates (23) by plain evaluation."""
+    result = check_spec_contraction(spec)
+    stored = claim["numbers"]
+    for name in ("sign_margin", "ratio_margin", "contraction_bound"):
+        recomputed = getattr(result, name)
+        if (name in stored) != (recomputed is not None):
+            raise _Mismatch(f"{name}: stored {stored.get(name)} ≠ recomputed {recomputed}")
+        if recomputed is not None:
+            same_array(name, stored[name], recomputed)
+    same_witness(claim["witness"], result.witness)
+    if claim["witness"] is not None:
+        combined = contraction_functions(*spec_contraction_inputs(spec))["combined"]
+        point = [claim["witness"][name] for name in spec.sets.full.names]
+        value = float(combined(*point))
+        if value > 0:
+            raise _Mismatch(f"witness does not violate (23): min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} > 0")
+    return result.holds, result.reason
+
+
 #: claim key -> verifier(spec, decoded claim, decoded claims by key) -> (holds, message)
 VERIFIERS: dict = {
     "assumption1.stabilizability": _verify_stabilizability,
     "assumption2.input_sign": _verify_input_sign,
+    "assumption3.contraction": _verify_contraction,
 }
 
 

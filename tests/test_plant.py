@@ -56,7 +56,8 @@ def test_assumption2_holds_for_the_nonaffine_reading():
     result = paper_plant().check_input_sign(BOX)
     assert result.holds and result.sign == 1
     assert result.min_abs_value == pytest.approx(1.0, abs=1e-9)  # attained at z1 = 0
-    assert result.method == "sampled"
+    assert result.method == "proved"
+    assert 0.99 < result.proved_lower_bound <= 1.0               # inf over the box is exactly 1
 
 
 def test_assumption2_fails_for_the_printed_reading_with_a_witness_at_z1_zero():
