@@ -1,0 +1,741 @@
+"""Section 3: the reference y_d(η) that makes the internal dynamics ISPS (eqs. 2, 5–14).
+
+Steps of :func:`design_internal`:
+
+1. gain k with F + gk Hurwitz (user-given and checked, LQR or pole placement);
+2. sector constants c0, c1, c2 of (2) by an LP over a dense sample, then proved on
+   the whole box (inflated until proved), Assumption 1's c1 < ‖g‖, β1 and β2 of (8);
+3. P1, Q1 of (7) by an LMI (cvxpy + Clarabel) or from the Lyapunov equation for a
+   user Q1; re-checked in floating point and exactly (rational arithmetic);
+4. the admissible k_c from the corrected (13) beside the printed one, and the
+   choice or check of k_c;
+5. v(η) (9) and y_d(η) = kη + v(η) (5) as CasADi Functions;
+6. the ISPS certificate of :mod:`nmpnn_design.isps`.
+
+Scale of P1.  Only κ = k_c/(‖g‖²(1 − β2σ_min(P1))) times P1 enters v(η), so the
+printed k_c and its bound depend on the arbitrary scale of P1: minimising the
+k_c bound over that scale drives σ_min(P1) to the hidden limit 1/β2 of (9),
+where the factor 1/(1 − β2σ_min) is infinite.  The LMI therefore fixes the scale
+by σ_max(P1) ≤ 1 (which also gives β2σ_min(P1) ≤ β2 < 1 under Assumption 1) and
+chooses the *shape* of P1 to maximise λ_min(Q1), the k_c-independent decay
+½λ_min(Q1) − β1σ_max(P1) of the corrected chain; in the scalar case this is the
+same for every P1, and the correct bound becomes k_c > β1 − |F + gk| (β1 ≥ |F+gk|).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from fractions import Fraction
+from typing import Any, Mapping, Optional, Sequence, Union
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from .errors import AssumptionError, InputError, SolverError
+from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decay,
+                   closed_loop_expressions, inner_error_range, level_in_box)
+from .plant import check_stabilizability
+from .results import dataclass_to_dict
+from .sets import Box
+
+#: Strictness margins of the LMI (7): P1 ⪰ δ_P I, Q1 ⪰ μ I with μ ≥ δ_Q.
+LMI_MARGIN_P = 1e-6
+LMI_MARGIN_Q = 1e-6
+#: Inflations ρ tried when proving the sector bound: c ← (1+ρ)c + ρ·(1e-2 max‖Δη‖, 0, 0).
+SECTOR_INFLATIONS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
+
+
+# -- 1. the gain k -------------------------------------------------------------------
+@dataclass(frozen=True)
+class GainDesign:
+    """k of eq. (5) with F + gk Hurwitz.
+
+    ``method`` is ``"user"``, ``"lqr"`` (python-control ``lqr`` with Q = I, R = 1,
+    k = −K) or ``"place"`` (``control.place`` at ``poles``).
+    """
+
+    k: np.ndarray
+    method: str
+    poles: Optional[list]
+    eigenvalues: np.ndarray
+    hurwitz: bool
+    reason: str
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None) -> GainDesign:
+    """Gain k with F + gk Hurwitz (Assumption 1 guarantees one exists).
+
+    Raises
+    ------
+    AssumptionError
+        (F, g) not stabilizable (parameter ``"F, g"``), or a user k that does not
+        make F + gk Hurwitz (parameter ``"internal.k"``, eigenvalues in the message).
+    InputError
+        Wrong shapes or values of ``k`` / ``poles``.
+    """
+    F = np.atleast_2d(np.asarray(F, dtype=float))
+    g = np.asarray(g, dtype=float).ravel()
+    n = F.shape[0]
+    if F.shape != (n, n) or g.shape != (n,) or not (np.all(np.isfinite(F)) and np.all(np.isfinite(g))):
+        raise InputError(f"need finite F (n×n) and g (n,), got shapes {F.shape}, {g.shape}", "F, g")
+    stab = check_stabilizability(F, g)
+    if not stab.holds:
+        raise AssumptionError(f"(F, g) is not stabilizable (Assumption 1): {stab.reason}", "F, g", stab)
+    import control
+
+    if isinstance(k, str):
+        if k == "lqr":
+            K, _, _ = control.lqr(F, g.reshape(n, 1), np.eye(n), np.eye(1))
+            gain, method, poles = -np.asarray(K, float).ravel(), "lqr", None
+        elif k == "place":
+            if poles is None:
+                raise InputError("k = 'place' needs the closed-loop poles", "internal.poles")
+            poles = [float(p) for p in np.ravel(poles)]
+            if len(poles) != n or any(not p < 0 for p in poles):
+                raise InputError(f"need {n} poles with negative real part, got {poles}", "internal.poles")
+            try:
+                K = control.place(F, g.reshape(n, 1), poles)
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                raise AssumptionError(f"pole placement failed ({exc}); (F, g) must be controllable "
+                                      "for 'place' — use 'lqr'", "internal.poles") from None
+            gain, method = -np.asarray(K, float).ravel(), "place"
+        else:
+            raise InputError(f"must be a list of {n} numbers, 'lqr' or 'place', got {k!r}", "internal.k")
+    else:
+        gain = np.asarray(k, dtype=float).ravel()
+        if gain.shape != (n,) or not np.all(np.isfinite(gain)):
+            raise InputError(f"must be {n} finite numbers, got {k!r}", "internal.k")
+        method, poles = "user", None
+    eigs = np.linalg.eigvals(F + np.outer(g, gain))
+    hurwitz = bool(np.all(eigs.real < 0))
+    text = ", ".join(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z.real:.6g}{z.imag:+.6g}j" for z in eigs)
+    if not hurwitz:
+        raise AssumptionError(f"k = {gain.tolist()} does not make F + gk Hurwitz: eigenvalues [{text}]",
+                              "internal.k", GainDesign(gain, method, poles, eigs, False, ""))
+    return GainDesign(gain, method, poles, eigs, True,
+                      f"F + gk Hurwitz ({method}): eigenvalues [{text}]")
+
+
+# -- 2. sector fit -------------------------------------------------------------------
+@dataclass(frozen=True)
+class SectorFit:
+    """Sector constants of (2): ‖Δη(z1, η)‖ ≤ c0 + c1|z1| + c2‖η‖ on ``box``.
+
+    Attributes
+    ----------
+    c0, c1, c2 : float
+        The constants used downstream (the LP constants inflated until proved).
+    c_lp : tuple
+        The LP optimum on the sample.
+    inflation : float
+        ρ with c = (1+ρ)c_lp + ρ·(c0_bump, 0, 0).
+    c0_bump : float
+        Added to c0 per unit ρ (1 % of the sampled max ‖Δη‖; needed when Δη(0, 0) = 0
+        and c0 = 0, where the bound is tight at the origin and cannot be proved strictly).
+    method : {"proved", "sampled", "refuted"}
+        ``"sampled"``: proof undecided at the largest inflation (constants of that
+        inflation kept); ``"refuted"``: a counterexample remains (see ``reason``).
+        The ISPS certificate does not rely on these constants: it is verified with
+        the true Δη.
+    proof : dict or None
+        The :class:`~nmpnn_design.interval.ProofResult` of the accepted constants.
+    assumption1 : bool
+        c1 < ‖g‖ (Assumption 1).
+    """
+
+    c0: float
+    c1: float
+    c2: float
+    c_lp: tuple
+    objective: Any
+    inflation: float
+    c0_bump: float
+    method: str
+    proof: Optional[dict]
+    n_samples: int
+    sampled_max_norm: float
+    box: dict
+    g_norm: float
+    assumption1: bool
+    reason: str
+
+    @property
+    def c(self) -> tuple:
+        return (self.c0, self.c1, self.c2)
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def _objective_weights(objective, samples_abs_z1, samples_norm_eta) -> list:
+    """List of weight vectors for (c0, c1, c2), minimised lexicographically."""
+    mean = np.array([1.0, samples_abs_z1.mean(), samples_norm_eta.mean()])
+    names = ("c0", "c1", "c2")
+    if isinstance(objective, str):
+        if objective == "mean":
+            return [mean]
+        raise InputError(f"unknown objective {objective!r}; use 'mean', a dict of weights "
+                         "or a list of names for lexicographic order", "objective")
+    if isinstance(objective, Mapping):
+        bad = set(objective) - set(names)
+        if bad:
+            raise InputError(f"weights only for c0, c1, c2, got {sorted(bad)}", "objective")
+        w = np.array([float(objective.get(n, 0.0)) for n in names])
+        if np.any(w < 0) or not np.any(w > 0) or not np.all(np.isfinite(w)):
+            raise InputError(f"weights must be finite, ≥ 0 and not all 0, got {w.tolist()}", "objective")
+        return [w, mean]
+    order = list(objective)
+    if not order or any(n not in names for n in order) or len(set(order)) != len(order):
+        raise InputError(f"lexicographic order must list distinct names of {names}, got {order}",
+                         "objective")
+    return [np.eye(3)[names.index(n)] for n in order] + [mean]
+
+
+def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_random: int = 20000,
+               seed: int = 0, max_seconds: float = 10.0) -> SectorFit:
+    """Fit and prove the conic sector bound (2) on z1_range × eta_box.
+
+    LP (cvxpy + Clarabel) over a tensor grid (containing 0 on every axis), the
+    corners and ``n_random`` random points: c ≥ 0, c0 + c1|z1_i| + c2‖η_i‖ ≥
+    ‖Δη(z1_i, η_i)‖, minimising the objective:
+
+    * ``"mean"`` (default): the sample mean of the bound (tightest on average);
+    * a dict of weights on ``c0``, ``c1``, ``c2``;
+    * a list of names, e.g. ``["c1", "c2"]``: lexicographic (min c1, then c2 …);
+
+    ties are broken by ``"mean"``.  Then c0 + c1|z1| + c2‖η‖ − ‖Δη‖ > 0 is proved by
+    :func:`~nmpnn_design.interval.prove` on the whole box, inflating by
+    :data:`SECTOR_INFLATIONS` until proved.
+    """
+    import cvxpy as cp
+    from .interval import prove
+
+    lo, hi = (float(v) for v in z1_range)
+    box = Box(("z1",), np.array([lo]), np.array([hi])).product(eta_box)
+    per_axis = max(3, min(81, int(40000 ** (1.0 / box.dim))))
+    points = np.vstack([box.grid(per_axis), box.corners(), box.sample(n_random, seed)])
+    z1, eta = plant.z[0], plant.eta
+    norm_fn = ca.Function("norm_delta", [ca.vertcat(z1, eta)], [ca.norm_2(plant.delta_eta)])
+    norms = np.array(norm_fn.map(points.shape[0])(points.T)).ravel()
+    if not np.all(np.isfinite(norms)):
+        i = int(np.flatnonzero(~np.isfinite(norms))[0])
+        raise InputError(f"Δη is not finite at {dict(zip(box.names, points[i]))}", "plant.delta_eta")
+    abs_z1 = np.abs(points[:, 0])
+    norm_eta = np.linalg.norm(points[:, 1:], axis=1)
+    X = np.column_stack([np.ones(len(points)), abs_z1, norm_eta])
+    c = cp.Variable(3, nonneg=True)
+    fixed = []
+    for w in _objective_weights(objective, abs_z1, norm_eta):
+        prob = cp.Problem(cp.Minimize(w @ c), [X @ c >= norms] + fixed)
+        try:
+            prob.solve(solver=cp.CLARABEL)
+        except cp.SolverError as exc:
+            raise SolverError(f"Clarabel failed on the sector LP: {exc}", "objective") from None
+        if prob.status != cp.OPTIMAL:
+            raise SolverError(f"sector LP status {prob.status!r} (not optimal)", "objective")
+        opt = float(prob.value)
+        fixed = fixed + [w @ c <= opt + 1e-9 * (1 + abs(opt))]
+    c_lp = np.maximum(np.asarray(c.value, float), 0.0)
+    # the LP optimum is feasible to solver tolerance: lift c0 until every sample holds in floats
+    c_lp[0] += max(0.0, float(np.max(norms - X @ c_lp)))
+    g_norm = float(np.linalg.norm(plant.g))
+    bump = 1e-2 * float(norms.max()) if norms.max() > 0 else 1e-6
+
+    norm_eta_sx = ca.fabs(eta[0]) if plant.n_eta == 1 else ca.norm_2(eta)
+    norm_delta_sx = ca.fabs(plant.delta_eta[0]) if plant.n_eta == 1 else ca.norm_2(plant.delta_eta)
+    proof, used = None, None
+    for rho in SECTOR_INFLATIONS:
+        cc = (1 + rho) * c_lp + rho * np.array([bump, 0.0, 0.0])
+        margin = cc[0] + cc[1] * ca.fabs(z1) + cc[2] * norm_eta_sx - norm_delta_sx
+        f = ca.Function("sector_margin", [z1, eta], [margin], ["z1", "eta"], ["margin"])
+        proof = prove(f, box, ">", 0.0, max_seconds=max_seconds)
+        used = (rho, cc)
+        if proof.holds:
+            break
+    rho, cc = used
+    method = {True: "proved", False: "refuted", None: "sampled"}[proof.holds]
+    a1 = bool(cc[1] < g_norm)
+    reason = (f"‖Δη‖ ≤ {cc[0]:.6g} + {cc[1]:.6g}|z1| + {cc[2]:.6g}‖η‖ {method} on {box.to_dict()}"
+              f" (LP on {len(points)} points, inflation ρ = {rho:g}); "
+              + (f"c1 = {cc[1]:.6g} < ‖g‖ = {g_norm:.6g} (Assumption 1)" if a1 else
+                 f"c1 = {cc[1]:.6g} ≥ ‖g‖ = {g_norm:.6g}: Assumption 1 fails"))
+    if not proof.holds:
+        reason += f"; not proved even at the largest inflation: {proof.reason}"
+    return SectorFit(float(cc[0]), float(cc[1]), float(cc[2]), tuple(map(float, c_lp)),
+                     objective if isinstance(objective, str) else
+                     dict(objective) if isinstance(objective, Mapping) else list(objective),
+                     float(rho), bump, method, proof.to_dict(), len(points), float(norms.max()),
+                     box.to_dict(), g_norm, a1, reason)
+
+
+# -- 3. P1 and Q1 --------------------------------------------------------------------
+@dataclass(frozen=True)
+class LyapunovDesign:
+    """P1, Q1 of eq. (7): (F+gk)ᵀP1 + P1(F+gk) = −Q1, P1 ≻ 0, Q1 ≻ 0.
+
+    Attributes
+    ----------
+    feasible : bool
+        True only for solver status ``optimal`` *and* every re-check passing.
+    method : {"lmi", "lyapunov"}
+    status : str
+        cvxpy status (``"lmi"``) or ``"solved"`` (``"lyapunov"``).
+    residual : float
+        ‖AᵀP1 + P1A + Q1‖_F / max(1, ‖Q1‖_F) with the returned matrices.
+    eig_P1, eig_Q1 : ndarray
+    exact_pd : bool
+        P1 ≻ 0 and Q1 = −(AᵀP1 + P1A) ≻ 0 decided in exact rational arithmetic
+        for the stored float matrices (LDLᵀ pivots).
+    hidden_condition : bool
+        β2 σ_min(P1) < 1, needed for the factor of (9) to be positive.
+    """
+
+    feasible: bool
+    method: str
+    status: str
+    P1: Optional[np.ndarray]
+    Q1: Optional[np.ndarray]
+    residual: Optional[float]
+    eig_P1: Optional[np.ndarray]
+    eig_Q1: Optional[np.ndarray]
+    exact_pd: bool
+    sigma_min: Optional[float]
+    sigma_max: Optional[float]
+    hidden_condition: bool
+    reason: str
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def exactly_positive_definite(M) -> bool:
+    """Is the symmetric matrix ``M`` (floats, taken exactly) positive definite?
+
+    LDLᵀ elimination in :class:`fractions.Fraction`; True iff every pivot > 0.
+    """
+    A = [[Fraction(float(x)) for x in row] for row in np.asarray(M, float)]
+    n = len(A)
+    if any(A[i][j] != A[j][i] for i in range(n) for j in range(n)):
+        return False
+    return _fraction_pd(A)
+
+
+def _exact_q1(A, P1) -> list:
+    """−(AᵀP1 + P1A) in exact rationals of the float entries."""
+    Af = [[Fraction(float(x)) for x in row] for row in np.asarray(A, float)]
+    Pf = [[Fraction(float(x)) for x in row] for row in np.asarray(P1, float)]
+    n = len(Af)
+    return [[-(sum(Af[k][i] * Pf[k][j] for k in range(n)) + sum(Pf[i][k] * Af[k][j] for k in range(n)))
+             for j in range(n)] for i in range(n)]
+
+
+def _checked_lyapunov(A, P1, Q1, method, status, beta2) -> LyapunovDesign:
+    P1 = 0.5 * (P1 + P1.T)
+    Q1 = 0.5 * (Q1 + Q1.T)
+    residual = float(np.linalg.norm(A.T @ P1 + P1 @ A + Q1) / max(1.0, np.linalg.norm(Q1)))
+    eig_p, eig_q = np.linalg.eigvalsh(P1), np.linalg.eigvalsh(Q1)
+    q_exact = _exact_q1(A, P1)
+    exact = exactly_positive_definite(P1) and _fraction_pd(q_exact)
+    s_min, s_max = float(eig_p.min()), float(eig_p.max())
+    hidden = bool(beta2 * s_min < 1)
+    problems = []
+    if residual > 1e-8:
+        problems.append(f"Lyapunov residual {residual:.3g} > 1e-8")
+    if eig_p.min() <= 0:
+        problems.append(f"P1 not positive definite (λ_min = {eig_p.min():.3g})")
+    if eig_q.min() <= 0:
+        problems.append(f"Q1 not positive definite (λ_min = {eig_q.min():.3g})")
+    if not exact:
+        problems.append("exact rational check of P1 ≻ 0, Q1 ≻ 0 failed")
+    if not hidden:
+        problems.append(f"hidden condition of (9) fails: β2 σ_min(P1) = {beta2 * s_min:.4g} ≥ 1")
+    feasible = not problems
+    reason = ("P1 ≻ 0, Q1 ≻ 0 (floating point and exact), residual "
+              f"{residual:.2e}, λ(P1) ∈ [{s_min:.6g}, {s_max:.6g}], λ_min(Q1) = {eig_q.min():.6g}, "
+              f"β2σ_min(P1) = {beta2 * s_min:.4g} < 1") if feasible else "; ".join(problems)
+    return LyapunovDesign(feasible, method, status, P1, Q1, residual, eig_p, eig_q, exact, s_min, s_max,
+                          hidden, reason)
+
+
+def _fraction_pd(M) -> bool:
+    """LDLᵀ pivot test on a matrix of Fractions (exact)."""
+    A = [list(row) for row in M]
+    n = len(A)
+    for i in range(n):
+        if A[i][i] <= 0:
+            return False
+        for r in range(i + 1, n):
+            f = A[r][i] / A[i][i]
+            for col in range(i, n):
+                A[r][col] -= f * A[i][col]
+    return True
+
+
+def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
+                    solver_options: Optional[dict] = None) -> LyapunovDesign:
+    """P1 and Q1 of eq. (7) for A = F + gk.
+
+    With ``Q1`` given: P1 from the Lyapunov equation (``scipy.linalg.solve_continuous_lyapunov``).
+    Otherwise the LMI (cvxpy + Clarabel)::
+
+        maximise μ  s.t.  AᵀP1 + P1A + Q1 = 0,  Q1 ⪰ μI,  μ ≥ δ_Q,  δ_P I ⪯ P1 ⪯ I
+
+    (scale fixed by σ_max(P1) ≤ 1, see the module docstring).  Any status other
+    than ``optimal`` gives ``feasible=False``; the returned matrices are re-checked.
+    """
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0]
+    if Q1 is not None:
+        Q1 = np.atleast_2d(np.asarray(Q1, float))
+        if Q1.shape != (n, n) or not np.all(np.isfinite(Q1)):
+            raise InputError(f"must be a finite {n}×{n} matrix, got shape {Q1.shape}", "internal.Q1")
+        if not np.allclose(Q1, Q1.T, rtol=0, atol=1e-12 * max(1.0, np.abs(Q1).max())):
+            raise InputError("must be symmetric", "internal.Q1")
+        if np.linalg.eigvalsh(0.5 * (Q1 + Q1.T)).min() <= 0:
+            raise InputError(f"must be positive definite, eigenvalues {np.linalg.eigvalsh(Q1).tolist()}",
+                             "internal.Q1")
+        if np.any(np.linalg.eigvals(A).real >= 0):
+            return LyapunovDesign(False, "lyapunov", "not Hurwitz", None, None, None, None, None, False,
+                                  None, None, False, "F + gk is not Hurwitz: (7) has no P1 ≻ 0")
+        P1 = scipy.linalg.solve_continuous_lyapunov(A.T, -Q1)
+        return _checked_lyapunov(A, P1, Q1, "lyapunov", "solved", beta2)
+    import cvxpy as cp
+
+    P = cp.Variable((n, n), symmetric=True)
+    Q = cp.Variable((n, n), symmetric=True)
+    mu = cp.Variable()
+    eye = np.eye(n)
+    cons = [A.T @ P + P @ A + Q == 0, Q >> mu * eye, mu >= LMI_MARGIN_Q,
+            P >> LMI_MARGIN_P * eye, P << eye]
+    prob = cp.Problem(cp.Maximize(mu), cons)
+    try:
+        prob.solve(solver=cp.CLARABEL, **(solver_options or {}))
+    except cp.SolverError as exc:
+        raise SolverError(f"Clarabel could not solve the LMI (7): {exc}", "internal.Q1") from None
+    if prob.status != cp.OPTIMAL:
+        return LyapunovDesign(False, "lmi", str(prob.status), None, None, None, None, None, False, None,
+                              None, False, f"LMI (7) solver status {prob.status!r}: not feasible"
+                              + (" (F + gk not Hurwitz?)" if "infeasible" in str(prob.status) else ""))
+    design = _checked_lyapunov(A, np.asarray(P.value, float), np.asarray(Q.value, float), "lmi",
+                               str(prob.status), beta2)
+    if not design.feasible:
+        return design
+    # downstream numbers use Q1 := −(AᵀP1 + P1A) as defined by (7), from the stored P1
+    P1 = design.P1
+    return _checked_lyapunov(A, P1, -(A.T @ P1 + P1 @ A), "lmi", str(prob.status), beta2)
+
+
+# -- 4. k_c --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class KcBound:
+    """Admissible k_c: the corrected (13) beside the printed one.
+
+    Attributes
+    ----------
+    intervals : list of (lo, hi)
+        Open k_c-intervals with m(κ) > 0 (corrected chain, :mod:`nmpnn_design.isps`).
+    lower : float or None
+        Their infimum (the correct lower bound).
+    paper_lower : float
+        The printed (13): k_c > β1 + (2 − λ_min(Q1))/σ_min(P1).
+    paper_condition_kc_gt_beta1 : float
+        Theorem 1's k_c > β1.
+    factor : float
+        k_c = factor·κ, factor = ‖g‖²(1 − β2σ_min(P1)).
+    scalar_closed_form : float or None
+        dim η = 1: k_c > (β1 − |a|)(1 − β2p)/((1 − β2)p) if β1 ≥ |a|, else
+        −(|a| − β1)(1 − β2p)/((1 + β2)p) (p = P1, a = F + gk).
+    operating_interval : (lo, hi) or None
+        Open k_c-interval on which y_d(η) stays inside the z1 range for every η in
+        the η-box (else z1 = y_d − e leaves its operating set even for e = 0); None
+        when empty.  Only k_c in both sets can get a non-vacuous ISPS certificate.
+    """
+
+    intervals: list
+    lower: Optional[float]
+    paper_lower: float
+    paper_condition_kc_gt_beta1: float
+    factor: float
+    scalar_closed_form: Optional[float]
+    operating_interval: Optional[tuple]
+    reason: str
+
+    def admits(self, k_c: float) -> bool:
+        return any(lo < k_c < hi for lo, hi in self.intervals)
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def kc_bounds(A, P1, Q1, g, beta1: float, beta2: float, c1: float, *, k=None,
+              eta_box: Optional[Box] = None, z1_range: Optional[tuple] = None) -> KcBound:
+    """The admissible k_c of Theorem 1, corrected (13) and printed (13).
+
+    With ``k``, ``eta_box`` and ``z1_range`` also the k_c-interval keeping
+    y_d(Ω_η) inside the z1 range (``operating_interval``).
+    """
+    g = np.asarray(g, float).ravel()
+    s_min = float(np.linalg.eigvalsh(P1).min())
+    factor = float(g @ g) * (1.0 - beta2 * s_min)
+    kappa = admissible_kappa(P1, Q1, g, beta1, c1)
+    intervals = [(factor * lo, factor * hi) for lo, hi in kappa]
+    lower = intervals[0][0] if intervals else None
+    paper = beta1 + (2.0 - float(np.linalg.eigvalsh(Q1).min())) / s_min
+    closed = None
+    if len(g) == 1:
+        p, a_abs = float(P1[0, 0]), -float(np.asarray(A).ravel()[0])
+        closed = ((beta1 - a_abs) * (1 - beta2 * p) / ((1 - beta2) * p) if beta1 >= a_abs
+                  else -(a_abs - beta1) * (1 - beta2 * p) / ((1 + beta2) * p))
+    operating = None
+    if k is not None and eta_box is not None and z1_range is not None:
+        operating = _operating_interval(np.asarray(k, float).ravel(), np.asarray(P1) @ g, eta_box,
+                                        z1_range, factor)
+    reason = (f"corrected (13): k_c ∈ {_fmt_intervals(intervals)}; printed (13): k_c > {paper:.6g}; "
+              f"Theorem 1 as printed: k_c > β1 = {beta1:.6g}") if intervals else \
+        "corrected (13) admits no k_c (m(κ) ≤ 0 for every κ): ISPS cannot be shown by the chain"
+    if k is not None and eta_box is not None and z1_range is not None:
+        reason += ("; y_d(Ω_η) stays in the z1 range for k_c ∈ " + _fmt_intervals([operating])
+                   if operating else "; y_d(Ω_η) leaves the z1 range for every k_c")
+    return KcBound(intervals, lower, paper, beta1, factor, closed, operating, reason)
+
+
+def _operating_interval(k, h, eta_box: Box, z1_range: tuple, factor: float) -> Optional[tuple]:
+    """k_c with z1_lo < (k − κhᵀ)η < z1_hi at every corner of the η-box (linear in κ)."""
+    lo_k, hi_k = -math.inf, math.inf
+    z_lo, z_hi = z1_range
+    for corner in eta_box.corners():
+        alpha, beta = float(k @ corner), float(h @ corner)
+        if beta == 0.0:
+            if not z_lo < alpha < z_hi:
+                return None
+            continue
+        ends = sorted(((alpha - z_hi) / beta, (alpha - z_lo) / beta))
+        lo_k, hi_k = max(lo_k, ends[0]), min(hi_k, ends[1])
+    if not lo_k < hi_k:
+        return None
+    return (factor * lo_k, factor * hi_k)
+
+
+def _fmt_intervals(intervals) -> str:
+    return " ∪ ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in intervals)
+
+
+@dataclass(frozen=True)
+class KcChoice:
+    """The k_c used: user-given (checked) or ``"auto"`` (chosen).
+
+    ``auto`` maximises over the admissible κ the tracking error the chain tolerates on
+    the operating set: min(E(κ), (m(κ)·r_box − D)/L), where E(κ) keeps z1 = y_d − e in
+    the z1 box and r_box = sqrt(2ℓ_box/σ_max) is the radius whose L1-level fits the η-box.
+    """
+
+    k_c: float
+    kappa: float
+    source: str
+    admissible: bool
+    predicted_tolerable_error: Optional[float]
+    reason: str
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def choose_kc(spec_kc, bound: KcBound, *, A, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> KcChoice:
+    """Check a user k_c against the corrected (13) or choose one (``"auto"``)."""
+    c0, c1, _ = c
+    s_max = float(np.linalg.eigvalsh(P1).max())
+    D, L = c0 * s_max, float(np.linalg.norm(P1 @ g)) + c1 * s_max
+    r_box = math.sqrt(2 * level_in_box(P1, eta_box) / s_max)
+
+    def tolerable(kappa):
+        m, _ = chain_decay(P1, Q1, g, beta1, c1, kappa)
+        E = inner_error_range(np.asarray(k) - kappa * (P1 @ g), eta_box, z1_range)
+        return min(E, (m * r_box - D) / L) if m > 0 else -math.inf
+
+    if spec_kc != "auto":
+        k_c = float(spec_kc)
+        kappa = k_c / bound.factor
+        ok = bound.admits(k_c)
+        tol = tolerable(kappa)
+        reason = (f"k_c = {k_c:.6g} admissible (corrected (13): {_fmt_intervals(bound.intervals)})" if ok
+                  else f"k_c = {k_c:.6g} is NOT admissible: corrected (13) needs k_c ∈ "
+                       f"{_fmt_intervals(bound.intervals) or '∅'}")
+        op = bound.operating_interval
+        if op is not None and not op[0] < k_c < op[1]:
+            reason += (f"; y_d(η) leaves the z1 range on the η-box (needs k_c ∈ "
+                       f"{_fmt_intervals([op])})")
+        return KcChoice(k_c, kappa, "user", ok, tol if tol > 0 else None, reason)
+    if not bound.intervals:
+        raise AssumptionError(bound.reason, "internal.k_c")
+    from scipy.optimize import minimize_scalar
+
+    best = (-math.inf, None)
+    for lo, hi in bound.intervals:
+        lo_k, hi_k = lo / bound.factor, hi / bound.factor
+        unit = max(abs(lo_k) if math.isfinite(lo_k) else 0.0, abs(hi_k) if math.isfinite(hi_k) else 0.0, 1.0)
+        if math.isfinite(lo_k) and math.isfinite(hi_k):
+            grid = np.linspace(lo_k, hi_k, 402)[1:-1]
+        else:
+            base = lo_k if math.isfinite(lo_k) else hi_k
+            side = 1.0 if math.isfinite(lo_k) else -1.0
+            grid = base + side * unit * np.logspace(-6, 4, 400)
+        values = np.array([tolerable(x) for x in grid])
+        i = int(np.argmax(values))
+        lo_r, hi_r = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        res = minimize_scalar(lambda x: -tolerable(x), bounds=(min(lo_r, hi_r), max(lo_r, hi_r)),
+                              method="bounded", options={"xatol": 1e-10 * unit})
+        x, val = (float(res.x), -float(res.fun)) if -res.fun >= values[i] else (float(grid[i]), values[i])
+        if val > best[0]:
+            best = (val, x)
+    val, kappa = best
+    k_c = kappa * bound.factor
+    return KcChoice(k_c, kappa, "auto", bound.admits(k_c), val if val > 0 else None,
+                    f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({val:.4g}) over the "
+                    f"admissible set {_fmt_intervals(bound.intervals)}")
+
+
+# -- 5. v and y_d --------------------------------------------------------------------
+def reference_functions(eta, k, P1, g, kappa: float) -> tuple:
+    """v(η) = −κ gᵀP1η (9) and y_d(η) = kη + v(η) (5) as named CasADi Functions.
+
+    Parameters
+    ----------
+    eta : casadi.SX (n×1)
+        The internal-state symbol (``plant.eta``).
+    """
+    v = -kappa * ca.mtimes(ca.DM(np.asarray(P1, float) @ np.asarray(g, float).ravel()).T, eta)
+    y_d = ca.mtimes(ca.DM(np.asarray(k, float).ravel()).T, eta) + v
+    return (ca.Function("v", [eta], [v], ["eta"], ["v"]),
+            ca.Function("y_d", [eta], [y_d], ["eta"], ["y_d"]))
+
+
+# -- the whole of Section 3 ----------------------------------------------------------
+@dataclass(frozen=True)
+class InternalDesign:
+    """Result of :func:`design_internal` (Section 3).
+
+    Attributes
+    ----------
+    reference_function : casadi.Function
+        ``y_d(eta) -> y_d`` (eq. 5), consumed by the controller.
+    v_function : casadi.Function
+        ``v(eta) -> v`` (eq. 9).
+    closed_loop_function : casadi.Function
+        ``eta_dot(eta, e) -> eta_dot``: (6) with the true Δη and z1 = y_d(η) − e.
+    k, P1, Q1 : ndarray
+    k_c, kappa : float
+        k_c used and κ = k_c/(‖g‖²(1 − β2σ_min(P1))) (v = −κ gᵀP1η).
+    kc_bound : KcBound
+    kc_choice : KcChoice
+    sector : SectorFit
+    beta1, beta2 : float
+        Eq. (8).
+    isps : ISPSCertificate or None
+    """
+
+    k: np.ndarray
+    g: np.ndarray
+    P1: np.ndarray
+    Q1: np.ndarray
+    k_c: float
+    kappa: float
+    beta1: float
+    beta2: float
+    gain: GainDesign
+    sector: SectorFit
+    lyapunov: LyapunovDesign
+    kc_bound: KcBound
+    kc_choice: KcChoice
+    isps: Optional[ISPSCertificate]
+    reference_function: Any = field(repr=False)
+    v_function: Any = field(repr=False)
+    closed_loop_function: Any = field(repr=False)
+
+    @property
+    def kc_lower_bound(self) -> Optional[float]:
+        """Correct lower bound of k_c (corrected (13))."""
+        return self.kc_bound.lower
+
+    @property
+    def kc_lower_bound_paper(self) -> float:
+        """The printed (13)'s lower bound."""
+        return self.kc_bound.paper_lower
+
+    @property
+    def sector_constants(self) -> tuple:
+        return self.sector.c
+
+    @property
+    def y_d_gain(self) -> np.ndarray:
+        """y_d(η) = y_d_gain · η (linear)."""
+        return self.k - self.kappa * (self.P1 @ self.g)
+
+    def to_dict(self) -> dict:
+        d = dataclass_to_dict(self, exclude=("reference_function", "v_function", "closed_loop_function"))
+        d["reference_expression"] = str(self.reference_function(ca.SX.sym("eta", self.P1.shape[0])))
+        return d
+
+
+def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="mean",
+                    proof_seconds: float = 10.0, certify: bool = True, n_random: int = 20000,
+                    seed: int = 0) -> InternalDesign:
+    """Design and verify Section 3 for a :class:`~nmpnn_design.spec.DesignSpec`.
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        Uses ``spec.plant``, ``spec.sets.z`` (z1 range), ``spec.sets.eta`` and
+        ``spec.internal`` (k, poles, Q1, k_c).
+    e_range : (lo, hi), optional
+        e-interval of the ISPS certificate (default: from the z1 box, see
+        :func:`nmpnn_design.isps.certify_isps`).
+    sector_objective : see :func:`fit_sector`.
+    proof_seconds : float
+        Budget of each branch-and-bound proof.
+    certify : bool
+        Build the ISPS certificate (slowest step).
+
+    Raises
+    ------
+    AssumptionError
+        (F, g) not stabilizable, user k not stabilizing, c1 ≥ ‖g‖ (``plant.delta_eta``),
+        the LMI infeasible or its re-check failing (``internal.Q1``), no admissible
+        k_c for ``"auto"`` (``internal.k_c``).  A user k_c outside the admissible set
+        is a verdict (``kc_choice.admissible``), not an error.
+    """
+    plant = spec.plant
+    internal = spec.internal
+    gain = design_gain(plant.F, plant.g, internal.k, internal.poles)
+    A = plant.F + np.outer(plant.g, gain.k)
+    z1_range = spec.sets.z.range_of("z1")
+    sector = fit_sector(plant, z1_range, spec.sets.eta, objective=sector_objective,
+                        max_seconds=proof_seconds, n_random=n_random, seed=seed)
+    if not sector.assumption1:
+        raise AssumptionError(sector.reason, "plant.delta_eta", sector)
+    g_norm = float(np.linalg.norm(plant.g))
+    c0, c1, c2 = sector.c
+    beta1 = c2 + c1 * float(np.linalg.norm(gain.k))
+    beta2 = c1 / g_norm
+    lyap = design_lyapunov(A, Q1=internal.Q1, beta2=beta2)
+    if not lyap.feasible:
+        raise AssumptionError(f"eq. (7): {lyap.reason}", "internal.Q1", lyap)
+    P1, Q1 = lyap.P1, lyap.Q1
+    bound = kc_bounds(A, P1, Q1, plant.g, beta1, beta2, c1, k=gain.k, eta_box=spec.sets.eta,
+                      z1_range=z1_range)
+    choice = choose_kc(internal.k_c, bound, A=A, k=gain.k, P1=P1, Q1=Q1, g=plant.g, beta1=beta1,
+                       c=sector.c, eta_box=spec.sets.eta, z1_range=z1_range)
+    v_fn, yd_fn = reference_functions(plant.eta, gain.k, P1, plant.g, choice.kappa)
+    eta, e, eta_dot, _ = closed_loop_expressions(plant, gain.k, P1, choice.kappa)
+    cl_fn = ca.Function("eta_dot", [eta, e], [eta_dot], ["eta", "e"], ["eta_dot"])
+    cert = None
+    if certify:
+        cert = certify_isps(plant, k=gain.k, P1=P1, Q1=Q1, kappa=choice.kappa, k_c=choice.k_c,
+                            c=sector.c, beta1=beta1, eta_box=spec.sets.eta, z1_range=z1_range,
+                            e_range=e_range, max_seconds=proof_seconds, n_random=n_random, seed=seed)
+    return InternalDesign(gain.k, plant.g.copy(), P1, Q1, choice.k_c, choice.kappa, beta1, beta2, gain,
+                          sector, lyap, bound, choice, cert, yd_fn, v_fn, cl_fn)

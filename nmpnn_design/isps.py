@@ -1,0 +1,618 @@
+"""ISPS certificate of the internal dynamics (Theorem 1, eqs. (10)–(14)), derived correctly.
+
+With y_d(η) = kη + v(η) (5), v(η) = −κ gᵀP1η (9), κ = k_c / (‖g‖²(1 − β2 σ_min(P1))),
+A = F + gk and z1 = y_d(η) − e, the closed loop (6) is
+η̇ = Aη + g v(η) − g e + Δη(z1, η), and for L1 = ½ηᵀP1η (10), with w = P1η and
+s = gᵀw (a scalar),
+
+.. math::
+
+    \\dot L_1 = -\\tfrac12 \\eta^T Q_1 \\eta - \\kappa s^2 - s e + w^T \\Delta_\\eta .
+
+Corrected chain (DESIGN.md erratum 4).  The sector bound (2) with
+|z1| ≤ ‖k‖‖η‖ + |κ||s| + |e| gives wᵀΔη ≤ ‖w‖(c0 + β1‖η‖ + c1|κ||s| + c1|e|),
+which is (8).  Young's inequality c1|s|‖w‖ ≤ θs² + c1²‖w‖²/(4θ), θ ∈ (0, 1), gives
+
+.. math::
+
+    \\dot L_1 \\le -\\eta^T M(\\kappa, \\theta) \\eta + D\\|\\eta\\| + L\\|\\eta\\||e|, \\quad
+    M = \\tfrac12 Q_1 - \\beta_1\\bar\\sigma I + \\kappa h h^T
+        - |\\kappa| (\\theta h h^T + \\tfrac{c_1^2}{4\\theta} P_1^2),
+
+with h = P1 g, D = c0 σ̄(P1), L = ‖P1 g‖ + c1 σ̄(P1).  With m = λ_min(M) and
+ε1, ε2 > 0 (completing squares) this is dL1/dt ≤ −a‖η‖² + b|e|² + d with
+a = m − ε1 − ε2, b = L²/(4ε2), d = D²/(4ε1).  Differences to the printed proof:
+
+* the quadratic term is −½Q1m‖η‖², not −Q1m‖η‖² (the paper's ½ of L1 is lost);
+* g v(η) acts only along g: in dim η > 1, −κs² vanishes for η ⊥ P1g, so the
+  printed step −k_c‖w‖²/σ_min(P1) and "k_c large enough" do not hold; here
+  a large |κ| can even make M indefinite (the c1|κ||s|‖w‖ term);
+* in the scalar case the choice θ = c1/(2|g|) is exact and gives
+  m = (|a_cl| − β1)p + κ(1 − β2)g²p² for κ ≥ 0 (p = P1, a_cl = F + gk);
+* the printed (12) uses ε1 = ε2 = 1 (the "−2") and (c1 + ‖g‖)σ̄ for L.
+
+Every certificate is verified directly on the box with the *true* Δη: dense
+sampling and :func:`nmpnn_design.interval.prove` of
+−a‖η‖² + b e² + d − dL1/dt > 0.  The result is non-vacuous only when the
+ultimate set {L1 ≤ ½σ̄(b E² + d)/a} lies inside the η-box; that is checked too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from .errors import InputError
+from .results import dataclass_to_dict
+from .sets import Box
+
+#: Young parameters θ tried in the chain (the scalar-exact c1/(2‖g‖) is always added).
+_THETA_GRID = tuple(np.concatenate([np.logspace(-4, -1, 25), np.linspace(0.1, 0.95, 35)]))
+#: Inflations of d tried when proving the ISPS inequality (relative to the dL1/dt scale).
+_D_INFLATIONS = (0.0, 1e-4, 1e-3, 1e-2, 5e-2)
+#: Fractions of the e-range tried when the certificate is vacuous on the full range.
+_E_FACTORS = (1.0, 0.5, 0.25, 0.125, 0.0625)
+
+
+# -- chain algebra -------------------------------------------------------------------
+def _thetas(c1: float, g_norm: float) -> tuple:
+    if c1 == 0.0:
+        return (0.0,)
+    extra = c1 / (2.0 * g_norm)
+    return tuple(sorted(set(_THETA_GRID) | ({extra} if 0.0 < extra < 1.0 else set())))
+
+
+def chain_matrices(P1, Q1, g, beta1: float, c1: float, theta: float) -> tuple:
+    """(M0, M_plus, M_minus) with M(κ, θ) = M0 + κ M_plus (κ ≥ 0) or M0 + |κ| M_minus (κ < 0).
+
+    See the module docstring: M0 = ½Q1 − β1σ̄(P1)I, M_± = ±hhᵀ − θhhᵀ − c1²/(4θ)P1², h = P1g.
+    """
+    P1, Q1, g = np.asarray(P1, float), np.asarray(Q1, float), np.asarray(g, float).ravel()
+    n = P1.shape[0]
+    sig_max = float(np.linalg.eigvalsh(P1).max())
+    h = P1 @ g
+    hh = np.outer(h, h)
+    young = 0.0 if c1 == 0.0 else (c1 / (2.0 * math.sqrt(theta))) ** 2
+    m0 = 0.5 * Q1 - beta1 * sig_max * np.eye(n)
+    m_plus = (1.0 - theta) * hh - young * P1 @ P1
+    m_minus = -(1.0 + theta) * hh - young * P1 @ P1
+    return m0, m_plus, m_minus
+
+
+def chain_decay(P1, Q1, g, beta1: float, c1: float, kappa: float) -> tuple:
+    """m(κ) = max over θ of λ_min(M(κ, θ)) and the maximising θ (corrected (11)).
+
+    Returns
+    -------
+    (m, theta) : (float, float)
+        dL1/dt ≤ −m‖η‖² + D‖η‖ + L‖η‖|e| wherever the sector bound (2) holds.
+    """
+    g = np.asarray(g, float).ravel()
+    best = (-math.inf, float("nan"))
+    for theta in _thetas(c1, float(np.linalg.norm(g))):
+        m0, mp, mm = chain_matrices(P1, Q1, g, beta1, c1, theta)
+        mat = m0 + kappa * mp if kappa >= 0 else m0 + abs(kappa) * mm
+        lam = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
+        if lam > best[0]:
+            best = (lam, float(theta))
+    return best
+
+
+def _positive_interval(m0, m1) -> Optional[tuple]:
+    """{t ≥ 0 : m0 + t m1 ≻ 0} (an open interval, possibly empty or unbounded).
+
+    The boundary points are the real roots of det(m0 + t m1) = 0 (generalised
+    eigenvalues of the pencil); the set is convex, so testing one point between
+    consecutive roots decides it.
+    """
+    with np.errstate(all="ignore"):
+        roots = scipy.linalg.eigvals(m0, -m1)
+    real = sorted({float(r.real) for r in roots
+                   if np.isfinite(r) and abs(r.imag) <= 1e-9 * (1 + abs(r.real)) and r.real > 0})
+    edges = [0.0] + real + [math.inf]
+
+    def pd(t):
+        return float(np.linalg.eigvalsh(0.5 * ((m0 + t * m1) + (m0 + t * m1).T)).min()) > 0
+
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        mid = 2.0 * lo + 1.0 if math.isinf(hi) else 0.5 * (lo + hi)
+        if pd(mid):
+            return lo, hi
+    return None
+
+
+def admissible_kappa(P1, Q1, g, beta1: float, c1: float) -> list:
+    """Open κ-intervals on which m(κ) > 0 for some θ (the correct form of (13)).
+
+    Returns a sorted list of merged ``(lo, hi)`` intervals (``±inf`` allowed).
+    """
+    g = np.asarray(g, float).ravel()
+    pieces = []
+    for theta in _thetas(c1, float(np.linalg.norm(g))):
+        m0, mp, mm = chain_matrices(P1, Q1, g, beta1, c1, theta)
+        plus = _positive_interval(m0, mp)
+        if plus is not None:
+            pieces.append(plus)
+        minus = _positive_interval(m0, mm)
+        if minus is not None:
+            pieces.append((-minus[1], -minus[0]))
+    pieces.sort()
+    merged = []
+    for lo, hi in pieces:
+        if merged and lo <= merged[-1][1]:
+            merged[-1] = (merged[-1][0], max(merged[-1][1], hi))
+        else:
+            merged.append((lo, hi))
+    return merged
+
+
+def complete_squares(m: float, D: float, L: float, E: float) -> Optional[tuple]:
+    """(a, b, d, ε1, ε2) from dL1 ≤ −m‖η‖² + D‖η‖ + L‖η‖|e| by completing squares.
+
+    D‖η‖ ≤ ε1‖η‖² + D²/(4ε1) and L‖η‖|e| ≤ ε2‖η‖² + L²|e|²/(4ε2).  The ε that
+    minimise the ultimate radius² (bE² + d)/a for |e| ≤ E are, with
+    x = LE/2 and y = D/2, ε1 = (m/2)·y/(x+y), ε2 = (m/2)·x/(x+y): then a = m/2
+    and the radius is (D + LE)/m, the same as from the uncompleted inequality.
+    (The printed (12) takes ε1 = ε2 = 1.)  Returns None when m ≤ 0.
+    """
+    if not m > 0:
+        return None
+    x, y = 0.5 * L * max(E, 0.0), 0.5 * D
+    if x == 0.0:                      # no e-term needed on the range; keep one for e ≠ 0
+        x = y if y > 0 else 1.0
+    e1, e2 = 0.5 * m * y / (x + y), 0.5 * m * x / (x + y)
+    a = m - e1 - e2
+    b = L ** 2 / (4 * e2)
+    d = D ** 2 / (4 * e1) if e1 > 0 else 0.0
+    return a, b, d, e1, e2
+
+
+# -- the certificate -----------------------------------------------------------------
+@dataclass(frozen=True)
+class ChainBound:
+    """The corrected inequality chain of Theorem 1 for the chosen κ.
+
+    ``valid`` is False when the chain does not apply (m ≤ 0, or the e-range lets
+    z1 = y_d(η) − e leave the box on which the sector bound (2) was proved).
+    """
+
+    valid: bool
+    m: float
+    theta: float
+    D: float
+    L: float
+    a: Optional[float]
+    b: Optional[float]
+    d: Optional[float]
+    epsilon1: Optional[float]
+    epsilon2: Optional[float]
+    reason: str
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+@dataclass(frozen=True)
+class PaperChain:
+    """The printed (12)–(13) evaluated for this design, and whether (12) is true.
+
+    a = Q1m + σ_min(P1)(k_c − β1) − 2, b = ((c1 + ‖g‖)σ̄(P1))²/4, d = (c0σ̄(P1))²/4.
+    ``condition13`` is the printed (13) (a > 0).  ``claim_holds`` is the verdict
+    on the printed (12) itself, checked on the box with the true Δη: False with a
+    witness means the paper's chain claims more than is true.
+    """
+
+    a: float
+    b: float
+    d: float
+    condition13: bool
+    claim_holds: Optional[bool]
+    method: str
+    witness: Optional[dict]
+    witness_value: Optional[float]
+    reason: str
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+@dataclass(frozen=True)
+class ISPSCertificate:
+    """dL1/dt ≤ −a‖η‖² + b|e|² + d on η-box × e-range, L1 = ½ηᵀP1η (eqs. 10–14).
+
+    Attributes
+    ----------
+    holds : bool or None
+        True: the inequality is proved on the box with a > 0 *and* the ultimate
+        set for sup|e| = E lies inside the η-box (so it is not vacuous).
+        False: no such certificate (see ``reason``; e.g. the origin is unstable).
+        None: not decided (proof undecided within its budget).
+    a, b, d : float or None
+        The certified constants (d includes ``d_inflation``).
+    source : str
+        ``"chain"`` (corrected Theorem 1) or ``"fitted"`` (LP on samples).
+    method : str
+        ``"proved"`` (branch and bound) or ``"sampled"`` (proof undecided).
+    e_range : tuple
+        The e-interval covered; ``e_range_source`` says where it came from:
+        ``"z1-box"`` (largest symmetric interval keeping z1 = y_d − e in the z1 box
+        for every η in the box) or ``"user"``.
+    level_box : float
+        Largest ℓ with {L1 ≤ ℓ} inside the η-box.
+    level_ultimate : float or None
+        ½σ̄(P1)(bE² + d)/a: every solution staying in the box ends in {L1 ≤ this}.
+    tolerable_error : float or None
+        Largest sup|e| (≤ E) for which the ultimate set lies inside the η-box.
+    linearization_eigenvalues : ndarray
+        Eigenvalues of ∂η̇/∂η at (η, e) = (0, 0) for the true closed loop.
+    chain, paper_chain : ChainBound, PaperChain
+    notes : tuple of str
+        Where the paper's argument claims more than is true, said explicitly.
+    """
+
+    holds: Optional[bool]
+    a: Optional[float]
+    b: Optional[float]
+    d: Optional[float]
+    d_inflation: float
+    source: Optional[str]
+    method: str
+    e_range: tuple
+    e_range_source: str
+    eta_box: dict
+    sigma_min: float
+    sigma_max: float
+    level_box: float
+    level_ultimate: Optional[float]
+    tolerable_error: Optional[float]
+    n_samples: int
+    sampled_min_residual: Optional[float]
+    proof: Optional[dict]
+    linearization_eigenvalues: np.ndarray
+    chain: ChainBound
+    paper_chain: PaperChain
+    notes: tuple
+    reason: str
+
+    def ultimate_bound(self, sup_e: float) -> Optional[float]:
+        """Ultimate bound on ‖η‖ for sup|e| = ``sup_e`` (eq. 14), or None when not certified.
+
+        ‖η‖ ≤ sqrt(σ̄/σ_min · (b sup_e² + d)/a), valid for solutions that stay in the
+        box; returns None when sup_e exceeds ``tolerable_error`` (the ultimate set
+        would leave the η-box, the local certificate then says nothing).
+        """
+        if not self.holds or sup_e < 0 or self.tolerable_error is None or sup_e > self.tolerable_error:
+            return None
+        return math.sqrt(self.sigma_max / self.sigma_min * (self.b * sup_e ** 2 + self.d) / self.a)
+
+    def eq14(self, theta: float = 0.5) -> Optional[dict]:
+        """Eq. (14): dL1/dt ≤ −α(‖η‖) for ‖η‖ ≥ χ(|e|) + c, α(r) = (1−θ)a r²,
+        χ(s) = sqrt(b/(θa)) s, c = sqrt(d/(θa))."""
+        if not self.holds or not 0 < theta < 1:
+            return None
+        return {"alpha_coefficient": (1 - theta) * self.a, "chi_slope": math.sqrt(self.b / (theta * self.a)),
+                "c": math.sqrt(self.d / (theta * self.a)), "theta": theta}
+
+    def small_gain_form(self) -> Optional[dict]:
+        """Constants in the form of eq. (54): dV1 ≤ −k11‖x1‖² + γ11‖x2‖² + γ12‖δ‖² (+ offset).
+
+        x1 = η, x2 = e (scalar; if x2 is the error-dynamics state ξ with e = cᵀξ,
+        use γ11‖c‖²), δ absent (γ12 = 0) and the ISPS offset d kept separately
+        (the paper's Remark: ISPS, not ISS, unless d = 0).
+        """
+        if not self.holds:
+            return None
+        return {"V1": "L1 = 1/2 eta^T P1 eta", "x1": "eta", "x2": "e", "k11": self.a,
+                "gamma11": self.b, "gamma12": 0.0, "offset": self.d,
+                "valid_for": {"eta": self.eta_box, "e": list(self.e_range)}}
+
+    def to_dict(self) -> dict:
+        d = dataclass_to_dict(self)
+        d["eq14"] = self.eq14()
+        d["small_gain_form"] = self.small_gain_form()
+        d["ultimate_bound_at_tolerable_error"] = (None if self.tolerable_error is None
+                                                  else self.ultimate_bound(self.tolerable_error))
+        return d
+
+
+def closed_loop_expressions(plant, k, P1, kappa: float) -> tuple:
+    """(η, e, η̇, dL1/dt) as SX with the true Δη: η̇ = f_η(y_d(η) − e, η), (6)."""
+    eta = plant.eta
+    e = ca.SX.sym("e")
+    k = np.asarray(k, float).ravel()
+    P1 = np.asarray(P1, float)
+    gain = k - kappa * (P1 @ plant.g)            # y_d(η) = (k − κ gᵀP1) η
+    y_d = ca.mtimes(ca.DM(gain).T, eta)
+    z1 = plant.z[0]
+    eta_dot = ca.substitute(plant.f_eta, z1, y_d - e)
+    dL1 = ca.mtimes(ca.mtimes(eta.T, ca.DM(P1)), eta_dot)
+    return eta, e, eta_dot, dL1
+
+
+def inner_error_range(gain, eta_box: Box, z1_range: tuple) -> float:
+    """Largest E with y_d(η) − e ∈ z1-range for all η in the box and |e| ≤ E (y_d = gain·η is linear)."""
+    values = eta_box.corners() @ np.asarray(gain, float).ravel()
+    return float(min(z1_range[1] - values.max(), values.min() - z1_range[0]))
+
+
+def level_in_box(P1, eta_box: Box) -> float:
+    """Largest ℓ with the ellipsoid {½ηᵀP1η ≤ ℓ} inside the box: max |η_i| on it is sqrt(2ℓ(P1⁻¹)_ii)."""
+    inv_diag = np.diag(np.linalg.inv(P1))
+    room = np.minimum(eta_box.upper, -eta_box.lower)
+    if np.any(room <= 0):
+        return 0.0
+    return float(np.min(room ** 2 / (2.0 * inv_diag)))
+
+
+def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1: float,
+                 eta_box: Box, z1_range: tuple, e_range: Optional[tuple] = None,
+                 max_seconds: float = 10.0, n_random: int = 20000, seed: int = 0) -> ISPSCertificate:
+    """Build and verify an ISPS certificate (a, b, d) for the closed loop (6).
+
+    Parameters
+    ----------
+    plant : NormalFormPlant
+    k : array (n_eta,)
+        Gain of (5).
+    P1, Q1 : arrays (n_eta, n_eta)
+        Eq. (7).
+    kappa, k_c : float
+        κ = k_c/(‖g‖²(1 − β2σ_min(P1))) of (9), and k_c itself (for the printed chain).
+    c : (c0, c1, c2)
+        Proved sector constants (2) on ``z1_range`` × ``eta_box``.
+    beta1 : float
+        β1 of (8).
+    e_range : (lo, hi), optional
+        e-interval to certify; default: the largest symmetric interval that keeps
+        z1 = y_d(η) − e in ``z1_range`` (then the chain's sector bound applies).
+    max_seconds : float
+        Budget of each call of :func:`~nmpnn_design.interval.prove`.
+    """
+    from .interval import prove
+
+    P1, Q1 = np.asarray(P1, float), np.asarray(Q1, float)
+    g = plant.g
+    c0, c1, _ = (float(x) for x in c)
+    eig_p = np.linalg.eigvalsh(P1)
+    sig_min, sig_max = float(eig_p.min()), float(eig_p.max())
+    gain = np.asarray(k, float).ravel() - kappa * (P1 @ g)
+    E_inner = inner_error_range(gain, eta_box, z1_range)
+    notes = []
+    if e_range is None:
+        source_e = "z1-box"
+        E = max(E_inner, 0.0)
+        e_lo, e_hi = -E, E
+    else:
+        source_e = "user"
+        e_lo, e_hi = (float(v) for v in e_range)
+        if not (math.isfinite(e_lo) and math.isfinite(e_hi)) or e_lo > e_hi or e_lo > 0 or e_hi < 0:
+            raise InputError(f"must be a finite interval containing 0, got {e_range!r}", "e_range")
+        E = max(-e_lo, e_hi)
+    if E > E_inner:
+        notes.append(f"the e-range lets z1 = y_d(η) − e leave the z1 box {list(z1_range)}: the "
+                     "inequality is verified with the model's Δη outside the operating set there")
+    if E_inner <= 0:
+        notes.append(f"y_d(η) leaves the z1 box {list(z1_range)} on the η-box (max margin {E_inner:.4g}): "
+                     "z1 cannot stay in its operating set even with e = 0")
+
+    eta, e, eta_dot, dL1 = closed_loop_expressions(plant, k, P1, kappa)
+    jac = np.array(ca.Function("J", [eta, e], [ca.jacobian(eta_dot, eta)])(np.zeros(plant.n_eta), 0.0))
+    lin_eigs = np.linalg.eigvals(jac.reshape(plant.n_eta, plant.n_eta))
+
+    # corrected chain
+    m, theta = chain_decay(P1, Q1, g, beta1, c1, kappa)
+    D, L = c0 * sig_max, float(np.linalg.norm(P1 @ g)) + c1 * sig_max
+    level_box = level_in_box(P1, eta_box)
+
+    def chain_at(E_cert):
+        sq = complete_squares(m, D, L, E_cert)
+        if not E_cert <= E_inner:
+            return ChainBound(False, m, theta, D, L, None, None, None, None, None,
+                              f"the e-range lets z1 = y_d − e leave the z1 box (needs |e| ≤ {E_inner:.4g}): "
+                              "the sector bound (2) does not apply")
+        if sq is None:
+            return ChainBound(False, m, theta, D, L, None, None, None, None, None,
+                              f"m = λ_min(M(κ, θ)) = {m:.4g} ≤ 0: the corrected (13) fails for this k_c")
+        return ChainBound(True, m, theta, D, L, *sq, f"m = {m:.6g} (θ = {theta:.4g}); a = m − ε1 − ε2, "
+                                                    f"ε chosen for sup|e| = {E_cert:.4g}")
+
+    def residual_fn(a, b, d):
+        r = -a * ca.sumsqr(eta) + b * e ** 2 + d - dL1
+        return ca.Function("isps_margin", [eta, e], [r], ["eta", "e"], ["margin"])
+
+    eval_fn = ca.Function("dL1", [ca.vertcat(eta, e)], [dL1])
+
+    def samples(lo, hi):
+        box = eta_box.product(Box(("e",), np.array([lo]), np.array([hi])))
+        points = np.vstack([box.grid(_per_axis(box.dim)), box.corners(), box.sample(n_random, seed)])
+        dl1 = np.array(eval_fn.map(points.shape[0])(points.T)).ravel()
+        return box, points, dl1, np.sum(points[:, :-1] ** 2, axis=1), points[:, -1] ** 2
+
+    def attempt(factor):
+        """Best certificate on η-box × factor·[e_lo, e_hi]: (rank, source, a, b, d, result, level)."""
+        lo, hi, E_cert = factor * e_lo, factor * e_hi, factor * E
+        box, points, dl1, eta_sq, e_sq = samples(lo, hi)
+        scale = float(max(np.max(np.abs(dl1)), 1e-12))
+        chain = chain_at(E_cert)
+        candidates = [("chain", chain.a, chain.b, chain.d)] if chain.valid else []
+        candidates += _fitted_candidates(dl1, eta_sq, e_sq, E_cert, jac, P1, sig_max)
+        best, tried = None, []
+        for source, a, b, d in candidates:
+            result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d,
+                                           scale, max_seconds)
+            tried.append(f"{source} (a={a:.3g}): {result['reason']}")
+            if result["verdict"] not in ("proved", "sampled"):
+                continue
+            level = 0.5 * sig_max * (b * E_cert ** 2 + result["d"]) / a
+            rank = (result["verdict"] == "proved", level < level_box, -level)
+            if best is None or rank > best[0]:
+                best = (rank, source, a, b, d, result, level)
+            if rank[0] and rank[1]:
+                break
+        return best, tried, chain, (lo, hi), len(points)
+
+    # printed chain (12)-(13), checked on the full e-range
+    Q1m = float(np.linalg.eigvalsh(Q1).min())
+    a_p = Q1m + sig_min * (k_c - beta1) - 2.0
+    b_p = ((c1 + float(np.linalg.norm(g))) * sig_max) ** 2 / 4.0
+    d_p = (c0 * sig_max) ** 2 / 4.0
+    paper = _check_paper_chain(prove, residual_fn, *samples(e_lo, e_hi), a_p, b_p, d_p, max_seconds)
+    if plant.n_eta > 1:
+        notes.append("dim η > 1: g v(η) acts only along g, so the printed step "
+                     "ηᵀP1 g v ≤ −k_c‖w‖²/σ_min(P1) of (11) does not hold and 'k_c large enough' "
+                     "in (13) is not a valid conclusion; the chain here uses −κ(gᵀP1η)² only")
+    if paper.claim_holds is False:
+        notes.append(f"the printed (12) with a = {a_p:.4g}, b = {b_p:.4g}, d = {d_p:.4g} is false on "
+                     f"this box: {paper.reason}")
+    notes.append("the printed (11) has −Q1m‖η‖²; for L1 = ½ηᵀP1η it is −½Q1m‖η‖² (erratum 4)")
+
+    # largest e-range (full, then shrunk) on which a non-vacuous certificate is proved
+    first = None
+    for factor in _E_FACTORS:
+        best, tried, chain, (lo, hi), n = attempt(factor)
+        first = first or (best, tried, chain, (lo, hi), n)
+        if best is not None and best[0][0] and best[0][1]:
+            break
+    else:
+        best, tried, chain, (lo, hi), n = first
+    if factor < 1.0 and best is not None and best[0][0] and best[0][1]:
+        notes.append(f"no non-vacuous certificate on the full e-range [{e_lo:.4g}, {e_hi:.4g}]; "
+                     f"certified on the reduced range [{lo:.4g}, {hi:.4g}]")
+    E_cert = max(-lo, hi)
+
+    unstable = bool(np.any(lin_eigs.real > 0))
+    if best is None:
+        why = ("the origin is unstable: the linearisation at (η, e) = (0, 0) has eigenvalues "
+               f"{_fmt_eigs(lin_eigs)} (Lyapunov's indirect method), so no ISPS certificate with "
+               "a > 0 exists near η = 0" if unstable else
+               "no candidate (a, b, d) with a > 0 passed the sampled check")
+        if tried:
+            why += "; tried: " + "; ".join(tried)
+        return ISPSCertificate(False, None, None, None, 0.0, None, "sampled", (lo, hi), source_e,
+                               eta_box.to_dict(), sig_min, sig_max, level_box, None, None, n, None,
+                               None, lin_eigs, chain, paper, tuple(notes), why)
+    _, source, a, b, d0, result, level = best
+    d = result["d"]
+    tolerable = _tolerable_error(a, b, d, sig_max, level_box, E_cert)
+    method = "proved" if result["verdict"] == "proved" else "sampled"
+    if source_e == "z1-box" and E_inner <= 0:
+        holds = False
+        reason = (f"y_d(η) leaves the z1 box on the η-box (needs margin > 0, has {E_inner:.4g}): "
+                  "no e-range keeps z1 in its operating set, so ISPS with input e is not shown "
+                  f"(the inequality was {method} at e = 0 only)")
+    elif level >= level_box:
+        holds = False
+        reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on the box, but the ultimate set "
+                  f"{{L1 ≤ {level:.4g}}} for sup|e| = {E_cert:.4g} is not inside the η-box (largest "
+                  f"level inside: {level_box:.4g}), also on reduced e-ranges: the certificate is "
+                  "vacuous on this box")
+    elif method == "proved":
+        holds = True
+        reason = (f"proved on η-box × e ∈ [{lo:.4g}, {hi:.4g}] ({source} constants; "
+                  f"{result['reason']}); ultimate set {{L1 ≤ {level:.4g}}} inside the η-box "
+                  f"(largest level {level_box:.4g})")
+    else:
+        holds = None
+        reason = f"sampled only, proof undecided: {result['reason']}"
+    return ISPSCertificate(holds, a, b, d, d - d0, source, method, (lo, hi), source_e,
+                           eta_box.to_dict(), sig_min, sig_max, level_box, level, tolerable, n,
+                           result["sampled_min"], result["proof"], lin_eigs, chain, paper,
+                           tuple(notes), reason)
+
+
+def _per_axis(dim: int, budget: int = 40000) -> int:
+    return max(3, min(61, int(budget ** (1.0 / dim))))
+
+
+def _fmt_eigs(eigs) -> str:
+    return "[" + ", ".join(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z.real:.6g}{z.imag:+.6g}j"
+                           for z in eigs) + "]"
+
+
+def _tolerable_error(a, b, d, sig_max, level_box, E) -> Optional[float]:
+    """Largest s ≤ E with ½σ̄(b s² + d)/a < level_box."""
+    room = 2.0 * a * level_box / sig_max - d
+    if room <= 0:
+        return None
+    s = math.inf if b == 0 else math.sqrt(room / b)
+    return float(min(s, E))
+
+
+def _check_paper_chain(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d,
+                       max_seconds) -> PaperChain:
+    """Is the printed (12) true on the box?  Only asked when the printed (13) holds (a > 0)."""
+    if not a > 0:
+        return PaperChain(a, b, d, False, None, "exact", None, None,
+                          f"the printed (13) fails (a = {a:.4g} ≤ 0): the paper's chain claims "
+                          "nothing for this k_c")
+    res = -a * eta_sq + b * e_sq + d - dl1
+    i = int(np.argmin(res))
+    if res[i] < 0:
+        wit = dict(zip(box.names, map(float, points[i])))
+        return PaperChain(a, b, d, True, False, "sampled", wit, float(res[i]),
+                          f"−a‖η‖² + b e² + d − dL1/dt = {res[i]:.4g} < 0 at {_fmt(wit)}")
+    proof = prove(residual_fn(a, b, d), box, ">=", 0.0, max_seconds=max_seconds)
+    return PaperChain(a, b, d, True, proof.holds, "proved" if proof.holds is not None else "sampled",
+                      proof.witness, proof.witness_value, proof.reason)
+
+
+def _fmt(point: dict) -> str:
+    return "(" + ", ".join(f"{k} = {v:.4g}" for k, v in point.items()) + ")"
+
+
+def _fitted_candidates(dl1, eta_sq, e_sq, E, jac, P1, sig_max) -> list:
+    """(a, b, d) fitted by LP on the samples for a few values of a (weaker, true bounds).
+
+    For each a = fraction × a_lin, with a_lin = λ_min(−sym(P1 J)) the decay rate of
+    L1 at the origin (J the linearisation), minimise b E² + d subject to
+    b e_i² + d ≥ dL1_i + a‖η_i‖² (cvxpy + Clarabel).  Candidates come sorted by
+    their ultimate level.
+    """
+    import cvxpy as cp
+
+    sym = P1 @ jac
+    a_lin = float(np.linalg.eigvalsh(-0.5 * (sym + sym.T)).min())
+    if a_lin <= 0:
+        return []
+    found = []
+    bvar, dvar = cp.Variable(nonneg=True), cp.Variable(nonneg=True)
+    for frac in (0.9, 0.7, 0.5, 0.3, 0.1):
+        a = frac * a_lin
+        prob = cp.Problem(cp.Minimize(bvar * max(E, 1e-6) ** 2 + dvar),
+                          [bvar * e_sq + dvar >= dl1 + a * eta_sq])
+        try:
+            prob.solve(solver=cp.CLARABEL)
+        except cp.SolverError:
+            continue
+        if prob.status != cp.OPTIMAL:
+            continue
+        b, d = float(bvar.value), float(dvar.value)
+        # the LP solution is only ~feasible: lift d to make every sample satisfied exactly
+        d += max(0.0, float(np.max(dl1 + a * eta_sq - b * e_sq - d)))
+        found.append((0.5 * sig_max * (b * E ** 2 + d) / a, ("fitted", a, b, d)))
+    found.sort(key=lambda t: t[0])
+    return [c for _, c in found]
+
+
+def _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
+                          max_seconds) -> dict:
+    """Sampled check, then prove −a‖η‖² + b e² + d' − dL1 > 0 with d' = d + δ, δ growing."""
+    res = -a * eta_sq + b * e_sq + d - dl1
+    sampled_min = float(res.min())
+    if sampled_min < 0:
+        i = int(np.argmin(res))
+        return {"verdict": "refuted", "d": d, "sampled_min": sampled_min, "proof": None,
+                "reason": f"sampled residual {sampled_min:.4g} < 0 at {_fmt(dict(zip(box.names, points[i])))}"}
+    for rel in _D_INFLATIONS:
+        d_try = d + rel * scale
+        proof = prove(residual_fn(a, b, d_try), box, ">", 0.0, max_seconds=max_seconds)
+        if proof.holds:
+            return {"verdict": "proved", "d": d_try, "sampled_min": sampled_min,
+                    "proof": proof.to_dict(), "reason": proof.reason}
+    return {"verdict": "sampled", "d": d, "sampled_min": sampled_min, "proof": proof.to_dict(),
+            "reason": proof.reason}
