@@ -14,8 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
 
+import numpy as np
+
 from . import __version__
 from .contraction import check_spec_contraction
+from .errors import AssumptionError
+from .internal import design_internal
 from .results import to_jsonable
 from .spec import DesignSpec
 
@@ -108,8 +112,42 @@ def _contraction_claims(spec: DesignSpec) -> list:
                   result.reason, numbers=numbers, witness=result.witness, details=result.to_dict())]
 
 
+def _internal_claims(spec: DesignSpec) -> list:
+    """Section 3: sector bound (2), P1/Q1 of (7), k_c against (13), ISPS certificate."""
+    try:
+        des = design_internal(spec)
+    except AssumptionError as exc:
+        return [Claim("theorem1.design", "Theorem 1: Section 3 design", False, "numeric", str(exc),
+                      numbers={}, details={"parameter": exc.parameter})]
+    sector, lyap, bound, choice, cert = des.sector, des.lyapunov, des.kc_bound, des.kc_choice, des.isps
+    sector_holds = {"proved": sector.assumption1, "refuted": False}.get(sector.method)
+    claims = [
+        Claim("assumption1.sector", "Sector bound (2), c1 < ||g||", sector_holds, sector.method,
+              sector.reason, numbers={"c0": sector.c0, "c1": sector.c1, "c2": sector.c2,
+                                      "c_lp": np.array(sector.c_lp), "inflation": sector.inflation,
+                                      "c0_bump": sector.c0_bump, "n_samples": sector.n_samples,
+                                      "g_norm": sector.g_norm}, details=sector.to_dict()),
+        Claim("theorem1.lyapunov", "Eq. (7): P1, Q1 positive definite", lyap.feasible and lyap.exact_pd,
+              "exact", lyap.reason, numbers={"k": des.k, "P1": des.P1, "Q1": des.Q1},
+              details=lyap.to_dict()),
+        Claim("theorem1.kc", "Eq. (13): k_c admissible", choice.admissible, "exact", choice.reason,
+              numbers={"k_c": des.k_c, "kappa": des.kappa, "beta1": des.beta1, "beta2": des.beta2,
+                       "kc_lower_bound": bound.lower if bound.lower is not None else float("nan"),
+                       "kc_lower_bound_paper": bound.paper_lower},
+              details={"kc_bound": bound.to_dict(), "kc_choice": choice.to_dict()}),
+    ]
+    isps_numbers = {"a": cert.a, "b": cert.b, "d": cert.d, "e_lower": cert.e_range[0],
+                    "e_upper": cert.e_range[1], "level_ultimate": cert.level_ultimate,
+                    "tolerable_error": cert.tolerable_error} if cert.holds else {}
+    isps_numbers["linearization_eigenvalues"] = cert.linearization_eigenvalues
+    method = cert.method if cert.holds else "numeric"
+    claims.append(Claim("theorem1.isps", "Theorem 1: ISPS certificate", cert.holds, method, cert.reason,
+                        numbers=isps_numbers, details=cert.to_dict()))
+    return claims
+
+
 #: The pipeline stages in order; each maps a spec to a list of claims.
-STAGES: tuple = (_plant_claims, _contraction_claims)
+STAGES: tuple = (_plant_claims, _contraction_claims, _internal_claims)
 
 
 def run_design(spec: DesignSpec, stages: tuple = STAGES,

@@ -196,6 +196,31 @@ def _objective_weights(objective, samples_abs_z1, samples_norm_eta) -> list:
     return [np.eye(3)[names.index(n)] for n in order] + [mean]
 
 
+def sector_samples(plant, z1_range: tuple, eta_box: Box, *, n_random: int = 20000,
+                   seed: int = 0) -> tuple:
+    """The deterministic sample of the sector LP: ``(box, points, ‖Δη‖ at the points)``.
+
+    A tensor grid of z1-range × Ω_η (containing 0 on every axis), the corners and
+    ``n_random`` seeded random points.  Shared with the certificate verifier, which
+    re-checks on the same points that c0 is the tightest constant for the stored c1, c2.
+    """
+    lo, hi = (float(v) for v in z1_range)
+    box = Box(("z1",), np.array([lo]), np.array([hi])).product(eta_box)
+    per_axis = max(3, min(81, int(40000 ** (1.0 / box.dim))))
+    points = np.vstack([box.grid(per_axis), box.corners(), box.sample(n_random, seed)])
+    norm_fn = ca.Function("norm_delta", [ca.vertcat(plant.z[0], plant.eta)], [ca.norm_2(plant.delta_eta)])
+    norms = np.array(norm_fn.map(points.shape[0])(points.T)).ravel()
+    if not np.all(np.isfinite(norms)):
+        i = int(np.flatnonzero(~np.isfinite(norms))[0])
+        raise InputError(f"Δη is not finite at {dict(zip(box.names, points[i]))}", "plant.delta_eta")
+    return box, points, norms
+
+
+def sector_bump(norms) -> float:
+    """Amount added to c0 per unit inflation: 1 % of the sampled max ‖Δη‖ (1e-6 if Δη ≡ 0)."""
+    return 1e-2 * float(np.max(norms)) if np.max(norms) > 0 else 1e-6
+
+
 def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_random: int = 20000,
                seed: int = 0, max_seconds: float = 10.0) -> SectorFit:
     """Fit and prove the conic sector bound (2) on z1_range × eta_box.
@@ -215,16 +240,8 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
     import cvxpy as cp
     from .interval import prove
 
-    lo, hi = (float(v) for v in z1_range)
-    box = Box(("z1",), np.array([lo]), np.array([hi])).product(eta_box)
-    per_axis = max(3, min(81, int(40000 ** (1.0 / box.dim))))
-    points = np.vstack([box.grid(per_axis), box.corners(), box.sample(n_random, seed)])
+    box, points, norms = sector_samples(plant, z1_range, eta_box, n_random=n_random, seed=seed)
     z1, eta = plant.z[0], plant.eta
-    norm_fn = ca.Function("norm_delta", [ca.vertcat(z1, eta)], [ca.norm_2(plant.delta_eta)])
-    norms = np.array(norm_fn.map(points.shape[0])(points.T)).ravel()
-    if not np.all(np.isfinite(norms)):
-        i = int(np.flatnonzero(~np.isfinite(norms))[0])
-        raise InputError(f"Δη is not finite at {dict(zip(box.names, points[i]))}", "plant.delta_eta")
     abs_z1 = np.abs(points[:, 0])
     norm_eta = np.linalg.norm(points[:, 1:], axis=1)
     X = np.column_stack([np.ones(len(points)), abs_z1, norm_eta])
@@ -244,7 +261,7 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
     # the LP optimum is feasible to solver tolerance: lift c0 until every sample holds in floats
     c_lp[0] += max(0.0, float(np.max(norms - X @ c_lp)))
     g_norm = float(np.linalg.norm(plant.g))
-    bump = 1e-2 * float(norms.max()) if norms.max() > 0 else 1e-6
+    bump = sector_bump(norms)
 
     norm_eta_sx = ca.fabs(eta[0]) if plant.n_eta == 1 else ca.norm_2(eta)
     norm_delta_sx = ca.fabs(plant.delta_eta[0]) if plant.n_eta == 1 else ca.norm_2(plant.delta_eta)

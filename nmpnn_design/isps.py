@@ -56,7 +56,7 @@ _THETA_GRID = tuple(np.concatenate([np.logspace(-4, -1, 25), np.linspace(0.1, 0.
 #: Inflations of d tried when proving the ISPS inequality (relative to the dL1/dt scale).
 _D_INFLATIONS = (0.0, 1e-4, 1e-3, 1e-2, 5e-2)
 #: Fractions of the e-range tried when the certificate is vacuous on the full range.
-_E_FACTORS = (1.0, 0.5, 0.25, 0.125, 0.0625)
+E_FACTORS = (1.0, 0.5, 0.25, 0.125, 0.0625)
 
 
 # -- chain algebra -------------------------------------------------------------------
@@ -473,7 +473,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
 
     # largest e-range (full, then shrunk) on which a non-vacuous certificate is proved
     first = None
-    for factor in _E_FACTORS:
+    for factor in E_FACTORS:
         best, tried, chain, (lo, hi), n = attempt(factor)
         first = first or (best, tried, chain, (lo, hi), n)
         if best is not None and best[0][0] and best[0][1]:
@@ -498,7 +498,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                                None, lin_eigs, chain, paper, tuple(notes), why)
     _, source, a, b, d0, result, level = best
     d = result["d"]
-    tolerable = _tolerable_error(a, b, d, sig_max, level_box, E_cert)
+    tolerable = tolerable_error(a, b, d, sig_max, level_box, E_cert)
     method = "proved" if result["verdict"] == "proved" else "sampled"
     if source_e == "z1-box" and E_inner <= 0:
         holds = False
@@ -534,7 +534,7 @@ def _fmt_eigs(eigs) -> str:
                            for z in eigs) + "]"
 
 
-def _tolerable_error(a, b, d, sig_max, level_box, E) -> Optional[float]:
+def tolerable_error(a, b, d, sig_max, level_box, E) -> Optional[float]:
     """Largest s ≤ E with ½σ̄(b s² + d)/a < level_box."""
     room = 2.0 * a * level_box / sig_max - d
     if room <= 0:

@@ -13,10 +13,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+import casadi as ca
 import numpy as np
 
 from .certificate import TamperedNumber, decode, plant_hash
 from .contraction import check_spec_contraction, contraction_functions, spec_contraction_inputs
+from .errors import AssumptionError
+from .internal import design_internal, exactly_positive_definite, kc_bounds, sector_bump, sector_samples
+from .interval import prove
+from .isps import E_FACTORS, closed_loop_expressions, inner_error_range, level_in_box, tolerable_error
+from .sets import Box
 from .errors import NmpnnError
 from .plant import check_stabilizability
 from .spec import load_spec
@@ -134,12 +140,148 @@ def _verify_contraction(spec, claim, claims) -> tuple:
     return result.holds, result.reason
 
 
+def _verify_sector(spec, claim, claims) -> tuple:
+    """Re-prove ‖Δη‖ ≤ c0 + c1|z1| + c2‖η‖ on the box with the stored constants."""
+    n = claim["numbers"]
+    plant = spec.plant
+    same_array("g_norm", n["g_norm"], np.linalg.norm(plant.g))
+    # c = (1 + ρ) c_lp + ρ (bump, 0, 0), and c_lp[0] is the tightest c0 for (c_lp[1], c_lp[2]) on
+    # the LP's deterministic sample (to the LP's tolerance): pins c0, which a proof alone cannot.
+    c_lp, rho = np.asarray(n["c_lp"], float), n["inflation"]
+    same_array("c", [n["c0"], n["c1"], n["c2"]], (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0, 0]))
+    _, points, norms = sector_samples(plant, spec.sets.z.range_of("z1"), spec.sets.eta)
+    same_array("n_samples", n["n_samples"], len(points), rtol=0)
+    same_array("c0_bump", n["c0_bump"], sector_bump(norms))
+    tightest = max(0.0, float(np.max(norms - c_lp[1] * np.abs(points[:, 0])
+                                     - c_lp[2] * np.linalg.norm(points[:, 1:], axis=1))))
+    if not 0 <= c_lp[0] - tightest <= 1e-7 * max(1.0, float(norms.max())):
+        raise _Mismatch(f"c_lp[0] = {c_lp[0]:.12g} is not the tightest c0 = {tightest:.12g} on the sample")
+    z1, eta = plant.z[0], plant.eta
+    margin = n["c0"] + n["c1"] * ca.fabs(z1) + n["c2"] * ca.norm_2(eta) - ca.norm_2(plant.delta_eta)
+    box = spec.sets.z.select(["z1"]).product(spec.sets.eta)
+    proof = prove(ca.Function("sector", [z1, eta], [margin]), box, ">=", 0.0)
+    assumption1 = n["c1"] < n["g_norm"]
+    holds = {"proved": assumption1, "refuted": False}.get(proof.verdict)
+    if claim["method"] == "proved" and proof.verdict != "proved":
+        raise _Mismatch(f"the stored sector constants are not proved on the box: {proof.reason}")
+    return holds, f"sector bound {proof.verdict} with the stored constants; c1 < ‖g‖: {assumption1}"
+
+
+def _internal_matrices(spec, claims) -> tuple:
+    n = claims["theorem1.lyapunov"]["numbers"]
+    k = np.atleast_1d(np.asarray(n["k"], float))
+    P1 = np.atleast_2d(np.asarray(n["P1"], float))
+    return k, P1, spec.plant.F + np.outer(spec.plant.g, k)
+
+
+def _verify_lyapunov(spec, claim, claims) -> tuple:
+    """Q1 = −(AᵀP1 + P1A) exactly for the stored P1 and k; P1, Q1 ≻ 0 in exact rationals."""
+    k, P1, A = _internal_matrices(spec, claims)
+    Q1 = np.atleast_2d(np.asarray(claim["numbers"]["Q1"], float))
+    residual = np.linalg.norm(A.T @ P1 + P1 @ A + Q1) / max(1.0, np.linalg.norm(Q1))
+    if residual > 1e-9:
+        raise _Mismatch(f"Lyapunov residual ‖AᵀP1 + P1A + Q1‖/‖Q1‖ = {residual:.3g}")
+    if spec.internal.k != "lqr" and spec.internal.k != "place":
+        same_array("k", k, spec.internal.k, rtol=0)
+    holds = exactly_positive_definite(P1) and exactly_positive_definite(-(A.T @ P1 + P1 @ A))
+    return holds, (f"residual {residual:.2e}; eig P1 {np.linalg.eigvalsh(P1)}, "
+                   f"eig Q1 {np.linalg.eigvalsh(Q1)}; exact LDLᵀ: {'positive definite' if holds else 'NOT PD'}")
+
+
+def _verify_kc(spec, claim, claims) -> tuple:
+    """β1, β2 from the sector constants, the corrected and printed bounds of (13), and the
+    verdict on the stored k_c, recomputed from the stored numbers (no solver)."""
+    n = claim["numbers"]
+    c = claims["assumption1.sector"]["numbers"]
+    k, P1, A = _internal_matrices(spec, claims)
+    Q1 = np.atleast_2d(np.asarray(claims["theorem1.lyapunov"]["numbers"]["Q1"], float))
+    g = spec.plant.g
+    beta1 = c["c2"] + c["c1"] * float(np.linalg.norm(k))
+    beta2 = c["c1"] / float(np.linalg.norm(g))
+    same_array("beta1", n["beta1"], beta1)
+    same_array("beta2", n["beta2"], beta2)
+    bound = kc_bounds(A, P1, Q1, g, beta1, beta2, c["c1"], k=k, eta_box=spec.sets.eta,
+                      z1_range=spec.sets.z.range_of("z1"))
+    same_array("kc_lower_bound", n["kc_lower_bound"], bound.lower if bound.lower is not None else np.nan,
+               rtol=1e-7)
+    same_array("kc_lower_bound_paper", n["kc_lower_bound_paper"], bound.paper_lower)
+    same_array("kappa", n["kappa"], n["k_c"] / bound.factor)
+    if spec.internal.k_c != "auto":
+        same_array("k_c", n["k_c"], spec.internal.k_c, rtol=0)
+    return bound.admits(n["k_c"]), bound.reason
+
+
+def _verify_isps(spec, claim, claims) -> tuple:
+    """Re-prove dL1/dt ≤ −a‖η‖² + b e² + d on Ω_η × [e_lower, e_upper] with the true Δη; a
+    failing certificate must be backed by an unstable linearisation at the origin."""
+    n = claim["numbers"]
+    k, P1, _ = _internal_matrices(spec, claims)
+    kappa = claims["theorem1.kc"]["numbers"]["kappa"]
+    eta, e, eta_dot, dL1 = closed_loop_expressions(spec.plant, k, P1, kappa)
+    jac = np.array(ca.Function("J", [eta, e], [ca.jacobian(eta_dot, eta)])(np.zeros(spec.plant.n_eta), 0.0))
+    eigs = np.linalg.eigvals(np.atleast_2d(jac))
+    same_array("linearization_eigenvalues", np.sort_complex(np.atleast_1d(n["linearization_eigenvalues"])),
+               np.sort_complex(eigs.astype(complex)), rtol=1e-9, atol=1e-12)
+    if "a" not in n:                               # the design found no certificate
+        unstable = float(np.max(eigs.real)) > 0
+        return (False if unstable else None), (f"linearisation at the origin has eigenvalue "
+                                               f"{np.max(eigs.real):.6g} > 0: the origin is unstable"
+                                               if unstable else "no unstable linearisation backs the failure")
+    a, b, d = n["a"], n["b"], n["d"]
+    # the e-range is the design rule's: symmetric, E_inner (z1 stays in its box) halved j times
+    gain = k - kappa * (P1 @ spec.plant.g)
+    E_inner = inner_error_range(gain, spec.sets.eta, spec.sets.z.range_of("z1"))
+    E = n["e_upper"]
+    if n["e_lower"] != -E or not any(np.isclose(E, E_inner * f, rtol=1e-12) for f in E_FACTORS):
+        raise _Mismatch(f"e-range [{n['e_lower']}, {E}] is not the design rule's "
+                        f"±{E_inner:.6g}·{list(E_FACTORS)}")
+    margin = -a * ca.sumsqr(eta) + b * e ** 2 + d - dL1
+    box = spec.sets.eta.product(Box(("e",), [n["e_lower"]], [n["e_upper"]]))
+    proof = prove(ca.Function("isps", [eta, e], [margin]), box, ">=", 0.0, max_seconds=20.0)
+    level_box = level_in_box(P1, spec.sets.eta)
+    sig_max = float(np.linalg.eigvalsh(P1).max())
+    level_ultimate = 0.5 * sig_max * (b * E ** 2 + d) / a if a > 0 else np.inf
+    same_array("level_ultimate", n["level_ultimate"], level_ultimate)
+    same_array("tolerable_error", n["tolerable_error"], tolerable_error(a, b, d, sig_max, level_box, E))
+    holds = proof.verdict == "proved" and a > 0 and level_ultimate <= level_box
+    return holds, (f"inequality {proof.verdict} with the stored (a, b, d) = ({a:.4g}, {b:.4g}, {d:.4g}); "
+                   f"ultimate level {level_ultimate:.4g} ≤ box level {level_box:.4g}: "
+                   f"{level_ultimate <= level_box}")
+
+
+def _verify_internal_failure(spec, claim, claims) -> tuple:
+    """The Section 3 design could not be built: re-run it and expect the same failing parameter."""
+    try:
+        design_internal(spec, certify=False)
+    except AssumptionError as exc:
+        if exc.parameter != claim["details"].get("parameter"):
+            raise _Mismatch(f"fails on {exc.parameter}, not on {claim['details'].get('parameter')}")
+        return False, str(exc)
+    return True, "the Section 3 design succeeds"
+
+
 #: claim key -> verifier(spec, decoded claim, decoded claims by key) -> (holds, message)
 VERIFIERS: dict = {
     "assumption1.stabilizability": _verify_stabilizability,
     "assumption2.input_sign": _verify_input_sign,
     "assumption3.contraction": _verify_contraction,
+    "assumption1.sector": _verify_sector,
+    "theorem1.lyapunov": _verify_lyapunov,
+    "theorem1.kc": _verify_kc,
+    "theorem1.isps": _verify_isps,
+    "theorem1.design": _verify_internal_failure,
 }
+
+#: Claims every certificate must contain (the design stages' alternatives are handled in
+#: :func:`required_claims`).
+ALWAYS_REQUIRED = ("assumption1.stabilizability", "assumption2.input_sign", "assumption3.contraction")
+
+
+def required_claims(keys) -> tuple:
+    """Claim keys that must be present given the keys found: either the Section 3 design
+    claims or its failure claim."""
+    section3 = ("assumption1.sector", "theorem1.lyapunov", "theorem1.kc", "theorem1.isps")
+    return ALWAYS_REQUIRED + (("theorem1.design",) if "theorem1.design" in keys else section3)
 
 
 def verify_certificate(cert: dict, required: Optional[tuple] = None) -> VerificationReport:
@@ -150,7 +292,7 @@ def verify_certificate(cert: dict, required: Optional[tuple] = None) -> Verifica
     cert : dict
         A certificate as returned by :func:`nmpnn_design.certificate.load_certificate`.
     required : tuple of str, optional
-        Claim keys that must be present (default: every key with a verifier), so that
+        Claim keys that must be present (default: :func:`required_claims`), so that
         deleting an inconvenient claim is detected.
     """
     checks = []
@@ -176,7 +318,7 @@ def verify_certificate(cert: dict, required: Optional[tuple] = None) -> Verifica
     for key in seen:
         claim = decoded[key]
         checks.append(_check_claim(spec, key, claim, decoded))
-    for key in (required if required is not None else tuple(VERIFIERS)):
+    for key in (required if required is not None else required_claims(decoded)):
         if key not in decoded:
             checks.append(ClaimCheck(key, None, None, False, "claim missing from the certificate"))
     if len(seen) != len(set(seen)):
