@@ -1,0 +1,149 @@
+"""``nmpnn-design spr``: exact SPR test and KYP certificate (Section 4.2, eqs. 27-34).
+
+Two forms:
+
+* ``nmpnn-design spr --num "b0 b1 ..." --den "a0 a1 ..." [--json]`` -- one
+  transfer function (coefficients highest power first, separated by spaces or commas).
+* ``nmpnn-design spr SPEC [--synthesize] [--json]`` -- a design spec (TOML file
+  or a built-in example name such as ``paper``): the error dynamics of Section
+  4.2 with all their checks, the exact SPR test of Gbar = G T and the KYP
+  certificate (33)-(34); ``--synthesize`` adds the SPR synthesis of N_ad, T.
+
+Exit code 0 whenever the analysis ran (whatever the verdict), 2 on bad input.
+JSON is strict: non-finite numbers (e.g. a margin of -inf for a repeated pole on
+the imaginary axis) are written as the strings "inf" / "-inf".
+"""
+
+from __future__ import annotations
+
+import json
+import re
+
+from ..errors import InputError
+from ..results import to_jsonable
+
+HELP = "exact SPR test and KYP certificate of a transfer function or of a design spec"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("spec", nargs="?", default=None,
+                        help="design spec (TOML) or built-in example name (e.g. paper)")
+    parser.add_argument("--num", help='numerator coefficients, highest power first: "1 2"')
+    parser.add_argument("--den", help='denominator coefficients, highest power first: "1 4 3"')
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--omega-ref", type=float, default=1.0,
+                        help="reference frequency of the SPR margin weight (rad/s, default 1)")
+    parser.add_argument("--synthesize", action="store_true",
+                        help="with SPEC: also synthesise N_ad, T for the largest SPR margin")
+    parser.add_argument("--plot", metavar="PNG",
+                        help="save Re G(jw) (and Nyquist, *_nyquist.png) plots to this file")
+
+
+def _coefficients(text: str, name: str) -> list:
+    tokens = [t for t in re.split(r"[\s,;]+", text.strip()) if t]
+    if not tokens:
+        raise InputError("empty coefficient list", name)
+    values = []
+    for t in tokens:
+        try:
+            values.append(float(t))
+        except ValueError:
+            raise InputError(f"{t!r} is not a number", name) from None
+    return values
+
+
+def _kyp_json(kyp) -> dict:
+    if kyp.P is None:
+        return None
+    return {"status": kyp.status, "P": to_jsonable(kyp.P), "Q": to_jsonable(kyp.Q),
+            "A": to_jsonable(kyp.A), "b": to_jsonable(kyp.b), "c": to_jsonable(kyp.c),
+            "decay_rate": kyp.decay_rate, "kappa": kyp.kappa,
+            "ldl_min_pivot_P": kyp.ldl_min_pivot_P, "ldl_min_pivot_Q": kyp.ldl_min_pivot_Q}
+
+
+def _verdict_json(res, kyp) -> dict:
+    return {"is_spr": res.is_spr, "is_weak_spr": res.is_weak_spr, "is_pr": res.is_pr,
+            "hurwitz": res.hurwitz, "reason": res.reason,
+            "failed_condition": res.failed_condition,
+            "witness_omega": res.witness_omega, "re_at_witness": res.re_at_witness,
+            "witness_root": to_jsonable(res.witness_root),
+            "margin": to_jsonable(res.margin), "margin_omega": to_jsonable(res.margin_omega),
+            "omega_ref": res.omega_ref, "relative_degree": res.relative_degree,
+            "limit_at_infinity": to_jsonable(res.limit_at_infinity),
+            "violation_bands": to_jsonable(res.violation_bands),
+            "transfer_function": res.G.to_dict(), "reduced": res.reduced.to_dict(),
+            "kyp": _kyp_json(kyp), "kyp_status": kyp.status, "kyp_reason": kyp.reason,
+            "kyp_agrees": kyp.agrees}
+
+
+def _save_plots(G, res, path: str) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..spr import plot_nyquist, plot_real_part
+
+    out = []
+    for fig, target in ((plot_real_part(G, result=res), path),
+                        (plot_nyquist(G, result=res),
+                         re.sub(r"(\.\w+)?$", r"_nyquist\1", path, count=1))):
+        fig.savefig(target, dpi=120, bbox_inches="tight")
+        plt.close(fig)
+        out.append(target)
+    return out
+
+
+def run(args) -> int:
+    from ..spr import kyp_certificate, spr_test, synthesize_spr
+
+    if args.spec is not None and (args.num is not None or args.den is not None):
+        raise InputError("give either SPEC or --num/--den, not both", "spec")
+    if args.spec is None:
+        if args.num is None or args.den is None:
+            raise InputError("give SPEC, or both --num and --den", "num")
+        num, den = _coefficients(args.num, "num"), _coefficients(args.den, "den")
+        res = spr_test(num, den, omega_ref=args.omega_ref)
+        kyp = kyp_certificate(res.G, frequency=res)
+        plots = _save_plots(res.G, res, args.plot) if args.plot else []
+        if args.json:
+            out = _verdict_json(res, kyp)
+            out["plots"] = plots
+            print(json.dumps(to_jsonable(out), allow_nan=False))
+        else:
+            print(res.summary())
+            print(kyp.summary())
+            for p in plots:
+                print(f"plot written to {p}")
+        return 0
+
+    from ..examples import resolve_spec
+    from ..linear import error_dynamics_from_spec
+
+    spec = resolve_spec(args.spec)
+    ed = error_dynamics_from_spec(spec)
+    res = spr_test(ed.Gbar, omega_ref=args.omega_ref)
+    kyp = kyp_certificate(res.G, frequency=res)
+    synth = None
+    if args.synthesize:
+        lin = spec.linear
+        synth = synthesize_spr(ed.r, (lin.N_L, lin.D_L), lin.D_ad, dc_gain=ed.gad_dc,
+                               T_degree=max(ed.r - 1, 0), omega_ref=args.omega_ref)
+    plots = _save_plots(res.G, res, args.plot) if args.plot else []
+    if args.json:
+        out = _verdict_json(res, kyp)
+        out.update(error_dynamics=ed.to_dict(), checks=ed.checks(),
+                   synthesis=synth.to_dict() if synth is not None else None, plots=plots)
+        print(json.dumps(to_jsonable(out), allow_nan=False))
+    else:
+        print(f"spec: {args.spec}")
+        print(ed.summary())
+        print("-- exact SPR test of Gbar = G T (eq. 31)")
+        print(res.summary())
+        print(kyp.summary())
+        if synth is not None:
+            print("-- SPR synthesis (N_ad, T)")
+            print(synth.summary())
+        for p in plots:
+            print(f"plot written to {p}")
+    return 0

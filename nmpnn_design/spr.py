@@ -1,0 +1,1077 @@
+"""Strict positive realness: exact test, KYP certificate (33)-(34), synthesis, plots.
+
+Definitions used (Ioannou & Tao 1987; Khalil, *Nonlinear Systems*, Lemma 6.1)
+----------------------------------------------------------------------------
+For a proper real rational G = N/D (common factors cancelled), with
+p(x) = Re[N(j w) D(-j w)] (x = w^2), so that Re G(j w) = p(w^2) / |D(j w)|^2:
+
+* **SPR**: D Hurwitz, Re G(j w) > 0 for every real w, and at infinity
+  G(inf) > 0 (relative degree 0) or lim_{w->inf} w^2 Re G(j w) > 0
+  (relative degree 1).  Relative degree >= 2 is never SPR.  Equivalently
+  G(s - eps) is positive real for some eps > 0.
+* **weak SPR**: D Hurwitz and Re G(j w) > 0 for every finite w (no condition at
+  infinity).  (s + 3)/((s + 1)(s + 2)) is weak SPR but not SPR: p(x) = 6, so
+  Re G(j w) = 6/|D(j w)|^2 > 0 while w^2 Re G(j w) -> 0.
+* **PR**: poles in the closed left half-plane, poles on the imaginary axis
+  simple with real positive residues, and Re G(j w) >= 0 wherever defined.
+
+Every condition is decided exactly: Routh-Hurwitz in rationals, real roots of
+p on [0, inf) by certified root isolation (:func:`nmpnn_design.linear.halfline_roots`),
+leading coefficients for the limits.  A frequency grid only draws the plots.
+
+SPR margin
+----------
+``margin = inf_{w >= 0} (1 + w^2/w_ref^2)^k Re G(j w)`` with k = 1 for relative
+degree >= 1 and k = 0 for relative degree 0 (w_ref = 1 rad/s by default).  For
+relative degree 1 it is the largest m with Re G(j w) >= m Re[w_ref/(j w + w_ref)]
+for all w, i.e. G(s) - m w_ref/(s + w_ref) is still PR; for relative degree 0 it
+is the largest m with G - m PR.  It is
+finite, includes the limit at infinity, and is > 0 iff (for Hurwitz D and relative
+degree <= 1) G is SPR; for a non-Hurwitz denominator or an unstable hidden mode it
+is clipped to <= 0.  It is computed from the rigorously isolated critical
+points (no grid), in floating point at the end; the verdict never depends on it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+import warnings
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Optional
+
+import flint
+import numpy as np
+import scipy.linalg as sla
+
+from .errors import InputError, SolverError
+from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_odd_parts,
+                     fmpq_of, from_fmpq, integer_poly,
+                     halfline_roots, hurwitz_test, imag_part_numerator, leading,
+                     magnitude_squared, nonnegative_on_halfline, poly_floats, poly_str,
+                     positive_on_halfline, ratio_minimum, real_part_numerator, to_fmpq,
+                     companion_realization)
+from .results import dataclass_to_dict
+
+
+
+def _fr(q: flint.fmpq) -> Fraction:
+    return Fraction(int(q.p), int(q.q))
+
+
+# ----------------------------------------------------------------------------------------
+# exact frequency-domain test
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SPRResult:
+    """Exact SPR verdict of a proper rational G = N/D (module docstring: definitions).
+
+    Attributes
+    ----------
+    is_spr, is_weak_spr, is_pr : bool
+        The three verdicts (SPR => weak SPR => PR).
+    hurwitz : bool
+        The *given* denominator is Hurwitz (hidden modes included).
+    reason : str
+        Why it is or is not SPR.
+    failed_condition : str or None
+        ``"hidden_mode"``, ``"hurwitz"``, ``"relative_degree"``, ``"re_positive"``
+        (Re G(j w) <= 0 at some finite w) or ``"infinity"``.
+    witness_omega, re_at_witness : float or None
+        Where the failing condition is seen: the frequency of the most negative
+        Re G(j w) (or where it touches 0) and Re G(j w*) there (<= 0).  None when
+        the failure is a pole (``witness_root``) or only at infinity.
+    witness_root : complex or None
+        The root of D with the largest real part when D is not Hurwitz.
+    limit_at_infinity : float
+        G(inf) for relative degree 0, lim w^2 Re G(j w) otherwise.
+    margin, margin_omega : float
+        SPR margin (module docstring) and where it is attained (inf = only in the limit).
+    violation_bands : tuple of (w_lo, w_hi)
+        Frequency intervals where Re G(j w) < 0 (exact endpoints: roots of p).
+    touching_omegas : tuple
+        Frequencies where Re G(j w) = 0 without a sign change.
+    reduced : RationalTF
+        G after exact cancellation of common factors; ``cancelled`` the factor.
+    """
+
+    is_spr: bool
+    is_weak_spr: bool
+    is_pr: bool
+    hurwitz: bool
+    reason: str
+    failed_condition: Optional[str]
+    witness_omega: Optional[float]
+    re_at_witness: Optional[float]
+    witness_root: Optional[complex]
+    relative_degree: int
+    limit_at_infinity: float
+    margin: float
+    margin_omega: float
+    omega_ref: float
+    violation_bands: tuple
+    touching_omegas: tuple
+    G: RationalTF
+    reduced: RationalTF
+    cancelled: tuple
+    hidden_modes_stable: bool
+    p_x: tuple  # p(x), highest power first (exact)
+
+    @property
+    def holds(self) -> bool:
+        return self.is_spr
+
+    def summary(self) -> str:
+        lines = [f"G(s) = {self.G}",
+                 f"SPR: {self.is_spr}  (weak SPR: {self.is_weak_spr}, PR: {self.is_pr}, "
+                 f"denominator Hurwitz: {self.hurwitz})",
+                 f"reason: {self.reason}",
+                 f"SPR margin inf (1 + w^2/{self.omega_ref:g}^2)^k Re G(jw) = {self.margin:.6g} "
+                 f"at w = {self.margin_omega:.6g}"]
+        if self.witness_omega is not None:
+            lines.append(f"witness: w* = {self.witness_omega:.6g} rad/s, "
+                         f"Re G(jw*) = {self.re_at_witness:.6g}")
+        if self.violation_bands:
+            lines.append("Re G(jw) < 0 on: " + ", ".join(f"({a:.6g}, {b:.6g})"
+                                                        for a, b in self.violation_bands))
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        d = dataclass_to_dict(self, exclude=("p_x", "cancelled"))
+        d["p_x"] = [str(c) for c in self.p_x]
+        d["cancelled"] = [float(c) for c in self.cancelled]
+        d["holds"] = self.is_spr
+        return d
+
+
+def _re_at(p: flint.fmpq_poly, q: flint.fmpq_poly, x: float) -> float:
+    qx = evaluate(q, x)
+    return evaluate(p, x) / qx if qx != 0 else math.nan
+
+
+def _sign_bands(p: flint.fmpq_poly) -> tuple:
+    """(intervals of w where p(w^2) < 0, w where p touches 0 without sign change)."""
+    rts = [r for r in halfline_roots(p)] if not p.is_zero() else []
+    xs = [0.0] + [r.x for r in rts if not r.exact_zero] + [math.inf]
+    bands = []
+    for a, b in zip(xs[:-1], xs[1:]):
+        mid = (a + b) / 2 if math.isfinite(b) else (a + 1) * 2
+        if evaluate(p, mid) < 0:
+            bands.append((math.sqrt(a), math.sqrt(b) if math.isfinite(b) else math.inf))
+    touching = tuple(r.omega for r in rts if r.multiplicity % 2 == 0 or r.exact_zero)
+    merged = []
+    for lo, hi in bands:
+        if merged and merged[-1][1] == lo:
+            merged[-1] = (merged[-1][0], hi)
+        else:
+            merged.append((lo, hi))
+    return tuple(merged), touching
+
+
+def _axis_pole_data(den: tuple):
+    """Exact data on the imaginary-axis roots of D: the x-polynomial
+    g = gcd(E(-x), O(-x)) (D(s) = E(s^2) + s O(s^2)) whose roots x0 > 0 are the
+    poles +-j sqrt(x0), and the multiplicity of the root s = 0."""
+    c = to_fmpq(den).coeffs()
+    k = 0
+    while c[k] == 0:
+        k += 1
+    e_part, o_part = even_odd_parts(to_fmpq(den))
+    return e_part.gcd(o_part), k
+
+
+def _pr_poles(red: RationalTF) -> tuple:
+    """Exact check of the pole conditions of PR for a reduced G.
+
+    Returns (ok, reason).  No pole with Re > 0 (rigorous enclosures, refined
+    until every root not on the imaginary axis is separated from it, the axis
+    roots being counted exactly), and every axis pole simple with a real positive residue.
+    """
+    g, k0 = _axis_pole_data(red.den)
+    axis_x = [r for r in halfline_roots(g) if not r.exact_zero] if g.degree() > 0 else []
+    if any(r.multiplicity > 1 for r in axis_x) or k0 > 1:
+        return False, "repeated pole on the imaginary axis"
+    n_axis = (1 if k0 else 0) + 2 * len(axis_x)
+    dz = integer_poly(to_fmpq(red.den))
+    prec = 53
+    while True:  # terminates: roots off the axis have Re != 0 and separate from it
+        with flint.ctx.workprec(prec):
+            rts = dz.complex_roots()
+            if any(z.real > 0 for z, _ in rts):
+                return False, "pole in the open right half-plane"
+            unsure = sum(m for z, m in rts if not (z.real < 0))
+        if unsure == n_axis:
+            break
+        prec *= 2
+    num, dd = red.num, from_fmpq(to_fmpq(red.den).derivative())
+    if k0:
+        res0 = red.num[-1] / dd[-1]
+        if res0 <= 0:
+            return False, f"pole at s = 0 with residue {float(res0):.6g} <= 0"
+    if axis_x:
+        re_n = real_part_numerator(num, dd)   # Re[N(jw) D'(-jw)] at x = w^2
+        im_n = imag_part_numerator(num, dd)   # Im[...] = w h(x)
+        gz = integer_poly(g)
+        for h, _ in gz.factor()[1]:  # exact: h irreducible, so h | im_n or no common root
+            hq = flint.fmpq_poly([int(c) for c in h.coeffs()])
+            if halfline_roots(hq) and not (im_n % hq).is_zero():
+                return False, "a pole on the imaginary axis has a non-real residue"
+        for r in axis_x:
+            if evaluate(re_n, r.x) <= 0:
+                return False, (f"pole at s = +-j{r.omega:.6g} has a residue with "
+                               f"non-positive real part")
+    return True, "poles in the closed left half-plane; axis poles simple with positive residue"
+
+
+def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
+    """Decide exactly whether G = N/D is strictly positive real.
+
+    Parameters
+    ----------
+    num, den : coefficient lists (highest power first), or ``num`` a
+        python-control ``TransferFunction`` / :class:`RationalTF` / ``(num, den)`` pair.
+    omega_ref : float
+        Reference frequency of the margin's weight (rad/s).
+
+    Returns
+    -------
+    SPRResult
+        Verdicts, reason, witness, margin.  Common factors are cancelled
+        exactly; an unstable cancelled factor (hidden mode) makes the verdict
+        "not SPR" since no realization of N/D as given is internally stable.
+
+    Raises
+    ------
+    InputError
+        Improper G, zero denominator, non-numeric coefficients.
+    """
+    if not (isinstance(omega_ref, (int, float)) and math.isfinite(omega_ref) and omega_ref > 0):
+        raise InputError(f"must be a positive finite number, got {omega_ref!r}", "omega_ref")
+    G = as_rational(num, den, "G")
+    red = G.reduced()
+    cancelled = G.common_factor()
+    hz = hurwitz_test(G.den, "D")
+    hidden_ok = degree(cancelled) < 1 or hurwitz_test(cancelled).is_hurwitz
+    if not red.num:
+        return SPRResult(False, False, True, hz.is_hurwitz, "G = 0: PR but not SPR",
+                         "re_positive", 0.0, 0.0, None, 0, 0.0, 0.0, 0.0, omega_ref, (), (),
+                         G, red, cancelled, hidden_ok, ())
+    rel = red.relative_degree
+    p = real_part_numerator(red.num, red.den)
+    q = magnitude_squared(red.den)
+    n = degree(red.den)
+    if rel == 0:
+        lim = float(red.num[0] / red.den[0])
+        at_inf_ok = lim > 0
+    else:  # w^2 Re G(jw) = x p(x)/q(x) with deg q = n
+        lim = float(leading(p) / leading(q)) if p.degree() == n - 1 else 0.0
+        at_inf_ok = rel == 1 and p.degree() == n - 1 and leading(p) > 0
+    red_hz = hurwitz_test(red.den, "reduced D")
+    k = 0 if rel == 0 else 1
+    weight = flint.fmpq_poly([1, fmpq_of(1 / Fraction(repr(float(omega_ref))) ** 2)]) ** k
+    ext = ratio_minimum(weight * p, q)
+    margin = float(ext.value)
+    margin_omega = math.sqrt(ext.x) if math.isfinite(ext.x) else math.inf
+    lowest = ratio_minimum(p, q)  # the most negative Re G(jw): the witness
+    finite_pos = positive_on_halfline(p)
+    finite_nonneg = nonnegative_on_halfline(p)
+    bands, touching = _sign_bands(p)
+    weak = red_hz.is_hurwitz and hidden_ok and finite_pos
+    if red_hz.is_hurwitz:
+        is_pr = finite_nonneg and rel <= 1 and hidden_ok
+    else:
+        pole_ok, _ = _pr_poles(red)
+        is_pr = pole_ok and finite_nonneg and rel <= 1 and hidden_ok
+    spr = weak and rel <= 1 and at_inf_ok
+    w_omega = w_re = w_root = None
+    failed = None
+    if not hidden_ok:
+        failed = "hidden_mode"
+        reason = (f"unstable pole-zero cancellation {poly_str(cancelled)}: the reduced "
+                  f"{red} is tested, but N/D as given has an unstable hidden mode")
+        w_root = complex(hurwitz_test(cancelled).witness_root)
+    elif not red_hz.is_hurwitz:
+        failed, reason, w_root = "hurwitz", f"denominator {red_hz.reason}", red_hz.witness_root
+    elif rel >= 2:
+        failed = "relative_degree"
+        reason = f"relative degree {rel} >= 2 (SPR needs 0 or 1)"
+        if lowest.value < 0 and math.isfinite(lowest.x):
+            w_omega, w_re = math.sqrt(lowest.x), lowest.value
+            reason += f"; Re G(jw) = {w_re:.6g} at w = {w_omega:.6g} rad/s"
+    elif not finite_pos:
+        failed = "re_positive"
+        if lowest.value < 0 and math.isfinite(lowest.x):
+            w_omega = math.sqrt(lowest.x)
+        else:  # Re G >= 0 touching 0 (or 0 only at w = 0)
+            w_omega = touching[0] if touching else bands[0][0]
+        w_re = _re_at(p, q, w_omega ** 2)
+        reason = (f"Re G(jw) = {w_re:.6g} <= 0 at w = {w_omega:.6g} rad/s"
+                  + (" (a zero of G at s = 0)" if red.num[-1] == 0 and w_omega == 0 else ""))
+    elif not at_inf_ok:
+        failed = "infinity"
+        reason = (f"Re G(jw) > 0 at every finite w (weak SPR) but lim w^2 Re G(jw) = "
+                  f"{lim:.6g} <= 0" if rel == 1 else f"G(inf) = {lim:.6g} <= 0")
+    else:
+        reason = ("SPR: denominator Hurwitz, Re G(jw) > 0 for all w (no root of p(x) in "
+                  "[0, inf)), " + (f"lim w^2 Re G(jw) = {lim:.6g} > 0" if rel == 1
+                                   else f"G(inf) = {lim:.6g} > 0"))
+    if failed in ("hurwitz", "hidden_mode"):
+        margin = min(margin, 0.0)
+    return SPRResult(spr, weak, is_pr, hz.is_hurwitz, reason, failed, w_omega, w_re, w_root,
+                     rel, lim, margin, margin_omega, float(omega_ref), bands, touching, G, red,
+                     cancelled, hidden_ok, from_fmpq(p))
+
+
+# ----------------------------------------------------------------------------------------
+# KYP certificate, eqs. (33)-(34)
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class KYPResult:
+    """KYP certificate of eqs. (33)-(34): P = P^T > 0, A^T P + P A = -Q, Q > 0, P b = c.
+
+    Attributes
+    ----------
+    status : str
+        ``"certified"`` (P > 0 and Q > 0 proved rigorously, P b = c exactly: see
+        :func:`kyp_certificate`), ``"infeasible"`` (no such P: proved by an exact
+        argument when ``infeasible_proved``, else Clarabel's optimum of the LMI with
+        cond(P_f) <= kappa is tau* < 0 or the LMI is certified infeasible),
+        ``"undecided"`` (solver inaccurate, tau* ~ 0, or the rounding broke the
+        proof) or ``"not_applicable"`` (relative degree 0: (33)-(34) are for D = 0).
+    A, b, c : ndarray
+        The realization of the certificate: controllable canonical form of the
+        reduced G (exact; floats shown), as in ``ErrorDynamics.realization``.
+    P, Q : ndarray or None
+        Floats of the exact rational certified matrices, in those coordinates.
+    decay_rate : float or None
+        lambda_min(P^{-1} Q) (coordinate free): V = x^T P x decays at least like
+        exp(-decay_rate t) for the unforced system.
+    tau, kappa : float
+        Scale-free LMI optimum tau*/kappa (lower bound on lambda_min(Q)/lambda_max(P)
+        in the well-conditioned coordinates, over cond(P_f) <= kappa) and that kappa.
+    residual_Pb_c, min_eig_P, min_eig_Q : float
+        Floating-point re-check of the solver's P_f (relative residual of P b = c,
+        smallest eigenvalues).
+    ldl_min_pivot_P, ldl_min_pivot_Q : float or None
+        Smallest pivots of the LDL^T that proves W^T P W > 0 and W^T Q W > 0.
+    frequency : SPRResult
+        The exact frequency-domain verdict; ``agrees`` compares.  When SPR fails
+        ``witness_omega`` / ``re_at_witness`` carry its witness.
+    """
+
+    status: str
+    holds: bool
+    reason: str
+    solver_status: Optional[str]
+    A: Optional[np.ndarray]
+    b: Optional[np.ndarray]
+    c: Optional[np.ndarray]
+    P: Optional[np.ndarray]
+    Q: Optional[np.ndarray]
+    decay_rate: Optional[float]
+    tau: Optional[float]
+    kappa: float
+    residual_Pb_c: Optional[float]
+    min_eig_P: Optional[float]
+    min_eig_Q: Optional[float]
+    ldl_min_pivot_P: Optional[float]
+    ldl_min_pivot_Q: Optional[float]
+    infeasible_proved: bool
+    frequency: SPRResult
+    agrees: Optional[bool]
+    witness_omega: Optional[float]
+    re_at_witness: Optional[float]
+    solve_time: float
+
+    def summary(self) -> str:
+        lines = [f"KYP (33)-(34): {self.status} -- {self.reason}"]
+        if self.P is not None:
+            lines.append(f"  decay rate lambda_min(P^-1 Q) = {self.decay_rate:.4g}, "
+                         f"min LDL pivot P = {self.ldl_min_pivot_P:.3g}, "
+                         f"Q = {self.ldl_min_pivot_Q:.3g}")
+        if self.agrees is False:
+            lines.append("  DISAGREEMENT with the exact frequency test: "
+                         f"{self.frequency.reason}")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def _qmat(M) -> flint.fmpq_mat:
+    M = [[v if isinstance(v, Fraction) else Fraction(v) for v in row] for row in M]
+    return flint.fmpq_mat(len(M), len(M[0]), [fmpq_of(v) for row in M for v in row])
+
+
+def _fmat(M: flint.fmpq_mat) -> np.ndarray:
+    return np.array([[float(flint.arb(M[i, j])) for j in range(M.ncols())]
+                     for i in range(M.nrows())])
+
+
+def _ldl(a: list) -> list:
+    """Pivots of symmetric Gaussian elimination (LDL^T without pivoting) of the
+    square list-of-lists ``a`` (fmpq or arb entries; modified in place), stopping
+    after the first pivot that is not (provably) > 0."""
+    n = len(a)
+    pivots = []
+    for k in range(n):
+        d = a[k][k]
+        pivots.append(d)
+        if not d > 0:
+            break
+        for i in range(k + 1, n):
+            f = a[i][k] / d
+            for j in range(k + 1, n):
+                a[i][j] -= f * a[k][j]
+    return pivots
+
+
+def ldl_pivots(M: flint.fmpq_mat) -> list:
+    """Exact LDL^T pivots of a symmetric rational matrix (stops after the first
+    pivot <= 0).  M is positive definite iff all n pivots are > 0 (Sylvester)."""
+    return _ldl([[M[i, j] for j in range(M.ncols())] for i in range(M.nrows())])
+
+
+def prove_positive_definite(M: flint.fmpq_mat) -> tuple:
+    """Rigorous proof that a symmetric rational matrix is positive definite.
+
+    Exact rational LDL^T (:func:`ldl_pivots`) for n <= 12; for larger n the same
+    elimination in ball arithmetic (arb at 128, then 256 and 512 bits) on the
+    exact entries -- rigorous, since every ball contains the exact pivot.
+    Returns (proved, smallest pivot as float, method).
+    """
+    n = M.nrows()
+    if n <= 12:
+        piv = ldl_pivots(M)
+        return (len(piv) == n and all(v > 0 for v in piv)), float(flint.arb(min(piv))), \
+            "exact rational LDL^T"
+    for prec in (128, 256, 512):
+        with flint.ctx.workprec(prec):
+            piv = _ldl([[flint.arb(M[i, j]) for j in range(n)] for i in range(n)])
+            low = min(float(v.mid()) for v in piv)
+            if len(piv) == n and all(v > 0 for v in piv):
+                return True, low, f"LDL^T in {prec}-bit ball arithmetic"
+    return False, low, "ball-arithmetic LDL^T inconclusive"
+
+
+def _rational(x: flint.arb, bits: int) -> Fraction:
+    """The midpoint of a ball rounded to ``bits`` significant bits, as a Fraction."""
+    man, exp = (int(v) for v in x.mid().man_exp())
+    shift = man.bit_length() - bits
+    if shift > 0:
+        man, exp = (man + (1 << (shift - 1))) >> shift, exp + shift
+    return Fraction(man) * Fraction(2) ** exp
+
+
+def _modal_transform(den: tuple) -> Optional[tuple]:
+    """(S, W) floats-of-rationals, W ~ V = [Re v_i, Im v_i] (v_i = [1, l_i, ..,
+    l_i^(n-1)], l_i the certified poles), S ~ V^{-1}, from high-precision ball
+    arithmetic.  None when a pole is repeated or the inversion fails."""
+    n = degree(den)
+    dz = integer_poly(to_fmpq(den))
+    prec = 64 + 8 * n
+    with flint.ctx.workprec(prec):
+        rts = dz.complex_roots()
+        if any(m > 1 for _, m in rts):
+            return None
+        cols = []
+        for z, _ in rts:
+            if z.imag == 0 or z.imag > 0:
+                powers = [z ** k for k in range(n)]
+                cols.append([p.real for p in powers])
+                if z.imag != 0:
+                    cols.append([p.imag for p in powers])
+        V = flint.arb_mat([[cols[j][i] for j in range(n)] for i in range(n)])
+        try:
+            Vi = V.inv()
+        except ZeroDivisionError:
+            return None
+        bits = 64 + 4 * n
+        W = [[_rational(V[i, j], bits) for j in range(n)] for i in range(n)]
+        S = [[_rational(Vi[i, j], bits) for j in range(n)] for i in range(n)]
+    return S, W
+
+
+def _balancing(A: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple:
+    """(S, W = S^{-1}) floats: balanced realization (square-root method), or a
+    diagonal power-of-2 scaling when the Gramians are numerically singular."""
+    try:
+        Wc = sla.solve_continuous_lyapunov(A, -np.outer(b, b))
+        Wo = sla.solve_continuous_lyapunov(A.T, -np.outer(c, c))
+        Lc = np.linalg.cholesky((Wc + Wc.T) / 2)
+        Lo = np.linalg.cholesky((Wo + Wo.T) / 2)
+        U, sig, Vt = np.linalg.svd(Lo.T @ Lc)
+        if sig[-1] > 1e-13 * sig[0]:
+            S = np.diag(sig ** -0.5) @ U.T @ Lo.T
+            W = Lc @ Vt.T @ np.diag(sig ** -0.5)
+            if np.all(np.isfinite(S)) and np.linalg.cond(S) < 1e12:
+                return S, W
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    _, (scale, _) = sla.matrix_balance(A, permute=False, separate=True)
+    return np.diag(1.0 / scale), np.diag(scale)
+
+
+def _coordinates(comp) -> tuple:
+    """Rational (S, W) with W ~ S^{-1} making x_f = S x_c a well-conditioned state.
+
+    S ~ real modal transform with |b_f| = |c_f| per mode (power-of-2 scaling);
+    balanced realization when a pole is repeated.  S and W are only *approximately*
+    inverse: they serve the numerics; the proof never relies on S W = I.
+    """
+    n = comp.A.shape[0]
+    modal = _modal_transform(tuple(Fraction(1) for _ in range(1)) + tuple(
+        -comp.A_exact[n - 1][n - 1 - j] for j in range(n))) if n > 1 else None
+    if modal is None:
+        S, W = _balancing(comp.A, comp.b, comp.c)
+        return _qmat([[Fraction(float(v)) for v in r] for r in S]), \
+            _qmat([[Fraction(float(v)) for v in r] for r in W])
+    S, W = modal
+    Sf = np.array([[float(v) for v in r] for r in S])
+    Wf = np.array([[float(v) for v in r] for r in W])
+    bf, cf = Sf @ comp.b, Wf.T @ comp.c
+    scale = []
+    j = 0
+    while j < n:  # a complex pair occupies two consecutive columns with equal scaling
+        size = 2 if j + 1 < n and _same_block(Wf, j) else 1
+        nb, nc = np.linalg.norm(bf[j:j + size]), np.linalg.norm(cf[j:j + size])
+        d = Fraction(2) ** round(0.5 * math.log2(nb / nc)) if nb > 0 and nc > 0 else Fraction(1)
+        scale += [d] * size
+        j += size
+    S = [[S[i][k] / scale[i] for k in range(n)] for i in range(n)]
+    W = [[W[i][k] * scale[k] for k in range(n)] for i in range(n)]
+    return _qmat(S), _qmat(W)
+
+
+def _same_block(W: np.ndarray, j: int) -> bool:
+    """Columns j, j+1 of the modal basis are Re v, Im v of one complex pole
+    (the Im column starts with 0 since v_0 = 1)."""
+    return W[0, j + 1] == 0.0 and W[0, j] == 1.0
+
+
+def _project_weighted(P: flint.fmpq_mat, b: flint.fmpq_mat, c: flint.fmpq_mat,
+                      S: flint.fmpq_mat) -> flint.fmpq_mat:
+    """Exact symmetric P' with P' b = c, nearest to P in the S-weighted Frobenius norm
+    (the Frobenius norm of the well-conditioned coordinates x_f = S x):
+    P' = P + (r u^T + u r^T)/beta - (b^T r) u u^T / beta^2,  r = c - P b,
+    u = S^T S b, beta = b^T S^T S b."""
+    r = c - P * b
+    u = S.transpose() * (S * b)
+    beta = (b.transpose() * u)[0, 0]
+    gamma = (b.transpose() * r)[0, 0]
+    return P + (r * u.transpose() + u * r.transpose()) * (1 / beta) \
+        - u * u.transpose() * (gamma / (beta * beta))
+
+
+def _solve_kyp_lmi(A, b, c, kappa):
+    """maximize tau s.t. X >= I, tr X <= kappa, -(A^T X + X A) >= tau I, X b = s c, s >= 0.
+
+    Returns (status, tau*/kappa, P = X/s or None).  tau*/kappa is scale free: a
+    lower bound on lambda_min(Q)/lambda_max(P) over P with cond(P) <= kappa; it is
+    -inf when Clarabel proves the constraints without the Lyapunov one infeasible
+    (b and c too far from parallel for X b = s c with cond(X) <= kappa).
+    """
+    import cvxpy as cp
+
+    n = A.shape[0]
+    Xv = cp.Variable((n, n), symmetric=True)
+    s = cp.Variable()
+    tau = cp.Variable()
+    I = np.eye(n)
+    L = A.T @ Xv + Xv @ A
+    cons = [Xv >> I, cp.trace(Xv) <= kappa, -(L + L.T) / 2 >> tau * I, Xv @ b == s * c,
+            s >= 0]
+    prob = cp.Problem(cp.Maximize(tau), cons)
+    try:
+        with warnings.catch_warnings():  # an inaccurate status is handled below
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError as exc:
+        raise SolverError(f"Clarabel failed on the KYP LMI: {exc}") from exc
+    if prob.status == cp.INFEASIBLE:  # certified by Clarabel: no X at all for this kappa
+        return prob.status, -math.inf, None
+    if prob.status != cp.OPTIMAL or tau.value is None:
+        return prob.status, None, None
+    P = None
+    if s.value is not None and s.value > 0:
+        P = Xv.value / float(s.value)
+        P = (P + P.T) / 2
+    return prob.status, float(tau.value) / kappa, P
+
+
+def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
+                    frequency: Optional[SPRResult] = None) -> KYPResult:
+    """Find and rigorously verify the KYP certificate (33)-(34) for G = N/D.
+
+    Realization: (A, b, c) = controllable canonical form of the reduced G, exact
+    (the realization (32) of :func:`nmpnn_design.linear.error_dynamics`).  The LMI
+    is solved in well-conditioned coordinates x_f = S x (S ~ real modal
+    transform, rational): with cvxpy + Clarabel, ``maximize tau`` subject to
+    ``X >= I``, ``tr X <= kappa``, ``-(A_f^T X + X A_f) >= tau I``, ``X b_f = s c_f``,
+    ``s >= 0``; P_f = X/s has cond <= kappa and tau/kappa is a lower bound on
+    lambda_min(Q)/lambda_max(P) (the margin maximised).  P b = c is kept as an
+    *equality* (D = 0: the block LMI form would be infeasible by construction).
+    kappa runs through ``kappas`` (best conditioned first) until a proof succeeds.
+
+    Proof: P = S^T P_f S in exact rationals, projected exactly onto
+    {P = P^T : P b = c}; Q = -(A^T P + P A) exact; W^T P W and W^T Q W (W ~ S^{-1},
+    rational; congruence by any W preserves definiteness, and positive
+    definiteness of W^T M W forces W nonsingular) are proved positive definite by
+    exact LDL^T (n <= 12) or ball-arithmetic LDL^T.  Every solver status is
+    checked and the float P_f re-checked (residual, eigenvalues).
+
+    Parameters
+    ----------
+    num, den : see :func:`spr_test`.
+    kappas : sequence of float > 1
+        Condition-number bounds tried in turn.
+    tol : float
+        tau*/kappa <= -tol (at the largest kappa) is reported ``"infeasible"``
+        (no P with cond(P_f) <= kappa), |tau*/kappa| < tol ``"undecided"``.
+    frequency : SPRResult, optional
+        Precomputed exact test of the same G (computed when omitted).
+
+    Returns
+    -------
+    KYPResult
+        P, Q in the coordinates of (A, b, c); compared with the exact frequency
+        test (``agrees``); when SPR fails it carries the frequency-domain witness.
+    """
+    kappas = tuple(kappas)
+    if not kappas or not all(isinstance(k, (int, float)) and math.isfinite(k) and k > 1
+                             for k in kappas):
+        raise InputError(f"must be finite numbers > 1, got {kappas!r}", "kappas")
+    G = as_rational(num, den, "G")
+    freq = frequency if frequency is not None else spr_test(G)
+    red = freq.reduced
+    t0 = time.perf_counter()
+
+    def result(status, reason, proved=False, kappa=kappas[-1], **kw):
+        agrees = {"certified": freq.is_spr, "infeasible": not freq.is_spr}.get(status)
+        vals = dict(solver_status=None, A=None, b=None, c=None, P=None, Q=None,
+                    decay_rate=None, tau=None, residual_Pb_c=None, min_eig_P=None,
+                    min_eig_Q=None, ldl_min_pivot_P=None, ldl_min_pivot_Q=None)
+        vals.update(kw)
+        if agrees is False:
+            reason += f" -- DISAGREES with the exact test ({freq.reason})"
+        return KYPResult(status=status, holds=status == "certified", reason=reason,
+                         kappa=float(kappa), infeasible_proved=proved, frequency=freq,
+                         agrees=agrees, witness_omega=freq.witness_omega,
+                         re_at_witness=freq.re_at_witness,
+                         solve_time=time.perf_counter() - t0, **vals)
+
+    if not red.num:
+        return result("infeasible", "G = 0: P b = c = 0 contradicts P > 0", True)
+    if freq.relative_degree == 0:
+        return result("not_applicable", "relative degree 0: (33)-(34) assume D = 0; use the "
+                      "exact frequency test (or the KYP block LMI with D != 0)")
+    if not hurwitz_test(red.den).is_hurwitz:
+        return result("infeasible", "A_cl is not Hurwitz, so A^T P + P A = -Q < 0 has no "
+                      "P > 0 (Lyapunov)", True)
+    if freq.relative_degree >= 2:
+        return result("infeasible", f"relative degree {freq.relative_degree}: c^T b = 0, so "
+                      "P b = c would give b^T P b = 0, impossible for P > 0", True)
+    if not freq.hidden_modes_stable:
+        return result("infeasible", "unstable hidden mode: no internally stable realization",
+                      True)
+    comp = companion_realization(red)
+    Aq = _qmat(comp.A_exact)
+    bq = _qmat([[v] for v in comp.b_exact])
+    cq = _qmat([[v] for v in comp.c_exact])
+    cb = float(red.num[0] / red.den[0])  # c^T b = lim s G(s)
+    if cb <= 0:
+        return result("infeasible", f"c^T b = {cb:.6g} <= 0: P b = c gives b^T P b = c^T b, "
+                      "impossible for P > 0", True, A=comp.A, b=comp.b, c=comp.c)
+    Sq, Wq = _coordinates(comp)
+    Af, bf, cf = _fmat(Sq * Aq * Wq), _fmat(Sq * bq).ravel(), _fmat(Wq.transpose() * cq).ravel()
+    n = Af.shape[0]
+    tried = []
+    base = dict(A=comp.A, b=comp.b, c=comp.c)
+    for kappa in kappas:
+        status, that, Pf = _solve_kyp_lmi(Af, bf, cf, kappa)
+        tried.append((kappa, status, that))
+        if that is None or that < tol or Pf is None:
+            continue
+        Qf = -(Af.T @ Pf + Pf @ Af)
+        Pr = _qmat([[Fraction(float(Pf[min(i, j), max(i, j)])) for j in range(n)]
+                    for i in range(n)])
+        Pq = _project_weighted(Sq.transpose() * Pr * Sq, bq, cq, Sq)
+        Qq = -(Aq.transpose() * Pq + Pq * Aq)
+        Pw, Qw = Wq.transpose() * Pq * Wq, Wq.transpose() * Qq * Wq
+        ok_p, piv_p, method = prove_positive_definite(Pw)
+        ok_q, piv_q, _ = prove_positive_definite(Qw)
+        Pwf, Qwf = _fmat(Pw), _fmat(Qw)
+        base = dict(base, solver_status=status, tau=that, kappa=kappa,
+                    residual_Pb_c=float(np.linalg.norm(Pf @ bf - cf) / np.linalg.norm(cf)),
+                    min_eig_P=float(np.linalg.eigvalsh(Pf)[0]),
+                    min_eig_Q=float(np.linalg.eigvalsh((Qf + Qf.T) / 2)[0]),
+                    P=_fmat(Pq), Q=_fmat(Qq), ldl_min_pivot_P=piv_p, ldl_min_pivot_Q=piv_q,
+                    decay_rate=float(sla.eigh(Qwf, Pwf, eigvals_only=True)[0]))
+        if ok_p and ok_q:
+            return result("certified", f"P = P^T > 0 and Q > 0 proved by {method} "
+                          f"(cond(P_f) <= {kappa:g}); P b = c holds exactly", **base)
+        return result("undecided", "the LDL^T proof of P > 0 and Q > 0 failed after "
+                      f"rounding (tau*/kappa = {that:.3g}, close to the boundary)", **base)
+    optimal = [(k, t) for k, st, t in tried if t is not None]
+    if not optimal:
+        return result("undecided", "solver status not optimal: "
+                      + ", ".join(f"kappa={k:g}: {st}" for k, st, _ in tried),
+                      solver_status=tried[-1][1], **base)
+    kappa, that = optimal[-1]
+    status = next(st for k, st, t in tried if k == kappa)
+    if all(t <= -tol for _, t in optimal):
+        return result("infeasible", f"LMI optimum tau*/kappa = {that:.3g} < 0 (solver: "
+                      f"{status}): no P with cond(P_f) <= {kappa:g} makes Q > 0",
+                      solver_status=status, tau=that, kappa=kappa, **base)
+    return result("undecided", f"LMI optimum tau*/kappa = {that:.3g} ~ 0 (boundary case)",
+                  solver_status=status, tau=that, kappa=kappa, **base)
+
+
+# ----------------------------------------------------------------------------------------
+# SPR synthesis (item 4 of issue 5)
+# ----------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SynthesisResult:
+    """Best N_ad (and T = prod(tau_i s + 1)) making Gbar SPR, certified exactly.
+
+    ``feasible`` is the exact verdict on the returned design (``spr``);
+    ``sos_margin`` the SOS optimum, ``margin`` the exact test's margin of the
+    rounded design.  When infeasible for every choice, ``reason`` says why and
+    ``remedy`` proposes the standard fix with numbers.
+    """
+
+    feasible: bool
+    reason: str
+    N_ad: Optional[tuple]
+    D_ad: tuple
+    T: Optional[tuple]
+    N_L: tuple
+    D_L: tuple
+    r: int
+    margin: Optional[float]
+    sos_margin: Optional[float]
+    spr: Optional[SPRResult]
+    tried: tuple
+    remedy: Optional[dict]
+
+    @property
+    def holds(self) -> bool:
+        return self.feasible
+
+    def summary(self) -> str:
+        if self.N_ad is None:
+            text = f"synthesis: no SPR design exists -- {self.reason}"
+        else:
+            text = (f"synthesis: N_ad = {poly_str(tuple(Fraction(v) for v in self.N_ad))}, "
+                    f"T = {poly_str(tuple(Fraction(v) for v in self.T))}, exact margin "
+                    f"{self.margin:.6g} (SOS {self.sos_margin:.6g}); SPR certified: "
+                    f"{self.feasible}")
+        if self.remedy:
+            text += f"\n  remedy: {self.remedy['text']}"
+            if self.remedy.get("design") is not None:
+                text += "\n  " + self.remedy["design"].summary().replace("\n", "\n  ")
+        return text
+
+    def to_dict(self) -> dict:
+        d = dataclass_to_dict(self, exclude=("remedy",))
+        if self.remedy is not None:
+            d["remedy"] = {k: (v.to_dict() if hasattr(v, "to_dict") else v)
+                           for k, v in self.remedy.items()}
+        else:
+            d["remedy"] = None
+        return d
+
+
+def _poly_x_coeffs(p: flint.fmpq_poly, n: int, sigma: Fraction) -> np.ndarray:
+    """Float coefficients (lowest power first, length n+1) of p(sigma y)."""
+    c = p.coeffs()
+    out = np.zeros(n + 1)
+    for k, v in enumerate(c):
+        out[k] = float(_fr(v) * sigma ** k)
+    return out
+
+
+def _sos_design(D_L, N_L, D_ad, r, T, dc_gain, omega_ref):
+    """maximize m s.t. (1 + x/w_ref^2) p(x) - m q(x) = s1(x) + x s2(x), s1, s2 SOS,
+    over N_ad with N_ad(0) = dc_gain D_ad(0).  Returns (N_ad floats, m) or None."""
+    import cvxpy as cp
+
+    fD_L, fT = to_fmpq(D_L), to_fmpq(T)
+    cl = flint.fmpq_poly([0] * r + [1]) * fD_L + to_fmpq(N_L)
+    Dbar = from_fmpq(to_fmpq(D_ad) * cl)
+    n = degree(Dbar)
+    d_nad = degree(D_L) + r - 1 - degree(T)
+    q = magnitude_squared(Dbar)
+    w = flint.fmpq_poly([1, fmpq_of(1 / Fraction(repr(float(omega_ref))) ** 2)])
+    basis = [w * real_part_numerator(from_fmpq(fD_L * fT * flint.fmpq_poly([0] * k + [1])), Dbar)
+             for k in range(d_nad + 1)]  # coefficient k multiplies s^k
+    q0, qn = float(_fr(q.coeffs()[0])), float(leading(q))
+    sigma = Fraction(repr(float((q0 / qn) ** (1.0 / n)))) if q0 > 0 else Fraction(1)
+    Qc = _poly_x_coeffs(q, n, sigma)
+    scale = np.max(np.abs(Qc))
+    Qc = Qc / scale
+    Bc = np.array([_poly_x_coeffs(bk, n, sigma) for bk in basis]) / scale  # (d_nad+1, n+1)
+    nad = cp.Variable(d_nad + 1)  # nad[k] = coefficient of s^k
+    m = cp.Variable()
+    d1, d2 = n // 2, (n - 1) // 2
+    S1 = cp.Variable((d1 + 1, d1 + 1), PSD=True)
+    S2 = cp.Variable((d2 + 1, d2 + 1), PSD=True) if n >= 1 else None
+    cons = [nad[0] == dc_gain * float(D_ad[-1])]
+    target = Bc.T @ nad - m * Qc
+    for k in range(n + 1):
+        expr = sum(S1[i, k - i] for i in range(max(0, k - d1), min(k, d1) + 1))
+        if S2 is not None and k >= 1:
+            kk = k - 1
+            expr = expr + sum(S2[i, kk - i] for i in range(max(0, kk - d2), min(kk, d2) + 1))
+        cons.append(target[k] == expr)
+    prob = cp.Problem(cp.Maximize(m), cons)  # bounded: m <= p(0)/q(0), fixed by N_ad(0)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(solver=cp.CLARABEL)
+    except cp.error.SolverError:
+        return None
+    # an inaccurate optimum is still a usable candidate: every design is certified
+    # (or rejected) by the exact test afterwards, never by this SDP
+    if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or nad.value is None:
+        return None
+    return np.array(nad.value[::-1]), float(m.value)
+
+
+def _impossibility(D_L, N_L, D_ad, r) -> Optional[str]:
+    """Reasons why no N_ad, T can make Gbar SPR (exact)."""
+    cl = from_fmpq(flint.fmpq_poly([0] * r + [1]) * to_fmpq(D_L) + to_fmpq(N_L))
+    h = hurwitz_test(cl, "s^r D_L + N_L")
+    if not h.is_hurwitz:
+        return f"the closed loop s^r D_L + N_L is not Hurwitz ({h.reason}): Gbar is unstable"
+    h = hurwitz_test(D_ad, "D_ad")
+    if not h.is_hurwitz:
+        return f"D_ad is not Hurwitz ({h.reason})"
+    if degree(D_L) >= 1:
+        h = hurwitz_test(D_L, "D_L")
+        if not h.is_hurwitz:
+            at0 = D_L[-1] == 0
+            return (("D_L(0) = 0 (pure integrator): G(0) = 0, so Re Gbar(j0) = 0 for every "
+                     "N_ad, T" if at0 else
+                     f"D_L has a root in the closed right half-plane ({h.reason}); it is a "
+                     "zero of G(s), and an SPR function has all zeros in the open left "
+                     "half-plane"))
+    return None
+
+
+def synthesize_spr(r: int, L, D_ad, *, dc_gain: float = 1.0, T_degree: Optional[int] = None,
+                   tau_grid=None, omega_ref: float = 1.0, remedy: bool = True,
+                   round_digits: int = 6) -> SynthesisResult:
+    """SPR synthesis: choose N_ad and T to make Gbar = G T SPR with the largest margin.
+
+    For fixed D_L, N_L, D_ad and r, p(x) = Re[Gbar num (j w) Dbar(-j w)] is linear
+    in the coefficients of N_ad; with T = prod_i (tau_i s + 1) fixed on a grid
+    (real negative roots, T(0) = 1, so ||T^{-1}||_inf = 1 and a monotone step
+    response), the problem
+
+        maximize m  s.t.  (1 + x/w_ref^2) p(x) - m |Dbar(j w)|^2 = s1(x) + x s2(x),
+                          s1, s2 SOS (Gram matrices PSD),  N_ad(0) = dc_gain D_ad(0),
+
+    is an SDP (cvxpy + Clarabel) whose optimum is the SPR margin of
+    :func:`spr_test`; the normalisation N_ad(0) = dc_gain D_ad(0) fixes
+    G_ad(0) = dc_gain (the margin scales with N_ad).  The best grid point is
+    rounded to ``round_digits`` significant digits and certified by the exact test.
+When several grid points reach the same best margin (typically when it is set by
+Re Gbar(j0) = Gbar(0), which N_ad(0) and T(0) = 1 fix), the middle one of the
+tied range is returned -- the choice farthest from the grid points that lose SPR.
+
+    Parameters
+    ----------
+    r : int
+    L : (N_L, D_L) pair or TransferFunction
+    D_ad : coefficient list
+    dc_gain : float
+        G_ad(0) of the designed filter (must be non-zero, eq. 25).
+    T_degree : int, optional
+        deg T (default r - 1, the least allowed by eq. (29) with deg N_ad <= deg D_L).
+    tau_grid : sequence of float, optional
+        Candidate time constants (default 13 log-spaced values in [0.01, 10]).
+    remedy : bool
+        When impossible because D_L(0) = 0, propose a leaky integrator
+        s -> (s + eps) and synthesise it.
+    """
+    if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+        raise InputError(f"relative degree must be an integer >= 1, got {r!r}", "r")
+    Ltf = as_rational(L, name="L")
+    N_L, D_L = Ltf.num, Ltf.den
+    D_ad = as_poly(D_ad, "D_ad")
+    if not (isinstance(dc_gain, (int, float)) and math.isfinite(dc_gain) and dc_gain != 0):
+        raise InputError(f"must be a non-zero finite number, got {dc_gain!r}", "dc_gain")
+    T_degree = r - 1 if T_degree is None else T_degree
+    d_nad = degree(D_L) + r - 1 - T_degree
+    if T_degree < 0 or d_nad < 0 or d_nad > degree(D_L):
+        raise InputError(f"deg T = {T_degree} gives deg N_ad = {d_nad}, outside "
+                         f"[0, deg D_L = {degree(D_L)}] (eq. 29)", "T_degree")
+    grid = [float(v) for v in (np.logspace(-2, 1, 13) if tau_grid is None else tau_grid)]
+    if any(not (math.isfinite(v) and v > 0) for v in grid):
+        raise InputError("time constants must be positive and finite", "tau_grid")
+    why = _impossibility(D_L, N_L, D_ad, r)
+    if why is not None:
+        fix = _leaky_remedy(r, N_L, D_L, D_ad, dc_gain, T_degree, grid, omega_ref) \
+            if remedy and D_L[-1] == 0 and degree(D_L) >= 1 else None
+        return SynthesisResult(False, why, None, D_ad, None, N_L, D_L, r, None, None, None, (),
+                               fix)
+    tried, candidates, best = [], [], None
+    combos = (itertools.combinations_with_replacement(grid, T_degree) if T_degree <= 2 else
+              ((t,) * T_degree for t in grid))
+    for taus in combos:
+        Tp = flint.fmpq_poly([1])
+        for t in taus:
+            Tp *= flint.fmpq_poly([1, fmpq_of(Fraction(repr(t)))])
+        T = from_fmpq(Tp)
+        sol = _sos_design(D_L, N_L, D_ad, r, T, dc_gain, omega_ref)
+        if sol is None:
+            tried.append((taus, None))
+            continue
+        nad, m = sol
+        nad = tuple(float(f"{v:.{round_digits}g}") for v in nad)
+        if nad[-1] == 0:
+            tried.append((taus, None))
+            continue
+        res = spr_test(from_fmpq(to_fmpq(D_L) * Tp * to_fmpq(as_poly(nad, "N_ad"))),
+                       from_fmpq(to_fmpq(D_ad) * (flint.fmpq_poly([0] * r + [1]) * to_fmpq(D_L)
+                                                  + to_fmpq(N_L))), omega_ref=omega_ref)
+        tried.append((taus, res.margin))
+        candidates.append((nad, T, res, m))
+    if candidates:
+        top = max((c[2].is_spr, c[2].margin) for c in candidates)
+        ties = [c for c in candidates if c[2].is_spr == top[0]
+                and c[2].margin >= top[1] - 1e-9 * abs(top[1])]
+        best = ties[len(ties) // 2]
+    if best is None:
+        return SynthesisResult(False, "the SOS programme failed for every T on the grid", None,
+                               D_ad, None, N_L, D_L, r, None, None, None, tuple(tried), None)
+    nad, T, res, m = best
+    reason = ("certified SPR by the exact test" if res.is_spr else
+              f"best design is not SPR: {res.reason}")
+    return SynthesisResult(res.is_spr, reason, nad, D_ad, tuple(float(c) for c in T), N_L, D_L,
+                           r, res.margin, m, res, tuple(tried), None)
+
+
+def _leaky_remedy(r, N_L, D_L, D_ad, dc_gain, T_degree, grid, omega_ref) -> dict:
+    """Replace the integrator factor s of D_L by (s + eps); pick the smallest eps on
+    a ladder for which the closed loop stays Hurwitz and synthesis certifies SPR."""
+    k = 0
+    while D_L[-1 - k] == 0:
+        k += 1
+    rest = from_fmpq(to_fmpq(D_L) / flint.fmpq_poly([0] * k + [1]))
+    ladder, chosen = [], None
+    for eps in (0.01, 0.05, 0.1, 0.2, 0.5, 1.0):
+        new = from_fmpq(to_fmpq(rest) * flint.fmpq_poly([fmpq_of(Fraction(repr(eps))), 1]) ** k)
+        if _impossibility(new, N_L, D_ad, r) is not None:
+            ladder.append({"epsilon": eps, "feasible": False, "margin": None})
+            continue
+        design = synthesize_spr(r, (N_L, new), D_ad, dc_gain=dc_gain, T_degree=T_degree,
+                                tau_grid=grid, omega_ref=omega_ref, remedy=False)
+        ladder.append({"epsilon": eps, "feasible": design.feasible, "margin": design.margin})
+        if design.feasible and chosen is None:
+            chosen = (eps, new, design)
+    if chosen is None:
+        return {"text": "replacing the integrator by a leaky one (s -> s + eps, eps <= 1) did "
+                        "not yield a certified SPR design", "epsilon": None, "D_L": None,
+                "design": None, "ladder": ladder}
+    eps, new, design = chosen
+    return {"text": (f"leaky integrator: D_L = {poly_str(D_L)} -> {poly_str(new)} "
+                     f"(s -> s + {eps:g}, the smallest eps tried that works); the closed loop "
+                     f"stays Hurwitz and synthesis certifies SPR with margin "
+                     f"{design.margin:.4g}; the margin grows with eps (ladder). Cost: "
+                     f"constant disturbances now leave a steady-state error (no pure "
+                     f"integral action)."),
+            "epsilon": eps, "D_L": [float(c) for c in new], "design": design, "ladder": ladder}
+
+
+# ----------------------------------------------------------------------------------------
+# plots (item 5); a grid draws, never decides
+# ----------------------------------------------------------------------------------------
+
+
+def _frequencies(G: RationalTF, result: SPRResult, omega):
+    if omega is not None:
+        return np.asarray(omega, dtype=float)
+    mags = [abs(z) for z in np.concatenate([np.roots(poly_floats(G.den)),
+                                            np.roots(poly_floats(G.num)) if degree(G.num) > 0
+                                            else np.array([])]) if abs(z) > 0]
+    lo = min(mags + [1.0]) / 100
+    hi = max(mags + [1.0]) * 100
+    pts = [w for band in result.violation_bands for w in band if 0 < w < math.inf]
+    if result.witness_omega:
+        pts.append(result.witness_omega)
+    lo, hi = min([lo] + [w / 10 for w in pts]), max([hi] + [w * 10 for w in pts])
+    return np.logspace(math.log10(lo), math.log10(hi), 2000)
+
+
+def plot_real_part(num, den=None, *, result: Optional[SPRResult] = None, omega=None, ax=None):
+    """Re G(j w) on a log frequency axis, violation bands shaded, witness marked.
+
+    Returns the matplotlib Figure.
+    """
+    import matplotlib.pyplot as plt
+
+    G = as_rational(num, den, "G")
+    res = result if result is not None else spr_test(G)
+    w = _frequencies(G, res, omega)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7, 4))
+    else:
+        fig = ax.figure
+    re = np.real(G(1j * w))
+    ax.semilogx(w, re, color="C0", label="Re G(jω)")
+    ax.axhline(0.0, color="k", lw=0.8)
+    for i, (a, b) in enumerate(res.violation_bands):
+        ax.axvspan(max(a, w[0]), min(b, w[-1]), color="C3", alpha=0.2,
+                   label="Re G(jω) < 0" if i == 0 else None)
+    if res.witness_omega is not None and res.witness_omega > 0:
+        ax.plot([res.witness_omega], [res.re_at_witness], "o", color="C3",
+                label=f"witness ω* = {res.witness_omega:.3g}, Re = {res.re_at_witness:.3g}")
+    elif res.witness_omega == 0:
+        ax.annotate(f"witness ω* = 0, Re G(j0) = {res.re_at_witness:.3g}", (w[0], re[0]),
+                    xytext=(10, 20), textcoords="offset points", arrowprops={"arrowstyle": "->"})
+    low, high = float(np.min(re)), float(np.max(np.abs(re)))
+    if low < 0 and -low < 0.05 * high:  # make a small dip below zero visible
+        ax.set_yscale("symlog", linthresh=-low / 10)
+    ax.set_xlabel("ω [rad/s]")
+    ax.set_ylabel("Re G(jω)")
+    ax.set_title(f"SPR: {res.is_spr} — margin {res.margin:.3g}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_nyquist(num, den=None, *, result: Optional[SPRResult] = None, omega=None, ax=None):
+    """Nyquist plot of G (both branches), witness marked.  Returns the Figure."""
+    import matplotlib.pyplot as plt
+
+    G = as_rational(num, den, "G")
+    res = result if result is not None else spr_test(G)
+    w = _frequencies(G, res, omega)
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(5, 5))
+    else:
+        fig = ax.figure
+    g = G(1j * w)
+    ax.plot(g.real, g.imag, color="C0", label="G(jω), ω > 0")
+    ax.plot(g.real, -g.imag, color="C0", ls="--", alpha=0.6, label="ω < 0")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.axhline(0.0, color="k", lw=0.8)
+    if res.witness_omega is not None:
+        gw = G(1j * res.witness_omega)
+        ax.plot([gw.real], [gw.imag], "o", color="C3", label=f"witness ω* = {res.witness_omega:.3g}")
+    ax.set_xlabel("Re")
+    ax.set_ylabel("Im")
+    ax.set_title(f"Nyquist — SPR: {res.is_spr}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig

@@ -1,0 +1,358 @@
+"""Tests of the exact SPR test, the SPR synthesis, the plots and the ``spr`` command.
+
+Known answers are derived by hand in the comments (p(x) = Re[N(jw) D(-jw)], x = w^2).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from nmpnn_design.errors import InputError
+from nmpnn_design.linear import error_dynamics
+from nmpnn_design.spr import (kyp_certificate, plot_nyquist, plot_real_part, spr_test,
+                              synthesize_spr)
+
+PAPER_GBAR = ([25, 375, 1850, 3450, 2100, 0], [1, 37, 428, 1956, 4092, 3560, 2400])
+
+
+def re_g(num, den, w):
+    s = 1j * np.asarray(w, dtype=float)
+    return (np.polyval(num, s) / np.polyval(den, s)).real
+
+
+# ---------------------------------------------------------------- SPR known answers
+
+@pytest.mark.parametrize("num, den, margin, limit", [
+    # 1/(s+1): Re = 1/(1+x), (1+x) Re = 1 everywhere; w^2 Re -> 1
+    ([1], [1, 1], 1.0, 1.0),
+    # (s+2)/((s+1)(s+3)): p = 6 + 2x, q = (x+1)(x+9): (1+x) p/q = (6+2x)/(x+9) >= 2/3 at x=0
+    ([1, 2], [1, 4, 3], 2 / 3, 2.0),
+    # relative degree 0: (2s+1)/(s+1): Re = (1+2x)/(1+x) >= 1 (at w = 0), G(inf) = 2
+    ([2, 1], [1, 1], 1.0, 2.0),
+    # relative degree 0: (s+2)/(s+1): Re = (2+x)/(1+x) > 1, infimum 1 only at infinity
+    ([1, 2], [1, 1], 1.0, 1.0),
+    # constant G = 3
+    ([3], [1], 3.0, 3.0),
+])
+def test_spr_known_cases(num, den, margin, limit):
+    res = spr_test(num, den)
+    assert res.is_spr and res.is_weak_spr and res.is_pr and res.hurwitz
+    assert res.failed_condition is None and res.witness_omega is None
+    assert res.margin == pytest.approx(margin, rel=1e-12)
+    assert res.limit_at_infinity == pytest.approx(limit, rel=1e-12)
+    w = np.logspace(-3, 3, 2000)
+    assert np.all(re_g(num, den, w) > 0)
+
+
+def test_weak_spr_trap_fails_only_at_infinity():
+    # (s+3)/((s+1)(s+2)): p(x) = 3(2 - x) + x*3 = 6 exactly, so Re G(jw) = 6/|D(jw)|^2 > 0
+    # for every finite w, but w^2 Re G(jw) = 6 w^2/((2-w^2)^2 + 9 w^2) -> 0: not SPR.
+    num, den = [1, 3], [1, 3, 2]
+    res = spr_test(num, den)
+    assert res.p_x == (6,)
+    assert not res.is_spr and res.is_weak_spr and res.is_pr
+    assert res.failed_condition == "infinity"
+    assert res.limit_at_infinity == 0.0 and res.margin == pytest.approx(0.0, abs=1e-15)
+    assert res.witness_omega is None
+    w = np.logspace(-3, 4, 3000)
+    assert np.all(re_g(num, den, w) > 0)
+    assert 1e8 * re_g(num, den, 1e4) == pytest.approx(6e-8, rel=1e-3)   # w^2 Re G -> 0
+    # independent check of "not SPR": G(s - eps) has p_eps(x) = const - eps x < 0 for large x
+    eps = 1e-3
+    shift = np.poly1d([1, -eps])
+    shifted = spr_test(np.poly1d([1, 3])(shift).coeffs, np.poly1d([1, 3, 2])(shift).coeffs)
+    assert not shifted.is_pr
+
+
+@pytest.mark.parametrize("num, den, failed", [
+    ([1], [1, 0], "hurwitz"),             # 1/s: Re = 0, PR (pole at 0, residue 1)
+    ([1, 0], [1, 0, 1], "hurwitz"),       # s/(s^2+1): lossless, residues 1/2 at +-j
+    ([1, 0, 1], [1, 2, 1], "re_positive"),  # (s^2+1)/(s+1)^2: Re = (1-x)^2/(1+x)^2, zero at w=1
+    ([1, 1], [1, 0], "hurwitz"),          # (s+1)/s: Re = 1
+])
+def test_pr_but_not_spr(num, den, failed):
+    res = spr_test(num, den)
+    assert res.is_pr and not res.is_spr and res.failed_condition == failed
+
+
+def test_pr_touching_zero_has_witness_at_the_touching_frequency():
+    res = spr_test([1, 0, 1], [1, 2, 1])
+    assert res.witness_omega == pytest.approx(1.0, rel=1e-12)
+    assert res.re_at_witness == pytest.approx(0.0, abs=1e-15)
+    assert res.touching_omegas and res.touching_omegas[0] == pytest.approx(1.0)
+    assert not res.violation_bands and not res.is_weak_spr
+
+
+@pytest.mark.parametrize("num, den", [
+    ([-1, 0], [1, 0, 1]),     # -s/(s^2+1): negative residue
+    ([1], [1, 0, 1]),         # 1/(s^2+1): relative degree 2
+    ([1], [1, 0, 0]),         # 1/s^2: double pole
+    ([1], [1, 1, 0, 0]),      # 1/(s^2 (s+1))
+])
+def test_not_pr(num, den):
+    res = spr_test(num, den)
+    assert not res.is_pr and not res.is_spr
+
+
+@pytest.mark.parametrize("num, den", [([1], [1, -1]), ([1, 1], [1, -1, 1]), ([1, 2], [1, 1, -2])])
+def test_non_hurwitz_denominators(num, den):
+    res = spr_test(num, den)
+    assert not res.hurwitz and not res.is_spr and not res.is_pr
+    assert res.failed_condition == "hurwitz"
+    assert res.witness_root is not None and res.witness_root.real > 0
+    assert res.margin <= 0
+
+
+def test_relative_degree_two_with_witness():
+    # 1/(s+1)^2: Re = (1 - x)/(1 + x)^2 < 0 for w > 1
+    res = spr_test([1], [1, 2, 1])
+    assert not res.is_spr and res.failed_condition == "relative_degree"
+    assert res.witness_omega > 1 and res.re_at_witness < 0
+    assert res.re_at_witness == pytest.approx(re_g([1], [1, 2, 1], res.witness_omega))
+    assert res.violation_bands[0][0] == pytest.approx(1.0)
+
+
+def test_non_minimum_phase_relative_degree_zero():
+    # (s-1)/(s+1): Re = (x - 1)/(x + 1) < 0 for w < 1, witness at w = 0 with Re = -1
+    res = spr_test([1, -1], [1, 1])
+    assert not res.is_spr and res.failed_condition == "re_positive"
+    assert res.witness_omega == 0.0 and res.re_at_witness == pytest.approx(-1.0)
+    assert res.violation_bands == ((0.0, pytest.approx(1.0)),)
+
+
+def test_cancellations():
+    res = spr_test([1, 1], [1, 3, 2])                 # (s+1)/((s+1)(s+2)) = 1/(s+2)
+    assert res.is_spr and res.reduced.den == (1, 2) and res.reduced.num == (1,)
+    assert res.cancelled == (1, 1)
+    res = spr_test([1, 2, 1], [1, 6, 11, 6])          # (s+1)^2/((s+1)(s+2)(s+3))
+    assert res.is_spr                                 # p = 6 + 4x for (s+1)/((s+2)(s+3))
+    hidden = spr_test([1, -1], [1, 1, -2])            # (s-1)/((s-1)(s+2))
+    assert not hidden.is_spr and hidden.failed_condition == "hidden_mode"
+    assert not hidden.hidden_modes_stable and hidden.witness_root.real == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("num, den", [([1, 0, 1], [1, 1]), ([1, 2, 3], [2])])
+def test_non_proper_input_is_input_error(num, den):
+    with pytest.raises(InputError, match="improper"):
+        spr_test(num, den)
+
+
+def test_bad_input_errors():
+    with pytest.raises(InputError):
+        spr_test([1], [0, 0])
+    with pytest.raises(InputError):
+        spr_test([1, math.nan], [1, 1])
+    with pytest.raises(InputError):
+        spr_test([1], [1, 1], omega_ref=-1.0)
+
+
+# ---------------------------------------------------------------- closed-form families
+
+@settings(max_examples=60, deadline=None)
+@given(z=st.integers(-20, 40), p1=st.integers(1, 15), p2=st.integers(1, 15))
+def test_second_order_family_closed_form(z, p1, p2):
+    # (s+z)/((s+p1)(s+p2)): p(x) = z p1 p2 + x (p1 + p2 - z); SPR iff 0 < z < p1 + p2
+    res = spr_test([1, z], [1, p1 + p2, p1 * p2])
+    assert res.is_spr is (0 < z < p1 + p2)
+    assert res.is_weak_spr is (0 < z <= p1 + p2)
+    assert res.limit_at_infinity == pytest.approx(p1 + p2 - z)   # lim w^2 Re G
+
+
+@settings(max_examples=60, deadline=None)
+@given(b1=st.integers(-5, 5), b0=st.integers(-5, 5), a=st.integers(1, 9))
+def test_first_order_family_closed_form(b1, b0, a):
+    # (b1 s + b0)/(s + a): Re = (a b0 + b1 x)/(a^2 + x); SPR iff b0 > 0 and b1 >= 0
+    if b1 == 0 and b0 == 0:
+        return
+    if b1 != 0 and b0 * 1 == b1 * a:       # cancellation: G = b1 constant
+        assert spr_test([b1, b0], [1, a]).is_spr is (b1 > 0)
+        return
+    assert spr_test([b1, b0], [1, a]).is_spr is (b0 > 0 and b1 >= 0)
+
+
+def test_margin_against_dense_grid_on_random_systems():
+    rng = np.random.default_rng(7)
+    for _ in range(25):
+        n = rng.integers(1, 7)
+        den = np.poly(-rng.uniform(0.2, 5, size=n))
+        num = np.atleast_1d(np.poly(-rng.uniform(0.2, 5, size=n - 1))) * rng.uniform(0.5, 2)
+        res = spr_test(num, den)
+        w = np.concatenate([[0.0], np.logspace(-3, 4, 40000)])
+        grid_min = np.min((1 + w ** 2) * re_g(num, den, w))
+        grid_min = min(grid_min, res.limit_at_infinity)
+        assert res.margin <= grid_min + 1e-9 * max(1, abs(grid_min))
+        assert res.margin == pytest.approx(grid_min, rel=1e-4, abs=1e-9)
+        assert res.is_spr is (res.margin > 0)
+
+
+# ---------------------------------------------------------------- the paper's design
+
+def test_paper_gbar_is_not_spr_with_witness():
+    res = spr_test(*PAPER_GBAR)
+    assert not res.is_spr and res.hurwitz and res.failed_condition == "re_positive"
+    # Gbar(0) = 0 (the s of D_L): Re Gbar(j0) = 0, and Re < 0 just above 0
+    assert res.p_x[-1] == 0
+    assert res.witness_omega == pytest.approx(0.30899, abs=1e-4)   # argmin Re Gbar(jw)
+    assert res.re_at_witness == pytest.approx(re_g(*PAPER_GBAR, res.witness_omega), rel=1e-9)
+    assert res.re_at_witness == pytest.approx(-0.0071349, abs=1e-7)
+    w = np.linspace(1e-3, 0.5, 100001)
+    assert res.re_at_witness <= re_g(*PAPER_GBAR, w).min() + 1e-12
+    (lo, hi), = res.violation_bands
+    assert lo == 0.0 and hi == pytest.approx(0.42436, abs=1e-4)
+    w = np.logspace(-3, np.log10(hi) - 1e-3, 500)
+    assert np.all(re_g(*PAPER_GBAR, w) < 0)
+    w = np.logspace(np.log10(hi) + 1e-3, 4, 2000)
+    assert np.all(re_g(*PAPER_GBAR, w) > 0)
+    assert res.limit_at_infinity == pytest.approx(25 * 37 - 375)   # b1 a1 - b2 = 550
+
+
+def test_paper_error_dynamics_pipeline():
+    ed = error_dynamics(2, ([18, 16, 12], [1, 7, 0]), ([50, 300, 300], [1, 30, 200]), [0.5, 1])
+    assert [float(c) for c in ed.Gbar.num] == PAPER_GBAR[0]
+    assert [float(c) for c in ed.Gbar.den] == PAPER_GBAR[1]
+    assert not spr_test(ed.Gbar).is_spr
+
+
+# ---------------------------------------------------------------- synthesis
+
+def test_synthesis_paper_impossible_and_leaky_remedy_certified():
+    out = synthesize_spr(2, ([18, 16, 12], [1, 7, 0]), [1, 30, 200], dc_gain=1.5)
+    assert not out.feasible and out.N_ad is None
+    assert "D_L(0) = 0" in out.reason
+    fix = out.remedy
+    assert fix["epsilon"] == pytest.approx(0.01)
+    assert fix["D_L"] == pytest.approx([1.0, 7.01, 0.07])
+    design = fix["design"]
+    assert design.feasible
+    # independent re-check: build Gbar from the proposed polynomials and test it again
+    ed = error_dynamics(2, ([18, 16, 12], fix["D_L"]), (design.N_ad, [1, 30, 200]), design.T)
+    assert ed.closed_loop.is_hurwitz and ed.filter.holds and ed.degree_rule_holds
+    assert ed.gad_dc == pytest.approx(1.5, rel=1e-6)
+    res = spr_test(ed.Gbar)
+    assert res.is_spr
+    # the margin is bounded by Re Gbar(j0) = Gbar(0) = G_ad(0) D_L(0)/N_L(0) = 1.5*0.07/12
+    gbar0 = 1.5 * 0.07 / 12
+    assert res.margin <= gbar0 + 1e-12 and res.margin == pytest.approx(gbar0, rel=1e-3)
+    assert kyp_certificate(ed.Gbar, frequency=res).status == "certified"
+    # margins grow with epsilon along the ladder
+    margins = [row["margin"] for row in fix["ladder"]]
+    assert all(a < b for a, b in zip(margins, margins[1:]))
+    json.dumps(out.to_dict())
+
+
+def test_synthesis_rhp_zero_of_D_L_is_impossible():
+    out = synthesize_spr(2, ([18, 16, 12], [1, 6, -7]), [1, 30, 200], remedy=False)
+    assert not out.feasible and "right half-plane" in out.reason
+
+
+def test_synthesis_unstable_closed_loop_is_impossible():
+    out = synthesize_spr(2, ([1], [1, 1]), [1, 3], remedy=False)   # s^3 + s^2 + 1
+    assert not out.feasible and "not Hurwitz" in out.reason
+
+
+def test_synthesis_relative_degree_one():
+    # r = 1, L = 4/(s+1): closed loop s^2 + s + 4, T = 1, deg N_ad = 1
+    out = synthesize_spr(1, ([4], [1, 1]), [1, 5], dc_gain=1.0, tau_grid=[1.0])
+    assert out.feasible and out.T == (1.0,)
+    res = spr_test(np.polymul([1, 1], out.N_ad), np.polymul([1, 5], [1, 1, 4]))
+    assert res.is_spr and res.margin == pytest.approx(out.margin)
+
+
+def test_synthesis_bad_input():
+    with pytest.raises(InputError):
+        synthesize_spr(0, ([1], [1, 1]), [1, 5])
+    with pytest.raises(InputError):
+        synthesize_spr(2, ([1], [1, 1]), [1, 5], dc_gain=0.0)
+    with pytest.raises(InputError):
+        synthesize_spr(2, ([1], [1, 1]), [1, 5], T_degree=5)
+
+
+# ---------------------------------------------------------------- plots
+
+def test_plots_mark_bands_and_witness():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    res = spr_test(*PAPER_GBAR)
+    fig = plot_real_part(*PAPER_GBAR, result=res)
+    ax = fig.axes[0]
+    assert len(ax.patches) == len(res.violation_bands) == 1
+    xs = [line.get_xdata() for line in ax.lines if line.get_marker() == "o"]
+    assert xs and xs[0][0] == pytest.approx(res.witness_omega)
+    plt.close(fig)
+    fig = plot_nyquist(*PAPER_GBAR, result=res)
+    assert fig.axes[0].get_title().startswith("Nyquist")
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------- command line
+
+def cli(argv):
+    from nmpnn_design.cli import main
+
+    return main(argv)
+
+
+def test_cli_json_spr(capsys):
+    assert cli(["spr", "--num", "1 2", "--den", "1 4 3", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("is_spr", "hurwitz", "reason", "witness_omega", "re_at_witness", "margin", "kyp"):
+        assert key in out
+    assert out["is_spr"] is True and out["hurwitz"] is True
+    assert out["margin"] == pytest.approx(2 / 3)
+    P, Q = np.array(out["kyp"]["P"]), np.array(out["kyp"]["Q"])
+    assert np.all(np.linalg.eigvalsh(P) > 0) and np.all(np.linalg.eigvalsh(Q) > 0)
+
+
+def test_cli_json_not_spr(capsys):
+    num = " ".join(str(c) for c in PAPER_GBAR[0])
+    den = ",".join(str(c) for c in PAPER_GBAR[1])
+    assert cli(["spr", "--num", num, "--den", den, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["is_spr"] is False and out["kyp"] is None
+    assert out["witness_omega"] == pytest.approx(0.30899, abs=1e-4)
+    assert out["re_at_witness"] < 0 and out["margin"] < 0
+
+
+def test_cli_human_summary(capsys):
+    assert cli(["spr", "--num", "1 3", "--den", "1 3 2"]) == 0
+    text = capsys.readouterr().out
+    assert "SPR: False" in text and "weak SPR: True" in text
+
+
+@pytest.mark.parametrize("argv", [
+    ["spr", "--num", "1 0 1", "--den", "1 1"],
+    ["spr", "--num", "1 x", "--den", "1 1"],
+    ["spr", "--num", "1"],
+    ["spr"],
+    ["spr", "paper", "--num", "1", "--den", "1 1"],
+])
+def test_cli_bad_input_exit_2(argv, capsys):
+    assert cli(argv) == 2
+
+
+def test_cli_spec_paper(capsys, tmp_path):
+    png = tmp_path / "re.png"
+    assert cli(["spr", "paper", "--plot", str(png)]) == 0
+    text = capsys.readouterr().out
+    assert "SPR: False" in text and "D_L(0) = 0" in text
+    assert png.exists() and (tmp_path / "re_nyquist.png").exists()
+    assert cli(["spr", "paper", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["is_spr"] is False and out["checks"]["closed_loop_hurwitz"] is True
+    assert out["error_dynamics"]["p"] == 6
+
+
+def test_cli_spec_synthesize_json(capsys):
+    assert cli(["spr", "paper", "--synthesize", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    synth = out["synthesis"]
+    assert synth["feasible"] is False and synth["remedy"]["epsilon"] == pytest.approx(0.01)
+    assert synth["remedy"]["design"]["feasible"] is True
