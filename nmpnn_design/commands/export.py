@@ -1,0 +1,42 @@
+"""``nmpnn-design export SPEC --out DIR``: the controller as .casadi files, C code, README, test vectors.
+
+SPEC is a TOML file or a built-in example name (``paper``).  The reference
+y_d(η) comes from the internal design of the spec (Section 3).  Exit code 0
+when the files were written, 2 on bad input.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..spec import FEEDTHROUGH_MODES
+
+HELP = "export the controller as .casadi files, C code with header, README and test vectors"
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("spec", help="design spec (TOML) or built-in example name (e.g. paper)")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--mode", choices=FEEDTHROUGH_MODES, default=None,
+                        help="feedthrough mode of the continuous controller (default: the spec's)")
+    parser.add_argument("--vectors", type=int, default=8,
+                        help="random test vectors per Function (default 8)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the test vectors")
+
+
+def run(args) -> int:
+    from ..controller import build_controller
+    from ..examples import resolve_spec
+    from ..export import export_controller
+
+    spec = resolve_spec(str(args.spec))
+    controller = build_controller(spec, mode=args.mode)
+    result = export_controller(controller, args.out, spec=spec, n_vectors=args.vectors,
+                               seed=args.seed)
+    print(f"exported controller of {spec.name!r} ({controller.mode} mode, {controller.n_xc} states, "
+          f"b̂⁻¹ by {controller.inverse_method}) to {result.directory}")
+    for role, path in result.files.items():
+        print(f"  {role:16s} {path}")
+    for name, reason in result.skipped_c.items():
+        print(f"  note: {name} has no C code: {reason}")
+    return 0

@@ -1,0 +1,251 @@
+"""Export of the controller for other tools: ``.casadi`` files, C code, README, test vectors.
+
+:func:`export_controller` writes into one directory:
+
+``controller.casadi``, ``controller_step.casadi``
+    The Functions serialized with ``casadi.Function.save`` (load with
+    ``casadi.Function.load``; any CasADi ≥ the writing version).
+``nmpnn_controller.c``, ``nmpnn_controller.h``
+    C code of every code-generatable Function (``casadi.CodeGenerator`` with
+    ``with_header``).  ``controller`` is left out when b̂⁻¹ has no closed form
+    (it contains a Newton rootfinder, which CasADi cannot generate);
+    ``controller_step`` always has C code (unrolled Newton).
+``interface.json``
+    Machine-readable layout: state slices, signal/tap/ζ names, Td, mode, laws.
+``test_vectors.json``
+    Random inputs and the outputs of the Python Functions (floats written with
+    ``repr``, i.e. exactly), for checking a port.
+``README.md``
+    Inputs, outputs and state layout in words.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import casadi as ca
+import numpy as np
+
+from .controller import LAW_VECTORS, Controller
+from .errors import InputError
+from .results import dataclass_to_dict
+
+C_BASENAME = "nmpnn_controller"
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export_controller` wrote.
+
+    Attributes
+    ----------
+    directory : str
+    files : dict
+        Role -> path (``"controller"``, ``"controller_step"``, ``"c_source"``,
+        ``"c_header"``, ``"interface"``, ``"test_vectors"``, ``"readme"``).
+    c_functions : tuple
+        Names of the Functions in the C file.
+    skipped_c : dict
+        Function name -> reason it has no C code.
+    n_vectors : int
+        Test vectors per Function.
+    """
+
+    directory: str
+    files: dict
+    c_functions: tuple
+    skipped_c: dict
+    n_vectors: int
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def _functions(controller: Controller) -> dict:
+    return {"controller": controller.function, "controller_step": controller.step_function}
+
+
+def random_inputs(controller: Controller, fn: ca.Function, rng: np.random.Generator,
+                  ranges: Optional[dict] = None) -> dict:
+    """Random named inputs of ``fn`` (a controller or step Function).
+
+    xc = xc0 + 0.1·N(0, 1) (φ kept ≥ 0), y, η, u-taps and u_now uniform in
+    ``ranges`` (``{"y": (lo, hi), "eta": (lo, hi), "u": (lo, hi)}``, default ±1),
+    the law one of the three of Fig. 2.
+    """
+    ranges = {"y": (-1.0, 1.0), "eta": (-1.0, 1.0), "u": (-1.0, 1.0), **(ranges or {})}
+    xc = controller.xc0 + 0.1 * rng.normal(size=controller.n_xc)
+    phi = controller.state_layout["phi"]
+    xc[phi] = np.abs(xc[phi])
+    values = {
+        "xc": xc,
+        "y": np.array([rng.uniform(*ranges["y"])]),
+        "eta": rng.uniform(*ranges["eta"], size=fn.numel_in("eta")),
+        "taps": np.concatenate([rng.uniform(*ranges["y"], size=controller.n_y_taps),
+                                rng.uniform(*ranges["u"], size=controller.n_u_taps)]),
+        "u_now": np.array([rng.uniform(*ranges["u"])]),
+        "law": np.array(list(LAW_VECTORS.values())[rng.integers(len(LAW_VECTORS))]),
+    }
+    return {name: values[name] for name in fn.name_in()}
+
+
+def evaluate_named(fn: ca.Function, inputs: dict) -> dict:
+    """Outputs of ``fn`` by name as flat float arrays."""
+    out = fn.call({k: ca.DM(np.asarray(v, float)) for k, v in inputs.items()})
+    return {k: np.array(v, dtype=float).ravel(order="F") for k, v in out.items()}
+
+
+def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: int = 8,
+                      seed: int = 0) -> ExportResult:
+    """Write the controller's Functions, C code, README and test vectors into ``out_dir``.
+
+    Parameters
+    ----------
+    controller : Controller
+        From :func:`nmpnn_design.controller.build_controller`.
+    out_dir : path
+        Created if missing; existing files of the same names are overwritten.
+    spec : DesignSpec, optional
+        Its boxes set the ranges of the random test inputs and its name goes
+        into the README.
+    n_vectors : int
+        Random test vectors per Function.
+    seed : int
+    """
+    if not isinstance(controller, Controller):
+        raise InputError(f"must be a Controller (build_controller), got {type(controller).__name__}",
+                         "controller")
+    if isinstance(n_vectors, bool) or not isinstance(n_vectors, int) or n_vectors < 1:
+        raise InputError(f"must be a positive integer, got {n_vectors!r}", "n_vectors")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    functions = _functions(controller)
+    files = {}
+    for name, fn in functions.items():
+        path = out / f"{name}.casadi"
+        fn.save(str(path))
+        files[name] = str(path)
+
+    skipped = {}
+    cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
+    c_functions = []
+    for name, fn in functions.items():
+        if name == "controller" and controller.inverse_method == "rootfinder":
+            skipped[name] = ("contains CasADi's Newton rootfinder for b̂⁻¹ (no code generation); "
+                             "use controller_step, which unrolls Newton")
+            continue
+        cg.add(fn)
+        c_functions.append(name)
+    cg.generate(str(out) + "/")
+    files["c_source"] = str(out / f"{C_BASENAME}.c")
+    files["c_header"] = str(out / f"{C_BASENAME}.h")
+
+    interface = _interface(controller, spec)
+    files["interface"] = _write_json(out / "interface.json", interface)
+
+    ranges = None
+    if spec is not None:
+        ranges = {"y": spec.sets.z.range_of("z1"), "u": spec.sets.u.range_of("u"),
+                  "eta": (float(np.min(spec.sets.eta.lower)), float(np.max(spec.sets.eta.upper)))}
+    rng = np.random.default_rng(seed)
+    vectors = {}
+    for name, fn in functions.items():
+        cases = []
+        for _ in range(n_vectors):
+            inputs = random_inputs(controller, fn, rng, ranges)
+            outputs = evaluate_named(fn, inputs)
+            cases.append({"inputs": {k: np.asarray(v, float).ravel().tolist() for k, v in inputs.items()},
+                          "outputs": {k: v.tolist() for k, v in outputs.items()}})
+        vectors[name] = cases
+    files["test_vectors"] = _write_json(out / "test_vectors.json",
+                                        {"format": "nmpnn-design test vectors 1", "functions": vectors})
+    readme = out / "README.md"
+    readme.write_text(_readme(controller, spec, c_functions, skipped, n_vectors), encoding="utf-8")
+    files["readme"] = str(readme)
+    return ExportResult(str(out), files, tuple(c_functions), skipped, n_vectors)
+
+
+def _write_json(path: Path, data) -> str:
+    path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
+    return str(path)
+
+
+def _signature(fn: ca.Function) -> dict:
+    return {"inputs": {n: fn.numel_in(n) for n in fn.name_in()},
+            "outputs": {n: fn.numel_out(n) for n in fn.name_out()}}
+
+
+def _interface(controller: Controller, spec) -> dict:
+    d = controller.to_dict()
+    d["spec"] = getattr(spec, "name", None)
+    d["xc0"] = controller.xc0.tolist()
+    d["laws"] = {k: list(v) for k, v in LAW_VECTORS.items()}
+    d["functions"] = {name: _signature(fn) for name, fn in _functions(controller).items()}
+    return d
+
+
+def _readme(controller: Controller, spec, c_functions, skipped, n_vectors) -> str:
+    c = controller
+    layout_rows = "\n".join(f"| `{k}` | {s.start} | {s.stop} | {s.stop - s.start} |"
+                            for k, s in c.state_layout.items())
+    taps = ", ".join(c.delay_line.tap_names)
+    zeta = ", ".join(c.delay_line.zeta_names)
+    signals = ", ".join(f"`{s}`" for s in c.signal_names)
+    skipped_text = "".join(f"\n- `{k}` has no C code: {v}." for k, v in skipped.items())
+    name = getattr(spec, "name", "the given design")
+    return f"""# nmpnn-design controller export ({name})
+
+Adaptive NN output-feedback controller of the paper (Sections 4-5), written by
+`nmpnn-design export`.  Feedthrough mode of `controller`: **{c.mode}**; b̂⁻¹ by
+**{c.inverse_method}**; y_d^(r): **{c.yd_derivative}**; Td = {c.Td} s; n1 = {c.n1}; r = {c.r};
+m = {c.mlp.m} hidden tanh neurons; ζ has {c.n_zeta} entries: {zeta}.
+
+## Files
+
+- `controller.casadi`, `controller_step.casadi`: `casadi.Function.load(path)`.
+- `{C_BASENAME}.c` / `.h`: C code of {", ".join(f"`{f}`" for f in c_functions)}
+  (CasADi calling convention: `int f(const casadi_real** arg, casadi_real** res,
+  casadi_int* iw, casadi_real* w, int mem)`; `f_work` gives the work sizes).
+  Compile e.g. `gcc -O2 -shared -fPIC {C_BASENAME}.c -o lib{C_BASENAME}.so -lm`
+  and load with `casadi.external("controller", "./lib{C_BASENAME}.so")`.{skipped_text}
+- `interface.json`: the layout below and the initial state `xc0`, machine-readable.
+- `test_vectors.json`: {n_vectors} random input sets per Function and the outputs of the
+  Python Functions (compare a port against them).
+
+## `controller(xc, y, eta, taps, u_now, law) -> (xc_dot, u, signals)`
+
+Continuous time: integrate `xc_dot` together with the plant.
+
+| input | size | meaning |
+|---|---|---|
+| `xc` | {c.n_xc} | controller state (layout below); initial value `xc0` in `interface.json` |
+| `y` | 1 | measured output y(t) = z1(t) |
+| `eta` | {c.function.numel_in("eta")} | measured internal state η(t), used by y_d(η) |
+| `taps` | {c.n_taps} | delay-line samples held on [t_k, t_k+1): {taps} |
+| `u_now` | 1 | u(t) inside ζ in implicit mode (the closed loop imposes u_now = u); ignored in delayed mode |
+| `law` | 2 | [a_ad, a_R]: L = [0, 0], L+ad = [1, 0], L+ad-R = [1, 1] (Fig. 2) |
+
+Outputs: `xc_dot` ({c.n_xc}), `u` (1) = b̂⁻¹(y, v), `signals` ({len(c.signal_names)}): {signals}.
+
+At every t_(k+1) = (k+1)·Td shift the line: y taps <- [y(t_k), y taps[:-1]],
+u taps <- [u(t_(k+1)^-), u taps[:-1]].  History before t = 0: y(0) and u = 0.
+
+## `controller_step(xc, y, eta, taps, law) -> (xc_next, u, signals, taps_next)`
+
+Embedded use at period Td (always delayed mode): sample y, η at t_k, apply `u`
+on [t_k, t_k+1), store `xc_next` and `taps_next` for the next call.
+xc_next = {c.substeps} fixed RK4 step(s) over Td with the inputs held.
+
+## State layout (`xc`)
+
+| block | start | stop | size |
+|---|---|---|---|
+{layout_rows}
+
+`V` is stored column-major (V[i, j] at offset i + {c.n_zeta}·j); the filter blocks
+`psi_f`, `Psi_f`, `Tinv_g` hold deg T = {c.filters["Tinv"].order} state(s) per channel,
+channel after channel (ψ_j, then Ψ[i, j] in column-major order, then g).
+"""
