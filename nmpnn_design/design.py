@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -20,6 +21,9 @@ from . import __version__
 from .contraction import check_spec_contraction
 from .errors import AssumptionError
 from .internal import design_internal
+from .linear import error_dynamics_from_spec, poly_floats
+from .smallgain import check_small_gain
+from .spr import kyp_certificate, spr_test
 from .results import to_jsonable
 from .spec import DesignSpec
 
@@ -86,7 +90,36 @@ class DesignReport:
         return "\n".join(lines)
 
 
-def _plant_claims(spec: DesignSpec) -> list:
+class DesignContext:
+    """The designs of one spec, each computed once and shared by the stages that need it."""
+
+    def __init__(self, spec: DesignSpec):
+        self.spec = spec
+
+    @cached_property
+    def internal(self):
+        """:func:`~nmpnn_design.internal.design_internal`, or the AssumptionError it raised."""
+        try:
+            return design_internal(self.spec)
+        except AssumptionError as exc:
+            return exc
+
+    @cached_property
+    def error_dynamics(self):
+        return error_dynamics_from_spec(self.spec)
+
+    @cached_property
+    def spr(self):
+        ed = self.error_dynamics
+        return spr_test(poly_floats(ed.Gbar.num), poly_floats(ed.Gbar.den))
+
+    @cached_property
+    def kyp(self):
+        ed = self.error_dynamics
+        return kyp_certificate(poly_floats(ed.Gbar.num), poly_floats(ed.Gbar.den), frequency=self.spr)
+
+
+def _plant_claims(spec: DesignSpec, ctx: DesignContext) -> list:
     plant = spec.plant
     stab = plant.stabilizability
     sign = plant.check_input_sign(spec.sets.full)
@@ -101,7 +134,7 @@ def _plant_claims(spec: DesignSpec) -> list:
     ]
 
 
-def _contraction_claims(spec: DesignSpec) -> list:
+def _contraction_claims(spec: DesignSpec, ctx: DesignContext) -> list:
     result = check_spec_contraction(spec)
     numbers = {name: value for name, value in (("sign_margin", result.sign_margin),
                                                ("ratio_margin", result.ratio_margin),
@@ -112,11 +145,11 @@ def _contraction_claims(spec: DesignSpec) -> list:
                   result.reason, numbers=numbers, witness=result.witness, details=result.to_dict())]
 
 
-def _internal_claims(spec: DesignSpec) -> list:
+def _internal_claims(spec: DesignSpec, ctx: DesignContext) -> list:
     """Section 3: sector bound (2), P1/Q1 of (7), k_c against (13), ISPS certificate."""
-    try:
-        des = design_internal(spec)
-    except AssumptionError as exc:
+    des = ctx.internal
+    if isinstance(des, AssumptionError):
+        exc = des
         return [Claim("theorem1.design", "Theorem 1: Section 3 design", False, "numeric", str(exc),
                       numbers={}, details={"parameter": exc.parameter})]
     sector, lyap, bound, choice, cert = des.sector, des.lyapunov, des.kc_bound, des.kc_choice, des.isps
@@ -146,18 +179,66 @@ def _internal_claims(spec: DesignSpec) -> list:
     return claims
 
 
-#: The pipeline stages in order; each maps a spec to a list of claims.
-STAGES: tuple = (_plant_claims, _contraction_claims, _internal_claims)
+def _error_dynamics_claims(spec: DesignSpec, ctx: DesignContext) -> list:
+    """Section 4.2: structure of the error dynamics, exact SPR test of Ḡ, KYP certificate."""
+    ed = ctx.error_dynamics
+    structure = {"s^r D_L + N_L Hurwitz": ed.closed_loop.is_hurwitz, "complete": ed.complete,
+                 "deg N_ad <= deg D_L": ed.deg_nad_le_deg_dl, "G_ad(0) != 0": ed.gad_dc_nonzero,
+                 "D_ad Hurwitz": ed.gad_hurwitz.is_hurwitz, "degree rule (29)": ed.degree_rule_holds,
+                 "|T^-1|_inf <= 1": ed.filter.hinf_holds,
+                 "T^-1 step without overshoot": ed.filter.no_overshoot == "holds"}
+    failed = [name for name, ok in structure.items() if not ok]
+    gbar_num, gbar_den = poly_floats(ed.Gbar.num), poly_floats(ed.Gbar.den)
+    claims = [Claim("section42.error_dynamics", "Sec. 4.2: error dynamics (27)-(32)", not failed, "exact",
+                    "all hold: " + ", ".join(structure) if not failed else "fails: " + ", ".join(failed),
+                    numbers={"closed_loop": poly_floats(ed.closed_loop_poly), "Gbar_num": gbar_num,
+                             "Gbar_den": gbar_den, "G_ad_dc": ed.gad_dc, "G_inf": ed.G_inf,
+                             "Tinv_hinf": ed.filter.hinf_norm, "rho": ed.rho, "p": ed.p},
+                    witness=None if ed.closed_loop.witness_root is None
+                    else {"root": ed.closed_loop.witness_root},
+                    details={"checks": structure, "error_dynamics": ed.to_dict()})]
+    spr = ctx.spr
+    witness = None if spr.witness_omega is None else {"omega": spr.witness_omega,
+                                                      "re_G": spr.re_at_witness}
+    claims.append(Claim("section42.spr", "Sec. 4.2: Gbar strictly positive real", spr.is_spr, "exact",
+                        spr.reason, numbers={"margin": spr.margin, "limit_at_infinity": spr.limit_at_infinity},
+                        witness=witness, details=spr.to_dict()))
+    kyp = ctx.kyp
+    numbers = ({"P": kyp.P, "Q": kyp.Q, "A": kyp.A, "b": kyp.b, "c": kyp.c, "decay_rate": kyp.decay_rate}
+               if kyp.status == "certified" else {})
+    claims.append(Claim("section42.kyp", "Eqs. (33)-(34): KYP certificate P, Q",
+                        {"certified": True, "infeasible": False}.get(kyp.status),
+                        "exact" if kyp.status == "certified" else "numeric", kyp.reason, numbers=numbers,
+                        witness=witness if kyp.status != "certified" else None, details=kyp.to_dict()))
+    return claims
+
+
+def _small_gain_claims(spec: DesignSpec, ctx: DesignContext) -> list:
+    """Theorem 3, eq. (56), from the ISPS certificate and the KYP bound (49)."""
+    if isinstance(ctx.internal, AssumptionError):
+        return [Claim("theorem3.small_gain", "Theorem 3: small gain (56)", None, "numeric",
+                      f"cannot be applied: no Section 3 design ({ctx.internal})")]
+    result = check_small_gain(spec, internal=ctx.internal, kyp=ctx.kyp, error_dynamics=ctx.error_dynamics)
+    numbers = {name: getattr(result, name) for name in ("k11", "gamma11", "gamma12", "k21", "gamma21",
+                                                         "ratio", "eps1", "eps2", "lhs")
+               if getattr(result, name) is not None}
+    return [Claim("theorem3.small_gain", "Theorem 3: small gain (56)", result.holds, "numeric",
+                  result.reason, numbers=numbers, details=result.to_dict())]
+
+
+#: The pipeline stages in order; each maps (spec, context) to a list of claims.
+STAGES: tuple = (_plant_claims, _contraction_claims, _internal_claims, _error_dynamics_claims,
+                 _small_gain_claims)
 
 
 def run_design(spec: DesignSpec, stages: tuple = STAGES,
                progress: Optional[Callable[[str], None]] = None) -> DesignReport:
     """Run every stage on ``spec`` and collect the claims."""
-    claims = []
+    claims, ctx = [], DesignContext(spec)
     for stage in stages:
         if progress:
             progress(stage.__name__.strip("_"))
-        claims.extend(stage(spec))
+        claims.extend(stage(spec, ctx))
     return DesignReport(spec.name, tuple(claims))
 
 

@@ -13,7 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+from fractions import Fraction
+
 import casadi as ca
+import flint
 import numpy as np
 
 from .certificate import TamperedNumber, decode, plant_hash
@@ -21,6 +24,9 @@ from .contraction import check_spec_contraction, contraction_functions, spec_con
 from .errors import AssumptionError
 from .internal import design_internal, exactly_positive_definite, kc_bounds, sector_bump, sector_samples
 from .interval import prove
+from .linear import companion_realization, error_dynamics_from_spec, poly_floats
+from .smallgain import error_dynamics_bound, small_gain_condition
+from .spr import prove_positive_definite, spr_test
 from .isps import E_FACTORS, closed_loop_expressions, inner_error_range, level_in_box, tolerable_error
 from .sets import Box
 from .errors import NmpnnError
@@ -260,6 +266,103 @@ def _verify_internal_failure(spec, claim, claims) -> tuple:
     return True, "the Section 3 design succeeds"
 
 
+def _verify_error_dynamics(spec, claim, claims) -> tuple:
+    """Rebuild G, Ḡ and every structural check of Section 4.2 exactly from the spec."""
+    ed = error_dynamics_from_spec(spec)
+    n = claim["numbers"]
+    for name, value in (("closed_loop", poly_floats(ed.closed_loop_poly)), ("Gbar_num", poly_floats(ed.Gbar.num)),
+                        ("Gbar_den", poly_floats(ed.Gbar.den)), ("G_ad_dc", ed.gad_dc), ("G_inf", ed.G_inf),
+                        ("Tinv_hinf", ed.filter.hinf_norm), ("rho", ed.rho), ("p", ed.p)):
+        same_array(name, n[name], value)
+    checks = (ed.closed_loop.is_hurwitz, ed.complete, ed.deg_nad_le_deg_dl, ed.gad_dc_nonzero,
+              ed.gad_hurwitz.is_hurwitz, ed.degree_rule_holds, ed.filter.hinf_holds,
+              ed.filter.no_overshoot == "holds")
+    return all(checks), "rebuilt exactly from the spec"
+
+
+def _gbar(claims) -> tuple:
+    n = claims["section42.error_dynamics"]["numbers"]
+    return np.atleast_1d(n["Gbar_num"]), np.atleast_1d(n["Gbar_den"])
+
+
+def _verify_spr(spec, claim, claims) -> tuple:
+    """The exact SPR test (rational arithmetic) on the stored Ḡ; witness and margin compared."""
+    result = spr_test(*_gbar(claims))
+    same_array("margin", claim["numbers"]["margin"], result.margin, rtol=1e-7)
+    same_array("limit_at_infinity", claim["numbers"]["limit_at_infinity"], result.limit_at_infinity, rtol=1e-9)
+    witness = None if result.witness_omega is None else {"omega": result.witness_omega,
+                                                         "re_G": result.re_at_witness}
+    same_witness(claim["witness"], witness, rtol=1e-7)
+    return result.is_spr, result.reason
+
+
+def _verify_kyp(spec, claim, claims) -> tuple:
+    """Exact re-proof of (33)-(34) from the stored P: the realization is rebuilt exactly, P is
+    projected exactly onto {P = Pᵀ : P b = c}, Q = −(AᵀP + PA) computed in rationals, and both are
+    proved positive definite by exact LDLᵀ; stored Q and decay rate must agree.  Without a
+    certificate the claim must agree with the exact frequency test (KYP lemma)."""
+    frequency = spr_test(*_gbar(claims))
+    n = claim["numbers"]
+    if "P" not in n:
+        same_witness(claim["witness"], None if frequency.witness_omega is None else
+                     {"omega": frequency.witness_omega, "re_G": frequency.re_at_witness}, rtol=1e-7)
+        if frequency.is_spr:
+            return None, "Ḡ is SPR, so a certificate exists, but none is stored"
+        return False, f"no P can exist: {frequency.reason}"
+    real = companion_realization(frequency.G)
+    for name in ("A", "b", "c"):
+        same_array(name, n[name], getattr(real, name), rtol=0, atol=0)
+    A = [[Fraction(x) for x in row] for row in real.A_exact]
+    b = [Fraction(x) for x in real.b_exact]
+    c = [Fraction(x) for x in real.c_exact]
+    P = [[Fraction(float(x)) for x in row] for row in np.asarray(n["P"], float)]
+    dim = len(b)
+    if any(P[i][j] != P[j][i] for i in range(dim) for j in range(dim)):
+        raise _Mismatch("P is not symmetric")
+    r = [sum(P[i][j] * b[j] for j in range(dim)) - c[i] for i in range(dim)]
+    bb = sum(x * x for x in b)
+    br = sum(x * y for x, y in zip(b, r))
+    P = [[P[i][j] - (r[i] * b[j] + b[i] * r[j]) / bb + br * b[i] * b[j] / bb ** 2 for j in range(dim)]
+         for i in range(dim)]                                       # now P b = c exactly
+    Pf = np.array([[float(x) for x in row] for row in P])
+    same_array("P (projected onto P b = c)", n["P"], Pf, rtol=1e-9, atol=1e-12 * np.abs(Pf).max())
+    Q = [[-(sum(A[k][i] * P[k][j] for k in range(dim)) + sum(P[i][k] * A[k][j] for k in range(dim)))
+          for j in range(dim)] for i in range(dim)]
+    Qf = np.array([[float(x) for x in row] for row in Q])
+    same_array("Q = −(AᵀP + PA)", n["Q"], Qf, rtol=1e-9, atol=1e-12 * np.abs(Qf).max())
+    same_array("decay_rate", n["decay_rate"], np.linalg.eigvals(np.linalg.solve(Pf, Qf)).real.min(), rtol=1e-6)
+    to_mat = lambda M: flint.fmpq_mat(dim, dim, [flint.fmpq(x.numerator, x.denominator) for row in M for x in row])
+    p_ok, p_piv, _ = prove_positive_definite(to_mat(P))
+    q_ok, q_piv, _ = prove_positive_definite(to_mat(Q))
+    return (p_ok and q_ok), (f"P b = c after exact projection; exact LDLᵀ: P ≻ 0 {p_ok} (min pivot "
+                             f"{p_piv:.3g}), Q ≻ 0 {q_ok} (min pivot {q_piv:.3g}); exact test: SPR {frequency.is_spr}")
+
+
+def _verify_small_gain(spec, claim, claims) -> tuple:
+    """(56) recomputed from the stored ISPS constants and the stored KYP Q, c and G_inf."""
+    n = claim["numbers"]
+    isps = claims.get("theorem1.isps", {}).get("numbers", {})
+    kyp = claims.get("section42.kyp", {}).get("numbers", {})
+    if "a" not in isps or "Q" not in kyp:
+        missing = [name for name, ok in (("ISPS certificate", "a" in isps), ("KYP certificate", "Q" in kyp))
+                   if not ok]
+        if any(k in n for k in ("k21", "ratio", "lhs")):
+            raise _Mismatch("constants stored although Theorem 3 cannot be applied")
+        stored_isps_holds = claims.get("theorem1.isps", {}).get("holds")
+        holds = None if stored_isps_holds is None and "Q" in kyp else False
+        return holds, "Theorem 3 cannot be applied: no " + " and no ".join(missing)
+    G_inf = claims["section42.error_dynamics"]["numbers"]["G_inf"]
+    bound = error_dynamics_bound(kyp["P"], kyp["Q"], kyp["c"], G_inf)
+    result = small_gain_condition(isps["a"], isps["b"], bound.k21, bound.gamma21, gamma12=isps["d"])
+    for name in ("k11", "gamma11", "gamma12", "k21", "gamma21", "ratio", "eps1", "eps2", "lhs"):
+        value = getattr(result, name)
+        if (name in n) != (value is not None):
+            raise _Mismatch(f"{name}: stored {n.get(name)} ≠ recomputed {value}")
+        if value is not None:
+            same_array(name, n[name], value)
+    return result.holds, result.reason
+
+
 #: claim key -> verifier(spec, decoded claim, decoded claims by key) -> (holds, message)
 VERIFIERS: dict = {
     "assumption1.stabilizability": _verify_stabilizability,
@@ -270,11 +373,16 @@ VERIFIERS: dict = {
     "theorem1.kc": _verify_kc,
     "theorem1.isps": _verify_isps,
     "theorem1.design": _verify_internal_failure,
+    "section42.error_dynamics": _verify_error_dynamics,
+    "section42.spr": _verify_spr,
+    "section42.kyp": _verify_kyp,
+    "theorem3.small_gain": _verify_small_gain,
 }
 
 #: Claims every certificate must contain (the design stages' alternatives are handled in
 #: :func:`required_claims`).
-ALWAYS_REQUIRED = ("assumption1.stabilizability", "assumption2.input_sign", "assumption3.contraction")
+ALWAYS_REQUIRED = ("assumption1.stabilizability", "assumption2.input_sign", "assumption3.contraction",
+                   "section42.error_dynamics", "section42.spr", "section42.kyp", "theorem3.small_gain")
 
 
 def required_claims(keys) -> tuple:

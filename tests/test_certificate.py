@@ -3,7 +3,6 @@
 import copy
 import json
 import random
-import tomllib
 
 import numpy as np
 import pytest
@@ -13,23 +12,13 @@ from nmpnn_design.certificate import (SCHEMA_VERSION, TamperedNumber, build_cert
                                       encode, load_certificate, write_certificate)
 from nmpnn_design.design import run_design
 from nmpnn_design.errors import CertificateError
-from nmpnn_design.examples import example_path, load_example
-from nmpnn_design.spec import load_spec
+from nmpnn_design.examples import load_example
 from nmpnn_design.verify import verify_certificate
 
 
-def spec_named(name):
-    """The built-in examples, and the paper's design with k_c = "auto" (ISPS certificate holds)."""
-    if name != "paper_kc_auto":
-        return load_example(name)
-    raw = tomllib.loads(example_path("paper").read_text())
-    raw["internal"]["k_c"] = "auto"
-    return load_spec(raw)
-
-
-@pytest.fixture(scope="module", params=["paper", "paper_affine", "paper_kc_auto"])
+@pytest.fixture(scope="module", params=["paper", "paper_affine", "paper_repaired"])
 def certificate(request):
-    spec = spec_named(request.param)
+    spec = load_example(request.param)
     return build_certificate(spec, run_design(spec))
 
 

@@ -28,8 +28,19 @@ def test_examples_load_with_the_papers_design_choices():
         (20, 4, 0.01, 0.1, 0.1, 0.1, 0.9)
     assert spec.sets.full.names == ("z1", "z2", "eta", "u")
     assert str(spec.model.bhat) == "u"
-    assert set(EXAMPLES) == {"paper", "paper_affine"}
+    assert set(EXAMPLES) == {"paper", "paper_affine", "paper_repaired"}
     assert "exp((-sq(z1)))" in str(load_example("paper_affine").plant.b)
+
+
+def test_repaired_example_differs_from_the_paper_only_where_a_check_asks():
+    paper, repaired = load_example("paper"), load_example("paper_repaired")
+    assert repaired.internal.k_c == "auto" and repaired.error_dynamics.D_L == [1.0, 7.1, 0.7]
+    assert repaired.sets.full.to_dict() == {"z1": [-0.5, 0.5], "z2": [-2.0, 2.0], "eta": [-0.25, 0.25],
+                                            "u": [-5.0, 5.0]}
+    assert repaired.nn.gamma_phi == 0.01
+    assert str(repaired.plant.b) == str(paper.plant.b)
+    assert repaired.error_dynamics.N_ad == paper.error_dynamics.N_ad
+    assert repaired.error_dynamics.T == paper.error_dynamics.T
 
 
 def test_resolve_spec_accepts_names_and_paths(tmp_path):

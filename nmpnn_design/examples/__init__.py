@@ -5,6 +5,9 @@
     (default; erratum 1 in ``docs/errata.md``).
 ``paper_affine``
     Section 6 exactly as printed, b = z2 + η + u − exp(−z1²) u.
+``paper_repaired``
+    The non-affine reading with the changes every failing check asks for (k_c, a
+    leaky integrator in D_L, a box on which (23) holds, a smaller γ_φ); see the file.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from pathlib import Path
 
 from ..errors import InputError
 
-EXAMPLES = ("paper", "paper_affine")
+EXAMPLES = ("paper", "paper_affine", "paper_repaired")
 
 
 def example_path(name: str) -> Path:
