@@ -1,0 +1,73 @@
+"""Every design notebook runs, and the certificates committed in certificates/ re-verify and
+match what the notebooks produce now."""
+
+import os
+from pathlib import Path
+
+import nbformat
+import numpy as np
+import pytest
+from nbclient import NotebookClient
+
+from nmpnn_design.certificate import decode, load_certificate
+from nmpnn_design.verify import verify_certificate
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+CERTIFICATES = sorted((ROOT / "certificates").glob("*.json"))
+
+
+def test_there_are_notebooks_and_certificates():
+    assert {p.name for p in NOTEBOOKS} >= {"paper_example.ipynb", "spr_design.ipynb"}
+    assert {p.name for p in CERTIFICATES} >= {"paper.json", "paper_repaired.json"}
+
+
+@pytest.fixture(scope="module")
+def produced(tmp_path_factory):
+    """Run every notebook once, writing its certificates into a temporary directory."""
+    out = tmp_path_factory.mktemp("certificates")
+    old = os.environ.get("NMPNN_CERT_DIR")
+    os.environ["NMPNN_CERT_DIR"] = str(out)          # inherited by the kernel process
+    try:
+        for path in NOTEBOOKS:
+            book = nbformat.read(path, as_version=4)
+            NotebookClient(book, timeout=600, kernel_name="python3",
+                           resources={"metadata": {"path": str(path.parent)}}).execute()
+    finally:
+        if old is None:
+            del os.environ["NMPNN_CERT_DIR"]
+        else:
+            os.environ["NMPNN_CERT_DIR"] = old
+    return out
+
+
+@pytest.mark.parametrize("path", CERTIFICATES, ids=lambda p: p.name)
+def test_committed_certificate_verifies(path):
+    report = verify_certificate(load_certificate(path))
+    assert report.passed, report.table()
+
+
+def same_numbers(a, b):
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(same_numbers(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(same_numbers(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float, complex, np.ndarray)) and not isinstance(a, bool):
+        return np.allclose(a, b, rtol=1e-6, atol=1e-12, equal_nan=True)
+    return a == b
+
+
+@pytest.mark.parametrize("path", CERTIFICATES, ids=lambda p: p.name)
+def test_committed_certificate_matches_what_the_notebooks_produce_now(path, produced):
+    fresh_path = produced / path.name
+    assert fresh_path.exists(), f"no notebook writes {path.name}"
+    committed, fresh = load_certificate(path), load_certificate(fresh_path)
+    assert committed["spec"] == fresh["spec"] and committed["plant_hash"] == fresh["plant_hash"]
+    old = {c["key"]: c for c in committed["claims"]}
+    new = {c["key"]: c for c in fresh["claims"]}
+    assert old.keys() == new.keys()
+    for key in old:
+        assert old[key]["holds"] == new[key]["holds"], key
+        assert old[key]["method"] == new[key]["method"], key
+        assert same_numbers(decode(old[key]["numbers"]), decode(new[key]["numbers"])), key
+        assert same_numbers(decode(old[key]["witness"]), decode(new[key]["witness"])), key
