@@ -1,0 +1,336 @@
+"""Basins of attraction: closed-loop runs over many initial conditions, for each law.
+
+Every initial plant state [z; η] of a grid (:func:`grid_initial_conditions`) or of a
+random sample (:func:`random_initial_conditions`) is simulated with each control law
+(``"L"``, ``"L+ad"``, ``"L+ad-R"``, Fig. 2) by :class:`~nmpnn_design.simulate.Simulator`
+and classified by :func:`classify`.
+
+Outcome of one run (:class:`BasinCriteria`)
+-------------------------------------------
+``converged``
+    The run completed (status ``"ok"``) and max_i |x_i(t)| ≤ ``converged_tol`` over
+    the last ``tail_fraction`` of the horizon (plant state x = [z; η]).
+``bounded``
+    Completed, not converged, and max |x_i| ≤ ``escape_tol`` over that tail
+    (oscillating, or settled away from the origin).
+``diverged``
+    The state left the simulator's divergence bound (status ``"diverged"``), or the
+    run completed with a tail beyond ``escape_tol``.
+``failed``
+    The integration failed (``"solver_error"``: too much work, non-finite RHS, loss
+    of contraction) or ran out of wall-clock budget (``"timeout"``).  Kept apart: a
+    failure is not evidence of divergence.
+
+Parallelism
+-----------
+Runs are grouped in batches and submitted to a :class:`concurrent.futures.Executor`
+(a :class:`~concurrent.futures.ProcessPoolExecutor` on all cores by default; any
+executor with ``submit`` works, e.g. a Dask ``distributed`` client's executor).  The
+task payload is the picklable :class:`~nmpnn_design.simulate.ClosedLoop` plus the
+options; each worker builds its Simulator once and caches it.  A progress bar is
+written to stderr.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+import uuid
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+
+from .errors import InputError
+from .results import dataclass_to_dict, to_jsonable
+from .sets import Box
+from .simulate import LAWS, ClosedLoop, SimulationOptions, SimulationResult, Simulator
+
+OUTCOMES = ("converged", "bounded", "diverged", "failed")
+
+
+@dataclass(frozen=True)
+class BasinCriteria:
+    """Thresholds of :func:`classify` (module docstring)."""
+
+    converged_tol: float = 0.05
+    escape_tol: float = 100.0
+    tail_fraction: float = 0.1
+
+    def __post_init__(self):
+        if not (0 < self.converged_tol < self.escape_tol):
+            raise InputError("need 0 < converged_tol < escape_tol", "criteria")
+        if not (0 < self.tail_fraction <= 1):
+            raise InputError("must be in (0, 1]", "tail_fraction")
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def tail_max(result: SimulationResult, tail_fraction: float) -> float:
+    """max_i |x_i| over the last ``tail_fraction`` of the requested horizon (NaN if the
+    run stopped before that window)."""
+    start = (1.0 - tail_fraction) * result.t_final
+    window = result.t >= start - 1e-12
+    if not window.any() or result.t_stop < result.t_final:
+        return float("nan")
+    return float(np.max(np.abs(result.x[window])))
+
+
+def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria()) -> str:
+    """``"converged"``, ``"bounded"``, ``"diverged"`` or ``"failed"`` (module docstring)."""
+    if result.status == "diverged":
+        return "diverged"
+    if result.status != "ok":
+        return "failed"
+    tail = tail_max(result, criteria.tail_fraction)
+    if tail <= criteria.converged_tol:
+        return "converged"
+    if tail <= criteria.escape_tol:
+        return "bounded"
+    return "diverged"
+
+
+# ---------------------------------------------------------------------------------------
+# initial conditions
+# ---------------------------------------------------------------------------------------
+def grid_initial_conditions(state_names: Sequence[str], ranges: Mapping, points: int = 20,
+                            base: Optional[Mapping] = None) -> np.ndarray:
+    """Tensor grid over the named ``ranges`` (``{"z1": (-1, 1), "eta": (-0.5, 0.5)}``),
+    other states at ``base`` (default 0); rows are full plant states in ``state_names``
+    order.  The first axis varies slowest."""
+    box = _ranges_box(state_names, ranges)
+    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 1:
+        raise InputError(f"must be a positive integer, got {points!r}", "points")
+    axes = [np.linspace(lo, hi, int(points)) for lo, hi in zip(box.lower, box.upper)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return _fill(state_names, box.names, np.column_stack([m.ravel() for m in mesh]), base)
+
+
+def random_initial_conditions(state_names: Sequence[str], ranges: Mapping, n: int, *, seed: int = 0,
+                              base: Optional[Mapping] = None) -> np.ndarray:
+    """``n`` uniform random points in the named ``ranges`` (seeded); rows are full states."""
+    box = _ranges_box(state_names, ranges)
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(f"must be a positive integer, got {n!r}", "n")
+    return _fill(state_names, box.names, box.sample(int(n), seed), base)
+
+
+def _ranges_box(state_names, ranges) -> Box:
+    if isinstance(ranges, Box):
+        box = ranges
+    elif isinstance(ranges, Mapping) and ranges:
+        box = Box.from_ranges(ranges)
+    else:
+        raise InputError("must be a non-empty {state: (lower, upper)} mapping or a Box", "ranges")
+    unknown = [n for n in box.names if n not in state_names]
+    if unknown:
+        raise InputError(f"unknown states {unknown}; states are {tuple(state_names)}", "ranges")
+    return box
+
+
+def _fill(state_names, axis_names, values, base) -> np.ndarray:
+    base = dict(base or {})
+    unknown = set(base) - set(state_names)
+    if unknown:
+        raise InputError(f"unknown states {sorted(unknown)}", "base")
+    out = np.tile([float(base.get(n, 0.0)) for n in state_names], (values.shape[0], 1))
+    for j, name in enumerate(axis_names):
+        out[:, list(state_names).index(name)] = values[:, j]
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# result
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class BasinResult:
+    """Outcome of every (initial condition, law) pair.
+
+    Attributes
+    ----------
+    initial_conditions : ndarray (M, n)
+        Plant states [z; η] at t = 0 (columns ``state_names``).
+    axes : tuple
+        Names of the states that vary across the sweep.
+    outcome : dict
+        law -> ndarray (M,) of outcome strings (:data:`OUTCOMES`).
+    t_stop : dict
+        law -> ndarray (M,): time reached by each run.
+    tail_max : dict
+        law -> ndarray (M,): max |x_i| over the tail window (NaN if not reached).
+    reasons : dict
+        law -> tuple of the runs' ``reason`` strings.
+    """
+
+    initial_conditions: np.ndarray
+    state_names: tuple
+    axes: tuple
+    laws: tuple
+    outcome: dict
+    t_stop: dict
+    tail_max: dict
+    reasons: dict
+    t_final: float
+    mode: str
+    criteria: BasinCriteria
+    wall_time: float
+    n_workers: int
+    options: dict = field(default_factory=dict)
+
+    def counts(self, law: str) -> dict:
+        """``{outcome: number of initial conditions}`` for one law."""
+        values = self.outcome[law]
+        return {o: int(np.sum(values == o)) for o in OUTCOMES}
+
+    def fraction(self, law: str, outcome: str = "converged") -> float:
+        return float(np.mean(self.outcome[law] == outcome))
+
+    def to_dict(self) -> dict:
+        """Summary: counts per law plus every initial condition with its outcomes."""
+        return to_jsonable({
+            "state_names": self.state_names, "axes": self.axes, "laws": self.laws,
+            "t_final": self.t_final, "mode": self.mode, "criteria": self.criteria.to_dict(),
+            "wall_time": self.wall_time, "n_workers": self.n_workers, "options": self.options,
+            "n_initial_conditions": int(self.initial_conditions.shape[0]),
+            "counts": {law: self.counts(law) for law in self.laws},
+            "runs": [{"x0": dict(zip(self.state_names, map(float, x0))),
+                      **{law: {"outcome": str(self.outcome[law][i]),
+                               "t_stop": float(self.t_stop[law][i])} for law in self.laws}}
+                     for i, x0 in enumerate(self.initial_conditions)]})
+
+
+# ---------------------------------------------------------------------------------------
+# the sweep
+# ---------------------------------------------------------------------------------------
+def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAWS,
+          t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
+          executor: Optional[Executor] = None, max_workers: Optional[int] = None,
+          batch_size: Optional[int] = None, progress: bool = True) -> BasinResult:
+    """Simulate every initial condition with every law and classify the runs.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        Its :class:`~nmpnn_design.simulate.ClosedLoop` and options are shipped to the
+        workers (which rebuild and cache the integrators once each).
+    initial_conditions : array_like (M, n)
+        Full plant states (e.g. from :func:`grid_initial_conditions`).
+    laws : sequence of str
+    t_final : float
+    criteria : BasinCriteria
+    executor : concurrent.futures.Executor, optional
+        Used as given (not shut down).  Default: a ProcessPoolExecutor with
+        ``max_workers`` (default ``os.cpu_count()``) processes.
+    batch_size : int, optional
+        Runs per task (default: about 4 tasks per worker and law).
+    progress : bool
+        Progress bar on stderr.
+    """
+    if not isinstance(simulator, Simulator):
+        raise InputError("must be a nmpnn_design.simulate.Simulator", "simulator")
+    cl = simulator.closed_loop
+    ics = np.asarray(initial_conditions, dtype=float)
+    if ics.ndim != 2 or ics.shape[1] != cl.n_x or ics.shape[0] < 1:
+        raise InputError(f"must be an (M, {cl.n_x}) array of plant states {cl.state_names}, got "
+                         f"shape {ics.shape}", "initial_conditions")
+    if not np.all(np.isfinite(ics)):
+        raise InputError("must be finite", "initial_conditions")
+    laws = tuple(laws)
+    for law in laws:
+        cl.law(law)  # validates
+    if not isinstance(criteria, BasinCriteria):
+        raise InputError("must be a BasinCriteria", "criteria")
+    n_workers = int(max_workers or os.cpu_count() or 1)
+    M = ics.shape[0]
+    if batch_size is None:
+        batch_size = max(1, int(np.ceil(M / (4 * n_workers))))
+    batches = [(law, i, min(i + batch_size, M)) for law in laws for i in range(0, M, batch_size)]
+    token = uuid.uuid4().hex
+    own = executor is None
+    if own:
+        executor = ProcessPoolExecutor(max_workers=n_workers)
+    start = time.perf_counter()
+    outcome = {law: np.empty(M, dtype=object) for law in laws}
+    t_stop = {law: np.full(M, np.nan) for law in laws}
+    tails = {law: np.full(M, np.nan) for law in laws}
+    reasons = {law: [""] * M for law in laws}
+    bar = _Progress(M * len(laws), enabled=progress)
+    try:
+        futures = {executor.submit(_run_batch, token, cl, simulator.options, law, ics[a:b],
+                                   float(t_final), criteria): (law, a, b) for law, a, b in batches}
+        for fut in as_completed(futures):
+            law, a, b = futures[fut]
+            for j, (out, ts, tm, why) in enumerate(fut.result()):
+                outcome[law][a + j], t_stop[law][a + j], tails[law][a + j] = out, ts, tm
+                reasons[law][a + j] = why
+            bar.update(b - a)
+    finally:
+        bar.close()
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+    varying = tuple(n for j, n in enumerate(cl.state_names) if np.ptp(ics[:, j]) > 0)
+    return BasinResult(initial_conditions=ics, state_names=cl.state_names, axes=varying, laws=laws,
+                       outcome={law: outcome[law].astype(str) for law in laws}, t_stop=t_stop,
+                       tail_max=tails, reasons={law: tuple(r) for law, r in reasons.items()},
+                       t_final=float(t_final), mode=cl.mode, criteria=criteria,
+                       wall_time=time.perf_counter() - start,
+                       n_workers=n_workers, options=simulator.options.to_dict())
+
+
+_CACHE = threading.local()
+_BUILD_LOCK = threading.Lock()
+
+
+def _worker_simulator(token: str, closed_loop: ClosedLoop, options: SimulationOptions) -> Simulator:
+    """The Simulator of this sweep in this worker (process or thread), built once."""
+    cache = getattr(_CACHE, "sims", None)
+    if cache is None or cache[0] != token:
+        with _BUILD_LOCK:  # CasADi symbolic construction is not thread safe
+            sim = Simulator(closed_loop=closed_loop, options=options)
+        _CACHE.sims = cache = (token, sim)
+    return cache[1]
+
+
+def _run_batch(token, closed_loop, options, law, ics, t_final, criteria) -> list:
+    sim = _worker_simulator(token, closed_loop, options)
+    out = []
+    for x0 in ics:
+        res = sim.run(x0, law, t_final)
+        out.append((classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction),
+                    res.reason))
+    return out
+
+
+class _Progress:
+    """A one-line progress bar on stderr (no dependency)."""
+
+    def __init__(self, total: int, enabled: bool = True, width: int = 30):
+        self.total, self.done, self.width = max(1, total), 0, width
+        self.enabled = enabled
+        self.stream = sys.stderr  # bound now: simulations divert sys.stderr while they run
+        self.start = time.perf_counter()
+        self._draw()
+
+    def update(self, n: int):
+        self.done += n
+        self._draw()
+
+    def _draw(self):
+        if not self.enabled:
+            return
+        frac = self.done / self.total
+        filled = int(round(frac * self.width))
+        elapsed = time.perf_counter() - self.start
+        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
+        self.stream.write(f"\rbasins [{'#' * filled}{'.' * (self.width - filled)}] "
+                         f"{self.done}/{self.total} runs  {elapsed:6.1f} s  (eta {eta:5.0f} s)")
+        self.stream.flush()
+
+    def close(self):
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()

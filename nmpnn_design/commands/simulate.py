@@ -1,0 +1,111 @@
+"""``nmpnn-design simulate SPEC --law L|L+ad|L+ad-R|all --tf T [--json OUT] [--plot FIG.png]``.
+
+Simulates the closed loop of a spec (a TOML path or a built-in example name) with
+one or all of the laws of Fig. 2 and prints one line per run (status, reason,
+final and tail values).  ``--plot`` draws Fig. 2 (``all``) or the single-run
+figure; ``--json`` writes every run's summary.  Exit code 0 whenever the runs
+were made, whatever their status (a diverging law is a result).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import InputError
+from ..results import to_jsonable
+
+HELP = "simulate the closed loop (Fig. 2 of the paper) with CVODES/IDAS"
+
+
+def add_arguments(parser):
+    from ..examples import EXAMPLES
+
+    parser.add_argument("spec", help=f"spec TOML file or built-in example name ({', '.join(EXAMPLES)})")
+    parser.add_argument("--law", default=None, choices=("L", "L+ad", "L+ad-R", "all"),
+                        help="control law (default: the spec's simulation.law)")
+    parser.add_argument("--tf", type=float, default=None,
+                        help="horizon in seconds (default: the spec's simulation.t_final)")
+    parser.add_argument("--x0", default=None, metavar="NAME=VALUE,...",
+                        help="initial plant state, e.g. z1=0.2,eta=0.1 (default: spec)")
+    parser.add_argument("--mode", choices=("delayed", "implicit"), default=None,
+                        help="feedthrough of u(t) in the delay line (default: spec)")
+    parser.add_argument("--k-c", dest="k_c", default=None,
+                        help="override internal.k_c: a number or 'auto' (the printed k_c = -4 "
+                             "destabilises the internal dynamics, erratum 2)")
+    parser.add_argument("--rtol", type=float, default=None, help="integrator relative tolerance")
+    parser.add_argument("--atol", type=float, default=None, help="integrator absolute tolerance")
+    parser.add_argument("--jit", action="store_true", help="JIT-compile the right-hand side (needs a C compiler)")
+    parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the summaries as JSON")
+    parser.add_argument("--csv", type=Path, default=None, metavar="PREFIX",
+                        help="write each run's trajectory to PREFIX_<law>.csv")
+    parser.add_argument("--plot", type=Path, default=None, metavar="FIG.png", help="save the figure")
+
+
+def _parse_x0(text: str) -> dict:
+    out = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        if not sep:
+            raise InputError(f"expected NAME=VALUE, got {item!r}", "--x0")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise InputError(f"not a number: {value!r}", "--x0") from None
+    return out
+
+
+def _parse_kc(text):
+    if text is None or text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError(f"must be a number or 'auto', got {text!r}", "--k-c") from None
+
+
+def run(args) -> int:
+    from ..examples import resolve_spec
+    from ..basins import classify
+    from ..plots import plot_fig2, plot_run
+    from ..simulate import SimulationOptions, Simulator, spec_with
+
+    spec = resolve_spec(args.spec)
+    k_c = _parse_kc(args.k_c)
+    if k_c is not None:
+        spec = spec_with(spec, k_c=k_c)
+    law = args.law or spec.simulation.law
+    laws = ("L", "L+ad", "L+ad-R") if law == "all" else (law,)
+    x0 = dict(spec.simulation.x0)
+    if args.x0:
+        x0.update(_parse_x0(args.x0))
+    t_final = spec.simulation.t_final if args.tf is None else args.tf
+    opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
+    options = SimulationOptions(jit=args.jit, **opts)
+    sim = Simulator.from_spec(spec, mode=args.mode, options=options)
+    print(f"simulate {spec.name}: x0 = {x0}, t_final = {t_final:g} s, mode = {sim.mode}, "
+          f"k_c = {spec.internal.k_c} (integrators built in {sim.construction_time:.2f} s)")
+    results = {}
+    for name in laws:
+        res = sim.run(x0, name, t_final)
+        results[name] = res
+        cols = res.to_dict()["columns"]
+        print(f"  {name:7s} {classify(res):9s} {res.status:12s} t_stop = {res.t_stop:7.3f} s  "
+              f"final y = {cols['z1']['final']:+.4g}  tail max|y| = {cols['z1']['tail_max_abs']:.4g}  "
+              f"({res.wall_time:.2f} s)  {res.reason}")
+        if args.csv is not None:
+            res.to_csv(f"{args.csv}_{name}.csv")
+    if args.json is not None:
+        payload = {"spec": spec.name, "x0": x0, "t_final": t_final, "mode": sim.mode,
+                   "k_c": spec.internal.k_c,
+                   "runs": {name: dict(r.to_dict(), verdict=classify(r)) for name, r in results.items()}}
+        args.json.write_text(json.dumps(to_jsonable(payload), indent=2), encoding="utf-8")
+        print(f"summary written to {args.json}")
+    if args.plot is not None:
+        fig = plot_fig2(results, title=f"{spec.name}: x0 = {x0}, k_c = {spec.internal.k_c}") \
+            if len(results) > 1 else plot_run(next(iter(results.values())))
+        fig.savefig(args.plot, dpi=120)
+        print(f"figure written to {args.plot}")
+    sys.stdout.flush()
+    return 0

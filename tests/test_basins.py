@@ -1,0 +1,130 @@
+"""Basins of attraction (nmpnn_design.basins): classification, executors, picture.
+
+A linear plant with a linear stand-in controller (see test_simulate.py) has a
+closed loop whose stability is known in closed form (eigenvalues of the sampled
+loop), so the expected outcome of every initial condition is known: all converge
+for the stable gains, all diverge (except the origin) for the unstable ones.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from nmpnn_design.basins import (BasinCriteria, classify, grid_initial_conditions,
+                                 random_initial_conditions, sweep)
+from nmpnn_design.errors import InputError
+from nmpnn_design.plots import plot_basins
+from nmpnn_design.simulate import SimulationOptions, Simulator
+from test_simulate import PLANT, LinearGains, linear_controller, linear_plant
+
+NAMES = ("z1", "z2", "eta")
+RANGES = {"z1": (-0.5, 0.5), "eta": (-0.3, 0.3)}
+
+
+def sampled_spectral_radius(gains: LinearGains, law: str, Td=0.01) -> float:
+    """Spectral radius of the one-sample map of the linear loop (state + taps), by hand."""
+    from test_simulate import LAW_VECTORS
+
+    a_ad, a_R = LAW_VECTORS[law]
+    p = PLANT
+    A0 = np.array([[0, 1, 0, 0], [p["a0"], p["a1"], p["c"], 0], [p["g"], 0, p["F"], 0],
+                   [1, 0, 0, -gains.lam]])
+    Bu = np.array([0, 1, 0, 0.0])
+    Cx = np.array([-gains.k_y - a_R * gains.rho, 0, -gains.k_eta, -gains.k_q])
+    Ct = a_ad * np.array(gains.c[:3]) + a_ad * gains.kappa * np.eye(3)[2]
+    M = np.zeros((7, 7))
+    M[:4, :4], M[:4, 4:] = A0 + np.outer(Bu, Cx), np.outer(Bu, Ct)
+    E = expm(M * Td)
+    Phi, Gam = E[:4, :4], E[:4, 4:]
+    # taps_{k+1} = [z1_k, y tap 1, u(t_{k+1}^-)] with u(t_{k+1}^-) = Cx X_{k+1} + Ct T_k
+    big = np.zeros((7, 7))
+    big[:4, :4], big[:4, 4:] = Phi, Gam
+    big[4, 0] = 1.0
+    big[5, 4] = 1.0
+    big[6, :4] = Cx @ Phi
+    big[6, 4:] = Cx @ Gam + Ct
+    return float(np.max(np.abs(np.linalg.eigvals(big))))
+
+
+@pytest.fixture(scope="module")
+def stable_sim():
+    return Simulator(linear_plant(), linear_controller())
+
+
+@pytest.fixture(scope="module")
+def unstable_sim():
+    weak = LinearGains(k_y=0.0, k_q=0.0, k_eta=0.0)
+    return Simulator(linear_plant(), linear_controller(gains=weak), SimulationOptions(bound=1e3))
+
+
+def test_reference_radii():
+    """The classification below is checked against these hand computations."""
+    for law in ("L", "L+ad", "L+ad-R"):
+        assert sampled_spectral_radius(LinearGains(), law) < 1
+        assert sampled_spectral_radius(LinearGains(k_y=0.0, k_q=0.0, k_eta=0.0), law) > 1
+
+
+def test_grid_and_random_initial_conditions():
+    ics = grid_initial_conditions(NAMES, RANGES, 3, base={"z2": 0.1})
+    assert ics.shape == (9, 3)
+    assert np.allclose(ics[:, 1], 0.1)
+    assert sorted(set(ics[:, 0])) == [-0.5, 0.0, 0.5] and sorted(set(ics[:, 2])) == [-0.3, 0.0, 0.3]
+    rnd = random_initial_conditions(NAMES, RANGES, 50, seed=3)
+    assert rnd.shape == (50, 3) and np.all(np.abs(rnd[:, 0]) <= 0.5) and np.all(rnd[:, 1] == 0)
+    assert np.array_equal(rnd, random_initial_conditions(NAMES, RANGES, 50, seed=3))
+    with pytest.raises(InputError, match="ranges"):
+        grid_initial_conditions(NAMES, {"q": (0, 1)})
+    with pytest.raises(InputError, match="points"):
+        grid_initial_conditions(NAMES, RANGES, 0)
+
+
+@pytest.mark.parametrize("executor_cls", [ThreadPoolExecutor, ProcessPoolExecutor])
+def test_sweep_with_local_executors(stable_sim, unstable_sim, executor_cls):
+    ics = grid_initial_conditions(NAMES, RANGES, 3)
+    with executor_cls(max_workers=2) as ex:
+        good = sweep(stable_sim, ics, t_final=15.0, executor=ex, progress=False, batch_size=2)
+        bad = sweep(unstable_sim, ics, laws=("L",), t_final=30.0, executor=ex, progress=False)
+    for law in good.laws:
+        assert good.counts(law) == {"converged": 9, "bounded": 0, "diverged": 0, "failed": 0}
+    # the origin stays at rest (converged); every other initial state diverges
+    origin = np.all(ics == 0, axis=1)
+    assert np.all(bad.outcome["L"][origin] == "converged")
+    assert np.all(bad.outcome["L"][~origin] == "diverged")
+    assert np.all(bad.t_stop["L"][~origin] < 30.0)
+    assert good.axes == ("z1", "eta") and good.to_dict()["counts"]["L"]["converged"] == 9
+
+
+def test_default_process_pool_and_picture(stable_sim, capsys):
+    ics = random_initial_conditions(NAMES, RANGES, 4, seed=1)
+    res = sweep(stable_sim, ics, laws=("L+ad-R",), t_final=5.0, max_workers=2)
+    assert res.n_workers == 2 and res.counts("L+ad-R")["failed"] == 0
+    assert "basins [" in capsys.readouterr().err  # progress bar
+    fig = plot_basins(res)
+    assert len(fig.axes) == 1
+
+
+def test_classification_criteria(stable_sim, unstable_sim):
+    ok = stable_sim.run({"z1": 0.3}, "L", 15.0)
+    assert classify(ok) == "converged"
+    # the same run judged over its first second only is not yet converged
+    short = stable_sim.run({"z1": 0.3}, "L", 1.0)
+    assert classify(short, BasinCriteria(converged_tol=1e-6)) == "bounded"
+    assert classify(unstable_sim.run({"z1": 0.3}, "L", 60.0)) == "diverged"
+    timed_out = Simulator(linear_plant(), linear_controller(),
+                          SimulationOptions(wall_time=1e-3, chunk=5, rtol=1e-12, atol=1e-14))
+    assert classify(timed_out.run({"z1": 0.3}, "L", 1e4)) == "failed"
+    with pytest.raises(InputError):
+        BasinCriteria(converged_tol=1.0, escape_tol=0.5)
+
+
+def test_sweep_rejects_bad_input(stable_sim):
+    with pytest.raises(InputError, match="initial_conditions"):
+        sweep(stable_sim, np.zeros((2, 2)), progress=False)
+    with pytest.raises(InputError, match="law"):
+        sweep(stable_sim, np.zeros((1, 3)), laws=("LQR",), progress=False)
+    with pytest.raises(InputError, match="simulator"):
+        sweep(object(), np.zeros((1, 3)))
