@@ -35,18 +35,31 @@ def test_no_command_prints_help(capsys):
     assert "usage" in capsys.readouterr().out
 
 
-def test_example_paper_writes_a_report(tmp_path, capsys):
-    assert cli.main(["example", "paper", "--out", str(tmp_path)]) == 0
+def claims_of(path):
+    return {c["key"]: c for c in json.loads(path.read_text())["claims"]}
+
+
+def test_example_paper_runs_the_main_job(tmp_path, capsys):
+    # a short horizon and a 3x3 basin grid keep the test fast; the README's command uses 20 s, 20x20
+    assert cli.main(["example", "paper", "--out", str(tmp_path), "--tf", "2", "--basin-points", "3",
+                     "--no-jit"]) == 0
     out = capsys.readouterr().out
-    assert "Assumption 2" in out
-    report = json.loads((tmp_path / "paper_report.json").read_text())
-    claims = {c["key"]: c for c in report["claims"]}
+    assert "Assumption 2" in out and "re-verified, every claim confirmed" in out
+    claims = claims_of(tmp_path / "paper_certificate.json")
     assert claims["assumption1.stabilizability"]["holds"] is True
     assert claims["assumption2.input_sign"]["holds"] is True
+    assert claims["section42.spr"]["holds"] is False          # erratum 7
+    assert claims["theorem1.kc"]["holds"] is False            # erratum 2
+    for name in ("paper_fig2.png", "paper_basins.png", "paper_basins.json",
+                 "controller/nmpnn_controller.c", "controller/controller.casadi"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    basins = json.loads((tmp_path / "paper_basins.json").read_text())
+    assert basins["n_initial_conditions"] == 9
+    assert cli.main(["verify", str(tmp_path / "paper_certificate.json")]) == 0
 
 
 def test_example_paper_affine_reports_the_failing_assumption(tmp_path):
-    assert cli.main(["example", "paper_affine", "--out", str(tmp_path)]) == 0
-    report = json.loads((tmp_path / "paper_affine_report.json").read_text())
-    sign = next(c for c in report["claims"] if c["key"] == "assumption2.input_sign")
-    assert sign["holds"] is False and sign["details"]["witness"]["z1"] == 0.0
+    assert cli.main(["example", "paper_affine", "--out", str(tmp_path), "--tf", "1", "--basin-points", "2",
+                     "--no-jit"]) == 0
+    sign = claims_of(tmp_path / "paper_affine_certificate.json")["assumption2.input_sign"]
+    assert sign["holds"] is False and sign["witness"]["z1"]["hex"] == "0x0.0p+0"
