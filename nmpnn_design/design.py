@@ -191,7 +191,8 @@ def _error_dynamics_claims(spec: DesignSpec, ctx: DesignContext) -> list:
     gbar_num, gbar_den = poly_floats(ed.Gbar.num), poly_floats(ed.Gbar.den)
     claims = [Claim("section42.error_dynamics", "Sec. 4.2: error dynamics (27)-(32)", not failed, "exact",
                     "all hold: " + ", ".join(structure) if not failed else "fails: " + ", ".join(failed),
-                    numbers={"closed_loop": poly_floats(ed.closed_loop_poly), "Gbar_num": gbar_num,
+                    numbers={"closed_loop": poly_floats(ed.closed_loop_poly), "G_num": poly_floats(ed.G.num),
+                             "G_den": poly_floats(ed.G.den), "Gbar_num": gbar_num,
                              "Gbar_den": gbar_den, "G_ad_dc": ed.gad_dc, "G_inf": ed.G_inf,
                              "Tinv_hinf": ed.filter.hinf_norm, "rho": ed.rho, "p": ed.p},
                     witness=None if ed.closed_loop.witness_root is None

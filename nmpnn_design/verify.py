@@ -270,7 +270,8 @@ def _verify_error_dynamics(spec, claim, claims) -> tuple:
     """Rebuild G, Ḡ and every structural check of Section 4.2 exactly from the spec."""
     ed = error_dynamics_from_spec(spec)
     n = claim["numbers"]
-    for name, value in (("closed_loop", poly_floats(ed.closed_loop_poly)), ("Gbar_num", poly_floats(ed.Gbar.num)),
+    for name, value in (("closed_loop", poly_floats(ed.closed_loop_poly)), ("G_num", poly_floats(ed.G.num)),
+                        ("G_den", poly_floats(ed.G.den)), ("Gbar_num", poly_floats(ed.Gbar.num)),
                         ("Gbar_den", poly_floats(ed.Gbar.den)), ("G_ad_dc", ed.gad_dc), ("G_inf", ed.G_inf),
                         ("Tinv_hinf", ed.filter.hinf_norm), ("rho", ed.rho), ("p", ed.p)):
         same_array(name, n[name], value)

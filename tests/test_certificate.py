@@ -1,6 +1,7 @@
 """Certificates: round trip design -> verify, seeded mutations, unreadable files."""
 
 import copy
+import functools
 import json
 import random
 
@@ -16,10 +17,15 @@ from nmpnn_design.examples import load_example
 from nmpnn_design.verify import verify_certificate
 
 
+@functools.lru_cache(maxsize=None)
+def built(name):
+    spec = load_example(name)
+    return build_certificate(spec, run_design(spec))
+
+
 @pytest.fixture(scope="module", params=["paper", "paper_affine", "paper_repaired"])
 def certificate(request):
-    spec = load_example(request.param)
-    return build_certificate(spec, run_design(spec))
+    return copy.deepcopy(built(request.param))
 
 
 def test_lossless_round_trip():
@@ -113,6 +119,59 @@ def test_every_seeded_mutation_is_detected(certificate):
         assert not report.passed, f"mutation {label} was not detected"
         tried += 1
     assert tried >= 50
+
+
+def claim(cert, key):
+    return next(c for c in cert["claims"] if c["key"] == key)
+
+
+def bump(entry, index=None):
+    """Consistently re-encode a lossless number with one entry changed by 0.1 %."""
+    value = np.array(decode(entry), dtype=float, copy=True)
+    flat = value.reshape(-1)
+    flat[0 if index is None else index] *= 1.001
+    return encode(float(value) if value.ndim == 0 else value)
+
+
+@pytest.mark.parametrize("key, field, name, index", [
+    ("theorem1.lyapunov", "numbers", "P1", None),
+    ("theorem1.lyapunov", "numbers", "Q1", None),
+    ("theorem1.kc", "numbers", "k_c", None),
+    ("theorem1.kc", "numbers", "kc_lower_bound", None),
+    ("section42.kyp", "numbers", "P", 0),
+    ("section42.kyp", "numbers", "P", 7),
+    ("section42.kyp", "numbers", "Q", 0),
+    ("section42.kyp", "numbers", "Q", 14),
+    ("theorem1.isps", "numbers", "a", None),
+    ("theorem1.isps", "numbers", "d", None),
+    ("assumption1.sector", "numbers", "c0", None),
+])
+def test_named_numbers_of_the_repaired_certificate_are_pinned(key, field, name, index):
+    bad = copy.deepcopy(built("paper_repaired"))
+    target = claim(bad, key)[field]
+    target[name] = bump(target[name], index)
+    assert not verify_certificate(bad).passed
+
+
+@pytest.mark.parametrize("key, name", [
+    ("assumption3.contraction", "z1"), ("assumption3.contraction", "u"), ("assumption3.contraction", "z2"),
+    ("section42.spr", "omega"), ("section42.spr", "re_G"), ("section42.kyp", "omega"),
+])
+def test_every_witness_coordinate_of_the_paper_certificate_is_pinned(key, name):
+    bad = copy.deepcopy(built("paper"))
+    witness = claim(bad, key)["witness"]
+    witness[name] = encode(decode(witness[name]) + 0.01)
+    assert not verify_certificate(bad).passed
+
+
+def test_every_verdict_flip_is_detected(certificate):
+    for i, c in enumerate(certificate["claims"]):
+        for flipped in (True, False, None):
+            if flipped == c["holds"]:
+                continue
+            bad = copy.deepcopy(certificate)
+            bad["claims"][i]["holds"] = flipped
+            assert not verify_certificate(bad).passed, f"{c['key']}: {c['holds']} -> {flipped}"
 
 
 def test_tampered_spec_is_detected(certificate):
