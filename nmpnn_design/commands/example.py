@@ -8,6 +8,7 @@ exports the controller, and prints the verdict table.
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -59,7 +60,10 @@ def run(args) -> int:
     _step(f"basins ({args.basin_points}x{args.basin_points} initial conditions, 3 laws)", started)
     ranges = {"z1": spec.sets.z.range_of("z1"), spec.plant.symbols.eta_names[0]:
               spec.sets.eta.range_of(spec.plant.symbols.eta_names[0])}
-    simulator = Simulator.from_spec(spec, options=SimulationOptions(jit=args.jit))
+    jit = args.jit and shutil.which("gcc") is not None      # CasADi's shell compiler calls gcc
+    if args.jit and not jit:
+        print("no gcc found: the basin sweep runs interpreted (slower)", file=sys.stderr)
+    simulator = Simulator.from_spec(spec, options=SimulationOptions(jit=jit))
     ics = grid_initial_conditions(spec.plant.state_names, ranges, points=args.basin_points)
     basins = sweep(simulator, ics, t_final=t_final)
     plot_basins(basins, title=f"{spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s").savefig(
