@@ -145,8 +145,8 @@ def test_export_rejects_bad_arguments(tmp_path, exported):
 
 
 def test_export_command_on_a_builtin_example_and_a_file(tmp_path, capsys):
+    from nmpnn_design import cli
     from nmpnn_design.commands import export as command
-    cli = pytest.importorskip("nmpnn_design.cli")
     assert cli.main(["export", "paper", "--out", str(tmp_path / "a"), "--vectors", "1"]) == 0
     assert (tmp_path / "a" / "controller.casadi").exists()
     assert "exported controller of 'paper'" in capsys.readouterr().out

@@ -358,21 +358,18 @@ def test_law_as_vector(plant):
 
 
 # ---------------------------------------------------------------------------------------
-# the paper's controller (needs nmpnn_design.controller)
+# the paper's controller
 # ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def paper():
     """The paper's example with the corrected k_c ("auto"; the printed k_c = −4
     destabilises the η-subsystem, erratum 2) and its controller."""
-    controller = pytest.importorskip("nmpnn_design.controller")
+    from nmpnn_design.controller import build_controller
     from nmpnn_design.examples import load_example
     from nmpnn_design.simulate import spec_with
 
     spec = spec_with(load_example("paper"), k_c="auto")
-    try:
-        return spec, controller.build_controller(spec)
-    except (ImportError, InputError) as exc:  # a design module it needs is not there yet
-        pytest.skip(f"paper controller not buildable yet: {exc}")
+    return spec, build_controller(spec)
 
 
 def test_paper_stable_law_matches_scipy_reference(paper):
@@ -425,7 +422,6 @@ def test_paper_implicit_robust_law_reports_loss_of_contraction(paper):
 def test_paper_printed_gains_diverge_with_partial_trajectory():
     """The printed k_c = −4 makes y_d(η) ≈ +2.9η, so η̇ ≈ 3.7η: every law diverges
     (erratum 2).  Law L: a partial trajectory, status "diverged", a time, quickly."""
-    pytest.importorskip("nmpnn_design.controller")
     from nmpnn_design.examples import load_example
     from nmpnn_design.simulate import spec_with
 
@@ -471,7 +467,6 @@ def test_reproduce_fig2_on_the_paper(paper, tmp_path):
 
 
 def test_cli_simulate(tmp_path):
-    pytest.importorskip("nmpnn_design.controller")
     from nmpnn_design.cli import main
 
     out, fig = tmp_path / "runs.json", tmp_path / "fig.png"
