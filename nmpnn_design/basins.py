@@ -33,6 +33,9 @@ written to stderr.
 
 from __future__ import annotations
 
+import gc
+import multiprocessing
+import multiprocessing.util
 import os
 import sys
 import threading
@@ -289,10 +292,19 @@ def _worker_simulator(token: str, closed_loop: ClosedLoop, options: SimulationOp
     """The Simulator of this sweep in this worker (process or thread), built once."""
     cache = getattr(_CACHE, "sims", None)
     if cache is None or cache[0] != token:
+        if cache is None and multiprocessing.parent_process() is not None:
+            multiprocessing.util.Finalize(None, _release_worker_cache, exitpriority=0)
         with _BUILD_LOCK:  # CasADi symbolic construction is not thread safe
             sim = Simulator(closed_loop=closed_loop, options=options)
         _CACHE.sims = cache = (token, sim)
     return cache[1]
+
+
+def _release_worker_cache():
+    """Free a pool worker's Simulator at its exit, so that CasADi unloads the JIT-compiled
+    libraries and deletes their files (workers end with ``os._exit``, skipping destructors)."""
+    _CACHE.__dict__.pop("sims", None)
+    gc.collect()
 
 
 def _run_batch(token, closed_loop, options, law, ics, t_final, criteria) -> list:

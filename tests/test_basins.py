@@ -8,6 +8,10 @@ for the stable gains, all diverge (except the origin) for the unstable ones.
 
 from __future__ import annotations
 
+import gc
+import os
+import shutil
+import tempfile
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
@@ -105,6 +109,24 @@ def test_default_process_pool_and_picture(stable_sim, capsys):
     assert "basins [" in capsys.readouterr().err  # progress bar
     fig = plot_basins(res)
     assert len(fig.axes) == 1
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="the JIT needs gcc")
+def test_jit_sweep_leaves_no_compiled_files(tmp_path, monkeypatch):
+    """Pool workers exit with os._exit; their JIT libraries must still be unloaded and deleted."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # inherited by the forked workers
+    sim = Simulator(linear_plant(), linear_controller(), SimulationOptions(jit=True))
+    jit_dir = tmp_path / "nmpnn_design_jit"
+    assert any(jit_dir.iterdir())  # the parent's own compiled integrator
+    ics = grid_initial_conditions(NAMES, RANGES, 2)
+    res = sweep(sim, ics, laws=("L",), t_final=15.0, max_workers=2, progress=False)
+    assert res.counts("L")["converged"] == 4
+    parent = f"_{os.getpid()}_"
+    assert [f.name for f in jit_dir.iterdir() if f.suffix == ".c" and parent not in f.name] == []
+    assert len(list(jit_dir.glob("*.so"))) == 2  # only the parent's (controller + integrator)
+    del sim
+    gc.collect()
+    assert list(jit_dir.iterdir()) == []
 
 
 def test_classification_criteria(stable_sim, unstable_sim):
