@@ -33,8 +33,6 @@ written to stderr.
 
 from __future__ import annotations
 
-import gc
-import multiprocessing
 import multiprocessing.util
 import os
 import sys
@@ -304,7 +302,6 @@ def _release_worker_cache():
     """Free a pool worker's Simulator at its exit, so that CasADi unloads the JIT-compiled
     libraries and deletes their files (workers end with ``os._exit``, skipping destructors)."""
     _CACHE.__dict__.pop("sims", None)
-    gc.collect()
 
 
 def _run_batch(token, closed_loop, options, law, ics, t_final, criteria) -> list:
