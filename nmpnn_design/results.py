@@ -1,10 +1,10 @@
-"""Shared plumbing for result objects: JSON conversion and lossless floats.
+"""Shared plumbing for result objects: JSON conversion.
 
 Result objects are small frozen dataclasses (DESIGN.md, Conventions).  Their
 ``to_dict()`` goes through :func:`to_jsonable`, which turns numpy arrays into
 nested lists, fractions into exact ``"p/q"`` strings, complex numbers into
-``{"re", "im"}`` and nested dataclasses into dicts.  Certificates store floats
-losslessly with :func:`lossless_float` (readable value + ``float.hex``).
+``{"re", "im"}`` and nested dataclasses into dicts.  (Certificates store floats
+losslessly themselves: :mod:`nmpnn_design.certificate`.)
 """
 
 from __future__ import annotations
@@ -58,24 +58,3 @@ def dataclass_to_dict(obj: Any, exclude: tuple = ()) -> dict:
     """``to_dict`` body shared by result dataclasses: every field but ``exclude``."""
     return {f.name: to_jsonable(getattr(obj, f.name))
             for f in dataclasses.fields(obj) if f.name not in exclude}
-
-
-def lossless_float(x: float) -> dict:
-    """``{"value": x, "hex": x.hex()}``: readable and exactly recoverable."""
-    x = float(x)
-    return {"value": to_jsonable(x), "hex": x.hex()}
-
-
-def lossless_array(a) -> dict:
-    """Array version of :func:`lossless_float` (shape kept)."""
-    arr = np.asarray(a, dtype=float)
-    return {"value": to_jsonable(arr), "hex": np.vectorize(float.hex, otypes=[object])(arr).tolist()
-            if arr.ndim else arr.item().hex(), "shape": list(arr.shape)}
-
-
-def read_lossless(entry) -> Any:
-    """Inverse of :func:`lossless_float` / :func:`lossless_array`."""
-    hexes = entry["hex"]
-    if isinstance(hexes, str):
-        return float.fromhex(hexes)
-    return np.vectorize(float.fromhex, otypes=[float])(np.array(hexes, dtype=object)).reshape(entry["shape"])

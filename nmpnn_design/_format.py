@@ -1,0 +1,97 @@
+"""Number, array and point formatting for reasons, summaries and reprs (one home).
+
+Every reason string and every one-line repr of a result formats its numbers here,
+so that "0.30899", "-0.1+2j" and "(z1 = 0, u = 1)" look the same everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from fractions import Fraction
+from typing import Any, Iterable, Mapping, Optional
+
+import numpy as np
+
+
+def number(x, digits: int = 6) -> str:
+    """A real number with ``digits`` significant digits (``:.6g`` by default)."""
+    return f"{float(x):.{digits}g}"
+
+
+def complex_number(z, digits: int = 6, zero: float = 1e-12) -> str:
+    """``-1.5`` for a (numerically) real z, else ``-1.5+2j`` (|Im z| ≤ ``zero`` counts as real)."""
+    z = complex(z)
+    if abs(z.imag) < zero:
+        return f"{z.real:.{digits}g}"
+    return f"{z.real:.{digits}g}{z.imag:+.{digits}g}j"
+
+
+def root(z, digits: int = 6, zero: float = 1e-300) -> str:
+    """A root of a polynomial in s: ``s = -1`` or ``s = -1 + 2j``."""
+    z = complex(z)
+    if abs(z.imag) < zero:
+        return f"s = {z.real:.{digits}g}"
+    return f"s = {z.real:.{digits}g} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.{digits}g}j"
+
+
+def eigenvalues(values: Iterable, digits: int = 6, zero: float = 1e-12) -> str:
+    """``[-1, -2+1j, -2-1j]``."""
+    return "[" + ", ".join(complex_number(z, digits, zero) for z in values) + "]"
+
+
+def point(p: Optional[Mapping], digits: int = 6, empty: str = "none") -> str:
+    """``(z1 = 0, u = 1.5)`` for a named point, ``empty`` for None / {}."""
+    if not p:
+        return empty
+    return "(" + ", ".join(f"{k} = {float(v):.{digits}g}" for k, v in p.items()) + ")"
+
+
+def interval(lo, hi, digits: int = 6) -> str:
+    """``(lo, hi)`` (open interval)."""
+    return f"({float(lo):.{digits}g}, {float(hi):.{digits}g})"
+
+
+def intervals(pieces: Iterable, digits: int = 6) -> str:
+    """``(a, b) ∪ (c, d)``; the empty string for no pieces."""
+    return " ∪ ".join(interval(lo, hi, digits) for lo, hi in pieces)
+
+
+def value(v: Any, digits: int = 5, max_items: int = 4) -> str:
+    """Compact rendering of any key number for a one-line repr.
+
+    Floats with ``digits`` significant digits, complex as ``a+bj``, short arrays and
+    tuples in brackets, long ones by shape, dicts as named points, strings as they are.
+    """
+    if v is None:
+        return "None"
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, Fraction):
+        return f"{float(v):.{digits}g}"
+    if isinstance(v, (float, np.floating)):
+        x = float(v)
+        return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
+    if isinstance(v, (complex, np.complexfloating)):
+        return complex_number(v, digits)
+    if isinstance(v, str):
+        return v
+    if isinstance(v, Mapping):
+        items = list(v.items())
+        text = ", ".join(f"{k} = {value(x, digits, max_items)}" for k, x in items[:max_items])
+        return "(" + text + (", …" if len(items) > max_items else "") + ")"
+    if isinstance(v, np.ndarray) or isinstance(v, (list, tuple)):
+        arr = np.asarray(v, dtype=object)
+        if arr.ndim > 1 or arr.size > max_items:
+            return f"array{tuple(arr.shape)}" if isinstance(v, np.ndarray) else f"[{arr.size} items]"
+        return "[" + ", ".join(value(x, digits, max_items) for x in arr.tolist()) + "]"
+    return str(v)
+
+
+def shorten(text: str, limit: int) -> str:
+    """``text`` cut to at most ``limit`` characters (with an ellipsis), on one line."""
+    text = " ".join(str(text).split())
+    if len(text) <= limit:
+        return text
+    return text[:max(limit - 1, 0)].rstrip() + "…"
