@@ -28,10 +28,12 @@ from typing import Optional, Sequence
 import casadi as ca
 import numpy as np
 
+from . import _format
+from ._validate import positive_integer
 from .errors import AssumptionError, InputError
 from .expressions import free_symbol_names
-from .results import dataclass_to_dict
 from .sets import Box
+from .verdict import Verdict
 
 
 def state_symbol_names(r: int, n_eta: int) -> tuple:
@@ -59,8 +61,7 @@ class NormalFormSymbols:
 
     def __post_init__(self):
         for name, value in (("r", self.r), ("n_eta", self.n_eta)):
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise InputError(f"must be a positive integer, got {value!r}", name)
+            positive_integer(value, name)
         z_names, eta_names = state_symbol_names(int(self.r), int(self.n_eta))
         object.__setattr__(self, "z", ca.vertcat(*[ca.SX.sym(n) for n in z_names]))
         object.__setattr__(self, "eta", ca.vertcat(*[ca.SX.sym(n) for n in eta_names]))
@@ -81,25 +82,35 @@ class NormalFormSymbols:
         return dict(zip(names, values))
 
 
-@dataclass(frozen=True)
-class StabilizabilityResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class StabilizabilityResult(Verdict):
     """PBH test of (F, g) (Assumption 1).
 
     ``holds`` is False when some eigenvalue λ of F with Re λ ≥ 0 makes
-    ``[F − λI, g]`` rank deficient; ``witness`` is that eigenvalue and
+    ``[F − λI, g]`` rank deficient; ``witness`` is ``{"eigenvalue": λ}`` for that
+    eigenvalue (``witness_eigenvalue`` the bare complex number) and
     ``smallest_singular_value`` the relative smallest singular value of the PBH
-    matrix that decided it (rank tolerance ``tolerance``).
+    matrix that decided it (rank tolerance ``tolerance``).  ``method`` is
+    ``"numeric"`` (an SVD rank decision in floating point).
     """
 
     holds: bool
     eigenvalues: np.ndarray
-    witness: Optional[complex]
+    witness: Optional[dict]
     smallest_singular_value: float
     tolerance: float
     reason: str
 
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+    _key_numbers = ("smallest_singular_value", "witness_eigenvalue")
+
+    @property
+    def method(self) -> str:
+        return "numeric"
+
+    @property
+    def witness_eigenvalue(self) -> Optional[complex]:
+        """The uncontrollable eigenvalue λ (Re λ ≥ 0), or None."""
+        return None if self.witness is None else self.witness["eigenvalue"]
 
 
 def check_stabilizability(F, g, tolerance: float = 1e-9) -> StabilizabilityResult:
@@ -130,16 +141,19 @@ def check_stabilizability(F, g, tolerance: float = 1e-9) -> StabilizabilityResul
             if rel <= tolerance:
                 witness = complex(lam)
     if witness is not None:
-        reason = (f"eigenvalue {_format_complex(witness)} of F (Re ≥ 0) is not controllable "
+        reason = (f"eigenvalue {_format.complex_number(witness, zero=1e-14)} of F (Re ≥ 0) is not controllable "
                   f"through g: rank[F − λI, g] < {n} (relative smallest singular value {worst_sv:.3g})")
     else:
         reason = "every eigenvalue of F with Re ≥ 0 is controllable through g (PBH test)"
-    return StabilizabilityResult(witness is None, eigenvalues, witness,
-                                 float(worst_sv) if np.isfinite(worst_sv) else 1.0, tolerance, reason)
+    return StabilizabilityResult(
+        holds=witness is None, eigenvalues=eigenvalues,
+        witness=None if witness is None else {"eigenvalue": witness},
+        smallest_singular_value=float(worst_sv) if np.isfinite(worst_sv) else 1.0,
+        tolerance=tolerance, reason=reason)
 
 
-@dataclass(frozen=True)
-class InputSignResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class InputSignResult(Verdict):
     """Assumption 2 on a box: is ∂b/∂u strictly of one sign?
 
     Attributes
@@ -175,8 +189,7 @@ class InputSignResult:
     box: dict
     reason: str
 
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+    _key_numbers = ("sign", "min_abs_value", "proved_lower_bound", "n_points")
 
 
 class NormalFormPlant:
@@ -392,9 +405,11 @@ class NormalFormPlant:
     def _sign_result(self, holds, sign, box, point, value, margin, n, reason, method="sampled",
                      proved_bound=None) -> InputSignResult:
         witness = None if point is None else dict(zip(box.names, map(float, point)))
-        return InputSignResult(bool(holds), int(sign), witness, None if value is None else float(value),
-                               float(margin), None if proved_bound is None else float(proved_bound),
-                               int(n), method, box.to_dict(), reason)
+        return InputSignResult(holds=bool(holds), sign=int(sign), witness=witness,
+                               witness_value=None if value is None else float(value),
+                               min_abs_value=float(margin),
+                               proved_lower_bound=None if proved_bound is None else float(proved_bound),
+                               n_points=int(n), method=method, box=box.to_dict(), reason=reason)
 
     # -- misc -----------------------------------------------------------------------
     def expression_strings(self) -> dict:
@@ -494,7 +509,3 @@ def _local_min_signed(fn: ca.Function, sign: int, box: Box, starts: Sequence) ->
     if best_p is None:
         return None, None
     return best_p, sign * best_v
-
-
-def _format_complex(z: complex) -> str:
-    return f"{z.real:.6g}" if abs(z.imag) < 1e-14 else f"{z.real:.6g}{z.imag:+.6g}j"

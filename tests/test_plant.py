@@ -98,7 +98,7 @@ def test_stabilizability_pbh_names_the_offending_eigenvalue():
     with pytest.raises(AssumptionError) as info:
         NormalFormPlant.from_linear_part(s, s.u, F, [0.0, 1.0], [0, 0])
     assert "eigenvalue 1" in str(info.value)
-    assert info.value.result.witness == pytest.approx(1.0)
+    assert info.value.result.witness_eigenvalue == pytest.approx(1.0)
     # the stable mode being uncontrollable is fine (stabilizable, not controllable)
     plant = NormalFormPlant.from_linear_part(s, s.u, F, [1.0, 0.0], [0, 0])
     assert plant.stabilizability.holds
@@ -120,7 +120,7 @@ def test_complex_unstable_uncontrollable_pair_is_caught():
     # oscillator with Re = 0.5 decoupled from g
     F = np.array([[0.5, 2.0, 0.0], [-2.0, 0.5, 0.0], [0.0, 0.0, 1.0]])
     res = check_stabilizability(F, [0.0, 0.0, 1.0])
-    assert not res.holds and abs(res.witness.imag) == pytest.approx(2.0)
+    assert not res.holds and abs(res.witness["eigenvalue"].imag) == pytest.approx(2.0)
 
 
 def test_f_eta_must_vanish_at_the_origin():
