@@ -30,8 +30,12 @@ from typing import Optional
 import flint
 import numpy as np
 
+from . import _format
+from ._exact import fmpq_of, fraction_of_decimal, fraction_of_fmpq
+from ._validate import relative_degree
 from .errors import InputError
 from .results import dataclass_to_dict
+from .verdict import Brief, Verdict
 
 Poly = tuple  # tuple of Fraction, highest power first, no leading zeros (() is the zero polynomial)
 
@@ -52,7 +56,7 @@ def exact_number(value, name: str) -> Fraction:
         x = float(value)
         if not math.isfinite(x):
             raise InputError(f"coefficient {x!r} is not finite", name)
-        return Fraction(repr(x))
+        return fraction_of_decimal(x)
     if isinstance(value, str):
         try:
             x = Fraction(value.strip())
@@ -93,7 +97,7 @@ def to_fmpq(poly: Poly) -> flint.fmpq_poly:
 
 def from_fmpq(p: flint.fmpq_poly) -> Poly:
     """Inverse of :func:`to_fmpq`."""
-    return tuple(Fraction(int(c.p), int(c.q)) for c in reversed(p.coeffs()))
+    return tuple(fraction_of_fmpq(c) for c in reversed(p.coeffs()))
 
 
 def degree(poly: Poly) -> int:
@@ -200,13 +204,15 @@ def evaluate(p: flint.fmpq_poly, x: float) -> float:
     return int(q.p) / int(q.q)  # correctly rounded for integers of any size
 
 
-@dataclass(frozen=True)
-class HalflineRoot:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class HalflineRoot(Brief):
     """A real root x0 >= 0 of a polynomial in x = w^2 (w0 = sqrt(x0))."""
 
     x: float
     multiplicity: int
     exact_zero: bool  # x0 == 0 exactly
+
+    _key_numbers = ("x", "omega", "multiplicity")
 
     @property
     def omega(self) -> float:
@@ -228,7 +234,7 @@ def halfline_roots(p: flint.fmpq_poly) -> list:
     while coeffs[k] == 0:
         k += 1
     if k:
-        out.append(HalflineRoot(0.0, k, True))
+        out.append(HalflineRoot(x=0.0, multiplicity=k, exact_zero=True))
     rest = integer_poly(flint.fmpq_poly(coeffs[k:]))
     if rest.degree() < 1:
         return out
@@ -238,7 +244,8 @@ def halfline_roots(p: flint.fmpq_poly) -> list:
             found = [(z, m) for z, m in rest.complex_roots() if z.imag == 0]
             ambiguous = any(not (z.real > 0) and not (z.real < 0) for z, _ in found)
             if not ambiguous:
-                out.extend(HalflineRoot(float(z.real), m, False) for z, m in found if z.real > 0)
+                out.extend(HalflineRoot(x=float(z.real), multiplicity=m, exact_zero=False)
+                           for z, m in found if z.real > 0)
                 return sorted(out, key=lambda r: r.x)
         prec *= 2
 
@@ -261,13 +268,15 @@ def nonnegative_on_halfline(p: flint.fmpq_poly) -> bool:
                                   if not r.exact_zero)
 
 
-@dataclass(frozen=True)
-class HalflineMinimum:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class HalflineMinimum(Brief):
     """inf over x in [0, inf] of A(x)/B(x), with the point where it is attained."""
 
     value: float
     x: float  # math.inf when attained only in the limit
     candidates: int
+
+    _key_numbers = ("value", "x", "candidates")
 
 
 def ratio_minimum(a: flint.fmpq_poly, b: flint.fmpq_poly) -> HalflineMinimum:
@@ -301,7 +310,7 @@ def ratio_minimum(a: flint.fmpq_poly, b: flint.fmpq_poly) -> HalflineMinimum:
         lim = math.copysign(math.inf, float(leading(a) * leading(b)))
     values.append((lim, math.inf))
     best = min(values)
-    return HalflineMinimum(best[0], best[1], len(values))
+    return HalflineMinimum(value=best[0], x=best[1], candidates=len(values))
 
 
 # ----------------------------------------------------------------------------------------
@@ -309,12 +318,20 @@ def ratio_minimum(a: flint.fmpq_poly, b: flint.fmpq_poly) -> HalflineMinimum:
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class RationalTF:
-    """Exact SISO transfer function N(s)/D(s) (coefficients highest power first)."""
+@dataclass(frozen=True, repr=False)
+class RationalTF(Brief):
+    """Exact SISO transfer function N(s)/D(s) (coefficients highest power first).
+
+    A value type like :class:`~nmpnn_design.sets.Box`: ``RationalTF(num, den)``.
+    """
 
     num: Poly
     den: Poly
+
+    _key_numbers = ("order", "relative_degree")
+
+    def _headline(self) -> str:
+        return str(self)
 
     @property
     def order(self) -> int:
@@ -362,11 +379,6 @@ class RationalTF:
         return {"num": [float(c) for c in self.num], "den": [float(c) for c in self.den],
                 "num_exact": [str(c) for c in self.num], "den_exact": [str(c) for c in self.den],
                 "text": str(self)}
-
-
-def fmpq_of(x: Fraction) -> flint.fmpq:
-    """A Fraction as a flint fmpq."""
-    return flint.fmpq(x.numerator, x.denominator)
 
 
 def as_rational(num, den=None, name: str = "G", require_proper: bool = True) -> RationalTF:
@@ -417,16 +429,17 @@ def as_polynomial_tf(value, name: str) -> Poly:
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class HurwitzResult:
-    """Routh-Hurwitz verdict on a polynomial, decided in exact rationals.
+@dataclass(frozen=True, kw_only=True, repr=False)
+class HurwitzResult(Verdict):
+    """Routh-Hurwitz verdict on a polynomial, decided in exact rationals (``method`` "exact").
 
+    ``holds``: every root in the open left half-plane (``is_hurwitz`` is the old name).
     ``routh_column`` is the first column of the Routh array (exact, as far as it
     was built); ``witness_root`` the root with the largest real part (rigorous
-    enclosure midpoint) when the polynomial is not Hurwitz.
+    enclosure midpoint) when the polynomial is not Hurwitz (``witness``: ``{"root": z}``).
     """
 
-    is_hurwitz: bool
+    holds: bool
     reason: str
     polynomial: Poly
     routh_column: tuple
@@ -434,16 +447,27 @@ class HurwitzResult:
     witness_root: Optional[complex]
     max_real_part: Optional[float]
 
+    _key_numbers = ("rhp_roots", "max_real_part")
+
     @property
-    def holds(self) -> bool:
-        return self.is_hurwitz
+    def method(self) -> str:
+        return "exact"
+
+    @property
+    def is_hurwitz(self) -> bool:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
+    @property
+    def witness(self) -> Optional[dict]:
+        return None if self.witness_root is None else {"root": self.witness_root}
 
     def to_dict(self) -> dict:
         d = dataclass_to_dict(self, exclude=("polynomial", "routh_column"))
         d["polynomial"] = [float(c) for c in self.polynomial]
         d["routh_column"] = [float(c) for c in self.routh_column]
-        d["holds"] = self.is_hurwitz
-        return d
+        d["is_hurwitz"] = self.holds
+        return d | self.protocol_dict()
 
 
 def routh_column(poly: Poly) -> tuple:
@@ -476,24 +500,22 @@ def hurwitz_test(poly, name: str = "polynomial") -> HurwitzResult:
     poly = as_poly(poly, name)
     n = degree(poly)
     if n == 0:
-        return HurwitzResult(True, "constant polynomial: no roots", poly, (poly[0],), 0, None, None)
+        return HurwitzResult(holds=True, reason="constant polynomial: no roots", polynomial=poly,
+                             routh_column=(poly[0],), rhp_roots=0, witness_root=None,
+                             max_real_part=None)
     col = routh_column(poly)
     ok = len(col) == n + 1 and all(c > 0 for c in col)
     rts = roots_float(poly)
     worst = rts[np.argmax(rts.real)]
     rhp = sum(1 for z, m in roots(poly) for _ in range(m) if not (z.real < 0))
     if ok:
-        return HurwitzResult(True, f"Hurwitz: Routh column all positive; max Re(root) = "
-                             f"{worst.real:.6g}", poly, col, 0, None, float(worst.real))
-    return HurwitzResult(False, f"not Hurwitz: root {_cfmt(worst)} has Re >= 0 "
+        return HurwitzResult(holds=True, reason=f"Hurwitz: Routh column all positive; max Re(root) = "
+                             f"{worst.real:.6g}", polynomial=poly, routh_column=col, rhp_roots=0,
+                             witness_root=None, max_real_part=float(worst.real))
+    return HurwitzResult(holds=False, reason=f"not Hurwitz: root {_format.root(worst)} has Re >= 0 "
                          f"({rhp} root(s) in the closed right half-plane)",
-                         poly, col, rhp, complex(worst), float(worst.real))
-
-
-def _cfmt(z: complex) -> str:
-    if abs(z.imag) < 1e-300:
-        return f"s = {z.real:.6g}"
-    return f"s = {z.real:.6g} {'+' if z.imag >= 0 else '-'} {abs(z.imag):.6g}j"
+                         polynomial=poly, routh_column=col, rhp_roots=rhp, witness_root=complex(worst),
+                         max_real_part=float(worst.real))
 
 
 # ----------------------------------------------------------------------------------------
@@ -501,21 +523,25 @@ def _cfmt(z: complex) -> str:
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class FilterCheck:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class FilterCheck(Verdict):
     """The two conditions of Section 4.2 on the low-pass filter T^{-1}(s).
 
     ``hinf_holds``: ||T^{-1}||_inf <= 1, decided exactly as
     |T(j w)|^2 - 1 >= 0 on x = w^2 in [0, inf); ``hinf_norm`` its value and
     ``hinf_omega`` where it is attained.
-    ``no_overshoot``: ``"holds"``, ``"fails"`` or ``"undecided"`` for the step
-    response of T^{-1}; ``overshoot_reason`` says how it was decided.
+    ``overshoot_holds``: the step response of T^{-1} has no overshoot (True /
+    False / None = undecided; ``no_overshoot`` spells it ``"holds"``, ``"fails"``
+    or ``"undecided"``); ``overshoot_reason`` says how it was decided.
     Decided exactly: T not Hurwitz (fails), deg T <= 1 or all roots real and
     negative (holds: the impulse response is a convolution of positive
     exponentials, so the step response is monotone), deg T = 2 with complex
     roots (fails, overshoot exp(-pi zeta / sqrt(1 - zeta^2))).  Otherwise an
-    overshoot is searched for with ball arithmetic (rigorous ``fails`` witness);
-    when none is found the verdict is ``"undecided"``.
+    overshoot is searched for with ball arithmetic (rigorous ``fails`` witness,
+    ``method`` "proved"); when none is found the verdict is undecided.
+
+    ``holds`` is both conditions (False if either fails, None if the overshoot is
+    undecided and the H-infinity bound holds).
     """
 
     T: Poly
@@ -523,21 +549,48 @@ class FilterCheck:
     hinf_norm: float
     hinf_omega: float
     hinf_holds: bool
-    no_overshoot: str
+    overshoot_holds: Optional[bool]
     overshoot: Optional[float]
     overshoot_time: Optional[float]
     overshoot_reason: str
     real_negative_roots: bool
+    method: str
+
+    _key_numbers = ("hinf_norm", "overshoot", "overshoot_time")
 
     @property
-    def holds(self) -> bool:
-        return self.hinf_holds and self.no_overshoot == "holds"
+    def no_overshoot(self) -> str:
+        """``"holds"``, ``"fails"`` or ``"undecided"`` (from ``overshoot_holds``)."""
+        return {True: "holds", False: "fails", None: "undecided"}[self.overshoot_holds]
+
+    @property
+    def holds(self) -> Optional[bool]:
+        if not self.hinf_holds or self.overshoot_holds is False:
+            return False
+        return self.overshoot_holds
+
+    @property
+    def reason(self) -> str:
+        return (f"||T^-1||_inf = {self.hinf_norm:.6g} ({'<=' if self.hinf_holds else '>'} 1); "
+                f"step response without overshoot {self.no_overshoot}: {self.overshoot_reason}")
+
+    @property
+    def witness(self) -> Optional[dict]:
+        if self.overshoot_holds is False and self.overshoot_time is not None:
+            return {"t": self.overshoot_time, "overshoot": self.overshoot}
+        if not self.hinf_holds:
+            return {"omega": self.hinf_omega, "hinf_norm": self.hinf_norm}
+        return None
+
+    def _headline(self) -> str:
+        return (f"||T^-1||_inf {'<=' if self.hinf_holds else '>'} 1, "
+                f"no overshoot {self.no_overshoot}")
 
     def to_dict(self) -> dict:
         d = dataclass_to_dict(self, exclude=("T",))
         d["T"] = [float(c) for c in self.T]
-        d["holds"] = self.holds
-        return d
+        d["no_overshoot"] = self.no_overshoot
+        return d | self.protocol_dict()
 
 
 def check_filter(T, name: str = "T") -> FilterCheck:
@@ -561,6 +614,7 @@ def check_filter(T, name: str = "T") -> FilterCheck:
     real_neg = all(z.imag == 0 and z.real < 0 for z, _ in rts)
     n = degree(T)
     overshoot, t_os = None, None
+    method = "exact"
     if not hz.is_hurwitz:
         verdict, why = "fails", f"T^(-1) is unstable: {hz.reason}"
     elif T[-1] < 0:  # Hurwitz: all coefficients share the sign of T(0)
@@ -583,6 +637,7 @@ def check_filter(T, name: str = "T") -> FilterCheck:
                f"{100 * overshoot:.4g} % at t = {t_os:.6g}")
     else:
         found = _rigorous_overshoot(T)
+        method = "proved"
         if found is None:
             verdict = "undecided"
             why = ("T has complex roots and order > 2: no overshoot found by a rigorous "
@@ -593,8 +648,11 @@ def check_filter(T, name: str = "T") -> FilterCheck:
             verdict = "fails"
             why = (f"overshoot proved by ball arithmetic: step response exceeds its final "
                    f"value by {100 * overshoot:.4g} % at t = {t_os:.6g}")
-    return FilterCheck(T, hz.is_hurwitz, hinf, hinf_omega, hinf_holds, verdict, overshoot, t_os,
-                       why, real_neg)
+    return FilterCheck(T=T, hurwitz=hz.is_hurwitz, hinf_norm=hinf, hinf_omega=hinf_omega,
+                       hinf_holds=hinf_holds,
+                       overshoot_holds={"holds": True, "fails": False, "undecided": None}[verdict],
+                       overshoot=overshoot, overshoot_time=t_os, overshoot_reason=why,
+                       real_negative_roots=real_neg, method=method)
 
 
 def _rigorous_overshoot(T: Poly, samples: int = 400) -> Optional[tuple]:
@@ -633,8 +691,8 @@ def _rigorous_overshoot(T: Poly, samples: int = 400) -> Optional[tuple]:
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Realization:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class Realization(Brief):
     """State-space realization (A, b, c) of a strictly proper TF, eq. (32).
 
     Controllable canonical form of the *reduced* transfer function, exact
@@ -647,6 +705,15 @@ class Realization:
     A_exact: tuple = field(repr=False)
     b_exact: tuple = field(repr=False)
     c_exact: tuple = field(repr=False)
+
+    _key_numbers = ("order",)
+
+    @property
+    def order(self) -> int:
+        return int(self.A.shape[0])
+
+    def _headline(self) -> str:
+        return "controllable canonical form (A, b, c), eq. (32)"
 
     def to_dict(self) -> dict:
         return dataclass_to_dict(self, exclude=("A_exact", "b_exact", "c_exact"))
@@ -670,14 +737,17 @@ def companion_realization(tf: RationalTF) -> Realization:
     c = tuple(reversed(num))  # state x = [w, w', ..., w^{(n-1)}], y = sum c_k w^{(k)}
     A = tuple(tuple(r) for r in A)
     f = np.vectorize(float)
-    return Realization(f(np.array(A, dtype=object)).astype(float),
-                       np.array([float(v) for v in b]), np.array([float(v) for v in c]),
-                       A, b, c)
+    return Realization(A=f(np.array(A, dtype=object)).astype(float),
+                       b=np.array([float(v) for v in b]), c=np.array([float(v) for v in c]),
+                       A_exact=A, b_exact=b, c_exact=c)
 
 
-@dataclass(frozen=True)
-class ErrorDynamics:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ErrorDynamics(Verdict):
     """G(s), rho, Gbar(s), realization and checks of Section 4.2 (eqs. 24-32, 49).
+
+    The verdict (``holds``, ``method`` "exact") is that every structural check of
+    :meth:`checks` holds; ``witness`` names the failing checks.
 
     Attributes
     ----------
@@ -732,6 +802,38 @@ class ErrorDynamics:
     filter: FilterCheck
     notes: tuple
 
+    _key_numbers = ("rho", "order", "gad_dc", "G_inf")
+
+    @property
+    def method(self) -> str:
+        return "exact"
+
+    @property
+    def holds(self) -> bool:
+        return all(self.checks().values())
+
+    @property
+    def failed_checks(self) -> tuple:
+        return tuple(name for name, ok in self.checks().items() if not ok)
+
+    @property
+    def reason(self) -> str:
+        if self.holds:
+            return "all structural checks of Section 4.2 hold: " + ", ".join(self.checks())
+        return "fails: " + ", ".join(self.failed_checks)
+
+    @property
+    def witness(self) -> Optional[dict]:
+        if self.holds:
+            return None
+        out = {"failed": list(self.failed_checks)}
+        if self.closed_loop.witness_root is not None:
+            out["closed_loop_root"] = self.closed_loop.witness_root
+        return out
+
+    def _headline(self) -> str:
+        return f"Gbar = {self.Gbar}" if self.holds else self.reason
+
     def checks(self) -> dict:
         """Name -> bool of every check (the verdict table)."""
         return {
@@ -743,7 +845,7 @@ class ErrorDynamics:
             "D_ad_hurwitz": self.gad_hurwitz.is_hurwitz,
             "G_ad_0_nonzero": self.gad_dc_nonzero,
             "Tinv_hinf_le_1": self.filter.hinf_holds,
-            "Tinv_no_overshoot": self.filter.no_overshoot == "holds",
+            "Tinv_no_overshoot": self.filter.overshoot_holds is True,
         }
 
     def summary(self) -> str:
@@ -766,7 +868,7 @@ class ErrorDynamics:
         for key in ("N_L", "D_L", "N_ad", "D_ad", "T", "closed_loop_poly", "cancelled"):
             d[key] = [float(c) for c in getattr(self, key)]
         d["checks"] = self.checks()
-        return d
+        return d | self.protocol_dict()
 
 
 def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
@@ -788,9 +890,7 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
     ErrorDynamics
         G of eq. (27), rho (28), rule (29), Gbar = G T (31), realization (32), checks.
     """
-    if isinstance(r, bool) or not isinstance(r, numbers.Integral) or r < 1:
-        raise InputError(f"relative degree must be an integer >= 1, got {r!r}", "r")
-    r = int(r)
+    r = relative_degree(r, "r")
     Ltf = as_rational(L, name="L")
     Gad = as_rational(G_ad, name="G_ad")
     if not Ltf.num:
