@@ -46,6 +46,10 @@ import flint
 import numpy as np
 import scipy.linalg as sla
 
+from ._exact import (float_matrix as _fmat, fmpq_matrix as _qmat, fraction_of_decimal,
+                     fraction_of_fmpq as _fr, ldl_pivots, prove_positive_definite,
+                     rational_of_ball as _rational)
+from ._validate import positive_number, relative_degree
 from .errors import InputError, SolverError
 from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_odd_parts,
                      fmpq_of, from_fmpq, integer_poly,
@@ -54,11 +58,14 @@ from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_od
                      positive_on_halfline, ratio_minimum, real_part_numerator, to_fmpq,
                      companion_realization)
 from .results import dataclass_to_dict
+from .verdict import Verdict
+
+__all__ = ["SPRResult", "KYPResult", "SynthesisResult", "spr_test", "kyp_certificate",
+           "synthesize_spr", "plot_real_part", "plot_nyquist",
+           # re-exported from nmpnn_design._exact (their home) for existing imports
+           "ldl_pivots", "prove_positive_definite"]
 
 
-
-def _fr(q: flint.fmpq) -> Fraction:
-    return Fraction(int(q.p), int(q.q))
 
 
 # ----------------------------------------------------------------------------------------
@@ -66,14 +73,16 @@ def _fr(q: flint.fmpq) -> Fraction:
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SPRResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class SPRResult(Verdict):
     """Exact SPR verdict of a proper rational G = N/D (module docstring: definitions).
 
     Attributes
     ----------
-    is_spr, is_weak_spr, is_pr : bool
-        The three verdicts (SPR => weak SPR => PR).
+    holds : bool
+        G is SPR (``is_spr`` is the old name); ``method`` is ``"exact"``.
+    is_weak_spr, is_pr : bool
+        The weaker verdicts (SPR => weak SPR => PR).
     hurwitz : bool
         The *given* denominator is Hurwitz (hidden modes included).
     reason : str
@@ -87,6 +96,8 @@ class SPRResult:
         the failure is a pole (``witness_root``) or only at infinity.
     witness_root : complex or None
         The root of D with the largest real part when D is not Hurwitz.
+    witness : dict or None
+        ``{"omega": witness_omega, "re_G": re_at_witness}`` or ``{"root": witness_root}``.
     limit_at_infinity : float
         G(inf) for relative degree 0, lim w^2 Re G(j w) otherwise.
     margin, margin_omega : float
@@ -99,7 +110,7 @@ class SPRResult:
         G after exact cancellation of common factors; ``cancelled`` the factor.
     """
 
-    is_spr: bool
+    holds: bool
     is_weak_spr: bool
     is_pr: bool
     hurwitz: bool
@@ -121,9 +132,24 @@ class SPRResult:
     hidden_modes_stable: bool
     p_x: tuple  # p(x), highest power first (exact)
 
+    _key_numbers = ("margin", "margin_omega")
+
     @property
-    def holds(self) -> bool:
-        return self.is_spr
+    def method(self) -> str:
+        return "exact"
+
+    @property
+    def is_spr(self) -> bool:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
+    @property
+    def witness(self) -> Optional[dict]:
+        if self.witness_omega is not None:
+            return {"omega": self.witness_omega, "re_G": self.re_at_witness}
+        if self.witness_root is not None:
+            return {"root": self.witness_root}
+        return None
 
     def summary(self) -> str:
         lines = [f"G(s) = {self.G}",
@@ -144,8 +170,8 @@ class SPRResult:
         d = dataclass_to_dict(self, exclude=("p_x", "cancelled"))
         d["p_x"] = [str(c) for c in self.p_x]
         d["cancelled"] = [float(c) for c in self.cancelled]
-        d["holds"] = self.is_spr
-        return d
+        d["is_spr"] = self.holds
+        return d | self.protocol_dict()
 
 
 def _re_at(p: flint.fmpq_poly, q: flint.fmpq_poly, x: float) -> float:
@@ -249,17 +275,19 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
     InputError
         Improper G, zero denominator, non-numeric coefficients.
     """
-    if not (isinstance(omega_ref, (int, float)) and math.isfinite(omega_ref) and omega_ref > 0):
-        raise InputError(f"must be a positive finite number, got {omega_ref!r}", "omega_ref")
+    omega_ref = positive_number(omega_ref, "omega_ref")
     G = as_rational(num, den, "G")
     red = G.reduced()
     cancelled = G.common_factor()
     hz = hurwitz_test(G.den, "D")
     hidden_ok = degree(cancelled) < 1 or hurwitz_test(cancelled).is_hurwitz
     if not red.num:
-        return SPRResult(False, False, True, hz.is_hurwitz, "G = 0: PR but not SPR",
-                         "re_positive", 0.0, 0.0, None, 0, 0.0, 0.0, 0.0, omega_ref, (), (),
-                         G, red, cancelled, hidden_ok, ())
+        return SPRResult(holds=False, is_weak_spr=False, is_pr=True, hurwitz=hz.is_hurwitz,
+                         reason="G = 0: PR but not SPR", failed_condition="re_positive",
+                         witness_omega=0.0, re_at_witness=0.0, witness_root=None,
+                         relative_degree=0, limit_at_infinity=0.0, margin=0.0, margin_omega=0.0,
+                         omega_ref=omega_ref, violation_bands=(), touching_omegas=(), G=G,
+                         reduced=red, cancelled=cancelled, hidden_modes_stable=hidden_ok, p_x=())
     rel = red.relative_degree
     p = real_part_numerator(red.num, red.den)
     q = magnitude_squared(red.den)
@@ -272,7 +300,7 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
         at_inf_ok = rel == 1 and p.degree() == n - 1 and leading(p) > 0
     red_hz = hurwitz_test(red.den, "reduced D")
     k = 0 if rel == 0 else 1
-    weight = flint.fmpq_poly([1, fmpq_of(1 / Fraction(repr(float(omega_ref))) ** 2)]) ** k
+    weight = flint.fmpq_poly([1, fmpq_of(1 / fraction_of_decimal(omega_ref) ** 2)]) ** k
     ext = ratio_minimum(weight * p, q)
     margin = float(ext.value)
     margin_omega = math.sqrt(ext.x) if math.isfinite(ext.x) else math.inf
@@ -321,9 +349,12 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
                                    else f"G(inf) = {lim:.6g} > 0"))
     if failed in ("hurwitz", "hidden_mode"):
         margin = min(margin, 0.0)
-    return SPRResult(spr, weak, is_pr, hz.is_hurwitz, reason, failed, w_omega, w_re, w_root,
-                     rel, lim, margin, margin_omega, float(omega_ref), bands, touching, G, red,
-                     cancelled, hidden_ok, from_fmpq(p))
+    return SPRResult(holds=spr, is_weak_spr=weak, is_pr=is_pr, hurwitz=hz.is_hurwitz, reason=reason,
+                     failed_condition=failed, witness_omega=w_omega, re_at_witness=w_re,
+                     witness_root=w_root, relative_degree=rel, limit_at_infinity=lim, margin=margin,
+                     margin_omega=margin_omega, omega_ref=float(omega_ref), violation_bands=bands,
+                     touching_omegas=touching, G=G, reduced=red, cancelled=cancelled,
+                     hidden_modes_stable=hidden_ok, p_x=from_fmpq(p))
 
 
 # ----------------------------------------------------------------------------------------
@@ -331,13 +362,19 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class KYPResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class KYPResult(Verdict):
     """KYP certificate of eqs. (33)-(34): P = P^T > 0, A^T P + P A = -Q, Q > 0, P b = c.
 
     Attributes
     ----------
+    holds : bool or None
+        True: certified; False: no such P (``infeasible``); None: undecided or not
+        applicable.  ``method``: ``"exact"`` (exact LDL^T, or an exact impossibility
+        argument), ``"proved"`` (ball-arithmetic LDL^T for n > 12) or ``"numeric"``
+        (Clarabel's LMI optimum, when that alone decided it).
     status : str
+        Derived from ``holds`` (read-only, the old spelling):
         ``"certified"`` (P > 0 and Q > 0 proved rigorously, P b = c exactly: see
         :func:`kyp_certificate`), ``"infeasible"`` (no such P: proved by an exact
         argument when ``infeasible_proved``, else Clarabel's optimum of the LMI with
@@ -365,8 +402,8 @@ class KYPResult:
         ``witness_omega`` / ``re_at_witness`` carry its witness.
     """
 
-    status: str
-    holds: bool
+    holds: Optional[bool]
+    method: str
     reason: str
     solver_status: Optional[str]
     A: Optional[np.ndarray]
@@ -389,6 +426,21 @@ class KYPResult:
     re_at_witness: Optional[float]
     solve_time: float
 
+    _key_numbers = ("decay_rate", "tau", "ldl_min_pivot_P", "ldl_min_pivot_Q")
+
+    @property
+    def status(self) -> str:
+        """``"certified"``, ``"infeasible"``, ``"undecided"`` or ``"not_applicable"``."""
+        if self.holds is not None:
+            return "certified" if self.holds else "infeasible"
+        return "not_applicable" if self.frequency.relative_degree == 0 else "undecided"
+
+    @property
+    def witness(self) -> Optional[dict]:
+        if self.holds or self.witness_omega is None:
+            return None
+        return {"omega": self.witness_omega, "re_G": self.re_at_witness}
+
     def summary(self) -> str:
         lines = [f"KYP (33)-(34): {self.status} -- {self.reason}"]
         if self.P is not None:
@@ -401,72 +453,7 @@ class KYPResult:
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
-
-
-def _qmat(M) -> flint.fmpq_mat:
-    M = [[v if isinstance(v, Fraction) else Fraction(v) for v in row] for row in M]
-    return flint.fmpq_mat(len(M), len(M[0]), [fmpq_of(v) for row in M for v in row])
-
-
-def _fmat(M: flint.fmpq_mat) -> np.ndarray:
-    return np.array([[float(flint.arb(M[i, j])) for j in range(M.ncols())]
-                     for i in range(M.nrows())])
-
-
-def _ldl(a: list) -> list:
-    """Pivots of symmetric Gaussian elimination (LDL^T without pivoting) of the
-    square list-of-lists ``a`` (fmpq or arb entries; modified in place), stopping
-    after the first pivot that is not (provably) > 0."""
-    n = len(a)
-    pivots = []
-    for k in range(n):
-        d = a[k][k]
-        pivots.append(d)
-        if not d > 0:
-            break
-        for i in range(k + 1, n):
-            f = a[i][k] / d
-            for j in range(k + 1, n):
-                a[i][j] -= f * a[k][j]
-    return pivots
-
-
-def ldl_pivots(M: flint.fmpq_mat) -> list:
-    """Exact LDL^T pivots of a symmetric rational matrix (stops after the first
-    pivot <= 0).  M is positive definite iff all n pivots are > 0 (Sylvester)."""
-    return _ldl([[M[i, j] for j in range(M.ncols())] for i in range(M.nrows())])
-
-
-def prove_positive_definite(M: flint.fmpq_mat) -> tuple:
-    """Rigorous proof that a symmetric rational matrix is positive definite.
-
-    Exact rational LDL^T (:func:`ldl_pivots`) for n <= 12; for larger n the same
-    elimination in ball arithmetic (arb at 128, then 256 and 512 bits) on the
-    exact entries -- rigorous, since every ball contains the exact pivot.
-    Returns (proved, smallest pivot as float, method).
-    """
-    n = M.nrows()
-    if n <= 12:
-        piv = ldl_pivots(M)
-        return (len(piv) == n and all(v > 0 for v in piv)), float(flint.arb(min(piv))), \
-            "exact rational LDL^T"
-    for prec in (128, 256, 512):
-        with flint.ctx.workprec(prec):
-            piv = _ldl([[flint.arb(M[i, j]) for j in range(n)] for i in range(n)])
-            low = min(float(v.mid()) for v in piv)
-            if len(piv) == n and all(v > 0 for v in piv):
-                return True, low, f"LDL^T in {prec}-bit ball arithmetic"
-    return False, low, "ball-arithmetic LDL^T inconclusive"
-
-
-def _rational(x: flint.arb, bits: int) -> Fraction:
-    """The midpoint of a ball rounded to ``bits`` significant bits, as a Fraction."""
-    man, exp = (int(v) for v in x.mid().man_exp())
-    shift = man.bit_length() - bits
-    if shift > 0:
-        man, exp = (man + (1 << (shift - 1))) >> shift, exp + shift
-    return Fraction(man) * Fraction(2) ** exp
+        return dataclass_to_dict(self) | {"status": self.status} | self.protocol_dict()
 
 
 def _modal_transform(den: tuple) -> Optional[tuple]:
@@ -652,15 +639,18 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     red = freq.reduced
     t0 = time.perf_counter()
 
-    def result(status, reason, proved=False, kappa=kappas[-1], **kw):
+    def result(status, reason, proved=False, kappa=kappas[-1], method="numeric", **kw):
         agrees = {"certified": freq.is_spr, "infeasible": not freq.is_spr}.get(status)
+        if proved or status == "not_applicable":
+            method = "exact"
         vals = dict(solver_status=None, A=None, b=None, c=None, P=None, Q=None,
                     decay_rate=None, tau=None, residual_Pb_c=None, min_eig_P=None,
                     min_eig_Q=None, ldl_min_pivot_P=None, ldl_min_pivot_Q=None)
         vals.update(kw)
         if agrees is False:
             reason += f" -- DISAGREES with the exact test ({freq.reason})"
-        return KYPResult(status=status, holds=status == "certified", reason=reason,
+        return KYPResult(holds={"certified": True, "infeasible": False}.get(status), method=method,
+                         reason=reason,
                          kappa=float(kappa), infeasible_proved=proved, frequency=freq,
                          agrees=agrees, witness_omega=freq.witness_omega,
                          re_at_witness=freq.re_at_witness,
@@ -715,7 +705,8 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
                     decay_rate=float(sla.eigh(Qwf, Pwf, eigvals_only=True)[0]))
         if ok_p and ok_q:
             return result("certified", f"P = P^T > 0 and Q > 0 proved by {method} "
-                          f"(cond(P_f) <= {kappa:g}); P b = c holds exactly", **base)
+                          f"(cond(P_f) <= {kappa:g}); P b = c holds exactly",
+                          method="exact" if method.startswith("exact") else "proved", **base)
         return result("undecided", "the LDL^T proof of P > 0 and Q > 0 failed after "
                       f"rounding (tau*/kappa = {that:.3g}, close to the boundary)", **base)
     optimal = [(k, t) for k, st, t in tried if t is not None]
@@ -738,17 +729,18 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
 # ----------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SynthesisResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class SynthesisResult(Verdict):
     """Best N_ad (and T = prod(tau_i s + 1)) making Gbar SPR, certified exactly.
 
-    ``feasible`` is the exact verdict on the returned design (``spr``);
+    ``holds`` (old name ``feasible``) is the exact verdict on the returned design
+    (``spr``, ``method`` "exact"; ``witness`` its frequency-domain witness when not SPR);
     ``sos_margin`` the SOS optimum, ``margin`` the exact test's margin of the
     rounded design.  When infeasible for every choice, ``reason`` says why and
     ``remedy`` proposes the standard fix with numbers.
     """
 
-    feasible: bool
+    holds: bool
     reason: str
     N_ad: Optional[tuple]
     D_ad: tuple
@@ -762,9 +754,20 @@ class SynthesisResult:
     tried: tuple
     remedy: Optional[dict]
 
+    _key_numbers = ("margin", "sos_margin", "N_ad", "T")
+
     @property
-    def holds(self) -> bool:
-        return self.feasible
+    def method(self) -> str:
+        return "exact"
+
+    @property
+    def feasible(self) -> bool:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
+    @property
+    def witness(self) -> Optional[dict]:
+        return None if self.holds or self.spr is None else self.spr.witness
 
     def summary(self) -> str:
         if self.N_ad is None:
@@ -787,7 +790,7 @@ class SynthesisResult:
                            for k, v in self.remedy.items()}
         else:
             d["remedy"] = None
-        return d
+        return d | {"feasible": self.holds} | self.protocol_dict()
 
 
 def _poly_x_coeffs(p: flint.fmpq_poly, n: int, sigma: Fraction) -> np.ndarray:
@@ -810,11 +813,11 @@ def _sos_design(D_L, N_L, D_ad, r, T, dc_gain, omega_ref):
     n = degree(Dbar)
     d_nad = degree(D_L) + r - 1 - degree(T)
     q = magnitude_squared(Dbar)
-    w = flint.fmpq_poly([1, fmpq_of(1 / Fraction(repr(float(omega_ref))) ** 2)])
+    w = flint.fmpq_poly([1, fmpq_of(1 / fraction_of_decimal(omega_ref) ** 2)])
     basis = [w * real_part_numerator(from_fmpq(fD_L * fT * flint.fmpq_poly([0] * k + [1])), Dbar)
              for k in range(d_nad + 1)]  # coefficient k multiplies s^k
     q0, qn = float(_fr(q.coeffs()[0])), float(leading(q))
-    sigma = Fraction(repr(float((q0 / qn) ** (1.0 / n)))) if q0 > 0 else Fraction(1)
+    sigma = fraction_of_decimal((q0 / qn) ** (1.0 / n)) if q0 > 0 else Fraction(1)
     Qc = _poly_x_coeffs(q, n, sigma)
     scale = np.max(np.abs(Qc))
     Qc = Qc / scale
@@ -903,8 +906,7 @@ tied range is returned -- the choice farthest from the grid points that lose SPR
         When impossible because D_L(0) = 0, propose a leaky integrator
         s -> (s + eps) and synthesise it.
     """
-    if isinstance(r, bool) or not isinstance(r, int) or r < 1:
-        raise InputError(f"relative degree must be an integer >= 1, got {r!r}", "r")
+    r = relative_degree(r, "r")
     Ltf = as_rational(L, name="L")
     N_L, D_L = Ltf.num, Ltf.den
     D_ad = as_poly(D_ad, "D_ad")
@@ -922,15 +924,16 @@ tied range is returned -- the choice farthest from the grid points that lose SPR
     if why is not None:
         fix = _leaky_remedy(r, N_L, D_L, D_ad, dc_gain, T_degree, grid, omega_ref) \
             if remedy and D_L[-1] == 0 and degree(D_L) >= 1 else None
-        return SynthesisResult(False, why, None, D_ad, None, N_L, D_L, r, None, None, None, (),
-                               fix)
+        return SynthesisResult(holds=False, reason=why, N_ad=None, D_ad=D_ad, T=None, N_L=N_L,
+                               D_L=D_L, r=r, margin=None, sos_margin=None, spr=None, tried=(),
+                               remedy=fix)
     tried, candidates, best = [], [], None
     combos = (itertools.combinations_with_replacement(grid, T_degree) if T_degree <= 2 else
               ((t,) * T_degree for t in grid))
     for taus in combos:
         Tp = flint.fmpq_poly([1])
         for t in taus:
-            Tp *= flint.fmpq_poly([1, fmpq_of(Fraction(repr(t)))])
+            Tp *= flint.fmpq_poly([1, fmpq_of(fraction_of_decimal(t))])
         T = from_fmpq(Tp)
         sol = _sos_design(D_L, N_L, D_ad, r, T, dc_gain, omega_ref)
         if sol is None:
@@ -952,13 +955,15 @@ tied range is returned -- the choice farthest from the grid points that lose SPR
                 and c[2].margin >= top[1] - 1e-9 * abs(top[1])]
         best = ties[len(ties) // 2]
     if best is None:
-        return SynthesisResult(False, "the SOS programme failed for every T on the grid", None,
-                               D_ad, None, N_L, D_L, r, None, None, None, tuple(tried), None)
+        return SynthesisResult(holds=False, reason="the SOS programme failed for every T on the grid",
+                               N_ad=None, D_ad=D_ad, T=None, N_L=N_L, D_L=D_L, r=r, margin=None,
+                               sos_margin=None, spr=None, tried=tuple(tried), remedy=None)
     nad, T, res, m = best
     reason = ("certified SPR by the exact test" if res.is_spr else
               f"best design is not SPR: {res.reason}")
-    return SynthesisResult(res.is_spr, reason, nad, D_ad, tuple(float(c) for c in T), N_L, D_L,
-                           r, res.margin, m, res, tuple(tried), None)
+    return SynthesisResult(holds=res.is_spr, reason=reason, N_ad=nad, D_ad=D_ad,
+                           T=tuple(float(c) for c in T), N_L=N_L, D_L=D_L, r=r, margin=res.margin,
+                           sos_margin=m, spr=res, tried=tuple(tried), remedy=None)
 
 
 def _leaky_remedy(r, N_L, D_L, D_ad, dc_gain, T_degree, grid, omega_ref) -> dict:
@@ -970,7 +975,7 @@ def _leaky_remedy(r, N_L, D_L, D_ad, dc_gain, T_degree, grid, omega_ref) -> dict
     rest = from_fmpq(to_fmpq(D_L) / flint.fmpq_poly([0] * k + [1]))
     ladder, chosen = [], None
     for eps in (0.01, 0.05, 0.1, 0.2, 0.5, 1.0):
-        new = from_fmpq(to_fmpq(rest) * flint.fmpq_poly([fmpq_of(Fraction(repr(eps))), 1]) ** k)
+        new = from_fmpq(to_fmpq(rest) * flint.fmpq_poly([fmpq_of(fraction_of_decimal(eps)), 1]) ** k)
         if _impossibility(new, N_L, D_ad, r) is not None:
             ladder.append({"epsilon": eps, "feasible": False, "margin": None})
             continue
