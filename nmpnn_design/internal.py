@@ -26,19 +26,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from fractions import Fraction
 from typing import Any, Mapping, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from . import _format
+from ._exact import exactly_positive_definite  # noqa: F401  (re-export: its home is _exact)
+from ._exact import fmpq_matrix, is_symmetric, prove_positive_definite
 from .errors import AssumptionError, InputError, SolverError
 from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decay,
                    closed_loop_expressions, inner_error_range, level_in_box)
 from .plant import check_stabilizability
 from .results import dataclass_to_dict
 from .sets import Box
+from .verdict import Brief, Verdict
 
 #: Strictness margins of the LMI (7): P1 ⪰ δ_P I, Q1 ⪰ μ I with μ ≥ δ_Q.
 LMI_MARGIN_P = 1e-6
@@ -48,12 +51,13 @@ SECTOR_INFLATIONS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
 
 
 # -- 1. the gain k -------------------------------------------------------------------
-@dataclass(frozen=True)
-class GainDesign:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class GainDesign(Brief):
     """k of eq. (5) with F + gk Hurwitz.
 
     ``method`` is ``"user"``, ``"lqr"`` (python-control ``lqr`` with Q = I, R = 1,
-    k = −K) or ``"place"`` (``control.place`` at ``poles``).
+    k = −K) or ``"place"`` (``control.place`` at ``poles``) -- how k was chosen, not
+    a verdict method: a k that is not stabilizing raises :class:`AssumptionError`.
     """
 
     k: np.ndarray
@@ -62,6 +66,11 @@ class GainDesign:
     eigenvalues: np.ndarray
     hurwitz: bool
     reason: str
+
+    _key_numbers = ("k", "eigenvalues")
+
+    def _headline(self) -> str:
+        return f"k by {self.method}, F + gk {'Hurwitz' if self.hurwitz else 'NOT Hurwitz'}"
 
     def to_dict(self) -> dict:
         return dataclass_to_dict(self)
@@ -113,18 +122,23 @@ def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None) -> Gai
         method, poles = "user", None
     eigs = np.linalg.eigvals(F + np.outer(g, gain))
     hurwitz = bool(np.all(eigs.real < 0))
-    text = ", ".join(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z.real:.6g}{z.imag:+.6g}j" for z in eigs)
+    text = _format.eigenvalues(eigs)
     if not hurwitz:
-        raise AssumptionError(f"k = {gain.tolist()} does not make F + gk Hurwitz: eigenvalues [{text}]",
-                              "internal.k", GainDesign(gain, method, poles, eigs, False, ""))
-    return GainDesign(gain, method, poles, eigs, True,
-                      f"F + gk Hurwitz ({method}): eigenvalues [{text}]")
+        raise AssumptionError(f"k = {gain.tolist()} does not make F + gk Hurwitz: eigenvalues {text}",
+                              "internal.k", GainDesign(k=gain, method=method, poles=poles,
+                                                       eigenvalues=eigs, hurwitz=False, reason=""))
+    return GainDesign(k=gain, method=method, poles=poles, eigenvalues=eigs, hurwitz=True,
+                      reason=f"F + gk Hurwitz ({method}): eigenvalues {text}")
 
 
 # -- 2. sector fit -------------------------------------------------------------------
-@dataclass(frozen=True)
-class SectorFit:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class SectorFit(Verdict):
     """Sector constants of (2): ‖Δη(z1, η)‖ ≤ c0 + c1|z1| + c2‖η‖ on ``box``.
+
+    Verdict: ``holds`` is True when the bound is proved on the box *and* c1 < ‖g‖
+    (Assumption 1), False when a counterexample to the bound remains or c1 ≥ ‖g‖
+    with proved constants, None when the proof stayed undecided.
 
     Attributes
     ----------
@@ -137,11 +151,13 @@ class SectorFit:
     c0_bump : float
         Added to c0 per unit ρ (1 % of the sampled max ‖Δη‖; needed when Δη(0, 0) = 0
         and c0 = 0, where the bound is tight at the origin and cannot be proved strictly).
-    method : {"proved", "sampled", "refuted"}
-        ``"sampled"``: proof undecided at the largest inflation (constants of that
-        inflation kept); ``"refuted"``: a counterexample remains (see ``reason``).
-        The ISPS certificate does not rely on these constants: it is verified with
-        the true Δη.
+    proof_verdict : {"proved", "refuted", "undecided"}
+        The interval proof of the accepted constants; ``"undecided"``: undecided at
+        the largest inflation (constants of that inflation kept); ``"refuted"``: a
+        counterexample remains (see ``reason`` and ``witness``).  The ISPS
+        certificate does not rely on these constants: it is verified with the true Δη.
+    method : {"proved", "sampled"}
+        ``"proved"`` when the prover decided (proved or refuted), else ``"sampled"``.
     proof : dict or None
         The :class:`~nmpnn_design.interval.ProofResult` of the accepted constants.
     assumption1 : bool
@@ -155,7 +171,7 @@ class SectorFit:
     objective: Any
     inflation: float
     c0_bump: float
-    method: str
+    proof_verdict: str
     proof: Optional[dict]
     n_samples: int
     sampled_max_norm: float
@@ -164,12 +180,27 @@ class SectorFit:
     assumption1: bool
     reason: str
 
+    _key_numbers = ("c0", "c1", "c2", "g_norm", "inflation")
+
+    @property
+    def method(self) -> str:
+        return "sampled" if self.proof_verdict == "undecided" else "proved"
+
+    @property
+    def holds(self) -> Optional[bool]:
+        return {"proved": self.assumption1, "refuted": False}.get(self.proof_verdict)
+
+    @property
+    def witness(self) -> Optional[dict]:
+        return (self.proof or {}).get("witness") if self.proof_verdict == "refuted" else None
+
     @property
     def c(self) -> tuple:
         return (self.c0, self.c1, self.c2)
 
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+    def _headline(self) -> str:
+        return (f"‖Δη‖ ≤ {self.c0:.4g} + {self.c1:.4g}|z1| + {self.c2:.4g}‖η‖ {self.proof_verdict}, "
+                f"c1 {'<' if self.assumption1 else '≥'} ‖g‖")
 
 
 def _objective_weights(objective, samples_abs_z1, samples_norm_eta) -> list:
@@ -276,6 +307,7 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
             break
     rho, cc = used
     method = {True: "proved", False: "refuted", None: "sampled"}[proof.holds]
+    proof_verdict = {True: "proved", False: "refuted", None: "undecided"}[proof.holds]
     a1 = bool(cc[1] < g_norm)
     reason = (f"‖Δη‖ ≤ {cc[0]:.6g} + {cc[1]:.6g}|z1| + {cc[2]:.6g}‖η‖ {method} on {box.to_dict()}"
               f" (LP on {len(points)} points, inflation ρ = {rho:g}); "
@@ -283,23 +315,30 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
                  f"c1 = {cc[1]:.6g} ≥ ‖g‖ = {g_norm:.6g}: Assumption 1 fails"))
     if not proof.holds:
         reason += f"; not proved even at the largest inflation: {proof.reason}"
-    return SectorFit(float(cc[0]), float(cc[1]), float(cc[2]), tuple(map(float, c_lp)),
-                     objective if isinstance(objective, str) else
+    return SectorFit(c0=float(cc[0]), c1=float(cc[1]), c2=float(cc[2]), c_lp=tuple(map(float, c_lp)),
+                     objective=objective if isinstance(objective, str) else
                      dict(objective) if isinstance(objective, Mapping) else list(objective),
-                     float(rho), bump, method, proof.to_dict(), len(points), float(norms.max()),
-                     box.to_dict(), g_norm, a1, reason)
+                     inflation=float(rho), c0_bump=bump, proof_verdict=proof_verdict,
+                     proof=proof.to_dict(), n_samples=len(points), sampled_max_norm=float(norms.max()),
+                     box=box.to_dict(), g_norm=g_norm, assumption1=a1, reason=reason)
 
 
 # -- 3. P1 and Q1 --------------------------------------------------------------------
-@dataclass(frozen=True)
-class LyapunovDesign:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class LyapunovDesign(Verdict):
     """P1, Q1 of eq. (7): (F+gk)ᵀP1 + P1(F+gk) = −Q1, P1 ≻ 0, Q1 ≻ 0.
 
     Attributes
     ----------
-    feasible : bool
-        True only for solver status ``optimal`` *and* every re-check passing.
-    method : {"lmi", "lyapunov"}
+    holds : bool
+        True only for solver status ``optimal`` *and* every re-check passing
+        (``feasible`` is the old name).
+    method : {"exact", "numeric"}
+        ``"exact"`` when the returned matrices were checked in exact rational
+        arithmetic, ``"numeric"`` when the solver (or the Hurwitz test of F + gk)
+        already said no.
+    construction : {"lmi", "lyapunov"}
+        How P1 was obtained (the LMI or the Lyapunov equation for a user Q1).
     status : str
         cvxpy status (``"lmi"``) or ``"solved"`` (``"lyapunov"``).
     residual : float
@@ -307,13 +346,15 @@ class LyapunovDesign:
     eig_P1, eig_Q1 : ndarray
     exact_pd : bool
         P1 ≻ 0 and Q1 = −(AᵀP1 + P1A) ≻ 0 decided in exact rational arithmetic
-        for the stored float matrices (LDLᵀ pivots).
+        for the stored float matrices (LDLᵀ pivots, :mod:`nmpnn_design._exact`);
+        ``min_pivot_P1``, ``min_pivot_Q1`` the smallest pivots.
     hidden_condition : bool
         β2 σ_min(P1) < 1, needed for the factor of (9) to be positive.
     """
 
-    feasible: bool
+    holds: bool
     method: str
+    construction: str
     status: str
     P1: Optional[np.ndarray]
     Q1: Optional[np.ndarray]
@@ -321,34 +362,33 @@ class LyapunovDesign:
     eig_P1: Optional[np.ndarray]
     eig_Q1: Optional[np.ndarray]
     exact_pd: bool
+    min_pivot_P1: Optional[float]
+    min_pivot_Q1: Optional[float]
     sigma_min: Optional[float]
     sigma_max: Optional[float]
     hidden_condition: bool
     reason: str
 
+    _key_numbers = ("sigma_min", "sigma_max", "residual", "min_pivot_Q1")
+
+    @property
+    def feasible(self) -> bool:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
+    @property
+    def witness(self) -> None:
+        return None
+
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+        return dataclass_to_dict(self) | {"feasible": self.holds} | self.protocol_dict()
 
 
-def exactly_positive_definite(M) -> bool:
-    """Is the symmetric matrix ``M`` (floats, taken exactly) positive definite?
-
-    LDLᵀ elimination in :class:`fractions.Fraction`; True iff every pivot > 0.
-    """
-    A = [[Fraction(float(x)) for x in row] for row in np.asarray(M, float)]
-    n = len(A)
-    if any(A[i][j] != A[j][i] for i in range(n) for j in range(n)):
-        return False
-    return _fraction_pd(A)
-
-
-def _exact_q1(A, P1) -> list:
-    """−(AᵀP1 + P1A) in exact rationals of the float entries."""
-    Af = [[Fraction(float(x)) for x in row] for row in np.asarray(A, float)]
-    Pf = [[Fraction(float(x)) for x in row] for row in np.asarray(P1, float)]
-    n = len(Af)
-    return [[-(sum(Af[k][i] * Pf[k][j] for k in range(n)) + sum(Pf[i][k] * Af[k][j] for k in range(n)))
-             for j in range(n)] for i in range(n)]
+def _infeasible_lyapunov(construction: str, status: str, reason: str) -> LyapunovDesign:
+    return LyapunovDesign(holds=False, method="numeric", construction=construction, status=status,
+                          P1=None, Q1=None, residual=None, eig_P1=None, eig_Q1=None, exact_pd=False,
+                          min_pivot_P1=None, min_pivot_Q1=None, sigma_min=None, sigma_max=None,
+                          hidden_condition=False, reason=reason)
 
 
 def _checked_lyapunov(A, P1, Q1, method, status, beta2) -> LyapunovDesign:
@@ -356,8 +396,11 @@ def _checked_lyapunov(A, P1, Q1, method, status, beta2) -> LyapunovDesign:
     Q1 = 0.5 * (Q1 + Q1.T)
     residual = float(np.linalg.norm(A.T @ P1 + P1 @ A + Q1) / max(1.0, np.linalg.norm(Q1)))
     eig_p, eig_q = np.linalg.eigvalsh(P1), np.linalg.eigvalsh(Q1)
-    q_exact = _exact_q1(A, P1)
-    exact = exactly_positive_definite(P1) and _fraction_pd(q_exact)
+    Aq, Pq = fmpq_matrix(np.asarray(A, float)), fmpq_matrix(P1)
+    q_exact = -(Aq.transpose() * Pq + Pq * Aq)          # −(AᵀP1 + P1A), exact
+    p_ok, p_piv, _ = prove_positive_definite(Pq)
+    q_ok, q_piv, _ = prove_positive_definite(q_exact)
+    exact = is_symmetric(Pq) and p_ok and q_ok
     s_min, s_max = float(eig_p.min()), float(eig_p.max())
     hidden = bool(beta2 * s_min < 1)
     problems = []
@@ -375,22 +418,10 @@ def _checked_lyapunov(A, P1, Q1, method, status, beta2) -> LyapunovDesign:
     reason = ("P1 ≻ 0, Q1 ≻ 0 (floating point and exact), residual "
               f"{residual:.2e}, λ(P1) ∈ [{s_min:.6g}, {s_max:.6g}], λ_min(Q1) = {eig_q.min():.6g}, "
               f"β2σ_min(P1) = {beta2 * s_min:.4g} < 1") if feasible else "; ".join(problems)
-    return LyapunovDesign(feasible, method, status, P1, Q1, residual, eig_p, eig_q, exact, s_min, s_max,
-                          hidden, reason)
-
-
-def _fraction_pd(M) -> bool:
-    """LDLᵀ pivot test on a matrix of Fractions (exact)."""
-    A = [list(row) for row in M]
-    n = len(A)
-    for i in range(n):
-        if A[i][i] <= 0:
-            return False
-        for r in range(i + 1, n):
-            f = A[r][i] / A[i][i]
-            for col in range(i, n):
-                A[r][col] -= f * A[i][col]
-    return True
+    return LyapunovDesign(holds=feasible, method="exact", construction=method, status=status, P1=P1,
+                          Q1=Q1, residual=residual, eig_P1=eig_p, eig_Q1=eig_q, exact_pd=exact,
+                          min_pivot_P1=p_piv, min_pivot_Q1=q_piv, sigma_min=s_min, sigma_max=s_max,
+                          hidden_condition=hidden, reason=reason)
 
 
 def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
@@ -417,8 +448,8 @@ def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
             raise InputError(f"must be positive definite, eigenvalues {np.linalg.eigvalsh(Q1).tolist()}",
                              "internal.Q1")
         if np.any(np.linalg.eigvals(A).real >= 0):
-            return LyapunovDesign(False, "lyapunov", "not Hurwitz", None, None, None, None, None, False,
-                                  None, None, False, "F + gk is not Hurwitz: (7) has no P1 ≻ 0")
+            return _infeasible_lyapunov("lyapunov", "not Hurwitz",
+                                        "F + gk is not Hurwitz: (7) has no P1 ≻ 0")
         P1 = scipy.linalg.solve_continuous_lyapunov(A.T, -Q1)
         return _checked_lyapunov(A, P1, Q1, "lyapunov", "solved", beta2)
     import cvxpy as cp
@@ -435,9 +466,9 @@ def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
     except cp.SolverError as exc:
         raise SolverError(f"Clarabel could not solve the LMI (7): {exc}", "internal.Q1") from None
     if prob.status != cp.OPTIMAL:
-        return LyapunovDesign(False, "lmi", str(prob.status), None, None, None, None, None, False, None,
-                              None, False, f"LMI (7) solver status {prob.status!r}: not feasible"
-                              + (" (F + gk not Hurwitz?)" if "infeasible" in str(prob.status) else ""))
+        return _infeasible_lyapunov("lmi", str(prob.status),
+                                    f"LMI (7) solver status {prob.status!r}: not feasible"
+                                    + (" (F + gk not Hurwitz?)" if "infeasible" in str(prob.status) else ""))
     design = _checked_lyapunov(A, np.asarray(P.value, float), np.asarray(Q.value, float), "lmi",
                                str(prob.status), beta2)
     if not design.feasible:
@@ -448,9 +479,12 @@ def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
 
 
 # -- 4. k_c --------------------------------------------------------------------------
-@dataclass(frozen=True)
-class KcBound:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class KcBound(Verdict):
     """Admissible k_c: the corrected (13) beside the printed one.
+
+    Verdict: ``holds`` is True when the corrected (13) admits some k_c (``intervals``
+    non-empty); ``method`` "numeric" (generalised eigenvalues in floating point).
 
     Attributes
     ----------
@@ -482,11 +516,22 @@ class KcBound:
     operating_interval: Optional[tuple]
     reason: str
 
+    _key_numbers = ("lower", "paper_lower", "factor")
+
+    @property
+    def holds(self) -> bool:
+        return bool(self.intervals)
+
+    @property
+    def method(self) -> str:
+        return "numeric"
+
+    @property
+    def witness(self) -> None:
+        return None
+
     def admits(self, k_c: float) -> bool:
         return any(lo < k_c < hi for lo, hi in self.intervals)
-
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
 
 
 def kc_bounds(A, P1, Q1, g, beta1: float, beta2: float, c1: float, *, k=None,
@@ -512,13 +557,15 @@ def kc_bounds(A, P1, Q1, g, beta1: float, beta2: float, c1: float, *, k=None,
     if k is not None and eta_box is not None and z1_range is not None:
         operating = _operating_interval(np.asarray(k, float).ravel(), np.asarray(P1) @ g, eta_box,
                                         z1_range, factor)
-    reason = (f"corrected (13): k_c ∈ {_fmt_intervals(intervals)}; printed (13): k_c > {paper:.6g}; "
+    reason = (f"corrected (13): k_c ∈ {_format.intervals(intervals)}; printed (13): k_c > {paper:.6g}; "
               f"Theorem 1 as printed: k_c > β1 = {beta1:.6g}") if intervals else \
         "corrected (13) admits no k_c (m(κ) ≤ 0 for every κ): ISPS cannot be shown by the chain"
     if k is not None and eta_box is not None and z1_range is not None:
-        reason += ("; y_d(Ω_η) stays in the z1 range for k_c ∈ " + _fmt_intervals([operating])
+        reason += ("; y_d(Ω_η) stays in the z1 range for k_c ∈ " + _format.intervals([operating])
                    if operating else "; y_d(Ω_η) leaves the z1 range for every k_c")
-    return KcBound(intervals, lower, paper, beta1, factor, closed, operating, reason)
+    return KcBound(intervals=intervals, lower=lower, paper_lower=paper,
+                   paper_condition_kc_gt_beta1=beta1, factor=factor, scalar_closed_form=closed,
+                   operating_interval=operating, reason=reason)
 
 
 def _operating_interval(k, h, eta_box: Box, z1_range: tuple, factor: float) -> Optional[tuple]:
@@ -538,13 +585,12 @@ def _operating_interval(k, h, eta_box: Box, z1_range: tuple, factor: float) -> O
     return (factor * lo_k, factor * hi_k)
 
 
-def _fmt_intervals(intervals) -> str:
-    return " ∪ ".join(f"({lo:.6g}, {hi:.6g})" for lo, hi in intervals)
-
-
-@dataclass(frozen=True)
-class KcChoice:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class KcChoice(Verdict):
     """The k_c used: user-given (checked) or ``"auto"`` (chosen).
+
+    Verdict: ``holds`` (old name ``admissible``) -- k_c lies in the corrected (13)'s
+    admissible set (``method`` "numeric", as that set).
 
     ``auto`` maximises over the admissible κ the tracking error the chain tolerates on
     the operating set: min(E(κ), (m(κ)·r_box − D)/L), where E(κ) keeps z1 = y_d − e in
@@ -554,12 +600,27 @@ class KcChoice:
     k_c: float
     kappa: float
     source: str
-    admissible: bool
+    holds: bool
     predicted_tolerable_error: Optional[float]
     reason: str
 
+    _key_numbers = ("k_c", "kappa", "predicted_tolerable_error")
+
+    @property
+    def method(self) -> str:
+        return "numeric"
+
+    @property
+    def admissible(self) -> bool:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
+    @property
+    def witness(self) -> Optional[dict]:
+        return None if self.holds else {"k_c": self.k_c}
+
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+        return dataclass_to_dict(self) | {"admissible": self.holds} | self.protocol_dict()
 
 
 def choose_kc(spec_kc, bound: KcBound, *, A, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> KcChoice:
@@ -579,14 +640,15 @@ def choose_kc(spec_kc, bound: KcBound, *, A, k, P1, Q1, g, beta1, c, eta_box, z1
         kappa = k_c / bound.factor
         ok = bound.admits(k_c)
         tol = tolerable(kappa)
-        reason = (f"k_c = {k_c:.6g} admissible (corrected (13): {_fmt_intervals(bound.intervals)})" if ok
+        reason = (f"k_c = {k_c:.6g} admissible (corrected (13): {_format.intervals(bound.intervals)})" if ok
                   else f"k_c = {k_c:.6g} is NOT admissible: corrected (13) needs k_c ∈ "
-                       f"{_fmt_intervals(bound.intervals) or '∅'}")
+                       f"{_format.intervals(bound.intervals) or '∅'}")
         op = bound.operating_interval
         if op is not None and not op[0] < k_c < op[1]:
             reason += (f"; y_d(η) leaves the z1 range on the η-box (needs k_c ∈ "
-                       f"{_fmt_intervals([op])})")
-        return KcChoice(k_c, kappa, "user", ok, tol if tol > 0 else None, reason)
+                       f"{_format.intervals([op])})")
+        return KcChoice(k_c=k_c, kappa=kappa, source="user", holds=ok,
+                        predicted_tolerable_error=tol if tol > 0 else None, reason=reason)
     if not bound.intervals:
         raise AssumptionError(bound.reason, "internal.k_c")
     from scipy.optimize import minimize_scalar
@@ -611,9 +673,10 @@ def choose_kc(spec_kc, bound: KcBound, *, A, k, P1, Q1, g, beta1, c, eta_box, z1
             best = (val, x)
     val, kappa = best
     k_c = kappa * bound.factor
-    return KcChoice(k_c, kappa, "auto", bound.admits(k_c), val if val > 0 else None,
-                    f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({val:.4g}) over the "
-                    f"admissible set {_fmt_intervals(bound.intervals)}")
+    return KcChoice(k_c=k_c, kappa=kappa, source="auto", holds=bound.admits(k_c),
+                    predicted_tolerable_error=val if val > 0 else None,
+                    reason=f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({val:.4g}) over the "
+                           f"admissible set {_format.intervals(bound.intervals)}")
 
 
 # -- 5. v and y_d --------------------------------------------------------------------
@@ -632,8 +695,8 @@ def reference_functions(eta, k, P1, g, kappa: float) -> tuple:
 
 
 # -- the whole of Section 3 ----------------------------------------------------------
-@dataclass(frozen=True)
-class InternalDesign:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class InternalDesign(Brief):
     """Result of :func:`design_internal` (Section 3).
 
     Attributes
@@ -672,6 +735,12 @@ class InternalDesign:
     reference_function: Any = field(repr=False)
     v_function: Any = field(repr=False)
     closed_loop_function: Any = field(repr=False)
+
+    _key_numbers = ("k_c", "kappa", "beta1", "beta2", "kc_lower_bound")
+
+    def _headline(self) -> str:
+        isps = "no ISPS certificate" if self.isps is None else f"ISPS {self.isps.verdict_word}"
+        return f"y_d(η) = {_format.value(self.y_d_gain)}·η, {isps}"
 
     @property
     def kc_lower_bound(self) -> Optional[float]:
@@ -754,5 +823,7 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         cert = certify_isps(plant, k=gain.k, P1=P1, Q1=Q1, kappa=choice.kappa, k_c=choice.k_c,
                             c=sector.c, beta1=beta1, eta_box=spec.sets.eta, z1_range=z1_range,
                             e_range=e_range, max_seconds=proof_seconds, n_random=n_random, seed=seed)
-    return InternalDesign(gain.k, plant.g.copy(), P1, Q1, choice.k_c, choice.kappa, beta1, beta2, gain,
-                          sector, lyap, bound, choice, cert, yd_fn, v_fn, cl_fn)
+    return InternalDesign(k=gain.k, g=plant.g.copy(), P1=P1, Q1=Q1, k_c=choice.k_c, kappa=choice.kappa,
+                          beta1=beta1, beta2=beta2, gain=gain, sector=sector, lyapunov=lyap,
+                          kc_bound=bound, kc_choice=choice, isps=cert, reference_function=yd_fn,
+                          v_function=v_fn, closed_loop_function=cl_fn)

@@ -47,9 +47,11 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
+from . import _format
 from .errors import InputError
 from .results import dataclass_to_dict
 from .sets import Box
+from .verdict import Verdict
 
 #: Young parameters θ tried in the chain (the scalar-exact c1/(2‖g‖) is always added).
 _THETA_GRID = tuple(np.concatenate([np.logspace(-4, -1, 25), np.linspace(0.1, 0.95, 35)]))
@@ -173,15 +175,16 @@ def complete_squares(m: float, D: float, L: float, E: float) -> Optional[tuple]:
 
 
 # -- the certificate -----------------------------------------------------------------
-@dataclass(frozen=True)
-class ChainBound:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ChainBound(Verdict):
     """The corrected inequality chain of Theorem 1 for the chosen κ.
 
-    ``valid`` is False when the chain does not apply (m ≤ 0, or the e-range lets
-    z1 = y_d(η) − e leave the box on which the sector bound (2) was proved).
+    ``holds`` (old name ``valid``) is False when the chain does not apply (m ≤ 0, or
+    the e-range lets z1 = y_d(η) − e leave the box on which the sector bound (2) was
+    proved); ``method`` "numeric" (eigenvalues in floating point).
     """
 
-    valid: bool
+    holds: bool
     m: float
     theta: float
     D: float
@@ -193,36 +196,60 @@ class ChainBound:
     epsilon2: Optional[float]
     reason: str
 
+    _key_numbers = ("m", "theta", "a", "b", "d")
+
+    @property
+    def method(self) -> str:
+        return "numeric"
+
+    @property
+    def valid(self) -> bool:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
+    @property
+    def witness(self) -> None:
+        return None
+
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+        return dataclass_to_dict(self) | {"valid": self.holds} | self.protocol_dict()
 
 
-@dataclass(frozen=True)
-class PaperChain:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class PaperChain(Verdict):
     """The printed (12)–(13) evaluated for this design, and whether (12) is true.
 
     a = Q1m + σ_min(P1)(k_c − β1) − 2, b = ((c1 + ‖g‖)σ̄(P1))²/4, d = (c0σ̄(P1))²/4.
-    ``condition13`` is the printed (13) (a > 0).  ``claim_holds`` is the verdict
-    on the printed (12) itself, checked on the box with the true Δη: False with a
-    witness means the paper's chain claims more than is true.
+    ``condition13`` is the printed (13) (a > 0).  ``holds`` (old name
+    ``claim_holds``) is the verdict on the printed (12) itself, checked on the box
+    with the true Δη: False with a witness means the paper's chain claims more than
+    is true; None when the printed (13) fails (the chain claims nothing) or the
+    proof is undecided.
     """
 
     a: float
     b: float
     d: float
     condition13: bool
-    claim_holds: Optional[bool]
+    holds: Optional[bool]
     method: str
     witness: Optional[dict]
     witness_value: Optional[float]
     reason: str
 
+    _key_numbers = ("a", "b", "d", "witness_value")
+
+    @property
+    def claim_holds(self) -> Optional[bool]:
+        """Old name of :attr:`holds`."""
+        return self.holds
+
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+        return dataclass_to_dict(self) | {"claim_holds": self.holds} | self.protocol_dict()
 
 
-@dataclass(frozen=True)
-class ISPSCertificate:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ISPSCertificate(Verdict):
     """dL1/dt ≤ −a‖η‖² + b|e|² + d on η-box × e-range, L1 = ½ηᵀP1η (eqs. 10–14).
 
     Attributes
@@ -253,6 +280,9 @@ class ISPSCertificate:
     chain, paper_chain : ChainBound, PaperChain
     notes : tuple of str
         Where the paper's argument claims more than is true, said explicitly.
+    witness : dict or None
+        ``{"unstable_eigenvalue": λ}`` when the certificate fails because the
+        linearisation at the origin is unstable, else None.
     """
 
     holds: Optional[bool]
@@ -278,6 +308,15 @@ class ISPSCertificate:
     paper_chain: PaperChain
     notes: tuple
     reason: str
+
+    _key_numbers = ("a", "b", "d", "e_range", "tolerable_error")
+
+    @property
+    def witness(self) -> Optional[dict]:
+        eigs = np.asarray(self.linearization_eigenvalues)
+        if self.holds is False and eigs.size and float(np.max(eigs.real)) > 0:
+            return {"unstable_eigenvalue": complex(eigs[int(np.argmax(eigs.real))])}
+        return None
 
     def ultimate_bound(self, sup_e: float) -> Optional[float]:
         """Ultimate bound on ‖η‖ for sup|e| = ``sup_e`` (eq. 14), or None when not certified.
@@ -312,7 +351,7 @@ class ISPSCertificate:
                 "valid_for": {"eta": self.eta_box, "e": list(self.e_range)}}
 
     def to_dict(self) -> dict:
-        d = dataclass_to_dict(self)
+        d = dataclass_to_dict(self) | self.protocol_dict()
         d["eq14"] = self.eq14()
         d["small_gain_form"] = self.small_gain_form()
         d["ultimate_bound_at_tolerable_error"] = (None if self.tolerable_error is None
@@ -411,15 +450,19 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
 
     def chain_at(E_cert):
         sq = complete_squares(m, D, L, E_cert)
+        none = dict(a=None, b=None, d=None, epsilon1=None, epsilon2=None)
         if not E_cert <= E_inner:
-            return ChainBound(False, m, theta, D, L, None, None, None, None, None,
-                              f"the e-range lets z1 = y_d − e leave the z1 box (needs |e| ≤ {E_inner:.4g}): "
-                              "the sector bound (2) does not apply")
+            return ChainBound(holds=False, m=m, theta=theta, D=D, L=L, **none,
+                              reason=f"the e-range lets z1 = y_d − e leave the z1 box (needs |e| ≤ "
+                                     f"{E_inner:.4g}): the sector bound (2) does not apply")
         if sq is None:
-            return ChainBound(False, m, theta, D, L, None, None, None, None, None,
-                              f"m = λ_min(M(κ, θ)) = {m:.4g} ≤ 0: the corrected (13) fails for this k_c")
-        return ChainBound(True, m, theta, D, L, *sq, f"m = {m:.6g} (θ = {theta:.4g}); a = m − ε1 − ε2, "
-                                                    f"ε chosen for sup|e| = {E_cert:.4g}")
+            return ChainBound(holds=False, m=m, theta=theta, D=D, L=L, **none,
+                              reason=f"m = λ_min(M(κ, θ)) = {m:.4g} ≤ 0: the corrected (13) fails "
+                                     "for this k_c")
+        a, b, d, e1, e2 = sq
+        return ChainBound(holds=True, m=m, theta=theta, D=D, L=L, a=a, b=b, d=d, epsilon1=e1,
+                          epsilon2=e2, reason=f"m = {m:.6g} (θ = {theta:.4g}); a = m − ε1 − ε2, "
+                                              f"ε chosen for sup|e| = {E_cert:.4g}")
 
     def residual_fn(a, b, d):
         r = -a * ca.sumsqr(eta) + b * e ** 2 + d - dL1
@@ -439,7 +482,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         box, points, dl1, eta_sq, e_sq = samples(lo, hi)
         scale = float(max(np.max(np.abs(dl1)), 1e-12))
         chain = chain_at(E_cert)
-        candidates = [("chain", chain.a, chain.b, chain.d)] if chain.valid else []
+        candidates = [("chain", chain.a, chain.b, chain.d)] if chain.holds else []
         candidates += _fitted_candidates(dl1, eta_sq, e_sq, E_cert, jac, P1, sig_max)
         best, tried = None, []
         for source, a, b, d in candidates:
@@ -466,7 +509,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         notes.append("dim η > 1: g v(η) acts only along g, so the printed step "
                      "ηᵀP1 g v ≤ −k_c‖w‖²/σ_min(P1) of (11) does not hold and 'k_c large enough' "
                      "in (13) is not a valid conclusion; the chain here uses −κ(gᵀP1η)² only")
-    if paper.claim_holds is False:
+    if paper.holds is False:
         notes.append(f"the printed (12) with a = {a_p:.4g}, b = {b_p:.4g}, d = {d_p:.4g} is false on "
                      f"this box: {paper.reason}")
     notes.append("the printed (11) has −Q1m‖η‖²; for L1 = ½ηᵀP1η it is −½Q1m‖η‖² (erratum 4)")
@@ -488,14 +531,18 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     unstable = bool(np.any(lin_eigs.real > 0))
     if best is None:
         why = ("the origin is unstable: the linearisation at (η, e) = (0, 0) has eigenvalues "
-               f"{_fmt_eigs(lin_eigs)} (Lyapunov's indirect method), so no ISPS certificate with "
+               f"{_format.eigenvalues(lin_eigs)} (Lyapunov's indirect method), so no ISPS certificate with "
                "a > 0 exists near η = 0" if unstable else
                "no candidate (a, b, d) with a > 0 passed the sampled check")
         if tried:
             why += "; tried: " + "; ".join(tried)
-        return ISPSCertificate(False, None, None, None, 0.0, None, "sampled", (lo, hi), source_e,
-                               eta_box.to_dict(), sig_min, sig_max, level_box, None, None, n, None,
-                               None, lin_eigs, chain, paper, tuple(notes), why)
+        return ISPSCertificate(holds=False, a=None, b=None, d=None, d_inflation=0.0, source=None,
+                               method="sampled", e_range=(lo, hi), e_range_source=source_e,
+                               eta_box=eta_box.to_dict(), sigma_min=sig_min, sigma_max=sig_max,
+                               level_box=level_box, level_ultimate=None, tolerable_error=None,
+                               n_samples=n, sampled_min_residual=None, proof=None,
+                               linearization_eigenvalues=lin_eigs, chain=chain, paper_chain=paper,
+                               notes=tuple(notes), reason=why)
     _, source, a, b, d0, result, level = best
     d = result["d"]
     tolerable = tolerable_error(a, b, d, sig_max, level_box, E_cert)
@@ -519,19 +566,17 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     else:
         holds = None
         reason = f"sampled only, proof undecided: {result['reason']}"
-    return ISPSCertificate(holds, a, b, d, d - d0, source, method, (lo, hi), source_e,
-                           eta_box.to_dict(), sig_min, sig_max, level_box, level, tolerable, n,
-                           result["sampled_min"], result["proof"], lin_eigs, chain, paper,
-                           tuple(notes), reason)
+    return ISPSCertificate(holds=holds, a=a, b=b, d=d, d_inflation=d - d0, source=source,
+                           method=method, e_range=(lo, hi), e_range_source=source_e,
+                           eta_box=eta_box.to_dict(), sigma_min=sig_min, sigma_max=sig_max,
+                           level_box=level_box, level_ultimate=level, tolerable_error=tolerable,
+                           n_samples=n, sampled_min_residual=result["sampled_min"],
+                           proof=result["proof"], linearization_eigenvalues=lin_eigs, chain=chain,
+                           paper_chain=paper, notes=tuple(notes), reason=reason)
 
 
 def _per_axis(dim: int, budget: int = 40000) -> int:
     return max(3, min(61, int(budget ** (1.0 / dim))))
-
-
-def _fmt_eigs(eigs) -> str:
-    return "[" + ", ".join(f"{z.real:.6g}" if abs(z.imag) < 1e-12 else f"{z.real:.6g}{z.imag:+.6g}j"
-                           for z in eigs) + "]"
 
 
 def tolerable_error(a, b, d, sig_max, level_box, E) -> Optional[float]:
@@ -547,22 +592,25 @@ def _check_paper_chain(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b,
                        max_seconds) -> PaperChain:
     """Is the printed (12) true on the box?  Only asked when the printed (13) holds (a > 0)."""
     if not a > 0:
-        return PaperChain(a, b, d, False, None, "exact", None, None,
-                          f"the printed (13) fails (a = {a:.4g} ≤ 0): the paper's chain claims "
-                          "nothing for this k_c")
+        return PaperChain(a=a, b=b, d=d, condition13=False, holds=None, method="exact", witness=None,
+                          witness_value=None,
+                          reason=f"the printed (13) fails (a = {a:.4g} ≤ 0): the paper's chain claims "
+                                 "nothing for this k_c")
     res = -a * eta_sq + b * e_sq + d - dl1
     i = int(np.argmin(res))
     if res[i] < 0:
         wit = dict(zip(box.names, map(float, points[i])))
-        return PaperChain(a, b, d, True, False, "sampled", wit, float(res[i]),
-                          f"−a‖η‖² + b e² + d − dL1/dt = {res[i]:.4g} < 0 at {_fmt(wit)}")
+        return PaperChain(a=a, b=b, d=d, condition13=True, holds=False, method="sampled", witness=wit,
+                          witness_value=float(res[i]),
+                          reason=f"−a‖η‖² + b e² + d − dL1/dt = {res[i]:.4g} < 0 at {_fmt(wit)}")
     proof = prove(residual_fn(a, b, d), box, ">=", 0.0, max_seconds=max_seconds)
-    return PaperChain(a, b, d, True, proof.holds, "proved" if proof.holds is not None else "sampled",
-                      proof.witness, proof.witness_value, proof.reason)
+    return PaperChain(a=a, b=b, d=d, condition13=True, holds=proof.holds,
+                      method="proved" if proof.holds is not None else "sampled",
+                      witness=proof.witness, witness_value=proof.witness_value, reason=proof.reason)
 
 
 def _fmt(point: dict) -> str:
-    return "(" + ", ".join(f"{k} = {v:.4g}" for k, v in point.items()) + ")"
+    return _format.point(point, digits=4)
 
 
 def _fitted_candidates(dl1, eta_sq, e_sq, E, jac, P1, sig_max) -> list:

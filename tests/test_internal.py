@@ -129,7 +129,7 @@ def test_user_q1_gives_p1_from_the_lyapunov_equation_and_scaled_bounds():
     d = design_internal(paper_spec(Q1=[[0.7]]), certify=False, **FAST)
     # 2(−0.7)P1 = −0.7  ->  P1 = 0.5.  Corrected bound at p = 0.5: −0.05(1 − 0.05)/(1.1·0.5);
     # printed: 0.65 + (2 − 0.7)/0.5 = 3.25.
-    assert d.lyapunov.method == "lyapunov" and d.P1[0, 0] == pytest.approx(0.5, rel=1e-12)
+    assert d.lyapunov.construction == "lyapunov" and d.P1[0, 0] == pytest.approx(0.5, rel=1e-12)
     assert d.kc_lower_bound == pytest.approx(-(0.7 - d.beta1) * (1 - 0.5 * d.beta2) / ((1 + d.beta2) * 0.5),
                                              rel=1e-6)
     assert d.kc_lower_bound_paper == pytest.approx(d.beta1 + 1.3 / 0.5, rel=1e-9)
