@@ -45,24 +45,31 @@ from typing import Mapping, Optional, Sequence
 import casadi as ca
 import numpy as np
 
+from . import _format
 from .errors import InputError
 from .interval import ProofResult, prove
 from .results import dataclass_to_dict
 from .sets import Box
+from .verdict import Verdict
 
 __all__ = ["ContractionResult", "ValidRange", "check_contraction", "check_spec_contraction",
            "contraction_functions", "contraction_map", "find_valid_range", "plot_contraction_map",
-           "spec_contraction_inputs"]
+           "spec_contraction_inputs", "VALID_RANGE_MODES"]
+
+#: How :func:`find_valid_range` shrinks an axis (see :class:`ValidRange`).
+VALID_RANGE_MODES = ("lower", "upper", "symmetric")
 
 
-@dataclass(frozen=True)
-class ContractionResult:
-    """Assumption 3 / eq. (23) decided on a box.
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ContractionResult(Verdict):
+    """Assumption 3 / eq. (23) decided on a box (``method`` "proved": interval branch
+    and bound, a refuting witness confirmed by plain and rigorous evaluation).
 
     Attributes
     ----------
-    verdict : {"proved", "refuted", "undecided"}
     holds : bool or None
+    verdict : {"proved", "refuted", "undecided"}
+        ``holds`` spelled as the prover does (read-only).
     box : dict
         The box (axis name -> [lower, upper]).
     db_du, dbhat_du : str
@@ -91,7 +98,6 @@ class ContractionResult:
     reason : str
     """
 
-    verdict: str
     holds: Optional[bool]
     box: dict
     db_du: str
@@ -108,8 +114,18 @@ class ContractionResult:
     elapsed_seconds: float
     reason: str
 
+    _key_numbers = ("contraction_bound", "contraction_observed", "sign_margin", "ratio_margin")
+
+    @property
+    def method(self) -> str:
+        return "proved"
+
+    @property
+    def verdict(self) -> str:
+        return {True: "proved", False: "refuted", None: "undecided"}[self.holds]
+
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+        return dataclass_to_dict(self) | {"verdict": self.verdict} | self.protocol_dict()
 
 
 class _Conditions:
@@ -246,7 +262,7 @@ def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
                   + f" ({sign.reason}); ratio condition {ratio.verdict} ({ratio.reason})")
     elapsed = sign.elapsed_seconds + ratio.elapsed_seconds + (factor.elapsed_seconds if factor else 0)
     return ContractionResult(
-        verdict=verdict, holds=holds, box=box.to_dict(), db_du=str(cond.db_du),
+        holds=holds, box=box.to_dict(), db_du=str(cond.db_du),
         dbhat_du=str(cond.dbhat_du), sign_condition=sign, ratio_condition=ratio,
         factor_condition=factor, contraction_bound=bound, contraction_observed=observed,
         witness=witness, witness_values=values,
@@ -350,9 +366,13 @@ def plot_contraction_map(proof: ProofResult, axes: Sequence[str] = ("z1", "u"), 
     return ax
 
 
-@dataclass(frozen=True)
-class ValidRange:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ValidRange(Verdict):
     """How far one axis of a box must shrink for (23) to be proved.
+
+    Verdict (``method`` "proved"): ``holds`` is True when (23) is proved on some
+    range found (``proved_range``), False when it is refuted even on the smallest
+    range tried (a fraction ``tolerance`` of the width), None otherwise.
 
     ``mode`` says how the axis shrinks: ``"lower"`` raises its lower bound,
     ``"upper"`` lowers its upper bound, ``"symmetric"`` shrinks both ends
@@ -361,6 +381,7 @@ class ValidRange:
     which it is refuted (with ``witness``); the true boundary lies between them.
     """
 
+    holds: Optional[bool]
     axis: str
     mode: str
     full_range: tuple
@@ -371,13 +392,16 @@ class ValidRange:
     n_checks: int
     reason: str
 
+    _key_numbers = ("proved_range", "failing_range", "n_checks")
+
+    @property
+    def method(self) -> str:
+        return "proved"
+
     def to_dict(self) -> dict:
         return dataclass_to_dict(self, exclude=("proved_result",)) | {
             "contraction_bound": None if self.proved_result is None
-            else self.proved_result.contraction_bound}
-
-
-_MODES = ("lower", "upper", "symmetric")
+            else self.proved_result.contraction_bound} | self.protocol_dict()
 
 
 def _shrunk(lo: float, hi: float, mode: str, t: float) -> tuple:
@@ -404,8 +428,8 @@ def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower",
     max_seconds : float
         Budget of each (23) decision.
     """
-    if mode not in _MODES:
-        raise InputError(f"mode must be one of {_MODES}, got {mode!r}", "mode")
+    if mode not in VALID_RANGE_MODES:
+        raise InputError(f"mode must be one of {VALID_RANGE_MODES}, got {mode!r}", "mode")
     if not 0 < tolerance < 1:
         raise InputError(f"tolerance must be in (0, 1), got {tolerance}", "tolerance")
     i = box.index(axis)
@@ -422,6 +446,7 @@ def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower",
 
     n = 0
     proved = failing = witness = proved_result = None
+    smallest_refuted = False
     rng, res = check(0.0)
     n += 1
     if res.verdict == "proved":
@@ -450,6 +475,7 @@ def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower",
                     t_lo = t
         elif res.verdict == "refuted":
             failing, witness = rng, res.witness
+            smallest_refuted = True
     full = (lo, hi)
     if proved == full:
         reason = f"(23) is proved on the whole range {axis} ∈ [{lo:g}, {hi:g}]"
@@ -464,12 +490,11 @@ def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower",
                   f"{mode!r} (down to a fraction {tolerance:g} of the width)")
         if failing is not None:
             reason += f"; it fails at {_fmt(witness)}"
-    return ValidRange(axis=axis, mode=mode, full_range=full, proved_range=proved,
+    holds = True if proved is not None else (False if smallest_refuted else None)
+    return ValidRange(holds=holds, axis=axis, mode=mode, full_range=full, proved_range=proved,
                       failing_range=failing, witness=witness, proved_result=proved_result,
                       n_checks=n, reason=reason)
 
 
 def _fmt(point: Optional[dict]) -> str:
-    if not point:
-        return "none"
-    return "(" + ", ".join(f"{k} = {v:.6g}" for k, v in point.items()) + ")"
+    return _format.point(point, digits=6)

@@ -42,30 +42,30 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
+from ._validate import finite_number, finite_square_matrix
 from .errors import InputError
 from .results import dataclass_to_dict
+from .verdict import Brief, Verdict
 
 
 def _number(value, parameter: str, *, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"must be a number, got {value!r}", parameter)
-    value = float(value)
-    if not math.isfinite(value):
-        raise InputError(f"must be finite, got {value}", parameter)
+    value = finite_number(value, parameter)
     if nonnegative and value < 0:
         raise InputError(f"must be ≥ 0, got {value}", parameter)
     return value
 
 
-@dataclass(frozen=True)
-class SmallGainResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class SmallGainResult(Verdict):
     """Verdict of the small-gain condition (56) of Theorem 3.
 
     Attributes
     ----------
     holds : bool or None
         (56) holds for the ``eps1``, ``eps2`` found; None when a constant is
-        unavailable because its certificate is undecided.
+        unavailable because its certificate is undecided.  ``method`` "numeric"
+        (floating point on the certified constants); ``witness`` the ratio when
+        (56) fails for every ε.
     reason : str
     k11, gamma11, gamma12, k21, gamma21, gamma22 : float or None
         The constants of (54)–(55).
@@ -104,8 +104,17 @@ class SmallGainResult:
     disturbance_eta_gain: Optional[float] = None
     caveats: tuple = ()
 
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+    _key_numbers = ("ratio", "lhs", "k11", "gamma11", "k21", "gamma21")
+
+    @property
+    def method(self) -> str:
+        return "numeric"
+
+    @property
+    def witness(self) -> Optional[dict]:
+        if self.holds is False and self.ratio is not None:
+            return {"ratio": self.ratio}
+        return None
 
 
 def small_gain_condition(k11, gamma11, k21, gamma21, *, gamma12=0.0, gamma22=0.0) -> SmallGainResult:
@@ -128,24 +137,24 @@ def small_gain_condition(k11, gamma11, k21, gamma21, *, gamma12=0.0, gamma22=0.0
     consts = dict(k11=k11, gamma11=g11, gamma12=g12, k21=k21, gamma21=g21, gamma22=g22)
     for name, k in (("k11", k11), ("k21", k21)):
         if k <= 0:
-            return SmallGainResult(False, f"{name} = {k:.6g} ≤ 0: the subsystem has no decay "
-                                   "(no ISS-Lyapunov bound (54)/(55))", ratio=None, eps1=None,
+            return SmallGainResult(holds=False, reason=f"{name} = {k:.6g} ≤ 0: the subsystem has no "
+                                   "decay (no ISS-Lyapunov bound (54)/(55))", ratio=None, eps1=None,
                                    eps2=None, lhs=None, **consts)
     ratio = g11 * g21 / (k11 * k21)
     if ratio >= 1:
-        return SmallGainResult(False, f"γ11γ21/(k11k21) = {ratio:.6g} ≥ 1: (56) fails for every "
-                               "ε1, ε2 in (0, 1)", ratio=ratio, eps1=None, eps2=None, lhs=None,
+        return SmallGainResult(holds=False, reason=f"γ11γ21/(k11k21) = {ratio:.6g} ≥ 1: (56) fails "
+                               "for every ε1, ε2 in (0, 1)", ratio=ratio, eps1=None, eps2=None, lhs=None,
                                **consts)
     eps = 0.5 * (1 - math.sqrt(ratio))
     lhs = ratio / (1 - eps) ** 2
     note = " (γ21 = 0: the left side vanishes for every ε)" if g21 == 0 else ""
-    return SmallGainResult(True, f"(56) holds: {g11:.6g}·{g21:.6g}/((1−{eps:.4g})·{k11:.6g}·"
-                           f"(1−{eps:.4g})·{k21:.6g}) = {lhs:.6g} < 1{note}", ratio=ratio,
+    return SmallGainResult(holds=True, reason=f"(56) holds: {g11:.6g}·{g21:.6g}/((1−{eps:.4g})·"
+                           f"{k11:.6g}·(1−{eps:.4g})·{k21:.6g}) = {lhs:.6g} < 1{note}", ratio=ratio,
                            eps1=eps, eps2=eps, lhs=lhs, **consts)
 
 
-@dataclass(frozen=True)
-class ErrorDynamicsBound:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ErrorDynamicsBound(Brief):
     """Theorem 2, eq. (49): L̇2 ≤ −½Q_m‖ξ‖² and its forms in ẽ and e.
 
     Attributes
@@ -175,6 +184,11 @@ class ErrorDynamicsBound:
     k21_printed: float
     gamma21: float
 
+    _key_numbers = ("Q_m", "c_norm", "G_inf", "k21", "k21_printed")
+
+    def _headline(self) -> str:
+        return "eq. (49): L2' ≤ −½Q_m‖ξ‖²"
+
     def to_dict(self) -> dict:
         return dataclass_to_dict(self)
 
@@ -192,9 +206,10 @@ def error_dynamics_bound(P, Q, c_cl, G_inf) -> ErrorDynamicsBound:
     c = np.asarray(c_cl, dtype=float).ravel()
     n = c.size
     for name, M in (("P", P), ("Q", Q)):
-        if M.shape != (n, n) or not np.all(np.isfinite(M)):
+        if M.shape != (n, n):   # (no atleast_2d here: a 1-D P is a shape error)
             raise InputError(f"must be a finite {n}×{n} matrix (c_cl has {n} entries), got "
                              f"shape {M.shape}", name)
+        finite_square_matrix(M, n, name, what=f" (c_cl has {n} entries)")
         if np.max(np.abs(M - M.T)) > 1e-9 * max(1.0, np.max(np.abs(M))):
             raise InputError("must be symmetric", name)
         if np.linalg.eigvalsh(0.5 * (M + M.T)).min() <= 0:
@@ -205,8 +220,9 @@ def error_dynamics_bound(P, Q, c_cl, G_inf) -> ErrorDynamicsBound:
     G_inf = _number(G_inf, "G_inf", nonnegative=True)
     Q_m = float(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min())
     k_et = 0.5 * Q_m / c_norm ** 2
-    return ErrorDynamicsBound(Q_m, c_norm, G_inf, 0.5 * Q_m, k_et, k_et * G_inf ** 2,
-                              k_et / G_inf ** 2 if G_inf > 0 else math.inf, 0.0)
+    return ErrorDynamicsBound(Q_m=Q_m, c_norm=c_norm, G_inf=G_inf, k_xi=0.5 * Q_m, k_e_tilde=k_et,
+                              k21=k_et * G_inf ** 2,
+                              k21_printed=k_et / G_inf ** 2 if G_inf > 0 else math.inf, gamma21=0.0)
 
 
 def hidden_disturbance(spec, reference: ca.Function, *, n_random: int = 20000, seed: int = 0) -> tuple:
@@ -292,7 +308,7 @@ def check_small_gain(spec, *, internal=None, kyp=None, error_dynamics=None,
     if isps is None or isps.holds is not True:
         missing.append(("isps", None if isps is None else isps.holds,
                         "no ISPS certificate for Σ_η" + ("" if isps is None else f": {isps.reason}")))
-    if not kyp.holds:
+    if kyp.holds is not True:   # undecided KYP counts as no certificate (False), as before
         missing.append(("kyp", False, f"no KYP certificate for Ḡ, so no bound (49): {kyp.reason}"))
     if missing:
         holds = None if any(v is None for _, v, _ in missing) and not any(
@@ -301,10 +317,11 @@ def check_small_gain(spec, *, internal=None, kyp=None, error_dynamics=None,
                      ratio=None, eps1=None, eps2=None, lhs=None)
         if isps is not None and isps.holds:
             nones.update(k11=isps.a, gamma11=isps.b, gamma12=isps.d)
-        return SmallGainResult(holds, "Theorem 3 cannot be applied: " +
+        return SmallGainResult(holds=holds, reason="Theorem 3 cannot be applied: " +
                                "; ".join(text for _, _, text in missing), **nones, **extra)
     bound = error_dynamics_bound(kyp.P, kyp.Q, kyp.c, ed.G_inf)
     core = small_gain_condition(isps.a, isps.b, bound.k21, bound.gamma21, gamma12=isps.d)
-    return SmallGainResult(core.holds, core.reason, core.k11, core.gamma11, core.gamma12, core.k21,
-                           core.gamma21, core.gamma22, core.ratio, core.eps1, core.eps2, core.lhs,
-                           k21_printed=bound.k21_printed, **extra)
+    return SmallGainResult(holds=core.holds, reason=core.reason, k11=core.k11, gamma11=core.gamma11,
+                           gamma12=core.gamma12, k21=core.k21, gamma21=core.gamma21,
+                           gamma22=core.gamma22, ratio=core.ratio, eps1=core.eps1, eps2=core.eps2,
+                           lhs=core.lhs, k21_printed=bound.k21_printed, **extra)
