@@ -92,9 +92,10 @@ from .linear import RationalTF, as_poly, as_rational, companion_realization, deg
 from .nn import (ChannelFilter, DelayLine, FeedthroughResult, MLP, adaptation_laws,
                  initial_weights, nonnegative_number, positive_number, robust_gain, robust_term,
                  solve_feedthrough)
-from .results import dataclass_to_dict
+from ._validate import positive_integer as _positive_int
 from .sets import Box
 from .spec import FEEDTHROUGH_MODES, LAWS, YD_DERIVATIVE_MODES, DesignSpec
+from .verdict import Brief, Verdict
 
 #: [a_ad, a_R] of the three laws of Fig. 2.
 LAW_VECTORS = {"L": (0.0, 0.0), "L+ad": (1.0, 0.0), "L+ad-R": (1.0, 1.0)}
@@ -148,8 +149,8 @@ def realize(num, den, name: str) -> ChannelFilter:
 # ----------------------------------------------------------------------------------------
 # checks of the model b-hat
 # ----------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BhatCheck:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class BhatCheck(Verdict):
     """∂b̂/∂u ≠ 0 on the y/u box (needed for u = b̂⁻¹(y, v), eq. 15).
 
     ``method`` is ``"proved"`` (interval branch and bound,
@@ -166,8 +167,7 @@ class BhatCheck:
     box: dict
     reason: str
 
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
+    _key_numbers = ("sign", "min_abs", "witness_value")
 
 
 def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: float = 5.0) -> BhatCheck:
@@ -192,46 +192,52 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: flo
     finite = np.isfinite(values)
     if not finite.all():
         i = int(np.flatnonzero(~finite)[0])
-        return BhatCheck(False, "sampled", 0, None, dict(y=grid[i, 0], u=grid[i, 1]),
-                         float(values[i]), box.to_dict(), "∂b̂/∂u is not finite at the witness")
+        return BhatCheck(holds=False, method="sampled", sign=0, min_abs=None,
+                         witness=dict(y=grid[i, 0], u=grid[i, 1]), witness_value=float(values[i]),
+                         box=box.to_dict(), reason="∂b̂/∂u is not finite at the witness")
     sign = int(np.sign(values[np.argmax(np.abs(values))]))
     if sign == 0:
-        return BhatCheck(False, "sampled", 0, 0.0, dict(y=grid[0, 0], u=grid[0, 1]), 0.0,
-                         box.to_dict(), "∂b̂/∂u = 0 on the whole grid")
+        return BhatCheck(holds=False, method="sampled", sign=0, min_abs=0.0,
+                         witness=dict(y=grid[0, 0], u=grid[0, 1]), witness_value=0.0,
+                         box=box.to_dict(), reason="∂b̂/∂u = 0 on the whole grid")
     signed = sign * values
     worst = int(np.argmin(signed))
     witness = dict(y=float(grid[worst, 0]), u=float(grid[worst, 1]))
     if signed[worst] <= 0:
-        return BhatCheck(False, "sampled", sign, float(abs(values[worst])), witness,
-                         float(values[worst]), box.to_dict(),
-                         f"∂b̂/∂u = {values[worst]:.6g} at (y, u) = ({witness['y']:.6g}, "
+        return BhatCheck(holds=False, method="sampled", sign=sign, min_abs=float(abs(values[worst])),
+                         witness=witness, witness_value=float(values[worst]), box=box.to_dict(),
+                         reason=f"∂b̂/∂u = {values[worst]:.6g} at (y, u) = ({witness['y']:.6g}, "
                          f"{witness['u']:.6g}) while it is {'positive' if sign > 0 else 'negative'} "
                          "elsewhere on the box")
     try:
         proof = interval.prove(ca.Function("signed_dbhat_du", [y, u], [sign * dbdu]), box, ">", 0.0,
                                max_seconds=max_seconds, max_boxes=200_000)
     except (NmpnnError, NotImplementedError) as exc:   # an operation the interval code lacks
-        return BhatCheck(True, "sampled", sign, float(signed[worst]), None, None, box.to_dict(),
-                         f"no interval proof ({exc}); |∂b̂/∂u| ≥ {signed[worst]:.6g} on a "
+        return BhatCheck(holds=True, method="sampled", sign=sign, min_abs=float(signed[worst]),
+                         witness=None, witness_value=None, box=box.to_dict(),
+                         reason=f"no interval proof ({exc}); |∂b̂/∂u| ≥ {signed[worst]:.6g} on a "
                          f"{points_per_axis}×{points_per_axis} grid: sampled, not proved")
     if proof.holds is False:
         wv = float(proof.witness_value) * sign
-        return BhatCheck(False, "proved", sign, abs(wv), proof.witness, wv, box.to_dict(),
-                         f"∂b̂/∂u = {wv:.6g} at {proof.witness} (interval search): {proof.reason}")
+        return BhatCheck(holds=False, method="proved", sign=sign, min_abs=abs(wv),
+                         witness=proof.witness, witness_value=wv, box=box.to_dict(),
+                         reason=f"∂b̂/∂u = {wv:.6g} at {proof.witness} (interval search): {proof.reason}")
     if proof.holds:
-        return BhatCheck(True, "proved", sign, float(proof.min_margin), None, None, box.to_dict(),
-                         f"sign·∂b̂/∂u > 0 proved on the box (rigorous lower bound "
+        return BhatCheck(holds=True, method="proved", sign=sign, min_abs=float(proof.min_margin),
+                         witness=None, witness_value=None, box=box.to_dict(),
+                         reason=f"sign·∂b̂/∂u > 0 proved on the box (rigorous lower bound "
                          f"{proof.min_margin:.6g}); sampled minimum |∂b̂/∂u| = {signed[worst]:.6g}")
-    return BhatCheck(True, "sampled", sign, float(signed[worst]), None, None, box.to_dict(),
-                     f"interval proof undecided ({proof.reason}); |∂b̂/∂u| ≥ {signed[worst]:.6g} "
+    return BhatCheck(holds=True, method="sampled", sign=sign, min_abs=float(signed[worst]),
+                     witness=None, witness_value=None, box=box.to_dict(),
+                     reason=f"interval proof undecided ({proof.reason}); |∂b̂/∂u| ≥ {signed[worst]:.6g} "
                      f"on a {points_per_axis}×{points_per_axis} grid: sampled, not proved")
 
 
 # ----------------------------------------------------------------------------------------
 # the controller
 # ----------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class Controller:
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class Controller(Brief):
     """The assembled controller (module docstring: layout, signals, semantics).
 
     Attributes
@@ -292,6 +298,12 @@ class Controller:
     substeps: int
     implicit_function: ca.Function = field(repr=False)
     initial_state_function: ca.Function = field(repr=False)
+
+    _key_numbers = ("n_xc", "n_zeta", "Td", "n1", "r")
+
+    def _headline(self) -> str:
+        return (f"{self.mode} feedthrough, b̂⁻¹ by {self.inverse_method}, "
+                f"y_d^(r) {self.yd_derivative}, m = {self.mlp.m}")
 
     @property
     def n_xc(self) -> int:
@@ -493,11 +505,6 @@ def build_controller(spec: DesignSpec, *, reference: Optional[ca.Function] = Non
                       bhat_check=bhat, w0=w0, V0=V0, phi0=float(nn.phi0), substeps=substeps,
                       implicit_function=implicit_fn, initial_state_function=init_fn)
 
-
-def _positive_int(value, parameter: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"must be a positive integer, got {value!r}", parameter)
-    return int(value)
 
 
 def _layout(n_L: int, n_ad: int, m: int, n_zeta: int, n_T: int) -> dict:

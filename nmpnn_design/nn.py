@@ -58,38 +58,12 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
+from ._validate import integer as _integer
+from ._validate import nonnegative_number, positive_number  # noqa: F401  (used by the controller too)
 from .errors import InputError
 from .results import dataclass_to_dict
 from .spec import ACTIVATIONS, FEEDTHROUGH_MODES
-
-
-# ----------------------------------------------------------------------------------------
-# validation shared by the controller
-# ----------------------------------------------------------------------------------------
-def positive_number(value, parameter: str) -> float:
-    """A finite number > 0, else :class:`InputError` naming ``parameter``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"must be a positive number, got {value!r}", parameter)
-    value = float(value)
-    if not math.isfinite(value) or value <= 0:
-        raise InputError(f"must be a positive finite number, got {value}", parameter)
-    return value
-
-
-def nonnegative_number(value, parameter: str) -> float:
-    """A finite number ≥ 0, else :class:`InputError` naming ``parameter``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"must be a non-negative number, got {value!r}", parameter)
-    value = float(value)
-    if not math.isfinite(value) or value < 0:
-        raise InputError(f"must be a non-negative finite number, got {value}", parameter)
-    return value
-
-
-def _integer(value, parameter: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise InputError(f"must be an integer ≥ {minimum}, got {value!r}", parameter)
-    return int(value)
+from .verdict import Verdict
 
 
 # ----------------------------------------------------------------------------------------
@@ -443,15 +417,17 @@ def adaptation_laws(e_tilde, psi_f, Psi_f, tinv_g, *, gamma_w: float, gamma_v: f
 # ----------------------------------------------------------------------------------------
 # implicit feedthrough: the fixed point (20)
 # ----------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FeedthroughResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class FeedthroughResult(Verdict):
     """Solution of the algebraic loop u = h(u) of the ``implicit`` mode, eq. (20).
 
     Attributes
     ----------
     holds : bool
         The loop was solved to ``tolerance`` *and* is a contraction there
-        (|h′(u)| < 1, Assumption 3 for the controller's own loop).
+        (|h′(u)| < 1, Assumption 3 for the controller's own loop); ``method``
+        "numeric" (Newton in floating point); ``witness`` ``{"u", "loop_gain",
+        "residual"}`` when it fails.
     converged : bool
         Newton's method reached |u − h(u)| ≤ tolerance.
     u : float
@@ -476,12 +452,21 @@ class FeedthroughResult:
     tolerance: float
     reason: str
 
+    _key_numbers = ("u", "loop_gain", "residual", "iterations")
+
+    @property
+    def method(self) -> str:
+        return "numeric"
+
+    @property
+    def witness(self) -> Optional[dict]:
+        if self.holds:
+            return None
+        return {"u": self.u, "loop_gain": self.loop_gain, "residual": self.residual}
+
     @property
     def is_contraction(self) -> bool:
         return bool(self.loop_gain < 1.0)
-
-    def to_dict(self) -> dict:
-        return dataclass_to_dict(self)
 
 
 def solve_feedthrough(h: ca.Function, u_guess: float = 0.0, *, tolerance: float = 1e-12,
@@ -510,9 +495,10 @@ def solve_feedthrough(h: ca.Function, u_guess: float = 0.0, *, tolerance: float 
     hx = h(x)
     residual = x - (hx[0] if isinstance(hx, (list, tuple)) else hx)
     if ca.jacobian(residual, x).nnz() == 0:
-        return FeedthroughResult(False, False, float(u_guess), math.nan, 1.0, 0, tolerance,
-                                 "u − h(u) does not depend on u (h(u) = u + const): no isolated "
-                                 "fixed point, |∂h/∂u_now| = 1")
+        return FeedthroughResult(holds=False, converged=False, u=float(u_guess), residual=math.nan,
+                                 loop_gain=1.0, iterations=0, tolerance=tolerance,
+                                 reason="u − h(u) does not depend on u (h(u) = u + const): no "
+                                        "isolated fixed point, |∂h/∂u_now| = 1")
     rf = ca.rootfinder("feedthrough", "newton", {"x": x, "g": residual},
                        {"error_on_fail": False, "abstol": tolerance, "max_iter": int(max_iter)})
     u = float(rf(x0=float(u_guess))["x"])
@@ -531,5 +517,6 @@ def solve_feedthrough(h: ca.Function, u_guess: float = 0.0, *, tolerance: float 
                   "point (20) need not be unique and the iteration u ← h(u) diverges")
     else:
         reason = f"solved to {res:.3g}; contraction factor |∂h/∂u_now| = {gain:.6g} < 1"
-    return FeedthroughResult(converged and contraction, converged, u, res, gain, iterations,
-                             tolerance, reason)
+    return FeedthroughResult(holds=converged and contraction, converged=converged, u=u, residual=res,
+                             loop_gain=gain, iterations=iterations, tolerance=tolerance,
+                             reason=reason)
