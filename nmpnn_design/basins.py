@@ -45,10 +45,13 @@ from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
+from ._validate import positive_integer
 from .errors import InputError
 from .results import dataclass_to_dict, to_jsonable
 from .sets import Box
-from .simulate import LAWS, ClosedLoop, SimulationOptions, SimulationResult, Simulator
+from .verdict import Brief
+from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator
+from .spec import LAWS
 
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
 
@@ -104,9 +107,8 @@ def grid_initial_conditions(state_names: Sequence[str], ranges: Mapping, points:
     other states at ``base`` (default 0); rows are full plant states in ``state_names``
     order.  The first axis varies slowest."""
     box = _ranges_box(state_names, ranges)
-    if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or points < 1:
-        raise InputError(f"must be a positive integer, got {points!r}", "points")
-    axes = [np.linspace(lo, hi, int(points)) for lo, hi in zip(box.lower, box.upper)]
+    points = positive_integer(points, "points")
+    axes = [np.linspace(lo, hi, points) for lo, hi in zip(box.lower, box.upper)]
     mesh = np.meshgrid(*axes, indexing="ij")
     return _fill(state_names, box.names, np.column_stack([m.ravel() for m in mesh]), base)
 
@@ -115,9 +117,8 @@ def random_initial_conditions(state_names: Sequence[str], ranges: Mapping, n: in
                               base: Optional[Mapping] = None) -> np.ndarray:
     """``n`` uniform random points in the named ``ranges`` (seeded); rows are full states."""
     box = _ranges_box(state_names, ranges)
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise InputError(f"must be a positive integer, got {n!r}", "n")
-    return _fill(state_names, box.names, box.sample(int(n), seed), base)
+    n = positive_integer(n, "n")
+    return _fill(state_names, box.names, box.sample(n, seed), base)
 
 
 def _ranges_box(state_names, ranges) -> Box:
@@ -147,8 +148,8 @@ def _fill(state_names, axis_names, values, base) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 # result
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class BasinResult:
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class BasinResult(Brief):
     """Outcome of every (initial condition, law) pair.
 
     Attributes
@@ -181,6 +182,13 @@ class BasinResult:
     wall_time: float
     n_workers: int
     options: dict = field(default_factory=dict)
+
+    _key_numbers = ("t_final", "wall_time", "n_workers")
+
+    def _headline(self) -> str:
+        per_law = "; ".join(f"{law} " + " ".join(f"{n} {o}" for o, n in self.counts(law).items() if n)
+                            for law in self.laws)
+        return f"{self.initial_conditions.shape[0]} initial conditions — {per_law}"
 
     def counts(self, law: str) -> dict:
         """``{outcome: number of initial conditions}`` for one law."""

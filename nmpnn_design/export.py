@@ -32,12 +32,13 @@ import numpy as np
 from .controller import LAW_VECTORS, Controller
 from .errors import InputError
 from .results import dataclass_to_dict
+from .verdict import Brief
 
 C_BASENAME = "nmpnn_controller"
 
 
-@dataclass(frozen=True)
-class ExportResult:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ExportResult(Brief):
     """What :func:`export_controller` wrote.
 
     Attributes
@@ -59,6 +60,11 @@ class ExportResult:
     c_functions: tuple
     skipped_c: dict
     n_vectors: int
+
+    _key_numbers = ("n_vectors", "c_functions")
+
+    def _headline(self) -> str:
+        return f"{len(self.files)} files in {self.directory}"
 
     def to_dict(self) -> dict:
         return dataclass_to_dict(self)
@@ -165,7 +171,8 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
     readme = out / "README.md"
     readme.write_text(_readme(controller, spec, c_functions, skipped, n_vectors), encoding="utf-8")
     files["readme"] = str(readme)
-    return ExportResult(str(out), files, tuple(c_functions), skipped, n_vectors)
+    return ExportResult(directory=str(out), files=files, c_functions=tuple(c_functions), skipped_c=skipped,
+                        n_vectors=n_vectors)
 
 
 def _write_json(path: Path, data) -> str:

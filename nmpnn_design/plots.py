@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 
 from .errors import InputError
 from .results import to_jsonable
+from .verdict import Brief
 from .simulate import (LAWS, SimulationOptions, SimulationResult, Simulator, simulate_laws,
                        spec_with)
 
@@ -175,8 +176,8 @@ def plot_basins(basins, *, axes_names: Optional[tuple] = None, title: Optional[s
 # ---------------------------------------------------------------------------------------
 # Fig. 2 in one call
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class Fig2Reproduction:
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class Fig2Reproduction(Brief):
     """The three runs of Fig. 2, their verdicts and the figure."""
 
     results: dict
@@ -186,6 +187,11 @@ class Fig2Reproduction:
     t_final: float
     k_c: object
     mode: str
+
+    _key_numbers = ("t_final", "k_c")
+
+    def _headline(self) -> str:
+        return ", ".join(f"{law}: {v}" for law, v in self.verdicts.items()) + f" ({self.mode})"
 
     def summary(self) -> str:
         lines = [f"Fig. 2 reproduction: x0 = {self.x0}, t_final = {self.t_final:g} s, "

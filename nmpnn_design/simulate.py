@@ -63,11 +63,11 @@ from typing import Mapping, Optional, Sequence, Union
 import casadi as ca
 import numpy as np
 
+from ._validate import positive_integer, positive_number
 from .errors import InputError, SimulationError
 from .results import dataclass_to_dict, to_jsonable
-
-LAWS = ("L", "L+ad", "L+ad-R")
-MODES = ("delayed", "implicit")
+from .spec import FEEDTHROUGH_MODES as MODES, LAWS  # noqa: F401  (one definition, in spec)
+from .verdict import Brief
 #: Values of :attr:`SimulationResult.status`.
 STATUSES = ("ok", "diverged", "solver_error", "timeout")
 
@@ -117,14 +117,9 @@ class SimulationOptions:
 
     def __post_init__(self):
         for name in ("rtol", "atol", "bound", "wall_time"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
-                    not math.isfinite(value) or value <= 0:
-                raise InputError(f"must be a positive finite number, got {value!r}", name)
+            positive_number(getattr(self, name), name)
         for name in ("max_num_steps", "chunk"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise InputError(f"must be a positive integer, got {value!r}", name)
+            positive_integer(getattr(self, name), name)
         if self.method not in ("bdf", "adams"):
             raise InputError(f"must be 'bdf' or 'adams', got {self.method!r}", "method")
 
@@ -135,8 +130,8 @@ class SimulationOptions:
 # ---------------------------------------------------------------------------------------
 # the closed loop as plain, picklable data
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class ClosedLoop:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ClosedLoop(Brief):
     """Everything the simulator needs, as picklable data (CasADi Functions pickle).
 
     Build it with :meth:`from_parts` from a :class:`~nmpnn_design.plant.NormalFormPlant`
@@ -156,6 +151,11 @@ class ClosedLoop:
     signal_names: tuple
     laws: dict
     xc0_function: Optional[ca.Function] = None
+
+    _key_numbers = ("n_x", "n_xc", "n_taps", "Td")
+
+    def _headline(self) -> str:
+        return f"plant ({', '.join(self.state_names)}) + controller, {self.mode} feedthrough"
 
     @classmethod
     def from_parts(cls, plant, controller) -> "ClosedLoop":
@@ -201,9 +201,10 @@ class ClosedLoop:
         xc0_function = getattr(controller, "initial_state_function", None)
         if not isinstance(xc0_function, ca.Function):
             xc0_function = None
-        return cls(plant.dynamics_function, tuple(plant.state_names), int(plant.r), int(plant.n_eta),
-                   fn, xc0, mode, Td, int(controller.n_y_taps), int(controller.n_u_taps),
-                   signal_names, laws, xc0_function)
+        return cls(plant_function=plant.dynamics_function, state_names=tuple(plant.state_names),
+                   r=int(plant.r), n_eta=int(plant.n_eta), controller_function=fn, xc0=xc0, mode=mode,
+                   Td=Td, n_y_taps=int(controller.n_y_taps), n_u_taps=int(controller.n_u_taps),
+                   signal_names=signal_names, laws=laws, xc0_function=xc0_function)
 
     @property
     def n_x(self) -> int:
@@ -261,9 +262,13 @@ class ClosedLoop:
 # ---------------------------------------------------------------------------------------
 # result
 # ---------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class SimulationResult:
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class SimulationResult(Brief):
     """One closed-loop run (a failing run is a result too).
+
+    Not a verdict: ``status`` says how the run ended, which is not a claim about the
+    closed loop (an ``"ok"`` run may still oscillate; see :func:`nmpnn_design.basins.classify`
+    for converged / bounded / diverged).  The repr is one line.
 
     Attributes
     ----------
@@ -321,6 +326,14 @@ class SimulationResult:
     wall_time: float = 0.0
     options: dict = field(default_factory=dict)
     solver_messages: tuple = ()
+
+    _key_numbers = ("t_stop", "t_final", "wall_time")
+
+    def _headline(self) -> str:
+        head = f"{self.status}, law {self.law} ({self.mode})"
+        if len(self.t):
+            head += f", final y = {float(self.x[-1, 0]):.4g}"
+        return head if self.status == "ok" else f"{head}: {self.reason}"
 
     @property
     def ok(self) -> bool:
@@ -603,7 +616,7 @@ class Simulator:
             Use the chunked ``mapaccum`` path (default); False runs every
             interval separately (the fallback path).
         """
-        cl, opt = self.closed_loop, self.options
+        cl = self.closed_loop
         x0 = self._initial_state(x0)
         law_name, law_vec = cl.law(law)
         if isinstance(t_final, bool) or not isinstance(t_final, (int, float)) or \

@@ -49,6 +49,7 @@ from .errors import SpecError
 from .expressions import parse_expression
 from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
 from .sets import Box
+from .verdict import Brief
 
 LAWS = ("L", "L+ad", "L+ad-R")
 FEEDTHROUGH_MODES = ("delayed", "implicit")
@@ -59,7 +60,7 @@ _SECTIONS = {"name", "description", "plant", "sets", "model", "internal", "error
              "simulation"}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class OperatingSets:
     """Compact sets Ω_z, Ω_η and the u-range (Assumption 2, erratum 5)."""
 
@@ -76,7 +77,7 @@ class OperatingSets:
         return self.full.to_dict()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ModelSpec:
     """b̂(y, u) of eq. (15) and, optionally, its closed-form inverse in v.
 
@@ -103,7 +104,7 @@ class ModelSpec:
     text: dict = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class InternalSpec:
     """Section 3 design choices (eq. 5, 7, 9, 13)."""
 
@@ -113,7 +114,7 @@ class InternalSpec:
     k_c: Union[float, str] = "auto"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class ErrorDynamicsSpec:
     """Section 4.2 polynomials (highest power first): eqs. (24), (25), (29)."""
 
@@ -124,7 +125,7 @@ class ErrorDynamicsSpec:
     T: list
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class NNSpec:
     """Section 4.3 choices: MLP (37), delay line (35), adaptation (47), robust term (40)."""
 
@@ -143,7 +144,7 @@ class NNSpec:
     yd_derivative: str = "none"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SimulationSpec:
     """Closed-loop simulation choices (the paper gives neither x0 nor the horizon)."""
 
@@ -152,8 +153,8 @@ class SimulationSpec:
     x0: dict = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
-class DesignSpec:
+@dataclass(frozen=True, kw_only=True, repr=False)
+class DesignSpec(Brief):
     """A parsed spec: the plant, the sets and every design choice of the paper."""
 
     name: str
@@ -167,6 +168,11 @@ class DesignSpec:
     simulation: SimulationSpec
     raw: dict
     source: Optional[str] = None
+
+    def _headline(self) -> str:
+        p = self.plant
+        return (f"{self.name!r}: r = {p.r}, dim η = {p.n_eta}, law {self.simulation.law}, "
+                f"{self.nn.feedthrough} feedthrough" + (f", from {self.source}" if self.source else ""))
 
     @property
     def linear(self) -> ErrorDynamicsSpec:
@@ -288,7 +294,7 @@ def _build_sets(sec: dict, plant: NormalFormPlant) -> OperatingSets:
         lo, hi = _range(sec[name], f"sets.{name}")
         ranges[name] = (lo, hi)
     box = Box.from_ranges(ranges)
-    return OperatingSets(box.select(z_names), box.select(eta_names), box.select(("u",)))
+    return OperatingSets(z=box.select(z_names), eta=box.select(eta_names), u=box.select(("u",)))
 
 
 def _build_model(sec: dict, plant: NormalFormPlant) -> ModelSpec:
