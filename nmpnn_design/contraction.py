@@ -230,7 +230,7 @@ def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
     factor, bound, observed = None, None, None
     failed = [(name, p) for name, p in (("sign", sign), ("ratio", ratio)) if p.is_refuted]
     if failed:
-        verdict, holds = "refuted", False
+        holds = False
         name, p = failed[0]
         witness = p.witness
         values = cond.values_at(witness)
@@ -246,7 +246,7 @@ def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
         observed = cond.observed_factor()
         if factor.is_proved:
             factor, bound = _tighten_factor_bound(cond, box, factor, observed, budget)
-        verdict, holds = "proved", True
+        holds = True
         reason = (f"(23) proved on the box: b_u·b̂_u ≥ {sign.min_margin:.6g} > 0 and "
                   f"2|b̂_u| − |b_u| ≥ {ratio.min_margin:.6g} > 0")
         if bound is not None:
@@ -257,7 +257,7 @@ def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
         else:
             reason += "; the bound on |∂Δ/∂u_ad| from (22) is undecided within the budget"
     else:
-        verdict, holds, witness, values = "undecided", None, None, None
+        holds, witness, values = None, None, None
         reason = ("(23) undecided on the box: sign condition " + sign.verdict
                   + f" ({sign.reason}); ratio condition {ratio.verdict} ({ratio.reason})")
     elapsed = sign.elapsed_seconds + ratio.elapsed_seconds + (factor.elapsed_seconds if factor else 0)

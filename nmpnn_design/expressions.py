@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Callable, Mapping
+from typing import Mapping
 
 import casadi as ca
 
@@ -234,8 +234,3 @@ def parse_expression(text: str, symbols: Mapping[str, ca.SX], parameter: str | N
 def free_symbol_names(expr: ca.SX) -> set:
     """Names of the symbols an SX expression depends on."""
     return {s.name() for s in ca.symvar(ca.SX(expr))}
-
-
-def unary_functions() -> Mapping[str, Callable]:
-    """The whitelisted one-argument functions, name -> CasADi callable."""
-    return {name: fn for name, (arity, fn) in FUNCTIONS.items() if arity == 1}

@@ -35,6 +35,7 @@ import scipy.linalg
 from . import _format
 from ._exact import exactly_positive_definite  # noqa: F401  (re-export: its home is _exact)
 from ._exact import fmpq_matrix, is_symmetric, prove_positive_definite
+from ._validate import finite_square_matrix
 from .errors import AssumptionError, InputError, SolverError
 from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decay,
                    closed_loop_expressions, inner_error_range, level_in_box)
@@ -439,9 +440,7 @@ def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
     A = np.atleast_2d(np.asarray(A, float))
     n = A.shape[0]
     if Q1 is not None:
-        Q1 = np.atleast_2d(np.asarray(Q1, float))
-        if Q1.shape != (n, n) or not np.all(np.isfinite(Q1)):
-            raise InputError(f"must be a finite {n}×{n} matrix, got shape {Q1.shape}", "internal.Q1")
+        Q1 = finite_square_matrix(Q1, n, "internal.Q1")
         if not np.allclose(Q1, Q1.T, rtol=0, atol=1e-12 * max(1.0, np.abs(Q1).max())):
             raise InputError("must be symmetric", "internal.Q1")
         if np.linalg.eigvalsh(0.5 * (Q1 + Q1.T)).min() <= 0:
