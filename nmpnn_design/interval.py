@@ -1529,34 +1529,35 @@ def replay_proof(f, proof: CoverProof, box: Box | None = None, relation: str | N
 
     margin = _Margin(proof.relation, proof.bound)
     n = proof.n_leaves
-    min_margin = _INF
+    m_lo = np.empty(n)
+    undefined = np.empty(n, dtype=bool)
     for s in range(0, n, int(batch_size)):
         e = min(s + int(batch_size), n)
         lo, hi, dom = prog.evaluate(leaves_lo[s:e], leaves_hi[s:e])
-        m_lo, _ = margin.bounds(lo[:, 0], hi[:, 0])
-        stored = proof.leaf_bounds[s:e]
-        fails = ~margin.holds(m_lo)
-        with np.errstate(invalid="ignore"):
-            tol = REPLAY_RELATIVE_TOLERANCE * np.maximum(np.abs(m_lo), np.abs(stored))
-            differs = ~((stored == m_lo) | (np.abs(stored - m_lo) <= tol))
-        bad = np.flatnonzero(fails | differs)
-        if len(bad):
-            k = int(bad[0])
-            leaf = s + k
-            where = _fmt_box(proof.names, leaves_lo[leaf], leaves_hi[leaf])
-            witness = {name: [float(a), float(b)] for name, a, b in
-                       zip(proof.names, leaves_lo[leaf], leaves_hi[leaf])}
-            if fails[k]:
-                why = (f"{statement} is not proved on leaf {leaf} of {n} {where}: rigorous "
-                       f"margin lower bound {m_lo[k]:.6g}")
-                if dom[k, 0]:
-                    why += " (f may be undefined on the leaf)"
-            else:
-                rel = "exceeds" if stored[k] > m_lo[k] else "is below"
-                why = (f"stored margin bound {stored[k]!r} of leaf {leaf} of {n} {where} {rel} "
-                       f"the recomputed {m_lo[k]!r} beyond the relative tolerance "
-                       f"{REPLAY_RELATIVE_TOLERANCE:g}")
-            return result(False, why, witness)
-        min_margin = min(min_margin, float(m_lo.min()))
+        m_lo[s:e] = margin.bounds(lo[:, 0], hi[:, 0])[0]
+        undefined[s:e] = dom[:, 0]
+    fails = np.flatnonzero(~margin.holds(m_lo))
+    stored = proof.leaf_bounds
+    with np.errstate(invalid="ignore"):
+        tol = REPLAY_RELATIVE_TOLERANCE * np.maximum(np.abs(m_lo), np.abs(stored))
+        differs = np.flatnonzero(~((stored == m_lo) | (np.abs(stored - m_lo) <= tol)))
+    if len(fails) or len(differs):
+        # the statement failing somewhere is reported before a mere bound mismatch
+        k = int(fails[0] if len(fails) else differs[0])
+        where = _fmt_box(proof.names, leaves_lo[k], leaves_hi[k])
+        witness = {name: [float(a), float(b)]
+                   for name, a, b in zip(proof.names, leaves_lo[k], leaves_hi[k])}
+        if len(fails):
+            why = (f"{statement} is not proved on leaf {k} of {n} {where}: rigorous margin "
+                   f"lower bound {m_lo[k]:.6g}"
+                   + (" (f may be undefined on the leaf)" if undefined[k] else "")
+                   + f"; {len(fails)} of {n} leaves fail")
+        else:
+            rel = "exceeds" if stored[k] > m_lo[k] else "is below"
+            why = (f"stored margin bound {float(stored[k])!r} of leaf {k} of {n} {where} {rel} "
+                   f"the recomputed {float(m_lo[k])!r} beyond the relative tolerance "
+                   f"{REPLAY_RELATIVE_TOLERANCE:g}; {len(differs)} of {n} leaves differ")
+        return result(False, why, witness)
+    min_margin = float(m_lo.min())
     return result(True, f"replayed {n} leaves: {statement} holds on every leaf, min margin "
                         f"{min_margin:.6g}", min_margin=min_margin)

@@ -3,6 +3,7 @@ budgets, partitions of the box and input validation."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from fractions import Fraction
@@ -16,7 +17,7 @@ from test_interval import EXPRESSIONS
 
 from nmpnn_design.errors import InputError
 from nmpnn_design.expressions import parse_expression
-from nmpnn_design.interval import point_enclosure, prove
+from nmpnn_design.interval import point_enclosure, prove, replay_proof
 from nmpnn_design.sets import Box
 
 X, Y = ca.SX.sym("x"), ca.SX.sym("y")
@@ -167,6 +168,24 @@ def test_result_to_dict_is_json():
     json.dumps(d)
     assert d["verdict"] == "refuted" and d["witness"]["x"] == res.witness["x"]
     assert "proved_boxes" not in d and d["n_undecided_boxes"] == len(res.undecided_boxes)
+    assert d["proof"] is None and d["method"] == "proved"
+    res = prove(fx(X ** 2 + 1), BOX_X, ">", 0.0)
+    d = json.loads(json.dumps(res.to_dict()))
+    assert d["proof"]["format"] == "bisection-preorder-v1" and d["proof"]["n_nodes"] == 1
+
+
+def test_result_is_frozen_keyword_only_with_a_one_line_repr():
+    res = prove(fxy(X ** 2 + Y ** 2 - X * Y + 0.1), BOX_XY, ">", 0.0)
+    text = repr(res)
+    assert "\n" not in text and len(text) < 300
+    assert text.startswith("ProofResult(proved: f > 0 on x×y")
+    assert f"{res.n_boxes} boxes" in text and f"{res.proof.n_leaves} leaves" in text
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.verdict = "refuted"
+    fields = {f.name: getattr(res, f.name) for f in dataclasses.fields(res)}
+    with pytest.raises(TypeError):
+        type(res)(*fields.values())
+    assert type(res)(**fields).proof is res.proof
 
 
 def test_input_validation():
@@ -203,10 +222,13 @@ def test_verdicts_on_random_expressions_are_sound(text, lo, width, q, shift, rel
     spread = float(np.ptp(finite)) + 1.0 if len(finite) else 1.0
     bound = (float(np.quantile(finite, q)) if len(finite) else 0.0) + shift * spread
     res = prove(f, box, relation, bound, max_seconds=0.5, max_boxes=20_000)
+    assert (res.proof is not None) == (res.verdict == "proved")
     if res.verdict == "proved":
         assert np.all(np.isfinite(vals))            # a domain violation is never proved
         ok = {">": vals > bound, ">=": vals >= bound, "<": vals < bound, "<=": vals <= bound}
         assert np.all(ok[relation])
+        # the stored proof replays without search
+        assert replay_proof(f, res.proof, box, relation, bound).holds
     elif res.verdict == "refuted":
         w = np.array([res.witness[n] for n in box.names])
         assert box.contains(w[None, :])[0]
