@@ -5,21 +5,27 @@ Prints
   b̂_u = 1, non-affine reading) for batches of random sub-boxes of the default box
   (target ≥ 100,000 box evaluations/s);
 * the time to decide (23) on the default box of the built-in specs, and on boxes where
-  it holds, so that the prover really has to prove (target < 5 s).
+  it holds, so that the prover really has to prove (target < 5 s);
+* for every proof found there, and for a family of proofs with up to ~10⁶ leaves, its
+  stored form (:class:`~nmpnn_design.interval.CoverProof`):
+  leaves, bytes of ``json.dumps(proof.to_dict())``, prove time and the time of
+  :func:`~nmpnn_design.interval.replay_proof` (no search: one evaluation per leaf).
 
 Run: ``python benchmarks/bench_interval.py``.
 """
 
 from __future__ import annotations
 
+import json
 import time
 
+import casadi as ca
 import numpy as np
 
 from nmpnn_design.contraction import (check_contraction, contraction_functions,
                                       spec_contraction_inputs)
 from nmpnn_design.examples import load_example
-from nmpnn_design.interval import IntervalProgram
+from nmpnn_design.interval import IntervalProgram, prove, replay_proof
 from nmpnn_design.sets import Box
 
 
@@ -75,8 +81,42 @@ def decision_times() -> None:
             res.factor_condition.n_boxes if res.factor_condition else 0)
         extra = "" if res.contraction_bound is None else f", |dDelta/du_ad| <= {res.contraction_bound:.6g}"
         print(f"  {label}\n      -> {res.verdict} in {wall:.3f} s wall ({boxes} boxes{extra})")
+        stored_proofs(contraction_functions(b, bhat, u, bx), res)
+
+
+def stored_proofs(functions: dict, res) -> None:
+    """Size of the stored proof and prove vs replay time, for each proved condition."""
+    for name, cond in (("sign", res.sign_condition), ("ratio", res.ratio_condition),
+                       ("factor", res.factor_condition)):
+        if cond is None or cond.proof is None:
+            continue
+        size = len(json.dumps(cond.proof.to_dict()))
+        t0 = time.perf_counter()
+        rep = replay_proof(functions[name], cond.proof, cond.proof.box, cond.relation, cond.bound)
+        replay = time.perf_counter() - t0
+        print(f"      {name:6s} f {cond.relation} {cond.bound:.6g}: {cond.proof.n_leaves:6d} leaves, "
+              f"{size:8,d} bytes JSON, prove {cond.elapsed_seconds:.3f} s, replay {replay:.4f} s "
+              f"({'holds' if rep.holds else 'FAILS: ' + rep.reason})")
+
+
+def replay_scaling() -> None:
+    """(x − y)² + ε ≥ 0, written expanded: the cover needs ~1/ε² leaves near the diagonal."""
+    print("\nstored proof vs leaves: (x - y)^2 + eps >= 0 (expanded) on [-1, 1] x [-2, 3]")
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    box = Box.from_ranges({"x": (-1.0, 1.0), "y": (-2.0, 3.0)})
+    for eps in (1e-1, 1e-2, 1e-3):
+        prog = IntervalProgram(ca.Function("f", [x, y], [x ** 2 - 2 * x * y + y ** 2 + eps]))
+        res = prove(prog, box, ">=", 0.0, max_boxes=10 ** 7, max_seconds=120.0)
+        t0 = time.perf_counter()
+        rep = replay_proof(prog, res.proof, box, ">=", 0.0)
+        replay = time.perf_counter() - t0
+        size = len(json.dumps(res.proof.to_dict()))
+        print(f"  eps = {eps:g}: {res.proof.n_leaves:9,d} leaves, {size:12,d} bytes JSON "
+              f"({size / res.proof.n_leaves:.1f} per leaf), prove {res.elapsed_seconds:.3f} s, "
+              f"replay {replay:.3f} s ({'holds' if rep.holds else 'FAILS: ' + rep.reason})")
 
 
 if __name__ == "__main__":
     box_evaluations_per_second()
     decision_times()
+    replay_scaling()
