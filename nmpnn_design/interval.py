@@ -874,6 +874,9 @@ def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
     Returns
     -------
     ProofResult
+        When proved, ``proof`` holds the bisection tree (:class:`CoverProof`): every
+        evaluated box is a node, split nodes with their axis, the proved boxes as
+        leaves with their margin lower bounds.  :func:`replay_proof` re-checks it.
     """
     prog = _program(f)
     if not isinstance(box, Box):
