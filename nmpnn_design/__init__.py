@@ -2,10 +2,20 @@
 feedback controllers for uncertain non-minimum-phase nonlinear systems.
 
 Implements, checks and goes beyond the method of "Adaptive stabilization of
-non-minimum phase nonlinear systems using neural networks" (the paper in
-``shared/paper``).  See the README for a tour.
+non-minimum phase nonlinear systems using neural networks".  ``import
+nmpnn_design as nd`` gives the whole public API (:data:`__all__`)::
+
+    >>> import nmpnn_design as nd
+    >>> d = nd.Design(nd.load_example("paper_repaired"))
+    >>> d.report                       # every claim, with verdict, method, reason, witness
+    >>> nd.verify_certificate(d.certificate()).passed
+    True
+
+The names are imported on first use (PEP 562), so that ``nmpnn-design --help`` does not load
+cvxpy or matplotlib.
 """
 
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version as _version
 
 try:
@@ -13,5 +23,45 @@ try:
 except PackageNotFoundError:  # running from a source tree without install
     __version__ = "0.0.0+local"
 
-from .errors import (AssumptionError, CertificateError, InputError,  # noqa: F401
-                     NmpnnError, SimulationError, SolverError, SpecError)
+from .errors import (AssumptionError, CertificateError, InputError, NmpnnError, SimulationError,
+                     SolverError, SpecError)
+
+#: Public name -> the module that defines it.
+_API = {
+    # specs and examples
+    "load_spec": "spec", "DesignSpec": "spec", "LAWS": "spec", "FEEDTHROUGH_MODES": "spec",
+    "load_example": "examples", "EXAMPLES": "examples",
+    # the plant and its sets
+    "NormalFormPlant": "plant", "NormalFormSymbols": "plant", "Box": "sets",
+    # the session, the main job, claims and certificates
+    "Design": "design", "DesignReport": "design", "run_main_job": "pipeline",
+    "REGISTRY": "claims", "Claim": "claims",
+    "load_certificate": "certificate", "write_certificate": "certificate",
+    "verify_certificate": "verify",
+    # the analyses, one per section of the paper
+    "check_contraction": "contraction", "design_internal": "internal",
+    "error_dynamics": "linear", "error_dynamics_from_spec": "linear",
+    "spr_test": "spr", "kyp_certificate": "spr", "synthesize_spr": "spr",
+    "check_small_gain": "smallgain", "prove": "interval", "replay_proof": "interval",
+    # controller, simulation, export, plots
+    "build_controller": "controller", "export_controller": "export",
+    "Simulator": "simulate", "SimulationOptions": "simulate",
+    "sweep": "basins", "grid_initial_conditions": "basins",
+    "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots",
+}
+
+__all__ = sorted(_API) + ["AssumptionError", "CertificateError", "InputError", "NmpnnError",
+                          "SimulationError", "SolverError", "SpecError", "__version__"]
+
+
+def __getattr__(name: str):
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'nmpnn_design' has no attribute {name!r}")
+    value = getattr(import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return __all__

@@ -6,6 +6,7 @@ so that "0.30899", "-0.1+2j" and "(z1 = 0, u = 1)" look the same everywhere.
 
 from __future__ import annotations
 
+import html
 import math
 from fractions import Fraction
 from typing import Any, Iterable, Mapping, Optional
@@ -95,3 +96,22 @@ def shorten(text: str, limit: int) -> str:
     if len(text) <= limit:
         return text
     return text[:max(limit - 1, 0)].rstrip() + "…"
+
+
+def table(header, rows) -> str:
+    """A fixed-width text table; the last column is not padded."""
+    rows = [tuple(map(str, header))] + [tuple(map(str, r)) for r in rows]
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header) - 1)]
+    lines = []
+    for i, r in enumerate(rows):
+        lines.append("  ".join(r[j].ljust(widths[j]) for j in range(len(widths))) + "  " + r[-1])
+        if i == 0:
+            lines.append("-" * (sum(widths) + 2 * len(widths) + len(r[-1])))
+    return "\n".join(lines)
+
+
+def html_table(header, rows) -> str:
+    """An HTML table for notebooks (cells escaped)."""
+    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"

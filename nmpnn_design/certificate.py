@@ -1,21 +1,25 @@
 """Certificates: the versioned JSON record of one design, claim by claim.
 
-Schema ``nmpnn-design-certificate`` version 1 (documented in ``docs/certificate.md``)::
+Schema ``nmpnn-design-certificate`` version 2 (documented in ``docs/certificate.md``; its JSON
+Schema, generated from the claims registry by :func:`certificate_schema`, is
+``docs/certificate.schema.json``)::
 
     {
-      "schema": "nmpnn-design-certificate", "schema_version": 1,
+      "schema": "nmpnn-design-certificate", "schema_version": 2,
       "created": ISO time, "toolbox_version": str, "versions": {package: version},
       "spec": {... the spec as a TOML-equivalent dict ...},
       "plant_hash": sha256 of the plant's symbolic expressions,
-      "claims": [ {"key", "title", "holds" (true/false/null), "method", "summary",
-                   "numbers": {name: lossless}, "witness": {name: lossless} | null,
-                   "details": {...}} ]
+      "graph": {claim key: [hypothesis keys]},
+      "claims": [ {"key", "title", "kind", "hypotheses", "holds" (true/false/null), "method",
+                   "reason", "numbers": {name: lossless}, "witness": {name: lossless} | null,
+                   "proofs": {name: stored branch-and-bound proof}, "details": {...}} ]
     }
 
 *Lossless* numbers are ``{"value": readable, "hex": float.hex}`` (arrays: nested lists of
 both plus ``"shape"``; complex: ``{"re": lossless, "im": lossless}``).  The verifier reads the
 hex form and rejects a file whose readable value disagrees with it (tampering with either is
-detected).
+detected).  Version 1 files (toolbox 0.1) are recognised and refused with a message naming
+the version: they carry no dependency graph and no stored proofs.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from .errors import CertificateError
 from .results import to_jsonable
 
 SCHEMA = "nmpnn-design-certificate"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 DEPENDENCIES = ("casadi", "numpy", "scipy", "control", "cvxpy", "clarabel", "matplotlib",
                 "python-flint")
 
@@ -128,19 +132,21 @@ def dependency_versions() -> dict:
     return out
 
 
-def build_certificate(spec, report) -> dict:
-    """The certificate of ``report`` (a :class:`~nmpnn_design.design.DesignReport`) for ``spec``."""
+def build_certificate(design) -> dict:
+    """The certificate of a :class:`~nmpnn_design.design.Design` (every claim of the registry)."""
+    from .claims import graph
+
     claims = []
-    for claim in report.claims:
-        claims.append({"key": claim.key, "title": claim.title, "holds": claim.holds,
-                       "method": claim.method, "summary": claim.summary,
-                       "numbers": encode(claim.numbers),
-                       "witness": None if claim.witness is None else encode(claim.witness),
-                       "details": to_jsonable(claim.details)})
+    for claim in design.claims:
+        entry = claim.to_dict()
+        entry["numbers"] = encode(claim.numbers)
+        entry["witness"] = None if claim.witness is None else encode(claim.witness)
+        claims.append(entry)
     return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "toolbox_version": __version__, "versions": dependency_versions(),
-            "spec": to_jsonable(spec.raw), "plant_hash": plant_hash(spec.plant), "claims": claims}
+            "spec": to_jsonable(design.spec.raw), "plant_hash": plant_hash(design.spec.plant),
+            "graph": graph(), "claims": claims}
 
 
 def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
@@ -170,12 +176,75 @@ def load_certificate(path: Union[str, Path]) -> dict:
         raise CertificateError(f"{path} is not valid JSON (truncated?): {exc}", "certificate") from None
     if not isinstance(cert, dict) or cert.get("schema") != SCHEMA:
         raise CertificateError(f"{path} is not an {SCHEMA} file", "schema")
-    if cert.get("schema_version") != SCHEMA_VERSION:
-        raise CertificateError(f"unknown schema version {cert.get('schema_version')!r} "
+    version = cert.get("schema_version")
+    if version == 1:
+        raise CertificateError(f"{path} is a schema version 1 certificate (nmpnn-design 0.1): it has no "
+                               f"dependency graph and no stored proofs, and this toolbox verifies version "
+                               f"{SCHEMA_VERSION} only; regenerate it with 'nmpnn-design design SPEC -o CERT'",
+                               "schema_version")
+    if version != SCHEMA_VERSION:
+        raise CertificateError(f"unknown schema version {version!r} "
                                f"(this toolbox reads version {SCHEMA_VERSION})", "schema_version")
-    for key in ("spec", "plant_hash", "claims"):
+    for key in ("spec", "plant_hash", "graph", "claims"):
         if key not in cert:
             raise CertificateError(f"missing field {key!r}", key)
     if not isinstance(cert["claims"], list) or not all(isinstance(c, dict) for c in cert["claims"]):
         raise CertificateError("'claims' must be a list of objects", "claims")
     return cert
+
+
+# -- the JSON Schema, generated from the claims registry ----------------------------------------
+_LOSSLESS_FLOAT = {"type": "object", "required": ["value", "hex"],
+                   "properties": {"value": {"type": ["number", "string"]}, "hex": {"type": "string"}}}
+_LOSSLESS_ARRAY = {"type": "object", "required": ["value", "hex", "shape"],
+                   "properties": {"value": {"type": "array"}, "hex": {"type": "array"},
+                                  "shape": {"type": "array", "items": {"type": "integer"}}}}
+
+
+def _number_schema(number) -> dict:
+    if number.integer:
+        return {"type": "integer", "description": number.description}
+    base = _LOSSLESS_FLOAT if number.shape == "scalar" else _LOSSLESS_ARRAY
+    if number.complex:
+        base = {"type": "object", "required": ["re", "im"], "properties": {"re": base, "im": base}}
+    return dict(base, description=f"{number.shape}: {number.description}".rstrip(": "))
+
+
+def certificate_schema() -> dict:
+    """The JSON Schema (draft 2020-12) of a version-2 certificate, derived from the registry."""
+    from .claims import REGISTRY
+
+    claim_schemas = []
+    for d in REGISTRY:
+        claim_schemas.append({
+            "title": d.title, "type": "object",
+            "required": ["key", "title", "kind", "hypotheses", "holds", "method", "reason", "numbers",
+                         "witness", "proofs", "details"],
+            "properties": {
+                "key": {"const": d.key}, "title": {"type": "string"}, "kind": {"const": d.kind},
+                "hypotheses": {"const": list(d.hypotheses)},
+                "holds": {"type": ["boolean", "null"]},
+                "method": {"enum": ["exact", "proved", "sampled", "numeric"]},
+                "reason": {"type": "string"},
+                "numbers": {"type": "object", "additionalProperties": False,
+                            "required": [n.name for n in d.numbers if not n.optional],
+                            "properties": {n.name: _number_schema(n) for n in d.numbers}},
+                "witness": {"type": ["object", "null"], "description": d.witness},
+                "proofs": {"type": "object", "additionalProperties": False,
+                           "properties": {name: {"type": "object"} for name in d.proofs}},
+                "details": {"type": "object"}}})
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": "nmpnn-design-certificate-v2",
+        "title": "nmpnn-design certificate, schema version 2",
+        "type": "object",
+        "required": ["schema", "schema_version", "created", "toolbox_version", "versions", "spec",
+                     "plant_hash", "graph", "claims"],
+        "properties": {
+            "schema": {"const": SCHEMA}, "schema_version": {"const": SCHEMA_VERSION},
+            "created": {"type": "string"}, "toolbox_version": {"type": "string"},
+            "versions": {"type": "object"}, "spec": {"type": "object"},
+            "plant_hash": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
+            "graph": {"const": {d.key: list(d.hypotheses) for d in REGISTRY}},
+            "claims": {"type": "array", "items": {"oneOf": claim_schemas},
+                       "minItems": len(REGISTRY), "maxItems": len(REGISTRY)}}}

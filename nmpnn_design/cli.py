@@ -2,8 +2,11 @@
 
 Each subcommand lives in ``nmpnn_design/commands/<name>.py`` and exposes
 ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
-Exit codes: 0 the command ran (whatever the verdict, except ``verify``),
-1 a verification failed, 2 bad input or unreadable file, 3 not built yet.
+
+Exit codes (:data:`EXIT_CODES`): 0 the command ran (whatever the verdict, except ``verify``
+and ``example``), 1 the certificate is wrong (``verify``; ``example`` when its fresh certificate
+does not re-verify), 2 bad input or an unreadable file, 3 an internal error of the toolbox (a
+bug: please report it with the message).
 """
 
 from __future__ import annotations
@@ -11,12 +14,17 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import traceback
 from typing import Optional, Sequence
 
 from . import __version__
 from .errors import NmpnnError
 
-#: Subcommands in the order shown by ``--help``, with the issue that builds them.
+#: Exit codes of ``nmpnn-design``, one meaning each.
+EXIT_CODES = {0: "success", 1: "the certificate is wrong", 2: "bad input or usage", 3: "internal error"}
+EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+
+#: Subcommands in the order shown by ``--help``.
 COMMANDS = {
     "example": "run a built-in example end to end (the main job)",
     "design": "run every design and check of a spec and write a certificate",
@@ -27,17 +35,6 @@ COMMANDS = {
     "export": "export the controller as .casadi files and C code",
 }
 
-NOT_BUILT = 3
-
-
-def _load(name: str):
-    try:
-        return importlib.import_module(f"nmpnn_design.commands.{name}")
-    except ModuleNotFoundError as exc:
-        if exc.name == f"nmpnn_design.commands.{name}":
-            return None
-        raise
-
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -47,22 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"nmpnn-design {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in COMMANDS.items():
-        module = _load(name)
-        if module is None:
-            p = sub.add_parser(name, help=f"{help_text} [not built yet]",
-                               description=f"{help_text}. Not built yet.")
-            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-            p.set_defaults(handler=_not_built, command_name=name)
-        else:
-            p = sub.add_parser(name, help=module.HELP, description=module.HELP)
-            module.add_arguments(p)
-            p.set_defaults(handler=module.run)
+        module = importlib.import_module(f"nmpnn_design.commands.{name}")
+        p = sub.add_parser(name, help=help_text, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(handler=module.run)
     return parser
-
-
-def _not_built(args) -> int:
-    print(f"nmpnn-design {args.command_name}: not built yet in this version", file=sys.stderr)
-    return NOT_BUILT
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -71,12 +57,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "handler", None):
         parser.print_help()
-        return 2
+        return EXIT_INPUT
     try:
         return int(args.handler(args))
     except NmpnnError as exc:
         print(f"nmpnn-design {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_INPUT
+    except Exception as exc:                       # a bug: say so, with where, and a distinct code
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        print(f"nmpnn-design {args.command}: internal error: {type(exc).__name__}: {exc} "
+              f"({where.filename}:{where.lineno}); please report it", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":  # pragma: no cover

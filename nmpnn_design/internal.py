@@ -204,6 +204,16 @@ class SectorFit(Verdict):
                 f"c1 {'<' if self.assumption1 else '≥'} ‖g‖")
 
 
+def sector_margin_function(plant, c) -> ca.Function:
+    """The statement of the sector bound (2): ``c0 + c1|z1| + c2‖η‖ − ‖Δη(z1, η)‖ > 0``, as the
+    Function the prover and the verifier both use (``(z1, η) -> margin``)."""
+    z1, eta = plant.z[0], plant.eta
+    norm_eta = ca.fabs(eta[0]) if plant.n_eta == 1 else ca.norm_2(eta)
+    norm_delta = ca.fabs(plant.delta_eta[0]) if plant.n_eta == 1 else ca.norm_2(plant.delta_eta)
+    margin = c[0] + c[1] * ca.fabs(z1) + c[2] * norm_eta - norm_delta
+    return ca.Function("sector_margin", [z1, eta], [margin], ["z1", "eta"], ["margin"])
+
+
 def _objective_weights(objective, samples_abs_z1, samples_norm_eta) -> list:
     """List of weight vectors for (c0, c1, c2), minimised lexicographically."""
     mean = np.array([1.0, samples_abs_z1.mean(), samples_norm_eta.mean()])
@@ -273,7 +283,6 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
     from .interval import prove
 
     box, points, norms = sector_samples(plant, z1_range, eta_box, n_random=n_random, seed=seed)
-    z1, eta = plant.z[0], plant.eta
     abs_z1 = np.abs(points[:, 0])
     norm_eta = np.linalg.norm(points[:, 1:], axis=1)
     X = np.column_stack([np.ones(len(points)), abs_z1, norm_eta])
@@ -295,14 +304,10 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
     g_norm = float(np.linalg.norm(plant.g))
     bump = sector_bump(norms)
 
-    norm_eta_sx = ca.fabs(eta[0]) if plant.n_eta == 1 else ca.norm_2(eta)
-    norm_delta_sx = ca.fabs(plant.delta_eta[0]) if plant.n_eta == 1 else ca.norm_2(plant.delta_eta)
     proof, used = None, None
     for rho in SECTOR_INFLATIONS:
         cc = (1 + rho) * c_lp + rho * np.array([bump, 0.0, 0.0])
-        margin = cc[0] + cc[1] * ca.fabs(z1) + cc[2] * norm_eta_sx - norm_delta_sx
-        f = ca.Function("sector_margin", [z1, eta], [margin], ["z1", "eta"], ["margin"])
-        proof = prove(f, box, ">", 0.0, max_seconds=max_seconds)
+        proof = prove(sector_margin_function(plant, cc), box, ">", 0.0, max_seconds=max_seconds)
         used = (rho, cc)
         if proof.holds:
             break

@@ -373,6 +373,22 @@ def closed_loop_expressions(plant, k, P1, kappa: float) -> tuple:
     return eta, e, eta_dot, dL1
 
 
+def origin_jacobian(plant, k, P1, kappa: float) -> np.ndarray:
+    """∂η̇/∂η at (η, e) = (0, 0) for the true closed loop (6); its eigenvalues decide local
+    stability of the η-subsystem (Lyapunov's indirect method)."""
+    eta, e, eta_dot, _ = closed_loop_expressions(plant, k, P1, kappa)
+    jac = np.array(ca.Function("J", [eta, e], [ca.jacobian(eta_dot, eta)])(np.zeros(plant.n_eta), 0.0))
+    return jac.reshape(plant.n_eta, plant.n_eta)
+
+
+def isps_margin_function(plant, k, P1, kappa: float, a: float, b: float, d: float) -> ca.Function:
+    """The statement the ISPS certificate proves: ``−a‖η‖² + b e² + d − dL1/dt(η, e) > 0``
+    (eqs. 10–14 with the true Δη), as the Function the prover and the verifier both use."""
+    eta, e, _, dL1 = closed_loop_expressions(plant, k, P1, kappa)
+    r = -a * ca.sumsqr(eta) + b * e ** 2 + d - dL1
+    return ca.Function("isps_margin", [eta, e], [r], ["eta", "e"], ["margin"])
+
+
 def inner_error_range(gain, eta_box: Box, z1_range: tuple) -> float:
     """Largest E with y_d(η) − e ∈ z1-range for all η in the box and |e| ≤ E (y_d = gain·η is linear)."""
     values = eta_box.corners() @ np.asarray(gain, float).ravel()
@@ -440,8 +456,8 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                      "z1 cannot stay in its operating set even with e = 0")
 
     eta, e, eta_dot, dL1 = closed_loop_expressions(plant, k, P1, kappa)
-    jac = np.array(ca.Function("J", [eta, e], [ca.jacobian(eta_dot, eta)])(np.zeros(plant.n_eta), 0.0))
-    lin_eigs = np.linalg.eigvals(jac.reshape(plant.n_eta, plant.n_eta))
+    jac = origin_jacobian(plant, k, P1, kappa)
+    lin_eigs = np.linalg.eigvals(jac)
 
     # corrected chain
     m, theta = chain_decay(P1, Q1, g, beta1, c1, kappa)
@@ -465,8 +481,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                                               f"ε chosen for sup|e| = {E_cert:.4g}")
 
     def residual_fn(a, b, d):
-        r = -a * ca.sumsqr(eta) + b * e ** 2 + d - dL1
-        return ca.Function("isps_margin", [eta, e], [r], ["eta", "e"], ["margin"])
+        return isps_margin_function(plant, k, P1, kappa, a, b, d)
 
     eval_fn = ca.Function("dL1", [ca.vertcat(eta, e)], [dL1])
 

@@ -23,7 +23,7 @@ Construction checks shapes and symbol usage and the stabilizability of
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import casadi as ca
 import numpy as np
@@ -176,6 +176,9 @@ class InputSignResult(Verdict):
         Number of points evaluated.
     method : str
         ``"proved"`` (interval branch and bound decided it) or ``"sampled"``.
+    proof : ProofResult or None
+        The branch-and-bound result of sign·∂b/∂u > 0 on the box
+        (:meth:`NormalFormPlant.signed_db_du_function`), with its stored cover when proved.
     """
 
     holds: bool
@@ -188,6 +191,7 @@ class InputSignResult(Verdict):
     method: str
     box: dict
     reason: str
+    proof: Any = None
 
     _key_numbers = ("sign", "min_abs_value", "proved_lower_bound", "n_points")
 
@@ -348,7 +352,7 @@ class NormalFormPlant:
             raise InputError(f"box lacks the axes {missing}; Assumption 2 needs a bounded range "
                              "for every z, η and for u (u ∈ R cannot be checked)", "box")
         box = box.select(names)
-        fn = ca.Function("db_du_flat", [ca.vertcat(self.z, self.eta, self.u)], [self.db_du])
+        fn = self._db_du_flat
         points = np.vstack([box.grid(_grid_size(points_per_axis, box.dim)), box.corners(),
                             box.center[None, :], box.sample(n_random, seed)])
         values = np.array(fn.map(points.shape[0])(points.T)).ravel()
@@ -372,44 +376,54 @@ class NormalFormPlant:
                 signed = np.append(signed, sign * best_value)
                 best = len(values) - 1
         if signed[best] > 0:
-            return self._prove_sign(fn, sign, box, float(signed[best]), len(values), max_seconds)
+            return self._prove_sign(sign, box, float(signed[best]), len(values), max_seconds)
         kind = "vanishes" if values[best] == 0 else "changes sign"
         return self._sign_result(False, sign, box, points[best], float(values[best]), float(signed[best]),
                                  len(values), f"∂b/∂u {kind}: {values[best]:.6g} at the witness "
                                               f"while {center_value:.6g} at the center")
 
-    def _prove_sign(self, fn, sign, box, sampled_min, n, max_seconds) -> InputSignResult:
+    @property
+    def _db_du_flat(self) -> ca.Function:
+        return ca.Function("db_du_flat", [ca.vertcat(self.z, self.eta, self.u)], [self.db_du])
+
+    def signed_db_du_function(self, sign: int) -> ca.Function:
+        """sign·∂b/∂u as a Function of the flat point (z1..zr, η.., u): the statement that
+        Assumption 2 proves positive on a box (used by the prover and the verifier alike)."""
+        x = ca.SX.sym("x", self.n + 1)
+        return ca.Function("signed_db_du", [x], [sign * self._db_du_flat(x)])
+
+    def _prove_sign(self, sign, box, sampled_min, n, max_seconds) -> InputSignResult:
         """No sampled counterexample: try to prove sign·∂b/∂u > 0 on the whole box."""
         from .interval import prove
 
-        x = ca.SX.sym("x", box.dim)
-        proof = prove(ca.Function("signed_db_du", [x], [sign * fn(x)]), box, ">", 0.0,
-                      max_seconds=max_seconds)
+        proof = prove(self.signed_db_du_function(sign), box, ">", 0.0, max_seconds=max_seconds)
         rel = ">" if sign > 0 else "<"
         if proof.is_proved:
             return self._sign_result(True, sign, box, None, None, sampled_min, n,
                                      f"∂b/∂u {rel} 0 proved on the box (interval branch and bound, "
                                      f"{proof.n_boxes} boxes, rigorous lower bound of |∂b/∂u| "
                                      f"{proof.min_margin:.6g}; smallest sampled {sampled_min:.6g})",
-                                     method="proved", proved_bound=proof.min_margin)
+                                     method="proved", proved_bound=proof.min_margin, proof=proof)
         if proof.is_refuted:
             point = np.array([proof.witness[name] for name in box.names])
             return self._sign_result(False, sign, box, point, sign * proof.witness_value, 0.0, n,
                                      f"∂b/∂u {rel} 0 refuted by branch and bound: "
-                                     f"{sign * proof.witness_value:.6g} at the witness", method="proved")
+                                     f"{sign * proof.witness_value:.6g} at the witness", method="proved",
+                                     proof=proof)
         return self._sign_result(True, sign, box, None, None, sampled_min, n,
                                  f"∂b/∂u {rel} 0 at all {n} sampled points (min |∂b/∂u| = "
                                  f"{sampled_min:.6g}); the rigorous proof was undecided within "
-                                 f"{max_seconds:g} s: sampled, not proved")
+                                 f"{max_seconds:g} s: sampled, not proved", proof=proof)
 
     def _sign_result(self, holds, sign, box, point, value, margin, n, reason, method="sampled",
-                     proved_bound=None) -> InputSignResult:
+                     proved_bound=None, proof=None) -> InputSignResult:
         witness = None if point is None else dict(zip(box.names, map(float, point)))
         return InputSignResult(holds=bool(holds), sign=int(sign), witness=witness,
                                witness_value=None if value is None else float(value),
                                min_abs_value=float(margin),
                                proved_lower_bound=None if proved_bound is None else float(proved_bound),
-                               n_points=int(n), method=method, box=box.to_dict(), reason=reason)
+                               n_points=int(n), method=method, box=box.to_dict(), reason=reason,
+                               proof=proof)
 
     # -- misc -----------------------------------------------------------------------
     def expression_strings(self) -> dict:

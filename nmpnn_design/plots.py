@@ -211,7 +211,7 @@ class Fig2Reproduction(Brief):
 
 def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
                    mode: Optional[str] = None, laws=LAWS, options: Optional[SimulationOptions] = None,
-                   controller=None, path=None) -> Fig2Reproduction:
+                   controller=None, simulator: Optional[Simulator] = None, path=None) -> Fig2Reproduction:
     """Run the laws of Fig. 2 from one initial state and draw the figure.
 
     Parameters
@@ -223,14 +223,19 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
         Override ``internal.k_c`` (the printed k_c = −4 destabilises the η-subsystem,
         erratum 2; ``"auto"`` is the corrected design).
     mode : "delayed" or "implicit", optional
+    simulator : Simulator, optional
+        An existing simulator of this spec's closed loop (e.g. :meth:`Design.simulator`); then
+        ``k_c``, ``mode``, ``options`` and ``controller`` must not be given.
     path : str or Path, optional
         Save the figure there.
     """
     from .basins import classify
 
+    if simulator is not None and (k_c, mode, options, controller) != (None, None, None, None):
+        raise InputError("give either simulator or k_c/mode/options/controller, not both", "simulator")
     if k_c is not None:
         spec = spec_with(spec, k_c=k_c)
-    sim = Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
+    sim = simulator or Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
     x0 = dict(spec.simulation.x0) if x0 is None else dict(x0)
     t_final = spec.simulation.t_final if t_final is None else float(t_final)
     results = simulate_laws(spec, laws, t_final=t_final, x0=x0, simulator=sim)

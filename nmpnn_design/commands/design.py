@@ -5,9 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from ..certificate import build_certificate, write_certificate
-from ..design import run_design
-from ..examples import resolve_spec
+from ..design import Design
 
 HELP = "run every design step and check of a spec and write a certificate"
 
@@ -18,9 +16,8 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    spec = resolve_spec(args.spec)
-    report = run_design(spec, progress=lambda s: print(f"[{s}]", file=sys.stderr))
-    path = write_certificate(build_certificate(spec, report), args.output)
-    print(report.table())
+    design = Design(args.spec, progress=lambda s: print(f"[{s}]", file=sys.stderr))
+    path = design.write_certificate(args.output)
+    print(design.report.table())
     print(f"\ncertificate written to {path}")
     return 0

@@ -25,15 +25,12 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from ..controller import build_controller
-    from ..examples import resolve_spec
-    from ..export import export_controller
+    from ..design import Design
 
-    spec = resolve_spec(str(args.spec))
-    controller = build_controller(spec, mode=args.mode)
-    result = export_controller(controller, args.out, spec=spec, n_vectors=args.vectors,
-                               seed=args.seed)
-    print(f"exported controller of {spec.name!r} ({controller.mode} mode, {controller.n_xc} states, "
+    design = Design(str(args.spec))
+    controller = design.controller(args.mode)
+    result = design.export(args.out, mode=args.mode, n_vectors=args.vectors, seed=args.seed)
+    print(f"exported controller of {design.spec.name!r} ({controller.mode} mode, {controller.n_xc} states, "
           f"b̂⁻¹ by {controller.inverse_method}) to {result.directory}")
     for role, path in result.files.items():
         print(f"  {role:16s} {path}")

@@ -66,10 +66,11 @@ def _parse_kc(text):
 
 
 def run(args) -> int:
-    from ..examples import resolve_spec
     from ..basins import classify
+    from ..design import Design
+    from ..examples import resolve_spec
     from ..plots import plot_fig2, plot_run
-    from ..simulate import SimulationOptions, Simulator, spec_with
+    from ..simulate import SimulationOptions, spec_with
 
     spec = resolve_spec(args.spec)
     k_c = _parse_kc(args.k_c)
@@ -83,7 +84,7 @@ def run(args) -> int:
     t_final = spec.simulation.t_final if args.tf is None else args.tf
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
     options = SimulationOptions(jit=args.jit, **opts)
-    sim = Simulator.from_spec(spec, mode=args.mode, options=options)
+    sim = Design(spec).simulator(args.mode, options)
     print(f"simulate {spec.name}: x0 = {x0}, t_final = {t_final:g} s, mode = {sim.mode}, "
           f"k_c = {spec.internal.k_c} (integrators built in {sim.construction_time:.2f} s)")
     results = {}

@@ -52,30 +52,6 @@ def _coefficients(text: str, name: str) -> list:
     return values
 
 
-def _kyp_json(kyp) -> dict:
-    if kyp.P is None:
-        return None
-    return {"status": kyp.status, "P": to_jsonable(kyp.P), "Q": to_jsonable(kyp.Q),
-            "A": to_jsonable(kyp.A), "b": to_jsonable(kyp.b), "c": to_jsonable(kyp.c),
-            "decay_rate": kyp.decay_rate, "kappa": kyp.kappa,
-            "ldl_min_pivot_P": kyp.ldl_min_pivot_P, "ldl_min_pivot_Q": kyp.ldl_min_pivot_Q}
-
-
-def _verdict_json(res, kyp) -> dict:
-    return {"is_spr": res.is_spr, "is_weak_spr": res.is_weak_spr, "is_pr": res.is_pr,
-            "hurwitz": res.hurwitz, "reason": res.reason,
-            "failed_condition": res.failed_condition,
-            "witness_omega": res.witness_omega, "re_at_witness": res.re_at_witness,
-            "witness_root": to_jsonable(res.witness_root),
-            "margin": to_jsonable(res.margin), "margin_omega": to_jsonable(res.margin_omega),
-            "omega_ref": res.omega_ref, "relative_degree": res.relative_degree,
-            "limit_at_infinity": to_jsonable(res.limit_at_infinity),
-            "violation_bands": to_jsonable(res.violation_bands),
-            "transfer_function": res.G.to_dict(), "reduced": res.reduced.to_dict(),
-            "kyp": _kyp_json(kyp), "kyp_status": kyp.status, "kyp_reason": kyp.reason,
-            "kyp_agrees": kyp.agrees}
-
-
 def _save_plots(G, res, path: str) -> list:
     import matplotlib
 
@@ -107,9 +83,8 @@ def run(args) -> int:
         kyp = kyp_certificate(res.G, frequency=res)
         plots = _save_plots(res.G, res, args.plot) if args.plot else []
         if args.json:
-            out = _verdict_json(res, kyp)
-            out["plots"] = plots
-            print(json.dumps(to_jsonable(out), allow_nan=False))
+            print(json.dumps(to_jsonable({"spr": res.to_dict(), "kyp": kyp.to_dict(), "plots": plots}),
+                             allow_nan=False))
         else:
             print(res.summary())
             print(kyp.summary())
@@ -117,13 +92,15 @@ def run(args) -> int:
                 print(f"plot written to {p}")
         return 0
 
-    from ..examples import resolve_spec
-    from ..linear import error_dynamics_from_spec
+    from ..design import Design
 
-    spec = resolve_spec(args.spec)
-    ed = error_dynamics_from_spec(spec)
-    res = spr_test(ed.Gbar, omega_ref=args.omega_ref)
-    kyp = kyp_certificate(res.G, frequency=res)
+    design = Design(args.spec)
+    spec, ed = design.spec, design.error_dynamics
+    if args.omega_ref == 1.0:                       # the design's own test (default weight)
+        res, kyp = design.spr, design.kyp
+    else:
+        res = spr_test(ed.Gbar, omega_ref=args.omega_ref)
+        kyp = kyp_certificate(res.G, frequency=res)
     synth = None
     if args.synthesize:
         lin = spec.linear
@@ -131,10 +108,10 @@ def run(args) -> int:
                                T_degree=max(ed.r - 1, 0), omega_ref=args.omega_ref)
     plots = _save_plots(res.G, res, args.plot) if args.plot else []
     if args.json:
-        out = _verdict_json(res, kyp)
-        out.update(error_dynamics=ed.to_dict(), checks=ed.checks(),
-                   synthesis=synth.to_dict() if synth is not None else None, plots=plots)
-        print(json.dumps(to_jsonable(out), allow_nan=False))
+        print(json.dumps(to_jsonable({"spr": res.to_dict(), "kyp": kyp.to_dict(),
+                                      "error_dynamics": ed.to_dict(), "checks": ed.checks(),
+                                      "synthesis": None if synth is None else synth.to_dict(),
+                                      "plots": plots}), allow_nan=False))
     else:
         print(f"spec: {args.spec}")
         print(ed.summary())

@@ -1,0 +1,73 @@
+"""The claims registry: one definition per claim, from which everything else is derived.
+
+:data:`REGISTRY` lists every claim in dependency order (a claim's hypotheses come before it).
+:func:`compute_claims` runs their ``compute`` for a :class:`~nmpnn_design.design.Design`,
+:func:`nmpnn_design.verify.verify_certificate` their ``verify``; the claim table of
+``docs/certificate.md`` (:func:`claims_table`) and the JSON Schema of the certificate
+(:func:`nmpnn_design.certificate.certificate_schema`) are generated from it.
+
+Groups: :mod:`.assumptions` (Assumptions 1–3), :mod:`.internal` (Section 3, Theorem 1),
+:mod:`.error_dynamics` (Section 4.2, Theorem 2), :mod:`.closed_loop` (Theorem 3).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+from .assumptions import Contraction, InputSign, Stabilizability
+from .base import KINDS, Claim, ClaimDef, Mismatch, Number, conclude
+from .closed_loop import SmallGain
+from .error_dynamics import KYP, SPR, ErrorDynamicsStructure, Theorem2
+from .internal import ISPS, KcAdmissible, Lyapunov, Sector
+
+__all__ = ["KINDS", "REGISTRY", "Claim", "ClaimDef", "Mismatch", "Number", "by_key", "claims_table",
+           "compute_claims", "conclude", "graph"]
+
+#: Every claim, in dependency order.
+REGISTRY: tuple = (Stabilizability(), InputSign(), Contraction(), Sector(), Lyapunov(), KcAdmissible(),
+                   ISPS(), ErrorDynamicsStructure(), SPR(), KYP(), Theorem2(), SmallGain())
+
+
+def by_key() -> dict:
+    """``{key: ClaimDef}`` of :data:`REGISTRY`."""
+    return {d.key: d for d in REGISTRY}
+
+
+def graph() -> dict:
+    """The dependency graph ``{key: [hypothesis keys]}`` (stored in every certificate)."""
+    return {d.key: list(d.hypotheses) for d in REGISTRY}
+
+
+def compute_claims(design, progress: Optional[Callable[[str], None]] = None) -> tuple:
+    """Every claim of :data:`REGISTRY` for ``design``, with the hypothesis logic applied."""
+    earlier = {}
+    for definition in REGISTRY:
+        if progress:
+            progress(definition.title)
+        earlier[definition.key] = definition.evaluate(design, earlier)
+    return tuple(earlier.values())
+
+
+def claims_table() -> str:
+    """The Markdown table of the claims (generated into ``docs/certificate.md``)."""
+    rows = ["| key | kind | hypotheses | numbers | witness | stored proofs | method |",
+            "|---|---|---|---|---|---|---|"]
+    for d in REGISTRY:
+        numbers = ", ".join(f"`{n.name}`" + ("?" if n.optional else "") for n in d.numbers) or "—"
+        rows.append(f"| `{d.key}` | {d.kind} | {', '.join(f'`{h}`' for h in d.hypotheses) or '—'} | "
+                    f"{numbers} | {d.witness or '—'} | {', '.join(d.proofs) or '—'} | {d.method} |")
+    return "\n".join(rows) + "\n\n`?`: present only in some outcomes (e.g. only when the claim holds).\n"
+
+
+def _check_registry():
+    seen = set()
+    for d in REGISTRY:
+        if d.kind not in KINDS:
+            raise AssertionError(f"{d.key}: unknown kind {d.kind!r}")
+        missing = [h for h in d.hypotheses if h not in seen]
+        if missing:
+            raise AssertionError(f"{d.key}: hypotheses {missing} are not earlier claims")
+        seen.add(d.key)
+
+
+_check_registry()

@@ -1,0 +1,316 @@
+"""The shape of a claim: its definition (compute and verify side by side) and its result.
+
+A :class:`ClaimDef` is defined once per claim of the paper (or of the toolbox): its key,
+title, kind, the keys of the claims it takes as hypotheses, the schema of its numbers, and
+two methods kept together like cvxpy's ``Reduction.apply``/``invert``:
+
+``compute(design) -> Claim``
+    decide the claim for a :class:`~nmpnn_design.design.Design` (solvers allowed);
+``verify(spec, claim, earlier) -> (holds, message)``
+    re-decide it from a spec and the numbers stored in a certificate, without the design
+    solvers, raising :class:`Mismatch` when a stored number, witness or proof disagrees.
+
+The hypothesis logic is applied here, once, for both directions: a claim whose
+:attr:`ClaimDef.hypotheses` do not all hold cannot hold (:func:`conclude`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from ..errors import InputError
+from ..results import to_jsonable
+from ..verdict import METHODS, Verdict
+
+__all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredNumbers", "conclude", "replay", "same_array",
+           "same_witness", "weakest_method", "witness_point"]
+
+#: Kinds of statement a certificate keeps apart (DESIGN.md, "Claims, the Design session and
+#: certificates"): the paper's hypotheses, the paper's conclusions.
+KINDS = ("hypothesis", "conclusion")
+
+#: Relative tolerance for numbers that are recomputed in floating point.
+RTOL = 1e-9
+
+#: Strength of the methods, strongest first: a conclusion is only as strong as its weakest part.
+_STRENGTH = {"exact": 0, "proved": 1, "numeric": 2, "sampled": 3}
+
+
+class Mismatch(Exception):
+    """A stored verdict, number, witness or proof disagrees with the recomputation."""
+
+
+@dataclass(frozen=True)
+class Number:
+    """One number of a claim's schema.
+
+    Attributes
+    ----------
+    name : str
+    shape : str
+        ``"scalar"``, or a shape in the plant's dimensions, e.g. ``"(n_eta, n_eta)"``, ``"(p,)"``.
+    description : str
+    unit : str
+    integer : bool
+        Stored as a JSON integer rather than a lossless float.
+    optional : bool
+        Present only in some outcomes (e.g. only when the claim holds).
+    """
+
+    name: str
+    shape: str = "scalar"
+    description: str = ""
+    unit: str = ""
+    integer: bool = False
+    optional: bool = False
+    complex: bool = False
+
+    @property
+    def ndim(self) -> int:
+        """Number of dimensions of :attr:`shape` (0 for a scalar)."""
+        return 0 if self.shape == "scalar" else self.shape.strip("()").rstrip(",").count(",") + 1
+
+
+class StoredNumbers(dict):
+    """The numbers of a claim read from a certificate: a missing one is a :class:`Mismatch`."""
+
+    def __missing__(self, key):
+        raise Mismatch(f"number {key!r} is missing")
+
+
+@dataclass(frozen=True, kw_only=True, repr=False)
+class Claim(Verdict):
+    """One claim decided for one design, or read back from a certificate.
+
+    Attributes
+    ----------
+    key, title, kind : str
+        From the claim's definition.
+    hypotheses : tuple of str
+        Keys of the claims this one takes as hypotheses.
+    holds : bool or None
+        The verdict (None: undecided), after the hypothesis logic.
+    method : {"exact", "proved", "sampled", "numeric"}
+    reason : str
+        One line for humans.
+    numbers : dict
+        The publishable numbers (schema :attr:`ClaimDef.numbers`), stored losslessly.
+    witness : dict or None
+        The counterexample, or the point that decided the claim.
+    proofs : dict
+        Name -> stored proof (:meth:`nmpnn_design.interval.CoverProof.to_dict`) of every
+        branch-and-bound statement the verdict rests on; replayed by ``verify``.
+    details : dict
+        The full result objects as plain JSON (diagnostics; not re-checked).
+    """
+
+    key: str
+    title: str
+    kind: str
+    hypotheses: tuple = ()
+    holds: Optional[bool]
+    method: str
+    reason: str
+    numbers: dict = field(default_factory=dict)
+    witness: Optional[dict] = None
+    proofs: dict = field(default_factory=dict)
+    details: dict = field(default_factory=dict)
+
+    _key_numbers = ()
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise InputError(f"unknown method {self.method!r}; one of {METHODS}", "method")
+        if self.kind not in KINDS:
+            raise InputError(f"unknown kind {self.kind!r}; one of {KINDS}", "kind")
+
+    def __repr__(self) -> str:
+        reason = self.reason if len(self.reason) <= 90 else self.reason[:87] + "..."
+        return f"<Claim {self.key}: {self.verdict_word} ({self.method}) — {reason}>"
+
+    def to_dict(self) -> dict:
+        return {"key": self.key, "title": self.title, "kind": self.kind,
+                "hypotheses": list(self.hypotheses), "holds": self.holds, "method": self.method,
+                "reason": self.reason, "numbers": to_jsonable(self.numbers),
+                "witness": to_jsonable(self.witness), "proofs": self.proofs,
+                "details": to_jsonable(self.details)}
+
+
+def weakest_method(*methods: str) -> str:
+    """The weakest of ``methods`` (exact > proved > numeric > sampled)."""
+    return max(methods, key=_STRENGTH.__getitem__)
+
+
+def conclude(holds: Optional[bool], method: str, reason: str, hypotheses: tuple,
+             earlier: dict) -> tuple:
+    """Apply the hypothesis logic: ``(holds, method, reason)`` of a claim given its own verdict
+    and the verdicts of its hypotheses (``earlier``: key -> :class:`Claim`).
+
+    A claim holds only if it holds itself *and* every hypothesis holds; it fails if a hypothesis
+    fails; it is undecided if a hypothesis is undecided and none fails.  Its method is the
+    weakest of its own and its hypotheses'.
+    """
+    if not hypotheses:
+        return holds, method, reason
+    hyps = [earlier[k] for k in hypotheses]
+    failed = [h.key for h in hyps if h.holds is False]
+    open_ = [h.key for h in hyps if h.holds is None]
+    method = weakest_method(method, *(h.method for h in hyps))
+    if failed:
+        return False, method, f"hypothesis {', '.join(failed)} fails (on its own: {reason})"
+    if open_:
+        return (None if holds is not False else False), method, (
+            f"hypothesis {', '.join(open_)} undecided (on its own: {reason})")
+    return holds, method, reason
+
+
+class ClaimDef:
+    """Definition of one claim; subclasses set the class attributes and the two methods.
+
+    Class attributes
+    ----------------
+    key : str
+        Stable identifier (``"assumption2.input_sign"``).
+    title : str
+    kind : {"hypothesis", "conclusion"}
+    hypotheses : tuple of str
+        Keys of earlier claims this claim takes as hypotheses (logic, see :func:`conclude`).
+    numbers : tuple of Number
+        The schema of :attr:`Claim.numbers`.
+    witness : str
+        What the witness is (documentation and JSON Schema).
+    proofs : tuple of str
+        Names of the stored branch-and-bound proofs.
+    method : str
+        How the claim is decided, for the documentation.
+    """
+
+    key: str = ""
+    title: str = ""
+    kind: str = "hypothesis"
+    hypotheses: tuple = ()
+    numbers: tuple = ()
+    witness: str = ""
+    proofs: tuple = ()
+    method: str = ""
+
+    # -- the two directions ----------------------------------------------------------------
+    def compute(self, design) -> Claim:                     # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def verify(self, spec, claim: Claim, earlier: dict) -> tuple:    # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # -- shared plumbing ---------------------------------------------------------------------
+    def make(self, *, holds, method: str, reason: str, numbers: Optional[dict] = None,
+             witness: Optional[dict] = None, proofs: Optional[dict] = None,
+             details: Optional[dict] = None) -> Claim:
+        """The :class:`Claim` of this definition with its own verdict (no hypothesis logic yet)."""
+        numbers = dict(numbers or {})
+        self.check_schema(numbers)
+        return Claim(key=self.key, title=self.title, kind=self.kind, hypotheses=self.hypotheses,
+                     holds=None if holds is None else bool(holds), method=method, reason=reason,
+                     numbers=numbers, witness=witness, proofs=dict(proofs or {}),
+                     details=dict(details or {}))
+
+    def evaluate(self, design, earlier: dict) -> Claim:
+        """:meth:`compute`, then the hypothesis logic against the ``earlier`` claims."""
+        own = self.compute(design)
+        holds, method, reason = conclude(own.holds, own.method, own.reason, self.hypotheses, earlier)
+        return dataclasses.replace(own, holds=holds, method=method, reason=reason)
+
+    def check_schema(self, numbers: dict):
+        """Every number is in the schema with its type and number of dimensions, and every required
+        one is present; raises :class:`Mismatch`."""
+        schema = {n.name: n for n in self.numbers}
+        unknown = sorted(set(numbers) - set(schema))
+        if unknown:
+            raise Mismatch(f"numbers {unknown} are not in the schema of {self.key}")
+        missing = [n.name for n in self.numbers if not n.optional and n.name not in numbers]
+        if missing:
+            raise Mismatch(f"numbers {missing} of {self.key} are missing")
+        for name, value in numbers.items():
+            number = schema[name]
+            if number.integer:
+                ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+            else:
+                kinds = (float, int, np.floating, np.integer) + ((complex, np.complexfloating) if number.complex else ())
+                arr = np.asarray(value) if isinstance(value, (np.ndarray, list, tuple) + kinds) else None
+                ok = (arr is not None and arr.ndim == number.ndim and not isinstance(value, bool)
+                      and (np.issubdtype(arr.dtype, np.number) if number.complex else
+                           np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)))
+            if not ok:
+                raise Mismatch(f"number {name} of {self.key} is not a {number.shape} "
+                               f"{'integer' if number.integer else 'number'}: {value!r:.80}")
+
+    def __repr__(self) -> str:
+        return f"<ClaimDef {self.key}: {self.title}>"
+
+
+# -- helpers for the verifiers ---------------------------------------------------------------
+def same_array(name: str, stored, recomputed, rtol: float = RTOL, atol: float = 0.0):
+    """Raise :class:`Mismatch` unless ``stored`` and ``recomputed`` agree (NaN equals NaN)."""
+    stored = np.asarray(stored, dtype=complex if np.iscomplexobj(stored) else float)
+    recomputed = np.asarray(recomputed, dtype=stored.dtype)
+    if stored.shape != recomputed.shape or not np.allclose(stored, recomputed, rtol=rtol, atol=atol,
+                                                           equal_nan=True):
+        raise Mismatch(f"{name}: stored {np.array2string(stored, precision=10)} ≠ recomputed "
+                       f"{np.array2string(recomputed, precision=10)}")
+
+
+def same_witness(stored: Optional[dict], recomputed: Optional[dict], rtol: float = RTOL):
+    """Raise :class:`Mismatch` unless both witnesses are absent or agree coordinate by coordinate."""
+    if (stored is None) != (recomputed is None):
+        raise Mismatch(f"witness: stored {stored} ≠ recomputed {recomputed}")
+    if stored is None:
+        return
+    if set(stored) != set(recomputed):
+        raise Mismatch(f"witness keys {sorted(stored)} ≠ {sorted(recomputed)}")
+    for k in stored:
+        same_array(f"witness.{k}", stored[k], recomputed[k], rtol=rtol, atol=1e-12)
+
+
+def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
+    """Replay the stored proof ``name`` of ``f <relation> bound`` on ``box``.
+
+    The statement (``f``, ``box``, ``relation``, ``bound``) is rebuilt by the caller from the
+    spec and the stored numbers; the file only supplies the cover of boxes.  Returns the
+    :class:`~nmpnn_design.interval.ReplayResult`; raises :class:`Mismatch` when the proof is
+    missing, malformed, about another statement, or does not replay.
+    """
+    from ..interval import CoverProof, replay_proof
+
+    stored = claim.proofs.get(name)
+    if stored is None:
+        raise Mismatch(f"the claim rests on a proof of '{name}', but none is stored")
+    try:
+        proof = CoverProof.from_dict(stored)
+        result = replay_proof(f, proof, box=box, relation=relation, bound=bound)
+    except InputError as exc:
+        raise Mismatch(f"stored proof '{name}' is malformed or about another statement: {exc}") from None
+    if not result.holds:
+        raise Mismatch(f"stored proof '{name}' does not replay: {result.reason}")
+    return result
+
+
+def witness_point(box, witness: dict) -> np.ndarray:
+    """The witness as a point of ``box`` (axis order), or :class:`Mismatch` when it is not one."""
+    if set(witness) != set(box.names):
+        raise Mismatch(f"witness axes {sorted(witness)} are not the box axes {list(box.names)}")
+    point = np.array([witness[name] for name in box.names], dtype=float)
+    if not bool(np.all(box.contains(point[None, :]))):
+        raise Mismatch(f"witness {witness} is not a point of the box {box.to_dict()}")
+    return point
+
+
+def finite_or_none(x) -> Any:
+    """``x`` as a float, or None when it is None or not finite."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else None

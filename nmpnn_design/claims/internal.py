@@ -1,0 +1,250 @@
+"""Claims of Section 3: the sector bound (2), P1/Q1 of (7), k_c against the corrected (13),
+and Theorem 1's conclusion (the η-subsystem is ISPS with input e).
+
+When the Section 3 design cannot be built (:class:`~nmpnn_design.errors.AssumptionError`,
+e.g. (F, g) not stabilizable or no admissible k_c for ``"auto"``), every claim of the section
+fails with that reason; ``verify`` re-runs the design (without the ISPS proof) and expects the
+same failing parameter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._exact import exactly_positive_definite
+from ..internal import design_internal, kc_bounds, sector_bump, sector_margin_function, sector_samples
+from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in_box, origin_jacobian,
+                    tolerable_error)
+from ..errors import AssumptionError
+from ..sets import Box
+from .assumptions import Stabilizability
+from .base import ClaimDef, Mismatch, Number, replay, same_array
+
+__all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
+
+
+class _Section3(ClaimDef):
+    """A claim computed from the Section 3 design; shared handling of a design that failed."""
+
+    def compute(self, design):
+        failure = design.internal_failure
+        if failure is not None:
+            return self.make(holds=False, method="numeric",
+                             reason=f"the Section 3 design could not be built: {failure}",
+                             details={"parameter": failure.parameter})
+        return self.compute_from(design, design.internal)
+
+    def verify(self, spec, claim, earlier):
+        if "parameter" in claim.details and not claim.numbers:
+            return _verify_design_failure(spec, claim)
+        return self.verify_numbers(spec, claim, earlier)
+
+
+def _verify_design_failure(spec, claim) -> tuple:
+    try:
+        design_internal(spec, certify=False)
+    except AssumptionError as exc:
+        if exc.parameter != claim.details["parameter"]:
+            raise Mismatch(f"the design fails on {exc.parameter}, not on {claim.details['parameter']}") from None
+        return False, f"the Section 3 design could not be built: {exc}"
+    return True, "the Section 3 design succeeds"
+
+
+def _lyapunov_numbers(spec, earlier) -> tuple:
+    """k, P1 and A = F + g k from the stored Lyapunov claim."""
+    n = earlier[Lyapunov.key].numbers
+    k = np.atleast_1d(np.asarray(n["k"], float))
+    P1 = np.atleast_2d(np.asarray(n["P1"], float))
+    return k, P1, spec.plant.F + np.outer(spec.plant.g, k)
+
+
+class Sector(_Section3):
+    """Assumption 1, second part: the conic sector bound (2) with c1 < ‖g‖."""
+
+    key = "assumption1.sector"
+    title = "Sector bound (2), c1 < ||g||"
+    numbers = (Number("c0"), Number("c1"), Number("c2"),
+               Number("c_lp", "(3,)", "LP optimum of (c0, c1, c2) on the deterministic sample"),
+               Number("inflation", description="ρ with c = (1 + ρ) c_lp + ρ (c0_bump, 0, 0)"),
+               Number("c0_bump", description="added to c0 per unit ρ"),
+               Number("n_samples", integer=True, description="points of the LP's sample"),
+               Number("g_norm", description="‖g‖"))
+    witness = "none (a failing proof is reported in the reason)"
+    proofs = ("sector",)
+    method = "proved (the LP constants inflated until interval branch and bound proves them)"
+
+    def compute_from(self, design, internal):
+        sector = internal.sector
+        proofs = {"sector": sector.proof["proof"]} if sector.proof_verdict == "proved" else {}
+        return self.make(holds=sector.holds, method=sector.method,
+                         reason=sector.reason, proofs=proofs, details={"result": sector},
+                         numbers={"c0": sector.c0, "c1": sector.c1, "c2": sector.c2,
+                                  "c_lp": np.array(sector.c_lp), "inflation": sector.inflation,
+                                  "c0_bump": sector.c0_bump, "n_samples": sector.n_samples,
+                                  "g_norm": sector.g_norm})
+
+    def verify_numbers(self, spec, claim, earlier):
+        n, plant = claim.numbers, spec.plant
+        same_array("g_norm", n["g_norm"], np.linalg.norm(plant.g))
+        # c = (1 + ρ) c_lp + ρ (bump, 0, 0), and c_lp[0] is the tightest c0 for (c_lp[1], c_lp[2]) on
+        # the LP's deterministic sample (to the LP's tolerance): pins c0, which a proof alone cannot.
+        c_lp, rho = np.asarray(n["c_lp"], float), n["inflation"]
+        c = np.array([n["c0"], n["c1"], n["c2"]])
+        same_array("c", c, (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0, 0]))
+        box, points, norms = sector_samples(plant, spec.sets.z.range_of("z1"), spec.sets.eta)
+        same_array("n_samples", n["n_samples"], len(points), rtol=0)
+        same_array("c0_bump", n["c0_bump"], sector_bump(norms))
+        tightest = max(0.0, float(np.max(norms - c_lp[1] * np.abs(points[:, 0])
+                                         - c_lp[2] * np.linalg.norm(points[:, 1:], axis=1))))
+        if not 0 <= c_lp[0] - tightest <= 1e-7 * max(1.0, float(norms.max())):
+            raise Mismatch(f"c_lp[0] = {c_lp[0]:.12g} is not the tightest c0 = {tightest:.12g} on the sample")
+        assumption1 = bool(n["c1"] < n["g_norm"])
+        if claim.method != "proved":
+            return None, "the sector constants are sampled, not proved"
+        result = replay(claim, "sector", sector_margin_function(plant, c), box, ">", 0.0)
+        return assumption1, f"sector bound proved with the stored constants ({result.reason}); c1 < ‖g‖: {assumption1}"
+
+
+class Lyapunov(_Section3):
+    """Eq. (7): P1 = P1ᵀ ≻ 0 with (F + gk)ᵀP1 + P1(F + gk) = −Q1, Q1 ≻ 0."""
+
+    key = "theorem1.lyapunov"
+    title = "Eq. (7): P1, Q1 positive definite"
+    numbers = (Number("k", "(n_eta,)", "gain of y_d = kη + v (5)"),
+               Number("P1", "(n_eta, n_eta)", "Lyapunov matrix of (7)"),
+               Number("Q1", "(n_eta, n_eta)", "−((F + gk)ᵀP1 + P1(F + gk))"))
+    method = "exact (rational LDLᵀ of P1 and of −(AᵀP1 + P1A))"
+
+    def compute_from(self, design, internal):
+        lyap = internal.lyapunov
+        return self.make(holds=lyap.holds, method=lyap.method, reason=lyap.reason,
+                         numbers={"k": internal.k, "P1": internal.P1, "Q1": internal.Q1},
+                         details={"result": lyap})
+
+    def verify_numbers(self, spec, claim, earlier):
+        k, P1, A = _lyapunov_numbers(spec, {self.key: claim})
+        Q1 = np.atleast_2d(np.asarray(claim.numbers["Q1"], float))
+        residual = np.linalg.norm(A.T @ P1 + P1 @ A + Q1) / max(1.0, np.linalg.norm(Q1))
+        if residual > 1e-9:
+            raise Mismatch(f"Lyapunov residual ‖AᵀP1 + P1A + Q1‖/‖Q1‖ = {residual:.3g}")
+        if spec.internal.k not in ("lqr", "place"):
+            same_array("k", k, spec.internal.k, rtol=0)
+        holds = exactly_positive_definite(P1) and exactly_positive_definite(-(A.T @ P1 + P1 @ A))
+        return holds, (f"residual {residual:.2e}; eig P1 {np.linalg.eigvalsh(P1)}, eig Q1 "
+                       f"{np.linalg.eigvalsh(Q1)}; exact LDLᵀ: {'positive definite' if holds else 'NOT PD'}")
+
+
+class KcAdmissible(_Section3):
+    """Eq. (13), corrected: the k_c used lies in the admissible set."""
+
+    key = "theorem1.kc"
+    title = "Eq. (13): k_c admissible"
+    numbers = (Number("k_c", description="the k_c of v(η) (9) used"),
+               Number("kappa", description="κ = k_c/(‖g‖²(1 − β2σ_min(P1))): v = −κ gᵀP1η"),
+               Number("beta1", description="β1 = c2 + c1‖k‖ (8)"),
+               Number("beta2", description="β2 = c1/‖g‖ (8)"),
+               Number("kc_lower_bound", description="lower end of the corrected (13) (nan: none)"),
+               Number("kc_lower_bound_paper", description="the printed (13)'s bound"))
+    method = "numeric (the admissible set from eigenvalues of the stored P1, Q1 and sector constants)"
+
+    def compute_from(self, design, internal):
+        bound, choice = internal.kc_bound, internal.kc_choice
+        return self.make(holds=choice.holds, method=choice.method, reason=choice.reason,
+                         numbers={"k_c": internal.k_c, "kappa": internal.kappa, "beta1": internal.beta1,
+                                  "beta2": internal.beta2,
+                                  "kc_lower_bound": np.nan if bound.lower is None else bound.lower,
+                                  "kc_lower_bound_paper": bound.paper_lower},
+                         details={"kc_bound": bound, "kc_choice": choice})
+
+    def verify_numbers(self, spec, claim, earlier):
+        n = claim.numbers
+        c = earlier[Sector.key].numbers
+        k, P1, A = _lyapunov_numbers(spec, earlier)
+        Q1 = np.atleast_2d(np.asarray(earlier[Lyapunov.key].numbers["Q1"], float))
+        g = spec.plant.g
+        beta1 = c["c2"] + c["c1"] * float(np.linalg.norm(k))
+        beta2 = c["c1"] / float(np.linalg.norm(g))
+        same_array("beta1", n["beta1"], beta1)
+        same_array("beta2", n["beta2"], beta2)
+        bound = kc_bounds(A, P1, Q1, g, beta1, beta2, c["c1"], k=k, eta_box=spec.sets.eta,
+                          z1_range=spec.sets.z.range_of("z1"))
+        same_array("kc_lower_bound", n["kc_lower_bound"], np.nan if bound.lower is None else bound.lower,
+                   rtol=1e-7)
+        same_array("kc_lower_bound_paper", n["kc_lower_bound_paper"], bound.paper_lower)
+        same_array("kappa", n["kappa"], n["k_c"] / bound.factor)
+        if spec.internal.k_c != "auto":
+            same_array("k_c", n["k_c"], spec.internal.k_c, rtol=0)
+        return bound.admits(n["k_c"]), bound.reason
+
+
+class ISPS(_Section3):
+    """Theorem 1's conclusion: dL1/dt ≤ −a‖η‖² + b e² + d on Ω_η × [e_lower, e_upper] (eqs. 10–14),
+    proved with the true Δη, with a non-vacuous ultimate set.
+
+    The claim's own verdict is True when the inequality is proved, False when it is refuted
+    (the origin of the η-subsystem is unstable, or y_d(Ω_η) leaves the z1 box so that no e-range
+    keeps z1 in its operating set), and None when no certificate was found.
+    """
+
+    key = "theorem1.isps"
+    title = "Theorem 1: ISPS certificate"
+    kind = "conclusion"
+    hypotheses = (Stabilizability.key, Sector.key, Lyapunov.key, KcAdmissible.key)
+    numbers = (Number("a", optional=True), Number("b", optional=True), Number("d", optional=True),
+               Number("e_lower", optional=True), Number("e_upper", optional=True),
+               Number("level_ultimate", optional=True, description="½σ̄(P1)(bE² + d)/a"),
+               Number("tolerable_error", optional=True,
+                      description="largest sup|e| whose ultimate set lies in the η-box"),
+               Number("linearization_eigenvalues", "(n_eta,)", complex=True,
+                      description="eigenvalues of ∂η̇/∂η at (η, e) = (0, 0)"),
+               Number("e_inner", description="largest symmetric e-range keeping z1 = y_d − e in its box"))
+    proofs = ("isps",)
+    method = "proved (interval branch and bound with the true Δη); refuted by the linearisation"
+
+    def compute_from(self, design, internal):
+        cert = internal.isps
+        eigs = cert.linearization_eigenvalues
+        e_inner = inner_error_range(internal.y_d_gain, design.spec.sets.eta, design.spec.sets.z.range_of("z1"))
+        numbers = {"linearization_eigenvalues": np.asarray(eigs, dtype=complex), "e_inner": e_inner}
+        proofs = {}
+        refuted = bool(np.any(np.asarray(eigs).real > 0)) or e_inner <= 0
+        holds = True if cert.holds else (False if refuted else None)
+        if cert.holds:
+            numbers.update(a=cert.a, b=cert.b, d=cert.d, e_lower=cert.e_range[0], e_upper=cert.e_range[1],
+                           level_ultimate=cert.level_ultimate, tolerable_error=cert.tolerable_error)
+            proofs["isps"] = cert.proof["proof"]
+        return self.make(holds=holds, method=cert.method if cert.holds else "numeric", reason=cert.reason,
+                         numbers=numbers, proofs=proofs, details={"result": cert})
+
+    def verify_numbers(self, spec, claim, earlier):
+        n = claim.numbers
+        k, P1, _ = _lyapunov_numbers(spec, earlier)
+        kappa = earlier[KcAdmissible.key].numbers["kappa"]
+        eigs = np.linalg.eigvals(origin_jacobian(spec.plant, k, P1, kappa))
+        same_array("linearization_eigenvalues", np.sort_complex(np.atleast_1d(n["linearization_eigenvalues"])),
+                   np.sort_complex(eigs.astype(complex)), rtol=1e-9, atol=1e-12)
+        gain = k - kappa * (P1 @ spec.plant.g)
+        E_inner = inner_error_range(gain, spec.sets.eta, spec.sets.z.range_of("z1"))
+        same_array("e_inner", n["e_inner"], E_inner)
+        if "a" not in n:                               # the design found no certificate
+            if float(np.max(eigs.real)) > 0:
+                return False, f"the linearisation at the origin has eigenvalue {np.max(eigs.real):.6g} > 0: unstable"
+            if E_inner <= 0:
+                return False, (f"y_d(η) leaves the z1 box on the η-box (margin {E_inner:.4g} ≤ 0): no e-range "
+                               "keeps z1 in its operating set")
+            return None, "no certificate stored and no refutation: undecided"
+        a, b, d, E = n["a"], n["b"], n["d"], n["e_upper"]
+        # the e-range is the design rule's: symmetric, E_inner (z1 stays in its box) shrunk by E_FACTORS
+        if n["e_lower"] != -E or not any(np.isclose(E, E_inner * f, rtol=1e-12) for f in E_FACTORS):
+            raise Mismatch(f"e-range [{n['e_lower']}, {E}] is not the design rule's ±{E_inner:.6g}·{list(E_FACTORS)}")
+        box = spec.sets.eta.product(Box(("e",), [n["e_lower"]], [n["e_upper"]]))
+        result = replay(claim, "isps", isps_margin_function(spec.plant, k, P1, kappa, a, b, d), box, ">", 0.0)
+        level_box = level_in_box(P1, spec.sets.eta)
+        sig_max = float(np.linalg.eigvalsh(P1).max())
+        level_ultimate = 0.5 * sig_max * (b * E ** 2 + d) / a if a > 0 else np.inf
+        same_array("level_ultimate", n["level_ultimate"], level_ultimate)
+        same_array("tolerable_error", n["tolerable_error"], tolerable_error(a, b, d, sig_max, level_box, E))
+        holds = a > 0 and level_ultimate <= level_box
+        return holds, (f"dL1/dt ≤ −a‖η‖² + b e² + d proved with the stored (a, b, d) = ({a:.4g}, {b:.4g}, "
+                       f"{d:.4g}) ({result.n_leaves} leaves); ultimate level {level_ultimate:.4g} ≤ box level "
+                       f"{level_box:.4g}: {level_ultimate <= level_box}")

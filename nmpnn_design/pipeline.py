@@ -1,0 +1,141 @@
+"""The main job as a library function: a design end to end, from one :class:`~nmpnn_design.design.Design`.
+
+:func:`run_main_job` writes and re-verifies the certificate, reproduces Fig. 2, sweeps the basins
+of attraction of the three laws over the (z1, η1) operating box, exports the controller, and
+returns what it made (:class:`MainJobResult`).  ``nmpnn-design example NAME`` is a thin wrapper.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+from .design import Design
+from .errors import InputError
+
+__all__ = ["MainJobResult", "run_main_job"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class MainJobResult:
+    """What :func:`run_main_job` made.
+
+    Attributes
+    ----------
+    design : Design
+    out : Path
+    certificate_path : Path
+    verification : VerificationReport
+        The re-verification of the written certificate.
+    fig2 : Fig2Reproduction
+    basins : BasinResult
+    export : ExportResult
+    files : tuple of Path
+    jit : bool
+        Whether the basin sweep ran compiled.
+    wall_time : float
+    """
+
+    design: Design
+    out: Path
+    certificate_path: Path
+    verification: object
+    fig2: object
+    basins: object
+    export: object
+    files: tuple
+    jit: bool
+    wall_time: float
+
+    @property
+    def holds(self) -> bool:
+        """True when the written certificate re-verified."""
+        return self.verification.passed
+
+    def __repr__(self) -> str:
+        return (f"<MainJobResult {self.design.spec.name}: certificate "
+                f"{'re-verified' if self.holds else 'NOT verified'}, {len(self.files)} files in {self.out}, "
+                f"{self.wall_time:.1f} s>")
+
+    def summary(self) -> str:
+        spec = self.design.spec
+        lines = [f"example {spec.name}: {spec.description}", "", self.design.report.table(), "",
+                 f"certificate {self.certificate_path}: " + ("re-verified, every claim confirmed"
+                                                           if self.verification.passed else
+                                                           "VERIFICATION FAILED\n" + self.verification.table()),
+                 "", self.fig2.summary(), "",
+                 f"basins over {', '.join(self.basins.axes)} ({self.basins.initial_conditions.shape[0]} initial conditions, "
+                 f"{self.basins.wall_time:.1f} s{'' if self.jit else ', interpreted'}):"]
+        lines += [f"  {law:7s} " + ", ".join(f"{k} {v}" for k, v in self.basins.counts(law).items())
+                  for law in self.basins.laws]
+        lines += ["", f"written to {self.out}/: " + ", ".join(p.name for p in self.files)
+                  + f"   ({self.wall_time:.1f} s)"]
+        return "\n".join(lines)
+
+
+def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Optional[float] = None,
+                 jit: bool = True, progress: Optional[Callable[[str], None]] = None) -> MainJobResult:
+    """Run the main job of ``design`` into the directory ``out``.
+
+    Parameters
+    ----------
+    design : Design
+    out : str or Path
+        Created if needed.  Files: ``<name>_certificate.json``, ``<name>_fig2.png``,
+        ``<name>_basins.png``, ``<name>_basins.json``, ``controller/``.
+    basin_points : int
+        Grid points per axis of the basin sweep (``basin_points²`` runs per law), ≥ 2.
+    t_final : float, optional
+        Horizon of Fig. 2 and of the basins (default: the spec's).
+    jit : bool
+        Compile the basin sweep's integrator with the C compiler; without gcc it runs
+        interpreted and says so through ``progress``.
+    progress : callable, optional
+        Called with the name of each stage.
+    """
+    from .plots import plot_basins
+    from .certificate import load_certificate
+    from .simulate import SimulationOptions
+    from .verify import verify_certificate
+
+    if isinstance(basin_points, bool) or not isinstance(basin_points, int) or basin_points < 2:
+        raise InputError(f"must be an integer ≥ 2, got {basin_points!r}", "basin_points")
+    started = time.perf_counter()
+    name = design.spec.name
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_final = design.spec.simulation.t_final if t_final is None else float(t_final)
+
+    def stage(text: str):
+        if progress:
+            progress(f"[{time.perf_counter() - started:6.1f} s] {text}")
+
+    stage("design and checks")
+    cert_path = design.write_certificate(out / f"{name}_certificate.json")
+    verification = verify_certificate(load_certificate(cert_path))
+
+    stage("Fig. 2")
+    fig2_path = out / f"{name}_fig2.png"
+    fig2 = design.fig2(t_final=t_final, path=fig2_path)
+
+    compiled = jit and shutil.which("gcc") is not None      # CasADi's shell compiler calls gcc
+    if jit and not compiled:
+        stage("no gcc found: the basin sweep runs interpreted (slower)")
+    stage(f"basins ({basin_points}x{basin_points} initial conditions, 3 laws)")
+    basins = design.basins(basin_points, t_final=t_final, options=SimulationOptions(jit=compiled),
+                           progress=progress is not None)
+    basins_png, basins_json = out / f"{name}_basins.png", out / f"{name}_basins.json"
+    plot_basins(basins, title=f"{design.spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s").savefig(
+        basins_png, dpi=110)
+    basins_json.write_text(json.dumps(basins.to_dict(), indent=1) + "\n", encoding="utf-8")
+
+    stage("export")
+    export = design.export(out / "controller")
+    return MainJobResult(design=design, out=out, certificate_path=cert_path, verification=verification,
+                         fig2=fig2, basins=basins, export=export,
+                         files=(cert_path, fig2_path, basins_png, basins_json, out / "controller"),
+                         jit=compiled, wall_time=time.perf_counter() - started)
