@@ -18,6 +18,10 @@ from fractions import Fraction
 import flint
 import numpy as np
 
+__all__ = ["EXACT_LDL_MAX_ORDER", "fraction_of_float", "fraction_of_decimal", "fmpq_of",
+           "fraction_of_fmpq", "fmpq_matrix", "float_matrix", "rational_of_ball", "ldl_pivots",
+           "prove_positive_definite", "is_symmetric", "exactly_positive_definite"]
+
 #: Largest order decided by exact rational elimination; above it ball arithmetic is used.
 EXACT_LDL_MAX_ORDER = 12
 

@@ -13,6 +13,9 @@ from typing import Any, Iterable, Mapping, Optional
 
 import numpy as np
 
+__all__ = ["number", "complex_number", "root", "eigenvalues", "point", "interval", "intervals",
+           "value", "shorten", "table", "html_table"]
+
 
 def number(x, digits: int = 6) -> str:
     """A real number with ``digits`` significant digits (``:.6g`` by default)."""

@@ -12,6 +12,9 @@ import numpy as np
 
 from .errors import InputError
 
+__all__ = ["finite_number", "positive_number", "nonnegative_number", "integer", "positive_integer",
+           "relative_degree", "finite_square_matrix"]
+
 _REAL = (int, float, np.integer, np.floating)
 
 

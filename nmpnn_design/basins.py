@@ -53,6 +53,9 @@ from .verdict import Brief
 from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator
 from .spec import LAWS
 
+__all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
+           "random_initial_conditions", "BasinResult", "sweep"]
+
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
 
 

@@ -38,6 +38,10 @@ from . import __version__
 from .errors import CertificateError
 from .results import to_jsonable
 
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "DEPENDENCIES", "TamperedNumber", "encode", "decode",
+           "plant_hash", "dependency_versions", "build_certificate", "write_certificate",
+           "load_certificate", "certificate_schema"]
+
 SCHEMA = "nmpnn-design-certificate"
 SCHEMA_VERSION = 2
 DEPENDENCIES = ("casadi", "numpy", "scipy", "control", "cvxpy", "clarabel", "matplotlib",

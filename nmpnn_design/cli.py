@@ -20,6 +20,8 @@ from typing import Optional, Sequence
 from . import __version__
 from .errors import NmpnnError
 
+__all__ = ["EXIT_CODES", "COMMANDS", "build_parser", "main"]
+
 #: Exit codes of ``nmpnn-design``, one meaning each.
 EXIT_CODES = {0: "success", 1: "the certificate is wrong", 2: "bad input or usage", 3: "internal error"}
 EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3

@@ -195,10 +195,12 @@ def contraction_functions(b, bhat, u, box: Box) -> dict:
     dict
         ``"sign"``: b_u·b̂_u; ``"ratio"``: 2|b̂_u| − |b_u|; ``"factor"``:
         |1 − b_u/b̂_u| (eq. 22); ``"combined"``: min of sign and ratio
-        ((23) ⇔ combined > 0).  Each takes one scalar input per box axis.
+        ((23) ⇔ combined > 0); ``"values"``: (b_u, b̂_u, 1 − b_u/b̂_u).  Each takes one
+        scalar input per box axis.
     """
     c = _Conditions(b, bhat, u, box)
-    return {"sign": c.sign, "ratio": c.ratio, "factor": c.factor, "combined": c.combined}
+    return {"sign": c.sign, "ratio": c.ratio, "factor": c.factor, "combined": c.combined,
+            "values": c.values}
 
 
 def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,

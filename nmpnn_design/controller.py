@@ -97,6 +97,10 @@ from .sets import Box
 from .spec import FEEDTHROUGH_MODES, LAWS, YD_DERIVATIVE_MODES, DesignSpec
 from .verdict import Brief, Verdict
 
+__all__ = ["LAW_VECTORS", "SIGNAL_NAMES", "INPUT_NAMES", "OUTPUT_NAMES", "STEP_INPUT_NAMES",
+           "STEP_OUTPUT_NAMES", "law_vector", "realize", "BhatCheck", "check_bhat", "Controller",
+           "yd_derivative_expression", "build_controller"]
+
 #: [a_ad, a_R] of the three laws of Fig. 2.
 LAW_VECTORS = {"L": (0.0, 0.0), "L+ad": (1.0, 0.0), "L+ad-R": (1.0, 1.0)}
 assert tuple(LAW_VECTORS) == LAWS

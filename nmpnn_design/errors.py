@@ -9,6 +9,9 @@ result object, never one of these exceptions.
 
 from __future__ import annotations
 
+__all__ = ["NmpnnError", "InputError", "SpecError", "AssumptionError", "SolverError",
+           "SimulationError", "CertificateError"]
+
 
 class NmpnnError(Exception):
     """Root of all errors raised by nmpnn_design.

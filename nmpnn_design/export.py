@@ -34,6 +34,8 @@ from .errors import InputError
 from .results import dataclass_to_dict
 from .verdict import Brief
 
+__all__ = ["C_BASENAME", "ExportResult", "random_inputs", "evaluate_named", "export_controller"]
+
 C_BASENAME = "nmpnn_controller"
 
 

@@ -28,6 +28,8 @@ import casadi as ca
 
 from .errors import SpecError
 
+__all__ = ["FUNCTIONS", "CONSTANTS", "parse_expression", "free_symbol_names"]
+
 #: The functions an expression may call, with their arity.
 FUNCTIONS: dict = {
     "exp": (1, ca.exp),

@@ -33,7 +33,6 @@ import numpy as np
 import scipy.linalg
 
 from . import _format
-from ._exact import exactly_positive_definite  # noqa: F401  (re-export: its home is _exact)
 from ._exact import fmpq_matrix, is_symmetric, prove_positive_definite
 from ._validate import finite_square_matrix
 from .errors import AssumptionError, InputError, SolverError
@@ -43,6 +42,11 @@ from .plant import check_stabilizability
 from .results import dataclass_to_dict
 from .sets import Box
 from .verdict import Brief, Verdict
+
+__all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
+           "SectorFit", "sector_margin_function", "sector_samples", "sector_bump", "fit_sector",
+           "LyapunovDesign", "design_lyapunov", "KcBound", "kc_bounds", "KcChoice", "choose_kc",
+           "reference_functions", "InternalDesign", "design_internal"]
 
 #: Strictness margins of the LMI (7): P1 ⪰ δ_P I, Q1 ⪰ μ I with μ ≥ δ_Q.
 LMI_MARGIN_P = 1e-6

@@ -53,6 +53,11 @@ from .results import dataclass_to_dict
 from .sets import Box
 from .verdict import Verdict
 
+__all__ = ["E_FACTORS", "chain_matrices", "chain_decay", "admissible_kappa", "complete_squares",
+           "ChainBound", "PaperChain", "ISPSCertificate", "closed_loop_expressions",
+           "origin_jacobian", "isps_margin_function", "inner_error_range", "level_in_box",
+           "certify_isps", "tolerable_error"]
+
 #: Young parameters θ tried in the chain (the scalar-exact c1/(2‖g‖) is always added).
 _THETA_GRID = tuple(np.concatenate([np.logspace(-4, -1, 25), np.linspace(0.1, 0.95, 35)]))
 #: Inflations of d tried when proving the ISPS inequality (relative to the dL1/dt scale).

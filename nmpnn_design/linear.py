@@ -37,6 +37,14 @@ from .errors import InputError
 from .results import dataclass_to_dict
 from .verdict import Brief, Verdict
 
+__all__ = ["exact_number", "as_poly", "to_fmpq", "from_fmpq", "degree", "poly_floats", "poly_str",
+           "integer_poly", "roots", "roots_float", "even_odd_parts", "X", "real_part_numerator",
+           "imag_part_numerator", "magnitude_squared", "evaluate", "HalflineRoot", "halfline_roots",
+           "leading", "positive_on_halfline", "nonnegative_on_halfline", "HalflineMinimum",
+           "ratio_minimum", "RationalTF", "as_rational", "as_polynomial_tf", "HurwitzResult",
+           "routh_column", "hurwitz_test", "FilterCheck", "check_filter", "Realization",
+           "companion_realization", "ErrorDynamics", "error_dynamics", "error_dynamics_from_spec"]
+
 Poly = tuple  # tuple of Fraction, highest power first, no leading zeros (() is the zero polynomial)
 
 # ----------------------------------------------------------------------------------------

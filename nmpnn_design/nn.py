@@ -65,6 +65,9 @@ from .results import dataclass_to_dict
 from .spec import ACTIVATIONS, FEEDTHROUGH_MODES
 from .verdict import Verdict
 
+__all__ = ["DelayLine", "MLP", "initial_weights", "robust_gain", "switching", "robust_term",
+           "ChannelFilter", "adaptation_laws", "FeedthroughResult", "solve_feedthrough"]
+
 
 # ----------------------------------------------------------------------------------------
 # tapped delay line, eq. (35)

@@ -35,6 +35,9 @@ from .expressions import free_symbol_names
 from .sets import Box
 from .verdict import Verdict
 
+__all__ = ["state_symbol_names", "NormalFormSymbols", "StabilizabilityResult",
+           "check_stabilizability", "InputSignResult", "NormalFormPlant"]
+
 
 def state_symbol_names(r: int, n_eta: int) -> tuple:
     """Names of z and η in the package's convention: ``z1..zr`` and ``eta``

@@ -24,6 +24,9 @@ from .verdict import Brief
 from .simulate import (LAWS, SimulationOptions, SimulationResult, Simulator, simulate_laws,
                        spec_with)
 
+__all__ = ["LAW_STYLES", "OUTCOME_COLORS", "plot_fig2", "plot_run", "plot_basins",
+           "Fig2Reproduction", "reproduce_fig2"]
+
 #: Line styles of Fig. 2 (paper's caption).
 LAW_STYLES = {
     "L": dict(linestyle="-.", color="tab:blue", label=r"$u_L$"),

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["to_jsonable", "dataclass_to_dict"]
+
 
 def to_jsonable(obj: Any) -> Any:
     """Convert ``obj`` into plain JSON types (dict, list, str, float, int, bool, None).

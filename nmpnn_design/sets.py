@@ -15,6 +15,8 @@ import numpy as np
 
 from .errors import InputError
 
+__all__ = ["Box"]
+
 
 @dataclass(frozen=True)
 class Box:

@@ -68,6 +68,10 @@ from .errors import InputError, SimulationError
 from .results import dataclass_to_dict, to_jsonable
 from .spec import FEEDTHROUGH_MODES as MODES, LAWS  # noqa: F401  (one definition, in spec)
 from .verdict import Brief
+
+__all__ = ["STATUSES", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
+           "simulate", "simulate_laws", "simulate_reference", "spec_with"]
+
 #: Values of :attr:`SimulationResult.status`.
 STATUSES = ("ok", "diverged", "solver_error", "timeout")
 

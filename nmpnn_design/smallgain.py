@@ -47,6 +47,9 @@ from .errors import InputError
 from .results import dataclass_to_dict
 from .verdict import Brief, Verdict
 
+__all__ = ["SmallGainResult", "small_gain_condition", "ErrorDynamicsBound", "error_dynamics_bound",
+           "hidden_disturbance", "check_small_gain"]
+
 
 def _number(value, parameter: str, *, nonnegative: bool = False) -> float:
     value = finite_number(value, parameter)

@@ -51,6 +51,10 @@ from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
 from .sets import Box
 from .verdict import Brief
 
+__all__ = ["LAWS", "FEEDTHROUGH_MODES", "YD_DERIVATIVE_MODES", "ACTIVATIONS", "OperatingSets",
+           "ModelSpec", "InternalSpec", "ErrorDynamicsSpec", "NNSpec", "SimulationSpec",
+           "DesignSpec", "load_spec"]
+
 LAWS = ("L", "L+ad", "L+ad-R")
 FEEDTHROUGH_MODES = ("delayed", "implicit")
 YD_DERIVATIVE_MODES = ("none", "model")

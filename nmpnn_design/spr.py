@@ -47,7 +47,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._exact import (float_matrix as _fmat, fmpq_matrix as _qmat, fraction_of_decimal,
-                     fraction_of_fmpq as _fr, ldl_pivots, prove_positive_definite,
+                     fraction_of_fmpq as _fr, prove_positive_definite,
                      rational_of_ball as _rational)
 from ._validate import positive_number, relative_degree
 from .errors import InputError, SolverError
@@ -61,11 +61,7 @@ from .results import dataclass_to_dict
 from .verdict import Verdict
 
 __all__ = ["SPRResult", "KYPResult", "SynthesisResult", "spr_test", "kyp_certificate",
-           "synthesize_spr", "plot_real_part", "plot_nyquist",
-           # re-exported from nmpnn_design._exact (their home) for existing imports
-           "ldl_pivots", "prove_positive_definite"]
-
-
+           "synthesize_spr", "plot_real_part", "plot_nyquist"]
 
 
 # ----------------------------------------------------------------------------------------

@@ -42,6 +42,9 @@ from . import _format
 from .errors import InputError
 from .results import dataclass_to_dict, to_jsonable
 
+__all__ = ["METHODS", "VERDICT_WORDS", "REPR_LIMIT", "check_method", "verdict_of", "Brief",
+           "Verdict"]
+
 #: The closed set of ways a verdict is decided.
 METHODS = ("exact", "proved", "sampled", "numeric")
 #: holds -> word.

@@ -22,7 +22,7 @@ from typing import Optional
 
 from .certificate import TamperedNumber, decode, plant_hash
 from .claims import REGISTRY, Claim, Mismatch, conclude, graph
-from .claims.base import StoredNumbers
+from .claims.base import StoredClaims, StoredNumbers
 from .errors import InputError, NmpnnError
 from .spec import load_spec
 
@@ -138,7 +138,7 @@ def verify_certificate(cert: dict) -> VerificationReport:
                  if keys.count(k) > 1]
     checks.append(_integrity("claims", not problems, "; ".join(problems) or "every claim of the registry, once"))
     stored_by_key = {raw.get("key"): raw for raw in cert["claims"]}
-    earlier = {}
+    earlier = StoredClaims()
     for definition in REGISTRY:
         raw = stored_by_key.get(definition.key)
         if raw is None:
@@ -151,36 +151,42 @@ def verify_certificate(cert: dict) -> VerificationReport:
 
 
 def _check_claim(spec, definition, raw: dict, earlier: dict) -> tuple:
-    """Re-decide one stored claim; ``(ClaimCheck, decoded claim or None)``."""
+    """Re-decide one stored claim; ``(ClaimCheck, decoded claim or None)``.
+
+    A claim that is well formed (it decodes and fits its schema) is handed to the later claims
+    even when it is wrong (that is reported on its own line), so that each claim is judged on
+    its own numbers."""
     stored = raw.get("holds")
+    claim = None
 
     def outcome(kind, message, recomputed=None):
         return ClaimCheck(key=definition.key, stored_holds=stored if stored in (True, False, None) else None,
                           recomputed_holds=recomputed, outcome=kind, message=message)
     try:
-        claim = _decode_claim(raw)
+        decoded = _decode_claim(raw)
         for name, value in (("title", definition.title), ("kind", definition.kind),
                             ("hypotheses", definition.hypotheses)):
-            if getattr(claim, name) != value:
-                raise Mismatch(f"{name} {getattr(claim, name)!r} is not the registry's {value!r}")
-        missing = [h for h in definition.hypotheses if h not in earlier]
-        if missing:
-            raise Mismatch(f"hypotheses {missing} could not be read, so this claim cannot be re-decided")
+            if getattr(decoded, name) != value:
+                raise Mismatch(f"{name} {getattr(decoded, name)!r} is not the registry's {value!r}")
+        definition.check_schema(decoded.numbers)
+        unknown = sorted(set(decoded.proofs) - set(definition.proofs))
+        if unknown:
+            raise Mismatch(f"proofs {unknown} are not in the schema of {definition.key}")
+        claim = decoded                      # well formed: later claims may read its numbers
         broken = [h for h in definition.hypotheses if earlier[h].holds is not True]
         if claim.holds is True and broken:
             raise Mismatch(f"holds while its hypothesis {', '.join(broken)} does not")
-        definition.check_schema(claim.numbers)
-        unknown = sorted(set(claim.proofs) - set(definition.proofs))
-        if unknown:
-            raise Mismatch(f"proofs {unknown} are not in the schema of {definition.key}")
-        own, message = definition.verify(spec, claim, earlier)
+        try:
+            own, message = definition.verify(spec, claim, earlier)
+        except NmpnnError as exc:            # the stored numbers are not valid input of a check
+            raise Mismatch(f"the stored numbers are not valid: {exc}") from None
         holds, _, message = conclude(own, claim.method, message, definition.hypotheses, earlier)
     except Mismatch as exc:
-        return outcome("wrong", str(exc)), None
+        return outcome("wrong", str(exc)), claim
     except Exception as exc:                      # a bug of the toolbox, not of the certificate
         where = traceback.extract_tb(exc.__traceback__)[-1]
         return outcome("internal_error", f"internal error in the verifier ({type(exc).__name__}: {exc}, "
-                                         f"{where.filename}:{where.lineno}); please report it"), None
+                                         f"{where.filename}:{where.lineno}); please report it"), claim
     if holds != stored:
         return outcome("wrong", f"verdict differs: {message}", holds), claim
     return outcome("confirmed", message, holds), claim

@@ -1,31 +1,27 @@
-"""Certificates: round trip design -> verify, seeded mutations, unreadable files."""
+"""Certificates (schema v2): round trip design -> verify, seeded mutations of numbers, verdicts, the
+dependency graph and the stored proofs, unreadable and version-1 files, internal errors."""
 
+import base64
 import copy
-import functools
 import json
 import random
 
 import numpy as np
 import pytest
 
+import nmpnn_design as nd
+from helpers import certificate as built, design
 from nmpnn_design import cli
-from nmpnn_design.certificate import (SCHEMA_VERSION, TamperedNumber, build_certificate, decode,
-                                      encode, load_certificate, write_certificate)
-from nmpnn_design.design import run_design
+from nmpnn_design.certificate import (SCHEMA_VERSION, TamperedNumber, decode, encode, load_certificate,
+                                      write_certificate)
+from nmpnn_design.claims import by_key
 from nmpnn_design.errors import CertificateError
-from nmpnn_design.examples import load_example
-from nmpnn_design.verify import verify_certificate
+from nmpnn_design.interval import CoverProof
 
 
-@functools.lru_cache(maxsize=None)
-def built(name):
-    spec = load_example(name)
-    return build_certificate(spec, run_design(spec))
-
-
-@pytest.fixture(scope="module", params=["paper", "paper_affine", "paper_repaired"])
-def certificate(request):
-    return copy.deepcopy(built(request.param))
+@pytest.fixture
+def certificate(example_name):
+    return built(example_name)
 
 
 def test_lossless_round_trip():
@@ -44,7 +40,7 @@ def test_lossless_round_trip():
 
 def test_round_trip_verifies(certificate, tmp_path):
     path = write_certificate(certificate, tmp_path / "cert.json")
-    report = verify_certificate(load_certificate(path))
+    report = nd.verify_certificate(load_certificate(path))
     assert report.passed, report.table()
     assert cli.main(["verify", str(path)]) == 0
 
@@ -81,44 +77,138 @@ def mutate_number(entry, rng):
     if isinstance(entry, (int, float)):
         return entry + rng.choice([-1, 1]) * max(1, abs(entry))
     value = decode(entry)
-    arr = np.array(value, dtype=float, copy=True)
+    arr = np.array(value, dtype=complex if np.iscomplexobj(value) else float, copy=True)
     flat = arr.reshape(-1)
     if flat.size == 0:
         return None
     i = rng.randrange(flat.size)
     flat[i] = flat[i] * (1 + rng.choice([-1, 1]) * 10 ** rng.uniform(-6, -1)) + rng.choice([-1, 1]) * 1e-3
-    return encode(float(arr) if arr.ndim == 0 else arr)
+    return encode(arr.item() if arr.ndim == 0 else arr)
+
+
+def _b64(array) -> str:
+    return base64.b64encode(array.tobytes()).decode()
+
+
+def mutate_proof(stored, rng):
+    """A proof with one leaf removed (a split whose children are both leaves undone), one leaf bound
+    changed or one split moved, re-encoded consistently so that only the replay can catch it."""
+    proof = CoverProof.from_dict(stored)
+    d = proof.to_dict()
+    bits = "".join(map(str, proof.tree.tolist()))
+    kind = rng.choice(["leaf_removed", "bound_changed", "split_moved"]) if "100" in bits else "bound_changed"
+    bounds, axes = proof.leaf_bounds.copy(), proof.axes.copy()
+    if kind == "bound_changed":
+        i = rng.randrange(len(bounds))
+        bounds[i] = bounds[i] * (1 + 10 ** rng.uniform(-6, -2)) + 1e-9
+    elif kind == "split_moved":
+        i = rng.randrange(len(axes))
+        axes[i] = (axes[i] + 1) % len(proof.names)
+    else:
+        node = bits.rfind("100")
+        split, leaf = bits[:node].count("1"), bits[:node].count("0")
+        tree = np.array([int(c) for c in bits[:node] + "0" + bits[node + 3:]], dtype=np.uint8)
+        axes = np.delete(axes, split)
+        bounds = np.concatenate([bounds[:leaf], [min(bounds[leaf], bounds[leaf + 1])], bounds[leaf + 2:]])
+        d["tree"], d["n_nodes"] = _b64(np.packbits(tree)), int(len(tree))
+    d["leaf_bounds"] = _b64(bounds.astype("<f8"))
+    d["axes"] = _b64(axes.astype(np.uint8))
+    return kind, d
 
 
 def mutations(cert, n, seed):
     rng = random.Random(seed)
-    targets = []
+    targets = [("graph", None, None)]
     for ci, claim in enumerate(cert["claims"]):
         targets.append(("holds", ci, None))
+        targets.append(("hypotheses", ci, None))
         for field in ("numbers", "witness"):
             for path in numeric_leaves(claim.get(field) or {}):
                 targets.append((field, ci, path))
+        for name in claim["proofs"]:
+            targets += [("proofs", ci, name)] * 4
     for _ in range(n):
         kind, ci, path = rng.choice(targets)
         bad = copy.deepcopy(cert)
+        if kind == "graph":
+            key = rng.choice(list(bad["graph"]))
+            bad["graph"][key] = bad["graph"][key][1:] if bad["graph"][key] else ["assumption1.stabilizability"]
+            yield "graph", f"graph.{key}", bad
+            continue
         claim = bad["claims"][ci]
         if kind == "holds":
             claim["holds"] = rng.choice([h for h in (True, False, None) if h != claim["holds"]])
+        elif kind == "hypotheses":
+            claim["hypotheses"] = claim["hypotheses"][1:] if claim["hypotheses"] else ["assumption1.sector"]
+        elif kind == "proofs":
+            what, claim["proofs"][path] = mutate_proof(claim["proofs"][path], rng)
+            path = (path, what)
         else:
             new = mutate_number(get(claim[kind], path), rng)
             if new is None:
                 continue
             set_(claim[kind], path, new)
-        yield f"{claim['key']}.{kind}{'' if path is None else '.' + '.'.join(map(str, path))}", bad
+        yield kind, f"{claim['key']}.{kind}{'' if path is None else '.' + '.'.join(map(str, path))}", bad
 
 
+def db_du_by_differences(spec, point, h=1e-6):
+    """∂b/∂u at a witness point by central differences of the plant's b (independent of the
+    toolbox's symbolic derivative)."""
+    z = [point[n] for n in spec.plant.symbols.z_names]
+    eta = [point[n] for n in spec.plant.symbols.eta_names]
+    b = spec.plant.b_function
+    return (float(b(z, eta, point["u"] + h)) - float(b(z, eta, point["u"] - h))) / (2 * h)
+
+
+def still_a_counterexample(bad, key) -> bool:
+    """Is the (mutated) witness of ``key`` still a genuine counterexample?  Then accepting it is
+    right: a witness is any point where the claim fails, not a particular one."""
+    spec = nd.load_spec(bad["spec"])
+    witness = decode(claim(bad, key)["witness"])
+    box = spec.sets.full
+    if not all(box.range_of(n)[0] <= v <= box.range_of(n)[1] for n, v in witness.items()):
+        return False
+    b_u = db_du_by_differences(spec, witness)
+    if key == "assumption2.input_sign":
+        return abs(b_u) < 1e-6 or np.sign(b_u) != claim(bad, key)["numbers"]["sign"]
+    return key == "assumption3.contraction" and min(b_u * 1.0, 2 * 1.0 - abs(b_u)) <= 0   # b-hat = u
+
+
+@pytest.mark.slow
 def test_every_seeded_mutation_is_detected(certificate):
-    tried = 0
-    for label, bad in mutations(certificate, 60, seed=12345):
-        report = verify_certificate(bad)
-        assert not report.passed, f"mutation {label} was not detected"
+    tried, kinds, moved = 0, set(), 0
+    for kind, label, bad in mutations(certificate, 60, seed=12345):
+        report = nd.verify_certificate(bad)
+        assert not report.internal_errors, report.table()
         tried += 1
-    assert tried >= 50
+        kinds.add(kind)
+        if report.passed and kind == "witness":
+            assert still_a_counterexample(bad, label.split(".witness.")[0]), label
+            moved += 1
+            continue
+        assert not report.passed, f"mutation {label} was not detected"
+    assert tried >= 50 and tried - moved >= 40
+    assert {"holds", "numbers"} <= kinds
+
+
+@pytest.mark.parametrize("key, proof", [("assumption1.sector", "sector"), ("theorem1.isps", "isps"),
+                                        ("assumption3.contraction", "sign"),
+                                        ("assumption2.input_sign", "signed_db_du")])
+@pytest.mark.parametrize("seed", range(6))
+def test_every_proof_mutation_of_the_repaired_certificate_is_detected(key, proof, seed):
+    bad = built("paper_repaired")
+    target = claim(bad, key)
+    what, target["proofs"][proof] = mutate_proof(target["proofs"][proof], random.Random(seed))
+    report = nd.verify_certificate(bad)
+    check = next(c for c in report.checks if c.key == key)
+    assert check.outcome == "wrong" and "proof" in check.message, (what, check.message)
+
+
+def test_a_removed_proof_is_detected():
+    bad = built("paper_repaired")
+    del claim(bad, "theorem1.isps")["proofs"]["isps"]
+    check = next(c for c in nd.verify_certificate(bad).checks if c.key == "theorem1.isps")
+    assert check.outcome == "wrong" and "no" in check.message and "proof" in check.message
 
 
 def claim(cert, key):
@@ -145,25 +235,41 @@ def bump(entry, index=None):
     ("theorem1.isps", "numbers", "a", None),
     ("theorem1.isps", "numbers", "d", None),
     ("assumption1.sector", "numbers", "c0", None),
+    ("assumption3.contraction", "numbers", "contraction_bound", None),
+    ("assumption2.input_sign", "numbers", "proved_lower_bound", None),
 ])
 def test_named_numbers_of_the_repaired_certificate_are_pinned(key, field, name, index):
-    bad = copy.deepcopy(built("paper_repaired"))
+    bad = built("paper_repaired")
     target = claim(bad, key)[field]
     target[name] = bump(target[name], index)
-    assert not verify_certificate(bad).passed
+    assert not nd.verify_certificate(bad).passed
 
 
 @pytest.mark.parametrize("key, name", [
-    ("assumption3.contraction", "z1"), ("assumption3.contraction", "u"), ("assumption3.contraction", "z2"),
+    ("assumption3.contraction", "z1"), ("assumption3.contraction", "u"),
     ("section42.spr", "omega"), ("section42.spr", "re_G"), ("section42.kyp", "omega"),
 ])
 def test_every_witness_coordinate_of_the_paper_certificate_is_pinned(key, name):
-    bad = copy.deepcopy(built("paper"))
+    bad = built("paper")
     witness = claim(bad, key)["witness"]
     witness[name] = encode(decode(witness[name]) + 0.01)
-    assert not verify_certificate(bad).passed
+    assert not nd.verify_certificate(bad).passed
 
 
+def test_a_witness_moved_along_an_axis_the_condition_ignores_is_still_a_witness():
+    """(23) for the paper does not depend on z2: the moved point is another genuine
+    counterexample (checked independently by differences), and verify accepts it; moved outside
+    the box it is rejected."""
+    good = built("paper")
+    witness = claim(good, "assumption3.contraction")["witness"]
+    witness["z2"] = encode(decode(witness["z2"]) + 0.01)
+    assert still_a_counterexample(good, "assumption3.contraction")
+    assert nd.verify_certificate(good).passed
+    witness["z2"] = encode(-2.5)
+    assert not nd.verify_certificate(good).passed
+
+
+@pytest.mark.slow
 def test_every_verdict_flip_is_detected(certificate):
     for i, c in enumerate(certificate["claims"]):
         for flipped in (True, False, None):
@@ -171,19 +277,68 @@ def test_every_verdict_flip_is_detected(certificate):
                 continue
             bad = copy.deepcopy(certificate)
             bad["claims"][i]["holds"] = flipped
-            assert not verify_certificate(bad).passed, f"{c['key']}: {c['holds']} -> {flipped}"
+            assert not nd.verify_certificate(bad).passed, f"{c['key']}: {c['holds']} -> {flipped}"
 
 
-def test_tampered_spec_is_detected(certificate):
+def test_a_conclusion_that_holds_while_a_hypothesis_fails_is_rejected():
+    """Flip Assumption 2 of the certified design to 'fails': Theorem 2, which still says 'holds',
+    is rejected by the graph logic, not only by its own recomputation."""
+    bad = built("paper_repaired")
+    claim(bad, "assumption2.input_sign")["holds"] = False
+    checks = {c.key: c for c in nd.verify_certificate(bad).checks}
+    assert checks["theorem2.tracking"].outcome == "wrong"
+    assert "holds while its hypothesis assumption2.input_sign does not" in checks["theorem2.tracking"].message
+
+
+def test_the_dependency_graph_is_checked():
+    bad = built("paper_repaired")
+    bad["graph"]["theorem3.small_gain"] = ["theorem1.isps"]
+    checks = {c.key: c for c in nd.verify_certificate(bad).checks}
+    assert checks["graph"].outcome == "wrong"
+    bad = built("paper_repaired")
+    claim(bad, "theorem3.small_gain")["hypotheses"] = ["theorem1.isps"]
+    checks = {c.key: c for c in nd.verify_certificate(bad).checks}
+    assert checks["theorem3.small_gain"].outcome == "wrong" and "hypotheses" in checks["theorem3.small_gain"].message
+
+
+def test_tampered_spec_and_missing_or_extra_claims_are_detected(certificate):
     bad = copy.deepcopy(certificate)
     bad["spec"]["plant"]["b"] = bad["spec"]["plant"]["b"] + " + 0.001*u"
-    assert not verify_certificate(bad).passed
+    assert not nd.verify_certificate(bad).passed
     bad = copy.deepcopy(certificate)
     bad["claims"] = bad["claims"][1:]
-    assert not verify_certificate(bad).passed
+    assert not nd.verify_certificate(bad).passed
+    bad = copy.deepcopy(certificate)
+    bad["claims"].append(dict(bad["claims"][0], key="assumption9.made_up"))
+    assert not nd.verify_certificate(bad).passed
 
 
-def test_unreadable_files_exit_2(certificate, tmp_path, capsys):
+def test_malformed_numbers_are_wrong_not_internal_errors():
+    for mutate in (lambda c: c["numbers"].pop("b"),
+                   lambda c: c["numbers"].__setitem__("a", "zero"),
+                   lambda c: c["numbers"].__setitem__("a", [1, 2, 3]),
+                   lambda c: c.__setitem__("proofs", {"isps": {"format": "nonsense"}}),
+                   lambda c: c.__setitem__("method", "guessed")):
+        bad = built("paper_repaired")
+        mutate(claim(bad, "theorem1.isps"))
+        report = nd.verify_certificate(bad)
+        assert not report.passed and not report.internal_errors, report.table()
+
+
+def test_an_exception_inside_a_verifier_is_an_internal_error(monkeypatch, tmp_path, capsys):
+    path = write_certificate(built("paper_repaired"), tmp_path / "c.json")
+
+    def broken(self, spec, claim, earlier):
+        raise ZeroDivisionError("a bug")
+    monkeypatch.setattr(type(by_key()["section42.spr"]), "verify", broken)
+    report = nd.verify_certificate(load_certificate(path))
+    assert [c.key for c in report.internal_errors] == ["section42.spr"]
+    assert cli.main(["verify", str(path)]) == cli.EXIT_INTERNAL
+    out = capsys.readouterr().out
+    assert "INTERNAL ERROR" in out and "ZeroDivisionError" in out
+
+
+def test_unreadable_and_version_1_files_exit_2(certificate, tmp_path, capsys):
     path = write_certificate(certificate, tmp_path / "c.json")
     text = path.read_text()
     (tmp_path / "trunc.json").write_text(text[: len(text) // 2])
@@ -193,6 +348,23 @@ def test_unreadable_files_exit_2(certificate, tmp_path, capsys):
     write_certificate(future, tmp_path / "future.json")
     assert cli.main(["verify", str(tmp_path / "future.json")]) == 2
     assert "unknown schema version" in capsys.readouterr().err
+    old = dict(certificate, schema_version=1)
+    write_certificate(old, tmp_path / "old.json")
+    assert cli.main(["verify", str(tmp_path / "old.json")]) == 2
+    assert "schema version 1" in capsys.readouterr().err
     assert cli.main(["verify", str(tmp_path / "absent.json")]) == 2
     with pytest.raises(CertificateError):
         load_certificate(tmp_path / "absent.json")
+
+
+def test_verify_replays_and_does_not_search(monkeypatch):
+    """verify never calls the branch-and-bound search: it replays the stored proofs."""
+    import nmpnn_design.interval as interval
+
+    cert = built("paper_repaired")
+    design("paper_repaired")                         # (designed before the search is forbidden)
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("verify searched")
+    monkeypatch.setattr(interval, "prove", forbidden)
+    assert nd.verify_certificate(cert).passed

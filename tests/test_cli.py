@@ -24,10 +24,17 @@ def test_console_script_runs():
     assert proc.returncode == 0 and "nmpnn-design" in proc.stdout
 
 
-def test_unbuilt_command_says_so_and_fails(monkeypatch, capsys):
-    monkeypatch.setitem(cli.COMMANDS, "frobnicate", "a command nobody wrote")
-    assert cli.main(["frobnicate", "x"]) == cli.NOT_BUILT
-    assert "not built yet" in capsys.readouterr().err
+def test_an_unexpected_exception_is_an_internal_error_with_its_own_code(monkeypatch, capsys):
+    from nmpnn_design.commands import spr
+
+    def broken(args):
+        raise RuntimeError("a bug")
+    monkeypatch.setattr(spr, "run", broken)
+    assert cli.main(["spr", "--num", "1", "--den", "1 1"]) == cli.EXIT_INTERNAL == 3
+    err = capsys.readouterr().err
+    assert "internal error" in err and "RuntimeError: a bug" in err and "report" in err
+    assert "Traceback" not in err
+    assert set(cli.EXIT_CODES) == {0, 1, 2, 3}
 
 
 def test_no_command_prints_help(capsys):
@@ -39,12 +46,14 @@ def claims_of(path):
     return {c["key"]: c for c in json.loads(path.read_text())["claims"]}
 
 
+@pytest.mark.slow
 def test_example_paper_runs_the_main_job(tmp_path, capsys):
     # a short horizon and a 3x3 basin grid keep the test fast; the README's command uses 20 s, 20x20
     assert cli.main(["example", "paper", "--out", str(tmp_path), "--tf", "2", "--basin-points", "3",
                      "--no-jit"]) == 0
     out = capsys.readouterr().out
     assert "Assumption 2" in out and "re-verified, every claim confirmed" in out
+    assert "Theorem 3" in out and "hypothesis" in out
     claims = claims_of(tmp_path / "paper_certificate.json")
     assert claims["assumption1.stabilizability"]["holds"] is True
     assert claims["assumption2.input_sign"]["holds"] is True
@@ -55,9 +64,24 @@ def test_example_paper_runs_the_main_job(tmp_path, capsys):
         assert (tmp_path / name).stat().st_size > 0, name
     basins = json.loads((tmp_path / "paper_basins.json").read_text())
     assert basins["n_initial_conditions"] == 9
+    assert claims["theorem3.small_gain"]["holds"] is False
+    assert claims["theorem3.small_gain"]["hypotheses"] == ["theorem1.isps", "theorem2.tracking"]
     assert cli.main(["verify", str(tmp_path / "paper_certificate.json")]) == 0
 
 
+def test_example_rejects_a_bad_grid_before_any_work(tmp_path, capsys):
+    assert cli.main(["example", "paper", "--out", str(tmp_path), "--basin-points", "0"]) == 2
+    assert "--basin-points" in capsys.readouterr().err and not any(tmp_path.iterdir())
+
+
+def test_design_writes_a_certificate_that_verifies(tmp_path, capsys):
+    path = tmp_path / "sub" / "cert.json"
+    assert cli.main(["design", "paper_repaired", "-o", str(path)]) == 0
+    assert "Theorem 2" in capsys.readouterr().out
+    assert cli.main(["verify", str(path)]) == 0
+
+
+@pytest.mark.slow
 def test_example_paper_affine_reports_the_failing_assumption(tmp_path):
     assert cli.main(["example", "paper_affine", "--out", str(tmp_path), "--tf", "1", "--basin-points", "2",
                      "--no-jit"]) == 0

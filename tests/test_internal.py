@@ -15,8 +15,8 @@ from hypothesis import given, settings, strategies as st
 
 from nmpnn_design.errors import AssumptionError, InputError
 from nmpnn_design.examples import load_example
-from nmpnn_design.internal import (design_gain, design_internal, design_lyapunov, exactly_positive_definite,
-                                   fit_sector, kc_bounds)
+from nmpnn_design._exact import exactly_positive_definite
+from nmpnn_design.internal import design_gain, design_internal, design_lyapunov, fit_sector, kc_bounds
 from nmpnn_design.isps import admissible_kappa, chain_decay
 from nmpnn_design.spec import load_spec
 

@@ -15,7 +15,8 @@ import flint
 import numpy as np
 import pytest
 
-from nmpnn_design.spr import kyp_certificate, ldl_pivots, prove_positive_definite, spr_test
+from nmpnn_design._exact import ldl_pivots, prove_positive_definite
+from nmpnn_design.spr import kyp_certificate, spr_test
 
 
 def check_certificate(k, num, den):

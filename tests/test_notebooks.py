@@ -1,7 +1,6 @@
 """Every design notebook runs, and the certificates committed in certificates/ re-verify and
 match what the notebooks produce now."""
 
-import os
 from pathlib import Path
 
 import nbformat
@@ -24,20 +23,19 @@ def test_there_are_notebooks_and_certificates():
 
 @pytest.fixture(scope="module")
 def produced(tmp_path_factory):
-    """Run every notebook once, writing its certificates into a temporary directory."""
+    """Run every notebook once, headless (MPLBACKEND=Agg, inherited by the kernel), writing its
+    certificates into a temporary directory."""
     out = tmp_path_factory.mktemp("certificates")
-    old = os.environ.get("NMPNN_CERT_DIR")
-    os.environ["NMPNN_CERT_DIR"] = str(out)          # inherited by the kernel process
+    patch = pytest.MonkeyPatch()
+    patch.setenv("NMPNN_CERT_DIR", str(out))
+    patch.setenv("MPLBACKEND", "Agg")
     try:
         for path in NOTEBOOKS:
             book = nbformat.read(path, as_version=4)
             NotebookClient(book, timeout=600, kernel_name="python3",
                            resources={"metadata": {"path": str(path.parent)}}).execute()
     finally:
-        if old is None:
-            del os.environ["NMPNN_CERT_DIR"]
-        else:
-            os.environ["NMPNN_CERT_DIR"] = old
+        patch.undo()
     return out
 
 
@@ -57,6 +55,7 @@ def same_numbers(a, b):
     return a == b
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", CERTIFICATES, ids=lambda p: p.name)
 def test_committed_certificate_matches_what_the_notebooks_produce_now(path, produced):
     fresh_path = produced / path.name
@@ -68,6 +67,7 @@ def test_committed_certificate_matches_what_the_notebooks_produce_now(path, prod
     assert old.keys() == new.keys()
     for key in old:
         assert old[key]["holds"] == new[key]["holds"], key
+        assert old[key]["proofs"] == new[key]["proofs"], key
         assert old[key]["method"] == new[key]["method"], key
         assert same_numbers(decode(old[key]["numbers"]), decode(new[key]["numbers"])), key
         assert same_numbers(decode(old[key]["witness"]), decode(new[key]["witness"])), key

@@ -303,10 +303,12 @@ def cli(argv):
 def test_cli_json_spr(capsys):
     assert cli(["spr", "--num", "1 2", "--den", "1 4 3", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("is_spr", "hurwitz", "reason", "witness_omega", "re_at_witness", "margin", "kyp"):
-        assert key in out
-    assert out["is_spr"] is True and out["hurwitz"] is True
-    assert out["margin"] == pytest.approx(2 / 3)
+    spr = out["spr"]            # SPRResult.to_dict(), KYPResult.to_dict(): one JSON shape each
+    for key in ("holds", "method", "reason", "witness", "hurwitz", "witness_omega", "re_at_witness", "margin"):
+        assert key in spr
+    assert spr["holds"] is True and spr["hurwitz"] is True and spr["method"] == "exact"
+    assert spr["margin"] == pytest.approx(2 / 3)
+    assert out["kyp"]["holds"] is True
     P, Q = np.array(out["kyp"]["P"]), np.array(out["kyp"]["Q"])
     assert np.all(np.linalg.eigvalsh(P) > 0) and np.all(np.linalg.eigvalsh(Q) > 0)
 
@@ -316,9 +318,10 @@ def test_cli_json_not_spr(capsys):
     den = ",".join(str(c) for c in PAPER_GBAR[1])
     assert cli(["spr", "--num", num, "--den", den, "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["is_spr"] is False and out["kyp"] is None
-    assert out["witness_omega"] == pytest.approx(0.30899, abs=1e-4)
-    assert out["re_at_witness"] < 0 and out["margin"] < 0
+    spr = out["spr"]
+    assert spr["holds"] is False and out["kyp"]["holds"] is False and out["kyp"]["P"] is None
+    assert spr["witness_omega"] == pytest.approx(0.30899, abs=1e-4)
+    assert spr["re_at_witness"] < 0 and spr["margin"] < 0
 
 
 def test_cli_human_summary(capsys):
@@ -346,7 +349,7 @@ def test_cli_spec_paper(capsys, tmp_path):
     assert png.exists() and (tmp_path / "re_nyquist.png").exists()
     assert cli(["spr", "paper", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["is_spr"] is False and out["checks"]["closed_loop_hurwitz"] is True
+    assert out["spr"]["holds"] is False and out["checks"]["closed_loop_hurwitz"] is True
     assert out["error_dynamics"]["p"] == 6
 
 

@@ -7,7 +7,8 @@ import numpy as np
 
 from ..contraction import contraction_functions, spec_contraction_inputs
 from ..plant import check_stabilizability
-from .base import ClaimDef, Mismatch, Number, replay, same_array, same_witness, witness_point
+from .base import (ClaimDef, Mismatch, Number, replay, same_array, same_witness, violated_at,
+                   witness_point)
 
 __all__ = ["Contraction", "InputSign", "Stabilizability"]
 
@@ -46,14 +47,18 @@ class InputSign(ClaimDef):
     numbers = (Number("sign", integer=True, description="+1 or −1: the sign of ∂b/∂u at the box centre"),
                Number("min_abs_value", description="smallest |∂b/∂u| at the evaluated points"),
                Number("proved_lower_bound", optional=True,
-                      description="rigorous lower bound of sign·∂b/∂u on the box (when proved)"))
+                      description="rigorous lower bound of sign·∂b/∂u on the box (when proved)"),
+               Number("witness_value", optional=True, description="∂b/∂u at the witness"))
     witness = "a point of the box (z, η, u) where ∂b/∂u is zero or of the other sign"
     proofs = ("signed_db_du",)
-    method = "proved (interval branch and bound) after sampling; sampled when the proof is undecided"
+    method = ("proved (interval branch and bound) after sampling, or refuted by a witness confirmed in "
+              "ball arithmetic; sampled when the proof is undecided")
 
     def compute(self, design):
         sign = design.input_sign
         numbers = {"sign": sign.sign, "min_abs_value": sign.min_abs_value}
+        if sign.witness is not None:
+            numbers["witness_value"] = sign.witness_value
         proofs = {}
         if sign.holds and sign.method == "proved":
             numbers["proved_lower_bound"] = sign.proved_lower_bound
@@ -64,14 +69,18 @@ class InputSign(ClaimDef):
     def verify(self, spec, claim, earlier):
         plant, box = spec.plant, spec.sets.full.select(spec.plant.state_names + ("u",))
         n = claim.numbers
+        centre = _db_du_at(plant, box, box.center)
+        if n["sign"] != int(np.sign(centre)):
+            raise Mismatch(f"sign {n['sign']} is not the sign of ∂b/∂u = {centre:.6g} at the box centre")
         if claim.witness is not None:
-            value = _db_du_at(plant, box, witness_point(box, claim.witness))
-            if n["sign"] != 0 and n["sign"] * value > 0:
+            point = witness_point(box, claim.witness)
+            value = _db_du_at(plant, box, point)
+            same_array("witness_value", n["witness_value"], value)
+            if n["sign"] != 0 and not violated_at(plant.signed_db_du_function(n["sign"]), point):
                 raise Mismatch(f"witness is no counterexample: ∂b/∂u = {value:.6g} has the sign {n['sign']}")
             return False, f"∂b/∂u = {value:.6g} at the witness, against the sign {n['sign']} at the centre"
-        centre = _db_du_at(plant, box, box.center)
-        if n["sign"] != int(np.sign(centre)) or n["sign"] == 0:
-            raise Mismatch(f"sign {n['sign']} is not the sign of ∂b/∂u = {centre:.6g} at the box centre")
+        if n["sign"] == 0:
+            raise Mismatch("∂b/∂u vanishes at the box centre, but no witness is stored")
         if claim.method != "proved":
             return None, "sampled only: Assumption 2 is not proved (no proof stored)"
         f = plant.signed_db_du_function(n["sign"])
@@ -97,14 +106,19 @@ class Contraction(ClaimDef):
                Number("factor_target", optional=True,
                       description="t of the proved |1 − b_u/b̂_u| < t (eq. 22)"),
                Number("contraction_bound", optional=True,
-                      description="rigorous L ≥ sup |∂Δ/∂u_ad| on the box (eq. 22)"))
+                      description="rigorous L ≥ sup |∂Δ/∂u_ad| on the box (eq. 22)"),
+               Number("witness_db_du", optional=True, description="∂b/∂u at the witness"),
+               Number("witness_dbhat_du", optional=True, description="∂b̂/∂u at the witness"))
     witness = "a point of the box where (23) fails"
     proofs = ("sign", "ratio", "factor")
-    method = "proved (interval branch and bound); refuted with a witness confirmed in ball arithmetic"
+    method = "proved (interval branch and bound); refuted by a witness, confirmed in ball arithmetic"
 
     def compute(self, design):
         result = design.contraction
         numbers, proofs = {}, {}
+        if result.witness is not None:
+            numbers = {"witness_db_du": result.witness_values["db_du"],
+                       "witness_dbhat_du": result.witness_values["dbhat_du"]}
         if result.holds:
             numbers = {"sign_margin": result.sign_margin, "ratio_margin": result.ratio_margin}
             proofs = {"sign": result.sign_condition.proof.to_dict(),
@@ -122,9 +136,13 @@ class Contraction(ClaimDef):
         n = claim.numbers
         if claim.witness is not None:
             point = witness_point(box, claim.witness)
+            b_u, bhat_u, _ = (float(v) for v in functions["values"](*point))
+            same_array("witness_db_du", n["witness_db_du"], b_u)
+            same_array("witness_dbhat_du", n["witness_dbhat_du"], bhat_u)
             value = float(functions["combined"](*point))
-            if value > 0:
-                raise Mismatch(f"witness does not violate (23): min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} > 0")
+            if not violated_at(functions["combined"], point):
+                raise Mismatch(f"witness does not violate (23) rigorously: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = "
+                               f"{value:.6g}")
             return False, f"(23) fails at the witness: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} ≤ 0"
         if "sign_margin" not in n:
             return None, "undecided: no proof and no witness stored"

@@ -27,8 +27,8 @@ from ..errors import InputError
 from ..results import to_jsonable
 from ..verdict import METHODS, Verdict
 
-__all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredNumbers", "conclude", "replay", "same_array",
-           "same_witness", "weakest_method", "witness_point"]
+__all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
+           "same_witness", "violated_at", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (DESIGN.md, "Claims, the Design session and
 #: certificates"): the paper's hypotheses, the paper's conclusions.
@@ -81,6 +81,14 @@ class StoredNumbers(dict):
 
     def __missing__(self, key):
         raise Mismatch(f"number {key!r} is missing")
+
+
+class StoredClaims(dict):
+    """The earlier claims read from a certificate, by key: one that could not be read is a
+    :class:`Mismatch` of the claim that needs it."""
+
+    def __missing__(self, key):
+        raise Mismatch(f"claim {key!r}, which this claim reads, could not be read from the certificate")
 
 
 @dataclass(frozen=True, kw_only=True, repr=False)
@@ -296,6 +304,18 @@ def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
     if not result.holds:
         raise Mismatch(f"stored proof '{name}' does not replay: {result.reason}")
     return result
+
+
+def violated_at(f, point) -> bool:
+    """Is ``f(point) ≤ 0`` rigorously (ball arithmetic at 128 and 512 bits)?  For a witness of a
+    statement ``f > 0``."""
+    from ..interval import point_enclosure
+
+    for prec in (128, 512):
+        ball = point_enclosure(f, point, prec)[0]
+        if ball.is_finite() and ball <= 0:
+            return True
+    return False
 
 
 def witness_point(box, witness: dict) -> np.ndarray:

@@ -96,7 +96,8 @@ class Sector(_Section3):
         same_array("c0_bump", n["c0_bump"], sector_bump(norms))
         tightest = max(0.0, float(np.max(norms - c_lp[1] * np.abs(points[:, 0])
                                          - c_lp[2] * np.linalg.norm(points[:, 1:], axis=1))))
-        if not 0 <= c_lp[0] - tightest <= 1e-7 * max(1.0, float(norms.max())):
+        scale = max(1.0, float(norms.max()))
+        if not -1e-12 * scale <= c_lp[0] - tightest <= 1e-7 * scale:      # rounding of the two sums
             raise Mismatch(f"c_lp[0] = {c_lp[0]:.12g} is not the tightest c0 = {tightest:.12g} on the sample")
         assumption1 = bool(n["c1"] < n["g_norm"])
         if claim.method != "proved":

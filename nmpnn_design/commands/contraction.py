@@ -14,6 +14,8 @@ from ..contraction import (check_spec_contraction, contraction_map, find_valid_r
 from ..errors import InputError
 from ..examples import resolve_spec
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "decide the contraction condition (23) (Assumption 3) on the spec's box"
 
 _MODES = ("lower", "upper", "symmetric")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from ..design import Design
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "run every design step and check of a spec and write a certificate"
 
 

@@ -12,6 +12,8 @@ from ..errors import InputError
 from ..examples import EXAMPLES
 from ..pipeline import run_main_job
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "run a built-in example end to end: certificate, Fig. 2, basins, exported controller"
 
 

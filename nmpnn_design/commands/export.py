@@ -11,6 +11,8 @@ from pathlib import Path
 
 from ..spec import FEEDTHROUGH_MODES
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "export the controller as .casadi files, C code with header, README and test vectors"
 
 

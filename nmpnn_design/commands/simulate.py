@@ -16,6 +16,8 @@ from pathlib import Path
 from ..errors import InputError
 from ..results import to_jsonable
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "simulate the closed loop (Fig. 2 of the paper) with CVODES/IDAS"
 
 

@@ -22,6 +22,8 @@ import re
 from ..errors import InputError
 from ..results import to_jsonable
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "exact SPR test and KYP certificate of a transfer function or of a design spec"
 
 

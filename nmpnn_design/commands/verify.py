@@ -12,6 +12,8 @@ from ..certificate import load_certificate
 from ..cli import EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
 from ..verify import verify_certificate
 
+__all__ = ["HELP", "add_arguments", "run"]
+
 HELP = "re-verify a certificate (exit 0 confirmed, 1 wrong, 2 unreadable, 3 internal error)"
 
 

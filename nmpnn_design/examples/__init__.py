@@ -17,6 +17,8 @@ from pathlib import Path
 
 from ..errors import InputError
 
+__all__ = ["EXAMPLES", "example_path", "load_example", "resolve_spec"]
+
 EXAMPLES = ("paper", "paper_affine", "paper_repaired")
 
 

@@ -1,0 +1,209 @@
+"""The claims registry: one definition per claim, hypotheses as logic, fresh certificates that
+verify, the generated docs and JSON Schema, and the Design session that computes each artifact once."""
+
+import json
+import sys
+from pathlib import Path
+
+import jsonschema
+import pytest
+
+import nmpnn_design as nd
+from helpers import EXTRA_PLANTS, design, extra_design
+from nmpnn_design.claims import KINDS, REGISTRY, by_key, conclude, graph
+from nmpnn_design.claims.base import Claim, ClaimDef, Mismatch, Number
+from nmpnn_design.certificate import certificate_schema
+
+ROOT = Path(__file__).resolve().parents[1]
+THEOREM_LEVEL = ("theorem1.isps", "theorem2.tracking", "theorem3.small_gain")
+
+
+def test_the_registry_is_ordered_and_every_conclusion_has_hypotheses():
+    keys = [d.key for d in REGISTRY]
+    assert len(keys) == len(set(keys)) and set(THEOREM_LEVEL) <= set(keys)
+    for i, d in enumerate(REGISTRY):
+        assert d.kind in KINDS and d.title and d.method
+        assert set(d.hypotheses) <= set(keys[:i]), d.key          # hypotheses come first
+        assert (d.kind == "conclusion") == bool(d.hypotheses), d.key
+        assert len({n.name for n in d.numbers}) == len(d.numbers)
+    assert graph()["theorem3.small_gain"] == ["theorem1.isps", "theorem2.tracking"]
+    assert "assumption2.input_sign" in graph()["theorem2.tracking"]
+
+
+def _claim(holds, method="exact", key="x"):
+    return Claim(key=key, title=key, kind="hypothesis", holds=holds, method=method, reason=f"{key} reason")
+
+
+@pytest.mark.parametrize("own, hyps, expected", [
+    (True, (True, True), True), (True, (True, False), False), (True, (None, True), None),
+    (True, (None, False), False), (False, (True, True), False), (None, (True, True), None),
+    (False, (None,), False), (True, (), True)])
+def test_the_hypothesis_logic_is_a_truth_table(own, hyps, expected):
+    earlier = {f"h{i}": _claim(h, key=f"h{i}") for i, h in enumerate(hyps)}
+    holds, method, reason = conclude(own, "exact", "own", tuple(earlier), earlier)
+    assert holds is expected
+    if False in hyps:
+        assert "fails" in reason and "h" + str(hyps.index(False)) in reason
+
+
+def test_a_conclusion_is_as_weak_as_its_weakest_hypothesis():
+    earlier = {"a": _claim(True, "proved", "a"), "b": _claim(True, "sampled", "b")}
+    assert conclude(True, "exact", "own", ("a", "b"), earlier)[1] == "sampled"
+    assert conclude(True, "exact", "own", ("a",), earlier)[1] == "proved"
+
+
+def test_the_schema_of_numbers_is_enforced():
+    class Toy(ClaimDef):
+        key, title = "toy.claim", "a toy"
+        numbers = (Number("x"), Number("M", "(n, n)"), Number("k", integer=True), Number("o", optional=True))
+
+    toy = Toy()
+    toy.check_schema({"x": 1.0, "M": [[1.0]], "k": 2})
+    for bad in ({"x": 1.0, "M": [[1.0]]}, {"x": 1.0, "M": [[1.0]], "k": 2, "y": 3.0},
+                {"x": [1.0], "M": [[1.0]], "k": 2}, {"x": 1.0, "M": [1.0], "k": 2},
+                {"x": 1.0, "M": [[1.0]], "k": 2.5}, {"x": "one", "M": [[1.0]], "k": 2},
+                {"x": True, "M": [[1.0]], "k": 2}):
+        with pytest.raises(Mismatch):
+            toy.check_schema(bad)
+
+
+def test_every_computed_claim_fits_its_schema(example_name):
+    for claim in design(example_name).claims:
+        by_key()[claim.key].check_schema(claim.numbers)
+        assert set(claim.proofs) <= set(by_key()[claim.key].proofs)
+        assert claim.method in ("exact", "proved", "sampled", "numeric")
+
+
+def test_fresh_certificates_of_every_example_verify(example_name):
+    report = nd.verify_certificate(json.loads(json.dumps(design(example_name).certificate())))
+    assert report.passed, report.table()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(EXTRA_PLANTS))
+def test_fresh_certificates_of_the_extra_plants_verify(name):
+    """Two internal states (ISPS fails because y_d leaves the z1 box: that failure is verified
+    too) and a plant whose db/du changes sign on the box."""
+    d = extra_design(name)
+    report = nd.verify_certificate(json.loads(json.dumps(d.certificate())))
+    assert report.passed, report.table()
+
+
+def test_no_theorem_holds_while_assumption_2_fails():
+    """paper_affine (db/du = 1 - exp(-z1^2) vanishes at z1 = 0) and a plant whose db/du = z1 + 0.1
+    changes sign: Theorems 2 and 3 fail *because* Assumption 2 fails, whatever their own check says."""
+    for d in (design("paper_affine"), extra_design("input_sign_changes")):
+        claims = d.report
+        assert claims["assumption2.input_sign"].holds is False
+        for key in ("theorem2.tracking", "theorem3.small_gain"):
+            assert claims[key].holds is False, (d.spec.name, key)
+        assert "assumption2.input_sign" in claims["theorem2.tracking"].reason
+    # on the sign-changing plant Theorem 3's own small-gain computation succeeds: only the logic stops it
+    sign = extra_design("input_sign_changes").report
+    assert sign["theorem1.isps"].holds is True and "(56) holds" in sign["theorem3.small_gain"].reason
+
+
+def test_the_repaired_design_holds_everywhere_and_the_paper_fails_where_the_errata_say(repaired_design,
+                                                                                        paper_design):
+    assert all(c.holds for c in repaired_design.claims)
+    failing = {c.key for c in paper_design.claims if c.holds is False}
+    assert failing == {"assumption3.contraction", "theorem1.kc", "theorem1.isps", "section42.spr",
+                       "section42.kyp", "theorem2.tracking", "theorem3.small_gain"}
+
+
+def test_claims_speak_the_verdict_protocol(repaired_design):
+    claim = repaired_design.report["theorem1.isps"]
+    assert "\n" not in repr(claim) and "holds" in repr(claim) and len(repr(claim)) < 200
+    assert "holds" in claim._repr_html_() and claim.to_dict()["hypotheses"] == list(claim.hypotheses)
+    assert "holds" in repaired_design.report._repr_html_() and "\n" not in repr(repaired_design.report)
+    with pytest.raises(Exception):
+        claim.holds = False                        # frozen
+
+
+def test_the_claims_table_and_the_json_schema_are_generated_from_the_registry():
+    sys.path.insert(0, str(ROOT / "docs"))
+    try:
+        import regenerate
+    finally:
+        sys.path.pop(0)
+    assert regenerate.main(["--check"]) == 0, "run python docs/regenerate.py"
+    for d in REGISTRY:
+        assert f"`{d.key}`" in (ROOT / "docs" / "certificate.md").read_text(encoding="utf-8")
+
+
+def test_fresh_and_committed_certificates_match_the_json_schema(example_name):
+    validator = jsonschema.Draft202012Validator(certificate_schema())
+    validator.validate(json.loads(json.dumps(design(example_name).certificate())))
+    for path in (ROOT / "certificates").glob("*.json"):
+        validator.validate(json.loads(path.read_text(encoding="utf-8")))
+    bad = json.loads(json.dumps(design(example_name).certificate()))
+    bad["claims"][0]["numbers"]["F"] = 1.0
+    with pytest.raises(jsonschema.ValidationError):
+        validator.validate(bad)
+
+
+def test_a_design_computes_each_artifact_once(monkeypatch):
+    import nmpnn_design.controller as controller
+    import nmpnn_design.internal as internal
+
+    calls = {"design_internal": 0, "build_controller": 0}
+
+    def counted(module, name):
+        original = getattr(module, name)
+
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return original(*args, **kwargs)
+        monkeypatch.setattr(module, name, wrapper)
+    counted(internal, "design_internal")
+    counted(controller, "build_controller")
+    d = nd.Design("paper_repaired")
+    d.certificate()
+    d.controller()
+    d.simulator()
+    d.controller("delayed")
+    d.report, d.claims, d.certificate()
+    assert calls == {"design_internal": 1, "build_controller": 1}
+    d.controller("implicit")
+    assert calls == {"design_internal": 1, "build_controller": 2}
+
+
+@pytest.mark.slow
+def test_the_main_job_designs_once_and_builds_one_controller(monkeypatch, tmp_path):
+    import nmpnn_design.controller as controller
+    import nmpnn_design.internal as internal
+
+    calls = {"design_internal": 0, "build_controller": 0, "check_bhat": 0}
+    for module, name in ((internal, "design_internal"), (controller, "build_controller"),
+                         (controller, "check_bhat")):
+        original = getattr(module, name)
+
+        def wrapper(*args, _original=original, _name=name, **kwargs):
+            calls[_name] += 1
+            return _original(*args, **kwargs)
+        monkeypatch.setattr(module, name, wrapper)
+    result = nd.run_main_job(nd.Design("paper"), tmp_path, basin_points=2, t_final=0.5, jit=False)
+    assert result.holds and calls == {"design_internal": 1, "build_controller": 1, "check_bhat": 1}
+    assert all(p.exists() for p in result.files)
+
+
+def test_the_public_api():
+    for name in nd.__all__:
+        assert getattr(nd, name) is not None, name
+    for name in ("load_spec", "load_example", "Design", "NormalFormPlant", "Box", "spr_test",
+                 "kyp_certificate", "build_controller", "Simulator", "sweep", "verify_certificate", "prove",
+                 "replay_proof", "run_main_job"):
+        assert name in nd.__all__
+    with pytest.raises(AttributeError):
+        nd.no_such_thing
+
+
+def test_every_module_declares_its_public_names():
+    import importlib
+    import pkgutil
+
+    for info in pkgutil.walk_packages(nd.__path__, "nmpnn_design."):
+        module = importlib.import_module(info.name)
+        assert isinstance(getattr(module, "__all__", None), (list, tuple)), info.name
+        for name in module.__all__:
+            assert hasattr(module, name), f"{info.name}.{name}"
