@@ -81,11 +81,15 @@ class Design:
         A loaded spec, a built-in example name (``"paper"``) or a TOML path.
     progress : callable, optional
         Called with a stage name before each long stage (the CLI prints it).
+    proof_seconds : float
+        Budget of each branch-and-bound search (Assumption 3, Section 3); verifying a stored
+        proof needs no budget.
 
     Every property is computed on first use and kept; nothing is computed twice.
     """
 
-    def __init__(self, spec: Union[DesignSpec, str, Path], *, progress: Optional[Callable[[str], None]] = None):
+    def __init__(self, spec: Union[DesignSpec, str, Path], *, progress: Optional[Callable[[str], None]] = None,
+                 proof_seconds: float = 10.0):
         if isinstance(spec, (str, Path)):
             from .examples import resolve_spec
 
@@ -93,7 +97,10 @@ class Design:
         if not isinstance(spec, DesignSpec):
             raise InputError(f"must be a DesignSpec, an example name or a spec path, got {type(spec).__name__}",
                              "spec")
+        from ._validate import positive_number
+
         self.spec = spec
+        self.proof_seconds = positive_number(proof_seconds, "proof_seconds")
         self._progress = progress
         self._controllers: dict = {}
         self._simulators: dict = {}
@@ -118,7 +125,7 @@ class Design:
     def input_sign(self):
         """Assumption 2 on the spec's box (:meth:`NormalFormPlant.check_input_sign`)."""
         self._stage("Assumption 2: sign of db/du")
-        return self.plant.check_input_sign(self.spec.sets.full)
+        return self.plant.check_input_sign(self.spec.sets.full, max_seconds=self.proof_seconds)
 
     @cached_property
     def contraction(self):
@@ -126,7 +133,7 @@ class Design:
         from .contraction import check_spec_contraction
 
         self._stage("Assumption 3: contraction (23)")
-        return check_spec_contraction(self.spec)
+        return check_spec_contraction(self.spec, max_seconds=self.proof_seconds)
 
     # -- Section 3 -------------------------------------------------------------------------
     @cached_property
@@ -135,7 +142,7 @@ class Design:
 
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
-            return design_internal(self.spec)
+            return design_internal(self.spec, proof_seconds=self.proof_seconds)
         except AssumptionError as exc:
             return exc
 

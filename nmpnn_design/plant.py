@@ -329,7 +329,7 @@ class NormalFormPlant:
 
     # -- Assumption 2 --------------------------------------------------------------
     def check_input_sign(self, box: Box, *, points_per_axis: int = 11, n_random: int = 5000,
-                         seed: int = 0, max_seconds: float = 5.0) -> InputSignResult:
+                         seed: int = 0, max_seconds: float = 5.0, prove: bool = True) -> InputSignResult:
         """Assumption 2: is ∂b/∂u strictly positive or strictly negative on ``box``?
 
         First sampled: a tensor grid (which always contains 0 on every axis whose
@@ -346,6 +346,9 @@ class NormalFormPlant:
         box : Box
             Must have the axes z1..zr, η.., u (any order); a finite u-range is
             required (the paper's u ∈ R cannot be checked).
+        prove : bool
+            False: stop after the (deterministic) sampling, which is what ``verify``
+            re-runs for a claim that is only sampled.
         """
         names = self.state_names + ("u",)
         if not isinstance(box, Box):
@@ -378,6 +381,10 @@ class NormalFormPlant:
                 values = np.append(values, best_value)
                 signed = np.append(signed, sign * best_value)
                 best = len(values) - 1
+        if signed[best] > 0 and not prove:
+            return self._sign_result(True, sign, box, None, None, float(signed[best]), len(values),
+                                     f"∂b/∂u {'>' if sign > 0 else '<'} 0 at all {len(values)} sampled points "
+                                     f"(min |∂b/∂u| = {signed[best]:.6g}): sampled, not proved")
         if signed[best] > 0:
             return self._prove_sign(sign, box, float(signed[best]), len(values), max_seconds)
         kind = "vanishes" if values[best] == 0 else "changes sign"

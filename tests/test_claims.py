@@ -89,6 +89,20 @@ def test_fresh_certificates_of_the_extra_plants_verify(name):
     assert report.passed, report.table()
 
 
+def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_its_certificate_verifies():
+    """Undecided is honest: with no time for any branch and bound, Assumptions 2-3 and the sector
+    bound are sampled or undecided, the theorems undecided, and verify (which never searches)
+    confirms every verdict."""
+    d = nd.Design("paper_repaired", proof_seconds=1e-9)
+    report = d.report
+    assert report["assumption2.input_sign"].holds is True and report["assumption2.input_sign"].method == "sampled"
+    assert report["assumption3.contraction"].holds is None and report["assumption1.sector"].holds is None
+    for key in THEOREM_LEVEL:
+        assert report[key].holds is None, key
+    verification = nd.verify_certificate(json.loads(json.dumps(d.certificate())))
+    assert verification.passed, verification.table()
+
+
 def test_no_theorem_holds_while_assumption_2_fails():
     """paper_affine (db/du = 1 - exp(-z1^2) vanishes at z1 = 0) and a plant whose db/du = z1 + 0.1
     changes sign: Theorems 2 and 3 fail *because* Assumption 2 fails, whatever their own check says."""

@@ -69,20 +69,27 @@ class InputSign(ClaimDef):
     def verify(self, spec, claim, earlier):
         plant, box = spec.plant, spec.sets.full.select(spec.plant.state_names + ("u",))
         n = claim.numbers
-        centre = _db_du_at(plant, box, box.center)
-        if n["sign"] != int(np.sign(centre)):
-            raise Mismatch(f"sign {n['sign']} is not the sign of ∂b/∂u = {centre:.6g} at the box centre")
         if claim.witness is not None:
             point = witness_point(box, claim.witness)
             value = _db_du_at(plant, box, point)
             same_array("witness_value", n["witness_value"], value)
+            if not np.isfinite(value):
+                if n["sign"] != 0:
+                    raise Mismatch(f"sign {n['sign']} stored for a plant whose ∂b/∂u is not finite")
+                return False, f"∂b/∂u = {value} is not finite at the witness"
+        centre = _db_du_at(plant, box, box.center)
+        if n["sign"] != int(np.sign(centre)):
+            raise Mismatch(f"sign {n['sign']} is not the sign of ∂b/∂u = {centre:.6g} at the box centre")
+        if claim.witness is not None:
             if n["sign"] != 0 and not violated_at(plant.signed_db_du_function(n["sign"]), point):
                 raise Mismatch(f"witness is no counterexample: ∂b/∂u = {value:.6g} has the sign {n['sign']}")
             return False, f"∂b/∂u = {value:.6g} at the witness, against the sign {n['sign']} at the centre"
         if n["sign"] == 0:
             raise Mismatch("∂b/∂u vanishes at the box centre, but no witness is stored")
-        if claim.method != "proved":
-            return None, "sampled only: Assumption 2 is not proved (no proof stored)"
+        if claim.method != "proved":                 # re-run the deterministic sampling, no search
+            sampled = plant.check_input_sign(box, prove=False)
+            same_array("min_abs_value", n["min_abs_value"], sampled.min_abs_value)
+            return sampled.holds, sampled.reason
         f = plant.signed_db_du_function(n["sign"])
         result = replay(claim, "signed_db_du", f, box, ">", 0.0)
         same_array("proved_lower_bound", n["proved_lower_bound"], result.min_margin)
@@ -127,8 +134,9 @@ class Contraction(ClaimDef):
                 numbers["factor_target"] = result.factor_condition.bound
                 numbers["contraction_bound"] = result.contraction_bound
                 proofs["factor"] = result.factor_condition.proof.to_dict()
-        return self.make(holds=result.holds, method=result.method, reason=result.reason,
-                         numbers=numbers, witness=result.witness, proofs=proofs, details={"result": result})
+        return self.make(holds=result.holds, method=result.method if result.holds is not None else "sampled",
+                         reason=result.reason, numbers=numbers, witness=result.witness, proofs=proofs,
+                         details={"result": result})
 
     def verify(self, spec, claim, earlier):
         b, bhat, u, box = spec_contraction_inputs(spec)

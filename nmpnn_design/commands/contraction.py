@@ -9,16 +9,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..contraction import (check_spec_contraction, contraction_map, find_valid_range,
-                           plot_contraction_map, spec_contraction_inputs)
+from ..contraction import (VALID_RANGE_MODES, contraction_map, find_valid_range, plot_contraction_map,
+                           spec_contraction_inputs)
+from ..design import Design
 from ..errors import InputError
-from ..examples import resolve_spec
 
 __all__ = ["HELP", "add_arguments", "run"]
 
 HELP = "decide the contraction condition (23) (Assumption 3) on the spec's box"
-
-_MODES = ("lower", "upper", "symmetric")
 
 
 def add_arguments(parser):
@@ -40,8 +38,8 @@ def _parse_valid_range(text: str, names) -> tuple:
     mode = mode or "lower"
     if axis not in names:
         raise InputError(f"unknown axis {axis!r}; axes are {', '.join(names)}", "--valid-range")
-    if mode not in _MODES:
-        raise InputError(f"unknown mode {mode!r}; use one of {', '.join(_MODES)}", "--valid-range")
+    if mode not in VALID_RANGE_MODES:
+        raise InputError(f"unknown mode {mode!r}; use one of {', '.join(VALID_RANGE_MODES)}", "--valid-range")
     return axis, mode
 
 
@@ -50,10 +48,11 @@ def run(args) -> int:
         raise InputError(f"must be positive, got {args.max_seconds}", "--max-seconds")
     if args.plot is not None and not args.plot.resolve().parent.is_dir():
         raise InputError(f"directory of {args.plot} does not exist", "--plot")
-    spec = resolve_spec(args.spec)
+    design = Design(args.spec, proof_seconds=args.max_seconds)
+    spec = design.spec
     b, bhat, u, box = spec_contraction_inputs(spec)
     ranges = [_parse_valid_range(t, box.names) for t in args.valid_range]
-    result = check_spec_contraction(spec, max_seconds=args.max_seconds)
+    result = design.contraction
     valid = [find_valid_range(b, bhat, u, box, axis, mode, max_seconds=args.max_seconds)
              for axis, mode in ranges]
     if args.plot is not None:
