@@ -30,8 +30,9 @@ import numpy as np
 from nmpnn_design.basins import grid_initial_conditions, sweep
 from nmpnn_design.controller import build_controller
 from nmpnn_design.examples import load_example
-from nmpnn_design.simulate import (LAWS, SimulationOptions, Simulator, simulate_reference,
+from nmpnn_design.simulate import (SimulationOptions, Simulator, simulate_reference,
                                    spec_with)
+from nmpnn_design.spec import LAWS
 
 T_FINAL = 20.0
 RTOL, ATOL = 1e-6, 1e-8

@@ -20,9 +20,9 @@ from matplotlib.figure import Figure
 
 from .errors import InputError
 from .results import to_jsonable
+from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_laws, spec_with
+from .spec import LAWS
 from .verdict import Brief
-from .simulate import (LAWS, SimulationOptions, SimulationResult, Simulator, simulate_laws,
-                       spec_with)
 
 __all__ = ["LAW_STYLES", "OUTCOME_COLORS", "plot_fig2", "plot_run", "plot_basins",
            "Fig2Reproduction", "reproduce_fig2"]

@@ -66,7 +66,7 @@ import numpy as np
 from ._validate import positive_integer, positive_number
 from .errors import InputError, SimulationError
 from .results import dataclass_to_dict, to_jsonable
-from .spec import FEEDTHROUGH_MODES as MODES, LAWS  # noqa: F401  (one definition, in spec)
+from .spec import FEEDTHROUGH_MODES, LAWS
 from .verdict import Brief
 
 __all__ = ["STATUSES", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
@@ -178,8 +178,8 @@ class ClosedLoop(Brief):
             raise InputError(f"controller.function must have inputs {expected_in} and outputs "
                              f"{expected_out}, got {fn.name_in()} -> {fn.name_out()}", "controller")
         mode = str(controller.mode)
-        if mode not in MODES:
-            raise InputError(f"controller.mode must be one of {MODES}, got {mode!r}", "controller")
+        if mode not in FEEDTHROUGH_MODES:
+            raise InputError(f"controller.mode must be one of {FEEDTHROUGH_MODES}, got {mode!r}", "controller")
         xc0 = np.asarray(controller.xc0, dtype=float).ravel()
         n_taps = int(controller.n_y_taps) + int(controller.n_u_taps)
         shapes = {"xc": xc0.size, "y": 1, "eta": plant.n_eta, "taps": n_taps, "u_now": 1, "law": 2}

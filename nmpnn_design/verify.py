@@ -89,35 +89,73 @@ def _integrity(key: str, ok: bool, message: str) -> ClaimCheck:
                       outcome="confirmed" if ok else "wrong", message=message)
 
 
-def _decode_claim(raw: dict) -> Claim:
-    """A stored claim as a :class:`Claim` (numbers decoded); raises on any malformed entry."""
+def _decode_claim(definition, raw) -> Claim:
+    """A stored claim as a :class:`Claim` (numbers decoded), checked against its definition: the
+    fields and their types, title, kind, hypotheses, the schema of its numbers (lossless floats,
+    finite unless the schema allows otherwise) and the names of its proofs."""
     required = ("key", "title", "kind", "hypotheses", "holds", "method", "reason", "numbers", "witness",
                 "proofs", "details")
+    if not isinstance(raw, dict):
+        raise Mismatch(f"a claim must be an object, got {type(raw).__name__}")
     missing = [k for k in required if k not in raw]
     if missing:
         raise Mismatch(f"fields {missing} missing")
-    if raw["holds"] not in (True, False, None) or not isinstance(raw["numbers"], dict) \
-            or not isinstance(raw["proofs"], dict) or not isinstance(raw["details"], dict):
-        raise Mismatch("holds, numbers, proofs or details of the wrong type")
+    if not (raw["holds"] is True or raw["holds"] is False or raw["holds"] is None) \
+            or not isinstance(raw["reason"], str) or not isinstance(raw["hypotheses"], list) \
+            or not all(isinstance(x, dict) for x in (raw["numbers"], raw["proofs"], raw["details"])):
+        raise Mismatch("holds, reason, hypotheses, numbers, proofs or details of the wrong type")
+    schema = {n.name: n for n in definition.numbers}
+    plain = [name for name, value in raw["numbers"].items()
+             if name in schema and not schema[name].integer and not isinstance(value, dict)]
+    if plain:
+        raise Mismatch(f"numbers {plain} are not stored in the lossless form {{'value', 'hex'}}")
     try:
         numbers, witness = decode(raw["numbers"]), decode(raw["witness"])
-    except (TamperedNumber, ValueError, TypeError, KeyError) as exc:
+    except (TamperedNumber, ValueError, TypeError, KeyError, OverflowError) as exc:
         raise Mismatch(f"malformed numbers: {exc}") from None
     try:
-        return Claim(key=raw["key"], title=raw["title"], kind=raw["kind"], hypotheses=tuple(raw["hypotheses"]),
-                     holds=raw["holds"], method=raw["method"], reason=str(raw["reason"]),
-                     numbers=StoredNumbers(numbers),
-                     witness=witness, proofs=raw["proofs"], details=raw["details"])
-    except (InputError, TypeError) as exc:
+        claim = Claim(key=raw["key"], title=raw["title"], kind=raw["kind"], hypotheses=tuple(raw["hypotheses"]),
+                      holds=raw["holds"], method=raw["method"], reason=raw["reason"],
+                      numbers=StoredNumbers(numbers), witness=witness, proofs=raw["proofs"], details=raw["details"])
+    except (InputError, TypeError, ValueError) as exc:
         raise Mismatch(f"malformed claim: {exc}") from None
+    for name, value in (("title", definition.title), ("kind", definition.kind),
+                        ("hypotheses", definition.hypotheses)):
+        if getattr(claim, name) != value:
+            raise Mismatch(f"{name} {getattr(claim, name)!r} is not the registry's {value!r}")
+    definition.check_schema(claim.numbers)
+    unknown = sorted(set(claim.proofs) - set(definition.proofs))
+    if unknown:
+        raise Mismatch(f"proofs {unknown} are not in the schema of {definition.key}")
+    return claim
+
+
+def _top_level_problem(cert) -> Optional[str]:
+    """Why ``cert`` is not even shaped like a certificate (None when it is)."""
+    if not isinstance(cert, dict):
+        return f"a certificate is a JSON object, got {type(cert).__name__}"
+    missing = [k for k in ("spec", "plant_hash", "graph", "claims") if k not in cert]
+    if missing:
+        return f"fields {missing} missing"
+    if not isinstance(cert["claims"], list) or not all(isinstance(c, dict) and isinstance(c.get("key"), str)
+                                                       for c in cert["claims"]):
+        return "'claims' must be a list of objects, each with a string 'key'"
+    if not isinstance(cert["plant_hash"], str):
+        return "'plant_hash' must be a string"
+    return None
 
 
 def verify_certificate(cert: dict) -> VerificationReport:
     """Recompute every claim of a loaded certificate (see
     :func:`~nmpnn_design.certificate.load_certificate`).
 
-    Every claim of the registry must be present exactly once; unknown keys are wrong.
+    Every claim of the registry must be present exactly once; unknown keys are wrong.  Claims are
+    re-decided in registry order; a claim whose hypotheses or the claims it reads
+    (:attr:`ClaimDef.reads`) are wrong is not re-decided (it cannot be confirmed either).
     """
+    problem = _top_level_problem(cert)
+    if problem:
+        return VerificationReport(checks=(_integrity("claims", False, problem),))
     checks = []
     try:
         spec = load_spec(cert["spec"])
@@ -126,67 +164,66 @@ def verify_certificate(cert: dict) -> VerificationReport:
     recomputed_hash = plant_hash(spec.plant)
     checks.append(_integrity("plant_hash", recomputed_hash == cert["plant_hash"],
                              "matches the spec's plant" if recomputed_hash == cert["plant_hash"]
-                             else f"stored {str(cert['plant_hash'])[:12]}… ≠ recomputed {recomputed_hash[:12]}…"))
-    checks.append(_integrity("graph", cert.get("graph") == graph(),
-                             "the dependency graph is the registry's" if cert.get("graph") == graph()
-                             else f"stored graph {cert.get('graph')} is not the registry's {graph()}"))
-    keys = [raw.get("key") for raw in cert["claims"]]
+                             else f"stored {cert['plant_hash'][:12]}… ≠ recomputed {recomputed_hash[:12]}…"))
+    checks.append(_integrity("graph", cert["graph"] == graph(),
+                             "the dependency graph is the registry's" if cert["graph"] == graph()
+                             else f"stored graph {cert['graph']} is not the registry's {graph()}"))
+    keys = [raw["key"] for raw in cert["claims"]]
     known = {d.key for d in REGISTRY}
     problems = [f"unknown claim {k!r}" for k in keys if k not in known]
     problems += [f"claim {d.key!r} missing" for d in REGISTRY if d.key not in keys]
-    problems += [f"claim {k!r} appears {keys.count(k)} times" for k in sorted(set(map(str, keys)))
-                 if keys.count(k) > 1]
+    problems += [f"claim {k!r} appears {keys.count(k)} times" for k in sorted(set(keys)) if keys.count(k) > 1]
     checks.append(_integrity("claims", not problems, "; ".join(problems) or "every claim of the registry, once"))
-    stored_by_key = {raw.get("key"): raw for raw in cert["claims"]}
-    earlier = StoredClaims()
+    stored_by_key = {raw["key"]: raw for raw in cert["claims"]}
+    earlier, wrong = StoredClaims(), set()
     for definition in REGISTRY:
         raw = stored_by_key.get(definition.key)
         if raw is None:
             continue
-        check, claim = _check_claim(spec, definition, raw, earlier)
+        check, claim = _check_claim(spec, definition, raw, earlier, wrong)
         checks.append(check)
         if claim is not None:
             earlier[definition.key] = claim
+        if not check.confirmed:
+            wrong.add(definition.key)
     return VerificationReport(checks=tuple(checks))
 
 
-def _check_claim(spec, definition, raw: dict, earlier: dict) -> tuple:
+def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set) -> tuple:
     """Re-decide one stored claim; ``(ClaimCheck, decoded claim or None)``.
 
     A claim that is well formed (it decodes and fits its schema) is handed to the later claims
-    even when it is wrong (that is reported on its own line), so that each claim is judged on
-    its own numbers."""
+    even when it is wrong, so that the graph logic still sees its verdict; but a claim that reads
+    a wrong claim is not re-decided.  The stored method must be the one the re-decision
+    establishes (its own, weakened by its hypotheses')."""
     stored = raw.get("holds")
     claim = None
 
     def outcome(kind, message, recomputed=None):
-        return ClaimCheck(key=definition.key, stored_holds=stored if stored in (True, False, None) else None,
-                          recomputed_holds=recomputed, outcome=kind, message=message)
+        shown = stored if (stored is True or stored is False or stored is None) else None
+        return ClaimCheck(key=definition.key, stored_holds=shown, recomputed_holds=recomputed, outcome=kind,
+                          message=message)
     try:
-        decoded = _decode_claim(raw)
-        for name, value in (("title", definition.title), ("kind", definition.kind),
-                            ("hypotheses", definition.hypotheses)):
-            if getattr(decoded, name) != value:
-                raise Mismatch(f"{name} {getattr(decoded, name)!r} is not the registry's {value!r}")
-        definition.check_schema(decoded.numbers)
-        unknown = sorted(set(decoded.proofs) - set(definition.proofs))
-        if unknown:
-            raise Mismatch(f"proofs {unknown} are not in the schema of {definition.key}")
-        claim = decoded                      # well formed: later claims may read its numbers
+        claim = _decode_claim(definition, raw)     # well formed: later claims may read it
         broken = [h for h in definition.hypotheses if earlier[h].holds is not True]
         if claim.holds is True and broken:
             raise Mismatch(f"holds while its hypothesis {', '.join(broken)} does not")
+        unreliable = sorted(wrong & set(definition.hypotheses + definition.reads))
+        if unreliable:
+            raise Mismatch(f"not re-decided: it rests on {', '.join(unreliable)}, which is wrong")
         try:
-            own, message = definition.verify(spec, claim, earlier)
+            own, method, message = definition.verify(spec, claim, earlier)
         except NmpnnError as exc:            # the stored numbers are not valid input of a check
             raise Mismatch(f"the stored numbers are not valid: {exc}") from None
-        holds, _, message = conclude(own, claim.method, message, definition.hypotheses, earlier)
+        holds, method, message = conclude(own, method, message, definition.hypotheses, earlier)
     except Mismatch as exc:
         return outcome("wrong", str(exc)), claim
     except Exception as exc:                      # a bug of the toolbox, not of the certificate
         where = traceback.extract_tb(exc.__traceback__)[-1]
         return outcome("internal_error", f"internal error in the verifier ({type(exc).__name__}: {exc}, "
                                          f"{where.filename}:{where.lineno}); please report it"), claim
-    if holds != stored:
+    if holds is not stored:
         return outcome("wrong", f"verdict differs: {message}", holds), claim
+    if method != claim.method:
+        return outcome("wrong", f"method: stored {claim.method!r}, but the verdict rests on {method!r}", holds), claim
     return outcome("confirmed", message, holds), claim

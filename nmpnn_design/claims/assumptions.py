@@ -27,16 +27,31 @@ class Stabilizability(ClaimDef):
         plant = design.plant
         stab = plant.stabilizability
         return self.make(holds=stab.holds, method="numeric", reason=stab.reason,
-                         numbers={"F": plant.F, "g": plant.g},
-                         witness=stab.witness,
-                         details={"result": stab})
+                         numbers={"F": plant.F, "g": plant.g}, witness=stab.witness, details={"result": stab})
 
     def verify(self, spec, claim, earlier):
         same_array("F", claim.numbers["F"], spec.plant.F, rtol=0)
         same_array("g", claim.numbers["g"], spec.plant.g, rtol=0)
         result = check_stabilizability(claim.numbers["F"], claim.numbers["g"])
         same_witness(claim.witness, result.witness)
-        return result.holds, result.reason
+        return result.holds, "numeric", result.reason
+
+
+def _db_du_at(plant, box, point) -> float:
+    """∂b/∂u at a point of ``box`` (axes z.., η.., u), in plain floating point."""
+    values = dict(zip(box.names, point))
+    return float(plant.db_du_function([values[n] for n in plant.symbols.z_names],
+                                      [values[n] for n in plant.symbols.eta_names], values["u"]))
+
+
+def _sign_witness_method(plant, sign: int, point) -> str:
+    """How a counterexample of Assumption 2 at ``point`` is established: ``proved`` when ball
+    arithmetic confirms sign·∂b/∂u ≤ 0 (or ∂b/∂u = 0 when ``sign`` is 0), ``numeric`` when
+    ∂b/∂u is not finite there, else ``sampled`` (plain floating point only)."""
+    signs = (sign,) if sign != 0 else (1, -1)
+    if all(violated_at(plant.signed_db_du_function(s), point) for s in signs):
+        return "proved"
+    return "sampled"
 
 
 class InputSign(ClaimDef):
@@ -44,27 +59,34 @@ class InputSign(ClaimDef):
 
     key = "assumption2.input_sign"
     title = "Assumption 2: sign of db/du"
-    numbers = (Number("sign", integer=True, description="+1 or −1: the sign of ∂b/∂u at the box centre"),
-               Number("min_abs_value", description="smallest |∂b/∂u| at the evaluated points"),
+    numbers = (Number("sign", integer=True, description="+1 or −1: the sign of ∂b/∂u at the box centre "
+                                                        "(0: it vanishes or is not finite)"),
+               Number("min_abs_value", optional=True,
+                      description="smallest sign·∂b/∂u at the deterministic sample points (when it holds)"),
                Number("proved_lower_bound", optional=True,
                       description="rigorous lower bound of sign·∂b/∂u on the box (when proved)"),
-               Number("witness_value", optional=True, description="∂b/∂u at the witness"))
-    witness = "a point of the box (z, η, u) where ∂b/∂u is zero or of the other sign"
+               Number("witness_value", optional=True, nonfinite=True, description="∂b/∂u at the witness"))
+    witness = "a point of the box (z, η, u) where ∂b/∂u is zero, of the other sign or not finite"
     proofs = ("signed_db_du",)
     method = ("proved (interval branch and bound) after sampling, or refuted by a witness confirmed in "
-              "ball arithmetic; sampled when the proof is undecided")
+              "ball arithmetic; sampled when the proof is undecided or the witness is confirmed in floats only")
 
     def compute(self, design):
-        sign = design.input_sign
-        numbers = {"sign": sign.sign, "min_abs_value": sign.min_abs_value}
-        if sign.witness is not None:
-            numbers["witness_value"] = sign.witness_value
+        sign, plant = design.input_sign, design.plant
         proofs = {}
-        if sign.holds and sign.method == "proved":
-            numbers["proved_lower_bound"] = sign.proved_lower_bound
-            proofs["signed_db_du"] = sign.proof.proof.to_dict()
-        return self.make(holds=sign.holds, method=sign.method, reason=sign.reason,
-                         numbers=numbers, witness=sign.witness, proofs=proofs, details={"result": sign})
+        if sign.witness is not None:
+            point = np.array([sign.witness[name] for name in plant.state_names + ("u",)])
+            numbers = {"sign": sign.sign, "witness_value": sign.witness_value}
+            method = "numeric" if not np.isfinite(sign.witness_value) else _sign_witness_method(
+                plant, sign.sign, point)
+        else:
+            numbers = {"sign": sign.sign, "min_abs_value": sign.min_abs_value}
+            method = sign.method
+            if sign.holds and sign.method == "proved":
+                numbers["proved_lower_bound"] = sign.proved_lower_bound
+                proofs["signed_db_du"] = sign.proof.proof.to_dict()
+        return self.make(holds=sign.holds, method=method, reason=sign.reason, numbers=numbers,
+                         witness=sign.witness, proofs=proofs, details={"result": sign})
 
     def verify(self, spec, claim, earlier):
         plant, box = spec.plant, spec.sets.full.select(spec.plant.state_names + ("u",))
@@ -76,31 +98,25 @@ class InputSign(ClaimDef):
             if not np.isfinite(value):
                 if n["sign"] != 0:
                     raise Mismatch(f"sign {n['sign']} stored for a plant whose ∂b/∂u is not finite")
-                return False, f"∂b/∂u = {value} is not finite at the witness"
+                return False, "numeric", f"∂b/∂u = {value} is not finite at the witness"
         centre = _db_du_at(plant, box, box.center)
         if n["sign"] != int(np.sign(centre)):
             raise Mismatch(f"sign {n['sign']} is not the sign of ∂b/∂u = {centre:.6g} at the box centre")
         if claim.witness is not None:
-            if n["sign"] != 0 and not violated_at(plant.signed_db_du_function(n["sign"]), point):
-                raise Mismatch(f"witness is no counterexample: ∂b/∂u = {value:.6g} has the sign {n['sign']}")
-            return False, f"∂b/∂u = {value:.6g} at the witness, against the sign {n['sign']} at the centre"
+            if n["sign"] * value > 0 or (n["sign"] == 0 and value != 0):
+                raise Mismatch(f"witness is no counterexample: ∂b/∂u = {value:.6g}, sign {n['sign']} at the centre")
+            return False, _sign_witness_method(plant, n["sign"], point), (
+                f"∂b/∂u = {value:.6g} at the witness, against the sign {n['sign']} at the centre")
         if n["sign"] == 0:
             raise Mismatch("∂b/∂u vanishes at the box centre, but no witness is stored")
-        if claim.method != "proved":                 # re-run the deterministic sampling, no search
-            sampled = plant.check_input_sign(box, prove=False)
-            same_array("min_abs_value", n["min_abs_value"], sampled.min_abs_value)
-            return sampled.holds, sampled.reason
+        sampled = plant.check_input_sign(box, prove=False)    # the deterministic sampling, no search
+        same_array("min_abs_value", n["min_abs_value"], sampled.min_abs_value)
+        if claim.method != "proved":
+            return sampled.holds, "sampled", sampled.reason
         f = plant.signed_db_du_function(n["sign"])
         result = replay(claim, "signed_db_du", f, box, ">", 0.0)
         same_array("proved_lower_bound", n["proved_lower_bound"], result.min_margin)
-        return True, f"sign·∂b/∂u > 0 on the box: {result.reason}"
-
-
-def _db_du_at(plant, box, point) -> float:
-    """∂b/∂u at a point of ``box`` (axes z.., η.., u), in plain floating point."""
-    values = dict(zip(box.names, point))
-    return float(plant.db_du_function([values[n] for n in plant.symbols.z_names],
-                                      [values[n] for n in plant.symbols.eta_names], values["u"]))
+        return True, "proved", f"sign·∂b/∂u > 0 on the box: {result.reason}"
 
 
 class Contraction(ClaimDef):
@@ -118,7 +134,8 @@ class Contraction(ClaimDef):
                Number("witness_dbhat_du", optional=True, description="∂b̂/∂u at the witness"))
     witness = "a point of the box where (23) fails"
     proofs = ("sign", "ratio", "factor")
-    method = "proved (interval branch and bound); refuted by a witness, confirmed in ball arithmetic"
+    method = ("proved (interval branch and bound; refuted by a witness confirmed in ball arithmetic); "
+              "sampled when undecided")
 
     def compute(self, design):
         result = design.contraction
@@ -134,7 +151,7 @@ class Contraction(ClaimDef):
                 numbers["factor_target"] = result.factor_condition.bound
                 numbers["contraction_bound"] = result.contraction_bound
                 proofs["factor"] = result.factor_condition.proof.to_dict()
-        return self.make(holds=result.holds, method=result.method if result.holds is not None else "sampled",
+        return self.make(holds=result.holds, method="proved" if result.holds is not None else "sampled",
                          reason=result.reason, numbers=numbers, witness=result.witness, proofs=proofs,
                          details={"result": result})
 
@@ -151,9 +168,9 @@ class Contraction(ClaimDef):
             if not violated_at(functions["combined"], point):
                 raise Mismatch(f"witness does not violate (23) rigorously: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = "
                                f"{value:.6g}")
-            return False, f"(23) fails at the witness: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} ≤ 0"
+            return False, "proved", f"(23) fails at the witness: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} ≤ 0"
         if "sign_margin" not in n:
-            return None, "undecided: no proof and no witness stored"
+            return None, "sampled", "undecided: no proof and no witness stored"
         sign = replay(claim, "sign", functions["sign"], box, ">", 0.0)
         ratio = replay(claim, "ratio", functions["ratio"], box, ">", 0.0)
         same_array("sign_margin", n["sign_margin"], sign.min_margin)
@@ -164,4 +181,4 @@ class Contraction(ClaimDef):
             same_array("contraction_bound", n["contraction_bound"],
                        np.nextafter(n["factor_target"] - factor.min_margin, np.inf))
             message += f"; |∂Δ/∂u_ad| ≤ {n['contraction_bound']:.6g}"
-        return True, message
+        return True, "proved", message

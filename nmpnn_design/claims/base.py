@@ -6,9 +6,10 @@ two methods kept together like cvxpy's ``Reduction.apply``/``invert``:
 
 ``compute(design) -> Claim``
     decide the claim for a :class:`~nmpnn_design.design.Design` (solvers allowed);
-``verify(spec, claim, earlier) -> (holds, message)``
+``verify(spec, claim, earlier) -> (holds, method, message)``
     re-decide it from a spec and the numbers stored in a certificate, without the design
-    solvers, raising :class:`Mismatch` when a stored number, witness or proof disagrees.
+    solvers, raising :class:`Mismatch` when a stored number, witness or proof disagrees; the
+    method it returns is the one ``compute`` must have stored (it is compared).
 
 The hypothesis logic is applied here, once, for both directions: a claim whose
 :attr:`ClaimDef.hypotheses` do not all hold cannot hold (:func:`conclude`).
@@ -60,6 +61,10 @@ class Number:
         Stored as a JSON integer rather than a lossless float.
     optional : bool
         Present only in some outcomes (e.g. only when the claim holds).
+    complex : bool
+        May be complex.
+    nonfinite : bool
+        May be ±inf or nan (e.g. "no lower bound"); every other number must be finite.
     """
 
     name: str
@@ -69,6 +74,7 @@ class Number:
     integer: bool = False
     optional: bool = False
     complex: bool = False
+    nonfinite: bool = False
 
     @property
     def ndim(self) -> int:
@@ -194,6 +200,12 @@ class ClaimDef:
         What the witness is (documentation and JSON Schema).
     proofs : tuple of str
         Names of the stored branch-and-bound proofs.
+    reads : tuple of str
+        Keys of earlier claims whose stored numbers ``verify`` reads (besides the hypotheses);
+        when one of them is wrong this claim is not re-decided.
+    failure_outcome : bool
+        The claim may come with no numbers at all: the design it rests on could not be built
+        (the witness then names the failing parameter).
     method : str
         How the claim is decided, for the documentation.
     """
@@ -205,6 +217,8 @@ class ClaimDef:
     numbers: tuple = ()
     witness: str = ""
     proofs: tuple = ()
+    reads: tuple = ()
+    failure_outcome: bool = False
     method: str = ""
 
     # -- the two directions ----------------------------------------------------------------
@@ -233,8 +247,11 @@ class ClaimDef:
         return dataclasses.replace(own, holds=holds, method=method, reason=reason)
 
     def check_schema(self, numbers: dict):
-        """Every number is in the schema with its type and number of dimensions, and every required
-        one is present; raises :class:`Mismatch`."""
+        """Every number is in the schema with its type, number of dimensions and finiteness, and
+        every required one is present; raises :class:`Mismatch`.  A claim with no numbers at all
+        is the outcome of a design that could not be built (:attr:`failure_outcome`)."""
+        if not numbers and self.failure_outcome:
+            return
         schema = {n.name: n for n in self.numbers}
         unknown = sorted(set(numbers) - set(schema))
         if unknown:
@@ -243,21 +260,32 @@ class ClaimDef:
         if missing:
             raise Mismatch(f"numbers {missing} of {self.key} are missing")
         for name, value in numbers.items():
-            number = schema[name]
-            if number.integer:
-                ok = isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-            else:
-                kinds = (float, int, np.floating, np.integer) + ((complex, np.complexfloating) if number.complex else ())
-                arr = np.asarray(value) if isinstance(value, (np.ndarray, list, tuple) + kinds) else None
-                ok = (arr is not None and arr.ndim == number.ndim and not isinstance(value, bool)
-                      and (np.issubdtype(arr.dtype, np.number) if number.complex else
-                           np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)))
-            if not ok:
+            if not _fits(schema[name], value):
+                number = schema[name]
                 raise Mismatch(f"number {name} of {self.key} is not a {number.shape} "
-                               f"{'integer' if number.integer else 'number'}: {value!r:.80}")
+                               f"{'integer' if number.integer else 'finite number' if not number.nonfinite else 'number'}"
+                               f": {value!r:.80}")
 
     def __repr__(self) -> str:
         return f"<ClaimDef {self.key}: {self.title}>"
+
+
+#: Largest integer a certificate may store (larger ones are no count of anything here).
+_MAX_INTEGER = 2 ** 53
+
+
+def _fits(number: Number, value) -> bool:
+    """Does ``value`` have the type, dimensions and finiteness of ``number``?"""
+    if number.integer:
+        return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and abs(int(value)) <= _MAX_INTEGER
+    kinds = (float, int, np.floating, np.integer) + ((complex, np.complexfloating) if number.complex else ())
+    if isinstance(value, bool) or not isinstance(value, (np.ndarray, list, tuple) + kinds):
+        return False
+    try:
+        arr = np.asarray(value, dtype=complex if number.complex else float)
+    except (TypeError, ValueError, OverflowError):
+        return False
+    return arr.ndim == number.ndim and (number.nonfinite or bool(np.all(np.isfinite(arr))))
 
 
 # -- helpers for the verifiers ---------------------------------------------------------------
@@ -318,11 +346,14 @@ def violated_at(f, point) -> bool:
     return False
 
 
-def witness_point(box, witness: dict) -> np.ndarray:
+def witness_point(box, witness) -> np.ndarray:
     """The witness as a point of ``box`` (axis order), or :class:`Mismatch` when it is not one."""
-    if set(witness) != set(box.names):
-        raise Mismatch(f"witness axes {sorted(witness)} are not the box axes {list(box.names)}")
-    point = np.array([witness[name] for name in box.names], dtype=float)
+    if not isinstance(witness, dict) or set(witness) != set(box.names):
+        raise Mismatch(f"witness {witness!r:.80} is not a point with the box axes {list(box.names)}")
+    values = [witness[name] for name in box.names]
+    if not all(isinstance(v, (float, int, np.floating, np.integer)) and not isinstance(v, bool) for v in values):
+        raise Mismatch(f"witness coordinates must be numbers, got {witness!r:.80}")
+    point = np.array(values, dtype=float)
     if not bool(np.all(box.contains(point[None, :]))):
         raise Mismatch(f"witness {witness} is not a point of the box {box.to_dict()}")
     return point

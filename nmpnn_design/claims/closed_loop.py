@@ -23,6 +23,7 @@ class SmallGain(ClaimDef):
     kind = "conclusion"
     hypotheses = (ISPS.key, Theorem2.key)
     numbers = tuple(Number(name, optional=True) for name in _CONSTANTS)
+    reads = ("section42.error_dynamics", "section42.kyp")
     method = "numeric (closed form from the stored ISPS and KYP constants)"
 
     def compute(self, design):
@@ -45,7 +46,7 @@ class SmallGain(ClaimDef):
                        if not ok]
             if any(k in n for k in ("k21", "ratio", "lhs")):
                 raise Mismatch("constants stored although Theorem 3 cannot be applied")
-            return None, "Theorem 3 cannot be applied: no " + " and no ".join(missing)
+            return None, "numeric", "Theorem 3 cannot be applied: no " + " and no ".join(missing)
         G_inf = earlier[ErrorDynamicsStructure.key].numbers["G_inf"]
         bound = error_dynamics_bound(kyp["P"], kyp["Q"], kyp["c"], G_inf)
         result = small_gain_condition(isps["a"], isps["b"], bound.k21, bound.gamma21, gamma12=isps["d"])
@@ -55,4 +56,4 @@ class SmallGain(ClaimDef):
                 raise Mismatch(f"{name}: stored {n.get(name)} ≠ recomputed {value}")
             if value is not None:
                 same_array(name, n[name], value)
-        return result.holds, result.reason
+        return result.holds, "numeric", result.reason

@@ -55,7 +55,7 @@ class ErrorDynamicsStructure(ClaimDef):
                      {"root": ed.closed_loop.witness_root})
         checks = ed.checks()
         failed = [name for name, ok in checks.items() if not ok]
-        return not failed, "rebuilt exactly from the spec" + (f"; fails: {', '.join(failed)}" if failed else "")
+        return not failed, "exact", "rebuilt exactly from the spec" + (f"; fails: {', '.join(failed)}" if failed else "")
 
 
 def _numbers(ed) -> dict:
@@ -70,8 +70,8 @@ class SPR(ClaimDef):
 
     key = "section42.spr"
     title = "Sec. 4.2: Gbar strictly positive real"
-    numbers = (Number("margin", description="weighted SPR margin (negative when SPR fails)"),
-               Number("limit_at_infinity", description="lim ω² Re Ḡ(jω) as ω → ∞"))
+    numbers = (Number("margin", nonfinite=True, description="weighted SPR margin (negative when SPR fails)"),
+               Number("limit_at_infinity", nonfinite=True, description="lim ω² Re Ḡ(jω) as ω → ∞"))
     witness = "omega, re_G: a frequency with Re Ḡ(jω) ≤ 0 and the value there"
     method = "exact (Sturm counting on the exact real part)"
 
@@ -86,7 +86,7 @@ class SPR(ClaimDef):
         same_array("margin", claim.numbers["margin"], result.margin, rtol=1e-7)
         same_array("limit_at_infinity", claim.numbers["limit_at_infinity"], result.limit_at_infinity)
         same_witness(claim.witness, _spr_witness(result), rtol=1e-7)
-        return result.is_spr, result.reason
+        return result.is_spr, "exact", result.reason
 
 
 class KYP(ClaimDef):
@@ -102,13 +102,15 @@ class KYP(ClaimDef):
     method = "exact (P projected exactly onto P b = c, then rational LDLᵀ of P and Q)"
 
     def compute(self, design):
-        kyp = design.kyp
+        kyp, spr = design.kyp, design.spr
         certified = kyp.status == "certified"
         numbers = ({"P": kyp.P, "Q": kyp.Q, "A": kyp.A, "b": kyp.b, "c": kyp.c, "decay_rate": kyp.decay_rate}
                    if certified else {})
-        return self.make(holds={"certified": True, "infeasible": False}.get(kyp.status),
-                         method="exact" if certified else "numeric", reason=kyp.reason, numbers=numbers,
-                         witness=None if certified else _spr_witness(design.spr), details={"result": kyp})
+        # without a certificate: no P can exist when the exact test says "not SPR" (KYP lemma), else
+        # undecided (SPR, but the LMI found no well-conditioned P)
+        holds = True if certified else (False if spr.holds is False else None)
+        return self.make(holds=holds, method="exact" if holds is not None else "numeric", reason=kyp.reason,
+                         numbers=numbers, witness=None if certified else _spr_witness(spr), details={"result": kyp})
 
     def verify(self, spec, claim, earlier):
         frequency = spr_test(error_dynamics_from_spec(spec).Gbar)
@@ -116,8 +118,8 @@ class KYP(ClaimDef):
         if "P" not in n:
             same_witness(claim.witness, _spr_witness(frequency), rtol=1e-7)
             if frequency.is_spr:
-                return None, "Ḡ is SPR, so a certificate exists, but none is stored"
-            return False, f"no P can exist: {frequency.reason}"
+                return None, "numeric", "Ḡ is SPR, so a certificate exists, but none is stored"
+            return False, "exact", f"no P can exist (KYP lemma): {frequency.reason}"
         real = companion_realization(frequency.G)
         for name in ("A", "b", "c"):
             same_array(name, n[name], getattr(real, name), rtol=0, atol=0)
@@ -143,7 +145,7 @@ class KYP(ClaimDef):
 
         p_ok, p_piv, _ = prove_positive_definite(P)
         q_ok, q_piv, _ = prove_positive_definite(Q)
-        return (p_ok and q_ok), (f"P b = c after exact projection; exact LDLᵀ: P ≻ 0 {p_ok} (min pivot "
+        return (p_ok and q_ok), "exact", (f"P b = c after exact projection; exact LDLᵀ: P ≻ 0 {p_ok} (min pivot "
                                  f"{p_piv:.3g}), Q ≻ 0 {q_ok} (min pivot {q_piv:.3g}); exact test: SPR "
                                  f"{frequency.is_spr}")
 
@@ -168,4 +170,4 @@ class Theorem2(ClaimDef):
                                 "not re-derived; errata 8, 9)")
 
     def verify(self, spec, claim, earlier):
-        return True, "follows from its hypotheses by the paper's Theorem 2"
+        return True, "exact", "follows from its hypotheses by the paper's Theorem 2"

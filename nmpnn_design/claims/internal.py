@@ -2,17 +2,20 @@
 and Theorem 1's conclusion (the η-subsystem is ISPS with input e).
 
 When the Section 3 design cannot be built (:class:`~nmpnn_design.errors.AssumptionError`,
-e.g. (F, g) not stabilizable or no admissible k_c for ``"auto"``), every claim of the section
-fails with that reason; ``verify`` re-runs the design (without the ISPS proof) and expects the
-same failing parameter.
+e.g. a user k that does not stabilise F + gk, c1 ≥ ‖g‖, or no admissible k_c for ``"auto"``),
+every claim of the section fails with that reason, no numbers, and the failing parameter as its
+witness.  There are then no numbers to check, so ``verify`` re-runs the Section 3 design up to
+the failure (deterministic; without the ISPS proof) and expects the same failing parameter: the
+one place where ``verify`` calls a design step.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._exact import exactly_positive_definite
-from ..internal import design_internal, kc_bounds, sector_bump, sector_margin_function, sector_samples
+from .._exact import fmpq_matrix, prove_positive_definite
+from ..internal import (SECTOR_INFLATIONS, choose_kc, design_gain, design_internal, kc_bounds, sector_bump,
+                        sector_margin_function, sector_samples)
 from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in_box, origin_jacobian,
                     tolerable_error)
 from ..errors import AssumptionError
@@ -26,28 +29,33 @@ __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
 class _Section3(ClaimDef):
     """A claim computed from the Section 3 design; shared handling of a design that failed."""
 
+    failure_outcome = True
+
     def compute(self, design):
         failure = design.internal_failure
         if failure is not None:
             return self.make(holds=False, method="numeric",
                              reason=f"the Section 3 design could not be built: {failure}",
-                             details={"parameter": failure.parameter})
+                             witness={"parameter": str(failure.parameter)})
         return self.compute_from(design, design.internal)
 
     def verify(self, spec, claim, earlier):
-        if "parameter" in claim.details and not claim.numbers:
+        if not claim.numbers:
             return _verify_design_failure(spec, claim)
         return self.verify_numbers(spec, claim, earlier)
 
 
 def _verify_design_failure(spec, claim) -> tuple:
+    parameter = (claim.witness or {}).get("parameter") if isinstance(claim.witness, dict) else None
+    if not isinstance(parameter, str):
+        raise Mismatch("no numbers stored, and no failing parameter as the witness")
     try:
         design_internal(spec, certify=False)
     except AssumptionError as exc:
-        if exc.parameter != claim.details["parameter"]:
-            raise Mismatch(f"the design fails on {exc.parameter}, not on {claim.details['parameter']}") from None
-        return False, f"the Section 3 design could not be built: {exc}"
-    return True, "the Section 3 design succeeds"
+        if exc.parameter != parameter:
+            raise Mismatch(f"the Section 3 design fails on {exc.parameter}, not on {parameter}") from None
+        return False, "numeric", f"the Section 3 design could not be built: {exc}"
+    raise Mismatch("no numbers stored, but the Section 3 design can be built")
 
 
 def _lyapunov_numbers(spec, earlier) -> tuple:
@@ -76,7 +84,7 @@ class Sector(_Section3):
     def compute_from(self, design, internal):
         sector = internal.sector
         proofs = {"sector": sector.proof["proof"]} if sector.proof_verdict == "proved" else {}
-        return self.make(holds=sector.holds, method=sector.method,
+        return self.make(holds=sector.holds, method="proved" if sector.proof_verdict == "proved" else "sampled",
                          reason=sector.reason, proofs=proofs, details={"result": sector},
                          numbers={"c0": sector.c0, "c1": sector.c1, "c2": sector.c2,
                                   "c_lp": np.array(sector.c_lp), "inflation": sector.inflation,
@@ -89,6 +97,8 @@ class Sector(_Section3):
         # c = (1 + ρ) c_lp + ρ (bump, 0, 0), and c_lp[0] is the tightest c0 for (c_lp[1], c_lp[2]) on
         # the LP's deterministic sample (to the LP's tolerance): pins c0, which a proof alone cannot.
         c_lp, rho = np.asarray(n["c_lp"], float), n["inflation"]
+        if rho not in SECTOR_INFLATIONS:
+            raise Mismatch(f"inflation {rho} is not one of the design's {SECTOR_INFLATIONS}")
         c = np.array([n["c0"], n["c1"], n["c2"]])
         same_array("c", c, (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0, 0]))
         box, points, norms = sector_samples(plant, spec.sets.z.range_of("z1"), spec.sets.eta)
@@ -100,10 +110,11 @@ class Sector(_Section3):
         if not -1e-12 * scale <= c_lp[0] - tightest <= 1e-7 * scale:      # rounding of the two sums
             raise Mismatch(f"c_lp[0] = {c_lp[0]:.12g} is not the tightest c0 = {tightest:.12g} on the sample")
         assumption1 = bool(n["c1"] < n["g_norm"])
-        if claim.method != "proved":
-            return None, "the sector constants are sampled, not proved"
+        if not claim.proofs:
+            return None, "sampled", "the sector constants are sampled, not proved (no proof stored)"
         result = replay(claim, "sector", sector_margin_function(plant, c), box, ">", 0.0)
-        return assumption1, f"sector bound proved with the stored constants ({result.reason}); c1 < ‖g‖: {assumption1}"
+        return assumption1, "proved", (f"sector bound proved with the stored constants ({result.reason}); "
+                                       f"c1 < ‖g‖: {assumption1}")
 
 
 class Lyapunov(_Section3):
@@ -114,25 +125,40 @@ class Lyapunov(_Section3):
     numbers = (Number("k", "(n_eta,)", "gain of y_d = kη + v (5)"),
                Number("P1", "(n_eta, n_eta)", "Lyapunov matrix of (7)"),
                Number("Q1", "(n_eta, n_eta)", "−((F + gk)ᵀP1 + P1(F + gk))"))
-    method = "exact (rational LDLᵀ of P1 and of −(AᵀP1 + P1A))"
+    reads = ("assumption1.sector",)
+    method = ("exact (rational LDLᵀ of P1 and of −(AᵀP1 + P1A) with A = F + gk formed exactly), and the "
+              "condition β2σ_min(P1) < 1 that (9) needs")
 
     def compute_from(self, design, internal):
         lyap = internal.lyapunov
-        return self.make(holds=lyap.holds, method=lyap.method, reason=lyap.reason,
+        return self.make(holds=lyap.holds, method="exact", reason=lyap.reason,
                          numbers={"k": internal.k, "P1": internal.P1, "Q1": internal.Q1},
                          details={"result": lyap})
 
     def verify_numbers(self, spec, claim, earlier):
+        plant, n = spec.plant, claim.numbers
         k, P1, A = _lyapunov_numbers(spec, {self.key: claim})
-        Q1 = np.atleast_2d(np.asarray(claim.numbers["Q1"], float))
-        residual = np.linalg.norm(A.T @ P1 + P1 @ A + Q1) / max(1.0, np.linalg.norm(Q1))
-        if residual > 1e-9:
-            raise Mismatch(f"Lyapunov residual ‖AᵀP1 + P1A + Q1‖/‖Q1‖ = {residual:.3g}")
-        if spec.internal.k not in ("lqr", "place"):
+        Q1 = np.atleast_2d(np.asarray(n["Q1"], float))
+        if spec.internal.k in ("lqr", "place"):                 # deterministic: pins the k the spec asks for
+            same_array("k", k, design_gain(plant.F, plant.g, spec.internal.k, spec.internal.poles).k)
+        else:
             same_array("k", k, spec.internal.k, rtol=0)
-        holds = exactly_positive_definite(P1) and exactly_positive_definite(-(A.T @ P1 + P1 @ A))
-        return holds, (f"residual {residual:.2e}; eig P1 {np.linalg.eigvalsh(P1)}, eig Q1 "
-                       f"{np.linalg.eigvalsh(Q1)}; exact LDLᵀ: {'positive definite' if holds else 'NOT PD'}")
+        if spec.internal.Q1 is not None:
+            same_array("Q1", Q1, spec.internal.Q1)
+        # −(AᵀP1 + P1A) with A = F + g k formed in rationals: (7) decided exactly for the stored k, P1
+        Aq = fmpq_matrix(plant.F) + fmpq_matrix(plant.g.reshape(-1, 1)) * fmpq_matrix(k.reshape(1, -1))
+        Pq = fmpq_matrix(P1)
+        q_exact = -(Aq.transpose() * Pq + Pq * Aq)
+        same_array("Q1 = −(AᵀP1 + P1A)", Q1, np.array([[float(q_exact[i, j]) for j in range(q_exact.ncols())]
+                                                        for i in range(q_exact.nrows())]), rtol=1e-9, atol=1e-12)
+        symmetric = bool(np.array_equal(P1, P1.T))
+        p_ok, p_piv, _ = prove_positive_definite(Pq)
+        q_ok, q_piv, _ = prove_positive_definite(q_exact)
+        beta2 = earlier[Sector.key].numbers["c1"] / float(np.linalg.norm(plant.g))
+        hidden = bool(beta2 * float(np.linalg.eigvalsh(P1).min()) < 1)
+        holds = symmetric and p_ok and q_ok and hidden
+        return holds, "exact", (f"exact LDLᵀ: P1 ≻ 0 {symmetric and p_ok} (min pivot {p_piv:.3g}), "
+                                f"−(AᵀP1 + P1A) ≻ 0 {q_ok} (min pivot {q_piv:.3g}); β2σ_min(P1) < 1: {hidden}")
 
 
 class KcAdmissible(_Section3):
@@ -144,9 +170,13 @@ class KcAdmissible(_Section3):
                Number("kappa", description="κ = k_c/(‖g‖²(1 − β2σ_min(P1))): v = −κ gᵀP1η"),
                Number("beta1", description="β1 = c2 + c1‖k‖ (8)"),
                Number("beta2", description="β2 = c1/‖g‖ (8)"),
-               Number("kc_lower_bound", description="lower end of the corrected (13) (nan: none)"),
-               Number("kc_lower_bound_paper", description="the printed (13)'s bound"))
-    method = "numeric (the admissible set from eigenvalues of the stored P1, Q1 and sector constants)"
+               Number("kc_lower_bound", nonfinite=True, description="lower end of the corrected (13) (nan: none)"),
+               Number("kc_lower_bound_paper", description="the printed (13)'s bound"),
+               Number("y_d_gain", "(n_eta,)", description="y_d(η) = y_d_gain·η = (k − κ P1 g)·η (5), (9): "
+                                                          "the reference the controller uses"))
+    reads = ("assumption1.sector", "theorem1.lyapunov")
+    method = ("numeric (the admissible set from eigenvalues of the stored P1, Q1 and sector constants; "
+              "k_c = \"auto\" re-chosen by the same deterministic rule)")
 
     def compute_from(self, design, internal):
         bound, choice = internal.kc_bound, internal.kc_choice
@@ -154,7 +184,7 @@ class KcAdmissible(_Section3):
                          numbers={"k_c": internal.k_c, "kappa": internal.kappa, "beta1": internal.beta1,
                                   "beta2": internal.beta2,
                                   "kc_lower_bound": np.nan if bound.lower is None else bound.lower,
-                                  "kc_lower_bound_paper": bound.paper_lower},
+                                  "kc_lower_bound_paper": bound.paper_lower, "y_d_gain": internal.y_d_gain},
                          details={"kc_bound": bound, "kc_choice": choice})
 
     def verify_numbers(self, spec, claim, earlier):
@@ -173,9 +203,30 @@ class KcAdmissible(_Section3):
                    rtol=1e-7)
         same_array("kc_lower_bound_paper", n["kc_lower_bound_paper"], bound.paper_lower)
         same_array("kappa", n["kappa"], n["k_c"] / bound.factor)
-        if spec.internal.k_c != "auto":
+        same_array("y_d_gain", n["y_d_gain"], k - n["kappa"] * (P1 @ g))
+        if spec.internal.k_c == "auto":              # the same deterministic choice, from the stored numbers
+            same_array("k_c (re-chosen for k_c = \"auto\")", n["k_c"],
+                       _auto_kc(bound, A, k, P1, Q1, g, beta1, (c["c0"], c["c1"], c["c2"]), spec.sets.eta,
+                                spec.sets.z.range_of("z1")))
+        else:
             same_array("k_c", n["k_c"], spec.internal.k_c, rtol=0)
-        return bound.admits(n["k_c"]), bound.reason
+        return bound.admits(n["k_c"]), "numeric", bound.reason
+
+
+#: k_c = "auto" re-chosen by :func:`~nmpnn_design.internal.choose_kc` (about a second), by its inputs:
+#: verifying many certificates of one design (tamper tests, sweeps) chooses once.
+_AUTO_KC: dict = {}
+
+
+def _auto_kc(bound, A, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> float:
+    key = (repr(bound.to_dict()), A.tobytes(), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(), beta1, c,
+           eta_box.lower.tobytes(), eta_box.upper.tobytes(), z1_range)
+    if key not in _AUTO_KC:
+        if len(_AUTO_KC) >= 256:
+            _AUTO_KC.clear()
+        _AUTO_KC[key] = choose_kc("auto", bound, A=A, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c, eta_box=eta_box,
+                                  z1_range=z1_range).k_c
+    return _AUTO_KC[key]
 
 
 class ISPS(_Section3):
@@ -214,7 +265,7 @@ class ISPS(_Section3):
             numbers.update(a=cert.a, b=cert.b, d=cert.d, e_lower=cert.e_range[0], e_upper=cert.e_range[1],
                            level_ultimate=cert.level_ultimate, tolerable_error=cert.tolerable_error)
             proofs["isps"] = cert.proof["proof"]
-        return self.make(holds=holds, method=cert.method if cert.holds else "numeric", reason=cert.reason,
+        return self.make(holds=holds, method="proved" if cert.holds else "numeric", reason=cert.reason,
                          numbers=numbers, proofs=proofs, details={"result": cert})
 
     def verify_numbers(self, spec, claim, earlier):
@@ -229,12 +280,15 @@ class ISPS(_Section3):
         same_array("e_inner", n["e_inner"], E_inner)
         if "a" not in n:                               # the design found no certificate
             if float(np.max(eigs.real)) > 0:
-                return False, f"the linearisation at the origin has eigenvalue {np.max(eigs.real):.6g} > 0: unstable"
+                return False, "numeric", (f"the linearisation at the origin has eigenvalue {np.max(eigs.real):.6g} "
+                                          "> 0: unstable")
             if E_inner <= 0:
-                return False, (f"y_d(η) leaves the z1 box on the η-box (margin {E_inner:.4g} ≤ 0): no e-range "
-                               "keeps z1 in its operating set")
-            return None, "no certificate stored and no refutation: undecided"
+                return False, "numeric", (f"y_d(η) leaves the z1 box on the η-box (margin {E_inner:.4g} ≤ 0): no "
+                                          "e-range keeps z1 in its operating set")
+            return None, "numeric", "no certificate stored and no refutation: undecided"
         a, b, d, E = n["a"], n["b"], n["d"], n["e_upper"]
+        if not (a > 0 and b >= 0 and d >= 0):          # (12)'s form: the ultimate level below needs b, d ≥ 0
+            raise Mismatch(f"ISPS constants must satisfy a > 0, b ≥ 0, d ≥ 0; stored a = {a}, b = {b}, d = {d}")
         # the e-range is the design rule's: symmetric, E_inner (z1 stays in its box) shrunk by E_FACTORS
         if n["e_lower"] != -E or not any(np.isclose(E, E_inner * f, rtol=1e-12) for f in E_FACTORS):
             raise Mismatch(f"e-range [{n['e_lower']}, {E}] is not the design rule's ±{E_inner:.6g}·{list(E_FACTORS)}")
@@ -242,10 +296,10 @@ class ISPS(_Section3):
         result = replay(claim, "isps", isps_margin_function(spec.plant, k, P1, kappa, a, b, d), box, ">", 0.0)
         level_box = level_in_box(P1, spec.sets.eta)
         sig_max = float(np.linalg.eigvalsh(P1).max())
-        level_ultimate = 0.5 * sig_max * (b * E ** 2 + d) / a if a > 0 else np.inf
+        level_ultimate = 0.5 * sig_max * (b * E ** 2 + d) / a
         same_array("level_ultimate", n["level_ultimate"], level_ultimate)
         same_array("tolerable_error", n["tolerable_error"], tolerable_error(a, b, d, sig_max, level_box, E))
-        holds = a > 0 and level_ultimate <= level_box
-        return holds, (f"dL1/dt ≤ −a‖η‖² + b e² + d proved with the stored (a, b, d) = ({a:.4g}, {b:.4g}, "
+        holds = level_ultimate <= level_box
+        return holds, "proved", (f"dL1/dt ≤ −a‖η‖² + b e² + d proved with the stored (a, b, d) = ({a:.4g}, {b:.4g}, "
                        f"{d:.4g}) ({result.n_leaves} leaves); ultimate level {level_ultimate:.4g} ≤ box level "
                        f"{level_box:.4g}: {level_ultimate <= level_box}")
