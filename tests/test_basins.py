@@ -1,6 +1,6 @@
 """Basins of attraction (nmpnn_design.basins): classification, executors, picture.
 
-A linear plant with a linear stand-in controller (see test_simulate.py) has a
+A linear plant with a linear stand-in controller (see tests/helpers.py) has a
 closed loop whose stability is known in closed form (eigenvalues of the sampled
 loop), so the expected outcome of every initial condition is known: all converge
 for the stable gains, all diverge (except the origin) for the unstable ones.
@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from helpers import LAW_VECTORS, PLANT, LinearGains, linear_controller, linear_plant
 from nmpnn_design.basins import (BasinCriteria, classify, grid_initial_conditions,
                                  random_initial_conditions, sweep)
 from nmpnn_design.errors import InputError
 from nmpnn_design.plots import plot_basins
 from nmpnn_design.simulate import SimulationOptions, Simulator
-from test_simulate import PLANT, LinearGains, linear_controller, linear_plant
 
 NAMES = ("z1", "z2", "eta")
 RANGES = {"z1": (-0.5, 0.5), "eta": (-0.3, 0.3)}
@@ -31,8 +31,6 @@ RANGES = {"z1": (-0.5, 0.5), "eta": (-0.3, 0.3)}
 
 def sampled_spectral_radius(gains: LinearGains, law: str, Td=0.01) -> float:
     """Spectral radius of the one-sample map of the linear loop (state + taps), by hand."""
-    from test_simulate import LAW_VECTORS
-
     a_ad, a_R = LAW_VECTORS[law]
     p = PLANT
     A0 = np.array([[0, 1, 0, 0], [p["a0"], p["a1"], p["c"], 0], [p["g"], 0, p["F"], 0],

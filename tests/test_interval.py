@@ -16,39 +16,14 @@ from flint import arb, ctx
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from helpers import EXPRESSIONS
 from nmpnn_design.errors import InputError
-from nmpnn_design.expressions import FUNCTIONS, parse_expression
+from nmpnn_design.expressions import parse_expression
 from nmpnn_design.interval import (LIBM_RELATIVE_WIDENING, IntervalProgram, interval_eval,
                                   point_enclosure)
 
 X, Y, Z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")
 SYMBOLS = {"x": X, "y": Y, "z": Z}
-
-
-# ---------------------------------------------------------------------------
-# expression strings from the parser grammar
-# ---------------------------------------------------------------------------
-_numbers = st.one_of(
-    st.integers(0, 9).map(str),
-    st.floats(0.01, 20.0, allow_nan=False).map(lambda v: f"{v:.3g}"),
-    st.just("pi"),
-)
-_leaves = st.one_of(st.sampled_from(["x", "y", "z"]), _numbers)
-_exponents = st.sampled_from(["2", "3", "4", "-1", "-2", "0.5", "1.5", "-0.5", "y", "(x)", "0"])
-
-
-def _extend(children):
-    return st.one_of(
-        st.tuples(children, st.sampled_from(["+", "-", "*", "/"]), children)
-        .map(lambda t: f"({t[0]} {t[1]} {t[2]})"),
-        st.tuples(children, st.sampled_from(["^", "**"]), _exponents)
-        .map(lambda t: f"({t[0]}){t[1]}{t[2]}"),
-        children.map(lambda s: f"-{s}"),
-        st.tuples(st.sampled_from(sorted(FUNCTIONS)), children).map(lambda t: f"{t[0]}({t[1]})"),
-    )
-
-
-EXPRESSIONS = st.recursive(_leaves, _extend, max_leaves=7)
 
 _widths = st.sampled_from([0.0, 1e-6, 0.01, 0.3, 1.0, 4.0, 20.0, 300.0])
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_interval import EXPRESSIONS
 
+from helpers import EXPRESSIONS
 from nmpnn_design.errors import InputError
 from nmpnn_design.expressions import parse_expression
 from nmpnn_design.interval import point_enclosure, prove, replay_proof

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from helpers import linear_controller, linear_plant
 from nmpnn_design.basins import grid_initial_conditions, sweep
 from nmpnn_design.contraction import check_contraction, find_valid_range
 from nmpnn_design.controller import build_controller, check_bhat
@@ -35,8 +36,6 @@ from nmpnn_design.smallgain import error_dynamics_bound, small_gain_condition
 from nmpnn_design.spec import load_spec
 from nmpnn_design.spr import kyp_certificate, spr_test, synthesize_spr
 from nmpnn_design.verdict import METHODS
-
-from test_simulate import linear_controller, linear_plant
 
 WORDS = {True: "holds", False: "fails", None: "undecided"}
 
