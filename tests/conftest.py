@@ -17,12 +17,12 @@ def example_name(request):
 
 @pytest.fixture(scope="session")
 def paper_spec():
-    return helpers.spec("paper")
+    return helpers.example_spec("paper")
 
 
 @pytest.fixture(scope="session")
 def repaired_spec():
-    return helpers.spec("paper_repaired")
+    return helpers.example_spec("paper_repaired")
 
 
 @pytest.fixture(scope="session")

@@ -26,23 +26,24 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import lambertw
 
+from helpers import example_spec
 from nmpnn_design.cli import main
 from nmpnn_design.contraction import (check_contraction, check_spec_contraction,
                                       contraction_map, find_valid_range, plot_contraction_map,
                                       spec_contraction_inputs)
 from nmpnn_design.errors import InputError
-from nmpnn_design.examples import example_path, load_example
+from nmpnn_design.examples import example_path
 from nmpnn_design.sets import Box
 
 
 @pytest.fixture(scope="module")
 def paper():
-    return spec_contraction_inputs(load_example("paper"))
+    return spec_contraction_inputs(example_spec("paper"))
 
 
 @pytest.fixture(scope="module")
 def affine():
-    return spec_contraction_inputs(load_example("paper_affine"))
+    return spec_contraction_inputs(example_spec("paper_affine"))
 
 
 def _with(box: Box, **ranges) -> Box:
@@ -94,7 +95,7 @@ def test_nonaffine_reading_fails_on_the_default_box(paper):
 
 def test_printed_reading_fails_exactly_at_z1_zero(affine):
     b, bhat, u, box = affine
-    res = check_spec_contraction(load_example("paper_affine"))
+    res = check_spec_contraction(example_spec("paper_affine"))
     assert res.verdict == "refuted"
     assert res.sign_condition.verdict == "refuted" and res.witness["z1"] == 0.0
     assert res.witness_values["db_du"] == 0.0

@@ -11,10 +11,11 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 
+from helpers import design, example_spec
 from nmpnn_design.controller import (INPUT_NAMES, OUTPUT_NAMES, SIGNAL_NAMES, build_controller,
                                      check_bhat, law_vector, realize)
 from nmpnn_design.errors import InputError, SpecError
-from nmpnn_design.examples import example_path, load_example
+from nmpnn_design.examples import example_path
 from nmpnn_design.spec import load_spec
 
 K = -1.5  # y_d(eta) = K eta, the paper's k (tests do not depend on the internal design)
@@ -27,7 +28,7 @@ def reference_fn(n_eta=1):
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_example("paper")
+    return example_spec("paper")
 
 
 @pytest.fixture(scope="module")
@@ -439,10 +440,8 @@ def test_non_hurwitz_T_is_rejected():
 
 
 def test_default_reference_is_the_internal_design(paper):
-    from nmpnn_design.internal import design_internal
-
     c = build_controller(paper)
-    gain = float(design_internal(paper, certify=False).y_d_gain[0])
+    gain = float(design("paper").internal.y_d_gain[0])
     _, _, sig = evaluate(c, c.xc0, 0.2, 0.1, c.initial_taps(0.2), 0.0, law_vector("L"))
     assert sig["y_d"] == pytest.approx(gain * 0.1, rel=1e-12)
     assert sig["e"] == pytest.approx(gain * 0.1 - 0.2, rel=1e-12)

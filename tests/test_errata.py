@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 from scipy.linalg import solve_continuous_lyapunov
 
+from helpers import example_spec
 from nmpnn_design.errors import SpecError
-from nmpnn_design.examples import example_path, load_example
+from nmpnn_design.examples import example_path
 from nmpnn_design.spec import load_spec
 
 
 def test_erratum1_printed_plant_is_affine_and_its_derivative_is_not_the_printed_one():
-    printed = load_example("paper_affine").plant
-    nonaffine = load_example("paper").plant
+    printed = example_spec("paper_affine").plant
+    nonaffine = example_spec("paper").plant
     rng = np.random.default_rng(0)
     for z1, z2, eta, u in rng.uniform(-1.5, 1.5, size=(40, 4)):
         claimed = 1 + z1 ** 2 * math.exp(-z1 ** 2 * u)          # the paper's printed db/du

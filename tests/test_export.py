@@ -11,9 +11,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from helpers import example_spec
 from nmpnn_design.controller import build_controller
 from nmpnn_design.errors import InputError
-from nmpnn_design.examples import example_path, load_example
+from nmpnn_design.examples import example_path
 from nmpnn_design.export import evaluate_named, export_controller, random_inputs
 from nmpnn_design.spec import load_spec
 
@@ -27,7 +28,7 @@ def _reference():
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    spec = load_example("paper")
+    spec = example_spec("paper")
     ctrl = build_controller(spec, reference=_reference())
     out = tmp_path_factory.mktemp("export")
     result = export_controller(ctrl, out, spec=spec, n_vectors=4)

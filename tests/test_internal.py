@@ -13,8 +13,8 @@ import pytest
 import scipy.linalg
 from hypothesis import given, settings, strategies as st
 
+from helpers import example_spec
 from nmpnn_design.errors import AssumptionError, InputError
-from nmpnn_design.examples import load_example
 from nmpnn_design._exact import exactly_positive_definite
 from nmpnn_design.internal import design_gain, design_internal, design_lyapunov, fit_sector, kc_bounds
 from nmpnn_design.isps import admissible_kappa, chain_decay
@@ -24,7 +24,7 @@ FAST = dict(proof_seconds=5.0, n_random=4000)
 
 
 def paper_spec(**internal):
-    raw = copy.deepcopy(load_example("paper").raw)
+    raw = copy.deepcopy(example_spec("paper").raw)
     raw["internal"].update(internal)
     return load_spec(raw)
 
@@ -281,7 +281,7 @@ def test_user_k_that_does_not_stabilise_names_internal_k():
 
 
 def test_c1_not_below_norm_g_is_an_assumption_error():
-    raw = copy.deepcopy(load_example("paper").raw)
+    raw = copy.deepcopy(example_spec("paper").raw)
     raw["plant"] = {"relative_degree": 2, "b": raw["plant"]["b"], "F": [[0.8]], "g": [0.2],
                     "delta_eta": ["0.5*z1"]}
     raw["internal"]["k"] = [-10.0]                 # F + gk = 0.8 − 2 = −1.2

@@ -223,10 +223,8 @@ def test_paper_error_dynamics_against_python_control():
     json.dumps(ed.to_dict())
 
 
-def test_error_dynamics_from_spec_matches_direct():
-    from nmpnn_design.examples import load_example
-
-    ed = error_dynamics_from_spec(load_example("paper"))
+def test_error_dynamics_from_spec_matches_direct(paper_spec):
+    ed = error_dynamics_from_spec(paper_spec)
     ref = error_dynamics(**PAPER)
     assert ed.Gbar == ref.Gbar and ed.checks() == ref.checks()
 

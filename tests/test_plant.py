@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from helpers import example_spec
 from nmpnn_design.errors import AssumptionError, InputError, NmpnnError
-from nmpnn_design.examples import load_example
 from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols, check_stabilizability
 from nmpnn_design.sets import Box
 
@@ -31,7 +31,7 @@ def test_derived_linear_part_of_paper_example_equals_hand_values():
 
 
 def test_spec_example_gives_the_same_plant():
-    spec = load_example("paper")
+    spec = example_spec("paper")
     assert spec.plant.F.tolist() == [[0.8]] and spec.plant.g.tolist() == [1.0]
     x = np.array([0.3, -0.2, 0.4])
     xdot, y = spec.plant.dynamics_function(x, 0.7)

@@ -16,8 +16,6 @@ import numpy as np
 import pytest
 
 from nmpnn_design.errors import InputError
-from nmpnn_design.examples import load_example
-from nmpnn_design.internal import design_internal
 from nmpnn_design.interval import (PROOF_FORMAT, CoverProof, IntervalProgram, ReplayResult,
                                    prove, replay_proof)
 from nmpnn_design.isps import closed_loop_expressions
@@ -343,14 +341,8 @@ def test_replay_evaluates_each_leaf_once_in_batches(proof3, monkeypatch):
 
 
 # -- the proofs made inside the project's design ---------------------------------------------
-@pytest.fixture(scope="module")
-def repaired_design():
-    spec = load_example("paper_repaired")
-    return spec, design_internal(spec)
-
-
 def test_sector_and_isps_proofs_of_the_design_replay(repaired_design):
-    spec, d = repaired_design
+    spec, d = repaired_design.spec, repaired_design.internal     # design_internal(paper_repaired)
     plant = spec.plant
     assert plant.n_eta == 1
     # the sector bound (2), rebuilt as internal.fit_sector builds it for one η

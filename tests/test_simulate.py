@@ -21,8 +21,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.linalg import expm
 
-from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, linear_controller,
-                     linear_plant)
+from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, example_spec,
+                     linear_controller, linear_plant)
 from nmpnn_design.errors import InputError
 from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
 from nmpnn_design.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator,
@@ -303,10 +303,9 @@ def paper():
     """The paper's example with the corrected k_c ("auto"; the printed k_c = −4
     destabilises the η-subsystem, erratum 2) and its controller."""
     from nmpnn_design.controller import build_controller
-    from nmpnn_design.examples import load_example
     from nmpnn_design.simulate import spec_with
 
-    spec = spec_with(load_example("paper"), k_c="auto")
+    spec = spec_with(example_spec("paper"), k_c="auto")
     return spec, build_controller(spec)
 
 
@@ -360,10 +359,9 @@ def test_paper_implicit_robust_law_reports_loss_of_contraction(paper):
 def test_paper_printed_gains_diverge_with_partial_trajectory():
     """The printed k_c = −4 makes y_d(η) ≈ +2.9η, so η̇ ≈ 3.7η: every law diverges
     (erratum 2).  Law L: a partial trajectory, status "diverged", a time, quickly."""
-    from nmpnn_design.examples import load_example
     from nmpnn_design.simulate import spec_with
 
-    spec = spec_with(load_example("paper"), k_c=-4.0)
+    spec = spec_with(example_spec("paper"), k_c=-4.0)
     sim = Simulator.from_spec(spec, options=SimulationOptions(wall_time=30))
     res = sim.run(spec.simulation.x0, "L", 20.0)
     assert res.status == "diverged" and "exceeds the bound" in res.reason

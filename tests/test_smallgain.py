@@ -8,8 +8,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from helpers import example_spec
 from nmpnn_design.errors import InputError
-from nmpnn_design.examples import example_path, load_example
+from nmpnn_design.examples import example_path
 from nmpnn_design.smallgain import (check_small_gain, error_dynamics_bound, hidden_disturbance,
                                     small_gain_condition)
 from nmpnn_design.spec import load_spec
@@ -107,7 +108,7 @@ def test_hidden_disturbance_is_the_true_second_derivative_of_yd(option):
 # ------------------------------------------------------------------------------ designs
 def test_paper_design_cannot_use_theorem3():
     """k_c = −4 as printed leaves the η origin unstable and D_L(0) = 0 rules out SPR: no constants."""
-    r = check_small_gain(load_example("paper"), proof_seconds=2.0)
+    r = check_small_gain(example_spec("paper"), proof_seconds=2.0)
     assert r.holds is False and r.k11 is None and r.k21 is None
     assert "ISPS" in r.reason and "KYP" in r.reason
     assert r.sources["kyp"]["holds"] is False

@@ -6,6 +6,7 @@ import tomllib
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from helpers import example_spec
 from nmpnn_design.errors import NmpnnError, SpecError
 from nmpnn_design.examples import EXAMPLES, example_path, load_example, resolve_spec
 from nmpnn_design.spec import load_spec
@@ -33,7 +34,7 @@ def test_examples_load_with_the_papers_design_choices():
 
 
 def test_repaired_example_differs_from_the_paper_only_where_a_check_asks():
-    paper, repaired = load_example("paper"), load_example("paper_repaired")
+    paper, repaired = example_spec("paper"), example_spec("paper_repaired")
     assert repaired.internal.k_c == "auto" and repaired.error_dynamics.D_L == [1.0, 7.1, 0.7]
     assert repaired.sets.full.to_dict() == {"z1": [-0.5, 0.5], "z2": [-2.0, 2.0], "eta": [-0.25, 0.25],
                                             "u": [-5.0, 5.0]}

@@ -19,14 +19,12 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from helpers import linear_controller, linear_plant
+from helpers import example_spec, linear_controller, linear_plant
 from nmpnn_design.basins import grid_initial_conditions, sweep
 from nmpnn_design.contraction import check_contraction, find_valid_range
-from nmpnn_design.controller import build_controller, check_bhat
-from nmpnn_design.examples import load_example
-from nmpnn_design.internal import design_internal, design_lyapunov
-from nmpnn_design.linear import (check_filter, companion_realization, error_dynamics,
-                                 error_dynamics_from_spec, hurwitz_test)
+from nmpnn_design.controller import check_bhat
+from nmpnn_design.internal import design_lyapunov
+from nmpnn_design.linear import check_filter, companion_realization, error_dynamics, hurwitz_test
 from nmpnn_design.nn import solve_feedthrough
 from nmpnn_design.plant import check_stabilizability
 from nmpnn_design.results import to_jsonable
@@ -73,18 +71,18 @@ def assert_frozen_keyword_only(obj):
 
 # -- shared designs (expensive: once per module) -----------------------------------------------
 @pytest.fixture(scope="module")
-def paper():
-    return load_example("paper")
+def paper(paper_spec):
+    return paper_spec
 
 
 @pytest.fixture(scope="module")
-def internal_paper(paper):
-    return design_internal(paper)
+def internal_paper(paper_design):
+    return paper_design.internal                   # design_internal(paper), once per session
 
 
 @pytest.fixture(scope="module")
-def internal_repaired():
-    return design_internal(load_example("paper_repaired"))
+def internal_repaired(repaired_design):
+    return repaired_design.internal
 
 
 # -- plant: Assumptions 1 and 2 ------------------------------------------------------------------
@@ -103,7 +101,7 @@ def test_input_sign_on_both_readings_of_the_paper(paper):
     res = paper.plant.check_input_sign(paper.sets.full)
     assert_protocol(res, True)
     # printed (affine) reading: ∂b/∂u = 1 − e^{−z1²} = 0 at z1 = 0
-    affine = load_example("paper_affine")
+    affine = example_spec("paper_affine")
     res = affine.plant.check_input_sign(affine.sets.full)
     assert_protocol(res, False)
     assert res.witness["z1"] == 0.0
@@ -230,8 +228,8 @@ def test_filter_check_against_scipy_step_responses():
     assert res.no_overshoot == "fails" and res.witness["overshoot"] == pytest.approx(y.max() - 1, rel=1e-3)
 
 
-def test_error_dynamics_structure(paper):
-    ed = error_dynamics_from_spec(paper)
+def test_error_dynamics_structure(paper, paper_design):
+    ed = paper_design.error_dynamics               # error_dynamics_from_spec(paper)
     lin = paper.linear
     cl = np.polyadd(np.polymul([1] + [0] * paper.plant.r, lin.D_L), lin.N_L)
     assert np.all(np.roots(cl).real < 0) and lin.N_ad[-1] != 0
@@ -246,7 +244,7 @@ def test_error_dynamics_structure(paper):
     assert "closed_loop_hurwitz" in bad.witness["failed"]
 
 
-def test_spr_against_python_control(paper):
+def test_spr_against_python_control(paper_design):
     # G = s²/(s + 1)²: Re G(jw) = −w²(1 − w²)/(1 + w²)² < 0 for 0 < w < 1
     res = spr_test([1, 0, 0], [1, 2, 1])
     assert_protocol(res, False)
@@ -255,7 +253,7 @@ def test_spr_against_python_control(paper):
     # G = 1/(s + 2): Hurwitz, Re G = 2/(4 + w²) > 0, w² Re G → 2 > 0
     assert_protocol(spr_test([1], [1, 2]), True)
     # the paper's Gbar fails at w ≈ 0.309 (python-control evaluates Re Gbar there)
-    ed = error_dynamics_from_spec(paper)
+    ed = paper_design.error_dynamics
     res = spr_test(ed.Gbar)
     assert_protocol(res, False)
     assert res.is_spr is False
@@ -325,9 +323,9 @@ def test_feedthrough_by_hand():
     assert res.u == pytest.approx(-1.0) and res.witness["loop_gain"] == pytest.approx(2.0)
 
 
-def test_controller_and_spec_reprs(paper, internal_paper):
+def test_controller_and_spec_reprs(paper, paper_design):
     assert_brief(paper)
-    ctrl = build_controller(paper, reference=internal_paper.reference_function)
+    ctrl = paper_design.controller()               # build_controller(paper, reference=y_d of the design)
     assert_brief(ctrl)
     assert_frozen_keyword_only(ctrl)
 
