@@ -299,14 +299,26 @@ def test_law_as_vector(plant):
 # the paper's controller
 # ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def paper():
+def paper_auto():
     """The paper's example with the corrected k_c ("auto"; the printed k_c = −4
-    destabilises the η-subsystem, erratum 2) and its controller."""
-    from nmpnn_design.controller import build_controller
+    destabilises the η-subsystem, erratum 2) and its y_d(η): the reference build_controller
+    uses by default (design_internal(spec, certify=False)), designed once for the module
+    rather than once per controller.  Section 3 does not read [nn], so it is also the
+    reference of every spec_with(spec, Td=...)."""
+    from nmpnn_design.internal import design_internal
     from nmpnn_design.simulate import spec_with
 
     spec = spec_with(example_spec("paper"), k_c="auto")
-    return spec, build_controller(spec)
+    return spec, design_internal(spec, certify=False).reference_function
+
+
+@pytest.fixture(scope="module")
+def paper(paper_auto):
+    """That spec and its (delayed) controller."""
+    from nmpnn_design.controller import build_controller
+
+    spec, reference = paper_auto
+    return spec, build_controller(spec, reference=reference)
 
 
 def test_paper_stable_law_matches_scipy_reference(paper):
@@ -322,19 +334,19 @@ def test_paper_stable_law_matches_scipy_reference(paper):
     assert np.max(np.abs(res.u - ref["u"])) < 1e-6 * np.max(np.abs(ref["u"]))
 
 
-def test_paper_implicit_and_delayed_agree_for_small_td(paper):
-    from nmpnn_design.controller import build_controller
-    from nmpnn_design.simulate import spec_with
-
+def test_paper_implicit_and_delayed_agree_for_small_td(paper_auto):
     """Law L+ad, whose algebraic loop is a strong contraction (|∂u/∂u_now| ≈ 2e-4).
     (With u_R the factor grows with φ and the implicit loop loses contraction: see
     test_paper_implicit_robust_law_reports_loss_of_contraction.)"""
-    spec, _ = paper
+    from nmpnn_design.controller import build_controller
+    from nmpnn_design.simulate import spec_with
+
+    spec, reference = paper_auto
     x0 = [spec.simulation.x0[n] for n in spec.plant.state_names]
     diffs = []
     for Td in (0.01, 0.0025):
         small = spec_with(spec, Td=Td)
-        runs = {m: Simulator(small.plant, build_controller(small, mode=m),
+        runs = {m: Simulator(small.plant, build_controller(small, reference=reference, mode=m),
                              SimulationOptions(rtol=1e-9, atol=1e-11)).run(x0, "L+ad", 0.5)
                 for m in ("delayed", "implicit")}
         assert all(r.status == "ok" for r in runs.values()), {m: r.reason for m, r in runs.items()}
@@ -343,14 +355,14 @@ def test_paper_implicit_and_delayed_agree_for_small_td(paper):
     assert diffs[1] < 0.4 * diffs[0] and diffs[1] < 1e-5
 
 
-def test_paper_implicit_robust_law_reports_loss_of_contraction(paper):
+def test_paper_implicit_robust_law_reports_loss_of_contraction(paper_auto):
     """u_R = −gφ tanh(ẽ/ε) depends on u(t) through ‖ζ‖ in g (Lemma 2): as φ adapts the
     fixed-point map of the implicit loop stops being a contraction and IDAS fails;
     the result says so (status, time, contraction factor) instead of hanging."""
     from nmpnn_design.controller import build_controller
 
-    spec, _ = paper
-    res = Simulator(spec.plant, build_controller(spec, mode="implicit"),
+    spec, reference = paper_auto
+    res = Simulator(spec.plant, build_controller(spec, reference=reference, mode="implicit"),
                     SimulationOptions(wall_time=60)).run(spec.simulation.x0, "L+ad-R", 1.0)
     assert res.status == "solver_error" and 0 < res.t_stop < 1.0
     assert "contraction" in res.reason and res.contraction[-1] > 0.5
