@@ -64,6 +64,7 @@ def test_export_writes_every_artefact(exported):
     assert result.to_dict()["n_vectors"] == 4
 
 
+@pytest.mark.slow                                   # gcc -O2 of the whole controller (fixture library)
 def test_compiled_c_equals_the_python_functions(exported, library):
     spec, ctrl, _, _ = exported
     rng = np.random.default_rng(42)
@@ -113,6 +114,7 @@ print(json.dumps({"worst_rel": worst}))
     assert json.loads(proc.stdout.strip().splitlines()[-1])["worst_rel"] <= 1e-12
 
 
+@pytest.mark.slow
 def test_rootfinder_controller_exports_the_step_in_c(tmp_path):
     raw = tomllib.loads(example_path("paper").read_text())
     raw["model"] = {"bhat": "u + 0.2*u^3"}

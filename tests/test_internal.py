@@ -227,6 +227,7 @@ def two_dim_spec(k_c):
     })
 
 
+@pytest.mark.slow
 def test_two_dimensional_eta_printed_chain_refuted_weaker_bound_proved():
     d = design_internal(two_dim_spec(3.0), **FAST)
     np.testing.assert_allclose(d.P1, np.eye(2), atol=1e-12)      # A = diag(−1, −0.5), Q1 = diag(2, 1)

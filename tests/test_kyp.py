@@ -128,6 +128,7 @@ def random_system(rng, n):
 BAND = 1e-6   # |margin| / (|G(0)| + |lim w^2 Re G|) below this counts as "boundary"
 
 
+@pytest.mark.slow
 def test_exact_test_and_kyp_agree_on_240_random_systems():
     rng = np.random.default_rng(12345)
     counts = collections.Counter()

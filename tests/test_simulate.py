@@ -414,6 +414,7 @@ def test_reproduce_fig2_on_the_paper(paper, tmp_path):
     json.dumps(out.to_dict())
 
 
+@pytest.mark.slow
 def test_cli_simulate(tmp_path):
     from nmpnn_design.cli import main
 
