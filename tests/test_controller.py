@@ -52,6 +52,17 @@ def spec_with(**sections):
     return load_spec(raw)
 
 
+@pytest.fixture(scope="module")
+def spec_model():
+    """The paper with nn.yd_derivative = "model"."""
+    return spec_with(nn={"yd_derivative": "model"})
+
+
+@pytest.fixture(scope="module")
+def implicit_model(spec_model):
+    return build_controller(spec_model, reference=reference_fn(), mode="implicit")
+
+
 # ------------------------------------------------------------------------------- numpy reference
 def numpy_controller(c, spec, xc, y, eta, taps, u_now, law):
     """Eqs. (18), (24), (25), (35), (37), (40), (47), Lemmas 1-2 written out in numpy."""
@@ -161,14 +172,14 @@ def test_linear_parts_are_realised_exactly(paper, which):
 
 # ------------------------------------------------------------------------------- numpy reference
 @settings(max_examples=12, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.sampled_from(["L", "L+ad", "L+ad-R"]))
-def test_delayed_controller_equals_the_numpy_formulas(seed, law_name):
-    c = _CACHE["delayed"]
+@given(seed=st.integers(0, 2**31 - 1), law_name=st.sampled_from(["L", "L+ad", "L+ad-R"]))
+def test_delayed_controller_equals_the_numpy_formulas(ctrl, paper, seed, law_name):
+    c = ctrl
     rng = np.random.default_rng(seed)
     xc, y, eta, taps, u_now = random_point(c, rng)
     law = law_vector(law_name)
     xd, u, sig = evaluate(c, xc, y, eta, taps, u_now, law)
-    rxd, ru, rsig = numpy_controller(c, _CACHE["spec"], xc, y, eta, taps, u_now, law)
+    rxd, ru, rsig = numpy_controller(c, paper, xc, y, eta, taps, u_now, law)
     np.testing.assert_allclose(xd, rxd, rtol=1e-10, atol=1e-12)
     assert u == pytest.approx(ru, rel=1e-11, abs=1e-12)
     for name, value in rsig.items():
@@ -176,10 +187,10 @@ def test_delayed_controller_equals_the_numpy_formulas(seed, law_name):
 
 
 @settings(max_examples=8, deadline=None)
-@given(st.integers(0, 2**31 - 1))
-def test_implicit_controller_and_the_model_derivative_equal_the_numpy_formulas(seed):
-    spec = _CACHE["spec_model"]
-    c = _CACHE["implicit_model"]
+@given(seed=st.integers(0, 2**31 - 1))
+def test_implicit_controller_and_the_model_derivative_equal_the_numpy_formulas(spec_model, implicit_model,
+                                                                                 seed):
+    spec, c = spec_model, implicit_model
     rng = np.random.default_rng(seed)
     xc, y, eta, taps, u_now = random_point(c, rng)
     law = law_vector("L+ad-R")
@@ -190,19 +201,6 @@ def test_implicit_controller_and_the_model_derivative_equal_the_numpy_formulas(s
     assert sig["yd_r"] == pytest.approx(K * 0.8 * (0.8 * eta + y), rel=1e-12, abs=1e-14)
     for name, value in rsig.items():
         assert sig[name] == pytest.approx(value, rel=1e-10, abs=1e-12), name
-
-
-_CACHE = {}
-
-
-@pytest.fixture(scope="module", autouse=True)
-def _fill_cache(paper, ctrl):
-    spec_model = spec_with(nn={"yd_derivative": "model"})
-    _CACHE.update(spec=paper, delayed=ctrl, spec_model=spec_model,
-                  implicit_model=build_controller(spec_model, reference=reference_fn(),
-                                                  mode="implicit"))
-    yield
-    _CACHE.clear()
 
 
 # ------------------------------------------------------------------------------- three laws
@@ -263,13 +261,13 @@ def test_implicit_mode_solves_the_fixed_point_to_tolerance(ctrl_implicit):
 
 
 @settings(max_examples=10, deadline=None)
-@given(st.integers(0, 2**31 - 1))
-def test_loop_gain_signal_equals_the_hand_derived_sensitivity(seed):
+@given(seed=st.integers(0, 2**31 - 1))
+def test_loop_gain_signal_equals_the_hand_derived_sensitivity(implicit_model, spec_model, seed):
     """∂v/∂u(t) = Σ_j w_j σ′_j V[u,j] + φ·tanh(ẽ/ε)·(2 + ‖V‖_F + ‖w‖)·u(t)/‖ζ‖ (b̂ = u).
 
     The second term comes from g of Lemma 2, which contains ‖ζ‖ and hence u(t): in the implicit
     mode the robust term alone breaks the contraction once φ(2 + ‖V‖_F + ‖w‖) ≳ 1."""
-    c, spec = _CACHE["implicit_model"], _CACHE["spec_model"]
+    c, spec = implicit_model, spec_model
     rng = np.random.default_rng(seed)
     xc, y, eta, taps, u_now = random_point(c, rng)
     _, _, sig = evaluate(c, xc, y, eta, taps, u_now, law_vector("L+ad-R"))
