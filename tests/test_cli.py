@@ -74,6 +74,7 @@ def test_example_rejects_a_bad_grid_before_any_work(tmp_path, capsys):
     assert "--basin-points" in capsys.readouterr().err and not any(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_design_writes_a_certificate_that_verifies(tmp_path, capsys):
     path = tmp_path / "sub" / "cert.json"
     assert cli.main(["design", "paper_repaired", "-o", str(path)]) == 0

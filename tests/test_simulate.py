@@ -334,6 +334,7 @@ def test_paper_stable_law_matches_scipy_reference(paper):
     assert np.max(np.abs(res.u - ref["u"])) < 1e-6 * np.max(np.abs(ref["u"]))
 
 
+@pytest.mark.slow
 def test_paper_implicit_and_delayed_agree_for_small_td(paper_auto):
     """Law L+ad, whose algebraic loop is a strong contraction (|∂u/∂u_now| ≈ 2e-4).
     (With u_R the factor grows with φ and the implicit loop loses contraction: see

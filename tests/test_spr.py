@@ -353,6 +353,7 @@ def test_cli_spec_paper(capsys, tmp_path):
     assert out["error_dynamics"]["p"] == 6
 
 
+@pytest.mark.slow
 def test_cli_spec_synthesize_json(capsys):
     assert cli(["spr", "paper", "--synthesize", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
