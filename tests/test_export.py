@@ -11,9 +11,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from helpers import example_spec
 from nmpnn_design.controller import build_controller
 from nmpnn_design.errors import InputError
-from nmpnn_design.examples import example_path, load_example
+from nmpnn_design.examples import example_path
 from nmpnn_design.export import evaluate_named, export_controller, random_inputs
 from nmpnn_design.spec import load_spec
 
@@ -27,7 +28,7 @@ def _reference():
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    spec = load_example("paper")
+    spec = example_spec("paper")
     ctrl = build_controller(spec, reference=_reference())
     out = tmp_path_factory.mktemp("export")
     result = export_controller(ctrl, out, spec=spec, n_vectors=4)
@@ -63,6 +64,7 @@ def test_export_writes_every_artefact(exported):
     assert result.to_dict()["n_vectors"] == 4
 
 
+@pytest.mark.slow                                   # gcc -O2 of the whole controller (fixture library)
 def test_compiled_c_equals_the_python_functions(exported, library):
     spec, ctrl, _, _ = exported
     rng = np.random.default_rng(42)
@@ -112,6 +114,7 @@ print(json.dumps({"worst_rel": worst}))
     assert json.loads(proc.stdout.strip().splitlines()[-1])["worst_rel"] <= 1e-12
 
 
+@pytest.mark.slow
 def test_rootfinder_controller_exports_the_step_in_c(tmp_path):
     raw = tomllib.loads(example_path("paper").read_text())
     raw["model"] = {"bhat": "u + 0.2*u^3"}

@@ -1,6 +1,6 @@
 """Closed-loop simulation (nmpnn_design.simulate) against independent references.
 
-* a linear plant + linear controller in the contract form: the sampled closed
+* a linear plant + linear controller in the contract form (tests/helpers.py): the sampled closed
   loop is linear between samples, so its exact solution is a matrix
   exponential of the augmented system (taps held), written here by hand;
 * scipy ``solve_ivp`` (:func:`simulate_reference`, own delay-line bookkeeping);
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import pickle
-from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -22,73 +21,12 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.linalg import expm
 
+from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, example_spec,
+                     linear_controller, linear_plant)
 from nmpnn_design.errors import InputError
 from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
 from nmpnn_design.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator,
                                    simulate_reference)
-
-SIGNALS = ("e", "e_tilde", "y_d", "v", "u_L", "u_ad", "u_R", "norm_w", "norm_V", "phi")
-LAW_VECTORS = {"L": (0.0, 0.0), "L+ad": (1.0, 0.0), "L+ad-R": (1.0, 1.0)}
-
-
-# ---------------------------------------------------------------------------------------
-# a stand-in controller with the attributes of docs/controller-interface.md
-# ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class StandInController:
-    function: ca.Function
-    xc0: np.ndarray
-    mode: str
-    Td: float
-    n1: int
-    r: int
-    n_y_taps: int
-    n_u_taps: int
-    signal_names: tuple = SIGNALS
-    state_layout: dict = field(default_factory=lambda: {"q": slice(0, 1)})
-
-    def law_vector(self, name):
-        return np.array(LAW_VECTORS[name])
-
-
-@dataclass(frozen=True)
-class LinearGains:
-    """u_L = −(k_y y + k_q q + k_eta η), u_ad = c·taps + kappa·u(t), u_R = rho·y,
-    q̇ = y − lam·q; u = u_L + a_ad u_ad − a_R u_R."""
-
-    k_y: float = 9.0
-    k_q: float = -0.2
-    k_eta: float = 14.0
-    lam: float = 0.5
-    c: tuple = (0.3, -0.2, 0.1, -0.15, 0.05)  # tap gains; the first n_taps are used
-    kappa: float = 0.25
-    rho: float = 0.4
-
-
-def linear_controller(mode="delayed", Td=0.01, n1=3, r=2, gains=LinearGains(), xc_dot=None):
-    ny, nu = n1 - 1, n1 - r
-    xc, y, eta = ca.SX.sym("xc", 1), ca.SX.sym("y"), ca.SX.sym("eta", 1)
-    taps, u_now, law = ca.SX.sym("taps", ny + nu), ca.SX.sym("u_now"), ca.SX.sym("law", 2)
-    u_t = u_now if mode == "implicit" else taps[ny]
-    u_L = -(gains.k_y * y + gains.k_q * xc[0] + gains.k_eta * eta[0])
-    u_ad = sum(gains.c[i] * taps[i] for i in range(ny + nu)) + gains.kappa * u_t
-    u_R = gains.rho * y
-    u = u_L + law[0] * u_ad - law[1] * u_R
-    qdot = y - gains.lam * xc[0] if xc_dot is None else xc_dot(xc, y, eta)
-    sig = ca.vertcat(-y, -y, 0, u, u_L, u_ad, u_R, ca.fabs(xc[0]), 0, 0)
-    fn = ca.Function("controller", [xc, y, eta, taps, u_now, law], [ca.vertcat(qdot), u, sig],
-                     ["xc", "y", "eta", "taps", "u_now", "law"], ["xc_dot", "u", "signals"])
-    return StandInController(fn, np.zeros(1), mode, Td, n1, r, ny, nu)
-
-
-PLANT = dict(a0=-1.0, a1=-3.0, c=0.4, F=0.8, g=1.0)
-
-
-def linear_plant(**kw):
-    p = dict(PLANT, **kw)
-    s = NormalFormSymbols(2, 1)
-    b = p["a0"] * s.z[0] + p["a1"] * s.z[1] + p["c"] * s.eta[0] + s.u
-    return NormalFormPlant.from_linear_part(s, b, [[p["F"]]], [p["g"]], [0.0])
 
 
 def closed_form(x0, law, t_final, mode, Td, n1=3, r=2, gains=LinearGains()):
@@ -361,15 +299,26 @@ def test_law_as_vector(plant):
 # the paper's controller
 # ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def paper():
+def paper_auto():
     """The paper's example with the corrected k_c ("auto"; the printed k_c = −4
-    destabilises the η-subsystem, erratum 2) and its controller."""
-    from nmpnn_design.controller import build_controller
-    from nmpnn_design.examples import load_example
+    destabilises the η-subsystem, erratum 2) and its y_d(η): the reference build_controller
+    uses by default (design_internal(spec, certify=False)), designed once for the module
+    rather than once per controller.  Section 3 does not read [nn], so it is also the
+    reference of every spec_with(spec, Td=...)."""
+    from nmpnn_design.internal import design_internal
     from nmpnn_design.simulate import spec_with
 
-    spec = spec_with(load_example("paper"), k_c="auto")
-    return spec, build_controller(spec)
+    spec = spec_with(example_spec("paper"), k_c="auto")
+    return spec, design_internal(spec, certify=False).reference_function
+
+
+@pytest.fixture(scope="module")
+def paper(paper_auto):
+    """That spec and its (delayed) controller."""
+    from nmpnn_design.controller import build_controller
+
+    spec, reference = paper_auto
+    return spec, build_controller(spec, reference=reference)
 
 
 def test_paper_stable_law_matches_scipy_reference(paper):
@@ -385,19 +334,20 @@ def test_paper_stable_law_matches_scipy_reference(paper):
     assert np.max(np.abs(res.u - ref["u"])) < 1e-6 * np.max(np.abs(ref["u"]))
 
 
-def test_paper_implicit_and_delayed_agree_for_small_td(paper):
-    from nmpnn_design.controller import build_controller
-    from nmpnn_design.simulate import spec_with
-
+@pytest.mark.slow
+def test_paper_implicit_and_delayed_agree_for_small_td(paper_auto):
     """Law L+ad, whose algebraic loop is a strong contraction (|∂u/∂u_now| ≈ 2e-4).
     (With u_R the factor grows with φ and the implicit loop loses contraction: see
     test_paper_implicit_robust_law_reports_loss_of_contraction.)"""
-    spec, _ = paper
+    from nmpnn_design.controller import build_controller
+    from nmpnn_design.simulate import spec_with
+
+    spec, reference = paper_auto
     x0 = [spec.simulation.x0[n] for n in spec.plant.state_names]
     diffs = []
     for Td in (0.01, 0.0025):
         small = spec_with(spec, Td=Td)
-        runs = {m: Simulator(small.plant, build_controller(small, mode=m),
+        runs = {m: Simulator(small.plant, build_controller(small, reference=reference, mode=m),
                              SimulationOptions(rtol=1e-9, atol=1e-11)).run(x0, "L+ad", 0.5)
                 for m in ("delayed", "implicit")}
         assert all(r.status == "ok" for r in runs.values()), {m: r.reason for m, r in runs.items()}
@@ -406,14 +356,14 @@ def test_paper_implicit_and_delayed_agree_for_small_td(paper):
     assert diffs[1] < 0.4 * diffs[0] and diffs[1] < 1e-5
 
 
-def test_paper_implicit_robust_law_reports_loss_of_contraction(paper):
+def test_paper_implicit_robust_law_reports_loss_of_contraction(paper_auto):
     """u_R = −gφ tanh(ẽ/ε) depends on u(t) through ‖ζ‖ in g (Lemma 2): as φ adapts the
     fixed-point map of the implicit loop stops being a contraction and IDAS fails;
     the result says so (status, time, contraction factor) instead of hanging."""
     from nmpnn_design.controller import build_controller
 
-    spec, _ = paper
-    res = Simulator(spec.plant, build_controller(spec, mode="implicit"),
+    spec, reference = paper_auto
+    res = Simulator(spec.plant, build_controller(spec, reference=reference, mode="implicit"),
                     SimulationOptions(wall_time=60)).run(spec.simulation.x0, "L+ad-R", 1.0)
     assert res.status == "solver_error" and 0 < res.t_stop < 1.0
     assert "contraction" in res.reason and res.contraction[-1] > 0.5
@@ -422,10 +372,9 @@ def test_paper_implicit_robust_law_reports_loss_of_contraction(paper):
 def test_paper_printed_gains_diverge_with_partial_trajectory():
     """The printed k_c = −4 makes y_d(η) ≈ +2.9η, so η̇ ≈ 3.7η: every law diverges
     (erratum 2).  Law L: a partial trajectory, status "diverged", a time, quickly."""
-    from nmpnn_design.examples import load_example
     from nmpnn_design.simulate import spec_with
 
-    spec = spec_with(load_example("paper"), k_c=-4.0)
+    spec = spec_with(example_spec("paper"), k_c=-4.0)
     sim = Simulator.from_spec(spec, options=SimulationOptions(wall_time=30))
     res = sim.run(spec.simulation.x0, "L", 20.0)
     assert res.status == "diverged" and "exceeds the bound" in res.reason
@@ -466,6 +415,7 @@ def test_reproduce_fig2_on_the_paper(paper, tmp_path):
     json.dumps(out.to_dict())
 
 
+@pytest.mark.slow
 def test_cli_simulate(tmp_path):
     from nmpnn_design.cli import main
 
