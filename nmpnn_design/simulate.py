@@ -552,10 +552,12 @@ class Simulator:
         Xk, Tk = S[:nx + nxc], S[nx + nxc:]
         if cl.mode == "implicit":
             uk = self._rootfinder(Tk[cl.n_y_taps], ca.vertcat(Xk, Tk, L))
-            # IDACalcIC (consistent ẋ(t_k), u(t_k)) reports a spurious IDA_LINESEARCH_FAIL when
-            # the algebraic correction is exactly zero (zero relative step in its line search),
-            # i.e. when z0 is already exact; start it a relative 1e-7 off the Newton solution.
-            z0 = uk + 1e-7 * (1 + ca.fabs(uk))
+            # IDACalcIC (consistent ẋ(t_k), u(t_k)) reports a spurious IDA_LINESEARCH_FAIL (or
+            # IDA_CONV_FAIL) when the algebraic correction is zero or below its own tolerance, i.e.
+            # when z0 is (nearly) exact; start it a relative 1e-5 off the Newton solution, which it
+            # then corrects to the integrator's accuracy.  (1e-7 still failed on 4 of 405 linear
+            # loops, e.g. z1 = 1, η = 0, Td = 0.02, law L+ad; 1e-5 on none, with the same accuracy.)
+            z0 = uk + 1e-5 * (1 + ca.fabs(uk))
             res = self._integrator(x0=Xk, z0=z0, p=ca.vertcat(Tk, L))
             X_next, u_next = res["xf"], res["zf"]
         else:

@@ -18,7 +18,7 @@ import pickle
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 from scipy.linalg import expm
 
 from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, example_spec,
@@ -95,6 +95,8 @@ def test_linear_loop_matches_matrix_exponential(plant, mode, law):
 @settings(max_examples=8, deadline=None)
 @given(z1=st.floats(-1, 1), eta=st.floats(-0.5, 0.5), Td=st.sampled_from([0.005, 0.01, 0.02]),
        mode=st.sampled_from(["delayed", "implicit"]), law=st.sampled_from(list(LAW_VECTORS)))
+@example(z1=1.0, eta=0.0, Td=0.02, mode="implicit", law="L+ad")     # IDACalcIC once failed here
+@example(z1=0.25, eta=0.5, Td=0.02, mode="implicit", law="L+ad-R")
 def test_linear_loop_closed_form_property(z1, eta, Td, mode, law):
     plant = linear_plant()
     res = Simulator(plant, linear_controller(mode, Td=Td), TIGHT).run({"z1": z1, "eta": eta}, law, 1.0)
