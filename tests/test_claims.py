@@ -89,6 +89,7 @@ def test_fresh_certificates_of_the_extra_plants_verify(name):
     assert report.passed, report.table()
 
 
+@pytest.mark.slow
 def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_its_certificate_verifies():
     """Undecided is honest: with no time for any branch and bound, Assumptions 2-3 and the sector
     bound are sampled or undecided, the theorems undecided, and verify (which never searches)

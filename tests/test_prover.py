@@ -11,7 +11,7 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from helpers import EXPRESSIONS
@@ -211,6 +211,7 @@ def test_input_validation():
 @given(text=EXPRESSIONS, lo=st.floats(-3.0, 2.0), width=st.floats(0.1, 3.0),
        q=st.sampled_from([0.0, 0.01, 0.5, 0.99, 1.0]), shift=st.floats(-0.2, 0.2),
        relation=st.sampled_from([">", ">=", "<", "<="]))
+@example(text="cosh((x + cosh(8)))", lo=0.0, width=1.0, q=0.0, shift=0.0, relation=">")
 def test_verdicts_on_random_expressions_are_sound(text, lo, width, q, shift, relation):
     z = ca.SX.sym("z")
     e = parse_expression(text, {"x": X, "y": Y, "z": z}, "expr")
@@ -224,7 +225,9 @@ def test_verdicts_on_random_expressions_are_sound(text, lo, width, q, shift, rel
     res = prove(f, box, relation, bound, max_seconds=0.5, max_boxes=20_000)
     assert (res.proof is not None) == (res.verdict == "proved")
     if res.verdict == "proved":
-        assert np.all(np.isfinite(vals))            # a domain violation is never proved
+        # a domain violation (NaN) is never proved; ±inf from float overflow is not one:
+        # cosh(x + cosh(8)) > 0 is true on the box although every sample overflows to +inf
+        assert not np.any(np.isnan(vals))
         ok = {">": vals > bound, ">=": vals >= bound, "<": vals < bound, "<=": vals <= bound}
         assert np.all(ok[relation])
         # the stored proof replays without search
