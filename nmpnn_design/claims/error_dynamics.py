@@ -109,7 +109,9 @@ class KYP(ClaimDef):
         # without a certificate: no P can exist when the exact test says "not SPR" (KYP lemma), else
         # undecided (SPR, but the LMI found no well-conditioned P)
         holds = True if certified else (False if spr.holds is False else None)
-        return self.make(holds=holds, method="exact" if holds is not None else "numeric", reason=kyp.reason,
+        reason = (kyp.reason if holds is not False else
+                  f"no P can exist (KYP lemma): {spr.reason} (exact test); the LMI agrees: {kyp.reason}")
+        return self.make(holds=holds, method="exact" if holds is not None else "numeric", reason=reason,
                          numbers=numbers, witness=None if certified else _spr_witness(spr), details={"result": kyp})
 
     def verify(self, spec, claim, earlier):
