@@ -44,7 +44,7 @@ from .sets import Box
 from .verdict import Brief, Verdict
 
 __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
-           "SectorFit", "sector_margin_function", "sector_samples", "sector_bump", "fit_sector",
+           "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "fit_sector",
            "LyapunovDesign", "design_lyapunov", "KcBound", "kc_bounds", "KcChoice", "choose_kc",
            "reference_functions", "InternalDesign", "design_internal"]
 
@@ -267,24 +267,11 @@ def sector_bump(norms) -> float:
     return 1e-2 * float(np.max(norms)) if np.max(norms) > 0 else 1e-6
 
 
-def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_random: int = 20000,
-               seed: int = 0, max_seconds: float = 10.0) -> SectorFit:
-    """Fit and prove the conic sector bound (2) on z1_range × eta_box.
-
-    LP (cvxpy + Clarabel) over a tensor grid (containing 0 on every axis), the
-    corners and ``n_random`` random points: c ≥ 0, c0 + c1|z1_i| + c2‖η_i‖ ≥
-    ‖Δη(z1_i, η_i)‖, minimising the objective:
-
-    * ``"mean"`` (default): the sample mean of the bound (tightest on average);
-    * a dict of weights on ``c0``, ``c1``, ``c2``;
-    * a list of names, e.g. ``["c1", "c2"]``: lexicographic (min c1, then c2 …);
-
-    ties are broken by ``"mean"``.  Then c0 + c1|z1| + c2‖η‖ − ‖Δη‖ > 0 is proved by
-    :func:`~nmpnn_design.interval.prove` on the whole box, inflating by
-    :data:`SECTOR_INFLATIONS` until proved.
-    """
+def sector_lp(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_random: int = 20000,
+              seed: int = 0) -> tuple:
+    """The LP of :func:`fit_sector` alone (deterministic, no proof): ``(box, points, norms, c_lp)``,
+    c_lp the LP optimum with c0 lifted until every sample holds in floating point."""
     import cvxpy as cp
-    from .interval import prove
 
     box, points, norms = sector_samples(plant, z1_range, eta_box, n_random=n_random, seed=seed)
     abs_z1 = np.abs(points[:, 0])
@@ -305,6 +292,29 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
     c_lp = np.maximum(np.asarray(c.value, float), 0.0)
     # the LP optimum is feasible to solver tolerance: lift c0 until every sample holds in floats
     c_lp[0] += max(0.0, float(np.max(norms - X @ c_lp)))
+    return box, points, norms, c_lp
+
+
+def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_random: int = 20000,
+               seed: int = 0, max_seconds: float = 10.0) -> SectorFit:
+    """Fit and prove the conic sector bound (2) on z1_range × eta_box.
+
+    LP (cvxpy + Clarabel) over a tensor grid (containing 0 on every axis), the
+    corners and ``n_random`` random points: c ≥ 0, c0 + c1|z1_i| + c2‖η_i‖ ≥
+    ‖Δη(z1_i, η_i)‖, minimising the objective:
+
+    * ``"mean"`` (default): the sample mean of the bound (tightest on average);
+    * a dict of weights on ``c0``, ``c1``, ``c2``;
+    * a list of names, e.g. ``["c1", "c2"]``: lexicographic (min c1, then c2 …);
+
+    ties are broken by ``"mean"``.  Then c0 + c1|z1| + c2‖η‖ − ‖Δη‖ > 0 is proved by
+    :func:`~nmpnn_design.interval.prove` on the whole box, inflating by
+    :data:`SECTOR_INFLATIONS` until proved.
+    """
+    from .interval import prove
+
+    box, points, norms, c_lp = sector_lp(plant, z1_range, eta_box, objective=objective, n_random=n_random,
+                                         seed=seed)
     g_norm = float(np.linalg.norm(plant.g))
     bump = sector_bump(norms)
 

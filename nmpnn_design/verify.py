@@ -4,7 +4,8 @@ Nothing in the file is trusted: the spec is re-parsed, the plant rebuilt and its
 the dependency graph compared with the registry's, and every claim re-decided by its own
 ``verify`` (:mod:`nmpnn_design.claims`) from the numbers stored in the file — residuals,
 eigenvalues, exact tests, stored branch-and-bound proofs replayed leaf by leaf (no search, no
-time budget) — without calling the design solvers.  The hypothesis logic is applied to the
+time budget), and the deterministic convex programs of Section 3 (the sector LP, eq. (7))
+re-solved so that the stored design is the spec's.  The hypothesis logic is applied to the
 stored verdicts of the hypotheses, so a claim that holds while one of its hypotheses fails is
 wrong.  A claim is *confirmed* when the recomputed verdict equals the stored one and every
 stored number agrees.  A correctly failing claim is confirmed: verify checks honesty, not success.
@@ -137,6 +138,8 @@ def _top_level_problem(cert) -> Optional[str]:
     missing = [k for k in ("spec", "plant_hash", "graph", "claims") if k not in cert]
     if missing:
         return f"fields {missing} missing"
+    if not isinstance(cert["spec"], dict):
+        return "'spec' must be the spec itself (an object), not a file name: a certificate is self-contained"
     if not isinstance(cert["claims"], list) or not all(isinstance(c, dict) and isinstance(c.get("key"), str)
                                                        for c in cert["claims"]):
         return "'claims' must be a list of objects, each with a string 'key'"

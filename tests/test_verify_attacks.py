@@ -13,7 +13,7 @@ from helpers import certificate as built, variant
 from nmpnn_design import cli
 from nmpnn_design.certificate import decode, encode
 from nmpnn_design.internal import kc_bounds
-from nmpnn_design.isps import isps_margin_function, level_in_box
+from nmpnn_design.isps import isps_margin_function, level_in_box, tolerable_error
 from nmpnn_design.sets import Box
 
 
@@ -185,3 +185,66 @@ def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_erro
             report = nd.verify_certificate(cert)
             assert not report.internal_errors, (c["key"], name, report.table())
             assert not report.passed, (c["key"], name)
+
+
+def test_a_p1_that_is_not_the_specs_design_is_rejected():
+    """Second review: a certificate computed with another Q1 (so another P1, κ and y_d) passed for
+    the spec without Q1; (7) is now re-solved and P1 compared."""
+    from nmpnn_design.simulate import spec_with
+
+    spec = spec_with(nd.load_example("paper_repaired"), k_c=-4.0)
+    raw = copy.deepcopy(spec.raw)
+    raw["internal"]["Q1"] = [[0.014]]                      # the Lyapunov equation then gives P1 = 0.01
+    cert = json.loads(json.dumps(nd.Design(nd.load_spec(raw)).certificate()))
+    cert["spec"] = json.loads(json.dumps(spec.raw))          # the spec without Q1 put back
+    assert "re-solved" in rejected(cert, "theorem1.lyapunov")
+
+
+def test_sector_constants_that_are_not_the_lp_optimum_are_rejected(monkeypatch):
+    """Second review: forged (c1, c2) with a genuine proof moved β1, β2, κ and the k_c interval;
+    the sector LP is now re-solved and c_lp compared."""
+    import nmpnn_design.internal as internal
+
+    original = internal.sector_lp
+
+    def forged(plant, z1_range, eta_box, **kwargs):
+        box, points, norms, c_lp = original(plant, z1_range, eta_box, **kwargs)
+        c1, c2 = 0.0, 0.25
+        c0 = max(0.0, float(np.max(norms - c1 * np.abs(points[:, 0]) - c2 * np.linalg.norm(points[:, 1:], axis=1))))
+        return box, points, norms, np.array([c0, c1, c2])
+    monkeypatch.setattr(internal, "sector_lp", forged)
+    cert = json.loads(json.dumps(nd.Design(nd.load_example("paper_repaired")).certificate()))
+    monkeypatch.setattr(internal, "sector_lp", original)
+    assert "LP re-solved" in rejected(cert, "assumption1.sector")
+
+
+def test_a_weakened_isps_certificate_cannot_make_theorem_1_fail():
+    """Second review: a (smaller a) proved but vacuous certificate stored as 'fails' was confirmed;
+    compute stores constants only for a non-vacuous certificate, so that outcome is wrong."""
+    cert = built("paper_repaired")
+    spec = nd.load_spec(cert["spec"])
+    ly, kc = decode(claim(cert, "theorem1.lyapunov")["numbers"]), decode(claim(cert, "theorem1.kc")["numbers"])
+    isps = claim(cert, "theorem1.isps")
+    n = decode(isps["numbers"])
+    k, P1 = np.atleast_1d(ly["k"]), np.atleast_2d(ly["P1"])
+    a = 0.9 * n["a"]
+    box = spec.sets.eta.product(Box(("e",), [n["e_lower"]], [n["e_upper"]]))
+    proof = nd.prove(isps_margin_function(spec.plant, k, P1, kc["kappa"], a, n["b"], n["d"]), box, ">", 0.0)
+    assert proof.holds
+    sig, level_box = float(np.linalg.eigvalsh(P1).max()), level_in_box(P1, spec.sets.eta)
+    n.update(a=a, level_ultimate=0.5 * sig * (n["b"] * n["e_upper"] ** 2 + n["d"]) / a,
+             tolerable_error=tolerable_error(a, n["b"], n["d"], sig, level_box, n["e_upper"]))
+    assert n["level_ultimate"] > level_box
+    isps.update(numbers=encode(n), proofs={"isps": proof.proof.to_dict()}, holds=False, method="numeric")
+    claim(cert, "theorem3.small_gain")["holds"] = False
+    assert "vacuous" in rejected(cert, "theorem1.isps")
+
+
+def test_a_certificate_whose_spec_is_a_file_name_is_rejected(tmp_path):
+    cert = built("paper_repaired")
+    from nmpnn_design.examples import example_path
+
+    path = tmp_path / "spec.toml"
+    path.write_text(example_path("paper_repaired").read_text(encoding="utf-8"), encoding="utf-8")
+    cert["spec"] = str(path)                         # would load, and verify on this machine only
+    assert "self-contained" in rejected(cert, "claims")

@@ -29,7 +29,7 @@ from ..results import to_jsonable
 from ..verdict import METHODS, Verdict
 
 __all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
-           "same_witness", "violated_at", "weakest_method", "witness_point"]
+           "memoized", "same_witness", "violated_at", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (DESIGN.md, "Claims, the Design session and
 #: certificates"): the paper's hypotheses, the paper's conclusions.
@@ -357,6 +357,21 @@ def witness_point(box, witness) -> np.ndarray:
     if not bool(np.all(box.contains(point[None, :]))):
         raise Mismatch(f"witness {witness} is not a point of the box {box.to_dict()}")
     return point
+
+
+#: Values of :func:`memoized`, by key (bounded: cleared when full).
+_MEMO: dict = {}
+
+
+def memoized(key: tuple, compute):
+    """``compute()`` once per process for ``key``: the deterministic re-computations of verify (the
+    Section 3 LP and LMI, the k_c = "auto" rule) run once for many certificates of one design (tamper
+    tests, sweeps)."""
+    if key not in _MEMO:
+        if len(_MEMO) >= 256:
+            _MEMO.clear()
+        _MEMO[key] = compute()
+    return _MEMO[key]
 
 
 def finite_or_none(x) -> Any:

@@ -14,14 +14,14 @@ from __future__ import annotations
 import numpy as np
 
 from .._exact import fmpq_matrix, prove_positive_definite
-from ..internal import (SECTOR_INFLATIONS, choose_kc, design_gain, design_internal, kc_bounds, sector_bump,
-                        sector_margin_function, sector_samples)
+from ..internal import (SECTOR_INFLATIONS, choose_kc, design_gain, design_internal, design_lyapunov, kc_bounds,
+                        sector_bump, sector_lp, sector_margin_function)
 from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in_box, origin_jacobian,
                     tolerable_error)
 from ..errors import AssumptionError
 from ..sets import Box
 from .assumptions import Stabilizability
-from .base import ClaimDef, Mismatch, Number, replay, same_array
+from .base import ClaimDef, Mismatch, Number, memoized, replay, same_array
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
 
@@ -83,8 +83,10 @@ class Sector(_Section3):
 
     def compute_from(self, design, internal):
         sector = internal.sector
-        proofs = {"sector": sector.proof["proof"]} if sector.proof_verdict == "proved" else {}
-        return self.make(holds=sector.holds, method="proved" if sector.proof_verdict == "proved" else "sampled",
+        proved = sector.proof_verdict == "proved"
+        proofs = {"sector": sector.proof["proof"]} if proved else {}
+        # refuting the fitted (inflated) constants at a point does not refute Assumption 1: undecided
+        return self.make(holds=sector.holds if proved else None, method="proved" if proved else "sampled",
                          reason=sector.reason, proofs=proofs, details={"result": sector},
                          numbers={"c0": sector.c0, "c1": sector.c1, "c2": sector.c2,
                                   "c_lp": np.array(sector.c_lp), "inflation": sector.inflation,
@@ -101,14 +103,14 @@ class Sector(_Section3):
             raise Mismatch(f"inflation {rho} is not one of the design's {SECTOR_INFLATIONS}")
         c = np.array([n["c0"], n["c1"], n["c2"]])
         same_array("c", c, (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0, 0]))
-        box, points, norms = sector_samples(plant, spec.sets.z.range_of("z1"), spec.sets.eta)
+        # the LP is deterministic and has no time budget: re-solved, it pins (c0, c1, c2) up to the inflation
+        z1_range = spec.sets.z.range_of("z1")
+        box, points, norms, lp = memoized(("sector_lp", str(plant.delta_eta), z1_range, spec.sets.eta.lower.tobytes(),
+                                           spec.sets.eta.upper.tobytes()),
+                                          lambda: sector_lp(plant, z1_range, spec.sets.eta))
         same_array("n_samples", n["n_samples"], len(points), rtol=0)
         same_array("c0_bump", n["c0_bump"], sector_bump(norms))
-        tightest = max(0.0, float(np.max(norms - c_lp[1] * np.abs(points[:, 0])
-                                         - c_lp[2] * np.linalg.norm(points[:, 1:], axis=1))))
-        scale = max(1.0, float(norms.max()))
-        if not -1e-12 * scale <= c_lp[0] - tightest <= 1e-7 * scale:      # rounding of the two sums
-            raise Mismatch(f"c_lp[0] = {c_lp[0]:.12g} is not the tightest c0 = {tightest:.12g} on the sample")
+        same_array("c_lp (the sector LP re-solved)", c_lp, lp, rtol=1e-6, atol=1e-9 * max(1.0, float(norms.max())))
         assumption1 = bool(n["c1"] < n["g_norm"])
         if not claim.proofs:
             return None, "sampled", "the sector constants are sampled, not proved (no proof stored)"
@@ -143,8 +145,14 @@ class Lyapunov(_Section3):
             same_array("k", k, design_gain(plant.F, plant.g, spec.internal.k, spec.internal.poles).k)
         else:
             same_array("k", k, spec.internal.k, rtol=0)
-        if spec.internal.Q1 is not None:
-            same_array("Q1", Q1, spec.internal.Q1)
+        # (7) re-solved (the Lyapunov equation, or the LMI with its fixed scale σ_max(P1) ≤ 1; convex, no budget):
+        # P1 sets κ and y_d(η), so it is the spec's design, not any P1 that satisfies (7)
+        beta2 = earlier[Sector.key].numbers["c1"] / float(np.linalg.norm(plant.g))
+        lyap = memoized(("lyapunov", A.tobytes(), None if spec.internal.Q1 is None else spec.internal.Q1.tobytes(),
+                         beta2), lambda: design_lyapunov(A, Q1=spec.internal.Q1, beta2=beta2))
+        if lyap.P1 is None:
+            raise Mismatch(f"(7) re-solved has no solution: {lyap.reason}")
+        same_array("P1 (eq. (7) re-solved)", P1, lyap.P1, rtol=1e-6, atol=1e-9 * float(np.abs(lyap.P1).max()))
         # −(AᵀP1 + P1A) with A = F + g k formed in rationals: (7) decided exactly for the stored k, P1
         Aq = fmpq_matrix(plant.F) + fmpq_matrix(plant.g.reshape(-1, 1)) * fmpq_matrix(k.reshape(1, -1))
         Pq = fmpq_matrix(P1)
@@ -154,7 +162,6 @@ class Lyapunov(_Section3):
         symmetric = bool(np.array_equal(P1, P1.T))
         p_ok, p_piv, _ = prove_positive_definite(Pq)
         q_ok, q_piv, _ = prove_positive_definite(q_exact)
-        beta2 = earlier[Sector.key].numbers["c1"] / float(np.linalg.norm(plant.g))
         hidden = bool(beta2 * float(np.linalg.eigvalsh(P1).min()) < 1)
         holds = symmetric and p_ok and q_ok and hidden
         return holds, "exact", (f"exact LDLᵀ: P1 ≻ 0 {symmetric and p_ok} (min pivot {p_piv:.3g}), "
@@ -213,20 +220,12 @@ class KcAdmissible(_Section3):
         return bound.admits(n["k_c"]), "numeric", bound.reason
 
 
-#: k_c = "auto" re-chosen by :func:`~nmpnn_design.internal.choose_kc` (about a second), by its inputs:
-#: verifying many certificates of one design (tamper tests, sweeps) chooses once.
-_AUTO_KC: dict = {}
-
-
 def _auto_kc(bound, A, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> float:
-    key = (repr(bound.to_dict()), A.tobytes(), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(), beta1, c,
-           eta_box.lower.tobytes(), eta_box.upper.tobytes(), z1_range)
-    if key not in _AUTO_KC:
-        if len(_AUTO_KC) >= 256:
-            _AUTO_KC.clear()
-        _AUTO_KC[key] = choose_kc("auto", bound, A=A, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c, eta_box=eta_box,
-                                  z1_range=z1_range).k_c
-    return _AUTO_KC[key]
+    """k_c = "auto" re-chosen by :func:`~nmpnn_design.internal.choose_kc` from the stored numbers."""
+    key = ("auto_kc", repr(bound.to_dict()), A.tobytes(), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(),
+           beta1, c, eta_box.lower.tobytes(), eta_box.upper.tobytes(), z1_range)
+    return memoized(key, lambda: choose_kc("auto", bound, A=A, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c,
+                                           eta_box=eta_box, z1_range=z1_range).k_c)
 
 
 class ISPS(_Section3):
@@ -299,7 +298,9 @@ class ISPS(_Section3):
         level_ultimate = 0.5 * sig_max * (b * E ** 2 + d) / a
         same_array("level_ultimate", n["level_ultimate"], level_ultimate)
         same_array("tolerable_error", n["tolerable_error"], tolerable_error(a, b, d, sig_max, level_box, E))
-        holds = level_ultimate <= level_box
-        return holds, "proved", (f"dL1/dt ≤ −a‖η‖² + b e² + d proved with the stored (a, b, d) = ({a:.4g}, {b:.4g}, "
+        if not level_ultimate <= level_box:          # compute stores (a, b, d) only for a non-vacuous certificate
+            raise Mismatch(f"constants stored for a vacuous certificate: ultimate level {level_ultimate:.4g} > box "
+                           f"level {level_box:.4g}")
+        return True, "proved", (f"dL1/dt ≤ −a‖η‖² + b e² + d proved with the stored (a, b, d) = ({a:.4g}, {b:.4g}, "
                        f"{d:.4g}) ({result.n_leaves} leaves); ultimate level {level_ultimate:.4g} ≤ box level "
-                       f"{level_box:.4g}: {level_ultimate <= level_box}")
+                       f"{level_box:.4g}")
