@@ -35,7 +35,7 @@ from .expressions import free_symbol_names
 from .sets import Box
 from .verdict import Verdict
 
-__all__ = ["state_symbol_names", "NormalFormSymbols", "StabilizabilityResult",
+__all__ = ["state_symbol_names", "chain_rates", "NormalFormSymbols", "StabilizabilityResult",
            "check_stabilizability", "InputSignResult", "NormalFormPlant"]
 
 
@@ -45,6 +45,16 @@ def state_symbol_names(r: int, n_eta: int) -> tuple:
     z_names = tuple(f"z{i + 1}" for i in range(r))
     eta_names = ("eta",) if n_eta == 1 else tuple(f"eta{i + 1}" for i in range(n_eta))
     return z_names, eta_names
+
+
+def chain_rates(z) -> ca.SX:
+    """ż_1, …, ż_{r−1} = z_2, …, z_r of the integrator chain of eq. (1), an (r − 1) × 1 column.
+
+    Indexed ``z[1:, 0]``, not ``z[1:]``: CasADi slices a 1 × 1 matrix like a row vector, so for
+    r = 1 ``z[1:]`` is 1 × 0, and ``vertcat`` turns that into one structural-zero *row*
+    (``vertcat(z[1:], b)`` is 2 × 1).  ``z[1:, 0]`` is 0 × 1 for r = 1.
+    """
+    return z[1:, 0]
 
 
 @dataclass(frozen=True)
@@ -260,7 +270,7 @@ class NormalFormPlant:
         self.f_eta_function = ca.Function("f_eta", [z1, self.eta], [self.f_eta],
                                           ["z1", "eta"], ["f_eta"])
         x = ca.vertcat(self.z, self.eta)
-        xdot = ca.vertcat(self.z[1:], self.b, self.f_eta)
+        xdot = ca.vertcat(chain_rates(self.z), self.b, self.f_eta)
         self.state = x
         self.dynamics_function = ca.Function("plant", [x, self.u], [xdot, z1],
                                              ["x", "u"], ["xdot", "y"])

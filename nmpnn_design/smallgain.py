@@ -45,6 +45,7 @@ import numpy as np
 from ._validate import finite_number, finite_square_matrix
 from .errors import InputError
 from .results import dataclass_to_dict
+from .plant import chain_rates
 from .verdict import Brief, Verdict
 
 __all__ = ["SmallGainResult", "small_gain_condition", "ErrorDynamicsBound", "error_dynamics_bound",
@@ -240,7 +241,7 @@ def hidden_disturbance(spec, reference: ca.Function, *, n_random: int = 20000, s
     plant = spec.plant
     z, eta = plant.z, plant.eta
     yd = reference(eta)
-    field_ = ca.vertcat(z[1:], ca.SX.zeros(1), plant.f_eta)   # ż_r never enters
+    field_ = ca.vertcat(chain_rates(z), ca.SX.zeros(1), plant.f_eta)   # ż_r never enters
     x = ca.vertcat(z, eta)
     true = yd
     for _ in range(plant.r):
