@@ -157,6 +157,7 @@ def test_fresh_and_committed_certificates_match_the_json_schema(example_name):
         validator.validate(bad)
 
 
+@pytest.mark.slow
 def test_a_design_computes_each_artifact_once(monkeypatch):
     import nmpnn_design.controller as controller
     import nmpnn_design.internal as internal

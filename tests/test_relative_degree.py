@@ -173,6 +173,7 @@ def test_hidden_disturbance_r1_against_hand_derivative():
     assert sup == pytest.approx(max(vals), rel=1e-6)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r", R_VALUES)
 def test_delay_line_lengths_eq35(r):
     """ζ = [1, y(t), …, y(t − (n1−1)Td), u(t), …, u(t − (n1−r−1)Td)]: 1 + n1 + (n1 − r)."""
@@ -190,6 +191,7 @@ def test_certificate_verifies(r):
     assert result.passed, result
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r", R_VALUES)
 def test_short_simulation_runs(r):
     res = simulate(spec(r), law="L", t_final=1.0)
@@ -197,6 +199,7 @@ def test_short_simulation_runs(r):
     assert res.x.shape[1] == r + 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r", R_VALUES)
 def test_linear_plant_matches_scipy_reference(r):
     sp = spec(r, linear=True)
@@ -210,6 +213,7 @@ def test_linear_plant_matches_scipy_reference(r):
     assert np.max(np.abs(res.u - ref["u"])) < 1e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r", [1, 3])
 def test_export_writes_the_controller(r, tmp_path):
     design(r).export(tmp_path)

@@ -119,6 +119,7 @@ SCALARS = st.one_of(st.none(), st.booleans(), st.integers(-3, 30), st.floats(all
                     st.text(max_size=12), st.lists(st.floats(allow_nan=True), max_size=3))
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(section=st.sampled_from(["plant", "sets", "model", "internal", "error_dynamics", "nn",
                                 "simulation"]),

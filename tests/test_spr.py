@@ -220,6 +220,7 @@ def test_paper_error_dynamics_pipeline():
 
 # ---------------------------------------------------------------- synthesis
 
+@pytest.mark.slow
 def test_synthesis_paper_impossible_and_leaky_remedy_certified():
     out = synthesize_spr(2, ([18, 16, 12], [1, 7, 0]), [1, 30, 200], dc_gain=1.5)
     assert not out.feasible and out.N_ad is None

@@ -51,22 +51,27 @@ def test_a_forged_q1_cannot_widen_the_kc_bound(Q1):
     rejected(cert, "theorem1.lyapunov")
 
 
-def test_isps_constants_with_a_negative_b_are_rejected():
-    """A proved −a‖η‖² + b e² + d − dL1 > 0 with b < 0 gives a smaller 'ultimate level' formula
-    than the truth (the supremum over |e| is then at e = 0)."""
+def isps_of_the_repaired_design() -> tuple:
+    """A fresh certificate of paper_repaired with its ISPS claim and the Section 3 numbers it rests on."""
     cert = built("paper_repaired")
     spec = nd.load_spec(cert["spec"])
     ly, kc = decode(claim(cert, "theorem1.lyapunov")["numbers"]), decode(claim(cert, "theorem1.kc")["numbers"])
     isps = claim(cert, "theorem1.isps")
-    n = decode(isps["numbers"])
     k, P1 = np.atleast_1d(ly["k"]), np.atleast_2d(ly["P1"])
     sig, level_box = float(np.linalg.eigvalsh(P1).max()), level_in_box(P1, spec.sets.eta)
+    return cert, spec, isps, decode(isps["numbers"]), k, P1, kc["kappa"], sig, level_box
+
+
+def test_isps_constants_with_a_negative_b_are_rejected():
+    """A proved −a‖η‖² + b e² + d − dL1 > 0 with b < 0 gives a smaller 'ultimate level' formula
+    than the truth (the supremum over |e| is then at e = 0)."""
+    cert, spec, isps, n, k, P1, kappa, sig, level_box = isps_of_the_repaired_design()
     threshold = 2 * n["a"] * level_box / sig
     E = n["e_inner"] * 0.0625
     d = 1.05 * threshold
     b = -(d - 0.95 * threshold) / E ** 2
     box = spec.sets.eta.product(Box(("e",), [-E], [E]))
-    proof = nd.prove(isps_margin_function(spec.plant, k, P1, kc["kappa"], n["a"], b, d), box, ">", 0.0)
+    proof = nd.prove(isps_margin_function(spec.plant, k, P1, kappa, n["a"], b, d), box, ">", 0.0)
     assert proof.holds                       # the forged inequality is true: only the constants are wrong
     n.update(b=b, d=d, e_lower=-E, e_upper=E, level_ultimate=0.5 * sig * (b * E ** 2 + d) / n["a"],
              tolerable_error=E)
@@ -187,6 +192,7 @@ def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_erro
             assert not report.passed, (c["key"], name)
 
 
+@pytest.mark.slow
 def test_a_p1_that_is_not_the_specs_design_is_rejected():
     """Second review: a certificate computed with another Q1 (so another P1, κ and y_d) passed for
     the spec without Q1; (7) is now re-solved and P1 compared."""
@@ -221,17 +227,11 @@ def test_sector_constants_that_are_not_the_lp_optimum_are_rejected(monkeypatch):
 def test_a_weakened_isps_certificate_cannot_make_theorem_1_fail():
     """Second review: a (smaller a) proved but vacuous certificate stored as 'fails' was confirmed;
     compute stores constants only for a non-vacuous certificate, so that outcome is wrong."""
-    cert = built("paper_repaired")
-    spec = nd.load_spec(cert["spec"])
-    ly, kc = decode(claim(cert, "theorem1.lyapunov")["numbers"]), decode(claim(cert, "theorem1.kc")["numbers"])
-    isps = claim(cert, "theorem1.isps")
-    n = decode(isps["numbers"])
-    k, P1 = np.atleast_1d(ly["k"]), np.atleast_2d(ly["P1"])
+    cert, spec, isps, n, k, P1, kappa, sig, level_box = isps_of_the_repaired_design()
     a = 0.9 * n["a"]
     box = spec.sets.eta.product(Box(("e",), [n["e_lower"]], [n["e_upper"]]))
-    proof = nd.prove(isps_margin_function(spec.plant, k, P1, kc["kappa"], a, n["b"], n["d"]), box, ">", 0.0)
+    proof = nd.prove(isps_margin_function(spec.plant, k, P1, kappa, a, n["b"], n["d"]), box, ">", 0.0)
     assert proof.holds
-    sig, level_box = float(np.linalg.eigvalsh(P1).max()), level_in_box(P1, spec.sets.eta)
     n.update(a=a, level_ultimate=0.5 * sig * (n["b"] * n["e_upper"] ** 2 + n["d"]) / a,
              tolerable_error=tolerable_error(a, n["b"], n["d"], sig, level_box, n["e_upper"]))
     assert n["level_ultimate"] > level_box
