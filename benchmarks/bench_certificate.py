@@ -4,8 +4,8 @@
 
 For every built-in example, and for the committed certificates in ``certificates/``: the time to
 compute every claim (``Design(...).certificate()``), the certificate's JSON size, each stored
-branch-and-bound proof (leaves, JSON bytes), and the median time of ``verify_certificate`` over
-five runs (every proof replayed leaf by leaf).
+branch-and-bound proof (leaves, JSON bytes), and the time of ``verify_certificate`` (every proof
+replayed leaf by leaf): the first call in the process, and the median of five more.
 """
 
 from __future__ import annotations
@@ -21,14 +21,16 @@ from nmpnn_design.interval import CoverProof
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def verify_seconds(cert: dict, runs: int = 5) -> float:
+def verify_seconds(cert: dict, runs: int = 5) -> tuple:
+    """(first, median of the rest): the first run re-solves the Section 3 LP and LMI (and the k_c =
+    "auto" rule), which later runs of the same design reuse within the process."""
     times = []
-    for _ in range(runs):
+    for _ in range(runs + 1):
         t0 = time.perf_counter()
         report = nd.verify_certificate(cert)
         times.append(time.perf_counter() - t0)
         assert report.passed, report.table()
-    return statistics.median(times)
+    return times[0], statistics.median(times[1:])
 
 
 def proofs(cert: dict) -> list:
@@ -46,7 +48,8 @@ def report(label: str, cert: dict, design_seconds=None):
     head = f"{label:28s} certificate {size / 1024:7.1f} kB"
     if design_seconds is not None:
         head += f", design {design_seconds:6.2f} s"
-    print(head + f", verify {verify_seconds(cert) * 1e3:7.1f} ms (median of 5)")
+    first, again = verify_seconds(cert)
+    print(head + f", verify {first * 1e3:7.1f} ms first, {again * 1e3:6.1f} ms again (median of 5)")
     for name, leaves, nbytes in rows:
         print(f"    proof {name:42s} {leaves:7d} leaves {nbytes / 1024:8.1f} kB")
     print(f"    stored proofs in all: {sum(r[1] for r in rows)} leaves, "
