@@ -59,7 +59,8 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, title: Optional[str] =
               ylim_factor: float = 3.0) -> Figure:
     """Fig. 2 layout from ``{law: result}`` (any subset of the three laws).
 
-    A run that stopped (diverged / failed) ends with an ``x``.  The y-limits of
+    Panel (b) shows η when dim η = 1 and its norm ‖η‖ (so labelled) when there are several
+    internal states.  A run that stopped (diverged / failed) ends with an ``x``.  The y-limits of
     (a)–(c) are clipped to ``ylim_factor`` times the largest typical magnitude of
     the runs (max |.| of a completed run, the 95th percentile in time of a stopped
     one), so that an escape does not flatten the rest (it leaves the axes).
@@ -69,8 +70,11 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, title: Optional[str] =
     fig = _figure((10, 7))
     axes = fig.subplots(2, 2, sharex=True)
     (ax_y, ax_eta), (ax_u, ax_w) = axes
-    panels = [(ax_y, "(a) output y", lambda r: r.y),
-              (ax_eta, r"(b) internal dynamic $\eta$", lambda r: r.eta[:, 0]),
+    n_eta = next(iter(results.values())).eta.shape[1]
+    eta_panel = ((r"(b) internal dynamic $\eta$", lambda r: r.eta[:, 0]) if n_eta == 1 else
+                 (rf"(b) internal dynamics $\|\eta\|$ ($\eta \in R^{n_eta}$)",
+                  lambda r: np.linalg.norm(r.eta, axis=1)))
+    panels = [(ax_y, "(a) output y", lambda r: r.y), (ax_eta, *eta_panel),
               (ax_u, "(c) control signal u", lambda r: r.u)]
     for ax, label, get in panels:
         typical, stopped = [], False

@@ -453,3 +453,18 @@ def test_simulate_convenience_uses_spec_defaults(paper):
     res = simulate(spec, law="L", t_final=0.5, controller=ctrl)
     assert res.status == "ok" and res.law == "L" and res.t_final == pytest.approx(0.5)
     assert res.x[0].tolist() == [spec.simulation.x0[n] for n in spec.plant.state_names]
+
+
+@pytest.mark.slow
+def test_fig2_shows_the_norm_of_several_internal_states():
+    """With two internal states panel (b) is ‖η‖, labelled so, not η1 labelled η."""
+    from helpers import extra_design
+
+    from nmpnn_design.plots import plot_fig2
+
+    d = extra_design("two_internal_states")
+    res = d.simulate("L", t_final=0.2)
+    fig = plot_fig2({"L": res})
+    ax_eta = fig.axes[1]
+    assert r"\|\eta\|" in ax_eta.get_title(loc="left") and "R^2" in ax_eta.get_title(loc="left")
+    np.testing.assert_allclose(ax_eta.lines[0].get_ydata(), np.linalg.norm(res.eta, axis=1))
