@@ -18,11 +18,17 @@ __all__ = ["finite_number", "positive_number", "nonnegative_number", "integer", 
 _REAL = (int, float, np.integer, np.floating)
 
 
+def _real(value, parameter: str, kind: str) -> float:
+    """``value`` as a float, or :class:`InputError` "must be {kind}" when it is no real number
+    (bools are not numbers)."""
+    if isinstance(value, bool) or not isinstance(value, _REAL):
+        raise InputError(f"must be {kind}, got {value!r}", parameter)
+    return float(value)
+
+
 def finite_number(value, parameter: str) -> float:
     """A finite real number (bools are not numbers)."""
-    if isinstance(value, bool) or not isinstance(value, _REAL):
-        raise InputError(f"must be a number, got {value!r}", parameter)
-    value = float(value)
+    value = _real(value, parameter, "a number")
     if not math.isfinite(value):
         raise InputError(f"must be finite, got {value}", parameter)
     return value
@@ -30,9 +36,7 @@ def finite_number(value, parameter: str) -> float:
 
 def positive_number(value, parameter: str) -> float:
     """A finite number > 0."""
-    if isinstance(value, bool) or not isinstance(value, _REAL):
-        raise InputError(f"must be a positive number, got {value!r}", parameter)
-    value = float(value)
+    value = _real(value, parameter, "a positive number")
     if not math.isfinite(value) or value <= 0:
         raise InputError(f"must be a positive finite number, got {value}", parameter)
     return value
@@ -40,9 +44,7 @@ def positive_number(value, parameter: str) -> float:
 
 def nonnegative_number(value, parameter: str) -> float:
     """A finite number ≥ 0."""
-    if isinstance(value, bool) or not isinstance(value, _REAL):
-        raise InputError(f"must be a non-negative number, got {value!r}", parameter)
-    value = float(value)
+    value = _real(value, parameter, "a non-negative number")
     if not math.isfinite(value) or value < 0:
         raise InputError(f"must be a non-negative finite number, got {value}", parameter)
     return value

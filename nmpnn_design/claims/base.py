@@ -18,9 +18,8 @@ The hypothesis logic is applied here, once, for both directions: a claim whose
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -372,11 +371,3 @@ def memoized(key: tuple, compute):
             _MEMO.clear()
         _MEMO[key] = compute()
     return _MEMO[key]
-
-
-def finite_or_none(x) -> Any:
-    """``x`` as a float, or None when it is None or not finite."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None

@@ -46,7 +46,7 @@ class _Section3(ClaimDef):
 
 
 def _verify_design_failure(spec, claim) -> tuple:
-    parameter = (claim.witness or {}).get("parameter") if isinstance(claim.witness, dict) else None
+    parameter = claim.witness.get("parameter") if isinstance(claim.witness, dict) else None
     if not isinstance(parameter, str):
         raise Mismatch("no numbers stored, and no failing parameter as the witness")
     try:
