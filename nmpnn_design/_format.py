@@ -50,6 +50,14 @@ def point(p: Optional[Mapping], digits: int = 6, empty: str = "none") -> str:
     return "(" + ", ".join(f"{k} = {float(v):.{digits}g}" for k, v in p.items()) + ")"
 
 
+def kc(spec_kc, value: Optional[float] = None, digits: int = 4) -> str:
+    """``k_c = 0.2249 (auto)`` for the spec's ``"auto"`` with the value chosen, ``k_c = -4`` for a given one,
+    ``k_c = auto`` when the chosen value is not known (plot titles, summaries)."""
+    if spec_kc != "auto":
+        return f"k_c = {float(spec_kc):.{digits}g}"
+    return "k_c = auto" if value is None else f"k_c = {float(value):.{digits}g} (auto)"
+
+
 def interval(lo, hi, digits: int = 6) -> str:
     """``(lo, hi)`` (open interval)."""
     return f"({float(lo):.{digits}g}, {float(hi):.{digits}g})"

@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from . import _format
 from .errors import InputError
 from .results import to_jsonable
 from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_laws, spec_with
@@ -141,7 +142,7 @@ def plot_run(result: SimulationResult, *, title: Optional[str] = None) -> Figure
             ax.legend(fontsize=8)
     axes[4].set_xlabel("t [s]")
     axes[5].set_xlabel("t [s]")
-    fig.suptitle(title or f"law {result.law} ({result.mode}): {result.status} — {result.reason}",
+    fig.suptitle(title or _format.shorten(f"law {result.law} ({result.mode}): {result.status} — {result.reason}", 110),
                  fontsize=9)
     return fig
 
@@ -192,7 +193,8 @@ class Fig2Reproduction(Brief):
     figure: Figure
     x0: dict
     t_final: float
-    k_c: object
+    k_c: Optional[float]
+    k_c_spec: object
     mode: str
 
     _key_numbers = ("t_final", "k_c")
@@ -201,8 +203,8 @@ class Fig2Reproduction(Brief):
         return ", ".join(f"{law}: {v}" for law, v in self.verdicts.items()) + f" ({self.mode})"
 
     def summary(self) -> str:
-        lines = [f"Fig. 2 reproduction: x0 = {self.x0}, t_final = {self.t_final:g} s, "
-                 f"k_c = {self.k_c}, mode = {self.mode}"]
+        lines = [f"Fig. 2 reproduction: x0 = {_format.point(self.x0)}, t_final = {self.t_final:g} s, "
+                 f"{_format.kc(self.k_c_spec, self.k_c)}, mode = {self.mode}"]
         for law, res in self.results.items():
             d = res.to_dict()["columns"]
             lines.append(f"  {law:7s} {self.verdicts[law]:9s} status={res.status:12s} "
@@ -212,13 +214,14 @@ class Fig2Reproduction(Brief):
 
     def to_dict(self) -> dict:
         return to_jsonable({"x0": self.x0, "t_final": self.t_final, "k_c": self.k_c,
-                            "mode": self.mode, "verdicts": self.verdicts,
+                            "k_c_spec": self.k_c_spec, "mode": self.mode, "verdicts": self.verdicts,
                             "runs": {law: r.to_dict() for law, r in self.results.items()}})
 
 
 def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
                    mode: Optional[str] = None, laws=LAWS, options: Optional[SimulationOptions] = None,
-                   controller=None, simulator: Optional[Simulator] = None, path=None) -> Fig2Reproduction:
+                   controller=None, simulator: Optional[Simulator] = None, path=None,
+                   k_c_value: Optional[float] = None) -> Fig2Reproduction:
     """Run the laws of Fig. 2 from one initial state and draw the figure.
 
     Parameters
@@ -235,6 +238,9 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
         ``k_c``, ``mode``, ``options`` and ``controller`` must not be given.
     path : str or Path, optional
         Save the figure there.
+    k_c_value : float, optional
+        The k_c that ``"auto"`` chose (e.g. ``Design.internal.k_c``), shown in the title and stored;
+        None when unknown.
     """
     from .basins import classify
 
@@ -247,10 +253,10 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
     t_final = spec.simulation.t_final if t_final is None else float(t_final)
     results = simulate_laws(spec, laws, t_final=t_final, x0=x0, simulator=sim)
     verdicts = {law: classify(r) for law, r in results.items()}
-    title = (f"{spec.name}: x0 = " + ", ".join(f"{k}={v:g}" for k, v in x0.items()) +
-             f", k_c = {spec.internal.k_c}, {sim.mode} mode")
-    fig = plot_fig2(results, title=title)
+    k_c = k_c_value if spec.internal.k_c == "auto" else spec.internal.k_c
+    fig = plot_fig2(results, title=f"{spec.name}: x0 = {_format.point(x0, 4)}, "
+                                   f"{_format.kc(spec.internal.k_c, k_c)}, {sim.mode} mode")
     if path is not None:
         fig.savefig(path, dpi=120)
     return Fig2Reproduction(results=results, verdicts=verdicts, figure=fig, x0=x0, t_final=t_final,
-                            k_c=spec.internal.k_c, mode=sim.mode)
+                            k_c=k_c, k_c_spec=spec.internal.k_c, mode=sim.mode)

@@ -21,11 +21,12 @@ import pytest
 from hypothesis import example, given, settings, strategies as st
 from scipy.linalg import expm
 
+import nmpnn_design as nd
 from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, example_spec,
                      linear_controller, linear_plant)
 from nmpnn_design.errors import InputError
 from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
-from nmpnn_design.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator,
+from nmpnn_design.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator, spec_with,
                                    simulate_reference)
 
 
@@ -425,7 +426,10 @@ def test_cli_simulate(tmp_path):
     assert main(["simulate", "paper", "--law", "all", "--tf", "1", "--k-c", "auto",
                  "--json", str(out), "--plot", str(fig)]) == 0
     data = json.loads(out.read_text())
-    assert set(data["runs"]) == {"L", "L+ad", "L+ad-R"} and data["k_c"] == "auto"
+    assert set(data["runs"]) == {"L", "L+ad", "L+ad-R"} and data["k_c_spec"] == "auto"
+    # the number "auto" chose, not the word: the one of the Section 3 design of that spec
+    assert data["k_c"] == pytest.approx(nd.Design(spec_with(example_spec("paper"), k_c="auto")).internal.k_c,
+                                        rel=1e-12)
     assert all(r["status"] == "ok" for r in data["runs"].values()) and fig.exists()
     # printed gains: the law diverges, the command still succeeds and says so
     assert main(["simulate", "paper", "--law", "L", "--tf", "5", "--k-c=-4", "--json", str(out),
@@ -453,6 +457,20 @@ def test_simulate_convenience_uses_spec_defaults(paper):
     res = simulate(spec, law="L", t_final=0.5, controller=ctrl)
     assert res.status == "ok" and res.law == "L" and res.t_final == pytest.approx(0.5)
     assert res.x[0].tolist() == [spec.simulation.x0[n] for n in spec.plant.state_names]
+
+
+@pytest.mark.slow
+def test_fig2_title_shows_the_numeric_kc_and_no_python_reprs(tmp_path):
+    """Design.fig2 of a spec with k_c = "auto": the chosen number in the title and in to_dict, the
+    initial state written as (z1 = 0.2, ...) rather than a dict repr."""
+    d = nd.Design("paper_repaired")
+    out = d.fig2(t_final=0.5)
+    title = out.figure._suptitle.get_text()
+    assert f"k_c = {d.internal.k_c:.4g} (auto)" in title and "{" not in title and "'" not in title
+    assert "z1 = 0.2" in title
+    data = out.to_dict()
+    assert data["k_c"] == d.internal.k_c and data["k_c_spec"] == "auto"
+    assert f"k_c = {d.internal.k_c:.4g} (auto)" in out.summary()
 
 
 @pytest.mark.slow

@@ -68,6 +68,7 @@ def _parse_kc(text):
 
 
 def run(args) -> int:
+    from .. import _format
     from ..basins import classify
     from ..design import Design
     from ..examples import resolve_spec
@@ -86,9 +87,11 @@ def run(args) -> int:
     t_final = spec.simulation.t_final if args.tf is None else args.tf
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
     options = SimulationOptions(jit=args.jit, **opts)
-    sim = Design(spec).simulator(args.mode, options)
-    print(f"simulate {spec.name}: x0 = {x0}, t_final = {t_final:g} s, mode = {sim.mode}, "
-          f"k_c = {spec.internal.k_c} (integrators built in {sim.construction_time:.2f} s)")
+    design = Design(spec)
+    sim = design.simulator(args.mode, options)
+    kc_text = _format.kc(spec.internal.k_c, design.internal.k_c)
+    print(f"simulate {spec.name}: x0 = {_format.point(x0)}, t_final = {t_final:g} s, mode = {sim.mode}, "
+          f"{kc_text} (integrators built in {sim.construction_time:.2f} s)")
     results = {}
     for name in laws:
         res = sim.run(x0, name, t_final)
@@ -101,12 +104,12 @@ def run(args) -> int:
             res.to_csv(f"{args.csv}_{name}.csv")
     if args.json is not None:
         payload = {"spec": spec.name, "x0": x0, "t_final": t_final, "mode": sim.mode,
-                   "k_c": spec.internal.k_c,
+                   "k_c": design.internal.k_c, "k_c_spec": spec.internal.k_c,
                    "runs": {name: dict(r.to_dict(), verdict=classify(r)) for name, r in results.items()}}
         args.json.write_text(json.dumps(to_jsonable(payload), indent=2), encoding="utf-8")
         print(f"summary written to {args.json}")
     if args.plot is not None:
-        fig = plot_fig2(results, title=f"{spec.name}: x0 = {x0}, k_c = {spec.internal.k_c}") \
+        fig = plot_fig2(results, title=f"{spec.name}: x0 = {_format.point(x0, 4)}, {kc_text}, {sim.mode} mode") \
             if len(results) > 1 else plot_run(next(iter(results.values())))
         fig.savefig(args.plot, dpi=120)
         print(f"figure written to {args.plot}")
