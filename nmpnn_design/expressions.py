@@ -14,7 +14,7 @@ bind tighter than unary minus, so ``-x^2 = -(x^2)`` and ``2^-1 = 0.5``)::
     atom    := NUMBER | NAME | NAME "(" expr ("," expr)* ")" | "(" expr ")"
 
 ``NUMBER`` is a decimal literal with optional exponent (``1``, ``0.5``, ``.5``,
-``2e-3``).  ``NAME`` must be a declared symbol, the constant ``pi``, or (when
+``2e-3``) whose value is a finite double (``1e400`` is an error, not inf).  ``NAME`` must be a declared symbol, the constant ``pi``, or (when
 followed by ``(``) one of :data:`FUNCTIONS`.
 """
 
@@ -160,7 +160,11 @@ class _Parser:
     def atom(self):
         tok = self.advance()
         if tok.kind == "number":
-            return ca.SX(float(tok.text))
+            value = float(tok.text)
+            if not math.isfinite(value):
+                self.error(f"the number {tok.text} overflows double precision (it reads as "
+                           f"{value}); every literal must be a finite number", tok)
+            return ca.SX(value)
         if tok.kind == "name":
             nxt = self.peek()
             if nxt.kind == "op" and nxt.text == "(":
@@ -220,7 +224,8 @@ def parse_expression(text: str, symbols: Mapping[str, ca.SX], parameter: str | N
     Raises
     ------
     SpecError
-        Unknown symbol or function, malformed expression; the message names
+        Unknown symbol or function, malformed expression, a literal that
+        overflows to inf (``1e400``); the message names
         ``parameter`` and shows the position in ``text``.
     """
     if not isinstance(text, str):
