@@ -23,8 +23,8 @@ try:
 except PackageNotFoundError:  # running from a source tree without install
     __version__ = "0.0.0+local"
 
-from .errors import (AssumptionError, CertificateError, InputError, NmpnnError, SimulationError,
-                     SolverError, SpecError)
+from .errors import (AssumptionError, CertificateError, InputError, ModelValidityError, NmpnnError,
+                     SimulationError, SolverError, SpecError)
 
 #: Public name -> the module that defines it.
 _API = {
@@ -33,6 +33,7 @@ _API = {
     "load_example": "examples", "EXAMPLES": "examples",
     # the plant and its sets
     "NormalFormPlant": "plant", "NormalFormSymbols": "plant", "Box": "sets",
+    "check_model_validity": "validity", "ModelValidity": "validity",
     # the session, the main job, claims and certificates
     "Design": "design", "DesignReport": "design", "run_main_job": "pipeline",
     "REGISTRY": "claims", "Claim": "claims",
@@ -50,8 +51,8 @@ _API = {
     "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots",
 }
 
-__all__ = sorted(_API) + ["AssumptionError", "CertificateError", "InputError", "NmpnnError",
-                          "SimulationError", "SolverError", "SpecError", "__version__"]
+__all__ = sorted(_API) + ["AssumptionError", "CertificateError", "InputError", "ModelValidityError",
+                          "NmpnnError", "SimulationError", "SolverError", "SpecError", "__version__"]
 
 
 def __getattr__(name: str):

@@ -9,8 +9,8 @@ result object, never one of these exceptions.
 
 from __future__ import annotations
 
-__all__ = ["NmpnnError", "InputError", "SpecError", "AssumptionError", "SolverError",
-           "SimulationError", "CertificateError"]
+__all__ = ["NmpnnError", "InputError", "SpecError", "ModelValidityError", "AssumptionError",
+           "SolverError", "SimulationError", "CertificateError"]
 
 
 class NmpnnError(Exception):
@@ -60,6 +60,16 @@ class SpecError(InputError):
                        f"    {text}\n    {' ' * position}^")
         super().__init__(message, parameter)
         self.message = message
+
+
+class ModelValidityError(SpecError):
+    """A model expression of a spec, or one of its first derivatives, is not finite somewhere
+    on the operating set (:mod:`nmpnn_design.validity`).  ``parameter`` is the expression key
+    (``"plant.b"``); the attached ``result`` (a ``ModelValidity``) carries the witness point."""
+
+    def __init__(self, message: str, parameter: str | None = None, result=None):
+        self.result = result
+        super().__init__(message, parameter)
 
 
 class AssumptionError(NmpnnError):

@@ -14,7 +14,12 @@ Sections
     ``delta_eta``.  ``internal_dimension`` is optional (inferred).
 ``[sets]``
     ``[lower, upper]`` for every z_i, every η_j and ``u`` (all required:
-    Assumption 2 needs a bounded u-range).
+    Assumption 2 needs a bounded u-range), lower < upper; the z_i and η_j
+    ranges contain 0 in their interior.
+
+After the sets and the model are built, every model expression and its first
+derivatives are proved finite on the operating set (:mod:`nmpnn_design.validity`,
+``docs/model-validity.md``) before any design step; the result is ``spec.validity``.
 ``[model]``
     ``bhat`` = b̂(y, u) of eq. (15) (symbols ``y``, ``u``); optional
     ``bhat_inverse`` = u = b̂⁻¹(y, v) in closed form (symbols ``y``, ``v``).
@@ -49,6 +54,7 @@ from .errors import SpecError
 from .expressions import parse_expression
 from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
 from .sets import Box
+from .validity import ModelValidity, require_model_validity
 from .verdict import Brief
 
 __all__ = ["LAWS", "FEEDTHROUGH_MODES", "YD_DERIVATIVE_MODES", "ACTIVATIONS", "OperatingSets",
@@ -171,6 +177,9 @@ class DesignSpec(Brief):
     nn: NNSpec
     simulation: SimulationSpec
     raw: dict
+    #: Every model expression and its first derivatives finite on the operating set
+    #: (:func:`~nmpnn_design.validity.check_model_validity`, proved before any design step).
+    validity: ModelValidity
     source: Optional[str] = None
 
     def _headline(self) -> str:
@@ -191,7 +200,10 @@ def load_spec(source: Union[str, Path, Mapping]) -> DesignSpec:
     ------
     SpecError
         Unreadable TOML, unknown or missing keys, wrong types, malformed
-        expressions (with the position inside the string).
+        expressions (with the position inside the string), degenerate sets; a
+        :class:`~nmpnn_design.errors.ModelValidityError` when a model expression or
+        a first derivative is not finite somewhere on the operating set (the
+        parameter is the expression key, the witness point is in the message).
     """
     path = None
     if isinstance(source, Mapping):
@@ -234,6 +246,7 @@ def _build(raw: dict, path: Optional[str]) -> DesignSpec:
     plant = _build_plant(_section(raw, "plant"))
     sets = _build_sets(_section(raw, "sets"), plant)
     model = _build_model(_section(raw, "model"), plant)
+    validity = require_model_validity(plant, sets, model)
     internal = _build_internal(_section(raw, "internal", optional=True), plant)
     error_dynamics = _build_error_dynamics(_section(raw, "error_dynamics"))
     nn = _build_nn(_section(raw, "nn", optional=True), plant)
@@ -242,7 +255,7 @@ def _build(raw: dict, path: Optional[str]) -> DesignSpec:
                       description=_string(raw.get("description", ""), "description"),
                       plant=plant, sets=sets, model=model, internal=internal,
                       error_dynamics=error_dynamics, nn=nn, simulation=simulation, raw=raw,
-                      source=path)
+                      validity=validity, source=path)
 
 
 # -- sections ------------------------------------------------------------------------
@@ -295,7 +308,7 @@ def _build_sets(sec: dict, plant: NormalFormPlant) -> OperatingSets:
             raise SpecError(f"missing range for {name}{extra}", f"sets.{name}")
     ranges = {}
     for name in z_names + eta_names + ("u",):
-        lo, hi = _range(sec[name], f"sets.{name}")
+        lo, hi = _range(sec[name], f"sets.{name}", around_origin=(name != "u"))
         ranges[name] = (lo, hi)
     box = Box.from_ranges(ranges)
     return OperatingSets(z=box.select(z_names), eta=box.select(eta_names), u=box.select(("u",)))
@@ -462,12 +475,23 @@ def _positive_int(value, where: str, allow_zero: bool = False) -> int:
     return int(value)
 
 
-def _range(value, where: str) -> tuple:
+def _range(value, where: str, around_origin: bool) -> tuple:
+    """``[lower, upper]`` with lower < upper (a degenerate set is rejected: every claim is
+    about a neighbourhood, and the sign of ∂b/∂u or (23) needs a u-range); with
+    ``around_origin`` (the sets Ω_z, Ω_η of eq. (1)) 0 must lie in the interior, since the
+    equilibrium the controller stabilises is the origin."""
     if not isinstance(value, list) or len(value) != 2:
         raise SpecError(f"must be [lower, upper], got {value!r}", where)
     lo, hi = (_number(v, where) for v in value)
     if lo > hi:
         raise SpecError(f"lower bound {lo} exceeds upper bound {hi}", where)
+    if lo == hi:
+        raise SpecError(f"the range [{lo}, {hi}] has zero width: every set must have lower < "
+                        "upper, the claims are about neighbourhoods (Assumption 2 and (23) need "
+                        "a u-range)", where)
+    if around_origin and not lo < 0.0 < hi:
+        raise SpecError(f"the range [{lo}, {hi}] must contain 0 in its interior: the operating "
+                        "sets Ω_z, Ω_η are neighbourhoods of the equilibrium z = 0, η = 0", where)
     return lo, hi
 
 
