@@ -1,5 +1,6 @@
 """``nmpnn-design example NAME --out DIR``: the main job on a built-in example
-(:func:`nmpnn_design.pipeline.run_main_job`)."""
+(:func:`nmpnn_design.pipeline.run_main_job`); ``nmpnn-design example --list``: the built-in
+examples with their relative degree, number of internal states, affinity in u and source."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ from pathlib import Path
 
 from ..cli import EXIT_OK, EXIT_WRONG
 from ..design import Design
+from .._format import table
 from ..errors import InputError
-from ..examples import EXAMPLES
+from ..examples import EXAMPLES, example_summaries
 from ..pipeline import run_main_job
 
 __all__ = ["HELP", "add_arguments", "run"]
@@ -18,7 +20,9 @@ HELP = "run a built-in example end to end: certificate, Fig. 2, basins, exported
 
 
 def add_arguments(parser):
-    parser.add_argument("name", choices=EXAMPLES, help="built-in example")
+    parser.add_argument("name", nargs="?", choices=EXAMPLES, help="built-in example (see --list)")
+    parser.add_argument("--list", action="store_true",
+                        help="list the built-in examples (name, r, dim eta, affine in u, source) and exit")
     parser.add_argument("--out", type=Path, default=Path("nmpnn-out"),
                         help="output directory (default: ./nmpnn-out)")
     parser.add_argument("--basin-points", type=int, default=20,
@@ -30,6 +34,13 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
+    if args.list:
+        print(table(("name", "r", "dim eta", "affine in u", "description (source)"),
+                    [(s.name, s.r, s.n_eta, "yes" if s.affine else "no", s.description)
+                     for s in example_summaries()]))
+        return EXIT_OK
+    if args.name is None:
+        raise InputError("give the name of a built-in example, or --list to see them", "name")
     if args.basin_points < 2:
         raise InputError(f"must be at least 2, got {args.basin_points}", "--basin-points")
     if args.tf is not None and not args.tf > 0:
