@@ -29,7 +29,7 @@ def test_examples_load_with_the_papers_design_choices():
         (20, 4, 0.01, 0.1, 0.1, 0.1, 0.9)
     assert spec.sets.full.names == ("z1", "z2", "eta", "u")
     assert str(spec.model.bhat) == "u"
-    assert set(EXAMPLES) == {"paper", "paper_affine", "paper_repaired"}
+    assert EXAMPLES[:3] == ("paper", "paper_affine", "paper_repaired")      # then the plant library
     assert "exp((-sq(z1)))" in str(load_example("paper_affine").plant.b)
 
 
