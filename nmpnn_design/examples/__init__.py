@@ -81,10 +81,6 @@ class ExampleSummary:
     affine: bool
     description: str
 
-    def to_dict(self) -> dict:
-        return {"name": self.name, "r": self.r, "n_eta": self.n_eta, "affine": self.affine,
-                "description": self.description}
-
 
 def example_path(name: str) -> Path:
     """Path of the TOML file of a built-in example."""
