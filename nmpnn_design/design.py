@@ -142,7 +142,9 @@ class Design:
 
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
-            return design_internal(self.spec, proof_seconds=self.proof_seconds)
+            return design_internal(self.spec, proof_seconds=self.proof_seconds,
+                                   progress=None if self._progress is None else
+                                   (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})")))
         except AssumptionError as exc:
             return exc
 

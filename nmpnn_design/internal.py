@@ -24,9 +24,10 @@ same for every P1, and the correct bound becomes k_c > β1 − |F + gk| (β1 ≥
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional, Sequence, Union
+from typing import Any, Callable, Mapping, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -43,7 +44,8 @@ from .results import dataclass_to_dict
 from .sets import Box
 from .verdict import Brief, Verdict
 
-__all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
+__all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
+           "choose_lqr_gain", "sector_betas",
            "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "fit_sector",
            "LyapunovDesign", "design_lyapunov", "KcBound", "kc_bounds", "KcChoice", "choose_kc",
            "reference_functions", "InternalDesign", "design_internal"]
@@ -51,6 +53,8 @@ __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "SECTOR_INFLATIONS", "GainDesign", "d
 #: Strictness margins of the LMI (7): P1 ⪰ δ_P I, Q1 ⪰ μ I with μ ≥ δ_Q.
 LMI_MARGIN_P = 1e-6
 LMI_MARGIN_Q = 1e-6
+#: The family of ``k = "lqr"`` (:func:`choose_lqr_gain`): Q = I and these R, the plain R = 1 first.
+LQR_WEIGHTS_R = (1.0, 10.0, 100.0, 1000.0, 0.1, 0.01)
 #: Inflations ρ tried when proving the sector bound: c ← (1+ρ)c + ρ·(1e-2 max‖Δη‖, 0, 0).
 SECTOR_INFLATIONS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
 
@@ -60,9 +64,9 @@ SECTOR_INFLATIONS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
 class GainDesign(Brief):
     """k of eq. (5) with F + gk Hurwitz.
 
-    ``method`` is ``"user"``, ``"lqr"`` (python-control ``lqr`` with Q = I, R = 1,
-    k = −K) or ``"place"`` (``control.place`` at ``poles``) -- how k was chosen, not
-    a verdict method: a k that is not stabilizing raises :class:`AssumptionError`.
+    ``method`` is ``"user"``, ``"lqr"`` (python-control ``lqr`` with Q = I and weight
+    ``lqr_R``, k = −K) or ``"place"`` (``control.place`` at ``poles``) -- how k was chosen,
+    not a verdict method: a k that is not stabilizing raises :class:`AssumptionError`.
     """
 
     k: np.ndarray
@@ -71,6 +75,7 @@ class GainDesign(Brief):
     eigenvalues: np.ndarray
     hurwitz: bool
     reason: str
+    lqr_R: Optional[float] = None
 
     _key_numbers = ("k", "eigenvalues")
 
@@ -81,8 +86,11 @@ class GainDesign(Brief):
         return dataclass_to_dict(self)
 
 
-def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None) -> GainDesign:
+def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None, *, lqr_R: float = 1.0) -> GainDesign:
     """Gain k with F + gk Hurwitz (Assumption 1 guarantees one exists).
+
+    ``k = "lqr"`` is the LQR gain for Q = I and R = ``lqr_R`` (:func:`choose_lqr_gain` chooses
+    R from :data:`LQR_WEIGHTS_R` for the Section 3 constraints).
 
     Raises
     ------
@@ -104,7 +112,7 @@ def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None) -> Gai
 
     if isinstance(k, str):
         if k == "lqr":
-            K, _, _ = control.lqr(F, g.reshape(n, 1), np.eye(n), np.eye(1))
+            K, _, _ = control.lqr(F, g.reshape(n, 1), np.eye(n), lqr_R * np.eye(1))
             gain, method, poles = -np.asarray(K, float).ravel(), "lqr", None
         elif k == "place":
             if poles is None:
@@ -128,12 +136,14 @@ def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None) -> Gai
     eigs = np.linalg.eigvals(F + np.outer(g, gain))
     hurwitz = bool(np.all(eigs.real < 0))
     text = _format.eigenvalues(eigs)
+    lqr_R = float(lqr_R) if method == "lqr" else None
     if not hurwitz:
         raise AssumptionError(f"k = {gain.tolist()} does not make F + gk Hurwitz: eigenvalues {text}",
                               "internal.k", GainDesign(k=gain, method=method, poles=poles,
                                                        eigenvalues=eigs, hurwitz=False, reason=""))
-    return GainDesign(k=gain, method=method, poles=poles, eigenvalues=eigs, hurwitz=True,
-                      reason=f"F + gk Hurwitz ({method}): eigenvalues {text}")
+    return GainDesign(k=gain, method=method, poles=poles, eigenvalues=eigs, hurwitz=True, lqr_R=lqr_R,
+                      reason=f"F + gk Hurwitz ({method}{'' if lqr_R is None else f', R = {lqr_R:g}'}): "
+                             f"eigenvalues {text}")
 
 
 # -- 2. sector fit -------------------------------------------------------------------
@@ -605,24 +615,44 @@ def _operating_interval(k, h, eta_box: Box, z1_range: tuple, factor: float) -> O
 
 @dataclass(frozen=True, kw_only=True, repr=False)
 class KcChoice(Verdict):
-    """The k_c used: user-given (checked) or ``"auto"`` (chosen).
+    """The k_c used: user-given (checked) or ``"auto"`` (chosen by a constrained optimisation).
 
-    Verdict: ``holds`` (old name ``admissible``) -- k_c lies in the corrected (13)'s
-    admissible set (``method`` "numeric", as that set).
+    The feasible set of Theorem 1 (corrected) is
 
-    ``auto`` maximises over the admissible κ the tracking error the chain tolerates on
-    the operating set: min(E(κ), (m(κ)·r_box − D)/L), where E(κ) keeps z1 = y_d − e in
-    the z1 box and r_box = sqrt(2ℓ_box/σ_max) is the radius whose L1-level fits the η-box.
+        K = {k_c : corrected (13) (m(κ) > 0), y_d(Ω_η) ⊂ z1 box, the chain tolerates some |e| > 0},
+
+    with the chain's tolerable |e| at κ = k_c/factor
+
+        t(κ) = min(E(κ), (m(κ)·r_box − D)/L),
+
+    E(κ) the largest |e| keeping z1 = y_d(η) − e in the z1 box on Ω_η (positive exactly on the
+    operating interval), r_box = sqrt(2ℓ_box/σ_max) the radius whose L1-level fits the η-box,
+    D = c0σ_max, L = ‖P1g‖ + c1σ_max (corrected (11)–(12)).
+
+    Verdict: ``holds`` (old name ``admissible``) -- k_c ∈ K (``method`` "numeric", eigenvalues
+    in floating point).  ``"auto"`` maximises t over K; when K is empty it keeps the maximiser of
+    t over the corrected (13)'s set (so that y_d can still be built and simulated), ``holds`` is
+    False and ``reason`` names the constraints that conflict.
+
+    Attributes
+    ----------
+    tolerable_error : float or None
+        t at the k_c used (≤ 0 when k_c ∉ K; None when m(κ) ≤ 0).
+    predicted_tolerable_error : float or None
+        The same when positive, else None.
+    feasible_intervals : list of (lo, hi)
+        corrected (13) ∩ operating interval (K ⊂ these pieces).
     """
 
     k_c: float
     kappa: float
     source: str
     holds: bool
-    predicted_tolerable_error: Optional[float]
+    tolerable_error: Optional[float]
+    feasible_intervals: list
     reason: str
 
-    _key_numbers = ("k_c", "kappa", "predicted_tolerable_error")
+    _key_numbers = ("k_c", "kappa", "tolerable_error")
 
     @property
     def method(self) -> str:
@@ -634,15 +664,80 @@ class KcChoice(Verdict):
         return self.holds
 
     @property
+    def predicted_tolerable_error(self) -> Optional[float]:
+        t = self.tolerable_error
+        return t if t is not None and t > 0 else None
+
+    @property
     def witness(self) -> Optional[dict]:
         return None if self.holds else {"k_c": self.k_c}
 
     def to_dict(self) -> dict:
-        return dataclass_to_dict(self) | {"admissible": self.holds} | self.protocol_dict()
+        return (dataclass_to_dict(self) | {"admissible": self.holds,
+                                           "predicted_tolerable_error": self.predicted_tolerable_error}
+                | self.protocol_dict())
 
 
-def choose_kc(spec_kc, bound: KcBound, *, A, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> KcChoice:
-    """Check a user k_c against the corrected (13) or choose one (``"auto"``)."""
+def _feasible_pieces(bound: KcBound) -> list:
+    """corrected (13) ∩ operating interval, as k_c-intervals."""
+    op = bound.operating_interval
+    if op is None:
+        return []
+    pieces = [(max(lo, op[0]), min(hi, op[1])) for lo, hi in bound.intervals]
+    return [(lo, hi) for lo, hi in pieces if lo < hi]
+
+
+def _conflict(bound: KcBound, pieces: list, best: float) -> str:
+    """Which constraints of K conflict (K empty)."""
+    i13 = f"corrected (13) needs k_c ∈ {_format.intervals(bound.intervals)}"
+    op = bound.operating_interval
+    if op is None:
+        return f"{i13}; y_d(Ω_η) ⊂ z1 box holds for no k_c"
+    op_text = f"y_d(Ω_η) ⊂ z1 box needs k_c ∈ {_format.intervals([op])}"
+    if not pieces:
+        return f"{i13}; {op_text}: disjoint"
+    return (f"{i13}; {op_text}; on their intersection {_format.intervals(pieces)} the chain's tolerable |e| is "
+            f"at most {best:.4g} ≤ 0 (its ultimate set (D + L|e|)/m does not fit in the η-box)")
+
+
+def _maximise(fn, pieces_kappa: list) -> tuple:
+    """(max, argmax) of ``fn`` over open κ-intervals: a grid (linear on finite intervals, logarithmic
+    towards an infinite end), then bounded Brent between the best grid point's neighbours."""
+    from scipy.optimize import minimize_scalar
+
+    best = (-math.inf, None)
+    for lo_k, hi_k in pieces_kappa:
+        unit = max(abs(lo_k) if math.isfinite(lo_k) else 0.0, abs(hi_k) if math.isfinite(hi_k) else 0.0, 1.0)
+        if math.isfinite(lo_k) and math.isfinite(hi_k):
+            grid = np.linspace(lo_k, hi_k, 402)[1:-1]
+        else:
+            base = lo_k if math.isfinite(lo_k) else hi_k
+            side = 1.0 if math.isfinite(lo_k) else -1.0
+            grid = base + side * unit * np.logspace(-6, 4, 400)
+        values = np.array([fn(x) for x in grid])
+        i = int(np.argmax(values))
+        lo_r, hi_r = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+        res = minimize_scalar(lambda x: -fn(x), bounds=(min(lo_r, hi_r), max(lo_r, hi_r)),
+                              method="bounded", options={"xatol": 1e-10 * unit})
+        x, val = (float(res.x), -float(res.fun)) if -res.fun >= values[i] else (float(grid[i]), values[i])
+        if val > best[0]:
+            best = (val, x)
+    return best
+
+
+def choose_kc(spec_kc, bound: KcBound, *, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> KcChoice:
+    """Check a user k_c, or choose one (``"auto"``), against the feasible set K of :class:`KcChoice`.
+
+    ``"auto"`` maximises the chain's tolerable |e| t(κ) over the corrected (13)'s intervals
+    (t ≤ 0 outside K, so its maximiser lies in K when K is not empty); when that search finds no
+    t > 0 it also searches corrected (13) ∩ operating interval with a linear grid (K lies inside,
+    and may be too narrow for the logarithmic grid of an unbounded interval).
+
+    Raises
+    ------
+    AssumptionError
+        ``"auto"`` and the corrected (13) admits no k_c at all (parameter ``"internal.k_c"``).
+    """
     c0, c1, _ = c
     s_max = float(np.linalg.eigvalsh(P1).max())
     D, L = c0 * s_max, float(np.linalg.norm(P1 @ g)) + c1 * s_max
@@ -653,48 +748,44 @@ def choose_kc(spec_kc, bound: KcBound, *, A, k, P1, Q1, g, beta1, c, eta_box, z1
         E = inner_error_range(np.asarray(k) - kappa * (P1 @ g), eta_box, z1_range)
         return min(E, (m * r_box - D) / L) if m > 0 else -math.inf
 
-    if spec_kc != "auto":
-        k_c = float(spec_kc)
+    pieces = _feasible_pieces(bound)
+    i13 = _format.intervals(bound.intervals) or "∅"
+    if spec_kc == "auto":
+        if not bound.intervals:
+            raise AssumptionError(bound.reason, "internal.k_c")
+        best, kappa = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in bound.intervals])
+        if not best > 0 and pieces:
+            best_k, kappa_k = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in pieces])
+            if best_k > best:
+                best, kappa = best_k, kappa_k
+        k_c, source = kappa * bound.factor, "auto"
+    else:
+        k_c, source = float(spec_kc), "user"
         kappa = k_c / bound.factor
-        ok = bound.admits(k_c)
-        tol = tolerable(kappa)
-        reason = (f"k_c = {k_c:.6g} admissible (corrected (13): {_format.intervals(bound.intervals)})" if ok
-                  else f"k_c = {k_c:.6g} is NOT admissible: corrected (13) needs k_c ∈ "
-                       f"{_format.intervals(bound.intervals) or '∅'}")
-        op = bound.operating_interval
-        if op is not None and not op[0] < k_c < op[1]:
-            reason += (f"; y_d(η) leaves the z1 range on the η-box (needs k_c ∈ "
-                       f"{_format.intervals([op])})")
-        return KcChoice(k_c=k_c, kappa=kappa, source="user", holds=ok,
-                        predicted_tolerable_error=tol if tol > 0 else None, reason=reason)
-    if not bound.intervals:
-        raise AssumptionError(bound.reason, "internal.k_c")
-    from scipy.optimize import minimize_scalar
-
-    best = (-math.inf, None)
-    for lo, hi in bound.intervals:
-        lo_k, hi_k = lo / bound.factor, hi / bound.factor
-        unit = max(abs(lo_k) if math.isfinite(lo_k) else 0.0, abs(hi_k) if math.isfinite(hi_k) else 0.0, 1.0)
-        if math.isfinite(lo_k) and math.isfinite(hi_k):
-            grid = np.linspace(lo_k, hi_k, 402)[1:-1]
-        else:
-            base = lo_k if math.isfinite(lo_k) else hi_k
-            side = 1.0 if math.isfinite(lo_k) else -1.0
-            grid = base + side * unit * np.logspace(-6, 4, 400)
-        values = np.array([tolerable(x) for x in grid])
-        i = int(np.argmax(values))
-        lo_r, hi_r = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
-        res = minimize_scalar(lambda x: -tolerable(x), bounds=(min(lo_r, hi_r), max(lo_r, hi_r)),
-                              method="bounded", options={"xatol": 1e-10 * unit})
-        x, val = (float(res.x), -float(res.fun)) if -res.fun >= values[i] else (float(grid[i]), values[i])
-        if val > best[0]:
-            best = (val, x)
-    val, kappa = best
-    k_c = kappa * bound.factor
-    return KcChoice(k_c=k_c, kappa=kappa, source="auto", holds=bound.admits(k_c),
-                    predicted_tolerable_error=val if val > 0 else None,
-                    reason=f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({val:.4g}) over the "
-                           f"admissible set {_format.intervals(bound.intervals)}")
+        best = tolerable(kappa)
+    admits = bound.admits(k_c)
+    op = bound.operating_interval
+    in_op = op is not None and op[0] < k_c < op[1]
+    holds = bool(admits and best > 0)
+    tol = best if math.isfinite(best) else None
+    feasible = (f"K = corrected (13) {i13} ∩ y_d(Ω_η) ⊂ z1 box "
+                f"{_format.intervals([op]) if op else '∅'} ∩ {{tolerable |e| > 0}}")
+    if source == "auto" and holds:
+        reason = f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({best:.4g}) over the feasible set {feasible}"
+    elif source == "auto":
+        reason = (f"no k_c satisfies every constraint: {_conflict(bound, pieces, best)}; k_c = {k_c:.6g} "
+                  f"(the best of the corrected (13)'s set, tolerable |e| = {best:.4g}) is used for y_d but the "
+                  "Section 3 constraints do not hold")
+    elif holds:
+        reason = f"k_c = {k_c:.6g} is in the feasible set {feasible} (tolerable |e| = {best:.4g})"
+    else:
+        failed = ([] if admits else [f"corrected (13) needs k_c ∈ {i13}"]) + \
+            ([] if in_op else [f"y_d(Ω_η) leaves the z1 box (needs k_c ∈ {_format.intervals([op]) if op else '∅'})"]) + \
+            ([] if best > 0 or not (admits and in_op) else
+             [f"the chain's tolerable |e| is {best:.4g} ≤ 0 (its ultimate set does not fit in the η-box)"])
+        reason = f"k_c = {k_c:.6g} is NOT admissible: " + "; ".join(failed)
+    return KcChoice(k_c=k_c, kappa=kappa, source=source, holds=holds, tolerable_error=tol,
+                    feasible_intervals=pieces, reason=reason)
 
 
 # -- 5. v and y_d --------------------------------------------------------------------
@@ -785,16 +876,72 @@ class InternalDesign(Brief):
         return d
 
 
+def sector_betas(c, k, g) -> tuple:
+    """β1 = c2 + c1‖k‖ and β2 = c1/‖g‖ of (8)."""
+    return (float(c[2] + c[1] * np.linalg.norm(k)), float(c[1] / np.linalg.norm(g)))
+
+
+def _section3_for_gain(plant, k, c, eta_box: Box, z1_range: tuple, Q1, k_c) -> tuple:
+    """(LMI (7), corrected (13) bound, k_c choice) for the gain k and proved sector constants c;
+    the bound and the choice are None when (7) has no solution."""
+    A = plant.F + np.outer(plant.g, k)
+    beta1, beta2 = sector_betas(c, k, plant.g)
+    lyap = design_lyapunov(A, Q1=Q1, beta2=beta2)
+    if not lyap.feasible:
+        return lyap, None, None
+    bound = kc_bounds(A, lyap.P1, lyap.Q1, plant.g, beta1, beta2, c[1], k=k, eta_box=eta_box, z1_range=z1_range)
+    choice = choose_kc(k_c, bound, k=k, P1=lyap.P1, Q1=lyap.Q1, g=plant.g, beta1=beta1, c=c, eta_box=eta_box,
+                       z1_range=z1_range)
+    return lyap, bound, choice
+
+
+def choose_lqr_gain(plant, c, eta_box: Box, z1_range: tuple, *, Q1=None) -> GainDesign:
+    """``k = "lqr"`` as a constrained choice over the family Q = I, R ∈ :data:`LQR_WEIGHTS_R`.
+
+    For each R: the LQR gain, the LMI (7) (or the Lyapunov equation for a user ``Q1``), the
+    corrected (13) and the automatic k_c (:func:`choose_kc`); the gain whose k_c lies in the feasible
+    set K with the largest tolerable |e| wins (ties: the earlier R, the plain R = 1 first).  When no R
+    gives a non-empty K the plain LQR gain (R = 1) is returned, with the family's outcome in
+    ``reason``.  The sector constants ``c`` do not depend on k (fitted once); each candidate costs an
+    LMI and a k_c search (about 0.1 s).  The choice ranks by the automatic k_c even when the spec
+    gives k_c: it asks whether the Section 3 constraints can hold for this k at all.
+    """
+    tried, best = [], None
+    for R in LQR_WEIGHTS_R:
+        gain = design_gain(plant.F, plant.g, "lqr", lqr_R=R)
+        try:
+            lyap, _, choice = _section3_for_gain(plant, gain.k, c, eta_box, z1_range, Q1, "auto")
+        except AssumptionError as exc:
+            tried.append(f"R = {R:g}: {exc}")
+            continue
+        if choice is None:
+            tried.append(f"R = {R:g}: (7) {lyap.reason}")
+            continue
+        tol = choice.tolerable_error
+        tried.append(f"R = {R:g}: tolerable |e| {'n/a' if tol is None else f'{tol:.4g}'}")
+        if choice.holds and (best is None or tol > best[0]):
+            best = (tol, gain)
+    family = f"LQR family Q = I, R ∈ {list(LQR_WEIGHTS_R)} ({'; '.join(tried)})"
+    if best is None:
+        plain = design_gain(plant.F, plant.g, "lqr")
+        return dataclasses.replace(plain, reason=f"{plain.reason}; no R of the {family} gives a feasible k_c: the "
+                                                 "plain LQR gain (R = 1) is used")
+    tol, gain = best
+    return dataclasses.replace(gain, reason=f"{gain.reason}; chosen for the largest tolerable |e| ({tol:.4g}) "
+                                            f"over the {family}")
+
+
 def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="mean",
                     proof_seconds: float = 10.0, certify: bool = True, n_random: int = 20000,
-                    seed: int = 0) -> InternalDesign:
+                    seed: int = 0, progress: Optional[Callable[[str, float], None]] = None) -> InternalDesign:
     """Design and verify Section 3 for a :class:`~nmpnn_design.spec.DesignSpec`.
 
     Parameters
     ----------
     spec : DesignSpec
         Uses ``spec.plant``, ``spec.sets.z`` (z1 range), ``spec.sets.eta`` and
-        ``spec.internal`` (k, poles, Q1, k_c).
+        ``spec.internal`` (k, poles, Q1, k_c).  ``k = "lqr"`` is chosen by
+        :func:`choose_lqr_gain`, ``k_c = "auto"`` by :func:`choose_kc`.
     e_range : (lo, hi), optional
         e-interval of the ISPS certificate (default: from the z1 box, see
         :func:`nmpnn_design.isps.certify_isps`).
@@ -803,36 +950,40 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         Budget of each branch-and-bound proof.
     certify : bool
         Build the ISPS certificate (slowest step).
+    progress : callable, optional
+        ``progress(stage, fraction)`` before each step (fraction of Section 3 done, 0 to 1).
 
     Raises
     ------
     AssumptionError
         (F, g) not stabilizable, user k not stabilizing, c1 ≥ ‖g‖ (``plant.delta_eta``),
         the LMI infeasible or its re-check failing (``internal.Q1``), no admissible
-        k_c for ``"auto"`` (``internal.k_c``).  A user k_c outside the admissible set
-        is a verdict (``kc_choice.admissible``), not an error.
+        k_c for ``"auto"`` (``internal.k_c``).  A k_c outside the feasible set is a verdict
+        (``kc_choice.holds``), not an error.
     """
+    def report(stage, fraction):
+        if progress is not None:
+            progress(stage, fraction)
+
     plant = spec.plant
     internal = spec.internal
     gain = design_gain(plant.F, plant.g, internal.k, internal.poles)
-    A = plant.F + np.outer(plant.g, gain.k)
     z1_range = spec.sets.z.range_of("z1")
+    report("Section 3: sector bound (2)", 0.0)
     sector = fit_sector(plant, z1_range, spec.sets.eta, objective=sector_objective,
                         max_seconds=proof_seconds, n_random=n_random, seed=seed)
     if not sector.assumption1:
         raise AssumptionError(sector.reason, "plant.delta_eta", sector)
-    g_norm = float(np.linalg.norm(plant.g))
-    c0, c1, c2 = sector.c
-    beta1 = c2 + c1 * float(np.linalg.norm(gain.k))
-    beta2 = c1 / g_norm
-    lyap = design_lyapunov(A, Q1=internal.Q1, beta2=beta2)
+    if internal.k == "lqr":
+        report("Section 3: LQR family for k", 0.1)
+        gain = choose_lqr_gain(plant, sector.c, spec.sets.eta, z1_range, Q1=internal.Q1)
+    report("Section 3: LMI (7) and k_c", 0.15)
+    beta1, beta2 = sector_betas(sector.c, gain.k, plant.g)
+    lyap, bound, choice = _section3_for_gain(plant, gain.k, sector.c, spec.sets.eta, z1_range, internal.Q1,
+                                             internal.k_c)
     if not lyap.feasible:
         raise AssumptionError(f"eq. (7): {lyap.reason}", "internal.Q1", lyap)
     P1, Q1 = lyap.P1, lyap.Q1
-    bound = kc_bounds(A, P1, Q1, plant.g, beta1, beta2, c1, k=gain.k, eta_box=spec.sets.eta,
-                      z1_range=z1_range)
-    choice = choose_kc(internal.k_c, bound, A=A, k=gain.k, P1=P1, Q1=Q1, g=plant.g, beta1=beta1,
-                       c=sector.c, eta_box=spec.sets.eta, z1_range=z1_range)
     v_fn, yd_fn = reference_functions(plant.eta, gain.k, P1, plant.g, choice.kappa)
     eta, e, eta_dot, _ = closed_loop_expressions(plant, gain.k, P1, choice.kappa)
     cl_fn = ca.Function("eta_dot", [eta, e], [eta_dot], ["eta", "e"], ["eta_dot"])
@@ -840,7 +991,10 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     if certify:
         cert = certify_isps(plant, k=gain.k, P1=P1, Q1=Q1, kappa=choice.kappa, k_c=choice.k_c,
                             c=sector.c, beta1=beta1, eta_box=spec.sets.eta, z1_range=z1_range,
-                            e_range=e_range, max_seconds=proof_seconds, n_random=n_random, seed=seed)
+                            e_range=e_range, max_seconds=proof_seconds, n_random=n_random, seed=seed,
+                            progress=None if progress is None else
+                            (lambda stage, fraction: progress(stage, 0.2 + 0.8 * fraction)))
+    report("Section 3: done", 1.0)
     return InternalDesign(k=gain.k, g=plant.g.copy(), P1=P1, Q1=Q1, k_c=choice.k_c, kappa=choice.kappa,
                           beta1=beta1, beta2=beta2, gain=gain, sector=sector, lyapunov=lyap,
                           kc_bound=bound, kc_choice=choice, isps=cert, reference_function=yd_fn,

@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import casadi as ca
 import numpy as np
@@ -62,6 +62,8 @@ __all__ = ["E_FACTORS", "chain_matrices", "chain_decay", "admissible_kappa", "co
 _THETA_GRID = tuple(np.concatenate([np.logspace(-4, -1, 25), np.linspace(0.1, 0.95, 35)]))
 #: Inflations of d tried when proving the ISPS inequality (relative to the dL1/dt scale).
 _D_INFLATIONS = (0.0, 1e-4, 1e-3, 1e-2, 5e-2)
+#: Fractions of a_lin (the decay rate of L1 at the origin) of the fitted candidates (a, b, d).
+_FIT_FRACTIONS = (0.9, 0.7, 0.5, 0.3, 0.1)
 #: Fractions of the e-range tried when the certificate is vacuous on the full range.
 E_FACTORS = (1.0, 0.5, 0.25, 0.125, 0.0625)
 
@@ -94,20 +96,28 @@ def chain_matrices(P1, Q1, g, beta1: float, c1: float, theta: float) -> tuple:
 def chain_decay(P1, Q1, g, beta1: float, c1: float, kappa: float) -> tuple:
     """m(κ) = max over θ of λ_min(M(κ, θ)) and the maximising θ (corrected (11)).
 
+    Every θ of the grid at once (a stack of symmetric eigenvalue problems; the same arithmetic
+    as :func:`chain_matrices`, the first maximising θ on ties).
+
     Returns
     -------
     (m, theta) : (float, float)
         dL1/dt ≤ −m‖η‖² + D‖η‖ + L‖η‖|e| wherever the sector bound (2) holds.
     """
-    g = np.asarray(g, float).ravel()
-    best = (-math.inf, float("nan"))
-    for theta in _thetas(c1, float(np.linalg.norm(g))):
-        m0, mp, mm = chain_matrices(P1, Q1, g, beta1, c1, theta)
-        mat = m0 + kappa * mp if kappa >= 0 else m0 + abs(kappa) * mm
-        lam = float(np.linalg.eigvalsh(0.5 * (mat + mat.T)).min())
-        if lam > best[0]:
-            best = (lam, float(theta))
-    return best
+    P1, Q1, g = np.asarray(P1, float), np.asarray(Q1, float), np.asarray(g, float).ravel()
+    thetas = np.array(_thetas(c1, float(np.linalg.norm(g))))
+    n = P1.shape[0]
+    sig_max = float(np.linalg.eigvalsh(P1).max())
+    h = P1 @ g
+    hh = np.outer(h, h)
+    young = np.zeros_like(thetas) if c1 == 0.0 else (c1 / (2.0 * np.sqrt(thetas))) ** 2
+    m0 = 0.5 * Q1 - beta1 * sig_max * np.eye(n)
+    sign = 1.0 if kappa >= 0 else -1.0
+    slope = (sign - thetas)[:, None, None] * hh - (young[:, None, None] * P1) @ P1
+    mat = m0 + abs(kappa) * slope
+    lam = np.linalg.eigvalsh(0.5 * (mat + np.swapaxes(mat, 1, 2))).min(axis=1)
+    i = int(np.argmax(lam))
+    return float(lam[i]), float(thetas[i])
 
 
 def _positive_interval(m0, m1) -> Optional[tuple]:
@@ -411,8 +421,13 @@ def level_in_box(P1, eta_box: Box) -> float:
 
 def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1: float,
                  eta_box: Box, z1_range: tuple, e_range: Optional[tuple] = None,
-                 max_seconds: float = 10.0, n_random: int = 20000, seed: int = 0) -> ISPSCertificate:
+                 max_seconds: float = 10.0, n_random: int = 20000, seed: int = 0,
+                 progress: Optional[Callable[[str, float], None]] = None) -> ISPSCertificate:
     """Build and verify an ISPS certificate (a, b, d) for the closed loop (6).
+
+    The region is part of the choice: the e-range is the largest of ``E_FACTORS`` × the default
+    (or user) e-range on which a candidate (a, b, d) is proved with its ultimate set inside the
+    η-box (so the tolerable |e| is positive); the reason states it.
 
     Parameters
     ----------
@@ -432,6 +447,8 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         z1 = y_d(η) − e in ``z1_range`` (then the chain's sector bound applies).
     max_seconds : float
         Budget of each call of :func:`~nmpnn_design.interval.prove`.
+    progress : callable, optional
+        ``progress(stage, fraction)`` before each candidate's proof (fraction 0 to 1).
     """
     from .interval import prove
 
@@ -490,24 +507,42 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
 
     eval_fn = ca.Function("dL1", [ca.vertcat(eta, e)], [dL1])
 
-    def samples(lo, hi):
-        box = eta_box.product(Box(("e",), np.array([lo]), np.array([hi])))
-        points = np.vstack([box.grid(_per_axis(box.dim)), box.corners(), box.sample(n_random, seed)])
-        dl1 = np.array(eval_fn.map(points.shape[0])(points.T)).ravel()
-        return box, points, dl1, np.sum(points[:, :-1] ** 2, axis=1), points[:, -1] ** 2
+    sampled = {}
 
-    def attempt(factor):
-        """Best certificate on η-box × factor·[e_lo, e_hi]: (rank, source, a, b, d, result, level)."""
+    def samples(lo, hi):
+        if (lo, hi) not in sampled:
+            box = eta_box.product(Box(("e",), np.array([lo]), np.array([hi])))
+            points = np.vstack([box.grid(_per_axis(box.dim)), box.corners(), box.sample(n_random, seed)])
+            dl1 = np.array(eval_fn.map(points.shape[0])(points.T)).ravel()
+            sampled[(lo, hi)] = box, points, dl1, np.sum(points[:, :-1] ** 2, axis=1), points[:, -1] ** 2
+        return sampled[(lo, hi)]
+
+    def report(stage, fraction):
+        if progress is not None:
+            progress(stage, fraction)
+
+    def attempt(index, factor):
+        """Best certificate on η-box × factor·[e_lo, e_hi]: (rank, source, a, b, d, result, level).
+
+        d is inflated only while the ultimate set stays inside the η-box (d < d_max): a vacuous
+        certificate is not worth a proof."""
         lo, hi, E_cert = factor * e_lo, factor * e_hi, factor * E
         box, points, dl1, eta_sq, e_sq = samples(lo, hi)
         scale = float(max(np.max(np.abs(dl1)), 1e-12))
         chain = chain_at(E_cert)
-        candidates = [("chain", chain.a, chain.b, chain.d)] if chain.holds else []
-        candidates += _fitted_candidates(dl1, eta_sq, e_sq, E_cert, jac, P1, sig_max)
         best, tried = None, []
-        for source, a, b, d in candidates:
-            result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d,
-                                           scale, max_seconds)
+
+        def candidates():                # the chain first; the fitted LPs only when it does not suffice
+            if chain.holds:
+                yield "chain", chain.a, chain.b, chain.d
+            yield from _fitted_candidates(dl1, eta_sq, e_sq, E_cert, jac, P1, sig_max)
+
+        for j, (source, a, b, d) in enumerate(candidates()):
+            report(f"ISPS certificate: |e| ≤ {factor:g}·E, candidate {j + 1} ({source})",
+                   (index + j / (1 + len(_FIT_FRACTIONS))) / len(E_FACTORS))
+            d_max = 2.0 * a * level_box / sig_max - b * E_cert ** 2
+            result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
+                                           max_seconds, d_max=d_max)
             tried.append(f"{source} (a={a:.3g}): {result['reason']}")
             if result["verdict"] not in ("proved", "sampled"):
                 continue
@@ -534,25 +569,35 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                      f"this box: {paper.reason}")
     notes.append("the printed (11) has −Q1m‖η‖²; for L1 = ½ηᵀP1η it is −½Q1m‖η‖² (erratum 4)")
 
-    # largest e-range (full, then shrunk) on which a non-vacuous certificate is proved
-    first = None
-    for factor in E_FACTORS:
-        best, tried, chain, (lo, hi), n = attempt(factor)
-        first = first or (best, tried, chain, (lo, hi), n)
-        if best is not None and best[0][0] and best[0][1]:
-            break
-    else:
-        best, tried, chain, (lo, hi), n = first
+    # the region: the largest e-range (full, then shrunk by E_FACTORS) with a proved, non-vacuous
+    # certificate.  With y_d(Ω_η) outside the z1 box no e-range keeps z1 in its operating set: the
+    # verdict is False whatever is proved, so nothing is searched.
+    no_room = source_e == "z1-box" and E_inner <= 0
+    best, tried, chain, (lo, hi), n = None, [], chain_at(0.0), (0.0, 0.0), 0
+    factor = 1.0
+    if not no_room:
+        first = None
+        for index, factor in enumerate(E_FACTORS):
+            best, tried, chain, (lo, hi), n = attempt(index, factor)
+            first = first or (best, tried, chain, (lo, hi), n)
+            if best is not None and best[0][0] and best[0][1]:
+                break
+        else:
+            best, tried, chain, (lo, hi), n = first
+            factor = E_FACTORS[0]
     if factor < 1.0 and best is not None and best[0][0] and best[0][1]:
         notes.append(f"no non-vacuous certificate on the full e-range [{e_lo:.4g}, {e_hi:.4g}]; "
                      f"certified on the reduced range [{lo:.4g}, {hi:.4g}]")
     E_cert = max(-lo, hi)
+    report("ISPS certificate: done", 1.0)
 
     unstable = bool(np.any(lin_eigs.real > 0))
     if best is None:
         why = ("the origin is unstable: the linearisation at (η, e) = (0, 0) has eigenvalues "
                f"{_format.eigenvalues(lin_eigs)} (Lyapunov's indirect method), so no ISPS certificate with "
                "a > 0 exists near η = 0" if unstable else
+               f"y_d(η) leaves the z1 box on the η-box (needs margin > 0, has {E_inner:.4g}): no e-range keeps "
+               "z1 in its operating set, so ISPS with input e cannot be shown (nothing searched)" if no_room else
                "no candidate (a, b, d) with a > 0 passed the sampled check")
         if tried:
             why += "; tried: " + "; ".join(tried)
@@ -567,22 +612,23 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     d = result["d"]
     tolerable = tolerable_error(a, b, d, sig_max, level_box, E_cert)
     method = "proved" if result["verdict"] == "proved" else "sampled"
-    if source_e == "z1-box" and E_inner <= 0:
-        holds = False
-        reason = (f"y_d(η) leaves the z1 box on the η-box (needs margin > 0, has {E_inner:.4g}): "
-                  "no e-range keeps z1 in its operating set, so ISPS with input e is not shown "
-                  f"(the inequality was {method} at e = 0 only)")
-    elif level >= level_box:
+    region = (f"region Ω_η × |e| ≤ {E_cert:.4g} ({factor:g} × the {source_e} e-range, the largest of "
+              f"{list(E_FACTORS)} × it with a proved, non-vacuous certificate)")
+    if level >= level_box:
         holds = False
         reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on the box, but the ultimate set "
                   f"{{L1 ≤ {level:.4g}}} for sup|e| = {E_cert:.4g} is not inside the η-box (largest "
                   f"level inside: {level_box:.4g}), also on reduced e-ranges: the certificate is "
                   "vacuous on this box")
+    elif not (tolerable is not None and tolerable > 0):
+        holds = False
+        reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on η-box × e ∈ [{lo:.4g}, {hi:.4g}], but the "
+                  "e-range has no positive |e|: ISPS with input e is not shown")
     elif method == "proved":
         holds = True
         reason = (f"proved on η-box × e ∈ [{lo:.4g}, {hi:.4g}] ({source} constants; "
                   f"{result['reason']}); ultimate set {{L1 ≤ {level:.4g}}} inside the η-box "
-                  f"(largest level {level_box:.4g})")
+                  f"(largest level {level_box:.4g}); {region}")
     else:
         holds = None
         reason = f"sampled only, proof undecided: {result['reason']}"
@@ -649,7 +695,7 @@ def _fitted_candidates(dl1, eta_sq, e_sq, E, jac, P1, sig_max) -> list:
         return []
     found = []
     bvar, dvar = cp.Variable(nonneg=True), cp.Variable(nonneg=True)
-    for frac in (0.9, 0.7, 0.5, 0.3, 0.1):
+    for frac in _FIT_FRACTIONS:
         a = frac * a_lin
         prob = cp.Problem(cp.Minimize(bvar * max(E, 1e-6) ** 2 + dvar),
                           [bvar * e_sq + dvar >= dl1 + a * eta_sq])
@@ -668,19 +714,33 @@ def _fitted_candidates(dl1, eta_sq, e_sq, E, jac, P1, sig_max) -> list:
 
 
 def _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
-                          max_seconds) -> dict:
-    """Sampled check, then prove −a‖η‖² + b e² + d' − dL1 > 0 with d' = d + δ, δ growing."""
+                          max_seconds, d_max: float = math.inf) -> dict:
+    """Sampled check, then prove −a‖η‖² + b e² + d' − dL1 > 0 for d' = d + δ·scale, δ from
+    :data:`_D_INFLATIONS` with d' < ``d_max`` (beyond it the certificate would be vacuous).
+
+    The weakest statement (largest d') first: when it is not proved, the stronger ones are not tried
+    (one proof instead of five for a candidate that fails); when it is, d' is tightened down the
+    ladder until a proof fails, and the smallest proved d' is kept."""
     res = -a * eta_sq + b * e_sq + d - dl1
     sampled_min = float(res.min())
     if sampled_min < 0:
         i = int(np.argmin(res))
         return {"verdict": "refuted", "d": d, "sampled_min": sampled_min, "proof": None,
                 "reason": f"sampled residual {sampled_min:.4g} < 0 at {_fmt(dict(zip(box.names, points[i])))}"}
-    for rel in _D_INFLATIONS:
-        d_try = d + rel * scale
+    ladder = [d + rel * scale for rel in _D_INFLATIONS if d + rel * scale < d_max]
+    if not ladder:
+        return {"verdict": "sampled", "d": d, "sampled_min": sampled_min, "proof": None,
+                "reason": "sampled only (its ultimate set leaves the η-box: not worth a proof)"}
+    proved, failed = None, None
+    for d_try in reversed(ladder):
         proof = prove(residual_fn(a, b, d_try), box, ">", 0.0, max_seconds=max_seconds)
-        if proof.holds:
-            return {"verdict": "proved", "d": d_try, "sampled_min": sampled_min,
-                    "proof": proof.to_dict(), "reason": proof.reason}
-    return {"verdict": "sampled", "d": d, "sampled_min": sampled_min, "proof": proof.to_dict(),
-            "reason": proof.reason}
+        if not proof.holds:
+            failed = proof
+            break
+        proved = (d_try, proof)
+    if proved is not None:
+        d_try, proof = proved
+        return {"verdict": "proved", "d": d_try, "sampled_min": sampled_min,
+                "proof": proof.to_dict(), "reason": proof.reason}
+    return {"verdict": "sampled", "d": d, "sampled_min": sampled_min, "proof": failed.to_dict(),
+            "reason": failed.reason}

@@ -16,7 +16,8 @@ from hypothesis import given, settings, strategies as st
 from helpers import example_spec
 from nmpnn_design.errors import AssumptionError, InputError
 from nmpnn_design._exact import exactly_positive_definite
-from nmpnn_design.internal import design_gain, design_internal, design_lyapunov, fit_sector, kc_bounds
+from nmpnn_design.internal import (LQR_WEIGHTS_R, design_gain, design_internal, design_lyapunov, fit_sector,
+                                   kc_bounds)
 from nmpnn_design.isps import admissible_kappa, chain_decay
 from nmpnn_design.spec import load_spec
 
@@ -351,8 +352,10 @@ def test_random_scalar_plants_lqr_auto_certificate_is_sound(seed):
         "error_dynamics": {"N_L": [1.0], "D_L": [1.0], "N_ad": [1.0], "D_ad": [1.0], "T": [1.0]},
     })
     d = design_internal(spec, **FAST)
-    # LQR with Q = R = 1 (scalar CARE): k = −(F + sqrt(F² + g²))/g
-    assert d.k[0] == pytest.approx(-(F + math.sqrt(F ** 2 + g ** 2)) / g, rel=1e-8)
+    # LQR with Q = 1 and the family's R (scalar CARE 2FX − g²X²/R + 1 = 0): k = −(F + sqrt(F² + g²/R))/g
+    R = d.gain.lqr_R
+    assert R in LQR_WEIGHTS_R and d.kc_choice.holds
+    assert d.k[0] == pytest.approx(-(F + math.sqrt(F ** 2 + g ** 2 / R)) / g, rel=1e-8)
     assert d.lyapunov.feasible and d.lyapunov.exact_pd and d.P1[0, 0] == pytest.approx(1.0, abs=1e-6)
     cert = d.isps
     assert cert.holds is True and cert.method == "proved"

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._exact import fmpq_matrix, prove_positive_definite
-from ..internal import (SECTOR_INFLATIONS, choose_kc, design_gain, design_internal, design_lyapunov, kc_bounds,
-                        sector_bump, sector_lp, sector_margin_function)
+from ..internal import (SECTOR_INFLATIONS, choose_kc, choose_lqr_gain, design_gain, design_internal, design_lyapunov,
+                        kc_bounds, sector_betas, sector_bump, sector_lp, sector_margin_function)
 from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in_box, origin_jacobian,
                     tolerable_error)
 from ..errors import AssumptionError
@@ -141,13 +141,20 @@ class Lyapunov(_Section3):
         plant, n = spec.plant, claim.numbers
         k, P1, A = _lyapunov_numbers(spec, {self.key: claim})
         Q1 = np.atleast_2d(np.asarray(n["Q1"], float))
-        if spec.internal.k in ("lqr", "place"):                 # deterministic: pins the k the spec asks for
+        c = _sector_constants(earlier)
+        if spec.internal.k == "lqr":                 # deterministic: the LQR family re-chosen with the stored c
+            same_array("k (the LQR family re-chosen)", k, memoized(
+                ("lqr_gain", plant.F.tobytes(), plant.g.tobytes(), c, spec.sets.eta.lower.tobytes(),
+                 spec.sets.eta.upper.tobytes(), spec.sets.z.range_of("z1"),
+                 None if spec.internal.Q1 is None else spec.internal.Q1.tobytes()),
+                lambda: choose_lqr_gain(plant, c, spec.sets.eta, spec.sets.z.range_of("z1"), Q1=spec.internal.Q1).k))
+        elif spec.internal.k == "place":             # deterministic: pins the k the spec asks for
             same_array("k", k, design_gain(plant.F, plant.g, spec.internal.k, spec.internal.poles).k)
         else:
             same_array("k", k, spec.internal.k, rtol=0)
         # (7) re-solved (the Lyapunov equation, or the LMI with its fixed scale σ_max(P1) ≤ 1; convex, no budget):
         # P1 sets κ and y_d(η), so it is the spec's design, not any P1 that satisfies (7)
-        beta2 = earlier[Sector.key].numbers["c1"] / float(np.linalg.norm(plant.g))
+        beta2 = sector_betas(c, k, plant.g)[1]
         lyap = memoized(("lyapunov", A.tobytes(), None if spec.internal.Q1 is None else spec.internal.Q1.tobytes(),
                          beta2), lambda: design_lyapunov(A, Q1=spec.internal.Q1, beta2=beta2))
         if lyap.P1 is None:
@@ -196,36 +203,43 @@ class KcAdmissible(_Section3):
 
     def verify_numbers(self, spec, claim, earlier):
         n = claim.numbers
-        c = earlier[Sector.key].numbers
+        c = _sector_constants(earlier)
         k, P1, A = _lyapunov_numbers(spec, earlier)
         Q1 = np.atleast_2d(np.asarray(earlier[Lyapunov.key].numbers["Q1"], float))
         g = spec.plant.g
-        beta1 = c["c2"] + c["c1"] * float(np.linalg.norm(k))
-        beta2 = c["c1"] / float(np.linalg.norm(g))
+        beta1, beta2 = sector_betas(c, k, g)
         same_array("beta1", n["beta1"], beta1)
         same_array("beta2", n["beta2"], beta2)
-        bound = kc_bounds(A, P1, Q1, g, beta1, beta2, c["c1"], k=k, eta_box=spec.sets.eta,
+        bound = kc_bounds(A, P1, Q1, g, beta1, beta2, c[1], k=k, eta_box=spec.sets.eta,
                           z1_range=spec.sets.z.range_of("z1"))
         same_array("kc_lower_bound", n["kc_lower_bound"], np.nan if bound.lower is None else bound.lower,
                    rtol=1e-7)
         same_array("kc_lower_bound_paper", n["kc_lower_bound_paper"], bound.paper_lower)
         same_array("kappa", n["kappa"], n["k_c"] / bound.factor)
         same_array("y_d_gain", n["y_d_gain"], k - n["kappa"] * (P1 @ g))
-        if spec.internal.k_c == "auto":              # the same deterministic choice, from the stored numbers
-            same_array("k_c (re-chosen for k_c = \"auto\")", n["k_c"],
-                       _auto_kc(bound, A, k, P1, Q1, g, beta1, (c["c0"], c["c1"], c["c2"]), spec.sets.eta,
-                                spec.sets.z.range_of("z1")))
+        # the design's rule from the stored numbers: "auto" re-chosen, a user k_c checked; the verdict is
+        # membership of the feasible set K (corrected (13), y_d(Ω_η) in the z1 box, tolerable |e| > 0)
+        choice = _kc_choice(spec.internal.k_c, bound, k, P1, Q1, g, beta1, c, spec.sets.eta,
+                            spec.sets.z.range_of("z1"))
+        if spec.internal.k_c == "auto":
+            same_array("k_c (re-chosen for k_c = \"auto\")", n["k_c"], choice.k_c)
         else:
             same_array("k_c", n["k_c"], spec.internal.k_c, rtol=0)
-        return bound.admits(n["k_c"]), "numeric", bound.reason
+        return choice.holds, choice.method, choice.reason
 
 
-def _auto_kc(bound, A, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> float:
-    """k_c = "auto" re-chosen by :func:`~nmpnn_design.internal.choose_kc` from the stored numbers."""
-    key = ("auto_kc", repr(bound.to_dict()), A.tobytes(), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(),
+def _sector_constants(earlier) -> tuple:
+    """(c0, c1, c2) from the stored sector claim."""
+    c = earlier[Sector.key].numbers
+    return (c["c0"], c["c1"], c["c2"])
+
+
+def _kc_choice(spec_kc, bound, k, P1, Q1, g, beta1, c, eta_box, z1_range):
+    """:func:`~nmpnn_design.internal.choose_kc` from the stored numbers (memoized)."""
+    key = ("kc_choice", spec_kc, repr(bound.to_dict()), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(),
            beta1, c, eta_box.lower.tobytes(), eta_box.upper.tobytes(), z1_range)
-    return memoized(key, lambda: choose_kc("auto", bound, A=A, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c,
-                                           eta_box=eta_box, z1_range=z1_range).k_c)
+    return memoized(key, lambda: choose_kc(spec_kc, bound, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c,
+                                           eta_box=eta_box, z1_range=z1_range))
 
 
 class ISPS(_Section3):
