@@ -5,8 +5,10 @@ When the Section 3 design cannot be built (:class:`~nmpnn_design.errors.Assumpti
 e.g. a user k that does not stabilise F + gk, c1 ≥ ‖g‖, or no admissible k_c for ``"auto"``),
 every claim of the section fails with that reason, no numbers, and the failing parameter as its
 witness.  There are then no numbers to check, so ``verify`` re-runs the Section 3 design up to
-the failure (deterministic; without the ISPS proof) and expects the same failing parameter: the
-one place where ``verify`` calls a design step.
+the failure (deterministic; without the ISPS proof) and expects the same failing parameter.
+Otherwise ``verify`` re-runs only the deterministic choices from the stored numbers: ``k = "lqr"``
+(:func:`~nmpnn_design.internal.choose_lqr_gain` with the stored sector constants) and k_c
+(:func:`~nmpnn_design.internal.choose_kc`, whose feasible set K decides the k_c claim).
 """
 
 from __future__ import annotations
