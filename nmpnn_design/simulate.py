@@ -489,6 +489,13 @@ class Simulator:
     def mode(self) -> str:
         return self.closed_loop.mode
 
+    @property
+    def interval_function(self) -> ca.Function:
+        """The one-period map of the sampled-data loop, ``advance(S, law) -> (S_next, record)``
+        on S = [x; xc; taps] (what every run chains; :mod:`nmpnn_design.local_stability`
+        linearises it)."""
+        return self._interval
+
     # -- construction ------------------------------------------------------------------
     def _build(self):
         cl, opt = self.closed_loop, self.options
