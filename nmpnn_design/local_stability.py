@@ -280,7 +280,8 @@ class _Loop:
         return np.flatnonzero(kink.any(axis=0)), np.flatnonzero(kink.any(axis=1))
 
     def expm_transition(self, S, u, law, Td) -> tuple:
-        """M from the held-tap linearisation and the ZOH expm (exact at an equilibrium)."""
+        """M from the held-tap linearisation and the ZOH expm (exact at an equilibrium), and the
+        held-tap Jacobian A = ∂Ẋ/∂X."""
         cl, nX, nT = self.cl, self.nX, self.nT
         fX, fT, fu, uX, uT, uu = (_dense(a) for a in
                                   self.linear(S[:nX], S[nX:], u, law))
@@ -304,7 +305,7 @@ class _Loop:
             M[rows[1:ny], rows[:ny - 1]] = 1.0
         M[nX + ny, :] = uX @ M[:nX, :] + np.concatenate([np.zeros(nX), uT.ravel()])  # u(t_{k+1}^-)
         M[rows[ny + 1:], rows[ny:nT - 1]] = 1.0
-        return M
+        return M, A
 
 
 # ---------------------------------------------------------------------------------------
@@ -313,7 +314,7 @@ class _Loop:
 def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
                     tol: float = 1e-8, null_tol: Optional[float] = None, epsilon: float = 1e-3,
                     directions: int = 3, max_iter: int = 60, x_start=None,
-                    pin: tuple = ("phi",), seed: int = 0) -> LocalStability:
+                    pin: Optional[tuple] = None, seed: int = 0) -> LocalStability:
     """Decide local stability of the sampled-data loop of ``simulator`` for ``law``.
 
     Parameters
@@ -340,9 +341,9 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     x_start : array_like, optional
         Plant state to start the rootfinder from (default 0; xc from
         ``ClosedLoop.initial_controller_state``).
-    pin : tuple of str
+    pin : tuple of str, optional
         Entries of S (by :func:`state_labels` name) held at their start value by the
-        rootfinder.  Default φ: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only φ ≥ φ0 is reachable, and a
+        rootfinder.  Default ``("phi",)`` when S has a φ: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only φ ≥ φ0 is reachable, and a
         free φ lets the minimal-norm step meet u = v* with φ < 0 (an anti-robust term).
     seed : int
         Seed of the random points of the frozen-state test and of the tangent directions.
@@ -370,6 +371,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     Z0 = np.concatenate([S0, [0.0]])
     Z0[-1] = loop._newton_u(Z0.copy(), law_vec)
     bound = simulator.options.bound
+    pin = tuple(n for n in ("phi",) if n in names) if pin is None else tuple(pin)
     unknown = sorted(set(pin) - set(names))
     if unknown:
         raise InputError(f"unknown state names {unknown}", "pin")
@@ -394,9 +396,9 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         {"u": u_star, "y": float(S[0])}
     residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)))
     M = _dense(loop.jacobian(S, law_vec))
-    M_ref = loop.expm_transition(S, u_star, law_vec, cl.Td)
+    M_ref, A = loop.expm_transition(S, u_star, law_vec, cl.Td)
     kink_columns, kink_rows = loop.kinks(Z, law_vec)
-    smooth = np.setdiff1d(np.arange(loop.nX), kink_rows)       # rows free of one-sided choices
+    smooth = np.setdiff1d(np.arange(loop.nX), _downstream(A, kink_rows))
     mismatch = float(np.max(np.abs(M[smooth] - M_ref[smooth]), initial=0.0)
                      / max(1.0, np.max(np.abs(M))))
     eig, vec = np.linalg.eig(M)
@@ -452,6 +454,19 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         f"locally stable: transverse spectral radius {rho_t:.8g} < 1 (every trajectory near "
         f"S* converges to a fixed point of the manifold); {at}"),
         wall_time=time.perf_counter() - t0, **common, **result)
+
+
+def _downstream(A, rows) -> np.ndarray:
+    """The states whose held-tap dynamics depend, directly or through other states, on one of
+    ``rows`` (A[i, j] ≠ 0: Ẋ_i depends on X_j); with ``rows`` themselves.  Over one interval
+    their rows of M inherit the one-sided choice made at a kink."""
+    affected = np.zeros(A.shape[0], dtype=bool)
+    affected[rows[rows < A.shape[0]]] = True
+    while True:
+        grown = affected | np.any(A[:, affected] != 0, axis=1)
+        if np.array_equal(grown, affected):
+            return np.flatnonzero(affected)
+        affected = grown
 
 
 def _dense(value) -> np.ndarray:

@@ -1,0 +1,320 @@
+"""Local stability of the sampled-data loop (nmpnn_design.local_stability, docs/local-stability.md).
+
+References, all independent of the module:
+
+* the stand-in linear controller of ``helpers`` (its taps feed back through u_ad): the one-period
+  transition matrix written out by hand from the gains (plant, compensator, ZOH taps, shift) and
+  ``scipy.linalg.expm``; a gain choice that destabilises it is a "fails" case;
+* the paper's controller with law L on a linear plant: the spectrum derived from the controller's
+  equations: e^{Td·eig(A_cl)} of plant + N_L/D_L (python-control ``tf2ss``), e^{Td·roots D_ad}
+  of the (dead-end) error filter, e^{Td·roots T} for every T⁻¹ channel, 1 for every frozen
+  weight and φ, 0 for the taps (a shift register);
+* long simulations (``Simulator.run``) from the equilibrium plus a small perturbation: they
+  converge where the verdict is "stable" and grow at the predicted rate log|λ|/Td where it is
+  "unstable" (the relative-degree-3 plant of issue 12);
+* the manifold of fixed points counted by hand: m + n_ζ·m + 1 weights and φ, minus the one
+  constraint u_ad(W) = v* when adaptation is on;
+* a plant with no equilibrium (b ≥ 1 whenever z2 = 0): a result, not an exception.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import control
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.optimize import linear_sum_assignment
+
+import nmpnn_design as nd
+from helpers import LinearGains, linear_controller, linear_plant, variant
+from nmpnn_design.local_stability import local_stability, local_stability_of_design, state_labels
+from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
+from nmpnn_design.simulate import SimulationOptions, Simulator
+
+TIGHT = SimulationOptions(rtol=1e-10, atol=1e-12)
+
+
+def matched_distance(a, b) -> float:
+    """Largest distance of the best one-to-one matching of two multisets of complex numbers."""
+    a, b = np.asarray(a, complex), np.asarray(b, complex)
+    assert a.size == b.size
+    cost = np.abs(a[:, None] - b[None, :])
+    rows, cols = linear_sum_assignment(cost)
+    return float(cost[rows, cols].max())
+
+
+# ---------------------------------------------------------------------------------------
+# (a) hand-derived transition matrices
+# ---------------------------------------------------------------------------------------
+def stand_in_transition(gains: LinearGains, law, Td, plant=None) -> np.ndarray:
+    """M of the stand-in loop (helpers.linear_controller, delayed mode, n1 = 3, r = 2) by hand.
+
+    X = (z1, z2, η, q), taps T = (y(t_{k-1}), y(t_{k-2}), u(t_k^-)).  On [t_k, t_{k+1}):
+    u = −(k_y z1 + k_q q + k_η η) + a_ad (c0 T0 + c1 T1 + (c2 + κ) T2) − a_R ρ z1, so
+    Ẋ = A X + B T with ż2 = a0 z1 + a1 z2 + c η + u, η̇ = F η + g z1, q̇ = z1 − λ q.
+    [[E, Γ], [0, I]] = expm([[A, B], [0, 0]] Td); T0⁺ = z1(t_k), T1⁺ = T0, T2⁺ = u(t_{k+1}^-).
+    """
+    p = dict(a0=-1.0, a1=-3.0, c=0.4, F=0.8, g=1.0) if plant is None else plant
+    a_ad, a_R = law
+    K_X = np.array([-gains.k_y - a_R * gains.rho, 0.0, -gains.k_eta, -gains.k_q])
+    K_T = a_ad * np.array([gains.c[0], gains.c[1], gains.c[2] + gains.kappa])
+    A = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [p["a0"], p["a1"], p["c"], 0.0],
+                  [p["g"], 0.0, p["F"], 0.0],
+                  [1.0, 0.0, 0.0, -gains.lam]])
+    e2 = np.array([0.0, 1.0, 0.0, 0.0])
+    A = A + np.outer(e2, K_X)
+    B = np.outer(e2, K_T)
+    big = np.zeros((7, 7))
+    big[:4, :4], big[:4, 4:] = A * Td, B * Td
+    E = scipy.linalg.expm(big)
+    M = np.zeros((7, 7))
+    M[:4] = E[:4]
+    M[4, 0] = 1.0
+    M[5, 4] = 1.0
+    M[6] = K_X @ E[:4] + np.concatenate([np.zeros(4), K_T])
+    return M
+
+
+@pytest.mark.parametrize("law", ["L", "L+ad", "L+ad-R"])
+def test_stand_in_loop_against_hand_derived_transition_matrix(law):
+    """Taps feed back through u_ad: the module's spectrum equals the hand-built ZOH matrix's;
+    the equilibrium is the origin with u* = 0 and there are no manifold directions."""
+    gains = LinearGains()
+    sim = Simulator(linear_plant(), linear_controller("delayed", Td=0.05, gains=gains), TIGHT)
+    res = local_stability(sim, law)
+    vec = sim.closed_loop.laws[law]
+    expected = np.linalg.eigvals(stand_in_transition(gains, vec, 0.05))
+    assert matched_distance(res.eigenvalues, expected) < 1e-8
+    assert res.equilibrium["u"] == pytest.approx(0.0, abs=1e-12)
+    assert res.manifold_dimension == 0 and res.frozen_states == 0
+    rho = float(np.max(np.abs(expected)))
+    assert res.transverse_spectral_radius == pytest.approx(rho, abs=1e-9)
+    assert res.holds is (rho < 1)
+
+
+def test_stand_in_loop_unstable_gain_fails_with_the_eigenvalue():
+    """k_y = −2 (positive feedback on y): the hand matrix has |λ| > 1 and the module says
+    "fails" with that eigenvalue, its continuous rate and a mode named by state."""
+    gains = LinearGains(k_y=-2.0)
+    sim = Simulator(linear_plant(), linear_controller("delayed", Td=0.05, gains=gains), TIGHT)
+    res = local_stability(sim, "L")
+    expected = np.linalg.eigvals(stand_in_transition(gains, (0.0, 0.0), 0.05))
+    worst = expected[np.argmax(np.abs(expected))]
+    assert abs(worst) > 1
+    assert res.holds is False and res.method == "numeric"
+    lam = complex(*res.witness["eigenvalue"])
+    assert abs(lam - worst) < 1e-8 or abs(lam - worst.conjugate()) < 1e-8
+    assert res.witness["rate"] == pytest.approx(np.log(abs(worst)) / 0.05, rel=1e-8)
+    assert set(res.witness["mode"]) <= set(res.state_names)
+    assert "unstable" in res.reason
+    d = res.to_dict()
+    assert d["holds"] is False and d["eigenvalues"][0] == [res.eigenvalues[0].real,
+                                                          res.eigenvalues[0].imag]
+
+
+def test_equilibrium_is_found_not_assumed():
+    """b = ... + u − 1 on the stand-in plant: the equilibrium has u* ≠ 0 (b(0, 0, u*) = 0 gives
+    u* = 1 at the origin; the stand-in's u_L = −k·x then needs x* ≠ 0): hand-solved linear
+    equations."""
+    s = NormalFormSymbols(2, 1)
+    b = -1.0 * s.z[0] - 3.0 * s.z[1] + 0.4 * s.eta[0] + s.u - 1.0
+    plant = NormalFormPlant.from_linear_part(s, b, [[0.8]], [1.0], [0.0])
+    gains = LinearGains()
+    sim = Simulator(plant, linear_controller("delayed", Td=0.05, gains=gains), TIGHT)
+    res = local_stability(sim, "L")
+    # z2 = 0; −z1 + 0.4 η + u = 1; η̇ = 0.8 η + z1 = 0; q = z1/λ; u = −(k_y z1 + k_q q + k_η η)
+    G = gains
+    A = np.array([[-1.0, 0.4, 1.0], [1.0, 0.8, 0.0],
+                  [G.k_y + G.k_q / G.lam, G.k_eta, 1.0]])
+    z1, eta, u = np.linalg.solve(A, [1.0, 0.0, 0.0])
+    assert res.equilibrium["z1"] == pytest.approx(z1, abs=1e-10)
+    assert res.equilibrium["eta"] == pytest.approx(eta, abs=1e-10)
+    assert res.equilibrium["u"] == pytest.approx(u, abs=1e-10) and abs(u) > 0.1
+    assert res.residual < 1e-10
+
+
+def test_no_equilibrium_is_a_result():
+    """b = z2 + 2 + tanh(u) ≥ 1 whenever z2 = 0: no equilibrium exists; undecided, with the
+    reason, no exception."""
+    s = NormalFormSymbols(2, 1)
+    plant = NormalFormPlant.from_linear_part(s, s.z[1] + 2 + ca.tanh(s.u), [[0.8]], [1.0], [0.0])
+    sim = Simulator(plant, linear_controller("delayed", Td=0.05), TIGHT)
+    res = local_stability(sim, "L", max_iter=20)
+    assert res.holds is None
+    assert res.reason.startswith("no equilibrium found")
+    assert res.equilibrium is None and res.eigenvalues.size == 0
+    assert res.to_dict()["eigenvalues"] == []
+
+
+def test_bad_input_names_the_parameter():
+    sim = Simulator(linear_plant(), linear_controller("delayed", Td=0.05), TIGHT)
+    with pytest.raises(nd.InputError, match="tol"):
+        local_stability(sim, "L", tol=-1.0)
+    with pytest.raises(nd.InputError, match="pin"):
+        local_stability(sim, "L", pin=("nope",))
+    with pytest.raises(nd.InputError, match="simulator"):
+        local_stability(object(), "L")
+    with pytest.raises(nd.InputError, match="law"):
+        local_stability(sim, "L+R")
+
+
+def test_state_labels_name_the_controller_layout():
+    sim = Simulator(linear_plant(), linear_controller("delayed", Td=0.05), TIGHT)
+    assert state_labels(sim.closed_loop, {"q": slice(0, 1)}) == \
+        ("z1", "z2", "eta", "q", "y_tap_1", "y_tap_2", "u_tap_1")
+
+
+# ---------------------------------------------------------------------------------------
+# the paper's controller
+# ---------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def linear_design() -> nd.Design:
+    """paper_repaired with a linear plant: b = −z1 − 3 z2 + 0.4 η + u, f_η = z1 − 0.5 η."""
+    return nd.Design(nd.load_spec(variant("paper_repaired", **{
+        "plant.b": "-1.0*z1 + -3.0*z2 + 0.4*eta + u", "plant.f_eta": ["z1 - 0.5*eta"]})))
+
+
+#: The relative-degree-3 plant of issue 12: every paper claim holds, yet the loop diverges.
+RD3 = {"plant.relative_degree": 3, "plant.b": "z2 + z3 + eta + (2 + tanh(z1))*u",
+       "plant.f_eta": ["-z1 + 0.3*eta + 0.2*z1*eta"], "model.bhat": "2*u",
+       "model.bhat_inverse": "v/2", "internal.k": [1.5], "nn.n1": 4,
+       "sets.z1": [-0.5, 0.5], "sets.z2": [-2.0, 2.0], "sets.z3": [-2.0, 2.0],
+       "sets.eta": [-0.5, 0.5], "simulation.x0": {"z1": 0.0, "z2": 0.0, "z3": 0.0, "eta": 0.0},
+       "error_dynamics.N_L": [10.0, 5.0, 1.0], "error_dynamics.D_L": [1.0, 5.0, 10.0],
+       "error_dynamics.N_ad": [50.0, 300.0, 300.0], "error_dynamics.D_ad": [1.0, 30.0, 200.0],
+       "error_dynamics.T": [0.25, 1.0, 1.0]}
+
+
+@functools.lru_cache(maxsize=None)
+def rd3_design() -> nd.Design:
+    return nd.Design(nd.load_spec(variant("paper_repaired", **RD3)))
+
+
+@functools.lru_cache(maxsize=None)
+def verdict(which: str, law: str):
+    return local_stability_of_design({"linear": linear_design, "rd3": rd3_design}[which](), law)
+
+
+@pytest.mark.slow
+def test_law_L_on_a_linear_plant_against_the_derived_spectrum():
+    """Law L, linear plant: v = u_L = (N_L/D_L) e, e = K η − z1 (y_d linear, K = y_d(1)), u = v;
+    the NN, the T⁻¹ filters and G_ad are dead ends, the weights frozen, the taps a shift
+    register.  Spectrum e^{Td eig A_cl} ∪ e^{Td roots D_ad} ∪ e^{−2 Td}×161 ∪ 1×161 ∪ 0×5."""
+    d = linear_design()
+    spec, ctrl = d.spec, d.controller()
+    K = float(d.internal.reference_function(1.0))
+    assert float(d.internal.reference_function(-0.5)) == pytest.approx(-0.5 * K, rel=1e-12)
+    Ap = np.array([[0.0, 1.0, 0.0], [-1.0, -3.0, 0.4], [1.0, 0.0, -0.5]])
+    Bp = np.array([[0.0], [1.0], [0.0]])
+    Ce = np.array([[-1.0, 0.0, K]])
+    Ac, Bc, Cc, Dc = (np.asarray(m, float) for m in control.ssdata(
+        control.tf2ss(spec.linear.N_L, spec.linear.D_L)))
+    A_cl = np.block([[Ap + Bp @ Dc @ Ce, Bp @ Cc], [Bc @ Ce, Ac]])
+    Td, m, n_zeta = ctrl.Td, ctrl.mlp.m, ctrl.n_zeta
+    channels = m + n_zeta * m + 1
+    expected = np.concatenate([
+        np.exp(Td * np.linalg.eigvals(A_cl)), np.exp(Td * np.roots(spec.linear.D_ad)),
+        np.full(channels, np.exp(-2.0 * Td)), np.ones(m + n_zeta * m + 1),
+        np.zeros(ctrl.n_taps)])
+    res = verdict("linear", "L")
+    # the taps form nilpotent Jordan chains (length 3): their eigenvalues scatter like eps^(1/3)
+    assert matched_distance(res.eigenvalues, expected) < 1e-4
+    nonzero = np.abs(res.eigenvalues) > 1e-3
+    assert matched_distance(np.sort_complex(res.eigenvalues[nonzero]),
+                            np.sort_complex(expected[np.abs(expected) > 1e-3])) < 1e-8
+    stable = bool(np.all(np.linalg.eigvals(A_cl).real < 0))
+    assert stable and res.holds is True
+    assert res.manifold_dimension == res.frozen_states == channels
+    assert res.transverse_spectral_radius == pytest.approx(
+        max(np.max(np.abs(np.exp(Td * np.linalg.eigvals(A_cl)))), np.exp(-2.0 * Td)), abs=1e-9)
+
+
+@pytest.mark.slow
+def test_stable_verdict_agrees_with_a_long_simulation():
+    """Linear plant, law L: "stable"; a 20 s run from the equilibrium plus 0.01 in z1 and η
+    returns to it at the rate of the transverse spectral radius (bound e^{rate·t} × 20)."""
+    res = verdict("linear", "L")
+    assert res.holds is True, res.reason
+    sim = linear_design().simulator(None, TIGHT)
+    cl = sim.closed_loop
+    S = res.fixed_point
+    run = sim.run(S[:cl.n_x] + np.array([0.01, 0.0, 0.01]), "L", 20.0,
+                  xc0=S[cl.n_x:cl.n_x + cl.n_xc])
+    assert run.ok
+    rate = np.log(res.transverse_spectral_radius) / res.Td
+    deviation = np.max(np.abs(run.x - S[:cl.n_x]), axis=1)
+    late = run.t > 10
+    assert np.all(deviation[late] <= 20 * 0.01 * np.exp(rate * run.t[late]))
+    assert deviation[-1] < 0.05 * deviation[0]
+
+
+@pytest.mark.slow
+def test_slow_adaptation_mode_is_undecided():
+    """Linear plant, law L+ad, equilibrium at the origin: ζ* = (1, 0, …, 0), so only the bias
+    row of V moves u_ad and the adaptation mode transverse to the manifold has |λ| within
+    1e-6 of 1 (a time constant of days): within the band of the two Jacobians, undecided."""
+    res = verdict("linear", "L+ad")
+    assert res.holds is None
+    assert 1 - 1e-6 < res.transverse_spectral_radius < 1
+    assert "within" in res.reason
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", ["L", "L+ad", "L+ad-R"])
+def test_relative_degree_3_plant_is_unstable(law):
+    """Issue 12: every paper claim holds on this plant, yet the runs diverge.  The verdict is
+    "fails" for every law with the same oscillatory mode (|λ| = 1.01088 at Td = 0.01: 1.08 /s,
+    0.84 rad/s) in z3, z2, z1 and the taps; the equilibrium is the origin with u* = 0."""
+    res = verdict("rd3", law)
+    assert res.holds is False, res.reason
+    assert abs(res.equilibrium["u"]) < 1e-10 and abs(res.equilibrium["y"]) < 1e-10
+    assert res.witness["rate"] == pytest.approx(1.082, abs=2e-3)
+    assert abs(res.witness["frequency"]) == pytest.approx(0.839, abs=2e-3)
+    assert {"z1", "z2", "z3"} <= set(res.witness["mode"])
+    assert res.jacobian_mismatch < 1e-8 and res.spectrum_mismatch < 1e-6
+
+
+@pytest.mark.slow
+def test_unstable_mode_grows_at_the_predicted_rate_in_a_long_simulation():
+    """L+ad from S* + 1e-6·Re(mode): |y| grows by e^{rate·Δt} between the windows [4, 8] s and
+    [12, 16] s (rate = log|λ|/Td of the witness), within 10 %."""
+    res = verdict("rd3", "L+ad")
+    sim = rd3_design().simulator(None, TIGHT)
+    cl = sim.closed_loop
+    M_mode = _mode_vector(sim, res)
+    S = res.fixed_point + 1e-6 * M_mode / np.max(np.abs(M_mode[:cl.n_x]))
+    run = sim.run(S[:cl.n_x], "L+ad", 16.0, xc0=S[cl.n_x:cl.n_x + cl.n_xc])
+    assert run.ok
+    early = np.max(np.abs(run.y[(run.t >= 4) & (run.t < 8)]))
+    late = np.max(np.abs(run.y[(run.t >= 12) & (run.t < 16)]))
+    observed = np.log(late / early) / 8.0
+    assert observed == pytest.approx(res.witness["rate"], rel=0.1)
+
+
+def _mode_vector(sim, res) -> np.ndarray:
+    """Re of the eigenvector of the witness eigenvalue (the full vector, by inverse iteration
+    on the transition matrix that the result's eigenvalues come from)."""
+    from nmpnn_design.local_stability import _loop
+
+    M = _loop(sim).jacobian(res.fixed_point, sim.closed_loop.laws[res.law]).full()
+    lam = complex(*res.witness["eigenvalue"])
+    v = np.linalg.solve(M - (lam + 1e-9) * np.eye(M.shape[0]), np.ones(M.shape[0]))
+    return np.real(v / v[np.argmax(np.abs(v))])
+
+
+@pytest.mark.slow
+def test_manifold_of_fixed_points_with_adaptation():
+    """L+ad on the rd3 plant: k = m + n_ζ m + 1 − 1 = 140 (w, V, φ free, one constraint
+    u_ad(W) = v*), confirmed by the re-solve test (distance O(ε²)); law L: k = 141 = the frozen
+    weights and φ, and nothing else (the leaky D_L makes no integrator direction)."""
+    ctrl = rd3_design().controller()
+    free = ctrl.mlp.m + ctrl.n_zeta * ctrl.mlp.m + 1
+    adaptive, frozen = verdict("rd3", "L+ad"), verdict("rd3", "L")
+    assert adaptive.manifold_dimension == free - 1
+    assert adaptive.manifold_check["passed"] and adaptive.manifold_check["order"] > 1.8
+    assert frozen.manifold_dimension == frozen.frozen_states == free
+    assert frozen.manifold_check["passed"]
