@@ -46,6 +46,7 @@ _API = {
     # controller, simulation, export, plots
     "build_controller": "controller", "export_controller": "export",
     "Simulator": "simulate", "SimulationOptions": "simulate",
+    "local_stability_of_design": "local_stability", "LocalStability": "local_stability",
     "sweep": "basins", "grid_initial_conditions": "basins",
     "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots",
 }

@@ -9,10 +9,12 @@ S = [x; xc; taps] and one sample interval is the map S_{k+1} = Φ(S_k)
 1. **Equilibrium**, found, not assumed: an equilibrium of the held-tap vector field with
    every y tap = y*, every u tap = u* and u* = controller(..) is a fixed point of Φ.  It is
    solved from these algebraic equations by Gauss–Newton with minimal-norm steps
-   (``numpy.linalg.lstsq``, backtracking on ‖r‖₂), started at the spec's nominal start (plant
-   at 0, xc from ``ClosedLoop.initial_controller_state``), with the states the law keeps
-   constant (the weights when adaptation is off) pinned.  The minimal-norm step lands near
-   the point of a manifold of equilibria closest to the start.  Φ(S*) − S* is then evaluated
+   (``numpy.linalg.lstsq``, each unknown measured in units of its own coupling |∂r_j/∂Z_j|,
+   backtracking on ‖r‖₂), started at the spec's nominal start (plant at 0, xc from
+   ``ClosedLoop.initial_controller_state``), with the states the law keeps constant (the
+   weights when adaptation is off) and φ pinned.  On a manifold of equilibria the step lands
+   near the point closest to the start in that metric (the weights move as little as the
+   equations need).  Φ(S*) − S* is then evaluated
    with the simulator's own map and reported.
 2. **M = ∂Φ/∂S at S\\***, by CasADi AD through the integrator (forward sensitivities), and
    independently from the held-tap linearisation: ẋ = A δX + B δtaps over [0, Td] is exact at
@@ -97,7 +99,10 @@ class LocalStability(Verdict):
         equations are differentiable at S* (at a kink the two pick different one-sided
         derivatives).
     spectrum_mismatch : float or None
-        Hausdorff distance between the spectra of M_AD and M_expm.
+        max over the eigenvalues of M_AD of the distance to the nearest eigenvalue of M_expm.
+        Each eigenvalue's own distance widens its undecided band (10×): a Jordan block of a
+        repeated root of T(s) scatters like √eps, far from the unit circle, without widening
+        the band of the others.
     fixed_point : ndarray or None
         S* = [x*; xc*; taps*] (not in ``to_dict``).
     state_names : tuple
@@ -246,8 +251,12 @@ class _Loop:
                 return Z, norm, it, True
             if it == max_iter or np.max(np.abs(Z)) > bound:
                 break
+            # minimal-norm step in units of each unknown's own coupling |∂r_j/∂Z_j|: states with
+            # restoring dynamics (plant, filters, taps) move freely, those without (weights,
+            # an integrator) only as far as the equations need
+            scale = np.abs(np.diag(J))[free] + 1e-3
             step = np.zeros(Z.size)
-            step[free] = np.linalg.lstsq(J[:, free], -r, rcond=1e-12)[0]
+            step[free] = scale * np.linalg.lstsq(J[:, free] * scale, -r, rcond=1e-12)[0]
             merit, t = float(np.linalg.norm(r)), 1.0
             while t > 1e-6:
                 rt = _dense(self.residual_only(Z + t * step, law)).ravel()
@@ -328,8 +337,9 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         ``Controller.state_layout`` to name controller states in the mode of ``witness``.
     tol : float
         Band around |λ| = 1 (and around λ = 1 for the multiplicity count) where the verdict is
-        undecided, widened to 10× the AD/expm mismatch of M when that is larger; with
-        Td = 0.01 the default is a continuous rate of 1e-6 /s.
+        undecided, widened to 10× the AD/expm mismatch of M when that is larger, plus 10× the
+        eigenvalue's distance to the expm spectrum; with Td = 0.01 the default is a
+        continuous rate of 1e-6 /s.
     null_tol : float, optional
         Singular values of M − I below it span the manifold directions (default ``tol / 10``).
     epsilon : float
@@ -404,15 +414,16 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     eig, vec = np.linalg.eig(M)
     order = np.argsort(-np.abs(eig), kind="stable")
     eig, vec = eig[order], vec[:, order]
-    eig_ref = np.linalg.eigvals(M_ref)
-    spectrum_mismatch = float(max(np.max(np.min(np.abs(eig[:, None] - eig_ref[None, :]), axis=1)),
-                                  np.max(np.min(np.abs(eig_ref[:, None] - eig[None, :]), axis=1))))
+    # per eigenvalue: distance to the nearest eigenvalue of the expm matrix (its uncertainty)
+    delta = np.min(np.abs(eig[:, None] - np.linalg.eigvals(M_ref)[None, :]), axis=1)
+    spectrum_mismatch = float(np.max(delta, initial=0.0))
     basis = _null_space(M, null_tol)
     k = basis.shape[1]
-    band = max(tol, 10 * mismatch, 10 * spectrum_mismatch)
+    band = max(tol, 10 * mismatch) + 10 * delta
     near_one = np.argsort(np.abs(eig - 1.0), kind="stable")[:k]
     multiplicity = int(np.sum(np.abs(eig - 1.0) <= band))
     transverse = np.delete(np.arange(eig.size), near_one)
+    on_circle = [i for i in transverse if abs(abs(eig[i]) - 1.0) <= band[i]]
     rho = float(np.max(np.abs(eig)))
     rho_t = float(np.max(np.abs(eig[transverse]))) if transverse.size else 0.0
     check = _manifold_check(loop, Z, basis, law_vec, epsilon=epsilon, directions=directions,
@@ -424,7 +435,10 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                   spectrum_mismatch=spectrum_mismatch, fixed_point=S)
     at = (f"equilibrium y* = {S[0]:.4g}, u* = {u_star:.4g} (‖Φ(S*) − S*‖ = {residual:.2g}); "
           f"manifold of fixed points of dimension {k}")
-    unstable = [i for i in transverse if abs(eig[i]) > 1 + band]
+    if "phi" in pin and law_vec[1] != 0:
+        at += ("; φ held at φ0: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47) moves nearby trajectories to larger φ, "
+               "which the linearisation does not see")
+    unstable = [i for i in transverse if abs(eig[i]) > 1 + band[i]]
     if unstable:
         i = unstable[0]
         witness = _witness(eig[i], vec[:, i], names, cl.Td)
@@ -434,19 +448,19 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         return LocalStability(holds=False, witness=witness, reason=reason,
                               wall_time=time.perf_counter() - t0, **common, **result)
     problems = []
-    if max(mismatch, spectrum_mismatch) > 1e-5:
-        problems.append(f"the AD and expm transition matrices differ by {mismatch:.2g} "
-                        f"(spectra by {spectrum_mismatch:.2g})")
+    if mismatch > 1e-5:
+        problems.append(f"the AD and expm transition matrices differ by {mismatch:.2g}")
     if residual > 1e-8 * (1 + np.max(np.abs(S))):
         problems.append(f"‖Φ(S*) − S*‖ = {residual:.2g}: not a fixed point of the map")
     if check is not None and not check["passed"]:
         problems.append("the re-solve test does not confirm a manifold of fixed points "
                         f"(distance order {check['order']:.3g} in ε)")
     if multiplicity != k:
-        problems.append(f"{multiplicity} eigenvalues within {band:.2g} of 1 but nullity {k}: "
+        problems.append(f"{multiplicity} eigenvalues within {np.max(band):.2g} of 1 but nullity {k}: "
                         "eigenvalue 1 not semisimple, or a transverse eigenvalue near 1")
-    if rho_t >= 1 - band:
-        problems.append(f"transverse spectral radius {rho_t:.10g} within {band:.2g} of 1")
+    if on_circle:
+        i = on_circle[0]
+        problems.append(f"transverse eigenvalue |λ| = {abs(eig[i]):.10g} within {band[i]:.2g} of 1")
     if problems:
         return LocalStability(holds=None, witness=None, reason="undecided: " + "; ".join(problems)
                               + f"; {at}", wall_time=time.perf_counter() - t0, **common, **result)
@@ -458,12 +472,14 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
 
 def _downstream(A, rows) -> np.ndarray:
     """The states whose held-tap dynamics depend, directly or through other states, on one of
-    ``rows`` (A[i, j] ≠ 0: Ẋ_i depends on X_j); with ``rows`` themselves.  Over one interval
-    their rows of M inherit the one-sided choice made at a kink."""
+    ``rows`` (|A[i, j]| > 1e-12·max|A|: Ẋ_i depends on X_j; entries from rounding noise at
+    ẽ ≈ 0 do not count); with ``rows`` themselves.  Over one interval their rows of M inherit
+    the one-sided choice made at a kink."""
+    depends = np.abs(A) > 1e-12 * np.max(np.abs(A), initial=0.0)
     affected = np.zeros(A.shape[0], dtype=bool)
     affected[rows[rows < A.shape[0]]] = True
     while True:
-        grown = affected | np.any(A[:, affected] != 0, axis=1)
+        grown = affected | np.any(depends[:, affected], axis=1)
         if np.array_equal(grown, affected):
             return np.flatnonzero(affected)
         affected = grown

@@ -49,18 +49,23 @@ def matched_distance(a, b) -> float:
 # ---------------------------------------------------------------------------------------
 # (a) hand-derived transition matrices
 # ---------------------------------------------------------------------------------------
-def stand_in_transition(gains: LinearGains, law, Td, plant=None) -> np.ndarray:
-    """M of the stand-in loop (helpers.linear_controller, delayed mode, n1 = 3, r = 2) by hand.
+def stand_in_transition(gains: LinearGains, law, Td, mode="delayed") -> np.ndarray:
+    """M of the stand-in loop (helpers.linear_controller, n1 = 3, r = 2) by hand.
 
     X = (z1, z2, η, q), taps T = (y(t_{k-1}), y(t_{k-2}), u(t_k^-)).  On [t_k, t_{k+1}):
-    u = −(k_y z1 + k_q q + k_η η) + a_ad (c0 T0 + c1 T1 + (c2 + κ) T2) − a_R ρ z1, so
-    Ẋ = A X + B T with ż2 = a0 z1 + a1 z2 + c η + u, η̇ = F η + g z1, q̇ = z1 − λ q.
+    u = −(k_y z1 + k_q q + k_η η) + a_ad (c0 T0 + c1 T1 + c2 T2 + κ u(t)) − a_R ρ z1 with
+    u(t) = T2 (delayed) or u itself (implicit: divide by 1 − a_ad κ), so Ẋ = A X + B T with
+    ż2 = a0 z1 + a1 z2 + c η + u, η̇ = F η + g z1, q̇ = z1 − λ q (helpers.PLANT).
     [[E, Γ], [0, I]] = expm([[A, B], [0, 0]] Td); T0⁺ = z1(t_k), T1⁺ = T0, T2⁺ = u(t_{k+1}^-).
     """
-    p = dict(a0=-1.0, a1=-3.0, c=0.4, F=0.8, g=1.0) if plant is None else plant
+    p = dict(a0=-1.0, a1=-3.0, c=0.4, F=0.8, g=1.0)
     a_ad, a_R = law
     K_X = np.array([-gains.k_y - a_R * gains.rho, 0.0, -gains.k_eta, -gains.k_q])
-    K_T = a_ad * np.array([gains.c[0], gains.c[1], gains.c[2] + gains.kappa])
+    K_T = a_ad * np.array([gains.c[0], gains.c[1], gains.c[2]])
+    if mode == "delayed":
+        K_T[2] += a_ad * gains.kappa
+    else:
+        K_X, K_T = K_X / (1 - a_ad * gains.kappa), K_T / (1 - a_ad * gains.kappa)
     A = np.array([[0.0, 1.0, 0.0, 0.0],
                   [p["a0"], p["a1"], p["c"], 0.0],
                   [p["g"], 0.0, p["F"], 0.0],
@@ -79,15 +84,17 @@ def stand_in_transition(gains: LinearGains, law, Td, plant=None) -> np.ndarray:
     return M
 
 
+@pytest.mark.parametrize("mode", ["delayed", "implicit"])
 @pytest.mark.parametrize("law", ["L", "L+ad", "L+ad-R"])
-def test_stand_in_loop_against_hand_derived_transition_matrix(law):
+def test_stand_in_loop_against_hand_derived_transition_matrix(law, mode):
     """Taps feed back through u_ad: the module's spectrum equals the hand-built ZOH matrix's;
     the equilibrium is the origin with u* = 0 and there are no manifold directions."""
     gains = LinearGains()
-    sim = Simulator(linear_plant(), linear_controller("delayed", Td=0.05, gains=gains), TIGHT)
+    sim = Simulator(linear_plant(), linear_controller(mode, Td=0.05, gains=gains), TIGHT)
     res = local_stability(sim, law)
+    assert res.mode == mode
     vec = sim.closed_loop.laws[law]
-    expected = np.linalg.eigvals(stand_in_transition(gains, vec, 0.05))
+    expected = np.linalg.eigvals(stand_in_transition(gains, vec, 0.05, mode))
     assert matched_distance(res.eigenvalues, expected) < 1e-8
     assert res.equilibrium["u"] == pytest.approx(0.0, abs=1e-12)
     assert res.manifold_dimension == 0 and res.frozen_states == 0
@@ -253,14 +260,26 @@ def test_stable_verdict_agrees_with_a_long_simulation():
 
 
 @pytest.mark.slow
-def test_slow_adaptation_mode_is_undecided():
+def test_slow_adaptation_mode_is_resolved():
     """Linear plant, law L+ad, equilibrium at the origin: ζ* = (1, 0, …, 0), so only the bias
-    row of V moves u_ad and the adaptation mode transverse to the manifold has |λ| within
-    1e-6 of 1 (a time constant of days): within the band of the two Jacobians, undecided."""
+    row of V moves u_ad and the adaptation mode transverse to the manifold has |λ| = 1 − 7.2e-8
+    (a time constant of 1.6 days).  The AD and expm spectra agree on it far below that
+    distance, so it is decided: stable, k = 160 (one constraint u_ad(W) = v* on 161)."""
     res = verdict("linear", "L+ad")
-    assert res.holds is None
-    assert 1 - 1e-6 < res.transverse_spectral_radius < 1
-    assert "within" in res.reason
+    assert res.holds is True, res.reason
+    assert 1 - 1e-6 < res.transverse_spectral_radius < 1 - 1e-8
+    assert res.manifold_dimension == 160 and res.manifold_check["passed"]
+    slow = res.eigenvalues[np.argmin(np.abs(np.abs(res.eigenvalues) - res.transverse_spectral_radius))]
+    reference = np.linalg.eigvals(_expm_matrix(linear_design(), res))
+    assert np.min(np.abs(reference - slow)) < 1e-8
+
+
+def _expm_matrix(d, res) -> np.ndarray:
+    from nmpnn_design.local_stability import _loop
+
+    sim = d.simulator(None, TIGHT)
+    return _loop(sim).expm_transition(res.fixed_point, res.equilibrium["u"],
+                                      sim.closed_loop.laws[res.law], res.Td)[0]
 
 
 @pytest.mark.slow
