@@ -212,19 +212,16 @@ class _Loop:
         self.phi = ca.Function("one_period_map", [S, L], [S_next])
         self.jacobian = ca.Function("one_period_jacobian", [S, L], [ca.jacobian(S_next, S)])
 
-    def u_of(self, S, law) -> float:
-        """The control u the controller applies at S (the consistent u in implicit mode)."""
-        Z = np.concatenate([S, [S[self.nX + self.cl.n_y_taps]]])
-        return float(self._newton_u(Z, law))
-
-    def _newton_u(self, Z, law):
+    def consistent_u(self, Z, law) -> float:
+        """u solving u = controller(.., u) at the state of Z (Newton on the last equation)."""
+        Z = np.array(Z, dtype=float)
         for _ in range(50):
             r, J = self.residual(Z, law)
             r_u, d_u = float(r[-1]), float(J[-1, -1])
             if abs(r_u) <= 1e-14 * (1 + abs(Z[-1])) or d_u == 0:
                 break
             Z[-1] -= r_u / d_u
-        return Z[-1]
+        return float(Z[-1])
 
     def frozen(self, Z0, law, seed: int = 0) -> np.ndarray:
         """Mask of the states the law keeps constant: their equation and its gradient vanish at
@@ -379,7 +376,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     S0 = np.concatenate([x_start, cl.initial_controller_state(x_start[0]),
                          cl.initial_taps(x_start[0])])
     Z0 = np.concatenate([S0, [0.0]])
-    Z0[-1] = loop._newton_u(Z0.copy(), law_vec)
+    Z0[-1] = loop.consistent_u(Z0, law_vec)
     bound = simulator.options.bound
     pin = tuple(n for n in ("phi",) if n in names) if pin is None else tuple(pin)
     unknown = sorted(set(pin) - set(names))
@@ -530,7 +527,7 @@ def _manifold_check(loop, Z, basis, law, *, epsilon, directions, seed, bound, pi
         for eps in (epsilon, epsilon / 10):
             start = Z.copy()
             start[:-1] += eps * v
-            start[-1] = loop._newton_u(start.copy(), law)
+            start[-1] = loop.consistent_u(start, law)
             found, _, _, ok = loop.solve(start, law, max_iter=30, bound=bound, tol=1e-12,
                                          pinned=pinned)
             pair.append(float(np.linalg.norm(found[:-1] - start[:-1])) if ok else np.inf)
@@ -560,8 +557,23 @@ def local_stability_of_design(design, law="L+ad-R", mode: Optional[str] = None, 
                               options=None, **kwargs) -> LocalStability:
     """:func:`local_stability` of a :class:`~nmpnn_design.design.Design`'s closed loop.
 
-    ``options`` default to ``SimulationOptions(rtol=1e-10, atol=1e-12)`` (sharper
-    sensitivities than the simulation default); the controller's state layout names the mode.
+    Parameters
+    ----------
+    design : Design
+    law : str or array_like
+        ``"L"``, ``"L+ad"``, ``"L+ad-R"`` or [a_ad, a_R] (eq. 18).
+    mode : {"delayed", "implicit"}, optional
+        Feedthrough mode (default: the spec's).
+    options : SimulationOptions, optional
+        Default ``SimulationOptions(rtol=1e-10, atol=1e-12)``: sharper sensitivities than the
+        simulation default.  The simulator is kept by the design per (mode, options).
+    **kwargs
+        Passed to :func:`local_stability`; ``state_layout`` is the controller's (it names the
+        controller states of the unstable mode).
+
+    >>> import nmpnn_design as nd
+    >>> nd.local_stability_of_design(nd.Design("paper_repaired"), "L").holds   # doctest: +SKIP
+    False
     """
     from .simulate import SimulationOptions
 
