@@ -20,6 +20,7 @@ References, all independent of the module:
 from __future__ import annotations
 
 import functools
+import json
 
 import casadi as ca
 import control
@@ -118,9 +119,10 @@ def test_stand_in_loop_unstable_gain_fails_with_the_eigenvalue():
     assert res.witness["rate"] == pytest.approx(np.log(abs(worst)) / 0.05, rel=1e-8)
     assert set(res.witness["mode"]) <= set(res.state_names)
     assert "unstable" in res.reason
-    d = res.to_dict()
+    d = json.loads(json.dumps(res.to_dict()))
     assert d["holds"] is False and d["eigenvalues"][0] == [res.eigenvalues[0].real,
                                                           res.eigenvalues[0].imag]
+    assert d["witness"]["eigenvalue"] == res.witness["eigenvalue"] and "fixed_point" not in d
 
 
 def test_equilibrium_is_found_not_assumed():
@@ -210,7 +212,7 @@ def verdict(which: str, law: str):
 def test_law_L_on_a_linear_plant_against_the_derived_spectrum():
     """Law L, linear plant: v = u_L = (N_L/D_L) e, e = K η − z1 (y_d linear, K = y_d(1)), u = v;
     the NN, the T⁻¹ filters and G_ad are dead ends, the weights frozen, the taps a shift
-    register.  Spectrum e^{Td eig A_cl} ∪ e^{Td roots D_ad} ∪ e^{−2 Td}×161 ∪ 1×161 ∪ 0×5."""
+    register.  Spectrum e^{Td eig A_cl} ∪ e^{Td roots D_ad} ∪ e^{Td root T}×161 ∪ 1×161 ∪ 0×5."""
     d = linear_design()
     spec, ctrl = d.spec, d.controller()
     K = float(d.internal.reference_function(1.0))
@@ -222,10 +224,11 @@ def test_law_L_on_a_linear_plant_against_the_derived_spectrum():
         control.tf2ss(spec.linear.N_L, spec.linear.D_L)))
     A_cl = np.block([[Ap + Bp @ Dc @ Ce, Bp @ Cc], [Bc @ Ce, Ac]])
     Td, m, n_zeta = ctrl.Td, ctrl.mlp.m, ctrl.n_zeta
-    channels = m + n_zeta * m + 1
+    channels = m + n_zeta * m + 1                  # ψ_f, Ψ_f, T⁻¹g; also w, V, φ
+    (t_root,) = np.roots(spec.linear.T)            # T = 0.5 s + 1
     expected = np.concatenate([
         np.exp(Td * np.linalg.eigvals(A_cl)), np.exp(Td * np.roots(spec.linear.D_ad)),
-        np.full(channels, np.exp(-2.0 * Td)), np.ones(m + n_zeta * m + 1),
+        np.full(channels, np.exp(Td * t_root)), np.ones(channels),
         np.zeros(ctrl.n_taps)])
     res = verdict("linear", "L")
     # the taps form nilpotent Jordan chains (length 3): their eigenvalues scatter like eps^(1/3)
@@ -237,7 +240,7 @@ def test_law_L_on_a_linear_plant_against_the_derived_spectrum():
     assert stable and res.holds is True
     assert res.manifold_dimension == res.frozen_states == channels
     assert res.transverse_spectral_radius == pytest.approx(
-        max(np.max(np.abs(np.exp(Td * np.linalg.eigvals(A_cl)))), np.exp(-2.0 * Td)), abs=1e-9)
+        max(np.max(np.abs(np.exp(Td * np.linalg.eigvals(A_cl)))), np.exp(Td * t_root)), abs=1e-9)
 
 
 @pytest.mark.slow
