@@ -14,8 +14,8 @@ S = [x; xc; taps] and one sample interval is the map S_{k+1} = Φ(S_k)
    ``ClosedLoop.initial_controller_state``), with the states the law keeps constant (the
    weights when adaptation is off) and φ pinned.  On a manifold of equilibria the step lands
    near the point closest to the start in that metric (the weights move as little as the
-   equations need).  Φ(S*) − S* is then evaluated
-   with the simulator's own map and reported.
+   equations need).  Φ(S*) − S* is then evaluated with the simulator's own map and
+   reported.
 2. **M = ∂Φ/∂S at S\\***, by CasADi AD through the integrator (forward sensitivities), and
    independently from the held-tap linearisation: ẋ = A δX + B δtaps over [0, Td] is exact at
    an equilibrium, so [[E, Γ], [0, I]] = expm([[A, B], [0, 0]]·Td) (``scipy.linalg.expm``)
@@ -27,9 +27,10 @@ S = [x; xc; taps] and one sample interval is the map S_{k+1} = Φ(S_k)
    must be O(ε²)) and the eigenvalue 1 must be semisimple (as many eigenvalues within ``tol``
    of 1 as the nullity).  Then, by the implicit function theorem, the fixed points of Φ near
    S* are exactly that manifold (no Td-periodic orbits hide among them).
-4. **Verdict** on the transverse spectrum (the other eigenvalues): all |λ| < 1 − tol: locally
-   stable (every nearby trajectory converges to some fixed point of the manifold); one
-   |λ| > 1 + tol: unstable, with the eigenvalue, log(λ)/Td and its mode; otherwise undecided.
+4. **Verdict** on the transverse spectrum (the other eigenvalues), each with a band of width
+   tol plus its AD/expm uncertainty: all |λ| below 1 − band: locally stable (every nearby
+   trajectory converges to some fixed point of the manifold); one |λ| above 1 + band:
+   unstable, with the eigenvalue, log(λ)/Td and its mode; otherwise undecided.
 """
 
 from __future__ import annotations
@@ -350,8 +351,9 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         ``ClosedLoop.initial_controller_state``).
     pin : tuple of str, optional
         Entries of S (by :func:`state_labels` name) held at their start value by the
-        rootfinder.  Default ``("phi",)`` when S has a φ: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only φ ≥ φ0 is reachable, and a
-        free φ lets the minimal-norm step meet u = v* with φ < 0 (an anti-robust term).
+        rootfinder.  Default ``("phi",)`` when S has a φ: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only
+        φ ≥ φ0 is reachable, and a free φ lets the minimal-norm step meet u = v* with φ < 0
+        (an anti-robust term).
     seed : int
         Seed of the random points of the frozen-state test and of the tangent directions.
 
