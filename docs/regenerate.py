@@ -1,7 +1,12 @@
-"""Regenerate the parts of the docs derived from the claims registry.
+"""Regenerate the parts of the docs derived from the claims registry and from the library's certificates.
 
-    python docs/regenerate.py          # write docs/certificate.schema.json and the claims table
-    python docs/regenerate.py --check  # exit 1 if either differs from the registry (the tests do this)
+    python docs/regenerate.py                 # write the schema, the claims table and the library table
+    python docs/regenerate.py --check         # exit 1 if any of them is out of date (the tests do this)
+    python docs/regenerate.py --certificates  # first recompute certificates/library/<plant>.json (slow)
+
+The verdict table of ``docs/plant-library.md`` is derived from the committed certificates in
+``certificates/library/`` (one per plant of the library, re-verified by the test suite), so checking it
+needs no design.
 """
 
 from __future__ import annotations
@@ -17,19 +22,87 @@ from nmpnn_design.claims import claims_table
 DOCS = Path(__file__).resolve().parent
 SCHEMA_FILE = DOCS / "certificate.schema.json"
 TABLE_FILE = DOCS / "certificate.md"
-_BLOCK = re.compile(r"(<!-- claims-table:start[^\n]*-->\n).*?(<!-- claims-table:end -->)", re.S)
+LIBRARY_FILE = DOCS / "plant-library.md"
+LIBRARY_CERTIFICATES = DOCS.parent / "certificates" / "library"
+#: The paper's own three readings are not part of the library table (their certificates are the notebooks').
+PAPER_EXAMPLES = ("paper", "paper_affine", "paper_repaired")
+
+
+def _block(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- {name}:start[^\n]*-->\n).*?(<!-- {name}:end -->)", re.S)
+
+
+def library_names() -> tuple:
+    from nmpnn_design.examples import EXAMPLES
+
+    return tuple(n for n in EXAMPLES if n not in PAPER_EXAMPLES)
+
+
+def _word(keys: dict, key: str) -> str:
+    for word in ("holds", "fails", "undecided"):
+        if key in keys[word]:
+            return {"holds": "holds", "fails": "**fails**", "undecided": "undecided"}[word]
+    raise KeyError(key)
+
+
+def library_table() -> str:
+    """The Markdown verdict table of every library plant, from its committed certificate."""
+    from nmpnn_design.examples import example_summaries
+
+    summaries = {s.name: s for s in example_summaries()}
+    rows = ["| plant | r | dim η | affine | (a) hypotheses | (b) Theorem 1 / 2 / 3 | (c) local stability | "
+            "(c) simulations (evidence) | paper contradicted |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for name in library_names():
+        path = LIBRARY_CERTIFICATES / f"{name}.json"
+        if not path.exists():
+            raise SystemExit(f"{path} is missing: run python docs/regenerate.py --certificates")
+        cert = json.loads(path.read_text(encoding="utf-8"))
+        c = cert["conclusion"]
+        hyp = c["hypotheses"]
+        n_hyp = sum(len(v) for v in hyp.values())
+        hyp_text = f"{len(hyp['holds'])}/{n_hyp} hold" + "".join(
+            f"; {word}: " + ", ".join(f"`{k}`" for k in hyp[word]) for word in ("fails", "undecided") if hyp[word])
+        theorems = " / ".join(_word(c["paper_conclusions"], k) for k in
+                              ("theorem1.isps", "theorem2.tracking", "theorem3.small_gain"))
+        runs = next(cl for cl in cert["claims"] if cl["key"] == "closed_loop.simulations")["numbers"]
+        tally = ", ".join(f"{runs[o]} {o}" for o in ("converged", "bounded", "diverged", "failed")
+                          if runs.get(o)) or "not run"
+        s = summaries[name]
+        rows.append(f"| `{name}` | {s.r} | {s.n_eta} | {'yes' if s.affine else 'no'} | {hyp_text} | {theorems} | "
+                    f"{_word(c['established'], 'closed_loop.local_stability')} | "
+                    f"{_word(c['evidence'], 'closed_loop.simulations')} ({tally}) | "
+                    f"{'**yes**' if c['paper_contradicted'] else 'no'} |")
+    return "\n".join(rows) + "\n"
+
+
+def write_library_certificates():
+    import nmpnn_design as nd
+
+    LIBRARY_CERTIFICATES.mkdir(parents=True, exist_ok=True)
+    for name in library_names():
+        print(f"designing {name} ...", file=sys.stderr)
+        design = nd.Design(name)
+        report = nd.verify_certificate(json.loads(json.dumps(design.certificate())))
+        if not report.passed:
+            raise SystemExit(f"the fresh certificate of {name} does not verify:\n{report.table()}")
+        design.write_certificate(LIBRARY_CERTIFICATES / f"{name}.json")
 
 
 def expected() -> dict:
-    """``{path: text}`` of every generated file as the registry says it should be."""
-    table = TABLE_FILE.read_text(encoding="utf-8")
-    if not _BLOCK.search(table):
-        raise SystemExit(f"{TABLE_FILE} has no claims-table markers")
-    return {SCHEMA_FILE: json.dumps(certificate_schema(), indent=1, ensure_ascii=False) + "\n",
-            TABLE_FILE: _BLOCK.sub(lambda m: m.group(1) + claims_table() + m.group(2), table)}
+    """``{path: text}`` of every generated file as the registry and the certificates say it should be."""
+    out = {SCHEMA_FILE: json.dumps(certificate_schema(), indent=1, ensure_ascii=False) + "\n"}
+    for path, name, text in ((TABLE_FILE, "claims-table", claims_table), (LIBRARY_FILE, "library-table", library_table)):
+        current = path.read_text(encoding="utf-8")
+        if not _block(name).search(current):
+            raise SystemExit(f"{path} has no {name} markers")
+        out[path] = _block(name).sub(lambda m: m.group(1) + text() + m.group(2), current)
+    return out
 
 
 def main(argv) -> int:
+    if "--certificates" in argv:
+        write_library_certificates()
     stale = [path for path, text in expected().items()
              if not path.exists() or path.read_text(encoding="utf-8") != text]
     if "--check" in argv:

@@ -8,8 +8,9 @@ and classified by :func:`classify`.
 Outcome of one run (:class:`BasinCriteria`)
 -------------------------------------------
 ``converged``
-    The run completed (status ``"ok"``) and max_i |x_i(t)| ≤ ``converged_tol`` over
-    the last ``tail_fraction`` of the horizon (plant state x = [z; η]).
+    The run completed (status ``"ok"``) and max_i |x_i(t) − x*_i| ≤ ``converged_tol`` over
+    the last ``tail_fraction`` of the horizon (plant state x = [z; η]; the target x* is the
+    origin unless given, e.g. the closed loop's equilibrium, which is not 0 when D_L has a leak).
 ``bounded``
     Completed, not converged, and max |x_i| ≤ ``escape_tol`` over that tail
     (oscillating, or settled away from the origin).
@@ -41,20 +42,22 @@ import time
 import uuid
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Mapping, Optional, Sequence
+from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 
+from . import _format
 from ._validate import positive_integer
 from .errors import InputError
 from .results import dataclass_to_dict, to_jsonable
 from .sets import Box
-from .verdict import Brief
+from .verdict import Brief, Verdict
 from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator
 from .spec import LAWS
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
-           "random_initial_conditions", "BasinResult", "sweep"]
+           "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
+           "SimulationEvidence", "simulation_evidence"]
 
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
 
@@ -77,23 +80,25 @@ class BasinCriteria:
         return dataclass_to_dict(self)
 
 
-def tail_max(result: SimulationResult, tail_fraction: float) -> float:
-    """max_i |x_i| over the last ``tail_fraction`` of the requested horizon (NaN if the
-    run stopped before that window)."""
+def tail_max(result: SimulationResult, tail_fraction: float, target=None) -> float:
+    """max_i |x_i − target_i| over the last ``tail_fraction`` of the requested horizon (NaN if the
+    run stopped before that window); ``target`` defaults to the origin."""
     start = (1.0 - tail_fraction) * result.t_final
     window = result.t >= start - 1e-12
     if not window.any() or result.t_stop < result.t_final:
         return float("nan")
-    return float(np.max(np.abs(result.x[window])))
+    offset = 0.0 if target is None else np.asarray(target, float)
+    return float(np.max(np.abs(result.x[window] - offset)))
 
 
-def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria()) -> str:
-    """``"converged"``, ``"bounded"``, ``"diverged"`` or ``"failed"`` (module docstring)."""
+def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria(), target=None) -> str:
+    """``"converged"``, ``"bounded"``, ``"diverged"`` or ``"failed"`` (module docstring); converged
+    means to ``target`` (a plant state, e.g. the closed loop's equilibrium; default the origin)."""
     if result.status == "diverged":
         return "diverged"
     if result.status != "ok":
         return "failed"
-    tail = tail_max(result, criteria.tail_fraction)
+    tail = tail_max(result, criteria.tail_fraction, target)
     if tail <= criteria.converged_tol:
         return "converged"
     if tail <= criteria.escape_tol:
@@ -323,6 +328,115 @@ def _run_batch(token, closed_loop, options, law, ics, t_final, criteria) -> list
         out.append((classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction),
                     res.reason))
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# simulation evidence over the certified region (a claim of the certificate, labelled evidence)
+# ---------------------------------------------------------------------------------------
+def evidence_initial_conditions(box: Box, n: int, *, x0=None, seed: int = 0) -> np.ndarray:
+    """``n`` plant states from the certified region ``box`` (axes = the plant's states, in order):
+    the origin, then ``x0`` when it lies in the box, then uniform random points (seeded)."""
+    n = positive_integer(n, "n")
+    rows = [np.zeros(box.dim)]
+    if x0 is not None and bool(box.contains(np.asarray(x0, float)[None, :])[0]):
+        rows.append(np.asarray(x0, float))
+    if n > len(rows):
+        rows.extend(box.sample(n - len(rows), seed))
+    return np.array(rows[:n], dtype=float)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class SimulationEvidence(Verdict):
+    """Closed-loop runs from initial states sampled in the certified region: evidence, not proof.
+
+    Verdict (``method`` "sampled"), on what the paper's Theorem 3 concludes (the loop is uniformly
+    ultimately bounded): ``holds`` True when every run stayed bounded (converged or bounded), False
+    when one diverged (``witness``: its initial state and stop time), None when none diverged but the
+    integrator failed on some.
+
+    Attributes
+    ----------
+    law : str
+    t_final : float
+    initial_conditions : ndarray (M, n)
+    outcomes : tuple of str
+        :func:`classify` of each run.
+    t_stop : ndarray (M,)
+    counts : dict
+        ``{outcome: number of runs}`` over :data:`OUTCOMES`.
+    region : dict
+        The box the initial states were drawn from.
+    target : ndarray or None
+        The plant state "converged" refers to (None: the origin).
+    """
+
+    law: str
+    t_final: float
+    state_names: tuple
+    initial_conditions: np.ndarray
+    outcomes: tuple
+    t_stop: np.ndarray
+    counts: dict
+    region: dict
+    criteria: BasinCriteria
+    target: Optional[np.ndarray]
+    holds: Optional[bool]
+    reason: str
+    witness: Optional[dict]
+
+    _key_numbers = ("law", "t_final")
+
+    @property
+    def method(self) -> str:
+        return "sampled"
+
+
+def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None, law: str = "L+ad-R",
+                        t_final: float = 20.0, seed: int = 0, criteria: BasinCriteria = BasinCriteria(),
+                        target=None, progress: Optional[Callable[[int, int], None]] = None) -> SimulationEvidence:
+    """Run ``law`` from :func:`evidence_initial_conditions` (in this process, one after another) and
+    classify each run (:func:`classify`).
+
+    Parameters
+    ----------
+    simulator : Simulator
+    box : Box
+        The certified region, with the plant's state names as axes.
+    n, x0, seed
+        See :func:`evidence_initial_conditions`.
+    target : array_like, optional
+        The plant state a converged run settles at (the closed loop's equilibrium; default the origin).
+    progress : callable, optional
+        Called with (run number, number of runs) before each run.
+    """
+    names = simulator.closed_loop.state_names
+    box = box.select(names)
+    ics = evidence_initial_conditions(box, n, x0=x0, seed=seed)
+    outcomes, t_stop = [], []
+    for i, row in enumerate(ics):
+        if progress:
+            progress(i + 1, len(ics))
+        res = simulator.run(row, law, t_final)
+        outcomes.append(classify(res, criteria, target))
+        t_stop.append(res.t_stop)
+    counts = {o: outcomes.count(o) for o in OUTCOMES}
+    tally = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
+    witness = None
+    if "diverged" in outcomes:
+        i = outcomes.index("diverged")
+        holds = False
+        witness = {"x0": dict(zip(names, map(float, ics[i]))), "law": law, "t_stop": float(t_stop[i])}
+        reason = (f"evidence: {tally} of {len(ics)} runs of {law} over {t_final:g} s from the certified region; "
+                  f"the run from {_format.value(witness['x0'])} diverged at t = {t_stop[i]:.4g} s")
+    else:
+        holds = None if counts["failed"] else True
+        reason = (f"evidence: {tally} of {len(ics)} runs of {law} over {t_final:g} s from the certified region"
+                  + (": none diverged" if holds else ": none diverged, but the integrator failed on some"))
+    return SimulationEvidence(law=law, t_final=float(t_final), state_names=tuple(names), initial_conditions=ics,
+                              outcomes=tuple(outcomes), t_stop=np.array(t_stop), counts=counts,
+                              region=box.to_dict(), criteria=criteria,
+                              target=None if target is None else np.asarray(target, float), holds=holds, reason=reason,
+                              witness=witness)
 
 
 class _Progress:

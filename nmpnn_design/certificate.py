@@ -1,25 +1,28 @@
 """Certificates: the versioned JSON record of one design, claim by claim.
 
-Schema ``nmpnn-design-certificate`` version 2 (documented in ``docs/certificate.md``; its JSON
+Schema ``nmpnn-design-certificate`` version 3 (documented in ``docs/certificate.md``; its JSON
 Schema, generated from the claims registry by :func:`certificate_schema`, is
 ``docs/certificate.schema.json``)::
 
     {
-      "schema": "nmpnn-design-certificate", "schema_version": 2,
+      "schema": "nmpnn-design-certificate", "schema_version": 3,
       "created": ISO time, "toolbox_version": str, "versions": {package: version},
       "spec": {... the spec as a TOML-equivalent dict ...},
       "plant_hash": sha256 of the plant's symbolic expressions,
       "graph": {claim key: [hypothesis keys]},
       "claims": [ {"key", "title", "kind", "hypotheses", "holds" (true/false/null), "method",
                    "reason", "numbers": {name: lossless}, "witness": {name: lossless} | null,
-                   "proofs": {name: stored branch-and-bound proof}, "details": {...}} ]
+                   "proofs": {name: stored branch-and-bound proof}, "details": {...}} ],
+      "conclusion": {(a) hypotheses, (b) the paper's conclusions, (c) the toolbox's own verdicts and
+                     the simulation evidence, "paper_contradicted", "statement"}
     }
 
 *Lossless* numbers are ``{"value": readable, "hex": float.hex}`` (arrays: nested lists of
 both plus ``"shape"``; complex: ``{"re": lossless, "im": lossless}``).  The verifier reads the
 hex form and rejects a file whose readable value disagrees with it (tampering with either is
-detected).  Version 1 files (toolbox 0.1) are recognised and refused with a message naming
-the version: they carry no dependency graph and no stored proofs.
+detected).  Older versions are recognised and refused with a message naming the version: version 1
+files (toolbox 0.1) carry no dependency graph and no stored proofs, version 2 files (0.2) no
+model-validity claim, no closed-loop verdicts of the toolbox and no conclusion section.
 """
 
 from __future__ import annotations
@@ -38,12 +41,20 @@ from . import __version__
 from .errors import CertificateError
 from .results import to_jsonable
 
-__all__ = ["SCHEMA", "SCHEMA_VERSION", "DEPENDENCIES", "TamperedNumber", "encode", "decode",
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "DEPENDENCIES", "TamperedNumber", "encode", "decode",
            "plant_hash", "dependency_versions", "build_certificate", "write_certificate",
            "load_certificate", "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+
+#: Top-level fields every certificate has besides its identification and provenance.
+REQUIRED_FIELDS = ("spec", "plant_hash", "graph", "claims", "conclusion")
+
+#: What each older schema version lacks (the refusal message).
+_OLD_VERSIONS = {1: "nmpnn-design 0.1: it has no dependency graph and no stored proofs",
+                 2: "nmpnn-design 0.2: it has no model-validity claim, no closed-loop verdicts of the toolbox "
+                    "(local stability, simulation evidence) and no conclusion section"}
 DEPENDENCIES = ("casadi", "numpy", "scipy", "control", "cvxpy", "clarabel", "matplotlib",
                 "python-flint")
 
@@ -138,7 +149,7 @@ def dependency_versions() -> dict:
 
 def build_certificate(design) -> dict:
     """The certificate of a :class:`~nmpnn_design.design.Design` (every claim of the registry)."""
-    from .claims import graph
+    from .claims import conclusion, graph
 
     claims = []
     for claim in design.claims:
@@ -150,7 +161,7 @@ def build_certificate(design) -> dict:
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "toolbox_version": __version__, "versions": dependency_versions(),
             "spec": to_jsonable(design.spec.raw), "plant_hash": plant_hash(design.spec.plant),
-            "graph": graph(), "claims": claims}
+            "graph": graph(), "claims": claims, "conclusion": conclusion(design.claims)}
 
 
 def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
@@ -181,15 +192,14 @@ def load_certificate(path: Union[str, Path]) -> dict:
     if not isinstance(cert, dict) or cert.get("schema") != SCHEMA:
         raise CertificateError(f"{path} is not an {SCHEMA} file", "schema")
     version = cert.get("schema_version")
-    if version == 1:
-        raise CertificateError(f"{path} is a schema version 1 certificate (nmpnn-design 0.1): it has no "
-                               f"dependency graph and no stored proofs, and this toolbox verifies version "
-                               f"{SCHEMA_VERSION} only; regenerate it with 'nmpnn-design design SPEC -o CERT'",
-                               "schema_version")
+    if version in _OLD_VERSIONS:
+        raise CertificateError(f"{path} is a schema version {version} certificate ({_OLD_VERSIONS[version]}), and "
+                               f"this toolbox verifies version {SCHEMA_VERSION} only; regenerate it with "
+                               "'nmpnn-design design SPEC -o CERT'", "schema_version")
     if version != SCHEMA_VERSION:
         raise CertificateError(f"unknown schema version {version!r} "
                                f"(this toolbox reads version {SCHEMA_VERSION})", "schema_version")
-    for key in ("spec", "plant_hash", "graph", "claims"):
+    for key in REQUIRED_FIELDS:
         if key not in cert:
             raise CertificateError(f"missing field {key!r}", key)
     if not isinstance(cert["claims"], list) or not all(isinstance(c, dict) for c in cert["claims"]):
@@ -239,11 +249,10 @@ def certificate_schema() -> dict:
                 "details": {"type": "object"}}})
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
-        "$id": "nmpnn-design-certificate-v2",
-        "title": "nmpnn-design certificate, schema version 2",
+        "$id": f"nmpnn-design-certificate-v{SCHEMA_VERSION}",
+        "title": f"nmpnn-design certificate, schema version {SCHEMA_VERSION}",
         "type": "object",
-        "required": ["schema", "schema_version", "created", "toolbox_version", "versions", "spec",
-                     "plant_hash", "graph", "claims"],
+        "required": ["schema", "schema_version", "created", "toolbox_version", "versions", *REQUIRED_FIELDS],
         "properties": {
             "schema": {"const": SCHEMA}, "schema_version": {"const": SCHEMA_VERSION},
             "created": {"type": "string"}, "toolbox_version": {"type": "string"},
@@ -251,4 +260,8 @@ def certificate_schema() -> dict:
             "plant_hash": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
             "graph": {"const": {d.key: list(d.hypotheses) for d in REGISTRY}},
             "claims": {"type": "array", "items": {"oneOf": claim_schemas},
-                       "minItems": len(REGISTRY), "maxItems": len(REGISTRY)}}}
+                       "minItems": len(REGISTRY), "maxItems": len(REGISTRY)},
+            "conclusion": {"type": "object", "description": "derived from the claims (claims.conclusion); verify "
+                                                            "recomputes it",
+                           "required": ["hypotheses", "paper_conclusions", "established", "evidence",
+                                        "paper_contradicted", "statement"]}}}

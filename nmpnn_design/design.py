@@ -201,6 +201,27 @@ class Design:
         return check_small_gain(self.spec, internal=self.internal, kyp=self.kyp,
                                 error_dynamics=self.error_dynamics)
 
+    # -- the toolbox's own verdicts on the closed loop ------------------------------------------
+    @cached_property
+    def evidence(self):
+        """Simulation evidence: the paper's controller from initial states in the certified region
+        (:func:`~nmpnn_design.claims.closed_loop.evidence_of`)."""
+        from .claims.closed_loop import PAPER_LAW, equilibrium_state, evidence_of
+
+        simulator = self.simulator()
+        return evidence_of(self.spec, simulator, equilibrium_state(self.local_stability),
+                           progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})"))
+
+    @cached_property
+    def local_stability(self):
+        """Local stability of the sampled-data loop with the paper's law at its equilibrium
+        (:func:`~nmpnn_design.local_stability.local_stability`)."""
+        from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, stability_of
+
+        simulator = self.simulator(options=STABILITY_OPTIONS)
+        self._stage(f"closed loop: equilibrium and one-period Jacobian ({PAPER_LAW})")
+        return stability_of(simulator, self.controller())
+
     # -- claims and certificate --------------------------------------------------------------
     @cached_property
     def claims(self) -> tuple:
@@ -270,7 +291,7 @@ class Design:
         from .plots import reproduce_fig2
 
         return reproduce_fig2(self.spec, t_final=t_final, x0=x0, simulator=self.simulator(mode, options),
-                              path=path)
+                              path=path, k_c_value=self.internal.k_c)
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options=None, executor=None, progress: bool = False):

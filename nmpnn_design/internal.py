@@ -48,7 +48,7 @@ __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS",
            "choose_lqr_gain", "sector_betas",
            "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "fit_sector",
            "LyapunovDesign", "design_lyapunov", "KcBound", "kc_bounds", "KcChoice", "choose_kc",
-           "reference_functions", "InternalDesign", "design_internal"]
+           "reference_functions", "y_d_function", "InternalDesign", "design_internal"]
 
 #: Strictness margins of the LMI (7): P1 ⪰ δ_P I, Q1 ⪰ μ I with μ ≥ δ_Q.
 LMI_MARGIN_P = 1e-6
@@ -64,7 +64,7 @@ SECTOR_INFLATIONS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
 class GainDesign(Brief):
     """k of eq. (5) with F + gk Hurwitz.
 
-    ``method`` is ``"user"``, ``"lqr"`` (python-control ``lqr`` with Q = I and weight
+    ``method`` is ``"user"``, ``"lqr"`` (the CARE solution of scipy, K = R⁻¹gᵀX, with Q = I and weight
     ``lqr_R``, k = −K) or ``"place"`` (``control.place`` at ``poles``) -- how k was chosen,
     not a verdict method: a k that is not stabilizing raises :class:`AssumptionError`.
     """
@@ -108,18 +108,18 @@ def design_gain(F, g, k: Union[str, Sequence[float]] = "lqr", poles=None, *, lqr
     stab = check_stabilizability(F, g)
     if not stab.holds:
         raise AssumptionError(f"(F, g) is not stabilizable (Assumption 1): {stab.reason}", "F, g", stab)
-    import control
-
     if isinstance(k, str):
-        if k == "lqr":
-            K, _, _ = control.lqr(F, g.reshape(n, 1), np.eye(n), lqr_R * np.eye(1))
-            gain, method, poles = -np.asarray(K, float).ravel(), "lqr", None
+        if k == "lqr":     # K = R⁻¹ gᵀX with X the stabilising solution of the CARE (scipy; no control import)
+            X = scipy.linalg.solve_continuous_are(F, g.reshape(n, 1), np.eye(n), lqr_R * np.eye(1))
+            gain, method, poles = -(g @ X) / lqr_R, "lqr", None
         elif k == "place":
             if poles is None:
                 raise InputError("k = 'place' needs the closed-loop poles", "internal.poles")
             poles = [float(p) for p in np.ravel(poles)]
             if len(poles) != n or any(not p < 0 for p in poles):
                 raise InputError(f"need {n} poles with negative real part, got {poles}", "internal.poles")
+            import control
+
             try:
                 K = control.place(F, g.reshape(n, 1), poles)
             except (ValueError, np.linalg.LinAlgError) as exc:
@@ -797,10 +797,17 @@ def reference_functions(eta, k, P1, g, kappa: float) -> tuple:
     eta : casadi.SX (n×1)
         The internal-state symbol (``plant.eta``).
     """
-    v = -kappa * ca.mtimes(ca.DM(np.asarray(P1, float) @ np.asarray(g, float).ravel()).T, eta)
-    y_d = ca.mtimes(ca.DM(np.asarray(k, float).ravel()).T, eta) + v
+    h = np.asarray(P1, float) @ np.asarray(g, float).ravel()
+    v = -kappa * ca.mtimes(ca.DM(h).T, eta)
     return (ca.Function("v", [eta], [v], ["eta"], ["v"]),
-            ca.Function("y_d", [eta], [y_d], ["eta"], ["y_d"]))
+            y_d_function(eta, np.asarray(k, float).ravel() - kappa * h))
+
+
+def y_d_function(eta, gain) -> ca.Function:
+    """y_d(η) = gain·η as the named CasADi Function ``y_d(eta) -> y_d`` (one construction for the
+    design and for ``verify``, which rebuilds the closed loop from a stored gain)."""
+    return ca.Function("y_d", [eta], [ca.mtimes(ca.DM(np.asarray(gain, float).ravel()).T, eta)],
+                       ["eta"], ["y_d"])
 
 
 # -- the whole of Section 3 ----------------------------------------------------------

@@ -40,6 +40,7 @@ ultimate set {L1 ≤ ½σ̄(b E² + d)/a} lies inside the η-box; that is checke
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -446,11 +447,17 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         e-interval to certify; default: the largest symmetric interval that keeps
         z1 = y_d(η) − e in ``z1_range`` (then the chain's sector bound applies).
     max_seconds : float
-        Budget of each call of :func:`~nmpnn_design.interval.prove`.
+        Budget of the search for the region: every call of :func:`~nmpnn_design.interval.prove` gets
+        what is left of it, and no smaller e-range is tried once it is spent (the search then says so).
     progress : callable, optional
         ``progress(stage, fraction)`` before each candidate's proof (fraction 0 to 1).
     """
-    from .interval import prove
+    from .interval import prove as prove_within
+
+    deadline = time.perf_counter() + max_seconds
+
+    def prove(*args, max_seconds):            # each proof gets the rest of the search's budget
+        return prove_within(*args, max_seconds=max(min(max_seconds, deadline - time.perf_counter()), 1e-3))
 
     P1, Q1 = np.asarray(P1, float), np.asarray(Q1, float)
     g = plant.g
@@ -530,7 +537,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         box, points, dl1, eta_sq, e_sq = samples(lo, hi)
         scale = float(max(np.max(np.abs(dl1)), 1e-12))
         chain = chain_at(E_cert)
-        best, tried = None, []
+        best, tried, floor = None, [], math.inf
 
         def candidates():                # the chain first; the fitted LPs only when it does not suffice
             if chain.holds:
@@ -541,6 +548,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
             report(f"ISPS certificate: |e| ≤ {factor:g}·E, candidate {j + 1} ({source})",
                    (index + j / (1 + len(_FIT_FRACTIONS))) / len(E_FACTORS))
             d_max = 2.0 * a * level_box / sig_max - b * E_cert ** 2
+            floor = min(floor, 0.5 * sig_max * d / a)       # its ultimate level as sup|e| → 0
             result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
                                            max_seconds, d_max=d_max)
             tried.append(f"{source} (a={a:.3g}): {result['reason']}")
@@ -552,7 +560,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                 best = (rank, source, a, b, d, result, level)
             if rank[0] and rank[1]:
                 break
-        return best, tried, chain, (lo, hi), len(points)
+        return best, tried, chain, (lo, hi), len(points), floor
 
     # printed chain (12)-(13), checked on the full e-range
     Q1m = float(np.linalg.eigvalsh(Q1).min())
@@ -578,9 +586,22 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     if not no_room:
         first = None
         for index, factor in enumerate(E_FACTORS):
-            best, tried, chain, (lo, hi), n = attempt(index, factor)
+            if index and time.perf_counter() >= deadline:
+                notes.append(f"the search budget ({max_seconds:g} s) was spent before the e-range "
+                             f"{factor:g}·E could be tried")
+                best, tried, chain, (lo, hi), n = first
+                factor = E_FACTORS[0]
+                break
+            best, tried, chain, (lo, hi), n, floor = attempt(index, factor)
             first = first or (best, tried, chain, (lo, hi), n)
             if best is not None and best[0][0] and best[0][1]:
+                break
+            if floor >= level_box and index + 1 < len(E_FACTORS):
+                notes.append(f"smaller e-ranges not tried: every candidate's ultimate level with sup|e| → 0 "
+                             f"(½σ̄·d/a ≥ {floor:.4g}) already exceeds the largest level inside the η-box "
+                             f"({level_box:.4g})")
+                best, tried, chain, (lo, hi), n = first
+                factor = E_FACTORS[0]
                 break
         else:
             best, tried, chain, (lo, hi), n = first
@@ -680,34 +701,35 @@ def _fmt(point: dict) -> str:
 
 
 def _fitted_candidates(dl1, eta_sq, e_sq, E, jac, P1, sig_max) -> list:
-    """(a, b, d) fitted by LP on the samples for a few values of a (weaker, true bounds).
+    """(a, b, d) fitted to the samples for a few values of a (weaker, true bounds).
 
-    For each a = fraction × a_lin, with a_lin = λ_min(−sym(P1 J)) the decay rate of
-    L1 at the origin (J the linearisation), minimise b E² + d subject to
-    b e_i² + d ≥ dL1_i + a‖η_i‖² (cvxpy + Clarabel).  Candidates come sorted by
-    their ultimate level.
+    For each a = fraction × a_lin, with a_lin = λ_min(−sym(P1 J)) the decay rate of L1 at the origin
+    (J the linearisation), the LP  min b E² + d  s.t.  b e_i² + d ≥ r_i = dL1_i + a‖η_i‖², b, d ≥ 0,
+    solved in closed form: with e_i² ≤ E² every feasible line b s + d (s = e²) is non-decreasing, so the
+    optimum is R = max(0, max r_i), reached by every b in [0, b_max] with d = R − bE²,
+    b_max = min(R/E², min over e_i² < E² of (R − r_i)/(E² − e_i²)) when a sample with e_i² = E² attains
+    R (else b_max = 0).  Of these optima the one with the smallest d (b = b_max: the tightest bound at
+    e = 0) is taken — a stated rule where an interior-point solver returned an arbitrary point of the
+    optimal face.  Candidates come sorted by their ultimate level.
     """
-    import cvxpy as cp
-
     sym = P1 @ jac
     a_lin = float(np.linalg.eigvalsh(-0.5 * (sym + sym.T)).min())
     if a_lin <= 0:
         return []
+    E2 = max(E, 1e-6) ** 2
+    at_edge = e_sq >= E2 * (1 - 1e-12)
     found = []
-    bvar, dvar = cp.Variable(nonneg=True), cp.Variable(nonneg=True)
     for frac in _FIT_FRACTIONS:
         a = frac * a_lin
-        prob = cp.Problem(cp.Minimize(bvar * max(E, 1e-6) ** 2 + dvar),
-                          [bvar * e_sq + dvar >= dl1 + a * eta_sq])
-        try:
-            prob.solve(solver=cp.CLARABEL)
-        except cp.SolverError:
-            continue
-        if prob.status != cp.OPTIMAL:
-            continue
-        b, d = float(bvar.value), float(dvar.value)
-        # the LP solution is only ~feasible: lift d to make every sample satisfied exactly
-        d += max(0.0, float(np.max(dl1 + a * eta_sq - b * e_sq - d)))
+        r = dl1 + a * eta_sq
+        R = max(0.0, float(r.max()))
+        b = 0.0
+        if at_edge.any() and float(r[at_edge].max()) >= R:
+            inner = ~at_edge
+            slopes = (R - r[inner]) / (E2 - e_sq[inner]) if inner.any() else np.array([math.inf])
+            b = max(0.0, min(R / E2, float(slopes.min())))
+        d = R - b * E2
+        d += max(0.0, float(np.max(r - b * e_sq - d)))     # rounding: every sample satisfied exactly
         found.append((0.5 * sig_max * (b * E ** 2 + d) / a, ("fitted", a, b, d)))
     found.sort(key=lambda t: t[0])
     return [c for _, c in found]

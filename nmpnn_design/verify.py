@@ -21,8 +21,8 @@ import traceback
 from dataclasses import dataclass
 from typing import Optional
 
-from .certificate import TamperedNumber, decode, plant_hash
-from .claims import REGISTRY, Claim, Mismatch, conclude, graph
+from .certificate import REQUIRED_FIELDS, TamperedNumber, decode, plant_hash
+from .claims import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
 from .claims.base import StoredClaims, StoredNumbers
 from .errors import InputError, NmpnnError
 from .spec import load_spec
@@ -33,7 +33,7 @@ __all__ = ["OUTCOMES", "ClaimCheck", "VerificationReport", "verify_certificate"]
 OUTCOMES = ("confirmed", "wrong", "internal_error")
 
 #: Checks of the file itself rather than of a claim of the paper.
-INTEGRITY_CHECKS = ("spec", "plant_hash", "graph", "claims")
+INTEGRITY_CHECKS = ("spec", "plant_hash", "graph", "claims", "conclusion")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -135,7 +135,7 @@ def _top_level_problem(cert) -> Optional[str]:
     """Why ``cert`` is not even shaped like a certificate (None when it is)."""
     if not isinstance(cert, dict):
         return f"a certificate is a JSON object, got {type(cert).__name__}"
-    missing = [k for k in ("spec", "plant_hash", "graph", "claims") if k not in cert]
+    missing = [k for k in REQUIRED_FIELDS if k not in cert]
     if missing:
         return f"fields {missing} missing"
     if not isinstance(cert["spec"], dict):
@@ -189,7 +189,21 @@ def verify_certificate(cert: dict) -> VerificationReport:
             earlier[definition.key] = claim
         if not check.confirmed:
             wrong.add(definition.key)
+    checks.append(_conclusion_check(cert, earlier))
     return VerificationReport(checks=tuple(checks))
+
+
+def _conclusion_check(cert: dict, claims: dict) -> ClaimCheck:
+    """The stored conclusion section equals the one derived from the stored claims (each of which was
+    re-decided above)."""
+    if set(claims) != {d.key for d in REGISTRY}:
+        return _integrity("conclusion", False, "not derived: some claims could not be read")
+    derived = conclusion(claims)
+    if cert["conclusion"] != derived:
+        differing = sorted(k for k in derived if not isinstance(cert["conclusion"], dict)
+                           or cert["conclusion"].get(k) != derived[k])
+        return _integrity("conclusion", False, f"stored conclusion differs from the claims' in {differing}")
+    return _integrity("conclusion", True, "derived from the claims: " + derived["statement"])
 
 
 def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set) -> tuple:

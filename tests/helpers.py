@@ -51,26 +51,6 @@ def variant(name: str, **changes) -> dict:
     return raw
 
 
-#: Plants beyond the built-in examples on which every claim is computed and verified.
-EXTRA_PLANTS = {
-    # two internal states, F = [[0.5, 1], [0, -1]], g = [0, 1]; k by LQR
-    "two_internal_states": variant(
-        "paper_repaired", **{"plant.b": "z2 + eta1 + u - exp(-z1^2*u)",
-                             "plant.f_eta": ["0.5*eta1 + eta2 + 0.1*eta1^2", "-eta2 + z1"],
-                             "sets.eta": None, "sets.eta1": [-0.25, 0.25], "sets.eta2": [-0.25, 0.25],
-                             "internal.k": "lqr", "simulation.x0": {"z1": 0.2, "z2": 0.0, "eta1": 0.1,
-                                                                    "eta2": 0.0}}),
-    # affine in u with db/du = z1 + 0.1 changing sign on the box (Assumption 2 fails)
-    "input_sign_changes": variant("paper_repaired", **{"plant.b": "z2 + eta + z1*u + 0.1*u"}),
-}
-
-
-@functools.lru_cache(maxsize=None)
-def extra_design(name: str) -> nd.Design:
-    """One :class:`Design` per plant of :data:`EXTRA_PLANTS`."""
-    return nd.Design(nd.load_spec(EXTRA_PLANTS[name]))
-
-
 # ---------------------------------------------------------------------------------------
 # a linear plant and a stand-in controller with the attributes of docs/controller-interface.md
 # (test_simulate, test_basins, test_verdict)

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from helpers import EXTRA_PLANTS, example_spec, variant
+from helpers import example_spec, variant
 import nmpnn_design as nd
 from nmpnn_design.internal import LQR_WEIGHTS_R, choose_kc, design_internal
 from nmpnn_design.isps import level_in_box
@@ -74,7 +74,7 @@ def tolerable_by_hand(d, kappa, eta_box, z1_range):
 def test_two_internal_states_conflict_is_named_and_nothing_holds():
     """LQR gains (every R of the family) need y_d(Ω_η) ⊂ [−0.5, 0.5] for k_c far below the corrected
     (13)'s lower bound: K is empty, the choice fails and says why, and ISPS is not claimed."""
-    spec = nd.load_spec(EXTRA_PLANTS["two_internal_states"])
+    spec = example_spec("two_internal_states")
     d = design_internal(spec, **FAST)
     z1_range, eta_box = spec.sets.z.range_of("z1"), spec.sets.eta
     lower = kc_lower_bound_by_hand(d)
@@ -101,7 +101,7 @@ def test_two_internal_states_conflict_is_named_and_nothing_holds():
 def test_wider_z1_box_gives_a_feasible_kc_inside_every_constraint():
     """z1 ∈ [−1, 1]: K is non-empty; the chosen k_c lies inside the hand-computed corrected (13) and
     operating interval, its tolerable |e| is positive and no nearby k_c tolerates more."""
-    raw = copy.deepcopy(EXTRA_PLANTS["two_internal_states"])
+    raw = variant("two_internal_states")
     raw["sets"]["z1"] = [-1.0, 1.0]
     spec = nd.load_spec(raw)
     d = design_internal(spec, certify=False, **FAST)

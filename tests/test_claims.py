@@ -9,7 +9,7 @@ import jsonschema
 import pytest
 
 import nmpnn_design as nd
-from helpers import EXTRA_PLANTS, design, extra_design
+from helpers import design
 from nmpnn_design.claims import KINDS, REGISTRY, by_key, conclude, graph
 from nmpnn_design.claims.base import Claim, ClaimDef, Mismatch, Number
 from nmpnn_design.certificate import certificate_schema
@@ -24,7 +24,10 @@ def test_the_registry_is_ordered_and_every_conclusion_has_hypotheses():
     for i, d in enumerate(REGISTRY):
         assert d.kind in KINDS and d.title and d.method
         assert set(d.hypotheses) <= set(keys[:i]), d.key          # hypotheses come first
-        assert (d.kind == "conclusion") == bool(d.hypotheses), d.key
+        if d.kind == "conclusion":
+            assert d.hypotheses, d.key
+        if d.kind == "hypothesis":                                  # rests on nothing but a finite model
+            assert set(d.hypotheses) <= {"model.finite"}, d.key
         assert len({n.name for n in d.numbers}) == len(d.numbers)
     assert graph()["theorem3.small_gain"] == ["theorem1.isps", "theorem2.tracking"]
     assert "assumption2.input_sign" in graph()["theorem2.tracking"]
@@ -80,11 +83,11 @@ def test_fresh_certificates_of_every_example_verify(example_name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(EXTRA_PLANTS))
+@pytest.mark.parametrize("name", ["two_internal_states", "input_sign_changes"])
 def test_fresh_certificates_of_the_extra_plants_verify(name):
     """Two internal states (ISPS fails because y_d leaves the z1 box: that failure is verified
     too) and a plant whose db/du changes sign on the box."""
-    d = extra_design(name)
+    d = design(name)
     report = nd.verify_certificate(json.loads(json.dumps(d.certificate())))
     assert report.passed, report.table()
 
@@ -107,23 +110,34 @@ def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_its_certificat
 def test_no_theorem_holds_while_assumption_2_fails():
     """paper_affine (db/du = 1 - exp(-z1^2) vanishes at z1 = 0) and a plant whose db/du = z1 + 0.1
     changes sign: Theorems 2 and 3 fail *because* Assumption 2 fails, whatever their own check says."""
-    for d in (design("paper_affine"), extra_design("input_sign_changes")):
+    for d in (design("paper_affine"), design("input_sign_changes")):
         claims = d.report
         assert claims["assumption2.input_sign"].holds is False
         for key in ("theorem2.tracking", "theorem3.small_gain"):
             assert claims[key].holds is False, (d.spec.name, key)
         assert "assumption2.input_sign" in claims["theorem2.tracking"].reason
     # on the sign-changing plant Theorem 3's own small-gain computation succeeds: only the logic stops it
-    sign = extra_design("input_sign_changes").report
+    sign = design("input_sign_changes").report
     assert sign["theorem1.isps"].holds is True and "(56) holds" in sign["theorem3.small_gain"].reason
 
 
 def test_the_repaired_design_holds_everywhere_and_the_paper_fails_where_the_errata_say(repaired_design,
                                                                                         paper_design):
-    assert all(c.holds for c in repaired_design.claims)
+    # every hypothesis and conclusion of the paper holds on the repaired design ...
+    assert all(c.holds for c in repaired_design.claims if c.kind in ("hypothesis", "conclusion"))
+    # ... but the toolbox finds its equilibrium (initial weights, φ = φ0) unstable, while no run diverges:
+    # a finding, not a contradiction of Theorem 3, which concludes only ultimate boundedness when c0 > 0
+    report = repaired_design.report
+    assert report["closed_loop.local_stability"].holds is False
+    assert report["closed_loop.simulations"].holds is True
+    verdict = report["closed_loop.verdict"]
+    assert verdict.holds is False and verdict.numbers["paper_contradicted"] == 0
+    assert "not contradicted" in verdict.reason
     failing = {c.key for c in paper_design.claims if c.holds is False}
     assert failing == {"assumption3.contraction", "theorem1.kc", "theorem1.isps", "section42.spr",
-                       "section42.kyp", "theorem2.tracking", "theorem3.small_gain"}
+                       "section42.kyp", "theorem2.tracking", "theorem3.small_gain", "closed_loop.local_stability",
+                       "closed_loop.simulations", "closed_loop.verdict"}
+    assert paper_design.report["closed_loop.verdict"].numbers["paper_contradicted"] == 0   # Theorem 3 fails
 
 
 def test_claims_speak_the_verdict_protocol(repaired_design):
@@ -152,7 +166,7 @@ def test_fresh_and_committed_certificates_match_the_json_schema(example_name):
     for path in (ROOT / "certificates").glob("*.json"):
         validator.validate(json.loads(path.read_text(encoding="utf-8")))
     bad = json.loads(json.dumps(design(example_name).certificate()))
-    bad["claims"][0]["numbers"]["F"] = 1.0
+    next(c for c in bad["claims"] if c["key"] == "assumption1.stabilizability")["numbers"]["F"] = 1.0
     with pytest.raises(jsonschema.ValidationError):
         validator.validate(bad)
 

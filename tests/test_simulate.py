@@ -22,7 +22,7 @@ from hypothesis import example, given, settings, strategies as st
 from scipy.linalg import expm
 
 import nmpnn_design as nd
-from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, example_spec,
+from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, design, example_spec,
                      linear_controller, linear_plant)
 from nmpnn_design.errors import InputError
 from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
@@ -476,11 +476,9 @@ def test_fig2_title_shows_the_numeric_kc_and_no_python_reprs(tmp_path):
 @pytest.mark.slow
 def test_fig2_shows_the_norm_of_several_internal_states():
     """With two internal states panel (b) is ‖η‖, labelled so, not η1 labelled η."""
-    from helpers import extra_design
-
     from nmpnn_design.plots import plot_fig2
 
-    d = extra_design("two_internal_states")
+    d = design("two_internal_states")
     res = d.simulate("L", t_final=0.2)
     fig = plot_fig2({"L": res})
     ax_eta = fig.axes[1]

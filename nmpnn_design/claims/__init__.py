@@ -7,25 +7,26 @@
 (:func:`nmpnn_design.certificate.certificate_schema`) are generated from it.
 
 Groups: :mod:`.assumptions` (Assumptions 1–3), :mod:`.internal` (Section 3, Theorem 1),
-:mod:`.error_dynamics` (Section 4.2, Theorem 2), :mod:`.closed_loop` (Theorem 3).
+:mod:`.error_dynamics` (Section 4.2, Theorem 2), :mod:`.closed_loop` (Theorem 3, and the toolbox's own verdicts on the closed loop).
 """
 
 from __future__ import annotations
 
 from typing import Callable, Optional
 
-from .assumptions import Contraction, InputSign, Stabilizability
+from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
 from .base import KINDS, Claim, ClaimDef, Mismatch, Number, conclude
-from .closed_loop import SmallGain
+from .closed_loop import ClosedLoopVerdict, LocalStabilityClaim, SimulationRuns, SmallGain
 from .error_dynamics import KYP, SPR, ErrorDynamicsStructure, Theorem2
 from .internal import ISPS, KcAdmissible, Lyapunov, Sector
 
-__all__ = ["KINDS", "REGISTRY", "Claim", "ClaimDef", "Mismatch", "Number", "by_key", "claims_table",
-           "compute_claims", "conclude", "graph"]
+__all__ = ["CONCLUSION_PARTS", "KINDS", "REGISTRY", "Claim", "ClaimDef", "Mismatch", "Number", "by_key",
+           "claims_table", "compute_claims", "conclude", "conclusion", "graph"]
 
 #: Every claim, in dependency order.
-REGISTRY: tuple = (Stabilizability(), InputSign(), Contraction(), Sector(), Lyapunov(), KcAdmissible(),
-                   ISPS(), ErrorDynamicsStructure(), SPR(), KYP(), Theorem2(), SmallGain())
+REGISTRY: tuple = (ModelFinite(), Stabilizability(), InputSign(), Contraction(), Sector(), Lyapunov(), KcAdmissible(),
+                   ISPS(), ErrorDynamicsStructure(), SPR(), KYP(), Theorem2(), SmallGain(),
+                   LocalStabilityClaim(), SimulationRuns(), ClosedLoopVerdict())
 
 
 def by_key() -> dict:
@@ -46,6 +47,35 @@ def compute_claims(design, progress: Optional[Callable[[str], None]] = None) -> 
             progress(definition.title)
         earlier[definition.key] = definition.evaluate(design, earlier)
     return tuple(earlier.values())
+
+
+#: The parts of a certificate's conclusion, by claim kind (DESIGN.md: three kinds of statement kept apart).
+CONCLUSION_PARTS = {"hypothesis": "hypotheses", "conclusion": "paper_conclusions", "established": "established",
+                    "evidence": "evidence"}
+
+
+def conclusion(claims) -> dict:
+    """The conclusion section of a certificate, derived from its claims (one definition for ``design`` and
+    ``verify``): per kind, the keys that hold, fail and are undecided; whether the paper's theorem is
+    contradicted on this plant (:class:`~nmpnn_design.claims.closed_loop.ClosedLoopVerdict`); a statement."""
+    claims = list(claims.values()) if isinstance(claims, dict) else list(claims)
+    out = {}
+    for kind, part in CONCLUSION_PARTS.items():
+        members = [c for c in claims if c.kind == kind]
+        out[part] = {word: [c.key for c in members if c.verdict_word == word]
+                     for word in ("holds", "fails", "undecided")}
+    verdict = next(c for c in claims if c.key == ClosedLoopVerdict.key)
+    out["paper_contradicted"] = bool(verdict.numbers.get("paper_contradicted", 0))
+
+    def tally(part):
+        words = out[part]
+        return ", ".join(f"{len(keys)} {word}" + (f" ({', '.join(keys)})" if keys and word != "holds" else "")
+                         for word, keys in words.items() if keys) or "none"
+    out["statement"] = (f"(a) hypotheses of the paper's theorems: {tally('hypotheses')}. "
+                        f"(b) the paper's conclusions: {tally('paper_conclusions')}. "
+                        f"(c) established by the toolbox: {tally('established')}; evidence: {tally('evidence')}. "
+                        + f"Closed loop: {verdict.reason}")
+    return out
 
 
 def claims_table() -> str:

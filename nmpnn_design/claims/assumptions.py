@@ -1,5 +1,6 @@
-"""Claims on the plant and the model: Assumption 1 (stabilizability), Assumption 2 (sign of
-∂b/∂u) and Assumption 3 (contraction condition (23))."""
+"""Claims on the plant and the model: the model is finite on the operating set (a precondition of
+every check), Assumption 1 (stabilizability), Assumption 2 (sign of ∂b/∂u) and Assumption 3
+(contraction condition (23))."""
 
 from __future__ import annotations
 
@@ -10,7 +11,33 @@ from ..plant import check_stabilizability
 from .base import (ClaimDef, Mismatch, Number, replay, same_array, same_witness, violated_at,
                    witness_point)
 
-__all__ = ["Contraction", "InputSign", "Stabilizability"]
+__all__ = ["Contraction", "InputSign", "ModelFinite", "Stabilizability"]
+
+
+class ModelFinite(ClaimDef):
+    """The model expressions (b, f_η or Δη, b̂, b̂⁻¹) and their first derivatives are finite on the
+    operating set (:func:`~nmpnn_design.validity.check_model_validity`): every other check evaluates
+    them there.  A spec that fails it does not load, so a certificate holds or leaves it undecided."""
+
+    key = "model.finite"
+    title = "Model finite on the operating set"
+    numbers = (Number("n_expressions", integer=True, description="model expressions checked"),
+               Number("n_boxes", integer=True, description="interval evaluations of the proof"))
+    method = ("proved (interval enclosures of every expression and its gradient on a cover of the box); "
+              "re-run by verify when the spec is loaded")
+
+    def compute(self, design):
+        return self._claim(design.spec.validity)
+
+    def _claim(self, validity):
+        return self.make(holds=validity.holds, method=validity.method, reason=validity.reason,
+                         numbers={"n_expressions": len(validity.expressions), "n_boxes": validity.n_boxes},
+                         details={"result": validity})
+
+    def verify(self, spec, claim, earlier):
+        fresh = self._claim(spec.validity)       # re-run by load_spec, which raises when it fails
+        same_array("n_expressions", claim.numbers["n_expressions"], fresh.numbers["n_expressions"], rtol=0)
+        return fresh.holds, fresh.method, fresh.reason
 
 
 class Stabilizability(ClaimDef):
@@ -59,6 +86,7 @@ class InputSign(ClaimDef):
 
     key = "assumption2.input_sign"
     title = "Assumption 2: sign of db/du"
+    hypotheses = (ModelFinite.key,)
     numbers = (Number("sign", integer=True, description="+1 or −1: the sign of ∂b/∂u at the box centre "
                                                         "(0: it vanishes or is not finite)"),
                Number("min_abs_value", optional=True,
@@ -124,6 +152,7 @@ class Contraction(ClaimDef):
 
     key = "assumption3.contraction"
     title = "Assumption 3: contraction (23)"
+    hypotheses = (ModelFinite.key,)
     numbers = (Number("sign_margin", optional=True, description="rigorous lower bound of b_u·b̂_u"),
                Number("ratio_margin", optional=True, description="rigorous lower bound of 2|b̂_u| − |b_u|"),
                Number("factor_target", optional=True,

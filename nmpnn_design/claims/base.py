@@ -31,8 +31,9 @@ __all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "
            "memoized", "same_witness", "violated_at", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (DESIGN.md, "Claims, the Design session and
-#: certificates"): the paper's hypotheses, the paper's conclusions.
-KINDS = ("hypothesis", "conclusion")
+#: certificates"): (a) the hypotheses of the paper's theorems, (b) the paper's conclusions, (c) what the
+#: toolbox itself establishes about the closed loop, and the simulation evidence (labelled as such).
+KINDS = ("hypothesis", "conclusion", "established", "evidence")
 
 #: Relative tolerance for numbers that are recomputed in floating point.
 RTOL = 1e-9
@@ -190,7 +191,7 @@ class ClaimDef:
     key : str
         Stable identifier (``"assumption2.input_sign"``).
     title : str
-    kind : {"hypothesis", "conclusion"}
+    kind : {"hypothesis", "conclusion", "established", "evidence"}
     hypotheses : tuple of str
         Keys of earlier claims this claim takes as hypotheses (logic, see :func:`conclude`).
     numbers : tuple of Number

@@ -1,14 +1,42 @@
-"""Theorem 3: the small-gain condition (56) for the interconnection of Σ_η and the error
-dynamics, from the ISPS constants (12) and the KYP bound (49)."""
+"""The closed loop: Theorem 3 (the paper's conclusion) and what the toolbox establishes itself.
+
+* :class:`SmallGain` — Theorem 3: the small-gain condition (56) for the interconnection of Σ_η and
+  the error dynamics, from the ISPS constants (12) and the KYP bound (49);
+* :class:`LocalStabilityClaim` — the toolbox's own verdict (kind ``established``): the sampled-data loop
+  linearised at its equilibrium (docs/local-stability.md);
+* :class:`SimulationRuns` — simulation evidence (kind ``evidence``): the paper's controller run from
+  initial states in the certified region, counted per outcome;
+* :class:`ClosedLoopVerdict` — the two together, set against Theorem 3: "the paper's theorem is
+  contradicted on this plant" when Theorem 3 holds and the closed loop is not stable.
+"""
 
 from __future__ import annotations
 
-from ..smallgain import error_dynamics_bound, small_gain_condition
-from .base import ClaimDef, Mismatch, Number, same_array
-from .error_dynamics import KYP, ErrorDynamicsStructure, Theorem2
-from .internal import ISPS
+import json
 
-__all__ = ["SmallGain"]
+import numpy as np
+
+from ..basins import OUTCOMES, simulation_evidence
+from ..results import to_jsonable
+from ..simulate import SimulationOptions
+from ..smallgain import error_dynamics_bound, small_gain_condition
+from .base import ClaimDef, Mismatch, Number, memoized, same_array, same_witness, weakest_method
+from .error_dynamics import KYP, ErrorDynamicsStructure, Theorem2
+from .internal import ISPS, KcAdmissible, Sector
+
+__all__ = ["EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
+           "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
+           "rebuilt_simulator", "stability_of"]
+
+#: The control law of the paper's Theorem 3 (linear + adaptive NN + robustifying term).
+PAPER_LAW = "L+ad-R"
+#: Integrator tolerances of the local-stability analysis: sensitivities sharper than a simulation's.
+STABILITY_OPTIONS = SimulationOptions(rtol=1e-10, atol=1e-12)
+#: Number of closed-loop runs of the simulation evidence, and the seed of their initial states.
+EVIDENCE_RUNS = 12
+EVIDENCE_SEED = 0
+#: Shortest horizon of an evidence run (s); the spec's t_final when longer.
+EVIDENCE_HORIZON = 20.0
 
 #: The constants of (54)–(56), in the order of :class:`~nmpnn_design.smallgain.SmallGainResult`.
 _CONSTANTS = ("k11", "gamma11", "gamma12", "k21", "gamma21", "ratio", "eps1", "eps2", "lhs")
@@ -57,3 +85,252 @@ class SmallGain(ClaimDef):
             if value is not None:
                 same_array(name, n[name], value)
         return result.holds, "numeric", result.reason
+
+
+# -- the toolbox's own verdicts on the closed loop -------------------------------------------------
+def certified_region(spec):
+    """The box on which the hypotheses are checked (z-box × η-box), axes in the plant's state order:
+    the region the simulation evidence draws its initial states from."""
+    return spec.sets.z.product(spec.sets.eta).select(spec.plant.state_names)
+
+
+def _x0_vector(spec) -> np.ndarray:
+    return np.array([float(spec.simulation.x0.get(name, 0.0)) for name in spec.plant.state_names])
+
+
+def evidence_of(spec, simulator, target=None, progress=None):
+    """The simulation evidence of :class:`SimulationRuns` for ``simulator`` (one definition of its runs);
+    ``target``: the plant part of the closed loop's equilibrium, which converged runs settle at."""
+    return simulation_evidence(simulator, certified_region(spec), n=EVIDENCE_RUNS, x0=_x0_vector(spec),
+                               law=PAPER_LAW, t_final=max(EVIDENCE_HORIZON, spec.simulation.t_final), seed=EVIDENCE_SEED,
+                               target=target, progress=progress)
+
+
+def stability_of(simulator, controller):
+    """The local stability of :class:`LocalStabilityClaim`: the paper's law in the simulator's mode, the
+    controller's state layout naming the states of an unstable mode; ``simulator`` built with
+    :data:`STABILITY_OPTIONS`."""
+    from ..local_stability import local_stability
+
+    return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout)
+
+
+def rebuilt_controller(spec, y_d_gain):
+    """The controller rebuilt from the spec and a stored y_d(η) = y_d_gain·η (for ``verify``; kept per
+    process for repeated certificates of one design)."""
+    def build():
+        from ..controller import build_controller
+        from ..internal import y_d_function
+
+        return build_controller(spec, reference=y_d_function(spec.plant.eta, y_d_gain))
+
+    return memoized(("controller", _spec_key(spec), np.asarray(y_d_gain, float).tobytes()), build)
+
+
+def rebuilt_simulator(spec, y_d_gain, options=None):
+    """A :class:`~nmpnn_design.simulate.Simulator` of :func:`rebuilt_controller` with ``options``."""
+    from ..simulate import SimulationOptions, Simulator
+
+    options = SimulationOptions() if options is None else options
+    return memoized(("simulator", _spec_key(spec), np.asarray(y_d_gain, float).tobytes(), options),
+                    lambda: Simulator(spec.plant, rebuilt_controller(spec, y_d_gain), options))
+
+
+def _spec_key(spec) -> str:
+    return json.dumps(to_jsonable(spec.raw), sort_keys=True)
+
+
+def _stored_gain(earlier):
+    numbers = earlier[KcAdmissible.key].numbers
+    return None if "y_d_gain" not in numbers else numbers["y_d_gain"]
+
+
+def equilibrium_state(result):
+    """The plant part x* of a :class:`~nmpnn_design.local_stability.LocalStability` equilibrium (plant state
+    order), or None when none was found: the target of the evidence's "converged"."""
+    if result.equilibrium is None:
+        return None
+    return np.array([result.equilibrium[name] for name in result.state_names if name in result.equilibrium
+                     and name not in ("u", "y")], dtype=float)
+
+
+class _OfTheClosedLoop(ClaimDef):
+    """A claim decided on the closed loop itself; shared handling of "no Section 3 design, no loop" and
+    of the re-decision in ``verify`` (on the controller rebuilt from the spec and the stored y_d(η))."""
+
+    failure_outcome = True
+    reads = (KcAdmissible.key,)
+    decided_by = "numeric"
+    #: relative tolerance of the recomputed numbers (integers are compared exactly)
+    rtol = 1e-9
+
+    def result(self, design):                                        # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def recompute(self, spec, gain, earlier):                        # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def from_result(self, result):                                   # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def compute(self, design):
+        if design.internal_failure is not None:
+            return self.make(holds=None, method=self.decided_by,
+                             reason=f"no closed loop: no Section 3 design ({design.internal_failure})")
+        return self.from_result(self.result(design))
+
+    def verify(self, spec, claim, earlier):
+        gain = _stored_gain(earlier)
+        if gain is None:
+            if claim.numbers:
+                raise Mismatch("numbers stored although there is no Section 3 design, hence no closed loop")
+            return None, self.decided_by, "no closed loop: no Section 3 design"
+        fresh = self.from_result(self.recompute(spec, np.asarray(gain, float), earlier))
+        if set(claim.numbers) != set(fresh.numbers):
+            raise Mismatch(f"numbers {sorted(claim.numbers)} ≠ recomputed {sorted(fresh.numbers)}")
+        for name, value in fresh.numbers.items():
+            exact = isinstance(value, int)
+            same_array(name, claim.numbers[name], value, rtol=0 if exact else self.rtol, atol=0 if exact else 1e-9)
+        same_witness(claim.witness, fresh.witness, rtol=1e-6)
+        return fresh.holds, self.decided_by, fresh.reason
+
+
+class LocalStabilityClaim(_OfTheClosedLoop):
+    """The toolbox's own verdict: the sampled-data loop (plant, controller and delay line at Td, the
+    spec's feedthrough mode, the paper's law) linearised at its equilibrium is Schur-stable
+    transversally to its manifold of equilibria (:mod:`nmpnn_design.local_stability`)."""
+
+    key = "closed_loop.local_stability"
+    title = "Closed loop: local stability (sampled-data)"
+    kind = "established"
+    numbers = (Number("x_star", "(r + n_eta,)", optional=True, description="plant part of the equilibrium"),
+               Number("u_star", optional=True, description="equilibrium input u* (generally not 0)"),
+               Number("residual", optional=True, description="‖Φ(S*) − S*‖∞ of the one-period map"),
+               Number("spectral_radius", optional=True, description="max |λ| of the one-period transition matrix"),
+               Number("transverse_spectral_radius", optional=True,
+                      description="max |λ| without the eigenvalues 1 of the equilibrium manifold"),
+               Number("manifold_dimension", integer=True, optional=True,
+                      description="dimension of the manifold of equilibria (NN weights, φ)"))
+    witness = "the unstable eigenvalue (re, im), its modulus and rate log|λ|/Td (its mode in the reason)"
+    method = ("numeric: equilibrium by Gauss–Newton on the one-period map, Jacobian by integrator "
+              "sensitivities cross-checked with expm; verify recomputes it")
+    rtol = 1e-6
+
+    def result(self, design):
+        return design.local_stability
+
+    def recompute(self, spec, gain, earlier):
+        return memoized(("stability", _spec_key(spec), gain.tobytes()),
+                        lambda: stability_of(rebuilt_simulator(spec, gain, STABILITY_OPTIONS),
+                                             rebuilt_controller(spec, gain)))
+
+    def from_result(self, result):
+        numbers = {}
+        if result.equilibrium is not None:
+            numbers.update(x_star=equilibrium_state(result), u_star=result.equilibrium["u"], residual=result.residual)
+        for name in ("spectral_radius", "transverse_spectral_radius", "manifold_dimension"):
+            if getattr(result, name) is not None:
+                numbers[name] = getattr(result, name)
+        witness = None
+        if result.witness is not None:
+            w = result.witness
+            witness = {"eigenvalue_re": w["eigenvalue"][0], "eigenvalue_im": w["eigenvalue"][1],
+                       "modulus": w["modulus"], "rate": w["rate"]}
+        return self.make(holds=result.holds, method="numeric", reason=result.reason, numbers=numbers,
+                         witness=witness, details={"result": result})
+
+
+class SimulationRuns(_OfTheClosedLoop):
+    """Simulation evidence (not proof): the paper's controller from initial states in the certified region."""
+
+    key = "closed_loop.simulations"
+    title = "Closed loop: simulation evidence"
+    kind = "evidence"
+    numbers = (Number("n_runs", integer=True, description="runs from the certified region (z-box × η-box)"),
+               *(Number(o, integer=True, description=f"runs classified {o!r} (basins.classify)") for o in OUTCOMES),
+               Number("t_final", unit="s", description="horizon of each run"))
+    witness = "the initial state of a diverged run (state names) and its stop time t_stop"
+    reads = (KcAdmissible.key, LocalStabilityClaim.key)
+    method = (f"sampled: {EVIDENCE_RUNS} runs of {PAPER_LAW} over max({EVIDENCE_HORIZON:g} s, t_final) (the origin, "
+              "the spec's x0, seeded uniform points of the z-box × η-box); verify re-runs them")
+    decided_by = "sampled"
+
+    def result(self, design):
+        return design.evidence
+
+    def recompute(self, spec, gain, earlier):
+        target = earlier[LocalStabilityClaim.key].numbers.get("x_star")
+        key = ("evidence", _spec_key(spec), gain.tobytes(), None if target is None else target.tobytes())
+        return memoized(key, lambda: evidence_of(spec, rebuilt_simulator(spec, gain), target))
+
+    def from_result(self, evidence):
+        witness = None
+        if evidence.witness is not None:
+            witness = dict(evidence.witness["x0"], t_stop=evidence.witness["t_stop"])
+        return self.make(holds=evidence.holds, method="sampled", reason=evidence.reason,
+                         numbers={"n_runs": len(evidence.outcomes), **evidence.counts, "t_final": evidence.t_final},
+                         witness=witness, details={"evidence": evidence})
+
+
+class ClosedLoopVerdict(ClaimDef):
+    """The toolbox's verdict on the closed loop, set against Theorem 3.
+
+    The closed loop is stable when it is locally stable and no run from the certified region
+    diverged.  The paper's Theorem 3 is *contradicted on this plant* when Theorem 3 holds (all its
+    hypotheses and (56)) and what it concludes is false: it concludes uniform ultimate boundedness
+    (the Remark after it), which a run from inside the certified region that diverges refutes, and,
+    when the sector bound has c0 = 0 (Σ_η ISS), asymptotic stability, which local instability
+    refutes.  With c0 > 0 a locally unstable equilibrium whose runs stay bounded does not contradict
+    the theorem; the verdict then fails and says so.
+    """
+
+    key = "closed_loop.verdict"
+    title = "Closed loop: the toolbox's verdict vs Theorem 3"
+    kind = "established"
+    numbers = (Number("paper_contradicted", integer=True,
+                      description="1 when Theorem 3 holds but what it concludes (UUB; asymptotic stability when "
+                                  "c0 = 0) is refuted by a diverged run or by local instability"),)
+    witness = "the witness of the refuting part (the diverged run's initial state, or the unstable eigenvalue)"
+    reads = (Sector.key, SmallGain.key, LocalStabilityClaim.key, SimulationRuns.key)
+    method = "the weakest of its parts (numeric local stability, sampled evidence), from the claims above"
+
+    def evaluate(self, design, earlier):
+        return self._from(earlier)
+
+    def verify(self, spec, claim, earlier):
+        fresh = self._from(earlier)
+        same_array("paper_contradicted", claim.numbers["paper_contradicted"], fresh.numbers["paper_contradicted"],
+                   rtol=0)
+        same_witness(claim.witness, fresh.witness)
+        return fresh.holds, fresh.method, fresh.reason
+
+    def _from(self, earlier):
+        local, runs, theorem = earlier[LocalStabilityClaim.key], earlier[SimulationRuns.key], earlier[SmallGain.key]
+        failing = [c for c in (runs, local) if c.holds is False]
+        holds = False if failing else (True if local.holds is True and runs.holds is not False else None)
+        c0 = earlier[Sector.key].numbers.get("c0")
+        asymptotic = c0 is not None and c0 == 0.0       # the Remark: Σ_η ISS, the loop asymptotically stable
+        refuting = [runs] if runs.holds is False else []
+        if asymptotic and local.holds is False:
+            refuting.append(local)
+        contradicted = bool(theorem.holds is True and refuting)
+        parts = f"local stability: {local.reason}; simulations: {runs.reason}"
+        if contradicted:
+            reason = ("THE PAPER'S THEOREM 3 IS CONTRADICTED ON THIS PLANT: its hypotheses and (56) hold, so it "
+                      "concludes " + ("asymptotic stability (c0 = 0)" if asymptotic else "uniform ultimate boundedness")
+                      + ", yet " + "; ".join(c.reason for c in refuting))
+        elif holds is False and theorem.holds is True:
+            reason = (f"the closed loop is not locally stable, but Theorem 3 concludes only uniform ultimate "
+                      f"boundedness here (sector c0 = {c0:.4g} > 0) and no run from the certified region diverged, "
+                      "so the theorem is not contradicted: " + parts)
+        elif holds is False:
+            reason = "the closed loop is not stable (Theorem 3 does not hold, so nothing is contradicted): " + parts
+        elif holds:
+            reason = "the closed loop is locally stable and no run from the certified region diverged: " + parts
+        else:
+            reason = "the closed loop's stability is undecided: " + parts
+        method = weakest_method(local.method, runs.method)
+        witness = (refuting or failing or [None])[0]
+        return self.make(holds=holds, method=method, reason=reason,
+                         numbers={"paper_contradicted": int(contradicted)},
+                         witness=None if witness is None else witness.witness)

@@ -22,7 +22,7 @@ from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in
                     tolerable_error)
 from ..errors import AssumptionError
 from ..sets import Box
-from .assumptions import Stabilizability
+from .assumptions import ModelFinite, Stabilizability
 from .base import ClaimDef, Mismatch, Number, memoized, replay, same_array
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
@@ -73,6 +73,7 @@ class Sector(_Section3):
 
     key = "assumption1.sector"
     title = "Sector bound (2), c1 < ||g||"
+    hypotheses = (ModelFinite.key,)
     numbers = (Number("c0"), Number("c1"), Number("c2"),
                Number("c_lp", "(3,)", "LP optimum of (c0, c1, c2) on the deterministic sample"),
                Number("inflation", description="ρ with c = (1 + ρ) c_lp + ρ (c0_bump, 0, 0)"),

@@ -1,0 +1,133 @@
+"""The toolbox's own claims on the closed loop (issue 12 items 4–5): local stability of the sampled-data
+loop, simulation evidence, and the verdict set against Theorem 3, in designs and in certificates.
+
+References: the eigenvalue's rate log|λ|/Td and the discrete/continuous correspondence by hand; an
+independent long simulation (tighter tolerances) from the stored witness; the counts of the evidence
+re-derived from the stored runs' outcomes; forged numbers, counts and conclusions rejected by verify.
+"""
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+
+import nmpnn_design as nd
+from helpers import certificate as built, design
+from nmpnn_design.basins import classify, evidence_initial_conditions
+from nmpnn_design.certificate import encode
+from nmpnn_design.claims.closed_loop import EVIDENCE_HORIZON, EVIDENCE_RUNS, certified_region
+from nmpnn_design.simulate import SimulationOptions
+
+
+def claim(cert, key):
+    return next(c for c in cert["claims"] if c["key"] == key)
+
+
+def rejected(cert, key):
+    report = nd.verify_certificate(cert)
+    assert not report.passed and not report.internal_errors, report.table()
+    check = next(c for c in report.checks if c.key == key)
+    assert check.outcome == "wrong", report.table()
+    return check.message
+
+
+def test_evidence_initial_states_are_the_origin_x0_and_seeded_points_of_the_box():
+    box = certified_region(design("paper_repaired").spec)
+    ics = evidence_initial_conditions(box, 12, x0=[0.2, 0.0, 0.1], seed=0)
+    assert ics.shape == (12, 3) and np.array_equal(ics[0], np.zeros(3)) and np.array_equal(ics[1], [0.2, 0.0, 0.1])
+    assert bool(np.all(box.contains(ics)))
+    np.testing.assert_array_equal(ics, evidence_initial_conditions(box, 12, x0=[0.2, 0.0, 0.1], seed=0))
+    outside = evidence_initial_conditions(box, 3, x0=[9.0, 0.0, 0.0])     # x0 outside the region: not used
+    assert not np.any(outside[:, 0] == 9.0)
+
+
+@pytest.mark.slow
+def test_relative_degree_3_contradicts_theorem_3_with_a_witness():
+    """The plant of the issue: every paper claim holds, yet the loop is locally unstable and the run from
+    the origin diverges — the certificate must say that Theorem 3 is contradicted, never "stable"."""
+    d = design("relative_degree_3")
+    report = d.report
+    assert all(c.holds for c in report.claims if c.kind in ("hypothesis", "conclusion"))
+    local = report["closed_loop.local_stability"]
+    assert local.holds is False
+    w = local.witness
+    lam = complex(w["eigenvalue_re"], w["eigenvalue_im"])
+    assert abs(lam) == pytest.approx(w["modulus"], rel=1e-12) and abs(lam) > 1
+    assert w["rate"] == pytest.approx(math.log(abs(lam)) / d.spec.nn.Td, rel=1e-9)
+    runs = report["closed_loop.simulations"]
+    assert runs.holds is False and runs.numbers["diverged"] >= 1 and runs.numbers["n_runs"] == EVIDENCE_RUNS
+    verdict = report["closed_loop.verdict"]
+    assert verdict.holds is False and verdict.numbers["paper_contradicted"] == 1
+    assert "CONTRADICTED" in verdict.reason
+    cert = d.certificate()
+    assert cert["conclusion"]["paper_contradicted"] is True and "CONTRADICTED" in cert["conclusion"]["statement"]
+    # the witness run, re-run independently with tolerances 100x tighter, diverges too
+    x0 = {name: runs.witness[name] for name in d.plant.state_names}
+    tight = d.simulate("L+ad-R", x0=x0, t_final=max(EVIDENCE_HORIZON, d.spec.simulation.t_final),
+                       options=SimulationOptions(rtol=1e-10, atol=1e-12))
+    assert classify(tight) == "diverged" and tight.t_stop == pytest.approx(runs.witness["t_stop"], abs=0.5)
+
+
+@pytest.mark.slow
+def test_a_plant_where_everything_holds_gets_a_stable_verdict():
+    report = design("boost_converter").report
+    assert report.holds is True
+    assert report["closed_loop.verdict"].numbers["paper_contradicted"] == 0
+    assert report["closed_loop.local_stability"].numbers["transverse_spectral_radius"] < 1
+
+
+def test_the_repaired_design_is_locally_unstable_but_bounded_and_the_theorem_not_contradicted(repaired_design):
+    """c0 > 0: Theorem 3 concludes ultimate boundedness only; a Lyapunov-unstable equilibrium whose runs
+    stay bounded does not contradict it.  The counts are the runs' outcomes."""
+    report = repaired_design.report
+    runs = report["closed_loop.simulations"]
+    counts = runs.numbers
+    assert sum(counts[o] for o in ("converged", "bounded", "diverged", "failed")) == counts["n_runs"]
+    evidence = repaired_design.evidence
+    assert [counts[o] for o in ("converged", "bounded", "diverged", "failed")] == \
+        [evidence.outcomes.count(o) for o in ("converged", "bounded", "diverged", "failed")]
+    assert report["assumption1.sector"].numbers["c0"] > 0
+    assert report["closed_loop.verdict"].numbers["paper_contradicted"] == 0
+
+
+@pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness"])
+def test_forged_closed_loop_numbers_are_rejected(forge):
+    cert = copy.deepcopy(built("paper_repaired"))
+    if forge == "spectral_radius":
+        local = claim(cert, "closed_loop.local_stability")
+        local["numbers"]["transverse_spectral_radius"] = encode(0.999)
+        assert "transverse_spectral_radius" in rejected(cert, "closed_loop.local_stability")
+    elif forge == "bounded_count":
+        runs = claim(cert, "closed_loop.simulations")
+        runs["numbers"]["bounded"] -= 1
+        runs["numbers"]["converged"] += 1
+        message = rejected(cert, "closed_loop.simulations")
+        assert "bounded" in message or "converged" in message
+    elif forge == "contradicted":
+        claim(cert, "closed_loop.verdict")["numbers"]["paper_contradicted"] = 1
+        rejected(cert, "closed_loop.verdict")
+    elif forge == "conclusion":
+        cert["conclusion"]["paper_contradicted"] = True
+        assert "paper_contradicted" in rejected(cert, "conclusion")
+    else:
+        local = claim(cert, "closed_loop.local_stability")
+        local["witness"]["eigenvalue_re"] = encode(0.5)
+        rejected(cert, "closed_loop.local_stability")
+
+
+def test_a_stored_stable_verdict_for_an_unstable_loop_is_rejected():
+    """Flip the repaired design's local stability to "holds" (and the verdict with it): verify re-solves the
+    equilibrium and the linearisation and finds the unstable eigenvalue."""
+    cert = copy.deepcopy(built("paper_repaired"))
+    claim(cert, "closed_loop.local_stability").update(holds=True, witness=None)
+    message = rejected(cert, "closed_loop.local_stability")
+    assert "recomputed" in message and "eigenvalue_re" in message
+
+
+def test_certificates_round_trip_through_json_with_the_closed_loop_claims(repaired_design):
+    report = nd.verify_certificate(json.loads(json.dumps(repaired_design.certificate())))
+    assert report.passed, report.table()
+    keys = {c.key for c in report.checks}
+    assert {"closed_loop.local_stability", "closed_loop.simulations", "closed_loop.verdict", "conclusion"} <= keys
