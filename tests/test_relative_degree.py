@@ -21,6 +21,8 @@ tested is that every stage runs and agrees with an independent reference:
 from __future__ import annotations
 
 import functools
+import shutil
+import subprocess
 
 import casadi as ca
 import control
@@ -214,9 +216,12 @@ def test_linear_plant_matches_scipy_reference(r):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("r", [1, 3])
-def test_export_writes_the_controller(r, tmp_path):
-    design(r).export(tmp_path)
+@pytest.mark.parametrize("r", R_VALUES)
+def test_export_writes_the_controller_and_the_c_code_computes_it(r, tmp_path):
+    """The serialized Function and the generated C (compiled, loaded with casadi.external) give the
+    controller's outputs at random inputs; the tap count is eq. (35)'s."""
+    d = design(r)
+    d.export(tmp_path)
     for name in ("controller.casadi", "controller_step.casadi", "interface.json",
                  "nmpnn_controller.c", "nmpnn_controller.h", "README.md"):
         assert (tmp_path / name).stat().st_size > 0, name
@@ -224,3 +229,34 @@ def test_export_writes_the_controller(r, tmp_path):
     n1 = spec(r).nn.n1
     assert fn.size1_in("taps") == (n1 - 1) + (n1 - r)
     assert fn.size1_in("eta") == 1
+    reference = d.controller().function
+    rng = np.random.default_rng(r)
+    args = [0.01 * rng.standard_normal(reference.size_in(i)) for i in range(reference.n_in())]
+    expected = [np.array(v) for v in reference(*args)]
+    for got in (fn(*args),) + ((_compiled(tmp_path)(*args),) if shutil.which("gcc") else ()):
+        for e, g in zip(expected, got):
+            np.testing.assert_allclose(np.array(g), e, rtol=1e-12, atol=1e-12)
+
+
+def _compiled(directory) -> ca.Function:
+    lib = directory / "libcontroller.so"
+    proc = subprocess.run(["gcc", "-O0", "-shared", "-fPIC", str(directory / "nmpnn_controller.c"), "-o", str(lib),
+                           "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return ca.external("controller", str(lib))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("r", R_VALUES)
+def test_fig2_plots_any_relative_degree(r):
+    """Fig. 2 of a short run of every law: the output panel shows y = z1, the internal-state panel η, the
+    input panel u, whatever r."""
+    from nmpnn_design.plots import plot_fig2
+
+    d = design(r)
+    results = {law: d.simulate(law, t_final=0.3) for law in ("L", "L+ad", "L+ad-R")}
+    fig = plot_fig2(results)
+    y_panel, eta_panel = fig.axes[0], fig.axes[1]
+    for line, res in zip(y_panel.lines, results.values()):
+        np.testing.assert_array_equal(line.get_ydata(), res.y)
+    np.testing.assert_array_equal(eta_panel.lines[0].get_ydata(), results["L"].eta[:, 0])

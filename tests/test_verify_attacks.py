@@ -185,6 +185,8 @@ def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_erro
             first = arr.reshape(-1)[0] if arr.size else None
             if first is None or first == value or (np.isnan(value) and np.isnan(first)):
                 continue
+            if abs(first - value) <= 1e-12:   # not a change beyond the floating-point recomputation's tolerance
+                continue                        # (e.g. an equilibrium coordinate of 1e-19 set to 0)
             arr.reshape(-1)[0] = value
             cert["claims"][ci]["numbers"][name] = encode(arr.item() if arr.ndim == 0 else arr)
             report = nd.verify_certificate(cert)
