@@ -219,8 +219,9 @@ class Design:
         from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, stability_of
 
         simulator = self.simulator(options=STABILITY_OPTIONS)
-        self._stage(f"closed loop: equilibrium and one-period Jacobian ({PAPER_LAW})")
-        return stability_of(simulator, self.controller())
+        return stability_of(simulator, self.controller(),
+                            progress=lambda phase, fraction: self._stage(
+                                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})"))
 
     # -- claims and certificate --------------------------------------------------------------
     @cached_property

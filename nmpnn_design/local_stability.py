@@ -38,7 +38,7 @@ from __future__ import annotations
 import time
 import weakref
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import casadi as ca
 import numpy as np
@@ -321,7 +321,8 @@ class _Loop:
 def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
                     tol: float = 1e-8, null_tol: Optional[float] = None, epsilon: float = 1e-3,
                     directions: int = 3, max_iter: int = 60, x_start=None,
-                    pin: Optional[tuple] = None, seed: int = 0) -> LocalStability:
+                    pin: Optional[tuple] = None, seed: int = 0,
+                    progress: Optional[Callable[[str, float], None]] = None) -> LocalStability:
     """Decide local stability of the sampled-data loop of ``simulator`` for ``law``.
 
     Parameters
@@ -356,6 +357,9 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         (an anti-robust term).
     seed : int
         Seed of the random points of the frozen-state test and of the tangent directions.
+    progress : callable, optional
+        ``progress(phase, fraction)`` at the start of each phase (equilibrium, Jacobian, spectrum
+        and manifold test).
 
     Returns
     -------
@@ -384,6 +388,11 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     unknown = sorted(set(pin) - set(names))
     if unknown:
         raise InputError(f"unknown state names {unknown}", "pin")
+    def report(stage, fraction):
+        if progress is not None:
+            progress(stage, fraction)
+
+    report("equilibrium (Gauss–Newton)", 0.0)
     frozen = loop.frozen(Z0, law_vec, seed)
     pinned = frozen | np.isin(np.array(names), list(pin))
     Z, eq_res, iters, ok = loop.solve(Z0, law_vec, max_iter=max_iter, bound=bound, tol=1e-12,
@@ -404,6 +413,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     equilibrium = {n: float(v) for n, v in zip(cl.state_names, S[:cl.n_x])} | \
         {"u": u_star, "y": float(S[0])}
     residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)))
+    report("one-period Jacobian (sensitivities, expm cross-check)", 0.4)
     M = _dense(loop.jacobian(S, law_vec))
     M_ref, A = loop.expm_transition(S, u_star, law_vec, cl.Td)
     kink_columns, kink_rows = loop.kinks(Z, law_vec)
@@ -425,6 +435,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     on_circle = [i for i in transverse if abs(abs(eig[i]) - 1.0) <= band[i]]
     rho = float(np.max(np.abs(eig)))
     rho_t = float(np.max(np.abs(eig[transverse]))) if transverse.size else 0.0
+    report(f"spectrum and manifold of equilibria (dimension {k})", 0.7)
     check = _manifold_check(loop, Z, basis, law_vec, epsilon=epsilon, directions=directions,
                             seed=seed, bound=bound, pinned=pinned, kinks=kink_columns,
                             names=names) if k else None

@@ -131,3 +131,16 @@ def test_certificates_round_trip_through_json_with_the_closed_loop_claims(repair
     assert report.passed, report.table()
     keys = {c.key for c in report.checks}
     assert {"closed_loop.local_stability", "closed_loop.simulations", "closed_loop.verdict", "conclusion"} <= keys
+
+
+@pytest.mark.slow
+def test_every_long_stage_of_a_design_reports_its_name_and_progress():
+    """Issue 12 item 7: the stages that can take seconds (Section 3 and its ISPS search, the local
+    stability analysis, the evidence runs) announce themselves with a fraction or a count."""
+    stages = []
+    nd.Design("boost_converter", progress=stages.append).report
+    text = "\n".join(stages)
+    for expected in ("Section 3: sector bound (2) (0%)", "ISPS certificate: |e| ≤ 1·E", "ISPS certificate: done (100%)",
+                     "local stability (L+ad-R): equilibrium (Gauss–Newton) (0%)",
+                     "local stability (L+ad-R): one-period Jacobian", f"evidence run {EVIDENCE_RUNS}/{EVIDENCE_RUNS}"):
+        assert expected in text, (expected, text)

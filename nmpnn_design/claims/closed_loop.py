@@ -106,13 +106,13 @@ def evidence_of(spec, simulator, target=None, progress=None):
                                target=target, progress=progress)
 
 
-def stability_of(simulator, controller):
+def stability_of(simulator, controller, progress=None):
     """The local stability of :class:`LocalStabilityClaim`: the paper's law in the simulator's mode, the
     controller's state layout naming the states of an unstable mode; ``simulator`` built with
     :data:`STABILITY_OPTIONS`."""
     from ..local_stability import local_stability
 
-    return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout)
+    return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout, progress=progress)
 
 
 def rebuilt_controller(spec, y_d_gain):

@@ -49,7 +49,7 @@ def run(args) -> int:
     def progress(text):
         print(text, file=sys.stderr, flush=True)
 
-    result = run_main_job(Design(args.name), args.out, basin_points=args.basin_points, t_final=args.tf,
+    result = run_main_job(Design(args.name, progress=lambda stage: progress(f"           {stage}")), args.out, basin_points=args.basin_points, t_final=args.tf,
                           jit=args.jit, progress=progress)
     print(result.summary())
     return EXIT_OK if result.verification.passed else EXIT_WRONG
