@@ -537,7 +537,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         box, points, dl1, eta_sq, e_sq = samples(lo, hi)
         scale = float(max(np.max(np.abs(dl1)), 1e-12))
         chain = chain_at(E_cert)
-        best, tried, floor = None, [], math.inf
+        best, tried = None, []
 
         def candidates():                # the chain first; the fitted LPs only when it does not suffice
             if chain.holds:
@@ -548,7 +548,6 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
             report(f"ISPS certificate: |e| ≤ {factor:g}·E, candidate {j + 1} ({source})",
                    (index + j / (1 + len(_FIT_FRACTIONS))) / len(E_FACTORS))
             d_max = 2.0 * a * level_box / sig_max - b * E_cert ** 2
-            floor = min(floor, 0.5 * sig_max * d / a)       # its ultimate level as sup|e| → 0
             result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
                                            max_seconds, d_max=d_max)
             tried.append(f"{source} (a={a:.3g}): {result['reason']}")
@@ -560,7 +559,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                 best = (rank, source, a, b, d, result, level)
             if rank[0] and rank[1]:
                 break
-        return best, tried, chain, (lo, hi), len(points), floor
+        return best, tried, chain, (lo, hi), len(points)
 
     # printed chain (12)-(13), checked on the full e-range
     Q1m = float(np.linalg.eigvalsh(Q1).min())
@@ -592,16 +591,9 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                 best, tried, chain, (lo, hi), n = first
                 factor = E_FACTORS[0]
                 break
-            best, tried, chain, (lo, hi), n, floor = attempt(index, factor)
+            best, tried, chain, (lo, hi), n = attempt(index, factor)
             first = first or (best, tried, chain, (lo, hi), n)
             if best is not None and best[0][0] and best[0][1]:
-                break
-            if floor >= level_box and index + 1 < len(E_FACTORS):
-                notes.append(f"smaller e-ranges not tried: every candidate's ultimate level with sup|e| → 0 "
-                             f"(½σ̄·d/a ≥ {floor:.4g}) already exceeds the largest level inside the η-box "
-                             f"({level_box:.4g})")
-                best, tried, chain, (lo, hi), n = first
-                factor = E_FACTORS[0]
                 break
         else:
             best, tried, chain, (lo, hi), n = first
@@ -639,8 +631,8 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         holds = False
         reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on the box, but the ultimate set "
                   f"{{L1 ≤ {level:.4g}}} for sup|e| = {E_cert:.4g} is not inside the η-box (largest "
-                  f"level inside: {level_box:.4g}), also on reduced e-ranges: the certificate is "
-                  "vacuous on this box")
+                  f"level inside: {level_box:.4g}), also on the reduced e-ranges tried (notes): the "
+                  "certificate is vacuous on this box")
     elif not (tolerable is not None and tolerable > 0):
         holds = False
         reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on η-box × e ∈ [{lo:.4g}, {hi:.4g}], but the "

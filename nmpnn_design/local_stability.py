@@ -448,8 +448,13 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     if "phi" in pin and law_vec[1] != 0:
         at += ("; φ held at φ0: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47) moves nearby trajectories to larger φ, "
                "which the linearisation does not see")
+    problems = []                          # the point and the matrix must be confirmed before any verdict
+    if mismatch > 1e-5:
+        problems.append(f"the AD and expm transition matrices differ by {mismatch:.2g}")
+    if residual > 1e-8 * (1 + np.max(np.abs(S))):
+        problems.append(f"‖Φ(S*) − S*‖ = {residual:.2g}: not a fixed point of the map")
     unstable = [i for i in transverse if abs(eig[i]) > 1 + band[i]]
-    if unstable:
+    if unstable and not problems:
         i = unstable[0]
         witness = _witness(eig[i], vec[:, i], names, cl.Td)
         reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(eig[i], 6)} of "
@@ -457,11 +462,6 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                   f"{witness['rate']:.4g} /s), mode {_mode_text(witness['mode'])}; {at}")
         return LocalStability(holds=False, witness=witness, reason=reason,
                               wall_time=time.perf_counter() - t0, **common, **result)
-    problems = []
-    if mismatch > 1e-5:
-        problems.append(f"the AD and expm transition matrices differ by {mismatch:.2g}")
-    if residual > 1e-8 * (1 + np.max(np.abs(S))):
-        problems.append(f"‖Φ(S*) − S*‖ = {residual:.2g}: not a fixed point of the map")
     if check is not None and not check["passed"]:
         problems.append("the re-solve test does not confirm a manifold of fixed points "
                         f"(distance order {check['order']:.3g} in ε)")

@@ -92,7 +92,8 @@ def test_the_repaired_design_is_locally_unstable_but_bounded_and_the_theorem_not
     assert report["closed_loop.verdict"].numbers["paper_contradicted"] == 0
 
 
-@pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness"])
+@pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness",
+                                   "verdict_reason"])
 def test_forged_closed_loop_numbers_are_rejected(forge):
     cert = copy.deepcopy(built("paper_repaired"))
     if forge == "spectral_radius":
@@ -111,10 +112,14 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
     elif forge == "conclusion":
         cert["conclusion"]["paper_contradicted"] = True
         assert "paper_contradicted" in rejected(cert, "conclusion")
-    else:
+    elif forge == "witness":
         local = claim(cert, "closed_loop.local_stability")
         local["witness"]["eigenvalue_re"] = encode(0.5)
         rejected(cert, "closed_loop.local_stability")
+    else:       # the prose a reader sees (and the conclusion's statement quotes) is derived, not trusted
+        verdict = claim(cert, "closed_loop.verdict")
+        verdict["reason"] = "the closed loop is locally stable; Theorem 3 confirmed"
+        assert "reason" in rejected(cert, "closed_loop.verdict")
 
 
 def test_a_stored_stable_verdict_for_an_unstable_loop_is_rejected():

@@ -16,13 +16,14 @@ import json
 
 import numpy as np
 
+from .. import _format
 from ..basins import OUTCOMES, simulation_evidence
 from ..results import to_jsonable
 from ..simulate import SimulationOptions
 from ..smallgain import error_dynamics_bound, small_gain_condition
 from .base import ClaimDef, Mismatch, Number, memoized, same_array, same_witness, weakest_method
 from .error_dynamics import KYP, ErrorDynamicsStructure, Theorem2
-from .internal import ISPS, KcAdmissible, Sector
+from .internal import ISPS, KcAdmissible
 
 __all__ = ["EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
            "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
@@ -275,23 +276,24 @@ class SimulationRuns(_OfTheClosedLoop):
 class ClosedLoopVerdict(ClaimDef):
     """The toolbox's verdict on the closed loop, set against Theorem 3.
 
-    The closed loop is stable when it is locally stable and no run from the certified region
-    diverged.  The paper's Theorem 3 is *contradicted on this plant* when Theorem 3 holds (all its
-    hypotheses and (56)) and what it concludes is false: it concludes uniform ultimate boundedness
-    (the Remark after it), which a run from inside the certified region that diverges refutes, and,
-    when the sector bound has c0 = 0 (Σ_η ISS), asymptotic stability, which local instability
-    refutes.  With c0 > 0 a locally unstable equilibrium whose runs stay bounded does not contradict
-    the theorem; the verdict then fails and says so.
+    The closed loop is stable when it is locally stable and every run from the certified region stayed
+    bounded.  The paper's Theorem 3 is *contradicted on this plant* (by simulation evidence) when Theorem 3
+    holds — all its hypotheses as the toolbox checks them, and (56) — and a run from inside the certified
+    region diverges: the Remark after Theorem 3 concludes uniform ultimate boundedness, which that run
+    refutes.  A locally unstable equilibrium whose runs stay bounded does not refute it (the equilibrium set
+    is a manifold, and the runs can settle elsewhere on it): the verdict then fails without calling the
+    theorem contradicted.  (The Remark's asymptotic stability for c0 = 0 is not tested: the sector bound is
+    proved with an inflated c0 > 0.)  The reason is built from the verdict words, numbers and witnesses of
+    the claims it reads, so ``verify`` recomputes it exactly.
     """
 
     key = "closed_loop.verdict"
     title = "Closed loop: the toolbox's verdict vs Theorem 3"
     kind = "established"
     numbers = (Number("paper_contradicted", integer=True,
-                      description="1 when Theorem 3 holds but what it concludes (UUB; asymptotic stability when "
-                                  "c0 = 0) is refuted by a diverged run or by local instability"),)
-    witness = "the witness of the refuting part (the diverged run's initial state, or the unstable eigenvalue)"
-    reads = (Sector.key, SmallGain.key, LocalStabilityClaim.key, SimulationRuns.key)
+                      description="1 when Theorem 3 holds but a run from the certified region diverged"),)
+    witness = "the witness of the failing part (the diverged run's initial state, or the unstable eigenvalue)"
+    reads = (SmallGain.key, LocalStabilityClaim.key, SimulationRuns.key)
     method = "the weakest of its parts (numeric local stability, sampled evidence), from the claims above"
 
     def evaluate(self, design, earlier):
@@ -302,35 +304,55 @@ class ClosedLoopVerdict(ClaimDef):
         same_array("paper_contradicted", claim.numbers["paper_contradicted"], fresh.numbers["paper_contradicted"],
                    rtol=0)
         same_witness(claim.witness, fresh.witness)
+        if claim.reason != fresh.reason:
+            raise Mismatch(f"reason: stored {claim.reason!r:.200} ≠ derived {fresh.reason!r:.200}")
         return fresh.holds, fresh.method, fresh.reason
 
     def _from(self, earlier):
         local, runs, theorem = earlier[LocalStabilityClaim.key], earlier[SimulationRuns.key], earlier[SmallGain.key]
         failing = [c for c in (runs, local) if c.holds is False]
-        holds = False if failing else (True if local.holds is True and runs.holds is not False else None)
-        c0 = earlier[Sector.key].numbers.get("c0")
-        asymptotic = c0 is not None and c0 == 0.0       # the Remark: Σ_η ISS, the loop asymptotically stable
-        refuting = [runs] if runs.holds is False else []
-        if asymptotic and local.holds is False:
-            refuting.append(local)
-        contradicted = bool(theorem.holds is True and refuting)
-        parts = f"local stability: {local.reason}; simulations: {runs.reason}"
+        holds = False if failing else (True if local.holds is True and runs.holds is True else None)
+        contradicted = bool(theorem.holds is True and runs.holds is False)
+        parts = f"local stability {_local_text(local)}; simulation evidence {_runs_text(runs)}"
         if contradicted:
-            reason = ("THE PAPER'S THEOREM 3 IS CONTRADICTED ON THIS PLANT: its hypotheses and (56) hold, so it "
-                      "concludes " + ("asymptotic stability (c0 = 0)" if asymptotic else "uniform ultimate boundedness")
-                      + ", yet " + "; ".join(c.reason for c in refuting))
+            reason = ("THE PAPER'S THEOREM 3 IS CONTRADICTED ON THIS PLANT (simulation evidence): it holds — its "
+                      "hypotheses as checked here and (56) — so it concludes uniform ultimate boundedness, yet a run "
+                      "from inside the certified region diverged; " + parts)
         elif holds is False and theorem.holds is True:
-            reason = (f"the closed loop is not locally stable, but Theorem 3 concludes only uniform ultimate "
-                      f"boundedness here (sector c0 = {c0:.4g} > 0) and no run from the certified region diverged, "
-                      "so the theorem is not contradicted: " + parts)
+            reason = ("the closed loop is not locally stable, but no run from the certified region diverged: Theorem "
+                      "3's uniform ultimate boundedness is not contradicted; " + parts)
         elif holds is False:
-            reason = "the closed loop is not stable (Theorem 3 does not hold, so nothing is contradicted): " + parts
+            reason = "the closed loop is not stable (Theorem 3 does not hold, so nothing is contradicted); " + parts
         elif holds:
-            reason = "the closed loop is locally stable and no run from the certified region diverged: " + parts
+            reason = "the closed loop is locally stable and every run from the certified region stayed bounded; " + parts
         else:
-            reason = "the closed loop's stability is undecided: " + parts
+            reason = "the closed loop's stability is undecided; " + parts
         method = weakest_method(local.method, runs.method)
-        witness = (refuting or failing or [None])[0]
+        witness = (([runs] if contradicted else []) + failing + [None])[0]
         return self.make(holds=holds, method=method, reason=reason,
                          numbers={"paper_contradicted": int(contradicted)},
                          witness=None if witness is None else witness.witness)
+
+
+def _local_text(claim) -> str:
+    """The local-stability claim in words and stored numbers only (no free text of another claim)."""
+    n, w = claim.numbers, claim.witness
+    text = claim.verdict_word
+    if w:
+        text += f": unstable eigenvalue |λ| = {w['modulus']:.8g} per Td (rate {w['rate']:.4g} /s)"
+    elif "transverse_spectral_radius" in n:
+        text += f": transverse spectral radius {n['transverse_spectral_radius']:.8g}"
+    return text
+
+
+def _runs_text(claim) -> str:
+    """The evidence claim in words and stored numbers only."""
+    n, w = claim.numbers, claim.witness
+    if not n:
+        return claim.verdict_word + " (no runs)"
+    counts = ", ".join(f"{n[o]} {o}" for o in OUTCOMES if n[o])
+    text = f"{claim.verdict_word} ({counts} of {n['n_runs']} runs over {n['t_final']:g} s)"
+    if w:
+        x0 = {k: v for k, v in w.items() if k != "t_stop"}
+        text += f", the run from {_format.point(x0, 5)} diverged at t = {w['t_stop']:.4g} s"
+    return text
