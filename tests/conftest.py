@@ -2,7 +2,7 @@
 
 The ``slow`` marker (registered in pyproject.toml) marks the mutation, notebook, KYP-240 and
 main-job tests and every other test over about 3 s: ``pytest -m "not slow"`` is the quick loop
-(under a minute); the README's command runs everything.
+(about 80 s); the README's command runs everything.
 
 The fixtures hand out shared objects: a spec is frozen and a Design only caches what it computes
 (``Design.certificate()`` returns a fresh copy), but ``spec.raw`` is a plain dict: copy it before
