@@ -2,6 +2,8 @@
 
 Measures, for the paper's controller (m = 20 tanh neurons, ζ with 7 entries, 326 states):
 
+0. ``build_controller`` itself, with y_d(η) given (the Design's path; target of issue 13: ≤ 0.3 s) and
+   without it (then it runs the Section 3 design first, which dominates);
 1. ``Controller.function`` called from Python (numpy arguments, and pre-built DM arguments);
 2. the generated C code of ``controller`` (ẋ_c, u and the signals in one call) and of
    ``controller_step`` (one RK4 step over Td), called in a C loop compiled by this script
@@ -16,6 +18,7 @@ Usage: ``python benchmarks/bench_controller.py [--n-python N] [--n-c N]``.
 from __future__ import annotations
 
 import argparse
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -26,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from nmpnn_design.controller import build_controller
+from nmpnn_design.internal import design_internal
 from nmpnn_design.examples import load_example
 from nmpnn_design.export import C_BASENAME, export_controller
 
@@ -119,7 +123,17 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     spec = load_example("paper")
-    ctrl = build_controller(spec)
+    t0 = time.perf_counter()
+    ctrl = build_controller(spec)          # no reference given: runs Section 3 (without the ISPS proof) first
+    t_no_reference = time.perf_counter() - t0
+    reference = design_internal(spec, certify=False).reference_function
+    builds = []
+    for _ in range(5):                     # the Design path: y_d(η) given, only the controller is assembled
+        t0 = time.perf_counter()
+        build_controller(spec, reference=reference)
+        builds.append(time.perf_counter() - t0)
+    print(f"build_controller: {statistics.median(builds) * 1e3:.1f} ms with y_d(η) given (median of 5; target "
+          f"≤ 300 ms), {t_no_reference:.2f} s without (first call: imports and the Section 3 design)")
     print(f"paper controller: m = {ctrl.mlp.m}, n_zeta = {ctrl.n_zeta}, n_xc = {ctrl.n_xc}, "
           f"mode = {ctrl.mode}, SX instructions: controller {ctrl.function.n_instructions()}, "
           f"controller_step {ctrl.step_function.n_instructions()}")
