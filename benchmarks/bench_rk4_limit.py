@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 import nmpnn_design as nd
+from nmpnn_design.controller import rk4
 from nmpnn_design.simulate import SimulationOptions
 
 T_FINAL = 20.0
@@ -46,14 +47,7 @@ def interval_function(cl, substeps: int) -> ca.Function:
         xc_dot, u, _ = cl.controller_function(xc, y, x[cl.r:], taps, u_now, law)
         return ca.vertcat(cl.plant_function(x, u)[0], xc_dot)
 
-    h = cl.Td / substeps
-    Xk = X
-    for _ in range(substeps):
-        k1 = rhs(Xk)
-        k2 = rhs(Xk + h / 2 * k1)
-        k3 = rhs(Xk + h / 2 * k2)
-        k4 = rhs(Xk + h * k3)
-        Xk = Xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    Xk = rk4(rhs, X, cl.Td, substeps)
     x_next, xc_next = Xk[:nx], Xk[nx:]
     u_next = cl.controller_function(xc_next, cl.plant_function(x_next, 0)[1], x_next[cl.r:], taps, u_now, law)[1]
     S_next = ca.vertcat(Xk, cl.shift_taps(taps, X[0], u_next))

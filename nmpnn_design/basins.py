@@ -358,6 +358,8 @@ class SimulationEvidence(Verdict):
     ----------
     law : str
     t_final : float
+    state_names : tuple
+        The plant's states, the columns of ``initial_conditions``.
     initial_conditions : ndarray (M, n)
     outcomes : tuple of str
         :func:`classify` of each run.
@@ -366,6 +368,8 @@ class SimulationEvidence(Verdict):
         ``{outcome: number of runs}`` over :data:`OUTCOMES`.
     region : dict
         The box the initial states were drawn from.
+    criteria : BasinCriteria
+        The thresholds of :func:`classify`.
     target : ndarray or None
         The plant state "converged" refers to (None: the origin).
     """

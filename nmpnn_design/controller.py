@@ -99,7 +99,7 @@ from .verdict import Brief, Verdict
 
 __all__ = ["LAW_VECTORS", "SIGNAL_NAMES", "INPUT_NAMES", "OUTPUT_NAMES", "STEP_INPUT_NAMES",
            "STEP_OUTPUT_NAMES", "law_vector", "realize", "BhatCheck", "check_bhat", "Controller",
-           "yd_derivative_expression", "build_controller"]
+           "yd_derivative_expression", "build_controller", "rk4"]
 
 #: [a_ad, a_R] of the three laws of Fig. 2.
 LAW_VECTORS = {"L": (0.0, 0.0), "L+ad": (1.0, 0.0), "L+ad-R": (1.0, 1.0)}
@@ -650,24 +650,25 @@ def _assemble(parts: _Parts, core, mode, inverse_method, newton_iterations, kind
                        list(INPUT_NAMES), list(OUTPUT_NAMES))
 
 
-def _step_function(parts: _Parts, core, inverse_method, newton_iterations, substeps) -> ca.Function:
-    """RK4 over Td (``substeps`` steps), delayed mode, SX (code-generatable)."""
-    xc, y, eta, taps, law = parts.xc, parts.y, parts.eta, parts.taps, parts.law
-    u0 = parts.u0(taps, None, "delayed")
-    _, u, signals = _finish(parts, core, xc, y, eta, taps, u0, law, inverse_method,
-                            newton_iterations, "step")
-    h = parts.line.Td / substeps
-
-    def f(x):
-        return core(x, y, eta, taps, u0, law)[0]
-
-    x = xc
+def rk4(f, x, span: float, substeps: int):
+    """``substeps`` classical Runge–Kutta 4 steps of ẋ = f(x) over ``span`` (symbolic or numeric x)."""
+    h = span / substeps
     for _ in range(substeps):
         k1 = f(x)
         k2 = f(x + h / 2 * k1)
         k3 = f(x + h / 2 * k2)
         k4 = f(x + h * k3)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+def _step_function(parts: _Parts, core, inverse_method, newton_iterations, substeps) -> ca.Function:
+    """RK4 over Td (``substeps`` steps), delayed mode, SX (code-generatable)."""
+    xc, y, eta, taps, law = parts.xc, parts.y, parts.eta, parts.taps, parts.law
+    u0 = parts.u0(taps, None, "delayed")
+    _, u, signals = _finish(parts, core, xc, y, eta, taps, u0, law, inverse_method,
+                            newton_iterations, "step")
+    x = rk4(lambda x: core(x, y, eta, taps, u0, law)[0], xc, parts.line.Td, substeps)
     taps_next = parts.line.shift(taps, y, u)
     return ca.Function("controller_step", [xc, y, eta, taps, law], [x, u, signals, taps_next],
                        list(STEP_INPUT_NAMES), list(STEP_OUTPUT_NAMES))
