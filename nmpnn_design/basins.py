@@ -24,18 +24,25 @@ Outcome of one run (:class:`BasinCriteria`)
 
 Parallelism
 -----------
-Runs are grouped in batches and submitted to a :class:`concurrent.futures.Executor`
-(a :class:`~concurrent.futures.ProcessPoolExecutor` on all cores by default; any
-executor with ``submit`` works, e.g. a Dask ``distributed`` client's executor).  The
-task payload is the picklable :class:`~nmpnn_design.simulate.ClosedLoop` plus the
-options; each worker builds its Simulator once and caches it.  A progress bar is
-written to stderr.
+With the compiled stepper (the default in ``delayed`` mode, :mod:`nmpnn_design.stepper`) a
+batch of initial conditions is one call per chunk of sample intervals of the chunk Function
+mapped over the batch in threads (:meth:`~nmpnn_design.simulate.Simulator.run_many`).
+Without an executor the whole sweep of a law is one batch in this process, on all CPUs.
+With a :class:`concurrent.futures.Executor` (any object with ``submit``: a process pool, a
+Dask ``distributed`` client's ``get_executor()``) the initial conditions are split into
+batches, one task each; the payload is the picklable
+:class:`~nmpnn_design.simulate.ClosedLoop`, the options and the compiled library's bytes, so a
+worker — on this machine or another — loads the library instead of compiling, builds its
+Simulator once and caches it.  With CVODES / IDAS (``integrator="cvodes"``, the implicit
+mode, no C compiler) each task runs its batch one run after another, in a process pool on
+all cores by default.  The results do not depend on the executor or the batching (the
+same compiled code and the same arithmetic for every run).  A progress bar is written to
+stderr.
 """
 
 from __future__ import annotations
 
 import multiprocessing.util
-import os
 import sys
 import threading
 import time
@@ -52,7 +59,7 @@ from .errors import InputError
 from .results import dataclass_to_dict, to_jsonable
 from .sets import Box
 from .verdict import Brief, Verdict
-from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator
+from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator, _cpus
 from .spec import LAWS
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
@@ -174,6 +181,9 @@ class BasinResult(Brief):
         law -> ndarray (M,): max |x_i| over the tail window (NaN if not reached).
     reasons : dict
         law -> tuple of the runs' ``reason`` strings.
+    integrator : str
+        What integrated the runs (:attr:`nmpnn_design.simulate.SimulationResult.integrator`;
+        a compiled pair falls back to CVODES on single intervals, see each run's stats).
     """
 
     initial_conditions: np.ndarray
@@ -190,6 +200,7 @@ class BasinResult(Brief):
     wall_time: float
     n_workers: int
     options: dict = field(default_factory=dict)
+    integrator: str = ""
 
     _key_numbers = ("t_final", "wall_time", "n_workers")
 
@@ -212,6 +223,7 @@ class BasinResult(Brief):
             "state_names": self.state_names, "axes": self.axes, "laws": self.laws,
             "t_final": self.t_final, "mode": self.mode, "criteria": self.criteria.to_dict(),
             "wall_time": self.wall_time, "n_workers": self.n_workers, "options": self.options,
+            "integrator": self.integrator,
             "n_initial_conditions": int(self.initial_conditions.shape[0]),
             "counts": {law: self.counts(law) for law in self.laws},
             "runs": [{"x0": dict(zip(self.state_names, map(float, x0))),
@@ -240,34 +252,34 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     t_final : float
     criteria : BasinCriteria
     executor : concurrent.futures.Executor, optional
-        Used as given (not shut down).  Default: a ProcessPoolExecutor with
-        ``max_workers`` (default ``os.cpu_count()``) processes.
+        Used as given (not shut down), e.g. ``distributed.Client(address).get_executor()``
+        for a Dask cluster.  Default: with the compiled stepper, this process (threads);
+        with CVODES / IDAS, a ProcessPoolExecutor with ``max_workers`` (default: the CPUs)
+        processes.
     batch_size : int, optional
-        Runs per task (default: about 4 tasks per worker and law).
+        Runs per task (default: about 4 tasks per worker and law; all of a law's runs in one
+        batch when the compiled stepper runs in this process).
     progress : bool
         Progress bar on stderr.
     """
     if not isinstance(simulator, Simulator):
         raise InputError("must be a nmpnn_design.simulate.Simulator", "simulator")
     cl = simulator.closed_loop
-    ics = np.asarray(initial_conditions, dtype=float)
-    if ics.ndim != 2 or ics.shape[1] != cl.n_x or ics.shape[0] < 1:
-        raise InputError(f"must be an (M, {cl.n_x}) array of plant states {cl.state_names}, got "
-                         f"shape {ics.shape}", "initial_conditions")
-    if not np.all(np.isfinite(ics)):
-        raise InputError("must be finite", "initial_conditions")
+    ics = cl.plant_states(initial_conditions, "initial_conditions")
     laws = tuple(laws)
     for law in laws:
         cl.law(law)  # validates
     if not isinstance(criteria, BasinCriteria):
         raise InputError("must be a BasinCriteria", "criteria")
-    n_workers = int(max_workers or os.cpu_count() or 1)
+    n_workers = int(max_workers or _cpus())
     M = ics.shape[0]
-    if batch_size is None:
-        batch_size = max(1, int(np.ceil(M / (4 * n_workers))))
+    stepper = simulator.stepper
+    inline = executor is None and stepper is not None
+    if batch_size is None:  # inline: a few batches per law, for the progress bar
+        batch_size = max(1, int(np.ceil(M / (4 if inline else 4 * n_workers))))
     batches = [(law, i, min(i + batch_size, M)) for law in laws for i in range(0, M, batch_size)]
     token = uuid.uuid4().hex
-    own = executor is None
+    own = executor is None and not inline
     if own:
         executor = ProcessPoolExecutor(max_workers=n_workers)
     start = time.perf_counter()
@@ -276,15 +288,24 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     tails = {law: np.full(M, np.nan) for law in laws}
     reasons = {law: [""] * M for law in laws}
     bar = _Progress(M * len(laws), enabled=progress)
+
+    def store(law, a, b, results):
+        for j, (out, ts, tm, why) in enumerate(results):
+            outcome[law][a + j], t_stop[law][a + j], tails[law][a + j] = out, ts, tm
+            reasons[law][a + j] = why
+        bar.update(b - a)
+
+    payload = (token, cl, simulator.options, stepper)
     try:
-        futures = {executor.submit(_run_batch, token, cl, simulator.options, law, ics[a:b],
-                                   float(t_final), criteria): (law, a, b) for law, a, b in batches}
-        for fut in as_completed(futures):
-            law, a, b = futures[fut]
-            for j, (out, ts, tm, why) in enumerate(fut.result()):
-                outcome[law][a + j], t_stop[law][a + j], tails[law][a + j] = out, ts, tm
-                reasons[law][a + j] = why
-            bar.update(b - a)
+        if inline:  # the compiled stepper's threads do the parallel work in this process
+            for law, a, b in batches:
+                store(law, a, b, _run_batch(*payload, law, ics[a:b], float(t_final), criteria,
+                                            simulator=simulator))
+        else:
+            futures = {executor.submit(_run_batch, *payload, law, ics[a:b], float(t_final), criteria):
+                       (law, a, b) for law, a, b in batches}
+            for fut in as_completed(futures):
+                store(*futures[fut], fut.result())
     finally:
         bar.close()
         if own:
@@ -295,21 +316,24 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
                        tail_max=tails, reasons={law: tuple(r) for law, r in reasons.items()},
                        t_final=float(t_final), mode=cl.mode, criteria=criteria,
                        wall_time=time.perf_counter() - start,
-                       n_workers=n_workers, options=simulator.options.to_dict())
+                       n_workers=n_workers, options=simulator.options.to_dict(),
+                       integrator=simulator.integrator)
 
 
 _CACHE = threading.local()
 _BUILD_LOCK = threading.Lock()
 
 
-def _worker_simulator(token: str, closed_loop: ClosedLoop, options: SimulationOptions) -> Simulator:
-    """The Simulator of this sweep in this worker (process or thread), built once."""
+def _worker_simulator(token: str, closed_loop: ClosedLoop, options: SimulationOptions,
+                      stepper=None) -> Simulator:
+    """The Simulator of this sweep in this worker (process or thread), built once (with the
+    compiled stepper it was sent, if any: no compilation in a worker)."""
     cache = getattr(_CACHE, "sims", None)
     if cache is None or cache[0] != token:
         if cache is None and multiprocessing.parent_process() is not None:
             multiprocessing.util.Finalize(None, _release_worker_cache, exitpriority=0)
         with _BUILD_LOCK:  # CasADi symbolic construction is not thread safe
-            sim = Simulator(closed_loop=closed_loop, options=options)
+            sim = Simulator(closed_loop=closed_loop, options=options, stepper=stepper)
         _CACHE.sims = cache = (token, sim)
     return cache[1]
 
@@ -320,14 +344,10 @@ def _release_worker_cache():
     _CACHE.__dict__.pop("sims", None)
 
 
-def _run_batch(token, closed_loop, options, law, ics, t_final, criteria) -> list:
-    sim = _worker_simulator(token, closed_loop, options)
-    out = []
-    for x0 in ics:
-        res = sim.run(x0, law, t_final)
-        out.append((classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction),
-                    res.reason))
-    return out
+def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, simulator=None) -> list:
+    sim = simulator or _worker_simulator(token, closed_loop, options, stepper)
+    return [(classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction), res.reason)
+            for res in sim.run_many(ics, law, t_final, signals=False)]
 
 
 # ---------------------------------------------------------------------------------------

@@ -274,7 +274,7 @@ class Design:
         controller = self.controller(mode)
         key = (controller.mode, options)
         if key not in self._simulators:
-            self._stage(f"simulator ({controller.mode} mode{', JIT' if options.jit else ''})")
+            self._stage(f"simulator ({controller.mode} mode, integrator {options.integrator})")
             self._simulators[key] = Simulator(self.plant, controller, options)
         return self._simulators[key]
 

@@ -8,7 +8,6 @@ returns what it made (:class:`MainJobResult`).  ``nmpnn-design example NAME`` is
 from __future__ import annotations
 
 import json
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,8 +34,8 @@ class MainJobResult:
     basins : BasinResult
     export : ExportResult
     files : tuple of Path
-    jit : bool
-        Whether the basin sweep ran compiled.
+    integrator : str
+        What integrated Fig. 2 and the basins (``"dopri5"``: the compiled stepper).
     wall_time : float
     """
 
@@ -48,7 +47,7 @@ class MainJobResult:
     basins: object
     export: object
     files: tuple
-    jit: bool
+    integrator: str
     wall_time: float
 
     @property
@@ -69,7 +68,7 @@ class MainJobResult:
                                                            "VERIFICATION FAILED\n" + self.verification.table()),
                  "", self.fig2.summary(), "",
                  f"basins over {', '.join(self.basins.axes)} ({self.basins.initial_conditions.shape[0]} initial conditions, "
-                 f"{self.basins.wall_time:.1f} s{'' if self.jit else ', interpreted'}):"]
+                 f"{self.basins.wall_time:.1f} s, {self.integrator}):"]
         lines += [f"  {law:7s} " + ", ".join(f"{k} {v}" for k, v in self.basins.counts(law).items())
                   for law in self.basins.laws]
         lines += ["", f"written to {self.out}/: " + ", ".join(p.name for p in self.files)
@@ -78,7 +77,7 @@ class MainJobResult:
 
 
 def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Optional[float] = None,
-                 jit: bool = True, progress: Optional[Callable[[str], None]] = None) -> MainJobResult:
+                 integrator: str = "auto", progress: Optional[Callable[[str], None]] = None) -> MainJobResult:
     """Run the main job of ``design`` into the directory ``out``.
 
     Parameters
@@ -91,9 +90,10 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
         Grid points per axis of the basin sweep (``basin_points²`` runs per law), ≥ 2.
     t_final : float, optional
         Horizon of Fig. 2 and of the basins (default: the spec's).
-    jit : bool
-        Compile the basin sweep's integrator with the C compiler; without gcc it runs
-        interpreted and says so through ``progress``.
+    integrator : str
+        :attr:`~nmpnn_design.simulate.SimulationOptions.integrator` of Fig. 2 and the basins
+        (``"auto"``: the compiled stepper, compiled once per design and cached; CVODES without a
+        C compiler, said once).
     progress : callable, optional
         Called with the name of each stage.
     """
@@ -118,16 +118,13 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     cert_path = design.write_certificate(out / f"{name}_certificate.json")
     verification = verify_certificate(load_certificate(cert_path))
 
+    options = SimulationOptions(integrator=integrator)
     stage("Fig. 2")
     fig2_path = out / f"{name}_fig2.png"
-    fig2 = design.fig2(t_final=t_final, path=fig2_path)
+    fig2 = design.fig2(t_final=t_final, path=fig2_path, options=options)
 
-    compiled = jit and shutil.which("gcc") is not None      # CasADi's shell compiler calls gcc
-    if jit and not compiled:
-        stage("no gcc found: the basin sweep runs interpreted (slower)")
     stage(f"basins ({basin_points}x{basin_points} initial conditions, 3 laws)")
-    basins = design.basins(basin_points, t_final=t_final, options=SimulationOptions(jit=compiled),
-                           progress=progress is not None)
+    basins = design.basins(basin_points, t_final=t_final, options=options, progress=progress is not None)
     basins_png, basins_json = out / f"{name}_basins.png", out / f"{name}_basins.json"
     plot_basins(basins, title=f"{design.spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s").savefig(
         basins_png, dpi=110)
@@ -138,4 +135,4 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     return MainJobResult(design=design, out=out, certificate_path=cert_path, verification=verification,
                          fig2=fig2, basins=basins, export=export,
                          files=(cert_path, fig2_path, basins_png, basins_json, out / "controller"),
-                         jit=compiled, wall_time=time.perf_counter() - started)
+                         integrator=basins.integrator, wall_time=time.perf_counter() - started)

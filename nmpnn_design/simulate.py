@@ -56,6 +56,7 @@ import sys
 import tempfile
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping, Optional, Sequence, Union
@@ -67,13 +68,26 @@ from ._validate import positive_integer, positive_number
 from .errors import InputError, SimulationError
 from .results import dataclass_to_dict, to_jsonable
 from .spec import FEEDTHROUGH_MODES, LAWS
+from .stepper import PAIRS, STATUS, compiled_stepper
 from .verdict import Brief
 
-__all__ = ["STATUSES", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
+__all__ = ["STATUSES", "INTEGRATORS", "DEFAULT_TOLERANCES", "FALLBACK_STEPS", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
            "simulate", "simulate_laws", "simulate_reference", "spec_with"]
 
 #: Values of :attr:`SimulationResult.status`.
 STATUSES = ("ok", "diverged", "solver_error", "timeout")
+
+#: The compiled stepper's CVODES fallback may take this many times ``max_num_steps`` on its interval.
+FALLBACK_STEPS = 20
+
+#: The compiled pair of ``integrator="auto"`` (the fastest at the basin grid's accuracy, docs/simulation.md).
+DEFAULT_PAIR = "dopri5"
+
+#: Default (rtol, atol) of the compiled pairs and of SUNDIALS (:meth:`SimulationOptions.tolerances`).
+DEFAULT_TOLERANCES = {"compiled": (1e-8, 1e-10), "sundials": (1e-6, 1e-8)}
+
+#: Values of :attr:`SimulationOptions.integrator`.
+INTEGRATORS = ("auto",) + tuple(PAIRS) + ("cvodes", "idas")
 
 
 @dataclass(frozen=True)
@@ -82,8 +96,11 @@ class SimulationOptions:
 
     Attributes
     ----------
-    rtol, atol : float
-        Relative / absolute tolerances of CVODES / IDAS.
+    rtol, atol : float or None
+        Relative / absolute tolerances of the integrator; None (default): those of
+        :data:`DEFAULT_TOLERANCES` for it — 1e-8 / 1e-10 for the compiled pairs, 1e-6 / 1e-8
+        for CVODES / IDAS (the accuracy each needs for the basin classification, see
+        ``docs/simulation.md``).
     max_num_steps : int
         Maximum internal steps per sample interval Td (SUNDIALS ``mxstep``);
         exceeding it is a ``solver_error`` ("too much work").
@@ -103,14 +120,24 @@ class SimulationOptions:
         (Newton with a sparse direct linear solver, for stiff plants).  IDAS
         (``implicit`` mode) always uses BDF.
     jit : bool
-        Compile the DAE right-hand side to C with CasADi's JIT (needs a C
-        compiler; seconds more construction, faster runs).
+        Compile CVODES' / IDAS' right-hand side to C with CasADi's JIT when one of them is
+        the integrator (needs a C compiler; seconds more construction, faster runs of
+        those integrators; not cached).  Ignored with a compiled pair.
     store_controller_state : bool
         Keep the controller state trajectory xc(t_k) in the result.
+    integrator : str
+        ``"auto"`` (default): the compiled stepper :data:`DEFAULT_PAIR` in ``delayed`` mode when a C
+        compiler is available (else CVODES, said once per process), IDAS in ``implicit``
+        mode.  ``"rk43"``, ``"dopri5"``, ``"bs32"``: the compiled embedded Runge–Kutta pairs
+        of :mod:`nmpnn_design.stepper` (``delayed`` mode; CVODES is their fallback on an
+        interval they cannot integrate).  ``"cvodes"``: SUNDIALS CVODES (``delayed``).
+        ``"idas"``: SUNDIALS IDAS (either mode; the only one for ``implicit``).
+    threads : int or None
+        Threads of a batched run (:meth:`Simulator.run_many`); None = the CPUs available.
     """
 
-    rtol: float = 1e-6
-    atol: float = 1e-8
+    rtol: Optional[float] = None
+    atol: Optional[float] = None
     max_num_steps: int = 5000
     bound: float = 1e4
     wall_time: float = 120.0
@@ -118,14 +145,26 @@ class SimulationOptions:
     method: str = "adams"
     jit: bool = False
     store_controller_state: bool = False
+    integrator: str = "auto"
+    threads: Optional[int] = None
 
     def __post_init__(self):
         for name in ("rtol", "atol", "bound", "wall_time"):
-            positive_number(getattr(self, name), name)
+            if getattr(self, name) is not None or name in ("bound", "wall_time"):
+                positive_number(getattr(self, name), name)
         for name in ("max_num_steps", "chunk"):
             positive_integer(getattr(self, name), name)
         if self.method not in ("bdf", "adams"):
             raise InputError(f"must be 'bdf' or 'adams', got {self.method!r}", "method")
+        if self.integrator not in INTEGRATORS:
+            raise InputError(f"must be one of {INTEGRATORS}, got {self.integrator!r}", "integrator")
+        if self.threads is not None:
+            positive_integer(self.threads, "threads")
+
+    def tolerances(self, integrator: str) -> tuple:
+        """(rtol, atol) used with ``integrator`` (a key of :data:`PAIRS`, ``"cvodes"``, ``"idas"``)."""
+        rtol, atol = DEFAULT_TOLERANCES["compiled" if integrator in PAIRS else "sundials"]
+        return (rtol if self.rtol is None else self.rtol), (atol if self.atol is None else self.atol)
 
     def to_dict(self) -> dict:
         return dataclass_to_dict(self)
@@ -248,6 +287,16 @@ class ClosedLoop(Brief):
             return np.array([float(p) for p in parts])
         return ca.vertcat(*parts)
 
+    def plant_states(self, values, name: str) -> np.ndarray:
+        """``values`` as an (M, n_x) array of finite plant states, or InputError naming ``name``."""
+        states = np.asarray(values, dtype=float)
+        if states.ndim != 2 or states.shape[1] != self.n_x or states.shape[0] < 1:
+            raise InputError(f"must be an (M, {self.n_x}) array of plant states {self.state_names}, got "
+                             f"shape {states.shape}", name)
+        if not np.all(np.isfinite(states)):
+            raise InputError("must be finite", name)
+        return states
+
     def law(self, law: Union[str, Sequence[float]]) -> tuple:
         """(name, vector) of a law given by name or as [a_ad, a_R]."""
         if isinstance(law, str):
@@ -309,6 +358,12 @@ class SimulationResult(Brief):
     solver_messages : tuple
         SUNDIALS / CasADi diagnostics printed during the run (deduplicated),
         captured instead of flooding stderr.
+    integrator : str
+        What integrated the run: a compiled pair (``"rk43"``, ``"dopri5"``, ``"bs32"``),
+        ``"cvodes"`` or ``"idas"``.
+    integrator_stats : dict
+        Compiled pairs: accepted / rejected steps, right-hand-side evaluations, and
+        ``fallbacks``: ``[t_k, why]`` of every interval CVODES integrated instead.
     """
 
     t: np.ndarray
@@ -330,6 +385,8 @@ class SimulationResult(Brief):
     wall_time: float = 0.0
     options: dict = field(default_factory=dict)
     solver_messages: tuple = ()
+    integrator: str = ""
+    integrator_stats: dict = field(default_factory=dict)
 
     _key_numbers = ("t_stop", "t_final", "wall_time")
 
@@ -421,7 +478,8 @@ class SimulationResult(Brief):
                "law_vector": list(self.law_vector), "Td": self.Td, "n_samples": n,
                "x0": dict(zip(self.state_names, map(float, self.x0))),
                "wall_time": self.wall_time, "options": self.options, "columns": stats,
-               "solver_messages": list(self.solver_messages)}
+               "solver_messages": list(self.solver_messages), "integrator": self.integrator,
+               "integrator_stats": self.integrator_stats}
         if self.contraction is not None and self.contraction.size:
             out["max_contraction"] = float(np.nanmax(self.contraction))
         return to_jsonable(out)
@@ -453,7 +511,7 @@ class Simulator:
     """
 
     def __init__(self, plant=None, controller=None, options: Optional[SimulationOptions] = None, *,
-                 closed_loop: Optional[ClosedLoop] = None):
+                 closed_loop: Optional[ClosedLoop] = None, stepper=None):
         if closed_loop is None:
             if plant is None or controller is None:
                 raise InputError("give plant and controller, or closed_loop", "controller")
@@ -465,7 +523,16 @@ class Simulator:
         self.closed_loop = closed_loop
         self.options = options
         t0 = time.perf_counter()
+        #: What integrates the runs (:attr:`SimulationResult.integrator`).
+        self.integrator = self._integrator_name()
+        #: Tolerances used (those of the integrator asked for, also when CVODES stands in for it).
+        self.rtol, self.atol = options.tolerances(self.integrator)
         self._build()
+        self._stepper = None
+        if self.integrator in PAIRS:
+            self._stepper = stepper if stepper is not None else self._compile()
+            if self._stepper is None:
+                self.integrator = "cvodes"
         self._chunks = {}
         self._chunk(options.chunk)  # the fast-path Function, built now rather than at the first run
         #: Seconds spent building the integrator, the step and the chunk Functions.
@@ -483,7 +550,12 @@ class Simulator:
         return cls(spec.plant, controller, options)
 
     def __reduce__(self):
-        return (_rebuild_simulator, (self.closed_loop, self.options))
+        return (_rebuild_simulator, (self.closed_loop, self.options, self._stepper))
+
+    @property
+    def stepper(self):
+        """The :class:`~nmpnn_design.stepper.CompiledStepper` used, or None (CVODES / IDAS)."""
+        return self._stepper
 
     @property
     def mode(self) -> str:
@@ -516,7 +588,8 @@ class Simulator:
 
         # controller outputs at a given (X, taps, u_now, law) for recording
         jit, jit_name = {}, None
-        if opt.jit:  # generated C and shared objects go to the temp dir, not the working dir
+        if opt.jit and self.integrator not in PAIRS:  # (the compiled pairs' CVODES fallback is interpreted)
+            # generated C and shared objects go to the temp dir, not the working dir
             jit_dir = os.path.join(tempfile.gettempdir(), "nmpnn_design_jit")
             os.makedirs(jit_dir, exist_ok=True)
             jit_name = f"nmpnn_closed_loop_{os.getpid()}_{id(self):x}_"
@@ -525,16 +598,26 @@ class Simulator:
         self._ctrl = ca.Function("ctrl", [X, taps, u_alg, law],
                                  [u_ctrl, _cse(signals), ca.jacobian(u_ctrl, u_alg)],
                                  jit if use_sx else {})
-        common = {"abstol": opt.atol, "reltol": opt.rtol, "max_num_steps": int(opt.max_num_steps),
+        common = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": int(opt.max_num_steps),
                   "disable_internal_warnings": True, **jit}
         if cl.mode == "delayed":
             xdot = cl.plant_function(x, u_ctrl)[0]
-            dae = {"x": X, "p": p, "ode": _cse(self._guard(ca.vertcat(xdot, xc_dot), X))}
-            cv = dict(common)
-            if opt.method == "adams":
-                cv.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
-            self._integrator = ca.integrator("interval", "cvodes", dae, 0.0, cl.Td, cv)
+            ode = _cse(self._guard(ca.vertcat(xdot, xc_dot), X))
+            dae = {"x": X, "p": p, "ode": ode}
+            if self.integrator == "idas":
+                self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td, common)
+            else:
+                cv = dict(common)
+                if opt.method == "adams":
+                    cv.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+                self._integrator = ca.integrator("interval", "cvodes", dae, 0.0, cl.Td, cv)
             self._rootfinder = None
+            self._fallback_parts, self._fallback = (dae, common), None
+            # the compiled stepper's two Functions (delayed mode: ∂u/∂u_now ≡ 0)
+            self._stepper_functions = (  # dense outputs: generated C writes structural nonzeros only
+                ca.Function("nmpnn_rhs", [X, taps, law], [ca.densify(ode), ca.densify(u_ctrl)]),
+                ca.Function("nmpnn_record", [X, taps, law], [ca.densify(_cse(signals)),
+                                                             ca.densify(ca.jacobian(u_ctrl, u_alg))]))
         else:
             xdot = cl.plant_function(x, u_alg)[0]
             dae = {"x": X, "z": u_alg, "p": p, "ode": _cse(self._guard(ca.vertcat(xdot, xc_dot), X)),
@@ -586,6 +669,48 @@ class Simulator:
         inside = s_max <= opt.bound  # states and taps (y, u history); False for NaN
         self._step = ca.Function("step", [S, L], switch(inside, S, L))
 
+    def _fallback_interval(self) -> ca.Function:
+        """``advance(S, law)`` by CVODES (Adams, the options' tolerances, :data:`FALLBACK_STEPS` ×
+        ``max_num_steps``): the fallback of the compiled stepper on an
+        interval it cannot integrate (an escape, an overflow), built at its first use."""
+        if self._fallback is None:
+            cl, opt = self.closed_loop, self.options
+            dae, common = self._fallback_parts
+            integrator = ca.integrator("fallback", "cvodes", dae, 0.0, cl.Td, dict(
+                common, max_num_steps=FALLBACK_STEPS * int(opt.max_num_steps), linear_multistep_method="adams",
+                nonlinear_solver_iteration="functional"))
+            S, L = ca.MX.sym("S", cl.n_x + cl.n_xc + cl.n_taps), ca.MX.sym("law", 2)
+            Xk, Tk = S[:cl.n_x + cl.n_xc], S[cl.n_x + cl.n_xc:]
+            uk = Tk[cl.n_y_taps]
+            X_next = integrator(x0=Xk, p=ca.vertcat(Tk, L))["xf"]
+            S_next = ca.vertcat(X_next, cl.shift_taps(Tk, Xk[0], self._ctrl(X_next, Tk, uk, L)[0]))
+            self._fallback = ca.Function("fallback", [S, L], [S_next, self._record(S, L)])
+        return self._fallback
+
+    def _integrator_name(self) -> str:
+        name, mode = self.options.integrator, self.closed_loop.mode
+        if mode == "implicit":
+            if name not in ("auto", "idas"):
+                raise InputError(f"{name!r} integrates the delayed mode only; the implicit mode (the DAE "
+                                 "of eq. 20) needs 'idas' (or 'auto')", "integrator")
+            return "idas"
+        return DEFAULT_PAIR if name == "auto" else name
+
+    def _compile(self):
+        """The compiled stepper from the cache or the C compiler; None (CVODES, said once) without one."""
+        cl, opt = self.closed_loop, self.options
+        rhs, record = self._stepper_functions
+        try:
+            stepper = compiled_stepper(rhs, record, Td=cl.Td, n_y_taps=cl.n_y_taps,
+                                       n_rec_state=self._n_rec_state(), chunk=opt.chunk, pair=self.integrator)
+        except (RuntimeError, SimulationError) as exc:  # no C for this controller, or the compiler failed
+            _say_once(f"the compiled stepper is not available for this closed loop ({exc}); "
+                      "simulations use CVODES")
+            return None
+        if stepper is None:
+            _say_once("no C compiler found (CC, gcc, cc): simulations use CVODES, interpreted")
+        return stepper
+
     def _guard(self, rhs, X):
         """Freeze each state component once it leaves the divergence bound *inside* an
         interval: a finite-time escape (η̇ ∼ η²) then ends as ``"diverged"`` at the next
@@ -632,10 +757,7 @@ class Simulator:
         cl = self.closed_loop
         x0 = self._initial_state(x0)
         law_name, law_vec = cl.law(law)
-        if isinstance(t_final, bool) or not isinstance(t_final, (int, float)) or \
-                not math.isfinite(t_final) or t_final <= 0:
-            raise InputError(f"must be a positive finite number, got {t_final!r}", "t_final")
-        n_total = max(1, int(round(t_final / cl.Td)))
+        n_total = self._intervals(t_final)
         xc_init = cl.initial_controller_state(x0[0]) if xc0 is None else \
             np.asarray(xc0, dtype=float).ravel()
         if xc_init.size != cl.n_xc or not np.all(np.isfinite(xc_init)):
@@ -643,14 +765,73 @@ class Simulator:
         S = np.concatenate([x0, xc_init, cl.initial_taps(x0[0])])
         start = time.perf_counter()
         with _captured_stderr() as captured:
-            records, status, reason, k_stop = self._advance(S, law_vec, n_total, start, fast)
+            compiled = self._stepper is not None and fast
+            if compiled:
+                outcome = self._advance_compiled(S[:, None], law_vec, n_total, start, True)[0]
+            else:
+                outcome = self._advance(S, law_vec, n_total, start, fast) + ({},)
         wall = time.perf_counter() - start
-        res = self._result(records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall)
-        messages = _solver_lines(captured.getvalue())
+        return self._finish(outcome, n_total, law_name, law_vec, x0, wall, captured.getvalue(), True,
+                            self.integrator if compiled else self._sundials)
+
+    def run_many(self, initial_states, law="L+ad-R", t_final: float = 20.0, *,
+                 signals: bool = True) -> list:
+        """Simulate many initial plant states with one law; a list of :class:`SimulationResult`.
+
+        With a compiled stepper the runs advance together, one chunk of sample intervals per
+        call of the chunk Function mapped over all of them in ``options.threads`` threads
+        (``Function.map(M, "thread", n)``); otherwise one :meth:`run` after another.
+        ``options.wall_time`` is the budget of the whole batch: when it runs out, the runs
+        not yet finished end with ``"timeout"``.
+
+        Parameters
+        ----------
+        initial_states : array_like (M, n)
+            Plant states [z; η] (rows; columns ``closed_loop.state_names``).
+        law, t_final
+            As in :meth:`run`.
+        signals : bool
+            Record the controller signals (False: ``signals`` is empty, as a sweep needs only
+            the states and u; faster).
+        """
+        cl = self.closed_loop
+        x0s = cl.plant_states(initial_states, "initial_states")
+        if self._stepper is None:
+            return [self.run(x0, law, t_final) for x0 in x0s]
+        law_name, law_vec = cl.law(law)
+        n_total = self._intervals(t_final)
+        S = np.column_stack([np.concatenate([x0, cl.initial_controller_state(x0[0]), cl.initial_taps(x0[0])])
+                             for x0 in x0s])
+        start = time.perf_counter()
+        with _captured_stderr() as captured:
+            outcomes = self._advance_compiled(S, law_vec, n_total, start, bool(signals))
+        wall = (time.perf_counter() - start) / len(x0s)
+        text = captured.getvalue()
+        return [self._finish(o, n_total, law_name, law_vec, x0, wall, text, signals, self.integrator)
+                for o, x0 in zip(outcomes, x0s)]
+
+    def _intervals(self, t_final) -> int:
+        """Sample intervals of the horizon ``t_final`` (rounded to a multiple of Td)."""
+        if isinstance(t_final, bool) or not isinstance(t_final, (int, float)) or \
+                not math.isfinite(t_final) or t_final <= 0:
+            raise InputError(f"must be a positive finite number, got {t_final!r}", "t_final")
+        return max(1, int(round(t_final / self.closed_loop.Td)))
+
+    @property
+    def _sundials(self) -> str:
+        """The SUNDIALS integrator of the reference / fallback path."""
+        return "idas" if self.integrator == "idas" else "cvodes"
+
+    def _finish(self, outcome, n_total, law_name, law_vec, x0, wall, text, signals,
+                integrator) -> SimulationResult:
+        records, status, reason, k_stop, stats = outcome
+        res = self._result(records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall, signals)
+        messages = _solver_lines(text)
         reason = res.reason
         if res.status == "solver_error" and any("detected for output" in m for m in messages):
             reason += "; the right-hand side became non-finite (overflow) inside the interval"
-        return replace(res, reason=reason, solver_messages=messages)
+        return replace(res, reason=reason, solver_messages=messages, integrator=integrator,
+                       integrator_stats=stats)
 
     def _initial_state(self, x0) -> np.ndarray:
         cl = self.closed_loop
@@ -711,8 +892,74 @@ class Simulator:
         bad = self._first_bad(records[-1])
         return records, None, None, (n_total if bad is not None else None)
 
-    def _advance_stepwise(self, S, law_vec, n, start, k0):
+    def _advance_compiled(self, S0, law_vec, n_total, start, signals) -> list:
+        """Runs from the columns of S0 by the compiled stepper, all chunks mapped over the runs still
+        going; an interval the stepper cannot integrate is integrated by CVODES (:meth:`_advance_stepwise`)
+        and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column."""
+        opt, cl, st = self.options, self.closed_loop, self._stepper
+        M, C = S0.shape[1], st.chunk
+        S, h, k = np.array(S0, dtype=float), np.zeros(M), np.zeros(M, dtype=int)
+        runs = [{"records": [], "status": None, "reason": None, "k_stop": None, "done": False,
+                 "stats": {"accepted": 0, "rejected": 0, "rhs_evaluations": 0, "fallbacks": []}}
+                for _ in range(M)]
+        laws = np.tile(np.asarray(law_vec, float)[:, None], (1, M))
+        settings = np.tile(np.array([[self.rtol], [self.atol], [opt.bound], [opt.max_num_steps], [0.0]]), (1, M))
+        fn = st.mapped(M, opt.threads or _cpus(), signals)
+        while True:
+            active = [j for j in range(M) if not runs[j]["done"]]
+            if not active:
+                break
+            if time.perf_counter() - start > opt.wall_time:
+                for j in active:
+                    runs[j]["records"].append(self._record_final(S[:, j], law_vec)[:None if signals else
+                                                                                   self._row("signals")])
+                    runs[j].update(done=True, status="timeout", k_stop=int(k[j]),
+                                   reason=f"wall-clock budget {opt.wall_time:g} s exhausted at "
+                                          f"t = {k[j] * cl.Td:.6g}")
+                break
+            n = np.where([r["done"] for r in runs], 0, np.minimum(C, n_total - k))
+            settings[4] = n
+            S_end, h_end, rec, info = fn(S, h, laws, settings)
+            S_end, h, rec, info = (np.array(S_end), np.array(h_end).ravel(), np.array(rec), np.array(info))
+            for j in active:
+                run, stats = runs[j], runs[j]["stats"]
+                done, status = int(info[0, j]), int(info[1, j])
+                for i, name in ((2, "accepted"), (3, "rejected"), (4, "rhs_evaluations")):
+                    stats[name] += int(info[i, j])
+                # on a failed interval its record (taken at t_k^+, before integrating) is checked too
+                block = rec[:, j * C: j * C + (done + 1 if status >= 2 else int(n[j]))]
+                bad = self._first_bad(block, signals)
+                if status >= 2 and bad is None:
+                    block = block[:, :done]  # the fallback records that interval again
+                if block.size:
+                    run["records"].append(block if bad is None else block[:, :bad + 1])
+                if bad is not None:
+                    run.update(done=True, k_stop=int(k[j]) + bad)
+                    continue
+                k[j] += done
+                S[:, j] = S_end[:, j]
+                if status >= 2:  # CVODES integrates the interval the stepper could not
+                    stats["fallbacks"].append([float(k[j] * cl.Td), STATUS[status]])
+                    cols, S_j, why, reason, k_bad = self._advance_stepwise(S[:, j], law_vec, 1, start, int(k[j]),
+                                                                           self._fallback_interval())
+                    if cols.size:
+                        run["records"].append(cols if signals else cols[:self._row("signals")])
+                    if why is not None or k_bad is not None:
+                        if why == "solver_error":
+                            reason += f" (CVODES fallback, after the compiled stepper's: {STATUS[status]})"
+                        run.update(done=True, status=why, reason=reason, k_stop=k_bad)
+                        continue
+                    S[:, j], h[j] = S_j, 0.0
+                    k[j] += 1
+                if k[j] >= n_total:
+                    final = self._record_final(S[:, j], law_vec)[:None if signals else self._row("signals")]
+                    run["records"].append(final)
+                    run.update(done=True, k_stop=n_total if self._first_bad(final, signals) is not None else None)
+        return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in runs]
+
+    def _advance_stepwise(self, S, law_vec, n, start, k0, interval=None):
         opt, cl = self.options, self.closed_loop
+        interval = interval or self._interval
         cols = []
         for i in range(n):
             if time.perf_counter() - start > opt.wall_time:
@@ -723,7 +970,7 @@ class Simulator:
                 cols.append(self._frozen_record(S))
                 return self._stack(cols), S, None, None, k0 + i
             try:
-                S_next, rec = self._interval(S, law_vec)
+                S_next, rec = interval(S, law_vec)
             except RuntimeError as exc:
                 try:
                     cols.append(np.array(self._record(S, law_vec), dtype=float).ravel())
@@ -760,21 +1007,23 @@ class Simulator:
     def _inside(self, S) -> bool:
         return bool(np.all(np.isfinite(S)) and np.max(np.abs(S)) <= self.options.bound)
 
-    def _first_bad(self, rec) -> Optional[int]:
+    def _first_bad(self, rec, signals: bool = True) -> Optional[int]:
         """First column of a record block that is out of bound, non-finite, or (implicit
-        mode) has lost contraction; None when all are fine."""
+        mode) has lost contraction; None when all are fine.  ``signals=False``: the
+        contraction and signal rows were not recorded and are not checked."""
         state_u = rec[:self._row("u") + 1]  # recorded states and u
-        bad = ~np.all(np.isfinite(rec), axis=0) | (np.max(np.abs(np.nan_to_num(state_u, nan=np.inf)),
-                                                          axis=0) > self.options.bound)
+        checked = rec if signals else np.vstack([state_u, rec[self._row("s_max")]])
+        bad = ~np.all(np.isfinite(checked), axis=0) | (np.max(np.abs(np.nan_to_num(state_u, nan=np.inf)),
+                                                              axis=0) > self.options.bound)
         bad |= ~(rec[self._row("s_max")] <= self.options.bound)
         if self.closed_loop.mode == "implicit":
             bad |= ~(rec[self._row("contraction")] < 1.0)
         idx = np.flatnonzero(bad)
         return int(idx[0]) if idx.size else None
 
-    def _result(self, records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall):
+    def _result(self, records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall, signals=True):
         cl, opt = self.closed_loop, self.options
-        rec = np.hstack(records) if records else np.zeros((self._n_rec, 0))
+        rec = np.hstack(records) if records else np.zeros((self._n_rec if signals else self._row("signals"), 0))
         if status is None and k_stop is not None:
             rec = rec[:, :k_stop + 1]
             status, reason = self._classify_stop(rec[:, -1], k_stop)
@@ -790,7 +1039,7 @@ class Simulator:
         u = rec[self._row("u")].copy()
         contraction = rec[self._row("contraction")].copy() if cl.mode == "implicit" else None
         first = self._row("signals")
-        signals = {name: rec[first + i].copy() for i, name in enumerate(cl.signal_names)}
+        signals = {name: rec[first + i].copy() for i, name in enumerate(cl.signal_names)} if signals else {}
         t_stop = n_total * cl.Td if status == "ok" else (k_stop * cl.Td if k_stop is not None
                                                          else (K - 1) * cl.Td)
         return SimulationResult(t=t, x=x, state_names=cl.state_names, u=u, signals=signals,
@@ -798,7 +1047,7 @@ class Simulator:
                                 t_final=float(n_total * cl.Td), mode=cl.mode, law=law_name,
                                 law_vector=tuple(map(float, law_vec)), Td=cl.Td, x0=x0,
                                 contraction=contraction, xc=xc, wall_time=float(wall),
-                                options=opt.to_dict())
+                                options=dict(opt.to_dict(), rtol=self.rtol, atol=self.atol))
 
     def _classify_stop(self, col, k) -> tuple:
         cl, opt = self.closed_loop, self.options
@@ -880,13 +1129,30 @@ def _solver_lines(text: str, limit: int = 20) -> tuple:
     return tuple(keep[:limit])
 
 
+_SAID = set()
+
+
+def _say_once(message: str):
+    """A RuntimeWarning the first time a message occurs in this process."""
+    if message not in _SAID:
+        _SAID.add(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
 def _cse(expr):
     """Common-subexpression elimination of an SX expression (fewer RHS instructions)."""
     return ca.cse(expr) if isinstance(expr, ca.SX) else expr
 
 
-def _rebuild_simulator(closed_loop, options):
-    return Simulator(closed_loop=closed_loop, options=options)
+def _rebuild_simulator(closed_loop, options, stepper=None):
+    return Simulator(closed_loop=closed_loop, options=options, stepper=stepper)
 
 
 def _solver_message(exc: Exception) -> str:

@@ -100,6 +100,38 @@ def test_sweep_with_local_executors(stable_sim, unstable_sim, executor_cls):
     assert good.axes == ("z1", "eta") and good.to_dict()["counts"]["L"]["converged"] == 9
 
 
+def _same(a, b):
+    return all(np.array_equal(a.outcome[law], b.outcome[law]) and np.array_equal(a.t_stop[law], b.t_stop[law])
+               and np.array_equal(a.tail_max[law], b.tail_max[law], equal_nan=True) for law in a.laws)
+
+
+def test_compiled_sweep_is_the_same_in_this_process_and_in_a_process_pool(unstable_sim):
+    """The compiled library travels to the workers (no compilation there); batching and executor do not
+    change a single number."""
+    ics = grid_initial_conditions(NAMES, RANGES, 4)
+    assert unstable_sim.stepper is not None
+    inline = sweep(unstable_sim, ics, t_final=20.0, progress=False)
+    with ProcessPoolExecutor(max_workers=2) as ex:
+        pooled = sweep(unstable_sim, ics, t_final=20.0, executor=ex, progress=False, batch_size=3)
+    assert _same(inline, pooled) and inline.integrator == pooled.integrator == "dopri5"
+    assert inline.counts("L")["diverged"] == 16  # the 4 x 4 grid misses the origin
+
+
+@pytest.mark.slow
+def test_sweep_on_a_dask_cluster_equals_the_serial_sweep(unstable_sim):
+    """A real Dask ``distributed`` LocalCluster (two worker processes) through ``Client.get_executor()``."""
+    distributed = pytest.importorskip("distributed")
+    ics = grid_initial_conditions(NAMES, RANGES, 4)
+    serial = sweep(unstable_sim, ics, t_final=20.0, progress=False, batch_size=len(ics))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
+            as cluster, distributed.Client(cluster) as client:
+        on_dask = sweep(unstable_sim, ics, t_final=20.0, executor=client.get_executor(), progress=False,
+                        batch_size=5)
+        workers = client.run(os.getpid)
+    assert len(workers) == 2 and os.getpid() not in workers.values()
+    assert _same(serial, on_dask)
+
+
 def test_default_process_pool_and_picture(stable_sim, capsys):
     ics = random_initial_conditions(NAMES, RANGES, 4, seed=1)
     res = sweep(stable_sim, ics, laws=("L+ad-R",), t_final=5.0, max_workers=2)
@@ -113,7 +145,7 @@ def test_default_process_pool_and_picture(stable_sim, capsys):
 def test_jit_sweep_leaves_no_compiled_files(tmp_path, monkeypatch):
     """Pool workers exit with os._exit; their JIT libraries must still be unloaded and deleted."""
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # inherited by the forked workers
-    sim = Simulator(linear_plant(), linear_controller(), SimulationOptions(jit=True))
+    sim = Simulator(linear_plant(), linear_controller(), SimulationOptions(jit=True, integrator="cvodes"))
     jit_dir = tmp_path / "nmpnn_design_jit"
     assert any(jit_dir.iterdir())  # the parent's own compiled integrator
     ics = grid_initial_conditions(NAMES, RANGES, 2)

@@ -212,7 +212,7 @@ def test_the_main_job_designs_once_and_builds_one_controller(monkeypatch, tmp_pa
             calls[_name] += 1
             return _original(*args, **kwargs)
         monkeypatch.setattr(module, name, wrapper)
-    result = nd.run_main_job(nd.Design("paper"), tmp_path, basin_points=2, t_final=0.5, jit=False)
+    result = nd.run_main_job(nd.Design("paper"), tmp_path, basin_points=2, t_final=0.5)
     assert result.holds and calls == {"design_internal": 1, "build_controller": 1, "check_bhat": 1}
     assert all(p.exists() for p in result.files)
 

@@ -50,7 +50,7 @@ def claims_of(path):
 def test_example_paper_runs_the_main_job(tmp_path, capsys):
     # a short horizon and a 3x3 basin grid keep the test fast; the README's command uses 20 s, 20x20
     assert cli.main(["example", "paper", "--out", str(tmp_path), "--tf", "2", "--basin-points", "3",
-                     "--no-jit"]) == 0
+                     "--integrator", "cvodes"]) == 0
     out = capsys.readouterr().out
     assert "Assumption 2" in out and "re-verified, every claim confirmed" in out
     assert "Theorem 3" in out and "hypothesis" in out
@@ -85,6 +85,6 @@ def test_design_writes_a_certificate_that_verifies(tmp_path, capsys):
 @pytest.mark.slow
 def test_example_paper_affine_reports_the_failing_assumption(tmp_path):
     assert cli.main(["example", "paper_affine", "--out", str(tmp_path), "--tf", "1", "--basin-points", "2",
-                     "--no-jit"]) == 0
+                     "--integrator", "cvodes"]) == 0
     sign = claims_of(tmp_path / "paper_affine_certificate.json")["assumption2.input_sign"]
     assert sign["holds"] is False and sign["witness"]["z1"]["hex"] == "0x0.0p+0"

@@ -288,9 +288,9 @@ def test_nonlinear_cart_pendulum_has_no_normal_form_1():
 def test_main_job_runs_on_every_library_plant(name, tmp_path, capsys):
     """``nmpnn-design example NAME`` exits 0 (its fresh certificate re-verifies) whatever the
     verdicts, simulates every law (Fig. 2) and exports the controller."""
-    assert cli.main(["example", name, "--out", str(tmp_path), "--tf", "1", "--basin-points", "2",
-                     "--no-jit"]) == 0
-    assert "re-verified, every claim confirmed" in capsys.readouterr().out
+    assert cli.main(["example", name, "--out", str(tmp_path), "--tf", "1", "--basin-points", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "re-verified, every claim confirmed" in out and "dopri5" in out  # the compiled stepper
     for suffix in ("_certificate.json", "_fig2.png", "_basins.json"):
         assert (tmp_path / f"{name}{suffix}").is_file()
     assert any((tmp_path / "controller").iterdir())

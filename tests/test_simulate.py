@@ -116,7 +116,7 @@ def test_closed_form_is_sensitive_to_tap_semantics(plant):
 
 
 def test_fast_and_stepwise_paths_agree(plant):
-    sim = Simulator(plant, linear_controller(), SimulationOptions(chunk=37))
+    sim = Simulator(plant, linear_controller(), SimulationOptions(chunk=37, integrator="cvodes"))
     fast = sim.run(X0, "L+ad-R", 2.0)
     slow = sim.run(X0, "L+ad-R", 2.0, fast=False)
     assert fast.status == slow.status == "ok"
@@ -162,9 +162,11 @@ def test_matches_scipy_reference_nonlinear_plant():
 # ---------------------------------------------------------------------------------------
 # failures are results
 # ---------------------------------------------------------------------------------------
-def test_unstable_loop_diverges_with_partial_trajectory(plant):
+@pytest.mark.parametrize("integrator", ["cvodes", "dopri5"])
+def test_unstable_loop_diverges_with_partial_trajectory(plant, integrator):
     weak = LinearGains(k_y=0.0, k_q=0.0, k_eta=0.0)   # open loop: η̇ = 0.8 η + z1 grows
-    sim = Simulator(plant, linear_controller(gains=weak), SimulationOptions(bound=1e3, wall_time=20))
+    sim = Simulator(plant, linear_controller(gains=weak), SimulationOptions(bound=1e3, wall_time=20,
+                                                                           integrator=integrator))
     res = sim.run(X0, "L", 60.0)
     assert res.status == "diverged" and "exceeds the bound" in res.reason
     assert 0 < res.t_stop < 60.0 and res.t[-1] == pytest.approx(res.t_stop)
@@ -172,7 +174,7 @@ def test_unstable_loop_diverges_with_partial_trajectory(plant):
     # same stop time on the stepwise path
     slow = sim.run(X0, "L", 60.0, fast=False)
     assert slow.status == "diverged" and slow.t_stop == pytest.approx(res.t_stop)
-    assert np.allclose(slow.x, res.x)
+    assert np.allclose(slow.x, res.x, rtol=1e-5 if integrator == "cvodes" else 1e-4)
     assert res.wall_time < 20
 
 
@@ -199,9 +201,29 @@ def test_escape_after_some_intervals_keeps_the_trajectory():
 
 def test_too_much_work_is_a_solver_error(plant):
     sim = Simulator(plant, linear_controller(), SimulationOptions(max_num_steps=2, rtol=1e-12,
-                                                                  atol=1e-14))
+                                                                  atol=1e-14, integrator="cvodes"))
     res = sim.run(X0, "L", 1.0)
-    assert res.status == "solver_error" and "TOO_MUCH_WORK" in res.reason
+    assert res.status == "solver_error" and "TOO_MUCH_WORK" in res.reason and res.integrator == "cvodes"
+
+
+def test_compiled_stepper_falls_back_to_cvodes_and_records_it(plant):
+    """One step per interval is not enough at rtol 1e-13: the stepper gives up on the first interval,
+    CVODES (20 steps allowed) gives up too, and the result says both."""
+    sim = Simulator(plant, linear_controller(), SimulationOptions(max_num_steps=1, rtol=1e-13, atol=1e-15,
+                                                                  integrator="dopri5"))
+    res = sim.run(X0, "L", 1.0)
+    assert res.integrator == "dopri5" and res.status == "solver_error"
+    assert "TOO_MUCH_WORK" in res.reason and "more than max_num_steps steps" in res.reason
+    assert res.integrator_stats["fallbacks"] == [[0.0, "more than max_num_steps steps in the interval"]]
+    # with room for CVODES (20 steps) but not for the stepper, every interval falls back and the
+    # run equals the CVODES run with the same budget
+    sim = Simulator(plant, linear_controller(), SimulationOptions(max_num_steps=1, rtol=1e-11, atol=1e-13,
+                                                                  integrator="dopri5"))
+    res = sim.run(X0, "L", 0.2)
+    ref = Simulator(plant, linear_controller(), SimulationOptions(max_num_steps=20, rtol=1e-11, atol=1e-13,
+                                                                  integrator="cvodes")).run(X0, "L", 0.2)
+    assert res.status == ref.status == "ok" and len(res.integrator_stats["fallbacks"]) == 20
+    assert np.array_equal(res.x, ref.x) and np.array_equal(res.u, ref.u)
 
 
 def test_wall_clock_budget_is_honoured(plant):

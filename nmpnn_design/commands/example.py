@@ -13,6 +13,7 @@ from .._format import table
 from ..errors import InputError
 from ..examples import EXAMPLES, example_summaries
 from ..pipeline import run_main_job
+from ..simulate import INTEGRATORS
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -28,9 +29,9 @@ def add_arguments(parser):
     parser.add_argument("--basin-points", type=int, default=20,
                         help="grid points per axis of the (z1, eta) basin sweep (default 20: 400 runs per law)")
     parser.add_argument("--tf", type=float, default=None, help="horizon of Fig. 2 and the basins (s)")
-    parser.add_argument("--no-jit", dest="jit", action="store_false",
-                        help="interpret the basin sweep's integrator instead of compiling it with the C "
-                             "compiler (slower sweep, no compiler needed)")
+    parser.add_argument("--integrator", choices=INTEGRATORS, default="auto",
+                        help="integrator of Fig. 2 and the basin sweep (default auto: the compiled stepper, "
+                             "cached per design; cvodes = SUNDIALS, interpreted)")
 
 
 def run(args) -> int:
@@ -50,6 +51,6 @@ def run(args) -> int:
         print(text, file=sys.stderr, flush=True)
 
     result = run_main_job(Design(args.name, progress=lambda stage: progress(f"           {stage}")), args.out, basin_points=args.basin_points, t_final=args.tf,
-                          jit=args.jit, progress=progress)
+                          integrator=args.integrator, progress=progress)
     print(result.summary())
     return EXIT_OK if result.verification.passed else EXIT_WRONG

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from ..errors import InputError
 from ..results import to_jsonable
+from ..simulate import INTEGRATORS
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -38,7 +39,11 @@ def add_arguments(parser):
                              "destabilises the internal dynamics, erratum 2)")
     parser.add_argument("--rtol", type=float, default=None, help="integrator relative tolerance")
     parser.add_argument("--atol", type=float, default=None, help="integrator absolute tolerance")
-    parser.add_argument("--jit", action="store_true", help="JIT-compile the right-hand side (needs a C compiler)")
+    parser.add_argument("--integrator", choices=INTEGRATORS, default="auto",
+                        help="auto (default: the compiled stepper in delayed mode, IDAS in implicit mode), "
+                             "a compiled pair (dopri5, rk43, bs32), cvodes or idas")
+    parser.add_argument("--jit", action="store_true",
+                        help="JIT-compile CVODES' / IDAS' right-hand side (with --integrator cvodes/idas)")
     parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the summaries as JSON")
     parser.add_argument("--csv", type=Path, default=None, metavar="PREFIX",
                         help="write each run's trajectory to PREFIX_<law>.csv")
@@ -86,7 +91,7 @@ def run(args) -> int:
         x0.update(_parse_x0(args.x0))
     t_final = spec.simulation.t_final if args.tf is None else args.tf
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
-    options = SimulationOptions(jit=args.jit, **opts)
+    options = SimulationOptions(jit=args.jit, integrator=args.integrator, **opts)
     design = Design(spec)
     sim = design.simulator(args.mode, options)
     kc_text = _format.kc(spec.internal.k_c, design.internal.k_c)
