@@ -5,7 +5,9 @@
 * the one positive-definiteness proof: symmetric Gaussian elimination (LDLᵀ without
   pivoting) of a rational matrix, exact in ``fmpq`` for n ≤ 12 and in ball arithmetic
   on the exact entries above (rigorous either way), returning the verdict and the
-  smallest pivot (Sylvester: M ≻ 0 iff all n pivots are > 0).
+  smallest pivot (Sylvester: M ≻ 0 iff all n pivots are > 0); above n = 12 a faster
+  congruence + Gershgorin proof in ball arithmetic is tried first;
+* the KYP pair proof P ≻ 0, -(AᵀP + PA) ≻ 0 by one congruence (:func:`prove_lyapunov_pair`).
 
 Used by :mod:`nmpnn_design.internal` (P1, Q1 of eq. (7)) and :mod:`nmpnn_design.spr`
 (the KYP certificate (33)–(34)).
@@ -13,6 +15,7 @@ Used by :mod:`nmpnn_design.internal` (P1, Q1 of eq. (7)) and :mod:`nmpnn_design.
 
 from __future__ import annotations
 
+import math
 from fractions import Fraction
 
 import flint
@@ -20,7 +23,8 @@ import numpy as np
 
 __all__ = ["EXACT_LDL_MAX_ORDER", "fraction_of_float", "fraction_of_decimal", "fmpq_of",
            "fraction_of_fmpq", "fmpq_matrix", "float_matrix", "rational_of_ball", "ldl_pivots",
-           "prove_positive_definite", "is_symmetric", "exactly_positive_definite"]
+           "prove_positive_definite", "prove_lyapunov_pair", "is_symmetric",
+           "exactly_positive_definite"]
 
 #: Largest order decided by exact rational elimination; above it ball arithmetic is used.
 EXACT_LDL_MAX_ORDER = 12
@@ -51,6 +55,9 @@ def fmpq_matrix(M) -> flint.fmpq_mat:
     """An exact rational matrix from floats (read exactly), ints, Fractions or an ``fmpq_mat``."""
     if isinstance(M, flint.fmpq_mat):
         return M
+    if isinstance(M, np.ndarray) and M.dtype.kind == "f":
+        rows, cols = M.shape
+        return flint.fmpq_mat(rows, cols, [flint.fmpq(*v.as_integer_ratio()) for v in M.ravel().tolist()])
     rows = [[v if isinstance(v, Fraction) else Fraction(v) if isinstance(v, int)
              else fraction_of_float(v) for v in row] for row in
             (M.tolist() if isinstance(M, np.ndarray) else M)]
@@ -101,9 +108,12 @@ def ldl_pivots(M) -> list:
 def prove_positive_definite(M) -> tuple:
     """Rigorous proof that a symmetric rational matrix is positive definite.
 
-    Exact rational LDLᵀ (:func:`ldl_pivots`) for n ≤ 12; for larger n the same
-    elimination in ball arithmetic (arb at 128, then 256 and 512 bits) on the exact
-    entries -- rigorous, since every ball contains the exact pivot.
+    Exact rational LDLᵀ (:func:`ldl_pivots`) for n ≤ 12.  For larger n first a congruence
+    XᵀMX with X = L⁻ᵀ from the float Cholesky factor, enclosed in 128-bit ball arithmetic
+    and shown strictly diagonally dominant (Gershgorin; positive definiteness of XᵀMX
+    forces X nonsingular), then, if that is inconclusive, the LDLᵀ elimination in ball
+    arithmetic (arb at 128, 256 and 512 bits) on the exact entries -- rigorous either
+    way, since every ball contains the exact value.
 
     Parameters
     ----------
@@ -121,6 +131,18 @@ def prove_positive_definite(M) -> tuple:
         piv = ldl_pivots(M)
         return (len(piv) == n and all(v > 0 for v in piv)), float(flint.arb(min(piv))), \
             "exact rational LDL^T"
+    Mf = float_matrix(M)
+    try:
+        X = np.linalg.inv(np.linalg.cholesky((Mf + Mf.T) / 2)).T
+    except np.linalg.LinAlgError:
+        X = None
+    if X is not None and np.all(np.isfinite(X)):
+        with flint.ctx.workprec(128):
+            Xa = _arb_matrix(X)
+            margin = _dominance_margin(Xa.transpose() * flint.arb_mat(M) * Xa)
+        if margin > 0:
+            return True, float(np.min(np.diag(np.linalg.cholesky((Mf + Mf.T) / 2))) ** 2), \
+                "congruence X^T M X diagonally dominant in 128-bit ball arithmetic"
     low = float("nan")
     for prec in (128, 256, 512):
         with flint.ctx.workprec(prec):
@@ -129,6 +151,71 @@ def prove_positive_definite(M) -> tuple:
             if len(piv) == n and all(v > 0 for v in piv):
                 return True, low, f"LDL^T in {prec}-bit ball arithmetic"
     return False, low, "ball-arithmetic LDL^T inconclusive"
+
+
+def _arb_matrix(X: np.ndarray) -> flint.arb_mat:
+    """A float matrix as exact balls (floats are exact binary numbers)."""
+    return flint.arb_mat(X.shape[0], X.shape[1], [float(v) for v in X.ravel()])
+
+
+def _dominance_margin(N: flint.arb_mat) -> float:
+    """A rigorous lower bound on min_i (N_ii - sum_{j != i} |N_ij|) of the exact matrix whose
+    ball enclosure is N (-inf when a row is not provably dominant).  When it is > 0 the
+    symmetric exact matrix is positive definite (Gershgorin)."""
+    n = N.nrows()
+    e = N.entries()
+    low = math.inf
+    for i in range(n):
+        row = e[i * n:(i + 1) * n]
+        g = 2 * row[i] - sum(abs(v) for v in row)
+        if not g > 0:
+            return -math.inf
+        low = min(low, float(g.lower()))
+    return low
+
+
+def prove_lyapunov_pair(A, P, W=None, prec: int = 128) -> tuple:
+    """Rigorous proof that P ≻ 0 and Q = -(AᵀP + PA) ≻ 0 for exact rational A, P (n × n).
+
+    In ``prec``-bit ball arithmetic from the exact entries: P_w = WᵀPW and
+    Q_w = WᵀQW = -(KᵀK'...) with K = (AW)ᵀ(PW) (W rational, e.g. the basis of a
+    well-conditioned realization; identity when omitted) are enclosed; X = generalized
+    eigenvectors of the float (Q_w, P_w) (so XᵀP_wX ≈ I, XᵀQ_wX ≈ diag); XᵀP_wX and XᵀQ_wX
+    are enclosed and shown strictly diagonally dominant with a positive diagonal.  Then
+    both are positive definite (Gershgorin, symmetric), which forces WX nonsingular, so
+    P ≻ 0 and Q ≻ 0 (Sylvester's law of inertia).  n³ work in C (matrix products).
+
+    Returns
+    -------
+    (P_proved, Q_proved, margin_P, margin_Q, P_w, Q_w) : the margins are the rigorous lower
+        bounds of the diagonal dominance, P_w, Q_w floats (midpoints) of WᵀPW and WᵀQW.
+    """
+    import scipy.linalg as sla
+
+    with flint.ctx.workprec(prec):
+        Pa, Aa = flint.arb_mat(fmpq_matrix(P)), flint.arb_mat(fmpq_matrix(A))
+        if W is not None:
+            Wa = flint.arb_mat(fmpq_matrix(W))
+            PW, AW = Pa * Wa, Aa * Wa
+            Pw = Wa.transpose() * PW
+        else:
+            PW, AW, Pw = Pa, Aa, Pa
+        K = AW.transpose() * PW
+        Qw = -(K + K.transpose())
+        Pf, Qf = _mid(Pw), _mid(Qw)
+        try:
+            X = sla.eigh((Qf + Qf.T) / 2, (Pf + Pf.T) / 2)[1]
+        except (np.linalg.LinAlgError, ValueError):
+            return False, False, -math.inf, -math.inf, Pf, Qf
+        Xa = _arb_matrix(X)
+        mp = _dominance_margin(Xa.transpose() * Pw * Xa)
+        mq = _dominance_margin(Xa.transpose() * Qw * Xa)
+    return mp > 0, mq > 0, mp, mq, Pf, Qf
+
+
+def _mid(M: flint.arb_mat) -> np.ndarray:
+    """Float midpoints of a ball matrix."""
+    return np.array([float(v.mid()) for v in M.entries()]).reshape(M.nrows(), M.ncols())
 
 
 def is_symmetric(M) -> bool:

@@ -34,8 +34,10 @@ points (no grid), in floating point at the end; the verdict never depends on it.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
+import numbers
 import time
 import warnings
 from dataclasses import dataclass
@@ -46,9 +48,9 @@ import flint
 import numpy as np
 import scipy.linalg as sla
 
-from ._exact import (float_matrix as _fmat, fmpq_matrix as _qmat, fraction_of_decimal,
-                     fraction_of_fmpq as _fr, prove_positive_definite,
-                     rational_of_ball as _rational)
+from ._exact import (EXACT_LDL_MAX_ORDER, float_matrix as _fmat, fmpq_matrix as _qmat,
+                     fraction_of_decimal, fraction_of_float, fraction_of_fmpq as _fr,
+                     prove_lyapunov_pair, prove_positive_definite, rational_of_ball as _rational)
 from ._validate import positive_number, relative_degree
 from .errors import InputError, SolverError
 from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_odd_parts,
@@ -60,7 +62,8 @@ from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_od
 from .results import dataclass_to_dict
 from .verdict import Verdict
 
-__all__ = ["SPRResult", "KYPResult", "SynthesisResult", "spr_test", "kyp_certificate",
+__all__ = ["SPRResult", "KYPResult", "SynthesisResult", "spr_test", "spr_test_ss",
+           "TF_SPAN_WARNING", "kyp_certificate",
            "synthesize_spr", "plot_real_part", "plot_nyquist"]
 
 
@@ -104,12 +107,21 @@ class SPRResult(Verdict):
         Frequencies where Re G(j w) = 0 without a sign change.
     reduced : RationalTF
         G after exact cancellation of common factors; ``cancelled`` the factor.
+    route : str
+        What decided the verdict: ``"sturm"`` (the full exact test on the exact TF: every
+        TF input), or for state-space input (:func:`spr_test_ss`) ``"kyp-certificate"``,
+        ``"witness"``, ``"relative-degree"`` (then ``G``, ``reduced``, ``margin``,
+        ``margin_omega`` are None, ``p_x`` and the bands empty, ``hurwitz`` and
+        ``hidden_modes_stable`` None when not needed) or ``"sturm"`` on the exact TF of
+        the realization.
+    realization : str or None
+        For state-space input: which realization was decided.
     """
 
     holds: bool
     is_weak_spr: bool
     is_pr: bool
-    hurwitz: bool
+    hurwitz: Optional[bool]
     reason: str
     failed_condition: Optional[str]
     witness_omega: Optional[float]
@@ -117,16 +129,18 @@ class SPRResult(Verdict):
     witness_root: Optional[complex]
     relative_degree: int
     limit_at_infinity: float
-    margin: float
-    margin_omega: float
+    margin: Optional[float]
+    margin_omega: Optional[float]
     omega_ref: float
     violation_bands: tuple
     touching_omegas: tuple
-    G: RationalTF
-    reduced: RationalTF
+    G: Optional[RationalTF]
+    reduced: Optional[RationalTF]
     cancelled: tuple
-    hidden_modes_stable: bool
+    hidden_modes_stable: Optional[bool]
     p_x: tuple  # p(x), highest power first (exact)
+    route: str = "sturm"
+    realization: Optional[str] = None
 
     _key_numbers = ("margin", "margin_omega")
 
@@ -148,12 +162,13 @@ class SPRResult(Verdict):
         return None
 
     def summary(self) -> str:
-        lines = [f"G(s) = {self.G}",
+        lines = [f"G(s) = {self.G}" if self.G is not None else f"G: {self.realization}",
                  f"SPR: {self.is_spr}  (weak SPR: {self.is_weak_spr}, PR: {self.is_pr}, "
                  f"denominator Hurwitz: {self.hurwitz})",
-                 f"reason: {self.reason}",
-                 f"SPR margin inf (1 + w^2/{self.omega_ref:g}^2)^k Re G(jw) = {self.margin:.6g} "
-                 f"at w = {self.margin_omega:.6g}"]
+                 f"reason: {self.reason}  [route: {self.route}]"]
+        if self.margin is not None:
+            lines.append(f"SPR margin inf (1 + w^2/{self.omega_ref:g}^2)^k Re G(jw) = "
+                         f"{self.margin:.6g} at w = {self.margin_omega:.6g}")
         if self.witness_omega is not None:
             lines.append(f"witness: w* = {self.witness_omega:.6g} rad/s, "
                          f"Re G(jw*) = {self.re_at_witness:.6g}")
@@ -249,6 +264,18 @@ def _pr_poles(red: RationalTF) -> tuple:
     return True, "poles in the closed left half-plane; axis poles simple with positive residue"
 
 
+def _warn_span(G: RationalTF) -> None:
+    """Warn when the non-zero coefficients of N or D span more than TF_SPAN_WARNING."""
+    span = max((max(abs(c) for c in poly if c) / min(abs(c) for c in poly if c)
+                for poly in (G.num, G.den) if any(poly)), default=Fraction(1))
+    if span > TF_SPAN_WARNING:
+        warnings.warn(f"transfer-function coefficients span {float(span):.3g} (> "
+                      f"{TF_SPAN_WARNING:.0e}): the TF is decided exactly as given, but "
+                      "rounded coefficients of a converted state-space model may describe "
+                      "another system; pass the realization to spr_test_ss", UserWarning,
+                      stacklevel=3)
+
+
 def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
     """Decide exactly whether G = N/D is strictly positive real.
 
@@ -270,9 +297,25 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
     ------
     InputError
         Improper G, zero denominator, non-numeric coefficients.
+
+    Warns
+    -----
+    UserWarning
+        When the non-zero coefficients of N or of D span more than
+        :data:`TF_SPAN_WARNING` (1e15): the TF is still decided exactly as given, but if
+        it came from a state-space model (``control.ss2tf``) its rounded coefficients
+        may describe another system; give the realization to :func:`spr_test_ss`.
+
+    Notes
+    -----
+    A python-control ``StateSpace`` given as ``num`` is decided by :func:`spr_test_ss`
+    on its realization (not through TF coefficients).
     """
+    if den is None and all(hasattr(num, k) for k in ("A", "B", "C", "D")):
+        return spr_test_ss(num, omega_ref=omega_ref)
     omega_ref = positive_number(omega_ref, "omega_ref")
     G = as_rational(num, den, "G")
+    _warn_span(G)
     red = G.reduced()
     cancelled = G.common_factor()
     hz = hurwitz_test(G.den, "D")
@@ -354,6 +397,341 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
 
 
 # ----------------------------------------------------------------------------------------
+# float candidates (Riccati, Rosenbrock pencil) and their exact confirmation
+# ----------------------------------------------------------------------------------------
+
+#: Relative sizes of E in the reduced positive-real Riccati equation, tried in turn.
+_RICCATI_ETAS = (1e-2, 1e-5)
+
+
+def _care(A, B, Q, R, S) -> Optional[np.ndarray]:
+    """Symmetric X with AᵀX + XA - (XB + S)R⁻¹(BᵀX + Sᵀ) + Q = 0 (float), from the stable
+    invariant subspace [U1; U2] of the Hamiltonian [[Ã, -BR⁻¹Bᵀ], [-(Q - SR⁻¹Sᵀ), -Ãᵀ]],
+    Ã = A - BR⁻¹Sᵀ (ordered real Schur form, X = U2 U1⁻¹).  None when the Hamiltonian
+    has eigenvalues on (or numerically near) the imaginary axis or U1 is singular."""
+    n = A.shape[0]
+    Ri = np.linalg.inv(R)
+    At = A - B @ Ri @ S.T
+    H = np.block([[At, -B @ Ri @ B.T], [-(Q - S @ Ri @ S.T), -At.T]])
+    try:
+        _, U, k = sla.schur(H, sort="lhp")
+        if k != n:
+            return None
+        X = np.linalg.solve(U[:n, :n].T, U[n:, :n].T).T
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    return (X + X.T) / 2 if np.all(np.isfinite(X)) else None
+
+
+def _pr_riccati(A: np.ndarray, b: np.ndarray, c: np.ndarray) -> Optional[np.ndarray]:
+    """Float candidate of the KYP certificate (33)-(34): P = Pᵀ with P b = c to rounding
+    and AᵀP + PA ≺ 0, from a reduced positive-real Riccati equation; None if none found.
+
+    Derivation.  With k = argmax |b_k| and the exact change of basis T = I - (b - e_k)e_kᵀ/b_k
+    (T b = e_k, T⁻¹ = I + (b - e_k)e_kᵀ), P = Tᵀ P̂ T satisfies P b = c iff column k of P̂
+    is ĉ = T⁻ᵀc, so only the block P₁₁ (rows/columns ≠ k) is free.  Writing
+    Â = T A T⁻¹ in the same blocks, M = ÂᵀP̂ + P̂Â has the constant corner
+    m₂₂ = 2 cᵀA b and is affine in P₁₁; for m₂₂ < 0 (SPR implies
+    lim ω² Re G(jω) = -cᵀAb > 0) the Schur complement makes M ≺ 0 equivalent to the
+    Riccati inequality A₁₁ᵀP₁₁ + P₁₁A₁₁ + Q₀ + (P₁₁a₁₂ + v)(P₁₁a₁₂ + v)ᵀ/|m₂₂| ≺ 0,
+    Q₀ = a₂₁ᵀĉ₁ᵀ + ĉ₁a₂₁, v = A₁₁ᵀĉ₁ + ĉ_k a₂₁ᵀ + a₂₂ĉ₁.  Its equality version with
+    "+ E" (E = η I ≻ 0) is a standard continuous algebraic Riccati equation (solved by
+    :func:`_care` with X = -P₁₁); any solution gives M = ... ≺ 0 with the Schur
+    complement -E, i.e. AᵀP + PA ≺ 0, and P ≻ 0 follows (Lyapunov) when A is Hurwitz.
+    This is the positive-real lemma (Anderson & Vongpanitlerd, *Network Analysis and
+    Synthesis*, 1973, Sec. 5.2; Khalil, *Nonlinear Systems*, 3rd ed., Lemmas 6.2-6.3)
+    with the equality P b = c built in instead of regularised.  η runs through
+    ``_RICCATI_ETAS``; the first candidate whose P and Q pass a float eigenvalue check
+    is returned (the proof is done afterwards, exactly).
+    """
+    n = b.size
+    k = int(np.argmax(np.abs(b)))
+    if b[k] == 0:
+        return None
+    ek = np.eye(n)[k]
+    T = np.eye(n) - np.outer(b - ek, ek) / b[k]
+    Ti = np.eye(n) + np.outer(b - ek, ek)
+    Ah, ch = T @ A @ Ti, Ti.T @ c
+    idx = [i for i in range(n) if i != k]
+    m22 = 2 * float(c @ A @ b)
+    if not m22 < 0:
+        return None
+    if n == 1:
+        return np.array([[c[0] / b[0]]])
+    A11, a12, a21, a22 = Ah[np.ix_(idx, idx)], Ah[idx, k], Ah[k, idx], Ah[k, k]
+    c1, ck = ch[idx], ch[k]
+    v = A11.T @ c1 + ck * a21 + a22 * c1
+    Q0 = np.outer(a21, c1) + np.outer(c1, a21)
+    scale = np.linalg.norm(Q0 + np.outer(v, v) / -m22) or 1.0
+    for eta in _RICCATI_ETAS:
+        X = _care(A11, a12[:, None], -(Q0 + eta * scale * np.eye(n - 1)), np.array([[-m22]]),
+                  -v[:, None])
+        if X is None:
+            continue
+        Ph = np.empty((n, n))
+        Ph[np.ix_(idx, idx)] = -X
+        Ph[idx, k] = Ph[k, idx] = c1
+        Ph[k, k] = ck
+        P = T.T @ Ph @ T
+        P = (P + P.T) / 2
+        Q = -(A.T @ P + P @ A)
+        if np.linalg.eigvalsh(P)[0] > 0 and np.linalg.eigvalsh((Q + Q.T) / 2)[0] > \
+                1e-12 * np.abs(Q).max():
+            return P
+    return None
+
+
+def _certify_kyp(Aq, bq, cq, Pf: np.ndarray, Sq, Wq, prec: Optional[int] = None) -> dict:
+    """Exact confirmation of a float KYP candidate ``Pf`` given in the coordinates
+    x_f = S x of the exact realization (Aq, bq, cq) (``Wq`` ~ S⁻¹, x = W x_f; S, W
+    rational, approximate inverses: the proof never uses S W = I).  P = SᵀP_fS is
+    projected exactly onto P b = c (S-weighted, :func:`_project_weighted`); then P ≻ 0
+    and Q = -(AᵀP + PA) ≻ 0 are proved on WᵀPW and WᵀQW (congruence by any W preserves
+    definiteness, and WᵀMW ≻ 0 forces W nonsingular): exact LDLᵀ for n ≤ 12, else
+    :func:`prove_lyapunov_pair` in ball arithmetic of ``prec`` bits (default 128 + 8n:
+    W may be the ill-conditioned modal basis of a companion form).
+
+    Returns a dict with ``ok``, ``method`` and the fields of :class:`KYPResult`
+    (P, Q in the exact realization; P_f, Q_f = WᵀPW, WᵀQW; pivots or margins; decay rate).
+    """
+    n = Pf.shape[0]
+    Pr = _qmat((Pf + Pf.T) / 2)
+    Pq = _project_weighted(Sq.transpose() * Pr * Sq, bq, cq, Sq)
+    if n <= EXACT_LDL_MAX_ORDER:
+        Qq = -(Aq.transpose() * Pq + Pq * Aq)
+        Pw, Qw = Wq.transpose() * Pq * Wq, Wq.transpose() * Qq * Wq
+        ok_p, piv_p, method = prove_positive_definite(Pw)
+        ok_q, piv_q, _ = prove_positive_definite(Qw)
+        P_f, Q_f, P, Q = _fmat(Pw), _fmat(Qw), _fmat(Pq), _fmat(Qq)
+    else:
+        prec = prec or 128 + 8 * n
+        ok_p, ok_q, piv_p, piv_q, P_f, Q_f = prove_lyapunov_pair(Aq, Pq, Wq, prec)
+        P, A = _fmat(Pq), _fmat(Aq)
+        Q = -(A.T @ P + P @ A)
+        method = f"congruence + Gershgorin in {prec}-bit ball arithmetic"
+    try:
+        decay = float(sla.eigh(Q_f, P_f, eigvals_only=True)[0])
+    except (np.linalg.LinAlgError, ValueError):
+        decay = None
+    return dict(ok=bool(ok_p and ok_q), method=method, P=P, Q=Q, P_f=P_f, Q_f=Q_f,
+                ldl_min_pivot_P=piv_p, ldl_min_pivot_Q=piv_q, decay_rate=decay)
+
+
+def _pencil_zeros(A: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Frequencies w >= 0 (floats, ascending) where Re G(jw) = 0 for G = cᵀ(sI - A)⁻¹b:
+    the finite imaginary-axis eigenvalues of the Rosenbrock pencil of G(s) + G(-s),
+    M = [[A, 0, b], [0, -Aᵀ, -c], [cᵀ, bᵀ, 0]], N = diag(I, I, 0) (float candidate only)."""
+    n = b.size
+    M = np.zeros((2 * n + 1, 2 * n + 1))
+    M[:n, :n], M[n:2 * n, n:2 * n] = A, -A.T
+    M[:n, -1], M[n:2 * n, -1], M[-1, :n], M[-1, n:2 * n] = b, -c, c, b
+    N = np.diag([1.0] * (2 * n) + [0.0])
+    ev = sla.eig(M, N, right=False)
+    ev = ev[np.isfinite(ev)]
+    scale = max(1.0, float(np.abs(ev).max())) if ev.size else 1.0
+    axis = ev[np.abs(ev.real) <= 1e-7 * scale]
+    return np.unique(np.round(np.abs(axis.imag), 12))
+
+
+def _re_g_ball(Aq, bq, cq, omega: Fraction) -> flint.arb:
+    """Rigorous enclosure of Re G(j omega) = Re cᵀ(j omega I - A)⁻¹ b (64-bit acb ball
+    arithmetic from the exact entries; omega rational)."""
+    n = Aq.nrows()
+    w = flint.acb(flint.arb(fmpq_of(omega))) * flint.acb(0, 1)
+    with flint.ctx.workprec(64):
+        M = flint.acb_mat(n, n, [(w if i == j else 0) - flint.acb(flint.arb(Aq[i, j]))
+                                 for i in range(n) for j in range(n)])
+        x = M.solve(flint.acb_mat(n, 1, [flint.acb(flint.arb(bq[i, 0])) for i in range(n)]))
+        g = sum((flint.acb(flint.arb(cq[i, 0])) * x[i, 0] for i in range(n)), flint.acb(0))
+    return g.real
+
+
+# ----------------------------------------------------------------------------------------
+# state-space input: float candidate first, exact confirmation always
+# ----------------------------------------------------------------------------------------
+
+#: Coefficient span max|c| / min|c| (non-zero coefficients) above which a TF input warns.
+TF_SPAN_WARNING = 1e15
+
+
+def _ss_exact(A, b, c, d) -> tuple:
+    """(Aq, bq, cq, d) exact: floats read exactly (their binary value), ints and Fractions
+    as they are; b, c as n x 1 columns.  Accepts a python-control SISO ``StateSpace`` as A."""
+    if b is None and c is None and all(hasattr(A, k) for k in ("A", "B", "C", "D")):
+        if getattr(A, "dt", 0) not in (0, None):
+            raise InputError("only continuous-time systems are supported", "A")
+        if A.B.shape[1] != 1 or A.C.shape[0] != 1:
+            raise InputError("only SISO systems are supported", "A")
+        A, b, c, d = A.A, A.B, A.C, A.D[0, 0]
+
+    def exact(v, name):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, Fraction)):
+            raise InputError(f"entry {v!r} is not a real number", name)
+        if isinstance(v, numbers.Integral):
+            return Fraction(int(v))
+        if isinstance(v, Fraction):
+            return v
+        if not math.isfinite(float(v)):
+            raise InputError(f"entry {v!r} is not finite", name)
+        return fraction_of_float(v)
+
+    Am = np.asarray(A, dtype=object)
+    if Am.ndim != 2 or Am.shape[0] != Am.shape[1] or Am.shape[0] == 0:
+        raise InputError(f"must be a non-empty square matrix, got shape {Am.shape}", "A")
+    n = Am.shape[0]
+    vecs = []
+    for name, v in (("b", b), ("c", c)):
+        arr = np.asarray(v, dtype=object).ravel() if v is not None else np.array([])
+        if arr.size != n:
+            raise InputError(f"must have {n} entries (A is {n} x {n}), got {arr.size}", name)
+        vecs.append(_qmat([[exact(x, name)] for x in arr.tolist()]))
+    Aq = _qmat([[exact(x, "A") for x in row] for row in Am.tolist()])
+    return Aq, vecs[0], vecs[1], exact(np.asarray(d, dtype=object).ravel()[0] if np.ndim(d)
+                                       else d, "d")
+
+
+def _ss_transfer_function(Aq, bq, cq, d: Fraction) -> RationalTF:
+    """The exact TF of the realization: D = det(sI - A), N = det(sI - A + b cᵀ) - D + d D
+    (matrix determinant lemma)."""
+    den = Aq.charpoly()
+    num = (Aq - bq * cq.transpose()).charpoly() - den + fmpq_of(d) * den
+    return RationalTF(from_fmpq(num), from_fmpq(den))
+
+
+def _relative_degree_ss(Aq, bq, cq) -> int:
+    """Smallest k >= 1 with cᵀA^{k-1}b != 0 (exact); n + 1 when G = 0."""
+    v = bq
+    for k in range(1, Aq.nrows() + 1):
+        if (cq.transpose() * v)[0, 0] != 0:
+            return k
+        v = Aq * v
+    return Aq.nrows() + 1
+
+
+def spr_test_ss(A, b=None, c=None, d=0, *, omega_ref: float = 1.0) -> SPRResult:
+    """Decide exactly whether G(s) = cᵀ(sI - A)⁻¹b + d is SPR, on the realization itself.
+
+    The entries are rationalised exactly (a float is the binary number it is) and the
+    verdict is about *that* realization, never about rounded TF coefficients (at order
+    100 those reach 1e98 and describe another system).  Routes, cheapest first (the
+    result's ``route``):
+
+    * ``"kyp-certificate"`` (SPR): a float candidate P from the reduced positive-real
+      Riccati equation (:func:`_pr_riccati`) on the realization scaled by an exact
+      diagonal power-of-two balancing, then proved exactly: P b = c by exact
+      projection, P ≻ 0 and Q = -(AᵀP + PA) ≻ 0 rigorously (exact LDLᵀ for n ≤ 12,
+      congruence + Gershgorin in ball arithmetic above).  By the KYP lemma (Khalil,
+      *Nonlinear Systems*, 3rd ed., Lemma 6.3 with D = 0, W = 0, L L ᵀ = Q - eps P for
+      eps = lambda_min(P⁻¹Q)) G(s - eps/2) is then PR, so G is SPR in the sense of the
+      module docstring, including the condition at infinity; Q ≻ 0 with P ≻ 0 also
+      proves A Hurwitz (Lyapunov), so every mode, hidden ones included, is stable,
+      and cᵀb = bᵀPb > 0 gives relative degree 1.
+    * ``"relative-degree"`` (not SPR): cᵀA^{k-1}b = 0 exactly for k = 1.
+    * ``"witness"`` (not SPR): the Rosenbrock pencil of G(s) + G(-s) locates the
+      frequencies where Re G(jw) = 0 (float); at the most negative of the band
+      midpoints a rational w* is taken and Re G(jw*) < 0 is proved in acb ball
+      arithmetic from the exact entries.
+    * ``"sturm"``: otherwise (near the boundary, d != 0, hidden modes, non-Hurwitz
+      A without a frequency witness): the full exact test of :func:`spr_test` on the
+      exact TF of the rationalised realization (exact characteristic polynomials).
+
+    Fields that only the full test computes (``margin``, ``margin_omega``,
+    ``violation_bands``, ``p_x``, ``G``, ``reduced``) are None / empty on the first
+    three routes; ``hurwitz`` is None on the witness routes (not needed there).
+
+    Parameters
+    ----------
+    A : (n, n) array, or a python-control SISO ``StateSpace`` (then b, c, d omitted)
+    b, c : length-n arrays (column / row shapes accepted)
+    d : number
+    omega_ref : float
+        Reference frequency of the margin (full test only).
+
+    Returns
+    -------
+    SPRResult
+        ``method`` "exact" on every route; ``route`` and ``realization`` say how.
+    """
+    omega_ref = positive_number(omega_ref, "omega_ref")
+    Aq, bq, cq, dq = _ss_exact(A, b, c, d)
+    n = Aq.nrows()
+    realization = f"the given state-space realization (order {n}), rationalised exactly"
+    rel = _relative_degree_ss(Aq, bq, cq) if dq == 0 else 0
+    common = dict(omega_ref=float(omega_ref), violation_bands=(), touching_omegas=(), G=None,
+                  reduced=None, cancelled=(), p_x=(), margin=None, margin_omega=None,
+                  realization=realization)
+    if dq == 0 and 2 <= rel <= n:
+        return SPRResult(holds=False, is_weak_spr=False, is_pr=False, hurwitz=None,
+                         reason=f"relative degree {rel} >= 2 (c^T A^k b = 0 exactly for "
+                                f"k < {rel - 1}; SPR needs 0 or 1)",
+                         failed_condition="relative_degree", witness_omega=None,
+                         re_at_witness=None, witness_root=None, relative_degree=rel,
+                         limit_at_infinity=0.0, hidden_modes_stable=None,
+                         route="relative-degree", **common)
+    if dq == 0 and rel == 1:
+        Af, bf, cf = _fmat(Aq), _fmat(bq).ravel(), _fmat(cq).ravel()
+        _, (scale, _) = sla.matrix_balance(Af, permute=False, separate=True)
+        S, W = np.diag(1.0 / scale), np.diag(scale)
+        As, bs, cs = S @ Af @ W, S @ bf, W @ cf
+        lim = float(-(cq.transpose() * Aq * bq)[0, 0])
+        Pc = _pr_riccati(As, bs, cs)
+        if Pc is not None:
+            cert = _certify_kyp(Aq, bq, cq, Pc, _qmat(S), _qmat(W), prec=128)
+            if cert["ok"]:
+                return SPRResult(holds=True, is_weak_spr=True, is_pr=True, hurwitz=True,
+                                 reason=("SPR: KYP certificate P = P^T > 0, A^T P + P A < 0, "
+                                         f"P b = c proved exactly ({cert['method']}); "
+                                         f"lim w^2 Re G(jw) = -c^T A b = {lim:.6g}"),
+                                 failed_condition=None, witness_omega=None, re_at_witness=None,
+                                 witness_root=None, relative_degree=1, limit_at_infinity=lim,
+                                 hidden_modes_stable=True, route="kyp-certificate", **common)
+        wit = _frequency_witness(As, bs, cs, Aq, bq, cq)
+        if wit is not None:
+            w, re = wit
+            return SPRResult(holds=False, is_weak_spr=False, is_pr=False, hurwitz=None,
+                             reason=(f"Re G(jw) = {re:.6g} < 0 at w = {w:.6g} rad/s (proved in "
+                                     "ball arithmetic on the exact realization)"),
+                             failed_condition="re_positive", witness_omega=w, re_at_witness=re,
+                             witness_root=None, relative_degree=1, limit_at_infinity=lim,
+                             hidden_modes_stable=None, route="witness", **common)
+    return _full_ss(Aq, bq, cq, dq, omega_ref, realization, "sturm")
+
+
+def _frequency_witness(As, bs, cs, Aq, bq, cq) -> Optional[tuple]:
+    """(w*, Re G(jw*)) with Re G(jw*) < 0 proved in ball arithmetic, or None.  Candidates:
+    w = 0 and the midpoints of the bands cut by the pencil's axis zeros (float); the three
+    most negative are tried at w rounded to 8 significant digits (a rational)."""
+    n = bs.size
+    zeros = _pencil_zeros(As, bs, cs)
+    top = float(zeros[-1]) if zeros.size and zeros[-1] > 0 else 1.0
+    pts = np.concatenate([[0.0], zeros, [2 * top]])
+    cands = [0.0] + list((pts[:-1] + pts[1:]) / 2)
+    vals = []
+    for w in cands:
+        try:
+            vals.append((float(np.real(cs @ np.linalg.solve(1j * w * np.eye(n) - As, bs))), w))
+        except np.linalg.LinAlgError:
+            continue
+    for val, w in sorted(vals)[:3]:
+        if not val < 0:
+            break
+        wq = fraction_of_decimal(float(f"{w:.8g}"))
+        try:
+            ball = _re_g_ball(Aq, bq, cq, wq)
+        except ZeroDivisionError:
+            continue
+        if ball < 0:
+            return float(wq), float(ball.mid())
+    return None
+
+
+def _full_ss(Aq, bq, cq, dq, omega_ref, realization, route) -> SPRResult:
+    """The full exact test on the exact TF of the realization."""
+    res = spr_test(_ss_transfer_function(Aq, bq, cq, dq), omega_ref=omega_ref)
+    return dataclasses.replace(res, route=route, realization=realization)
+
+
+# ----------------------------------------------------------------------------------------
 # KYP certificate, eqs. (33)-(34)
 # ----------------------------------------------------------------------------------------
 
@@ -396,6 +774,16 @@ class KYPResult(Verdict):
     frequency : SPRResult
         The exact frequency-domain verdict; ``agrees`` compares.  When SPR fails
         ``witness_omega`` / ``re_at_witness`` carry its witness.
+    route : str or None
+        ``"riccati"`` (the float candidate of the reduced positive-real Riccati
+        equation, :func:`_pr_riccati`, proved exactly) or ``"sdp"`` (the LMI fallback).
+    realization, T, P_f, Q_f : str, ndarray
+        The well-conditioned realization x = T x_f in which the certificate is
+        delivered (``realization`` names it: real modal form with |b_f| = |c_f| per
+        mode, or balanced), and P_f = TᵀPT, Q_f = TᵀQT there (floats of the matrices
+        proved positive definite; they pass a float eigenvalue check, unlike P in the
+        companion form at high order).  (A, b, c, P, Q) stay the companion form (32)
+        of the paper, which Theorem 3's bound (49) uses.
     """
 
     holds: Optional[bool]
@@ -421,6 +809,11 @@ class KYPResult(Verdict):
     witness_omega: Optional[float]
     re_at_witness: Optional[float]
     solve_time: float
+    route: Optional[str] = None
+    realization: Optional[str] = None
+    T: Optional[np.ndarray] = None
+    P_f: Optional[np.ndarray] = None
+    Q_f: Optional[np.ndarray] = None
 
     _key_numbers = ("decay_rate", "tau", "ldl_min_pivot_P", "ldl_min_pivot_Q")
 
@@ -502,7 +895,7 @@ def _balancing(A: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple:
 
 
 def _coordinates(comp) -> tuple:
-    """Rational (S, W) with W ~ S^{-1} making x_f = S x_c a well-conditioned state.
+    """Rational (S, W, name) with W ~ S^{-1} making x_f = S x_c a well-conditioned state.
 
     S ~ real modal transform with |b_f| = |c_f| per mode (power-of-2 scaling);
     balanced realization when a pole is repeated.  S and W are only *approximately*
@@ -514,7 +907,8 @@ def _coordinates(comp) -> tuple:
     if modal is None:
         S, W = _balancing(comp.A, comp.b, comp.c)
         return _qmat([[Fraction(float(v)) for v in r] for r in S]), \
-            _qmat([[Fraction(float(v)) for v in r] for r in W])
+            _qmat([[Fraction(float(v)) for v in r] for r in W]), \
+            "balanced realization (square-root method; diagonal scaling if singular)"
     S, W = modal
     Sf = np.array([[float(v) for v in r] for r in S])
     Wf = np.array([[float(v) for v in r] for r in W])
@@ -529,7 +923,7 @@ def _coordinates(comp) -> tuple:
         j += size
     S = [[S[i][k] / scale[i] for k in range(n)] for i in range(n)]
     W = [[W[i][k] * scale[k] for k in range(n)] for i in range(n)]
-    return _qmat(S), _qmat(W)
+    return _qmat(S), _qmat(W), "real modal form of the certified poles (|b_f| = |c_f| per mode)"
 
 
 def _same_block(W: np.ndarray, j: int) -> bool:
@@ -674,35 +1068,44 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     if cb <= 0:
         return result("infeasible", f"c^T b = {cb:.6g} <= 0: P b = c gives b^T P b = c^T b, "
                       "impossible for P > 0", True, A=comp.A, b=comp.b, c=comp.c)
-    Sq, Wq = _coordinates(comp)
-    Af, bf, cf = _fmat(Sq * Aq * Wq), _fmat(Sq * bq).ravel(), _fmat(Wq.transpose() * cq).ravel()
+    Sq, Wq, name = _coordinates(comp)
+    Sf, Wf = _fmat(Sq), _fmat(Wq)
+    Af, bf, cf = Sf @ comp.A @ Wf, Sf @ comp.b, Wf.T @ comp.c
     n = Af.shape[0]
     tried = []
-    base = dict(A=comp.A, b=comp.b, c=comp.c)
+    base = dict(A=comp.A, b=comp.b, c=comp.c, realization=name, T=Wf)
+    Pr = _pr_riccati(Af, bf, cf)
+    if Pr is not None:
+        cert = _certify_kyp(Aq, bq, cq, Pr, Sq, Wq)
+        if cert["ok"]:
+            Qr = -(Af.T @ Pr + Pr @ Af)
+            vals = {k: cert[k] for k in ("P", "Q", "P_f", "Q_f", "ldl_min_pivot_P",
+                                         "ldl_min_pivot_Q", "decay_rate")}
+            return result("certified", f"P = P^T > 0 and Q > 0 proved by {cert['method']} "
+                          "(candidate: positive-real Riccati equation); P b = c holds exactly",
+                          method="exact" if cert["method"].startswith("exact") else "proved",
+                          route="riccati",
+                          residual_Pb_c=float(np.linalg.norm(Pr @ bf - cf) / np.linalg.norm(cf)),
+                          min_eig_P=float(np.linalg.eigvalsh(Pr)[0]),
+                          min_eig_Q=float(np.linalg.eigvalsh((Qr + Qr.T) / 2)[0]), **base, **vals)
     for kappa in kappas:
         status, that, Pf = _solve_kyp_lmi(Af, bf, cf, kappa)
         tried.append((kappa, status, that))
         if that is None or that < tol or Pf is None:
             continue
         Qf = -(Af.T @ Pf + Pf @ Af)
-        Pr = _qmat([[Fraction(float(Pf[min(i, j), max(i, j)])) for j in range(n)]
-                    for i in range(n)])
-        Pq = _project_weighted(Sq.transpose() * Pr * Sq, bq, cq, Sq)
-        Qq = -(Aq.transpose() * Pq + Pq * Aq)
-        Pw, Qw = Wq.transpose() * Pq * Wq, Wq.transpose() * Qq * Wq
-        ok_p, piv_p, method = prove_positive_definite(Pw)
-        ok_q, piv_q, _ = prove_positive_definite(Qw)
-        Pwf, Qwf = _fmat(Pw), _fmat(Qw)
-        base = dict(base, solver_status=status, tau=that, kappa=kappa,
+        cert = _certify_kyp(Aq, bq, cq, Pf, Sq, Wq)
+        base = dict(base, solver_status=status, tau=that, kappa=kappa, route="sdp",
                     residual_Pb_c=float(np.linalg.norm(Pf @ bf - cf) / np.linalg.norm(cf)),
                     min_eig_P=float(np.linalg.eigvalsh(Pf)[0]),
                     min_eig_Q=float(np.linalg.eigvalsh((Qf + Qf.T) / 2)[0]),
-                    P=_fmat(Pq), Q=_fmat(Qq), ldl_min_pivot_P=piv_p, ldl_min_pivot_Q=piv_q,
-                    decay_rate=float(sla.eigh(Qwf, Pwf, eigvals_only=True)[0]))
-        if ok_p and ok_q:
-            return result("certified", f"P = P^T > 0 and Q > 0 proved by {method} "
+                    **{k: cert[k] for k in ("P", "Q", "P_f", "Q_f", "ldl_min_pivot_P",
+                                            "ldl_min_pivot_Q", "decay_rate")})
+        if cert["ok"]:
+            return result("certified", f"P = P^T > 0 and Q > 0 proved by {cert['method']} "
                           f"(cond(P_f) <= {kappa:g}); P b = c holds exactly",
-                          method="exact" if method.startswith("exact") else "proved", **base)
+                          method="exact" if cert["method"].startswith("exact") else "proved",
+                          **base)
         return result("undecided", "the LDL^T proof of P > 0 and Q > 0 failed after "
                       f"rounding (tau*/kappa = {that:.3g}, close to the boundary)", **base)
     optimal = [(k, t) for k, st, t in tried if t is not None]

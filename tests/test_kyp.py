@@ -27,6 +27,9 @@ def check_certificate(k, num, den):
     scale = np.abs(A.T @ P).max() + np.abs(Q).max()
     assert np.abs(A.T @ P + P @ A + Q).max() <= 1e-9 * scale
     assert np.linalg.norm(P @ b - c) <= 1e-9 * np.linalg.norm(c)
+    T, Pf, Qf = k.T, k.P_f, k.Q_f    # the well-conditioned delivery: P_f = T^T P T
+    assert np.linalg.eigvalsh(Pf)[0] > 0 and np.linalg.eigvalsh(Qf)[0] > 0 and k.realization
+    np.testing.assert_allclose(Pf, T.T @ P @ T, rtol=1e-6, atol=1e-9 * np.abs(Pf).max())
     tf = control.ss2tf(control.ss(A, b[:, None], c[None, :], 0))
     w = 1j * np.array([0.05, 0.7, 3.0, 40.0])
     np.testing.assert_allclose(tf(w), np.polyval(num, w) / np.polyval(den, w), rtol=1e-7)
@@ -38,7 +41,7 @@ def test_certified_spr_cases(num, den):
     assert spr_test(num, den).is_spr
     k = kyp_certificate(num, den)
     assert k.status == "certified" and k.holds and k.agrees is True
-    assert k.solver_status == "optimal" and k.tau > 0
+    assert k.route == "riccati" or (k.solver_status == "optimal" and k.tau > 0)
     assert k.ldl_min_pivot_P > 0 and k.ldl_min_pivot_Q > 0 and k.decay_rate > 0
     check_certificate(k, num, den)
     json.dumps(k.to_dict())
@@ -150,3 +153,20 @@ def test_exact_test_and_kyp_agree_on_240_random_systems():
     assert spr >= 50 and 240 - spr >= 50, counts
     assert counts[(True, "certified")] + counts[(False, "infeasible")] >= 235, counts
     assert orders == set(range(1, 11))
+
+
+def test_order_40_certificate_riccati_route_in_well_conditioned_coordinates():
+    # issue 13: the SDP took 3-4.5 s and its companion-form P failed a float eigenvalue check
+    rng = np.random.default_rng(40)
+    n = 40
+    M, K = rng.normal(size=(n, n)), rng.normal(size=(n, n))
+    A = -(M @ M.T / n + 0.1 * np.eye(n)) + (K - K.T)
+    b = rng.normal(size=n)
+    tf = control.ss2tf(control.ss(A, b[:, None], b[None, :], 0))
+    num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
+    with pytest.warns(UserWarning, match="span"):
+        k = kyp_certificate(num, den)
+    assert k.status == "certified" and k.route == "riccati" and k.method == "proved"
+    assert k.agrees is True and "modal" in k.realization
+    assert np.linalg.eigvalsh(k.P_f)[0] > 0 and np.linalg.eigvalsh(k.Q_f)[0] > 0
+    assert k.T.shape == (n, n) and k.decay_rate > 0

@@ -361,3 +361,70 @@ def test_cli_spec_synthesize_json(capsys):
     synth = out["synthesis"]
     assert synth["feasible"] is False and synth["remedy"]["epsilon"] == pytest.approx(0.01)
     assert synth["remedy"]["design"]["feasible"] is True
+
+
+# ---------------------------------------------------------------- state-space input (issue 13)
+
+def _ss_system(n, rng, c_of_b):
+    """A + A^T < 0 (so P = I with c = b proves SPR; c = -b gives Re G(j0) = b^T A^{-1} b < 0)."""
+    M, K = rng.normal(size=(n, n)), rng.normal(size=(n, n))
+    A = -(M @ M.T / n + 0.1 * np.eye(n)) + (K - K.T)
+    b = rng.normal(size=n)
+    return A, b, c_of_b(b)
+
+
+@pytest.mark.parametrize("n", [40, 100])
+def test_state_space_high_order_decided_exactly(n):
+    from nmpnn_design.spr import spr_test_ss
+
+    rng = np.random.default_rng(n)
+    A, b, c = _ss_system(n, rng, lambda b: b)
+    res = spr_test_ss(A, b, c)
+    assert res.holds and res.method == "exact" and res.route == "kyp-certificate"
+    assert res.limit_at_infinity == pytest.approx(-c @ A @ b, rel=1e-12)
+    res = spr_test_ss(A, b, -b)
+    assert res.holds is False and res.method == "exact" and res.route == "witness"
+    w = res.witness_omega   # independent float re-evaluation of the witness
+    assert (-b @ np.linalg.solve(1j * w * np.eye(n) - A, b)).real < 0
+    assert res.re_at_witness < 0
+
+
+def test_state_space_python_control_input_and_relative_degree():
+    import control
+
+    from nmpnn_design.spr import spr_test_ss
+
+    A = np.array([[0.0, 1.0], [-2.0, -3.0]])
+    sys = control.ss(A, [[0.0], [1.0]], [[1.0, 0.0]], 0)   # 1/(s^2 + 3s + 2): degree 2
+    res = spr_test(sys)
+    assert res.holds is False and res.route == "relative-degree" and res.relative_degree == 2
+    sys = control.ss(A, [[0.0], [1.0]], [[2.0, 1.0]], 0)   # (s + 2)/((s+1)(s+2)) = 1/(s+1)
+    res = spr_test_ss(sys)
+    assert res.holds and res.route == "kyp-certificate"
+    # d != 0 and hidden modes go to the full exact test on the exact TF of the realization
+    res = spr_test_ss(A, [0.0, 1.0], [2.0, 1.0], d=0.5)
+    assert res.holds and res.route == "sturm" and res.G.den == (1, 3, 2)
+
+
+def test_state_space_agrees_with_exact_tf_test_on_random_small_systems():
+    from nmpnn_design.spr import _ss_transfer_function, _ss_exact, spr_test_ss
+
+    rng = np.random.default_rng(7)
+    routes, verdicts = set(), set()
+    for i in range(60):
+        n = 1 + i % 5
+        A = rng.normal(size=(n, n)) - (1.5 if i % 3 else 0.2) * np.eye(n)
+        b, w = rng.normal(size=n), rng.normal(size=n)
+        c = b + (0.1 * (i % 7)) * w       # sweeps across the SPR boundary
+        res = spr_test_ss(A, b, c)
+        ref = spr_test(_ss_transfer_function(*_ss_exact(A, b, c, 0)))
+        assert res.holds == ref.holds and res.method == "exact", (A, b, c, res.reason, ref.reason)
+        routes.add(res.route)
+        verdicts.add(res.holds)
+    assert verdicts == {True, False} and {"kyp-certificate", "witness"} <= routes
+
+
+def test_wide_coefficient_span_warns():
+    with pytest.warns(UserWarning, match="span"):
+        res = spr_test([1], [1, 1e8, 1e16])    # poles near -1e8: span 1e16
+    assert res.route == "sturm"
