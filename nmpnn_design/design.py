@@ -206,22 +206,23 @@ class Design:
     def evidence(self):
         """Simulation evidence: the paper's controller from initial states in the certified region
         (:func:`~nmpnn_design.claims.closed_loop.evidence_of`)."""
-        from .claims.closed_loop import PAPER_LAW, equilibrium_state, evidence_of
+        from .claims.closed_loop import PAPER_LAW, equilibrium_state, evidence_of, shared_evidence
 
-        simulator = self.simulator()
-        return evidence_of(self.spec, simulator, equilibrium_state(self.local_stability),
-                           progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})"))
+        target = equilibrium_state(self.local_stability)
+        return shared_evidence(self.spec, self.internal.y_d_gain, target, lambda: evidence_of(
+            self.spec, self.simulator(), target,
+            progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})")))
 
     @cached_property
     def local_stability(self):
         """Local stability of the sampled-data loop with the paper's law at its equilibrium
         (:func:`~nmpnn_design.local_stability.local_stability`)."""
-        from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, stability_of
+        from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, shared_stability, stability_of
 
-        simulator = self.simulator(options=STABILITY_OPTIONS)
-        return stability_of(simulator, self.controller(),
-                            progress=lambda phase, fraction: self._stage(
-                                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})"))
+        return shared_stability(self.spec, self.internal.y_d_gain, lambda: stability_of(
+            self.simulator(options=STABILITY_OPTIONS), self.controller(),
+            progress=lambda phase, fraction: self._stage(
+                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})")))
 
     # -- claims and certificate --------------------------------------------------------------
     @cached_property

@@ -613,11 +613,14 @@ class Simulator:
                 self._integrator = ca.integrator("interval", "cvodes", dae, 0.0, cl.Td, cv)
             self._rootfinder = None
             self._fallback_parts, self._fallback = (dae, common), None
-            # the compiled stepper's two Functions (delayed mode: ∂u/∂u_now ≡ 0)
-            self._stepper_functions = (  # dense outputs: generated C writes structural nonzeros only
-                ca.Function("nmpnn_rhs", [X, taps, law], [ca.densify(ode), ca.densify(u_ctrl)]),
+            # the compiled stepper's two Functions (delayed mode: ∂u/∂u_now ≡ 0); dense outputs (generated
+            # C writes structural nonzeros only); the guard is applied in C (a third of the instructions)
+            raw = ca.densify(_cse(ca.vertcat(xdot, xc_dot)))
+            self._stepper_functions = (
+                ca.Function("nmpnn_rhs", [X, taps, law], [raw, ca.densify(u_ctrl)]),
                 ca.Function("nmpnn_record", [X, taps, law], [ca.densify(_cse(signals)),
-                                                             ca.densify(ca.jacobian(u_ctrl, u_alg))]))
+                                                             ca.densify(ca.jacobian(u_ctrl, u_alg)),
+                                                             raw, ca.densify(u_ctrl)]))
         else:
             xdot = cl.plant_function(x, u_alg)[0]
             dae = {"x": X, "z": u_alg, "p": p, "ode": _cse(self._guard(ca.vertcat(xdot, xc_dot), X)),

@@ -27,7 +27,7 @@ from .internal import ISPS, KcAdmissible
 
 __all__ = ["EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
            "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
-           "rebuilt_simulator", "stability_of"]
+           "rebuilt_simulator", "shared_evidence", "shared_stability", "stability_of"]
 
 #: The control law of the paper's Theorem 3 (linear + adaptive NN + robustifying term).
 PAPER_LAW = "L+ad-R"
@@ -141,6 +141,20 @@ def _spec_key(spec) -> str:
     return json.dumps(to_jsonable(spec.raw), sort_keys=True)
 
 
+def shared_stability(spec, y_d_gain, compute):
+    """The local stability of the loop of (spec, y_d gain), computed once per process by ``compute()``:
+    the Design that computed it and a ``verify`` of its certificate in the same process share it (a
+    fresh process recomputes it from the spec)."""
+    return memoized(("stability", _spec_key(spec), np.asarray(y_d_gain, float).tobytes()), compute)
+
+
+def shared_evidence(spec, y_d_gain, target, compute):
+    """The simulation evidence of (spec, y_d gain, equilibrium target), once per process (as
+    :func:`shared_stability`)."""
+    target = None if target is None else np.asarray(target, float).tobytes()
+    return memoized(("evidence", _spec_key(spec), np.asarray(y_d_gain, float).tobytes(), target), compute)
+
+
 def _stored_gain(earlier):
     numbers = earlier[KcAdmissible.key].numbers
     return None if "y_d_gain" not in numbers else numbers["y_d_gain"]
@@ -221,9 +235,8 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         return design.local_stability
 
     def recompute(self, spec, gain, earlier):
-        return memoized(("stability", _spec_key(spec), gain.tobytes()),
-                        lambda: stability_of(rebuilt_simulator(spec, gain, STABILITY_OPTIONS),
-                                             rebuilt_controller(spec, gain)))
+        return shared_stability(spec, gain, lambda: stability_of(rebuilt_simulator(spec, gain, STABILITY_OPTIONS),
+                                                                 rebuilt_controller(spec, gain)))
 
     def from_result(self, result):
         numbers = {}
@@ -261,8 +274,7 @@ class SimulationRuns(_OfTheClosedLoop):
 
     def recompute(self, spec, gain, earlier):
         target = earlier[LocalStabilityClaim.key].numbers.get("x_star")
-        key = ("evidence", _spec_key(spec), gain.tobytes(), None if target is None else target.tobytes())
-        return memoized(key, lambda: evidence_of(spec, rebuilt_simulator(spec, gain), target))
+        return shared_evidence(spec, gain, target, lambda: evidence_of(spec, rebuilt_simulator(spec, gain), target))
 
     def from_result(self, evidence):
         witness = None
