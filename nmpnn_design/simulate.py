@@ -898,16 +898,22 @@ class Simulator:
     def _advance_compiled(self, S0, law_vec, n_total, start, signals) -> list:
         """Runs from the columns of S0 by the compiled stepper, all chunks mapped over the runs still
         going; an interval the stepper cannot integrate is integrated by CVODES (:meth:`_advance_stepwise`)
-        and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column."""
+        and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column.
+
+        The map hands each thread a contiguous block of columns; the columns are dealt out round-robin
+        (neighbouring initial states of a grid, which tend to cost alike, go to different threads) and
+        the outcomes returned in the original order."""
         opt, cl, st = self.options, self.closed_loop, self._stepper
         M, C = S0.shape[1], st.chunk
-        S, h, k = np.array(S0, dtype=float), np.zeros(M), np.zeros(M, dtype=int)
+        threads = opt.threads or _cpus()
+        order = np.argsort(np.arange(M) % min(threads, M), kind="stable")
+        S, h, k = np.array(S0, dtype=float)[:, order], np.zeros(M), np.zeros(M, dtype=int)
         runs = [{"records": [], "status": None, "reason": None, "k_stop": None, "done": False,
                  "stats": {"accepted": 0, "rejected": 0, "rhs_evaluations": 0, "fallbacks": []}}
                 for _ in range(M)]
         laws = np.tile(np.asarray(law_vec, float)[:, None], (1, M))
         settings = np.tile(np.array([[self.rtol], [self.atol], [opt.bound], [opt.max_num_steps], [0.0]]), (1, M))
-        fn = st.mapped(M, opt.threads or _cpus(), signals)
+        fn = st.mapped(M, threads, signals)
         while True:
             active = [j for j in range(M) if not runs[j]["done"]]
             if not active:
@@ -958,7 +964,8 @@ class Simulator:
                     final = self._record_final(S[:, j], law_vec)[:None if signals else self._row("signals")]
                     run["records"].append(final)
                     run.update(done=True, k_stop=n_total if self._first_bad(final, signals) is not None else None)
-        return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in runs]
+        back = np.argsort(order)
+        return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in (runs[j] for j in back)]
 
     def _advance_stepwise(self, S, law_vec, n, start, k0, interval=None):
         opt, cl = self.options, self.closed_loop
