@@ -139,9 +139,13 @@ def test_certificates_round_trip_through_json_with_the_closed_loop_claims(repair
 
 
 @pytest.mark.slow
-def test_every_long_stage_of_a_design_reports_its_name_and_progress():
+def test_every_long_stage_of_a_design_reports_its_name_and_progress(monkeypatch):
     """Issue 12 item 7: the stages that can take seconds (Section 3 and its ISPS search, the local
-    stability analysis, the evidence runs) announce themselves with a fraction or a count."""
+    stability analysis, the evidence runs) announce themselves with a fraction or a count.  (An empty
+    per-process memo: a design computed earlier in the session would share its closed-loop results.)"""
+    from nmpnn_design.claims import base
+
+    monkeypatch.setattr(base, "_MEMO", {})
     stages = []
     nd.Design("boost_converter", progress=stages.append).report
     text = "\n".join(stages)
