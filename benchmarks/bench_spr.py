@@ -1,18 +1,20 @@
 """Benchmark: SPR test and KYP certificate (33)-(34), orders 6, 20, 40, 100.
 
 Targets (issue 13, item 5): SPR of order 40 <= 20 ms and of order 100 <= 200 ms with
-exact verdicts (state-space input, :func:`spr_test_ss`: float candidate, exact
-confirmation); KYP of order 40 <= 300 ms, certified.  Old figures (issue 13): exact TF
+exact verdicts; KYP of order 40 <= 300 ms, certified.  Old figures (issue 13): exact TF
 test 225-244 ms (order 40), 3.4-3.8 s (order 100, and a wrong verdict: the rounded TF
-is not the system); KYP by SDP 3.1-4.5 s (order 40).  Prints figures and ratios; never
-asserts.
+is not the system); KYP by SDP 3.1-4.5 s (order 40).  Prints figures, routes, verdicts
+and the ratio time / target; never asserts.
 
 Systems: G = c^T (sI - A)^{-1} b with A + A^T < 0 and c = b (SPR by construction, P = I)
-or c = -b (not SPR by construction: Re G(j0) = b^T A^{-1} b < 0); seeded.  The TF
-columns use control.ss2tf of the same system (order <= 40).  Medians over repeats after
-one warm-up call.  BLAS is limited to one thread (OPENBLAS_NUM_THREADS=1 unless set):
-on this shared 2-core machine the multi-threaded LAPACK calls of order-100 problems
-are up to 15x slower.
+or c = -b (not SPR by construction: Re G(j0) = b^T A^{-1} b < 0); seeded.  Input kinds:
+``ss`` = :func:`spr_test_ss` on (A, b, c); ``tf`` = :func:`spr_test` on control.ss2tf of
+the same system with the SPR margin (the default); ``tf-verdict`` = the same with
+``margin=False``; ``kyp`` = :func:`kyp_certificate` from the TF (SPR case).  TF inputs only
+up to order 40 (at order 100 the rounded TF coefficients reach 1e98 and describe another
+system).  Medians over repeats after one warm-up call.  BLAS is limited to one thread
+(OPENBLAS_NUM_THREADS=1 unless set): on this shared 2-core machine the multi-threaded
+LAPACK calls of order-100 problems are up to 15x slower.
 
 Run:  python benchmarks/bench_spr.py
 """
@@ -33,8 +35,8 @@ import numpy as np  # noqa: E402
 
 from nmpnn_design.spr import kyp_certificate, spr_test, spr_test_ss  # noqa: E402
 
-TARGETS = {("ss", 40): 0.020, ("ss", 100): 0.200, ("kyp", 40): 0.300}
-OLD = {("tf", 40): 0.235, ("tf", 100): 3.6, ("kyp", 40): 3.8}   # issue 13, mid of range
+#: Issue 13 targets [s]: the SPR verdict (any input kind) and the KYP certificate.
+TARGETS = {("spr", 40): 0.020, ("spr", 100): 0.200, ("kyp", 40): 0.300}
 
 
 def system(n: int, spr: bool, rng) -> tuple:
@@ -46,7 +48,7 @@ def system(n: int, spr: bool, rng) -> tuple:
 
 
 def timed(fn, repeats: int) -> tuple:
-    out, times = None, []
+    out, times = fn(), []     # warm-up call
     for _ in range(repeats):
         t = time.perf_counter()
         out = fn()
@@ -54,43 +56,37 @@ def timed(fn, repeats: int) -> tuple:
     return statistics.median(times), out
 
 
-def note(kind: str, n: int, t: float) -> str:
-    parts = []
-    target = TARGETS.get((kind, n))
-    if target is not None:
-        parts.append(f"{kind} {'OK' if t <= target else 'MISSED'} (<= {1000 * target:.0f} ms)")
-    old = OLD.get(("tf" if kind == "ss" else kind, n))
-    if old is not None:
-        parts.append(f"{old / t:.0f}x faster than old {1000 * old:.0f} ms")
-    return "; ".join(parts)
+def row(n: int, case: str, kind: str, t: float, verdict, route: str) -> str:
+    target = TARGETS.get(("kyp" if kind == "kyp" else "spr", n))
+    ratio = f"{t / target:5.2f} x target ({1000 * target:.0f} ms)" if target else "-"
+    return (f"{n:5d} {case:>8} {kind:>10} {1000 * t:9.1f} {str(verdict):>10} {route:>16}  "
+            f"{ratio}")
 
 
 def main() -> None:
     rng = np.random.default_rng(2024)
-    A, b, c = system(3, True, rng)
-    spr_test_ss(A, b, c)
-    kyp_certificate([1], [1, 1])  # warm-up
-    print(f"{'order':>5} {'case':>8} {'SS [ms]':>8} {'verdict':>8} {'route':>16} "
-          f"{'TF [ms]':>8} {'TF verdict':>10} {'KYP [ms]':>9} {'KYP':>10} {'route':>7}  notes")
+    print(f"{'order':>5} {'case':>8} {'input':>10} {'median ms':>9} {'verdict':>10} "
+          f"{'route':>16}  time / target")
     for n in (6, 20, 40, 100):
+        repeats = 7 if n < 40 else 5
         for spr in (True, False):
+            case = "SPR" if spr else "non-SPR"
             A, b, c = system(n, spr, rng)
-            t_ss, res = timed(lambda: spr_test_ss(A, b, c), 5)
-            t_tf = t_kyp = None
-            tf_verdict = kyp_status = kyp_route = "-"
-            if n <= 40:
-                tf = control.ss2tf(control.ss(A, b[:, None], c[None, :], 0))
-                num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", UserWarning)   # the coefficient-span warning
-                    t_tf, freq = timed(lambda: spr_test(num, den), 3 if n < 40 else 1)
-                    t_kyp, kyp = timed(lambda: kyp_certificate(num, den, frequency=freq), 1)
-                tf_verdict, kyp_status, kyp_route = str(freq.holds), kyp.status, kyp.route or "-"
-            notes = [note("ss", n, t_ss)] + ([note("kyp", n, t_kyp)] if spr and t_kyp else [])
-            fmt = lambda t: f"{1000 * t:8.1f}" if t is not None else f"{'-':>8}"  # noqa: E731
-            print(f"{n:5d} {'SPR' if spr else 'non-SPR':>8} {fmt(t_ss)} {str(res.holds):>8} "
-                  f"{res.route:>16} {fmt(t_tf)} {tf_verdict:>10} {fmt(t_kyp):>9} "
-                  f"{kyp_status:>10} {kyp_route:>7}  " + "; ".join(x for x in notes if x))
+            t, res = timed(lambda: spr_test_ss(A, b, c), repeats)
+            print(row(n, case, "ss", t, res.holds, res.route))
+            if n > 40:
+                continue
+            tf = control.ss2tf(control.ss(A, b[:, None], c[None, :], 0))
+            num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)   # the coefficient-span warning
+                for kind, margin in (("tf", True), ("tf-verdict", False)):
+                    t, freq = timed(lambda: spr_test(num, den, margin=margin), 3)
+                    print(row(n, case, kind, t, freq.holds, freq.route))
+                if spr:
+                    freq = spr_test(num, den)
+                    t, kyp = timed(lambda: kyp_certificate(num, den, frequency=freq), 1)
+                    print(row(n, case, "kyp", t, kyp.status, kyp.route or "-"))
 
 
 if __name__ == "__main__":

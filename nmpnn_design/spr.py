@@ -18,6 +18,10 @@ p(x) = Re[N(j w) D(-j w)] (x = w^2), so that Re G(j w) = p(w^2) / |D(j w)|^2:
 Every condition is decided exactly: Routh-Hurwitz in rationals, real roots of
 p on [0, inf) by certified root isolation (:func:`nmpnn_design.linear.halfline_roots`),
 leading coefficients for the limits.  A frequency grid only draws the plots.
+Faster routes give the same verdicts as proofs, never estimates: a KYP certificate proved
+in floating point with rigorous error bounds (or ball arithmetic), or a frequency witness
+Re G(jw*) < 0 proved by a verified solve (:func:`spr_test_ss`, :func:`spr_test`; the
+``route`` of the result says which decided).
 
 SPR margin
 ----------
@@ -48,9 +52,11 @@ import flint
 import numpy as np
 import scipy.linalg as sla
 
-from ._exact import (EXACT_LDL_MAX_ORDER, float_matrix as _fmat, fmpq_matrix as _qmat,
-                     fraction_of_decimal, fraction_of_float, fraction_of_fmpq as _fr,
-                     prove_lyapunov_pair, prove_positive_definite, rational_of_ball as _rational)
+from ._exact import (EXACT_LDL_MAX_ORDER, _inflate, enclose_product, enclosure,
+                     float_matrix as _fmat, fmpq_matrix as _qmat, fraction_of_decimal,
+                     fraction_of_float, fraction_of_fmpq as _fr, prove_lyapunov_pair,
+                     prove_positive_definite, prove_spd_float, rational_of_ball as _rational,
+                     verified_solve)
 from ._validate import positive_number, relative_degree
 from .errors import InputError, SolverError
 from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_odd_parts,
@@ -108,12 +114,13 @@ class SPRResult(Verdict):
     reduced : RationalTF
         G after exact cancellation of common factors; ``cancelled`` the factor.
     route : str
-        What decided the verdict: ``"sturm"`` (the full exact test on the exact TF: every
-        TF input), or for state-space input (:func:`spr_test_ss`) ``"kyp-certificate"``,
-        ``"witness"``, ``"relative-degree"`` (then ``G``, ``reduced``, ``margin``,
-        ``margin_omega`` are None, ``p_x`` and the bands empty, ``hurwitz`` and
-        ``hidden_modes_stable`` None when not needed) or ``"sturm"`` on the exact TF of
-        the realization.
+        What decided the verdict: ``"sturm"`` (the full exact test on the exact TF),
+        ``"kyp-certificate"`` (a KYP certificate proved), ``"witness"`` (Re G(jw*) < 0
+        proved) or ``"relative-degree"`` (cᵀb = 0 exactly).  For state-space input
+        (:func:`spr_test_ss`) the last three leave ``G``, ``reduced``, ``margin``,
+        ``margin_omega`` None, ``p_x`` and the bands empty, ``hurwitz`` and
+        ``hidden_modes_stable`` None when not needed; for TF input (:func:`spr_test`)
+        ``G``, ``reduced``, ``p_x`` are set and ``margin`` unless ``margin=False``.
     realization : str or None
         For state-space input: which realization was decided.
     """
@@ -276,8 +283,29 @@ def _warn_span(G: RationalTF) -> None:
                       stacklevel=3)
 
 
-def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
+def _margin(p: flint.fmpq_poly, q: flint.fmpq_poly, rel: int, omega_ref) -> tuple:
+    """(margin, margin_omega) of the module docstring from the rigorously isolated critical
+    points of (1 + x/omega_ref^2)^k p(x)/q(x) (:func:`nmpnn_design.linear.ratio_minimum`)."""
+    k = 0 if rel == 0 else 1
+    weight = flint.fmpq_poly([1, fmpq_of(1 / fraction_of_decimal(omega_ref) ** 2)]) ** k
+    ext = ratio_minimum(weight * p, q)
+    return float(ext.value), (math.sqrt(ext.x) if math.isfinite(ext.x) else math.inf)
+
+
+def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> SPRResult:
     """Decide exactly whether G = N/D is strictly positive real.
+
+    Float first, exact always: for coprime N/D of relative degree 1 the verdict is first
+    sought on a realization exactly similar to the controllable canonical form (32) by a
+    float modal basis (:func:`_tf_modal_enclosed`), by the routes of :func:`spr_test_ss`
+    (``"kyp-certificate"``: SPR proved by a KYP certificate; ``"witness"``: Re G(jw*) < 0
+    proved).  A certified SPR result carries every field of the exact test (SPR fixes
+    them: weak SPR, PR, Hurwitz, no violation band) and, with ``margin=True``, the margin
+    computed by the exact critical-point code (the same number as on the Sturm route).
+    A witness ends the test only with ``margin=False``; otherwise, and whenever the fast
+    routes are inconclusive (near the boundary), the full exact test runs (route
+    ``"sturm"``: Routh-Hurwitz and certified root isolation, the definitions of the
+    module docstring), which also yields the violation bands and the most negative point.
 
     Parameters
     ----------
@@ -285,11 +313,15 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
         python-control ``TransferFunction`` / :class:`RationalTF` / ``(num, den)`` pair.
     omega_ref : float
         Reference frequency of the margin's weight (rad/s).
+    margin : bool
+        Compute the SPR margin (default).  ``False``: the verdict only (``margin``,
+        ``margin_omega`` None on the fast routes; the witness route then leaves
+        ``violation_bands`` empty and ``hurwitz`` None).
 
     Returns
     -------
     SPRResult
-        Verdicts, reason, witness, margin.  Common factors are cancelled
+        Verdicts, reason, witness, margin, ``route``.  Common factors are cancelled
         exactly; an unstable cancelled factor (hidden mode) makes the verdict
         "not SPR" since no realization of N/D as given is internally stable.
 
@@ -318,8 +350,21 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
     _warn_span(G)
     red = G.reduced()
     cancelled = G.common_factor()
+    coprime = degree(cancelled) < 1
+    if coprime and red.num and red.relative_degree == 1:
+        decision = _decide_tf(red, witness=not margin)
+        if decision[0] is not None:
+            p, q = real_part_numerator(red.num, red.den), magnitude_squared(red.den)
+            m, m_omega = _margin(p, q, 1, omega_ref) if margin else (None, None)
+            return _fast_result(decision, float(leading(p) / leading(q))
+                                if p.degree() == degree(red.den) - 1 else 0.0,
+                                omega_ref=float(omega_ref), G=G, reduced=red,
+                                cancelled=cancelled, p_x=from_fmpq(p), margin=m,
+                                margin_omega=m_omega,
+                                realization="controllable canonical form (32) of the reduced "
+                                            "G, exact similarity by a float modal basis")
     hz = hurwitz_test(G.den, "D")
-    hidden_ok = degree(cancelled) < 1 or hurwitz_test(cancelled).is_hurwitz
+    hidden_ok = coprime or hurwitz_test(cancelled).is_hurwitz
     if not red.num:
         return SPRResult(holds=False, is_weak_spr=False, is_pr=True, hurwitz=hz.is_hurwitz,
                          reason="G = 0: PR but not SPR", failed_condition="re_positive",
@@ -337,13 +382,8 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
     else:  # w^2 Re G(jw) = x p(x)/q(x) with deg q = n
         lim = float(leading(p) / leading(q)) if p.degree() == n - 1 else 0.0
         at_inf_ok = rel == 1 and p.degree() == n - 1 and leading(p) > 0
-    red_hz = hurwitz_test(red.den, "reduced D")
-    k = 0 if rel == 0 else 1
-    weight = flint.fmpq_poly([1, fmpq_of(1 / fraction_of_decimal(omega_ref) ** 2)]) ** k
-    ext = ratio_minimum(weight * p, q)
-    margin = float(ext.value)
-    margin_omega = math.sqrt(ext.x) if math.isfinite(ext.x) else math.inf
-    lowest = ratio_minimum(p, q)  # the most negative Re G(jw): the witness
+    red_hz = hz if coprime else hurwitz_test(red.den, "reduced D")   # same roots if coprime
+    margin, margin_omega = _margin(p, q, rel, omega_ref)
     finite_pos = positive_on_halfline(p)
     finite_nonneg = nonnegative_on_halfline(p)
     bands, touching = _sign_bands(p)
@@ -366,11 +406,13 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0) -> SPRResult:
     elif rel >= 2:
         failed = "relative_degree"
         reason = f"relative degree {rel} >= 2 (SPR needs 0 or 1)"
+        lowest = ratio_minimum(p, q)  # the most negative Re G(jw): the witness
         if lowest.value < 0 and math.isfinite(lowest.x):
             w_omega, w_re = math.sqrt(lowest.x), lowest.value
             reason += f"; Re G(jw) = {w_re:.6g} at w = {w_omega:.6g} rad/s"
     elif not finite_pos:
         failed = "re_positive"
+        lowest = ratio_minimum(p, q)
         if lowest.value < 0 and math.isfinite(lowest.x):
             w_omega = math.sqrt(lowest.x)
         else:  # Re G >= 0 touching 0 (or 0 only at w = 0)
@@ -554,27 +596,35 @@ def _re_g_ball(Aq, bq, cq, omega: Fraction) -> flint.arb:
 TF_SPAN_WARNING = 1e15
 
 
-def _ss_exact(A, b, c, d) -> tuple:
-    """(Aq, bq, cq, d) exact: floats read exactly (their binary value), ints and Fractions
-    as they are; b, c as n x 1 columns.  Accepts a python-control SISO ``StateSpace`` as A."""
+def _unpack_statespace(A, b, c, d) -> tuple:
+    """(A, b, c, d) from a python-control SISO ``StateSpace`` given as A (else unchanged)."""
     if b is None and c is None and all(hasattr(A, k) for k in ("A", "B", "C", "D")):
         if getattr(A, "dt", 0) not in (0, None):
             raise InputError("only continuous-time systems are supported", "A")
         if A.B.shape[1] != 1 or A.C.shape[0] != 1:
             raise InputError("only SISO systems are supported", "A")
         A, b, c, d = A.A, A.B, A.C, A.D[0, 0]
+    return A, b, c, d
 
-    def exact(v, name):
-        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, Fraction)):
-            raise InputError(f"entry {v!r} is not a real number", name)
-        if isinstance(v, numbers.Integral):
-            return Fraction(int(v))
-        if isinstance(v, Fraction):
-            return v
-        if not math.isfinite(float(v)):
-            raise InputError(f"entry {v!r} is not finite", name)
-        return fraction_of_float(v)
 
+def _exact_real(v, name: str) -> Fraction:
+    """A real number exactly (a float is its binary value); InputError naming ``name``."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, Fraction)):
+        raise InputError(f"entry {v!r} is not a real number", name)
+    if isinstance(v, numbers.Integral):
+        return Fraction(int(v))
+    if isinstance(v, Fraction):
+        return v
+    if not math.isfinite(float(v)):
+        raise InputError(f"entry {v!r} is not finite", name)
+    return fraction_of_float(v)
+
+
+def _ss_exact(A, b, c, d) -> tuple:
+    """(Aq, bq, cq, d) exact: floats read exactly (their binary value), ints and Fractions
+    as they are; b, c as n x 1 columns.  Accepts a python-control SISO ``StateSpace`` as A."""
+    A, b, c, d = _unpack_statespace(A, b, c, d)
+    exact = _exact_real
     Am = np.asarray(A, dtype=object)
     if Am.ndim != 2 or Am.shape[0] != Am.shape[1] or Am.shape[0] == 0:
         raise InputError(f"must be a non-empty square matrix, got shape {Am.shape}", "A")
@@ -588,6 +638,332 @@ def _ss_exact(A, b, c, d) -> tuple:
     Aq = _qmat([[exact(x, "A") for x in row] for row in Am.tolist()])
     return Aq, vecs[0], vecs[1], exact(np.asarray(d, dtype=object).ravel()[0] if np.ndim(d)
                                        else d, "d")
+
+
+@dataclass(frozen=True, eq=False)
+class _Enclosed:
+    """A realization x' = A x + b u, y = cᵀx of exact rational entries, known through float
+    enclosures (|A_exact - A| <= Ar, ...) and, on demand (``exact()``), exactly."""
+
+    A: np.ndarray
+    Ar: np.ndarray
+    b: np.ndarray
+    br: np.ndarray
+    c: np.ndarray
+    cr: np.ndarray
+    exact: object   # () -> (Aq, bq, cq) fmpq matrices of the same realization, or None
+
+
+def _float_array(v) -> Optional[np.ndarray]:
+    """``v`` as a float64 array when each entry is exactly a float64 (float dtypes up to 64
+    bits, integers below 2^53) and finite, else None."""
+    arr = np.asarray(v) if v is not None else np.array([])
+    if arr.dtype.kind == "f" and arr.dtype.itemsize <= 8:
+        out = arr.astype(float)
+    elif arr.dtype.kind in "iu" and (arr.size == 0 or int(np.abs(arr).max()) < 2 ** 53):
+        out = arr.astype(float)
+    else:
+        return None
+    return out if np.all(np.isfinite(out)) else None
+
+
+def _once(fn):
+    """``fn()`` computed on the first call only."""
+    cache = []
+    return lambda: cache[0] if cache else cache.append(fn()) or cache[0]
+
+
+def _ss_enclosed(A, b, c, d) -> tuple:
+    """(realization as :class:`_Enclosed`, d, cᵀb) of a state-space input, exact.  Float
+    inputs are used as they are (rad = 0, exact rationals built only when needed); other
+    inputs are rationalised by :func:`_ss_exact` and enclosed entrywise."""
+    A, b, c, d = _unpack_statespace(A, b, c, d)
+    Af, bf, cf = _float_array(A), _float_array(b), _float_array(c)
+    ok = (Af is not None and bf is not None and cf is not None and Af.ndim == 2
+          and Af.shape[0] == Af.shape[1] > 0 and bf.size == cf.size == Af.shape[0]
+          and np.ndim(d) == 0 and isinstance(d, (numbers.Real, Fraction))
+          and not isinstance(d, (bool, np.bool_)))
+    if ok:
+        bf, cf = bf.ravel(), cf.ravel()
+        exact = _once(lambda: _ss_exact(Af, bf, cf, 0)[:3])
+        dq = _exact_real(d, "d")
+        cb = (_qmat(cf[None, :]) * _qmat(bf[:, None]))[0, 0]
+        z = np.zeros_like
+        return _Enclosed(Af, z(Af), bf, z(bf), cf, z(cf), exact), dq, cb
+    Aq, bq, cq, dq = _ss_exact(A, b, c, d)
+    (Am, Ar), (bm, br), (cm, cr) = (enclosure([[M[i, j] for j in range(M.ncols())]
+                                               for i in range(M.nrows())]) for M in (Aq, bq, cq))
+    return (_Enclosed(Am, Ar, bm.ravel(), br.ravel(), cm.ravel(), cr.ravel(),
+                      lambda: (Aq, bq, cq)), dq, (cq.transpose() * bq)[0, 0])
+
+
+def _ball_floats(M: flint.arb_mat) -> tuple:
+    """(mid, rad) float arrays enclosing every entry of the ball matrix M (the float of a
+    midpoint is within 2 spacings of it; the radius is rounded up)."""
+    e = M.entries()
+    shape = (M.nrows(), M.ncols())
+    mid = np.array([float(v.mid()) for v in e]).reshape(shape)
+    rad = np.array([float(v.rad()) for v in e]).reshape(shape)
+    return mid, _inflate(rad * (1 + 2.0 ** -40) + 2 * np.spacing(np.abs(mid)), 2)
+
+
+def _tf_modal_basis(red: RationalTF) -> Optional[tuple]:
+    """(a, bn, cq, sd, W, d) for the controllable canonical form (32) (A, b, c) of the
+    reduced G, balanced by LAPACK's power-of-two diagonal D: A_s = D⁻¹AD has the
+    superdiagonal ``sd`` = s_(i+1)/s_i (powers of two: exact floats) and the last row ``a``
+    (exact rationals), b_s = bn e_n, c_s
+    = ``cq`` (exact); W is a float real modal basis of A_s (columns Re v, Im v of LAPACK's
+    eigenvectors) and d per-mode powers of two (|b_f| ~ |c_f| in the basis W diag(d)).
+    None when no basis is found (defective A)."""
+    comp = companion_realization(red)
+    n = comp.A.shape[0]
+    _, (scale, _) = sla.matrix_balance(comp.A, permute=False, separate=True)
+    sq = [Fraction(float(v)) for v in scale]
+    a = [comp.A_exact[n - 1][j] * sq[j] / sq[n - 1] for j in range(n)]
+    cq = [comp.c_exact[j] * sq[j] for j in range(n)]
+    sd = scale[1:] / scale[:-1]
+    As = np.zeros((n, n))
+    As[np.arange(n - 1), np.arange(1, n)] = sd
+    As[n - 1] = [float(v) for v in a]
+    bn = 1.0 / float(scale[n - 1])
+    lam, V = np.linalg.eig(As)
+    cols, blocks = [], []
+    for k in range(n):
+        if lam[k].imag > 0:
+            cols += [V[:, k].real, V[:, k].imag]
+            blocks.append(2)
+        elif lam[k].imag == 0:
+            cols.append(V[:, k].real)
+            blocks.append(1)
+    W = np.array(cols).T
+    if W.shape != (n, n) or not np.all(np.isfinite(W)):
+        return None
+    try:
+        bf, cf = np.linalg.solve(W, bn * np.eye(n)[:, -1]), W.T @ np.array([float(v) for v in cq])
+    except np.linalg.LinAlgError:
+        return None
+    d = np.ones(n)
+    j = 0
+    for size in blocks:
+        nb, nc = np.linalg.norm(bf[j:j + size]), np.linalg.norm(cf[j:j + size])
+        if nb > 0 and nc > 0:
+            d[j:j + size] = 2.0 ** round(0.5 * math.log2(nb / nc))
+        j += size
+    return a, bn, cq, sd, W, d
+
+
+def _tf_modal_enclosed(basis: tuple, prec: Optional[int]) -> Optional[_Enclosed]:
+    """The exact realization (T⁻¹A_sT, T⁻¹b_s, Tᵀc_s), T = W diag(d), of the balanced
+    companion form of :func:`_tf_modal_basis` (``basis``), enclosed; None when W is not
+    proved nonsingular.
+
+    W is an exact rational matrix (floats), so the realization is exactly similar to the
+    companion form (32) whatever the accuracy of the eigenvectors (at order 40 its poles
+    are ill-conditioned, cond(W) ~ 1e10); it is nearly block diagonal, hence
+    well-conditioned for the float candidate.  X = W⁻¹[A_sW, b_s] is enclosed by
+    :func:`nmpnn_design._exact.verified_solve` (Krawczyk, R ~ W⁻¹): ``prec`` None in
+    floating point only (width ~ u cond(W)); else with one step of residual correction
+    whose residuals res₁ = [A_sW, b_s] - W X₁ and res₂ = res₁ - W C (C = fl(W⁻¹ res₁)) are
+    computed in ``prec``-bit ball arithmetic from the exact entries, X = X₁ + C + W⁻¹res₂
+    (width ~ u |X| + u² cond(W)², entrywise), and c_f = Wᵀc_s in ball arithmetic too.  The power-of-two scaling by d is applied to that
+    enclosure (exact unless it leaves the normal range: then d = 1).
+    """
+    a, bn, cq, sd, W, d = basis
+    n = W.shape[0]
+    z = np.zeros_like
+    Am, Ar = np.zeros((n, n)), np.zeros((n, n))
+    Am[np.arange(n - 1), np.arange(1, n)] = sd
+    Am[n - 1], Ar[n - 1] = enclosure(a)
+    AW, AWr = enclose_product(Am, Ar, W, z(W))
+    rhs = np.column_stack([AW, bn * np.eye(n)[:, -1]])
+    sol = verified_solve(W, z(W), rhs, np.column_stack([AWr, np.zeros(n)]))
+    if sol is None:
+        return None
+    X, rad = sol
+    if prec is not None:   # c_f = W^T c_s suffers cancellation: also in ball arithmetic
+        top = sd[:, None] * W[1:, :]   # rows 1..n-1 of A_s W: powers of two times floats
+        if not np.all((top == 0) | (np.abs(top) >= 2.0 ** -1021)):
+            return None                  # (exact unless subnormal)
+        with flint.ctx.workprec(prec):
+            Wa = _arb_of(W)
+            last = (flint.arb_mat(1, n, [flint.arb(fmpq_of(v)) for v in a]) * Wa).entries()
+            Ba = flint.arb_mat(n, n + 1, [float(v) for v in np.column_stack(
+                [top, np.zeros(n - 1)]).ravel()] + last + [bn])
+            res1 = Ba - Wa * _arb_of(X)
+            C = np.linalg.solve(W, _ball_floats(res1)[0])
+            res2m, res2r = _ball_floats(res1 - Wa * _arb_of(C))
+            cfm, cfr = _ball_floats(Wa.transpose() * flint.arb_mat(n, 1, [
+                flint.arb(fmpq_of(v)) for v in cq]))
+        sol = verified_solve(W, z(W), res2m, res2r)
+        if sol is None:
+            return None
+        E, Er = sol
+        X = X + C                       # |fl(X + C) - (X + C)| <= u |fl(X + C)|
+        rad = _inflate(np.abs(E) + Er + 2.0 ** -52 * np.abs(X), 3)
+    else:
+        cm, cr = enclosure(cq)
+        cfm, cfr = enclose_product(W.T, z(W), cm[:, None], cr[:, None])
+    enc = _Enclosed(X[:, :n], rad[:, :n], X[:, n], rad[:, n], cfm.ravel(), cfr.ravel(), None)
+    if not all(np.all(np.isfinite(v)) for v in (enc.A, enc.Ar, enc.b, enc.br, enc.c, enc.cr)):
+        return None
+    return _scaled(enc, d) or enc
+
+
+def _arb_of(M: np.ndarray) -> flint.arb_mat:
+    """A float matrix as exact balls."""
+    return flint.arb_mat(M.shape[0], M.shape[1], [float(v) for v in M.ravel()])
+
+
+def _decide_tf(red: RationalTF, witness: bool) -> tuple:
+    """:func:`_decide_enclosed` on :func:`_tf_modal_enclosed`: the precision ladder chosen
+    from cond(W): 53-bit floating point when cond(W) < 1e8, then residuals in ball
+    arithmetic at 128 + 2 log2(cond W) bits, then 64 bits more, each tried only when the
+    previous proof is inconclusive."""
+    basis = _tf_modal_basis(red)
+    if basis is None:
+        return (None,)
+    cond = max(float(np.linalg.cond(basis[4])), 2.0)
+    bits = int(128 + 2 * math.log2(cond)) if math.isfinite(cond) else 0
+    for prec in ((None,) if cond < 1e8 else ()) + ((bits, bits + 64) if bits else ()):
+        enc = _tf_modal_enclosed(basis, prec)
+        if enc is not None:
+            decision = _decide_enclosed(enc, witness)
+            if decision[0] is not None:
+                return decision
+    return (None,)
+
+
+def _scaled(enc: _Enclosed, scale: np.ndarray) -> Optional[_Enclosed]:
+    """The enclosure of the realization similar by the power-of-two diagonal
+    D = diag(scale) (A_s = D⁻¹AD, b_s = D⁻¹b, c_s = D c; ``exact`` dropped), or None when
+    the scaling would leave the normal range (scaling a float by a power of two is exact
+    otherwise)."""
+    out = [enc.A / scale[:, None] * scale[None, :], enc.Ar / scale[:, None] * scale[None, :],
+           enc.b / scale, enc.br / scale, enc.c * scale, enc.cr * scale]
+    normal = all(np.all(np.isfinite(x)) and np.all((x == 0) | (np.abs(x) >= 2.0 ** -1021))
+                 for x in out)
+    return _Enclosed(*out, None) if normal else None
+
+
+def _balanced(enc: _Enclosed) -> tuple:
+    """(scale, A_s, A_sr, b_s, b_sr, c_s, c_sr): :func:`_scaled` by LAPACK's power-of-two
+    balancing of A (scale = 1 when that scaling would not be exact)."""
+    _, (scale, _) = sla.matrix_balance(enc.A, permute=False, separate=True)
+    s = _scaled(enc, scale)
+    if s is None:
+        scale, s = np.ones(enc.b.size), enc
+    return (scale, s.A, s.Ar, s.b, s.br, s.c, s.cr)
+
+
+def _upper(x: flint.arb) -> float:
+    """A float >= every point of the ball x."""
+    return float(np.nextafter(float(x.upper()), math.inf))
+
+
+def _certify_float(A, Ar, b, br, c, cr, P: np.ndarray) -> bool:
+    """Rigorous proof, in floating point with a-priori error bounds, of the KYP certificate
+    for every realization in the enclosure (A ± Ar, b ± br, c ± cr), from the float P.
+
+    What is proved.  For the exact (A, b, c) let r = c - P b, beta = bᵀb, gamma = bᵀr and
+    P' = P + (r bᵀ + b rᵀ)/beta - gamma b bᵀ/beta² (the exact projection onto P'b = c:
+    P'b = P b + r + b gamma/beta - gamma b/beta = c, identically).  P' is enclosed as
+    P ± R_P (r, beta, gamma enclosed by :func:`enclose_product` and arb scalars), then
+    Q' = -(AᵀP' + P'A) by :func:`enclose_product`; P' ≻ 0 and Q' ≻ 0 are proved by
+    :func:`prove_spd_float` (Rump's isspd).  Rigorous because every enclosure contains the
+    exact value; nothing is assumed about the float P.  O(n³) floating point, O(n) arb.
+    """
+    n = b.size
+    P = (P + P.T) / 2
+    y, yr = enclose_product(P, np.zeros_like(P), b[:, None], br[:, None])
+    r = c - y.ravel()
+    rr = _inflate(cr + yr.ravel() + 2.0 ** -52 * np.abs(r), 3)
+    bb = [flint.arb(float(v), float(e)) for v, e in zip(b, br)]
+    beta = sum((v * v for v in bb), flint.arb(0))
+    gamma = sum((v * flint.arb(float(x), float(e)) for v, x, e in zip(bb, r, rr)), flint.arb(0))
+    if not beta > 0:
+        return False
+    a = np.array([_upper((abs(flint.arb(float(x))) + float(e)) / beta) for x, e in zip(r, rr)])
+    g = _upper(abs(gamma) / (beta * beta))
+    mu = _inflate(np.abs(b) + br, 1)
+    T = np.outer(a, mu)
+    Rp = _inflate(T + T.T + g * np.outer(mu, mu), 3)
+    K, Kr = enclose_product(A.T, Ar.T, P, Rp)
+    Qm = -(K + K.T)
+    Qr = _inflate(Kr + Kr.T + 2.0 ** -52 * np.abs(Qm), 3)
+    return bool(n and prove_spd_float(P, Rp)[0] and prove_spd_float(Qm, Qr)[0])
+
+
+def _re_g_float(A, Ar, b, br, c, cr, omega: float) -> Optional[flint.arb]:
+    """Rigorous enclosure of Re G(j omega) = Re cᵀ(j omega I - A)⁻¹b for every realization
+    in the enclosure (float omega, taken exactly), by :func:`verified_solve` of the real
+    form [[-A, -omega I], [omega I, -A]] [x_r; x_i] = [b; 0] (so Re G = cᵀx_r; for omega = 0
+    only -A x = b); None when the verification fails."""
+    n = b.size
+    if omega == 0:
+        M, Mr, rhs, rhs_r = -A, Ar, b, br
+    else:
+        W = omega * np.eye(n)
+        M = np.block([[-A, -W], [W, -A]])
+        Z = np.zeros((n, n))
+        Mr = np.block([[Ar, Z], [Z, Ar]])
+        rhs, rhs_r = np.concatenate([b, np.zeros(n)]), np.concatenate([br, np.zeros(n)])
+    sol = verified_solve(M, Mr, rhs, rhs_r)
+    if sol is None:
+        return None
+    x, xr = sol
+    return sum((flint.arb(float(cv), float(ce)) * flint.arb(float(xv), float(xe))
+                for cv, ce, xv, xe in zip(c, cr, x[:n], xr[:n])), flint.arb(0))
+
+
+def _decide_enclosed(enc: _Enclosed, witness: bool = True) -> tuple:
+    """Float-first decision for a realization with cᵀb != 0 (relative degree 1).
+
+    Returns ``("kyp-certificate", method)`` (SPR proved), ``("witness", w, re)`` (not SPR:
+    Re G(jw) = re < 0 proved; only sought when ``witness``) or ``(None,)`` (undecided: the
+    caller runs the exact test).
+    The certificate: float candidate P (:func:`_pr_riccati`) on the balanced realization,
+    proved by :func:`_certify_float` (53-bit floating point with rigorous error bounds);
+    if that is inconclusive, retried by :func:`_certify_kyp` (128-bit ball arithmetic on
+    the exact entries).  The witness: candidates from the Rosenbrock pencil, Re G(jw*) < 0
+    proved by :func:`_re_g_float`, retried in 64-bit acb (:func:`_re_g_ball`).
+    """
+    scale, As, Asr, bs, bsr, cs, csr = _balanced(enc)
+    Pc = _pr_riccati(As, bs, cs)
+    if Pc is not None:
+        if _certify_float(As, Asr, bs, bsr, cs, csr, Pc):
+            return ("kyp-certificate", "floating point with rigorous error bounds "
+                    "(Rump's isspd for P > 0 and Q > 0)")
+        if enc.exact is not None:
+            Aq, bq, cq = enc.exact()
+            cert = _certify_kyp(Aq, bq, cq, Pc, _qmat(np.diag(1.0 / scale)),
+                                _qmat(np.diag(scale)), prec=128)
+            if cert["ok"]:
+                return "kyp-certificate", cert["method"]
+    if not witness:
+        return (None,)
+    n = bs.size
+    zeros = _pencil_zeros(As, bs, cs)
+    top = float(zeros[-1]) if zeros.size and zeros[-1] > 0 else 1.0
+    pts = np.concatenate([[0.0], zeros, [2 * top]])
+    vals = []
+    for w in [0.0] + list((pts[:-1] + pts[1:]) / 2):
+        try:
+            vals.append((float(np.real(cs @ np.linalg.solve(1j * w * np.eye(n) - As, bs))), w))
+        except np.linalg.LinAlgError:
+            continue
+    for val, w in sorted(vals)[:3]:   # the three most negative candidates
+        if not val < 0:
+            break
+        w = float(f"{w:.8g}")
+        ball = _re_g_float(As, Asr, bs, bsr, cs, csr, w)
+        if (ball is None or not ball < 0) and enc.exact is not None:
+            try:
+                ball = _re_g_ball(*enc.exact(), Fraction(w))
+            except ZeroDivisionError:
+                continue
+        if ball is not None and ball < 0:
+            return "witness", w, float(ball.mid())
+    return (None,)
 
 
 def _ss_transfer_function(Aq, bq, cq, d: Fraction) -> RationalTF:
@@ -608,29 +984,51 @@ def _relative_degree_ss(Aq, bq, cq) -> int:
     return Aq.nrows() + 1
 
 
+def _fast_result(decision: tuple, lim: float, **fields) -> SPRResult:
+    """The SPRResult of a decided ``_decide_enclosed`` (fields not computed: None/empty)."""
+    base = dict(relative_degree=1, limit_at_infinity=lim, omega_ref=1.0, violation_bands=(),
+                touching_omegas=(), G=None, reduced=None, cancelled=(), p_x=(), margin=None,
+                margin_omega=None, witness_root=None) | fields
+    if decision[0] == "kyp-certificate":
+        return SPRResult(holds=True, is_weak_spr=True, is_pr=True, hurwitz=True,
+                         reason=("SPR: KYP certificate P = P^T > 0, A^T P + P A < 0, P b = c "
+                                 f"proved ({decision[1]}); lim w^2 Re G(jw) = -c^T A b = "
+                                 f"{lim:.6g}"),
+                         failed_condition=None, witness_omega=None, re_at_witness=None,
+                         hidden_modes_stable=True, route="kyp-certificate", **base)
+    _, w, re = decision
+    return SPRResult(holds=False, is_weak_spr=False, is_pr=False,
+                     reason=(f"Re G(jw) = {re:.6g} < 0 at w = {w:.6g} rad/s (proved rigorously "
+                             "on the exact realization)"),
+                     failed_condition="re_positive", witness_omega=w, re_at_witness=re,
+                     route="witness", **(dict(hurwitz=None, hidden_modes_stable=None) | base))
+
+
 def spr_test_ss(A, b=None, c=None, d=0, *, omega_ref: float = 1.0) -> SPRResult:
     """Decide exactly whether G(s) = cᵀ(sI - A)⁻¹b + d is SPR, on the realization itself.
 
-    The entries are rationalised exactly (a float is the binary number it is) and the
-    verdict is about *that* realization, never about rounded TF coefficients (at order
-    100 those reach 1e98 and describe another system).  Routes, cheapest first (the
-    result's ``route``):
+    The entries are taken exactly (a float is the binary number it is) and the verdict is
+    about *that* realization, never about rounded TF coefficients (at order 100 those
+    reach 1e98 and describe another system).  Routes, cheapest first (the result's
+    ``route``):
 
     * ``"kyp-certificate"`` (SPR): a float candidate P from the reduced positive-real
       Riccati equation (:func:`_pr_riccati`) on the realization scaled by an exact
-      diagonal power-of-two balancing, then proved exactly: P b = c by exact
-      projection, P ≻ 0 and Q = -(AᵀP + PA) ≻ 0 rigorously (exact LDLᵀ for n ≤ 12,
-      congruence + Gershgorin in ball arithmetic above).  By the KYP lemma (Khalil,
-      *Nonlinear Systems*, 3rd ed., Lemma 6.3 with D = 0, W = 0, L L ᵀ = Q - eps P for
-      eps = lambda_min(P⁻¹Q)) G(s - eps/2) is then PR, so G is SPR in the sense of the
-      module docstring, including the condition at infinity; Q ≻ 0 with P ≻ 0 also
-      proves A Hurwitz (Lyapunov), so every mode, hidden ones included, is stable,
-      and cᵀb = bᵀPb > 0 gives relative degree 1.
+      diagonal power-of-two balancing, then proved: P' = the exact projection of P onto
+      P'b = c, and P' ≻ 0, Q' = -(AᵀP' + P'A) ≻ 0 for the exact A, b, c
+      (:func:`_certify_float`: floating point with rigorous a-priori error bounds and
+      Rump's isspd; if inconclusive, 128-bit ball arithmetic, :func:`_certify_kyp`).  By
+      the KYP lemma (Khalil, *Nonlinear Systems*, 3rd ed., Lemma 6.3 with D = 0, W = 0,
+      L Lᵀ = Q - eps P for eps = lambda_min(P⁻¹Q)) G(s - eps/2) is then PR, so G is SPR
+      in the sense of the module docstring, including the condition at infinity; Q ≻ 0
+      with P ≻ 0 also proves A Hurwitz (Lyapunov), so every mode, hidden ones included,
+      is stable, and cᵀb = bᵀPb > 0 gives relative degree 1.
     * ``"relative-degree"`` (not SPR): cᵀA^{k-1}b = 0 exactly for k = 1.
     * ``"witness"`` (not SPR): the Rosenbrock pencil of G(s) + G(-s) locates the
       frequencies where Re G(jw) = 0 (float); at the most negative of the band
-      midpoints a rational w* is taken and Re G(jw*) < 0 is proved in acb ball
-      arithmetic from the exact entries.
+      midpoints a float w* (taken exactly) is chosen and Re G(jw*) < 0 is proved by a
+      verified linear solve (:func:`nmpnn_design._exact.verified_solve`; if inconclusive,
+      64-bit acb ball arithmetic).
     * ``"sturm"``: otherwise (near the boundary, d != 0, hidden modes, non-Hurwitz
       A without a frequency witness): the full exact test of :func:`spr_test` on the
       exact TF of the rationalised realization (exact characteristic polynomials).
@@ -653,76 +1051,36 @@ def spr_test_ss(A, b=None, c=None, d=0, *, omega_ref: float = 1.0) -> SPRResult:
         ``method`` "exact" on every route; ``route`` and ``realization`` say how.
     """
     omega_ref = positive_number(omega_ref, "omega_ref")
-    Aq, bq, cq, dq = _ss_exact(A, b, c, d)
-    n = Aq.nrows()
+    enc, dq, cb = _ss_enclosed(A, b, c, d)
+    n = enc.b.size
     realization = f"the given state-space realization (order {n}), rationalised exactly"
-    rel = _relative_degree_ss(Aq, bq, cq) if dq == 0 else 0
-    common = dict(omega_ref=float(omega_ref), violation_bands=(), touching_omegas=(), G=None,
-                  reduced=None, cancelled=(), p_x=(), margin=None, margin_omega=None,
-                  realization=realization)
-    if dq == 0 and 2 <= rel <= n:
-        return SPRResult(holds=False, is_weak_spr=False, is_pr=False, hurwitz=None,
-                         reason=f"relative degree {rel} >= 2 (c^T A^k b = 0 exactly for "
-                                f"k < {rel - 1}; SPR needs 0 or 1)",
-                         failed_condition="relative_degree", witness_omega=None,
-                         re_at_witness=None, witness_root=None, relative_degree=rel,
-                         limit_at_infinity=0.0, hidden_modes_stable=None,
-                         route="relative-degree", **common)
-    if dq == 0 and rel == 1:
-        Af, bf, cf = _fmat(Aq), _fmat(bq).ravel(), _fmat(cq).ravel()
-        _, (scale, _) = sla.matrix_balance(Af, permute=False, separate=True)
-        S, W = np.diag(1.0 / scale), np.diag(scale)
-        As, bs, cs = S @ Af @ W, S @ bf, W @ cf
-        lim = float(-(cq.transpose() * Aq * bq)[0, 0])
-        Pc = _pr_riccati(As, bs, cs)
-        if Pc is not None:
-            cert = _certify_kyp(Aq, bq, cq, Pc, _qmat(S), _qmat(W), prec=128)
-            if cert["ok"]:
-                return SPRResult(holds=True, is_weak_spr=True, is_pr=True, hurwitz=True,
-                                 reason=("SPR: KYP certificate P = P^T > 0, A^T P + P A < 0, "
-                                         f"P b = c proved exactly ({cert['method']}); "
-                                         f"lim w^2 Re G(jw) = -c^T A b = {lim:.6g}"),
-                                 failed_condition=None, witness_omega=None, re_at_witness=None,
-                                 witness_root=None, relative_degree=1, limit_at_infinity=lim,
-                                 hidden_modes_stable=True, route="kyp-certificate", **common)
-        wit = _frequency_witness(As, bs, cs, Aq, bq, cq)
-        if wit is not None:
-            w, re = wit
+    fields = dict(omega_ref=float(omega_ref), realization=realization)
+    if dq == 0 and cb == 0:
+        rel = _relative_degree_ss(*enc.exact())
+        if rel <= n:
             return SPRResult(holds=False, is_weak_spr=False, is_pr=False, hurwitz=None,
-                             reason=(f"Re G(jw) = {re:.6g} < 0 at w = {w:.6g} rad/s (proved in "
-                                     "ball arithmetic on the exact realization)"),
-                             failed_condition="re_positive", witness_omega=w, re_at_witness=re,
-                             witness_root=None, relative_degree=1, limit_at_infinity=lim,
-                             hidden_modes_stable=None, route="witness", **common)
+                             reason=f"relative degree {rel} >= 2 (c^T A^k b = 0 exactly for "
+                                    f"k < {rel - 1}; SPR needs 0 or 1)",
+                             failed_condition="relative_degree", witness_omega=None,
+                             re_at_witness=None, witness_root=None, relative_degree=rel,
+                             limit_at_infinity=0.0, hidden_modes_stable=None,
+                             route="relative-degree", violation_bands=(), touching_omegas=(),
+                             G=None, reduced=None, cancelled=(), p_x=(), margin=None,
+                             margin_omega=None, **fields)
+    if dq == 0 and cb != 0:
+        decision = _decide_enclosed(enc)
+        if decision[0] is not None:
+            return _fast_result(decision, _limit_ss(enc), **fields)
+    Aq, bq, cq = enc.exact()
     return _full_ss(Aq, bq, cq, dq, omega_ref, realization, "sturm")
 
 
-def _frequency_witness(As, bs, cs, Aq, bq, cq) -> Optional[tuple]:
-    """(w*, Re G(jw*)) with Re G(jw*) < 0 proved in ball arithmetic, or None.  Candidates:
-    w = 0 and the midpoints of the bands cut by the pencil's axis zeros (float); the three
-    most negative are tried at w rounded to 8 significant digits (a rational)."""
-    n = bs.size
-    zeros = _pencil_zeros(As, bs, cs)
-    top = float(zeros[-1]) if zeros.size and zeros[-1] > 0 else 1.0
-    pts = np.concatenate([[0.0], zeros, [2 * top]])
-    cands = [0.0] + list((pts[:-1] + pts[1:]) / 2)
-    vals = []
-    for w in cands:
-        try:
-            vals.append((float(np.real(cs @ np.linalg.solve(1j * w * np.eye(n) - As, bs))), w))
-        except np.linalg.LinAlgError:
-            continue
-    for val, w in sorted(vals)[:3]:
-        if not val < 0:
-            break
-        wq = fraction_of_decimal(float(f"{w:.8g}"))
-        try:
-            ball = _re_g_ball(Aq, bq, cq, wq)
-        except ZeroDivisionError:
-            continue
-        if ball < 0:
-            return float(wq), float(ball.mid())
-    return None
+def _limit_ss(enc: _Enclosed) -> float:
+    """lim w^2 Re G(jw) = -cᵀA b (relative degree 1), rounded from a rigorous enclosure."""
+    Ab, Abr = enclose_product(enc.A, enc.Ar, enc.b[:, None], enc.br[:, None])
+    val = sum((flint.arb(float(cv), float(ce)) * flint.arb(float(x), float(e))
+               for cv, ce, x, e in zip(enc.c, enc.cr, Ab.ravel(), Abr.ravel())), flint.arb(0))
+    return -float(val.mid())
 
 
 def _full_ss(Aq, bq, cq, dq, omega_ref, realization, route) -> SPRResult:
@@ -1071,7 +1429,6 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     Sq, Wq, name = _coordinates(comp)
     Sf, Wf = _fmat(Sq), _fmat(Wq)
     Af, bf, cf = Sf @ comp.A @ Wf, Sf @ comp.b, Wf.T @ comp.c
-    n = Af.shape[0]
     tried = []
     base = dict(A=comp.A, b=comp.b, c=comp.c, realization=name, T=Wf)
     Pr = _pr_riccati(Af, bf, cf)

@@ -428,3 +428,214 @@ def test_wide_coefficient_span_warns():
     with pytest.warns(UserWarning, match="span"):
         res = spr_test([1], [1, 1e8, 1e16])    # poles near -1e8: span 1e16
     assert res.route == "sturm"
+
+
+# ---------------------------------------------------------------- float proofs (issue 13, item 5)
+
+def _exact_product(A, B):
+    from fractions import Fraction
+    return [[sum(Fraction(A[i, k]) * Fraction(B[k, j]) for k in range(A.shape[1]))
+             for j in range(B.shape[1])] for i in range(A.shape[0])]
+
+
+def test_enclose_product_contains_the_exact_products():
+    from fractions import Fraction
+
+    from nmpnn_design._exact import enclose_product
+
+    rng = np.random.default_rng(3)
+    for scale in (1.0, 1e-150, 1e150):
+        A, B = scale * rng.normal(size=(6, 7)), rng.normal(size=(7, 5)) / scale
+        Ar, Br = 1e-9 * np.abs(A), np.zeros_like(B)
+        C, R = enclose_product(A, Ar, B, Br)
+        exact = _exact_product(A, B)
+        # the corners A +- Ar are members of the enclosure: their exact products must lie in it
+        for Ap in (A, A + Ar, A - Ar):
+            ex = _exact_product(Ap, B) if Ap is not A else exact
+            assert all(abs(ex[i][j] - Fraction(C[i, j])) <= Fraction(R[i, j])
+                       for i in range(6) for j in range(5))
+        C0, R0 = enclose_product(A, np.zeros_like(A), B, Br)   # point data: R0 ~ n u |A||B|
+        assert np.all(R0 <= 1e-14 * (np.abs(A) @ np.abs(B)) + 1e-290)
+
+
+def test_prove_spd_float_proves_fails_and_leaves_the_near_singular_case_to_exact_ldl():
+    from nmpnn_design._exact import prove_positive_definite, prove_spd_float
+
+    rng = np.random.default_rng(1)
+    M = rng.normal(size=(30, 30))
+    S = M @ M.T + 0.1 * np.eye(30)
+    assert prove_spd_float(S, np.zeros_like(S))[0]
+    assert prove_spd_float(1e-200 * S, np.zeros_like(S))[0]        # power-of-two scaling
+    # indefinite, and an enclosure wider than the smallest eigenvalue: no proof
+    assert not prove_spd_float(S - 2 * np.linalg.eigvalsh(S)[0] * np.eye(30), 0 * S)[0]
+    lam = np.linalg.eigvalsh(S)[0]
+    assert not prove_spd_float(S, np.full_like(S, 2 * lam / 30))[0]
+    assert prove_spd_float(S, np.full_like(S, 0.5 * lam / 30))[0]
+    # [[1, 1 - e], [1 - e, 1]] has lambda_min = e: e = 2^-52 is below the rounding cost of the
+    # float proof (c ~ 3u tr = 6.7e-16), so it fails there, and exact LDL^T proves it
+    for e, float_ok in ((2.0 ** -52, False), (2.0 ** -40, True)):
+        N = np.array([[1.0, 1.0 - e], [1.0 - e, 1.0]])
+        assert prove_spd_float(N, np.zeros_like(N))[0] is float_ok
+        assert prove_positive_definite(N)[0]
+
+
+def test_verified_solve_encloses_the_exact_solution_and_rejects_singular_systems():
+    import flint
+
+    from nmpnn_design._exact import fmpq_matrix, verified_solve
+
+    rng = np.random.default_rng(4)
+    M, b = rng.normal(size=(8, 8)) + 4 * np.eye(8), rng.normal(size=8)
+    x, rad = verified_solve(M, np.zeros_like(M), b, np.zeros_like(b))
+    exact = fmpq_matrix(M).solve(fmpq_matrix(b[:, None]))
+    assert all(abs(exact[i, 0] - flint.fmpq(*x[i].as_integer_ratio()))
+               <= flint.fmpq(*rad[i].as_integer_ratio()) for i in range(8))
+    assert np.all(rad < 1e-12)
+    S = np.ones((3, 3))
+    assert verified_solve(S, np.zeros_like(S), np.ones(3), np.zeros(3)) is None
+
+
+def test_state_space_float_proof_failing_falls_back_to_ball_arithmetic(monkeypatch):
+    """The precision ladder: when the 53-bit proof is inconclusive the candidate is proved in
+    128-bit ball arithmetic (n > 12) or exact LDL^T (n <= 12); verdicts unchanged."""
+    import nmpnn_design.spr as spr
+
+    rng = np.random.default_rng(11)
+    monkeypatch.setattr(spr, "prove_spd_float", lambda mid, rad: (False, math.inf))
+    for n, method in ((5, "exact rational LDL^T"), (16, "128-bit ball arithmetic")):
+        A, b, c = _ss_system(n, rng, lambda b: b)
+        res = spr.spr_test_ss(A, b, c)
+        assert res.holds and res.route == "kyp-certificate" and method in res.reason
+
+
+def test_certify_float_rejects_a_wrong_candidate():
+    """A P of an SPR system is no certificate for a non-SPR one: the proof must fail."""
+    from nmpnn_design.spr import _certify_float, _pr_riccati
+
+    rng = np.random.default_rng(12)
+    A, b, c = _ss_system(10, rng, lambda b: b)
+    P = _pr_riccati(A, b, c)
+    z = np.zeros_like
+    assert _certify_float(A, z(A), b, z(b), c, z(c), P)
+    assert not _certify_float(A, z(A), b, z(b), -c, z(c), P)
+    assert not _certify_float(-A, z(A), b, z(b), c, z(c), P)         # A not Hurwitz
+    assert not _certify_float(A, np.full_like(A, 1e-2), b, z(b), c, z(c), P)  # too wide
+
+
+def test_state_space_near_the_boundary_is_decided_exactly():
+    """G = c^T (sI - A)^-1 b with c = b + t w across the SPR boundary t*: the fast routes
+    must either agree with the exact TF test or hand over to it (route "sturm")."""
+    from nmpnn_design.spr import _ss_exact, _ss_transfer_function, spr_test_ss
+
+    A = np.array([[-1.0, 2.0], [-2.0, -1.0]])
+    b, w = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    # (sI - A)^-1 e1 = (s + 1, -2)/D, D = s^2 + 2s + 5, so G = (s + a)/D with a = 1 - 2t;
+    # p(x) = Re[(jw + a)(5 - x - 2jw)] = 5a + (2 - a)x: SPR iff 5a > 0 and the x coefficient
+    # (lim w^2 Re G) 2 - a > 0, i.e. -1/2 < t < 1/2 (t = 1/2: G(0) = 0; t = -1/2: p = 10,
+    # weak SPR only)
+    routes = set()
+    for t in (0.0, 0.5 - 2 ** -40, 0.5, 0.5 + 2 ** -40, 0.6, -0.5 + 2 ** -40, -0.5,
+              -0.5 - 2 ** -40):
+        res = spr_test_ss(A, b, b + t * w)
+        ref = spr_test(_ss_transfer_function(*_ss_exact(A, b, b + t * w, 0)))
+        assert res.holds == ref.holds == (-0.5 < t < 0.5), (t, res.reason)
+        routes.add(res.route)
+    assert "sturm" in routes and "kyp-certificate" in routes
+
+
+def test_state_space_rational_entries_use_enclosures():
+    from fractions import Fraction
+
+    from nmpnn_design.spr import spr_test_ss
+
+    A = [[Fraction(-1, 3), Fraction(1, 7)], [Fraction(-1, 7), Fraction(-2, 3)]]
+    res = spr_test_ss(A, [Fraction(1, 3), Fraction(1)], [Fraction(1, 3), Fraction(1)])
+    assert res.holds and res.route == "kyp-certificate"      # A + A^T < 0, c = b: P = I
+    res = spr_test_ss(A, [Fraction(1, 3), Fraction(1)], [Fraction(-1, 3), Fraction(-1)])
+    assert res.holds is False and res.route == "witness"
+
+
+def test_tf_fast_route_gives_the_sturm_numbers():
+    """A coprime SPR TF is certified on the scaled companion form; its fields (margin
+    included) equal those of the Sturm route, forced here by a cancelled stable factor."""
+    # (s^2 + 5s + 5)/((s + 1)(s + 2)(s + 3)): coprime (N has roots -3.62, -1.38),
+    # p(x) = x^2 + 19x + 30 > 0 on x >= 0 (hand: E_N = 5 - x, O_N = 5, E_D = 6 - 6x,
+    # O_D = 11 - x; p = E_N E_D + x O_N O_D), lim w^2 Re G = 1 > 0: SPR
+    num, den = [1, 5, 5], [1, 6, 11, 6]
+    fast = spr_test(num, den)
+    slow = spr_test(np.polymul(num, [1, 4]), np.polymul(den, [1, 4]))   # cancelled (s + 4)
+    assert fast.route == "kyp-certificate" and slow.route == "sturm"
+    assert fast.holds and slow.holds
+    for k in ("margin", "margin_omega", "limit_at_infinity", "is_weak_spr", "is_pr", "hurwitz",
+              "violation_bands", "touching_omegas", "p_x", "relative_degree", "failed_condition"):
+        assert getattr(fast, k) == getattr(slow, k), k
+    assert spr_test(num, den, margin=False).margin is None
+
+
+def test_tf_witness_route_only_without_margin():
+    # (1 - s)/((s + 1)(s + 2)): p(x) = Re[(1 - jw)(2 - x - 3jw)] = 2 - 4x < 0 for w^2 > 1/2
+    num, den = [-1, 1], [1, 3, 2]
+    full = spr_test(num, den)
+    quick = spr_test(num, den, margin=False)
+    assert full.holds is False and full.route == "sturm" and full.violation_bands
+    assert quick.holds is False and quick.route == "witness" and quick.margin is None
+    assert re_g(num, den, quick.witness_omega) < 0
+
+
+def _tf_of_ss(n, seed, c_of_b):
+    """Float TF coefficients (nearest floats of the exact TF) of a seeded _ss_system."""
+    from nmpnn_design.spr import _ss_exact, _ss_transfer_function
+
+    A, b, c = _ss_system(n, np.random.default_rng(seed), c_of_b)
+    G = _ss_transfer_function(*_ss_exact(A, b, c, 0))
+    return [float(v) for v in G.num], [float(v) for v in G.den]
+
+
+def test_tf_modal_enclosures_contain_the_exact_realization():
+    """Both rungs of the ladder (53-bit, and residuals in ball arithmetic) enclose
+    X = W^-1 [A_s W, b_s] and W^T c_s, checked against a 400-bit arb solve."""
+    import flint
+
+    from nmpnn_design.linear import as_rational
+    from nmpnn_design.spr import _arb_of, _ball_floats, _tf_modal_basis, _tf_modal_enclosed
+
+    red = as_rational(*_tf_of_ss(8, 5, lambda b: b), "G").reduced()
+    a, bn, cq, sd, W, d = _tf_modal_basis(red)
+    n = W.shape[0]
+    with flint.ctx.workprec(400):
+        Wa = _arb_of(W)
+        As = flint.arb_mat(n, n, [(float(sd[i]) if j == i + 1 else 0) if i < n - 1
+                                  else flint.arb(flint.fmpq(a[j].numerator, a[j].denominator))
+                                  for i in range(n) for j in range(n)])
+        X = Wa.solve(As * Wa)
+        y = Wa.solve(flint.arb_mat(n, 1, [0] * (n - 1) + [bn]))
+        z = Wa.transpose() * flint.arb_mat(n, 1, [flint.arb(flint.fmpq(v.numerator,
+                                                                        v.denominator))
+                                                  for v in cq])
+    ref = [_ball_floats(M)[0] for M in (X, y, z)]
+    widths = []
+    for prec in (None, 160):
+        enc = _tf_modal_enclosed((a, bn, cq, sd, W, np.ones(n)), prec)
+        for (mid, rad), exact in zip(((enc.A, enc.Ar), (enc.b, enc.br), (enc.c, enc.cr)), ref):
+            assert np.all(np.abs(mid - exact.reshape(mid.shape)) <= rad * (1 + 1e-6) + 1e-300)
+        widths.append(enc.Ar.max())
+    assert widths[1] < widths[0]          # the ball rung is the tighter one
+
+
+def test_tf_order_20_fast_routes_and_the_same_margin_as_sturm():
+    num, den = _tf_of_ss(20, 3, lambda b: b)
+    fast = spr_test(num, den)
+    assert fast.holds and fast.route == "kyp-certificate"
+    from fractions import Fraction
+
+    def times(p):   # p (s + 1/2) exactly
+        p = [Fraction(v) for v in p]
+        return [x + y / 2 for x, y in zip(p + [Fraction(0)], [Fraction(0)] + p)]
+    slow = spr_test(times(num), times(den))        # the common factor s + 1/2: not coprime
+    assert slow.route == "sturm" and slow.holds
+    assert fast.margin == pytest.approx(slow.margin, rel=1e-12)
+    assert fast.margin_omega == pytest.approx(slow.margin_omega, rel=1e-9)
+    num, den = _tf_of_ss(20, 3, lambda b: -b)
+    quick = spr_test(num, den, margin=False)
+    assert quick.holds is False and quick.route == "witness"
+    assert re_g(num, den, quick.witness_omega) < 0
