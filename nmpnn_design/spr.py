@@ -776,11 +776,18 @@ def _tf_modal_enclosed(basis: tuple, prec: Optional[int]) -> Optional[_Enclosed]
     Am[n - 1], Ar[n - 1] = enclosure(a)
     AW, AWr = enclose_product(Am, Ar, W, z(W))
     rhs = np.column_stack([AW, bn * np.eye(n)[:, -1]])
-    sol = verified_solve(W, z(W), rhs, np.column_stack([AWr, np.zeros(n)]))
-    if sol is None:
-        return None
-    X, rad = sol
-    if prec is not None:   # c_f = W^T c_s suffers cancellation: also in ball arithmetic
+    if prec is None:
+        sol = verified_solve(W, z(W), rhs, np.column_stack([AWr, np.zeros(n)]))
+        if sol is None:
+            return None
+        X, rad = sol
+        cm, cr = enclosure(cq)
+        cfm, cfr = enclose_product(W.T, z(W), cm[:, None], cr[:, None])
+    else:                  # c_f = W^T c_s suffers cancellation: also in ball arithmetic
+        try:
+            X = np.linalg.solve(W, rhs)   # X_1 (any float approximation)
+        except np.linalg.LinAlgError:
+            return None
         top = sd[:, None] * W[1:, :]   # rows 1..n-1 of A_s W: powers of two times floats
         if not np.all((top == 0) | (np.abs(top) >= 2.0 ** -1021)):
             return None                  # (exact unless subnormal)
@@ -800,9 +807,6 @@ def _tf_modal_enclosed(basis: tuple, prec: Optional[int]) -> Optional[_Enclosed]
         E, Er = sol
         X = X + C                       # |fl(X + C) - (X + C)| <= u |fl(X + C)|
         rad = _inflate(np.abs(E) + Er + 2.0 ** -52 * np.abs(X), 3)
-    else:
-        cm, cr = enclosure(cq)
-        cfm, cfr = enclose_product(W.T, z(W), cm[:, None], cr[:, None])
     enc = _Enclosed(X[:, :n], rad[:, :n], X[:, n], rad[:, n], cfm.ravel(), cfr.ravel(), None)
     if not all(np.all(np.isfinite(v)) for v in (enc.A, enc.Ar, enc.b, enc.br, enc.c, enc.cr)):
         return None

@@ -639,3 +639,29 @@ def test_tf_order_20_fast_routes_and_the_same_margin_as_sturm():
     quick = spr_test(num, den, margin=False)
     assert quick.holds is False and quick.route == "witness"
     assert re_g(num, den, quick.witness_omega) < 0
+
+
+def test_tf_fast_routes_agree_with_sturm_on_random_systems():
+    """Verdicts of the fast TF routes (certificate / witness) against the Sturm route, forced
+    by an exact common factor (s + 3), on 60 seeded systems sweeping the SPR boundary."""
+    from fractions import Fraction
+
+    from nmpnn_design.spr import _ss_exact, _ss_transfer_function
+
+    def times(p):   # p (s + 3) exactly
+        return [x + 3 * y for x, y in zip(list(p) + [Fraction(0)], [Fraction(0)] + list(p))]
+    rng = np.random.default_rng(17)
+    routes = set()
+    for i in range(60):
+        n = 1 + i % 6
+        A = rng.normal(size=(n, n)) - 1.5 * np.eye(n)
+        b, w = rng.normal(size=n), rng.normal(size=n)
+        G = _ss_transfer_function(*_ss_exact(A, b, b + 0.15 * (i % 8) * w, 0))
+        for margin in (True, False):
+            fast = spr_test(G.num, G.den, margin=margin)
+            routes.add(fast.route)
+            ref = spr_test(times(G.num), times(G.den))
+            assert ref.route == "sturm" and fast.holds == ref.holds, (i, fast.reason, ref.reason)
+            if margin:
+                assert fast.margin == pytest.approx(ref.margin, rel=1e-9, abs=1e-12)
+    assert {"kyp-certificate", "witness", "sturm"} <= routes
