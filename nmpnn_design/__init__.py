@@ -43,6 +43,8 @@ _API = {
     "check_contraction": "contraction", "design_internal": "internal",
     "error_dynamics": "linear", "error_dynamics_from_spec": "linear",
     "spr_test": "spr", "kyp_certificate": "spr", "synthesize_spr": "spr",
+    "passivity_indices": "passivity", "plot_passivity": "passivity",
+    "statespace_tf": "linear", "closed_loop_nlsys": "interop", "nlsys_response": "interop",
     "check_small_gain": "smallgain", "prove": "interval", "replay_proof": "interval",
     # controller, simulation, export, plots
     "build_controller": "controller", "export_controller": "export",

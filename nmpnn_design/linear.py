@@ -12,7 +12,9 @@ printed.  Polynomials are given highest power first, as in MATLAB/python-control
 
 Contents
 --------
-* :class:`RationalTF` -- exact SISO transfer function N/D.
+* :class:`RationalTF` -- exact SISO transfer function N/D (``to_control()``).
+* :func:`statespace_tf` -- the exact TF of a realization (a python-control ``StateSpace``
+  included), by exact characteristic polynomials; :func:`as_rational` uses it.
 * :func:`hurwitz_test` -- Routh-Hurwitz in exact rationals, failing root reported.
 * :func:`error_dynamics` -- G(s) of eq. (27), rho of eq. (28), degree rule (29),
   Gbar = G T of eq. (31) with p = 2 deg(D_L) + r, the realization (32), and the
@@ -31,7 +33,8 @@ import flint
 import numpy as np
 
 from . import _format
-from ._exact import fmpq_of, fraction_of_decimal, fraction_of_fmpq
+from ._exact import (fmpq_matrix, fmpq_of, fraction_of_decimal, fraction_of_float,
+                     fraction_of_fmpq)
 from ._validate import relative_degree
 from .errors import InputError
 from .results import dataclass_to_dict
@@ -41,7 +44,8 @@ __all__ = ["exact_number", "as_poly", "to_fmpq", "from_fmpq", "degree", "poly_fl
            "integer_poly", "roots", "roots_float", "even_odd_parts", "X", "real_part_numerator",
            "imag_part_numerator", "magnitude_squared", "evaluate", "HalflineRoot", "halfline_roots",
            "leading", "positive_on_halfline", "nonnegative_on_halfline", "HalflineMinimum",
-           "ratio_minimum", "RationalTF", "as_rational", "as_polynomial_tf", "HurwitzResult",
+           "ratio_minimum", "RationalTF", "is_statespace", "statespace_tf", "as_rational",
+           "as_polynomial_tf", "HurwitzResult",
            "routh_column", "hurwitz_test", "FilterCheck", "check_filter", "Realization",
            "companion_realization", "ErrorDynamics", "error_dynamics", "error_dynamics_from_spec"]
 
@@ -389,9 +393,92 @@ class RationalTF(Brief):
                 "text": str(self)}
 
 
+# ----------------------------------------------------------------------------------------
+# state-space models, read exactly
+# ----------------------------------------------------------------------------------------
+
+
+def is_statespace(value) -> bool:
+    """A python-control ``StateSpace`` (duck-typed: attributes A, B, C, D)."""
+    return all(hasattr(value, k) for k in ("A", "B", "C", "D"))
+
+
+def _unpack_statespace(A, b, c, d) -> tuple:
+    """(A, b, c, d) from a python-control SISO ``StateSpace`` given as A (else unchanged)."""
+    if b is None and c is None and is_statespace(A):
+        if getattr(A, "dt", 0) not in (0, None):
+            raise InputError("only continuous-time systems are supported", "A")
+        if A.B.shape[1] != 1 or A.C.shape[0] != 1:
+            raise InputError("only SISO systems are supported", "A")
+        A, b, c, d = A.A, A.B, A.C, A.D[0, 0]
+    return A, b, c, d
+
+
+def _exact_real(v, name: str) -> Fraction:
+    """A real number exactly (a float is its binary value); InputError naming ``name``."""
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, Fraction)):
+        raise InputError(f"entry {v!r} is not a real number", name)
+    if isinstance(v, numbers.Integral):
+        return Fraction(int(v))
+    if isinstance(v, Fraction):
+        return v
+    if not math.isfinite(float(v)):
+        raise InputError(f"entry {v!r} is not finite", name)
+    return fraction_of_float(v)
+
+
+def _ss_exact(A, b, c, d) -> tuple:
+    """(Aq, bq, cq, d) exact: floats read exactly (their binary value), ints and Fractions
+    as they are; b, c as n x 1 columns.  Accepts a python-control SISO ``StateSpace`` as A."""
+    A, b, c, d = _unpack_statespace(A, b, c, d)
+    exact = _exact_real
+    Am = np.asarray(A, dtype=object)
+    if Am.ndim != 2 or Am.shape[0] != Am.shape[1] or Am.shape[0] == 0:
+        raise InputError(f"must be a non-empty square matrix, got shape {Am.shape}", "A")
+    n = Am.shape[0]
+    vecs = []
+    for name, v in (("b", b), ("c", c)):
+        arr = np.asarray(v, dtype=object).ravel() if v is not None else np.array([])
+        if arr.size != n:
+            raise InputError(f"must have {n} entries (A is {n} x {n}), got {arr.size}", name)
+        vecs.append(fmpq_matrix([[exact(x, name)] for x in arr.tolist()]))
+    Aq = fmpq_matrix([[exact(x, "A") for x in row] for row in Am.tolist()])
+    return Aq, vecs[0], vecs[1], exact(np.asarray(d, dtype=object).ravel()[0] if np.ndim(d)
+                                       else d, "d")
+
+
+def _ss_transfer_function(Aq, bq, cq, d: Fraction) -> RationalTF:
+    """The exact TF of the realization: D = det(sI - A), N = det(sI - A + b cᵀ) - D + d D
+    (matrix determinant lemma)."""
+    den = Aq.charpoly()
+    num = (Aq - bq * cq.transpose()).charpoly() - den + fmpq_of(d) * den
+    return RationalTF(from_fmpq(num), from_fmpq(den))
+
+
+def statespace_tf(A, b=None, c=None, d=0) -> RationalTF:
+    """The exact transfer function cᵀ(sI - A)⁻¹b + d of a SISO realization.
+
+    The entries are read exactly (a float is the binary number it is, not its decimal
+    rounding) and N, D are computed by exact characteristic polynomials
+    (:func:`_ss_transfer_function`), never through float ``ss2tf``; D = det(sI - A), so
+    uncontrollable or unobservable modes stay as common factors of N/D.
+
+    Parameters
+    ----------
+    A : (n, n) array, or a python-control SISO ``StateSpace`` (then b, c, d omitted)
+    b, c : length-n arrays
+    d : number
+    """
+    return _ss_transfer_function(*_ss_exact(A, b, c, d))
+
+
 def as_rational(num, den=None, name: str = "G", require_proper: bool = True) -> RationalTF:
     """A :class:`RationalTF` from ``(num, den)`` lists, a ``(num, den)`` pair, a
-    python-control SISO ``TransferFunction`` or a :class:`RationalTF`.
+    python-control SISO ``TransferFunction`` or ``StateSpace``, or a :class:`RationalTF`.
+
+    A ``StateSpace`` is converted exactly on its realization (:func:`statespace_tf`:
+    floats taken as the binary numbers they are, exact characteristic polynomials), so
+    its hidden modes appear as common factors.
 
     Raises :class:`InputError` for a zero denominator, MIMO or discrete-time
     systems, and (``require_proper``) an improper transfer function.
@@ -399,6 +486,11 @@ def as_rational(num, den=None, name: str = "G", require_proper: bool = True) -> 
     if den is None:
         if isinstance(num, RationalTF):
             tf = num
+        elif is_statespace(num):
+            try:
+                tf = statespace_tf(num)
+            except InputError as exc:
+                raise InputError(str(exc), name) from None
         elif hasattr(num, "num") and hasattr(num, "den") and hasattr(num, "dt"):
             if num.dt not in (0, None):
                 raise InputError("only continuous-time transfer functions are supported", name)
@@ -412,7 +504,7 @@ def as_rational(num, den=None, name: str = "G", require_proper: bool = True) -> 
                             as_poly(num[1], f"{name}.den"))
         else:
             raise InputError("give num and den coefficient lists, a (num, den) pair or a "
-                             "python-control TransferFunction", name)
+                             "python-control TransferFunction or StateSpace", name)
     else:
         tf = RationalTF(as_poly(num, f"{name}.num", allow_zero=True), as_poly(den, f"{name}.den"))
     if require_proper and not tf.is_proper:
@@ -422,8 +514,10 @@ def as_rational(num, den=None, name: str = "G", require_proper: bool = True) -> 
 
 
 def as_polynomial_tf(value, name: str) -> Poly:
-    """A polynomial from a coefficient list or a TransferFunction with constant denominator."""
-    if hasattr(value, "num") and hasattr(value, "den") and hasattr(value, "dt"):
+    """A polynomial from a coefficient list or a TransferFunction (or static StateSpace)
+    with constant denominator."""
+    if is_statespace(value) or (hasattr(value, "num") and hasattr(value, "den")
+                                and hasattr(value, "dt")):
         tf = as_rational(value, name=name, require_proper=False)
         if degree(tf.den) != 0:
             raise InputError("must be a polynomial (constant denominator); T(s) is the "
@@ -723,6 +817,12 @@ class Realization(Brief):
     def _headline(self) -> str:
         return "controllable canonical form (A, b, c), eq. (32)"
 
+    def to_control(self):
+        """python-control ``StateSpace`` (A, b, cᵀ, 0) of the float entries."""
+        import control
+
+        return control.ss(self.A, self.b[:, None], self.c[None, :], [[0.0]])
+
     def to_dict(self) -> dict:
         return dataclass_to_dict(self, exclude=("A_exact", "b_exact", "c_exact"))
 
@@ -856,6 +956,15 @@ class ErrorDynamics(Verdict):
             "Tinv_no_overshoot": self.filter.overshoot_holds is True,
         }
 
+    def to_control(self) -> dict:
+        """python-control objects: ``"G"``, ``"Gbar"``, ``"L"`` (N_L/D_L), ``"G_ad"``
+        (``TransferFunction``) and ``"realization"`` (``StateSpace`` of eq. (32), None when
+        Gbar is not strictly proper)."""
+        return {"G": self.G.to_control(), "Gbar": self.Gbar.to_control(),
+                "L": RationalTF(self.N_L, self.D_L).to_control(),
+                "G_ad": RationalTF(self.N_ad, self.D_ad).to_control(),
+                "realization": None if self.realization is None else self.realization.to_control()}
+
     def summary(self) -> str:
         lines = [f"G(s)    = {self.G}   (rho = {self.rho})",
                  f"Gbar(s) = {self.Gbar}   (order {self.order}, p = {self.p}, "
@@ -886,9 +995,10 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
     ----------
     r : int
         Relative degree of the plant (eq. 1), r >= 1.
-    L : (N_L, D_L) pair of coefficient lists, or TransferFunction
-        Linear compensator u_L = (N_L / D_L) e, eq. (24); must be proper.
-    G_ad : (N_ad, D_ad) pair, or TransferFunction
+    L : (N_L, D_L) pair of coefficient lists, or python-control TransferFunction / StateSpace
+        Linear compensator u_L = (N_L / D_L) e, eq. (24); must be proper.  A StateSpace is
+        converted exactly on its realization (:func:`statespace_tf`).
+    G_ad : (N_ad, D_ad) pair, or TransferFunction / StateSpace
         Error filter e~ = (N_ad / D_ad) e, eq. (25); must be proper.
     T : coefficient list or TransferFunction with constant denominator
         The polynomial T(s) of eqs. (29)-(31).
@@ -896,7 +1006,8 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
     Returns
     -------
     ErrorDynamics
-        G of eq. (27), rho (28), rule (29), Gbar = G T (31), realization (32), checks.
+        G of eq. (27), rho (28), rule (29), Gbar = G T (31), realization (32), checks;
+        :meth:`ErrorDynamics.to_control` gives them back as python-control objects.
     """
     r = relative_degree(r, "r")
     Ltf = as_rational(L, name="L")

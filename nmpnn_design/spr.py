@@ -54,7 +54,7 @@ import scipy.linalg as sla
 
 from ._exact import (EXACT_LDL_MAX_ORDER, _inflate, enclose_product, enclosure,
                      float_matrix as _fmat, fmpq_matrix as _qmat, fraction_of_decimal,
-                     fraction_of_float, fraction_of_fmpq as _fr, prove_lyapunov_pair,
+                     fraction_of_fmpq as _fr, prove_lyapunov_pair,
                      prove_positive_definite, prove_spd_float, rational_of_ball as _rational,
                      verified_solve)
 from ._validate import positive_number, relative_degree
@@ -64,7 +64,8 @@ from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_od
                      halfline_roots, hurwitz_test, imag_part_numerator, leading,
                      magnitude_squared, nonnegative_on_halfline, poly_floats, poly_str,
                      positive_on_halfline, ratio_minimum, real_part_numerator, to_fmpq,
-                     companion_realization)
+                     companion_realization, is_statespace, _exact_real, _ss_exact,
+                     _ss_transfer_function, _unpack_statespace)
 from .results import dataclass_to_dict
 from .verdict import Verdict
 
@@ -343,7 +344,7 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
     A python-control ``StateSpace`` given as ``num`` is decided by :func:`spr_test_ss`
     on its realization (not through TF coefficients).
     """
-    if den is None and all(hasattr(num, k) for k in ("A", "B", "C", "D")):
+    if den is None and is_statespace(num):
         return spr_test_ss(num, omega_ref=omega_ref)
     omega_ref = positive_number(omega_ref, "omega_ref")
     G = as_rational(num, den, "G")
@@ -594,50 +595,6 @@ def _re_g_ball(Aq, bq, cq, omega: Fraction) -> flint.arb:
 
 #: Coefficient span max|c| / min|c| (non-zero coefficients) above which a TF input warns.
 TF_SPAN_WARNING = 1e15
-
-
-def _unpack_statespace(A, b, c, d) -> tuple:
-    """(A, b, c, d) from a python-control SISO ``StateSpace`` given as A (else unchanged)."""
-    if b is None and c is None and all(hasattr(A, k) for k in ("A", "B", "C", "D")):
-        if getattr(A, "dt", 0) not in (0, None):
-            raise InputError("only continuous-time systems are supported", "A")
-        if A.B.shape[1] != 1 or A.C.shape[0] != 1:
-            raise InputError("only SISO systems are supported", "A")
-        A, b, c, d = A.A, A.B, A.C, A.D[0, 0]
-    return A, b, c, d
-
-
-def _exact_real(v, name: str) -> Fraction:
-    """A real number exactly (a float is its binary value); InputError naming ``name``."""
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (numbers.Real, Fraction)):
-        raise InputError(f"entry {v!r} is not a real number", name)
-    if isinstance(v, numbers.Integral):
-        return Fraction(int(v))
-    if isinstance(v, Fraction):
-        return v
-    if not math.isfinite(float(v)):
-        raise InputError(f"entry {v!r} is not finite", name)
-    return fraction_of_float(v)
-
-
-def _ss_exact(A, b, c, d) -> tuple:
-    """(Aq, bq, cq, d) exact: floats read exactly (their binary value), ints and Fractions
-    as they are; b, c as n x 1 columns.  Accepts a python-control SISO ``StateSpace`` as A."""
-    A, b, c, d = _unpack_statespace(A, b, c, d)
-    exact = _exact_real
-    Am = np.asarray(A, dtype=object)
-    if Am.ndim != 2 or Am.shape[0] != Am.shape[1] or Am.shape[0] == 0:
-        raise InputError(f"must be a non-empty square matrix, got shape {Am.shape}", "A")
-    n = Am.shape[0]
-    vecs = []
-    for name, v in (("b", b), ("c", c)):
-        arr = np.asarray(v, dtype=object).ravel() if v is not None else np.array([])
-        if arr.size != n:
-            raise InputError(f"must have {n} entries (A is {n} x {n}), got {arr.size}", name)
-        vecs.append(_qmat([[exact(x, name)] for x in arr.tolist()]))
-    Aq = _qmat([[exact(x, "A") for x in row] for row in Am.tolist()])
-    return Aq, vecs[0], vecs[1], exact(np.asarray(d, dtype=object).ravel()[0] if np.ndim(d)
-                                       else d, "d")
 
 
 @dataclass(frozen=True, eq=False)
@@ -970,14 +927,6 @@ def _decide_enclosed(enc: _Enclosed, witness: bool = True) -> tuple:
     return (None,)
 
 
-def _ss_transfer_function(Aq, bq, cq, d: Fraction) -> RationalTF:
-    """The exact TF of the realization: D = det(sI - A), N = det(sI - A + b cᵀ) - D + d D
-    (matrix determinant lemma)."""
-    den = Aq.charpoly()
-    num = (Aq - bq * cq.transpose()).charpoly() - den + fmpq_of(d) * den
-    return RationalTF(from_fmpq(num), from_fmpq(den))
-
-
 def _relative_degree_ss(Aq, bq, cq) -> int:
     """Smallest k >= 1 with cᵀA^{k-1}b != 0 (exact); n + 1 when G = 0."""
     v = bq
@@ -1203,6 +1152,15 @@ class KYPResult(Verdict):
                          f"{self.frequency.reason}")
         return "\n".join(lines)
 
+    def to_control(self):
+        """The realization (A, b, cᵀ, 0) the certificate is about, as a python-control
+        ``StateSpace`` (None when no realization was built)."""
+        if self.A is None:
+            return None
+        import control
+
+        return control.ss(self.A, self.b[:, None], self.c[None, :], [[0.0]])
+
     def to_dict(self) -> dict:
         return dataclass_to_dict(self) | {"status": self.status} | self.protocol_dict()
 
@@ -1367,7 +1325,10 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
 
     Parameters
     ----------
-    num, den : see :func:`spr_test`.
+    num, den : see :func:`spr_test`; a python-control ``StateSpace`` is converted exactly
+        on its realization (:func:`nmpnn_design.linear.statespace_tf`; hidden modes kept
+        as common factors) and the certificate is built on the controllable canonical
+        form of the reduced exact TF (``to_control()`` gives that realization back).
     kappas : sequence of float > 1
         Condition-number bounds tried in turn.
     tol : float
