@@ -10,17 +10,31 @@
     ``with_header``).  ``controller`` is left out when b̂⁻¹ has no closed form
     (it contains a Newton rootfinder, which CasADi cannot generate);
     ``controller_step`` always has C code (unrolled Newton).
+``nmpnn_controller_main.c``, ``<function>_in.txt``, ``<function>_out.txt`` (``driver=True``)
+    Standalone C driver (CodeGenerator option ``main``): ``./driver <function>``
+    reads the input nonzeros from stdin in the format of
+    ``casadi.Function.generate_in`` and prints the output nonzeros in the format
+    of ``generate_out``; the two text files are the first test vector of each
+    Function in those formats.
+``nmpnn_controller_mex.c`` (``mex=True``)
+    MATLAB MEX gateway (option ``mex``): ``mex nmpnn_controller_mex.c``, then
+    ``nmpnn_controller_mex('controller_step', xc, y, eta, taps, law)``.
+``nmpnn_controller_sfun.c``, ``nmpnn_controller_sfun.h``, ``sfun_<function>.c`` (``sfunction=True``)
+    Simulink level-2 C S-functions (option ``with_sfunction``), one block per
+    Function, ports in the Function's input/output order.
 ``interface.json``
     Machine-readable layout: state slices, signal/tap/ζ names, Td, mode, laws.
 ``test_vectors.json``
     Random inputs and the outputs of the Python Functions (floats written with
-    ``repr``, i.e. exactly), for checking a port.
+    ``repr``, i.e. exactly), for checking a port; inputs in ``fn.name_in()``
+    order, outputs in ``fn.name_out()`` order.
 ``README.md``
     Inputs, outputs and state layout in words.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,9 +48,14 @@ from .errors import InputError
 from .results import dataclass_to_dict
 from .verdict import Brief
 
-__all__ = ["C_BASENAME", "ExportResult", "random_inputs", "evaluate_named", "export_controller"]
+__all__ = ["C_BASENAME", "C_TARGETS", "ExportResult", "random_inputs", "evaluate_named", "export_controller"]
 
 C_BASENAME = "nmpnn_controller"
+
+#: Extra C targets: keyword of :func:`export_controller` -> (file suffix, CodeGenerator options).
+C_TARGETS = {"driver": ("_main", {"main": True}),
+             "mex": ("_mex", {"mex": True}),
+             "sfunction": ("_sfun", {"with_sfunction": True})}
 
 
 @dataclass(frozen=True, kw_only=True, repr=False)
@@ -48,7 +67,10 @@ class ExportResult(Brief):
     directory : str
     files : dict
         Role -> path (``"controller"``, ``"controller_step"``, ``"c_source"``,
-        ``"c_header"``, ``"interface"``, ``"test_vectors"``, ``"readme"``).
+        ``"c_header"``, ``"interface"``, ``"test_vectors"``, ``"readme"``; with
+        the extra targets ``"driver_source"``, ``"<function>_in"``,
+        ``"<function>_out"``, ``"mex_source"``, ``"sfunction_source"``,
+        ``"sfunction_header"``, ``"sfunction_<function>"``).
     c_functions : tuple
         Names of the Functions in the C file.
     skipped_c : dict
@@ -101,13 +123,14 @@ def random_inputs(controller: Controller, fn: ca.Function, rng: np.random.Genera
 
 
 def evaluate_named(fn: ca.Function, inputs: dict) -> dict:
-    """Outputs of ``fn`` by name as flat float arrays."""
+    """Outputs of ``fn`` by name as flat float arrays, in ``fn.name_out()`` order."""
     out = fn.call({k: ca.DM(np.asarray(v, float)) for k, v in inputs.items()})
-    return {k: np.array(v, dtype=float).ravel(order="F") for k, v in out.items()}
+    return {k: np.array(out[k], dtype=float).ravel(order="F") for k in fn.name_out()}
 
 
 def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: int = 8,
-                      seed: int = 0) -> ExportResult:
+                      seed: int = 0, driver: bool = True, mex: bool = True,
+                      sfunction: bool = True) -> ExportResult:
     """Write the controller's Functions, C code, README and test vectors into ``out_dir``.
 
     Parameters
@@ -122,12 +145,20 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
     n_vectors : int
         Random test vectors per Function.
     seed : int
+    driver, mex, sfunction : bool
+        Also write the standalone C driver (with its ``generate_in`` /
+        ``generate_out`` files), the MATLAB MEX source, the Simulink
+        S-functions (:data:`C_TARGETS`).
     """
     if not isinstance(controller, Controller):
         raise InputError(f"must be a Controller (build_controller), got {type(controller).__name__}",
                          "controller")
     if isinstance(n_vectors, bool) or not isinstance(n_vectors, int) or n_vectors < 1:
         raise InputError(f"must be a positive integer, got {n_vectors!r}", "n_vectors")
+    targets = {"driver": driver, "mex": mex, "sfunction": sfunction}
+    for key, value in targets.items():
+        if not isinstance(value, bool):
+            raise InputError(f"must be True or False, got {value!r}", key)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     functions = _functions(controller)
@@ -138,18 +169,18 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
         files[name] = str(path)
 
     skipped = {}
-    cg = ca.CodeGenerator(f"{C_BASENAME}.c", {"with_header": True})
-    c_functions = []
-    for name, fn in functions.items():
-        if name == "controller" and controller.inverse_method == "rootfinder":
-            skipped[name] = ("contains CasADi's Newton rootfinder for b̂⁻¹ (no code generation); "
-                             "use controller_step, which unrolls Newton")
-            continue
-        cg.add(fn)
-        c_functions.append(name)
-    cg.generate(str(out) + "/")
-    files["c_source"] = str(out / f"{C_BASENAME}.c")
+    if controller.inverse_method == "rootfinder":
+        skipped["controller"] = ("contains CasADi's Newton rootfinder for b̂⁻¹ (no code generation); "
+                                 "use controller_step, which unrolls Newton")
+    c_functions = {name: fn for name, fn in functions.items() if name not in skipped}
+    files["c_source"] = _generate_c(c_functions, out, C_BASENAME, {"with_header": True})
     files["c_header"] = str(out / f"{C_BASENAME}.h")
+    for target in (t for t, wanted in targets.items() if wanted):
+        suffix, options = C_TARGETS[target]
+        files[f"{target}_source"] = _generate_c(c_functions, out, C_BASENAME + suffix, options)
+    if sfunction:
+        files["sfunction_header"] = str(out / f"{C_BASENAME}_sfun.h")
+        files.update({f"sfunction_{name}": str(out / f"sfun_{name}.c") for name in c_functions})
 
     interface = _interface(controller, spec)
     files["interface"] = _write_json(out / "interface.json", interface)
@@ -168,13 +199,38 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
             cases.append({"inputs": {k: np.asarray(v, float).ravel().tolist() for k, v in inputs.items()},
                           "outputs": {k: v.tolist() for k, v in outputs.items()}})
         vectors[name] = cases
+        if driver and name in c_functions:
+            files[f"{name}_in"], files[f"{name}_out"] = _driver_files(fn, cases[0], out / name)
     files["test_vectors"] = _write_json(out / "test_vectors.json",
                                         {"format": "nmpnn-design test vectors 1", "functions": vectors})
     readme = out / "README.md"
-    readme.write_text(_readme(controller, spec, c_functions, skipped, n_vectors), encoding="utf-8")
+    readme.write_text(_readme(controller, spec, tuple(c_functions), skipped, n_vectors, targets),
+                      encoding="utf-8")
     files["readme"] = str(readme)
     return ExportResult(directory=str(out), files=files, c_functions=tuple(c_functions), skipped_c=skipped,
                         n_vectors=n_vectors)
+
+
+def _generate_c(functions: dict, out: Path, basename: str, options: dict) -> str:
+    """Generate ``basename.c`` (and what ``options`` add) with every Function of ``functions`` in ``out``.
+
+    CasADi 3.8 writes the ``sfun_<function>.c`` files of ``with_sfunction`` into
+    the working directory whatever the prefix of ``generate``, hence the chdir.
+    """
+    cg = ca.CodeGenerator(f"{basename}.c", options)
+    for fn in functions.values():
+        cg.add(fn)
+    with contextlib.chdir(out):
+        cg.generate("")
+    return str(out / f"{basename}.c")
+
+
+def _driver_files(fn: ca.Function, case: dict, stem: Path) -> tuple:
+    """``stem_in.txt`` / ``stem_out.txt``: one test vector in the driver's text format."""
+    path_in, path_out = f"{stem}_in.txt", f"{stem}_out.txt"
+    fn.generate_in(path_in, [ca.DM(case["inputs"][k]) for k in fn.name_in()])
+    fn.generate_out(path_out, [ca.DM(case["outputs"][k]) for k in fn.name_out()])
+    return path_in, path_out
 
 
 def _write_json(path: Path, data) -> str:
@@ -196,7 +252,30 @@ def _interface(controller: Controller, spec) -> dict:
     return d
 
 
-def _readme(controller: Controller, spec, c_functions, skipped, n_vectors) -> str:
+def _targets_text(c_functions, targets) -> str:
+    """README paragraphs of the extra C targets that were written."""
+    step = "controller_step"                      # always generatable (unrolled Newton)
+    text = {
+        "driver": f"""- `{C_BASENAME}_main.c`: standalone driver (CasADi `main`).  Build
+  `gcc -O2 {C_BASENAME}_main.c -o driver -lm`, run `./driver {step} < {step}_in.txt`:
+  it reads the nonzeros of all inputs (whitespace separated, in input order) from stdin and
+  prints the nonzeros of all outputs (in output order) on one line.  `<function>_in.txt` /
+  `<function>_out.txt` hold the first test vector in these formats
+  (`casadi.Function.generate_in` / `generate_out` write and read them).""",
+        "mex": f"""- `{C_BASENAME}_mex.c`: MATLAB MEX gateway (CasADi `mex`).  In MATLAB:
+  `mex {C_BASENAME}_mex.c`, then e.g.
+  `[xc_next, u, signals, taps_next] = {C_BASENAME}_mex('{step}', xc, y, eta, taps, law)`.""",
+        "sfunction": f"""- `{C_BASENAME}_sfun.c` / `.h` and {", ".join(f"`sfun_{f}.c`" for f in c_functions)}: Simulink
+  level-2 C S-functions (CasADi `with_sfunction`; `real_T`/`int_T` types), one block per
+  Function, input and output ports in the order of the signatures below, all inputs direct
+  feedthrough, inherited sample time, no internal state: feed `xc_next`/`taps_next` back through
+  Unit Delay blocks (initial value `xc0`).  Build in MATLAB:
+  `mex sfun_{step}.c {C_BASENAME}_sfun.c`.""",
+    }
+    return "".join("\n" + text[t] for t, wanted in targets.items() if wanted)
+
+
+def _readme(controller: Controller, spec, c_functions, skipped, n_vectors, targets) -> str:
     c = controller
     layout_rows = "\n".join(f"| `{k}` | {s.start} | {s.stop} | {s.stop - s.start} |"
                             for k, s in c.state_layout.items())
@@ -205,6 +284,7 @@ def _readme(controller: Controller, spec, c_functions, skipped, n_vectors) -> st
     signals = ", ".join(f"`{s}`" for s in c.signal_names)
     skipped_text = "".join(f"\n- `{k}` has no C code: {v}." for k, v in skipped.items())
     name = getattr(spec, "name", "the given design")
+    targets_text = _targets_text(c_functions, targets)
     return f"""# nmpnn-design controller export ({name})
 
 Adaptive NN output-feedback controller of the paper (Sections 4-5), written by
@@ -219,10 +299,15 @@ m = {c.mlp.m} hidden tanh neurons; ζ has {c.n_zeta} entries: {zeta}.
   (CasADi calling convention: `int f(const casadi_real** arg, casadi_real** res,
   casadi_int* iw, casadi_real* w, int mem)`; `f_work` gives the work sizes).
   Compile e.g. `gcc -O2 -shared -fPIC {C_BASENAME}.c -o lib{C_BASENAME}.so -lm`
-  and load with `casadi.external("controller", "./lib{C_BASENAME}.so")`.{skipped_text}
+  and load with `casadi.external("controller", "./lib{C_BASENAME}.so")`.{skipped_text}{targets_text}
 - `interface.json`: the layout below and the initial state `xc0`, machine-readable.
 - `test_vectors.json`: {n_vectors} random input sets per Function and the outputs of the
-  Python Functions (compare a port against them).
+  Python Functions (compare a port against them); inputs and outputs in the order of the
+  signatures below.
+
+The tests of nmpnn-design build the driver with gcc and compare it with the Python Functions
+(relative error ≤ 1e-12), and compile the MEX and S-function sources with gcc against minimal
+stand-ins of `mex.h` / `simstruc.h`; they are not run inside MATLAB or Simulink.
 
 ## `controller(xc, y, eta, taps, u_now, law) -> (xc_dot, u, signals)`
 

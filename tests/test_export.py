@@ -1,11 +1,14 @@
-"""Export: generated C compiled with -Wall -Werror and loaded back, .casadi in a fresh process,
-test vectors, README, and the ``export`` command."""
+"""Export: generated C compiled with -Wall -Werror and loaded back, the standalone C driver built
+and run against the Python Functions, the MEX and S-function sources compiled against stand-in
+headers (MATLAB/Simulink are not available: only that they compile is verified), .casadi in a
+fresh process, test vectors in the Functions' order, README, and the ``export`` command."""
 
 import json
 import shutil
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -48,8 +51,13 @@ def library(exported):
 def test_export_writes_every_artefact(exported):
     _, ctrl, result, out = exported
     names = {p.name for p in out.iterdir()}
-    assert {"controller.casadi", "controller_step.casadi", "nmpnn_controller.c",
-            "nmpnn_controller.h", "interface.json", "test_vectors.json", "README.md"} <= names
+    assert names == {"controller.casadi", "controller_step.casadi", "nmpnn_controller.c",
+                     "nmpnn_controller.h", "interface.json", "test_vectors.json", "README.md",
+                     "nmpnn_controller_main.c", "controller_in.txt", "controller_out.txt",
+                     "controller_step_in.txt", "controller_step_out.txt", "nmpnn_controller_mex.c",
+                     "nmpnn_controller_sfun.c", "nmpnn_controller_sfun.h", "sfun_controller.c",
+                     "sfun_controller_step.c"}
+    assert {Path(p).name for p in result.files.values()} == names
     assert result.c_functions == ("controller", "controller_step") and not result.skipped_c
     header = (out / "nmpnn_controller.h").read_text()
     assert "int controller(const casadi_real** arg" in header and "controller_step_work" in header
@@ -59,7 +67,9 @@ def test_export_writes_every_artefact(exported):
         {"xc": 326, "y": 1, "eta": 1, "taps": 5, "u_now": 1, "law": 2}
     np.testing.assert_array_equal(interface["xc0"], ctrl.xc0)
     readme = (out / "README.md").read_text()
-    for word in ("xc_dot", "taps_next", "| `Psi_f` | 185 | 325 | 140 |", "u(t_k^-)", "L+ad-R"):
+    for word in ("xc_dot", "taps_next", "| `Psi_f` | 185 | 325 | 140 |", "u(t_k^-)", "L+ad-R",
+                 "./driver controller_step < controller_step_in.txt", "mex nmpnn_controller_mex.c",
+                 "mex sfun_controller_step.c nmpnn_controller_sfun.c", "not run inside MATLAB"):
         assert word in readme
     assert result.to_dict()["n_vectors"] == 4
 
@@ -85,10 +95,163 @@ def test_test_vectors_reproduce_the_python_functions(exported):
     data = json.loads(open(result.files["test_vectors"]).read())
     for name, fn in (("controller", ctrl.function), ("controller_step", ctrl.step_function)):
         assert len(data["functions"][name]) == 4
+        assert list(fn.name_out()) != sorted(fn.name_out())    # CasADi's call(dict) returns sorted keys
         for case in data["functions"][name]:
+            assert list(case["inputs"]) == list(fn.name_in())
+            assert list(case["outputs"]) == list(fn.name_out())
             got = evaluate_named(fn, case["inputs"])
             for key, value in case["outputs"].items():
                 np.testing.assert_array_equal(got[key], value)
+
+
+def _run_driver(driver, name, path_in):
+    with open(path_in) as stdin:
+        return subprocess.run([str(driver), name], stdin=stdin, capture_output=True, text=True, timeout=60)
+
+
+def test_standalone_c_driver_equals_the_python_functions(exported, tmp_path):
+    _, ctrl, result, out = exported
+    driver = tmp_path / "driver"
+    proc = subprocess.run(["gcc", "-Wall", "-Werror", "-O0", result.files["driver_source"], "-o", str(driver),
+                           "-lm"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    rng = np.random.default_rng(7)
+    for name, fn in (("controller", ctrl.function), ("controller_step", ctrl.step_function)):
+        # the exported pair: the driver's stdout is the written _out.txt up to 1e-12
+        proc = _run_driver(driver, name, result.files[f"{name}_in"])
+        assert proc.returncode == 0, proc.stderr
+        (tmp_path / f"{name}.txt").write_text(proc.stdout)
+        got, ref = fn.generate_out(str(tmp_path / f"{name}.txt")), fn.generate_out(result.files[f"{name}_out"])
+        for key, g, r in zip(fn.name_out(), got, ref):
+            np.testing.assert_allclose(np.array(g), np.array(r), rtol=1e-12, atol=1e-14, err_msg=key)
+        for k in range(3):                            # fresh inputs through generate_in
+            inputs = random_inputs(ctrl, fn, rng)
+            path_in = tmp_path / f"{name}_{k}_in.txt"
+            fn.generate_in(str(path_in), [ca.DM(inputs[key]) for key in fn.name_in()])
+            proc = _run_driver(driver, name, path_in)
+            assert proc.returncode == 0, proc.stderr
+            values = np.array(proc.stdout.split(), dtype=float)
+            ref = evaluate_named(fn, inputs)
+            np.testing.assert_allclose(values, np.concatenate(list(ref.values())), rtol=1e-12, atol=1e-14)
+    assert _run_driver(driver, "nonexistent", result.files["controller_in"]).returncode == 1
+    short = tmp_path / "short_in.txt"
+    short.write_text("1.0\n2.0\n")                   # too few input nonzeros: scanf fails
+    assert _run_driver(driver, "controller_step", short).returncode == 2
+
+
+MEX_H = """/* Stand-in for MATLAB's mex.h: only what CasADi's MEX gateway uses. */
+#include <stddef.h>
+typedef struct mxArray_tag mxArray;
+typedef size_t mwIndex;
+typedef size_t mwSize;
+typedef enum { mxREAL, mxCOMPLEX } mxComplexity;
+int mxIsDouble(const mxArray* p);
+int mxIsSparse(const mxArray* p);
+mwSize mxGetNumberOfDimensions(const mxArray* p);
+size_t mxGetM(const mxArray* p);
+size_t mxGetN(const mxArray* p);
+mwIndex* mxGetJc(const mxArray* p);
+mwIndex* mxGetIr(const mxArray* p);
+void* mxGetData(const mxArray* p);
+int mxGetString(const mxArray* p, char* buf, mwSize buflen);
+mxArray* mxCreateDoubleMatrix(mwSize m, mwSize n, mxComplexity flag);
+mxArray* mxCreateSparse(mwSize m, mwSize n, mwSize nzmax, mxComplexity flag);
+void mexErrMsgTxt(const char* msg);
+void mexErrMsgIdAndTxt(const char* id, const char* fmt, ...);
+"""
+
+SIMSTRUC_H = """/* Stand-in for Simulink's simstruc.h: only what CasADi's S-functions use. */
+#ifndef __SIMSTRUC__
+#define __SIMSTRUC__
+typedef double real_T;
+typedef int int_T;
+typedef struct SimStruct_tag SimStruct;
+typedef const real_T* const* InputRealPtrsType;
+#define INHERITED_SAMPLE_TIME (-1.0)
+#define FIXED_IN_MINOR_STEP_OFFSET (1.0)
+#define MDL_START_AND_MDL_PROCESS_PARAMS_OK 1
+#define USE_DEFAULT_SIM_STATE 0
+void ssSetNumSFcnParams(SimStruct* S, int_T n);
+int_T ssGetNumSFcnParams(SimStruct* S);
+int_T ssGetSFcnParamsCount(SimStruct* S);
+void ssSetNumNonsampledZCs(SimStruct* S, int_T n);
+int_T ssSetNumInputPorts(SimStruct* S, int_T n);
+int_T ssSetNumOutputPorts(SimStruct* S, int_T n);
+void ssSetInputPortWidth(SimStruct* S, int_T port, int_T width);
+void ssSetInputPortMatrixDimensions(SimStruct* S, int_T port, int_T m, int_T n);
+void ssSetInputPortDirectFeedThrough(SimStruct* S, int_T port, int_T flag);
+void ssSetOutputPortWidth(SimStruct* S, int_T port, int_T width);
+void ssSetOutputPortMatrixDimensions(SimStruct* S, int_T port, int_T m, int_T n);
+void ssSetOutputPortOutputExprInRTW(SimStruct* S, int_T port, int_T flag);
+void ssSetModelReferenceNormalModeSupport(SimStruct* S, int_T flag);
+void ssSetNumSampleTimes(SimStruct* S, int_T n);
+void ssSetSimStateCompliance(SimStruct* S, int_T flag);
+void ssSetSampleTime(SimStruct* S, int_T i, double t);
+void ssSetOffsetTime(SimStruct* S, int_T i, double t);
+InputRealPtrsType ssGetInputPortRealSignalPtrs(SimStruct* S, int_T port);
+real_T* ssGetOutputPortRealSignal(SimStruct* S, int_T port);
+#endif
+"""
+
+# Stand-in for Simulink's cg_sfun.h (included by the S-function outside MATLAB): the method table,
+# so that every generated mdl* method is referenced.
+CG_SFUN_H = """struct sfun_methods {
+  void (*initialize_sizes)(SimStruct*);
+  void (*initialize_sample_times)(SimStruct*);
+  void (*outputs)(SimStruct*, int_T);
+  void (*terminate)(SimStruct*);
+};
+const struct sfun_methods sfun_table = {mdlInitializeSizes, mdlInitializeSampleTimes, mdlOutputs,
+                                        mdlTerminate};
+"""
+
+
+def _syntax_check(source, include, *defines):
+    return subprocess.run(["gcc", "-Wall", "-Werror", "-fsyntax-only", *defines, "-I", str(include),
+                           str(source)], capture_output=True, text=True)
+
+
+def test_mex_and_sfunction_sources_compile_against_stand_in_headers(exported, tmp_path):
+    """Verified: gcc -Wall -Werror accepts the MEX gateway (with MATLAB_MEX_FILE) and the S-function
+    sources against minimal mex.h / simstruc.h / cg_sfun.h; not verified: MATLAB's and Simulink's
+    real headers, linking, running (neither is available)."""
+    _, _, result, _ = exported
+    stubs, broken = tmp_path / "stubs", tmp_path / "broken"
+    stubs.mkdir(), broken.mkdir()
+    (stubs / "mex.h").write_text(MEX_H)
+    (stubs / "simstruc.h").write_text(SIMSTRUC_H)
+    (stubs / "cg_sfun.h").write_text(CG_SFUN_H)
+    mex = result.files["mex_source"]
+    assert "void mexFunction(int resc, mxArray *resv[]" in Path(mex).read_text()
+    proc = _syntax_check(mex, stubs, "-DMATLAB_MEX_FILE")
+    assert proc.returncode == 0, proc.stderr
+    for role in ("sfunction_source", "sfunction_controller", "sfunction_controller_step"):
+        proc = _syntax_check(result.files[role], stubs)
+        assert proc.returncode == 0, (role, proc.stderr)
+    assert "#define S_FUNCTION_NAME sfun_controller_step" in Path(result.files["sfunction_controller_step"]).read_text()
+    # the stand-ins are really used: without one declaration each, gcc refuses
+    (broken / "mex.h").write_text(MEX_H.replace("mxArray* mxCreateDoubleMatrix", "mxArray* unused_name"))
+    (broken / "simstruc.h").write_text(SIMSTRUC_H.replace("void ssSetNumSampleTimes", "void unused_name"))
+    (broken / "cg_sfun.h").write_text(CG_SFUN_H)
+    proc = _syntax_check(mex, broken, "-DMATLAB_MEX_FILE")
+    assert proc.returncode != 0 and "mxCreateDoubleMatrix" in proc.stderr
+    proc = _syntax_check(result.files["sfunction_controller_step"], broken)
+    assert proc.returncode != 0 and "ssSetNumSampleTimes" in proc.stderr
+
+
+def test_extra_c_targets_can_be_left_out(exported, tmp_path):
+    _, ctrl, _, _ = exported
+    result = export_controller(ctrl, tmp_path, n_vectors=1, driver=False, mex=False, sfunction=False)
+    assert {p.name for p in tmp_path.iterdir()} == {
+        "controller.casadi", "controller_step.casadi", "nmpnn_controller.c", "nmpnn_controller.h",
+        "interface.json", "test_vectors.json", "README.md"}
+    assert set(result.files) == {"controller", "controller_step", "c_source", "c_header", "interface",
+                                 "test_vectors", "readme"}
+    readme = (tmp_path / "README.md").read_text()
+    assert "_main.c" not in readme and "_mex.c" not in readme and "sfun_" not in readme
+    with pytest.raises(InputError) as exc:
+        export_controller(ctrl, tmp_path, mex="yes")
+    assert exc.value.parameter == "mex"
 
 
 def test_casadi_files_load_in_a_fresh_process(exported):
@@ -122,6 +285,8 @@ def test_rootfinder_controller_exports_the_step_in_c(tmp_path):
     ctrl = build_controller(spec, reference=_reference())
     result = export_controller(ctrl, tmp_path, spec=spec, n_vectors=2)
     assert result.c_functions == ("controller_step",) and "rootfinder" in result.skipped_c["controller"]
+    assert "sfunction_controller" not in result.files and "controller_in" not in result.files
+    assert "controller_step_in" in result.files and "sfunction_controller_step" in result.files
     lib = tmp_path / "lib.so"
     proc = subprocess.run(["gcc", "-Wall", "-Werror", "-O2", "-shared", "-fPIC",
                            result.files["c_source"], "-o", str(lib), "-lm"],
