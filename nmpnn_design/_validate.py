@@ -12,10 +12,18 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["finite_number", "positive_number", "nonnegative_number", "integer", "positive_integer",
+__all__ = ["MAX_MAGNITUDE", "bounded_coefficients", "finite_number", "positive_number",
+           "nonnegative_number", "integer", "positive_integer",
            "relative_degree", "finite_square_matrix"]
 
 _REAL = (int, float, np.integer, np.floating)
+
+#: Largest magnitude of a polynomial coefficient (Section 4.2) or of a gain (``k_c``), and
+#: the reciprocal of the smallest non-zero one.  The design steps multiply such numbers
+#: (products of three polynomials in G T, eq. 31, their squares in Re G(jω), the monic
+#: normalisation of the companion form, eq. 32), so values near the float range overflow:
+#: ``N_L = [1e308, 5, 1]`` must be rejected when it is read, not fail inside a solver.
+MAX_MAGNITUDE = 1e15
 
 
 def _real(value, parameter: str, kind: str) -> float:
@@ -24,6 +32,20 @@ def _real(value, parameter: str, kind: str) -> float:
     if isinstance(value, bool) or not isinstance(value, _REAL):
         raise InputError(f"must be {kind}, got {value!r}", parameter)
     return float(value)
+
+
+def bounded_coefficients(values, parameter: str, *, error=InputError) -> list:
+    """Finite coefficients whose non-zero magnitudes lie in [1/MAX_MAGNITUDE, MAX_MAGNITUDE]
+    (:data:`MAX_MAGNITUDE`); ``error`` is the exception class (``SpecError`` in the loader)."""
+    for value in values:                              # floats or exact Fractions
+        if isinstance(value, float) and not math.isfinite(value):
+            raise error(f"coefficients must be finite, got {value}", parameter)
+        if value != 0 and not 1 / MAX_MAGNITUDE <= abs(value) <= MAX_MAGNITUDE:
+            shown = f"{float(value):g}" if abs(value) <= np.finfo(float).max else "a number beyond 1e308"
+            raise error(f"non-zero coefficients must have magnitude between {1 / MAX_MAGNITUDE:g} "
+                        f"and {MAX_MAGNITUDE:g} (the design's products would leave the float "
+                        f"range), got {shown}", parameter)
+    return list(values)
 
 
 def finite_number(value, parameter: str) -> float:

@@ -3,10 +3,10 @@
 Each subcommand lives in ``nmpnn_design/commands/<name>.py`` and exposes
 ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 
-Exit codes (:data:`EXIT_CODES`): 0 the command ran (whatever the verdict, except ``verify``
-and ``example``), 1 the certificate is wrong (``verify``; ``example`` when its fresh certificate
-does not re-verify), 2 bad input or an unreadable file, 3 an internal error of the toolbox (a
-bug: please report it with the message).
+Exit codes (:data:`EXIT_CODES`, one meaning each; the README's table is
+:func:`exit_code_table`).  Every option and path is checked while the arguments are parsed
+(:mod:`nmpnn_design.commands._checks`), before any work; a bad one ends the command with
+code 2 and one line naming it, never a traceback.
 """
 
 from __future__ import annotations
@@ -20,11 +20,22 @@ from typing import Optional, Sequence
 from . import __version__
 from .errors import NmpnnError
 
-__all__ = ["EXIT_CODES", "COMMANDS", "build_parser", "main"]
+__all__ = ["EXIT_CODES", "EXIT_OK", "EXIT_WRONG", "EXIT_INPUT", "EXIT_INTERNAL", "COMMANDS",
+           "exit_code_table", "build_parser", "main"]
 
-#: Exit codes of ``nmpnn-design``, one meaning each.
-EXIT_CODES = {0: "success", 1: "the certificate is wrong", 2: "bad input or usage", 3: "internal error"}
 EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+#: Exit codes of ``nmpnn-design``, one meaning each (the single definition; docs derive from it).
+EXIT_CODES = {
+    EXIT_OK: "success: the command ran (whatever the verdict of an analysis), or `verify` "
+             "confirmed every claim",
+    EXIT_WRONG: "the certificate is wrong: `verify` found a stored number, verdict, proof or "
+                "dependency wrong, or `example`'s fresh certificate did not re-verify",
+    EXIT_INPUT: "bad input or usage: an unknown option, a bad value, an unreadable or unwritable "
+                "path, a malformed spec or certificate; one line `nmpnn-design COMMAND: error: "
+                "PARAMETER: ...` on stderr, no traceback",
+    EXIT_INTERNAL: "internal error: a bug of the toolbox (never a verdict); the message names the "
+                   "exception and where it happened, please report it",
+}
 
 #: Subcommands in the order shown by ``--help``.
 COMMANDS = {
@@ -38,8 +49,27 @@ COMMANDS = {
 }
 
 
+def exit_code_table() -> str:
+    """The Markdown table of :data:`EXIT_CODES` (the README's CLI section holds it verbatim)."""
+    rows = [f"| {code} | {meaning} |" for code, meaning in EXIT_CODES.items()]
+    return "\n".join(["| exit code | meaning |", "|---|---|", *rows])
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line (exit code 2, no usage dump)."""
+
+    def _get_values(self, action, arg_strings):
+        # argparse drops the value of ``--tf=--`` and then skips the option's type check
+        if arg_strings == ["--"] and action.nargs is None and action.option_strings:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected one argument, got '--'")
+        return super()._get_values(action, arg_strings)
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="nmpnn-design",
         description="Design and verify adaptive NN output-feedback controllers for uncertain "
                     "non-minimum-phase nonlinear systems.")
@@ -54,9 +84,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Entry point; returns the exit code (``sys.exit(main())`` in the script)."""
+    """Entry point; returns the exit code (``sys.exit(main())`` in the script): 0 also after
+    ``--help`` / ``--version``, 2 for a usage error (printed by the parser)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:                       # --help, --version, or a usage error
+        return EXIT_OK if exc.code is None else int(exc.code)
     if not getattr(args, "handler", None):
         parser.print_help()
         return EXIT_INPUT

@@ -28,7 +28,8 @@ derivatives are proved finite on the operating set (:mod:`nmpnn_design.validity`
     ``"place"``), ``Q1`` (matrix, optional), ``k_c`` (number or ``"auto"``).
 ``[error_dynamics]``
     Section 4.2: ``N_L``, ``D_L``, ``N_ad``, ``D_ad``, ``T`` as coefficient lists,
-    highest power first.
+    highest power first; finite, non-zero magnitudes in [1/MAX_MAGNITUDE, MAX_MAGNITUDE]
+    (:data:`nmpnn_design._validate.MAX_MAGNITUDE`, also the bound of ``internal.k_c``).
 ``[nn]``
     Section 4.3: ``hidden`` (m), ``activation``, ``n1``, ``Td``, ``gamma_w``,
     ``gamma_v``, ``gamma_phi``, ``epsilon`` (tanh smoothing; 0 means sgn),
@@ -50,6 +51,7 @@ from typing import Any, Mapping, Optional, Union
 import casadi as ca
 import numpy as np
 
+from ._validate import MAX_MAGNITUDE, bounded_coefficients
 from .errors import SpecError
 from .expressions import parse_expression
 from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
@@ -227,6 +229,9 @@ def _read_text(source) -> tuple:
             return p.read_text(encoding="utf-8"), str(p)
         except OSError as exc:
             raise SpecError(f"cannot read {p}: {exc.strerror}", "spec") from None
+        except UnicodeDecodeError as exc:
+            raise SpecError(f"cannot read {p}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} "
+                            f"at offset {exc.start}); a spec is a UTF-8 TOML file", "spec") from None
     return str(source), None
 
 
@@ -371,6 +376,8 @@ def _build_internal(sec: dict, plant: NormalFormPlant) -> InternalSpec:
             raise SpecError(f"must be a number or 'auto', got {k_c!r}", "internal.k_c")
     else:
         k_c = _number(k_c, "internal.k_c")
+        if abs(k_c) > MAX_MAGNITUDE:
+            raise SpecError(f"must have magnitude at most {MAX_MAGNITUDE:g}, got {k_c:g}", "internal.k_c")
     return InternalSpec(k=k, poles=poles, Q1=Q1, k_c=k_c)
 
 
@@ -379,11 +386,11 @@ def _build_error_dynamics(sec: dict) -> ErrorDynamicsSpec:
     _reject_unknown(sec, set(keys), "error_dynamics")
     polys = {}
     for key in keys:
-        coeffs = _matrix(_required(sec, key, "error_dynamics"), None, f"error_dynamics.{key}")
+        where = f"error_dynamics.{key}"
+        coeffs = _matrix(_required(sec, key, "error_dynamics"), None, where)
         if coeffs.size == 0 or not np.any(coeffs != 0):
-            raise SpecError("must be a non-zero coefficient list (highest power first)",
-                            f"error_dynamics.{key}")
-        polys[key] = coeffs.tolist()
+            raise SpecError("must be a non-zero coefficient list (highest power first)", where)
+        polys[key] = bounded_coefficients(coeffs.tolist(), where, error=SpecError)
     return ErrorDynamicsSpec(**polys)
 
 
@@ -502,8 +509,9 @@ def _matrix(value, shape, where: str) -> np.ndarray:
         return _number(v, where)
     if not isinstance(value, list):
         raise SpecError(f"must be a list of numbers, got {value!r}", where)
+    entries = flat(value)                    # SpecError (naming ``where``) on a non-finite entry
     try:
-        arr = np.array(flat(value), dtype=float)
+        arr = np.array(entries, dtype=float)
     except ValueError:
         raise SpecError("rows must have equal lengths", where) from None
     if shape is None:

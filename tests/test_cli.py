@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -10,9 +11,7 @@ from nmpnn_design import cli
 
 
 def test_help_lists_every_subcommand(capsys):
-    with pytest.raises(SystemExit) as info:
-        cli.main(["--help"])
-    assert info.value.code == 0
+    assert cli.main(["--help"]) == cli.EXIT_OK
     out = capsys.readouterr().out
     for name in ("design", "verify", "spr", "contraction", "simulate", "export", "example"):
         assert name in out
@@ -35,6 +34,20 @@ def test_an_unexpected_exception_is_an_internal_error_with_its_own_code(monkeypa
     assert "internal error" in err and "RuntimeError: a bug" in err and "report" in err
     assert "Traceback" not in err
     assert set(cli.EXIT_CODES) == {0, 1, 2, 3}
+
+
+def test_the_readme_exit_code_table_is_derived_from_exit_codes():
+    readme = (Path(__file__).parent.parent / "README.md").read_text(encoding="utf-8")
+    assert cli.exit_code_table() in readme
+    assert [cli.EXIT_OK, cli.EXIT_WRONG, cli.EXIT_INPUT, cli.EXIT_INTERNAL] == sorted(cli.EXIT_CODES)
+
+
+def test_a_usage_error_is_one_line_with_code_2(capsys):
+    assert cli.main(["simulate"]) == cli.EXIT_INPUT
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "simulate" in err and "spec" in err and "Traceback" not in err
+    assert cli.main(["frobnicate"]) == cli.EXIT_INPUT
+    assert "invalid choice" in capsys.readouterr().err
 
 
 def test_no_command_prints_help(capsys):

@@ -310,6 +310,6 @@ def test_cli_bad_input_is_nonzero(capsys, tmp_path):
     assert main(["contraction", str(tmp_path / "missing.toml")]) != 0
     assert main(["contraction", "paper", "--valid-range", "w"]) != 0
     assert main(["contraction", "paper", "--max-seconds", "0"]) != 0
-    assert main(["contraction", "paper", "--plot", str(tmp_path / "no" / "dir.png")]) != 0
+    assert main(["contraction", "paper", "--plot", str(tmp_path / "fig.xyz")]) != 0
     err = capsys.readouterr().err
     assert "--valid-range" in err and "--max-seconds" in err and "--plot" in err

@@ -7,12 +7,12 @@ spec, bad option) raises the package's errors, which the CLI turns into 2.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from ..contraction import (VALID_RANGE_MODES, contraction_map, find_valid_range, plot_contraction_map,
                            spec_contraction_inputs)
 from ..design import Design
 from ..errors import InputError
+from ._checks import make_parents, plot_file, positive_float, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -20,12 +20,12 @@ HELP = "decide the contraction condition (23) (Assumption 3) on the spec's box"
 
 
 def add_arguments(parser):
-    parser.add_argument("spec", help="spec TOML file, or a built-in example name (paper, paper_affine)")
+    parser.add_argument("spec", type=spec_source, help="spec TOML file, or a built-in example name (paper, paper_affine)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--plot", type=Path, metavar="FIG.png",
+    parser.add_argument("--plot", type=plot_file, metavar="FIG.png",
                         help="save a picture of the (z1, u) slice (other axes over their whole "
                              "ranges) with proved / refuted / undecided regions shaded")
-    parser.add_argument("--max-seconds", type=float, default=10.0, metavar="S",
+    parser.add_argument("--max-seconds", type=positive_float, default=10.0, metavar="S",
                         help="time budget of each proof (default 10)")
     parser.add_argument("--valid-range", action="append", default=[], metavar="AXIS[:MODE]",
                         help="also find by bisection how far AXIS must shrink for (23) to hold; "
@@ -44,14 +44,11 @@ def _parse_valid_range(text: str, names) -> tuple:
 
 
 def run(args) -> int:
-    if not args.max_seconds > 0:
-        raise InputError(f"must be positive, got {args.max_seconds}", "--max-seconds")
-    if args.plot is not None and not args.plot.resolve().parent.is_dir():
-        raise InputError(f"directory of {args.plot} does not exist", "--plot")
     design = Design(args.spec, proof_seconds=args.max_seconds)
     spec = design.spec
     b, bhat, u, box = spec_contraction_inputs(spec)
     ranges = [_parse_valid_range(t, box.names) for t in args.valid_range]
+    make_parents(args.plot)
     result = design.contraction
     valid = [find_valid_range(b, bhat, u, box, axis, mode, max_seconds=args.max_seconds)
              for axis, mode in ranges]

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import sys
-from pathlib import Path
-
 from ..design import Design
+from ._checks import output_file, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -13,8 +12,9 @@ HELP = "run every design step and check of a spec and write a certificate"
 
 
 def add_arguments(parser):
-    parser.add_argument("spec", help="spec file (TOML) or a built-in example name")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="certificate JSON to write")
+    parser.add_argument("spec", type=spec_source, help="spec file (TOML) or a built-in example name")
+    parser.add_argument("-o", "--output", type=output_file, required=True,
+                        help="certificate JSON to write (missing parent directories are created)")
 
 
 def run(args) -> int:

@@ -5,8 +5,6 @@ examples with their relative degree, number of internal states, affinity in u an
 from __future__ import annotations
 
 import sys
-from pathlib import Path
-
 from ..cli import EXIT_OK, EXIT_WRONG
 from ..design import Design
 from .._format import table
@@ -14,6 +12,7 @@ from ..errors import InputError
 from ..examples import EXAMPLES, example_summaries
 from ..pipeline import run_main_job
 from ..simulate import INTEGRATORS
+from ._checks import grid_points, output_directory, positive_float
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -24,11 +23,11 @@ def add_arguments(parser):
     parser.add_argument("name", nargs="?", choices=EXAMPLES, help="built-in example (see --list)")
     parser.add_argument("--list", action="store_true",
                         help="list the built-in examples (name, r, dim eta, affine in u, source) and exit")
-    parser.add_argument("--out", type=Path, default=Path("nmpnn-out"),
-                        help="output directory (default: ./nmpnn-out)")
-    parser.add_argument("--basin-points", type=int, default=20,
-                        help="grid points per axis of the (z1, eta) basin sweep (default 20: 400 runs per law)")
-    parser.add_argument("--tf", type=float, default=None, help="horizon of Fig. 2 and the basins (s)")
+    parser.add_argument("--out", type=output_directory, default="nmpnn-out",
+                        help="output directory, created with its parents if missing (default: ./nmpnn-out)")
+    parser.add_argument("--basin-points", type=grid_points, default=20,
+                        help="grid points per axis (≥ 2) of the (z1, eta) basin sweep (default 20: 400 runs per law)")
+    parser.add_argument("--tf", type=positive_float, default=None, help="horizon of Fig. 2 and the basins (s)")
     parser.add_argument("--integrator", choices=INTEGRATORS, default="auto",
                         help="integrator of Fig. 2 and the basin sweep (default auto: the compiled stepper, "
                              "cached per design; cvodes = SUNDIALS, interpreted)")
@@ -42,10 +41,6 @@ def run(args) -> int:
         return EXIT_OK
     if args.name is None:
         raise InputError("give the name of a built-in example, or --list to see them", "name")
-    if args.basin_points < 2:
-        raise InputError(f"must be at least 2, got {args.basin_points}", "--basin-points")
-    if args.tf is not None and not args.tf > 0:
-        raise InputError(f"must be positive, got {args.tf}", "--tf")
 
     def progress(text):
         print(text, file=sys.stderr, flush=True)

@@ -7,9 +7,8 @@ when the files were written, 2 on bad input.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ..spec import FEEDTHROUGH_MODES
+from ._checks import nonnegative_int, output_directory, positive_int, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -17,19 +16,21 @@ HELP = "export the controller as .casadi files, C code with header, README and t
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("spec", help="design spec (TOML) or built-in example name (e.g. paper)")
-    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("spec", type=spec_source,
+                        help="design spec (TOML) or built-in example name (e.g. paper)")
+    parser.add_argument("--out", type=output_directory, required=True,
+                        help="output directory (created with its parents if missing)")
     parser.add_argument("--mode", choices=FEEDTHROUGH_MODES, default=None,
                         help="feedthrough mode of the continuous controller (default: the spec's)")
-    parser.add_argument("--vectors", type=int, default=8,
+    parser.add_argument("--vectors", type=positive_int, default=8,
                         help="random test vectors per Function (default 8)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the test vectors")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the test vectors")
 
 
 def run(args) -> int:
     from ..design import Design
 
-    design = Design(str(args.spec))
+    design = Design(args.spec)
     controller = design.controller(args.mode)
     result = design.export(args.out, mode=args.mode, n_vectors=args.vectors, seed=args.seed)
     print(f"exported controller of {design.spec.name!r} ({controller.mode} mode, {controller.n_xc} states, "

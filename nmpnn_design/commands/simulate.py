@@ -4,18 +4,22 @@ Simulates the closed loop of a spec (a TOML path or a built-in example name) wit
 one or all of the laws of Fig. 2 and prints one line per run (status, reason,
 final and tail values).  ``--plot`` draws Fig. 2 (``all``) or the single-run
 figure; ``--json`` writes every run's summary.  Exit code 0 whenever the runs
-were made, whatever their status (a diverging law is a result).
+were made, whatever their status (a diverging law is a result).  Every option is
+checked before the first line is printed; missing parent directories of the
+``--json`` / ``--csv`` / ``--plot`` outputs are created.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import sys
-from pathlib import Path
 
 from ..errors import InputError
 from ..results import to_jsonable
 from ..simulate import INTEGRATORS
+from ._checks import gain, make_parents, output_file, output_prefix, plot_file, positive_float, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -25,51 +29,45 @@ HELP = "simulate the closed loop (Fig. 2 of the paper) with CVODES/IDAS"
 def add_arguments(parser):
     from ..examples import EXAMPLES
 
-    parser.add_argument("spec", help=f"spec TOML file or built-in example name ({', '.join(EXAMPLES)})")
+    parser.add_argument("spec", type=spec_source, help=f"spec TOML file or built-in example name ({', '.join(EXAMPLES)})")
     parser.add_argument("--law", default=None, choices=("L", "L+ad", "L+ad-R", "all"),
                         help="control law (default: the spec's simulation.law)")
-    parser.add_argument("--tf", type=float, default=None,
+    parser.add_argument("--tf", type=positive_float, default=None,
                         help="horizon in seconds (default: the spec's simulation.t_final)")
-    parser.add_argument("--x0", default=None, metavar="NAME=VALUE,...",
+    parser.add_argument("--x0", type=_parse_x0, default=None, metavar="NAME=VALUE,...",
                         help="initial plant state, e.g. z1=0.2,eta=0.1 (default: spec)")
     parser.add_argument("--mode", choices=("delayed", "implicit"), default=None,
                         help="feedthrough of u(t) in the delay line (default: spec)")
-    parser.add_argument("--k-c", dest="k_c", default=None,
+    parser.add_argument("--k-c", dest="k_c", type=gain, default=None,
                         help="override internal.k_c: a number or 'auto' (the printed k_c = -4 "
                              "destabilises the internal dynamics, erratum 2)")
-    parser.add_argument("--rtol", type=float, default=None, help="integrator relative tolerance")
-    parser.add_argument("--atol", type=float, default=None, help="integrator absolute tolerance")
+    parser.add_argument("--rtol", type=positive_float, default=None, help="integrator relative tolerance")
+    parser.add_argument("--atol", type=positive_float, default=None, help="integrator absolute tolerance")
     parser.add_argument("--integrator", choices=INTEGRATORS, default="auto",
                         help="auto (default: the compiled stepper in delayed mode, IDAS in implicit mode), "
                              "a compiled pair (dopri5, rk43, bs32), cvodes or idas")
     parser.add_argument("--jit", action="store_true",
                         help="JIT-compile CVODES' / IDAS' right-hand side (with --integrator cvodes/idas)")
-    parser.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the summaries as JSON")
-    parser.add_argument("--csv", type=Path, default=None, metavar="PREFIX",
+    parser.add_argument("--json", type=output_file, default=None, metavar="OUT", help="write the summaries as JSON")
+    parser.add_argument("--csv", type=output_prefix, default=None, metavar="PREFIX",
                         help="write each run's trajectory to PREFIX_<law>.csv")
-    parser.add_argument("--plot", type=Path, default=None, metavar="FIG.png", help="save the figure")
+    parser.add_argument("--plot", type=plot_file, default=None, metavar="FIG.png", help="save the figure")
 
 
 def _parse_x0(text: str) -> dict:
+    """``NAME=VALUE,...`` with finite values (the names are checked against the spec in :func:`run`)."""
     out = {}
     for item in text.split(","):
         name, sep, value = item.partition("=")
         if not sep:
-            raise InputError(f"expected NAME=VALUE, got {item!r}", "--x0")
+            raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {item!r}")
         try:
             out[name.strip()] = float(value)
         except ValueError:
-            raise InputError(f"not a number: {value!r}", "--x0") from None
+            raise argparse.ArgumentTypeError(f"not a number: {value!r}") from None
+        if not math.isfinite(out[name.strip()]):
+            raise argparse.ArgumentTypeError(f"must be finite, got {value!r}")
     return out
-
-
-def _parse_kc(text):
-    if text is None or text == "auto":
-        return text
-    try:
-        return float(text)
-    except ValueError:
-        raise InputError(f"must be a number or 'auto', got {text!r}", "--k-c") from None
 
 
 def run(args) -> int:
@@ -81,14 +79,16 @@ def run(args) -> int:
     from ..simulate import SimulationOptions, spec_with
 
     spec = resolve_spec(args.spec)
-    k_c = _parse_kc(args.k_c)
-    if k_c is not None:
-        spec = spec_with(spec, k_c=k_c)
+    if args.k_c is not None:
+        spec = spec_with(spec, k_c=args.k_c)
     law = args.law or spec.simulation.law
     laws = ("L", "L+ad", "L+ad-R") if law == "all" else (law,)
     x0 = dict(spec.simulation.x0)
-    if args.x0:
-        x0.update(_parse_x0(args.x0))
+    unknown = sorted(set(args.x0 or ()) - set(x0))
+    if unknown:
+        raise InputError(f"unknown state {', '.join(unknown)}; the states are {', '.join(x0)}", "--x0")
+    x0.update(args.x0 or {})
+    make_parents(args.json, args.plot, args.csv)
     t_final = spec.simulation.t_final if args.tf is None else args.tf
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
     options = SimulationOptions(jit=args.jit, integrator=args.integrator, **opts)

@@ -3,7 +3,8 @@
 Two forms:
 
 * ``nmpnn-design spr --num "b0 b1 ..." --den "a0 a1 ..." [--json]`` -- one
-  transfer function (coefficients highest power first, separated by spaces or commas).
+  transfer function (coefficients highest power first, separated by spaces or commas;
+  each an integer, a decimal or an exact rational ``p/q``, all kept exact: ``0.1`` is 1/10).
 * ``nmpnn-design spr SPEC [--synthesize] [--json]`` -- a design spec (TOML file
   or a built-in example name such as ``paper``): the error dynamics of Section
   4.2 with all their checks, the exact SPR test of Gbar = G T and the KYP
@@ -21,6 +22,7 @@ import re
 
 from ..errors import InputError
 from ..results import to_jsonable
+from ._checks import coefficients, make_parents, plot_file, positive_float, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -28,33 +30,23 @@ HELP = "exact SPR test and KYP certificate of a transfer function or of a design
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("spec", nargs="?", default=None,
+    parser.add_argument("spec", nargs="?", default=None, type=spec_source,
                         help="design spec (TOML) or built-in example name (e.g. paper)")
-    parser.add_argument("--num", help='numerator coefficients, highest power first: "1 2"')
-    parser.add_argument("--den", help='denominator coefficients, highest power first: "1 4 3"')
+    parser.add_argument("--num", type=coefficients,
+                        help='numerator coefficients, highest power first; integers, decimals or '
+                             'rationals p/q: "1 2", "1/3 0.5"')
+    parser.add_argument("--den", type=coefficients,
+                        help='denominator coefficients, highest power first: "1 4 3"')
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--omega-ref", type=float, default=1.0,
+    parser.add_argument("--omega-ref", type=positive_float, default=1.0,
                         help="reference frequency of the SPR margin weight (rad/s, default 1)")
     parser.add_argument("--synthesize", action="store_true",
                         help="with SPEC: also synthesise N_ad, T for the largest SPR margin")
-    parser.add_argument("--plot", metavar="PNG",
+    parser.add_argument("--plot", type=plot_file, metavar="PNG",
                         help="save Re G(jw) (and Nyquist, *_nyquist.png) plots to this file")
 
 
-def _coefficients(text: str, name: str) -> list:
-    tokens = [t for t in re.split(r"[\s,;]+", text.strip()) if t]
-    if not tokens:
-        raise InputError("empty coefficient list", name)
-    values = []
-    for t in tokens:
-        try:
-            values.append(float(t))
-        except ValueError:
-            raise InputError(f"{t!r} is not a number", name) from None
-    return values
-
-
-def _save_plots(G, res, path: str) -> list:
+def _save_plots(G, res, path) -> list:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -62,7 +54,8 @@ def _save_plots(G, res, path: str) -> list:
 
     from ..spr import plot_nyquist, plot_real_part
 
-    out = []
+    make_parents(path)
+    path, out = str(path), []
     for fig, target in ((plot_real_part(G, result=res), path),
                         (plot_nyquist(G, result=res),
                          re.sub(r"(\.\w+)?$", r"_nyquist\1", path, count=1))):
@@ -80,8 +73,7 @@ def run(args) -> int:
     if args.spec is None:
         if args.num is None or args.den is None:
             raise InputError("give SPEC, or both --num and --den", "num")
-        num, den = _coefficients(args.num, "num"), _coefficients(args.den, "den")
-        res = spr_test(num, den, omega_ref=args.omega_ref)
+        res = spr_test(args.num, args.den, omega_ref=args.omega_ref)
         kyp = kyp_certificate(res.G, frequency=res)
         plots = _save_plots(res.G, res, args.plot) if args.plot else []
         if args.json:

@@ -6,11 +6,10 @@ unreadable or of an unknown schema version, 3 if a verifier itself failed (an in
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ..certificate import load_certificate
 from ..cli import EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
 from ..verify import verify_certificate
+from ._checks import input_file
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -18,7 +17,7 @@ HELP = "re-verify a certificate (exit 0 confirmed, 1 wrong, 2 unreadable, 3 inte
 
 
 def add_arguments(parser):
-    parser.add_argument("certificate", type=Path, help="certificate JSON")
+    parser.add_argument("certificate", type=input_file, help="certificate JSON")
 
 
 def run(args) -> int:

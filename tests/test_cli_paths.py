@@ -1,0 +1,245 @@
+"""Issue 15 items 1 and 8: every option and path of the CLI is checked before any work.
+
+A bad option or path ends the command with exit code 2 and one line on stderr naming it, no
+traceback, nothing printed on stdout and nothing created (the known failures found by a
+tester each have a test; a property-based test feeds every kind of path and mutated numbers).
+
+"No permission": this suite runs as root in its container, where a read-only directory is
+still writable, so the unwritable locations tested are a path under an existing *file*
+(``file/sub/out.json``: NotADirectoryError) and a path under ``/proc`` (no file can be
+created there, even by root).
+"""
+
+import copy
+import json
+import re
+import warnings
+from fractions import Fraction
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from nmpnn_design import cli
+from nmpnn_design.errors import SpecError
+from nmpnn_design.examples import load_example
+from nmpnn_design.spec import load_spec
+from nmpnn_design.spr import spr_test
+
+PAPER_TOML = Path(__file__).parent.parent / "nmpnn_design" / "examples" / "paper.toml"
+UNWRITABLE = "/proc/nmpnn-design-test/out.json"
+
+
+def run(argv, capsys):
+    """Exit code, stdout, stderr of one in-process call; a RuntimeWarning (numpy overflow...) fails."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_input_error(argv, capsys, *needles):
+    """Exit code 2, nothing on stdout, one line on stderr containing every needle."""
+    code, out, err = run(argv, capsys)
+    assert code == cli.EXIT_INPUT, (argv, code, err)
+    assert out == "" and "Traceback" not in err, (argv, out, err)
+    assert len(err.strip().splitlines()) == 1 and err.startswith("nmpnn-design"), err
+    for needle in needles:
+        assert needle in err, (needle, err)
+    return err
+
+
+@pytest.fixture(scope="module")
+def zoo(tmp_path_factory):
+    """Every kind of path, made once: a directory, a text file, a binary file, a latin-1 file,
+    a symlink loop, and names under a missing directory and under a file."""
+    root = tmp_path_factory.mktemp("zoo")
+    (root / "dir").mkdir()
+    (root / "file.txt").write_text("not = [a spec\n", encoding="utf-8")
+    (root / "binary.toml").write_bytes(bytes(range(256)))
+    (root / "latin1.toml").write_bytes('name = "café"\n'.encode("latin-1"))
+    (root / "loop").symlink_to(root / "loop")
+    return root
+
+
+# -- the tester's known failures, one test each ------------------------------------------------
+@pytest.mark.parametrize("name, byte", [("binary.toml", "0x80"), ("latin1.toml", "0xe9")])
+def test_a_binary_or_latin1_spec_is_bad_input(zoo, capsys, name, byte):
+    err = assert_input_error(["design", zoo / name, "-o", zoo / "never.json"], capsys,
+                             "spec", "not UTF-8", byte)
+    assert name in err and not (zoo / "never.json").exists()
+
+
+@pytest.mark.parametrize("name", ["binary.toml", "latin1.toml"])
+def test_a_binary_or_latin1_certificate_is_bad_input(zoo, capsys, name):
+    assert_input_error(["verify", zoo / name], capsys, "certificate", name)
+
+
+def spec_file(tmp_path, replace: str) -> Path:
+    """paper.toml with its N_L line replaced (the file route of the loader)."""
+    text = re.sub(r"^N_L = .*$", replace, PAPER_TOML.read_text(encoding="utf-8"), flags=re.M)
+    assert replace in text
+    path = tmp_path / "spec.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("value, needle", [("[1e308, 5, 1]", "magnitude"), ("[nan, 5, 1]", "finite"),
+                                           ("[inf, 5, 1]", "finite"), ("[1e-300, 5, 1]", "magnitude")])
+def test_out_of_range_coefficients_are_named_by_the_loader(tmp_path, capsys, value, needle):
+    path = spec_file(tmp_path, f"N_L = {value}")
+    err = assert_input_error(["spr", path], capsys, "error_dynamics.N_L", needle)
+    assert "equal lengths" not in err
+    raw = copy.deepcopy(load_example("paper").raw)
+    raw["error_dynamics"]["N_L"] = json.loads(value.replace("nan", "NaN").replace("inf", "Infinity"))
+    with pytest.raises(SpecError) as info:
+        load_spec(raw)
+    assert info.value.parameter == "error_dynamics.N_L" and needle in str(info.value)
+
+
+def test_the_coefficient_range_is_inclusive_and_ragged_rows_are_still_named():
+    raw = copy.deepcopy(load_example("paper").raw)
+    raw["error_dynamics"]["N_L"] = [1e15, 5, 1e-15]          # the limits themselves are accepted
+    assert load_spec(raw).error_dynamics.N_L == [1e15, 5.0, 1e-15]
+    raw["internal"]["k_c"] = -1.5e15
+    with pytest.raises(SpecError, match="at most 1e"):
+        load_spec(raw)
+    raw["internal"]["k_c"] = "auto"
+    raw["internal"]["Q1"] = [[1.0], [2.0, 3.0]]
+    with pytest.raises(SpecError, match="rows must have equal lengths") as info:
+        load_spec(raw)
+    assert info.value.parameter == "internal.Q1"
+
+
+def test_design_into_a_directory_is_rejected(zoo, capsys):
+    assert_input_error(["design", "paper", "-o", zoo / "dir"], capsys, "-o/--output", "is a directory")
+
+
+@pytest.mark.parametrize("name", ["fig.xyz", "fig"])
+def test_simulate_plot_needs_a_matplotlib_format(zoo, capsys, name):
+    assert_input_error(["simulate", "paper", "--plot", zoo / name], capsys, "--plot", ".png", ".pdf")
+
+
+@pytest.mark.parametrize("option", ["--json", "--csv", "--plot"])
+@pytest.mark.parametrize("where", ["under-file", "proc", "loop"])
+def test_simulate_outputs_where_no_file_can_be_made(zoo, capsys, option, where):
+    target = {"under-file": zoo / "file.txt" / "sub" / "out.png", "proc": UNWRITABLE.replace(".json", ".png"),
+              "loop": zoo / "loop" / "out.png"}[where]
+    assert_input_error(["simulate", "paper", option, target], capsys, option)
+
+
+@pytest.mark.slow
+def test_simulate_creates_the_missing_parents_of_its_outputs(tmp_path, capsys):
+    out = tmp_path / "a" / "b"
+    code, stdout, err = run(["simulate", "paper", "--law", "L", "--tf", "0.05", "--json", out / "s.json",
+                             "--csv", out / "c" / "run"], capsys)
+    assert code == 0, err
+    assert json.loads((out / "s.json").read_text())["t_final"] == 0.05
+    assert (out / "c" / "run_L.csv").read_text().startswith("t,")
+
+
+@pytest.mark.parametrize("target, needle", [("file.txt", "not a directory"),
+                                            ("file.txt/sub", "is not a directory"),
+                                            (UNWRITABLE, "no file can be created")])
+def test_export_out_must_be_a_directory_that_can_be_written(zoo, capsys, target, needle):
+    path = target if target.startswith("/") else zoo / target
+    assert_input_error(["export", "paper", "--out", path], capsys, "--out", needle)
+
+
+def test_example_rejects_its_grid_while_parsing(tmp_path, capsys, monkeypatch):
+    from nmpnn_design.commands import example
+
+    monkeypatch.setattr(example, "run_main_job", lambda *a, **k: pytest.fail("work started"))
+    assert_input_error(["example", "paper", "--out", tmp_path / "o", "--basin-points", "0"], capsys,
+                       "--basin-points", "≥ 2")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("option, value", [("--tf", "-1"), ("--tf", "nan"), ("--tf", "0"), ("--tf", "inf"),
+                                           ("--rtol", "0"), ("--k-c", "1e308"), ("--k-c", "nan"),
+                                           ("--k-c", "fast"), ("--x0", "z1=inf"), ("--x0", "z1")])
+def test_simulate_rejects_bad_numbers_before_its_header(capsys, option, value):
+    # the header "simulate paper: x0 = ..." is the first line of work: stdout stays empty
+    assert_input_error(["simulate", "paper", f"{option}={value}"], capsys, option)
+
+
+def test_simulate_rejects_an_unknown_state_before_its_header(capsys):
+    assert_input_error(["simulate", "paper", "--x0", "w=1"], capsys, "--x0", "unknown state w", "z1")
+
+
+# -- spr --num/--den: integers, decimals, exact rationals (item 8) -----------------------------
+def spr_json(capsys, num, den):
+    code, out, err = run(["spr", "--num", num, "--den", den, "--json"], capsys)
+    assert code == 0, err
+    return json.loads(out)["spr"]
+
+
+def test_spr_coefficients_are_integers_decimals_or_exact_rationals(capsys):
+    res = spr_json(capsys, "1/3", "1 0.1 1/7")
+    assert res["G"]["num_exact"] == ["1/3"] and res["G"]["den_exact"] == ["1", "1/10", "1/7"]
+    reference = spr_test([Fraction(1, 3)], [1, Fraction(1, 10), Fraction(1, 7)])
+    assert res["holds"] is reference.holds is False         # relative degree 2: never SPR
+    assert spr_json(capsys, "2", "1,3")["holds"] is True      # 2/(s+3): SPR (Re > 0, Hurwitz)
+    assert spr_json(capsys, "0.5", "1;-1/2")["holds"] is False  # pole at s = 1/2
+
+
+@pytest.mark.parametrize("text, needle", [("1/0", "divides by zero"), ("abc", "not an integer"),
+                                          ("inf", "not an integer"), ("nan", "not an integer"),
+                                          ("1e308", "magnitude"), ("1/10**3", "not an integer"),
+                                          (" ", "empty")])
+def test_spr_rejects_bad_coefficients(capsys, text, needle):
+    assert_input_error(["spr", f"--num={text}", "--den", "1 1"], capsys, "--num", needle)
+
+
+# -- the property: every kind of path, mutated numbers -----------------------------------------
+BAD_PATHS = ["dir", "file.txt/sub/out.json", "loop", UNWRITABLE, "", "nul\0byte", "binary.toml",
+             "latin1.toml", "file.txt", "missing/sub/out.json"]
+BAD_NUMBERS = ["-1", "0", "nan", "inf", "-inf", "1e400", "1e308", "abc", "", "1/0", "--"]
+BAD_GAINS = [x for x in BAD_NUMBERS if x not in ("-1", "0")]          # k_c may be negative or 0
+
+
+def paths(zoo):
+    return st.sampled_from(BAD_PATHS).map(lambda p: p if p.startswith("/") or not p else str(zoo / p))
+
+
+def commands(zoo):
+    """argv (a tuple) in which at least one slot is a path or a number that is bad for it."""
+    p, n = paths(zoo), st.sampled_from(BAD_NUMBERS) | st.text(max_size=8)
+    valid_outputs = ("file.txt", "binary.toml", "latin1.toml", "missing/sub/out.json")
+    out_file = p.filter(lambda s: not s.endswith(valid_outputs))
+    prefix = out_file.filter(lambda s: not s.endswith(("dir", "loop")))     # dir_L.csv is fine
+    spec = p | st.just("paper")
+    return st.one_of(
+        st.tuples(st.just("verify"), p),
+        st.tuples(st.just("design"), spec, out_file.map(lambda s: f"--output={s}")),
+        st.tuples(st.just("simulate"), st.just("paper"),
+                  st.one_of(out_file.map(lambda s: f"--json={s}"), prefix.map(lambda s: f"--csv={s}"),
+                            p.map(lambda s: f"--plot={s}"),
+                            st.sampled_from(BAD_NUMBERS).map(lambda s: f"--tf={s}"),
+                            st.sampled_from(BAD_GAINS).map(lambda s: f"--k-c={s}"))),
+        st.tuples(st.just("spr"), n.map(lambda s: f"--num={s}/0"), n.map(lambda s: f"--den={s}")),
+        st.tuples(st.just("spr"), spec.filter(lambda s: s != "paper"), p.map(lambda s: f"--plot={s}")),
+        st.tuples(st.just("export"), st.just("paper"),
+                  p.filter(lambda s: not s.endswith(("dir", "missing/sub/out.json"))).map(lambda s: f"--out={s}")),
+        st.tuples(st.just("example"), st.just("paper"), st.sampled_from(["-3", "0", "1", "x", "2.5"])
+                  .map(lambda s: f"--basin-points={s}"), p.map(lambda s: f"--out={s}")),
+        st.tuples(st.just("contraction"), st.just("paper"),
+                  st.sampled_from(BAD_NUMBERS).map(lambda s: f"--max-seconds={s}"), p.map(lambda s: f"--plot={s}")),
+    )
+
+
+def test_every_kind_of_path_and_bad_number_gives_a_documented_code(zoo, capsys):
+    before = sorted(zoo.rglob("*"))
+
+    @settings(max_examples=150, deadline=None, database=None)
+    @given(argv=commands(zoo))
+    def check(argv):
+        capsys.readouterr()
+        code, out, err = run(argv, capsys)
+        assert code == cli.EXIT_INPUT and code in cli.EXIT_CODES, (argv, code, err)
+        assert out == "" and "Traceback" not in err, (argv, err)
+        assert len(err.strip().splitlines()) == 1 and err.startswith("nmpnn-design " + argv[0]), err
+
+    check()
+    assert sorted(zoo.rglob("*")) == before                  # nothing written, no parent created
