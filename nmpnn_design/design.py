@@ -84,12 +84,16 @@ class Design:
     proof_seconds : float
         Budget of each branch-and-bound search (Assumption 3, Section 3); verifying a stored
         proof needs no budget.
+    allow_large : bool
+        Build even when the size estimate (:mod:`nmpnn_design.limits`: memory and time from the
+        hidden neurons, taps and controller states) is above the documented limits; otherwise such a
+        spec raises :class:`~nmpnn_design.errors.SpecError` naming the entry to reduce.
 
     Every property is computed on first use and kept; nothing is computed twice.
     """
 
     def __init__(self, spec: Union[DesignSpec, str, Path], *, progress: Optional[Callable[[str], None]] = None,
-                 proof_seconds: float = 10.0):
+                 proof_seconds: float = 10.0, allow_large: bool = False):
         if isinstance(spec, (str, Path)):
             from .examples import resolve_spec
 
@@ -99,6 +103,12 @@ class Design:
                              "spec")
         from ._validate import positive_number
 
+        from .limits import check_size
+
+        #: The size estimate of building the controller (:func:`~nmpnn_design.limits.check_size`: a spec
+        #: above the limits is refused here, before anything is built, unless ``allow_large``).
+        self.size = check_size(spec, override=allow_large)
+        self.allow_large = allow_large
         self.spec = spec
         self.proof_seconds = positive_number(proof_seconds, "proof_seconds")
         self._progress = progress

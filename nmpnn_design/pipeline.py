@@ -104,6 +104,9 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
 
     if isinstance(basin_points, bool) or not isinstance(basin_points, int) or basin_points < 2:
         raise InputError(f"must be an integer ≥ 2, got {basin_points!r}", "basin_points")
+    from .limits import check_size
+
+    check_size(design.spec, export=True, simulations=3, basin_points=basin_points, override=design.allow_large)
     started = time.perf_counter()
     name = design.spec.name
     out = Path(out)

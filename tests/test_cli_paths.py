@@ -243,3 +243,23 @@ def test_every_kind_of_path_and_bad_number_gives_a_documented_code(zoo, capsys):
 
     check()
     assert sorted(zoo.rglob("*")) == before                  # nothing written, no parent created
+
+
+def test_an_oversized_network_is_refused_before_anything_is_built(tmp_path, capsys):
+    """Issue 15 item 2: ``hidden = 100000000`` then ``export`` used to grow to 20 GB; now the size estimate
+    refuses it at once (exit 2, naming nn.hidden and the override flag), for every command that builds."""
+    import time
+
+    from nmpnn_design.examples import example_path
+
+    text = example_path("paper_repaired").read_text().replace("hidden = 20", "hidden = 100000000")
+    spec = tmp_path / "huge.toml"
+    spec.write_text(text)
+    for argv in (["export", str(spec), "--out", str(tmp_path / "out")], ["design", str(spec), "-o", str(tmp_path / "c.json")],
+                 ["simulate", str(spec), "--tf", "1"]):
+        start = time.perf_counter()
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err
+        assert time.perf_counter() - start < 5 and "nn.hidden" in err and "--allow-large" in err, err
+        assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()

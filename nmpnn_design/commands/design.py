@@ -15,10 +15,12 @@ def add_arguments(parser):
     parser.add_argument("spec", type=spec_source, help="spec file (TOML) or a built-in example name")
     parser.add_argument("-o", "--output", type=output_file, required=True,
                         help="certificate JSON to write (missing parent directories are created)")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
 
 
 def run(args) -> int:
-    design = Design(args.spec, progress=lambda s: print(f"[{s}]", file=sys.stderr))
+    design = Design(args.spec, progress=lambda s: print(f"[{s}]", file=sys.stderr), allow_large=args.allow_large)
     path = design.write_certificate(args.output)
     print(design.report.table())
     print(f"\ncertificate written to {path}")

@@ -31,6 +31,8 @@ def add_arguments(parser):
     parser.add_argument("--integrator", choices=INTEGRATORS, default="auto",
                         help="integrator of Fig. 2 and the basin sweep (default auto: the compiled stepper, "
                              "cached per design; cvodes = SUNDIALS, interpreted)")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
 
 
 def run(args) -> int:
@@ -45,7 +47,8 @@ def run(args) -> int:
     def progress(text):
         print(text, file=sys.stderr, flush=True)
 
-    result = run_main_job(Design(args.name, progress=lambda stage: progress(f"           {stage}")), args.out, basin_points=args.basin_points, t_final=args.tf,
+    design = Design(args.name, progress=lambda stage: progress(f"           {stage}"), allow_large=args.allow_large)
+    result = run_main_job(design, args.out, basin_points=args.basin_points, t_final=args.tf,
                           integrator=args.integrator, progress=progress)
     print(result.summary())
     return EXIT_OK if result.verification.passed else EXIT_WRONG

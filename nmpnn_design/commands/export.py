@@ -12,7 +12,8 @@ from ._checks import nonnegative_int, output_directory, positive_int, spec_sourc
 
 __all__ = ["HELP", "add_arguments", "run"]
 
-HELP = "export the controller as .casadi files, C code with header, README and test vectors"
+HELP = ("export the controller as .casadi files, C code with header, a standalone C driver, MATLAB MEX and "
+        "Simulink S-function sources, README and test vectors")
 
 
 def add_arguments(parser) -> None:
@@ -25,14 +26,20 @@ def add_arguments(parser) -> None:
     parser.add_argument("--vectors", type=positive_int, default=8,
                         help="random test vectors per Function (default 8)")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the test vectors")
+    for target, what in (("driver", "standalone C driver"), ("mex", "MATLAB MEX source"),
+                         ("sfunction", "Simulink S-function sources")):
+        parser.add_argument(f"--no-{target}", dest=target, action="store_false", help=f"do not write the {what}")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
 
 
 def run(args) -> int:
     from ..design import Design
 
-    design = Design(args.spec)
+    design = Design(args.spec, allow_large=args.allow_large)
     controller = design.controller(args.mode)
-    result = design.export(args.out, mode=args.mode, n_vectors=args.vectors, seed=args.seed)
+    result = design.export(args.out, mode=args.mode, n_vectors=args.vectors, seed=args.seed, driver=args.driver,
+                           mex=args.mex, sfunction=args.sfunction)
     print(f"exported controller of {design.spec.name!r} ({controller.mode} mode, {controller.n_xc} states, "
           f"b̂⁻¹ by {controller.inverse_method}) to {result.directory}")
     for role, path in result.files.items():

@@ -52,6 +52,8 @@ def add_arguments(parser):
     parser.add_argument("--csv", type=output_prefix, default=None, metavar="PREFIX",
                         help="write each run's trajectory to PREFIX_<law>.csv")
     parser.add_argument("--plot", type=plot_file, default=None, metavar="FIG.png", help="save the figure")
+    parser.add_argument("--allow-large", action="store_true",
+                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
 
 
 def _parse_x0(text: str) -> dict:
@@ -92,7 +94,7 @@ def run(args) -> int:
     t_final = spec.simulation.t_final if args.tf is None else args.tf
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
     options = SimulationOptions(jit=args.jit, integrator=args.integrator, **opts)
-    design = Design(spec)
+    design = Design(spec, allow_large=args.allow_large)
     sim = design.simulator(args.mode, options)
     kc_text = _format.kc(spec.internal.k_c, design.internal.k_c)
     print(f"simulate {spec.name}: x0 = {_format.point(x0)}, t_final = {t_final:g} s, mode = {sim.mode}, "
