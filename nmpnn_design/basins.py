@@ -36,8 +36,18 @@ worker — on this machine or another — loads the library instead of compiling
 Simulator once and caches it.  With CVODES / IDAS (``integrator="cvodes"``, the implicit
 mode, no C compiler) each task runs its batch one run after another, in a process pool on
 all cores by default.  The results do not depend on the executor or the batching (the
-same compiled code and the same arithmetic for every run).  A progress bar is written to
-stderr.
+same compiled code and the same arithmetic for every run).
+
+Progress
+--------
+``sweep(..., progress=True)`` shows a :mod:`tqdm` bar (``tqdm.auto``: a widget in a notebook
+with ipywidgets, text on stderr otherwise) counted in runs.  In this process it advances after
+every chunk of sample intervals of the compiled stepper by the work done (a run still going
+counts k/n of its n intervals), so its rate and ETA come from completed work, not from a first
+batch or the compilation; with an executor it advances as batches complete.  Each batch is a
+stride of the initial conditions and the laws are interleaved, so that every stretch of the sweep
+mixes cheap and costly runs alike and the rate so far predicts the rest.
+``progress=False`` is silent; a callable is called with (runs done, total runs) instead.
 """
 
 from __future__ import annotations
@@ -49,7 +59,7 @@ import time
 import uuid
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Optional, Sequence
+from typing import Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -214,6 +224,13 @@ class BasinResult(Brief):
         values = self.outcome[law]
         return {o: int(np.sum(values == o)) for o in OUTCOMES}
 
+    def plot(self, **kwargs):
+        """Draw the basins (:func:`nmpnn_design.plots.plot_basins`; keywords ``ax``, ``fig``,
+        ``axes_names``, ``title``); returns the :class:`~nmpnn_design.plots.Plot`."""
+        from .plots import plot_basins
+
+        return plot_basins(self, **kwargs)
+
     def fraction(self, law: str, outcome: str = "converged") -> float:
         return float(np.mean(self.outcome[law] == outcome))
 
@@ -238,7 +255,8 @@ class BasinResult(Brief):
 def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAWS,
           t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
           executor: Optional[Executor] = None, max_workers: Optional[int] = None,
-          batch_size: Optional[int] = None, progress: bool = True) -> BasinResult:
+          batch_size: Optional[int] = None,
+          progress: Union[bool, Callable[[float, int], None]] = True) -> BasinResult:
     """Simulate every initial condition with every law and classify the runs.
 
     Parameters
@@ -257,10 +275,12 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
         with CVODES / IDAS, a ProcessPoolExecutor with ``max_workers`` (default: the CPUs)
         processes.
     batch_size : int, optional
-        Runs per task (default: about 4 tasks per worker and law; all of a law's runs in one
-        batch when the compiled stepper runs in this process).
-    progress : bool
-        Progress bar on stderr.
+        Runs per task (default: about 4 tasks per worker and law; a quarter of a law's runs
+        when the compiled stepper runs in this process).
+    progress : bool or callable
+        True: a tqdm bar (module docstring, "Progress"); False: none; a callable: called with
+        (runs done, total runs) as the work advances (runs done is a float, partial runs
+        counted by their share of sample intervals).
     """
     if not isinstance(simulator, Simulator):
         raise InputError("must be a nmpnn_design.simulate.Simulator", "simulator")
@@ -275,9 +295,13 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     M = ics.shape[0]
     stepper = simulator.stepper
     inline = executor is None and stepper is not None
-    if batch_size is None:  # inline: a few batches per law, for the progress bar
+    if batch_size is None:  # inline: a few batches per law (fewer threads' worth of runs are slower)
         batch_size = max(1, int(np.ceil(M / (4 if inline else 4 * n_workers))))
-    batches = [(law, i, min(i + batch_size, M)) for law in laws for i in range(0, M, batch_size)]
+    # every batch a stride of the initial conditions, the laws interleaved: runs cost differently
+    # across a grid and across laws (up to 10x), so each stretch of the sweep mixes them alike and
+    # the rate so far predicts the rest (the ETA)
+    n_batches = int(np.ceil(M / positive_integer(batch_size, "batch_size")))
+    batches = [(law, np.arange(k, M, n_batches)) for k in range(n_batches) for law in laws]
     token = uuid.uuid4().hex
     own = executor is None and not inline
     if own:
@@ -287,23 +311,25 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     t_stop = {law: np.full(M, np.nan) for law in laws}
     tails = {law: np.full(M, np.nan) for law in laws}
     reasons = {law: [""] * M for law in laws}
-    bar = _Progress(M * len(laws), enabled=progress)
+    bar = _Progress(progress, M * len(laws), "basins")
+    finished = [0]  # runs of completed batches
 
-    def store(law, a, b, results):
-        for j, (out, ts, tm, why) in enumerate(results):
-            outcome[law][a + j], t_stop[law][a + j], tails[law][a + j] = out, ts, tm
-            reasons[law][a + j] = why
-        bar.update(b - a)
+    def store(law, rows, results):
+        for i, (out, ts, tm, why) in zip(rows, results):
+            outcome[law][i], t_stop[law][i], tails[law][i], reasons[law][i] = out, ts, tm, why
+        finished[0] += len(rows)
+        bar.set(finished[0])
 
     payload = (token, cl, simulator.options, stepper)
     try:
         if inline:  # the compiled stepper's threads do the parallel work in this process
-            for law, a, b in batches:
-                store(law, a, b, _run_batch(*payload, law, ics[a:b], float(t_final), criteria,
-                                            simulator=simulator))
+            for law, rows in batches:
+                store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria,
+                                            simulator=simulator,
+                                            progress=lambda done: bar.set(finished[0] + done)))
         else:
-            futures = {executor.submit(_run_batch, *payload, law, ics[a:b], float(t_final), criteria):
-                       (law, a, b) for law, a, b in batches}
+            futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria):
+                       (law, rows) for law, rows in batches}
             for fut in as_completed(futures):
                 store(*futures[fut], fut.result())
     finally:
@@ -344,10 +370,11 @@ def _release_worker_cache():
     _CACHE.__dict__.pop("sims", None)
 
 
-def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, simulator=None) -> list:
+def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, simulator=None,
+               progress=None) -> list:
     sim = simulator or _worker_simulator(token, closed_loop, options, stepper)
     return [(classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction), res.reason)
-            for res in sim.run_many(ics, law, t_final, signals=False)]
+            for res in sim.run_many(ics, law, t_final, signals=False, progress=progress)]
 
 
 # ---------------------------------------------------------------------------------------
@@ -464,31 +491,33 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
 
 
 class _Progress:
-    """A one-line progress bar on stderr (no dependency)."""
+    """Progress of ``total`` units of work: a tqdm bar (``progress=True``), a callback
+    ``progress(done, total)`` or nothing (``False``); :meth:`set` takes the work done so far."""
 
-    def __init__(self, total: int, enabled: bool = True, width: int = 30):
-        self.total, self.done, self.width = max(1, total), 0, width
-        self.enabled = enabled
-        self.stream = sys.stderr  # bound now: simulations divert sys.stderr while they run
-        self.start = time.perf_counter()
-        self._draw()
+    def __init__(self, progress, total: int, desc: str):
+        if not (isinstance(progress, bool) or callable(progress)):
+            raise InputError(f"must be True, False or a callable (done, total), got {progress!r}", "progress")
+        self.total, self.done = total, 0.0
+        self.callback = None if isinstance(progress, bool) else progress
+        self.bar = None
+        if progress is True:
+            from tqdm.auto import tqdm
 
-    def update(self, n: int):
-        self.done += n
-        self._draw()
+            # the stream is bound now: the simulations divert sys.stderr while they run
+            # smoothing 0: the rate is the work done over the time since the start (the first report
+            # comes after one chunk; a moving average swings with each batch's early exits)
+            self.bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True, smoothing=0,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} runs "
+                                       "[{elapsed}<{remaining}, {rate_fmt}]")
 
-    def _draw(self):
-        if not self.enabled:
-            return
-        frac = self.done / self.total
-        filled = int(round(frac * self.width))
-        elapsed = time.perf_counter() - self.start
-        eta = elapsed / frac - elapsed if frac > 0 else float("nan")
-        self.stream.write(f"\rbasins [{'#' * filled}{'.' * (self.width - filled)}] "
-                         f"{self.done}/{self.total} runs  {elapsed:6.1f} s  (eta {eta:5.0f} s)")
-        self.stream.flush()
+    def set(self, done: float):
+        done = min(float(done), float(self.total))
+        if self.bar is not None and done > self.done:
+            self.bar.update(done - self.done)
+        self.done = done
+        if self.callback is not None:
+            self.callback(done, self.total)
 
     def close(self):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self.bar is not None:
+            self.bar.close()

@@ -14,6 +14,7 @@ mode.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -79,8 +80,10 @@ class Design:
     ----------
     spec : DesignSpec, str or Path
         A loaded spec, a built-in example name (``"paper"``) or a TOML path.
-    progress : callable, optional
-        Called with a stage name before each long stage (the CLI prints it).
+    progress : bool or callable, optional
+        Called with a stage name before each long stage (the CLI prints it); True writes the stage
+        names to stderr; None / False: silent (the default).  :meth:`basins` shows its progress
+        bar when this is on (unless told otherwise).
     proof_seconds : float
         Budget of each branch-and-bound search (Assumption 3, Section 3); verifying a stored
         proof needs no budget.
@@ -88,7 +91,8 @@ class Design:
     Every property is computed on first use and kept; nothing is computed twice.
     """
 
-    def __init__(self, spec: Union[DesignSpec, str, Path], *, progress: Optional[Callable[[str], None]] = None,
+    def __init__(self, spec: Union[DesignSpec, str, Path], *,
+                 progress: Union[bool, Callable[[str], None], None] = None,
                  proof_seconds: float = 10.0):
         if isinstance(spec, (str, Path)):
             from .examples import resolve_spec
@@ -101,6 +105,8 @@ class Design:
 
         self.spec = spec
         self.proof_seconds = positive_number(proof_seconds, "proof_seconds")
+        if not (progress is None or isinstance(progress, bool) or callable(progress)):
+            raise InputError(f"must be None, True, False or a callable (stage name), got {progress!r}", "progress")
         self._progress = progress
         self._controllers: dict = {}
         self._simulators: dict = {}
@@ -112,7 +118,9 @@ class Design:
                 f"{', '.join(done) or 'nothing yet'}; controllers: {', '.join(self._controllers) or 'none'}>")
 
     def _stage(self, name: str):
-        if self._progress:
+        if self._progress is True:
+            print(f"[{name}]", file=sys.stderr, flush=True)
+        elif self._progress:
             self._progress(name)
 
     # -- the plant and its assumptions ----------------------------------------------------
@@ -143,7 +151,7 @@ class Design:
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
             return design_internal(self.spec, proof_seconds=self.proof_seconds,
-                                   progress=None if self._progress is None else
+                                   progress=None if not self._progress else
                                    (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})")))
         except AssumptionError as exc:
             return exc
@@ -296,8 +304,10 @@ class Design:
                               path=path, k_c_value=self.internal.k_c)
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
-               options=None, executor=None, progress: bool = False):
-        """Sweep the basins of attraction of the three laws over the (z1, η1) operating box."""
+               options=None, executor=None, progress=None):
+        """Sweep the basins of attraction of the three laws over the (z1, η1) operating box
+        (:func:`~nmpnn_design.basins.sweep`; ``progress``: True / False / a callable (runs done, total), as
+        there; default: a bar when this session reports progress)."""
         from .basins import grid_initial_conditions, sweep
 
         eta1 = self.plant.symbols.eta_names[0]
@@ -305,6 +315,7 @@ class Design:
         ics = grid_initial_conditions(self.plant.state_names, ranges, points=points)
         t_final = self.spec.simulation.t_final if t_final is None else t_final
         self._stage(f"basins ({len(ics)} initial conditions)")
+        progress = bool(self._progress) if progress is None else progress
         return sweep(self.simulator(mode, options), ics, t_final=t_final, executor=executor, progress=progress)
 
     def export(self, directory, *, mode: Optional[str] = None, **kwargs):

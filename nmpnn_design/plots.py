@@ -1,22 +1,31 @@
 """Plots of closed-loop runs: Fig. 2 of the paper, a single run, basins of attraction.
 
-Every function returns a :class:`matplotlib.figure.Figure` built on the Agg
-backend (no display needed); save it with ``fig.savefig(path)``.
+Every function draws into the axes it is given (``ax=``, one Axes per panel) or into a figure or
+subfigure (``fig=``), or else into a new :class:`matplotlib.figure.Figure` on the Agg backend (no
+display needed), and returns a :class:`Plot`: the figure, its panels, the artists by role and the
+notes the figure states (e.g. clipped y-limits).  Save it with ``plot.savefig(path)``; in a
+notebook it shows as the picture.  The results have ``plot()`` methods that call these:
+:meth:`SimulationResult.plot <nmpnn_design.simulate.SimulationResult.plot>` (:func:`plot_run`),
+:meth:`BasinResult.plot <nmpnn_design.basins.BasinResult.plot>` (:func:`plot_basins`).
 
 Fig. 2 of the paper: (a) output y, (b) internal dynamic η, (c) control signal u,
 (d) norms of the NN weights; the laws u_L (dash-dot, blue), u_L + u_ad (dotted,
 black) and u_L + u_ad − u_R (solid, red).  :func:`reproduce_fig2` runs the three
-laws and draws it in one call.
+laws and draws it in one call.  A run that stopped (diverged / solver failure / timeout) ends with
+an ``×``, explained in the legend.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import io
+from dataclasses import dataclass, field
 from typing import Mapping, Optional
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, FigureBase
+from matplotlib.lines import Line2D
 
 from . import _format
 from .errors import InputError
@@ -25,7 +34,7 @@ from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_l
 from .spec import LAWS
 from .verdict import Brief
 
-__all__ = ["LAW_STYLES", "OUTCOME_COLORS", "plot_fig2", "plot_run", "plot_basins",
+__all__ = ["LAW_STYLES", "OUTCOME_COLORS", "Plot", "plot_fig2", "plot_run", "plot_basins",
            "Fig2Reproduction", "reproduce_fig2"]
 
 #: Line styles of Fig. 2 (paper's caption).
@@ -36,97 +45,185 @@ LAW_STYLES = {
 }
 OUTCOME_COLORS = {"converged": "#2ca02c", "bounded": "#ffbf00", "diverged": "#d62728",
                   "failed": "#7f7f7f"}
+#: Legend text of the end marker of a stopped run.
+STOP_LABEL = "run stopped here (diverged / solver failure / timeout)"
 
 
-def _figure(figsize) -> Figure:
-    fig = Figure(figsize=figsize, constrained_layout=True)
-    FigureCanvasAgg(fig)
-    return fig
+@dataclass(frozen=True, eq=False)
+class Plot:
+    """A drawn figure.
+
+    Attributes
+    ----------
+    figure : Figure
+        The root figure (also when drawn into a subfigure or given axes).
+    axes : tuple of Axes
+        The panels, in reading order.
+    artists : dict
+        Role -> tuple of artists (``"lines"``, ``"stops"``, ``"points"``, ``"legends"``, ...).
+    notes : tuple of str
+        What the figure states besides the data, e.g. which panels clip the y-axis.
+    """
+
+    figure: Figure
+    axes: tuple
+    artists: dict = field(default_factory=dict)
+    notes: tuple = ()
+
+    def savefig(self, *args, **kwargs):
+        """``figure.savefig``."""
+        return self.figure.savefig(*args, **kwargs)
+
+    def _repr_png_(self) -> bytes:
+        buf = io.BytesIO()
+        self.figure.savefig(buf, format="png", dpi=90)
+        return buf.getvalue()
+
+
+def _panels(n: int, ax, fig, figsize, nrows: int, ncols: int, **subplots) -> tuple:
+    """(root figure, the n panel Axes): the given ``ax`` (n Axes), new subplots of ``fig``
+    (a Figure or SubFigure), or a new Agg figure of ``figsize``."""
+    if ax is not None and fig is not None:
+        raise InputError("give ax or fig, not both", "ax")
+    if ax is not None:
+        axes = (ax,) if isinstance(ax, Axes) else tuple(np.ravel(np.asarray(ax, dtype=object)))
+        if len(axes) != n or not all(isinstance(a, Axes) for a in axes):
+            raise InputError(f"must be {n} matplotlib Axes (one per panel), got {len(axes)}", "ax")
+    else:
+        if fig is None:
+            fig = Figure(figsize=figsize, constrained_layout=True)
+            FigureCanvasAgg(fig)
+        elif not isinstance(fig, FigureBase):
+            raise InputError(f"must be a matplotlib Figure or SubFigure, got {type(fig).__name__}", "fig")
+        axes = tuple(np.ravel(np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False, **subplots))))
+    root = axes[0].figure
+    while not isinstance(root, Figure):
+        root = root.figure
+    return root, axes
 
 
 def _style(law: str) -> dict:
     return dict(LAW_STYLES.get(law, dict(linestyle="--", color="tab:green", label=law)))
 
 
-def _mark_stop(ax, res: SimulationResult, values, style):
+def _mark_stop(ax, res: SimulationResult, values, style) -> list:
+    """An ``×`` at the last finite sample of a run that did not complete."""
     if res.status != "ok" and len(res.t):
         finite = np.flatnonzero(np.isfinite(values))
         if finite.size:
             i = finite[-1]
-            ax.plot(res.t[i], values[i], marker="x", color=style["color"], markersize=8)
+            return ax.plot(res.t[i], values[i], marker="x", color=style["color"], markersize=8,
+                           linestyle="none", label="_stop")
+    return []
 
 
-def plot_fig2(results: Mapping[str, SimulationResult], *, title: Optional[str] = None,
-              ylim_factor: float = 3.0) -> Figure:
+def _stop_handle() -> Line2D:
+    return Line2D([], [], marker="x", color="0.3", markersize=8, linestyle="none", label=STOP_LABEL)
+
+
+def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, title: Optional[str] = None,
+              ylim_factor: float = 3.0) -> Plot:
     """Fig. 2 layout from ``{law: result}`` (any subset of the three laws).
 
     Panel (b) shows η when dim η = 1 and its norm ‖η‖ (so labelled) when there are several
-    internal states.  A run that stopped (diverged / failed) ends with an ``x``.  The y-limits of
-    (a)–(c) are clipped to ``ylim_factor`` times the largest typical magnitude of
-    the runs (max |.| of a completed run, the 95th percentile in time of a stopped
-    one), so that an escape does not flatten the rest (it leaves the axes).
+    internal states.  A run that stopped (diverged / failed) ends with an ``×`` (in the legend).
+    When a run stopped, the y-limits of (a)–(c) are clipped to ``ylim_factor`` times the largest
+    typical magnitude of the runs (max |.| of a completed run, the 95th percentile in time of a
+    stopped one), so that an escape does not flatten the rest; a panel whose data leave the
+    limits says so in its corner (and in :attr:`Plot.notes`).
+
+    Parameters
+    ----------
+    results : mapping law -> SimulationResult
+    ax : sequence of 4 Axes, optional
+        Panels (a), (b), (c), (d).
+    fig : Figure or SubFigure, optional
+        Draw the 2 × 2 panels there.
+    title : str, optional
+    ylim_factor : float
     """
     if not results:
         raise InputError("no results to plot", "results")
-    fig = _figure((10, 7))
-    axes = fig.subplots(2, 2, sharex=True)
-    (ax_y, ax_eta), (ax_u, ax_w) = axes
+    root, axes = _panels(4, ax, fig, (10, 7), 2, 2, sharex=True)
+    ax_y, ax_eta, ax_u, ax_w = axes
     n_eta = next(iter(results.values())).eta.shape[1]
     eta_panel = ((r"(b) internal dynamic $\eta$", lambda r: r.eta[:, 0]) if n_eta == 1 else
                  (rf"(b) internal dynamics $\|\eta\|$ ($\eta \in R^{n_eta}$)",
                   lambda r: np.linalg.norm(r.eta, axis=1)))
     panels = [(ax_y, "(a) output y", lambda r: r.y), (ax_eta, *eta_panel),
               (ax_u, "(c) control signal u", lambda r: r.u)]
-    for ax, label, get in panels:
-        typical, stopped = [], False
+    lines, stops, notes, texts = [], [], [], []
+    stopped = any(not res.ok for res in results.values())
+    for panel, label, get in panels:
+        typical, peak = [], 0.0
         for law, res in results.items():
             style = _style(law)
             values = get(res)
-            ax.plot(res.t, values, **style)
-            _mark_stop(ax, res, values, style)
+            lines += panel.plot(res.t, values, **style)
+            stops += _mark_stop(panel, res, values, style)
             finite = np.abs(values[np.isfinite(values)])
             if finite.size:
                 typical.append(np.max(finite) if res.ok else np.percentile(finite, 95))
-            stopped |= not res.ok
+                peak = max(peak, float(np.max(finite)))
         if stopped and typical and max(typical) > 0:
             lim = ylim_factor * max(typical)
-            ax.set_ylim(-lim, lim)
-        ax.set_title(label, loc="left", fontsize=10)
-        ax.grid(True, alpha=0.3)
+            panel.set_ylim(-lim, lim)
+            if peak > lim:
+                note = f"{label.split(' ', 1)[0]} y-axis clipped to ±{lim:.3g} (data reach {peak:.3g})"
+                notes.append(note)
+                texts.append(panel.text(0.01, 0.02, f"clipped to ±{lim:.3g}; data reach ±{peak:.3g}",
+                                        transform=panel.transAxes, fontsize=7, color="0.3"))
+        panel.set_title(label, loc="left", fontsize=10)
+        panel.grid(True, alpha=0.3)
     for law, res in results.items():
         style = _style(law)
         if "norm_w" in res.signals:
-            ax_w.plot(res.t, res.signals["norm_w"], **dict(style, label=style["label"] + r": $\|w\|$"))
+            lines += ax_w.plot(res.t, res.signals["norm_w"], **dict(style, label=style["label"] + r": $\|w\|$"))
         if "norm_V" in res.signals:
-            ax_w.plot(res.t, res.signals["norm_V"], **dict(style, linewidth=2.5, alpha=0.5,
-                                                           label=style["label"] + r": $\|V\|_F$"))
+            lines += ax_w.plot(res.t, res.signals["norm_V"], **dict(style, linewidth=2.5, alpha=0.5,
+                                                                    label=style["label"] + r": $\|V\|_F$"))
     ax_w.set_title("(d) norm of the NN weights", loc="left", fontsize=10)
     ax_w.grid(True, alpha=0.3)
-    ax_w.legend(fontsize=7)
-    ax_y.legend(fontsize=8)
-    for ax in (ax_u, ax_w):
-        ax.set_xlabel("t [s]")
+    legends = [ax_w.legend(fontsize=7)] if ax_w.lines else []
+    handles = [line for line in ax_y.lines if not line.get_label().startswith("_")]
+    legends.append(ax_y.legend(handles=handles + ([_stop_handle()] if stops else []), fontsize=8))
+    for panel in (ax_u, ax_w):
+        panel.set_xlabel("t [s]")
     if title:
-        fig.suptitle(title, fontsize=11)
-    return fig
+        root.suptitle(title, fontsize=11)
+    return Plot(figure=root, axes=axes, artists={"lines": tuple(lines), "stops": tuple(stops),
+                                                 "legends": tuple(legends), "texts": tuple(texts)},
+                notes=tuple(notes))
 
 
-def plot_run(result: SimulationResult, *, title: Optional[str] = None) -> Figure:
-    """One run: y and y_d; η; u with u_L, u_ad, u_R; e and ẽ; ‖w‖, ‖V‖_F and φ."""
-    fig = _figure((10, 8))
-    axes = fig.subplots(3, 2, sharex=True).ravel()
+def plot_run(result: SimulationResult, *, ax=None, fig=None, title: Optional[str] = None) -> Plot:
+    """One run: y and y_d; η; u with u_L, u_ad, u_R; e and ẽ; ‖w‖, ‖V‖_F and φ.
+
+    Parameters
+    ----------
+    result : SimulationResult
+    ax : sequence of 6 Axes, optional
+        The panels output, internal state, control, errors, weights, robust gain.
+    fig : Figure or SubFigure, optional
+        Draw the 3 × 2 panels there.
+    title : str, optional
+        Default: law, mode, initial state and how the run ended.
+    """
+    root, axes = _panels(6, ax, fig, (10, 8), 3, 2, sharex=True)
     sig = result.signals
     t = result.t
+    lines = []
 
-    def maybe(ax, name, **kw):
+    def maybe(panel, name, **kw):
         if name in sig:
-            ax.plot(t, sig[name], **kw)
+            lines.extend(panel.plot(t, sig[name], **kw))
 
-    axes[0].plot(t, result.y, label="y")
+    lines += axes[0].plot(t, result.y, label="y")
     maybe(axes[0], "y_d", label=r"$y_d$", linestyle="--")
+    n_z = result.x.shape[1] - result.eta.shape[1]
     for j in range(result.eta.shape[1]):
-        axes[1].plot(t, result.eta[:, j], label=result.state_names[result.x.shape[1] - result.eta.shape[1] + j])
-    axes[2].plot(t, result.u, label="u", color="black")
+        lines += axes[1].plot(t, result.eta[:, j], label=result.state_names[n_z + j])
+    lines += axes[2].plot(t, result.u, label="u", color="black")
     for name in ("u_L", "u_ad", "u_R"):
         maybe(axes[2], name, label=name, alpha=0.8)
     maybe(axes[3], "e", label="e")
@@ -134,24 +231,52 @@ def plot_run(result: SimulationResult, *, title: Optional[str] = None) -> Figure
     maybe(axes[4], "norm_w", label=r"$\|w\|$")
     maybe(axes[4], "norm_V", label=r"$\|V\|_F$")
     maybe(axes[5], "phi", label=r"$\varphi$")
-    for ax, name in zip(axes, ("output", "internal state", "control", "errors", "weights",
-                               "robust gain")):
-        ax.set_title(name, loc="left", fontsize=10)
-        ax.grid(True, alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize=8)
+    stops = _mark_stop(axes[0], result, result.y, dict(color="black"))
+    legends = []
+    for panel, name in zip(axes, ("output", "internal state", "control", "errors", "weights",
+                                  "robust gain")):
+        panel.set_title(name, loc="left", fontsize=10)
+        panel.grid(True, alpha=0.3)
+        handles = [line for line in panel.lines if not line.get_label().startswith("_")]
+        if panel is axes[0] and stops:
+            handles.append(_stop_handle())
+        if handles:
+            legends.append(panel.legend(handles=handles, fontsize=8))
     axes[4].set_xlabel("t [s]")
     axes[5].set_xlabel("t [s]")
-    fig.suptitle(title or _format.shorten(f"law {result.law} ({result.mode}): {result.status} — {result.reason}", 110),
-                 fontsize=9)
-    return fig
+    x0 = _format.point(dict(zip(result.state_names, result.x0)), 4)
+    ending = "completed" if result.ok else f"{result.status} at t = {result.t_stop:.4g} s: {result.reason}"
+    root.suptitle(title or _format.shorten(f"law {result.law} ({result.mode} mode), "
+                                           f"x0 = {x0}: {ending}", 120), fontsize=9)
+    return Plot(figure=root, axes=axes, artists={"lines": tuple(lines), "stops": tuple(stops),
+                                                 "legends": tuple(legends)})
 
 
-def plot_basins(basins, *, axes_names: Optional[tuple] = None, title: Optional[str] = None) -> Figure:
+def _outcome_labels(criteria) -> dict:
+    """Legend text of each outcome class (the definitions of :func:`nmpnn_design.basins.classify`)."""
+    return {"converged": f"converged: tail max|x| ≤ {criteria.converged_tol:g}",
+            "bounded": f"bounded: not converged, tail max|x| ≤ {criteria.escape_tol:g}",
+            "diverged": f"diverged: left the bound, or tail max|x| > {criteria.escape_tol:g}",
+            "failed": "failed: integrator error or timeout (not divergence)"}
+
+
+def plot_basins(basins, *, ax=None, fig=None, axes_names: Optional[tuple] = None,
+                title: Optional[str] = None) -> Plot:
     """One panel per law: each initial condition colored by its outcome
-    (converged / bounded / diverged / failed).
+    (:func:`~nmpnn_design.basins.classify`); the legend defines all four classes and gives their
+    counts, "tail" being the last ``criteria.tail_fraction`` of the horizon and x the plant state
+    [z; η].
 
-    ``axes_names`` chooses the two plotted states (default: the first two that vary).
+    Parameters
+    ----------
+    basins : BasinResult
+    ax : Axes or sequence of Axes, optional
+        One per law of ``basins.laws``.
+    fig : Figure or SubFigure, optional
+        Draw the panels (one row) there.
+    axes_names : tuple of two state names, optional
+        The plotted states (default: the first two that vary).
+    title : str, optional
     """
     names = tuple(axes_names) if axes_names else tuple(basins.axes[:2])
     if len(names) == 1:
@@ -160,25 +285,27 @@ def plot_basins(basins, *, axes_names: Optional[tuple] = None, title: Optional[s
         raise InputError(f"need two state names of {basins.state_names}, got {names}", "axes_names")
     i, j = (basins.state_names.index(n) for n in names)
     laws = basins.laws
-    fig = _figure((4.2 * len(laws), 4.6))
-    panels = np.atleast_1d(fig.subplots(1, len(laws), sharey=True))
+    root, panels = _panels(len(laws), ax, fig, (4.2 * len(laws), 5.0), 1, len(laws), sharey=True)
     ics = basins.initial_conditions
     size = float(np.clip(12000.0 / max(len(ics), 1), 4.0, 80.0))
-    for ax, law in zip(panels, laws):
+    labels = _outcome_labels(basins.criteria)
+    tail = f"x = [z; η], tail = last {basins.criteria.tail_fraction:.0%} of [0, {basins.t_final:g}] s"
+    points, legends = [], []
+    for panel, law in zip(panels, laws):
         outcome = basins.outcome[law]
-        for name, color in OUTCOME_COLORS.items():
+        for name, color in OUTCOME_COLORS.items():  # every class in the legend, with its count
             sel = outcome == name
-            if sel.any():
-                ax.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", color=color,
-                           label=f"{name} ({int(sel.sum())})", edgecolors="none")
-        ax.set_title(_style(law)["label"], fontsize=11)
-        ax.set_xlabel(names[0])
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
-        ax.grid(True, alpha=0.2)
+            points.append(panel.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", color=color,
+                                        label=f"{labels[name]} ({int(sel.sum())})", edgecolors="none"))
+        panel.set_title(_style(law)["label"], fontsize=11)
+        panel.set_xlabel(names[0])
+        legends.append(panel.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1,
+                                    title=tail, title_fontsize=7))
+        panel.grid(True, alpha=0.2)
     panels[0].set_ylabel(names[1])
-    fig.suptitle(title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)",
-                 fontsize=10)
-    return fig
+    root.suptitle(title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)",
+                  fontsize=10)
+    return Plot(figure=root, axes=panels, artists={"points": tuple(points), "legends": tuple(legends)})
 
 
 # ---------------------------------------------------------------------------------------
@@ -255,7 +382,7 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
     verdicts = {law: classify(r) for law, r in results.items()}
     k_c = k_c_value if spec.internal.k_c == "auto" else spec.internal.k_c
     fig = plot_fig2(results, title=f"{spec.name}: x0 = {_format.point(x0, 4)}, "
-                                   f"{_format.kc(spec.internal.k_c, k_c)}, {sim.mode} mode")
+                                   f"{_format.kc(spec.internal.k_c, k_c)}, {sim.mode} mode").figure
     if path is not None:
         fig.savefig(path, dpi=120)
     return Fig2Reproduction(results=results, verdicts=verdicts, figure=fig, x0=x0, t_final=t_final,

@@ -59,7 +59,7 @@ import time
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Mapping, Optional, Sequence, Union
+from typing import Callable, Mapping, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -395,6 +395,13 @@ class SimulationResult(Brief):
         if len(self.t):
             head += f", final y = {float(self.x[-1, 0]):.4g}"
         return head if self.status == "ok" else f"{head}: {self.reason}"
+
+    def plot(self, **kwargs):
+        """Draw this run (:func:`nmpnn_design.plots.plot_run`; keywords ``ax``, ``fig``, ``title``);
+        returns the :class:`~nmpnn_design.plots.Plot`."""
+        from .plots import plot_run
+
+        return plot_run(self, **kwargs)
 
     @property
     def ok(self) -> bool:
@@ -778,7 +785,7 @@ class Simulator:
                             self.integrator if compiled else self._sundials)
 
     def run_many(self, initial_states, law="L+ad-R", t_final: float = 20.0, *,
-                 signals: bool = True) -> list:
+                 signals: bool = True, progress: Optional[Callable[[float], None]] = None) -> list:
         """Simulate many initial plant states with one law; a list of :class:`SimulationResult`.
 
         With a compiled stepper the runs advance together, one chunk of sample intervals per
@@ -796,18 +803,28 @@ class Simulator:
         signals : bool
             Record the controller signals (False: ``signals`` is empty, as a sweep needs only
             the states and u; faster).
+        progress : callable, optional
+            Called with the runs' worth of work done so far, a float in [0, M] (a finished run counts
+            1, one still going k/n of its n sample intervals): after each chunk with a compiled
+            stepper, after each run otherwise.  It runs in this thread while the solvers' stderr
+            is captured: write to a stream bound before the call.
         """
         cl = self.closed_loop
         x0s = cl.plant_states(initial_states, "initial_states")
         if self._stepper is None:
-            return [self.run(x0, law, t_final) for x0 in x0s]
+            results = []
+            for x0 in x0s:
+                results.append(self.run(x0, law, t_final))
+                if progress:
+                    progress(float(len(results)))
+            return results
         law_name, law_vec = cl.law(law)
         n_total = self._intervals(t_final)
         S = np.column_stack([np.concatenate([x0, cl.initial_controller_state(x0[0]), cl.initial_taps(x0[0])])
                              for x0 in x0s])
         start = time.perf_counter()
         with _captured_stderr() as captured:
-            outcomes = self._advance_compiled(S, law_vec, n_total, start, bool(signals))
+            outcomes = self._advance_compiled(S, law_vec, n_total, start, bool(signals), progress)
         wall = (time.perf_counter() - start) / len(x0s)
         text = captured.getvalue()
         return [self._finish(o, n_total, law_name, law_vec, x0, wall, text, signals, self.integrator)
@@ -895,7 +912,7 @@ class Simulator:
         bad = self._first_bad(records[-1])
         return records, None, None, (n_total if bad is not None else None)
 
-    def _advance_compiled(self, S0, law_vec, n_total, start, signals) -> list:
+    def _advance_compiled(self, S0, law_vec, n_total, start, signals, progress=None) -> list:
         """Runs from the columns of S0 by the compiled stepper, all chunks mapped over the runs still
         going; an interval the stepper cannot integrate is integrated by CVODES (:meth:`_advance_stepwise`)
         and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column.
@@ -964,6 +981,8 @@ class Simulator:
                     final = self._record_final(S[:, j], law_vec)[:None if signals else self._row("signals")]
                     run["records"].append(final)
                     run.update(done=True, k_stop=n_total if self._first_bad(final, signals) is not None else None)
+            if progress:
+                progress(float(sum(1.0 if r["done"] else kj / n_total for r, kj in zip(runs, k))))
         back = np.argsort(order)
         return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in (runs[j] for j in back)]
 

@@ -191,6 +191,18 @@ class SPRResult(Verdict):
         d["is_spr"] = self.holds
         return d | self.protocol_dict()
 
+    def plot(self, kind: str = "real_part", **kwargs):
+        """Re G(jω) (``kind="real_part"``, :func:`plot_real_part`) or the Nyquist plot (``"nyquist"``,
+        :func:`plot_nyquist`) of the tested G, with this verdict's bands and witness; keywords ``ax``,
+        ``omega``.  Returns the Figure."""
+        draw = {"real_part": plot_real_part, "nyquist": plot_nyquist}.get(kind)
+        if draw is None:
+            raise InputError(f"must be 'real_part' or 'nyquist', got {kind!r}", "kind")
+        if self.G is None:
+            raise InputError(f"no transfer function to plot: the verdict came from a state-space route "
+                             f"({self.route}) without G", "result")
+        return draw(self.G, result=self, **kwargs)
+
 
 def _re_at(p: flint.fmpq_poly, q: flint.fmpq_poly, x: float) -> float:
     qx = evaluate(q, x)

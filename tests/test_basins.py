@@ -136,7 +136,8 @@ def test_default_process_pool_and_picture(stable_sim, capsys):
     ics = random_initial_conditions(NAMES, RANGES, 4, seed=1)
     res = sweep(stable_sim, ics, laws=("L+ad-R",), t_final=5.0, max_workers=2)
     assert res.n_workers == 2 and res.counts("L+ad-R")["failed"] == 0
-    assert "basins [" in capsys.readouterr().err  # progress bar
+    err = capsys.readouterr().err  # the tqdm bar, ending complete
+    assert "basins: 100%" in err and "4/4 runs" in err
     fig = plot_basins(res)
     assert len(fig.axes) == 1
 
@@ -180,3 +181,40 @@ def test_sweep_rejects_bad_input(stable_sim):
         sweep(stable_sim, np.zeros((1, 3)), laws=("LQR",), progress=False)
     with pytest.raises(InputError, match="simulator"):
         sweep(object(), np.zeros((1, 3)))
+
+
+def test_sweep_progress_counts_completed_work_chunk_by_chunk(stable_sim):
+    """9 runs of 1500 sample intervals, batches of ceil(9/4) = 3 runs, chunks of 100 intervals: after the
+    first chunk the three runs of the first batch have done 100/1500 of their work each, 0.2 runs in all;
+    the count rises chunk by chunk to 9, so a rate (and an ETA) is known after the first chunk."""
+    assert stable_sim.stepper is not None and stable_sim.stepper.chunk == 100
+    ics = grid_initial_conditions(NAMES, RANGES, 3)
+    calls = []
+    res = sweep(stable_sim, ics, laws=("L",), t_final=15.0, progress=lambda done, total: calls.append((done, total)))
+    assert res.counts("L")["converged"] == 9
+    done = [d for d, _ in calls]
+    assert {n for _, n in calls} == {9} and done[-1] == 9.0
+    assert done[0] == pytest.approx(0.2) and np.all(np.diff(done) >= 0)
+    assert len(calls) >= 3 * 15 and sum(d != int(d) for d in done) >= 6  # partial runs reported
+
+
+def test_run_many_reports_each_run_without_the_compiled_stepper():
+    sim = Simulator(linear_plant(), linear_controller(), SimulationOptions(integrator="cvodes"))
+    assert sim.stepper is None
+    seen = []
+    sim.run_many(np.zeros((3, 3)), "L", 0.2, progress=seen.append)
+    assert seen == [1.0, 2.0, 3.0]
+
+
+def test_progress_switches(stable_sim, capsys):
+    ics = np.zeros((2, 3))
+    sweep(stable_sim, ics, laws=("L",), t_final=0.5, progress=False)
+    assert capsys.readouterr().err == ""
+    with pytest.raises(InputError, match="progress"):
+        sweep(stable_sim, ics, progress="yes")
+    import nmpnn_design as nd
+
+    with pytest.raises(InputError, match="progress"):
+        nd.Design("paper", progress="loud")
+    nd.Design("paper", progress=True)._stage("Section 3")
+    assert capsys.readouterr().err == "[Section 3]\n"
