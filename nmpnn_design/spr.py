@@ -1782,7 +1782,7 @@ def plot_real_part(num, den=None, *, result: Optional[SPRResult] = None, omega=N
         ax.set_yscale("symlog", linthresh=-low / 10)
     ax.set_xlabel("ω [rad/s]")
     ax.set_ylabel("Re G(jω)")
-    ax.set_title(f"SPR: {res.is_spr} — margin {res.margin:.3g}")
+    ax.set_title(f"SPR: {res.is_spr}" + ("" if res.margin is None else f" — margin {res.margin:.3g}"))
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return fig

@@ -263,3 +263,12 @@ def test_an_oversized_network_is_refused_before_anything_is_built(tmp_path, caps
         assert time.perf_counter() - start < 5 and "nn.hidden" in err and "--allow-large" in err, err
         assert "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_quiet_example_prints_no_progress(tmp_path, capsys):
+    """``--quiet`` (alias ``--no-progress``): the results on stdout, nothing on stderr."""
+    assert cli.main(["example", "paper", "--out", str(tmp_path), "--tf", "0.5", "--basin-points", "2",
+                     "--quiet"]) == 0
+    captured = capsys.readouterr()
+    assert "re-verified" in captured.out and captured.err == ""

@@ -17,10 +17,12 @@ def add_arguments(parser):
                         help="certificate JSON to write (missing parent directories are created)")
     parser.add_argument("--allow-large", action="store_true",
                         help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
+    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress lines or bars on stderr (the results are still printed)")
 
 
 def run(args) -> int:
-    design = Design(args.spec, progress=lambda s: print(f"[{s}]", file=sys.stderr), allow_large=args.allow_large)
+    design = Design(args.spec, progress=not args.quiet, allow_large=args.allow_large)
     path = design.write_certificate(args.output)
     print(design.report.table())
     print(f"\ncertificate written to {path}")

@@ -33,6 +33,8 @@ def add_arguments(parser):
                              "cached per design; cvodes = SUNDIALS, interpreted)")
     parser.add_argument("--allow-large", action="store_true",
                         help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
+    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress lines or bars on stderr (the results are still printed)")
 
 
 def run(args) -> int:
@@ -47,8 +49,9 @@ def run(args) -> int:
     def progress(text):
         print(text, file=sys.stderr, flush=True)
 
-    design = Design(args.name, progress=lambda stage: progress(f"           {stage}"), allow_large=args.allow_large)
+    design = Design(args.name, progress=None if args.quiet else (lambda stage: progress(f"           {stage}")),
+                    allow_large=args.allow_large)
     result = run_main_job(design, args.out, basin_points=args.basin_points, t_final=args.tf,
-                          integrator=args.integrator, progress=progress)
+                          integrator=args.integrator, progress=None if args.quiet else progress)
     print(result.summary())
     return EXIT_OK if result.verification.passed else EXIT_WRONG
