@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from ..design import Design
 from ._checks import output_file, spec_source
 
