@@ -1,6 +1,7 @@
 """Every design notebook runs, and the certificates committed in certificates/ re-verify and
 match what the notebooks produce now."""
 
+import re
 from pathlib import Path
 
 import nbformat
@@ -22,21 +23,62 @@ def test_there_are_notebooks_and_certificates():
 
 
 @pytest.fixture(scope="module")
-def produced(tmp_path_factory):
+def executed(tmp_path_factory):
     """Run every notebook once, headless (MPLBACKEND=Agg, inherited by the kernel), writing its
-    certificates into a temporary directory."""
+    certificates into a temporary directory; (that directory, {notebook path: executed notebook})."""
     out = tmp_path_factory.mktemp("certificates")
     patch = pytest.MonkeyPatch()
     patch.setenv("NMPNN_CERT_DIR", str(out))
     patch.setenv("MPLBACKEND", "Agg")
+    books = {}
     try:
         for path in NOTEBOOKS:
             book = nbformat.read(path, as_version=4)
             NotebookClient(book, timeout=600, kernel_name="python3",
                            resources={"metadata": {"path": str(path.parent)}}).execute()
+            books[path] = book
     finally:
         patch.undo()
-    return out
+    return out, books
+
+
+@pytest.fixture(scope="module")
+def produced(executed):
+    return executed[0]
+
+
+#: A verdict row of a claims table ("Assumption 2: sign of db/du   holds   proved ...") or a printed agreement figure
+#: ("max |C − toolbox| = 0"): the lines of a committed notebook's outputs that must still read the same.
+KEY_LINE = re.compile(r"^(?P<key>\S.{2,60}?)\s{2,}(?P<verdict>holds|FAILS|fails|undecided)\s|max \|.*\| = \S+")
+
+
+def key_lines(book) -> list:
+    lines = []
+    for cell in book.cells:
+        for output in cell.get("outputs", []) if cell.cell_type == "code" else ():
+            text = output.get("text") or output.get("data", {}).get("text/plain", "")
+            for line in str(text).splitlines():
+                match = KEY_LINE.search(line)
+                if match:
+                    lines.append(match.group(0).strip())
+    return lines
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [p for p in NOTEBOOKS if key_lines(nbformat.read(p, as_version=4))],
+                         ids=lambda p: p.name)
+def test_committed_notebook_outputs_are_current(path, executed):
+    """A notebook committed with its outputs (figures inline, readable on a repository page) shows what it
+    produces now: the same verdict rows and agreement figures."""
+    committed = key_lines(nbformat.read(path, as_version=4))
+    assert committed == key_lines(executed[1][path])
+
+
+def test_notebooks_leave_the_backend_to_the_environment():
+    """No ``matplotlib.use(...)`` inside a notebook: the tests run them headless through MPLBACKEND."""
+    for path in NOTEBOOKS:
+        sources = "\n".join(c.source for c in nbformat.read(path, as_version=4).cells if c.cell_type == "code")
+        assert "matplotlib.use(" not in sources, path.name
 
 
 @pytest.mark.parametrize("path", CERTIFICATES, ids=lambda p: p.name)
