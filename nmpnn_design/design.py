@@ -117,6 +117,7 @@ class Design:
         if not (progress is None or isinstance(progress, bool) or callable(progress)):
             raise InputError(f"must be None, True, False or a callable (stage name), got {progress!r}", "progress")
         self._progress = progress
+        self._bars = None
         self._controllers: dict = {}
         self._simulators: dict = {}
 
@@ -126,9 +127,13 @@ class Design:
         return (f"<Design {self.spec.name}: r = {self.plant.r}, dim η = {self.plant.n_eta}; computed: "
                 f"{', '.join(done) or 'nothing yet'}; controllers: {', '.join(self._controllers) or 'none'}>")
 
-    def _stage(self, name: str):
+    def _stage(self, name: str, fraction: Optional[float] = None, group: Optional[str] = None):
+        """Report a stage: ``name`` to a callable ``progress``; with ``progress=True`` a line on stderr, or for
+        a stage that reports its ``fraction`` done a ``tqdm.auto`` bar per ``group``."""
         if self._progress is True:
-            print(f"[{name}]", file=sys.stderr, flush=True)
+            if self._bars is None:
+                self._bars = _StageBars()
+            self._bars.show(name, fraction, group)
         elif self._progress:
             self._progress(name)
 
@@ -161,7 +166,8 @@ class Design:
         try:
             return design_internal(self.spec, proof_seconds=self.proof_seconds,
                                    progress=None if not self._progress else
-                                   (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})")))
+                                   (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})", fraction,
+                                                                        stage.split(":")[0])))
         except AssumptionError as exc:
             return exc
 
@@ -228,7 +234,8 @@ class Design:
         target = equilibrium_state(self.local_stability)
         return shared_evidence(self.spec, self.internal.y_d_gain, target, lambda: evidence_of(
             self.spec, self.simulator(), target,
-            progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})")))
+            progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})", i / n,
+                                              "closed loop: evidence runs")))
 
     @cached_property
     def local_stability(self):
@@ -239,7 +246,8 @@ class Design:
         return shared_stability(self.spec, self.internal.y_d_gain, lambda: stability_of(
             self.simulator(options=STABILITY_OPTIONS), self.controller(),
             progress=lambda phase, fraction: self._stage(
-                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})")))
+                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})", fraction,
+                "closed loop, local stability")))
 
     # -- claims and certificate --------------------------------------------------------------
     @cached_property
@@ -333,3 +341,35 @@ class Design:
 
         self._stage("export")
         return export_controller(self.controller(mode), directory, spec=self.spec, **kwargs)
+
+
+class _StageBars:
+    """``Design(progress=True)``: a ``tqdm.auto`` bar (a widget in a notebook) for each stage that reports the
+    fraction it has done (Section 3's searches, the local-stability analysis, the evidence runs), the other
+    stages as ``[stage]`` lines written through tqdm (so that they do not break a bar)."""
+
+    def __init__(self):
+        self.bar, self.group = None, None
+
+    def show(self, text: str, fraction: Optional[float], group: Optional[str]):
+        from tqdm.auto import tqdm
+
+        if fraction is None:
+            self.close()
+            tqdm.write(f"[{text}]", file=sys.stderr)
+            return
+        if group != self.group:
+            self.close()
+            self.bar = tqdm(total=100, desc=group, unit="%", file=sys.stderr, leave=True,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar:20}| {elapsed} {postfix}")
+            self.group = group
+        self.bar.n = min(100, round(100 * fraction))
+        self.bar.set_postfix_str(text.split(": ", 1)[-1][:50], refresh=True)
+        if fraction >= 1:
+            self.close()
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+        self.bar, self.group = None, None
+

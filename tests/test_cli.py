@@ -101,3 +101,15 @@ def test_example_paper_affine_reports_the_failing_assumption(tmp_path):
                      "--integrator", "cvodes"]) == 0
     sign = claims_of(tmp_path / "paper_affine_certificate.json")["assumption2.input_sign"]
     assert sign["holds"] is False and sign["witness"]["z1"]["hex"] == "0x0.0p+0"
+
+
+def test_spr_prints_the_passivity_indices_beside_the_verdict(capsys):
+    """Issue 15 item 5: ν of Ḡ is the most negative Re Ḡ(jω), i.e. the SPR test's own witness on the paper."""
+    import json
+
+    assert cli.main(["spr", "paper", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["passivity"]["nu"] == pytest.approx(data["spr"]["re_at_witness"], rel=1e-9)
+    assert data["passivity"]["nu_omega"] == pytest.approx(data["spr"]["witness_omega"], rel=1e-6)
+    assert cli.main(["spr", "paper"]) == 0
+    assert "input-feedforward index nu" in capsys.readouterr().out

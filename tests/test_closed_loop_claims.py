@@ -153,3 +153,17 @@ def test_every_long_stage_of_a_design_reports_its_name_and_progress(monkeypatch)
                      "local stability (L+ad-R): equilibrium (Gauss–Newton) (0%)",
                      "local stability (L+ad-R): one-period Jacobian", f"evidence run {EVIDENCE_RUNS}/{EVIDENCE_RUNS}"):
         assert expected in text, (expected, text)
+
+
+@pytest.mark.slow
+def test_progress_true_draws_a_bar_for_each_long_stage(monkeypatch, capsys):
+    """Issue 15 item 3: ``Design(progress=True)`` (the CLI's ``design``) shows tqdm bars for the stages that
+    report their fraction, the other stages as ``[stage]`` lines."""
+    from nmpnn_design.claims import base
+
+    monkeypatch.setattr(base, "_MEMO", {})
+    nd.Design("boost_converter", progress=True).report
+    err = capsys.readouterr().err
+    assert "[Assumption 2: sign of db/du]" in err
+    for bar in ("Section 3:", "closed loop, local stability:", "closed loop: evidence runs: 100%|"):
+        assert bar in err, bar

@@ -101,8 +101,12 @@ def run(args) -> int:
         synth = synthesize_spr(ed.r, (lin.N_L, lin.D_L), lin.D_ad, dc_gain=ed.gad_dc,
                                T_degree=max(ed.r - 1, 0), omega_ref=args.omega_ref)
     plots = _save_plots(res.G, res, args.plot) if args.plot else []
+    from ..passivity import passivity_indices
+
+    indices = passivity_indices(ed.Gbar)
     if args.json:
         print(json.dumps(to_jsonable({"spr": res.to_dict(), "kyp": kyp.to_dict(),
+                                      "passivity": indices.to_dict(),
                                       "error_dynamics": ed.to_dict(), "checks": ed.checks(),
                                       "synthesis": None if synth is None else synth.to_dict(),
                                       "plots": plots}), allow_nan=False))
@@ -111,6 +115,8 @@ def run(args) -> int:
         print(ed.summary())
         print("-- exact SPR test of Gbar = G T (eq. 31)")
         print(res.summary())
+        print("-- passivity indices of Gbar (exact critical points)")
+        print("\n".join(indices.summary().splitlines()[1:]))
         print(kyp.summary())
         if synth is not None:
             print("-- SPR synthesis (N_ad, T)")
