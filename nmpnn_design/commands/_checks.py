@@ -27,7 +27,7 @@ from ..errors import InputError
 
 __all__ = ["positive_float", "positive_int", "nonnegative_int", "grid_points", "coefficients",
            "gain", "spec_source", "input_file", "output_file", "output_prefix", "output_directory",
-           "plot_file", "plot_formats", "make_parents"]
+           "plot_file", "plot_formats", "make_parents", "allow_large", "quiet"]
 
 
 def _fail(message: str):
@@ -218,3 +218,16 @@ def make_parents(*paths) -> None:
     for p in paths:
         if p is not None:
             Path(p).absolute().parent.mkdir(parents=True, exist_ok=True)
+
+
+def allow_large(parser) -> None:
+    """The ``--allow-large`` flag of the commands that build a controller (:mod:`nmpnn_design.limits`)."""
+    parser.add_argument("--allow-large", action="store_true",
+                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
+
+
+def quiet(parser) -> None:
+    """The ``--quiet`` / ``--no-progress`` flag of the commands that report progress on stderr."""
+    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                        help="no progress lines or bars on stderr (the results are still printed)")
+

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..design import Design
-from ._checks import output_file, spec_source
+from ._checks import allow_large, output_file, quiet, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -14,10 +14,8 @@ def add_arguments(parser):
     parser.add_argument("spec", type=spec_source, help="spec file (TOML) or a built-in example name")
     parser.add_argument("-o", "--output", type=output_file, required=True,
                         help="certificate JSON to write (missing parent directories are created)")
-    parser.add_argument("--allow-large", action="store_true",
-                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
-    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
-                        help="no progress lines or bars on stderr (the results are still printed)")
+    allow_large(parser)
+    quiet(parser)
 
 
 def run(args) -> int:

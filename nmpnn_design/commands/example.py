@@ -12,7 +12,7 @@ from ..errors import InputError
 from ..examples import EXAMPLES, example_summaries
 from ..pipeline import run_main_job
 from ..simulate import INTEGRATORS
-from ._checks import grid_points, output_directory, positive_float
+from ._checks import allow_large, grid_points, output_directory, positive_float, quiet
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -31,10 +31,8 @@ def add_arguments(parser):
     parser.add_argument("--integrator", choices=INTEGRATORS, default="auto",
                         help="integrator of Fig. 2 and the basin sweep (default auto: the compiled stepper, "
                              "cached per design; cvodes = SUNDIALS, interpreted)")
-    parser.add_argument("--allow-large", action="store_true",
-                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
-    parser.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
-                        help="no progress lines or bars on stderr (the results are still printed)")
+    allow_large(parser)
+    quiet(parser)
 
 
 def run(args) -> int:

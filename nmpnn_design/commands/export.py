@@ -8,7 +8,7 @@ when the files were written, 2 on bad input.
 from __future__ import annotations
 
 from ..spec import FEEDTHROUGH_MODES
-from ._checks import nonnegative_int, output_directory, positive_int, spec_source
+from ._checks import allow_large, nonnegative_int, output_directory, positive_int, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -29,8 +29,7 @@ def add_arguments(parser) -> None:
     for target, what in (("driver", "standalone C driver"), ("mex", "MATLAB MEX source"),
                          ("sfunction", "Simulink S-function sources")):
         parser.add_argument(f"--no-{target}", dest=target, action="store_false", help=f"do not write the {what}")
-    parser.add_argument("--allow-large", action="store_true",
-                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
+    allow_large(parser)
 
 
 def run(args) -> int:

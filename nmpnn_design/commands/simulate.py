@@ -19,7 +19,8 @@ import sys
 from ..errors import InputError
 from ..results import to_jsonable
 from ..simulate import INTEGRATORS
-from ._checks import gain, make_parents, output_file, output_prefix, plot_file, positive_float, spec_source
+from ._checks import (allow_large, gain, make_parents, output_file, output_prefix, plot_file, positive_float,
+                      spec_source)
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -52,8 +53,7 @@ def add_arguments(parser):
     parser.add_argument("--csv", type=output_prefix, default=None, metavar="PREFIX",
                         help="write each run's trajectory to PREFIX_<law>.csv")
     parser.add_argument("--plot", type=plot_file, default=None, metavar="FIG.png", help="save the figure")
-    parser.add_argument("--allow-large", action="store_true",
-                        help="build even above the size limits (memory/time estimate, nmpnn_design.limits)")
+    allow_large(parser)
 
 
 def _parse_x0(text: str) -> dict:
