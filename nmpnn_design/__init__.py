@@ -51,7 +51,7 @@ _API = {
     "Simulator": "simulate", "SimulationOptions": "simulate",
     "local_stability_of_design": "local_stability", "LocalStability": "local_stability",
     "sweep": "basins", "grid_initial_conditions": "basins",
-    "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots", "Plot": "plots",
+    "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots", "Plot": "figure",
 }
 
 __all__ = sorted(_API) + ["AssumptionError", "CertificateError", "InputError", "ModelValidityError",

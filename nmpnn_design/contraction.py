@@ -46,6 +46,7 @@ import casadi as ca
 import numpy as np
 
 from . import _format
+from .figure import Plot
 from .errors import InputError
 from .interval import ProofResult, prove
 from .results import dataclass_to_dict
@@ -332,7 +333,8 @@ def contraction_map(b, bhat, u, box: Box, axes: Sequence[str] = ("z1", "u"), *,
 def plot_contraction_map(proof: ProofResult, axes: Sequence[str] = ("z1", "u"), ax=None,
                          title: Optional[str] = None):
     """Shade the proved (green), refuted (red) and undecided (grey) rectangles of a
-    :func:`contraction_map` result on the ``axes`` slice; returns the matplotlib Axes."""
+    :func:`contraction_map` result on the ``axes`` slice; returns a :class:`~nmpnn_design.figure.Plot`
+    (artists ``"collections"``: the shaded rectangles, ``"points"``: the witness, ``"legends"``)."""
     import matplotlib.pyplot as plt
     from matplotlib.collections import PolyCollection
     from matplotlib.patches import Patch
@@ -343,17 +345,17 @@ def plot_contraction_map(proof: ProofResult, axes: Sequence[str] = ("z1", "u"), 
     styles = ((proof.proved_boxes, "#4caf50", "(23) proved"),
               (proof.refuted_boxes, "#e53935", "(23) fails everywhere"),
               (proof.undecided_boxes, "#bdbdbd", "undecided"))
-    handles = []
+    handles, collections, points = [], [], ()
     for boxes, color, label in styles:
         if len(boxes):
             x0, x1 = boxes[:, 0, ix], boxes[:, 1, ix]
             y0, y1 = boxes[:, 0, iy], boxes[:, 1, iy]
             verts = np.stack([np.stack([x0, y0], 1), np.stack([x1, y0], 1),
                               np.stack([x1, y1], 1), np.stack([x0, y1], 1)], axis=1)
-            ax.add_collection(PolyCollection(verts, facecolors=color, edgecolors="none"))
+            collections.append(ax.add_collection(PolyCollection(verts, facecolors=color, edgecolors="none")))
         handles.append(Patch(color=color, label=label))
     if proof.witness is not None:
-        ax.plot(proof.witness[axes[0]], proof.witness[axes[1]], "kx", label="witness")
+        points = tuple(ax.plot(proof.witness[axes[0]], proof.witness[axes[1]], "kx", label="witness"))
     all_boxes = [b for b, _, _ in styles if len(b)]
     if all_boxes:
         stacked = np.concatenate(all_boxes)
@@ -364,8 +366,9 @@ def plot_contraction_map(proof: ProofResult, axes: Sequence[str] = ("z1", "u"), 
     ax.set_ylabel(axes[1])
     ax.set_title(title or "Contraction condition (23)" +
                  (f" for all {', '.join(others)} in range" if others else ""))
-    ax.legend(handles=handles, loc="best", fontsize="small")
-    return ax
+    legend = ax.legend(handles=handles, loc="best", fontsize="small")
+    return Plot(figure=ax.figure, axes=(ax,), artists={"collections": tuple(collections), "points": points,
+                                                       "legends": (legend,)})
 
 
 @dataclass(frozen=True, kw_only=True, repr=False)

@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+from .figure import Plot
 from .linear import (RationalTF, as_rational, hurwitz_test, magnitude_squared, ratio_minimum,
                      real_part_numerator)
 from .results import dataclass_to_dict
@@ -154,9 +155,9 @@ def plot_passivity(num, den=None, *, ax=None, result: Optional[PassivityIndices]
 
     Returns
     -------
-    (Figure, dict)
-        The figure and its artists: ``"re"`` (the curve), ``"zero"`` (the axis line),
-        ``"bands"`` (list of shaded spans), ``"nu"`` (the line Re = nu, or None) and
+    Plot
+        :class:`~nmpnn_design.figure.Plot` whose artists are ``"re"`` (the curve), ``"zero"`` (the axis
+        line), ``"bands"`` (list of shaded spans), ``"nu"`` (the line Re = nu, or None) and
         ``"nu_point"`` (the marker at (nu_omega, nu) when finite, or None).
     """
     import matplotlib.pyplot as plt
@@ -187,5 +188,5 @@ def plot_passivity(num, den=None, *, ax=None, result: Optional[PassivityIndices]
     ax.set_title(f"passive: {res.holds}" + (f" — ν = {res.nu:.3g}, ρ = {res.rho:.3g}"
                                             if res.rho is not None else ""))
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    return fig, artists
+    artists["legends"] = (ax.legend(loc="best", fontsize=8),)
+    return Plot(figure=fig, axes=(ax,), artists=artists)

@@ -17,8 +17,7 @@ an ``×``, explained in the legend.
 
 from __future__ import annotations
 
-import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Mapping, Optional
 
 import numpy as np
@@ -29,6 +28,7 @@ from matplotlib.lines import Line2D
 
 from . import _format
 from .errors import InputError
+from .figure import Plot
 from .results import to_jsonable
 from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_laws, spec_with
 from .spec import LAWS
@@ -47,37 +47,6 @@ OUTCOME_COLORS = {"converged": "#2ca02c", "bounded": "#ffbf00", "diverged": "#d6
                   "failed": "#7f7f7f"}
 #: Legend text of the end marker of a stopped run.
 STOP_LABEL = "run stopped here (diverged / solver failure / timeout)"
-
-
-@dataclass(frozen=True, eq=False)
-class Plot:
-    """A drawn figure.
-
-    Attributes
-    ----------
-    figure : Figure
-        The root figure (also when drawn into a subfigure or given axes).
-    axes : tuple of Axes
-        The panels, in reading order.
-    artists : dict
-        Role -> tuple of artists (``"lines"``, ``"stops"``, ``"points"``, ``"legends"``, ...).
-    notes : tuple of str
-        What the figure states besides the data, e.g. which panels clip the y-axis.
-    """
-
-    figure: Figure
-    axes: tuple
-    artists: dict = field(default_factory=dict)
-    notes: tuple = ()
-
-    def savefig(self, *args, **kwargs):
-        """``figure.savefig``."""
-        return self.figure.savefig(*args, **kwargs)
-
-    def _repr_png_(self) -> bytes:
-        buf = io.BytesIO()
-        self.figure.savefig(buf, format="png", dpi=90)
-        return buf.getvalue()
 
 
 def _panels(n: int, ax, fig, figsize, nrows: int, ncols: int, **subplots) -> tuple:

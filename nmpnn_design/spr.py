@@ -59,6 +59,7 @@ from ._exact import (EXACT_LDL_MAX_ORDER, _inflate, enclose_product, enclosure,
                      verified_solve)
 from ._validate import positive_number, relative_degree
 from .errors import InputError, SolverError
+from .figure import Plot
 from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_odd_parts,
                      fmpq_of, from_fmpq, integer_poly,
                      halfline_roots, hurwitz_test, imag_part_numerator, leading,
@@ -195,7 +196,7 @@ class SPRResult(Verdict):
     def plot(self, kind: str = "real_part", **kwargs):
         """Re G(jω) (``kind="real_part"``, :func:`plot_real_part`) or the Nyquist plot (``"nyquist"``,
         :func:`plot_nyquist`) of the tested G, with this verdict's bands and witness; keywords ``ax``,
-        ``omega``.  Returns the Figure."""
+        ``omega``.  Returns the :class:`~nmpnn_design.figure.Plot`."""
         draw = {"real_part": plot_real_part, "nyquist": plot_nyquist}.get(kind)
         if draw is None:
             raise InputError(f"must be 'real_part' or 'nyquist', got {kind!r}", "kind")
@@ -1754,7 +1755,8 @@ def _frequencies(G: RationalTF, result: SPRResult, omega):
 def plot_real_part(num, den=None, *, result: Optional[SPRResult] = None, omega=None, ax=None):
     """Re G(j w) on a log frequency axis, violation bands shaded, witness marked.
 
-    Returns the matplotlib Figure.
+    Returns a :class:`~nmpnn_design.figure.Plot`: artists ``"lines"`` (the curve, the zero line),
+    ``"bands"`` (shaded Re G < 0), ``"points"`` (the witness), ``"legends"``.
     """
     import matplotlib.pyplot as plt
 
@@ -1766,14 +1768,14 @@ def plot_real_part(num, den=None, *, result: Optional[SPRResult] = None, omega=N
     else:
         fig = ax.figure
     re = np.real(G(1j * w))
-    ax.semilogx(w, re, color="C0", label="Re G(jω)")
-    ax.axhline(0.0, color="k", lw=0.8)
-    for i, (a, b) in enumerate(res.violation_bands):
-        ax.axvspan(max(a, w[0]), min(b, w[-1]), color="C3", alpha=0.2,
-                   label="Re G(jω) < 0" if i == 0 else None)
+    lines = (ax.semilogx(w, re, color="C0", label="Re G(jω)")[0], ax.axhline(0.0, color="k", lw=0.8))
+    bands = tuple(ax.axvspan(max(a, w[0]), min(b, w[-1]), color="C3", alpha=0.2,
+                             label="Re G(jω) < 0" if i == 0 else None)
+                  for i, (a, b) in enumerate(res.violation_bands))
+    points = ()
     if res.witness_omega is not None and res.witness_omega > 0:
-        ax.plot([res.witness_omega], [res.re_at_witness], "o", color="C3",
-                label=f"witness ω* = {res.witness_omega:.3g}, Re = {res.re_at_witness:.3g}")
+        points = tuple(ax.plot([res.witness_omega], [res.re_at_witness], "o", color="C3",
+                               label=f"witness ω* = {res.witness_omega:.3g}, Re = {res.re_at_witness:.3g}"))
     elif res.witness_omega == 0:
         ax.annotate(f"witness ω* = 0, Re G(j0) = {res.re_at_witness:.3g}", (w[0], re[0]),
                     xytext=(10, 20), textcoords="offset points", arrowprops={"arrowstyle": "->"})
@@ -1784,12 +1786,14 @@ def plot_real_part(num, den=None, *, result: Optional[SPRResult] = None, omega=N
     ax.set_ylabel("Re G(jω)")
     ax.set_title(f"SPR: {res.is_spr}" + ("" if res.margin is None else f" — margin {res.margin:.3g}"))
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    return fig
+    legend = ax.legend(loc="best", fontsize=8)
+    return Plot(figure=fig, axes=(ax,), artists={"lines": lines, "bands": bands, "points": points,
+                                                 "legends": (legend,)})
 
 
 def plot_nyquist(num, den=None, *, result: Optional[SPRResult] = None, omega=None, ax=None):
-    """Nyquist plot of G (both branches), witness marked.  Returns the Figure."""
+    """Nyquist plot of G (both branches), witness marked; a :class:`~nmpnn_design.figure.Plot` (artists
+    ``"lines"``: both branches, ``"points"``: the witness, ``"legends"``)."""
     import matplotlib.pyplot as plt
 
     G = as_rational(num, den, "G")
@@ -1800,16 +1804,17 @@ def plot_nyquist(num, den=None, *, result: Optional[SPRResult] = None, omega=Non
     else:
         fig = ax.figure
     g = G(1j * w)
-    ax.plot(g.real, g.imag, color="C0", label="G(jω), ω > 0")
-    ax.plot(g.real, -g.imag, color="C0", ls="--", alpha=0.6, label="ω < 0")
+    lines = (ax.plot(g.real, g.imag, color="C0", label="G(jω), ω > 0")[0],
+             ax.plot(g.real, -g.imag, color="C0", ls="--", alpha=0.6, label="ω < 0")[0])
     ax.axvline(0.0, color="k", lw=0.8)
     ax.axhline(0.0, color="k", lw=0.8)
+    points = ()
     if res.witness_omega is not None:
         gw = G(1j * res.witness_omega)
-        ax.plot([gw.real], [gw.imag], "o", color="C3", label=f"witness ω* = {res.witness_omega:.3g}")
+        points = tuple(ax.plot([gw.real], [gw.imag], "o", color="C3", label=f"witness ω* = {res.witness_omega:.3g}"))
     ax.set_xlabel("Re")
     ax.set_ylabel("Im")
     ax.set_title(f"Nyquist — SPR: {res.is_spr}")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
-    return fig
+    legend = ax.legend(loc="best", fontsize=8)
+    return Plot(figure=fig, axes=(ax,), artists={"lines": lines, "points": points, "legends": (legend,)})

@@ -253,7 +253,9 @@ def test_plot_contraction_map(paper, tmp_path):
 
     b, bhat, u, box = paper
     res = contraction_map(b, bhat, u, box, resolution=1 / 16)
-    ax = plot_contraction_map(res)
+    plot = plot_contraction_map(res)
+    ax = plot.axes[0]
+    assert plot.figure is ax.figure and len(plot.artists["collections"]) >= 2
     assert len(ax.collections) >= 2
     assert ax.get_xlabel() == "z1" and ax.get_ylabel() == "u"
     assert ax.get_xlim() == (-1.0, 1.0) and ax.get_ylim() == (-5.0, 5.0)

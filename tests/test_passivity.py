@@ -67,7 +67,8 @@ def test_plot_passivity_returns_figure_and_artists():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, art = plot_passivity([1, 0.2, 4], [1, 2, 1])
+    plot = plot_passivity([1, 0.2, 4], [1, 2, 1])
+    fig, art = plot.figure, plot.artists
     res = passivity_indices([1, 0.2, 4], [1, 2, 1])
     assert len(art["bands"]) == len(res.violation_bands) == 1
     assert art["nu"].get_ydata()[0] == pytest.approx(res.nu)
@@ -75,7 +76,8 @@ def test_plot_passivity_returns_figure_and_artists():
     x, y = art["re"].get_data()
     assert np.min(y) >= res.nu - 1e-12          # the exact infimum bounds the drawn curve
     plt.close(fig)
-    fig, art = plot_passivity([1, 2], [1, 1])
+    plot = plot_passivity([1, 2], [1, 1])
+    fig, art = plot.figure, plot.artists
     assert art["bands"] == [] and art["nu_point"] is None   # nu = 1 only in the limit
     plt.close(fig)
 

@@ -163,7 +163,8 @@ def test_spr_result_plots_its_transfer_function():
 
     res = spr_test([1.0, 2.0], [1.0, 3.0, 2.0])  # (s + 2) / ((s + 1)(s + 2)) = 1/(s + 1): SPR
     fig, ax = new_axes(1)
-    assert res.plot(ax=ax) is fig
+    drawn = res.plot(ax=ax)
+    assert drawn.figure is fig and drawn.axes == (ax,) and drawn.artists["lines"][0] is ax.lines[0]
     w, re_g = ax.lines[0].get_data()
     np.testing.assert_allclose(re_g, 1.0 / (1.0 + w ** 2), rtol=1e-9)  # Re 1/(jw + 1)
     assert res.plot("nyquist", ax=new_axes(1)[1]) is not None

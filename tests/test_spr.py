@@ -284,13 +284,13 @@ def test_plots_mark_bands_and_witness():
     res = spr_test(*PAPER_GBAR)
     fig = plot_real_part(*PAPER_GBAR, result=res)
     ax = fig.axes[0]
-    assert len(ax.patches) == len(res.violation_bands) == 1
+    assert len(ax.patches) == len(res.violation_bands) == len(fig.artists["bands"]) == 1
     xs = [line.get_xdata() for line in ax.lines if line.get_marker() == "o"]
     assert xs and xs[0][0] == pytest.approx(res.witness_omega)
-    plt.close(fig)
+    plt.close(fig.figure)
     fig = plot_nyquist(*PAPER_GBAR, result=res)
-    assert fig.axes[0].get_title().startswith("Nyquist")
-    plt.close(fig)
+    assert fig.axes[0].get_title().startswith("Nyquist") and len(fig.artists["points"]) == 1
+    plt.close(fig.figure)
 
 
 # ---------------------------------------------------------------- command line

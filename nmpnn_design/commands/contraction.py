@@ -58,7 +58,7 @@ def run(args) -> int:
         import matplotlib.pyplot as plt
 
         proof = contraction_map(b, bhat, u, box, ("z1", "u"), max_seconds=args.max_seconds)
-        ax = plot_contraction_map(proof, ("z1", "u"))
+        ax = plot_contraction_map(proof, ("z1", "u")).axes[0]
         others = ", ".join(n for n in box.names if n not in ("z1", "u"))
         ax.set_title(f"(23) for {spec.name}, b̂ = {spec.model.text.get('bhat', '')}"
                      + (f"\n({others} over their whole ranges)" if others else ""))

@@ -60,7 +60,7 @@ def _save_plots(G, res, path) -> list:
                         (plot_nyquist(G, result=res),
                          re.sub(r"(\.\w+)?$", r"_nyquist\1", path, count=1))):
         fig.savefig(target, dpi=120, bbox_inches="tight")
-        plt.close(fig)
+        plt.close(fig.figure)
         out.append(target)
     return out
 
