@@ -109,8 +109,9 @@ class SimulationOptions:
         state, the controller state, the control u or the delay line exceeds it in
         absolute value at a sample, or a value is NaN/inf.
     wall_time : float
-        Wall-clock budget in seconds for one run; when exhausted the run stops
-        with ``"timeout"`` and the trajectory so far.
+        Wall-clock budget in seconds of one call: a :meth:`Simulator.run`, or a whole batch of
+        :meth:`Simulator.run_many` (the runs still going when it is exhausted stop with
+        ``"timeout"``, each with its trajectory so far).
     chunk : int
         Sample intervals per ``mapaccum`` call of the fast path.
     method : str

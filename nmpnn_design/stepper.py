@@ -64,6 +64,7 @@ import subprocess
 import tempfile
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -107,6 +108,7 @@ INFO = ("done", "status", "accepted", "rejected", "rhs_evaluations")
 _FLAGS = ("-O3", "-fPIC", "-shared")
 _LOCK = threading.Lock()
 _LOADED = {}
+_UNWRITABLE: set = set()
 
 
 def cache_dir() -> Path:
@@ -271,8 +273,8 @@ static int nmpnn_chunk(const casadi_real** arg, casadi_real** res, casadi_int* i
     int last = 0, rejected_here = 0;
     if (col) {{ for (i = 0; i < nrec; ++i) col[i] = NAN; for (i = 0; i < NRS; ++i) col[i] = X[i]; }}
     if (j >= n_active) continue;                      /* inactive column: the state only */
-    for (i = 0; i < NX; ++i) {{ casadi_real a = fabs(X[i]); if (!(a <= smax)) smax = a; }}
-    for (i = 0; i < NT; ++i) {{ casadi_real a = fabs(taps[i]); if (!(a <= smax)) smax = a; }}
+    for (i = 0; i < NX; ++i) {{ casadi_real a = fabs(X[i]); if (!(a <= smax) && smax == smax) smax = a; }}
+    for (i = 0; i < NT; ++i) {{ casadi_real a = fabs(taps[i]); if (!(a <= smax) && smax == smax) smax = a; }}
     if (col) col[NRS + 2] = smax;
     if (status == 1 || !(smax <= bound)) {{ status = 1; continue; }}   /* frozen */
     for (i = 0; i < NX; ++i) X0[i] = X[i];
@@ -296,7 +298,7 @@ static int nmpnn_chunk(const casadi_real** arg, casadi_real** res, casadi_int* i
         for (i = 0; i < NX; ++i) {{
           casadi_real ax = fabs(X[i]), an = fabs(Xs[i]);
           casadi_real e = fabs(hh * ({error})) / (atol + rtol * (ax > an ? ax : an));
-          if (!(e <= err)) err = e;                       /* NaN propagates */
+          if (!(e <= err) && err == err) err = e;         /* a NaN stays (the step is rejected) */
         }}
       }}
       ++steps;
@@ -388,8 +390,31 @@ def _library_path(key: str) -> Path:
 def _unpickle_stepper(key: str, layout: _Layout, blob: bytes) -> CompiledStepper:
     path = _library_path(key)
     if not path.exists():
-        _write_atomic(path, blob)
+        path = _store(path, blob)
     return _load(path, key, layout, compiled=False, seconds=0.0)
+
+
+def _store(path: Path, blob: bytes) -> Path:
+    """Write a library into the cache; where the cache directory cannot be written (a read-only HOME on a
+    cluster node, ``NMPNN_DESIGN_CACHE`` pointing nowhere) into the system's temporary directory instead, said
+    once per process.  Returns where it went."""
+    try:
+        _write_atomic(path, blob)
+        return path
+    except OSError as exc:
+        fallback = _fallback_path(path)
+        if str(path) not in _UNWRITABLE:
+            _UNWRITABLE.add(str(path))
+            warnings.warn(f"the stepper cache {path.parent} cannot be written ({exc.strerror or exc}); "
+                          f"using {fallback.parent}", RuntimeWarning, stacklevel=3)
+        if not fallback.exists():
+            _write_atomic(fallback, blob)
+        return fallback
+
+
+def _fallback_path(path: Path) -> Path:
+    """Where :func:`_store` puts a library whose cache directory cannot be written."""
+    return Path(tempfile.gettempdir()) / "nmpnn-design-cache" / path.parent.name / path.name
 
 
 def _write_atomic(path: Path, blob: bytes):
@@ -456,8 +481,9 @@ def compiled_stepper(rhs: ca.Function, record: ca.Function, *, Td: float, n_y_ta
         source = Path(tmp, "nmpnn_stepper.c").read_text() + _driver(layout)
         key = hashlib.sha256("\n".join((" ".join(_FLAGS), source)).encode()).hexdigest()
         path = _library_path(key)
-        if path.exists():
-            return _load(path, key, layout, compiled=False, seconds=0.0)
+        for cached in (path, _fallback_path(path)):
+            if cached.exists():
+                return _load(cached, key, layout, compiled=False, seconds=0.0)
         cc = compiler()
         if cc is None:
             return None
@@ -468,5 +494,5 @@ def compiled_stepper(rhs: ca.Function, record: ca.Function, *, Td: float, n_y_ta
         if proc.returncode != 0:
             raise SimulationError(f"the C compiler {cc} failed on the generated stepper: "
                                   f"{proc.stderr.strip()[-2000:]}", "integrator")
-        _write_atomic(path, lib.read_bytes())
+        path = _store(path, lib.read_bytes())
     return _load(path, key, layout, compiled=True, seconds=time.perf_counter() - start)

@@ -272,3 +272,11 @@ def test_quiet_example_prints_no_progress(tmp_path, capsys):
                      "--quiet"]) == 0
     captured = capsys.readouterr()
     assert "re-verified" in captured.out and captured.err == ""
+
+
+def test_simulate_reports_a_run_that_ends_non_finite(capsys):
+    """A loose tolerance lets a run end with a non-finite state: a result line, exit 0 (was exit 3, 'inf' formatted
+    as a number)."""
+    assert cli.main(["simulate", "paper", "--rtol", "2", "--tf", "5"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("diverged") >= 3 and "internal error" not in out

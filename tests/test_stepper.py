@@ -205,3 +205,33 @@ def test_basin_outcomes_agree_with_tight_cvodes_on_a_coarse_grid(paper_design):
         ours = [classify(r) for r in sim.run_many(ics, law, 20.0, signals=False)]
         theirs = [classify(ref.run(x0, law, 20.0)) for x0 in ics]
         assert ours == theirs, law
+
+
+def test_an_unwritable_cache_directory_falls_back_to_the_temporary_directory(tmp_path, monkeypatch):
+    """A cache under a file (as a read-only HOME on a cluster node): the library goes to the system's temporary
+    directory, said once, and the run is the same."""
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("NMPNN_DESIGN_CACHE", str(blocker / "cache"))
+    monkeypatch.setattr(stepper, "_LOADED", {})
+    monkeypatch.setattr(stepper, "_UNWRITABLE", set())
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(stepper.tempfile, "tempdir", str(tmp_path / "tmp"))
+    with pytest.warns(RuntimeWarning, match="cannot be written"):
+        sim = Simulator(linear_plant(), linear_controller())
+    assert sim.integrator == "dopri5" and str(sim.stepper.path).startswith(str(tmp_path / "tmp"))
+    reference = Simulator(linear_plant(), linear_controller(), SimulationOptions(integrator="cvodes", rtol=1e-10,
+                                                                                 atol=1e-12))
+    assert np.max(np.abs(sim.run(X0, "L", 1.0).x - reference.run(X0, "L", 1.0).x)) < 1e-6
+
+
+def test_a_nan_in_the_state_is_out_of_bound_in_any_position():
+    """The chunk's bound check keeps a NaN whatever finite components follow it (status 1, not integrated)."""
+    sim = Simulator(linear_plant(), linear_controller())
+    cl = sim.closed_loop
+    x0 = np.array([X0.get(name, 0.0) for name in cl.state_names]) if isinstance(X0, dict) else np.asarray(X0)
+    for position in range(3):
+        S = np.concatenate([x0, cl.initial_controller_state(x0[0]), cl.initial_taps(x0[0])])
+        S[position] = np.nan
+        info = np.array(sim.stepper.function(S, 0.0, cl.laws["L"], [1e-8, 1e-10, 1e4, 5000, 2])[3]).ravel()
+        assert info[1] == 1 and info[0] == 0, position

@@ -16,6 +16,8 @@ import json
 import math
 import sys
 
+import numpy as np
+
 from ..errors import InputError
 from ..results import to_jsonable
 from ..simulate import INTEGRATORS
@@ -103,9 +105,10 @@ def run(args) -> int:
     for name in laws:
         res = sim.run(x0, name, t_final)
         results[name] = res
-        cols = res.to_dict()["columns"]
+        final = float(res.y[-1]) if len(res.y) else float("nan")
+        tail = np.abs(res.y[-max(1, len(res.y) // 10):]) if len(res.y) else np.array([np.nan])
         print(f"  {name:7s} {classify(res):9s} {res.status:12s} t_stop = {res.t_stop:7.3f} s  "
-              f"final y = {cols['z1']['final']:+.4g}  tail max|y| = {cols['z1']['tail_max_abs']:.4g}  "
+              f"final y = {final:+.4g}  tail max|y| = {float(np.max(tail)):.4g}  "
               f"({res.wall_time:.2f} s)  {res.reason}")
         if args.csv is not None:
             res.to_csv(f"{args.csv}_{name}.csv")
