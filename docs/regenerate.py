@@ -3,10 +3,13 @@
     python docs/regenerate.py                 # write the schema, the claims table and the library table
     python docs/regenerate.py --check         # exit 1 if any of them is out of date (the tests do this)
     python docs/regenerate.py --certificates  # first recompute certificates/library/<plant>.json (slow)
+    python docs/regenerate.py --tuned [NAME ...]   # first re-run `tune` on every (or the named) example (slow)
 
 The verdict table of ``docs/plant-library.md`` is derived from the committed certificates in
 ``certificates/library/`` (one per plant of the library, re-verified by the test suite), so checking it
-needs no design.
+needs no design.  Likewise the table of ``docs/tune.md`` is derived from the committed records of
+``docs/tuned/<name>.tune.json`` written by ``--tuned`` (with the tuned specs ``docs/tuned/<name>.toml``
+and their certificates ``certificates/tuned/<name>.json``, re-verified by the test suite).
 """
 
 from __future__ import annotations
@@ -24,8 +27,15 @@ SCHEMA_FILE = DOCS / "certificate.schema.json"
 TABLE_FILE = DOCS / "certificate.md"
 LIBRARY_FILE = DOCS / "plant-library.md"
 LIBRARY_CERTIFICATES = DOCS.parent / "certificates" / "library"
+TUNE_FILE = DOCS / "tune.md"
+TUNED = DOCS / "tuned"
+TUNED_CERTIFICATES = DOCS.parent / "certificates" / "tuned"
+#: Settings of the committed tune runs (the budget of `nmpnn-design tune`'s default).
+TUNE_SETTINGS = {"budget": 64, "seed": 0}
 #: The paper's own three readings are not part of the library table (their certificates are the notebooks').
 PAPER_EXAMPLES = ("paper", "paper_affine", "paper_repaired")
+#: Examples whose before/after figure is committed (docs/figures/tuned_<name>.png).
+TUNED_FIGURES = PAPER_EXAMPLES
 
 
 def _block(name: str) -> re.Pattern:
@@ -89,11 +99,92 @@ def write_library_certificates():
         design.write_certificate(LIBRARY_CERTIFICATES / f"{name}.json")
 
 
+def write_tuned(names=()):
+    """``tune`` every example: first with the operating box kept; when no candidate is feasible, again with
+    ``allow_box`` (shrinking the z1 and η ranges).  Writes the tuned spec, its certificate and the record."""
+    from nmpnn_design.certificate import write_certificate
+    from nmpnn_design.examples import EXAMPLES
+    from nmpnn_design.tuning import tune
+
+    TUNED.mkdir(exist_ok=True)
+    TUNED_CERTIFICATES.mkdir(parents=True, exist_ok=True)
+    for name in names or EXAMPLES:
+        for allow_box in (False, True):
+            print(f"tuning {name} (allow_box={allow_box}) ...", file=sys.stderr, flush=True)
+            result = tune(name, allow_box=allow_box, progress=False, **TUNE_SETTINGS)
+            print(result.summary(), file=sys.stderr, flush=True)
+            if result.best is not None:
+                break
+        record = result.to_dict() | {"allow_box": allow_box}
+        (TUNED / f"{name}.tune.json").write_text(json.dumps(record, indent=1, default=str) + "\n", encoding="utf-8")
+        for stale in (TUNED / f"{name}.toml", TUNED_CERTIFICATES / f"{name}.json"):
+            stale.unlink(missing_ok=True)
+        if result.best is None:
+            continue
+        if not result.certified:
+            raise SystemExit(f"the tuned certificate of {name} does not verify:\n{result.verification.table()}")
+        result.write_spec(TUNED / f"{name}.toml")
+        write_certificate(result.certificate, TUNED_CERTIFICATES / f"{name}.json")
+        if name in TUNED_FIGURES:
+            result.plot(DOCS / "figures" / f"tuned_{name}.png")
+
+
+def _count(c: dict) -> str:
+    return f"{c['converged']}/{c['grid']}" if c and c.get("grid") else "—"
+
+
+def tuned_table() -> str:
+    """The Markdown table of ``docs/tune.md``, from the committed records ``docs/tuned/<name>.tune.json``."""
+    from nmpnn_design.examples import EXAMPLES
+    from nmpnn_design.tuning import claim_kind
+
+    rows = ["| spec | box searched | before: claims failing | before: L+ad−R converges | after: L+ad−R converges "
+            "| SPR margin | tolerable \\|e\\| | evaluations (s) | result | (c) local stability / evidence | paper contradicted |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name in EXAMPLES:
+        path = TUNED / f"{name}.tune.json"
+        if not path.exists():
+            raise SystemExit(f"{path} is missing: run python docs/regenerate.py --tuned")
+        rec = json.loads(path.read_text(encoding="utf-8"))
+        before, best = rec["before"], rec["best"]
+        failing = ", ".join(f"`{k}`" for k in before["failing"]) or "none"
+        if best is None:
+            hyp = [k for k in rec["never_held"] if claim_kind(k) == "hypothesis"]
+            result = ("no feasible design; no candidate meets " + ", ".join(f"`{k}`" for k in hyp) if hyp else
+                      "no feasible design (each hypothesis held in some candidate, never all together)")
+            after = margin = tol = "—"
+        else:
+            result = "certified" if rec["certified"] else "**certificate does not verify**"
+            after, margin, tol = _count(best), f"{best['spr_margin']:.4g}", f"{best['tolerable_error']:.4g}"
+        closed = contradicted = "—"
+        cert_path = TUNED_CERTIFICATES / f"{name}.json"
+        if best is not None:
+            c = json.loads(cert_path.read_text(encoding="utf-8"))["conclusion"]
+            closed = (f"{_word(c['established'], 'closed_loop.local_stability')} / "
+                      f"{_word(c['evidence'], 'closed_loop.simulations')}")
+            contradicted = "**yes**" if c["paper_contradicted"] else "no"
+        rows.append(f"| `{name}` | {'yes' if rec['allow_box'] else 'no'} | {failing} | {_count(before)} | {after} | "
+                    f"{margin} | {tol} | {rec['evaluations']} ({rec['search_time']:.0f} s) | {result} | {closed} | "
+                    f"{contradicted} |")
+    return "\n".join(rows) + "\n"
+
+
+def parameters_table() -> str:
+    """The Markdown table of the tunable parameters (:data:`nmpnn_design.tuning.PARAMETERS`)."""
+    from nmpnn_design.tuning import PARAMETERS
+
+    rows = ["| parameter | default range | scale | meaning |", "|---|---|---|---|"]
+    rows += [f"| `{p.name}` | [{p.lower:g}, {p.upper:g}] | {'log' if p.log else 'linear'} | {p.description} |"
+             for p in PARAMETERS.values()]
+    return "\n".join(rows) + "\n"
+
+
 def expected() -> dict:
     """``{path: text}`` of every generated file as the registry and the certificates say it should be."""
     out = {SCHEMA_FILE: json.dumps(certificate_schema(), indent=1, ensure_ascii=False) + "\n"}
-    for path, name, text in ((TABLE_FILE, "claims-table", claims_table), (LIBRARY_FILE, "library-table", library_table)):
-        current = path.read_text(encoding="utf-8")
+    for path, name, text in ((TABLE_FILE, "claims-table", claims_table), (LIBRARY_FILE, "library-table", library_table),
+                             (TUNE_FILE, "tuned-table", tuned_table), (TUNE_FILE, "tune-parameters", parameters_table)):
+        current = out.get(path) or path.read_text(encoding="utf-8")   # several blocks may share a file
         if not _block(name).search(current):
             raise SystemExit(f"{path} has no {name} markers")
         out[path] = _block(name).sub(lambda m: m.group(1) + text() + m.group(2), current)
@@ -103,6 +194,8 @@ def expected() -> dict:
 def main(argv) -> int:
     if "--certificates" in argv:
         write_library_certificates()
+    if "--tuned" in argv:
+        write_tuned([a for a in argv if not a.startswith("--")])
     stale = [path for path, text in expected().items()
              if not path.exists() or path.read_text(encoding="utf-8") != text]
     if "--check" in argv:

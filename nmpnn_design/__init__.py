@@ -51,6 +51,8 @@ _API = {
     "Simulator": "simulate", "SimulationOptions": "simulate",
     "local_stability_of_design": "local_stability", "LocalStability": "local_stability",
     "sweep": "basins", "grid_initial_conditions": "basins",
+    # the search for a certified design
+    "tune": "tuning", "TuneResult": "tuning",
     "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots", "Plot": "figure",
 }
 

@@ -29,7 +29,7 @@ EXIT_CODES = {
     EXIT_OK: "success: the command ran (whatever the verdict of an analysis), or `verify` "
              "confirmed every claim",
     EXIT_WRONG: "the certificate is wrong: `verify` found a stored number, verdict, proof or "
-                "dependency wrong, or `example`'s fresh certificate did not re-verify",
+                "dependency wrong, or the fresh certificate of `example` or `tune` did not re-verify",
     EXIT_INPUT: "bad input or usage: an unknown option, a bad value, an unreadable or unwritable "
                 "path, a malformed spec or certificate; one line `nmpnn-design COMMAND: error: "
                 "PARAMETER: ...` on stderr, no traceback",
@@ -46,6 +46,7 @@ COMMANDS = {
     "contraction": "decide the contraction condition (23) on the spec's box",
     "simulate": "simulate the closed loop (Fig. 2 of the paper)",
     "export": "export the controller as .casadi files and C code",
+    "tune": "search for the certified design with the largest basin (writes the tuned spec)",
 }
 
 

@@ -50,8 +50,9 @@ STOP_LABEL = "run stopped here (diverged / solver failure / timeout)"
 
 
 def _panels(n: int, ax, fig, figsize, nrows: int, ncols: int, **subplots) -> tuple:
-    """(root figure, the n panel Axes): the given ``ax`` (n Axes), new subplots of ``fig``
-    (a Figure or SubFigure), or a new Agg figure of ``figsize``."""
+    """(root figure, the n panel Axes, the figure that takes the title): the given ``ax`` (n Axes), new
+    subplots of ``fig`` (a Figure or SubFigure, which then holds the title), or a new Agg figure of
+    ``figsize``."""
     if ax is not None and fig is not None:
         raise InputError("give ax or fig, not both", "ax")
     if ax is not None:
@@ -68,7 +69,7 @@ def _panels(n: int, ax, fig, figsize, nrows: int, ncols: int, **subplots) -> tup
     root = axes[0].figure
     while not isinstance(root, Figure):
         root = root.figure
-    return root, axes
+    return root, axes, (root if fig is None else fig)
 
 
 def _style(law: str) -> dict:
@@ -113,7 +114,7 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, tit
     """
     if not results:
         raise InputError("no results to plot", "results")
-    root, axes = _panels(4, ax, fig, (10, 7), 2, 2, sharex=True)
+    root, axes, host = _panels(4, ax, fig, (10, 7), 2, 2, sharex=True)
     ax_y, ax_eta, ax_u, ax_w = axes
     n_eta = next(iter(results.values())).eta.shape[1]
     eta_panel = ((r"(b) internal dynamic $\eta$", lambda r: r.eta[:, 0]) if n_eta == 1 else
@@ -159,7 +160,7 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, tit
     for panel in (ax_u, ax_w):
         panel.set_xlabel("t [s]")
     if title:
-        root.suptitle(title, fontsize=11)
+        host.suptitle(title, fontsize=11)
     return Plot(figure=root, axes=axes, artists={"lines": tuple(lines), "stops": tuple(stops),
                                                  "legends": tuple(legends), "texts": tuple(texts)},
                 notes=tuple(notes))
@@ -178,7 +179,7 @@ def plot_run(result: SimulationResult, *, ax=None, fig=None, title: Optional[str
     title : str, optional
         Default: law, mode, initial state and how the run ended.
     """
-    root, axes = _panels(6, ax, fig, (10, 8), 3, 2, sharex=True)
+    root, axes, host = _panels(6, ax, fig, (10, 8), 3, 2, sharex=True)
     sig = result.signals
     t = result.t
     lines = []
@@ -215,7 +216,7 @@ def plot_run(result: SimulationResult, *, ax=None, fig=None, title: Optional[str
     axes[5].set_xlabel("t [s]")
     x0 = _format.point(dict(zip(result.state_names, result.x0)), 4)
     ending = "completed" if result.ok else f"{result.status} at t = {result.t_stop:.4g} s: {result.reason}"
-    root.suptitle(title or _format.shorten(f"law {result.law} ({result.mode} mode), "
+    host.suptitle(title or _format.shorten(f"law {result.law} ({result.mode} mode), "
                                            f"x0 = {x0}: {ending}", 120), fontsize=9)
     return Plot(figure=root, axes=axes, artists={"lines": tuple(lines), "stops": tuple(stops),
                                                  "legends": tuple(legends)})
@@ -254,7 +255,7 @@ def plot_basins(basins, *, ax=None, fig=None, axes_names: Optional[tuple] = None
         raise InputError(f"need two state names of {basins.state_names}, got {names}", "axes_names")
     i, j = (basins.state_names.index(n) for n in names)
     laws = basins.laws
-    root, panels = _panels(len(laws), ax, fig, (4.2 * len(laws), 5.0), 1, len(laws), sharey=True)
+    root, panels, host = _panels(len(laws), ax, fig, (4.2 * len(laws), 5.0), 1, len(laws), sharey=True)
     ics = basins.initial_conditions
     size = float(np.clip(12000.0 / max(len(ics), 1), 4.0, 80.0))
     labels = _outcome_labels(basins.criteria)
@@ -272,7 +273,7 @@ def plot_basins(basins, *, ax=None, fig=None, axes_names: Optional[tuple] = None
                                     title=tail, title_fontsize=7))
         panel.grid(True, alpha=0.2)
     panels[0].set_ylabel(names[1])
-    root.suptitle(title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)",
+    host.suptitle(title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)",
                   fontsize=10)
     return Plot(figure=root, axes=panels, artists={"points": tuple(points), "legends": tuple(legends)})
 

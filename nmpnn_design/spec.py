@@ -521,3 +521,77 @@ def _matrix(value, shape, where: str) -> np.ndarray:
     if arr.size != int(np.prod(shape)):
         raise SpecError(f"must have shape {shape}, got {arr.shape}", where)
     return arr.reshape(shape)
+
+
+# -- writing ---------------------------------------------------------------------------------
+#: Section order of a written spec (:func:`spec_to_toml`): the order of the README and the examples.
+_SECTION_ORDER = ("plant", "sets", "model", "internal", "error_dynamics", "nn", "simulation")
+
+
+def spec_to_toml(raw: Mapping, *, header: tuple = (), comments: Optional[Mapping] = None) -> str:
+    """A spec's raw dict (:attr:`DesignSpec.raw`) as TOML text that :func:`load_spec` reads back to the
+    same dict.
+
+    Parameters
+    ----------
+    raw : mapping
+        Top-level strings (``name``, ``description``) and the sections; nested tables
+        (``[simulation.x0]``) are written as sub-tables.
+    header : sequence of str
+        Comment lines written first (without the ``#``).
+    comments : mapping, optional
+        ``{"section.key": text}``: a comment written at the end of that key's line.
+
+    Floats are written with ``repr`` (they read back bit for bit); strings as TOML basic strings.
+    """
+    comments = dict(comments or {})
+    lines = [f"# {line}".rstrip() for line in header]
+
+    def emit(table: Mapping, path: str):
+        subtables = []
+        for key, value in table.items():
+            if isinstance(value, Mapping):
+                subtables.append((key, value))
+                continue
+            where = f"{path}.{key}" if path else key
+            note = comments.get(where)
+            lines.append(f"{_toml_key(key)} = {_toml_value(value, where)}" + (f"   # {note}" if note else ""))
+        for key, value in subtables:
+            name = f"{path}.{key}" if path else key
+            lines.extend(["", f"[{name}]"])
+            emit(value, name)
+
+    top = {k: v for k, v in raw.items() if not isinstance(v, Mapping)}
+    emit(top, "")
+    order = [s for s in _SECTION_ORDER if s in raw] + [s for s in raw if isinstance(raw[s], Mapping)
+                                                       and s not in _SECTION_ORDER]
+    for section in order:
+        lines.extend(["", f"[{section}]"])
+        emit(raw[section], section)
+    return "\n".join(lines) + "\n"
+
+
+def _toml_key(key: str) -> str:
+    return key if key and all(c.isalnum() and c.isascii() or c in "_-" for c in key) else _toml_string(key)
+
+
+def _toml_string(text: str) -> str:
+    import json
+
+    return json.dumps(text, ensure_ascii=False)     # JSON's escapes are valid TOML basic-string escapes
+
+
+def _toml_value(value, where: str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise SpecError(f"cannot write the non-finite number {value}", where)
+        return repr(value)
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, where) for v in value) + "]"
+    raise SpecError(f"cannot write a {type(value).__name__} in a spec", where)

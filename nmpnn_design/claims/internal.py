@@ -149,7 +149,7 @@ class Lyapunov(_Section3):
             same_array("k (the LQR family re-chosen)", k, memoized(
                 ("lqr_gain", plant.F.tobytes(), plant.g.tobytes(), c, spec.sets.eta.lower.tobytes(),
                  spec.sets.eta.upper.tobytes(), spec.sets.z.range_of("z1"),
-                 None if spec.internal.Q1 is None else spec.internal.Q1.tobytes()),
+                 None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes()),
                 lambda: choose_lqr_gain(plant, c, spec.sets.eta, spec.sets.z.range_of("z1"), Q1=spec.internal.Q1).k))
         elif spec.internal.k == "place":             # deterministic: pins the k the spec asks for
             same_array("k", k, design_gain(plant.F, plant.g, spec.internal.k, spec.internal.poles).k)
@@ -158,7 +158,7 @@ class Lyapunov(_Section3):
         # (7) re-solved (the Lyapunov equation, or the LMI with its fixed scale σ_max(P1) ≤ 1; convex, no budget):
         # P1 sets κ and y_d(η), so it is the spec's design, not any P1 that satisfies (7)
         beta2 = sector_betas(c, k, plant.g)[1]
-        lyap = memoized(("lyapunov", A.tobytes(), None if spec.internal.Q1 is None else spec.internal.Q1.tobytes(),
+        lyap = memoized(("lyapunov", A.tobytes(), None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes(),
                          beta2), lambda: design_lyapunov(A, Q1=spec.internal.Q1, beta2=beta2))
         if lyap.P1 is None:
             raise Mismatch(f"(7) re-solved has no solution: {lyap.reason}")

@@ -1,0 +1,918 @@
+"""Search for a certified design: the paper's design choices tuned for the basin of attraction.
+
+:func:`tune` searches a family of designs around the user's spec (the tunable parameters of
+:data:`PARAMETERS`) with scipy's ``differential_evolution`` and returns the best **feasible**
+design: one whose claims of kind ``hypothesis`` and ``conclusion`` of the registry all hold
+(:mod:`nmpnn_design.claims`: Assumptions 1–3, (7), (13), the error-dynamics structure, SPR,
+KYP, and Theorems 1–3).  A candidate that fails or leaves undecided any of them is infeasible and
+is never "best so far", whatever its basin.
+
+The objective (maximised, lexicographic)
+----------------------------------------
+1. the fraction of the (z1, η1) grid of the candidate's operating box from which the law
+   ``u_L + u_ad − u_R`` converges (:func:`~nmpnn_design.basins.classify`: the tail of the run
+   within ``converged_tol`` of the origin) over the spec's horizon;
+2. then the SPR margin of Ḡ (claim ``section42.spr``);
+3. then the chain's tolerable |e| of Section 3 (``KcChoice.tolerable_error``, eq. (13)).
+
+Differential evolution minimises one number, so the tiers are combined as
+``−(fraction + s(margin)/(2G) + s(tolerable)/(2G²))`` with G the number of grid points and
+s(x) = x/(1 + |x|) ∈ (0, 1) for positive x: one more converging grid point outweighs any margin,
+and any margin difference outweighs any tolerable-|e| difference.  An infeasible candidate
+scores ``1 + (failing claims)/(required claims)`` (worse than every feasible one, better the fewer
+claims fail, so that the population is drawn towards feasibility); a candidate that could not be
+built (a spec error, Section 3 impossible) scores 2.
+
+The family (:data:`PARAMETERS`)
+-------------------------------
+Each parameter is a factor on the spec's own choice (so one default range serves every plant),
+except the leak and the box factors; log-scaled parameters are searched uniformly in log10.
+The polynomial degrees, the network's size and Td are kept: they fix the compiled closed loop's
+structure.  ``k_c`` is a factor on the value the toolbox's ``"auto"`` rule chooses for the
+candidate's own k and Q1 (a second Section 3 design, cheap: its LP and LMI are memoised).  The
+operating box is searched only with ``allow_box=True`` (shrinking the z1 and η ranges, never
+growing them); the u-range is never changed.  Every changed number is rounded to six significant
+digits before the candidate is evaluated, so the written TOML is exactly the design certified.
+
+Evaluations, parallelism, interruption
+--------------------------------------
+The search evaluates a whole generation at once through the ``workers`` hook of
+``differential_evolution``: the candidates are submitted to an :class:`concurrent.futures.Executor`
+(a process pool by default, any executor, or a Dask cluster's ``client.get_executor()``, the same
+mechanism as :func:`~nmpnn_design.basins.sweep`); each task carries the base spec's raw dict and
+the parameter values (no CasADi object is shipped; a worker builds and compiles its candidate,
+the stepper's disk cache is shared).  Every evaluation is kept in :attr:`TuneResult.history` in
+this process, so the best feasible design survives a ``KeyboardInterrupt``, a time limit or an
+exhausted budget.  Each candidate's compiled stepper (≈140 kB) is deleted from the cache after
+its sweep unless ``keep_steppers``; the final design's is kept.
+
+The finishing stage re-evaluates the spec as given ("before") and the best design ("after") on a
+finer grid (``final_points``, 20 × 20 by default), builds the best design's full certificate
+(including the toolbox's own closed-loop claims), re-verifies it (:func:`~nmpnn_design.verify.
+verify_certificate`) and simulates Fig. 2 of both.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import time
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from typing import Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from . import _format
+from ._validate import positive_integer, positive_number
+from .errors import InputError, NmpnnError
+from .verdict import Brief
+
+__all__ = ["PARAMETERS", "REQUIRED_KINDS", "TUNED_LAW", "Parameter", "Candidate", "TuneResult", "tune",
+           "evaluate_candidate", "tunable_parameters"]
+
+#: The law whose basin is the objective.
+TUNED_LAW = "L+ad-R"
+#: Claim kinds that must all hold for a candidate to be feasible (the paper's hypotheses and its conclusions).
+REQUIRED_KINDS = ("hypothesis", "conclusion")
+_SIGNIFICANT = 6
+
+
+# -- the family ---------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Parameter:
+    """One tunable design choice.
+
+    Attributes
+    ----------
+    name : str
+    lower, upper : float
+        Default search range.
+    log : bool
+        Searched uniformly in log10.
+    description : str
+        What the value means (a factor on the spec's choice, or an absolute value).
+    """
+
+    name: str
+    lower: float
+    upper: float
+    log: bool
+    description: str
+
+    def to_unit(self, value: float, lower: float, upper: float) -> float:
+        f = math.log10 if self.log else float
+        value = min(max(value, lower), upper)
+        return (f(value) - f(lower)) / (f(upper) - f(lower))
+
+    def from_unit(self, x: float, lower: float, upper: float) -> float:
+        if self.log:
+            return 10 ** (math.log10(lower) + x * (math.log10(upper) - math.log10(lower)))
+        return lower + x * (upper - lower)
+
+
+#: The tunable parameters (the single definition: CLI, docs and the TOML comments derive from it).
+PARAMETERS = {p.name: p for p in (
+    Parameter("k", 0.5, 2.0, True, "factor on the spec's k of y_d(η) = kη + v(η) (5) (a numeric k only)"),
+    Parameter("Q1", 0.1, 10.0, True, "factor on Q1 of the Lyapunov equation (7) (the spec's Q1, else I)"),
+    Parameter("k_c", 0.5, 2.0, True, "factor on the k_c that \"auto\" chooses for the candidate's k and Q1 (9), (13)"),
+    Parameter("N_L", 0.25, 4.0, True, "factor on N_L (24): the linear compensator's gain"),
+    Parameter("L_speed", 0.25, 4.0, True, "time scale of N_L/D_L: every pole and zero times the factor, DC gain kept"),
+    Parameter("leak", 1e-3, 1.0, True, "the leak ε: D_L's real root of smallest modulus (an integrator) moved to −ε"),
+    Parameter("N_ad", 0.25, 4.0, True, "factor on N_ad (25): the adaptive channel's gain"),
+    Parameter("ad_speed", 0.25, 4.0, True, "time scale of N_ad/D_ad: every pole and zero times the factor"),
+    Parameter("T_speed", 0.25, 4.0, True, "time scale of T(s) (29): its zeros times the factor"),
+    Parameter("gamma_w", 0.1, 10.0, True, "factor on the adaptation rate γ_w (47)"),
+    Parameter("gamma_v", 0.1, 10.0, True, "factor on the adaptation rate γ_v (47)"),
+    Parameter("gamma_phi", 0.01, 10.0, True, "factor on the robust term's rate γ_φ (40)"),
+    Parameter("epsilon", 0.25, 4.0, True, "factor on ε, the tanh smoothing of the robust term (40)"),
+    Parameter("box_z1", 0.25, 1.0, False, "factor on the z1 range of the operating box (allow_box only)"),
+    Parameter("box_eta", 0.25, 1.0, False, "factor on every η range of the operating box (allow_box only)"),
+)}
+_BOX = ("box_z1", "box_eta")
+
+
+def _smallest_real_root(coeffs) -> Optional[int]:
+    roots = np.roots(np.asarray(coeffs, float))
+    if roots.size == 0:
+        return None
+    i = int(np.argmin(np.abs(roots)))
+    return i if abs(roots[i].imag) <= 1e-12 and roots[i].real <= 0 else None
+
+
+def _applies(name: str, raw: Mapping, allow_box: bool) -> bool:
+    """Whether ``name`` changes anything for the spec ``raw``."""
+    ed, nn, internal = raw["error_dynamics"], raw.get("nn", {}), raw.get("internal", {})
+    if name in _BOX:
+        return allow_box
+    if name == "k":
+        return isinstance(internal.get("k", "lqr"), list)
+    if name == "leak":
+        return _smallest_real_root(ed["D_L"]) is not None
+    if name == "T_speed":
+        return len(ed["T"]) > 1
+    if name == "epsilon":
+        return float(nn.get("epsilon", 0.9)) > 0
+    return True
+
+
+def tunable_parameters(spec, *, allow_box: bool = False) -> tuple:
+    """Names of :data:`PARAMETERS` that change something for ``spec`` (a DesignSpec or its raw dict)."""
+    raw = getattr(spec, "raw", spec)
+    return tuple(name for name in PARAMETERS if _applies(name, raw, allow_box))
+
+
+def _round(value: float) -> float:
+    return float(f"{value:.{_SIGNIFICANT}g}")
+
+
+def _round_all(values) -> list:
+    return [_round(v) for v in values]
+
+
+def _time_scaled(num, den, a: float) -> tuple:
+    """N(s/a)/D(s/a), both multiplied by a^deg D (D's leading coefficient kept, DC gain kept)."""
+    n_d = len(den) - 1
+    scale = lambda coeffs: [c * a ** (n_d - (len(coeffs) - 1 - i)) for i, c in enumerate(coeffs)]
+    return scale(num), scale(den)
+
+
+def _with_leak(den, eps: float) -> list:
+    roots = np.roots(np.asarray(den, float))
+    i = _smallest_real_root(den)
+    roots[i] = -eps
+    return list(np.real(den[0] * np.poly(roots)))
+
+
+def apply_parameters(raw: Mapping, values: Mapping) -> dict:
+    """A copy of the spec's raw dict with the tunable parameters applied (k_c aside: see :func:`tune`);
+    changed numbers rounded to six significant digits."""
+    out = copy.deepcopy(dict(raw))
+    ed = out["error_dynamics"]
+    nn = out.setdefault("nn", {})
+    internal = out.setdefault("internal", {})
+    v = {name: float(x) for name, x in values.items()}
+    n_eta = len(np.atleast_1d(_eta_names(out)))
+    if "k" in v:
+        internal["k"] = _round_all(np.asarray(internal["k"], float) * v["k"])
+    if "Q1" in v and ("Q1" in internal or abs(math.log(v["Q1"])) > 1e-9):   # factor 1 on the default: unchanged
+        Q1 = np.asarray(internal.get("Q1", np.eye(n_eta)), float) * v["Q1"]
+        internal["Q1"] = [_round_all(row) for row in Q1]
+    if "N_L" in v:
+        ed["N_L"] = _round_all(np.asarray(ed["N_L"], float) * v["N_L"])
+    if "L_speed" in v:
+        ed["N_L"], ed["D_L"] = (_round_all(p) for p in _time_scaled(ed["N_L"], ed["D_L"], v["L_speed"]))
+    if "leak" in v:
+        ed["D_L"] = _round_all(_with_leak(ed["D_L"], v["leak"]))
+    if "N_ad" in v:
+        ed["N_ad"] = _round_all(np.asarray(ed["N_ad"], float) * v["N_ad"])
+    if "ad_speed" in v:
+        ed["N_ad"], ed["D_ad"] = (_round_all(p) for p in _time_scaled(ed["N_ad"], ed["D_ad"], v["ad_speed"]))
+    if "T_speed" in v:
+        T = ed["T"]
+        ed["T"] = _round_all(c / v["T_speed"] ** (len(T) - 1 - i) for i, c in enumerate(T))
+    for name in ("gamma_w", "gamma_v", "gamma_phi", "epsilon"):
+        if name in v:
+            default = {"gamma_w": 0.1, "gamma_v": 0.1, "gamma_phi": 0.1, "epsilon": 0.9}[name]
+            nn[name] = _round(float(nn.get(name, default)) * v[name])
+    sets = out["sets"]
+    if "box_z1" in v:
+        sets["z1"] = _round_all(np.asarray(sets["z1"], float) * v["box_z1"])
+    if "box_eta" in v:
+        for name in _eta_names(out):
+            sets[name] = _round_all(np.asarray(sets[name], float) * v["box_eta"])
+    return out
+
+
+def _eta_names(raw: Mapping) -> list:
+    return [name for name in raw["sets"] if name.startswith("eta")]
+
+
+# -- one evaluation ---------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True, repr=False)
+class Candidate(Brief):
+    """One evaluated design.
+
+    Attributes
+    ----------
+    values : dict
+        Parameter values (name -> value), as applied.
+    raw : dict
+        The candidate's spec (raw dict), exactly as evaluated.
+    feasible : bool
+        Every claim of :data:`REQUIRED_KINDS` holds.
+    score : float
+        The number minimised (module docstring).
+    converged, grid : int
+        Converging grid points and grid size (0, 0 when infeasible: no sweep is run).
+    spr_margin, tolerable_error : float or None
+    verdicts : dict
+        Claim key -> ``holds`` / ``fails`` / ``undecided`` for the required claims.
+    failing : tuple of str
+        Required claims that do not hold.
+    reason : str
+        Why infeasible (the first failing claim's reason, or the error), or "" when feasible.
+    error : str or None
+        An error that stopped the evaluation (a spec error naming its parameter, Section 3 impossible,
+        or an internal error prefixed "internal:").
+    seconds : float
+    """
+
+    values: dict
+    raw: dict
+    feasible: bool
+    score: float
+    converged: int = 0
+    grid: int = 0
+    spr_margin: Optional[float] = None
+    tolerable_error: Optional[float] = None
+    verdicts: dict = field(default_factory=dict)
+    failing: tuple = ()
+    reason: str = ""
+    error: Optional[str] = None
+    seconds: float = 0.0
+
+    _key_numbers = ("fraction", "spr_margin", "tolerable_error", "seconds")
+
+    @property
+    def fraction(self) -> Optional[float]:
+        """Converging fraction of the grid (None when infeasible)."""
+        return self.converged / self.grid if self.grid else None
+
+    def _headline(self) -> str:
+        return "feasible" if self.feasible else f"infeasible ({', '.join(self.failing) or self.error})"
+
+    def to_dict(self) -> dict:
+        return {"values": self.values, "feasible": self.feasible, "score": self.score,
+                "converged": self.converged, "grid": self.grid, "fraction": self.fraction,
+                "spr_margin": self.spr_margin, "tolerable_error": self.tolerable_error,
+                "verdicts": self.verdicts, "failing": list(self.failing), "reason": self.reason,
+                "error": self.error, "seconds": self.seconds}
+
+
+@dataclass(frozen=True)
+class _Settings:
+    points: int
+    t_final: Optional[float]
+    proof_seconds: float
+    threads: Optional[int]
+    keep_steppers: bool
+    search_kc: bool
+
+
+def _squash(x: Optional[float]) -> float:
+    return 0.0 if x is None or not math.isfinite(x) or x <= 0 else x / (1.0 + x)
+
+
+def _score(converged: int, grid: int, margin, tolerable) -> float:
+    return -(converged / grid + _squash(margin) / (2 * grid) + _squash(tolerable) / (2 * grid ** 2))
+
+
+def required_claims(design) -> dict:
+    """The claims of :data:`REQUIRED_KINDS` of ``design``, by key (registry order, hypothesis logic applied)."""
+    from .claims import REGISTRY
+
+    earlier = {}
+    for definition in REGISTRY:
+        if definition.kind in REQUIRED_KINDS:
+            earlier[definition.key] = definition.evaluate(design, earlier)
+    return earlier
+
+
+def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
+    """(Design, raw) of a candidate: k_c = "auto" first, then the factor on the value it chose (a factor of 1
+    keeps "auto": the spec's own rule)."""
+    from .design import Design
+    from .spec import load_spec
+
+    design = Design(load_spec(raw), proof_seconds=settings.proof_seconds)
+    if kc_factor is not None and abs(math.log(kc_factor)) > 1e-9 and design.internal_failure is None:
+        raw = copy.deepcopy(raw)
+        raw["internal"]["k_c"] = _round(design.internal.k_c * kc_factor)
+        design = Design(load_spec(raw), proof_seconds=settings.proof_seconds)
+    return design, raw
+
+
+def _basin(design, settings: _Settings, points: int):
+    from .simulate import SimulationOptions
+
+    options = SimulationOptions(threads=settings.threads)
+    sim = design.simulator(options=options)
+    try:
+        from .basins import grid_initial_conditions, sweep
+
+        eta1 = design.plant.symbols.eta_names[0]
+        ranges = {"z1": design.spec.sets.z.range_of("z1"), eta1: design.spec.sets.eta.range_of(eta1)}
+        ics = grid_initial_conditions(design.plant.state_names, ranges, points=points)
+        t_final = design.spec.simulation.t_final if settings.t_final is None else settings.t_final
+        return sweep(sim, ics, laws=(TUNED_LAW,), t_final=t_final, progress=False)
+    finally:
+        stepper = sim.stepper
+        if stepper is not None and stepper.compiled and not settings.keep_steppers:
+            try:
+                stepper.path.unlink()
+            except OSError:
+                pass
+
+
+def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, points: Optional[int] = None,
+                       *, with_design: bool = False):
+    """Evaluate one candidate (a top-level function: the task an executor runs).
+
+    Returns a :class:`Candidate` (and, with ``with_design``, also its Design and basin sweep).
+    """
+    start = time.perf_counter()
+    values = dict(values)
+    kc_factor = values.pop("k_c", None) if settings.search_kc else None
+    points = settings.points if points is None else points
+    design = basins = None
+    raw = dict(base_raw)
+    try:
+        raw = apply_parameters(base_raw, values)
+        if kc_factor is not None:
+            raw["internal"]["k_c"] = "auto"
+        design, raw = _design_of(raw, settings, kc_factor)
+        claims = required_claims(design)
+        verdicts = {key: c.verdict_word for key, c in claims.items()}
+        failing = tuple(key for key, word in verdicts.items() if word != "holds")
+        spr = claims["section42.spr"].numbers.get("margin")
+        choice = None if design.internal_failure else design.internal.kc_choice
+        tol = None if choice is None else choice.tolerable_error
+        spr = None if spr is None or not math.isfinite(spr) else float(spr)
+        common = dict(values=_public_values(values, kc_factor), raw=raw, spr_margin=spr, tolerable_error=tol,
+                      verdicts=verdicts, failing=failing)
+        if failing:
+            first = claims[failing[0]]
+            cand = Candidate(feasible=False, score=1.0 + len(failing) / len(claims),
+                             reason=f"{first.key}: {first.reason}", **common)
+        else:
+            basins = _basin(design, settings, points)
+            converged = int(np.sum(basins.outcome[TUNED_LAW] == "converged"))
+            grid = int(basins.outcome[TUNED_LAW].size)
+            cand = Candidate(feasible=True, score=_score(converged, grid, spr, tol), converged=converged,
+                             grid=grid, **common)
+    except NmpnnError as exc:
+        cand = Candidate(values=_public_values(values, kc_factor), raw=raw, feasible=False, score=2.0,
+                         reason=str(exc), error=str(exc))
+    except Exception as exc:  # a bug in one candidate must not end the search: recorded, counted, reported
+        text = f"internal: {type(exc).__name__}: {exc}"
+        cand = Candidate(values=_public_values(values, kc_factor), raw=raw, feasible=False, score=2.0,
+                         reason=text, error=text)
+    cand = replace(cand, seconds=time.perf_counter() - start)
+    return (cand, design, basins) if with_design else cand
+
+
+def _public_values(values: Mapping, kc_factor) -> dict:
+    out = dict(values)
+    if kc_factor is not None:
+        out["k_c"] = kc_factor
+    return out
+
+
+def _evaluate_task(task):
+    base_raw, values, settings = task
+    return evaluate_candidate(base_raw, values, settings)
+
+
+# -- the search --------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True, repr=False)
+class TuneResult(Brief):
+    """What :func:`tune` found.
+
+    Attributes
+    ----------
+    spec_name : str
+    parameters : dict
+        Name -> (lower, upper) searched.
+    before : Candidate
+        The spec as given, on the final grid.
+    best : Candidate or None
+        The best feasible candidate of the search, re-evaluated on the final grid (None: none was
+        feasible).
+    history : tuple of Candidate
+        Every evaluation of the search, in order.
+    best_so_far : tuple of float
+        After each evaluation, the best feasible converging fraction so far (nan before the first).
+    stop : str
+        Why the search ended: ``"budget"``, ``"time limit"``, ``"converged"`` (every member of the population
+        scores the same: scipy's convergence test with ``tol = 0``; a positive tolerance would stop a
+        population whose basins are all full before the SPR margin is improved), ``"interrupted"``.
+    wall_time, search_time : float
+        Seconds in total and in the search.
+    certificate : dict or None
+        The best design's full certificate.
+    verification : VerificationReport or None
+        Its re-verification.
+    infeasibility : dict
+        Claim key -> number of candidates in which it did not hold (for "no candidate meets ...").
+    tuned_raw : dict or None
+        The tuned spec (raw dict) with name ``<name>_tuned``.
+    figures : dict
+        ``"before"`` / ``"after"``: (BasinResult, Fig2Reproduction) of the final stage.
+    """
+
+    spec_name: str
+    parameters: dict
+    before: Candidate
+    best: Optional[Candidate]
+    history: tuple
+    best_so_far: tuple
+    stop: str
+    wall_time: float
+    search_time: float
+    certificate: Optional[dict] = None
+    verification: object = None
+    infeasibility: dict = field(default_factory=dict)
+    tuned_raw: Optional[dict] = None
+    figures: dict = field(default_factory=dict)
+    base_raw: dict = field(default_factory=dict)
+
+    _key_numbers = ("evaluations", "evaluations_per_second")
+
+    @property
+    def evaluations(self) -> int:
+        return len(self.history)
+
+    @property
+    def evaluations_per_second(self) -> float:
+        return self.evaluations / self.search_time if self.search_time > 0 else float("nan")
+
+    @property
+    def certified(self) -> bool:
+        """A feasible design was found and its certificate re-verifies."""
+        return self.best is not None and self.verification is not None and bool(self.verification.passed)
+
+    @property
+    def never_held(self) -> tuple:
+        """Required claims that held in no candidate, hypotheses first (registry order)."""
+        n = self.evaluations
+        return tuple(key for key, count in self.infeasibility.items() if count == n and n > 0)
+
+    @property
+    def never_held_hypotheses(self) -> tuple:
+        """The hypotheses of the paper's theorems that no candidate could meet."""
+        return tuple(key for key in self.never_held if claim_kind(key) == "hypothesis")
+
+    def _headline(self) -> str:
+        if self.best is None:
+            return f"{self.spec_name}: no feasible design ({self.stop})"
+        return (f"{self.spec_name}: converged {_fraction(self.before)} → {_fraction(self.best)} of the grid "
+                f"({self.stop})")
+
+    def changes(self) -> list:
+        """``(section.key, before, after)`` for every value the tuned spec changes."""
+        if self.tuned_raw is None:
+            return []
+        out = []
+        for section, table in self.tuned_raw.items():
+            if not isinstance(table, dict):
+                continue
+            for key, value in table.items():
+                old = self.base_raw.get(section, {}).get(key, "(default)")
+                if value != old and not isinstance(value, dict):
+                    out.append((f"{section}.{key}", old, value))
+        return out
+
+    def summary(self) -> str:
+        lines = [f"tune {self.spec_name}: {self.evaluations} evaluations in {self.search_time:.1f} s "
+                 f"({self.evaluations_per_second:.2f} /s), stopped: {self.stop}",
+                 f"  searched: {', '.join(self.parameters)}",
+                 f"  before: {_describe(self.before)}"]
+        if self.best is None:
+            lines.append("  no feasible candidate: every candidate failed a required claim")
+            if self.never_held:
+                hyp = self.never_held_hypotheses
+                rest = [k for k in self.never_held if k not in hyp]
+                lines.append(f"  no candidate meets the hypothesis: {', '.join(hyp)}" + (
+                    f" (nor, hence, {', '.join(rest)})" if rest else "") if hyp else
+                             f"  no candidate meets: {', '.join(rest)}")
+                if set(hyp) & _BOX_DEPENDENT and not any(n in self.parameters for n in _BOX):
+                    lines.append("  the operating box was kept: allow_box / --allow-box lets the search shrink it")
+            worst = sorted(self.infeasibility.items(), key=lambda kv: -kv[1])
+            lines.append("  failing claims (candidates): " + ", ".join(f"{k} ({v})" for k, v in worst if v))
+        else:
+            lines.append(f"  after:  {_describe(self.best)}")
+            for where, old, new in self.changes():
+                lines.append(f"    {where}: {old} → {new}")
+            if self.verification is not None:
+                lines.append("  certificate: " + ("re-verified" if self.verification.passed else "VERIFICATION FAILED"))
+        errors = sum(1 for c in self.history if c.error and c.error.startswith("internal:"))
+        if errors:
+            lines.append(f"  {errors} candidate(s) raised an internal error (first: "
+                         f"{next(c.error for c in self.history if c.error and c.error.startswith('internal:'))})")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        return {"spec": self.spec_name, "parameters": {k: list(v) for k, v in self.parameters.items()},
+                "stop": self.stop, "evaluations": self.evaluations, "search_time": self.search_time,
+                "wall_time": self.wall_time, "evaluations_per_second": self.evaluations_per_second,
+                "before": self.before.to_dict(), "best": None if self.best is None else self.best.to_dict(),
+                "best_so_far": [None if math.isnan(x) else x for x in self.best_so_far],
+                "infeasibility": self.infeasibility, "never_held": list(self.never_held),
+                "never_held_hypotheses": list(self.never_held_hypotheses),
+                "certified": self.certified, "changes": [list(c) for c in self.changes()]}
+
+    def tuned_toml(self) -> str:
+        """The tuned spec as TOML, its header saying what changed and why (InputError when none was found)."""
+        from .spec import spec_to_toml
+
+        if self.tuned_raw is None:
+            raise InputError("no feasible design was found: nothing to write", "tuned")
+        header = [f"{self.tuned_raw['name']}: written by `nmpnn-design tune` from {self.spec_name!r}.",
+                  f"Objective ({TUNED_LAW} converging on the {self.best.grid}-point (z1, eta1) grid of the operating",
+                  "box, then the SPR margin, then the tolerable |e|), every hypothesis and conclusion claim holding:",
+                  f"  before: {_describe(self.before)}",
+                  f"  after:  {_describe(self.best)}",
+                  f"Search: differential evolution, {self.evaluations} evaluations, stopped: {self.stop}.",
+                  "Changed (tuned factor on the original choice):"]
+        comments = {}
+        for where, old, new in self.changes():
+            why = _why(where, self.best.values)
+            header.append(f"  {where}: {old} -> {new}" + (f"  ({why})" if why else ""))
+            comments[where] = f"tuned, was {old}"
+        return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
+
+    def write_spec(self, path) -> "os.PathLike":
+        from pathlib import Path
+
+        path = Path(path)
+        path.write_text(self.tuned_toml(), encoding="utf-8")
+        return path
+
+    def plot(self, path=None):
+        """Before/after figure: the basin of u_L + u_ad − u_R and Fig. 2 of the spec as given and of the tuned
+        design (a :class:`~nmpnn_design.figure.Plot`)."""
+        import matplotlib.pyplot as plt
+
+        from .figure import Plot
+        from .plots import plot_basins, plot_fig2
+
+        if "after" not in self.figures:
+            raise InputError("no tuned design: nothing to compare", "tuned")
+        fig = plt.figure(figsize=(13, 11), layout="constrained")
+        top, bottom = fig.subfigures(2, 1, height_ratios=(1, 1.6))
+        panels, artists = [], {}
+        for sub, label in zip(top.subfigures(1, 2), ("before", "after")):
+            basins, _ = self.figures[label]
+            cand = self.before if label == "before" else self.best
+            p = plot_basins(basins, fig=sub, title=f"{label}: {_fraction(cand)} converge")
+            panels += list(p.axes)
+        for sub, label in zip(bottom.subfigures(1, 2), ("before", "after")):
+            _, fig2 = self.figures[label]
+            p = plot_fig2(fig2.results, fig=sub, title=f"{label}: Fig. 2 from x0 = {_format.point(fig2.x0, 3)}")
+            panels += list(p.axes)
+        fig.suptitle(f"tune {self.spec_name}: {self.evaluations} evaluations, {self.stop}")
+        if path is not None:
+            fig.savefig(path, dpi=110)
+        return Plot(figure=fig, axes=tuple(panels), artists=artists)
+
+
+#: Hypotheses decided on the operating box (shrinking it can make them hold).
+_BOX_DEPENDENT = {"assumption2.input_sign", "assumption3.contraction", "assumption1.sector", "model.finite"}
+
+
+def claim_kind(key: str) -> str:
+    """The kind of a registry claim (``hypothesis``, ``conclusion`` ...)."""
+    from .claims import by_key
+
+    return by_key()[key].kind
+
+
+def _fraction(c: Optional[Candidate]) -> str:
+    if c is None or not c.grid:
+        return "— (infeasible)" if c is not None else "—"
+    return f"{c.converged}/{c.grid} ({c.fraction:.0%})"
+
+
+def _describe(c: Candidate) -> str:
+    if not c.feasible:
+        if not c.grid:
+            return f"infeasible: {c.reason[:160]}"
+    text = f"{TUNED_LAW} converges from {_fraction(c)}"
+    if c.spr_margin is not None:
+        text += f", SPR margin {c.spr_margin:.4g}"
+    if c.tolerable_error is not None:
+        text += f", tolerable |e| {c.tolerable_error:.4g}"
+    if not c.feasible:
+        text += f"; fails: {', '.join(c.failing) or c.error}"
+    return text
+
+
+def _why(where: str, values: Mapping) -> str:
+    """The tuned factor(s) behind a changed spec entry."""
+    owners = {"internal.k": ("k",), "internal.Q1": ("Q1",), "internal.k_c": ("k_c",),
+              "error_dynamics.N_L": ("N_L", "L_speed"), "error_dynamics.D_L": ("L_speed", "leak"),
+              "error_dynamics.N_ad": ("N_ad", "ad_speed"), "error_dynamics.D_ad": ("ad_speed",),
+              "error_dynamics.T": ("T_speed",), "nn.gamma_w": ("gamma_w",), "nn.gamma_v": ("gamma_v",),
+              "nn.gamma_phi": ("gamma_phi",), "nn.epsilon": ("epsilon",), "sets.z1": ("box_z1",)}
+    names = owners.get(where, ("box_eta",) if where.startswith("sets.eta") else ())
+    parts = [f"{n} = {values[n]:.4g}" + (" × auto" if n == "k_c" else "") for n in names if n in values]
+    return ", ".join(parts)
+
+
+class _Search:
+    """The state of one search: the archive of evaluations, the best so far, the budget and the progress."""
+
+    def __init__(self, base_raw, names, bounds, settings, executor, budget, time_limit, progress):
+        self.base_raw, self.names, self.bounds, self.settings = base_raw, names, bounds, settings
+        self.executor, self.budget, self.time_limit = executor, budget, time_limit
+        self.history, self.best_so_far, self.best = [], [], None
+        self.start = time.perf_counter()
+        self.stop = None
+        self.bar = _bar(progress, budget)
+
+    def values(self, x) -> dict:
+        return {n: PARAMETERS[n].from_unit(float(xi), *self.bounds[n]) for n, xi in zip(self.names, x)}
+
+    def out_of_time(self) -> bool:
+        return self.time_limit is not None and time.perf_counter() - self.start > self.time_limit
+
+    def map(self, func, population):
+        """The ``workers`` hook of differential_evolution: evaluate a generation on the executor and record it
+        (``func``, scipy's wrapper of the objective, is not needed: the archive is kept here)."""
+        population = list(population)
+        room = self.budget - len(self.history)
+        if room <= 0 or (self.history and self.out_of_time()):    # the first generation always runs
+            self.stop = self.stop or ("budget" if room <= 0 else "time limit")
+            return [3.0] * len(population)              # never evaluated; the callback stops the search next
+        tasks = [(self.base_raw, self.values(x), self.settings) for x in population[:room]]
+        if self.executor is None:
+            results = map(_evaluate_task, tasks)
+        else:
+            results = self.executor.map(_evaluate_task, tasks)
+        scores = []
+        for cand in results:
+            self.record(cand)
+            scores.append(cand.score)
+        return scores + [3.0] * (len(population) - len(scores))
+
+    def record(self, cand: Candidate):
+        self.history.append(cand)
+        if cand.feasible and (self.best is None or cand.score < self.best.score):
+            self.best = cand
+        self.best_so_far.append(self.best.fraction if self.best else float("nan"))
+        self.bar(len(self.history), self.best)
+
+    def callback(self, intermediate_result=None) -> bool:
+        if len(self.history) >= self.budget:
+            self.stop = self.stop or "budget"
+        elif self.out_of_time():
+            self.stop = self.stop or "time limit"
+        return self.stop is not None
+
+
+def _bar(progress, budget):
+    """A progress reporter ``(evaluations done, best Candidate or None)``: a tqdm bar (True), a callable
+    ``(done, budget, best fraction or None)``, or nothing."""
+    if not progress:
+        return lambda done, best: None
+    if callable(progress) and progress is not True:
+        return lambda done, best: progress(done, budget, None if best is None else best.fraction)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=budget, desc="tune", unit="design", leave=True)
+
+    def show(done, best):
+        bar.n = done
+        bar.set_postfix_str("best feasible: " + ("none yet" if best is None else _fraction(best)), refresh=True)
+        if done >= budget:
+            bar.close()
+    show.bar = bar
+    return show
+
+
+def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, allow_box: bool = False,
+         budget: int = 64, population: Optional[int] = None, time_limit: Optional[float] = None,
+         points: int = 8, final_points: int = 20, t_final: Optional[float] = None,
+         executor: Optional[Executor] = None, workers: Optional[int] = None, seed: int = 0,
+         proof_seconds: float = 10.0, keep_steppers: bool = False, finish: bool = True,
+         progress: Union[bool, Callable, None] = None) -> TuneResult:
+    """Search the design family (:data:`PARAMETERS`) for the best certified design of ``spec``.
+
+    Parameters
+    ----------
+    spec : DesignSpec, str or Path
+        A spec, an example name or a TOML path (module docstring for everything below).
+    parameters : sequence of names or mapping name -> (lower, upper), optional
+        What to search (default: every parameter that applies, :func:`tunable_parameters`) and its range
+        (default: :data:`PARAMETERS`).
+    allow_box : bool
+        Also shrink the operating box (z1 and η ranges).
+    budget : int
+        Evaluations of the search (the base point included).
+    population : int, optional
+        Population of differential evolution (≥ 5; default max(8, number of parameters) capped by the budget).
+    time_limit : float, optional
+        Seconds of search; the running generation finishes.
+    points, final_points : int
+        Grid points per axis during the search and in the final comparison.
+    t_final : float, optional
+        Horizon of the basin runs (default the spec's ``simulation.t_final``).
+    executor : Executor, optional
+        Where the evaluations run (any ``concurrent.futures.Executor``, e.g. Dask's ``client.get_executor()``);
+        used as given and not shut down.  Default: a process pool of ``workers`` processes (default the CPUs);
+        ``workers=1`` evaluates in this process.
+    seed : int
+        Seed of the initial population and of the evolution.
+    proof_seconds : float
+        Budget of each branch-and-bound proof of a candidate.
+    finish : bool
+        Run the finishing stage (before/after on the final grid, certificate, verify, Fig. 2).
+    progress : bool or callable
+        True: a tqdm bar showing the best feasible fraction so far; a callable ``(done, budget, best)``.
+
+    Returns
+    -------
+    TuneResult
+        Also after a ``KeyboardInterrupt`` during the search (``stop = "interrupted"``).
+    """
+    from scipy.optimize import differential_evolution
+    from scipy.stats import qmc
+
+    from .design import Design
+    from .simulate import _cpus
+
+    from .examples import resolve_spec
+    from .spec import DesignSpec
+
+    base = spec.spec if isinstance(spec, Design) else (resolve_spec(str(spec)) if isinstance(spec, (str, os.PathLike))
+                                                       else spec)
+    if not isinstance(base, DesignSpec):
+        raise InputError(f"must be a DesignSpec, a Design, an example name or a spec path, got {type(spec).__name__}",
+                         "spec")
+    base_raw = copy.deepcopy(base.raw)
+    bounds = _bounds(parameters, base_raw, allow_box)
+    names = tuple(bounds)
+    budget = positive_integer(budget, "budget")
+    points, final_points = (positive_integer(p, name) for p, name in ((points, "points"),
+                                                                      (final_points, "final_points")))
+    if points < 2 or final_points < 2:
+        raise InputError("a grid needs at least 2 points per axis", "points" if points < 2 else "final_points")
+    if time_limit is not None:
+        time_limit = positive_number(time_limit, "time_limit")
+    if t_final is not None:
+        t_final = positive_number(t_final, "t_final")
+    n_workers = 1 if workers is None and executor is None and _cpus() == 1 else int(workers or _cpus())
+    own = executor is None and n_workers > 1
+    settings = _Settings(points=points, t_final=t_final, proof_seconds=proof_seconds,
+                         threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
+                         search_kc="k_c" in names)
+    if population is None:
+        population = max(8, len(names))
+    population = max(5, min(positive_integer(population, "population"), budget)) if names else 1
+    start = time.perf_counter()
+    pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
+    search = _Search(base_raw, names, bounds, settings, pool, budget, time_limit, progress)
+    try:
+        if not names:
+            search.map(None, [[]])
+            search.stop = "nothing to search"
+        else:
+            base_point = [_base_unit(n, base_raw, bounds[n]) for n in names]
+            init = qmc.LatinHypercube(d=len(names), seed=seed).random(population)
+            init[0] = base_point
+            maxiter = max(0, math.ceil(budget / population) - 1)
+            res = differential_evolution(lambda x: 3.0, [(0.0, 1.0)] * len(names), init=init, maxiter=maxiter,
+                                         workers=search.map, updating="deferred", polish=False, rng=seed,
+                                         callback=search.callback, tol=0.0)
+            search.stop = search.stop or ("converged" if res.success and len(search.history) < budget
+                                          else "budget")  # converged: the whole population scores the same
+    except KeyboardInterrupt:
+        search.stop = "interrupted"
+    finally:
+        if own:
+            pool.shutdown(wait=search.stop != "interrupted", cancel_futures=True)
+        close = getattr(search.bar, "bar", None)
+        if close is not None:
+            close.close()
+    search_time = time.perf_counter() - start
+    result = TuneResult(spec_name=base.name, parameters=bounds, before=search.history[0] if search.history else
+                        evaluate_candidate(base_raw, {}, settings), best=search.best,
+                        history=tuple(search.history), best_so_far=tuple(search.best_so_far), stop=search.stop,
+                        wall_time=search_time, search_time=search_time,
+                        infeasibility=_infeasibility(search.history), base_raw=base_raw)
+    if finish:
+        result = _finish(result, base, settings, final_points)
+    return replace(result, wall_time=time.perf_counter() - start)
+
+
+def _bounds(parameters, base_raw, allow_box) -> dict:
+    applicable = tunable_parameters(base_raw, allow_box=allow_box)
+    if parameters is None:
+        return {n: (PARAMETERS[n].lower, PARAMETERS[n].upper) for n in applicable}
+    items = parameters.items() if isinstance(parameters, Mapping) else ((n, None) for n in parameters)
+    out = {}
+    for name, rng in items:
+        if name not in PARAMETERS:
+            raise InputError(f"unknown tunable parameter {name!r} (known: {', '.join(PARAMETERS)})", "parameters")
+        if name not in applicable:
+            why = "needs allow_box" if name in _BOX else "changes nothing for this spec"
+            raise InputError(f"{name!r} {why}", "parameters")
+        p = PARAMETERS[name]
+        lo, hi = (p.lower, p.upper) if rng is None else (float(rng[0]), float(rng[1]))
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi) or (p.log and lo <= 0):
+            raise InputError(f"range of {name!r} must be finite with lower < upper" +
+                             (" and lower > 0 (log-scaled)" if p.log else "") + f", got ({lo}, {hi})", "parameters")
+        if name in _BOX and not (0 < lo and hi <= 1):
+            raise InputError(f"the box is only shrunk: the range of {name!r} must lie in (0, 1], got ({lo}, {hi})",
+                             "parameters")
+        out[name] = (lo, hi)
+    return out
+
+
+def _base_unit(name: str, raw: Mapping, bounds: tuple) -> float:
+    """The spec's own choice in the unit cube (factor 1; the leak at D_L's present smallest root)."""
+    p = PARAMETERS[name]
+    if name == "leak":
+        roots = np.roots(np.asarray(raw["error_dynamics"]["D_L"], float))
+        value = float(-roots[_smallest_real_root(raw["error_dynamics"]["D_L"])].real)
+        return p.to_unit(max(value, bounds[0]), *bounds)
+    return p.to_unit(1.0, *bounds)
+
+
+def _infeasibility(history) -> dict:
+    counts: dict = {}
+    for cand in history:
+        for key, word in cand.verdicts.items():
+            counts[key] = counts.get(key, 0) + (word != "holds")
+        if not cand.verdicts:
+            counts["(not built)"] = counts.get("(not built)", 0) + 1
+    return counts
+
+
+def _finish(result: TuneResult, base, settings: _Settings, final_points: int) -> TuneResult:
+    """Before and after on the final grid, the tuned design's certificate and its re-verification, Fig. 2."""
+    from .verify import verify_certificate
+
+    final = replace(settings, keep_steppers=True, threads=None)
+    before, d_before, b_before = evaluate_candidate(result.base_raw, {}, replace(final, search_kc=False),
+                                                    final_points, with_design=True)
+    if not before.feasible:   # the spec as given fails a claim: its basin is still shown
+        b_before = _basin(d_before, final, final_points) if d_before is not None and \
+            d_before.internal_failure is None else None
+        if b_before is not None:
+            conv = int(np.sum(b_before.outcome[TUNED_LAW] == "converged"))
+            before = replace(before, converged=conv, grid=int(b_before.outcome[TUNED_LAW].size))
+    figures = {}
+    if b_before is not None:
+        figures["before"] = (b_before, d_before.fig2())
+    out = replace(result, before=before, figures=figures)
+    if result.best is None:
+        return out
+    best, d_best, b_best = evaluate_candidate(result.best.raw, {}, replace(final, search_kc=False), final_points,
+                                              with_design=True)
+    best = replace(best, values=result.best.values)
+    tuned_raw = copy.deepcopy(best.raw)
+    tuned_raw["name"] = f"{base.name}_tuned"
+    tuned_raw["description"] = (f"{base.description} -- tuned by nmpnn-design tune" if base.description
+                                else "tuned by nmpnn-design tune")
+    from .design import Design
+    from .spec import load_spec
+
+    design = Design(load_spec(tuned_raw), proof_seconds=settings.proof_seconds)
+    certificate = design.certificate()
+    verification = verify_certificate(certificate)
+    figures["after"] = (b_best, design.fig2())
+    return replace(out, best=best, tuned_raw=tuned_raw, certificate=certificate, verification=verification,
+                   figures=figures)

@@ -1,0 +1,296 @@
+"""The design search (nmpnn_design.tuning): the family, the objective's order, feasibility as every
+required claim holding, executors (in-process, process pool, Dask), interruption, the tuned spec and its
+certificate, the CLI, and the committed tuned designs of every example."""
+
+from __future__ import annotations
+
+import copy
+import json
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import nmpnn_design as nd
+from nmpnn_design.certificate import load_certificate
+from nmpnn_design.claims import REGISTRY
+from nmpnn_design.cli import main
+from nmpnn_design.errors import InputError, SpecError
+from nmpnn_design.examples import EXAMPLES, load_example
+from nmpnn_design.spec import load_spec, spec_to_toml
+from nmpnn_design.tuning import (PARAMETERS, REQUIRED_KINDS, _score, _Settings, apply_parameters,
+                               evaluate_candidate, tunable_parameters, tune)
+from nmpnn_design.verify import verify_certificate
+
+ROOT = Path(__file__).resolve().parents[1]
+TUNED_CERTIFICATES = sorted((ROOT / "certificates" / "tuned").glob("*.json"))
+#: A cheap search: r = 1, one internal state; 3 × 3 grids.
+SMALL = dict(budget=6, population=5, points=3, final_points=3, progress=False)
+
+
+def settings(**kw):
+    base = dict(points=3, t_final=None, proof_seconds=10.0, threads=None, keep_steppers=False, search_kc=False)
+    return _Settings(**(base | kw))
+
+
+# -- the spec writer -----------------------------------------------------------------------------
+@pytest.mark.parametrize("name", EXAMPLES)
+def test_spec_to_toml_reads_back_to_the_same_spec(name):
+    raw = load_example(name).raw
+    text = spec_to_toml(raw, header=("first line", "second"), comments={"nn.gamma_w": "a note", "sets.u": "x"})
+    assert text.startswith("# first line\n# second\n")
+    assert load_spec(text).raw == raw
+
+
+def test_spec_to_toml_refuses_what_toml_cannot_hold():
+    raw = copy.deepcopy(load_example("paper").raw)
+    raw["nn"]["gamma_w"] = float("nan")
+    with pytest.raises(SpecError, match="non-finite") as info:
+        spec_to_toml(raw)
+    assert info.value.parameter == "nn.gamma_w"
+
+
+# -- the family -----------------------------------------------------------------------------------
+def test_time_scaling_moves_every_pole_and_zero_and_keeps_the_dc_gain():
+    raw = load_example("paper_repaired").raw
+    out = apply_parameters(raw, {"L_speed": 2.0, "ad_speed": 0.5, "T_speed": 4.0})
+    ed, new = raw["error_dynamics"], out["error_dynamics"]
+    for num, den, a in (("N_L", "D_L", 2.0), ("N_ad", "D_ad", 0.5)):
+        assert np.allclose(np.sort_complex(np.roots(new[den])), np.sort_complex(a * np.roots(ed[den])), rtol=1e-5)
+        assert np.allclose(np.sort_complex(np.roots(new[num])), np.sort_complex(a * np.roots(ed[num])), rtol=1e-5)
+        assert new[num][-1] / new[den][-1] == pytest.approx(ed[num][-1] / ed[den][-1], rel=1e-5)
+        assert new[den][0] == ed[den][0]
+    assert np.roots(new["T"]) == pytest.approx(4.0 * np.roots(ed["T"]), rel=1e-5)   # T = 0.5 s + 1: zero −2 → −8
+    assert raw == load_example("paper_repaired").raw                                  # the base is not changed
+
+
+def test_leak_factors_and_box_by_hand():
+    raw = load_example("paper").raw                       # D_L = s (s + 7): the integrator gets the leak
+    out = apply_parameters(raw, {"leak": 0.05, "N_L": 2.0, "gamma_phi": 0.1, "k": 3.0, "Q1": 2.0,
+                                 "box_z1": 0.5, "box_eta": 0.25})
+    assert out["error_dynamics"]["D_L"] == pytest.approx([1.0, 7.05, 0.35])
+    assert out["error_dynamics"]["N_L"] == [36.0, 32.0, 24.0]
+    assert out["nn"]["gamma_phi"] == pytest.approx(0.01)
+    assert out["internal"]["k"] == [-4.5] and out["internal"]["Q1"] == [[2.0]]
+    assert out["sets"]["z1"] == [-0.5, 0.5] and out["sets"]["eta"] == [-0.125, 0.125]
+    assert out["sets"]["u"] == raw["sets"]["u"] and out["sets"]["z2"] == raw["sets"]["z2"]
+    assert apply_parameters(raw, {"N_L": 1 / 3})["error_dynamics"]["N_L"] == [6.0, 5.33333, 4.0]  # 6 digits
+
+
+def test_the_parameters_that_apply_depend_on_the_spec():
+    every = set(PARAMETERS) - {"box_z1", "box_eta"}
+    assert set(tunable_parameters(load_example("paper"))) == every
+    assert set(tunable_parameters(load_example("paper"), allow_box=True)) == set(PARAMETERS)
+    vdv = load_example("van_de_vusse")                     # k = "lqr", T = 1: no k factor, no T time scale
+    assert set(tunable_parameters(vdv)) == every - {"k", "T_speed"}
+    for name in EXAMPLES:
+        names = tunable_parameters(load_example(name))
+        assert {"Q1", "k_c", "N_L", "gamma_w"} <= set(names)
+
+
+def test_unknown_or_inapplicable_parameters_are_refused_before_any_work():
+    with pytest.raises(InputError, match="unknown tunable") as info:
+        tune("paper", parameters=["gamma_q"], **SMALL)
+    assert info.value.parameter == "parameters"
+    with pytest.raises(InputError, match="allow_box"):
+        tune("paper", parameters=["box_z1"], **SMALL)
+    with pytest.raises(InputError, match="changes nothing"):
+        tune("van_de_vusse", parameters=["T_speed"], **SMALL)
+    with pytest.raises(InputError, match="lower > 0"):
+        tune("paper", parameters={"gamma_w": (0.0, 2.0)}, **SMALL)
+    with pytest.raises(InputError, match="only shrunk"):
+        tune("paper", parameters={"box_z1": (0.5, 2.0)}, allow_box=True, **SMALL)
+
+
+# -- the objective -----------------------------------------------------------------------------
+def test_the_score_is_lexicographic():
+    G = 64
+    # one more converging point beats any SPR margin and any tolerable |e|
+    assert _score(10, G, 1e-9, 1e-9) < _score(9, G, 1e9, 1e9)
+    # at equal basins the margin decides, then the tolerable |e|
+    assert _score(10, G, 0.2, 1e-9) < _score(10, G, 0.1, 1e9)
+    assert _score(10, G, 0.2, 0.3) < _score(10, G, 0.2, 0.1)
+    # every feasible score is below every infeasible one (1 + share of failing claims) and an error (2)
+    assert _score(0, G, 0.0, 0.0) <= 0.0 < 1.0
+
+
+def test_a_candidate_failing_a_claim_is_infeasible_and_not_swept():
+    cand = evaluate_candidate(load_example("paper").raw, {}, settings())
+    cert = load_certificate(ROOT / "certificates" / "paper.json")
+    stored = {c["key"]: c["holds"] for c in cert["claims"]}
+    required = [d.key for d in REGISTRY if d.kind in REQUIRED_KINDS]
+    assert set(cand.verdicts) == set(required)
+    assert set(cand.failing) == {k for k in required if stored[k] is not True}
+    assert not cand.feasible and cand.grid == 0 and 1.0 < cand.score <= 2.0
+    assert cand.score == pytest.approx(1.0 + len(cand.failing) / len(required))
+
+
+def test_a_spec_error_of_a_candidate_is_infeasible_with_its_reason():
+    raw = copy.deepcopy(load_example("paper_repaired").raw)
+    raw["nn"]["n1"] = 1                                       # n1 < r + 1
+    cand = evaluate_candidate(raw, {}, settings())
+    assert not cand.feasible and cand.score == 2.0 and "nn.n1" in cand.error
+
+
+# -- the search --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def small_tune():
+    return tune("van_de_vusse", workers=1, **SMALL)
+
+
+def test_tune_finds_a_certified_design_and_writes_it(small_tune, tmp_path):
+    r = small_tune
+    assert r.evaluations == 6 and r.stop == "budget" and len(r.best_so_far) == 6
+    assert r.best is not None and r.best.feasible and all(w == "holds" for w in r.best.verdicts.values())
+    search_best = min((c for c in r.history if c.feasible), key=lambda c: c.score)
+    assert r.best.raw == search_best.raw and r.best.converged == search_best.converged   # same 3 x 3 grid
+    base = r.history[0].values                                 # the spec's own choices come first
+    assert all(v == pytest.approx(1.0) for n, v in base.items() if n != "leak")
+    path = r.write_spec(tmp_path / "tuned.toml")
+    text = path.read_text()
+    assert text.startswith("# van_de_vusse_tuned: written by `nmpnn-design tune`")
+    tuned = load_spec(path)
+    assert tuned.raw == r.tuned_raw and tuned.name == "van_de_vusse_tuned"
+    for where, old, new in r.changes():
+        section, key = where.split(".")
+        assert tuned.raw[section][key] == new and f"tuned, was {old}" in text
+    # the certificate is the tuned spec's, and verifies on its own
+    assert r.certificate["spec"]["name"] == "van_de_vusse_tuned"
+    assert verify_certificate(json.loads(json.dumps(r.certificate))).passed
+    fig = r.plot(tmp_path / "t.png")
+    assert (tmp_path / "t.png").stat().st_size > 10_000 and len(fig.axes) == 2 + 8
+
+
+def test_best_so_far_never_decreases_and_tracks_the_feasible_history(small_tune):
+    best, seen = small_tune.best_so_far, []
+    for cand, value in zip(small_tune.history, best):
+        if cand.feasible:
+            seen.append(cand)
+        if seen:
+            top = min(seen, key=lambda c: c.score)
+            assert value == top.fraction
+        else:
+            assert np.isnan(value)
+    finite = [b for b in best if not np.isnan(b)]
+    assert finite == sorted(finite)
+
+
+@pytest.mark.slow
+def test_process_pool_and_dask_evaluate_the_same_search(small_tune):
+    distributed = pytest.importorskip("distributed")
+    kw = SMALL | dict(finish=False)
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        on_pool = tune("van_de_vusse", executor=pool, **kw)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) \
+            as cluster, distributed.Client(cluster) as client:
+        on_dask = tune("van_de_vusse", executor=client.get_executor(), **kw)
+    search = small_tune.history
+    for other in (on_pool.history, on_dask.history):
+        assert [c.values for c in other] == [c.values for c in search]
+        assert [c.converged for c in other] == [c.converged for c in search]
+        assert [c.verdicts for c in other] == [c.verdicts for c in search]
+
+
+def test_interrupting_keeps_the_best_design_found():
+    calls = []
+
+    def progress(done, budget, best):
+        calls.append((done, best))
+        if done == 3:
+            raise KeyboardInterrupt
+    r = tune("van_de_vusse", workers=1, finish=False, **(SMALL | dict(progress=progress)))
+    assert r.stop == "interrupted" and r.evaluations == 3
+    assert calls[-1][0] == 3 and r.best is not None and r.best.fraction == calls[-1][1]
+
+
+def test_a_time_limit_stops_after_the_running_generation():
+    r = tune("van_de_vusse", workers=1, finish=False, time_limit=1e-3, **SMALL)
+    assert r.stop == "time limit" and r.evaluations == 5          # the first generation, then stop
+
+
+def test_no_feasible_candidate_names_the_claim_none_could_meet():
+    """∂b/∂u changes sign on the box, whatever the gains: Assumption 2 fails in every candidate."""
+    r = tune("input_sign_changes", workers=1, **(SMALL | dict(budget=5)))
+    assert r.best is None and r.tuned_raw is None and not r.certified
+    assert "assumption2.input_sign" in r.never_held_hypotheses
+    assert set(r.never_held_hypotheses) <= {d.key for d in REGISTRY if d.kind == "hypothesis"}
+    assert r.infeasibility["assumption2.input_sign"] == r.evaluations == 5
+    assert "no candidate meets the hypothesis: assumption2.input_sign" in r.summary()
+    assert "--allow-box" in r.summary()
+    with pytest.raises(InputError, match="nothing to write"):
+        r.tuned_toml()
+
+
+def test_a_user_q1_is_verified():
+    """Regression: a spec giving Q1 (as tune writes it) failed its own verification (list.tobytes)."""
+    raw = copy.deepcopy(load_example("van_de_vusse").raw)
+    raw["internal"]["Q1"] = [[2.0]]
+    d = nd.Design(load_spec(raw))
+    report = verify_certificate(json.loads(json.dumps(d.certificate())))
+    assert report.passed, report.table()
+
+
+# -- the CLI -----------------------------------------------------------------------------------
+def test_cli_tune_writes_spec_certificate_figure_and_record(tmp_path, capsys):
+    out = tmp_path / "sub" / "vdv.toml"
+    code = main(["tune", "van_de_vusse", "-o", str(out), "--budget", "5", "--population", "5", "--points", "3",
+                 "--final-points", "3", "--workers", "1", "--quiet"])
+    stdout = capsys.readouterr().out
+    assert code == 0, stdout
+    for name in ("vdv.toml", "vdv.json", "vdv.png", "vdv.tune.json"):
+        assert (tmp_path / "sub" / name).exists(), name
+    record = json.loads((tmp_path / "sub" / "vdv.tune.json").read_text())
+    assert record["evaluations"] == 5 and record["certified"] is True
+    assert main(["verify", str(tmp_path / "sub" / "vdv.json")]) == 0
+    assert "tune van_de_vusse: 5 evaluations" in stdout
+
+
+@pytest.mark.parametrize("argv, parameter", [
+    (["--parameters", "gamma_q"], "--parameters"),
+    (["--range", "gamma_w=0:2"], "--range"),
+    (["--range", "gamma_w"], "--range"),
+    (["--budget", "0"], "--budget"),
+    (["--points", "1"], "--points"),
+])
+def test_cli_tune_bad_options_exit_2_with_one_line(argv, parameter, tmp_path, capsys):
+    code = main(["tune", "paper", "-o", str(tmp_path / "t.toml"), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and parameter in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "t.toml").exists()
+
+
+def test_cli_tune_box_range_without_allow_box_is_bad_input(tmp_path, capsys):
+    code = main(["tune", "paper", "-o", str(tmp_path / "t.toml"), "--range", "box_z1=0.3:1"])
+    assert code == 2 and "box_z1" in capsys.readouterr().err
+
+
+# -- the committed tuned designs ------------------------------------------------------------------
+def test_every_example_has_a_tune_record():
+    for name in EXAMPLES:
+        rec = json.loads((ROOT / "docs" / "tuned" / f"{name}.tune.json").read_text())
+        tuned = ROOT / "docs" / "tuned" / f"{name}.toml"
+        if rec["best"] is None:
+            assert rec["never_held"] or rec["infeasibility"], name
+            assert not tuned.exists()
+        else:
+            assert rec["certified"] and tuned.exists()
+            assert (ROOT / "certificates" / "tuned" / f"{name}.json").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", TUNED_CERTIFICATES, ids=lambda p: p.stem)
+def test_committed_tuned_certificate_verifies_and_is_the_tuned_spec(path):
+    cert = load_certificate(path)
+    report = verify_certificate(cert)
+    assert report.passed, report.table()
+    tuned = load_spec(ROOT / "docs" / "tuned" / f"{path.stem}.toml")
+    assert cert["spec"] == json.loads(json.dumps(nd.Design(tuned).certificate()["spec"]))
+    required = [d.key for d in REGISTRY if d.kind in REQUIRED_KINDS]
+    assert all(c["holds"] is True for c in cert["claims"] if c["key"] in required)
+
+
+def test_nd_tune_is_the_function_also_after_importing_its_module():
+    import nmpnn_design.tuning  # noqa: F401  (a submodule named like the function would shadow it)
+
+    assert callable(nd.tune) and nd.tune is nmpnn_design.tuning.tune and nd.TuneResult.__name__ == "TuneResult"
