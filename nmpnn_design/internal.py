@@ -977,8 +977,13 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     gain = design_gain(plant.F, plant.g, internal.k, internal.poles)
     z1_range = spec.sets.z.range_of("z1")
     report("Section 3: sector bound (2)", 0.0)
-    sector = fit_sector(plant, z1_range, spec.sets.eta, objective=sector_objective,
-                        max_seconds=proof_seconds, n_random=n_random, seed=seed)
+    from .claims.base import memoized   # the sector depends on Δη and the box only: one proof for many designs
+
+    eta_box = spec.sets.eta
+    sector = memoized(("fit_sector", str(plant.delta_eta), plant.g.tobytes(), z1_range, eta_box.lower.tobytes(),
+                       eta_box.upper.tobytes(), repr(sector_objective), proof_seconds, n_random, seed),
+                      lambda: fit_sector(plant, z1_range, eta_box, objective=sector_objective,
+                                         max_seconds=proof_seconds, n_random=n_random, seed=seed))
     if not sector.assumption1:
         raise AssumptionError(sector.reason, "plant.delta_eta", sector)
     if internal.k == "lqr":

@@ -582,6 +582,8 @@ def _toml_string(text: str) -> str:
 
 
 def _toml_value(value, where: str) -> str:
+    if isinstance(value, np.generic):          # numpy scalars: written as the Python number they hold
+        value = value.item()
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, int):

@@ -58,7 +58,7 @@ import copy
 import math
 import os
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping, Optional, Sequence, Union
 
@@ -115,7 +115,7 @@ class Parameter:
 #: The tunable parameters (the single definition: CLI, docs and the TOML comments derive from it).
 PARAMETERS = {p.name: p for p in (
     Parameter("k", 0.5, 2.0, True, "factor on the spec's k of y_d(η) = kη + v(η) (5) (a numeric k only)"),
-    Parameter("Q1", 0.1, 10.0, True, "factor on Q1 of the Lyapunov equation (7) (the spec's Q1, else I)"),
+    Parameter("Q1", 0.1, 10.0, True, "factor on Q1 of (7): the spec's Q1, else the Q1 the LMI chose for the spec as given"),
     Parameter("k_c", 0.5, 2.0, True, "factor on the k_c that \"auto\" chooses for the candidate's k and Q1 (9), (13)"),
     Parameter("N_L", 0.25, 4.0, True, "factor on N_L (24): the linear compensator's gain"),
     Parameter("L_speed", 0.25, 4.0, True, "time scale of N_L/D_L: every pole and zero times the factor, DC gain kept"),
@@ -181,24 +181,34 @@ def _time_scaled(num, den, a: float) -> tuple:
 def _with_leak(den, eps: float) -> list:
     roots = np.roots(np.asarray(den, float))
     i = _smallest_real_root(den)
+    if i is None:
+        raise InputError(f"D_L = {list(den)} has no real root of smallest modulus to move to -leak", "parameters")
     roots[i] = -eps
     return list(np.real(den[0] * np.poly(roots)))
 
 
-def apply_parameters(raw: Mapping, values: Mapping) -> dict:
+def apply_parameters(raw: Mapping, values: Mapping, q1_reference=None) -> dict:
     """A copy of the spec's raw dict with the tunable parameters applied (k_c aside: see :func:`tune`);
-    changed numbers rounded to six significant digits."""
+    changed numbers rounded to six significant digits.
+
+    ``Q1`` is a factor on the spec's Q1, else on ``q1_reference`` (the Q1 that the LMI (7) chose for the
+    spec as given, :func:`tune`); a factor of 1 on an unspecified Q1 leaves the spec's own rule.  A given Q1
+    makes (7) a Lyapunov equation (for the spec's k the same P1 at factor 1); with ``k = "lqr"`` it also
+    enters the choice of k, so there the axis jumps at 1."""
+    from .spec import NNSpec
+
     out = copy.deepcopy(dict(raw))
     ed = out["error_dynamics"]
     nn = out.setdefault("nn", {})
     internal = out.setdefault("internal", {})
     v = {name: float(x) for name, x in values.items()}
-    n_eta = len(np.atleast_1d(_eta_names(out)))
     if "k" in v:
         internal["k"] = _round_all(np.asarray(internal["k"], float) * v["k"])
-    if "Q1" in v and ("Q1" in internal or abs(math.log(v["Q1"])) > 1e-9):   # factor 1 on the default: unchanged
-        Q1 = np.asarray(internal.get("Q1", np.eye(n_eta)), float) * v["Q1"]
-        internal["Q1"] = [_round_all(row) for row in Q1]
+    if "Q1" in v and ("Q1" in internal or abs(math.log(v["Q1"])) > 1e-9):
+        reference = internal.get("Q1", q1_reference)
+        if reference is None:
+            raise InputError("the Q1 factor needs the spec's Q1 or the Q1 of its design (q1_reference)", "parameters")
+        internal["Q1"] = [_round_all(row) for row in np.atleast_2d(np.asarray(reference, float)) * v["Q1"]]
     if "N_L" in v:
         ed["N_L"] = _round_all(np.asarray(ed["N_L"], float) * v["N_L"])
     if "L_speed" in v:
@@ -214,8 +224,7 @@ def apply_parameters(raw: Mapping, values: Mapping) -> dict:
         ed["T"] = _round_all(c / v["T_speed"] ** (len(T) - 1 - i) for i, c in enumerate(T))
     for name in ("gamma_w", "gamma_v", "gamma_phi", "epsilon"):
         if name in v:
-            default = {"gamma_w": 0.1, "gamma_v": 0.1, "gamma_phi": 0.1, "epsilon": 0.9}[name]
-            nn[name] = _round(float(nn.get(name, default)) * v[name])
+            nn[name] = _round(float(nn.get(name, getattr(NNSpec(), name))) * v[name])
     sets = out["sets"]
     if "box_z1" in v:
         sets["z1"] = _round_all(np.asarray(sets["z1"], float) * v["box_z1"])
@@ -246,6 +255,9 @@ class Candidate(Brief):
         The number minimised (module docstring).
     converged, grid : int
         Converging grid points and grid size (0, 0 when infeasible: no sweep is run).
+    box_scale : float
+        Product of the box factors (1 when the box is not searched): the size of the operating box
+        relative to the spec's.
     spr_margin, tolerable_error : float or None
     verdicts : dict
         Claim key -> ``holds`` / ``fails`` / ``undecided`` for the required claims.
@@ -265,6 +277,7 @@ class Candidate(Brief):
     score: float
     converged: int = 0
     grid: int = 0
+    box_scale: float = 1.0
     spr_margin: Optional[float] = None
     tolerable_error: Optional[float] = None
     verdicts: dict = field(default_factory=dict)
@@ -280,12 +293,27 @@ class Candidate(Brief):
         """Converging fraction of the grid (None when infeasible)."""
         return self.converged / self.grid if self.grid else None
 
+    @property
+    def rank(self) -> Optional[tuple]:
+        """The objective, compared lexicographically (larger is better): (converging fraction, box scale,
+        SPR margin, tolerable |e|); None when infeasible."""
+        if not self.feasible:
+            return None
+        finite = lambda x: x if x is not None and math.isfinite(x) else -math.inf
+        return (self.fraction or 0.0, self.box_scale, finite(self.spr_margin), finite(self.tolerable_error))
+
+    @property
+    def built(self) -> bool:
+        """Its claims were computed (False: a spec error, an impossible Section 3 design, an internal error)."""
+        return bool(self.verdicts)
+
     def _headline(self) -> str:
         return "feasible" if self.feasible else f"infeasible ({', '.join(self.failing) or self.error})"
 
     def to_dict(self) -> dict:
         return {"values": self.values, "feasible": self.feasible, "score": self.score,
                 "converged": self.converged, "grid": self.grid, "fraction": self.fraction,
+                "box_scale": self.box_scale,
                 "spr_margin": self.spr_margin, "tolerable_error": self.tolerable_error,
                 "verdicts": self.verdicts, "failing": list(self.failing), "reason": self.reason,
                 "error": self.error, "seconds": self.seconds}
@@ -299,14 +327,18 @@ class _Settings:
     threads: Optional[int]
     keep_steppers: bool
     search_kc: bool
+    q1_reference: Optional[tuple] = None
 
 
 def _squash(x: Optional[float]) -> float:
     return 0.0 if x is None or not math.isfinite(x) or x <= 0 else x / (1.0 + x)
 
 
-def _score(converged: int, grid: int, margin, tolerable) -> float:
-    return -(converged / grid + _squash(margin) / (2 * grid) + _squash(tolerable) / (2 * grid ** 2))
+def _score(converged: int, grid: int, margin, tolerable, box_scale: float = 1.0) -> float:
+    """The scalar differential evolution minimises: the converging fraction first (one more grid point
+    outweighs the rest: each lower term is below 1/(2G)), then box scale, margin and tolerable |e| with
+    decreasing weights (an approximation of :attr:`Candidate.rank`, which picks the best exactly)."""
+    return -(converged / grid + (box_scale + _squash(margin) / 4 + _squash(tolerable) / 16) / (2.7 * grid))
 
 
 def required_claims(design) -> dict:
@@ -365,11 +397,12 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
     start = time.perf_counter()
     values = dict(values)
     kc_factor = values.pop("k_c", None) if settings.search_kc else None
+    box_scale = math.prod(values.get(n, 1.0) for n in _BOX)
     points = settings.points if points is None else points
     design = basins = None
     raw = dict(base_raw)
     try:
-        raw = apply_parameters(base_raw, values)
+        raw = apply_parameters(base_raw, values, settings.q1_reference)
         if kc_factor is not None:
             raw["internal"]["k_c"] = "auto"
         design, raw = _design_of(raw, settings, kc_factor)
@@ -390,8 +423,8 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
             basins = _basin(design, settings, points)
             converged = int(np.sum(basins.outcome[TUNED_LAW] == "converged"))
             grid = int(basins.outcome[TUNED_LAW].size)
-            cand = Candidate(feasible=True, score=_score(converged, grid, spr, tol), converged=converged,
-                             grid=grid, **common)
+            cand = Candidate(feasible=True, score=_score(converged, grid, spr, tol, box_scale), converged=converged,
+                             grid=grid, box_scale=box_scale, **common)
     except NmpnnError as exc:
         cand = Candidate(values=_public_values(values, kc_factor), raw=raw, feasible=False, score=2.0,
                          reason=str(exc), error=str(exc))
@@ -426,10 +459,11 @@ class TuneResult(Brief):
     parameters : dict
         Name -> (lower, upper) searched.
     before : Candidate
-        The spec as given, on the final grid.
+        The spec as given, on the final grid (without the finishing stage: the search's first member, the
+        spec's choices as far as the family expresses them).
     best : Candidate or None
-        The best feasible candidate of the search, re-evaluated on the final grid (None: none was
-        feasible).
+        The best feasible candidate of the search (:attr:`Candidate.rank`), re-evaluated on the final grid
+        and feasible there too (None: no candidate was feasible, or none stayed feasible when re-evaluated).
     history : tuple of Candidate
         Every evaluation of the search, in order.
     best_so_far : tuple of float
@@ -437,7 +471,10 @@ class TuneResult(Brief):
     stop : str
         Why the search ended: ``"budget"``, ``"time limit"``, ``"converged"`` (every member of the population
         scores the same: scipy's convergence test with ``tol = 0``; a positive tolerance would stop a
-        population whose basins are all full before the SPR margin is improved), ``"interrupted"``.
+        population whose basins are all full before the SPR margin is improved), ``"interrupted"``, or
+        ``"error: ..."`` (an executor failed, e.g. a worker died: the evaluations done are kept).
+    finish_error : str or None
+        Why the finishing stage stopped early (an interrupt or an error; what it had computed is kept).
     wall_time, search_time : float
         Seconds in total and in the search.
     certificate : dict or None
@@ -445,7 +482,9 @@ class TuneResult(Brief):
     verification : VerificationReport or None
         Its re-verification.
     infeasibility : dict
-        Claim key -> number of candidates in which it did not hold (for "no candidate meets ...").
+        Claim key -> number of built candidates in which it did not hold (for "no candidate meets ...").
+    unbuilt : int
+        Candidates that could not be built (spec error, Section 3 impossible, internal error).
     tuned_raw : dict or None
         The tuned spec (raw dict) with name ``<name>_tuned``.
     figures : dict
@@ -467,6 +506,8 @@ class TuneResult(Brief):
     tuned_raw: Optional[dict] = None
     figures: dict = field(default_factory=dict)
     base_raw: dict = field(default_factory=dict)
+    unbuilt: int = 0
+    finish_error: Optional[str] = None
 
     _key_numbers = ("evaluations", "evaluations_per_second")
 
@@ -480,13 +521,17 @@ class TuneResult(Brief):
 
     @property
     def certified(self) -> bool:
-        """A feasible design was found and its certificate re-verifies."""
-        return self.best is not None and self.verification is not None and bool(self.verification.passed)
+        """A feasible design was found, every required claim of its certificate holds and the certificate
+        re-verifies."""
+        if self.best is None or self.certificate is None or self.verification is None:
+            return False
+        required = all(c["holds"] is True for c in self.certificate["claims"] if claim_kind(c["key"]) in REQUIRED_KINDS)
+        return bool(self.best.feasible and required and self.verification.passed)
 
     @property
     def never_held(self) -> tuple:
-        """Required claims that held in no candidate, hypotheses first (registry order)."""
-        n = self.evaluations
+        """Required claims that held in no built candidate, hypotheses first (registry order)."""
+        n = self.evaluations - self.unbuilt
         return tuple(key for key, count in self.infeasibility.items() if count == n and n > 0)
 
     @property
@@ -537,6 +582,11 @@ class TuneResult(Brief):
                 lines.append(f"    {where}: {old} → {new}")
             if self.verification is not None:
                 lines.append("  certificate: " + ("re-verified" if self.verification.passed else "VERIFICATION FAILED"))
+        if self.unbuilt:
+            first = next(c for c in self.history if not c.built)
+            lines.append(f"  {self.unbuilt} candidate(s) could not be built (first: {first.reason[:160]})")
+        if self.finish_error:
+            lines.append(f"  the finishing stage stopped early: {self.finish_error}")
         errors = sum(1 for c in self.history if c.error and c.error.startswith("internal:"))
         if errors:
             lines.append(f"  {errors} candidate(s) raised an internal error (first: "
@@ -549,7 +599,8 @@ class TuneResult(Brief):
                 "wall_time": self.wall_time, "evaluations_per_second": self.evaluations_per_second,
                 "before": self.before.to_dict(), "best": None if self.best is None else self.best.to_dict(),
                 "best_so_far": [None if math.isnan(x) else x for x in self.best_so_far],
-                "infeasibility": self.infeasibility, "never_held": list(self.never_held),
+                "infeasibility": self.infeasibility, "unbuilt": self.unbuilt, "finish_error": self.finish_error,
+                "never_held": list(self.never_held),
                 "never_held_hypotheses": list(self.never_held_hypotheses),
                 "certified": self.certified, "changes": [list(c) for c in self.changes()]}
 
@@ -561,7 +612,8 @@ class TuneResult(Brief):
             raise InputError("no feasible design was found: nothing to write", "tuned")
         header = [f"{self.tuned_raw['name']}: written by `nmpnn-design tune` from {self.spec_name!r}.",
                   f"Objective ({TUNED_LAW} converging on the {self.best.grid}-point (z1, eta1) grid of the operating",
-                  "box, then the SPR margin, then the tolerable |e|), every hypothesis and conclusion claim holding:",
+                  "box, then the box's size, the SPR margin, the tolerable |e|), every hypothesis and conclusion claim",
+                  "holding" + ("" if self.certified else " -- NOT CERTIFIED: see the certificate") + ":",
                   f"  before: {_describe(self.before)}",
                   f"  after:  {_describe(self.best)}",
                   f"Search: differential evolution, {self.evaluations} evaluations, stopped: {self.stop}.",
@@ -588,20 +640,21 @@ class TuneResult(Brief):
         from .figure import Plot
         from .plots import plot_basins, plot_fig2
 
-        if "after" not in self.figures:
-            raise InputError("no tuned design: nothing to compare", "tuned")
+        if not self.figures:
+            raise InputError("nothing was simulated (no finishing stage, or the spec cannot be built)", "tuned")
         fig = plt.figure(figsize=(13, 11), layout="constrained")
         top, bottom = fig.subfigures(2, 1, height_ratios=(1, 1.6))
         panels, artists = [], {}
-        for sub, label in zip(top.subfigures(1, 2), ("before", "after")):
-            basins, _ = self.figures[label]
+        missing = {"before": "the spec as given could not be simulated", "after": "no feasible design was found"}
+        for sub_b, sub_f, label in zip(top.subfigures(1, 2), bottom.subfigures(1, 2), ("before", "after")):
+            if label not in self.figures:
+                sub_b.suptitle(f"{label}: {missing[label]}")
+                continue
+            basins, fig2 = self.figures[label]
             cand = self.before if label == "before" else self.best
-            p = plot_basins(basins, fig=sub, title=f"{label}: {_fraction(cand)} converge")
-            panels += list(p.axes)
-        for sub, label in zip(bottom.subfigures(1, 2), ("before", "after")):
-            _, fig2 = self.figures[label]
-            p = plot_fig2(fig2.results, fig=sub, title=f"{label}: Fig. 2 from x0 = {_format.point(fig2.x0, 3)}")
-            panels += list(p.axes)
+            panels += list(plot_basins(basins, fig=sub_b, title=f"{label}: {_fraction(cand)} converge").axes)
+            panels += list(plot_fig2(fig2.results, fig=sub_f,
+                                     title=f"{label}: Fig. 2 from x0 = {_format.point(fig2.x0, 3)}").axes)
         fig.suptitle(f"tune {self.spec_name}: {self.evaluations} evaluations, {self.stop}")
         if path is not None:
             fig.savefig(path, dpi=110)
@@ -678,21 +731,32 @@ class _Search:
             return [3.0] * len(population)              # never evaluated; the callback stops the search next
         tasks = [(self.base_raw, self.values(x), self.settings) for x in population[:room]]
         if self.executor is None:
-            results = map(_evaluate_task, tasks)
-        else:
-            results = self.executor.map(_evaluate_task, tasks)
-        scores = []
-        for cand in results:
-            self.record(cand)
-            scores.append(cand.score)
-        return scores + [3.0] * (len(population) - len(scores))
+            scores = []
+            for task in tasks:
+                self.record(_evaluate_task(task))
+                scores.append(self.history[-1].score)
+            return scores + [3.0] * (len(population) - len(scores))
+        futures = [self.executor.submit(_evaluate_task, task) for task in tasks]
+        done = {}
+        try:
+            for fut in as_completed(futures):
+                done[fut] = fut.result()
+                self.bar(len(self.history) + len(done), self.best)
+        finally:   # what finished is kept (in the population's order, as in this process), the rest cancelled
+            for fut in futures:
+                if fut in done:
+                    self.record(done[fut], show=False)
+                else:
+                    fut.cancel()
+        return [done[fut].score for fut in futures] + [3.0] * (len(population) - len(futures))
 
-    def record(self, cand: Candidate):
+    def record(self, cand: Candidate, show: bool = True):
         self.history.append(cand)
-        if cand.feasible and (self.best is None or cand.score < self.best.score):
+        if cand.feasible and (self.best is None or cand.rank > self.best.rank):
             self.best = cand
         self.best_so_far.append(self.best.fraction if self.best else float("nan"))
-        self.bar(len(self.history), self.best)
+        if show:
+            self.bar(len(self.history), self.best)
 
     def callback(self, intermediate_result=None) -> bool:
         if len(self.history) >= self.budget:
@@ -765,15 +829,15 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     Returns
     -------
     TuneResult
-        Also after a ``KeyboardInterrupt`` during the search (``stop = "interrupted"``).
+        Also after a ``KeyboardInterrupt`` or an executor's failure during the search (``stop``), or during the
+        finishing stage (``finish_error``): what was computed is kept.
     """
     from scipy.optimize import differential_evolution
     from scipy.stats import qmc
 
     from .design import Design
-    from .simulate import _cpus
-
     from .examples import resolve_spec
+    from .simulate import _cpus
     from .spec import DesignSpec
 
     base = spec.spec if isinstance(spec, Design) else (resolve_spec(str(spec)) if isinstance(spec, (str, os.PathLike))
@@ -793,15 +857,28 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         time_limit = positive_number(time_limit, "time_limit")
     if t_final is not None:
         t_final = positive_number(t_final, "t_final")
-    n_workers = 1 if workers is None and executor is None and _cpus() == 1 else int(workers or _cpus())
+    proof_seconds = positive_number(proof_seconds, "proof_seconds")
+    if workers is not None:
+        workers = positive_integer(workers, "workers")
+    if executor is not None and not isinstance(executor, Executor):
+        raise InputError(f"must be a concurrent.futures.Executor, got {type(executor).__name__}", "executor")
+    if population is not None and positive_integer(population, "population") < 5:
+        raise InputError(f"differential evolution needs a population of at least 5, got {population}", "population")
+    n_workers = workers or _cpus()
     own = executor is None and n_workers > 1
+    start = time.perf_counter()
+    q1_reference = None
+    if "Q1" in names and base.internal.Q1 is None:   # the factor's reference: the Q1 the LMI chose for the spec
+        reference = Design(base, proof_seconds=proof_seconds)
+        if reference.internal_failure is None:
+            q1_reference = tuple(map(tuple, np.atleast_2d(reference.internal.Q1).tolist()))
+        else:
+            bounds.pop("Q1")
+            names = tuple(bounds)
     settings = _Settings(points=points, t_final=t_final, proof_seconds=proof_seconds,
                          threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
-                         search_kc="k_c" in names)
-    if population is None:
-        population = max(8, len(names))
-    population = max(5, min(positive_integer(population, "population"), budget)) if names else 1
-    start = time.perf_counter()
+                         search_kc="k_c" in names, q1_reference=q1_reference)
+    population = (min(max(8, len(names)), max(5, budget)) if population is None else population) if names else 1
     pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
     search = _Search(base_raw, names, bounds, settings, pool, budget, time_limit, progress)
     try:
@@ -820,6 +897,8 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
                                           else "budget")  # converged: the whole population scores the same
     except KeyboardInterrupt:
         search.stop = "interrupted"
+    except Exception as exc:   # an executor failed (a worker died, a lost Dask worker): keep what was evaluated
+        search.stop = f"error: {type(exc).__name__}: {exc}"
     finally:
         if own:
             pool.shutdown(wait=search.stop != "interrupted", cancel_futures=True)
@@ -828,10 +907,11 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
             close.close()
     search_time = time.perf_counter() - start
     result = TuneResult(spec_name=base.name, parameters=bounds, before=search.history[0] if search.history else
-                        evaluate_candidate(base_raw, {}, settings), best=search.best,
+                        evaluate_candidate(base_raw, {}, replace(settings, search_kc=False)), best=search.best,
                         history=tuple(search.history), best_so_far=tuple(search.best_so_far), stop=search.stop,
                         wall_time=search_time, search_time=search_time,
-                        infeasibility=_infeasibility(search.history), base_raw=base_raw)
+                        infeasibility=_infeasibility(search.history), base_raw=base_raw,
+                        unbuilt=sum(not c.built for c in search.history))
     if finish:
         result = _finish(result, base, settings, final_points)
     return replace(result, wall_time=time.perf_counter() - start)
@@ -862,7 +942,8 @@ def _bounds(parameters, base_raw, allow_box) -> dict:
 
 
 def _base_unit(name: str, raw: Mapping, bounds: tuple) -> float:
-    """The spec's own choice in the unit cube (factor 1; the leak at D_L's present smallest root)."""
+    """The spec's own choice in the unit cube: factor 1 (k_c: the "auto" value, also for a numeric k_c); the
+    leak at D_L's present smallest root, clamped to the leak's range (an integrator gets the lower end)."""
     p = PARAMETERS[name]
     if name == "leak":
         roots = np.roots(np.asarray(raw["error_dynamics"]["D_L"], float))
@@ -872,47 +953,68 @@ def _base_unit(name: str, raw: Mapping, bounds: tuple) -> float:
 
 
 def _infeasibility(history) -> dict:
+    """Claim key -> built candidates in which the claim did not hold."""
     counts: dict = {}
     for cand in history:
         for key, word in cand.verdicts.items():
             counts[key] = counts.get(key, 0) + (word != "holds")
-        if not cand.verdicts:
-            counts["(not built)"] = counts.get("(not built)", 0) + 1
     return counts
 
 
+#: Feasible candidates of the search re-evaluated, best first, until one is feasible on the final grid too (a
+#: proof with a time budget may come out undecided under another load).
+_FINAL_TRIES = 3
+
+
 def _finish(result: TuneResult, base, settings: _Settings, final_points: int) -> TuneResult:
-    """Before and after on the final grid, the tuned design's certificate and its re-verification, Fig. 2."""
+    """Before and after on the final grid, the tuned design's certificate and its re-verification, Fig. 2; an
+    interrupt or an error stops it with what it had (``finish_error``)."""
+    final = replace(settings, keep_steppers=True, threads=None, search_kc=False)
+    out = result
+    try:
+        out = _finish_before(out, final, final_points)
+        if result.best is not None:
+            out = _finish_after(out, base, final, final_points)
+    except KeyboardInterrupt:
+        return replace(out, finish_error="interrupted")
+    except Exception as exc:
+        return replace(out, finish_error=f"{type(exc).__name__}: {exc}")
+    return out
+
+
+def _finish_before(result: TuneResult, final: _Settings, points: int) -> TuneResult:
+    before, design, basins = evaluate_candidate(result.base_raw, {}, final, points, with_design=True)
+    if basins is None and design is not None and design.internal_failure is None:
+        basins = _basin(design, final, points)     # infeasible as given: its basin is still shown
+        before = replace(before, converged=int(np.sum(basins.outcome[TUNED_LAW] == "converged")),
+                         grid=int(basins.outcome[TUNED_LAW].size))
+    figures = dict(result.figures)
+    if basins is not None:
+        figures["before"] = (basins, design.fig2())
+    return replace(result, before=before, figures=figures)
+
+
+def _finish_after(result: TuneResult, base, final: _Settings, points: int) -> TuneResult:
+    from .design import Design
+    from .spec import load_spec
     from .verify import verify_certificate
 
-    final = replace(settings, keep_steppers=True, threads=None)
-    before, d_before, b_before = evaluate_candidate(result.base_raw, {}, replace(final, search_kc=False),
-                                                    final_points, with_design=True)
-    if not before.feasible:   # the spec as given fails a claim: its basin is still shown
-        b_before = _basin(d_before, final, final_points) if d_before is not None and \
-            d_before.internal_failure is None else None
-        if b_before is not None:
-            conv = int(np.sum(b_before.outcome[TUNED_LAW] == "converged"))
-            before = replace(before, converged=conv, grid=int(b_before.outcome[TUNED_LAW].size))
-    figures = {}
-    if b_before is not None:
-        figures["before"] = (b_before, d_before.fig2())
-    out = replace(result, before=before, figures=figures)
-    if result.best is None:
-        return out
-    best, d_best, b_best = evaluate_candidate(result.best.raw, {}, replace(final, search_kc=False), final_points,
-                                              with_design=True)
-    best = replace(best, values=result.best.values)
+    ranked = sorted((c for c in result.history if c.feasible), key=lambda c: c.rank, reverse=True)
+    for cand in ranked[:_FINAL_TRIES]:
+        best, _, basins = evaluate_candidate(cand.raw, {}, final, points, with_design=True)
+        if best.feasible:
+            break
+    else:
+        return replace(result, best=None, finish_error=(
+            f"none of the best {min(len(ranked), _FINAL_TRIES)} feasible candidates stayed feasible when "
+            f"re-evaluated (last: {best.reason[:200]})"))
+    best = replace(best, values=cand.values, box_scale=cand.box_scale)
     tuned_raw = copy.deepcopy(best.raw)
     tuned_raw["name"] = f"{base.name}_tuned"
     tuned_raw["description"] = (f"{base.description} -- tuned by nmpnn-design tune" if base.description
                                 else "tuned by nmpnn-design tune")
-    from .design import Design
-    from .spec import load_spec
-
-    design = Design(load_spec(tuned_raw), proof_seconds=settings.proof_seconds)
+    design = Design(load_spec(tuned_raw), proof_seconds=final.proof_seconds)
     certificate = design.certificate()
-    verification = verify_certificate(certificate)
-    figures["after"] = (b_best, design.fig2())
-    return replace(out, best=best, tuned_raw=tuned_raw, certificate=certificate, verification=verification,
-                   figures=figures)
+    out = replace(result, best=best, tuned_raw=tuned_raw, certificate=certificate,
+                  verification=verify_certificate(certificate))
+    return replace(out, figures=dict(out.figures) | {"after": (basins, design.fig2())})

@@ -43,6 +43,13 @@ def test_spec_to_toml_reads_back_to_the_same_spec(name):
     assert load_spec(text).raw == raw
 
 
+def test_spec_to_toml_writes_numpy_numbers_as_numbers():
+    raw = copy.deepcopy(load_example("paper").raw)
+    raw["nn"]["gamma_w"], raw["nn"]["hidden"] = np.float64(0.25), np.int64(12)
+    back = load_spec(spec_to_toml(raw)).raw["nn"]
+    assert back["gamma_w"] == 0.25 and back["hidden"] == 12 and type(back["hidden"]) is int
+
+
 def test_spec_to_toml_refuses_what_toml_cannot_hold():
     raw = copy.deepcopy(load_example("paper").raw)
     raw["nn"]["gamma_w"] = float("nan")
@@ -68,7 +75,7 @@ def test_time_scaling_moves_every_pole_and_zero_and_keeps_the_dc_gain():
 def test_leak_factors_and_box_by_hand():
     raw = load_example("paper").raw                       # D_L = s (s + 7): the integrator gets the leak
     out = apply_parameters(raw, {"leak": 0.05, "N_L": 2.0, "gamma_phi": 0.1, "k": 3.0, "Q1": 2.0,
-                                 "box_z1": 0.5, "box_eta": 0.25})
+                                 "box_z1": 0.5, "box_eta": 0.25}, q1_reference=((1.0,),))
     assert out["error_dynamics"]["D_L"] == pytest.approx([1.0, 7.05, 0.35])
     assert out["error_dynamics"]["N_L"] == [36.0, 32.0, 24.0]
     assert out["nn"]["gamma_phi"] == pytest.approx(0.01)
@@ -76,6 +83,25 @@ def test_leak_factors_and_box_by_hand():
     assert out["sets"]["z1"] == [-0.5, 0.5] and out["sets"]["eta"] == [-0.125, 0.125]
     assert out["sets"]["u"] == raw["sets"]["u"] and out["sets"]["z2"] == raw["sets"]["z2"]
     assert apply_parameters(raw, {"N_L": 1 / 3})["error_dynamics"]["N_L"] == [6.0, 5.33333, 4.0]  # 6 digits
+    # Q1 is a factor on the spec's Q1, else on the Q1 the LMI chose for the spec (q1_reference); factor 1 on an
+    # unspecified Q1 keeps the spec's own rule
+    assert apply_parameters(raw, {"Q1": 3.0}, q1_reference=((0.5,),))["internal"]["Q1"] == [[1.5]]
+    assert "Q1" not in apply_parameters(raw, {"Q1": 1.0})["internal"]
+    with pytest.raises(InputError, match="q1_reference"):
+        apply_parameters(raw, {"Q1": 3.0})
+    with pytest.raises(InputError, match="no real root"):               # D_L with complex roots only
+        apply_parameters(load_example("relative_degree_3").raw | {"error_dynamics": dict(
+            load_example("relative_degree_3").raw["error_dynamics"], D_L=[1.0, 1.0, 1.0])}, {"leak": 0.1})
+
+
+def test_the_q1_reference_is_the_q1_of_the_spec_design():
+    """Without a spec Q1 the LMI (7) chooses Q1; for a given k, factor 1 on it gives the same P1 (the Lyapunov
+    equation).  (With k = "lqr" the Q1 also chooses k: there the axis jumps at 1, docs/tune.md.)"""
+    spec = load_example("paper_repaired")
+    reference = nd.Design(spec).internal
+    raw = apply_parameters(spec.raw, {"Q1": 1.0 + 1e-6}, q1_reference=tuple(map(tuple, reference.Q1.tolist())))
+    again = nd.Design(load_spec(raw)).internal
+    assert np.allclose(again.P1, reference.P1, rtol=1e-4) and again.k_c == pytest.approx(reference.k_c, rel=1e-3)
 
 
 def test_the_parameters_that_apply_depend_on_the_spec():
@@ -104,15 +130,24 @@ def test_unknown_or_inapplicable_parameters_are_refused_before_any_work():
 
 
 # -- the objective -----------------------------------------------------------------------------
-def test_the_score_is_lexicographic():
+def test_the_best_is_chosen_lexicographically_and_the_scalar_keeps_the_first_tier():
+    from nmpnn_design.tuning import Candidate
+
+    def cand(converged, margin, tol, box=1.0):
+        return Candidate(values={}, raw={}, feasible=True, score=_score(converged, 64, margin, tol, box),
+                         converged=converged, grid=64, box_scale=box, spr_margin=margin, tolerable_error=tol)
     G = 64
-    # one more converging point beats any SPR margin and any tolerable |e|
-    assert _score(10, G, 1e-9, 1e-9) < _score(9, G, 1e9, 1e9)
-    # at equal basins the margin decides, then the tolerable |e|
-    assert _score(10, G, 0.2, 1e-9) < _score(10, G, 0.1, 1e9)
-    assert _score(10, G, 0.2, 0.3) < _score(10, G, 0.2, 0.1)
-    # every feasible score is below every infeasible one (1 + share of failing claims) and an error (2)
-    assert _score(0, G, 0.0, 0.0) <= 0.0 < 1.0
+    # the scalar of differential evolution: one more converging point beats everything below it, at any G
+    for grid in (4, 64, 400):
+        assert _score(10, grid, 1e-9, 1e-9, 0.01) < _score(9, grid, 1e9, 1e9, 1.0)
+        assert -_score(0, grid, 1e9, 1e9, 1.0) < 1 / grid
+    # the best: basin, then box, then margin (however small the difference), then tolerable |e|
+    assert cand(10, 0.2001, 0.0).rank > cand(10, 0.2, 1e9).rank
+    assert cand(10, 0.1, 0.0, box=0.9).rank > cand(10, 1e9, 1e9, box=0.8).rank
+    assert cand(10, 0.2, 0.3).rank > cand(10, 0.2, 0.1).rank
+    assert cand(11, 0.0, 0.0).rank > cand(10, 1e9, 1e9).rank
+    # a feasible score is at most 0, an infeasible one 1 + the share of failing claims, an unbuilt one 2
+    assert max(_score(c, G, m, t) for c in (0, 64) for m in (0, 1e9) for t in (0, 1e9)) <= 0.0
 
 
 def test_a_candidate_failing_a_claim_is_infeasible_and_not_swept():
@@ -145,6 +180,7 @@ def test_tune_finds_a_certified_design_and_writes_it(small_tune, tmp_path):
     assert r.best is not None and r.best.feasible and all(w == "holds" for w in r.best.verdicts.values())
     search_best = min((c for c in r.history if c.feasible), key=lambda c: c.score)
     assert r.best.raw == search_best.raw and r.best.converged == search_best.converged   # same 3 x 3 grid
+    assert search_best.rank == max(c.rank for c in r.history if c.feasible)
     base = r.history[0].values                                 # the spec's own choices come first
     assert all(v == pytest.approx(1.0) for n, v in base.items() if n != "leak")
     path = r.write_spec(tmp_path / "tuned.toml")
@@ -158,6 +194,11 @@ def test_tune_finds_a_certified_design_and_writes_it(small_tune, tmp_path):
     # the certificate is the tuned spec's, and verifies on its own
     assert r.certificate["spec"]["name"] == "van_de_vusse_tuned"
     assert verify_certificate(json.loads(json.dumps(r.certificate))).passed
+    # a certificate with a required claim not holding is not "certified", even though it re-verifies
+    broken = copy.deepcopy(r.certificate)
+    next(c for c in broken["claims"] if c["key"] == "theorem1.isps")["holds"] = None
+    from dataclasses import replace
+    assert not replace(r, certificate=broken).certified
     fig = r.plot(tmp_path / "t.png")
     assert (tmp_path / "t.png").stat().st_size > 10_000 and len(fig.axes) == 2 + 8
 
@@ -211,15 +252,32 @@ def test_a_time_limit_stops_after_the_running_generation():
 
 def test_no_feasible_candidate_names_the_claim_none_could_meet():
     """∂b/∂u changes sign on the box, whatever the gains: Assumption 2 fails in every candidate."""
-    r = tune("input_sign_changes", workers=1, **(SMALL | dict(budget=5)))
+    r = tune("input_sign_changes", workers=1, **(SMALL | dict(budget=10)))     # two generations
     assert r.best is None and r.tuned_raw is None and not r.certified
     assert "assumption2.input_sign" in r.never_held_hypotheses
     assert set(r.never_held_hypotheses) <= {d.key for d in REGISTRY if d.kind == "hypothesis"}
-    assert r.infeasibility["assumption2.input_sign"] == r.evaluations == 5
+    assert r.infeasibility["assumption2.input_sign"] == r.evaluations == 10
+    assert "before" in r.figures and r.plot() is not None          # the basin of the spec as given is still shown
     assert "no candidate meets the hypothesis: assumption2.input_sign" in r.summary()
     assert "--allow-box" in r.summary()
     with pytest.raises(InputError, match="nothing to write"):
         r.tuned_toml()
+
+
+def test_candidates_that_cannot_be_built_are_counted_apart():
+    raw = copy.deepcopy(load_example("van_de_vusse").raw)
+    raw["error_dynamics"]["D_ad"] = [1.0, -30.0, 200.0]          # unstable D_ad: every candidate is refused
+    r = tune(load_spec(raw), workers=1, finish=False, parameters=["gamma_w", "gamma_v"], **(SMALL | dict(budget=5)))
+    assert r.best is None and r.unbuilt + sum(c.built for c in r.history) == r.evaluations
+    r.summary(), r.to_dict()                                       # no KeyError on unbuilt candidates
+
+
+def test_bad_arguments_are_refused_before_any_work():
+    for kw, parameter in ((dict(proof_seconds=0.0), "proof_seconds"), (dict(workers=-3), "workers"),
+                          (dict(population=3), "population"), (dict(executor="pool"), "executor")):
+        with pytest.raises(InputError) as info:
+            tune("van_de_vusse", **(SMALL | kw))
+        assert info.value.parameter == parameter
 
 
 def test_a_user_q1_is_verified():
@@ -246,18 +304,34 @@ def test_cli_tune_writes_spec_certificate_figure_and_record(tmp_path, capsys):
     assert "tune van_de_vusse: 5 evaluations" in stdout
 
 
+def test_cli_default_outputs_sit_beside_the_tuned_spec():
+    from nmpnn_design.commands.tune import sibling
+
+    assert sibling(Path("d/paper.tuned.toml"), ".json") == Path("d/paper.tuned.json")
+    assert sibling(Path("d/t.json"), ".json") == Path("d/t.json.json")
+    assert sibling(Path("t.toml"), ".tune.json") == Path("t.tune.json")
+
+
 @pytest.mark.parametrize("argv, parameter", [
     (["--parameters", "gamma_q"], "--parameters"),
     (["--range", "gamma_w=0:2"], "--range"),
     (["--range", "gamma_w"], "--range"),
+    (["--range", "gamma_w=2:1"], "--range"),
+    (["--range", "box_z1=0.5:2", "--allow-box"], "--range"),
+    (["--population", "3"], "--population"),
+    (["--dask", "foo"], "--dask"),
+    (["--certificate", "SAME"], "--output"),
     (["--budget", "0"], "--budget"),
     (["--points", "1"], "--points"),
 ])
 def test_cli_tune_bad_options_exit_2_with_one_line(argv, parameter, tmp_path, capsys):
-    code = main(["tune", "paper", "-o", str(tmp_path / "t.toml"), *argv])
+    same = "SAME" in argv
+    out = tmp_path / ("t.toml" if same else "sub/t.toml")
+    argv = [str(out) if a == "SAME" else a for a in argv]
+    code = main(["tune", "paper", "-o", str(out), *argv])
     err = capsys.readouterr().err
     assert code == 2 and parameter in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "t.toml").exists()
+    assert not out.exists() and not (tmp_path / "sub").exists()
 
 
 def test_cli_tune_box_range_without_allow_box_is_bad_input(tmp_path, capsys):
@@ -294,3 +368,39 @@ def test_nd_tune_is_the_function_also_after_importing_its_module():
     import nmpnn_design.tuning  # noqa: F401  (a submodule named like the function would shadow it)
 
     assert callable(nd.tune) and nd.tune is nmpnn_design.tuning.tune and nd.TuneResult.__name__ == "TuneResult"
+
+
+@pytest.mark.slow
+def test_interrupting_a_pool_search_keeps_what_finished_and_still_finishes():
+    def progress(done, budget, best):
+        if done == 3:
+            raise KeyboardInterrupt
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        r = tune("van_de_vusse", executor=pool, **(SMALL | dict(progress=progress)))
+    assert r.stop == "interrupted" and r.evaluations == 3
+    assert r.finish_error is None and r.certified and "after" in r.figures
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_the_cli_keeps_the_best_design(tmp_path):
+    """A real SIGINT to the process group (the worker processes get it too), as Ctrl-C in a terminal."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "t.toml"
+    cmd = [sys.executable, "-m", "nmpnn_design.cli", "tune", "van_de_vusse", "-o", str(out), "--budget", "60",
+           "--points", "3", "--final-points", "3"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.time() + 120
+    err = ""
+    while time.time() < deadline and "4/60" not in err:     # the bar has counted 4 evaluations
+        err += os.read(proc.stderr.fileno(), 4096).decode(errors="replace")
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, rest = proc.communicate(timeout=300)
+    assert proc.returncode == 0, rest[-2000:]
+    assert "stopped: interrupted" in stdout and out.exists() and (tmp_path / "t.json").exists()
+    assert main(["verify", str(tmp_path / "t.json")]) == 0

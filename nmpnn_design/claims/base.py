@@ -366,7 +366,8 @@ _MEMO: dict = {}
 def memoized(key: tuple, compute):
     """``compute()`` once per process for ``key``: the deterministic re-computations of verify (the
     Section 3 LP and LMI, the k_c = "auto" rule) run once for many certificates of one design (tamper
-    tests, sweeps)."""
+    tests, sweeps), and the sector bound (2) of Section 3 once for the many designs of one plant and box
+    that :func:`~nmpnn_design.tuning.tune` evaluates."""
     if key not in _MEMO:
         if len(_MEMO) >= 256:
             _MEMO.clear()

@@ -35,13 +35,31 @@ def _names(text: str) -> list:
 
 def _range(text: str) -> tuple:
     name, _, span = text.partition("=")
-    lo, _, hi = span.partition(":")
-    if name.strip() not in PARAMETERS or not lo or not hi:
+    name, (lo, _, hi) = name.strip(), span.partition(":")
+    if name not in PARAMETERS or not lo or not hi:
         _fail(f"expected NAME=LOWER:UPPER with NAME one of {', '.join(PARAMETERS)}, got {text!r}")
     try:
-        return name.strip(), (positive_float(lo), positive_float(hi))
+        lower, upper = positive_float(lo), positive_float(hi)
     except argparse.ArgumentTypeError as exc:
         _fail(f"{text!r}: {exc}")
+    if not lower < upper:
+        _fail(f"{text!r}: the lower end must be below the upper end")
+    if name.startswith("box_") and upper > 1:
+        _fail(f"{text!r}: the box is only shrunk, its factors lie in (0, 1]")
+    return name, (lower, upper)
+
+
+def _population(text: str) -> int:
+    value = positive_int(text)
+    if value < 5:
+        _fail(f"differential evolution needs a population of at least 5, got {value}")
+    return value
+
+
+def sibling(path, suffix: str):
+    """``DIR/NAME<suffix>`` for ``-o DIR/NAME.toml`` (only a final ``.toml`` is dropped: ``a.b.toml`` → ``a.b.json``)."""
+    name = path.name[:-len(".toml")] if path.name.endswith(".toml") else path.name
+    return path.with_name(name + suffix)
 
 
 def add_arguments(parser):
@@ -60,7 +78,7 @@ def add_arguments(parser):
     parser.add_argument("--allow-box", action="store_true",
                         help="also shrink the operating box (z1 and eta ranges; the u-range is kept)")
     parser.add_argument("--budget", type=positive_int, default=64, help="evaluations of the search (default 64)")
-    parser.add_argument("--population", type=positive_int, default=None,
+    parser.add_argument("--population", type=_population, default=None,
                         help="population of differential evolution (default max(8, parameters))")
     parser.add_argument("--time-limit", type=positive_float, default=None, help="seconds of search")
     parser.add_argument("--points", type=grid_points, default=8,
@@ -81,11 +99,14 @@ def run(args) -> int:
 
     spec = resolve_spec(args.spec)
     out = args.output
-    stem = out.with_suffix("")
-    certificate = args.certificate or stem.with_suffix(".json")
-    figure = args.figure or stem.with_suffix(".png")
-    record = args.record or stem.with_suffix(".tune.json")
-    make_parents(out, certificate, figure, record)
+    certificate = args.certificate or sibling(out, ".json")
+    figure = args.figure or sibling(out, ".png")
+    record = args.record or sibling(out, ".tune.json")
+    paths = {"--output": out, "--certificate": certificate, "--figure": figure, "--record": record}
+    resolved = [p.resolve() for p in paths.values()]
+    if len(set(resolved)) < len(resolved):
+        raise InputError(f"the outputs must be four different files, got {', '.join(f'{k} {v}' for k, v in paths.items())}",
+                         "--output")
     parameters = args.parameters
     if args.range:
         from ..tuning import tunable_parameters
@@ -102,8 +123,12 @@ def run(args) -> int:
                   final_points=args.final_points, executor=executor, workers=args.workers, seed=args.seed,
                   progress=not args.quiet)
     print(result.summary())
+    make_parents(out, certificate, figure, record)
     record.write_text(json.dumps(result.to_dict(), indent=1, default=str), encoding="utf-8")
     print(f"\nrecord of the search written to {record}")
+    if result.figures:
+        result.plot(figure)
+        print(f"figure written to {figure}")
     if result.best is None:
         print("no feasible design: nothing written to " + str(out), file=sys.stderr)
         return EXIT_OK
@@ -111,8 +136,9 @@ def run(args) -> int:
     from ..certificate import write_certificate
 
     write_certificate(result.certificate, certificate)
-    result.plot(figure)
-    print(f"tuned spec written to {out}\ncertificate written to {certificate}\nfigure written to {figure}")
+    print(f"tuned spec written to {out}\ncertificate written to {certificate}")
+    if not result.certified:
+        print("the tuned design is NOT certified: see the certificate (nmpnn-design verify)", file=sys.stderr)
     return EXIT_OK if result.certified else EXIT_WRONG
 
 
@@ -123,5 +149,6 @@ def _dask_executor(address: str):
         raise InputError("needs the dask extra: pip install 'nmpnn-design[dask]'", "--dask") from None
     try:
         return Client(address, timeout=30).get_executor()
-    except (OSError, TimeoutError) as exc:
-        raise InputError(f"cannot connect to the Dask scheduler {address!r}: {exc}", "--dask") from None
+    except Exception as exc:    # a malformed address (ValueError), no scheduler there (OSError, TimeoutError)
+        raise InputError(f"cannot connect to the Dask scheduler {address!r}: {type(exc).__name__}: {exc}",
+                         "--dask") from None
