@@ -150,8 +150,10 @@ def tuned_table() -> str:
         failing = ", ".join(f"`{k}`" for k in before["failing"]) or "none"
         if best is None:
             hyp = [k for k in rec["never_held"] if claim_kind(k) == "hypothesis"]
-            result = ("no feasible design; no candidate meets " + ", ".join(f"`{k}`" for k in hyp) if hyp else
-                      "no feasible design (each hypothesis held in some candidate, never all together)")
+            named = hyp or rec["never_held"]      # no hypothesis never held: the conclusion none reached
+            result = ("no feasible design; no candidate meets " + ", ".join(
+                f"`{k}`" + ("" if claim_kind(k) == "hypothesis" else f" ({claim_kind(k)})") for k in named)
+                if named else "no feasible design (each required claim held in some candidate, never all together)")
             after = margin = tol = "—"
         else:
             result = "certified" if rec["certified"] else "**certificate does not verify**"

@@ -18,6 +18,7 @@ from nmpnn_design.claims import REGISTRY
 from nmpnn_design.cli import main
 from nmpnn_design.errors import InputError, SpecError
 from nmpnn_design.examples import EXAMPLES, load_example
+from nmpnn_design.results import to_jsonable
 from nmpnn_design.spec import load_spec, spec_to_toml
 from nmpnn_design.tuning import (PARAMETERS, REQUIRED_KINDS, _score, _Settings, apply_parameters,
                                evaluate_candidate, tunable_parameters, tune)
@@ -359,7 +360,7 @@ def test_committed_tuned_certificate_verifies_and_is_the_tuned_spec(path):
     report = verify_certificate(cert)
     assert report.passed, report.table()
     tuned = load_spec(ROOT / "docs" / "tuned" / f"{path.stem}.toml")
-    assert cert["spec"] == json.loads(json.dumps(nd.Design(tuned).certificate()["spec"]))
+    assert cert["spec"] == json.loads(json.dumps(to_jsonable(tuned.raw)))           # the certificate is the TOML's
     required = [d.key for d in REGISTRY if d.kind in REQUIRED_KINDS]
     assert all(c["holds"] is True for c in cert["claims"] if c["key"] in required)
 
