@@ -211,8 +211,10 @@ def test_a_p1_that_is_not_the_specs_design_is_rejected():
 def test_sector_constants_that_are_not_the_lp_optimum_are_rejected(monkeypatch):
     """Second review: forged (c1, c2) with a genuine proof moved β1, β2, κ and the k_c interval;
     the sector LP is now re-solved and c_lp compared."""
+    import nmpnn_design.claims.base as base
     import nmpnn_design.internal as internal
 
+    monkeypatch.setattr(base, "_MEMO", {})     # a memoised sector of an earlier design would skip the forgery
     original = internal.sector_lp
 
     def forged(plant, z1_range, eta_box, **kwargs):
