@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Callable, Optional, Union
 
 from .errors import AssumptionError, InputError
-from .spec import DesignSpec
+from .spec import LAWS, DesignSpec
 
 __all__ = ["Design", "DesignReport"]
 
@@ -321,8 +321,8 @@ class Design:
                               path=path, k_c_value=self.internal.k_c)
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
-               options=None, executor=None, progress=None):
-        """Sweep the basins of attraction of the three laws over the (z1, η1) operating box
+               options=None, executor=None, progress=None, laws=None):
+        """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
         (:func:`~nmpnn_design.basins.sweep`; ``progress``: True / False / a callable (runs done, total), as
         there; default: a bar when this session reports progress)."""
         from .basins import grid_initial_conditions, sweep
@@ -333,7 +333,8 @@ class Design:
         t_final = self.spec.simulation.t_final if t_final is None else t_final
         self._stage(f"basins ({len(ics)} initial conditions)")
         progress = bool(self._progress) if progress is None else progress
-        return sweep(self.simulator(mode, options), ics, t_final=t_final, executor=executor, progress=progress)
+        return sweep(self.simulator(mode, options), ics, laws=LAWS if laws is None else laws, t_final=t_final,
+                     executor=executor, progress=progress)
 
     def export(self, directory, *, mode: Optional[str] = None, **kwargs):
         """Export :meth:`controller` (:func:`~nmpnn_design.export.export_controller`)."""

@@ -68,8 +68,9 @@ FEEDTHROUGH_MODES = ("delayed", "implicit")
 YD_DERIVATIVE_MODES = ("none", "model")
 ACTIVATIONS = ("tanh",)
 
-_SECTIONS = {"name", "description", "plant", "sets", "model", "internal", "error_dynamics", "nn",
-             "simulation"}
+#: The sections of a spec, in the order of the README, the examples and :func:`spec_to_toml`.
+_SECTION_ORDER = ("plant", "sets", "model", "internal", "error_dynamics", "nn", "simulation")
+_SECTIONS = {"name", "description", *_SECTION_ORDER}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -524,10 +525,6 @@ def _matrix(value, shape, where: str) -> np.ndarray:
 
 
 # -- writing ---------------------------------------------------------------------------------
-#: Section order of a written spec (:func:`spec_to_toml`): the order of the README and the examples.
-_SECTION_ORDER = ("plant", "sets", "model", "internal", "error_dynamics", "nn", "simulation")
-
-
 def spec_to_toml(raw: Mapping, *, header: tuple = (), comments: Optional[Mapping] = None) -> str:
     """A spec's raw dict (:attr:`DesignSpec.raw`) as TOML text that :func:`load_spec` reads back to the
     same dict.

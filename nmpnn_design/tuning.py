@@ -69,8 +69,8 @@ from ._validate import positive_integer, positive_number
 from .errors import InputError, NmpnnError
 from .verdict import Brief
 
-__all__ = ["PARAMETERS", "REQUIRED_KINDS", "TUNED_LAW", "Parameter", "Candidate", "TuneResult", "tune",
-           "evaluate_candidate", "tunable_parameters"]
+__all__ = ["PARAMETERS", "REQUIRED_KINDS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
+           "tune", "evaluate_candidate", "tunable_parameters", "check_range"]
 
 #: The law whose basin is the objective.
 TUNED_LAW = "L+ad-R"
@@ -93,6 +93,9 @@ class Parameter:
         Searched uniformly in log10.
     description : str
         What the value means (a factor on the spec's choice, or an absolute value).
+    touches : tuple of str
+        The spec entries it changes (``section.key``; a trailing ``*`` matches a prefix), for the comments of
+        the tuned TOML.
     """
 
     name: str
@@ -100,6 +103,7 @@ class Parameter:
     upper: float
     log: bool
     description: str
+    touches: tuple = ()
 
     def to_unit(self, value: float, lower: float, upper: float) -> float:
         f = math.log10 if self.log else float
@@ -114,31 +118,54 @@ class Parameter:
 
 #: The tunable parameters (the single definition: CLI, docs and the TOML comments derive from it).
 PARAMETERS = {p.name: p for p in (
-    Parameter("k", 0.5, 2.0, True, "factor on the spec's k of y_d(η) = kη + v(η) (5) (a numeric k only)"),
-    Parameter("Q1", 0.1, 10.0, True, "factor on Q1 of (7): the spec's Q1, else the Q1 the LMI chose for the spec as given"),
-    Parameter("k_c", 0.5, 2.0, True, "factor on the k_c that \"auto\" chooses for the candidate's k and Q1 (9), (13)"),
-    Parameter("N_L", 0.25, 4.0, True, "factor on N_L (24): the linear compensator's gain"),
-    Parameter("L_speed", 0.25, 4.0, True, "time scale of N_L/D_L: every pole and zero times the factor, DC gain kept"),
-    Parameter("leak", 1e-3, 1.0, True, "the leak ε: D_L's real root of smallest modulus (an integrator) moved to −ε"),
-    Parameter("N_ad", 0.25, 4.0, True, "factor on N_ad (25): the adaptive channel's gain"),
-    Parameter("ad_speed", 0.25, 4.0, True, "time scale of N_ad/D_ad: every pole and zero times the factor"),
-    Parameter("T_speed", 0.25, 4.0, True, "time scale of T(s) (29): its zeros times the factor"),
-    Parameter("gamma_w", 0.1, 10.0, True, "factor on the adaptation rate γ_w (47)"),
-    Parameter("gamma_v", 0.1, 10.0, True, "factor on the adaptation rate γ_v (47)"),
-    Parameter("gamma_phi", 0.01, 10.0, True, "factor on the robust term's rate γ_φ (40)"),
-    Parameter("epsilon", 0.25, 4.0, True, "factor on ε, the tanh smoothing of the robust term (40)"),
-    Parameter("box_z1", 0.25, 1.0, False, "factor on the z1 range of the operating box (allow_box only)"),
-    Parameter("box_eta", 0.25, 1.0, False, "factor on every η range of the operating box (allow_box only)"),
+    Parameter("k", 0.5, 2.0, True, "factor on the spec's k of y_d(η) = kη + v(η) (5) (a numeric k only)",
+              ("internal.k",)),
+    Parameter("Q1", 0.1, 10.0, True, "factor on Q1 of (7): the spec's Q1, else the Q1 the LMI chose for the spec as given",
+              ("internal.Q1",)),
+    Parameter("k_c", 0.5, 2.0, True, "factor on the k_c that \"auto\" chooses for the candidate's k and Q1 (9), (13)",
+              ("internal.k_c",)),
+    Parameter("N_L", 0.25, 4.0, True, "factor on N_L (24): the linear compensator's gain", ("error_dynamics.N_L",)),
+    Parameter("L_speed", 0.25, 4.0, True, "time scale of N_L/D_L: every pole and zero times the factor, DC gain kept",
+              ("error_dynamics.N_L", "error_dynamics.D_L")),
+    Parameter("leak", 1e-3, 1.0, True, "the leak ε: D_L's real root of smallest modulus (an integrator) moved to −ε",
+              ("error_dynamics.D_L",)),
+    Parameter("N_ad", 0.25, 4.0, True, "factor on N_ad (25): the adaptive channel's gain", ("error_dynamics.N_ad",)),
+    Parameter("ad_speed", 0.25, 4.0, True, "time scale of N_ad/D_ad: every pole and zero times the factor",
+              ("error_dynamics.N_ad", "error_dynamics.D_ad")),
+    Parameter("T_speed", 0.25, 4.0, True, "time scale of T(s) (29): its zeros times the factor", ("error_dynamics.T",)),
+    Parameter("gamma_w", 0.1, 10.0, True, "factor on the adaptation rate γ_w (47)", ("nn.gamma_w",)),
+    Parameter("gamma_v", 0.1, 10.0, True, "factor on the adaptation rate γ_v (47)", ("nn.gamma_v",)),
+    Parameter("gamma_phi", 0.01, 10.0, True, "factor on the robust term's rate γ_φ (40)", ("nn.gamma_phi",)),
+    Parameter("epsilon", 0.25, 4.0, True, "factor on ε, the tanh smoothing of the robust term (40)", ("nn.epsilon",)),
+    Parameter("box_z1", 0.25, 1.0, False, "factor on the z1 range of the operating box (allow_box only)",
+              ("sets.z1",)),
+    Parameter("box_eta", 0.25, 1.0, False, "factor on every η range of the operating box (allow_box only)",
+              ("sets.eta*",)),
 )}
 _BOX = ("box_z1", "box_eta")
+#: Smallest population of differential evolution (scipy's initial array needs five members).
+MIN_POPULATION = 5
 
 
-def _smallest_real_root(coeffs) -> Optional[int]:
+def check_range(name: str, lower: float, upper: float) -> tuple:
+    """``(lower, upper)`` as a search range of parameter ``name``, or :class:`InputError` (``parameters``)."""
+    p = PARAMETERS[name]
+    if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper) or (p.log and lower <= 0):
+        raise InputError(f"range of {name!r} must be finite with lower < upper" +
+                         (" and lower > 0 (log-scaled)" if p.log else "") + f", got ({lower}, {upper})", "parameters")
+    if name in _BOX and not (0 < lower and upper <= 1):
+        raise InputError(f"the box is only shrunk: the range of {name!r} must lie in (0, 1], got ({lower}, {upper})",
+                         "parameters")
+    return lower, upper
+
+
+def _smallest_real_root(coeffs) -> Optional[tuple]:
+    """``(roots, i)`` when the root of smallest modulus, ``roots[i]``, is real and ≤ 0 (a leak applies), else None."""
     roots = np.roots(np.asarray(coeffs, float))
     if roots.size == 0:
         return None
     i = int(np.argmin(np.abs(roots)))
-    return i if abs(roots[i].imag) <= 1e-12 and roots[i].real <= 0 else None
+    return (roots, i) if abs(roots[i].imag) <= 1e-12 and roots[i].real <= 0 else None
 
 
 def _applies(name: str, raw: Mapping, allow_box: bool) -> bool:
@@ -153,7 +180,9 @@ def _applies(name: str, raw: Mapping, allow_box: bool) -> bool:
     if name == "T_speed":
         return len(ed["T"]) > 1
     if name == "epsilon":
-        return float(nn.get("epsilon", 0.9)) > 0
+        from .spec import NNSpec
+
+        return float(nn.get("epsilon", NNSpec().epsilon)) > 0
     return True
 
 
@@ -179,10 +208,10 @@ def _time_scaled(num, den, a: float) -> tuple:
 
 
 def _with_leak(den, eps: float) -> list:
-    roots = np.roots(np.asarray(den, float))
-    i = _smallest_real_root(den)
-    if i is None:
+    found = _smallest_real_root(den)
+    if found is None:
         raise InputError(f"D_L = {list(den)} has no real root of smallest modulus to move to -leak", "parameters")
+    roots, i = found
     roots[i] = -eps
     return list(np.real(den[0] * np.poly(roots)))
 
@@ -367,20 +396,14 @@ def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
 
 
 def _basin(design, settings: _Settings, points: int):
+    """:meth:`Design.basins` of :data:`TUNED_LAW`; the stepper compiled for it removed unless kept."""
     from .simulate import SimulationOptions
 
     options = SimulationOptions(threads=settings.threads)
-    sim = design.simulator(options=options)
     try:
-        from .basins import grid_initial_conditions, sweep
-
-        eta1 = design.plant.symbols.eta_names[0]
-        ranges = {"z1": design.spec.sets.z.range_of("z1"), eta1: design.spec.sets.eta.range_of(eta1)}
-        ics = grid_initial_conditions(design.plant.state_names, ranges, points=points)
-        t_final = design.spec.simulation.t_final if settings.t_final is None else settings.t_final
-        return sweep(sim, ics, laws=(TUNED_LAW,), t_final=t_final, progress=False)
+        return design.basins(points, t_final=settings.t_final, options=options, progress=False, laws=(TUNED_LAW,))
     finally:
-        stepper = sim.stepper
+        stepper = design.simulator(options=options).stepper
         if stepper is not None and stepper.compiled and not settings.keep_steppers:
             try:
                 stepper.path.unlink()
@@ -396,13 +419,13 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
     """
     start = time.perf_counter()
     values = dict(values)
-    kc_factor = values.pop("k_c", None) if settings.search_kc else None
+    kc_factor = values.get("k_c") if settings.search_kc else None
     box_scale = math.prod(values.get(n, 1.0) for n in _BOX)
     points = settings.points if points is None else points
     design = basins = None
     raw = dict(base_raw)
     try:
-        raw = apply_parameters(base_raw, values, settings.q1_reference)
+        raw = apply_parameters(base_raw, {n: v for n, v in values.items() if n != "k_c"}, settings.q1_reference)
         if kc_factor is not None:
             raw["internal"]["k_c"] = "auto"
         design, raw = _design_of(raw, settings, kc_factor)
@@ -413,7 +436,7 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
         choice = None if design.internal_failure else design.internal.kc_choice
         tol = None if choice is None else choice.tolerable_error
         spr = None if spr is None or not math.isfinite(spr) else float(spr)
-        common = dict(values=_public_values(values, kc_factor), raw=raw, spr_margin=spr, tolerable_error=tol,
+        common = dict(values=values, raw=raw, spr_margin=spr, tolerable_error=tol,
                       verdicts=verdicts, failing=failing)
         if failing:
             first = claims[failing[0]]
@@ -426,21 +449,12 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
             cand = Candidate(feasible=True, score=_score(converged, grid, spr, tol, box_scale), converged=converged,
                              grid=grid, box_scale=box_scale, **common)
     except NmpnnError as exc:
-        cand = Candidate(values=_public_values(values, kc_factor), raw=raw, feasible=False, score=2.0,
-                         reason=str(exc), error=str(exc))
+        cand = Candidate(values=values, raw=raw, feasible=False, score=2.0, reason=str(exc), error=str(exc))
     except Exception as exc:  # a bug in one candidate must not end the search: recorded, counted, reported
         text = f"internal: {type(exc).__name__}: {exc}"
-        cand = Candidate(values=_public_values(values, kc_factor), raw=raw, feasible=False, score=2.0,
-                         reason=text, error=text)
+        cand = Candidate(values=values, raw=raw, feasible=False, score=2.0, reason=text, error=text)
     cand = replace(cand, seconds=time.perf_counter() - start)
     return (cand, design, basins) if with_design else cand
-
-
-def _public_values(values: Mapping, kc_factor) -> dict:
-    out = dict(values)
-    if kc_factor is not None:
-        out["k_c"] = kc_factor
-    return out
 
 
 def _evaluate_task(task):
@@ -679,9 +693,8 @@ def _fraction(c: Optional[Candidate]) -> str:
 
 
 def _describe(c: Candidate) -> str:
-    if not c.feasible:
-        if not c.grid:
-            return f"infeasible: {c.reason[:160]}"
+    if not c.feasible and not c.grid:
+        return f"infeasible: {c.reason[:160]}"
     text = f"{TUNED_LAW} converges from {_fraction(c)}"
     if c.spr_margin is not None:
         text += f", SPR margin {c.spr_margin:.4g}"
@@ -693,15 +706,11 @@ def _describe(c: Candidate) -> str:
 
 
 def _why(where: str, values: Mapping) -> str:
-    """The tuned factor(s) behind a changed spec entry."""
-    owners = {"internal.k": ("k",), "internal.Q1": ("Q1",), "internal.k_c": ("k_c",),
-              "error_dynamics.N_L": ("N_L", "L_speed"), "error_dynamics.D_L": ("L_speed", "leak"),
-              "error_dynamics.N_ad": ("N_ad", "ad_speed"), "error_dynamics.D_ad": ("ad_speed",),
-              "error_dynamics.T": ("T_speed",), "nn.gamma_w": ("gamma_w",), "nn.gamma_v": ("gamma_v",),
-              "nn.gamma_phi": ("gamma_phi",), "nn.epsilon": ("epsilon",), "sets.z1": ("box_z1",)}
-    names = owners.get(where, ("box_eta",) if where.startswith("sets.eta") else ())
-    parts = [f"{n} = {values[n]:.4g}" + (" × auto" if n == "k_c" else "") for n in names if n in values]
-    return ", ".join(parts)
+    """The tuned factor(s) behind a changed spec entry (:attr:`Parameter.touches`)."""
+    def touches(entry):
+        return where == entry or (entry.endswith("*") and where.startswith(entry[:-1]))
+    names = [n for n in values if any(touches(entry) for entry in PARAMETERS[n].touches)]
+    return ", ".join(f"{n} = {values[n]:.4g}" + (" × auto" if n == "k_c" else "") for n in names)
 
 
 class _Search:
@@ -862,8 +871,9 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         workers = positive_integer(workers, "workers")
     if executor is not None and not isinstance(executor, Executor):
         raise InputError(f"must be a concurrent.futures.Executor, got {type(executor).__name__}", "executor")
-    if population is not None and positive_integer(population, "population") < 5:
-        raise InputError(f"differential evolution needs a population of at least 5, got {population}", "population")
+    if population is not None and positive_integer(population, "population") < MIN_POPULATION:
+        raise InputError(f"differential evolution needs a population of at least {MIN_POPULATION}, got {population}",
+                         "population")
     n_workers = workers or _cpus()
     own = executor is None and n_workers > 1
     start = time.perf_counter()
@@ -878,7 +888,8 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     settings = _Settings(points=points, t_final=t_final, proof_seconds=proof_seconds,
                          threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
                          search_kc="k_c" in names, q1_reference=q1_reference)
-    population = (min(max(8, len(names)), max(5, budget)) if population is None else population) if names else 1
+    population = (min(max(8, len(names)), max(MIN_POPULATION, budget)) if population is None else population) \
+        if names else 1
     pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
     search = _Search(base_raw, names, bounds, settings, pool, budget, time_limit, progress)
     try:
@@ -930,14 +941,7 @@ def _bounds(parameters, base_raw, allow_box) -> dict:
             why = "needs allow_box" if name in _BOX else "changes nothing for this spec"
             raise InputError(f"{name!r} {why}", "parameters")
         p = PARAMETERS[name]
-        lo, hi = (p.lower, p.upper) if rng is None else (float(rng[0]), float(rng[1]))
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi) or (p.log and lo <= 0):
-            raise InputError(f"range of {name!r} must be finite with lower < upper" +
-                             (" and lower > 0 (log-scaled)" if p.log else "") + f", got ({lo}, {hi})", "parameters")
-        if name in _BOX and not (0 < lo and hi <= 1):
-            raise InputError(f"the box is only shrunk: the range of {name!r} must lie in (0, 1], got ({lo}, {hi})",
-                             "parameters")
-        out[name] = (lo, hi)
+        out[name] = check_range(name, *((p.lower, p.upper) if rng is None else (float(rng[0]), float(rng[1]))))
     return out
 
 
@@ -946,9 +950,8 @@ def _base_unit(name: str, raw: Mapping, bounds: tuple) -> float:
     leak at D_L's present smallest root, clamped to the leak's range (an integrator gets the lower end)."""
     p = PARAMETERS[name]
     if name == "leak":
-        roots = np.roots(np.asarray(raw["error_dynamics"]["D_L"], float))
-        value = float(-roots[_smallest_real_root(raw["error_dynamics"]["D_L"])].real)
-        return p.to_unit(max(value, bounds[0]), *bounds)
+        roots, i = _smallest_real_root(raw["error_dynamics"]["D_L"])
+        return p.to_unit(max(float(-roots[i].real), bounds[0]), *bounds)
     return p.to_unit(1.0, *bounds)
 
 

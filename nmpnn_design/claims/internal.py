@@ -149,7 +149,7 @@ class Lyapunov(_Section3):
             same_array("k (the LQR family re-chosen)", k, memoized(
                 ("lqr_gain", plant.F.tobytes(), plant.g.tobytes(), c, spec.sets.eta.lower.tobytes(),
                  spec.sets.eta.upper.tobytes(), spec.sets.z.range_of("z1"),
-                 None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes()),
+                 _q1_key(spec)),
                 lambda: choose_lqr_gain(plant, c, spec.sets.eta, spec.sets.z.range_of("z1"), Q1=spec.internal.Q1).k))
         elif spec.internal.k == "place":             # deterministic: pins the k the spec asks for
             same_array("k", k, design_gain(plant.F, plant.g, spec.internal.k, spec.internal.poles).k)
@@ -158,8 +158,8 @@ class Lyapunov(_Section3):
         # (7) re-solved (the Lyapunov equation, or the LMI with its fixed scale σ_max(P1) ≤ 1; convex, no budget):
         # P1 sets κ and y_d(η), so it is the spec's design, not any P1 that satisfies (7)
         beta2 = sector_betas(c, k, plant.g)[1]
-        lyap = memoized(("lyapunov", A.tobytes(), None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes(),
-                         beta2), lambda: design_lyapunov(A, Q1=spec.internal.Q1, beta2=beta2))
+        lyap = memoized(("lyapunov", A.tobytes(), _q1_key(spec), beta2),
+                        lambda: design_lyapunov(A, Q1=spec.internal.Q1, beta2=beta2))
         if lyap.P1 is None:
             raise Mismatch(f"(7) re-solved has no solution: {lyap.reason}")
         same_array("P1 (eq. (7) re-solved)", P1, lyap.P1, rtol=1e-6, atol=1e-9 * float(np.abs(lyap.P1).max()))
@@ -229,6 +229,11 @@ class KcAdmissible(_Section3):
         else:
             same_array("k_c", n["k_c"], spec.internal.k_c, rtol=0)
         return choice.holds, choice.method, choice.reason
+
+
+def _q1_key(spec):
+    """The spec's Q1 as a memo key (None: the LMI chooses it)."""
+    return None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes()
 
 
 def _sector_constants(earlier) -> tuple:

@@ -2,9 +2,9 @@
 (:func:`nmpnn_design.tuning.tune`) and write the tuned spec, its certificate, a before/after figure and
 the search's record.
 
-Exit 0 when the search ran: a tuned design was found and its certificate re-verified, or no candidate
-was feasible (a verdict: the claims no candidate met are printed, nothing is written to ``-o``); 1 when
-the tuned design's certificate does not re-verify.
+Exit 0 when the search ran: a tuned design was found and certified, or no candidate was feasible (a
+verdict: the claims no candidate met are printed, nothing is written to ``-o``); 1 when the tuned design
+is not certified (its certificate does not re-verify, or a required claim no longer holds in it).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import sys
 
 from ..cli import EXIT_OK, EXIT_WRONG
 from ..errors import InputError
-from ..tuning import PARAMETERS
+from ..tuning import MIN_POPULATION, PARAMETERS, check_range
 from ._checks import (_fail, grid_points, make_parents, output_file, plot_file, positive_float, positive_int,
                       nonnegative_int, quiet, spec_source)
 
@@ -39,20 +39,17 @@ def _range(text: str) -> tuple:
     if name not in PARAMETERS or not lo or not hi:
         _fail(f"expected NAME=LOWER:UPPER with NAME one of {', '.join(PARAMETERS)}, got {text!r}")
     try:
-        lower, upper = positive_float(lo), positive_float(hi)
+        return name, check_range(name, positive_float(lo), positive_float(hi))
     except argparse.ArgumentTypeError as exc:
         _fail(f"{text!r}: {exc}")
-    if not lower < upper:
-        _fail(f"{text!r}: the lower end must be below the upper end")
-    if name.startswith("box_") and upper > 1:
-        _fail(f"{text!r}: the box is only shrunk, its factors lie in (0, 1]")
-    return name, (lower, upper)
+    except InputError as exc:
+        _fail(f"{text!r}: {exc.message}")
 
 
 def _population(text: str) -> int:
     value = positive_int(text)
-    if value < 5:
-        _fail(f"differential evolution needs a population of at least 5, got {value}")
+    if value < MIN_POPULATION:
+        _fail(f"differential evolution needs a population of at least {MIN_POPULATION}, got {value}")
     return value
 
 
