@@ -45,14 +45,14 @@ conditions per call in parallel threads.
 
 Cache
 -----
-The shared library is stored under the cache directory (``NMPNN_DESIGN_CACHE``, else
-``$XDG_CACHE_HOME/nmpnn-design``, else ``~/.cache/nmpnn-design``), in a subfolder per CasADi version,
-named by the SHA-256 of the C source (generated code + stepper loop, which fixes the pair, chunk, Td and
-layout) and the compiler flags: the same closed loop in another process or run reuses it without
-compiling.  Writes are atomic (written under a temporary name, then renamed), so concurrent processes
-may race harmlessly.  Nothing is evicted (about 150 kB per design; delete the folder to clear it).  A
-:class:`CompiledStepper` pickles with the library's bytes, so an Executor's workers on other machines
-load it without a compiler.
+The shared library is stored in the private cache of :mod:`nmpnn_design.libcache`, named by the SHA-256 of
+the C source (generated code + stepper loop, which fixes the pair, chunk, Td and layout) and the compiler
+flags, with a manifest of the library's and the source's SHA-256: the same closed loop in another process or
+run reuses it without compiling, and an entry that does not check out against the source this process
+generates (truncated, foreign, another closed loop's) is ignored and compiled anew (the trust rule is in
+:mod:`nmpnn_design.libcache`).  Nothing is evicted (about 150 kB per design; delete the folder to clear it).
+A :class:`CompiledStepper` pickles with the library's bytes and its source's SHA-256, so an Executor's
+workers on other machines load it without a compiler.
 """
 
 from __future__ import annotations
@@ -64,14 +64,15 @@ import subprocess
 import tempfile
 import threading
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
 import casadi as ca
 
+from . import libcache
 from .errors import SimulationError
+from .libcache import cache_dir
 
 __all__ = ["PAIRS", "STATUS", "SETTINGS", "INFO", "cache_dir", "compiler", "CompiledStepper", "compiled_stepper"]
 
@@ -108,16 +109,6 @@ INFO = ("done", "status", "accepted", "rejected", "rhs_evaluations")
 _FLAGS = ("-O3", "-fPIC", "-shared")
 _LOCK = threading.Lock()
 _LOADED = {}
-_UNWRITABLE: set = set()
-
-
-def cache_dir() -> Path:
-    """Directory of compiled steppers (``NMPNN_DESIGN_CACHE`` / XDG cache / ``~/.cache``), per CasADi version."""
-    root = os.environ.get("NMPNN_DESIGN_CACHE")
-    if not root:
-        root = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(Path.home(), ".cache"),
-                            "nmpnn-design")
-    return Path(root) / f"casadi-{ca.__version__}"
 
 
 def compiler() -> Optional[str]:
@@ -359,10 +350,18 @@ class CompiledStepper:
         True when this process compiled it, False when it came from the cache or a pickle.
     compile_time : float
         Seconds spent generating and compiling (0 from the cache).
+    path : Path
+        The library loaded: a private copy of this process (:func:`nmpnn_design.libcache.loadable`).
+    entry : Path or None
+        Its entry in the cache (None when the cache could not be written).
+    source_sha256 : str
+        SHA-256 of the C source it was compiled from (the manifest's, checked before loading).
     """
 
-    def __init__(self, path: Path, key: str, layout: _Layout, compiled: bool, compile_time: float):
-        self.path, self.key, self._layout = Path(path), key, layout
+    def __init__(self, path: Path, key: str, source_sha256: str, layout: _Layout, compiled: bool,
+                 compile_time: float, entry: Optional[Path]):
+        self.path, self.key, self.source_sha256, self._layout = Path(path), key, source_sha256, layout
+        self.entry = entry
         self.pair, self.chunk = layout.pair, layout.chunk
         self.compiled, self.compile_time = compiled, compile_time
         self.function = ca.external("chunk", str(path))
@@ -371,7 +370,7 @@ class CompiledStepper:
         self._maps = {}
 
     def __reduce__(self):
-        return (_unpickle_stepper, (self.key, self._layout, self.path.read_bytes()))
+        return (_unpickle_stepper, (self.key, self.source_sha256, self._layout, self.path.read_bytes()))
 
     def mapped(self, n: int, threads: int, signals: bool = True) -> ca.Function:
         """``chunk`` (``signals``) or ``chunk_lean`` over ``n`` initial states per call (columns), in
@@ -383,53 +382,26 @@ class CompiledStepper:
         return self._maps[key]
 
 
-def _library_path(key: str) -> Path:
-    return cache_dir() / f"stepper_{key[:32]}.so"
+def _entry_name(key: str) -> str:
+    return f"stepper_{key[:32]}"
 
 
-def _unpickle_stepper(key: str, layout: _Layout, blob: bytes) -> CompiledStepper:
-    path = _library_path(key)
-    if not path.exists():
-        path = _store(path, blob)
-    return _load(path, key, layout, compiled=False, seconds=0.0)
+def _unpickle_stepper(key: str, source_sha256: str, layout: _Layout, blob: bytes) -> CompiledStepper:
+    """A stepper sent by another process (its library's bytes), kept in this process's cache for its next
+    sweeps."""
+    name = _entry_name(key)
+    entry = None if libcache.lookup(name, key, source_sha256) else libcache.store(name, blob, key, source_sha256)
+    return _load(blob, key, source_sha256, layout, compiled=False, seconds=0.0, entry=entry)
 
 
-def _store(path: Path, blob: bytes) -> Path:
-    """Write a library into the cache; where the cache directory cannot be written (a read-only HOME on a
-    cluster node, ``NMPNN_DESIGN_CACHE`` pointing nowhere) into the system's temporary directory instead, said
-    once per process.  Returns where it went."""
-    try:
-        _write_atomic(path, blob)
-        return path
-    except OSError as exc:
-        fallback = _fallback_path(path)
-        if str(path) not in _UNWRITABLE:
-            _UNWRITABLE.add(str(path))
-            warnings.warn(f"the stepper cache {path.parent} cannot be written ({exc.strerror or exc}); "
-                          f"using {fallback.parent}", RuntimeWarning, stacklevel=3)
-        if not fallback.exists():
-            _write_atomic(fallback, blob)
-        return fallback
-
-
-def _fallback_path(path: Path) -> Path:
-    """Where :func:`_store` puts a library whose cache directory cannot be written."""
-    return Path(tempfile.gettempdir()) / "nmpnn-design-cache" / path.parent.name / path.name
-
-
-def _write_atomic(path: Path, blob: bytes):
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.stem + ".", suffix=".part")
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(blob)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-
-
-def _load(path: Path, key: str, layout: _Layout, compiled: bool, seconds: float) -> CompiledStepper:
+def _load(blob: bytes, key: str, source_sha256: str, layout: _Layout, compiled: bool, seconds: float,
+          entry: Optional[Path]) -> CompiledStepper:
+    """The stepper of ``blob`` (checked against its source, or compiled by this process), loaded from a private
+    copy (:func:`nmpnn_design.libcache.loadable`) once per process."""
     with _LOCK:
         if key not in _LOADED:
-            _LOADED[key] = CompiledStepper(path, key, layout, compiled, seconds)
+            _LOADED[key] = CompiledStepper(libcache.loadable(_entry_name(key), blob), key, source_sha256, layout,
+                                           compiled, seconds, entry)
         return _LOADED[key]
 
 
@@ -479,11 +451,17 @@ def compiled_stepper(rhs: ca.Function, record: ca.Function, *, Td: float, n_y_ta
             generator.add(fn)
         generator.generate(tmp + os.sep)
         source = Path(tmp, "nmpnn_stepper.c").read_text() + _driver(layout)
+        source_sha256 = libcache.sha256(source.encode())
         key = hashlib.sha256("\n".join((" ".join(_FLAGS), source)).encode()).hexdigest()
-        path = _library_path(key)
-        for cached in (path, _fallback_path(path)):
-            if cached.exists():
-                return _load(cached, key, layout, compiled=False, seconds=0.0)
+        with _LOCK:
+            loaded = _LOADED.get(key)
+        if loaded is not None:
+            return loaded
+        name = _entry_name(key)
+        cached = libcache.lookup(name, key, source_sha256)
+        if cached is not None:
+            return _load(cached, key, source_sha256, layout, compiled=False, seconds=0.0,
+                         entry=libcache.library_dir() / f"{name}.so")
         cc = compiler()
         if cc is None:
             return None
@@ -494,5 +472,6 @@ def compiled_stepper(rhs: ca.Function, record: ca.Function, *, Td: float, n_y_ta
         if proc.returncode != 0:
             raise SimulationError(f"the C compiler {cc} failed on the generated stepper: "
                                   f"{proc.stderr.strip()[-2000:]}", "integrator")
-        path = _store(path, lib.read_bytes())
-    return _load(path, key, layout, compiled=True, seconds=time.perf_counter() - start)
+        blob = lib.read_bytes()
+    entry = libcache.store(name, blob, key, source_sha256)
+    return _load(blob, key, source_sha256, layout, compiled=True, seconds=time.perf_counter() - start, entry=entry)

@@ -207,19 +207,22 @@ def test_basin_outcomes_agree_with_tight_cvodes_on_a_coarse_grid(paper_design):
         assert ours == theirs, law
 
 
-def test_an_unwritable_cache_directory_falls_back_to_the_temporary_directory(tmp_path, monkeypatch):
-    """A cache under a file (as a read-only HOME on a cluster node): the library goes to the system's temporary
-    directory, said once, and the run is the same."""
+def test_an_unwritable_cache_directory_falls_back_to_a_private_folder_of_the_process(tmp_path, monkeypatch):
+    """A cache under a file (as a read-only HOME on a cluster node): the library goes to a fresh private folder
+    of this process (mode 0700, never a shared temporary folder), said once, and the run is the same."""
+    from nmpnn_design import libcache
+
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")
     monkeypatch.setenv("NMPNN_DESIGN_CACHE", str(blocker / "cache"))
     monkeypatch.setattr(stepper, "_LOADED", {})
-    monkeypatch.setattr(stepper, "_UNWRITABLE", set())
-    (tmp_path / "tmp").mkdir()
-    monkeypatch.setattr(stepper.tempfile, "tempdir", str(tmp_path / "tmp"))
-    with pytest.warns(RuntimeWarning, match="cannot be written"):
+    monkeypatch.setattr(libcache, "_SAID", set())
+    monkeypatch.setattr(libcache, "_PRIVATE", {})
+    with pytest.warns(RuntimeWarning, match="is not used: it cannot be read"):
         sim = Simulator(linear_plant(), linear_controller())
-    assert sim.integrator == "dopri5" and str(sim.stepper.path).startswith(str(tmp_path / "tmp"))
+    own = libcache._PRIVATE["dir"]
+    assert sim.integrator == "dopri5" and sim.stepper.entry.parent == own and sim.stepper.path.parent == own
+    assert oct(os.stat(own).st_mode & 0o777) == "0o700" and own.name.startswith("nmpnn-design-cache-")
     reference = Simulator(linear_plant(), linear_controller(), SimulationOptions(integrator="cvodes", rtol=1e-10,
                                                                                  atol=1e-12))
     assert np.max(np.abs(sim.run(X0, "L", 1.0).x - reference.run(X0, "L", 1.0).x)) < 1e-6
