@@ -16,6 +16,11 @@ system).  Medians over repeats after one warm-up call.  BLAS is limited to one t
 (OPENBLAS_NUM_THREADS=1 unless set): on this shared 2-core machine the multi-threaded
 LAPACK calls of order-100 problems are up to 15x slower.
 
+Issue 21 item 5 adds ``kyp-ss``: :func:`kyp_certificate` of a python-control ``StateSpace``
+A = -diag(1..n), b = 1, c = b/n (the certificate P = I/n lies in the given coordinates; its exact
+TF spans 1e19 at n = 20 and 1e48 at n = 40, where the companion route used to raise Clarabel's
+SolverError), target <= 300 ms at orders 20 and 40.
+
 Run:  python benchmarks/bench_spr.py
 """
 
@@ -36,7 +41,7 @@ import numpy as np  # noqa: E402
 from nmpnn_design.spr import kyp_certificate, spr_test, spr_test_ss  # noqa: E402
 
 #: Issue 13 targets [s]: the SPR verdict (any input kind) and the KYP certificate.
-TARGETS = {("spr", 40): 0.020, ("spr", 100): 0.200, ("kyp", 40): 0.300}
+TARGETS = {("spr", 40): 0.020, ("spr", 100): 0.200, ("kyp", 40): 0.300, ("kyp", 20): 0.300}
 
 
 def system(n: int, spr: bool, rng) -> tuple:
@@ -57,7 +62,7 @@ def timed(fn, repeats: int) -> tuple:
 
 
 def row(n: int, case: str, kind: str, t: float, verdict, route: str) -> str:
-    target = TARGETS.get(("kyp" if kind == "kyp" else "spr", n))
+    target = TARGETS.get(("kyp" if kind.startswith("kyp") else "spr", n))
     ratio = f"{t / target:5.2f} x target ({1000 * target:.0f} ms)" if target else "-"
     return (f"{n:5d} {case:>8} {kind:>10} {1000 * t:9.1f} {str(verdict):>10} {route:>16}  "
             f"{ratio}")
@@ -87,6 +92,10 @@ def main() -> None:
                     freq = spr_test(num, den)
                     t, kyp = timed(lambda: kyp_certificate(num, den, frequency=freq), 1)
                     print(row(n, case, "kyp", t, kyp.status, kyp.route or "-"))
+    for n in (20, 40):
+        diagonal = control.ss(-np.diag(np.arange(1.0, n + 1)), np.ones((n, 1)), np.ones((1, n)) / n, 0)
+        t, kyp = timed(lambda: kyp_certificate(diagonal), 3)
+        print(row(n, "diagonal", "kyp-ss", t, kyp.status, kyp.route or "-"))
 
 
 if __name__ == "__main__":

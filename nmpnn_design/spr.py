@@ -1080,8 +1080,10 @@ class KYPResult(Verdict):
         ``"undecided"`` (solver inaccurate, tau* ~ 0, or the rounding broke the
         proof) or ``"not_applicable"`` (relative degree 0: (33)-(34) are for D = 0).
     A, b, c : ndarray
-        The realization of the certificate: controllable canonical form of the
-        reduced G (exact; floats shown), as in ``ErrorDynamics.realization``.
+        The realization of the certificate: for a python-control ``StateSpace`` the given
+        realization when a certificate is proved in its own coordinates (``realization``
+        says so), else the controllable canonical form of the reduced G (exact; floats
+        shown), as in ``ErrorDynamics.realization``.
     P, Q : ndarray or None
         Floats of the exact rational certified matrices, in those coordinates.
     decay_rate : float or None
@@ -1315,6 +1317,48 @@ def _solve_kyp_lmi(A, b, c, kappa):
     return prob.status, float(tau.value) / kappa, P
 
 
+def _given_coordinates(num, den, frequency: Optional[SPRResult], t0: float) -> Optional[KYPResult]:
+    """The KYP certificate of a python-control ``StateSpace`` in the user's own coordinates, or None.
+
+    The float candidate of the positive-real Riccati equation (:func:`_pr_riccati`) on the given (A, b, c),
+    proved exactly for the given entries taken exactly (:func:`_certify_kyp` with S = W = I); the frequency
+    verdict is :func:`spr_test_ss` of the same realization.  None when the input is not a state-space model
+    (or has D ≠ 0) or no candidate is proved there: :func:`kyp_certificate` then takes its other routes.
+    """
+    if den is not None or not is_statespace(num):
+        return None
+    A, b, c, d = _unpack_statespace(num, None, None, None)
+    Af, bf, cf = _float_array(A), _float_array(b), _float_array(c)
+    if Af is None or bf is None or cf is None or d != 0 or Af.ndim != 2 or bf.size != Af.shape[0]:
+        return None
+    bf, cf = bf.ravel(), cf.ravel()
+    P = _pr_riccati(Af, bf, cf)
+    if P is None:
+        return None
+    n = bf.size
+    Aq, bq, cq = _qmat(Af), _qmat(bf[:, None]), _qmat(cf[:, None])
+    identity = _qmat(np.eye(n))
+    cert = _certify_kyp(Aq, bq, cq, P, identity, identity)
+    if not cert["ok"]:
+        return None
+    freq = frequency if frequency is not None else spr_test_ss(Af, bf, cf, 0)
+    Q = -(Af.T @ P + P @ Af)
+    agrees = freq.holds is True
+    reason = (f"P = P^T > 0 and Q > 0 proved by {cert['method']} in the given coordinates (candidate: "
+              "positive-real Riccati equation); P b = c holds exactly")
+    if not agrees:
+        reason += f" -- DISAGREES with the exact test ({freq.reason})"
+    return KYPResult(holds=True, method="exact" if cert["method"].startswith("exact") else "proved", reason=reason,
+                     solver_status=None, A=Af, b=bf, c=cf, P=cert["P"], Q=cert["Q"], P_f=cert["P_f"],
+                     Q_f=cert["Q_f"], decay_rate=cert["decay_rate"], tau=None, kappa=1.0,
+                     residual_Pb_c=float(np.linalg.norm(P @ bf - cf) / np.linalg.norm(cf)),
+                     min_eig_P=float(np.linalg.eigvalsh(P)[0]), min_eig_Q=float(np.linalg.eigvalsh((Q + Q.T) / 2)[0]),
+                     ldl_min_pivot_P=cert["ldl_min_pivot_P"], ldl_min_pivot_Q=cert["ldl_min_pivot_Q"],
+                     infeasible_proved=False, frequency=freq, agrees=agrees, witness_omega=freq.witness_omega,
+                     re_at_witness=freq.re_at_witness, solve_time=time.perf_counter() - t0, route="riccati",
+                     realization="the given state-space realization", T=np.eye(n))
+
+
 def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
                     frequency: Optional[SPRResult] = None) -> KYPResult:
     """Find and rigorously verify the KYP certificate (33)-(34) for G = N/D.
@@ -1360,10 +1404,13 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     if not kappas or not all(isinstance(k, (int, float)) and math.isfinite(k) and k > 1
                              for k in kappas):
         raise InputError(f"must be finite numbers > 1, got {kappas!r}", "kappas")
+    t0 = time.perf_counter()
+    given = _given_coordinates(num, den, frequency, t0)
+    if given is not None:
+        return given
     G = as_rational(num, den, "G")
     freq = frequency if frequency is not None else spr_test(G)
     red = freq.reduced
-    t0 = time.perf_counter()
 
     def result(status, reason, proved=False, kappa=kappas[-1], method="numeric", **kw):
         agrees = {"certified": freq.is_spr, "infeasible": not freq.is_spr}.get(status)
@@ -1424,7 +1471,10 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
                           min_eig_P=float(np.linalg.eigvalsh(Pr)[0]),
                           min_eig_Q=float(np.linalg.eigvalsh((Qr + Qr.T) / 2)[0]), **base, **vals)
     for kappa in kappas:
-        status, that, Pf = _solve_kyp_lmi(Af, bf, cf, kappa)
+        try:
+            status, that, Pf = _solve_kyp_lmi(Af, bf, cf, kappa)
+        except SolverError as exc:            # a failed solve decides nothing: the next kappa, else undecided
+            status, that, Pf = f"solver error ({exc})", None, None
         tried.append((kappa, status, that))
         if that is None or that < tol or Pf is None:
             continue

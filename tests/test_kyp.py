@@ -170,3 +170,53 @@ def test_order_40_certificate_riccati_route_in_well_conditioned_coordinates():
     assert k.agrees is True and "modal" in k.realization
     assert np.linalg.eigvalsh(k.P_f)[0] > 0 and np.linalg.eigvalsh(k.Q_f)[0] > 0
     assert k.T.shape == (n, n) and k.decay_rate > 0
+
+
+@pytest.mark.parametrize("n", [20, 40])
+def test_a_diagonal_realization_is_certified_in_its_own_coordinates(n):
+    """Issue 21 item 5: A = −diag(1..n), b = 1, c = b/n has the certificate P = I/n in the given coordinates;
+    its exact TF spans 1e19 (n = 20) to 1e48 (n = 40), where the companion route raised Clarabel's SolverError.
+    The certificate is found and proved there (the time is in benchmarks/bench_kyp_given_coordinates.py)."""
+    A = -np.diag(np.arange(1.0, n + 1))
+    b = np.ones((n, 1))
+    k = kyp_certificate(control.ss(A, b, b.T / n, 0))
+    assert k.status == "certified" and k.route == "riccati" and k.realization == "the given state-space realization"
+    assert k.agrees is True and k.frequency.holds is True
+    assert np.array_equal(k.A, A) and np.array_equal(k.b, b.ravel())
+    P, Q = k.P, k.Q
+    assert np.allclose(P @ b.ravel(), b.ravel() / n, rtol=0, atol=1e-15)          # P b = c (exactly, shown as floats)
+    assert np.linalg.eigvalsh(P)[0] > 0 and np.linalg.eigvalsh(Q)[0] > 0
+    assert np.allclose(Q, -(A.T @ P + P @ A))
+    sys_ = k.to_control()
+    assert np.array_equal(sys_.A, A)
+
+
+def test_a_failing_solver_is_an_undecided_verdict_with_its_reason(monkeypatch):
+    """Issue 21 item 5: when the float candidate fails and Clarabel raises on every kappa, the certificate is
+    undecided (holds None) and the reason names the solver failure; nothing is raised."""
+    import nmpnn_design.spr as spr
+    from nmpnn_design.errors import SolverError
+
+    def failing(*args, **kwargs):
+        raise SolverError("Clarabel failed on the KYP LMI: injected")
+    monkeypatch.setattr(spr, "_pr_riccati", lambda *a: None)
+    monkeypatch.setattr(spr, "_solve_kyp_lmi", failing)
+    k = kyp_certificate([1, 1], [1, 3, 2])
+    assert k.holds is None and k.status == "undecided" and "injected" in k.reason
+    assert k.frequency.holds is True                                            # the exact verdict stands
+
+
+def test_a_tune_candidate_whose_kyp_solver_fails_is_evaluated_undecided_not_unbuilt(monkeypatch):
+    import nmpnn_design.spr as spr
+    from nmpnn_design.errors import SolverError
+    from nmpnn_design.tuning import tune
+
+    def failing(*args, **kwargs):
+        raise SolverError("Clarabel failed on the KYP LMI: injected")
+    monkeypatch.setattr(spr, "_pr_riccati", lambda *a: None)
+    monkeypatch.setattr(spr, "_solve_kyp_lmi", failing)
+    r = tune("van_de_vusse", workers=1, budget=5, population=5, points=3, final_points=3, finish=False,
+             parameters=["gamma_w"])
+    assert r.unbuilt == 0 and all(c.built for c in r.history)
+    assert all(c.verdicts["section42.kyp"] == "undecided" and not c.feasible for c in r.history)
+    assert r.infeasibility["section42.kyp"] == r.evaluations
