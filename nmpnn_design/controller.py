@@ -174,7 +174,8 @@ class BhatCheck(Verdict):
     _key_numbers = ("sign", "min_abs", "witness_value")
 
 
-def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: float = 5.0) -> BhatCheck:
+def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: float = 5.0,
+               prove: bool = True) -> BhatCheck:
     """Is ∂b̂/∂u of one strict sign on y ∈ Ω_z1, u ∈ U (the spec's box)?
 
     A dense ``points_per_axis``² grid (containing 0 on every axis whose range
@@ -183,6 +184,7 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: flo
     :func:`nmpnn_design.interval.prove` of sign·∂b̂/∂u > 0 decides rigorously
     (``"proved"``, or refuted with a confirmed witness); if the proof stays
     undecided within ``max_seconds`` the grid's evidence stands (``"sampled"``).
+    ``prove=False``: the grid only (``"sampled"``, no search and no time budget).
     """
     from . import interval
 
@@ -213,6 +215,10 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: flo
                          reason=f"∂b̂/∂u = {values[worst]:.6g} at (y, u) = ({witness['y']:.6g}, "
                          f"{witness['u']:.6g}) while it is {'positive' if sign > 0 else 'negative'} "
                          "elsewhere on the box")
+    if not prove:
+        return BhatCheck(holds=True, method="sampled", sign=sign, min_abs=float(signed[worst]), witness=None,
+                         witness_value=None, box=box.to_dict(), reason=f"|∂b̂/∂u| ≥ {signed[worst]:.6g} on a "
+                         f"{points_per_axis}×{points_per_axis} grid (no proof asked): sampled, not proved")
     try:
         proof = interval.prove(ca.Function("signed_dbhat_du", [y, u], [sign * dbdu]), box, ">", 0.0,
                                max_seconds=max_seconds, max_boxes=200_000)
@@ -429,7 +435,7 @@ def yd_derivative_expression(spec: DesignSpec, yd_expr, eta, y, option: str):
 
 def build_controller(spec: DesignSpec, *, reference: Optional[ca.Function] = None,
                      mode: Optional[str] = None, weights: Optional[dict] = None,
-                     substeps: int = 1, newton_iterations: int = 30) -> Controller:
+                     substeps: int = 1, newton_iterations: int = 30, prove_bhat: bool = True) -> Controller:
     """Assemble the controller of Sections 4–5 (module docstring).
 
     Parameters
@@ -446,6 +452,10 @@ def build_controller(spec: DesignSpec, *, reference: Optional[ca.Function] = Non
         RK4 steps per Td in ``step_function``.
     newton_iterations : int
         Unrolled Newton steps for b̂⁻¹ in ``step_function`` (no closed form only).
+    prove_bhat : bool
+        Try to prove b̂'s invertibility (:func:`check_bhat`, a time-budgeted search) after its sampled
+        check; False: the sampled check only, deterministic and without a time budget (``verify``
+        rebuilds the controller so: the invertibility it needs is Assumption 3's replayed proof).
 
     Raises
     ------
@@ -479,7 +489,7 @@ def build_controller(spec: DesignSpec, *, reference: Optional[ca.Function] = Non
     if np.any(t_roots.real >= 0):
         raise InputError(f"T(s) must be Hurwitz (T⁻¹ filters ψ, Ψ and g); roots {t_roots}", "T")
     filt_T = realize([1], list(T), "T^-1")
-    bhat = check_bhat(spec)
+    bhat = check_bhat(spec, prove=prove_bhat)
     if not bhat.holds:
         raise InputError(f"b̂(y, u) is not invertible in u on the spec's box {bhat.box} "
                          f"({bhat.method}): {bhat.reason}", "model.bhat")

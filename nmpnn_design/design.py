@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Callable, Optional, Union
 
 from .errors import AssumptionError, InputError
+from .memo import Memo
 from .spec import LAWS, DesignSpec
 
 __all__ = ["Design", "DesignReport"]
@@ -91,13 +92,18 @@ class Design:
         Build even when the size estimate (:mod:`nmpnn_design.limits`: memory and time from the
         hidden neurons, taps and controller states) is above the documented limits; otherwise such a
         spec raises :class:`~nmpnn_design.errors.SpecError` naming the entry to reduce.
+    memo : Memo, optional
+        Where computations that depend on the plant and its box only (the sector fit (2)) are kept
+        (:class:`~nmpnn_design.memo.Memo`): the candidates of one tune search share the search's memo.
+        Default: a memo of this Design alone.  Nothing a Design computes is seen by
+        :func:`~nmpnn_design.verify.verify_certificate`, which starts from nothing.
 
     Every property is computed on first use and kept; nothing is computed twice.
     """
 
     def __init__(self, spec: Union[DesignSpec, str, Path], *,
                  progress: Union[bool, Callable[[str], None], None] = None,
-                 proof_seconds: float = 10.0, allow_large: bool = False):
+                 proof_seconds: float = 10.0, allow_large: bool = False, memo=None):
         if isinstance(spec, (str, Path)):
             from .examples import resolve_spec
 
@@ -120,6 +126,10 @@ class Design:
         self._bars = None
         self._controllers: dict = {}
         self._simulators: dict = {}
+        if memo is not None and not isinstance(memo, Memo):
+            raise InputError(f"must be a nmpnn_design.memo.Memo, got {type(memo).__name__}", "memo")
+        #: The :class:`~nmpnn_design.memo.Memo` of this session.
+        self.memo = Memo() if memo is None else memo
 
     def __repr__(self) -> str:
         done = [name for name in ("internal", "contraction", "error_dynamics", "spr", "kyp", "claims")
@@ -164,7 +174,7 @@ class Design:
 
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
-            return design_internal(self.spec, proof_seconds=self.proof_seconds,
+            return design_internal(self.spec, proof_seconds=self.proof_seconds, memo=self.memo,
                                    progress=None if not self._progress else
                                    (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})", fraction,
                                                                         stage.split(":")[0])))
@@ -229,25 +239,22 @@ class Design:
     def evidence(self):
         """Simulation evidence: the paper's controller from initial states in the certified region
         (:func:`~nmpnn_design.claims.closed_loop.evidence_of`)."""
-        from .claims.closed_loop import PAPER_LAW, equilibrium_state, evidence_of, shared_evidence
+        from .claims.closed_loop import PAPER_LAW, equilibrium_state, evidence_of
 
-        target = equilibrium_state(self.local_stability)
-        return shared_evidence(self.spec, self.internal.y_d_gain, target, lambda: evidence_of(
-            self.spec, self.simulator(), target,
-            progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})", i / n,
-                                              "closed loop: evidence runs")))
+        return evidence_of(self.spec, self.simulator(), equilibrium_state(self.local_stability),
+                           progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})",
+                                                             i / n, "closed loop: evidence runs"))
 
     @cached_property
     def local_stability(self):
         """Local stability of the sampled-data loop with the paper's law at its equilibrium
         (:func:`~nmpnn_design.local_stability.local_stability`)."""
-        from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, shared_stability, stability_of
+        from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, stability_of
 
-        return shared_stability(self.spec, self.internal.y_d_gain, lambda: stability_of(
-            self.simulator(options=STABILITY_OPTIONS), self.controller(),
-            progress=lambda phase, fraction: self._stage(
-                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})", fraction,
-                "closed loop, local stability")))
+        return stability_of(self.simulator(options=STABILITY_OPTIONS), self.controller(),
+                            progress=lambda phase, fraction: self._stage(
+                                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})", fraction,
+                                "closed loop, local stability"))
 
     # -- claims and certificate --------------------------------------------------------------
     @cached_property

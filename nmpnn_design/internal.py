@@ -37,12 +37,13 @@ from . import _format
 from ._exact import fmpq_matrix, is_symmetric, prove_positive_definite
 from ._validate import finite_square_matrix
 from .errors import AssumptionError, InputError, SolverError
+from .memo import Memo
 from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decay,
                    closed_loop_expressions, inner_error_range, level_in_box)
 from .plant import check_stabilizability
 from .results import dataclass_to_dict
 from .sets import Box
-from .verdict import Brief, Verdict
+from .verdict import Brief, Verdict, all_of, exceeds
 
 __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
            "choose_lqr_gain", "sector_betas",
@@ -55,6 +56,12 @@ LMI_MARGIN_P = 1e-6
 LMI_MARGIN_Q = 1e-6
 #: The family of ``k = "lqr"`` (:func:`choose_lqr_gain`): Q = I and these R, the plain R = 1 first.
 LQR_WEIGHTS_R = (1.0, 10.0, 100.0, 1000.0, 0.1, 0.01)
+#: Relative band of the k_c decisions (an end of the corrected (13)'s intervals, the sign of the tolerable
+#: |e| relative to the z1 box): a k_c within it of a boundary is undecided (:func:`~nmpnn_design.verdict.exceeds`).
+KC_BAND = 1e-9
+#: Relative tolerance of the k_c = "auto" optimum: ``verify`` accepts a stored k_c whose tolerable |e| is
+#: within it of the recomputed maximum (the maximiser of a flat t(κ) moves with the last bits of its inputs).
+KC_OPTIMALITY_TOLERANCE = 1e-6
 #: Inflations ρ tried when proving the sector bound: c ← (1+ρ)c + ρ·(1e-2 max‖Δη‖, 0, 0).
 SECTOR_INFLATIONS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)
 
@@ -558,8 +565,13 @@ class KcBound(Verdict):
     def witness(self) -> None:
         return None
 
-    def admits(self, k_c: float) -> bool:
-        return any(lo < k_c < hi for lo, hi in self.intervals)
+    def admits(self, k_c: float) -> Optional[bool]:
+        """Is ``k_c`` in the corrected (13)'s set?  Decided with the band :data:`KC_BAND` relative to each
+        interval end (None: on an end, within the band)."""
+        verdicts = [all_of(exceeds(k_c, lo, KC_BAND * max(1.0, abs(lo))),
+                           exceeds(hi, k_c, KC_BAND * max(1.0, abs(hi)) if math.isfinite(hi) else 0.0))
+                    for lo, hi in self.intervals]
+        return True if True in verdicts else (None if None in verdicts else False)
 
 
 def kc_bounds(A, P1, Q1, g, beta1: float, beta2: float, c1: float, *, k=None,
@@ -630,7 +642,7 @@ class KcChoice(Verdict):
     D = c0σ_max, L = ‖P1g‖ + c1σ_max (corrected (11)–(12)).
 
     Verdict: ``holds`` (old name ``admissible``) -- k_c ∈ K (``method`` "numeric", eigenvalues
-    in floating point).  ``"auto"`` maximises t over K; when K is empty it keeps the maximiser of
+    in floating point; None when k_c lies within the band :data:`KC_BAND` of K's boundary).  ``"auto"`` maximises t over K; when K is empty it keeps the maximiser of
     t over the corrected (13)'s set (so that y_d can still be built and simulated), ``holds`` is
     False and ``reason`` names the constraints that conflict.
 
@@ -647,7 +659,7 @@ class KcChoice(Verdict):
     k_c: float
     kappa: float
     source: str
-    holds: bool
+    holds: Optional[bool]
     tolerable_error: Optional[float]
     feasible_intervals: list
     reason: str
@@ -766,11 +778,15 @@ def choose_kc(spec_kc, bound: KcBound, *, k, P1, Q1, g, beta1, c, eta_box, z1_ra
     admits = bound.admits(k_c)
     op = bound.operating_interval
     in_op = op is not None and op[0] < k_c < op[1]
-    holds = bool(admits and best > 0)
+    # t > 0 decided with a band relative to the z1 box (the scale of the tolerable |e|)
+    holds = all_of(admits, exceeds(best, 0.0, KC_BAND * 0.5 * (z1_range[1] - z1_range[0])))
     tol = best if math.isfinite(best) else None
     feasible = (f"K = corrected (13) {i13} ∩ y_d(Ω_η) ⊂ z1 box "
                 f"{_format.intervals([op]) if op else '∅'} ∩ {{tolerable |e| > 0}}")
-    if source == "auto" and holds:
+    if holds is None:
+        reason = (f"undecided: k_c = {k_c:.6g} lies on the edge of the feasible set {feasible} within the relative "
+                  f"band {KC_BAND:g} (tolerable |e| = {best:.4g})")
+    elif source == "auto" and holds:
         reason = f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({best:.4g}) over the feasible set {feasible}"
     elif source == "auto":
         reason = (f"no k_c satisfies every constraint: {_conflict(bound, pieces, best)}; k_c = {k_c:.6g} "
@@ -940,7 +956,8 @@ def choose_lqr_gain(plant, c, eta_box: Box, z1_range: tuple, *, Q1=None) -> Gain
 
 def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="mean",
                     proof_seconds: float = 10.0, certify: bool = True, n_random: int = 20000,
-                    seed: int = 0, progress: Optional[Callable[[str, float], None]] = None) -> InternalDesign:
+                    seed: int = 0, progress: Optional[Callable[[str, float], None]] = None,
+                    memo: Optional[Memo] = None) -> InternalDesign:
     """Design and verify Section 3 for a :class:`~nmpnn_design.spec.DesignSpec`.
 
     Parameters
@@ -959,6 +976,9 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         Build the ISPS certificate (slowest step).
     progress : callable, optional
         ``progress(stage, fraction)`` before each step (fraction of Section 3 done, 0 to 1).
+    memo : Memo, optional
+        Where the sector fit (2) is kept by plant and box (:class:`~nmpnn_design.memo.Memo`): the designs of
+        one tune search share it.  Default: a fresh one (nothing shared).
 
     Raises
     ------
@@ -977,10 +997,9 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     gain = design_gain(plant.F, plant.g, internal.k, internal.poles)
     z1_range = spec.sets.z.range_of("z1")
     report("Section 3: sector bound (2)", 0.0)
-    from .claims.base import memoized   # the sector depends on Δη and the box only: one proof for many designs
-
     eta_box = spec.sets.eta
-    sector = memoized(("fit_sector", str(plant.delta_eta), plant.g.tobytes(), z1_range, eta_box.lower.tobytes(),
+    memo = Memo() if memo is None else memo     # the sector depends on Δη and the box only: one proof for many designs
+    sector = memo(("fit_sector", str(plant.delta_eta), plant.g.tobytes(), z1_range, eta_box.lower.tobytes(),
                        eta_box.upper.tobytes(), repr(sector_objective), proof_seconds, n_random, seed),
                       lambda: fit_sector(plant, z1_range, eta_box, objective=sector_objective,
                                          max_seconds=proof_seconds, n_random=n_random, seed=seed))

@@ -67,6 +67,7 @@ import numpy as np
 from . import _format
 from ._validate import positive_integer, positive_number
 from .errors import InputError, NmpnnError
+from .memo import Memo
 from .verdict import Brief
 
 __all__ = ["PARAMETERS", "REQUIRED_KINDS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
@@ -381,17 +382,23 @@ def required_claims(design) -> dict:
     return earlier
 
 
+#: The memo of the candidates' Designs in this process (:class:`~nmpnn_design.memo.Memo`): the candidates of a
+#: search share a plant and, unless the box is searched, a box, so the sector fit (2) is proved once.  It is
+#: handed to Designs only; the verification of a tuned certificate starts from nothing.
+_DESIGN_MEMO = Memo()
+
+
 def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
     """(Design, raw) of a candidate: k_c = "auto" first, then the factor on the value it chose (a factor of 1
     keeps "auto": the spec's own rule)."""
     from .design import Design
     from .spec import load_spec
 
-    design = Design(load_spec(raw), proof_seconds=settings.proof_seconds)
+    design = Design(load_spec(raw), proof_seconds=settings.proof_seconds, memo=_DESIGN_MEMO)
     if kc_factor is not None and abs(math.log(kc_factor)) > 1e-9 and design.internal_failure is None:
         raw = copy.deepcopy(raw)
         raw["internal"]["k_c"] = _round(design.internal.k_c * kc_factor)
-        design = Design(load_spec(raw), proof_seconds=settings.proof_seconds)
+        design = Design(load_spec(raw), proof_seconds=settings.proof_seconds, memo=_DESIGN_MEMO)
     return design, raw
 
 
@@ -879,7 +886,7 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     start = time.perf_counter()
     q1_reference = None
     if "Q1" in names and base.internal.Q1 is None:   # the factor's reference: the Q1 the LMI chose for the spec
-        reference = Design(base, proof_seconds=proof_seconds)
+        reference = Design(base, proof_seconds=proof_seconds, memo=_DESIGN_MEMO)
         if reference.internal_failure is None:
             q1_reference = tuple(map(tuple, np.atleast_2d(reference.internal.Q1).tolist()))
         else:
@@ -1016,7 +1023,7 @@ def _finish_after(result: TuneResult, base, final: _Settings, points: int) -> Tu
     tuned_raw["name"] = f"{base.name}_tuned"
     tuned_raw["description"] = (f"{base.description} -- tuned by nmpnn-design tune" if base.description
                                 else "tuned by nmpnn-design tune")
-    design = Design(load_spec(tuned_raw), proof_seconds=final.proof_seconds)
+    design = Design(load_spec(tuned_raw), proof_seconds=final.proof_seconds, memo=_DESIGN_MEMO)
     certificate = design.certificate()
     out = replace(result, best=best, tuned_raw=tuned_raw, certificate=certificate,
                   verification=verify_certificate(certificate))

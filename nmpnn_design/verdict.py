@@ -42,7 +42,7 @@ from . import _format
 from .errors import InputError
 from .results import dataclass_to_dict, to_jsonable
 
-__all__ = ["METHODS", "VERDICT_WORDS", "REPR_LIMIT", "check_method", "verdict_of", "Brief",
+__all__ = ["METHODS", "VERDICT_WORDS", "REPR_LIMIT", "all_of", "check_method", "exceeds", "verdict_of", "Brief",
            "Verdict"]
 
 #: The closed set of ways a verdict is decided.
@@ -64,6 +64,37 @@ def check_method(method: Any, parameter: str = "method") -> str:
 def verdict_of(holds: Optional[bool]) -> str:
     """``"holds"``, ``"fails"`` or ``"undecided"``."""
     return VERDICT_WORDS[None if holds is None else bool(holds)]
+
+
+def exceeds(value: float, threshold: float, band: float) -> Optional[bool]:
+    """The one decision of a number against a threshold in floating point, with an undecided band.
+
+    True when ``value > threshold + band``, False when ``value < threshold − band``, None in between
+    (and for NaN): a number on the threshold is undecided, never a coin toss between machines.  The
+    band is the caller's documented error estimate of ``value`` (e.g. an eigenvalue's condition number
+    times the uncertainty of its matrix); ``band = 0`` decides every number off the threshold.
+
+    >>> exceeds(1.0, 0.5, 0.1), exceeds(0.55, 0.5, 0.1), exceeds(0.3, 0.5, 0.1)
+    (True, None, False)
+    """
+    if not band >= 0:
+        raise InputError(f"must be a non-negative number, got {band!r}", "band")
+    if value > threshold + band:
+        return True
+    if value < threshold - band:
+        return False
+    return None
+
+
+def all_of(*verdicts: Optional[bool]) -> Optional[bool]:
+    """The conjunction of verdicts: False when one fails, else None when one is undecided, else True.
+
+    >>> all_of(True, None), all_of(None, False), all_of(True, True)
+    (None, False, True)
+    """
+    if any(v is False for v in verdicts):
+        return False
+    return None if any(v is None for v in verdicts) else True
 
 
 class Brief:

@@ -25,6 +25,7 @@ from .certificate import REQUIRED_FIELDS, TamperedNumber, decode, plant_hash
 from .claims import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
 from .claims.base import StoredClaims, StoredNumbers
 from .errors import InputError, NmpnnError
+from .memo import Memo
 from .spec import load_spec
 
 __all__ = ["OUTCOMES", "ClaimCheck", "VerificationReport", "verify_certificate"]
@@ -148,14 +149,27 @@ def _top_level_problem(cert) -> Optional[str]:
     return None
 
 
-def verify_certificate(cert: dict) -> VerificationReport:
+def verify_certificate(cert: dict, *, memo: Optional[Memo] = None) -> VerificationReport:
     """Recompute every claim of a loaded certificate (see
     :func:`~nmpnn_design.certificate.load_certificate`).
 
     Every claim of the registry must be present exactly once; unknown keys are wrong.  Claims are
     re-decided in registry order; a claim whose hypotheses or the claims it reads
     (:attr:`ClaimDef.reads`) are wrong is not re-decided (it cannot be confirmed either).
+
+    Parameters
+    ----------
+    cert : dict
+    memo : Memo, optional
+        Where the recomputations of this verification are kept (:class:`~nmpnn_design.memo.Memo`).
+        Default: an empty one, so nothing computed elsewhere in the process is used.  A caller that
+        verifies many certificates of one design may pass one memo to all of them: it holds
+        recomputations from the spec and stored numbers only, never a number read from a certificate
+        as such, so a forged certificate cannot profit from an earlier genuine one.
     """
+    memo = Memo() if memo is None else memo
+    if not isinstance(memo, Memo):
+        raise InputError(f"must be a nmpnn_design.memo.Memo, got {type(memo).__name__}", "memo")
     problem = _top_level_problem(cert)
     if problem:
         return VerificationReport(checks=(_integrity("claims", False, problem),))
@@ -183,7 +197,7 @@ def verify_certificate(cert: dict) -> VerificationReport:
         raw = stored_by_key.get(definition.key)
         if raw is None:
             continue
-        check, claim = _check_claim(spec, definition, raw, earlier, wrong)
+        check, claim = _check_claim(spec, definition, raw, earlier, wrong, memo)
         checks.append(check)
         if claim is not None:
             earlier[definition.key] = claim
@@ -206,7 +220,7 @@ def _conclusion_check(cert: dict, claims: dict) -> ClaimCheck:
     return _integrity("conclusion", True, "derived from the claims: " + derived["statement"])
 
 
-def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set) -> tuple:
+def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set, memo: Memo) -> tuple:
     """Re-decide one stored claim; ``(ClaimCheck, decoded claim or None)``.
 
     A claim that is well formed (it decodes and fits its schema) is handed to the later claims
@@ -229,7 +243,7 @@ def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set) -> tupl
         if unreliable:
             raise Mismatch(f"not re-decided: it rests on {', '.join(unreliable)}, which is wrong")
         try:
-            own, method, message = definition.verify(spec, claim, earlier)
+            own, method, message = definition.verify(spec, claim, earlier, memo)
         except NmpnnError as exc:            # the stored numbers are not valid input of a check
             raise Mismatch(f"the stored numbers are not valid: {exc}") from None
         holds, method, message = conclude(own, method, message, definition.hypotheses, earlier)

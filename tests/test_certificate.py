@@ -328,7 +328,7 @@ def test_malformed_numbers_are_wrong_not_internal_errors():
 def test_an_exception_inside_a_verifier_is_an_internal_error(monkeypatch, tmp_path, capsys):
     path = write_certificate(built("paper_repaired"), tmp_path / "c.json")
 
-    def broken(self, spec, claim, earlier):
+    def broken(self, spec, claim, earlier, memo):
         raise ZeroDivisionError("a bug")
     monkeypatch.setattr(type(by_key()["section42.spr"]), "verify", broken)
     report = nd.verify_certificate(load_certificate(path))

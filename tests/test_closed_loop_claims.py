@@ -139,13 +139,10 @@ def test_certificates_round_trip_through_json_with_the_closed_loop_claims(repair
 
 
 @pytest.mark.slow
-def test_every_long_stage_of_a_design_reports_its_name_and_progress(monkeypatch):
+def test_every_long_stage_of_a_design_reports_its_name_and_progress():
     """Issue 12 item 7: the stages that can take seconds (Section 3 and its ISPS search, the local
-    stability analysis, the evidence runs) announce themselves with a fraction or a count.  (An empty
-    per-process memo: a design computed earlier in the session would share its closed-loop results.)"""
-    from nmpnn_design.claims import base
-
-    monkeypatch.setattr(base, "_MEMO", {})
+    stability analysis, the evidence runs) announce themselves with a fraction or a count.  (Every
+    Design computes them afresh: there is no per-process memo.)"""
     stages = []
     nd.Design("boost_converter", progress=stages.append).report
     text = "\n".join(stages)
@@ -156,12 +153,9 @@ def test_every_long_stage_of_a_design_reports_its_name_and_progress(monkeypatch)
 
 
 @pytest.mark.slow
-def test_progress_true_draws_a_bar_for_each_long_stage(monkeypatch, capsys):
+def test_progress_true_draws_a_bar_for_each_long_stage(capsys):
     """Issue 15 item 3: ``Design(progress=True)`` (the CLI's ``design``) shows tqdm bars for the stages that
     report their fraction, the other stages as ``[stage]`` lines."""
-    from nmpnn_design.claims import base
-
-    monkeypatch.setattr(base, "_MEMO", {})
     nd.Design("boost_converter", progress=True).report
     err = capsys.readouterr().err
     assert "[Assumption 2: sign of db/du]" in err

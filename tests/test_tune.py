@@ -257,7 +257,9 @@ def test_no_feasible_candidate_names_the_claim_none_could_meet():
     assert r.best is None and r.tuned_raw is None and not r.certified
     assert "assumption2.input_sign" in r.never_held_hypotheses
     assert set(r.never_held_hypotheses) <= {d.key for d in REGISTRY if d.kind == "hypothesis"}
-    assert r.infeasibility["assumption2.input_sign"] == r.evaluations == 10
+    built = r.evaluations - r.unbuilt                      # a candidate may fail to build; none is counted twice
+    assert r.evaluations == 10 and built == sum(c.built for c in r.history) > 0
+    assert r.infeasibility["assumption2.input_sign"] == built
     assert "before" in r.figures and r.plot() is not None          # the basin of the spec as given is still shown
     assert "no candidate meets the hypothesis: assumption2.input_sign" in r.summary()
     assert "--allow-box" in r.summary()

@@ -103,7 +103,7 @@ def test_an_auto_kc_other_than_the_rule_chooses_is_rejected():
     n.update(k_c=0.2, kappa=0.2 / factor)
     n["y_d_gain"] = np.atleast_1d(ly["k"]) - n["kappa"] * (np.atleast_2d(ly["P1"]) @ np.array([1.0]))
     kc["numbers"] = encode(n)
-    assert "re-chosen" in rejected(cert, "theorem1.kc")
+    assert "is not the k_c = \"auto\" rule's choice" in rejected(cert, "theorem1.kc")
 
 
 def test_a_section_3_design_that_cannot_be_built_gives_a_certificate_that_verifies(tmp_path):
@@ -211,10 +211,8 @@ def test_a_p1_that_is_not_the_specs_design_is_rejected():
 def test_sector_constants_that_are_not_the_lp_optimum_are_rejected(monkeypatch):
     """Second review: forged (c1, c2) with a genuine proof moved β1, β2, κ and the k_c interval;
     the sector LP is now re-solved and c_lp compared."""
-    import nmpnn_design.claims.base as base
     import nmpnn_design.internal as internal
 
-    monkeypatch.setattr(base, "_MEMO", {})     # a memoised sector of an earlier design would skip the forgery
     original = internal.sector_lp
 
     def forged(plant, z1_range, eta_box, **kwargs):
@@ -252,3 +250,23 @@ def test_a_certificate_whose_spec_is_a_file_name_is_rejected(tmp_path):
     path.write_text(example_path("paper_repaired").read_text(encoding="utf-8"), encoding="utf-8")
     cert["spec"] = str(path)                         # would load, and verify on this machine only
     assert "self-contained" in rejected(cert, "claims")
+
+
+def test_a_design_in_the_same_process_lends_verify_nothing(monkeypatch):
+    """Issue 21 item 4: a design computed wrongly (a bug, simulated by halving the transverse spectral radius its
+    local-stability analysis returns) writes a certificate; verify in the same process, right after it and with
+    nothing emptied by hand, recomputes the closed loop from the spec and rejects the claim (a memo shared by
+    the design and verify used to hand verify the design's own numbers)."""
+    import dataclasses
+
+    from nmpnn_design.claims import closed_loop
+
+    genuine = closed_loop.stability_of
+
+    def buggy(*args, **kwargs):
+        result = genuine(*args, **kwargs)
+        return dataclasses.replace(result, transverse_spectral_radius=0.5 * result.transverse_spectral_radius)
+    monkeypatch.setattr(closed_loop, "stability_of", buggy)
+    cert = json.loads(json.dumps(nd.Design("paper_repaired").certificate()))
+    monkeypatch.setattr(closed_loop, "stability_of", genuine)
+    assert "transverse_spectral_radius" in rejected(cert, "closed_loop.local_stability")

@@ -34,7 +34,7 @@ class ModelFinite(ClaimDef):
                          numbers={"n_expressions": len(validity.expressions), "n_boxes": validity.n_boxes},
                          details={"result": validity})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         fresh = self._claim(spec.validity)       # re-run by load_spec, which raises when it fails
         same_array("n_expressions", claim.numbers["n_expressions"], fresh.numbers["n_expressions"], rtol=0)
         return fresh.holds, fresh.method, fresh.reason
@@ -56,7 +56,7 @@ class Stabilizability(ClaimDef):
         return self.make(holds=stab.holds, method="numeric", reason=stab.reason,
                          numbers={"F": plant.F, "g": plant.g}, witness=stab.witness, details={"result": stab})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         same_array("F", claim.numbers["F"], spec.plant.F, rtol=0)
         same_array("g", claim.numbers["g"], spec.plant.g, rtol=0)
         result = check_stabilizability(claim.numbers["F"], claim.numbers["g"])
@@ -116,7 +116,7 @@ class InputSign(ClaimDef):
         return self.make(holds=sign.holds, method=method, reason=sign.reason, numbers=numbers,
                          witness=sign.witness, proofs=proofs, details={"result": sign})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         plant, box = spec.plant, spec.sets.full.select(spec.plant.state_names + ("u",))
         n = claim.numbers
         if claim.witness is not None:
@@ -184,7 +184,7 @@ class Contraction(ClaimDef):
                          reason=result.reason, numbers=numbers, witness=result.witness, proofs=proofs,
                          details={"result": result})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         b, bhat, u, box = spec_contraction_inputs(spec)
         functions = contraction_functions(b, bhat, u, box)
         n = claim.numbers

@@ -6,10 +6,12 @@ two methods kept together like cvxpy's ``Reduction.apply``/``invert``:
 
 ``compute(design) -> Claim``
     decide the claim for a :class:`~nmpnn_design.design.Design` (solvers allowed);
-``verify(spec, claim, earlier) -> (holds, method, message)``
+``verify(spec, claim, earlier, memo) -> (holds, method, message)``
     re-decide it from a spec and the numbers stored in a certificate, without the design
     solvers, raising :class:`Mismatch` when a stored number, witness or proof disagrees; the
-    method it returns is the one ``compute`` must have stored (it is compared).
+    method it returns is the one ``compute`` must have stored (it is compared).  ``memo`` is the
+    :class:`~nmpnn_design.memo.Memo` of this verification (its recomputations only: never a value of
+    the design that wrote the certificate).
 
 The hypothesis logic is applied here, once, for both directions: a claim whose
 :attr:`ClaimDef.hypotheses` do not all hold cannot hold (:func:`conclude`).
@@ -28,7 +30,7 @@ from ..results import to_jsonable
 from ..verdict import METHODS, Verdict
 
 __all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
-           "memoized", "same_witness", "violated_at", "weakest_method", "witness_point"]
+           "same_witness", "violated_at", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (DESIGN.md, "Claims, the Design session and
 #: certificates"): (a) the hypotheses of the paper's theorems, (b) the paper's conclusions, (c) what the
@@ -225,7 +227,7 @@ class ClaimDef:
     def compute(self, design) -> Claim:                     # pragma: no cover - abstract
         raise NotImplementedError
 
-    def verify(self, spec, claim: Claim, earlier: dict) -> tuple:    # pragma: no cover - abstract
+    def verify(self, spec, claim: Claim, earlier: dict, memo) -> tuple:    # pragma: no cover - abstract
         raise NotImplementedError
 
     # -- shared plumbing ---------------------------------------------------------------------
@@ -357,19 +359,3 @@ def witness_point(box, witness) -> np.ndarray:
     if not bool(np.all(box.contains(point[None, :]))):
         raise Mismatch(f"witness {witness} is not a point of the box {box.to_dict()}")
     return point
-
-
-#: Values of :func:`memoized`, by key (bounded: cleared when full).
-_MEMO: dict = {}
-
-
-def memoized(key: tuple, compute):
-    """``compute()`` once per process for ``key``: the deterministic re-computations of verify (the
-    Section 3 LP and LMI, the k_c = "auto" rule) run once for many certificates of one design (tamper
-    tests, sweeps), and the sector bound (2) of Section 3 once for the many designs of one plant and box
-    that :func:`~nmpnn_design.tuning.tune` evaluates."""
-    if key not in _MEMO:
-        if len(_MEMO) >= 256:
-            _MEMO.clear()
-        _MEMO[key] = compute()
-    return _MEMO[key]

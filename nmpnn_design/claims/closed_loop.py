@@ -21,13 +21,13 @@ from ..basins import OUTCOMES, simulation_evidence
 from ..results import to_jsonable
 from ..simulate import SimulationOptions
 from ..smallgain import error_dynamics_bound, small_gain_condition
-from .base import ClaimDef, Mismatch, Number, memoized, same_array, same_witness, weakest_method
+from .base import ClaimDef, Mismatch, Number, same_array, same_witness, weakest_method
 from .error_dynamics import KYP, ErrorDynamicsStructure, Theorem2
 from .internal import ISPS, KcAdmissible
 
 __all__ = ["EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
            "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
-           "rebuilt_simulator", "shared_evidence", "shared_stability", "stability_of"]
+           "rebuilt_simulator", "stability_of"]
 
 #: The control law of the paper's Theorem 3 (linear + adaptive NN + robustifying term).
 PAPER_LAW = "L+ad-R"
@@ -67,7 +67,7 @@ class SmallGain(ClaimDef):
         return self.make(holds=result.holds, method="numeric", reason=result.reason, numbers=numbers,
                          details={"result": result})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         n = claim.numbers
         isps, kyp = earlier[ISPS.key].numbers, earlier[KYP.key].numbers
         if "a" not in isps or "Q" not in kyp:
@@ -116,43 +116,29 @@ def stability_of(simulator, controller, progress=None):
     return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout, progress=progress)
 
 
-def rebuilt_controller(spec, y_d_gain):
-    """The controller rebuilt from the spec and a stored y_d(η) = y_d_gain·η (for ``verify``; kept per
-    process for repeated certificates of one design)."""
+def rebuilt_controller(spec, y_d_gain, memo):
+    """The controller rebuilt from the spec and a stored y_d(η) = y_d_gain·η (for ``verify``; kept in the
+    verification's ``memo``)."""
     def build():
         from ..controller import build_controller
         from ..internal import y_d_function
 
-        return build_controller(spec, reference=y_d_function(spec.plant.eta, y_d_gain))
+        return build_controller(spec, reference=y_d_function(spec.plant.eta, y_d_gain), prove_bhat=False)
 
-    return memoized(("controller", _spec_key(spec), np.asarray(y_d_gain, float).tobytes()), build)
+    return memo(("controller", _spec_key(spec), np.asarray(y_d_gain, float).tobytes()), build)
 
 
-def rebuilt_simulator(spec, y_d_gain, options=None):
+def rebuilt_simulator(spec, y_d_gain, memo, options=None):
     """A :class:`~nmpnn_design.simulate.Simulator` of :func:`rebuilt_controller` with ``options``."""
     from ..simulate import SimulationOptions, Simulator
 
     options = SimulationOptions() if options is None else options
-    return memoized(("simulator", _spec_key(spec), np.asarray(y_d_gain, float).tobytes(), options),
-                    lambda: Simulator(spec.plant, rebuilt_controller(spec, y_d_gain), options))
+    return memo(("simulator", _spec_key(spec), np.asarray(y_d_gain, float).tobytes(), options),
+                lambda: Simulator(spec.plant, rebuilt_controller(spec, y_d_gain, memo), options))
 
 
 def _spec_key(spec) -> str:
     return json.dumps(to_jsonable(spec.raw), sort_keys=True)
-
-
-def shared_stability(spec, y_d_gain, compute):
-    """The local stability of the loop of (spec, y_d gain), computed once per process by ``compute()``:
-    the Design that computed it and a ``verify`` of its certificate in the same process share it (a
-    fresh process recomputes it from the spec)."""
-    return memoized(("stability", _spec_key(spec), np.asarray(y_d_gain, float).tobytes()), compute)
-
-
-def shared_evidence(spec, y_d_gain, target, compute):
-    """The simulation evidence of (spec, y_d gain, equilibrium target), once per process (as
-    :func:`shared_stability`)."""
-    target = None if target is None else np.asarray(target, float).tobytes()
-    return memoized(("evidence", _spec_key(spec), np.asarray(y_d_gain, float).tobytes(), target), compute)
 
 
 def _stored_gain(earlier):
@@ -182,7 +168,7 @@ class _OfTheClosedLoop(ClaimDef):
     def result(self, design):                                        # pragma: no cover - abstract
         raise NotImplementedError
 
-    def recompute(self, spec, gain, earlier):                        # pragma: no cover - abstract
+    def recompute(self, spec, gain, earlier, memo):                  # pragma: no cover - abstract
         raise NotImplementedError
 
     def from_result(self, result):                                   # pragma: no cover - abstract
@@ -194,13 +180,13 @@ class _OfTheClosedLoop(ClaimDef):
                              reason=f"no closed loop: no Section 3 design ({design.internal_failure})")
         return self.from_result(self.result(design))
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         gain = _stored_gain(earlier)
         if gain is None:
             if claim.numbers:
                 raise Mismatch("numbers stored although there is no Section 3 design, hence no closed loop")
             return None, self.decided_by, "no closed loop: no Section 3 design"
-        fresh = self.from_result(self.recompute(spec, np.asarray(gain, float), earlier))
+        fresh = self.from_result(self.recompute(spec, np.asarray(gain, float), earlier, memo))
         if set(claim.numbers) != set(fresh.numbers):
             raise Mismatch(f"numbers {sorted(claim.numbers)} ≠ recomputed {sorted(fresh.numbers)}")
         for name, value in fresh.numbers.items():
@@ -234,9 +220,10 @@ class LocalStabilityClaim(_OfTheClosedLoop):
     def result(self, design):
         return design.local_stability
 
-    def recompute(self, spec, gain, earlier):
-        return shared_stability(spec, gain, lambda: stability_of(rebuilt_simulator(spec, gain, STABILITY_OPTIONS),
-                                                                 rebuilt_controller(spec, gain)))
+    def recompute(self, spec, gain, earlier, memo):
+        return memo(("stability", _spec_key(spec), gain.tobytes()),
+                    lambda: stability_of(rebuilt_simulator(spec, gain, memo, STABILITY_OPTIONS),
+                                         rebuilt_controller(spec, gain, memo)))
 
     def from_result(self, result):
         numbers = {}
@@ -272,9 +259,11 @@ class SimulationRuns(_OfTheClosedLoop):
     def result(self, design):
         return design.evidence
 
-    def recompute(self, spec, gain, earlier):
+    def recompute(self, spec, gain, earlier, memo):
         target = earlier[LocalStabilityClaim.key].numbers.get("x_star")
-        return shared_evidence(spec, gain, target, lambda: evidence_of(spec, rebuilt_simulator(spec, gain), target))
+        key = None if target is None else np.asarray(target, float).tobytes()
+        return memo(("evidence", _spec_key(spec), gain.tobytes(), key),
+                    lambda: evidence_of(spec, rebuilt_simulator(spec, gain, memo), target))
 
     def from_result(self, evidence):
         witness = None
@@ -311,7 +300,7 @@ class ClosedLoopVerdict(ClaimDef):
     def evaluate(self, design, earlier):
         return self._from(earlier)
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         fresh = self._from(earlier)
         same_array("paper_contradicted", claim.numbers["paper_contradicted"], fresh.numbers["paper_contradicted"],
                    rtol=0)

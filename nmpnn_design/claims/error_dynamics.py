@@ -47,7 +47,7 @@ class ErrorDynamicsStructure(ClaimDef):
                          witness=None if ed.closed_loop.witness_root is None else {"root": ed.closed_loop.witness_root},
                          details={"checks": checks, "error_dynamics": ed})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         ed = error_dynamics_from_spec(spec)
         for name, value in _numbers(ed).items():
             same_array(name, claim.numbers[name], value)
@@ -81,7 +81,7 @@ class SPR(ClaimDef):
                          numbers={"margin": spr.margin, "limit_at_infinity": spr.limit_at_infinity},
                          witness=_spr_witness(spr), details={"result": spr})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         result = spr_test(error_dynamics_from_spec(spec).Gbar)
         same_array("margin", claim.numbers["margin"], result.margin, rtol=1e-7)
         same_array("limit_at_infinity", claim.numbers["limit_at_infinity"], result.limit_at_infinity)
@@ -114,7 +114,7 @@ class KYP(ClaimDef):
         return self.make(holds=holds, method="exact" if holds is not None else "numeric", reason=reason,
                          numbers=numbers, witness=None if certified else _spr_witness(spr), details={"result": kyp})
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         frequency = spr_test(error_dynamics_from_spec(spec).Gbar)
         n = claim.numbers
         if "P" not in n:
@@ -171,5 +171,5 @@ class Theorem2(ClaimDef):
                          reason="the conclusion of the paper's proof, given its hypotheses (the proof is "
                                 "not re-derived; errata 8, 9)")
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         return True, "exact", "follows from its hypotheses by the paper's Theorem 2"

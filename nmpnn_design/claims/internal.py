@@ -16,14 +16,14 @@ from __future__ import annotations
 import numpy as np
 
 from .._exact import fmpq_matrix, prove_positive_definite
-from ..internal import (SECTOR_INFLATIONS, choose_kc, choose_lqr_gain, design_gain, design_internal, design_lyapunov,
+from ..internal import (KC_OPTIMALITY_TOLERANCE, SECTOR_INFLATIONS, choose_kc, choose_lqr_gain, design_gain, design_internal, design_lyapunov,
                         kc_bounds, sector_betas, sector_bump, sector_lp, sector_margin_function)
 from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in_box, origin_jacobian,
                     tolerable_error)
 from ..errors import AssumptionError
 from ..sets import Box
 from .assumptions import ModelFinite, Stabilizability
-from .base import ClaimDef, Mismatch, Number, memoized, replay, same_array
+from .base import ClaimDef, Mismatch, Number, replay, same_array
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
 
@@ -41,10 +41,10 @@ class _Section3(ClaimDef):
                              witness={"parameter": str(failure.parameter)})
         return self.compute_from(design, design.internal)
 
-    def verify(self, spec, claim, earlier):
+    def verify(self, spec, claim, earlier, memo):
         if not claim.numbers:
             return _verify_design_failure(spec, claim)
-        return self.verify_numbers(spec, claim, earlier)
+        return self.verify_numbers(spec, claim, earlier, memo)
 
 
 def _verify_design_failure(spec, claim) -> tuple:
@@ -96,7 +96,7 @@ class Sector(_Section3):
                                   "c0_bump": sector.c0_bump, "n_samples": sector.n_samples,
                                   "g_norm": sector.g_norm})
 
-    def verify_numbers(self, spec, claim, earlier):
+    def verify_numbers(self, spec, claim, earlier, memo):
         n, plant = claim.numbers, spec.plant
         same_array("g_norm", n["g_norm"], np.linalg.norm(plant.g))
         # c = (1 + ρ) c_lp + ρ (bump, 0, 0), and c_lp[0] is the tightest c0 for (c_lp[1], c_lp[2]) on
@@ -108,7 +108,7 @@ class Sector(_Section3):
         same_array("c", c, (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0, 0]))
         # the LP is deterministic and has no time budget: re-solved, it pins (c0, c1, c2) up to the inflation
         z1_range = spec.sets.z.range_of("z1")
-        box, points, norms, lp = memoized(("sector_lp", str(plant.delta_eta), z1_range, spec.sets.eta.lower.tobytes(),
+        box, points, norms, lp = memo(("sector_lp", str(plant.delta_eta), z1_range, spec.sets.eta.lower.tobytes(),
                                            spec.sets.eta.upper.tobytes()),
                                           lambda: sector_lp(plant, z1_range, spec.sets.eta))
         same_array("n_samples", n["n_samples"], len(points), rtol=0)
@@ -140,13 +140,13 @@ class Lyapunov(_Section3):
                          numbers={"k": internal.k, "P1": internal.P1, "Q1": internal.Q1},
                          details={"result": lyap})
 
-    def verify_numbers(self, spec, claim, earlier):
+    def verify_numbers(self, spec, claim, earlier, memo):
         plant, n = spec.plant, claim.numbers
         k, P1, A = _lyapunov_numbers(spec, {self.key: claim})
         Q1 = np.atleast_2d(np.asarray(n["Q1"], float))
         c = _sector_constants(earlier)
         if spec.internal.k == "lqr":                 # deterministic: the LQR family re-chosen with the stored c
-            same_array("k (the LQR family re-chosen)", k, memoized(
+            same_array("k (the LQR family re-chosen)", k, memo(
                 ("lqr_gain", plant.F.tobytes(), plant.g.tobytes(), c, spec.sets.eta.lower.tobytes(),
                  spec.sets.eta.upper.tobytes(), spec.sets.z.range_of("z1"),
                  _q1_key(spec)),
@@ -158,7 +158,7 @@ class Lyapunov(_Section3):
         # (7) re-solved (the Lyapunov equation, or the LMI with its fixed scale σ_max(P1) ≤ 1; convex, no budget):
         # P1 sets κ and y_d(η), so it is the spec's design, not any P1 that satisfies (7)
         beta2 = sector_betas(c, k, plant.g)[1]
-        lyap = memoized(("lyapunov", A.tobytes(), _q1_key(spec), beta2),
+        lyap = memo(("lyapunov", A.tobytes(), _q1_key(spec), beta2),
                         lambda: design_lyapunov(A, Q1=spec.internal.Q1, beta2=beta2))
         if lyap.P1 is None:
             raise Mismatch(f"(7) re-solved has no solution: {lyap.reason}")
@@ -204,7 +204,7 @@ class KcAdmissible(_Section3):
                                   "kc_lower_bound_paper": bound.paper_lower, "y_d_gain": internal.y_d_gain},
                          details={"kc_bound": bound, "kc_choice": choice})
 
-    def verify_numbers(self, spec, claim, earlier):
+    def verify_numbers(self, spec, claim, earlier, memo):
         n = claim.numbers
         c = _sector_constants(earlier)
         k, P1, A = _lyapunov_numbers(spec, earlier)
@@ -220,14 +220,22 @@ class KcAdmissible(_Section3):
         same_array("kc_lower_bound_paper", n["kc_lower_bound_paper"], bound.paper_lower)
         same_array("kappa", n["kappa"], n["k_c"] / bound.factor)
         same_array("y_d_gain", n["y_d_gain"], k - n["kappa"] * (P1 @ g))
-        # the design's rule from the stored numbers: "auto" re-chosen, a user k_c checked; the verdict is
-        # membership of the feasible set K (corrected (13), y_d(Ω_η) in the z1 box, tolerable |e| > 0)
-        choice = _kc_choice(spec.internal.k_c, bound, k, P1, Q1, g, beta1, c, spec.sets.eta,
-                            spec.sets.z.range_of("z1"))
-        if spec.internal.k_c == "auto":
-            same_array("k_c (re-chosen for k_c = \"auto\")", n["k_c"], choice.k_c)
-        else:
+        # the verdict is membership of the feasible set K (corrected (13), y_d(Ω_η) in the z1 box, tolerable
+        # |e| > 0) of the stored k_c; for k_c = "auto" the stored k_c must also be the rule's choice: its
+        # tolerable |e| the maximum re-computed from the stored numbers, up to KC_OPTIMALITY_TOLERANCE (the
+        # maximiser of a flat t(κ) is not reproducible to the last digits, its value is)
+        args = (bound, k, P1, Q1, g, beta1, c, spec.sets.eta, spec.sets.z.range_of("z1"))
+        if spec.internal.k_c != "auto":
             same_array("k_c", n["k_c"], spec.internal.k_c, rtol=0)
+        choice = memo(("kc_choice", float(n["k_c"])) + _kc_key(*args), lambda: _kc_choice(float(n["k_c"]), *args))
+        if spec.internal.k_c == "auto":
+            rule = memo(("kc_choice", "auto") + _kc_key(*args), lambda: _kc_choice("auto", *args))
+            best, found = rule.tolerable_error, choice.tolerable_error
+            if best is not None and not (found is not None and
+                                         found >= best - KC_OPTIMALITY_TOLERANCE * max(abs(best), 1e-300)):
+                raise Mismatch(f"k_c = {n['k_c']!r} is not the k_c = \"auto\" rule's choice: its tolerable |e| "
+                               f"{found} is below the re-computed maximum {best} (k_c = {rule.k_c!r}) beyond the "
+                               f"relative tolerance {KC_OPTIMALITY_TOLERANCE:g}")
         return choice.holds, choice.method, choice.reason
 
 
@@ -242,12 +250,15 @@ def _sector_constants(earlier) -> tuple:
     return (c["c0"], c["c1"], c["c2"])
 
 
+def _kc_key(bound, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> tuple:
+    """The memo key of a :func:`_kc_choice` for these stored numbers."""
+    return (repr(bound.to_dict()), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(), beta1, c,
+            eta_box.lower.tobytes(), eta_box.upper.tobytes(), z1_range)
+
+
 def _kc_choice(spec_kc, bound, k, P1, Q1, g, beta1, c, eta_box, z1_range):
-    """:func:`~nmpnn_design.internal.choose_kc` from the stored numbers (memoized)."""
-    key = ("kc_choice", spec_kc, repr(bound.to_dict()), k.tobytes(), P1.tobytes(), Q1.tobytes(), g.tobytes(),
-           beta1, c, eta_box.lower.tobytes(), eta_box.upper.tobytes(), z1_range)
-    return memoized(key, lambda: choose_kc(spec_kc, bound, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c,
-                                           eta_box=eta_box, z1_range=z1_range))
+    """:func:`~nmpnn_design.internal.choose_kc` from the stored numbers."""
+    return choose_kc(spec_kc, bound, k=k, P1=P1, Q1=Q1, g=g, beta1=beta1, c=c, eta_box=eta_box, z1_range=z1_range)
 
 
 class ISPS(_Section3):
@@ -289,7 +300,7 @@ class ISPS(_Section3):
         return self.make(holds=holds, method="proved" if cert.holds else "numeric", reason=cert.reason,
                          numbers=numbers, proofs=proofs, details={"result": cert})
 
-    def verify_numbers(self, spec, claim, earlier):
+    def verify_numbers(self, spec, claim, earlier, memo):
         n = claim.numbers
         k, P1, _ = _lyapunov_numbers(spec, earlier)
         kappa = earlier[KcAdmissible.key].numbers["kappa"]
