@@ -1,7 +1,7 @@
 """Shared input checks at the API boundary (one home).
 
 Each check returns the cleaned value or raises :class:`~nmpnn_design.errors.InputError`
-naming the offending parameter, before any solver runs (DESIGN.md, Errors).
+naming the offending parameter, before any solver runs (docs/architecture.md, Conventions).
 """
 
 from __future__ import annotations

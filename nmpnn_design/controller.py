@@ -47,7 +47,7 @@ robust term alone contributes ≈ φ(2 + ‖V‖_F + ‖w‖)·|tanh(ẽ/ε)| to
 with the paper's g, contraction is lost once φ(2 + ‖V‖_F + ‖w‖) exceeds about 1,
 and φ̇ = γ_φ|ẽ|T⁻¹g grows with |u| as well.
 
-y_d^{(r)} (DESIGN.md) — ``spec.nn.yd_derivative``:
+y_d^{(r)} (docs/architecture.md, Semantics) — ``spec.nn.yd_derivative``:
 
 ``none``
     y_d^{(r)} = 0 in eq. (18); the true y_d^{(r)} then acts, like Δ, as a

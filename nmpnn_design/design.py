@@ -4,7 +4,7 @@
 >>> d = nd.Design("paper_repaired")          # a built-in example name, a TOML path or a DesignSpec
 >>> d.spr                                     # exact SPR test of Ḡ (computed now, then kept)
 >>> d.report                                  # every claim of the registry, in order
->>> d.certificate()                           # the certificate (schema v2) as a dict
+>>> d.certificate()                           # the certificate (schema v4) as a dict
 >>> d.controller()                            # the controller in the spec's feedthrough mode
 
 The CLI, the notebooks, the plots and the main job (:func:`nmpnn_design.pipeline.run_main_job`)
@@ -75,7 +75,7 @@ class DesignReport:
 
 
 class Design:
-    """The session that owns one spec's artifacts (DESIGN.md, "Claims, the Design session ...").
+    """The session that owns one spec's artifacts (docs/architecture.md, "Claims, the Design session and certificates").
 
     Parameters
     ----------
@@ -275,7 +275,7 @@ class Design:
         return build_certificate(self)
 
     def certificate(self) -> dict:
-        """The certificate (schema v2, :mod:`nmpnn_design.certificate`) as a fresh dict."""
+        """The certificate (:mod:`nmpnn_design.certificate`, schema version :data:`~nmpnn_design.certificate.SCHEMA_VERSION`) as a fresh dict."""
         import copy
 
         return copy.deepcopy(self._certificate)

@@ -9,7 +9,7 @@ s = gᵀw (a scalar),
 
     \\dot L_1 = -\\tfrac12 \\eta^T Q_1 \\eta - \\kappa s^2 - s e + w^T \\Delta_\\eta .
 
-Corrected chain (DESIGN.md erratum 4).  The sector bound (2) with
+Corrected chain (docs/errata.md, erratum 4).  The sector bound (2) with
 |z1| ≤ ‖k‖‖η‖ + |κ||s| + |e| gives wᵀΔη ≤ ‖w‖(c0 + β1‖η‖ + c1|κ||s| + c1|e|),
 which is (8).  Young's inequality c1|s|‖w‖ ≤ θs² + c1²‖w‖²/(4θ), θ ∈ (0, 1), gives
 

@@ -15,7 +15,7 @@
 
 Every symbolic helper works on CasADi ``SX`` (and ``MX``) and on numbers.
 
-Tapped delay line (DESIGN.md)
+Tapped delay line (docs/architecture.md, Semantics)
 -----------------------------
 ζ = [1, y(t), y(t−Td), …, y(t−(n1−1)Td), u(t), u(t−Td), …, u(t−(n1−r−1)Td)]
 has ``1 + n1 + (n1 − r)`` entries (7 for the paper: n1 = 4, r = 2).  The

@@ -1,6 +1,6 @@
 """Shared plumbing for result objects: JSON conversion.
 
-Result objects are small frozen dataclasses (DESIGN.md, Conventions).  Their
+Result objects are small frozen dataclasses (docs/architecture.md, Conventions).  Their
 ``to_dict()`` goes through :func:`to_jsonable`, which turns numpy arrays into
 nested lists, fractions into exact ``"p/q"`` strings, complex numbers into
 ``{"re", "im"}`` and nested dataclasses into dicts.  (Certificates store floats

@@ -6,7 +6,7 @@ of ``docs/controller-interface.md``::
 
     controller(xc, y, eta, taps, u_now, law) -> (xc_dot, u, signals)
 
-Tapped delay line (eq. 35, DESIGN.md)
+Tapped delay line (eq. 35, docs/architecture.md, Semantics)
 -------------------------------------
 The line is sampled at t_k = k·Td.  On [t_k, t_{k+1}) the taps are held::
 

@@ -1,4 +1,4 @@
-"""The one protocol every result with a verdict speaks (DESIGN.md).
+"""The one protocol every result with a verdict speaks (docs/architecture.md).
 
 A result with a verdict is a frozen, keyword-only dataclass with
 

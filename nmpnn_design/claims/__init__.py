@@ -49,7 +49,7 @@ def compute_claims(design, progress: Optional[Callable[[str], None]] = None) -> 
     return tuple(earlier.values())
 
 
-#: The parts of a certificate's conclusion, by claim kind (DESIGN.md: three kinds of statement kept apart).
+#: The parts of a certificate's conclusion, by claim kind (docs/architecture.md: three kinds of statement kept apart).
 CONCLUSION_PARTS = {"hypothesis": "hypotheses", "conclusion": "paper_conclusions", "established": "established",
                     "evidence": "evidence"}
 
