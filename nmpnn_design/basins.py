@@ -58,7 +58,7 @@ import threading
 import time
 import uuid
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
@@ -68,13 +68,14 @@ from ._validate import positive_integer
 from .errors import InputError
 from .results import dataclass_to_dict, to_jsonable
 from .sets import Box
-from .verdict import Brief, Verdict
+from .verdict import Brief, Verdict, exceeds
 from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator, _cpus
 from .spec import LAWS
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
-           "SimulationEvidence", "simulation_evidence"]
+           "CHECK_TOLERANCE_FACTOR", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
+           "evidence_verdict", "fate_mask", "mask_fates", "mask_label", "run_fates", "simulation_evidence"]
 
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
 
@@ -392,14 +393,66 @@ def evidence_initial_conditions(box: Box, n: int, *, x0=None, seed: int = 0) -> 
     return np.array(rows[:n], dtype=float)
 
 
+#: Factor on the integrator's tolerances of the check integration of every evidence run (:func:`run_fates`).
+CHECK_TOLERANCE_FACTOR = 10.0
+#: Label of an evidence run whose class the two integrations do not decide (:func:`run_fates`).
+SENSITIVE = "sensitive"
+#: Labels of evidence runs: a class of :data:`OUTCOMES` when decided, else :data:`SENSITIVE`.
+EVIDENCE_LABELS = OUTCOMES + (SENSITIVE,)
+
+
+def fate_mask(fates) -> int:
+    """The classes ``fates`` (names of :data:`OUTCOMES`) as a bit mask: bit i for ``OUTCOMES[i]``."""
+    return sum(1 << OUTCOMES.index(f) for f in set(fates))
+
+
+def mask_fates(mask: int) -> tuple:
+    """The classes of a bit mask of :func:`fate_mask`, in :data:`OUTCOMES` order."""
+    return tuple(o for i, o in enumerate(OUTCOMES) if mask >> i & 1)
+
+
+def mask_label(mask: int) -> str:
+    """The label of a run with the classes ``mask``: its class when there is one, else :data:`SENSITIVE`."""
+    fates = mask_fates(mask)
+    return fates[0] if len(fates) == 1 else SENSITIVE
+
+
+def run_fates(primary: SimulationResult, check: SimulationResult, criteria: BasinCriteria = BasinCriteria(),
+              target=None) -> int:
+    """The classes one run may have, from two integrations of it (a bit mask of :func:`fate_mask`).
+
+    ``primary`` at the simulator's tolerances, ``check`` at :data:`CHECK_TOLERANCE_FACTOR` times them.  The
+    run's fate is decided when both integrations are classified alike (:func:`classify`) *and* neither tail
+    lies within the undecided band of a threshold of :class:`BasinCriteria` (``converged_tol``,
+    ``escape_tol``): band = 10·|tail_primary − tail_check| (the integrations' disagreement estimates their
+    error) + 1e-9·threshold.  Otherwise the run may have every class either integration or band allows
+    (:data:`SENSITIVE`: its fate depends on the step sequence or sits on a threshold).  A run that ran out of
+    wall-clock time decides nothing: every class.
+    """
+    if "timeout" in (primary.status, check.status):
+        return fate_mask(OUTCOMES)
+    tails = [tail_max(r, criteria.tail_fraction, target) for r in (primary, check)]
+    fates = {classify(primary, criteria, target), classify(check, criteria, target)}
+    spread = abs(tails[0] - tails[1]) if all(np.isfinite(tails)) else 0.0
+    for threshold, below, above in ((criteria.converged_tol, "converged", "bounded"),
+                                    (criteria.escape_tol, "bounded", "diverged")):
+        band = 10.0 * spread + 1e-9 * threshold
+        if any(np.isfinite(t) and exceeds(t, threshold, band) is None for t in tails):
+            fates |= {below, above}
+    return fate_mask(fates)
+
+
 @dataclass(frozen=True, eq=False, kw_only=True, repr=False)
 class SimulationEvidence(Verdict):
     """Closed-loop runs from initial states sampled in the certified region: evidence, not proof.
 
-    Verdict (``method`` "sampled"), on what the paper's Theorem 3 concludes (the loop is uniformly
-    ultimately bounded): ``holds`` True when every run stayed bounded (converged or bounded), False
-    when one diverged (``witness``: its initial state and stop time), None when none diverged but the
-    integrator failed on some.
+    Every run is integrated twice (:func:`run_fates`): its label is its class when the two integrations
+    decide it, :data:`SENSITIVE` otherwise.  Verdict (``method`` "sampled"), on what the paper's Theorem 3
+    concludes (the loop is uniformly ultimately bounded): ``holds`` True when every run is decided converged
+    or bounded, False when one is decided diverged (``witness``: the first such run's initial state and stop
+    time), None otherwise (a sensitive run, or a failed integration, and none decided diverged).  The
+    verdict is a function of the labels only (:func:`evidence_verdict`), so a certificate's stored labels
+    decide it on any machine.
 
     Attributes
     ----------
@@ -408,29 +461,36 @@ class SimulationEvidence(Verdict):
     state_names : tuple
         The plant's states, the columns of ``initial_conditions``.
     initial_conditions : ndarray (M, n)
+    fates : tuple of int
+        Per run, the bit mask of the classes it may have (:func:`fate_mask`, :func:`run_fates`).
     outcomes : tuple of str
-        :func:`classify` of each run.
+        Per run, its label (:data:`EVIDENCE_LABELS`).
     t_stop : ndarray (M,)
+        Time reached by the primary integration of each run.
     counts : dict
-        ``{outcome: number of runs}`` over :data:`OUTCOMES`.
+        ``{label: number of runs}`` over :data:`EVIDENCE_LABELS`.
     region : dict
         The box the initial states were drawn from.
     criteria : BasinCriteria
         The thresholds of :func:`classify`.
     target : ndarray or None
         The plant state "converged" refers to (None: the origin).
+    Td : float
+        The loop's sample period.
     """
 
     law: str
     t_final: float
     state_names: tuple
     initial_conditions: np.ndarray
+    fates: tuple
     outcomes: tuple
     t_stop: np.ndarray
     counts: dict
     region: dict
     criteria: BasinCriteria
     target: Optional[np.ndarray]
+    Td: float
     holds: Optional[bool]
     reason: str
     witness: Optional[dict]
@@ -442,11 +502,32 @@ class SimulationEvidence(Verdict):
         return "sampled"
 
 
+def evidence_verdict(labels) -> tuple:
+    """(holds, index of the witness run or None) of evidence runs with these labels (:class:`SimulationEvidence`)."""
+    labels = list(labels)
+    if "diverged" in labels:
+        return False, labels.index("diverged")
+    return (True if all(label in ("converged", "bounded") for label in labels) else None), None
+
+
+def evidence_reason(counts: dict, n: int, law: str, t_final: float, witness: Optional[dict]) -> str:
+    """The reason of evidence runs with these label ``counts`` (one text for the design and for ``verify``)."""
+    tally = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
+    text = f"evidence: {tally} of {n} runs of {law} over {t_final:g} s from the certified region"
+    if witness is not None:
+        x0 = {k: v for k, v in witness.items() if k != "t_stop"}
+        return text + f"; the run from {_format.value(x0)} diverged at t = {witness['t_stop']:.4g} s"
+    if counts.get(SENSITIVE) or counts.get("failed"):
+        return text + (": none decided diverged, but the fate of some runs is not decided (sensitive: the two "
+                       "integrations disagree or sit on a threshold; failed: the integrator failed)")
+    return text + ": none diverged"
+
+
 def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None, law: str = "L+ad-R",
                         t_final: float = 20.0, seed: int = 0, criteria: BasinCriteria = BasinCriteria(),
                         target=None, progress: Optional[Callable[[int, int], None]] = None) -> SimulationEvidence:
-    """Run ``law`` from :func:`evidence_initial_conditions` (in this process, one after another) and
-    classify each run (:func:`classify`).
+    """Run ``law`` from :func:`evidence_initial_conditions` twice (the simulator's tolerances and
+    :data:`CHECK_TOLERANCE_FACTOR` times them) and label each run (:func:`run_fates`).
 
     Parameters
     ----------
@@ -463,31 +544,27 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
     names = simulator.closed_loop.state_names
     box = box.select(names)
     ics = evidence_initial_conditions(box, n, x0=x0, seed=seed)
-    outcomes, t_stop = [], []
+    checker = Simulator(closed_loop=simulator.closed_loop, stepper=simulator.stepper, options=replace(
+        simulator.options, rtol=CHECK_TOLERANCE_FACTOR * simulator.rtol, atol=CHECK_TOLERANCE_FACTOR * simulator.atol))
+    fates, t_stop = [], []
     for i, row in enumerate(ics):
         if progress:
             progress(i + 1, len(ics))
-        res = simulator.run(row, law, t_final)
-        outcomes.append(classify(res, criteria, target))
-        t_stop.append(res.t_stop)
-    counts = {o: outcomes.count(o) for o in OUTCOMES}
-    tally = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
-    witness = None
-    if "diverged" in outcomes:
-        i = outcomes.index("diverged")
-        holds = False
-        witness = {"x0": dict(zip(names, map(float, ics[i]))), "law": law, "t_stop": float(t_stop[i])}
-        reason = (f"evidence: {tally} of {len(ics)} runs of {law} over {t_final:g} s from the certified region; "
-                  f"the run from {_format.value(witness['x0'])} diverged at t = {t_stop[i]:.4g} s")
-    else:
-        holds = None if counts["failed"] else True
-        reason = (f"evidence: {tally} of {len(ics)} runs of {law} over {t_final:g} s from the certified region"
-                  + (": none diverged" if holds else ": none diverged, but the integrator failed on some"))
+        primary = simulator.run(row, law, t_final)
+        fates.append(run_fates(primary, checker.run(row, law, t_final), criteria, target))
+        t_stop.append(primary.t_stop)
+    labels = tuple(mask_label(m) for m in fates)
+    counts = {label: labels.count(label) for label in EVIDENCE_LABELS}
+    holds, first = evidence_verdict(labels)
+    witness = None if first is None else {"x0": dict(zip(names, map(float, ics[first]))), "law": law,
+                                          "t_stop": float(t_stop[first])}
+    reason = evidence_reason(counts, len(ics), law, t_final,
+                             None if witness is None else dict(witness["x0"], t_stop=witness["t_stop"]))
     return SimulationEvidence(law=law, t_final=float(t_final), state_names=tuple(names), initial_conditions=ics,
-                              outcomes=tuple(outcomes), t_stop=np.array(t_stop), counts=counts,
+                              fates=tuple(fates), outcomes=labels, t_stop=np.array(t_stop), counts=counts,
                               region=box.to_dict(), criteria=criteria,
-                              target=None if target is None else np.asarray(target, float), holds=holds, reason=reason,
-                              witness=witness)
+                              target=None if target is None else np.asarray(target, float),
+                              Td=float(simulator.closed_loop.Td), holds=holds, reason=reason, witness=witness)
 
 
 class _Progress:

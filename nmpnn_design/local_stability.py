@@ -28,9 +28,13 @@ S = [x; xc; taps] and one sample interval is the map S_{k+1} = Φ(S_k)
    of 1 as the nullity).  Then, by the implicit function theorem, the fixed points of Φ near
    S* are exactly that manifold (no Td-periodic orbits hide among them).
 4. **Verdict** on the transverse spectrum (the other eigenvalues), each with a band of width
-   tol plus its AD/expm uncertainty: all |λ| below 1 − band: locally stable (every nearby
-   trajectory converges to some fixed point of the manifold); one |λ| above 1 + band:
-   unstable, with the eigenvalue, log(λ)/Td and its mode; otherwise undecided.
+   tol plus its AD/expm uncertainty; ρ_t, the largest transverse |λ|, carries the error estimate
+   τ (the largest band of the eigenvalues that may be the largest).  :func:`decide` takes the
+   verdict from these numbers alone: ρ_t < 1 − τ: locally stable (every nearby trajectory
+   converges to some fixed point of the manifold); ρ_t > 1 + τ: unstable, with the eigenvalue,
+   log(λ)/Td and its mode; otherwise undecided.  ``verify`` recomputes the numbers and requires
+   the stored verdict to be :func:`decide` of the stored ones (docs/certificate.md, "Portable
+   verdicts"), so a machine whose ρ_t lands a hair away cannot flip a certificate.
 """
 
 from __future__ import annotations
@@ -48,9 +52,21 @@ from . import _format
 from ._validate import positive_number
 from .errors import InputError
 from .results import to_jsonable
-from .verdict import Verdict
+from .verdict import Verdict, exceeds
 
-__all__ = ["LocalStability", "local_stability", "local_stability_of_design", "state_labels"]
+__all__ = ["MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
+           "local_stability", "local_stability_of_design", "state_labels"]
+
+#: Largest relative ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) of a fixed point.
+RESIDUAL_LIMIT = 1e-8
+#: Largest relative difference of the AD and expm transition matrices that confirms M.
+MISMATCH_LIMIT = 1e-5
+#: Smallest order in ε of the re-solve distances that confirms a manifold of fixed points (tangent
+#: directions give 2, transverse ones 1; a distance at the rootfinder's noise counts as 2).
+ORDER_LIMIT = 1.5
+#: Floor of the error estimate τ of the transverse spectral radius (the default ``tol`` of
+#: :func:`local_stability`): with Td = 0.01 a continuous rate of 1e-6 /s.
+RADIUS_TOLERANCE_FLOOR = 1e-8
 
 
 @dataclass(frozen=True, eq=False, kw_only=True, repr=False)
@@ -77,15 +93,21 @@ class LocalStability(Verdict):
     equilibrium : dict
         Plant state by name, ``u`` (u*) and ``y`` (y*); None when none was found.
     residual : float or None
-        ‖Φ(S*) − S*‖_∞ with the simulator's one-period map.
+        ‖Φ(S*) − S*‖_∞ / (1 + ‖S*‖_∞) with the simulator's one-period map.
     equation_residual : float
         ‖·‖_∞ of the equilibrium equations at the last Gauss–Newton iterate.
     iterations : int
         Gauss–Newton iterations.
     spectral_radius, transverse_spectral_radius : float or None
         max |λ| of M, and over the eigenvalues left after removing the k nearest to 1.
+    radius_tolerance : float or None
+        τ, the error estimate of the transverse spectral radius ρ_t: the largest band (below) of the
+        transverse eigenvalues that may be the largest.  The verdict is :func:`decide` of the numbers:
+        ρ_t > 1 + τ unstable, ρ_t < 1 − τ stable (with the manifold confirmed), else undecided.
     manifold_dimension : int or None
         k = nullity of M − I.
+    eigenvalues_near_one : int or None
+        Eigenvalues within their band of 1 (must be k: eigenvalue 1 semisimple).
     frozen_states : int
         States the law keeps constant (their equation vanishes identically: the weights and φ
         when adaptation is off); they are pinned in the rootfinder and are part of the k
@@ -126,7 +148,9 @@ class LocalStability(Verdict):
     iterations: int
     spectral_radius: Optional[float]
     transverse_spectral_radius: Optional[float]
+    radius_tolerance: Optional[float]
     manifold_dimension: Optional[int]
+    eigenvalues_near_one: Optional[int]
     frozen_states: int
     manifold_check: Optional[dict]
     eigenvalues: np.ndarray
@@ -136,7 +160,7 @@ class LocalStability(Verdict):
     state_names: tuple
     wall_time: float
 
-    _key_numbers = ("transverse_spectral_radius", "manifold_dimension", "residual")
+    _key_numbers = ("transverse_spectral_radius", "radius_tolerance", "manifold_dimension", "residual")
 
     def to_dict(self) -> dict:
         """JSON types; eigenvalues as [re, im] pairs; ``fixed_point`` and ``state_names`` left
@@ -145,9 +169,9 @@ class LocalStability(Verdict):
                "witness": to_jsonable(self.witness), "law": self.law,
                "law_vector": list(self.law_vector), "mode": self.mode, "Td": self.Td}
         for name in ("equilibrium", "residual", "equation_residual", "iterations",
-                     "spectral_radius", "transverse_spectral_radius", "manifold_dimension",
-                     "frozen_states", "manifold_check", "jacobian_mismatch", "spectrum_mismatch",
-                     "wall_time"):
+                     "spectral_radius", "transverse_spectral_radius", "radius_tolerance", "manifold_dimension",
+                     "eigenvalues_near_one", "frozen_states", "manifold_check", "jacobian_mismatch",
+                     "spectrum_mismatch", "wall_time"):
             out[name] = to_jsonable(getattr(self, name))
         out["eigenvalues"] = [[float(z.real), float(z.imag)] for z in self.eigenvalues]
         return out
@@ -319,7 +343,7 @@ class _Loop:
 # the analysis
 # ---------------------------------------------------------------------------------------
 def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
-                    tol: float = 1e-8, null_tol: Optional[float] = None, epsilon: float = 1e-3,
+                    tol: float = RADIUS_TOLERANCE_FLOOR, null_tol: Optional[float] = None, epsilon: float = 1e-3,
                     directions: int = 3, max_iter: int = 60, x_start=None,
                     pin: Optional[tuple] = None, seed: int = 0,
                     progress: Optional[Callable[[str, float], None]] = None) -> LocalStability:
@@ -403,7 +427,8 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     if not ok:
         return LocalStability(
             holds=None, witness=None, equilibrium=None, residual=None, fixed_point=None,
-            spectral_radius=None, transverse_spectral_radius=None, manifold_dimension=None,
+            spectral_radius=None, transverse_spectral_radius=None, radius_tolerance=None,
+            manifold_dimension=None, eigenvalues_near_one=None,
             manifold_check=None, eigenvalues=np.zeros(0, complex), jacobian_mismatch=None,
             spectrum_mismatch=None, wall_time=time.perf_counter() - t0, **common,
             reason=(f"no equilibrium found: Gauss–Newton from the nominal start ended after "
@@ -412,7 +437,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     S, u_star = Z[:-1], float(Z[-1])
     equilibrium = {n: float(v) for n, v in zip(cl.state_names, S[:cl.n_x])} | \
         {"u": u_star, "y": float(S[0])}
-    residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)))
+    residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)) / (1.0 + np.max(np.abs(S))))
     report("one-period Jacobian (sensitivities, expm cross-check)", 0.4)
     M = _dense(loop.jacobian(S, law_vec))
     M_ref, A = loop.expm_transition(S, u_star, law_vec, cl.Td)
@@ -432,7 +457,6 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     near_one = np.argsort(np.abs(eig - 1.0), kind="stable")[:k]
     multiplicity = int(np.sum(np.abs(eig - 1.0) <= band))
     transverse = np.delete(np.arange(eig.size), near_one)
-    on_circle = [i for i in transverse if abs(abs(eig[i]) - 1.0) <= band[i]]
     rho = float(np.max(np.abs(eig)))
     rho_t = float(np.max(np.abs(eig[transverse]))) if transverse.size else 0.0
     report(f"spectrum and manifold of equilibria (dimension {k})", 0.7)
@@ -443,41 +467,81 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                   transverse_spectral_radius=rho_t, manifold_dimension=k, manifold_check=check,
                   eigenvalues=eig, jacobian_mismatch=mismatch,
                   spectrum_mismatch=spectrum_mismatch, fixed_point=S)
-    at = (f"equilibrium y* = {S[0]:.4g}, u* = {u_star:.4g} (‖Φ(S*) − S*‖ = {residual:.2g}); "
+    at = (f"equilibrium y* = {S[0]:.4g}, u* = {u_star:.4g} (‖Φ(S*) − S*‖ = {residual:.2g}·(1 + ‖S*‖)); "
           f"manifold of fixed points of dimension {k}")
     if "phi" in pin and law_vec[1] != 0:
         at += ("; φ held at φ0: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47) moves nearby trajectories to larger φ, "
                "which the linearisation does not see")
-    problems = []                          # the point and the matrix must be confirmed before any verdict
-    if mismatch > 1e-5:
-        problems.append(f"the AD and expm transition matrices differ by {mismatch:.2g}")
-    if residual > 1e-8 * (1 + np.max(np.abs(S))):
-        problems.append(f"‖Φ(S*) − S*‖ = {residual:.2g}: not a fixed point of the map")
-    unstable = [i for i in transverse if abs(eig[i]) > 1 + band[i]]
-    if unstable and not problems:
-        i = unstable[0]
-        witness = _witness(eig[i], vec[:, i], names, cl.Td)
-        reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(eig[i], 6)} of "
-                  f"the one-period map, |λ| = {abs(eig[i]):.8g} > 1 (rate "
+    top = int(transverse[np.argmax(np.abs(eig[transverse]))]) if transverse.size else None
+    numbers = dict(residual=residual, jacobian_mismatch=mismatch, manifold_dimension=k,
+                   eigenvalues_near_one=multiplicity,
+                   manifold_order=None if check is None else check["order"],
+                   transverse_spectral_radius=rho_t, radius_tolerance=_radius_tolerance(eig, band, transverse, tol))
+    holds, problems = decide(**numbers)
+    result |= dict(radius_tolerance=numbers["radius_tolerance"], eigenvalues_near_one=multiplicity)
+    if holds is False:
+        witness = _witness(eig[top], vec[:, top], names, cl.Td)
+        reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(eig[top], 6)} of "
+                  f"the one-period map, |λ| = {abs(eig[top]):.8g} > 1 + {numbers['radius_tolerance']:.2g} (rate "
                   f"{witness['rate']:.4g} /s), mode {_mode_text(witness['mode'])}; {at}")
         return LocalStability(holds=False, witness=witness, reason=reason,
                               wall_time=time.perf_counter() - t0, **common, **result)
-    if check is not None and not check["passed"]:
-        problems.append("the re-solve test does not confirm a manifold of fixed points "
-                        f"(distance order {check['order']:.3g} in ε)")
-    if multiplicity != k:
-        problems.append(f"{multiplicity} eigenvalues within {np.max(band):.2g} of 1 but nullity {k}: "
-                        "eigenvalue 1 not semisimple, or a transverse eigenvalue near 1")
-    if on_circle:
-        i = on_circle[0]
-        problems.append(f"transverse eigenvalue |λ| = {abs(eig[i]):.10g} within {band[i]:.2g} of 1")
     if problems:
         return LocalStability(holds=None, witness=None, reason="undecided: " + "; ".join(problems)
                               + f"; {at}", wall_time=time.perf_counter() - t0, **common, **result)
     return LocalStability(holds=True, witness=None, reason=(
-        f"locally stable: transverse spectral radius {rho_t:.8g} < 1 (every trajectory near "
-        f"S* converges to a fixed point of the manifold); {at}"),
+        f"locally stable: transverse spectral radius {rho_t:.8g} < 1 − {numbers['radius_tolerance']:.2g} (every "
+        f"trajectory near S* converges to a fixed point of the manifold); {at}"),
         wall_time=time.perf_counter() - t0, **common, **result)
+
+
+def _radius_tolerance(eig, band, transverse, tol: float) -> float:
+    """τ of the transverse spectral radius ρ_t: the largest band of the transverse eigenvalues whose band
+    reaches ρ_t (any of them may be the largest one); ``tol`` when there is none."""
+    if not transverse.size:
+        return float(tol)
+    moduli = np.abs(eig[transverse])
+    reach = moduli + band[transverse] >= moduli.max()
+    return float(np.max(band[transverse][reach]))
+
+
+def decide(*, residual: float, jacobian_mismatch: float, manifold_dimension: int, eigenvalues_near_one: int,
+           manifold_order: Optional[float], transverse_spectral_radius: float,
+           radius_tolerance: float) -> tuple:
+    """The verdict of :func:`local_stability` from its numbers alone: ``(holds, problems)``.
+
+    One function for the analysis and for ``verify``, which recomputes the numbers, accepts agreement within
+    their tolerances and requires the stored verdict to be this function of the *stored* numbers (so a
+    number that lands on the other side of a threshold on another machine cannot flip a verdict):
+
+    1. the point and the matrix: ``residual`` = ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) ≤ :data:`RESIDUAL_LIMIT` and the
+       AD/expm ``jacobian_mismatch`` ≤ :data:`MISMATCH_LIMIT`, else undecided;
+    2. unstable when ρ_t > 1 + τ (``transverse_spectral_radius``, ``radius_tolerance``:
+       :func:`~nmpnn_design.verdict.exceeds`);
+    3. stable when ρ_t < 1 − τ, the manifold of fixed points is confirmed (the re-solve test's order ≥
+       :data:`ORDER_LIMIT`, as many eigenvalues within their band of 1 as its dimension); else undecided.
+    """
+    point = []
+    if not residual <= RESIDUAL_LIMIT:
+        point.append(f"‖Φ(S*) − S*‖ = {residual:.2g}·(1 + ‖S*‖): not a fixed point of the map")
+    if not jacobian_mismatch <= MISMATCH_LIMIT:
+        point.append(f"the AD and expm transition matrices differ by {jacobian_mismatch:.2g}")
+    if point:
+        return None, point
+    side = exceeds(transverse_spectral_radius, 1.0, radius_tolerance)
+    if side is True:
+        return False, []
+    problems = []
+    if manifold_dimension and not (manifold_order is not None and manifold_order >= ORDER_LIMIT):
+        problems.append("the re-solve test does not confirm a manifold of fixed points "
+                        f"(distance order {manifold_order:.3g} in ε)")
+    if eigenvalues_near_one != manifold_dimension:
+        problems.append(f"{eigenvalues_near_one} eigenvalues within their band of 1 but nullity {manifold_dimension}: "
+                        "eigenvalue 1 not semisimple, or a transverse eigenvalue near 1")
+    if side is None:
+        problems.append(f"transverse spectral radius {transverse_spectral_radius:.10g} within {radius_tolerance:.2g} "
+                        "of 1")
+    return (None if problems else True), problems
 
 
 def _downstream(A, rows) -> np.ndarray:
@@ -535,6 +599,7 @@ def _manifold_check(loop, Z, basis, law, *, epsilon, directions, seed, bound, pi
     vs /= np.linalg.norm(vs, axis=0)
     distances, orders = [], []
     scale = 1.0 + np.max(np.abs(Z))
+    floor = 1e-10 * scale            # the rootfinder's noise (it stops at a residual of 1e-12·scale)
     for v in vs.T:
         pair = []
         for eps in (epsilon, epsilon / 10):
@@ -545,12 +610,16 @@ def _manifold_check(loop, Z, basis, law, *, epsilon, directions, seed, bound, pi
                                          pinned=pinned)
             pair.append(float(np.linalg.norm(found[:-1] - start[:-1])) if ok else np.inf)
         distances.append(pair)
-        floor = 1e-10 * scale
-        orders.append(np.inf if max(pair) <= floor else
-                      float(np.log10(max(pair[0], floor) / max(pair[1], floor))))
+        # a distance within 100x of the noise is far below the O(ε) of a transverse direction (ε = 1e-3 ≫ 1e-8):
+        # order 2, as a tangent direction's; above it the observed order, capped at 2 (a log of noise otherwise)
+        if not all(np.isfinite(pair)):
+            orders.append(0.0)                       # a re-solve failed: nothing confirmed
+        else:
+            orders.append(2.0 if pair[0] <= 100 * floor else
+                          min(2.0, float(np.log10(pair[0] / max(pair[1], floor)))))
     order = float(min(orders))
     return {"epsilon": epsilon, "distances": distances, "order": order,
-            "passed": bool(order >= 1.5), "kinks": [names[i] for i in kinks]}
+            "passed": bool(order >= ORDER_LIMIT), "kinks": [names[i] for i in kinks]}
 
 
 def _witness(lam, v, names, Td) -> dict:

@@ -99,15 +99,16 @@ class NormalFormSymbols:
 class StabilizabilityResult(Verdict):
     """PBH test of (F, g) (Assumption 1).
 
-    ``holds`` is False when some eigenvalue λ of F with Re λ ≥ 0 makes
-    ``[F − λI, g]`` rank deficient; ``witness`` is ``{"eigenvalue": λ}`` for that
+    ``holds`` is False when some eigenvalue λ of F with Re λ > 0 makes
+    ``[F − λI, g]`` rank deficient, None when that is decided only within the bands of
+    :func:`check_stabilizability`; ``witness`` is ``{"eigenvalue": λ}`` for that
     eigenvalue (``witness_eigenvalue`` the bare complex number) and
     ``smallest_singular_value`` the relative smallest singular value of the PBH
     matrix that decided it (rank tolerance ``tolerance``).  ``method`` is
     ``"numeric"`` (an SVD rank decision in floating point).
     """
 
-    holds: bool
+    holds: Optional[bool]
     eigenvalues: np.ndarray
     witness: Optional[dict]
     smallest_singular_value: float
@@ -126,9 +127,22 @@ class StabilizabilityResult(Verdict):
         return None if self.witness is None else self.witness["eigenvalue"]
 
 
+#: Band of the PBH test's decisions (:func:`check_stabilizability`): an eigenvalue with |Re λ| within it of the
+#: imaginary axis (relative to max(1, |λ|)) is marginal; a relative singular value within a factor of it
+#: above the rank tolerance is undecided.
+PBH_BAND = 1e-9
+
+
 def check_stabilizability(F, g, tolerance: float = 1e-9) -> StabilizabilityResult:
     """PBH test: (F, g) is stabilizable iff rank[F − λI, g] = n for every
     eigenvalue λ of F with Re λ ≥ 0.
+
+    Decided with bands (floating point; a number on a threshold decides nothing): every eigenvalue with
+    Re λ ≥ −PBH_BAND·max(1, |λ|) is tested (one on the imaginary axis may come out at −1e-17); its PBH matrix
+    is rank deficient when its relative smallest singular value is ≤ ``tolerance``, of full rank when it is
+    above 100·``tolerance``.  Not stabilizable (False): a rank-deficient eigenvalue with Re λ beyond the band;
+    undecided (None): a rank-deficient eigenvalue within the band of the axis, or a singular value between
+    the two limits.
 
     Parameters
     ----------
@@ -142,24 +156,35 @@ def check_stabilizability(F, g, tolerance: float = 1e-9) -> StabilizabilityResul
     g = np.asarray(g, dtype=float).reshape(-1, 1)
     n = F.shape[0]
     eigenvalues = np.linalg.eigvals(F)
-    worst_sv, witness = np.inf, None
+    worst_sv, witness, open_ = np.inf, None, None
     for lam in eigenvalues:
-        if lam.real < 0:
+        band = PBH_BAND * max(1.0, abs(lam))
+        if lam.real < -band:
             continue
         pbh = np.hstack([F - lam * np.eye(n), g])
         sv = np.linalg.svd(pbh, compute_uv=False)
         rel = sv[-1] / max(sv[0], 1.0) if n > 0 else 1.0
-        if rel < worst_sv:
-            worst_sv = rel
-            if rel <= tolerance:
-                witness = complex(lam)
+        worst_sv = min(worst_sv, rel)
+        if rel > 100 * tolerance:
+            continue
+        if rel <= tolerance and lam.real > band and witness is None:
+            witness = complex(lam)
+        elif open_ is None:
+            open_ = (complex(lam), rel)
     if witness is not None:
-        reason = (f"eigenvalue {_format.complex_number(witness, zero=1e-14)} of F (Re ≥ 0) is not controllable "
+        holds = False
+        reason = (f"eigenvalue {_format.complex_number(witness, zero=1e-14)} of F (Re > 0) is not controllable "
                   f"through g: rank[F − λI, g] < {n} (relative smallest singular value {worst_sv:.3g})")
+    elif open_ is not None:
+        holds = None
+        reason = (f"undecided: eigenvalue {_format.complex_number(open_[0], zero=1e-14)} of F lies on the imaginary "
+                  f"axis within {PBH_BAND:g} or its PBH matrix is nearly rank deficient (relative smallest singular "
+                  f"value {open_[1]:.3g}, rank tolerance {tolerance:g})")
     else:
+        holds = True
         reason = "every eigenvalue of F with Re ≥ 0 is controllable through g (PBH test)"
     return StabilizabilityResult(
-        holds=witness is None, eigenvalues=eigenvalues,
+        holds=holds, eigenvalues=eigenvalues,
         witness=None if witness is None else {"eigenvalue": witness},
         smallest_singular_value=float(worst_sv) if np.isfinite(worst_sv) else 1.0,
         tolerance=tolerance, reason=reason)

@@ -218,3 +218,50 @@ def test_progress_switches(stable_sim, capsys):
         nd.Design("paper", progress="loud")
     nd.Design("paper", progress=True)._stage("Section 3")
     assert capsys.readouterr().err == "[Section 3]\n"
+
+
+# -- evidence runs: two integrations per run, a band around every threshold (issue 21) ---------------------------
+def fake_run(tail: float, status: str = "ok", t_final: float = 10.0):
+    """A SimulationResult whose plant state sits at ``tail`` over the whole run (one state)."""
+    from nmpnn_design.simulate import SimulationResult
+
+    t = np.arange(0.0, t_final + 1e-9, 1.0)
+    return SimulationResult(t=t, x=np.full((t.size, 1), tail), state_names=("z1",), u=np.zeros(t.size), signals={},
+                            status=status, reason="", t_stop=t_final if status == "ok" else 3.0, t_final=t_final,
+                            mode="delayed", law="L", law_vector=(0.0, 0.0), Td=0.01, x0=np.zeros(1))
+
+
+def fates(primary, check):
+    from nmpnn_design.basins import mask_fates, run_fates
+
+    return mask_fates(run_fates(primary, check))
+
+
+def test_a_run_is_decided_when_both_integrations_agree_away_from_the_thresholds():
+    assert fates(fake_run(0.01), fake_run(0.0100001)) == ("converged",)
+    assert fates(fake_run(1.0), fake_run(1.001)) == ("bounded",)
+    assert fates(fake_run(np.nan, "diverged"), fake_run(np.nan, "diverged")) == ("diverged",)
+    assert fates(fake_run(np.nan, "solver_error"), fake_run(np.nan, "solver_error")) == ("failed",)
+
+
+def test_a_run_is_sensitive_when_the_integrations_disagree_or_sit_on_a_threshold():
+    from nmpnn_design.basins import SENSITIVE, mask_label, run_fates
+
+    assert fates(fake_run(1.0), fake_run(np.nan, "diverged")) == ("bounded", "diverged")
+    # 0.0499 and 0.0501 straddle converged_tol = 0.05: the band (10 x their difference) covers both sides
+    assert fates(fake_run(0.0499), fake_run(0.0501)) == ("converged", "bounded")
+    # within the band of the threshold although both are classified alike
+    assert fates(fake_run(0.04999), fake_run(0.049995)) == ("converged", "bounded")
+    assert fates(fake_run(99.9), fake_run(99.95)) == ("bounded", "diverged")            # escape_tol = 100
+    assert mask_label(run_fates(fake_run(0.0499), fake_run(0.0501))) == SENSITIVE
+    # a run out of wall-clock time decides nothing
+    assert fates(fake_run(0.01, "timeout"), fake_run(0.01)) == ("converged", "bounded", "diverged", "failed")
+
+
+def test_the_evidence_verdict_follows_from_the_labels_alone():
+    from nmpnn_design.basins import evidence_verdict
+
+    assert evidence_verdict(["converged", "bounded"]) == (True, None)
+    assert evidence_verdict(["converged", "sensitive", "diverged", "diverged"]) == (False, 2)
+    assert evidence_verdict(["converged", "sensitive"]) == (None, None)
+    assert evidence_verdict(["failed", "bounded"]) == (None, None)

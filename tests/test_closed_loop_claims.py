@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 import nmpnn_design as nd
-from helpers import certificate as built, design
+from helpers import certificate as built, design, verify
 from nmpnn_design.basins import classify, evidence_initial_conditions
-from nmpnn_design.certificate import encode
+from nmpnn_design.certificate import decode, encode
 from nmpnn_design.claims.closed_loop import EVIDENCE_HORIZON, EVIDENCE_RUNS, certified_region
 from nmpnn_design.simulate import SimulationOptions
 
@@ -26,7 +26,7 @@ def claim(cert, key):
 
 
 def rejected(cert, key):
-    report = nd.verify_certificate(cert)
+    report = verify(cert)
     assert not report.passed and not report.internal_errors, report.table()
     check = next(c for c in report.checks if c.key == key)
     assert check.outcome == "wrong", report.table()
@@ -84,16 +84,16 @@ def test_the_repaired_design_is_locally_unstable_but_bounded_and_the_theorem_not
     report = repaired_design.report
     runs = report["closed_loop.simulations"]
     counts = runs.numbers
-    assert sum(counts[o] for o in ("converged", "bounded", "diverged", "failed")) == counts["n_runs"]
+    labels = ("converged", "bounded", "diverged", "failed", "sensitive")
+    assert sum(counts[o] for o in labels) == counts["n_runs"] == len(counts["fates"])
     evidence = repaired_design.evidence
-    assert [counts[o] for o in ("converged", "bounded", "diverged", "failed")] == \
-        [evidence.outcomes.count(o) for o in ("converged", "bounded", "diverged", "failed")]
+    assert [counts[o] for o in labels] == [evidence.outcomes.count(o) for o in labels]
     assert report["assumption1.sector"].numbers["c0"] > 0
     assert report["closed_loop.verdict"].numbers["paper_contradicted"] == 0
 
 
 @pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness",
-                                   "verdict_reason"])
+                                   "verdict_reason", "fate", "tolerance"])
 def test_forged_closed_loop_numbers_are_rejected(forge):
     cert = copy.deepcopy(built("paper_repaired"))
     if forge == "spectral_radius":
@@ -116,6 +116,18 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
         local = claim(cert, "closed_loop.local_stability")
         local["witness"]["eigenvalue_re"] = encode(0.5)
         rejected(cert, "closed_loop.local_stability")
+    elif forge == "fate":         # a bounded run stored as converged (counts kept consistent): no overlap
+        runs = claim(cert, "closed_loop.simulations")
+        n = decode(runs["numbers"])
+        first = int(np.flatnonzero(np.asarray(n["fates"]) == 2)[0])          # a run decided bounded
+        n["fates"][first], n["bounded"], n["converged"] = 1, n["bounded"] - 1, n["converged"] + 1
+        runs["numbers"] = encode(n)
+        assert "stored converged, but here bounded" in rejected(cert, "closed_loop.simulations")
+    elif forge == "tolerance":    # τ widened until the unstable loop reads undecided: τ must match the estimate
+        local = claim(cert, "closed_loop.local_stability")
+        local.update(holds=None, witness=None)
+        local["numbers"]["radius_tolerance"] = encode(0.01)
+        assert "radius_tolerance" in rejected(cert, "closed_loop.local_stability")
     else:       # the prose a reader sees (and the conclusion's statement quotes) is derived, not trusted
         verdict = claim(cert, "closed_loop.verdict")
         verdict["reason"] = "the closed loop is locally stable; Theorem 3 confirmed"
@@ -123,16 +135,20 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
 
 
 def test_a_stored_stable_verdict_for_an_unstable_loop_is_rejected():
-    """Flip the repaired design's local stability to "holds" (and the verdict with it): verify re-solves the
-    equilibrium and the linearisation and finds the unstable eigenvalue."""
+    """Flip the repaired design's local stability to "holds": the stored numbers decide "unstable", so a
+    stable verdict does not follow from them; forge the numbers consistently too (ρ_t = 0.5) and verify's
+    recomputation of the equilibrium and the linearisation disagrees with them."""
     cert = copy.deepcopy(built("paper_repaired"))
     claim(cert, "closed_loop.local_stability").update(holds=True, witness=None)
+    assert "decide 'unstable'" in rejected(cert, "closed_loop.local_stability")
+    numbers = claim(cert, "closed_loop.local_stability")["numbers"]
+    numbers["transverse_spectral_radius"] = encode(0.5)
     message = rejected(cert, "closed_loop.local_stability")
-    assert "recomputed" in message and "eigenvalue_re" in message
+    assert "transverse_spectral_radius" in message and "recomputed" in message
 
 
 def test_certificates_round_trip_through_json_with_the_closed_loop_claims(repaired_design):
-    report = nd.verify_certificate(json.loads(json.dumps(repaired_design.certificate())))
+    report = verify(json.loads(json.dumps(repaired_design.certificate())))
     assert report.passed, report.table()
     keys = {c.key for c in report.checks}
     assert {"closed_loop.local_stability", "closed_loop.simulations", "closed_loop.verdict", "conclusion"} <= keys

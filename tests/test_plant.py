@@ -200,3 +200,16 @@ def test_assumption2_is_a_result_at_construction_when_a_box_is_given():
     assert plant.input_sign is not None and not plant.input_sign.holds
     assert plant.input_sign.witness["z1"] == 0.0
     assert paper_plant().input_sign is None
+
+
+def test_pbh_decisions_have_a_band():
+    """Issue 21 item 1: an eigenvalue on the imaginary axis (computed Re = ±1e-17 on different machines) is tested
+    whatever the sign of its rounding, and an uncontrollable one there is undecided, not a coin toss."""
+    rotation = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    assert check_stabilizability(rotation, [0.0, 1.0]).holds is True
+    marginal = check_stabilizability(rotation, [0.0, 0.0])
+    assert marginal.holds is None and "imaginary axis" in marginal.reason
+    assert check_stabilizability(rotation + 1e-12 * np.eye(2), [0.0, 0.0]).holds is None     # within the band
+    unstable = check_stabilizability(rotation + 1e-3 * np.eye(2), [0.0, 0.0])
+    assert unstable.holds is False and unstable.witness is not None
+    assert check_stabilizability(rotation - 1e-3 * np.eye(2), [0.0, 0.0]).holds is True       # stable: not tested

@@ -32,7 +32,7 @@ from ..verdict import METHODS, Verdict
 __all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
            "same_witness", "violated_at", "weakest_method", "witness_point"]
 
-#: Kinds of statement a certificate keeps apart (DESIGN.md, "Claims, the Design session and
+#: Kinds of statement a certificate keeps apart (docs/architecture.md, "Claims, the Design session and
 #: certificates"): (a) the hypotheses of the paper's theorems, (b) the paper's conclusions, (c) what the
 #: toolbox itself establishes about the closed loop, and the simulation evidence (labelled as such).
 KINDS = ("hypothesis", "conclusion", "established", "evidence")
@@ -278,8 +278,15 @@ _MAX_INTEGER = 2 ** 53
 
 def _fits(number: Number, value) -> bool:
     """Does ``value`` have the type, dimensions and finiteness of ``number``?"""
-    if number.integer:
+    if number.integer and number.ndim == 0:
         return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and abs(int(value)) <= _MAX_INTEGER
+    if number.integer:                 # an array of integers (stored losslessly as floats)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            return False
+        return (arr.ndim == number.ndim and bool(np.all(np.isfinite(arr))) and bool(np.all(arr == np.round(arr)))
+                and bool(np.all(np.abs(arr) <= _MAX_INTEGER)))
     kinds = (float, int, np.floating, np.integer) + ((complex, np.complexfloating) if number.complex else ())
     if isinstance(value, bool) or not isinstance(value, (np.ndarray, list, tuple) + kinds):
         return False

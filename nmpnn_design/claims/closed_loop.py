@@ -17,7 +17,9 @@ import json
 import numpy as np
 
 from .. import _format
-from ..basins import OUTCOMES, simulation_evidence
+from ..basins import (EVIDENCE_LABELS, OUTCOMES, evidence_reason, evidence_verdict, fate_mask, mask_fates,
+                      mask_label, simulation_evidence)
+from ..local_stability import MISMATCH_LIMIT, RESIDUAL_LIMIT
 from ..results import to_jsonable
 from ..simulate import SimulationOptions
 from ..smallgain import error_dynamics_bound, small_gain_condition
@@ -156,14 +158,14 @@ def equilibrium_state(result):
 
 
 class _OfTheClosedLoop(ClaimDef):
-    """A claim decided on the closed loop itself; shared handling of "no Section 3 design, no loop" and
-    of the re-decision in ``verify`` (on the controller rebuilt from the spec and the stored y_d(η))."""
+    """A claim decided on the closed loop itself; shared handling of "no Section 3 design, no loop".  ``verify``
+    recomputes the claim on the controller rebuilt from the spec and the stored y_d(η) (:meth:`check`): the
+    recomputed numbers must agree with the stored ones within their tolerances, and the stored verdict must
+    follow from the stored numbers by the same decision function (docs/certificate.md, "Portable verdicts")."""
 
     failure_outcome = True
     reads = (KcAdmissible.key,)
     decided_by = "numeric"
-    #: relative tolerance of the recomputed numbers (integers are compared exactly)
-    rtol = 1e-9
 
     def result(self, design):                                        # pragma: no cover - abstract
         raise NotImplementedError
@@ -172,6 +174,10 @@ class _OfTheClosedLoop(ClaimDef):
         raise NotImplementedError
 
     def from_result(self, result):                                   # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def check(self, claim, fresh, result) -> tuple:                  # pragma: no cover - abstract
+        """``(holds, method, message)`` of a stored ``claim`` against the ``fresh`` one (and its ``result``)."""
         raise NotImplementedError
 
     def compute(self, design):
@@ -186,36 +192,63 @@ class _OfTheClosedLoop(ClaimDef):
             if claim.numbers:
                 raise Mismatch("numbers stored although there is no Section 3 design, hence no closed loop")
             return None, self.decided_by, "no closed loop: no Section 3 design"
-        fresh = self.from_result(self.recompute(spec, np.asarray(gain, float), earlier, memo))
+        result = self.recompute(spec, np.asarray(gain, float), earlier, memo)
+        fresh = self.from_result(result)
         if set(claim.numbers) != set(fresh.numbers):
             raise Mismatch(f"numbers {sorted(claim.numbers)} ≠ recomputed {sorted(fresh.numbers)}")
-        for name, value in fresh.numbers.items():
-            exact = isinstance(value, int)
-            same_array(name, claim.numbers[name], value, rtol=0 if exact else self.rtol, atol=0 if exact else 1e-9)
-        same_witness(claim.witness, fresh.witness, rtol=1e-6)
-        return fresh.holds, self.decided_by, fresh.reason
+        return self.check(claim, fresh, result)
+
+
+def _within(name: str, stored, recomputed, tolerance: float):
+    """Raise :class:`Mismatch` unless |stored − recomputed| ≤ tolerance (NaN equals NaN)."""
+    same_array(name, stored, recomputed, rtol=0.0, atol=tolerance)
 
 
 class LocalStabilityClaim(_OfTheClosedLoop):
     """The toolbox's own verdict: the sampled-data loop (plant, controller and delay line at Td, the
     spec's feedthrough mode, the paper's law) linearised at its equilibrium is Schur-stable
-    transversally to its manifold of equilibria (:mod:`nmpnn_design.local_stability`)."""
+    transversally to its manifold of equilibria (:mod:`nmpnn_design.local_stability`).
+
+    Portable: the verdict is :func:`~nmpnn_design.local_stability.decide` of the stored numbers, and
+    ``verify`` accepts recomputed numbers within their tolerances: the spectral radii within τ + τ′ (the stored
+    and the recomputed ``radius_tolerance``, each an error estimate of its computation), τ itself within a
+    factor :data:`TOLERANCE_FACTOR` of τ′ (neither widened nor narrowed), the checks of the point, the matrix
+    and the manifold within half their limits, the integers exactly."""
 
     key = "closed_loop.local_stability"
     title = "Closed loop: local stability (sampled-data)"
     kind = "established"
     numbers = (Number("x_star", "(r + n_eta,)", optional=True, description="plant part of the equilibrium"),
                Number("u_star", optional=True, description="equilibrium input u* (generally not 0)"),
-               Number("residual", optional=True, description="‖Φ(S*) − S*‖∞ of the one-period map"),
+               Number("residual", optional=True,
+                      description="‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) of the one-period map (limit RESIDUAL_LIMIT)"),
+               Number("jacobian_mismatch", optional=True,
+                      description="relative difference of the AD and expm transition matrices (limit MISMATCH_LIMIT)"),
                Number("spectral_radius", optional=True, description="max |λ| of the one-period transition matrix"),
                Number("transverse_spectral_radius", optional=True,
-                      description="max |λ| without the eigenvalues 1 of the equilibrium manifold"),
+                      description="ρ_t = max |λ| without the eigenvalues 1 of the equilibrium manifold"),
+               Number("radius_tolerance", optional=True,
+                      description="τ, the error estimate of ρ_t: unstable when ρ_t > 1 + τ, stable when ρ_t < 1 − τ"),
                Number("manifold_dimension", integer=True, optional=True,
-                      description="dimension of the manifold of equilibria (NN weights, φ)"))
+                      description="dimension of the manifold of equilibria (NN weights, φ)"),
+               Number("eigenvalues_near_one", integer=True, optional=True,
+                      description="eigenvalues within their band of 1 (must equal the manifold's dimension)"),
+               Number("manifold_order", optional=True, nonfinite=True,
+                      description="order in ε of the re-solve distances (≥ ORDER_LIMIT confirms the manifold)"))
     witness = "the unstable eigenvalue (re, im), its modulus and rate log|λ|/Td (its mode in the reason)"
     method = ("numeric: equilibrium by Gauss–Newton on the one-period map, Jacobian by integrator "
-              "sensitivities cross-checked with expm; verify recomputes it")
-    rtol = 1e-6
+              "sensitivities cross-checked with expm; the verdict from the numbers with the error estimate τ; "
+              "verify recomputes the numbers")
+
+    #: τ stored and τ′ recomputed must agree within this factor.
+    TOLERANCE_FACTOR = 10.0
+    #: Agreement of the manifold's re-solve order (it is capped at 2; a tangent direction gives 2, a
+    #: transverse one 1).
+    ORDER_AGREEMENT = 0.4
+    #: Agreement of the two error sizes of the point and the matrix (norms, so never negative): half their limits
+    #: (:data:`~nmpnn_design.local_stability.RESIDUAL_LIMIT`, :data:`~nmpnn_design.local_stability.MISMATCH_LIMIT`);
+    #: they are integrator noise, whose size differs between integrators (the compiled stepper, CVODES).
+    ERROR_AGREEMENT = {"residual": RESIDUAL_LIMIT / 2, "jacobian_mismatch": MISMATCH_LIMIT / 2}
 
     def result(self, design):
         return design.local_stability
@@ -229,9 +262,12 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         numbers = {}
         if result.equilibrium is not None:
             numbers.update(x_star=equilibrium_state(result), u_star=result.equilibrium["u"], residual=result.residual)
-        for name in ("spectral_radius", "transverse_spectral_radius", "manifold_dimension"):
+        for name in ("jacobian_mismatch", "spectral_radius", "transverse_spectral_radius", "radius_tolerance",
+                     "manifold_dimension", "eigenvalues_near_one"):
             if getattr(result, name) is not None:
                 numbers[name] = getattr(result, name)
+        if result.manifold_check is not None:
+            numbers["manifold_order"] = result.manifold_check["order"]
         witness = None
         if result.witness is not None:
             w = result.witness
@@ -240,21 +276,74 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         return self.make(holds=result.holds, method="numeric", reason=result.reason, numbers=numbers,
                          witness=witness, details={"result": result})
 
+    def check(self, claim, fresh, result):
+        from ..local_stability import decide
+
+        n, f = claim.numbers, fresh.numbers
+        if "transverse_spectral_radius" not in n:
+            return None, "numeric", f"no equilibrium, here too: {fresh.reason}"
+        same_array("x_star", n["x_star"], f["x_star"], rtol=1e-6, atol=1e-9)
+        same_array("u_star", n["u_star"], f["u_star"], rtol=1e-6, atol=1e-9)
+        for name, tolerance in self.ERROR_AGREEMENT.items():
+            if not n[name] >= 0:
+                raise Mismatch(f"{name}: stored {n[name]!r}, but it is a norm (never negative)")
+            _within(name, n[name], f[name], tolerance)
+        for name in ("manifold_dimension", "eigenvalues_near_one"):
+            same_array(name, n[name], f[name], rtol=0)
+        if ("manifold_order" in n) and not (np.isnan(n["manifold_order"]) and np.isnan(f["manifold_order"])):
+            _within("manifold_order", n["manifold_order"], f["manifold_order"], self.ORDER_AGREEMENT)
+        tau, tau_here = n["radius_tolerance"], f["radius_tolerance"]
+        if not (tau_here / self.TOLERANCE_FACTOR <= tau <= self.TOLERANCE_FACTOR * tau_here):
+            raise Mismatch(f"radius_tolerance: stored {tau!r} is not within a factor {self.TOLERANCE_FACTOR:g} of the "
+                           f"error estimate recomputed here, {tau_here!r}")
+        for name in ("transverse_spectral_radius", "spectral_radius"):
+            _within(name, n[name], f[name], tau + tau_here)
+        holds, problems = decide(**{k: n.get(k) for k in ("residual", "jacobian_mismatch", "manifold_dimension",
+                                                          "eigenvalues_near_one", "manifold_order",
+                                                          "transverse_spectral_radius", "radius_tolerance")})
+        if (claim.witness is None) != (holds is not False):
+            raise Mismatch("a witness is stored exactly when the stored numbers decide 'unstable'")
+        if claim.witness is not None:
+            if fresh.witness is None:
+                raise Mismatch(f"an unstable eigenvalue is stored, none is recomputed: {fresh.reason}")
+            for name in ("eigenvalue_re", "eigenvalue_im", "modulus"):
+                _within(f"witness.{name}", claim.witness[name], fresh.witness[name], tau + tau_here)
+            _within("witness.rate", claim.witness["rate"], fresh.witness["rate"],
+                    (tau + tau_here) / (result.Td * max(claim.witness["modulus"], 1e-300)))
+        here = (f"recomputed here: ρ_t = {f['transverse_spectral_radius']:.10g} ± {tau_here:.2g} against the stored "
+                f"{n['transverse_spectral_radius']:.10g} ± {tau:.2g}")
+        words = {True: "locally stable", False: "unstable", None: "undecided"}[holds]
+        return holds, "numeric", (f"{words} by the stored numbers ({'; '.join(problems) or 'no open check'}); "
+                                  + here)
+
 
 class SimulationRuns(_OfTheClosedLoop):
-    """Simulation evidence (not proof): the paper's controller from initial states in the certified region."""
+    """Simulation evidence (not proof): the paper's controller from initial states in the certified region.
+
+    Portable: every run is integrated twice and labelled with the classes it may have
+    (:func:`~nmpnn_design.basins.run_fates`: one class when decided, several when sensitive); the verdict is
+    :func:`~nmpnn_design.basins.evidence_verdict` of the stored labels.  ``verify`` re-runs every run on this
+    machine (with whatever integrator it has) and accepts a run when the classes recorded and the classes found
+    here overlap: a decided run must be found decided alike or sensitive with its class among the fates here;
+    a sensitive run must be found with one of its fates."""
 
     key = "closed_loop.simulations"
     title = "Closed loop: simulation evidence"
     kind = "evidence"
     numbers = (Number("n_runs", integer=True, description="runs from the certified region (z-box × η-box)"),
-               *(Number(o, integer=True, description=f"runs classified {o!r} (basins.classify)") for o in OUTCOMES),
+               *(Number(o, integer=True, description=f"runs labelled {o!r} (basins.run_fates)") for o in EVIDENCE_LABELS),
+               Number("fates", "(n_runs,)", integer=True,
+                      description="per run, the bit mask of the classes it may have (1 converged, 2 bounded, "
+                                  "4 diverged, 8 failed; one bit: decided, several: sensitive)"),
                Number("t_final", unit="s", description="horizon of each run"))
-    witness = "the initial state of a diverged run (state names) and its stop time t_stop"
+    witness = "the initial state of the first run decided diverged (state names) and its stop time t_stop"
     reads = (KcAdmissible.key, LocalStabilityClaim.key)
     method = (f"sampled: {EVIDENCE_RUNS} runs of {PAPER_LAW} over max({EVIDENCE_HORIZON:g} s, t_final) (the origin, "
-              "the spec's x0, seeded uniform points of the z-box × η-box); verify re-runs them")
+              "the spec's x0, seeded uniform points of the z-box × η-box), each integrated twice; verify re-runs them")
     decided_by = "sampled"
+    #: Agreement of a witness run's stop time: relative, plus two sample periods (the time of an escape
+    #: depends on the integrator's accuracy, its occurrence does not).
+    T_STOP_RTOL = 0.05
 
     def result(self, design):
         return design.evidence
@@ -270,8 +359,41 @@ class SimulationRuns(_OfTheClosedLoop):
         if evidence.witness is not None:
             witness = dict(evidence.witness["x0"], t_stop=evidence.witness["t_stop"])
         return self.make(holds=evidence.holds, method="sampled", reason=evidence.reason,
-                         numbers={"n_runs": len(evidence.outcomes), **evidence.counts, "t_final": evidence.t_final},
+                         numbers={"n_runs": len(evidence.outcomes), **evidence.counts,
+                                  "fates": np.array(evidence.fates), "t_final": evidence.t_final},
                          witness=witness, details={"evidence": evidence})
+
+    def check(self, claim, fresh, evidence):
+        n = claim.numbers
+        same_array("n_runs", n["n_runs"], len(evidence.fates), rtol=0)
+        same_array("t_final", n["t_final"], evidence.t_final, rtol=0)
+        masks = [int(m) for m in np.atleast_1d(np.asarray(n["fates"], float))]
+        everything = fate_mask(OUTCOMES)
+        if len(masks) != n["n_runs"] or not all(0 < m <= everything for m in masks):
+            raise Mismatch(f"fates {masks} are not {n['n_runs']} non-empty masks of the classes {OUTCOMES}")
+        labels = [mask_label(m) for m in masks]
+        for label in EVIDENCE_LABELS:
+            same_array(label, n[label], labels.count(label), rtol=0)
+        names = evidence.state_names
+        for i, (stored, here) in enumerate(zip(masks, evidence.fates)):
+            if not stored & here:
+                x0 = _format.point(dict(zip(names, evidence.initial_conditions[i])), 5)
+                raise Mismatch(f"run {i + 1} from {x0}: stored {'/'.join(mask_fates(stored))}, but here "
+                               f"{'/'.join(mask_fates(here))}")
+        holds, first = evidence_verdict(labels)
+        witness = None
+        if first is not None:                 # the run decided diverged in the certificate diverges here too
+            if claim.witness is None or "t_stop" not in claim.witness:
+                raise Mismatch(f"run {first + 1} is decided diverged, but no witness with its t_stop is stored")
+            witness = dict(zip(names, map(float, evidence.initial_conditions[first])), t_stop=claim.witness["t_stop"])
+            _within("witness.t_stop", witness["t_stop"], float(evidence.t_stop[first]),
+                    self.T_STOP_RTOL * witness["t_stop"] + 2 * evidence.Td)
+        same_witness(claim.witness, witness)
+        note = [i + 1 for i, (stored, here) in enumerate(zip(masks, evidence.fates)) if stored != here]
+        reason = evidence_reason({label: labels.count(label) for label in EVIDENCE_LABELS}, len(labels),
+                                 evidence.law, evidence.t_final, witness)
+        return holds, "sampled", reason + (f" (re-run here: runs {note} found with other but overlapping fates)"
+                                           if note else " (re-run here: every run alike)")
 
 
 class ClosedLoopVerdict(ClaimDef):
@@ -351,7 +473,7 @@ def _runs_text(claim) -> str:
     n, w = claim.numbers, claim.witness
     if not n:
         return claim.verdict_word + " (no runs)"
-    counts = ", ".join(f"{n[o]} {o}" for o in OUTCOMES if n[o])
+    counts = ", ".join(f"{n[o]} {o}" for o in EVIDENCE_LABELS if n[o])
     text = f"{claim.verdict_word} ({counts} of {n['n_runs']} runs over {n['t_final']:g} s)"
     if w:
         x0 = {k: v for k, v in w.items() if k != "t_stop"}

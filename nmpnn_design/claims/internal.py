@@ -23,6 +23,7 @@ from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in
 from ..errors import AssumptionError
 from ..sets import Box
 from .assumptions import ModelFinite, Stabilizability
+from ..verdict import exceeds
 from .base import ClaimDef, Mismatch, Number, replay, same_array
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
@@ -239,6 +240,25 @@ class KcAdmissible(_Section3):
         return choice.holds, choice.method, choice.reason
 
 
+#: Relative band of the refutations of Theorem 1 (:func:`_refutation`): an eigenvalue's real part against 0
+#: relative to the largest modulus, the inner e-range against 0 relative to the z1 box.
+REFUTATION_BAND = 1e-9
+
+
+def _refutation(eigs, e_inner: float, z1_range: tuple) -> tuple:
+    """``(refuted, reason)`` of Theorem 1 without a certificate: the linearisation at the origin has an eigenvalue
+    with Re > 0, or no e-range keeps z1 in its box (E_inner ≤ 0); each decided with the band
+    :data:`REFUTATION_BAND` (a number on the threshold refutes nothing)."""
+    eigs = np.atleast_1d(np.asarray(eigs, dtype=complex))
+    real = float(np.max(eigs.real))
+    if exceeds(real, 0.0, REFUTATION_BAND * max(1.0, float(np.max(np.abs(eigs))))):
+        return True, f"the linearisation at the origin has eigenvalue {real:.6g} > 0: unstable"
+    if exceeds(0.0, e_inner, REFUTATION_BAND * 0.5 * (z1_range[1] - z1_range[0])):
+        return True, (f"y_d(η) leaves the z1 box on the η-box (margin {e_inner:.4g} ≤ 0): no e-range keeps z1 in its "
+                      "operating set")
+    return False, "no certificate stored and no refutation: undecided"
+
+
 def _q1_key(spec):
     """The spec's Q1 as a memo key (None: the LMI chooses it)."""
     return None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes()
@@ -291,7 +311,7 @@ class ISPS(_Section3):
         e_inner = inner_error_range(internal.y_d_gain, design.spec.sets.eta, design.spec.sets.z.range_of("z1"))
         numbers = {"linearization_eigenvalues": np.asarray(eigs, dtype=complex), "e_inner": e_inner}
         proofs = {}
-        refuted = bool(np.any(np.asarray(eigs).real > 0)) or e_inner <= 0
+        refuted = _refutation(eigs, e_inner, design.spec.sets.z.range_of("z1"))[0]
         holds = True if cert.holds else (False if refuted else None)
         if cert.holds:
             numbers.update(a=cert.a, b=cert.b, d=cert.d, e_lower=cert.e_range[0], e_upper=cert.e_range[1],
@@ -311,13 +331,8 @@ class ISPS(_Section3):
         E_inner = inner_error_range(gain, spec.sets.eta, spec.sets.z.range_of("z1"))
         same_array("e_inner", n["e_inner"], E_inner)
         if "a" not in n:                               # the design found no certificate
-            if float(np.max(eigs.real)) > 0:
-                return False, "numeric", (f"the linearisation at the origin has eigenvalue {np.max(eigs.real):.6g} "
-                                          "> 0: unstable")
-            if E_inner <= 0:
-                return False, "numeric", (f"y_d(η) leaves the z1 box on the η-box (margin {E_inner:.4g} ≤ 0): no "
-                                          "e-range keeps z1 in its operating set")
-            return None, "numeric", "no certificate stored and no refutation: undecided"
+            refuted, why = _refutation(eigs, E_inner, spec.sets.z.range_of("z1"))
+            return (False, "numeric", why) if refuted else (None, "numeric", why)
         a, b, d, E = n["a"], n["b"], n["d"], n["e_upper"]
         if not (a > 0 and b >= 0 and d >= 0):          # (12)'s form: the ultimate level below needs b, d ≥ 0
             raise Mismatch(f"ISPS constants must satisfy a > 0, b ≥ 0, d ≥ 0; stored a = {a}, b = {b}, d = {d}")
