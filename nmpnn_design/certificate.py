@@ -1,18 +1,18 @@
 """Certificates: the versioned JSON record of one design, claim by claim.
 
-Schema ``nmpnn-design-certificate`` version 3 (documented in ``docs/certificate.md``; its JSON
+Schema ``nmpnn-design-certificate`` version 4 (documented in ``docs/certificate.md``; its JSON
 Schema, generated from the claims registry by :func:`certificate_schema`, is
 ``docs/certificate.schema.json``)::
 
     {
-      "schema": "nmpnn-design-certificate", "schema_version": 3,
+      "schema": "nmpnn-design-certificate", "schema_version": 4,
       "created": ISO time, "toolbox_version": str, "versions": {package: version},
       "spec": {... the spec as a TOML-equivalent dict ...},
       "plant_hash": sha256 of the plant's symbolic expressions,
       "graph": {claim key: [hypothesis keys]},
       "claims": [ {"key", "title", "kind", "hypotheses", "holds" (true/false/null), "method",
                    "reason", "numbers": {name: lossless}, "witness": {name: lossless} | null,
-                   "proofs": {name: stored branch-and-bound proof}, "details": {...}} ],
+                   "proofs": {name: stored branch-and-bound proof}} ],
       "conclusion": {(a) hypotheses, (b) the paper's conclusions, (c) the toolbox's own verdicts and
                      the simulation evidence, "paper_contradicted", "statement"}
     }
@@ -20,9 +20,10 @@ Schema, generated from the claims registry by :func:`certificate_schema`, is
 *Lossless* numbers are ``{"value": readable, "hex": float.hex}`` (arrays: nested lists of
 both plus ``"shape"``; complex: ``{"re": lossless, "im": lossless}``).  The verifier reads the
 hex form and rejects a file whose readable value disagrees with it (tampering with either is
-detected).  Older versions are recognised and refused with a message naming the version: version 1
-files (toolbox 0.1) carry no dependency graph and no stored proofs, version 2 files (0.2) no
-model-validity claim, no closed-loop verdicts of the toolbox and no conclusion section.
+detected).  A claim stores what ``verify`` checks and nothing else: no diagnostics (the design's
+own :class:`~nmpnn_design.design.DesignReport` has them), and its proofs in the compressed
+``bisection-preorder-v2`` form (:meth:`~nmpnn_design.interval.CoverProof.to_dict`).  Older versions
+are recognised and refused with a message naming the version (:data:`OLD_VERSIONS`).
 """
 
 from __future__ import annotations
@@ -41,20 +42,25 @@ from . import __version__
 from .errors import CertificateError
 from .results import to_jsonable
 
-__all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "DEPENDENCIES", "TamperedNumber", "encode", "decode",
-           "plant_hash", "dependency_versions", "build_certificate", "write_certificate",
-           "load_certificate", "certificate_schema"]
+__all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_VERSIONS", "DEPENDENCIES",
+           "TamperedNumber", "encode", "decode", "plant_hash", "dependency_versions", "claim_entry", "build_certificate",
+           "write_certificate", "load_certificate", "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 
 #: Top-level fields every certificate has besides its identification and provenance.
 REQUIRED_FIELDS = ("spec", "plant_hash", "graph", "claims", "conclusion")
 
+#: The fields of a stored claim (:func:`claim_entry`), in the order they are written.
+CLAIM_FIELDS = ("key", "title", "kind", "hypotheses", "holds", "method", "reason", "numbers", "witness", "proofs")
+
 #: What each older schema version lacks (the refusal message).
-_OLD_VERSIONS = {1: "nmpnn-design 0.1: it has no dependency graph and no stored proofs",
-                 2: "nmpnn-design 0.2: it has no model-validity claim, no closed-loop verdicts of the toolbox "
-                    "(local stability, simulation evidence) and no conclusion section"}
+OLD_VERSIONS = {1: "nmpnn-design 0.1: it has no dependency graph and no stored proofs",
+                2: "nmpnn-design 0.2: it has no model-validity claim, no closed-loop verdicts of the toolbox "
+                   "(local stability, simulation evidence) and no conclusion section",
+                3: "nmpnn-design 0.3: its closed-loop verdicts carry no error estimates (they are not portable "
+                   "between machines) and its proofs are in the uncompressed v1 form"}
 DEPENDENCIES = ("casadi", "numpy", "scipy", "control", "cvxpy", "clarabel", "matplotlib",
                 "python-flint")
 
@@ -147,16 +153,21 @@ def dependency_versions() -> dict:
     return out
 
 
+def claim_entry(claim) -> dict:
+    """The stored form of a :class:`~nmpnn_design.claims.Claim` (:data:`CLAIM_FIELDS`): numbers and witness
+    lossless, proofs as stored; no diagnostics."""
+    entry = {"key": claim.key, "title": claim.title, "kind": claim.kind, "hypotheses": list(claim.hypotheses),
+             "holds": claim.holds, "method": claim.method, "reason": claim.reason, "numbers": encode(claim.numbers),
+             "witness": None if claim.witness is None else encode(claim.witness), "proofs": claim.proofs}
+    assert tuple(entry) == CLAIM_FIELDS
+    return entry
+
+
 def build_certificate(design) -> dict:
     """The certificate of a :class:`~nmpnn_design.design.Design` (every claim of the registry)."""
     from .claims import conclusion, graph
 
-    claims = []
-    for claim in design.claims:
-        entry = claim.to_dict()
-        entry["numbers"] = encode(claim.numbers)
-        entry["witness"] = None if claim.witness is None else encode(claim.witness)
-        claims.append(entry)
+    claims = [claim_entry(claim) for claim in design.claims]
     return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
             "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "toolbox_version": __version__, "versions": dependency_versions(),
@@ -192,8 +203,8 @@ def load_certificate(path: Union[str, Path]) -> dict:
     if not isinstance(cert, dict) or cert.get("schema") != SCHEMA:
         raise CertificateError(f"{path} is not an {SCHEMA} file", "schema")
     version = cert.get("schema_version")
-    if version in _OLD_VERSIONS:
-        raise CertificateError(f"{path} is a schema version {version} certificate ({_OLD_VERSIONS[version]}), and "
+    if version in OLD_VERSIONS:
+        raise CertificateError(f"{path} is a schema version {version} certificate ({OLD_VERSIONS[version]}), and "
                                f"this toolbox verifies version {SCHEMA_VERSION} only; regenerate it with "
                                "'nmpnn-design design SPEC -o CERT'", "schema_version")
     if version != SCHEMA_VERSION:
@@ -216,7 +227,7 @@ _LOSSLESS_ARRAY = {"type": "object", "required": ["value", "hex", "shape"],
 
 
 def _number_schema(number) -> dict:
-    if number.integer:
+    if number.integer and number.shape == "scalar":
         return {"type": "integer", "description": number.description}
     base = _LOSSLESS_FLOAT if number.shape == "scalar" else _LOSSLESS_ARRAY
     if number.complex:
@@ -225,15 +236,14 @@ def _number_schema(number) -> dict:
 
 
 def certificate_schema() -> dict:
-    """The JSON Schema (draft 2020-12) of a version-2 certificate, derived from the registry."""
+    """The JSON Schema (draft 2020-12) of a certificate of this :data:`SCHEMA_VERSION`, derived from the registry."""
     from .claims import REGISTRY
 
     claim_schemas = []
     for d in REGISTRY:
         claim_schemas.append({
-            "title": d.title, "type": "object",
-            "required": ["key", "title", "kind", "hypotheses", "holds", "method", "reason", "numbers",
-                         "witness", "proofs", "details"],
+            "title": d.title, "type": "object", "additionalProperties": False,
+            "required": list(CLAIM_FIELDS),
             "properties": {
                 "key": {"const": d.key}, "title": {"type": "string"}, "kind": {"const": d.kind},
                 "hypotheses": {"const": list(d.hypotheses)},
@@ -245,8 +255,7 @@ def certificate_schema() -> dict:
                             "properties": {n.name: _number_schema(n) for n in d.numbers}},
                 "witness": {"type": ["object", "null"], "description": d.witness},
                 "proofs": {"type": "object", "additionalProperties": False,
-                           "properties": {name: {"type": "object"} for name in d.proofs}},
-                "details": {"type": "object"}}})
+                           "properties": {name: {"type": "object"} for name in d.proofs}}}})
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": f"nmpnn-design-certificate-v{SCHEMA_VERSION}",

@@ -67,8 +67,9 @@ import base64
 import binascii
 import math
 import time
+import zlib
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, Optional, Sequence
 
 import casadi as ca
 import numpy as np
@@ -79,7 +80,7 @@ from .sets import Box
 
 __all__ = ["IntervalProgram", "ProofResult", "CoverProof", "ReplayResult", "interval_eval",
            "point_enclosure", "prove", "replay_proof", "RELATIONS", "LIBM_RELATIVE_WIDENING",
-           "PROOF_FORMAT", "REPLAY_RELATIVE_TOLERANCE"]
+           "PROOF_FORMAT", "MAX_PROOF_NODES"]
 
 #: Relative widening of NumPy elementary-function results (≥ 64 ulp, see module docstring).
 LIBM_RELATIVE_WIDENING = 2.0 ** -46
@@ -98,10 +99,9 @@ _LATTICE_SLACK = 1e-9
 RELATIONS = (">", ">=", "<", "<=")
 
 #: ``format`` tag of :meth:`CoverProof.to_dict`.
-PROOF_FORMAT = "bisection-preorder-v1"
-#: Relative tolerance of :func:`replay_proof` between a stored leaf margin bound and the
-#: recomputed one (absorbs libm differences between machines, see the module docstring).
-REPLAY_RELATIVE_TOLERANCE = 1e-9
+PROOF_FORMAT = "bisection-preorder-v2"
+#: Most nodes a stored proof may have (:meth:`CoverProof.from_dict` refuses larger ones before decompressing).
+MAX_PROOF_NODES = 1 << 24
 
 
 # ---------------------------------------------------------------------------
@@ -1083,9 +1083,11 @@ class CoverProof:
         The tree in preorder (left child before right): 1 = split node, 0 = leaf.
     axes : ndarray of int, shape (n_splits,)
         Split axis (index into ``names``) of each split node, in preorder.
-    leaf_bounds : ndarray of float, shape (n_leaves,)
+    leaf_bounds : ndarray of float, shape (n_leaves,), or None
         Certified lower bound of the margin (``f − bound`` for ``>``/``>=``,
-        ``bound − f`` for ``<``/``<=``) on each leaf, in preorder.
+        ``bound − f`` for ``<``/``<=``) on each leaf, in preorder, as the search found
+        them; not stored (:meth:`to_dict`): a proof read back has None, and
+        :func:`replay_proof` recomputes them.
 
     Notes
     -----
@@ -1099,7 +1101,7 @@ class CoverProof:
     bound: float
     tree: np.ndarray
     axes: np.ndarray
-    leaf_bounds: np.ndarray
+    leaf_bounds: Optional[np.ndarray] = None
 
     def __post_init__(self):
         names = tuple(self.names)
@@ -1126,6 +1128,8 @@ class CoverProof:
                 or not math.isfinite(float(self.bound))):
             raise InputError(f"bound must be a finite number, got {self.bound!r}", "bound")
         for key, kind in (("tree", "iub"), ("axes", "iu"), ("leaf_bounds", "f")):
+            if key == "leaf_bounds" and self.leaf_bounds is None:
+                continue
             a = np.asarray(getattr(self, key))
             if a.ndim != 1 or (a.dtype.kind not in kind and not (a.size == 0 and kind != "f")):
                 raise InputError(f"{key} must be a one-dimensional array of "
@@ -1139,7 +1143,8 @@ class CoverProof:
         object.__setattr__(self, "bound", float(self.bound))
         for key, dtype in (("lower", float), ("upper", float), ("tree", np.uint8),
                            ("axes", np.int64), ("leaf_bounds", float)):
-            object.__setattr__(self, key, _readonly(arrays[key].astype(dtype)))
+            if key in arrays:
+                object.__setattr__(self, key, _readonly(arrays[key].astype(dtype)))
 
     @property
     def n_nodes(self) -> int:
@@ -1155,31 +1160,27 @@ class CoverProof:
 
     @property
     def min_margin(self) -> float | None:
-        """Smallest stored leaf margin bound (None for an empty ``leaf_bounds``)."""
-        return float(self.leaf_bounds.min()) if len(self.leaf_bounds) else None
+        """Smallest leaf margin bound of the search (None without ``leaf_bounds``)."""
+        return float(self.leaf_bounds.min()) if self.leaf_bounds is not None and len(self.leaf_bounds) else None
 
     @property
     def box(self) -> Box:
         return Box(self.names, self.lower, self.upper)
 
     def to_dict(self) -> dict:
-        """Compact lossless JSON form (format ``"bisection-preorder-v1"``).
+        """Compact lossless JSON form (format ``"bisection-preorder-v2"``).
 
-        Floats are ``float.hex`` strings; ``tree`` is the base64 of
-        ``numpy.packbits`` of the preorder bits (``n_nodes`` of them, zero padded),
-        ``axes`` the base64 of the axis indices as uint8 (little-endian uint16 for
-        more than 256 axes), ``leaf_bounds`` the base64 of little-endian float64.
+        Floats are ``float.hex`` strings; ``cover`` is the base64 of the zlib-compressed bytes
+        ``numpy.packbits`` of the preorder bits (``n_nodes`` of them, zero padded) followed by the axis
+        indices as uint8 (little-endian uint16 for more than 256 axes).  The leaf margin bounds are not
+        stored: the replay recomputes every leaf, and soundness rests on that alone.
         """
-        def b64(a) -> str:
-            return base64.b64encode(a.tobytes()).decode("ascii")
-
+        raw = np.packbits(self.tree).tobytes() + self.axes.astype(_axis_dtype(len(self.names))).tobytes()
         return {"format": PROOF_FORMAT, "names": list(self.names),
                 "lower": [float(v).hex() for v in self.lower],
                 "upper": [float(v).hex() for v in self.upper],
-                "relation": self.relation, "bound": self.bound.hex(),
-                "tree": b64(np.packbits(self.tree)), "n_nodes": self.n_nodes,
-                "axes": b64(self.axes.astype(_axis_dtype(len(self.names)))),
-                "leaf_bounds": b64(self.leaf_bounds.astype("<f8"))}
+                "relation": self.relation, "bound": self.bound.hex(), "n_nodes": self.n_nodes,
+                "cover": base64.b64encode(zlib.compress(raw, 9)).decode("ascii")}
 
     @classmethod
     def from_dict(cls, d: dict) -> "CoverProof":
@@ -1189,14 +1190,15 @@ class CoverProof:
         ------
         InputError
             Naming the field: not a dict, missing or unknown keys, unknown format,
-            wrong types, a float that is not a finite hex float, bad base64, nonzero
-            padding bits, or ``axes``/``leaf_bounds`` that do not match the tree
-            (see :func:`_tree_problem`).
+            wrong types, a float that is not a finite hex float, more than
+            :data:`MAX_PROOF_NODES` nodes, bad base64 or zlib data, a cover of another
+            length than its ``n_nodes`` imply (checked while decompressing, so a small
+            entry cannot expand into a large one), nonzero padding bits, or ``axes`` that
+            do not match the tree (see :func:`_tree_problem`).
         """
         if not isinstance(d, dict):
             raise InputError(f"a stored proof must be a dict, got {type(d).__name__}", "proof")
-        keys = ("format", "names", "lower", "upper", "relation", "bound", "tree", "n_nodes",
-                "axes", "leaf_bounds")
+        keys = ("format", "names", "lower", "upper", "relation", "bound", "n_nodes", "cover")
         for key in keys:
             if key not in d:
                 raise InputError("missing entry", key)
@@ -1218,28 +1220,19 @@ class CoverProof:
             raise InputError(f"must be one of {RELATIONS}, got {d['relation']!r}", "relation")
         bound = _read_hex(d["bound"], "bound")
         n_nodes = d["n_nodes"]
-        if isinstance(n_nodes, bool) or not isinstance(n_nodes, int) or n_nodes < 1:
-            raise InputError(f"must be an integer >= 1, got {n_nodes!r}", "n_nodes")
-        packed = _read_b64(d["tree"], "tree")
-        if len(packed) != (n_nodes + 7) // 8:
-            raise InputError(f"{len(packed)} bytes for {n_nodes} nodes (expected "
-                             f"{(n_nodes + 7) // 8})", "tree")
-        bits = np.unpackbits(np.frombuffer(packed, dtype=np.uint8))
-        if bits[n_nodes:].any():
-            raise InputError("nonzero padding bits after the last node", "tree")
+        if isinstance(n_nodes, bool) or not isinstance(n_nodes, int) or not 1 <= n_nodes <= MAX_PROOF_NODES \
+                or n_nodes % 2 == 0:
+            raise InputError(f"must be an odd integer in [1, {MAX_PROOF_NODES}] (a full binary tree), got "
+                             f"{n_nodes!r}", "n_nodes")
         axis_dtype = _axis_dtype(dim)
-        raw_axes = _read_b64(d["axes"], "axes")
-        if len(raw_axes) % axis_dtype.itemsize:
-            raise InputError(f"{len(raw_axes)} bytes is not a whole number of "
-                             f"{axis_dtype.itemsize}-byte axis indices", "axes")
-        raw_bounds = _read_b64(d["leaf_bounds"], "leaf_bounds")
-        if len(raw_bounds) % 8:
-            raise InputError(f"{len(raw_bounds)} bytes is not a whole number of float64",
-                             "leaf_bounds")
+        n_tree = (n_nodes + 7) // 8
+        expected = n_tree + (n_nodes - 1) // 2 * axis_dtype.itemsize
+        raw = _inflate_exactly(_read_b64(d["cover"], "cover"), expected, "cover")
+        bits = np.unpackbits(np.frombuffer(raw[:n_tree], dtype=np.uint8))
+        if bits[n_nodes:].any():
+            raise InputError("nonzero padding bits after the last node", "cover")
         proof = cls(names=tuple(names), lower=lower, upper=upper, relation=d["relation"],
-                    bound=bound, tree=bits[:n_nodes],
-                    axes=np.frombuffer(raw_axes, dtype=axis_dtype),
-                    leaf_bounds=np.frombuffer(raw_bounds, dtype="<f8"))
+                    bound=bound, tree=bits[:n_nodes], axes=np.frombuffer(raw[n_tree:], dtype=axis_dtype))
         problem = _tree_problem(proof)
         if problem is not None:
             raise InputError(problem[1], problem[0])
@@ -1279,8 +1272,22 @@ def _read_b64(value, key: str) -> bytes:
         raise InputError(f"invalid base64 ({exc})", key) from None
 
 
+def _inflate_exactly(data: bytes, size: int, key: str) -> bytes:
+    """The zlib ``data`` decompressed, which must be exactly ``size`` bytes; at most ``size + 1`` are ever
+    produced (a compressed bomb is refused, not expanded)."""
+    inflater = zlib.decompressobj()
+    try:
+        out = inflater.decompress(data, size + 1)
+    except zlib.error as exc:
+        raise InputError(f"invalid zlib data ({exc})", key) from None
+    if len(out) != size or not inflater.eof or inflater.unused_data:
+        raise InputError(f"the cover holds {'more than ' if len(out) > size else ''}{len(out)} bytes where its "
+                         f"n_nodes imply {size}", key)
+    return out
+
+
 def _tree_problem(proof: CoverProof) -> tuple | None:
-    """Is the preorder bit string a full binary tree matching ``axes`` and ``leaf_bounds``?
+    """Is the preorder bit string a full binary tree matching ``axes`` (and ``leaf_bounds``, when present)?
 
     Walks the bits once: a stack of pending subtrees starts at 1, a node pops one
     and a split node pushes two; the string is a tree iff the stack first empties
@@ -1304,6 +1311,8 @@ def _tree_problem(proof: CoverProof) -> tuple | None:
     if len(out):
         return "axes", (f"split {int(out[0])} has axis index {int(proof.axes[out[0]])}, but the "
                         f"box has {dim} axes")
+    if proof.leaf_bounds is None:
+        return None
     if len(proof.leaf_bounds) != proof.n_leaves:
         return "leaf_bounds", f"{len(proof.leaf_bounds)} bounds for {proof.n_leaves} leaves"
     nan = np.flatnonzero(np.isnan(proof.leaf_bounds))
@@ -1453,13 +1462,10 @@ def replay_proof(f, proof: CoverProof, box: Box | None = None, relation: str | N
        leaf box (:func:`_leaf_boxes`); the leaves cover the root box by construction;
     3. the leaves are evaluated in batches with :meth:`IntervalProgram.evaluate`; each
        must satisfy the relation by its rigorous margin lower bound (``> 0`` for strict
-       relations, ``>= 0`` otherwise), and its stored bound must agree with the
-       recomputed one to the relative tolerance :data:`REPLAY_RELATIVE_TOLERANCE`
-       (a changed bound or a moved split is detected; a libm difference of an ulp
-       between machines is not).
+       relations, ``>= 0`` otherwise).
 
-    Soundness rests on step 3's fresh evaluation only; the stored bounds are an
-    integrity check.
+    Soundness rests on step 3's fresh evaluation only (any tree that covers the box with
+    leaves that all satisfy the relation is a proof, whoever wrote it).
 
     Parameters
     ----------
@@ -1540,26 +1546,15 @@ def replay_proof(f, proof: CoverProof, box: Box | None = None, relation: str | N
         m_lo[s:e] = margin.bounds(lo[:, 0], hi[:, 0])[0]
         undefined[s:e] = dom[:, 0]
     fails = np.flatnonzero(~margin.holds(m_lo))
-    stored = proof.leaf_bounds
-    with np.errstate(invalid="ignore"):
-        tol = REPLAY_RELATIVE_TOLERANCE * np.maximum(np.abs(m_lo), np.abs(stored))
-        differs = np.flatnonzero(~((stored == m_lo) | (np.abs(stored - m_lo) <= tol)))
-    if len(fails) or len(differs):
-        # the statement failing somewhere is reported before a mere bound mismatch
-        k = int(fails[0] if len(fails) else differs[0])
+    if len(fails):
+        k = int(fails[0])
         where = _fmt_box(proof.names, leaves_lo[k], leaves_hi[k])
         witness = {name: [float(a), float(b)]
                    for name, a, b in zip(proof.names, leaves_lo[k], leaves_hi[k])}
-        if len(fails):
-            why = (f"{statement} is not proved on leaf {k} of {n} {where}: rigorous margin "
-                   f"lower bound {m_lo[k]:.6g}"
-                   + (" (f may be undefined on the leaf)" if undefined[k] else "")
-                   + f"; {len(fails)} of {n} leaves fail")
-        else:
-            rel = "exceeds" if stored[k] > m_lo[k] else "is below"
-            why = (f"stored margin bound {float(stored[k])!r} of leaf {k} of {n} {where} {rel} "
-                   f"the recomputed {float(m_lo[k])!r} beyond the relative tolerance "
-                   f"{REPLAY_RELATIVE_TOLERANCE:g}; {len(differs)} of {n} leaves differ")
+        why = (f"{statement} is not proved on leaf {k} of {n} {where}: rigorous margin "
+               f"lower bound {m_lo[k]:.6g}"
+               + (" (f may be undefined on the leaf)" if undefined[k] else "")
+               + f"; {len(fails)} of {n} leaves fail")
         return result(False, why, witness)
     min_margin = float(m_lo.min())
     return result(True, f"replayed {n} leaves: {statement} holds on every leaf, min margin "

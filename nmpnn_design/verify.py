@@ -21,7 +21,7 @@ import traceback
 from dataclasses import dataclass
 from typing import Optional
 
-from .certificate import REQUIRED_FIELDS, TamperedNumber, decode, plant_hash
+from .certificate import CLAIM_FIELDS, REQUIRED_FIELDS, TamperedNumber, decode, plant_hash
 from .claims import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
 from .claims.base import StoredClaims, StoredNumbers
 from .errors import InputError, NmpnnError
@@ -54,6 +54,10 @@ class ClaimCheck:
     def __repr__(self) -> str:
         return f"<ClaimCheck {self.key}: {self.outcome} — {self.message[:80]}>"
 
+    def to_dict(self) -> dict:
+        return {"key": self.key, "stored_holds": self.stored_holds, "recomputed_holds": self.recomputed_holds,
+                "outcome": self.outcome, "message": self.message}
+
 
 @dataclass(frozen=True, kw_only=True)
 class VerificationReport:
@@ -73,6 +77,10 @@ class VerificationReport:
         wrong = sum(c.outcome == "wrong" for c in self.checks)
         return (f"<VerificationReport: {'passed' if self.passed else 'FAILED'}, {len(self.checks)} checks, "
                 f"{wrong} wrong, {len(self.internal_errors)} internal errors>")
+
+    def to_dict(self) -> dict:
+        """``{"passed", "checks": [ClaimCheck.to_dict() ...]}``."""
+        return {"passed": self.passed, "checks": [c.to_dict() for c in self.checks]}
 
     def table(self) -> str:
         from ._format import table
@@ -95,17 +103,15 @@ def _decode_claim(definition, raw) -> Claim:
     """A stored claim as a :class:`Claim` (numbers decoded), checked against its definition: the
     fields and their types, title, kind, hypotheses, the schema of its numbers (lossless floats,
     finite unless the schema allows otherwise) and the names of its proofs."""
-    required = ("key", "title", "kind", "hypotheses", "holds", "method", "reason", "numbers", "witness",
-                "proofs", "details")
     if not isinstance(raw, dict):
         raise Mismatch(f"a claim must be an object, got {type(raw).__name__}")
-    missing = [k for k in required if k not in raw]
+    missing = [k for k in CLAIM_FIELDS if k not in raw]
     if missing:
         raise Mismatch(f"fields {missing} missing")
     if not (raw["holds"] is True or raw["holds"] is False or raw["holds"] is None) \
             or not isinstance(raw["reason"], str) or not isinstance(raw["hypotheses"], list) \
-            or not all(isinstance(x, dict) for x in (raw["numbers"], raw["proofs"], raw["details"])):
-        raise Mismatch("holds, reason, hypotheses, numbers, proofs or details of the wrong type")
+            or not all(isinstance(x, dict) for x in (raw["numbers"], raw["proofs"])):
+        raise Mismatch("holds, reason, hypotheses, numbers or proofs of the wrong type")
     schema = {n.name: n for n in definition.numbers}
     plain = [name for name, value in raw["numbers"].items()
              if name in schema and not schema[name].integer and not isinstance(value, dict)]
@@ -118,7 +124,7 @@ def _decode_claim(definition, raw) -> Claim:
     try:
         claim = Claim(key=raw["key"], title=raw["title"], kind=raw["kind"], hypotheses=tuple(raw["hypotheses"]),
                       holds=raw["holds"], method=raw["method"], reason=raw["reason"],
-                      numbers=StoredNumbers(numbers), witness=witness, proofs=raw["proofs"], details=raw["details"])
+                      numbers=StoredNumbers(numbers), witness=witness, proofs=raw["proofs"])
     except (InputError, TypeError, ValueError) as exc:
         raise Mismatch(f"malformed claim: {exc}") from None
     for name, value in (("title", definition.title), ("kind", definition.kind),

@@ -1,16 +1,17 @@
-"""Certificates (schema v2): round trip design -> verify, seeded mutations of numbers, verdicts, the
+"""Certificates (schema v4): round trip design -> verify, seeded mutations of numbers, verdicts, the
 dependency graph and the stored proofs, unreadable and version-1 files, internal errors."""
 
 import base64
 import copy
 import json
 import random
+import zlib
 
 import numpy as np
 import pytest
 
 import nmpnn_design as nd
-from helpers import certificate as built, design
+from helpers import agreement, certificate as built, design, verify
 from nmpnn_design import cli
 from nmpnn_design.certificate import (SCHEMA_VERSION, TamperedNumber, decode, encode, load_certificate,
                                       write_certificate)
@@ -40,9 +41,9 @@ def test_lossless_round_trip():
 
 def test_round_trip_verifies(certificate, tmp_path):
     path = write_certificate(certificate, tmp_path / "cert.json")
-    report = nd.verify_certificate(load_certificate(path))
+    report = verify(load_certificate(path))
     assert report.passed, report.table()
-    assert cli.main(["verify", str(path)]) == 0
+    assert cli.main(["verify", str(path)]) == 0          # (a fresh verification)
 
 
 def numeric_leaves(node, path=()):
@@ -86,33 +87,39 @@ def mutate_number(entry, rng):
     return encode(arr.item() if arr.ndim == 0 else arr)
 
 
-def _b64(array) -> str:
-    return base64.b64encode(array.tobytes()).decode()
+def _cover(tree, axes) -> str:
+    """The ``cover`` entry of a proof with these preorder bits and axis indices (bisection-preorder-v2)."""
+    raw = np.packbits(np.asarray(tree, dtype=np.uint8)).tobytes() + np.asarray(axes, dtype=np.uint8).tobytes()
+    return base64.b64encode(zlib.compress(raw)).decode()
 
 
 def mutate_proof(stored, rng):
-    """A proof with one leaf removed (a split whose children are both leaves undone), one leaf bound
-    changed or one split moved, re-encoded consistently so that only the replay can catch it."""
+    """A stored proof changed so that it no longer proves the statement or no longer parses, re-encoded
+    consistently where it can be, so that only the replay (or the strict reader) can catch it: the tree
+    collapsed to its root (a proof of more than one leaf), another statement (bound or box), a truncated or
+    padded cover, a wrong node count, an axis index outside the box.  (A proof's leaf bounds are not stored
+    since schema 4, and a tree changed into another valid cover is still a proof: soundness rests on the
+    replay alone.)"""
     proof = CoverProof.from_dict(stored)
-    d = proof.to_dict()
-    bits = "".join(map(str, proof.tree.tolist()))
-    kind = rng.choice(["leaf_removed", "bound_changed", "split_moved"]) if "100" in bits else "bound_changed"
-    bounds, axes = proof.leaf_bounds.copy(), proof.axes.copy()
-    if kind == "bound_changed":
-        i = rng.randrange(len(bounds))
-        bounds[i] = bounds[i] * (1 + 10 ** rng.uniform(-6, -2)) + 1e-9
-    elif kind == "split_moved":
-        i = rng.randrange(len(axes))
-        axes[i] = (axes[i] + 1) % len(proof.names)
+    d = copy.deepcopy(stored)
+    kinds = ["statement_bound", "statement_box", "truncated", "node_count"]
+    if proof.n_leaves > 1:
+        kinds += ["collapsed", "axis_out_of_range"]
+    kind = rng.choice(kinds)
+    if kind == "collapsed":
+        d["cover"], d["n_nodes"] = _cover([0], []), 1
+    elif kind == "statement_bound":
+        d["bound"] = (float.fromhex(d["bound"]) + 1e-3).hex()
+    elif kind == "statement_box":
+        d["lower"][0] = (float.fromhex(d["lower"][0]) * 0.999 - 1e-6).hex()
+    elif kind == "truncated":
+        d["cover"] = d["cover"][: max(4, len(d["cover"]) // 2 // 4 * 4)]
+    elif kind == "node_count":
+        d["n_nodes"] += 2
     else:
-        node = bits.rfind("100")
-        split, leaf = bits[:node].count("1"), bits[:node].count("0")
-        tree = np.array([int(c) for c in bits[:node] + "0" + bits[node + 3:]], dtype=np.uint8)
-        axes = np.delete(axes, split)
-        bounds = np.concatenate([bounds[:leaf], [min(bounds[leaf], bounds[leaf + 1])], bounds[leaf + 2:]])
-        d["tree"], d["n_nodes"] = _b64(np.packbits(tree)), int(len(tree))
-    d["leaf_bounds"] = _b64(bounds.astype("<f8"))
-    d["axes"] = _b64(axes.astype(np.uint8))
+        axes = proof.axes.copy()
+        axes[rng.randrange(len(axes))] = len(proof.names)
+        d["cover"] = _cover(proof.tree, axes)
     return kind, d
 
 
@@ -178,12 +185,19 @@ def still_a_counterexample(bad, key) -> bool:
 def test_every_seeded_mutation_is_detected(certificate):
     tried, kinds, moved = 0, set(), 0
     for kind, label, bad in mutations(certificate, 60, seed=12345):
-        report = nd.verify_certificate(bad)
+        report = verify(bad)
         assert not report.internal_errors, report.table()
         tried += 1
         kinds.add(kind)
         if report.passed and kind == "witness":
             assert still_a_counterexample(bad, label.split(".witness.")[0]), label
+            moved += 1
+            continue
+        if report.passed and kind == "numbers":
+            key, name = label.split(".numbers.")[0], label.split(".numbers.")[1].split(".")[0]
+            change = np.max(np.abs(np.subtract(decode(claim(bad, key)["numbers"][name]),
+                                               decode(claim(certificate, key)["numbers"][name]))))
+            assert change <= agreement(key, name), label          # moved within what verify tolerates
             moved += 1
             continue
         assert not report.passed, f"mutation {label} was not detected"
@@ -199,7 +213,7 @@ def test_every_proof_mutation_of_the_repaired_certificate_is_detected(key, proof
     bad = built("paper_repaired")
     target = claim(bad, key)
     what, target["proofs"][proof] = mutate_proof(target["proofs"][proof], random.Random(seed))
-    report = nd.verify_certificate(bad)
+    report = verify(bad)
     check = next(c for c in report.checks if c.key == key)
     assert check.outcome == "wrong" and "proof" in check.message, (what, check.message)
 
@@ -207,7 +221,7 @@ def test_every_proof_mutation_of_the_repaired_certificate_is_detected(key, proof
 def test_a_removed_proof_is_detected():
     bad = built("paper_repaired")
     del claim(bad, "theorem1.isps")["proofs"]["isps"]
-    check = next(c for c in nd.verify_certificate(bad).checks if c.key == "theorem1.isps")
+    check = next(c for c in verify(bad).checks if c.key == "theorem1.isps")
     assert check.outcome == "wrong" and "no" in check.message and "proof" in check.message
 
 
@@ -242,7 +256,7 @@ def test_named_numbers_of_the_repaired_certificate_are_pinned(key, field, name, 
     bad = built("paper_repaired")
     target = claim(bad, key)[field]
     target[name] = bump(target[name], index)
-    assert not nd.verify_certificate(bad).passed
+    assert not verify(bad).passed
 
 
 @pytest.mark.parametrize("key, name", [
@@ -253,7 +267,7 @@ def test_every_witness_coordinate_of_the_paper_certificate_is_pinned(key, name):
     bad = built("paper")
     witness = claim(bad, key)["witness"]
     witness[name] = encode(decode(witness[name]) + 0.01)
-    assert not nd.verify_certificate(bad).passed
+    assert not verify(bad).passed
 
 
 def test_a_witness_moved_along_an_axis_the_condition_ignores_is_still_a_witness():
@@ -264,9 +278,9 @@ def test_a_witness_moved_along_an_axis_the_condition_ignores_is_still_a_witness(
     witness = claim(good, "assumption3.contraction")["witness"]
     witness["z2"] = encode(decode(witness["z2"]) + 0.01)
     assert still_a_counterexample(good, "assumption3.contraction")
-    assert nd.verify_certificate(good).passed
+    assert verify(good).passed
     witness["z2"] = encode(-2.5)
-    assert not nd.verify_certificate(good).passed
+    assert not verify(good).passed
 
 
 @pytest.mark.slow
@@ -277,7 +291,7 @@ def test_every_verdict_flip_is_detected(certificate):
                 continue
             bad = copy.deepcopy(certificate)
             bad["claims"][i]["holds"] = flipped
-            assert not nd.verify_certificate(bad).passed, f"{c['key']}: {c['holds']} -> {flipped}"
+            assert not verify(bad).passed, f"{c['key']}: {c['holds']} -> {flipped}"
 
 
 def test_a_conclusion_that_holds_while_a_hypothesis_fails_is_rejected():
@@ -285,7 +299,7 @@ def test_a_conclusion_that_holds_while_a_hypothesis_fails_is_rejected():
     is rejected by the graph logic, not only by its own recomputation."""
     bad = built("paper_repaired")
     claim(bad, "assumption2.input_sign")["holds"] = False
-    checks = {c.key: c for c in nd.verify_certificate(bad).checks}
+    checks = {c.key: c for c in verify(bad).checks}
     assert checks["theorem2.tracking"].outcome == "wrong"
     assert "holds while its hypothesis assumption2.input_sign does not" in checks["theorem2.tracking"].message
 
@@ -293,24 +307,24 @@ def test_a_conclusion_that_holds_while_a_hypothesis_fails_is_rejected():
 def test_the_dependency_graph_is_checked():
     bad = built("paper_repaired")
     bad["graph"]["theorem3.small_gain"] = ["theorem1.isps"]
-    checks = {c.key: c for c in nd.verify_certificate(bad).checks}
+    checks = {c.key: c for c in verify(bad).checks}
     assert checks["graph"].outcome == "wrong"
     bad = built("paper_repaired")
     claim(bad, "theorem3.small_gain")["hypotheses"] = ["theorem1.isps"]
-    checks = {c.key: c for c in nd.verify_certificate(bad).checks}
+    checks = {c.key: c for c in verify(bad).checks}
     assert checks["theorem3.small_gain"].outcome == "wrong" and "hypotheses" in checks["theorem3.small_gain"].message
 
 
 def test_tampered_spec_and_missing_or_extra_claims_are_detected(certificate):
     bad = copy.deepcopy(certificate)
     bad["spec"]["plant"]["b"] = bad["spec"]["plant"]["b"] + " + 0.001*u"
-    assert not nd.verify_certificate(bad).passed
+    assert not verify(bad).passed
     bad = copy.deepcopy(certificate)
     bad["claims"] = bad["claims"][1:]
-    assert not nd.verify_certificate(bad).passed
+    assert not verify(bad).passed
     bad = copy.deepcopy(certificate)
     bad["claims"].append(dict(bad["claims"][0], key="assumption9.made_up"))
-    assert not nd.verify_certificate(bad).passed
+    assert not verify(bad).passed
 
 
 def test_malformed_numbers_are_wrong_not_internal_errors():
@@ -331,7 +345,7 @@ def test_an_exception_inside_a_verifier_is_an_internal_error(monkeypatch, tmp_pa
     def broken(self, spec, claim, earlier, memo):
         raise ZeroDivisionError("a bug")
     monkeypatch.setattr(type(by_key()["section42.spr"]), "verify", broken)
-    report = nd.verify_certificate(load_certificate(path))
+    report = verify(load_certificate(path))
     assert [c.key for c in report.internal_errors] == ["section42.spr"]
     assert cli.main(["verify", str(path)]) == cli.EXIT_INTERNAL
     out = capsys.readouterr().out

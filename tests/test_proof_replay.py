@@ -9,6 +9,7 @@ import copy
 import dataclasses
 import json
 import math
+import zlib
 from fractions import Fraction
 
 import casadi as ca
@@ -125,74 +126,85 @@ def test_upper_bound_relation_and_unsplit_axes_replay():
 
 
 # -- the JSON form ---------------------------------------------------------------------------
+def _cover(tree, axes: bytes = b"") -> str:
+    """A ``cover`` entry: the zlib of the packed preorder bits and the axis bytes."""
+    raw = np.packbits(np.asarray(tree, dtype=np.uint8)).tobytes() + bytes(axes)
+    return base64.b64encode(zlib.compress(raw)).decode()
+
+
+def _parts(d: dict) -> tuple:
+    """(preorder bits, axis bytes) of a stored proof, decoded independently of the toolbox."""
+    raw = zlib.decompress(base64.b64decode(d["cover"]))
+    n_tree = (d["n_nodes"] + 7) // 8
+    return np.unpackbits(np.frombuffer(raw[:n_tree], dtype=np.uint8))[:d["n_nodes"]], raw[n_tree:]
+
+
 @pytest.mark.parametrize("which", ["2d", "3d"])
 def test_json_round_trip_replays_identically(which, proof2, proof3):
     res, f = {"2d": (proof2, F2), "3d": (proof3, F3)}[which]
     d = res.proof.to_dict()
-    assert d["format"] == PROOF_FORMAT and d["n_nodes"] == res.proof.n_nodes
+    assert d["format"] == PROOF_FORMAT == "bisection-preorder-v2" and d["n_nodes"] == res.proof.n_nodes
     back = CoverProof.from_dict(json.loads(json.dumps(d)))
     assert back.to_dict() == d
-    for key in ("tree", "axes", "leaf_bounds", "lower", "upper"):
+    for key in ("tree", "axes", "lower", "upper"):
         np.testing.assert_array_equal(getattr(back, key), getattr(res.proof, key))
     assert back.names == res.proof.names and back.bound == res.proof.bound
+    assert back.leaf_bounds is None and back.min_margin is None          # not stored: the replay recomputes them
     a, b = replay_proof(f, res.proof), replay_proof(f, back)
     assert a.holds and b.holds and (a.n_leaves, a.min_margin) == (b.n_leaves, b.min_margin)
+    assert a.min_margin == res.min_margin
     # the result's dict carries it
     rd = res.to_dict()
     assert rd["proof"] == d and rd["method"] == "proved"
     json.dumps(rd)
 
 
-def test_stored_floats_are_exact_hex():
+def test_stored_floats_are_exact_hex_and_the_cover_is_the_tree():
     box = Box.from_ranges({"x": (0.1, 1 / 3)})
     f = ca.Function("f", [X], [X + 1])
     p = prove(f, box, ">", math.pi / 10).proof
     d = p.to_dict()
     assert float.fromhex(d["lower"][0]) == 0.1 and float.fromhex(d["upper"][0]) == 1 / 3
     assert float.fromhex(d["bound"]) == math.pi / 10
-    leaf = np.frombuffer(base64.b64decode(d["leaf_bounds"]), dtype="<f8")
-    np.testing.assert_array_equal(leaf, p.leaf_bounds)
+    bits, axes = _parts(d)
+    np.testing.assert_array_equal(bits, p.tree)
+    np.testing.assert_array_equal(np.frombuffer(axes, dtype=np.uint8), p.axes)
+    assert set(d) == {"format", "names", "lower", "upper", "relation", "bound", "n_nodes", "cover"}
+
+
+def test_the_stored_form_is_compact(proof3):
+    """Issue 21 item 6: about a quarter of a byte per node (the tree bits and one axis byte per split, compressed),
+    where the v1 form spent 11 bytes per leaf on base64 float64 margins."""
+    d = proof3.proof.to_dict()
+    assert proof3.proof.n_nodes > 50 and len(d["cover"]) <= 0.75 * proof3.proof.n_nodes + 40
 
 
 # -- tampering ---------------------------------------------------------------------------------
-def _flip_first_split_bit(d: dict) -> dict:
-    bits = np.unpackbits(np.frombuffer(base64.b64decode(d["tree"]), dtype=np.uint8))
-    i = int(np.flatnonzero(bits[1:d["n_nodes"]])[0]) + 1      # a 1 below the root
-    bits[i] = 0
-    return d | {"tree": base64.b64encode(np.packbits(bits).tobytes()).decode()}
-
-
 def test_removed_leaf_is_detected(proof2):
     d = proof2.proof.to_dict()
+    bits, axes = _parts(d)
+    i = int(np.flatnonzero(bits[1:])[0]) + 1                 # a 1 below the root, made a leaf
+    bits = bits.copy()
+    bits[i] = 0
     with pytest.raises(InputError, match="tree"):
-        CoverProof.from_dict(_flip_first_split_bit(d))
-    short = np.frombuffer(base64.b64decode(d["leaf_bounds"]), dtype="<f8")[:-1]
-    with pytest.raises(InputError, match="leaf_bounds"):
-        CoverProof.from_dict(d | {"leaf_bounds": base64.b64encode(short.tobytes()).decode()})
-    # the same edits on the object itself: the replay refuses the malformed tree
+        CoverProof.from_dict(d | {"cover": _cover(bits, axes)})
+    # the same edit on the object itself: the replay refuses the malformed tree
     tree = proof2.proof.tree.copy()
     tree[np.flatnonzero(tree[1:])[0] + 1] = 0
     rep = replay_proof(F2, dataclasses.replace(proof2.proof, tree=tree))
     assert rep.holds is False and "malformed" in rep.reason and "tree" in rep.reason
-    rep = replay_proof(F2, dataclasses.replace(proof2.proof,
-                                               leaf_bounds=proof2.proof.leaf_bounds[:-1]))
+    rep = replay_proof(F2, dataclasses.replace(proof2.proof, leaf_bounds=proof2.proof.leaf_bounds[:-1]))
     assert rep.holds is False and "leaf_bounds" in rep.reason
 
 
-def test_raised_leaf_bound_is_detected(proof2):
+def test_the_search_s_leaf_bounds_are_not_trusted(proof2):
+    """The leaf bounds the search found are not stored, and a proof object's own bounds change nothing: every leaf
+    is evaluated afresh (soundness rests on the replay alone)."""
     p = proof2.proof
-    k = p.n_leaves // 2
-    bounds = p.leaf_bounds.copy()
-    bounds[k] = bounds[k] * (1 + 1e-6) + 1e-12
-    rep = replay_proof(F2, dataclasses.replace(p, leaf_bounds=bounds))
-    assert rep.holds is False and f"leaf {k} of {p.n_leaves}" in rep.reason
-    assert "exceeds" in rep.reason and rep.min_margin is None
-    lo, hi = _boxes(p)[k]
-    assert rep.witness == {n: [a, b] for n, a, b in zip(p.names, lo, hi)}
-    # an ulp-sized difference (another machine's libm) is tolerated
-    bounds = p.leaf_bounds.copy()
-    bounds[k] = np.nextafter(bounds[k], -np.inf)
-    assert replay_proof(F2, dataclasses.replace(p, leaf_bounds=bounds)).holds
+    raised = dataclasses.replace(p, leaf_bounds=p.leaf_bounds + 1.0)
+    a, b = replay_proof(F2, p), replay_proof(F2, raised)
+    assert a.holds and b.holds and a.min_margin == b.min_margin == proof2.min_margin
+    assert "leaf_bounds" not in p.to_dict() and raised.to_dict() == p.to_dict()
 
 
 def test_moved_split_is_detected(proof2):
@@ -202,9 +214,10 @@ def test_moved_split_is_detected(proof2):
     rep = replay_proof(F2, dataclasses.replace(p, axes=axes))
     assert rep.holds is False and "leaf" in rep.reason and rep.witness is not None
     d = p.to_dict()
-    raw = bytearray(base64.b64decode(d["axes"]))
-    raw[len(raw) // 2] ^= 1
-    back = CoverProof.from_dict(d | {"axes": base64.b64encode(bytes(raw)).decode()})
+    bits, raw = _parts(d)
+    raw = bytearray(raw)
+    raw[0] ^= 1
+    back = CoverProof.from_dict(d | {"cover": _cover(bits, raw)})
     rep = replay_proof(F2, back)
     assert rep.holds is False and "leaf" in rep.reason
 
@@ -214,12 +227,10 @@ def test_widened_box_and_other_statements_are_refused(proof2):
     wide = Box.from_ranges({"x": (-1.0, 1.0), "y": (-2.0, 3.5)})
     rep = replay_proof(F2, p, box=wide)
     assert rep.holds is False and "not the box asked" in rep.reason
-    # the file's root box widened: the caller's statement no longer matches it, and
-    # without a statement from the caller the moved leaves fail their stored bounds
+    # the file's root box widened: the caller's statement (verify always gives it) no longer matches it
     tampered = dataclasses.replace(p, upper=wide.upper)
-    assert replay_proof(F2, tampered, box=BOX2).holds is False
-    rep = replay_proof(F2, tampered)
-    assert rep.holds is False and "leaf" in rep.reason
+    rep = replay_proof(F2, tampered, box=BOX2)
+    assert rep.holds is False and "not the box asked" in rep.reason
     renamed = Box(("x", "w"), BOX2.lower, BOX2.upper)
     assert replay_proof(F2, p, box=renamed).holds is False
     rep = replay_proof(F2, p, bound=0.05)
@@ -237,21 +248,25 @@ def test_widened_box_and_other_statements_are_refused(proof2):
 def test_split_of_a_zero_width_axis_is_refused():
     f = ca.Function("f", [X, Y], [X + Y + 1])
     p = CoverProof(names=("x", "y"), lower=[0.0, 1.0], upper=[1.0, 1.0], relation=">", bound=0.0,
-                   tree=[1, 0, 0], axes=[1], leaf_bounds=[2.0, 2.0])
+                   tree=[1, 0, 0], axes=[1])
     rep = replay_proof(f, p)
     assert rep.holds is False and "zero width" in rep.reason
-    good = dataclasses.replace(p, axes=[0], leaf_bounds=[2.0, 2.5])
+    good = dataclasses.replace(p, axes=[0])
     assert replay_proof(f, good).holds
 
 
-def test_truncated_base64_is_an_input_error(proof3):
+def test_truncated_or_oversized_covers_are_input_errors(proof3):
     d = proof3.proof.to_dict()
-    for key in ("tree", "axes", "leaf_bounds"):
-        with pytest.raises(InputError, match=key):
-            CoverProof.from_dict(d | {key: d[key][:-3]})      # broken padding
-        if len(d[key]) > 4:
-            with pytest.raises(InputError, match=key):
-                CoverProof.from_dict(d | {key: d[key][:-4]})  # valid base64, too short
+    with pytest.raises(InputError, match="cover"):
+        CoverProof.from_dict(d | {"cover": d["cover"][:-3]})          # broken padding
+    with pytest.raises(InputError, match="cover"):
+        CoverProof.from_dict(d | {"cover": d["cover"][:len(d["cover"]) // 2 // 4 * 4]})   # valid base64, cut zlib
+    bits, axes = _parts(d)
+    with pytest.raises(InputError, match="cover"):                      # one byte more than n_nodes imply
+        CoverProof.from_dict(d | {"cover": _cover(bits, axes + b"\x00")})
+    bomb = base64.b64encode(zlib.compress(bytes(50_000_000))).decode()  # 50 MB of zeros in ~50 kB
+    with pytest.raises(InputError, match="cover"):
+        CoverProof.from_dict(d | {"cover": bomb})
 
 
 def _with(**changes):
@@ -267,9 +282,10 @@ def _without(key):
 
 
 @pytest.mark.parametrize("edit, field", [
-    (_with(format="bisection-preorder-v0"), "format"),
-    (_without("leaf_bounds"), "leaf_bounds"),
+    (_with(format="bisection-preorder-v1"), "format"),
+    (_without("cover"), "cover"),
     (_with(extra=1), "extra"),
+    (_with(leaf_bounds="AAAA"), "leaf_bounds"),               # the v1 field is unknown here
     (_with(names="x"), "names"),
     (_with(names=["x", "x"]), "names"),
     (_with(lower=["-0x1p+0"]), "lower"),
@@ -283,22 +299,15 @@ def _without(key):
     (_with(n_nodes="7"), "n_nodes"),
     (_with(n_nodes=True), "n_nodes"),
     (_with(n_nodes=0), "n_nodes"),
-    (_with(tree=123), "tree"),
-    (_with(tree="not base64!"), "tree"),
-    (_with(axes=base64.b64encode(bytes([5])).decode(), tree="gA==", n_nodes=3,
-           leaf_bounds=base64.b64encode(np.zeros(2).tobytes()).decode()), "axes"),
-    (_with(tree="gQ==", n_nodes=3, axes="AA==",               # padding bit set
-           leaf_bounds=base64.b64encode(np.zeros(2).tobytes()).decode()), "tree"),
-    (_with(tree="AA==", n_nodes=3, axes="",                   # 0 0 0: complete after node 0
-           leaf_bounds=base64.b64encode(np.zeros(3).tobytes()).decode()), "tree"),
-    (_with(tree="wA==", n_nodes=2, axes="AAA=",               # 1 1: incomplete
-           leaf_bounds=""), "tree"),
-    (_with(tree="gA==", n_nodes=3, axes="AAA=",               # 2 axes for 1 split
-           leaf_bounds=base64.b64encode(np.zeros(2).tobytes()).decode()), "axes"),
-    (_with(tree="gA==", n_nodes=3, axes="AA==",
-           leaf_bounds=base64.b64encode(np.array([0.0, np.nan]).tobytes()).decode()),
-     "leaf_bounds"),
-    (_with(leaf_bounds="AAAA"), "leaf_bounds"),               # 3 bytes: not whole float64
+    (_with(n_nodes=2), "n_nodes"),                            # a full binary tree has an odd number of nodes
+    (_with(n_nodes=1 << 30), "n_nodes"),                      # above MAX_PROOF_NODES, refused before inflating
+    (_with(cover=123), "cover"),
+    (_with(cover="not base64!"), "cover"),
+    (_with(cover=base64.b64encode(b"not zlib").decode()), "cover"),
+    (_with(cover=_cover([1, 0, 0], bytes([5])), n_nodes=3), "axes"),   # axis 5 of a 2-d box
+    (_with(cover=_cover([1, 0, 0, 1], bytes([0])), n_nodes=3), "cover"),   # padding bit set
+    (_with(cover=_cover([0, 0, 0], bytes([0])), n_nodes=3), "tree"),       # 0 0 0: complete after node 0
+    (_with(cover=_cover([1, 1, 0], bytes([0])), n_nodes=3), "tree"),       # 1 1 0: incomplete
 ])
 def test_malformed_dict_is_an_input_error_naming_the_field(proof2, edit, field):
     d = copy.deepcopy(proof2.proof.to_dict())
@@ -363,7 +372,10 @@ def test_sector_and_isps_proofs_of_the_design_replay(repaired_design):
     box = spec.sets.eta.product(Box(("e",), [cert.e_range[0]], [cert.e_range[1]]))
     rep = replay_proof(g, isps, box, ">", 0.0)
     assert rep.holds and rep.min_margin == cert.proof["min_margin"]
-    # a larger d is a different statement (its leaf bounds move): refused
-    g2 = ca.Function("isps_margin", [eta, e],
-                     [-cert.a * ca.sumsqr(eta) + cert.b * e ** 2 + 2 * cert.d - dL1])
-    assert replay_proof(g2, isps, box, ">", 0.0).holds is False
+    # a stronger statement (d lowered by twice the smallest margin) is not proved by this cover: refused; a weaker
+    # one (d doubled) is (the same leaves prove it: a cover proves whatever its leaves prove)
+    stronger = ca.Function("isps_margin", [eta, e], [-cert.a * ca.sumsqr(eta) + cert.b * e ** 2 + cert.d
+                                                      - 2 * cert.proof["min_margin"] - dL1])
+    assert replay_proof(stronger, isps, box, ">", 0.0).holds is False
+    weaker = ca.Function("isps_margin", [eta, e], [-cert.a * ca.sumsqr(eta) + cert.b * e ** 2 + 2 * cert.d - dL1])
+    assert replay_proof(weaker, isps, box, ">", 0.0).holds

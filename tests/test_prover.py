@@ -171,7 +171,7 @@ def test_result_to_dict_is_json():
     assert d["proof"] is None and d["method"] == "proved"
     res = prove(fx(X ** 2 + 1), BOX_X, ">", 0.0)
     d = json.loads(json.dumps(res.to_dict()))
-    assert d["proof"]["format"] == "bisection-preorder-v1" and d["proof"]["n_nodes"] == 1
+    assert d["proof"]["format"] == "bisection-preorder-v2" and d["proof"]["n_nodes"] == 1
 
 
 def test_result_is_frozen_keyword_only_with_a_one_line_repr():
