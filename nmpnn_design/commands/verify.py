@@ -1,31 +1,68 @@
-"""``nmpnn-design verify CERT.json``: re-check every claim without trusting the file.
+"""``nmpnn-design verify CERT.json [CERT.json ...] [--json PATH|-]``: re-check every claim without trusting the
+file.
 
-Exit 0 if every stored verdict and number is confirmed, 1 if any is wrong, 2 if the file is
-unreadable or of an unknown schema version, 3 if a verifier itself failed (an internal error).
+Each certificate is verified on its own (nothing computed for one is used for another).  Exit 0 if every
+stored verdict and number of every certificate is confirmed, 1 if one is wrong, 2 if a file is unreadable or
+of an unknown schema version (the reason on standard error), 3 if a verifier itself failed (an internal error); with several certificates the
+largest of their codes.  ``--json PATH`` (``-``: standard output, the tables then go to standard error) writes
+``[{"certificate": path, "exit_code": code, "passed": bool, "checks": [...]}, ...]``.
 """
 
 from __future__ import annotations
 
+import json
+import sys
+
 from ..certificate import load_certificate
-from ..cli import EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
+from ..cli import EXIT_INPUT, EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
+from ..errors import CertificateError
 from ..verify import verify_certificate
-from ._checks import input_file
+from ._checks import input_file, make_parents, output_file
 
 __all__ = ["HELP", "add_arguments", "run"]
 
-HELP = "re-verify a certificate (exit 0 confirmed, 1 wrong, 2 unreadable, 3 internal error)"
+HELP = "re-verify certificates (exit 0 confirmed, 1 wrong, 2 unreadable, 3 internal error)"
+
+
+def _json_target(text: str):
+    return text if text == "-" else output_file(text)
 
 
 def add_arguments(parser):
-    parser.add_argument("certificate", type=input_file, help="certificate JSON")
+    parser.add_argument("certificate", type=input_file, nargs="+", help="certificate JSON file(s)")
+    parser.add_argument("--json", type=_json_target, metavar="PATH|-",
+                        help="also write the checks as JSON to PATH (- for standard output)")
+
+
+def _verify_one(path, out) -> dict:
+    try:
+        cert = load_certificate(path)
+    except CertificateError as exc:
+        print(f"nmpnn-design verify: error: {path}: {exc}", file=sys.stderr)
+        return {"certificate": str(path), "exit_code": EXIT_INPUT, "passed": False, "error": str(exc), "checks": []}
+    report = verify_certificate(cert)
+    print(report.table(), file=out)
+    if report.internal_errors:
+        print("\nINTERNAL ERROR in a verifier (a bug of the toolbox, not a verdict on the certificate)", file=out)
+        code = EXIT_INTERNAL
+    else:
+        print("\nall claims confirmed" if report.passed else "\nVERIFICATION FAILED", file=out)
+        code = EXIT_OK if report.passed else EXIT_WRONG
+    return {"certificate": str(path), "exit_code": code, **report.to_dict()}
 
 
 def run(args) -> int:
-    cert = load_certificate(args.certificate)        # CertificateError -> exit 2 in cli.main
-    report = verify_certificate(cert)
-    print(report.table())
-    if report.internal_errors:
-        print("\nINTERNAL ERROR in a verifier (a bug of the toolbox, not a verdict on the certificate)")
-        return EXIT_INTERNAL
-    print("\nall claims confirmed" if report.passed else "\nVERIFICATION FAILED")
-    return EXIT_OK if report.passed else EXIT_WRONG
+    out = sys.stderr if args.json == "-" else sys.stdout
+    results = []
+    for i, path in enumerate(args.certificate):
+        if len(args.certificate) > 1:
+            print(("\n" if i else "") + f"== {path} ==", file=out)
+        results.append(_verify_one(path, out))
+    if args.json is not None:
+        text = json.dumps(results, indent=1, ensure_ascii=False)
+        if args.json == "-":
+            print(text)
+        else:
+            make_parents(args.json)
+            args.json.write_text(text + "\n", encoding="utf-8")
+    return max(r["exit_code"] for r in results)
