@@ -2,7 +2,9 @@
 
     python docs/regenerate.py                 # write the schema, the claims table and the library table
     python docs/regenerate.py --check         # exit 1 if any of them is out of date (the tests do this)
-    python docs/regenerate.py --certificates  # first recompute certificates/library/<plant>.json (slow)
+    python docs/regenerate.py --certificates  # first recompute every committed certificate (slow): the library's,
+                                              # the paper's two (as the notebooks write them) and the tuned
+                                              # specs' (from docs/tuned/<name>.toml, without re-running tune)
     python docs/regenerate.py --tuned [NAME ...]   # first re-run `tune` on every (or the named) example (slow)
 
 The verdict table of ``docs/plant-library.md`` is derived from the committed certificates in
@@ -19,6 +21,7 @@ import re
 import sys
 from pathlib import Path
 
+from nmpnn_design.basins import EVIDENCE_LABELS
 from nmpnn_design.certificate import certificate_schema
 from nmpnn_design.claims import claims_table
 
@@ -76,8 +79,7 @@ def library_table() -> str:
         theorems = " / ".join(_word(c["paper_conclusions"], k) for k in
                               ("theorem1.isps", "theorem2.tracking", "theorem3.small_gain"))
         runs = next(cl for cl in cert["claims"] if cl["key"] == "closed_loop.simulations")["numbers"]
-        tally = ", ".join(f"{runs[o]} {o}" for o in ("converged", "bounded", "diverged", "failed")
-                          if runs.get(o)) or "not run"
+        tally = ", ".join(f"{runs[o]} {o}" for o in EVIDENCE_LABELS if runs.get(o)) or "not run"
         s = summaries[name]
         rows.append(f"| `{name}` | {s.r} | {s.n_eta} | {'yes' if s.affine else 'no'} | {hyp_text} | {theorems} | "
                     f"{_word(c['established'], 'closed_loop.local_stability')} | "
@@ -86,17 +88,32 @@ def library_table() -> str:
     return "\n".join(rows) + "\n"
 
 
-def write_library_certificates():
+#: The paper's certificates committed at the top of certificates/ (written by the notebooks paper_example.ipynb
+#: and spr_design.ipynb from the built-in specs of these names).
+PAPER_CERTIFICATES = ("paper", "paper_repaired")
+
+
+def _write_verified(spec, path: Path):
+    """Design ``spec`` (a name or a path), verify its fresh certificate and write it to ``path``."""
     import nmpnn_design as nd
 
-    LIBRARY_CERTIFICATES.mkdir(parents=True, exist_ok=True)
+    print(f"designing {spec} -> {path.relative_to(DOCS.parent)} ...", file=sys.stderr, flush=True)
+    design = nd.Design(spec)
+    report = nd.verify_certificate(json.loads(json.dumps(design.certificate())))
+    if not report.passed:
+        raise SystemExit(f"the fresh certificate of {spec} does not verify:\n{report.table()}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    design.write_certificate(path)
+
+
+def write_certificates():
+    """Every committed certificate from its spec: the library's, the paper's and the committed tuned specs'."""
     for name in library_names():
-        print(f"designing {name} ...", file=sys.stderr)
-        design = nd.Design(name)
-        report = nd.verify_certificate(json.loads(json.dumps(design.certificate())))
-        if not report.passed:
-            raise SystemExit(f"the fresh certificate of {name} does not verify:\n{report.table()}")
-        design.write_certificate(LIBRARY_CERTIFICATES / f"{name}.json")
+        _write_verified(name, LIBRARY_CERTIFICATES / f"{name}.json")
+    for name in PAPER_CERTIFICATES:
+        _write_verified(name, DOCS.parent / "certificates" / f"{name}.json")
+    for toml in sorted(TUNED.glob("*.toml")):
+        _write_verified(str(toml), TUNED_CERTIFICATES / f"{toml.stem}.json")
 
 
 def write_tuned(names=()):
@@ -195,7 +212,7 @@ def expected() -> dict:
 
 def main(argv) -> int:
     if "--certificates" in argv:
-        write_library_certificates()
+        write_certificates()
     if "--tuned" in argv:
         write_tuned([a for a in argv if not a.startswith("--")])
     stale = [path for path, text in expected().items()
