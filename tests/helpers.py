@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import functools
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -141,3 +142,163 @@ def _extend(children):
 
 #: Random expression strings in the variables x, y, z (hypothesis strategy).
 EXPRESSIONS = st.recursive(_leaves, _extend, max_leaves=7)
+
+
+# ---------------------------------------------------------------------------------------
+# the committed certificates, verified here and on a machine without a C compiler (test_portability)
+# ---------------------------------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+#: Every committed certificate (the paper's, the library's, the tuned designs'): one definition for the tests.
+COMMITTED_CERTIFICATES = tuple(sorted((ROOT / "certificates").rglob("*.json")))
+#: The design notebooks (:class:`NotebookRun`).
+NOTEBOOKS = tuple(sorted((ROOT / "notebooks").glob("*.ipynb")))
+
+
+@functools.lru_cache(maxsize=None)
+def verified_here(path) -> dict:
+    """:func:`nmpnn_design.verify_certificate` of a committed certificate in this process (compiler and cache as
+    they are), as the ``to_dict`` of its report (cached for the session)."""
+    from nmpnn_design.certificate import load_certificate
+
+    return nd.verify_certificate(load_certificate(path)).to_dict()
+
+
+def _on_one_core():
+    """Pin a background process of the suite (and its children) to the last CPU: it then runs single-threaded
+    beside the tests instead of competing for every core with their batched runs."""
+    import os
+
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) > 1:
+        os.sched_setaffinity(0, {cpus[-1]})
+
+
+class NoCompilerVerification:
+    """``nmpnn-design verify`` of every committed certificate in one subprocess that has no C compiler: ``PATH``
+    holds only this Python's directory, ``CC`` is unset and the stepper cache is a fresh empty folder (so no
+    library compiled before can be loaded).  Started early (conftest.py starts it when a test that needs it is
+    collected) so that it runs beside the rest of the suite on the second core; :meth:`result` waits for it."""
+
+    _started = None
+
+    @classmethod
+    def start(cls):
+        if cls._started is None:
+            import os
+            import subprocess
+            import sys
+            import tempfile
+
+            folder = tempfile.mkdtemp(prefix="nmpnn-nocc-")
+            env = {k: v for k, v in os.environ.items() if k not in ("CC", "NMPNN_DESIGN_CACHE")}
+            env.update(PATH=os.path.dirname(sys.executable), NMPNN_DESIGN_CACHE=os.path.join(folder, "cache"),
+                       OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+            report = os.path.join(folder, "report.json")
+            out, err = open(os.path.join(folder, "stdout"), "w"), open(os.path.join(folder, "stderr"), "w")
+            proc = subprocess.Popen([sys.executable, "-m", "nmpnn_design.cli", "verify",
+                                     *map(str, COMMITTED_CERTIFICATES), "--json", report],
+                                    stdout=out, stderr=err, env=env, cwd=folder, preexec_fn=_on_one_core)
+            cls._started = (proc, folder, report)
+        return cls._started
+
+    @classmethod
+    def result(cls, timeout: float = 1800) -> tuple:
+        """(exit code, [per-certificate dicts], stderr text) of the run."""
+        import json
+        import os
+
+        proc, folder, report = cls.start()
+        code = proc.wait(timeout=timeout)
+        stderr = open(os.path.join(folder, "stderr")).read()
+        results = json.loads(open(report).read()) if os.path.exists(report) else []
+        return code, results, stderr
+
+
+#: Executes each notebook given on the command line into the folder given first (nbclient, headless).
+_RUN_NOTEBOOKS = """
+import sys
+from pathlib import Path
+
+import nbformat
+from nbclient import NotebookClient
+
+out = Path(sys.argv[1])
+for name in sys.argv[2:]:
+    path = Path(name)
+    book = nbformat.read(path, as_version=4)
+    NotebookClient(book, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
+    nbformat.write(book, out / path.name)
+"""
+
+
+class NotebookRun:
+    """Every design notebook executed once, headless (``MPLBACKEND=Agg``), in one subprocess whose notebooks write
+    their certificates into a fresh folder (``NMPNN_CERT_DIR``).  Started early (conftest.py, when a notebook test
+    is collected) so that it overlaps the rest of the suite; :meth:`result` waits for it."""
+
+    _started = None
+
+    @classmethod
+    def start(cls):
+        if cls._started is None:
+            import os
+            import subprocess
+            import sys
+            import tempfile
+
+            folder = tempfile.mkdtemp(prefix="nmpnn-notebooks-")
+            executed = os.path.join(folder, "executed")
+            certificates = os.path.join(folder, "certificates")
+            os.makedirs(executed)
+            os.makedirs(certificates)
+            env = dict(os.environ, NMPNN_CERT_DIR=certificates, MPLBACKEND="Agg")
+            log = open(os.path.join(folder, "log"), "w")
+            proc = subprocess.Popen([sys.executable, "-c", _RUN_NOTEBOOKS, executed, *map(str, NOTEBOOKS)],
+                                    stdout=log, stderr=subprocess.STDOUT, env=env, cwd=folder,
+                                    preexec_fn=_on_one_core)
+            cls._started = (proc, folder)
+        return cls._started
+
+    @classmethod
+    def result(cls, timeout: float = 1800) -> tuple:
+        """(folder of the certificates the notebooks wrote, {notebook path: executed notebook}); raises with the
+        log when a notebook failed."""
+        import os
+
+        import nbformat
+
+        proc, folder = cls.start()
+        code = proc.wait(timeout=timeout)
+        if code != 0:
+            raise AssertionError(f"a notebook failed (exit {code}):\n" + open(os.path.join(folder, "log")).read()[-5000:])
+        books = {path: nbformat.read(os.path.join(folder, "executed", path.name), as_version=4) for path in NOTEBOOKS}
+        return Path(folder) / "certificates", books
+
+
+#: The memo the tests' verifications share (:func:`verify`): many forged variants of a few designs are verified in
+#: one session, and a verification's memo holds recomputations from a spec and stored numbers only (never a number
+#: read from a certificate), so sharing it changes no outcome (docs/architecture.md, "Claims, the Design session
+#: and certificates").  Tests of the isolation itself, or that change the toolbox's functions while verifying, call
+#: ``nd.verify_certificate`` (an empty memo) instead.
+SHARED_MEMO = None
+
+
+def verify(cert):
+    """``nd.verify_certificate(cert)`` with the session's :data:`SHARED_MEMO`."""
+    global SHARED_MEMO
+    from nmpnn_design.memo import Memo
+
+    if SHARED_MEMO is None:
+        SHARED_MEMO = Memo(limit=4096)
+    return nd.verify_certificate(cert, memo=SHARED_MEMO)
+
+
+def agreement(key, name) -> float:
+    """The absolute agreement verify allows between a stored and a recomputed number (0 where it demands equality
+    or a relative agreement): the local-stability analysis declares its own (:class:`LocalStabilityClaim`)."""
+    from nmpnn_design.claims.closed_loop import LocalStabilityClaim
+
+    if key != LocalStabilityClaim.key:
+        return 0.0
+    declared = dict(LocalStabilityClaim.ERROR_AGREEMENT, manifold_order=LocalStabilityClaim.ORDER_AGREEMENT)
+    return declared.get(name, 0.0)

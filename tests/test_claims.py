@@ -9,7 +9,7 @@ import jsonschema
 import pytest
 
 import nmpnn_design as nd
-from helpers import design
+from helpers import design, verify
 from nmpnn_design.claims import KINDS, REGISTRY, by_key, conclude, graph
 from nmpnn_design.claims.base import Claim, ClaimDef, Mismatch, Number
 from nmpnn_design.certificate import certificate_schema
@@ -78,7 +78,7 @@ def test_every_computed_claim_fits_its_schema(example_name):
 
 
 def test_fresh_certificates_of_every_example_verify(example_name):
-    report = nd.verify_certificate(json.loads(json.dumps(design(example_name).certificate())))
+    report = verify(json.loads(json.dumps(design(example_name).certificate())))
     assert report.passed, report.table()
 
 
@@ -88,7 +88,7 @@ def test_fresh_certificates_of_the_extra_plants_verify(name):
     """Two internal states (ISPS fails because y_d leaves the z1 box: that failure is verified
     too) and a plant whose db/du changes sign on the box."""
     d = design(name)
-    report = nd.verify_certificate(json.loads(json.dumps(d.certificate())))
+    report = verify(json.loads(json.dumps(d.certificate())))
     assert report.passed, report.table()
 
 
@@ -103,7 +103,7 @@ def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_its_certificat
     assert report["assumption3.contraction"].holds is None and report["assumption1.sector"].holds is None
     for key in THEOREM_LEVEL:
         assert report[key].holds is None, key
-    verification = nd.verify_certificate(json.loads(json.dumps(d.certificate())))
+    verification = verify(json.loads(json.dumps(d.certificate())))
     assert verification.passed, verification.table()
 
 
@@ -213,7 +213,9 @@ def test_the_main_job_designs_once_and_builds_one_controller(monkeypatch, tmp_pa
             return _original(*args, **kwargs)
         monkeypatch.setattr(module, name, wrapper)
     result = nd.run_main_job(nd.Design("paper"), tmp_path, basin_points=2, t_final=0.5)
-    assert result.holds and calls == {"design_internal": 1, "build_controller": 1, "check_bhat": 1}
+    # the design builds one controller for all its claims, figures and exports; the re-verification of the
+    # certificate builds its own (it shares nothing with the design, issue 21) and never redoes Section 3
+    assert result.holds and calls == {"design_internal": 1, "build_controller": 2, "check_bhat": 2}
     assert all(p.exists() for p in result.files)
 
 

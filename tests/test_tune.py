@@ -23,6 +23,7 @@ from nmpnn_design.spec import load_spec, spec_to_toml
 from nmpnn_design.tuning import (PARAMETERS, REQUIRED_KINDS, _score, _Settings, apply_parameters,
                                evaluate_candidate, tunable_parameters, tune)
 from nmpnn_design.verify import verify_certificate
+from helpers import verified_here
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED_CERTIFICATES = sorted((ROOT / "certificates" / "tuned").glob("*.json"))
@@ -359,8 +360,7 @@ def test_every_example_has_a_tune_record():
 @pytest.mark.parametrize("path", TUNED_CERTIFICATES, ids=lambda p: p.stem)
 def test_committed_tuned_certificate_verifies_and_is_the_tuned_spec(path):
     cert = load_certificate(path)
-    report = verify_certificate(cert)
-    assert report.passed, report.table()
+    assert verified_here(path)["passed"]          # (the same verification as tests/test_portability.py's)
     tuned = load_spec(ROOT / "docs" / "tuned" / f"{path.stem}.toml")
     assert cert["spec"] == json.loads(json.dumps(to_jsonable(tuned.raw)))           # the certificate is the TOML's
     required = [d.key for d in REGISTRY if d.kind in REQUIRED_KINDS]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import nmpnn_design as nd
-from helpers import certificate as built, variant
+from helpers import agreement, certificate as built, variant, verify
 from nmpnn_design import cli
 from nmpnn_design.certificate import decode, encode
 from nmpnn_design.internal import kc_bounds
@@ -22,7 +22,7 @@ def claim(cert, key):
 
 
 def rejected(cert, key=None):
-    report = nd.verify_certificate(cert)
+    report = verify(cert)
     assert not report.passed and not report.internal_errors, report.table()
     if key is not None:
         check = next(c for c in report.checks if c.key == key)
@@ -116,7 +116,7 @@ def test_a_section_3_design_that_cannot_be_built_gives_a_certificate_that_verifi
         assert report[key].holds is False, key
     assert report["theorem1.lyapunov"].witness == {"parameter": "internal.k"}
     cert = json.loads(json.dumps(d.certificate()))
-    assert nd.verify_certificate(cert).passed
+    assert verify(cert).passed
     bad = copy.deepcopy(cert)
     claim(bad, "theorem1.lyapunov")["witness"] = {"parameter": "internal.Q1"}
     rejected(bad, "theorem1.lyapunov")
@@ -173,7 +173,7 @@ def test_malformed_certificates_are_wrong_not_crashes(mutate, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0])
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf, 1e308, -1e308, 0.0, -1e-300])
 def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_error(value):
     base = built("paper_repaired")
     for ci, c in enumerate(base["claims"]):
@@ -185,11 +185,11 @@ def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_erro
             first = arr.reshape(-1)[0] if arr.size else None
             if first is None or first == value or (np.isnan(value) and np.isnan(first)):
                 continue
-            if abs(first - value) <= 1e-12:   # not a change beyond the floating-point recomputation's tolerance
-                continue                        # (e.g. an equilibrium coordinate of 1e-19 set to 0)
+            if abs(first - value) <= max(1e-12, agreement(c["key"], name)):
+                continue   # not a change beyond what verify tolerates (an equilibrium coordinate of 1e-19 set to 0)
             arr.reshape(-1)[0] = value
             cert["claims"][ci]["numbers"][name] = encode(arr.item() if arr.ndim == 0 else arr)
-            report = nd.verify_certificate(cert)
+            report = verify(cert)
             assert not report.internal_errors, (c["key"], name, report.table())
             assert not report.passed, (c["key"], name)
 
@@ -269,4 +269,5 @@ def test_a_design_in_the_same_process_lends_verify_nothing(monkeypatch):
     monkeypatch.setattr(closed_loop, "stability_of", buggy)
     cert = json.loads(json.dumps(nd.Design("paper_repaired").certificate()))
     monkeypatch.setattr(closed_loop, "stability_of", genuine)
-    assert "transverse_spectral_radius" in rejected(cert, "closed_loop.local_stability")
+    check = next(c for c in nd.verify_certificate(cert).checks if c.key == "closed_loop.local_stability")
+    assert check.outcome == "wrong" and "transverse_spectral_radius" in check.message, check.message

@@ -1,0 +1,109 @@
+"""Portable verdicts (issue 21): every committed certificate verifies on this machine and on one without a C
+compiler, with the same result; a verdict decided in floating point does not flip between machines.
+
+The certificates are the ones committed in certificates/ (:data:`helpers.COMMITTED_CERTIFICATES`: the paper's,
+the library's, the tuned designs'); without a compiler the evidence runs and the local-stability analysis use
+CVODES instead of the compiled stepper, so every number is recomputed by another integrator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import nmpnn_design as nd
+from helpers import COMMITTED_CERTIFICATES, NoCompilerVerification, ROOT, verified_here
+from nmpnn_design.certificate import load_certificate
+from nmpnn_design.local_stability import decide
+
+
+def outcomes(report: dict) -> list:
+    return [(c["key"], c["outcome"], c["stored_holds"], c["recomputed_holds"]) for c in report["checks"]]
+
+
+def test_every_committed_certificate_is_covered():
+    names = {str(p.relative_to(ROOT / "certificates")) for p in COMMITTED_CERTIFICATES}
+    assert {"paper.json", "paper_repaired.json", "library/van_de_vusse.json", "tuned/van_de_vusse.json"} <= names
+    assert len(names) >= 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", COMMITTED_CERTIFICATES, ids=lambda p: str(p.relative_to(ROOT / "certificates")))
+def test_committed_certificate_verifies_here(path):
+    report = verified_here(path)
+    assert report["passed"], "\n".join(map(str, outcomes(report)))
+
+
+@pytest.mark.slow
+def test_committed_certificates_verify_without_a_compiler_with_the_same_result():
+    """Item 2: ``nmpnn-design verify`` of every committed certificate with compilers hidden (PATH stripped, CC
+    unset, an empty cache) exits 0, and every check's outcome and verdicts equal those of this process."""
+    code, results, stderr = NoCompilerVerification.result()
+    assert "no C compiler found" in stderr, stderr[-3000:]
+    assert [r["certificate"] for r in results] == [str(p) for p in COMMITTED_CERTIFICATES], stderr[-3000:]
+    failed = [(r["certificate"], [c for c in r["checks"] if c["outcome"] != "confirmed"]) for r in results
+              if not r["passed"]]
+    assert code == 0 and not failed, failed
+    for path, there in zip(COMMITTED_CERTIFICATES, results):
+        assert outcomes(there) == outcomes(verified_here(path)), path
+
+
+def test_one_or_two_threads_verify_alike(monkeypatch):
+    """Item 1: the number of threads of the batched runs does not change a verification."""
+    from nmpnn_design import simulate
+
+    path = ROOT / "certificates" / "paper_repaired.json"
+    monkeypatch.setattr(simulate, "_cpus", lambda: 1)
+    one = nd.verify_certificate(load_certificate(path)).to_dict()
+    monkeypatch.setattr(simulate, "_cpus", lambda: 2)
+    two = nd.verify_certificate(load_certificate(path)).to_dict()
+    assert one["passed"] and outcomes(one) == outcomes(two)
+
+
+def test_a_stored_verdict_is_judged_by_its_stored_numbers_not_by_the_recomputed_ones():
+    """Item 1: the local-stability verdict is ``decide`` of the stored numbers; a transverse spectral radius on the
+    edge of its band (here 1 − τ, where a recomputation a hair away may land on either side) keeps its stored
+    verdict, and verify accepts a recomputation within τ + τ′."""
+    base = dict(residual=1e-17, jacobian_mismatch=1e-11, manifold_dimension=2, eigenvalues_near_one=2,
+                manifold_order=2.0, radius_tolerance=1e-8)
+    assert decide(**base, transverse_spectral_radius=1 - 2e-8) == (True, [])
+    assert decide(**base, transverse_spectral_radius=1 - 0.5e-8)[0] is None
+    assert decide(**base, transverse_spectral_radius=1 + 2e-8)[0] is False
+    holds, problems = decide(**(base | dict(manifold_order=1.1)), transverse_spectral_radius=0.5)
+    assert holds is None and "re-solve test" in problems[0]
+    holds, problems = decide(**(base | dict(residual=1e-6)), transverse_spectral_radius=1.5)
+    assert holds is None and "not a fixed point" in problems[0]
+
+
+def test_the_recomputed_number_may_differ_within_the_stored_tolerance(monkeypatch):
+    """verify on another machine, simulated by moving the number verify recomputes: a recomputed ρ_t that differs
+    from the stored one by less than τ + τ′ leaves the certificate confirmed, since the stored
+    verdict follows from the stored number; beyond τ + τ′ it is wrong."""
+    import dataclasses
+
+    from helpers import certificate
+    from nmpnn_design.certificate import decode
+    from nmpnn_design.claims import closed_loop
+
+    cert = certificate("boost_converter")
+    local = next(c for c in cert["claims"] if c["key"] == "closed_loop.local_stability")
+    n = decode(local["numbers"])
+    if local["holds"] is not True:
+        pytest.skip("the boost converter's loop is no longer locally stable")
+    tau = n["radius_tolerance"]
+    assert np.isfinite(tau) and tau >= 1e-8
+    genuine = closed_loop.stability_of
+
+    def moved(shift):
+        def stability_of(*args, **kwargs):
+            result = genuine(*args, **kwargs)
+            return dataclasses.replace(result, transverse_spectral_radius=n["transverse_spectral_radius"] + shift)
+        return stability_of
+    monkeypatch.setattr(closed_loop, "stability_of", moved(1.5 * tau))
+    report = nd.verify_certificate(cert)
+    check = next(c for c in report.checks if c.key == "closed_loop.local_stability")
+    assert report.passed and "± " in check.message, report.table()
+    monkeypatch.setattr(closed_loop, "stability_of", moved(3 * tau))
+    report = nd.verify_certificate(cert)
+    check = next(c for c in report.checks if c.key == "closed_loop.local_stability")
+    assert check.outcome == "wrong" and "transverse_spectral_radius" in check.message
