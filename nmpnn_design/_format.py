@@ -50,12 +50,16 @@ def point(p: Optional[Mapping], digits: int = 6, empty: str = "none") -> str:
     return "(" + ", ".join(f"{k} = {float(v):.{digits}g}" for k, v in p.items()) + ")"
 
 
-def kc(spec_kc, value: Optional[float] = None, digits: int = 4) -> str:
-    """``k_c = 0.2249 (auto)`` for the spec's ``"auto"`` with the value chosen, ``k_c = -4`` for a given one,
-    ``k_c = auto`` when the chosen value is not known (plot titles, summaries)."""
+def kc(spec_kc, value: Optional[float] = None, digits: int = 4, source: Optional[str] = None) -> str:
+    """``k_c = 0.2249 (auto)`` for the spec's ``"auto"`` with the value chosen, ``k_c = 468.4 (auto FALLBACK:
+    no admissible k_c)`` when ``"auto"`` fell back (``source="fallback"``, :class:`~nmpnn_design.internal.KcChoice`),
+    ``k_c = -4`` for a given one, ``k_c = auto`` when the chosen value is not known (plot titles, summaries)."""
     if spec_kc != "auto":
         return f"k_c = {float(spec_kc):.{digits}g}"
-    return "k_c = auto" if value is None else f"k_c = {float(value):.{digits}g} (auto)"
+    if value is None:
+        return "k_c = auto"
+    return f"k_c = {float(value):.{digits}g} " + ("(auto FALLBACK: no admissible k_c)" if source == "fallback"
+                                                   else "(auto)")
 
 
 def interval(lo, hi, digits: int = 6) -> str:
@@ -66,6 +70,18 @@ def interval(lo, hi, digits: int = 6) -> str:
 def intervals(pieces: Iterable, digits: int = 6) -> str:
     """``(a, b) ∪ (c, d)``; the empty string for no pieces."""
     return " ∪ ".join(interval(lo, hi, digits) for lo, hi in pieces)
+
+
+def _float_text(x: float, digits: int) -> str:
+    """``x`` with ``digits`` significant digits, and more while the rounded text is a round number that ``x`` is
+    not (0.99999996 is never shown as ``1``: a spectral radius must show which side of 1 it lies on)."""
+    if not math.isfinite(x):
+        return str(x)
+    text = f"{x:.{digits}g}"
+    while float(text) != x and digits < 17 and len(text.split("e")[0].replace("-", "").replace(".", "").strip("0")) <= 1:
+        digits += 1
+        text = f"{x:.{digits}g}"
+    return text
 
 
 def value(v: Any, digits: int = 5, max_items: int = 4) -> str:
@@ -83,8 +99,7 @@ def value(v: Any, digits: int = 5, max_items: int = 4) -> str:
     if isinstance(v, Fraction):
         return f"{float(v):.{digits}g}"
     if isinstance(v, (float, np.floating)):
-        x = float(v)
-        return f"{x:.{digits}g}" if math.isfinite(x) else str(x)
+        return _float_text(float(v), digits)
     if isinstance(v, (complex, np.complexfloating)):
         return complex_number(v, digits)
     if isinstance(v, str):

@@ -176,6 +176,7 @@ def build_certificate(design) -> dict:
 
 
 def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
+    """Write a certificate dict to ``path`` as strict JSON (parents created); returns the path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(cert, indent=1, ensure_ascii=False, allow_nan=False) + "\n",

@@ -57,6 +57,7 @@ class DesignReport:
         return f"<DesignReport {self.spec_name}: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + ">"
 
     def to_dict(self) -> dict:
+        """Every claim's ``to_dict``, by key."""
         return {"spec": self.spec_name, "claims": [c.to_dict() for c in self.claims]}
 
     def table(self) -> str:
@@ -79,8 +80,9 @@ class Design:
 
     Parameters
     ----------
-    spec : DesignSpec, str or Path
-        A loaded spec, a built-in example name (``"paper"``) or a TOML path.
+    spec : DesignSpec, dict, str or Path
+        A loaded spec, a spec as the dict TOML reads (:func:`~nmpnn_design.spec.load_spec`), a built-in example name
+        (``"paper"``) or a TOML path.
     progress : bool or callable, optional
         Called with a stage name before each long stage (the CLI prints it); True writes the stage
         names to stderr; None / False: silent (the default).  :meth:`basins` shows its progress
@@ -101,16 +103,20 @@ class Design:
     Every property is computed on first use and kept; nothing is computed twice.
     """
 
-    def __init__(self, spec: Union[DesignSpec, str, Path], *,
+    def __init__(self, spec: Union[DesignSpec, str, Path, dict], *,
                  progress: Union[bool, Callable[[str], None], None] = None,
                  proof_seconds: float = 10.0, allow_large: bool = False, memo=None):
         if isinstance(spec, (str, Path)):
             from .examples import resolve_spec
 
             spec = resolve_spec(str(spec))
+        elif isinstance(spec, dict):
+            from .spec import load_spec
+
+            spec = load_spec(spec)
         if not isinstance(spec, DesignSpec):
-            raise InputError(f"must be a DesignSpec, an example name or a spec path, got {type(spec).__name__}",
-                             "spec")
+            raise InputError(f"must be a DesignSpec, a spec dict (as TOML reads it), an example name or a spec path, "
+                             f"got {type(spec).__name__}", "spec")
         from ._validate import positive_number
         from .limits import check_size
 
@@ -266,6 +272,8 @@ class Design:
 
     @property
     def report(self) -> DesignReport:
+        """Every claim's verdict, method and reason as a table (:class:`DesignReport`: ``table()``, ``to_dict()``,
+        rendered in a notebook); the design's diagnostics, which a certificate does not store."""
         return DesignReport(spec_name=self.spec.name, claims=self.claims)
 
     @cached_property
@@ -281,6 +289,8 @@ class Design:
         return copy.deepcopy(self._certificate)
 
     def write_certificate(self, path) -> Path:
+        """Write :meth:`certificate` to ``path`` (strict JSON, parents created); returns the path.  Re-check it with
+        :func:`~nmpnn_design.verify.verify_certificate` or ``nmpnn-design verify PATH``."""
         from .certificate import write_certificate
 
         return write_certificate(self._certificate, path)
@@ -320,12 +330,14 @@ class Design:
                        self.spec.simulation.t_final if t_final is None else t_final)
 
     def fig2(self, *, t_final: Optional[float] = None, x0=None, mode: Optional[str] = None, options=None,
-             path=None):
-        """Fig. 2 of the paper for this design (:func:`~nmpnn_design.plots.reproduce_fig2`)."""
+             path=None, ax=None, fig=None):
+        """Fig. 2 of the paper for this design (:func:`~nmpnn_design.plots.reproduce_fig2`; ``ax``: 4 Axes or
+        ``fig``: a Figure / SubFigure to draw in)."""
         from .plots import reproduce_fig2
 
         return reproduce_fig2(self.spec, t_final=t_final, x0=x0, simulator=self.simulator(mode, options),
-                              path=path, k_c_value=self.internal.k_c)
+                              path=path, k_c_value=self.internal.k_c, k_c_source=self.internal.kc_choice.source,
+                              ax=ax, fig=fig)
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options=None, executor=None, progress=None, laws=None):
@@ -343,12 +355,44 @@ class Design:
         return sweep(self.simulator(mode, options), ics, laws=LAWS if laws is None else laws, t_final=t_final,
                      executor=executor, progress=progress)
 
-    def export(self, directory, *, mode: Optional[str] = None, **kwargs):
-        """Export :meth:`controller` (:func:`~nmpnn_design.export.export_controller`)."""
+    @property
+    def certification(self):
+        """Whether this design is certified: every hypothesis and conclusion of the paper's theorems holds
+        (:func:`nmpnn_design.claims.certification` of :attr:`claims`), with the claims that do not."""
+        from .claims import certification
+
+        return certification(self.claims)
+
+    def export(self, directory, *, mode: Optional[str] = None, allow_uncertified: bool = False, **kwargs):
+        """Export :meth:`controller` (:func:`~nmpnn_design.export.export_controller`), its files headed by
+        :attr:`certification`.
+
+        Parameters
+        ----------
+        directory : path
+        mode : str, optional
+        allow_uncertified : bool
+            An uncertified design (a hypothesis or conclusion of the paper's theorems does not hold) is refused
+            unless True: its controller can then be studied elsewhere, and every file says NOT CERTIFIED with
+            the failing claims.
+        **kwargs
+            Passed on to :func:`~nmpnn_design.export.export_controller`.
+
+        Raises
+        ------
+        InputError
+            (parameter ``allow_uncertified``) the design is not certified and ``allow_uncertified`` is False.
+        """
         from .export import export_controller
 
+        if not isinstance(allow_uncertified, bool):
+            raise InputError(f"must be True or False, got {allow_uncertified!r}", "allow_uncertified")
+        verdict = self.certification
+        if not verdict.certified and not allow_uncertified:
+            raise InputError(f"refused: {verdict.summary()}; pass allow_uncertified=True (CLI: --allow-uncertified) "
+                             "to export it for study, the files then say NOT CERTIFIED", "allow_uncertified")
         self._stage("export")
-        return export_controller(self.controller(mode), directory, spec=self.spec, **kwargs)
+        return export_controller(self.controller(mode), directory, spec=self.spec, certification=verdict, **kwargs)
 
 
 class _StageBars:

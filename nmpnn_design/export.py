@@ -130,7 +130,7 @@ def evaluate_named(fn: ca.Function, inputs: dict) -> dict:
 
 def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: int = 8,
                       seed: int = 0, driver: bool = True, mex: bool = True,
-                      sfunction: bool = True) -> ExportResult:
+                      sfunction: bool = True, certification=None) -> ExportResult:
     """Write the controller's Functions, C code, README and test vectors into ``out_dir``.
 
     Parameters
@@ -149,6 +149,12 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
         Also write the standalone C driver (with its ``generate_in`` /
         ``generate_out`` files), the MATLAB MEX source, the Simulink
         S-functions (:data:`C_TARGETS`).
+    certification : Certification, optional
+        The verdict of the design the controller comes from
+        (:func:`nmpnn_design.claims.certification`, ``Design.certification``): its summary
+        heads the README and every C file, and ``interface.json`` holds it with the failing
+        claims.  Without it the files say that the certification is unknown.  (The refusal to
+        export an uncertified design is :meth:`nmpnn_design.design.Design.export`'s.)
     """
     if not isinstance(controller, Controller):
         raise InputError(f"must be a Controller (build_controller), got {type(controller).__name__}",
@@ -182,7 +188,11 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
         files["sfunction_header"] = str(out / f"{C_BASENAME}_sfun.h")
         files.update({f"sfunction_{name}": str(out / f"sfun_{name}.c") for name in c_functions})
 
+    verdict = _certification_entry(certification)
+    for path in [p for p in files.values() if p.endswith((".c", ".h"))]:
+        _prepend(Path(path), f"/* {_comment_safe(verdict['summary'])} */\n")
     interface = _interface(controller, spec)
+    interface["certification"] = verdict
     files["interface"] = _write_json(out / "interface.json", interface)
 
     ranges = None
@@ -204,11 +214,27 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
     files["test_vectors"] = _write_json(out / "test_vectors.json",
                                         {"format": "nmpnn-design test vectors 1", "functions": vectors})
     readme = out / "README.md"
-    readme.write_text(_readme(controller, spec, tuple(c_functions), skipped, n_vectors, targets),
+    readme.write_text(_readme(controller, spec, tuple(c_functions), skipped, n_vectors, targets, verdict),
                       encoding="utf-8")
     files["readme"] = str(readme)
     return ExportResult(directory=str(out), files=files, c_functions=tuple(c_functions), skipped_c=skipped,
                         n_vectors=n_vectors)
+
+
+def _certification_entry(certification) -> dict:
+    """What the files say of the design's verdict (``interface.json["certification"]``)."""
+    if certification is None:
+        return {"certified": None, "summary": "CERTIFICATION UNKNOWN: exported from a controller without the claims "
+                                              "of its design (nmpnn-design verify its certificate)", "failing": []}
+    return certification.to_dict()
+
+
+def _comment_safe(text: str) -> str:
+    return text.replace("*/", "* /").replace("\n", " ")
+
+
+def _prepend(path: Path, line: str) -> None:
+    path.write_text(line + path.read_text(encoding="utf-8"), encoding="utf-8")
 
 
 def _generate_c(functions: dict, out: Path, basename: str, options: dict) -> str:
@@ -275,7 +301,18 @@ def _targets_text(c_functions, targets) -> str:
     return "".join("\n" + text[t] for t, wanted in targets.items() if wanted)
 
 
-def _readme(controller: Controller, spec, c_functions, skipped, n_vectors, targets) -> str:
+def _verdict_text(verdict: dict) -> str:
+    """The README's paragraph on the design's verdict."""
+    if verdict["certified"] is True:
+        return f"**{verdict['summary']}** (the design's certificate)."
+    if verdict["certified"] is None:
+        return f"**{verdict['summary']}**."
+    rows = "\n".join(f"- `{f['key']}` {f['verdict']}: {f['reason']}" for f in verdict["failing"])
+    return ("**NOT CERTIFIED**: this controller comes from a design whose claims below do not hold; it is "
+            "exported for study only (`--allow-uncertified`), the paper's guarantees do not apply to it.\n\n" + rows)
+
+
+def _readme(controller: Controller, spec, c_functions, skipped, n_vectors, targets, verdict) -> str:
     c = controller
     layout_rows = "\n".join(f"| `{k}` | {s.start} | {s.stop} | {s.stop - s.start} |"
                             for k, s in c.state_layout.items())
@@ -286,6 +323,8 @@ def _readme(controller: Controller, spec, c_functions, skipped, n_vectors, targe
     name = getattr(spec, "name", "the given design")
     targets_text = _targets_text(c_functions, targets)
     return f"""# nmpnn-design controller export ({name})
+
+{_verdict_text(verdict)}
 
 Adaptive NN output-feedback controller of the paper (Sections 4-5), written by
 `nmpnn-design export`.  Feedthrough mode of `controller`: **{c.mode}**; b̂⁻¹ by

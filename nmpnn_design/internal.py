@@ -642,9 +642,10 @@ class KcChoice(Verdict):
     D = c0σ_max, L = ‖P1g‖ + c1σ_max (corrected (11)–(12)).
 
     Verdict: ``holds`` (old name ``admissible``) -- k_c ∈ K (``method`` "numeric", eigenvalues
-    in floating point; None when k_c lies within the band :data:`KC_BAND` of K's boundary).  ``"auto"`` maximises t over K; when K is empty it keeps the maximiser of
-    t over the corrected (13)'s set (so that y_d can still be built and simulated), ``holds`` is
-    False and ``reason`` names the constraints that conflict.
+    in floating point; None when k_c lies within the band :data:`KC_BAND` of K's boundary).  ``"auto"`` maximises t over K; when K is empty it falls back to
+    the maximiser of t over the corrected (13)'s set (:data:`FALLBACK_RULE`, so that y_d can still be built and
+    simulated): ``source`` is then ``"fallback"``, ``holds`` is False and ``reason`` names the constraints that
+    conflict and the rule.
 
     Attributes
     ----------
@@ -737,6 +738,10 @@ def _maximise(fn, pieces_kappa: list) -> tuple:
     return best
 
 
+#: How ``k_c = "auto"`` picks the value it falls back to when the feasible set K is empty (:func:`choose_kc`).
+FALLBACK_RULE = "the maximiser of the chain's tolerable |e| over the corrected (13)'s set"
+
+
 def choose_kc(spec_kc, bound: KcBound, *, k, P1, Q1, g, beta1, c, eta_box, z1_range) -> KcChoice:
     """Check a user k_c, or choose one (``"auto"``), against the feasible set K of :class:`KcChoice`.
 
@@ -789,9 +794,10 @@ def choose_kc(spec_kc, bound: KcBound, *, k, P1, Q1, g, beta1, c, eta_box, z1_ra
     elif source == "auto" and holds:
         reason = f"k_c = {k_c:.6g} maximises the chain's tolerable |e| ({best:.4g}) over the feasible set {feasible}"
     elif source == "auto":
-        reason = (f"no k_c satisfies every constraint: {_conflict(bound, pieces, best)}; k_c = {k_c:.6g} "
-                  f"(the best of the corrected (13)'s set, tolerable |e| = {best:.4g}) is used for y_d but the "
-                  "Section 3 constraints do not hold")
+        source = "fallback"
+        reason = (f"no k_c satisfies every constraint: {_conflict(bound, pieces, best)}; k_c = {k_c:.6g} is a "
+                  f"FALLBACK (rule: {FALLBACK_RULE}; tolerable |e| = {best:.4g}), used for y_d so that the design "
+                  "can be studied, but the Section 3 constraints do not hold")
     elif holds:
         reason = f"k_c = {k_c:.6g} is in the feasible set {feasible} (tolerable |e| = {best:.4g})"
     else:

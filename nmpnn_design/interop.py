@@ -84,7 +84,8 @@ def closed_loop_nlsys(system, law="L"):
 def nlsys_response(system, x0, law="L", t_final: float = 1.0, *, rtol: float = 1e-10,
                    atol: float = 1e-12, method: str = "DOP853", xc0: Optional[np.ndarray] = None,
                    model=None) -> dict:
-    """Run :func:`closed_loop_nlsys` under the zero-order hold of the delay line.
+    """Run :func:`closed_loop_nlsys` under the zero-order hold of the delay line from the plant state ``x0`` (a dict
+    by state name or a vector, as :meth:`Simulator.run`: :meth:`ClosedLoop.plant_state`).
 
     Each interval [t_k, t_{k+1}) is one ``control.input_output_response`` (solve_ivp
     ``method`` at ``rtol`` / ``atol``) with the taps held; the line starts from the history
@@ -104,9 +105,7 @@ def nlsys_response(system, x0, law="L", t_final: float = 1.0, *, rtol: float = 1
     cl = _closed_loop(system)
     law_vec = np.array(cl.law(law)[1])
     model = closed_loop_nlsys(cl, law) if model is None else model
-    x0 = np.asarray(x0, dtype=float).ravel()
-    if x0.size != cl.n_x:
-        raise InputError(f"must be {cl.n_x} numbers {cl.state_names}", "x0")
+    x0 = cl.plant_state(x0)
     X = np.concatenate([x0, cl.initial_controller_state(x0[0]) if xc0 is None
                         else np.asarray(xc0, dtype=float).ravel()])
     taps = cl.initial_taps(x0[0])

@@ -62,7 +62,8 @@ class MainJobResult:
 
     def summary(self) -> str:
         spec = self.design.spec
-        lines = [f"example {spec.name}: {spec.description}", "", self.design.report.table(), "",
+        lines = [self.design.certification.summary(), "", f"example {spec.name}: {spec.description}", "",
+                 self.design.report.table(), "",
                  f"certificate {self.certificate_path}: " + ("re-verified, every claim confirmed"
                                                            if self.verification.passed else
                                                            "VERIFICATION FAILED\n" + self.verification.table()),
@@ -79,6 +80,11 @@ class MainJobResult:
 def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Optional[float] = None,
                  integrator: str = "auto", progress: Optional[Callable[[str], None]] = None) -> MainJobResult:
     """Run the main job of ``design`` into the directory ``out``.
+
+    The main job studies any design, certified or not (the paper's own example is not: (23) fails): its summary
+    starts with the design's :attr:`~nmpnn_design.design.Design.certification` (``CERTIFIED: ...`` or
+    ``NOT CERTIFIED: ...`` with the failing claims), and an uncertified design's exported controller is written with
+    every file saying so (``Design.export(allow_uncertified=True)``).
 
     Parameters
     ----------
@@ -134,7 +140,7 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     basins_json.write_text(json.dumps(basins.to_dict(), indent=1) + "\n", encoding="utf-8")
 
     stage("export")
-    export = design.export(out / "controller")
+    export = design.export(out / "controller", allow_uncertified=True)     # a study: the files say NOT CERTIFIED
     return MainJobResult(design=design, out=out, certificate_path=cert_path, verification=verification,
                          fig2=fig2, basins=basins, export=export,
                          files=(cert_path, fig2_path, basins_png, basins_json, out / "controller"),

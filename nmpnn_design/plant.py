@@ -82,10 +82,12 @@ class NormalFormSymbols:
 
     @property
     def z_names(self) -> tuple:
+        """Names of z1 … zr."""
         return state_symbol_names(self.r, self.n_eta)[0]
 
     @property
     def eta_names(self) -> tuple:
+        """Names of the internal states η."""
         return state_symbol_names(self.r, self.n_eta)[1]
 
     def by_name(self) -> dict:
@@ -355,6 +357,7 @@ class NormalFormPlant:
     # -- names ---------------------------------------------------------------------
     @property
     def state_names(self) -> tuple:
+        """The plant state names [z1 … zr, η…] in the order of x = [z; η]."""
         return self.symbols.z_names + self.symbols.eta_names
 
     @property

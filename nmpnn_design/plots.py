@@ -17,6 +17,7 @@ an ``×``, explained in the legend.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Mapping, Optional
 
@@ -25,6 +26,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure, FigureBase
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
 from . import _format
 from .errors import InputError
@@ -135,14 +137,23 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, tit
             if finite.size:
                 typical.append(np.max(finite) if res.ok else np.percentile(finite, 95))
                 peak = max(peak, float(np.max(finite)))
+        nonnegative = all(np.all(get(res)[np.isfinite(get(res))] >= 0) for res in results.values())
         if stopped and typical and max(typical) > 0:
             lim = ylim_factor * max(typical)
-            panel.set_ylim(-lim, lim)
+            panel.set_ylim(0 if nonnegative else -lim, lim)
             if peak > lim:
                 note = f"{label.split(' ', 1)[0]} y-axis clipped to ±{lim:.3g} (data reach {peak:.3g})"
                 notes.append(note)
                 texts.append(panel.text(0.01, 0.02, f"clipped to ±{lim:.3g}; data reach ±{peak:.3g}",
                                         transform=panel.transAxes, fontsize=7, color="0.3"))
+        elif nonnegative:
+            panel.set_ylim(bottom=0)
+        low, high = panel.get_ylim()
+        same = _coinciding(results, get, high - low)
+        notes += [f"{label.split(' ', 1)[0]} {note}" for note in same]
+        if same:
+            texts.append(panel.text(0.99, 0.97, "\n".join(same), transform=panel.transAxes, fontsize=7, color="0.3",
+                                    ha="right", va="top", bbox=dict(facecolor="white", alpha=0.8, edgecolor="none")))
         panel.set_title(label, loc="left", fontsize=10)
         panel.grid(True, alpha=0.3)
     for law, res in results.items():
@@ -164,6 +175,32 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, tit
     return Plot(figure=root, axes=axes, artists={"lines": tuple(lines), "stops": tuple(stops),
                                                  "legends": tuple(legends), "texts": tuple(texts)},
                 notes=tuple(notes))
+
+
+#: Curves of two laws closer than this fraction of a panel's y-range are noted as coinciding (Fig. 2).
+COINCIDE_FRACTION = 3e-3
+
+
+def _coinciding(results: Mapping[str, SimulationResult], get, height: float) -> list:
+    """Notes for the pairs of laws whose curves of one panel coincide to the eye (one hides the other): the same
+    samples and values within :data:`COINCIDE_FRACTION` of the panel's ``height`` (its y-range; about a line
+    width)."""
+    laws = list(results)
+    notes, gaps = [], []
+    for a in range(len(laws)):
+        for b in range(a + 1, len(laws)):
+            ra, rb = results[laws[a]], results[laws[b]]
+            va, vb = get(ra), get(rb)
+            if len(ra.t) != len(rb.t) or not len(va) or not np.array_equal(ra.t, rb.t):
+                continue
+            gap = float(np.nanmax(np.abs(va - vb)))
+            if gap <= COINCIDE_FRACTION * height:
+                gaps.append(gap)
+                notes.append(f"{_style(laws[a])['label']} and {_style(laws[b])['label']} coincide "
+                             f"(max |Δ| = {gap:.2g})")
+    if len(laws) > 2 and len(notes) == len(laws) * (len(laws) - 1) // 2:
+        return [f"all {len(laws)} laws coincide (max |Δ| = {max(gaps):.2g})"]
+    return notes
 
 
 def plot_run(result: SimulationResult, *, ax=None, fig=None, title: Optional[str] = None) -> Plot:
@@ -260,22 +297,43 @@ def plot_basins(basins, *, ax=None, fig=None, axes_names: Optional[tuple] = None
     size = float(np.clip(12000.0 / max(len(ics), 1), 4.0, 80.0))
     labels = _outcome_labels(basins.criteria)
     tail = f"x = [z; η], tail = last {basins.criteria.tail_fraction:.0%} of [0, {basins.t_final:g}] s"
-    points, legends = [], []
+    fixed = [k for k in range(ics.shape[1]) if k not in (i, j)]
+    slice_text = ", ".join(f"{_state_label(basins.state_names[k])} = {_slice_value(ics[:, k])}" for k in fixed)
+    points = []
     for panel, law in zip(panels, laws):
         outcome = basins.outcome[law]
-        for name, color in OUTCOME_COLORS.items():  # every class in the legend, with its count
+        counts = []
+        for name, color in OUTCOME_COLORS.items():
             sel = outcome == name
             points.append(panel.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", color=color,
-                                        label=f"{labels[name]} ({int(sel.sum())})", edgecolors="none"))
-        panel.set_title(_style(law)["label"], fontsize=11)
-        panel.set_xlabel(names[0])
-        legends.append(panel.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=1,
-                                    title=tail, title_fontsize=7))
+                                        label=labels[name], edgecolors="none"))
+            counts.append(f"{int(sel.sum())} {name}")
+        panel.set_title(f"{_style(law)['label']}\n{', '.join(counts)}", fontsize=9)
+        panel.set_xlabel(_state_label(names[0]))
         panel.grid(True, alpha=0.2)
-    panels[0].set_ylabel(names[1])
-    host.suptitle(title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)",
-                  fontsize=10)
-    return Plot(figure=root, axes=panels, artists={"points": tuple(points), "legends": tuple(legends)})
+    panels[0].set_ylabel(_state_label(names[1]))
+    handles = [Patch(color=color, label=labels[name]) for name, color in OUTCOME_COLORS.items()]
+    legend = host.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=7, title=tail,
+                         title_fontsize=7)
+    notes = (f"slice of the state space: {slice_text}",) if fixed else ()
+    heading = title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)"
+    host.suptitle(heading + (f"\nslice: {slice_text}" if fixed else ""), fontsize=10)
+    return Plot(figure=root, axes=panels, artists={"points": tuple(points), "legends": (legend,)}, notes=notes)
+
+
+def _state_label(name: str) -> str:
+    """A state name as a label: ``z1`` → $z_1$, ``eta`` → $\\eta$, ``eta2`` → $\\eta_2$ (others as they are)."""
+    match = re.fullmatch(r"(z|eta)(\d*)", name)
+    if match is None:
+        return name
+    base = r"\eta" if match.group(1) == "eta" else "z"
+    return f"${base}_{{{match.group(2)}}}$" if match.group(2) else f"${base}$"
+
+
+def _slice_value(column: np.ndarray) -> str:
+    """The value a state is held at on a basin grid (or its range, if it varies)."""
+    lo, hi = float(np.min(column)), float(np.max(column))
+    return f"{lo:.3g}" if lo == hi else f"{lo:.3g} … {hi:.3g}"
 
 
 # ---------------------------------------------------------------------------------------
@@ -283,7 +341,7 @@ def plot_basins(basins, *, ax=None, fig=None, axes_names: Optional[tuple] = None
 # ---------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False, kw_only=True, repr=False)
 class Fig2Reproduction(Brief):
-    """The three runs of Fig. 2, their verdicts and the figure."""
+    """The three runs of Fig. 2, their verdicts, the figure and its notes (clipped axes, coinciding curves)."""
 
     results: dict
     verdicts: dict
@@ -293,6 +351,8 @@ class Fig2Reproduction(Brief):
     k_c: Optional[float]
     k_c_spec: object
     mode: str
+    k_c_source: Optional[str] = None
+    notes: tuple = ()
 
     _key_numbers = ("t_final", "k_c")
 
@@ -301,7 +361,7 @@ class Fig2Reproduction(Brief):
 
     def summary(self) -> str:
         lines = [f"Fig. 2 reproduction: x0 = {_format.point(self.x0)}, t_final = {self.t_final:g} s, "
-                 f"{_format.kc(self.k_c_spec, self.k_c)}, mode = {self.mode}"]
+                 f"{_format.kc(self.k_c_spec, self.k_c, source=self.k_c_source)}, mode = {self.mode}"]
         for law, res in self.results.items():
             d = res.to_dict()["columns"]
             lines.append(f"  {law:7s} {self.verdicts[law]:9s} status={res.status:12s} "
@@ -311,21 +371,24 @@ class Fig2Reproduction(Brief):
 
     def to_dict(self) -> dict:
         return to_jsonable({"x0": self.x0, "t_final": self.t_final, "k_c": self.k_c,
-                            "k_c_spec": self.k_c_spec, "mode": self.mode, "verdicts": self.verdicts,
+                            "k_c_spec": self.k_c_spec, "k_c_source": self.k_c_source, "mode": self.mode,
+                            "verdicts": self.verdicts,
                             "runs": {law: r.to_dict() for law, r in self.results.items()}})
 
 
 def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
                    mode: Optional[str] = None, laws=LAWS, options: Optional[SimulationOptions] = None,
                    controller=None, simulator: Optional[Simulator] = None, path=None,
-                   k_c_value: Optional[float] = None) -> Fig2Reproduction:
+                   k_c_value: Optional[float] = None, k_c_source: Optional[str] = None, ax=None,
+                   fig=None) -> Fig2Reproduction:
     """Run the laws of Fig. 2 from one initial state and draw the figure.
 
     Parameters
     ----------
     spec : DesignSpec
     t_final, x0 : optional
-        Default ``spec.simulation`` (the paper gives neither; docs/simulation.md).
+        Default ``spec.simulation`` (the paper gives neither; docs/simulation.md); x0 a dict by state name or a
+        vector, as :meth:`~nmpnn_design.simulate.Simulator.run`.
     k_c : float or "auto", optional
         Override ``internal.k_c`` (the printed k_c = −4 destabilises the η-subsystem,
         erratum 2; ``"auto"`` is the corrected design).
@@ -338,6 +401,11 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
     k_c_value : float, optional
         The k_c that ``"auto"`` chose (e.g. ``Design.internal.k_c``), shown in the title and stored;
         None when unknown.
+    k_c_source : {"auto", "fallback", "user"}, optional
+        How that k_c was chosen (``Design.internal.kc_choice.source``): a ``"fallback"`` (``"auto"`` with an empty
+        feasible set) is labelled so in the title and the summary.
+    ax, fig : optional
+        Where to draw (:func:`plot_fig2`: 4 Axes, or a Figure / SubFigure).
     """
     from .basins import classify
 
@@ -346,14 +414,21 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
     if k_c is not None:
         spec = spec_with(spec, k_c=k_c)
     sim = simulator or Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
-    x0 = dict(spec.simulation.x0) if x0 is None else dict(x0)
+    x0 = dict(spec.simulation.x0) if x0 is None else dict(zip(sim.closed_loop.state_names,
+                                                               map(float, sim.closed_loop.plant_state(x0))))
     t_final = spec.simulation.t_final if t_final is None else float(t_final)
     results = simulate_laws(spec, laws, t_final=t_final, x0=x0, simulator=sim)
     verdicts = {law: classify(r) for law, r in results.items()}
     k_c = k_c_value if spec.internal.k_c == "auto" else spec.internal.k_c
-    fig = plot_fig2(results, title=f"{spec.name}: x0 = {_format.point(x0, 4)}, "
-                                   f"{_format.kc(spec.internal.k_c, k_c)}, {sim.mode} mode").figure
+    ends = [r.t_stop for r in results.values()]
+    horizon = (f"t ∈ [0, {t_final:g}] s" if max(ends) >= t_final - 1e-9 else
+               f"t_final = {t_final:g} s, every run stopped early (the last at {max(ends):.3g} s)")
+    drawn = plot_fig2(results, ax=ax, fig=fig,
+                      title=f"{spec.name}: x0 = {_format.point(x0, 4)}\n"
+                            f"{_format.kc(spec.internal.k_c, k_c, source=k_c_source)}, {sim.mode} mode, {horizon}")
+    fig = drawn.figure
     if path is not None:
         fig.savefig(path, dpi=120)
     return Fig2Reproduction(results=results, verdicts=verdicts, figure=fig, x0=x0, t_final=t_final,
-                            k_c=k_c, k_c_spec=spec.internal.k_c, mode=sim.mode)
+                            k_c=k_c, k_c_spec=spec.internal.k_c, mode=sim.mode, k_c_source=k_c_source,
+                            notes=drawn.notes)

@@ -73,14 +73,17 @@ class Box:
 
     @property
     def dim(self) -> int:
+        """Number of axes."""
         return len(self.names)
 
     @property
     def center(self) -> np.ndarray:
+        """The midpoint of every axis."""
         return 0.5 * (self.lower + self.upper)
 
     @property
     def widths(self) -> np.ndarray:
+        """upper − lower of every axis."""
         return self.upper - self.lower
 
     def range_of(self, name: str) -> tuple:
@@ -89,6 +92,7 @@ class Box:
         return float(self.lower[i]), float(self.upper[i])
 
     def index(self, name: str) -> int:
+        """The position of the axis ``name``."""
         try:
             return self.names.index(name)
         except ValueError:
@@ -133,6 +137,7 @@ class Box:
         return self.lower + rng.random((int(n), self.dim)) * self.widths
 
     def to_dict(self) -> dict:
+        """``{axis name: [lower, upper]}`` (plain JSON)."""
         return {name: [float(lo), float(hi)] for name, lo, hi in zip(self.names, self.lower, self.upper)}
 
 

@@ -168,6 +168,7 @@ class SimulationOptions:
         return (rtol if self.rtol is None else self.rtol), (atol if self.atol is None else self.atol)
 
     def to_dict(self) -> dict:
+        """The options as plain JSON."""
         return dataclass_to_dict(self)
 
 
@@ -273,6 +274,30 @@ class ClosedLoop(Brief):
             return np.array(self.xc0, dtype=float)
         return np.array(self.xc0_function(float(y0), self.initial_taps(y0), 0.0),
                         dtype=float).ravel()
+
+    def plant_state(self, x0) -> np.ndarray:
+        """The plant state vector of ``x0``: a dict by state name (missing names 0), a vector of
+        :attr:`n_x` numbers, or None (the origin).
+
+        Raises
+        ------
+        InputError
+            (parameter ``x0``) unknown names, a wrong length or a non-finite entry.
+        """
+        if x0 is None:
+            return np.zeros(self.n_x)
+        if isinstance(x0, Mapping):
+            unknown = set(x0) - set(self.state_names)
+            if unknown:
+                raise InputError(f"unknown state names {sorted(unknown)}; states are {self.state_names}", "x0")
+            vec = np.array([float(x0.get(n, 0.0)) for n in self.state_names])
+        else:
+            vec = np.asarray(x0, dtype=float).ravel()
+            if vec.size != self.n_x:
+                raise InputError(f"must have {self.n_x} entries {self.state_names}, got {vec.size}", "x0")
+        if not np.all(np.isfinite(vec)):
+            raise InputError(f"must be finite, got {vec.tolist()}", "x0")
+        return vec
 
     def initial_taps(self, y0: float) -> np.ndarray:
         """History before t = 0: y(0) in every y tap, u = 0 in every u tap."""
@@ -567,6 +592,7 @@ class Simulator:
 
     @property
     def mode(self) -> str:
+        """The feedthrough mode of the closed loop (``"delayed"`` or ``"implicit"``)."""
         return self.closed_loop.mode
 
     @property
@@ -766,7 +792,7 @@ class Simulator:
             interval separately (the fallback path).
         """
         cl = self.closed_loop
-        x0 = self._initial_state(x0)
+        x0 = self.closed_loop.plant_state(x0)
         law_name, law_vec = cl.law(law)
         n_total = self._intervals(t_final)
         xc_init = cl.initial_controller_state(x0[0]) if xc0 is None else \
@@ -853,24 +879,6 @@ class Simulator:
             reason += "; the right-hand side became non-finite (overflow) inside the interval"
         return replace(res, reason=reason, solver_messages=messages, integrator=integrator,
                        integrator_stats=stats)
-
-    def _initial_state(self, x0) -> np.ndarray:
-        cl = self.closed_loop
-        if x0 is None:
-            return np.zeros(cl.n_x)
-        if isinstance(x0, Mapping):
-            unknown = set(x0) - set(cl.state_names)
-            if unknown:
-                raise InputError(f"unknown state names {sorted(unknown)}; states are "
-                                 f"{cl.state_names}", "x0")
-            vec = np.array([float(x0.get(n, 0.0)) for n in cl.state_names])
-        else:
-            vec = np.asarray(x0, dtype=float).ravel()
-            if vec.size != cl.n_x:
-                raise InputError(f"must have {cl.n_x} entries {cl.state_names}, got {vec.size}", "x0")
-        if not np.all(np.isfinite(vec)):
-            raise InputError(f"must be finite, got {vec.tolist()}", "x0")
-        return vec
 
     def _advance(self, S, law_vec, n_total, start, fast):
         """Run n_total intervals from S; returns (records list of (n_rec, m) arrays,

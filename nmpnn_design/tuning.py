@@ -66,17 +66,17 @@ import numpy as np
 
 from . import _format
 from ._validate import positive_integer, positive_number
+from .claims import CERTIFYING_KINDS, certification
 from .errors import InputError, NmpnnError
 from .memo import Memo
 from .verdict import Brief
 
-__all__ = ["PARAMETERS", "REQUIRED_KINDS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
+__all__ = ["PARAMETERS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
            "tune", "evaluate_candidate", "tunable_parameters", "check_range"]
 
 #: The law whose basin is the objective.
 TUNED_LAW = "L+ad-R"
 #: Claim kinds that must all hold for a candidate to be feasible (the paper's hypotheses and its conclusions).
-REQUIRED_KINDS = ("hypothesis", "conclusion")
 _SIGNIFICANT = 6
 
 
@@ -280,7 +280,7 @@ class Candidate(Brief):
     raw : dict
         The candidate's spec (raw dict), exactly as evaluated.
     feasible : bool
-        Every claim of :data:`REQUIRED_KINDS` holds.
+        Every claim of :data:`~nmpnn_design.claims.CERTIFYING_KINDS` holds.
     score : float
         The number minimised (module docstring).
     converged, grid : int
@@ -372,12 +372,12 @@ def _score(converged: int, grid: int, margin, tolerable, box_scale: float = 1.0)
 
 
 def required_claims(design) -> dict:
-    """The claims of :data:`REQUIRED_KINDS` of ``design``, by key (registry order, hypothesis logic applied)."""
+    """The claims of :data:`~nmpnn_design.claims.CERTIFYING_KINDS` of ``design``, by key (registry order, hypothesis logic applied)."""
     from .claims import REGISTRY
 
     earlier = {}
     for definition in REGISTRY:
-        if definition.kind in REQUIRED_KINDS:
+        if definition.kind in CERTIFYING_KINDS:
             earlier[definition.key] = definition.evaluate(design, earlier)
     return earlier
 
@@ -534,10 +534,12 @@ class TuneResult(Brief):
 
     @property
     def evaluations(self) -> int:
+        """Candidates evaluated (built or not)."""
         return len(self.history)
 
     @property
     def evaluations_per_second(self) -> float:
+        """Evaluations per second of search time (NaN before any)."""
         return self.evaluations / self.search_time if self.search_time > 0 else float("nan")
 
     @property
@@ -546,8 +548,8 @@ class TuneResult(Brief):
         re-verifies."""
         if self.best is None or self.certificate is None or self.verification is None:
             return False
-        required = all(c["holds"] is True for c in self.certificate["claims"] if claim_kind(c["key"]) in REQUIRED_KINDS)
-        return bool(self.best.feasible and required and self.verification.passed)
+        return bool(self.best.feasible and certification(self.certificate["claims"]).certified
+                    and self.verification.passed)
 
     @property
     def never_held(self) -> tuple:
@@ -581,6 +583,7 @@ class TuneResult(Brief):
         return out
 
     def summary(self) -> str:
+        """What the search found, in words: the best candidate, the claims no candidate met and what to change."""
         lines = [f"tune {self.spec_name}: {self.evaluations} evaluations in {self.search_time:.1f} s "
                  f"({self.evaluations_per_second:.2f} /s), stopped: {self.stop}",
                  f"  searched: {', '.join(self.parameters)}",
@@ -615,6 +618,7 @@ class TuneResult(Brief):
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
+        """The result as plain JSON (the tune record)."""
         return {"spec": self.spec_name, "parameters": {k: list(v) for k, v in self.parameters.items()},
                 "stop": self.stop, "evaluations": self.evaluations, "search_time": self.search_time,
                 "wall_time": self.wall_time, "evaluations_per_second": self.evaluations_per_second,
@@ -647,6 +651,7 @@ class TuneResult(Brief):
         return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
 
     def write_spec(self, path) -> "os.PathLike":
+        """Write :meth:`tuned_toml` to ``path``; returns the path."""
         from pathlib import Path
 
         path = Path(path)
@@ -663,23 +668,24 @@ class TuneResult(Brief):
 
         if not self.figures:
             raise InputError("nothing was simulated (no finishing stage, or the spec cannot be built)", "tuned")
-        fig = plt.figure(figsize=(13, 11), layout="constrained")
+        missing = {"before": "the spec as given could not be simulated", "after": "no feasible design was found"}
+        shown = [label for label in ("before", "after") if label in self.figures]
+        notes = tuple(f"{label}: {missing[label]}" for label in ("before", "after") if label not in self.figures)
+        fig = plt.figure(figsize=(6.5 * len(shown) + 0.5, 11), layout="constrained")   # no blank half
         top, bottom = fig.subfigures(2, 1, height_ratios=(1, 1.6))
         panels, artists = [], {}
-        missing = {"before": "the spec as given could not be simulated", "after": "no feasible design was found"}
-        for sub_b, sub_f, label in zip(top.subfigures(1, 2), bottom.subfigures(1, 2), ("before", "after")):
-            if label not in self.figures:
-                sub_b.suptitle(f"{label}: {missing[label]}")
-                continue
+        for sub_b, sub_f, label in zip(np.ravel(top.subfigures(1, len(shown), squeeze=False)),
+                                       np.ravel(bottom.subfigures(1, len(shown), squeeze=False)), shown):
             basins, fig2 = self.figures[label]
             cand = self.before if label == "before" else self.best
             panels += list(plot_basins(basins, fig=sub_b, title=f"{label}: {_fraction(cand)} converge").axes)
             panels += list(plot_fig2(fig2.results, fig=sub_f,
                                      title=f"{label}: Fig. 2 from x0 = {_format.point(fig2.x0, 3)}").axes)
-        fig.suptitle(f"tune {self.spec_name}: {self.evaluations} evaluations, {self.stop}")
+        fig.suptitle(f"tune {self.spec_name}: {self.evaluations} evaluations, {self.stop}"
+                     + "".join(f"\n{note}" for note in notes))
         if path is not None:
             fig.savefig(path, dpi=110)
-        return Plot(figure=fig, axes=tuple(panels), artists=artists)
+        return Plot(figure=fig, axes=tuple(panels), artists=artists, notes=notes)
 
 
 #: Hypotheses decided on the operating box (shrinking it can make them hold).

@@ -18,7 +18,8 @@ import scipy.linalg
 
 from helpers import example_spec, variant
 import nmpnn_design as nd
-from nmpnn_design.internal import LQR_WEIGHTS_R, choose_kc, design_internal
+from nmpnn_design import _format
+from nmpnn_design.internal import FALLBACK_RULE, LQR_WEIGHTS_R, choose_kc, design_internal
 from nmpnn_design.isps import level_in_box
 
 FAST = dict(proof_seconds=5.0)          # the default sample: the sector LP gives c1 = 0 exactly here
@@ -129,6 +130,9 @@ def test_tiny_z1_box_makes_k_empty_and_a_user_kc_names_the_failed_constraint():
     assert d.kc_bound.lower == pytest.approx(-(0.7 - d.beta1) * (1 - d.beta2 * p) / ((1 + d.beta2) * p), rel=1e-6)
     assert d.kc_bound.lower > -1.3 / p * factor
     assert d.kc_choice.holds is False and "disjoint" in d.kc_choice.reason
+    # the value y_d is built with is labelled a fallback, with the rule that picked it (issue 28)
+    assert d.kc_choice.source == "fallback" and "FALLBACK (rule: " + FALLBACK_RULE in d.kc_choice.reason
+    assert _format.kc("auto", d.k_c, source=d.kc_choice.source).endswith("(auto FALLBACK: no admissible k_c)")
     # a user k_c inside the operating interval is refused for the corrected (13), and only for it
     user = choose_kc(-1.5 / p * factor, d.kc_bound, k=d.k, P1=d.P1, Q1=d.Q1, g=d.g, beta1=d.beta1, c=d.sector.c,
                      eta_box=spec.sets.eta, z1_range=spec.sets.z.range_of("z1"))

@@ -1,11 +1,14 @@
 """The claims registry: one definition per claim, hypotheses as logic, fresh certificates that
 verify, the generated docs and JSON Schema, and the Design session that computes each artifact once."""
 
+import dataclasses
 import json
 import sys
+import tomllib
 from pathlib import Path
 
 import jsonschema
+import numpy as np
 import pytest
 
 import nmpnn_design as nd
@@ -239,3 +242,59 @@ def test_every_module_declares_its_public_names():
         assert isinstance(getattr(module, "__all__", None), (list, tuple)), info.name
         for name in module.__all__:
             assert hasattr(module, name), f"{info.name}.{name}"
+
+
+def test_every_public_function_class_and_method_is_documented():
+    """Issue 28 item 2: every name of ``nd.__all__`` and every public method and property of its classes has a
+    docstring."""
+    import inspect
+
+    missing = []
+    for name in nd.__all__:
+        obj = getattr(nd, name)
+        if inspect.isclass(obj):
+            for attr, member in vars(obj).items():
+                if attr.startswith("_"):
+                    continue
+                if isinstance(member, (staticmethod, classmethod)):
+                    member = member.__func__
+                function = member.fget if isinstance(member, property) else getattr(member, "func", member)
+                if (callable(function) or isinstance(member, property)) and not (function.__doc__ or "").strip():
+                    missing.append(f"{name}.{attr}")
+        elif callable(obj) and not (obj.__doc__ or "").strip():
+            missing.append(name)
+    assert not missing, missing
+
+
+def test_the_api_accepts_what_its_siblings_accept(tmp_path):
+    """Issue 28 item 2: a spec dict for Design, x0 by state name for nlsys_response (as for Simulator.run), ax / fig
+    for Design.fig2, an unknown example name answered with the valid ones, and reprs that show which side of 1 a
+    number near 1 lies on."""
+    import matplotlib.pyplot as plt
+
+    from nmpnn_design.errors import InputError
+    from nmpnn_design.examples import EXAMPLES, example_path
+    from nmpnn_design.local_stability import LocalStability
+
+    raw = tomllib.loads(example_path("paper_repaired").read_text())
+    d = nd.Design(raw)
+    assert d.spec.name == nd.load_example("paper_repaired").name
+    sim = design("paper_repaired").simulator("delayed")
+    by_name = nd.nlsys_response(sim, {"z1": 0.05, "z2": 0, "eta": 0.02}, law="L", t_final=0.05)
+    by_vector = nd.nlsys_response(sim, [0.05, 0.0, 0.02], law="L", t_final=0.05, model=by_name["model"])
+    np.testing.assert_array_equal(by_name["x"], by_vector["x"])
+    with pytest.raises(InputError) as exc:
+        nd.nlsys_response(sim, {"zz": 1.0}, t_final=0.05)
+    assert exc.value.parameter == "x0" and "z1" in str(exc.value)
+    fig = plt.figure()
+    assert design("paper_repaired").fig2(t_final=0.2, fig=fig).figure is fig
+    _, axes = plt.subplots(2, 2)
+    drawn = design("paper_repaired").fig2(t_final=0.2, ax=axes)
+    assert drawn.figure is axes[0, 0].figure
+    plt.close("all")
+    with pytest.raises(InputError) as exc:
+        nd.Design("papr")
+    assert all(name in str(exc.value) for name in EXAMPLES)
+    stability = design("paper_repaired").local_stability
+    near_one = dataclasses.replace(stability, transverse_spectral_radius=0.99999996)
+    assert "0.99999996" in repr(near_one) and isinstance(near_one, LocalStability)

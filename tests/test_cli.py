@@ -65,7 +65,9 @@ def test_example_paper_runs_the_main_job(tmp_path, capsys):
     assert cli.main(["example", "paper", "--out", str(tmp_path), "--tf", "2", "--basin-points", "3",
                      "--integrator", "cvodes"]) == 0
     out = capsys.readouterr().out
+    assert out.startswith("NOT CERTIFIED: assumption3.contraction fails")    # the paper's design: (23) fails
     assert "Assumption 2" in out and "re-verified, every claim confirmed" in out
+    assert "NOT CERTIFIED" in (tmp_path / "controller" / "README.md").read_text().split("## Files")[0]
     assert "Theorem 3" in out and "hypothesis" in out
     claims = claims_of(tmp_path / "paper_certificate.json")
     assert claims["assumption1.stabilizability"]["holds"] is True

@@ -14,7 +14,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import example_spec
+from helpers import design, example_spec
 from nmpnn_design.controller import build_controller
 from nmpnn_design.errors import InputError
 from nmpnn_design.examples import example_path
@@ -315,13 +315,49 @@ def test_export_rejects_bad_arguments(tmp_path, exported):
 def test_export_command_on_a_builtin_example_and_a_file(tmp_path, capsys):
     from nmpnn_design import cli
     from nmpnn_design.commands import export as command
-    assert cli.main(["export", "paper", "--out", str(tmp_path / "a"), "--vectors", "1"]) == 0
+    assert cli.main(["export", "paper_repaired", "--out", str(tmp_path / "a"), "--vectors", "1"]) == 0
     assert (tmp_path / "a" / "controller.casadi").exists()
-    assert "exported controller of 'paper'" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert out.startswith("CERTIFIED") and "exported controller of 'paper_repaired'" in out
     spec_file = tmp_path / "mine.toml"
     spec_file.write_text(example_path("paper").read_text())
     assert cli.main(["export", str(spec_file), "--out", str(tmp_path / "b"), "--mode", "implicit",
-                     "--vectors", "1"]) == 0
+                     "--vectors", "1", "--allow-uncertified"]) == 0
     assert json.loads((tmp_path / "b" / "interface.json").read_text())["mode"] == "implicit"
     assert cli.main(["export", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "c")]) == 2
     assert command.HELP
+
+
+def test_an_uncertified_design_is_refused_unless_allowed_and_then_every_file_says_so(tmp_path, capsys):
+    """Issue 28 item 1: the paper's own design fails (23) (and with it Theorem 2 and 3): ``export`` refuses it
+    (exit 2, naming the failing claims and the flag); with ``--allow-uncertified`` the README, every C file and
+    interface.json say NOT CERTIFIED with the claims that the certificate's conclusion lists as not holding."""
+    from nmpnn_design import cli
+
+    assert cli.main(["export", "paper", "--out", str(tmp_path / "refused"), "--vectors", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "NOT CERTIFIED" in err and "assumption3.contraction fails" in err and "--allow-uncertified" in err
+    assert not (tmp_path / "refused" / "controller.casadi").exists()
+    with pytest.raises(InputError) as exc:
+        design("paper").export(tmp_path / "api")
+    assert exc.value.parameter == "allow_uncertified"
+    out = tmp_path / "study"
+    assert cli.main(["export", "paper", "--out", str(out), "--vectors", "1", "--allow-uncertified"]) == 0
+    conclusion = design("paper").certificate()["conclusion"]
+    expected = [k for part in ("hypotheses", "paper_conclusions") for word in ("fails", "undecided")
+                for k in conclusion[part][word]]
+    verdict = json.loads((out / "interface.json").read_text())["certification"]
+    assert verdict["certified"] is False and sorted(f["key"] for f in verdict["failing"]) == sorted(expected)
+    assert "assumption3.contraction" in expected
+    readme = (out / "README.md").read_text()
+    assert "**NOT CERTIFIED**" in readme.split("## Files")[0] and "`assumption3.contraction` fails" in readme
+    for name in ("nmpnn_controller.c", "nmpnn_controller.h", "nmpnn_controller_mex.c", "nmpnn_controller_sfun.c"):
+        assert (out / name).read_text().splitlines()[0].startswith("/* NOT CERTIFIED: assumption3.contraction"), name
+
+
+def test_a_controller_exported_without_its_design_says_its_certification_is_unknown(tmp_path, exported):
+    _, ctrl, _, _ = exported
+    export_controller(ctrl, tmp_path, n_vectors=1, driver=False, mex=False, sfunction=False)
+    assert json.loads((tmp_path / "interface.json").read_text())["certification"]["certified"] is None
+    assert "CERTIFICATION UNKNOWN" in (tmp_path / "README.md").read_text()
+    assert "CERTIFICATION UNKNOWN" in (tmp_path / "nmpnn_controller.c").read_text().splitlines()[0]

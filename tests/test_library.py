@@ -8,6 +8,7 @@ along the original model, and compare the zeros of the linearised original (pyth
 with the eigenvalues of the normal form's F and with the closed forms of the spec comments.
 """
 
+import json
 import math
 
 import casadi as ca
@@ -18,6 +19,7 @@ from scipy.integrate import solve_ivp
 
 import nmpnn_design as nd
 from nmpnn_design import cli
+from nmpnn_design.claims import by_key
 from nmpnn_design.examples import EXAMPLES, example_summaries
 
 #: name: (r, dim eta, affine in u, zero-dynamics eigenvalues from the spec's comments)
@@ -294,3 +296,11 @@ def test_main_job_runs_on_every_library_plant(name, tmp_path, capsys):
     for suffix in ("_certificate.json", "_fig2.png", "_basins.json"):
         assert (tmp_path / f"{name}{suffix}").is_file()
     assert any((tmp_path / "controller").iterdir())
+    # the summary starts with the certification, and the exported files state the same verdict (issue 28)
+    cert = json.loads((tmp_path / f"{name}_certificate.json").read_text())
+    failing = [c["key"] for c in cert["claims"] if by_key()[c["key"]].kind in ("hypothesis", "conclusion")
+               and c["holds"] is not True]
+    first = out.splitlines()[0]
+    assert first.startswith("NOT CERTIFIED: " if failing else "CERTIFIED: ") and all(k in first for k in failing)
+    exported = json.loads((tmp_path / "controller" / "interface.json").read_text())["certification"]
+    assert exported["certified"] is (not failing) and [f["key"] for f in exported["failing"]] == failing

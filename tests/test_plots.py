@@ -114,27 +114,56 @@ def test_fig2_states_its_clipping_when_the_data_exceed_the_limits():
     typical = max(np.percentile(np.abs(ESCAPE.y), 95), 2.0)  # CALM's "L+ad-R" peaks at 2
     lim = 3.0 * typical
     ax_y = plot.axes[0]
-    assert ax_y.get_ylim() == pytest.approx((-lim, lim))
+    assert ax_y.get_ylim() == pytest.approx((0.0, lim))         # the data are ≥ 0: no empty lower half
     assert any(n.startswith("(a) y-axis clipped") and "100" in n for n in plot.notes)
     corner = [t.get_text() for t in ax_y.texts]
     assert corner == [f"clipped to ±{lim:.3g}; data reach ±{100.0:.3g}"]
     calm = plot_fig2(CALM)
     assert calm.notes == () and calm.artists["texts"] == ()
     # a wide enough factor contains the escape: no note
-    assert plot_fig2({"L": ESCAPE, **CALM}, ylim_factor=100.0).notes == ()
+    wide = plot_fig2({"L": ESCAPE, **CALM}, ylim_factor=100.0).notes
+    assert not [n for n in wide if "clipped" in n]
+    # on a ±600 axis the two calm runs (1 apart) coincide to the eye, and that is said instead
+    assert wide == ("(c) $u_L + u_{ad}$ and $u_L + u_{ad} - u_R$ coincide (max |Δ| = 1)",)
 
 
-def test_basins_legend_defines_every_outcome_class_with_its_count():
+def test_basins_legend_defines_every_outcome_class_once_and_each_panel_counts_them():
     plot = plot_basins(basin_result())
-    first = [t.get_text() for t in plot.artists["legends"][0].get_texts()]
-    assert [t.split(":")[0] for t in first] == list(OUTCOMES)
-    assert first[0] == "converged: tail max|x| ≤ 0.05 (3)" and first[1].endswith("≤ 100 (1)")
-    assert "(not divergence)" in first[3] and first[3].endswith("(1)")
-    assert plot.artists["legends"][0].get_title().get_text() == "x = [z; η], tail = last 10% of [0, 20] s"
-    second = [t.get_text() for t in plot.artists["legends"][1].get_texts()]
-    assert second[0].endswith("(6)") and all(t.endswith("(0)") for t in second[1:])
+    (legend,) = plot.artists["legends"]                            # one legend for the figure, not one per panel
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert [t.split(":")[0] for t in texts] == list(OUTCOMES)
+    assert texts[0] == "converged: tail max|x| ≤ 0.05" and texts[1].endswith("≤ 100")
+    assert "(not divergence)" in texts[3]
+    assert legend.get_title().get_text() == "x = [z; η], tail = last 10% of [0, 20] s"
+    assert plot.axes[0].get_title().endswith("3 converged, 1 bounded, 1 diverged, 1 failed")
+    assert plot.axes[1].get_title().endswith("6 converged, 0 bounded, 0 diverged, 0 failed")
+    assert [ax.get_xlabel() for ax in plot.axes] == ["$z_{1}$"] * 2 and plot.axes[0].get_ylabel() == r"$\eta$"
     colors = {tuple(p.get_facecolor()[0]) for p in plot.artists["points"] if len(p.get_offsets())}
     assert len(colors) == 4
+
+
+def test_basins_state_the_slice_they_show():
+    """The grid varies z1 and η; z2 is held at 0: the title and the notes say so."""
+    plot = plot_basins(basin_result())
+    assert plot.notes == ("slice of the state space: $z_{2}$ = 0",)
+    assert plot.figure.get_suptitle().endswith("slice: $z_{2}$ = 0")
+
+
+def test_fig2_notes_curves_that_coincide_and_keeps_a_norm_axis_nonnegative():
+    """Two laws with the same run hide each other: every panel notes it.  ‖η‖ ≥ 0 (several internal states) starts
+    at 0 instead of leaving an empty lower half."""
+    twin = {"L": CALM["L+ad"], "L+ad": run("L+ad", CALM["L+ad"].y * (1 + 1e-4), T), "L+ad-R": CALM["L+ad-R"]}
+    plot = plot_fig2(twin)
+    coincide = [n for n in plot.notes if "coincide" in n]
+    assert [n.split(" ", 1)[0] for n in coincide] == ["(a)", "(b)", "(c)"]
+    assert all("$u_L$ and $u_L + u_{ad}$ coincide" in n for n in coincide)
+    assert any("coincide" in t.get_text() for t in plot.axes[0].texts)
+    assert not [n for n in plot_fig2(CALM).notes if "coincide" in n]
+    triple = plot_fig2({law: run(law, CALM["L+ad"].y, T) for law in ("L", "L+ad", "L+ad-R")})
+    assert [n for n in triple.notes if n.startswith("(a)")] == ["(a) all 3 laws coincide (max |Δ| = 0)"]
+    several = {law: SimulationResult(**{**vars(r), "x": np.column_stack([r.x, -r.x[:, 2]]),
+                                        "state_names": NAMES + ("eta2",)}) for law, r in CALM.items()}
+    assert plot_fig2(several).axes[1].get_ylim()[0] == 0.0
 
 
 def test_titles_are_readable_text_without_python_reprs():
@@ -143,7 +172,7 @@ def test_titles_are_readable_text_without_python_reprs():
     assert "diverged at t = 10 s" in run_title and not PYTHON_REPR.search(run_title)
     assert "{" not in plot_run(CALM["L+ad"]).figure._suptitle.get_text()
     basin_title = plot_basins(basin_result()).figure._suptitle.get_text()
-    assert basin_title == "basins of attraction over t ∈ [0, 20] s (delayed mode)"
+    assert basin_title == "basins of attraction over t ∈ [0, 20] s (delayed mode)\nslice: $z_{2}$ = 0"
     for plot in (plot_fig2({"L": ESCAPE, **CALM}), plot_run(ESCAPE), plot_basins(basin_result())):
         for ax in plot.axes:
             assert not PYTHON_REPR.search(ax.get_title() + ax.get_title(loc="left"))
@@ -155,7 +184,7 @@ def test_results_plot_themselves():
     assert isinstance(mine, Plot) and len(mine.axes) == 6
     np.testing.assert_array_equal(mine.axes[0].lines[0].get_ydata(), res.y)
     fig, axes = new_axes(2)
-    assert basins.plot(ax=axes, title="mine").figure is fig and fig._suptitle.get_text() == "mine"
+    assert basins.plot(ax=axes, title="mine").figure is fig and fig._suptitle.get_text() == "mine\nslice: $z_{2}$ = 0"   # (the slice is always stated)
 
 
 def test_spr_result_plots_its_transfer_function():

@@ -221,7 +221,7 @@ def test_export_writes_the_controller_and_the_c_code_computes_it(r, tmp_path):
     """The serialized Function and the generated C (compiled, loaded with casadi.external) give the
     controller's outputs at random inputs; the tap count is eq. (35)'s."""
     d = design(r)
-    d.export(tmp_path)
+    d.export(tmp_path, allow_uncertified=True)      # (the r = 3, 4 plants contradict Theorem 3)
     for name in ("controller.casadi", "controller_step.casadi", "interface.json",
                  "nmpnn_controller.c", "nmpnn_controller.h", "README.md"):
         assert (tmp_path / name).stat().st_size > 0, name

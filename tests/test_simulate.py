@@ -489,7 +489,7 @@ def test_fig2_title_shows_the_numeric_kc_and_no_python_reprs(tmp_path):
     out = d.fig2(t_final=0.5)
     title = out.figure._suptitle.get_text()
     assert f"k_c = {d.internal.k_c:.4g} (auto)" in title and "{" not in title and "'" not in title
-    assert "z1 = 0.2" in title
+    assert "z1 = 0.2" in title and "t ∈ [0, 0.5] s" in title          # the horizon is stated
     data = out.to_dict()
     assert data["k_c"] == d.internal.k_c and data["k_c_spec"] == "auto"
     assert f"k_c = {d.internal.k_c:.4g} (auto)" in out.summary()

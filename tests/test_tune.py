@@ -17,10 +17,11 @@ from nmpnn_design.certificate import load_certificate
 from nmpnn_design.claims import REGISTRY
 from nmpnn_design.cli import main
 from nmpnn_design.errors import InputError, SpecError
+from nmpnn_design.claims import CERTIFYING_KINDS
 from nmpnn_design.examples import EXAMPLES, load_example
 from nmpnn_design.results import to_jsonable
 from nmpnn_design.spec import load_spec, spec_to_toml
-from nmpnn_design.tuning import (PARAMETERS, REQUIRED_KINDS, _score, _Settings, apply_parameters,
+from nmpnn_design.tuning import (PARAMETERS, _score, _Settings, apply_parameters,
                                evaluate_candidate, tunable_parameters, tune)
 from nmpnn_design.verify import verify_certificate
 from helpers import verified_here
@@ -156,7 +157,7 @@ def test_a_candidate_failing_a_claim_is_infeasible_and_not_swept():
     cand = evaluate_candidate(load_example("paper").raw, {}, settings())
     cert = load_certificate(ROOT / "certificates" / "paper.json")
     stored = {c["key"]: c["holds"] for c in cert["claims"]}
-    required = [d.key for d in REGISTRY if d.kind in REQUIRED_KINDS]
+    required = [d.key for d in REGISTRY if d.kind in CERTIFYING_KINDS]
     assert set(cand.verdicts) == set(required)
     assert set(cand.failing) == {k for k in required if stored[k] is not True}
     assert not cand.feasible and cand.grid == 0 and 1.0 < cand.score <= 2.0
@@ -261,7 +262,10 @@ def test_no_feasible_candidate_names_the_claim_none_could_meet():
     built = r.evaluations - r.unbuilt                      # a candidate may fail to build; none is counted twice
     assert r.evaluations == 10 and built == sum(c.built for c in r.history) > 0
     assert r.infeasibility["assumption2.input_sign"] == built
-    assert "before" in r.figures and r.plot() is not None          # the basin of the spec as given is still shown
+    shown = r.plot()                                               # the basin of the spec as given is still shown,
+    assert "before" in r.figures and len(shown.axes) == 3 + 4      # alone: one column, no blank half (issue 28)
+    assert shown.notes == ("after: no feasible design was found",)
+    assert shown.figure.get_figwidth() < 8 and "no feasible design" in shown.figure.get_suptitle()
     assert "no candidate meets the hypothesis: assumption2.input_sign" in r.summary()
     assert "--allow-box" in r.summary()
     with pytest.raises(InputError, match="nothing to write"):
@@ -363,7 +367,7 @@ def test_committed_tuned_certificate_verifies_and_is_the_tuned_spec(path):
     assert verified_here(path)["passed"]          # (the same verification as tests/test_portability.py's)
     tuned = load_spec(ROOT / "docs" / "tuned" / f"{path.stem}.toml")
     assert cert["spec"] == json.loads(json.dumps(to_jsonable(tuned.raw)))           # the certificate is the TOML's
-    required = [d.key for d in REGISTRY if d.kind in REQUIRED_KINDS]
+    required = [d.key for d in REGISTRY if d.kind in CERTIFYING_KINDS]
     assert all(c["holds"] is True for c in cert["claims"] if c["key"] in required)
 
 

@@ -12,6 +12,7 @@ Groups: :mod:`.assumptions` (Assumptions 1–3), :mod:`.internal` (Section 3, Th
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
@@ -20,8 +21,9 @@ from .closed_loop import ClosedLoopVerdict, LocalStabilityClaim, SimulationRuns,
 from .error_dynamics import KYP, SPR, ErrorDynamicsStructure, Theorem2
 from .internal import ISPS, KcAdmissible, Lyapunov, Sector
 
-__all__ = ["CONCLUSION_PARTS", "KINDS", "REGISTRY", "Claim", "ClaimDef", "Mismatch", "Number", "by_key",
-           "claims_table", "compute_claims", "conclude", "conclusion", "graph"]
+__all__ = ["CERTIFYING_KINDS", "CONCLUSION_PARTS", "KINDS", "REGISTRY", "Certification", "Claim", "ClaimDef",
+           "Mismatch", "Number", "by_key", "certification", "claims_table", "compute_claims", "conclude", "conclusion",
+           "graph"]
 
 #: Every claim, in dependency order.
 REGISTRY: tuple = (ModelFinite(), Stabilizability(), InputSign(), Contraction(), Sector(), Lyapunov(), KcAdmissible(),
@@ -47,6 +49,43 @@ def compute_claims(design, progress: Optional[Callable[[str], None]] = None) -> 
             progress(definition.title)
         earlier[definition.key] = definition.evaluate(design, earlier)
     return tuple(earlier.values())
+
+
+#: The kinds of claim that must all hold for a design to be *certified*: the hypotheses of the paper's theorems and
+#: their conclusions (one definition for tune's feasibility, the refusal of an export and the main job's summary).
+CERTIFYING_KINDS = ("hypothesis", "conclusion")
+
+
+@dataclass(frozen=True)
+class Certification:
+    """Whether a design is certified (every claim of :data:`CERTIFYING_KINDS` holds) and, when not, which claims
+    do not hold: ``failing`` is a tuple of ``(key, "fails" | "undecided", reason)`` in registry order."""
+
+    certified: bool
+    failing: tuple
+
+    def summary(self) -> str:
+        """One line: ``CERTIFIED: ...`` or ``NOT CERTIFIED: key fails (reason); ...``."""
+        if self.certified:
+            return "CERTIFIED: every hypothesis and conclusion of the paper's theorems holds"
+        return "NOT CERTIFIED: " + "; ".join(f"{key} {word} ({reason})" for key, word, reason in self.failing)
+
+    def to_dict(self) -> dict:
+        return {"certified": self.certified, "summary": self.summary(),
+                "failing": [{"key": key, "verdict": word, "reason": reason} for key, word, reason in self.failing]}
+
+
+def certification(claims) -> Certification:
+    """The :class:`Certification` of a design's claims (:class:`Claim` objects, or the claims of a certificate as
+    stored)."""
+    kinds = {d.key: d.kind for d in REGISTRY}
+    failing = []
+    for claim in claims:
+        key, holds, reason = ((claim["key"], claim["holds"], claim["reason"]) if isinstance(claim, dict)
+                              else (claim.key, claim.holds, claim.reason))
+        if kinds.get(key) in CERTIFYING_KINDS and holds is not True:
+            failing.append((key, "fails" if holds is False else "undecided", reason))
+    return Certification(certified=not failing, failing=tuple(failing))
 
 
 #: The parts of a certificate's conclusion, by claim kind (docs/architecture.md: three kinds of statement kept apart).

@@ -150,6 +150,7 @@ class Claim(Verdict):
         return f"<Claim {self.key}: {self.verdict_word} ({self.method}) — {reason}>"
 
     def to_dict(self) -> dict:
+        """The claim as plain JSON (numbers and witness lossless, as a certificate stores them)."""
         return {"key": self.key, "title": self.title, "kind": self.kind,
                 "hypotheses": list(self.hypotheses), "holds": self.holds, "method": self.method,
                 "reason": self.reason, "numbers": to_jsonable(self.numbers),

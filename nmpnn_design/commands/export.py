@@ -1,8 +1,10 @@
 """``nmpnn-design export SPEC --out DIR``: the controller as .casadi files, C code, README, test vectors.
 
 SPEC is a TOML file or a built-in example name (``paper``).  The reference
-y_d(η) comes from the internal design of the spec (Section 3).  Exit code 0
-when the files were written, 2 on bad input.
+y_d(η) comes from the internal design of the spec (Section 3).  A design that is not
+certified (a hypothesis or conclusion of the paper's theorems does not hold) is refused unless
+``--allow-uncertified``; its files then say NOT CERTIFIED with the failing claims.  Exit code 0
+when the files were written, 2 on bad input or a refused uncertified design.
 """
 
 from __future__ import annotations
@@ -29,6 +31,9 @@ def add_arguments(parser) -> None:
     for target, what in (("driver", "standalone C driver"), ("mex", "MATLAB MEX source"),
                          ("sfunction", "Simulink S-function sources")):
         parser.add_argument(f"--no-{target}", dest=target, action="store_false", help=f"do not write the {what}")
+    parser.add_argument("--allow-uncertified", action="store_true",
+                        help="export a design whose hypotheses or conclusions do not all hold (for study: every "
+                             "file then says NOT CERTIFIED with the failing claims); refused without it (exit 2)")
     allow_large(parser)
 
 
@@ -38,7 +43,8 @@ def run(args) -> int:
     design = Design(args.spec, allow_large=args.allow_large)
     controller = design.controller(args.mode)
     result = design.export(args.out, mode=args.mode, n_vectors=args.vectors, seed=args.seed, driver=args.driver,
-                           mex=args.mex, sfunction=args.sfunction)
+                           mex=args.mex, sfunction=args.sfunction, allow_uncertified=args.allow_uncertified)
+    print(design.certification.summary())
     print(f"exported controller of {design.spec.name!r} ({controller.mode} mode, {controller.n_xc} states, "
           f"b̂⁻¹ by {controller.inverse_method}) to {result.directory}")
     for role, path in result.files.items():

@@ -98,7 +98,7 @@ def run(args) -> int:
     options = SimulationOptions(jit=args.jit, integrator=args.integrator, **opts)
     design = Design(spec, allow_large=args.allow_large)
     sim = design.simulator(args.mode, options)
-    kc_text = _format.kc(spec.internal.k_c, design.internal.k_c)
+    kc_text = _format.kc(spec.internal.k_c, design.internal.k_c, source=design.internal.kc_choice.source)
     print(f"simulate {spec.name}: x0 = {_format.point(x0)}, t_final = {t_final:g} s, mode = {sim.mode}, "
           f"{kc_text} (integrators built in {sim.construction_time:.2f} s)")
     results = {}

@@ -117,4 +117,8 @@ def resolve_spec(name_or_path: str):
 
     if name_or_path in EXAMPLES and not Path(name_or_path).exists():
         return load_example(name_or_path)
-    return load_spec(Path(name_or_path))
+    path = Path(name_or_path)
+    if not path.exists() and path.suffix == "" and len(path.parts) == 1:     # meant as an example name
+        raise InputError(f"{name_or_path!r} is neither a built-in example ({', '.join(EXAMPLES)}) nor a spec file",
+                         "spec")
+    return load_spec(path)
