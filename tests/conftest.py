@@ -40,12 +40,13 @@ def repaired_design():
     return helpers.design("paper_repaired")
 
 
+BACKGROUND = (helpers.NoCompilerVerification, helpers.NotebookRun)
+
+
 def pytest_collection_finish(session):
     """Start the verification of the committed certificates without a C compiler and the run of the notebooks in
-    the background as soon as a test that needs them is selected (:class:`helpers.NoCompilerVerification`,
-    :class:`helpers.NotebookRun`): they then overlap the rest of the suite instead of adding their minutes to it."""
-    if any("without_a_compiler" in item.nodeid for item in session.items):
-        helpers.NoCompilerVerification.start()
-    if any("executed" in getattr(item, "fixturenames", ()) or "produced" in getattr(item, "fixturenames", ())
-           for item in session.items):
-        helpers.NotebookRun.start()
+    the background as soon as a test that needs them is selected (:class:`helpers.Background`): they then overlap
+    the tests instead of adding their minutes to them."""
+    for job in BACKGROUND:
+        if any(job.needed_by(item.nodeid) for item in session.items):
+            job.start()

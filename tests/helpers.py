@@ -163,43 +163,74 @@ def verified_here(path) -> dict:
     return nd.verify_certificate(load_certificate(path)).to_dict()
 
 
-def _on_one_core():
-    """Pin a background process of the suite (and its children) to the last CPU: it then runs single-threaded
-    beside the tests instead of competing for every core with their batched runs."""
-    import os
+class Background:
+    """A job of the suite that runs in its own process beside the tests, started once per test session (conftest.py
+    starts it as soon as a test that needs it is collected; :meth:`wait` starts it when nobody did), its exit code
+    written to ``<folder>/exit`` when it ends; :meth:`wait` waits for the end.  Subclasses give ``name``,
+    :meth:`needed_by` and :meth:`command` ``(argv, env)``."""
 
-    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    if len(cpus) > 1:
-        os.sched_setaffinity(0, {cpus[-1]})
-
-
-class NoCompilerVerification:
-    """``nmpnn-design verify`` of every committed certificate in one subprocess that has no C compiler: ``PATH``
-    holds only this Python's directory, ``CC`` is unset and the stepper cache is a fresh empty folder (so no
-    library compiled before can be loaded).  Started early (conftest.py starts it when a test that needs it is
-    collected) so that it runs beside the rest of the suite on the second core; :meth:`result` waits for it."""
-
-    _started = None
+    name = ""
 
     @classmethod
-    def start(cls):
-        if cls._started is None:
-            import os
-            import subprocess
-            import sys
-            import tempfile
+    def needed_by(cls, nodeid: str) -> bool:              # pragma: no cover - abstract
+        raise NotImplementedError
 
-            folder = tempfile.mkdtemp(prefix="nmpnn-nocc-")
-            env = {k: v for k, v in os.environ.items() if k not in ("CC", "NMPNN_DESIGN_CACHE")}
-            env.update(PATH=os.path.dirname(sys.executable), NMPNN_DESIGN_CACHE=os.path.join(folder, "cache"),
-                       OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
-            report = os.path.join(folder, "report.json")
-            out, err = open(os.path.join(folder, "stdout"), "w"), open(os.path.join(folder, "stderr"), "w")
-            proc = subprocess.Popen([sys.executable, "-m", "nmpnn_design.cli", "verify",
-                                     *map(str, COMMITTED_CERTIFICATES), "--json", report],
-                                    stdout=out, stderr=err, env=env, cwd=folder, preexec_fn=_on_one_core)
-            cls._started = (proc, folder, report)
-        return cls._started
+    _folder = None
+
+    @classmethod
+    def start(cls) -> str:
+        """Start the job for this session (once); its folder."""
+        import os
+        import subprocess
+        import tempfile
+
+        if cls._folder is not None:
+            return cls._folder
+        folder = tempfile.mkdtemp(prefix=f"nmpnn-{cls.name}-")
+        argv, env = cls.command(folder)
+        log = open(os.path.join(folder, "stderr"), "w")
+        script = '"$@"; echo $? > "$NMPNN_BACKGROUND_FOLDER/exit.tmp"; /bin/mv "$NMPNN_BACKGROUND_FOLDER/exit.tmp" ' \
+                 '"$NMPNN_BACKGROUND_FOLDER/exit"'
+        subprocess.Popen(["/bin/sh", "-c", script, "sh", *argv], stdout=subprocess.DEVNULL, stderr=log,
+                         env=dict(env, NMPNN_BACKGROUND_FOLDER=folder), cwd=folder)
+        cls._folder = folder
+        return folder
+
+    @classmethod
+    def wait(cls, timeout: float = 1800) -> tuple:
+        """(exit code, folder) once the job has ended (started here if nobody started it)."""
+        import os
+        import time
+
+        folder = cls.start()
+        deadline = time.monotonic() + timeout
+        while not os.path.exists(os.path.join(folder, "exit")):
+            if time.monotonic() > deadline:
+                raise AssertionError(f"the background job {cls.name} did not end within {timeout:g} s ({folder})")
+            time.sleep(0.5)
+        return int(open(os.path.join(folder, "exit")).read().strip()), folder
+
+
+class NoCompilerVerification(Background):
+    """``nmpnn-design verify`` of every committed certificate in one subprocess that has no C compiler: ``PATH``
+    holds only this Python's directory, ``CC`` is unset and the stepper cache is a fresh empty folder (so no
+    library compiled before can be loaded)."""
+
+    name = "nocompiler"
+
+    @classmethod
+    def needed_by(cls, nodeid: str) -> bool:
+        return "without_a_compiler" in nodeid
+
+    @classmethod
+    def command(cls, folder: str) -> tuple:
+        import os
+        import sys
+
+        env = {k: v for k, v in os.environ.items() if k not in ("CC", "NMPNN_DESIGN_CACHE")}
+        env.update(PATH=os.path.dirname(sys.executable), NMPNN_DESIGN_CACHE=os.path.join(folder, "cache"))
+        return ([sys.executable, "-m", "nmpnn_design.cli", "verify", *map(str, COMMITTED_CERTIFICATES),
+                 "--json", os.path.join(folder, "report.json")], env)
 
     @classmethod
     def result(cls, timeout: float = 1800) -> tuple:
@@ -207,11 +238,10 @@ class NoCompilerVerification:
         import json
         import os
 
-        proc, folder, report = cls.start()
-        code = proc.wait(timeout=timeout)
-        stderr = open(os.path.join(folder, "stderr")).read()
+        code, folder = cls.wait(timeout)
+        report = os.path.join(folder, "report.json")
         results = json.loads(open(report).read()) if os.path.exists(report) else []
-        return code, results, stderr
+        return code, results, open(os.path.join(folder, "stderr")).read()
 
 
 #: Executes each notebook given on the command line into the folder given first (nbclient, headless).
@@ -231,33 +261,25 @@ for name in sys.argv[2:]:
 """
 
 
-class NotebookRun:
+class NotebookRun(Background):
     """Every design notebook executed once, headless (``MPLBACKEND=Agg``), in one subprocess whose notebooks write
-    their certificates into a fresh folder (``NMPNN_CERT_DIR``).  Started early (conftest.py, when a notebook test
-    is collected) so that it overlaps the rest of the suite; :meth:`result` waits for it."""
+    their certificates into a fresh folder (``NMPNN_CERT_DIR``)."""
 
-    _started = None
+    name = "notebooks"
 
     @classmethod
-    def start(cls):
-        if cls._started is None:
-            import os
-            import subprocess
-            import sys
-            import tempfile
+    def needed_by(cls, nodeid: str) -> bool:
+        return "test_notebooks.py::test_committed" in nodeid
 
-            folder = tempfile.mkdtemp(prefix="nmpnn-notebooks-")
-            executed = os.path.join(folder, "executed")
-            certificates = os.path.join(folder, "certificates")
-            os.makedirs(executed)
-            os.makedirs(certificates)
-            env = dict(os.environ, NMPNN_CERT_DIR=certificates, MPLBACKEND="Agg")
-            log = open(os.path.join(folder, "log"), "w")
-            proc = subprocess.Popen([sys.executable, "-c", _RUN_NOTEBOOKS, executed, *map(str, NOTEBOOKS)],
-                                    stdout=log, stderr=subprocess.STDOUT, env=env, cwd=folder,
-                                    preexec_fn=_on_one_core)
-            cls._started = (proc, folder)
-        return cls._started
+    @classmethod
+    def command(cls, folder: str) -> tuple:
+        import os
+        import sys
+
+        for sub in ("executed", "certificates"):
+            os.makedirs(os.path.join(folder, sub))
+        env = dict(os.environ, NMPNN_CERT_DIR=os.path.join(folder, "certificates"), MPLBACKEND="Agg")
+        return [sys.executable, "-c", _RUN_NOTEBOOKS, os.path.join(folder, "executed"), *map(str, NOTEBOOKS)], env
 
     @classmethod
     def result(cls, timeout: float = 1800) -> tuple:
@@ -267,10 +289,9 @@ class NotebookRun:
 
         import nbformat
 
-        proc, folder = cls.start()
-        code = proc.wait(timeout=timeout)
+        code, folder = cls.wait(timeout)
         if code != 0:
-            raise AssertionError(f"a notebook failed (exit {code}):\n" + open(os.path.join(folder, "log")).read()[-5000:])
+            raise AssertionError(f"a notebook failed (exit {code}):\n" + open(os.path.join(folder, "stderr")).read()[-5000:])
         books = {path: nbformat.read(os.path.join(folder, "executed", path.name), as_version=4) for path in NOTEBOOKS}
         return Path(folder) / "certificates", books
 

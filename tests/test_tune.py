@@ -263,7 +263,8 @@ def test_no_feasible_candidate_names_the_claim_none_could_meet():
     assert r.evaluations == 10 and built == sum(c.built for c in r.history) > 0
     assert r.infeasibility["assumption2.input_sign"] == built
     shown = r.plot()                                               # the basin of the spec as given is still shown,
-    assert "before" in r.figures and len(shown.axes) == 3 + 4      # alone: one column, no blank half (issue 28)
+    # alone: one column (the tuned law's basin, Fig. 2's four panels), no blank half (issue 28)
+    assert "before" in r.figures and len(shown.axes) == 1 + 4
     assert shown.notes == ("after: no feasible design was found",)
     assert shown.figure.get_figwidth() < 8 and "no feasible design" in shown.figure.get_suptitle()
     assert "no candidate meets the hypothesis: assumption2.input_sign" in r.summary()
