@@ -137,7 +137,7 @@ def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, tit
             if finite.size:
                 typical.append(np.max(finite) if res.ok else np.percentile(finite, 95))
                 peak = max(peak, float(np.max(finite)))
-        nonnegative = all(np.all(get(res)[np.isfinite(get(res))] >= 0) for res in results.values())
+        nonnegative = all(np.all(v[np.isfinite(v)] >= 0) for v in map(get, results.values()))
         if stopped and typical and max(typical) > 0:
             lim = ylim_factor * max(typical)
             panel.set_ylim(0 if nonnegative else -lim, lim)

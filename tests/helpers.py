@@ -167,15 +167,16 @@ class Background:
     """A job of the suite that runs in its own process beside the tests, started once per test session (conftest.py
     starts it as soon as a test that needs it is collected; :meth:`wait` starts it when nobody did), its exit code
     written to ``<folder>/exit`` when it ends; :meth:`wait` waits for the end.  Subclasses give ``name``,
-    :meth:`needed_by` and :meth:`command` ``(argv, env)``."""
+    :attr:`needed_in` and :meth:`command` ``(argv, env)``."""
 
     name = ""
+    #: The text in the id of every test that needs the job.
+    needed_in = ""
+    _folder = None
 
     @classmethod
-    def needed_by(cls, nodeid: str) -> bool:              # pragma: no cover - abstract
-        raise NotImplementedError
-
-    _folder = None
+    def needed_by(cls, nodeid: str) -> bool:
+        return cls.needed_in in nodeid
 
     @classmethod
     def start(cls) -> str:
@@ -217,10 +218,7 @@ class NoCompilerVerification(Background):
     library compiled before can be loaded)."""
 
     name = "nocompiler"
-
-    @classmethod
-    def needed_by(cls, nodeid: str) -> bool:
-        return "without_a_compiler" in nodeid
+    needed_in = "without_a_compiler"
 
     @classmethod
     def command(cls, folder: str) -> tuple:
@@ -266,10 +264,7 @@ class NotebookRun(Background):
     their certificates into a fresh folder (``NMPNN_CERT_DIR``)."""
 
     name = "notebooks"
-
-    @classmethod
-    def needed_by(cls, nodeid: str) -> bool:
-        return "test_notebooks.py::test_committed" in nodeid
+    needed_in = "test_notebooks.py::test_committed"
 
     @classmethod
     def command(cls, folder: str) -> tuple:

@@ -88,8 +88,7 @@ def test_the_recomputed_number_may_differ_within_the_stored_tolerance(monkeypatc
     cert = certificate("boost_converter")
     local = next(c for c in cert["claims"] if c["key"] == "closed_loop.local_stability")
     n = decode(local["numbers"])
-    if local["holds"] is not True:
-        pytest.skip("the boost converter's loop is no longer locally stable")
+    assert local["holds"] is True, "the boost converter's loop is the locally stable case this test needs"
     tau = n["radius_tolerance"]
     assert np.isfinite(tau) and tau >= 1e-8
     genuine = closed_loop.stability_of
