@@ -38,7 +38,7 @@ from ._exact import fmpq_matrix, is_symmetric, prove_positive_definite
 from ._validate import finite_square_matrix
 from .errors import AssumptionError, InputError, SolverError
 from .memo import Memo
-from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decay,
+from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decays,
                    closed_loop_expressions, inner_error_range, level_in_box)
 from .plant import check_stabilizability
 from .results import dataclass_to_dict
@@ -713,9 +713,10 @@ def _conflict(bound: KcBound, pieces: list, best: float) -> str:
             f"at most {best:.4g} ≤ 0 (its ultimate set (D + L|e|)/m does not fit in the η-box)")
 
 
-def _maximise(fn, pieces_kappa: list) -> tuple:
+def _maximise(fn, pieces_kappa: list, fn_grid=None) -> tuple:
     """(max, argmax) of ``fn`` over open κ-intervals: a grid (linear on finite intervals, logarithmic
-    towards an infinite end), then bounded Brent between the best grid point's neighbours."""
+    towards an infinite end), then bounded Brent between the best grid point's neighbours; ``fn_grid``:
+    ``fn`` at every point of an array at once (the same values), used for the grid."""
     from scipy.optimize import minimize_scalar
 
     best = (-math.inf, None)
@@ -727,7 +728,7 @@ def _maximise(fn, pieces_kappa: list) -> tuple:
             base = lo_k if math.isfinite(lo_k) else hi_k
             side = 1.0 if math.isfinite(lo_k) else -1.0
             grid = base + side * unit * np.logspace(-6, 4, 400)
-        values = np.array([fn(x) for x in grid])
+        values = np.array([fn(x) for x in grid]) if fn_grid is None else np.asarray(fn_grid(grid), float)
         i = int(np.argmax(values))
         lo_r, hi_r = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
         res = minimize_scalar(lambda x: -fn(x), bounds=(min(lo_r, hi_r), max(lo_r, hi_r)),
@@ -760,19 +761,27 @@ def choose_kc(spec_kc, bound: KcBound, *, k, P1, Q1, g, beta1, c, eta_box, z1_ra
     D, L = c0 * s_max, float(np.linalg.norm(P1 @ g)) + c1 * s_max
     r_box = math.sqrt(2 * level_in_box(P1, eta_box) / s_max)
 
+    corners = eta_box.corners()
+
+    def tolerable_at(kappas):
+        """t(κ) at every κ of ``kappas``: the chain's decay m(κ) of all at once (:func:`chain_decays`)."""
+        ms, _ = chain_decays(P1, Q1, g, beta1, c1, kappas)
+        return [min(inner_error_range(np.asarray(k) - kappa * (P1 @ g), eta_box, z1_range, corners),
+                    (m * r_box - D) / L) if m > 0 else -math.inf for kappa, m in zip(kappas, ms.tolist())]
+
     def tolerable(kappa):
-        m, _ = chain_decay(P1, Q1, g, beta1, c1, kappa)
-        E = inner_error_range(np.asarray(k) - kappa * (P1 @ g), eta_box, z1_range)
-        return min(E, (m * r_box - D) / L) if m > 0 else -math.inf
+        return tolerable_at([kappa])[0]
 
     pieces = _feasible_pieces(bound)
     i13 = _format.intervals(bound.intervals) or "∅"
     if spec_kc == "auto":
         if not bound.intervals:
             raise AssumptionError(bound.reason, "internal.k_c")
-        best, kappa = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in bound.intervals])
+        best, kappa = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in bound.intervals],
+                                tolerable_at)
         if not best > 0 and pieces:
-            best_k, kappa_k = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in pieces])
+            best_k, kappa_k = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in pieces],
+                                        tolerable_at)
             if best_k > best:
                 best, kappa = best_k, kappa_k
         k_c, source = kappa * bound.factor, "auto"

@@ -55,7 +55,7 @@ from .sets import Box
 from .verdict import Verdict
 
 __all__ = ["E_FACTORS", "chain_matrices", "chain_decay", "admissible_kappa", "complete_squares",
-           "ChainBound", "PaperChain", "ISPSCertificate", "closed_loop_expressions",
+           "chain_decays", "ChainBound", "PaperChain", "ISPSCertificate", "closed_loop_expressions",
            "origin_jacobian", "isps_margin_function", "inner_error_range", "level_in_box",
            "certify_isps", "tolerable_error"]
 
@@ -97,15 +97,23 @@ def chain_matrices(P1, Q1, g, beta1: float, c1: float, theta: float) -> tuple:
 def chain_decay(P1, Q1, g, beta1: float, c1: float, kappa: float) -> tuple:
     """m(κ) = max over θ of λ_min(M(κ, θ)) and the maximising θ (corrected (11)).
 
-    Every θ of the grid at once (a stack of symmetric eigenvalue problems; the same arithmetic
-    as :func:`chain_matrices`, the first maximising θ on ties).
-
     Returns
     -------
     (m, theta) : (float, float)
         dL1/dt ≤ −m‖η‖² + D‖η‖ + L‖η‖|e| wherever the sector bound (2) holds.
     """
+    m, theta = chain_decays(P1, Q1, g, beta1, c1, [kappa])
+    return float(m[0]), float(theta[0])
+
+
+def chain_decays(P1, Q1, g, beta1: float, c1: float, kappas) -> tuple:
+    """:func:`chain_decay` at every κ of ``kappas`` at once: (m, θ) as arrays of the shape of ``kappas``.
+
+    Every θ of the grid and every κ in one stack of symmetric eigenvalue problems; the same arithmetic
+    as :func:`chain_matrices`, element by element whatever the number of κ (the first maximising θ on ties).
+    """
     P1, Q1, g = np.asarray(P1, float), np.asarray(Q1, float), np.asarray(g, float).ravel()
+    kappas = np.asarray(kappas, float).ravel()
     thetas = np.array(_thetas(c1, float(np.linalg.norm(g))))
     n = P1.shape[0]
     sig_max = float(np.linalg.eigvalsh(P1).max())
@@ -113,12 +121,16 @@ def chain_decay(P1, Q1, g, beta1: float, c1: float, kappa: float) -> tuple:
     hh = np.outer(h, h)
     young = np.zeros_like(thetas) if c1 == 0.0 else (c1 / (2.0 * np.sqrt(thetas))) ** 2
     m0 = 0.5 * Q1 - beta1 * sig_max * np.eye(n)
-    sign = 1.0 if kappa >= 0 else -1.0
-    slope = (sign - thetas)[:, None, None] * hh - (young[:, None, None] * P1) @ P1
-    mat = m0 + abs(kappa) * slope
-    lam = np.linalg.eigvalsh(0.5 * (mat + np.swapaxes(mat, 1, 2))).min(axis=1)
-    i = int(np.argmax(lam))
-    return float(lam[i]), float(thetas[i])
+    m, theta = np.empty(kappas.size), np.empty(kappas.size)
+    for sign, rows in ((1.0, np.nonzero(kappas >= 0)[0]), (-1.0, np.nonzero(kappas < 0)[0])):
+        if rows.size == 0:
+            continue
+        slope = (sign - thetas)[:, None, None] * hh - (young[:, None, None] * P1) @ P1
+        mat = m0 + np.abs(kappas[rows])[:, None, None, None] * slope
+        lam = np.linalg.eigvalsh(0.5 * (mat + np.swapaxes(mat, -1, -2))).min(axis=-1)
+        best = np.argmax(lam, axis=1)
+        m[rows], theta[rows] = lam[np.arange(rows.size), best], thetas[best]
+    return m, theta
 
 
 def _positive_interval(m0, m1) -> Optional[tuple]:
@@ -405,9 +417,10 @@ def isps_margin_function(plant, k, P1, kappa: float, a: float, b: float, d: floa
     return ca.Function("isps_margin", [eta, e], [r], ["eta", "e"], ["margin"])
 
 
-def inner_error_range(gain, eta_box: Box, z1_range: tuple) -> float:
-    """Largest E with y_d(η) − e ∈ z1-range for all η in the box and |e| ≤ E (y_d = gain·η is linear)."""
-    values = eta_box.corners() @ np.asarray(gain, float).ravel()
+def inner_error_range(gain, eta_box: Box, z1_range: tuple, corners: Optional[np.ndarray] = None) -> float:
+    """Largest E with y_d(η) − e ∈ z1-range for all η in the box and |e| ≤ E (y_d = gain·η is linear);
+    ``corners``: ``eta_box.corners()`` when the caller has them already."""
+    values = (eta_box.corners() if corners is None else corners) @ np.asarray(gain, float).ravel()
     return float(min(z1_range[1] - values.max(), values.min() - z1_range[0]))
 
 

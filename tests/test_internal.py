@@ -18,7 +18,7 @@ from nmpnn_design.errors import AssumptionError, InputError
 from nmpnn_design._exact import exactly_positive_definite
 from nmpnn_design.internal import (LQR_WEIGHTS_R, design_gain, design_internal, design_lyapunov, fit_sector,
                                    kc_bounds)
-from nmpnn_design.isps import admissible_kappa, chain_decay
+from nmpnn_design.isps import _thetas, admissible_kappa, chain_decay, chain_decays, chain_matrices
 from nmpnn_design.spec import load_spec
 
 FAST = dict(proof_seconds=5.0, n_random=4000)
@@ -163,6 +163,34 @@ def test_scalar_kc_bound_closed_form(a, p, beta1, ratio, g):
     step = 1e-4 * (1 + abs(kap))
     assert chain_decay(P1, Q1, [g], beta1, c1, kap + step)[0] > 0
     assert chain_decay(P1, Q1, [g], beta1, c1, kap - step)[0] < 0
+
+
+def test_chain_decays_is_chain_decay_at_every_kappa():
+    # Reference: chain_matrices at each θ of the grid, one κ at a time, λ_min by scipy; the vectorised
+    # search over κ (used by k_c = auto) must give the same m(κ) and θ(κ), for κ of both signs and 0.
+    import scipy.linalg
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3):
+        M = rng.normal(size=(n, n))
+        P1 = M @ M.T + n * np.eye(n)
+        Q1 = 4 * P1 + np.eye(n)
+        g = rng.normal(size=n)
+        c1, beta1 = 0.3 * float(np.linalg.norm(g)), 0.2
+        kappas = np.concatenate([-np.logspace(-3, 2, 7), [0.0], np.logspace(-3, 2, 7)])
+        ms, thetas = chain_decays(P1, Q1, g, beta1, c1, kappas)
+        for kappa, m, theta in zip(kappas, ms, thetas):
+            best = (-np.inf, None)
+            for th in _thetas(c1, float(np.linalg.norm(g))):
+                m0, m_plus, m_minus = chain_matrices(P1, Q1, g, beta1, c1, th)
+                mat = m0 + kappa * m_plus if kappa >= 0 else m0 + abs(kappa) * m_minus
+                lam = scipy.linalg.eigvalsh(mat)[0]
+                if lam > best[0]:
+                    best = (lam, th)
+            assert m == pytest.approx(best[0], rel=1e-12, abs=1e-12)
+            assert chain_decay(P1, Q1, g, beta1, c1, kappa) == (float(m), float(theta))
+    # Scalar hand check: n = 1, c1 = 0 → θ = 0, m(κ) = ½q − β1p + κ(±1)(pg)² for κ ≷ 0.
+    ms, _ = chain_decays([[2.0]], [[3.0]], [0.5], 0.25, 0.0, [-1.0, 0.0, 2.0])
+    assert ms.tolist() == pytest.approx([1.5 - 0.5 - 1.0, 1.0, 1.0 + 2.0])
 
 
 # -- P1 vs scipy -----------------------------------------------------------------------------
