@@ -106,7 +106,8 @@ SETTINGS = ("rtol", "atol", "bound", "max_steps", "n_active")
 #: Entries of the ``info`` output of a chunk.
 INFO = ("done", "status", "accepted", "rejected", "rhs_evaluations")
 
-_FLAGS = ("-O3", "-fPIC", "-shared")
+#: Compiler flags of every stepper library (part of the cache key; docs/simulation.md says why -O1).
+_FLAGS = ("-O1", "-fPIC", "-shared")
 _LOCK = threading.Lock()
 _LOADED = {}
 
