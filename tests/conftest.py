@@ -9,9 +9,20 @@ The fixtures hand out shared objects: a spec is frozen and a Design only caches 
 changing it.
 """
 
-import pytest
+import os
 
-import helpers
+#: One BLAS/OpenMP thread for the tests and the background jobs they start (set before numpy is imported; a value
+#: already in the environment is kept).  Measured on 2 cores, nothing else running: tests/test_library.py's main jobs
+#: take 93 s (91 s of CPU) with one thread and 115 s (132 s of CPU) with OpenBLAS's default two (its threads cost
+#: more than they save on matrices of a few hundred rows), and the background jobs need the second core.  (The verdicts do not depend on it: tests/test_portability.py compares verifications with one and
+#: two stepper threads, and the committed certificates were written with the default.)
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+for _name, _value in ONE_THREAD.items():
+    os.environ.setdefault(_name, _value)
+
+import pytest  # noqa: E402
+
+import helpers  # noqa: E402
 
 
 @pytest.fixture(scope="session", params=["paper", "paper_affine", "paper_repaired"])
@@ -40,13 +51,20 @@ def repaired_design():
     return helpers.design("paper_repaired")
 
 
-BACKGROUND = (helpers.NoCompilerVerification, helpers.NotebookRun)
+BACKGROUND = (helpers.HereVerification, helpers.NoCompilerVerification, helpers.NotebookRun)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The tests that wait for a background job run last (in their order), so that the job has the whole
+    session to finish in."""
+    waits = [any(job.needed_by(item.nodeid) for job in BACKGROUND) for item in items]
+    items[:] = [item for item, w in zip(items, waits) if not w] + [item for item, w in zip(items, waits) if w]
 
 
 def pytest_collection_finish(session):
-    """Start the verification of the committed certificates without a C compiler and the run of the notebooks in
-    the background as soon as a test that needs them is selected (:class:`helpers.Background`): they then overlap
-    the tests instead of adding their minutes to them."""
+    """Start the verifications of the committed certificates (here, and without a C compiler) and the run of the
+    notebooks in the background as soon as a test that needs them is selected (:class:`helpers.Background`): they
+    then overlap the tests instead of adding their minutes to them."""
     for job in BACKGROUND:
         if any(job.needed_by(item.nodeid) for item in session.items):
             job.start()

@@ -154,13 +154,14 @@ COMMITTED_CERTIFICATES = tuple(sorted((ROOT / "certificates").rglob("*.json")))
 NOTEBOOKS = tuple(sorted((ROOT / "notebooks").glob("*.ipynb")))
 
 
-@functools.lru_cache(maxsize=None)
 def verified_here(path) -> dict:
-    """:func:`nmpnn_design.verify_certificate` of a committed certificate in this process (compiler and cache as
-    they are), as the ``to_dict`` of its report (cached for the session)."""
-    from nmpnn_design.certificate import load_certificate
-
-    return nd.verify_certificate(load_certificate(path)).to_dict()
+    """The verification of a committed certificate on this machine (compiler and stepper cache as they are):
+    ``{"passed", "checks"}`` as ``VerificationReport.to_dict`` (:class:`HereVerification`, run once per session)."""
+    code, results, stderr = HereVerification.result()
+    for entry in results:
+        if entry["certificate"] == str(path):
+            return entry
+    raise AssertionError(f"{path} was not verified (exit {code}):\n{stderr[-3000:]}")
 
 
 class Background:
@@ -170,13 +171,13 @@ class Background:
     :attr:`needed_in` and :meth:`command` ``(argv, env)``."""
 
     name = ""
-    #: The text in the id of every test that needs the job.
-    needed_in = ""
+    #: Texts one of which is in the id of every test that needs the job.
+    needed_in = ()
     _folder = None
 
     @classmethod
     def needed_by(cls, nodeid: str) -> bool:
-        return cls.needed_in in nodeid
+        return any(text in nodeid for text in cls.needed_in)
 
     @classmethod
     def start(cls) -> str:
@@ -192,8 +193,11 @@ class Background:
         log = open(os.path.join(folder, "stderr"), "w")
         script = '"$@"; echo $? > "$NMPNN_BACKGROUND_FOLDER/exit.tmp"; /bin/mv "$NMPNN_BACKGROUND_FOLDER/exit.tmp" ' \
                  '"$NMPNN_BACKGROUND_FOLDER/exit"'
+        # a lower priority: the job fills the core the tests leave idle instead of competing for both (its BLAS
+        # threads are limited with the tests', tests/conftest.py)
         subprocess.Popen(["/bin/sh", "-c", script, "sh", *argv], stdout=subprocess.DEVNULL, stderr=log,
-                         env=dict(env, NMPNN_BACKGROUND_FOLDER=folder), cwd=folder)
+                         env=dict(env, NMPNN_BACKGROUND_FOLDER=folder), cwd=folder,
+                         preexec_fn=lambda: os.nice(10))
         cls._folder = folder
         return folder
 
@@ -212,23 +216,21 @@ class Background:
         return int(open(os.path.join(folder, "exit")).read().strip()), folder
 
 
-class NoCompilerVerification(Background):
-    """``nmpnn-design verify`` of every committed certificate in one subprocess that has no C compiler: ``PATH``
-    holds only this Python's directory, ``CC`` is unset and the stepper cache is a fresh empty folder (so no
-    library compiled before can be loaded)."""
+class CommittedVerification(Background):
+    """``nmpnn-design verify`` of every committed certificate in one subprocess (a fresh process: nothing of the
+    suite's is reused), its report written with ``--json``; subclasses give the environment (:meth:`environment`)."""
 
-    name = "nocompiler"
-    needed_in = "without_a_compiler"
+    @classmethod
+    def environment(cls, folder: str) -> dict:
+        raise NotImplementedError
 
     @classmethod
     def command(cls, folder: str) -> tuple:
         import os
         import sys
 
-        env = {k: v for k, v in os.environ.items() if k not in ("CC", "NMPNN_DESIGN_CACHE")}
-        env.update(PATH=os.path.dirname(sys.executable), NMPNN_DESIGN_CACHE=os.path.join(folder, "cache"))
         return ([sys.executable, "-m", "nmpnn_design.cli", "verify", *map(str, COMMITTED_CERTIFICATES),
-                 "--json", os.path.join(folder, "report.json")], env)
+                 "--json", os.path.join(folder, "report.json")], cls.environment(folder))
 
     @classmethod
     def result(cls, timeout: float = 1800) -> tuple:
@@ -240,6 +242,37 @@ class NoCompilerVerification(Background):
         report = os.path.join(folder, "report.json")
         results = json.loads(open(report).read()) if os.path.exists(report) else []
         return code, results, open(os.path.join(folder, "stderr")).read()
+
+
+class HereVerification(CommittedVerification):
+    """The verification on this machine as a user runs it: this process's environment (its compiler, its stepper
+    cache)."""
+
+    name = "here"
+    needed_in = ("verifies_here", "test_committed_tuned_certificate", "without_a_compiler")
+
+    @classmethod
+    def environment(cls, folder: str) -> dict:
+        import os
+
+        return dict(os.environ)
+
+
+class NoCompilerVerification(CommittedVerification):
+    """The verification on a machine without a C compiler: ``PATH`` holds only this Python's directory, ``CC`` is
+    unset and the stepper cache is a fresh empty folder (so no library compiled before can be loaded)."""
+
+    name = "nocompiler"
+    needed_in = ("without_a_compiler",)
+
+    @classmethod
+    def environment(cls, folder: str) -> dict:
+        import os
+        import sys
+
+        env = {k: v for k, v in os.environ.items() if k not in ("CC", "NMPNN_DESIGN_CACHE")}
+        env.update(PATH=os.path.dirname(sys.executable), NMPNN_DESIGN_CACHE=os.path.join(folder, "cache"))
+        return env
 
 
 #: Executes each notebook given on the command line into the folder given first (nbclient, headless).
@@ -264,7 +297,7 @@ class NotebookRun(Background):
     their certificates into a fresh folder (``NMPNN_CERT_DIR``)."""
 
     name = "notebooks"
-    needed_in = "test_notebooks.py::test_committed"
+    needed_in = ("test_notebooks.py::test_committed",)
 
     @classmethod
     def command(cls, folder: str) -> tuple:

@@ -43,7 +43,7 @@ def test_round_trip_verifies(certificate, tmp_path):
     path = write_certificate(certificate, tmp_path / "cert.json")
     report = verify(load_certificate(path))
     assert report.passed, report.table()
-    assert cli.main(["verify", str(path)]) == 0          # (a fresh verification)
+    # (the CLI's fresh verification of a written certificate: test_cli.py, paper and paper_repaired)
 
 
 def numeric_leaves(node, path=()):
@@ -315,10 +315,22 @@ def test_the_dependency_graph_is_checked():
     assert checks["theorem3.small_gain"].outcome == "wrong" and "hypotheses" in checks["theorem3.small_gain"].message
 
 
-def test_tampered_spec_and_missing_or_extra_claims_are_detected(certificate):
-    bad = copy.deepcopy(certificate)
+def test_a_changed_plant_is_detected_also_with_its_hash_recomputed():
+    """A forger who changes the plant can recompute the plant hash too: the claims must then be wrong on their own
+    (they are re-decided from the changed spec), besides the plant hash when it is left alone."""
+    from nmpnn_design.certificate import plant_hash
+
+    bad = built("paper_repaired")
     bad["spec"]["plant"]["b"] = bad["spec"]["plant"]["b"] + " + 0.001*u"
-    assert not verify(bad).passed
+    checks = {c.key: c for c in verify(bad).checks}
+    assert checks["plant_hash"].outcome == "wrong"
+    bad["plant_hash"] = plant_hash(nd.load_spec(bad["spec"]).plant)
+    checks = {c.key: c for c in verify(bad).checks}
+    assert checks["plant_hash"].confirmed
+    assert [k for k, c in checks.items() if not c.confirmed], "a changed plant passed with its hash recomputed"
+
+
+def test_missing_or_extra_claims_are_detected(certificate):
     bad = copy.deepcopy(certificate)
     bad["claims"] = bad["claims"][1:]
     assert not verify(bad).passed
@@ -335,7 +347,7 @@ def test_malformed_numbers_are_wrong_not_internal_errors():
                    lambda c: c.__setitem__("method", "guessed")):
         bad = built("paper_repaired")
         mutate(claim(bad, "theorem1.isps"))
-        report = nd.verify_certificate(bad)
+        report = verify(bad)
         assert not report.passed and not report.internal_errors, report.table()
 
 

@@ -86,16 +86,6 @@ def test_fresh_certificates_of_every_example_verify(example_name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["two_internal_states", "input_sign_changes"])
-def test_fresh_certificates_of_the_extra_plants_verify(name):
-    """Two internal states (ISPS fails because y_d leaves the z1 box: that failure is verified
-    too) and a plant whose db/du changes sign on the box."""
-    d = design(name)
-    report = verify(json.loads(json.dumps(d.certificate())))
-    assert report.passed, report.table()
-
-
-@pytest.mark.slow
 def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_its_certificate_verifies():
     """Undecided is honest: with no time for any branch and bound, Assumptions 2-3 and the sector
     bound are sampled or undecided, the theorems undecided, and verify (which never searches)

@@ -37,7 +37,7 @@ def test_committed_certificate_verifies_here(path):
 @pytest.mark.slow
 def test_committed_certificates_verify_without_a_compiler_with_the_same_result():
     """Item 2: ``nmpnn-design verify`` of every committed certificate with compilers hidden (PATH stripped, CC
-    unset, an empty cache) exits 0, and every check's outcome and verdicts equal those of this process."""
+    unset, an empty cache) exits 0, and every check's outcome and verdicts equal those of the verification here."""
     code, results, stderr = NoCompilerVerification.result()
     assert "no C compiler found" in stderr, stderr[-3000:]
     assert [r["certificate"] for r in results] == [str(p) for p in COMMITTED_CERTIFICATES], stderr[-3000:]
