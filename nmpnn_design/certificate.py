@@ -32,9 +32,12 @@ import datetime as _dt
 import hashlib
 import json
 import math
+import os
+import stat
+import unicodedata
 from importlib.metadata import PackageNotFoundError, version as _version
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 
@@ -44,7 +47,8 @@ from .results import to_jsonable
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_VERSIONS", "DEPENDENCIES",
            "TamperedNumber", "encode", "decode", "plant_hash", "dependency_versions", "claim_entry", "build_certificate",
-           "write_certificate", "load_certificate", "certificate_schema"]
+           "write_certificate", "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_INT_DIGITS", "parse_strict", "load_certificate",
+           "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
 SCHEMA_VERSION = 4
@@ -184,23 +188,123 @@ def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
     return path
 
 
-def load_certificate(path: Union[str, Path]) -> dict:
-    """Read and structurally validate a certificate.
+#: Largest certificate file read without ``allow_large`` (bytes; the committed ones are below 70 kB).
+MAX_FILE_BYTES = 16 * 1024 * 1024
+#: Deepest nesting of arrays and objects read (a certificate of this version needs 7).
+MAX_DEPTH = 32
+#: Most digits of a JSON integer (every stored integer is below 2⁵³, 16 digits).
+MAX_INT_DIGITS = 20
+
+
+class _NotStrict(ValueError):
+    """The text is not the strict JSON a certificate is written as."""
+
+
+def _strict_object(pairs: list) -> dict:
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise _NotStrict(f"duplicate key {key!r} (another JSON reader may read the other value)")
+        if not unicodedata.is_normalized("NFC", key):
+            raise _NotStrict(f"key {key!r} is not in Unicode normal form NFC")
+        out[key] = value
+    return out
+
+
+def _no_constant(name: str):
+    raise _NotStrict(f"the literal {name} is not JSON (a certificate writes 'inf', '-inf' and 'nan' as strings)")
+
+
+def _bounded_int(text: str) -> int:
+    if len(text.lstrip("-")) > MAX_INT_DIGITS:
+        raise _NotStrict(f"an integer of {len(text.lstrip('-'))} digits (at most {MAX_INT_DIGITS})")
+    return int(text)
+
+
+def _depth_problem(text: str) -> Optional[str]:
+    """Nesting deeper than :data:`MAX_DEPTH` (found before parsing, so that no parser recursion runs away)."""
+    depth, in_string, escaped = 0, False, False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            if depth > MAX_DEPTH:
+                return f"nested deeper than {MAX_DEPTH} levels"
+        elif ch in "]}":
+            depth -= 1
+    return None
+
+
+def parse_strict(text: str) -> Any:
+    """Parse certificate text as strict JSON: no duplicate keys, no NaN/Infinity literals, keys in NFC, integers of
+    at most :data:`MAX_INT_DIGITS` digits, nesting of at most :data:`MAX_DEPTH` levels.
 
     Raises
     ------
     CertificateError
-        Unreadable file, invalid JSON (e.g. truncated), wrong schema name, unknown schema
-        version, or missing top-level fields.
+        Naming what is not strict (parameter ``certificate``).
     """
+    problem = _depth_problem(text)
+    if problem:
+        raise CertificateError(f"not a certificate: {problem}", "certificate")
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        return json.loads(text, object_pairs_hook=_strict_object, parse_constant=_no_constant,
+                          parse_int=_bounded_int)
+    except _NotStrict as exc:
+        raise CertificateError(f"not strict JSON: {exc}", "certificate") from None
+    except json.JSONDecodeError as exc:
+        raise CertificateError(f"not valid JSON (truncated?): {exc}", "certificate") from None
+    except (RecursionError, ValueError) as exc:
+        raise CertificateError(f"not a certificate: {type(exc).__name__}: {exc}", "certificate") from None
+
+
+def _read_bounded(path: Path, limit: Optional[int]) -> str:
+    """The text of a regular file of at most ``limit`` bytes (None: any size).  The file is opened without
+    blocking and checked on the open descriptor: a FIFO or device is refused without waiting for a writer, a
+    larger file before it is read."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+        with os.fdopen(fd, "rb") as fh:
+            st = os.fstat(fh.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise CertificateError(f"cannot read {path}: not a regular file", "certificate")
+            if limit is not None and st.st_size > limit:
+                raise CertificateError(f"{path} has {st.st_size} bytes, more than the limit of {limit} (a "
+                                       "certificate of this toolbox has well under 1 MB); pass --allow-large "
+                                       "(allow_large=True) to read it anyway", "certificate")
+            data = fh.read() if limit is None else fh.read(limit + 1)
+        if limit is not None and len(data) > limit:
+            raise CertificateError(f"{path} grew beyond the limit of {limit} bytes while it was read", "certificate")
+        return data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise CertificateError(f"cannot read {path}: {exc}", "certificate") from None
-    try:
-        cert = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CertificateError(f"{path} is not valid JSON (truncated?): {exc}", "certificate") from None
+
+
+def load_certificate(path: Union[str, Path], *, allow_large: bool = False) -> dict:
+    """Read and structurally validate a certificate.
+
+    The file must be a regular file of at most :data:`MAX_FILE_BYTES` bytes (``allow_large``: no size limit) and
+    strict JSON (:func:`parse_strict`); the schema and version are checked here, the closed schema of every field by
+    :func:`~nmpnn_design.verify.verify_certificate` (a field that breaks it makes the certificate wrong).
+
+    Raises
+    ------
+    CertificateError
+        Unreadable or oversized file, not strict JSON (e.g. truncated, a duplicate key, NaN), wrong schema name,
+        unknown schema version, or missing top-level fields.
+    """
+    if not isinstance(allow_large, bool):
+        raise CertificateError(f"must be True or False, got {allow_large!r}", "allow_large")
+    text = _read_bounded(Path(path), None if allow_large else MAX_FILE_BYTES)
+    cert = parse_strict(text)
     if not isinstance(cert, dict) or cert.get("schema") != SCHEMA:
         raise CertificateError(f"{path} is not an {SCHEMA} file", "schema")
     version = cert.get("schema_version")
@@ -220,11 +324,23 @@ def load_certificate(path: Union[str, Path]) -> dict:
 
 
 # -- the JSON Schema, generated from the claims registry ----------------------------------------
-_LOSSLESS_FLOAT = {"type": "object", "required": ["value", "hex"],
+_LOSSLESS_FLOAT = {"type": "object", "required": ["value", "hex"], "additionalProperties": False,
                    "properties": {"value": {"type": ["number", "string"]}, "hex": {"type": "string"}}}
-_LOSSLESS_ARRAY = {"type": "object", "required": ["value", "hex", "shape"],
+_LOSSLESS_ARRAY = {"type": "object", "required": ["value", "hex", "shape"], "additionalProperties": False,
                    "properties": {"value": {"type": "array"}, "hex": {"type": "array"},
                                   "shape": {"type": "array", "items": {"type": "integer"}}}}
+
+
+def _complex(base: dict) -> dict:
+    return {"type": "object", "required": ["re", "im"], "additionalProperties": False,
+            "properties": {"re": base, "im": base}}
+
+
+#: A coordinate of a witness: a lossless number, array or complex, an integer, or a short name.
+_WITNESS_VALUE = {"anyOf": [_LOSSLESS_FLOAT, _LOSSLESS_ARRAY, _complex(_LOSSLESS_FLOAT), _complex(_LOSSLESS_ARRAY),
+                            {"type": "integer"}, {"type": "string", "maxLength": 200}]}
+_KEY_LISTS = {"type": "object", "required": ["holds", "fails", "undecided"], "additionalProperties": False,
+              "properties": {w: {"type": "array", "items": {"type": "string"}} for w in ("holds", "fails", "undecided")}}
 
 
 def _number_schema(number) -> dict:
@@ -232,16 +348,26 @@ def _number_schema(number) -> dict:
         return {"type": "integer", "description": number.description}
     base = _LOSSLESS_FLOAT if number.shape == "scalar" else _LOSSLESS_ARRAY
     if number.complex:
-        base = {"type": "object", "required": ["re", "im"], "properties": {"re": base, "im": base}}
+        base = _complex(base)
     return dict(base, description=f"{number.shape}: {number.description}".rstrip(": "))
 
 
 def certificate_schema() -> dict:
-    """The JSON Schema (draft 2020-12) of a certificate of this :data:`SCHEMA_VERSION`, derived from the registry."""
+    """The JSON Schema (draft 2020-12) of a certificate of this :data:`SCHEMA_VERSION`, derived from the registry.
+
+    Closed at every level (``additionalProperties: false``): a field the toolbox does not write is not part of a
+    certificate (:func:`nmpnn_design.verify.verify_certificate` reports it wrong before anything else).  Only the
+    spec is an open object here: its whitelist parser (:func:`nmpnn_design.spec.load_spec`) refuses unknown keys.
+    """
     from .claims import REGISTRY
 
     claim_schemas = []
     for d in REGISTRY:
+        numbers = {"type": "object", "additionalProperties": False,
+                   "required": [n.name for n in d.numbers if not n.optional],
+                   "properties": {n.name: _number_schema(n) for n in d.numbers}}
+        if d.failure_outcome:          # a design that could not be built: no numbers, the parameter as the witness
+            numbers = {"anyOf": [numbers, {"const": {}}]}
         claim_schemas.append({
             "title": d.title, "type": "object", "additionalProperties": False,
             "required": list(CLAIM_FIELDS),
@@ -251,27 +377,32 @@ def certificate_schema() -> dict:
                 "holds": {"type": ["boolean", "null"]},
                 "method": {"enum": ["exact", "proved", "sampled", "numeric"]},
                 "reason": {"type": "string"},
-                "numbers": {"type": "object", "additionalProperties": False,
-                            "required": [n.name for n in d.numbers if not n.optional],
-                            "properties": {n.name: _number_schema(n) for n in d.numbers}},
-                "witness": {"type": ["object", "null"], "description": d.witness},
+                "numbers": numbers,
+                "witness": {"type": ["object", "null"], "additionalProperties": _WITNESS_VALUE,
+                            "description": d.witness},
                 "proofs": {"type": "object", "additionalProperties": False,
                            "properties": {name: {"type": "object"} for name in d.proofs}}}})
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": f"nmpnn-design-certificate-v{SCHEMA_VERSION}",
         "title": f"nmpnn-design certificate, schema version {SCHEMA_VERSION}",
-        "type": "object",
+        "type": "object", "additionalProperties": False,
         "required": ["schema", "schema_version", "created", "toolbox_version", "versions", *REQUIRED_FIELDS],
         "properties": {
             "schema": {"const": SCHEMA}, "schema_version": {"const": SCHEMA_VERSION},
-            "created": {"type": "string"}, "toolbox_version": {"type": "string"},
-            "versions": {"type": "object"}, "spec": {"type": "object"},
+            "created": {"type": "string", "maxLength": 64}, "toolbox_version": {"type": "string", "maxLength": 64},
+            "versions": {"type": "object", "additionalProperties": {"type": ["string", "null"], "maxLength": 64}},
+            "spec": {"type": "object"},
             "plant_hash": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
             "graph": {"const": {d.key: list(d.hypotheses) for d in REGISTRY}},
             "claims": {"type": "array", "items": {"oneOf": claim_schemas},
                        "minItems": len(REGISTRY), "maxItems": len(REGISTRY)},
             "conclusion": {"type": "object", "description": "derived from the claims (claims.conclusion); verify "
                                                             "recomputes it",
+                           "additionalProperties": False,
                            "required": ["hypotheses", "paper_conclusions", "established", "evidence",
-                                        "paper_contradicted", "statement"]}}}
+                                        "paper_contradicted", "statement"],
+                           "properties": {"hypotheses": _KEY_LISTS, "paper_conclusions": _KEY_LISTS,
+                                          "established": _KEY_LISTS, "evidence": _KEY_LISTS,
+                                          "paper_contradicted": {"type": "boolean"},
+                                          "statement": {"type": "string"}}}}}

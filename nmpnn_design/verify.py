@@ -21,20 +21,24 @@ import traceback
 from dataclasses import dataclass
 from typing import Optional
 
-from .certificate import CLAIM_FIELDS, REQUIRED_FIELDS, TamperedNumber, decode, plant_hash
+from . import _schema
+from .certificate import CLAIM_FIELDS, REQUIRED_FIELDS, TamperedNumber, certificate_schema, decode, plant_hash
 from .claims import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
 from .claims.base import StoredClaims, StoredNumbers
-from .errors import InputError, NmpnnError
+from .claims.closed_loop import EVIDENCE_RUNS
+from .errors import CertificateError, InputError, NmpnnError
+from .limits import OVERRIDE_FLAG, estimate
 from .memo import Memo
 from .spec import load_spec
 
-__all__ = ["OUTCOMES", "ClaimCheck", "VerificationReport", "verify_certificate"]
+__all__ = ["OUTCOMES", "MAX_PROOF_NODES_TOTAL", "ClaimCheck", "VerificationReport", "check_verification_size",
+           "verify_certificate"]
 
 #: Outcomes of a check: the stored claim is confirmed, it is wrong, or the verifier itself failed.
 OUTCOMES = ("confirmed", "wrong", "internal_error")
 
 #: Checks of the file itself rather than of a claim of the paper.
-INTEGRITY_CHECKS = ("spec", "plant_hash", "graph", "claims", "conclusion")
+INTEGRITY_CHECKS = ("schema", "spec", "plant_hash", "graph", "claims", "conclusion")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -155,7 +159,43 @@ def _top_level_problem(cert) -> Optional[str]:
     return None
 
 
-def verify_certificate(cert: dict, *, memo: Optional[Memo] = None) -> VerificationReport:
+#: Most branch-and-bound nodes of all the stored proofs of one certificate that verify replays without
+#: ``allow_large`` (the committed certificates have at most 250 000; 2²¹ nodes replay in about 40 s).
+MAX_PROOF_NODES_TOTAL = 1 << 21
+
+
+def check_verification_size(spec, cert: dict, *, allow_large: bool = False):
+    """Refuse, before any work, a certificate whose verification would exceed the limits: the closed loop it
+    rebuilds and simulates (:func:`nmpnn_design.limits.estimate` of its spec with the evidence runs, each
+    integrated twice) and the proof leaves it replays (:data:`MAX_PROOF_NODES_TOTAL`).
+
+    Returns
+    -------
+    SizeEstimate
+        The estimate of the spec (also when ``allow_large`` lets it pass above the limits).
+
+    Raises
+    ------
+    CertificateError
+        Above a limit without ``allow_large``; the parameter is the spec entry (or ``proofs``) to blame and the
+        message carries the estimate.
+    """
+    size = estimate(spec, simulations=2 * EVIDENCE_RUNS + 1)
+    if not size.holds and not allow_large:
+        raise CertificateError(f"verifying it needs {size.reason}; pass {OVERRIDE_FLAG} (allow_large=True) to "
+                               "verify it anyway", size.parameter)
+    nodes = sum(proof["n_nodes"] for claim in cert["claims"] if isinstance(claim.get("proofs"), dict)
+                for proof in claim["proofs"].values()
+                if isinstance(proof, dict) and isinstance(proof.get("n_nodes"), int)
+                and not isinstance(proof["n_nodes"], bool) and proof["n_nodes"] > 0)
+    if nodes > MAX_PROOF_NODES_TOTAL and not allow_large:
+        raise CertificateError(f"its stored proofs have {nodes} branch-and-bound nodes in all, more than the "
+                               f"{MAX_PROOF_NODES_TOTAL} verify replays by default (about 20 µs a node); pass "
+                               f"{OVERRIDE_FLAG} (allow_large=True) to replay them anyway", "proofs")
+    return size
+
+
+def verify_certificate(cert: dict, *, memo: Optional[Memo] = None, allow_large: bool = False) -> VerificationReport:
     """Recompute every claim of a loaded certificate (see
     :func:`~nmpnn_design.certificate.load_certificate`).
 
@@ -172,6 +212,13 @@ def verify_certificate(cert: dict, *, memo: Optional[Memo] = None) -> Verificati
         verifies many certificates of one design may pass one memo to all of them: it holds
         recomputations from the spec and stored numbers only, never a number read from a certificate
         as such, so a forged certificate cannot profit from an earlier genuine one.
+    allow_large : bool
+        Verify also a certificate above the size limits (:func:`check_verification_size`).
+
+    Raises
+    ------
+    CertificateError
+        Before any work, when the verification would exceed the size limits and ``allow_large`` is False.
     """
     memo = Memo() if memo is None else memo
     if not isinstance(memo, Memo):
@@ -179,11 +226,16 @@ def verify_certificate(cert: dict, *, memo: Optional[Memo] = None) -> Verificati
     problem = _top_level_problem(cert)
     if problem:
         return VerificationReport(checks=(_integrity("claims", False, problem),))
-    checks = []
+    # the closed schema: a field the toolbox does not write (a "hоlds" in Cyrillic beside "holds", a "signature")
+    # is something a reader may be shown and nothing checks, so the certificate is wrong; the claims are still
+    # re-decided, so that the report says what else is wrong
+    violation = _schema.problem(certificate_schema(), cert)
+    checks = [_integrity("schema", violation is None, violation or "every field is one of the schema's")]
     try:
         spec = load_spec(cert["spec"])
     except NmpnnError as exc:
         return VerificationReport(checks=(_integrity("spec", False, f"spec does not load: {exc}"),))
+    check_verification_size(spec, cert, allow_large=allow_large)
     recomputed_hash = plant_hash(spec.plant)
     checks.append(_integrity("plant_hash", recomputed_hash == cert["plant_hash"],
                              "matches the spec's plant" if recomputed_hash == cert["plant_hash"]

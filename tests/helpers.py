@@ -332,14 +332,14 @@ class NotebookRun(Background):
 SHARED_MEMO = None
 
 
-def verify(cert):
-    """``nd.verify_certificate(cert)`` with the session's :data:`SHARED_MEMO`."""
+def verify(cert, **options):
+    """``nd.verify_certificate(cert, **options)`` with the session's :data:`SHARED_MEMO`."""
     global SHARED_MEMO
     from nmpnn_design.memo import Memo
 
     if SHARED_MEMO is None:
         SHARED_MEMO = Memo(limit=4096)
-    return nd.verify_certificate(cert, memo=SHARED_MEMO)
+    return nd.verify_certificate(cert, memo=SHARED_MEMO, **options)
 
 
 def agreement(key, name) -> float:

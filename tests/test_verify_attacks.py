@@ -271,3 +271,187 @@ def test_a_design_in_the_same_process_lends_verify_nothing(monkeypatch):
     monkeypatch.setattr(closed_loop, "stability_of", genuine)
     check = next(c for c in nd.verify_certificate(cert).checks if c.key == "closed_loop.local_stability")
     assert check.outcome == "wrong" and "transverse_spectral_radius" in check.message, check.message
+
+
+# -- the trust boundary (issue 27): a strict, closed format and bounded work ------------------------------------
+def _text(cert) -> str:
+    return json.dumps(cert, ensure_ascii=False)
+
+
+@pytest.mark.parametrize("forge, said", [
+    # a forged "holds": true placed before the real "holds": false — Python keeps the last, others the first
+    (lambda t: t.replace('"holds": false', '"holds": true, "holds": false', 1), "duplicate key 'holds'"),
+    (lambda t: t[:-1] + ', "conclusion": {}}', "duplicate key 'conclusion'"),
+    (lambda t: t.replace('"hex"', '"hex": "0x0p+0", "nothing": NaN, "hex2"', 1), "NaN"),
+    (lambda t: t[:-1] + ', "x": Infinity}', "Infinity"),
+    (lambda t: t[:-1] + ', "x": -Infinity}', "-Infinity"),
+    (lambda t: t[:-1] + ', "x": ' + "[" * 1000 + "]" * 1000 + "}", "nested deeper"),
+    (lambda t: t[:-1] + ', "x": ' + "9" * 5000 + "}", "5000 digits"),
+    (lambda t: t[:-1] + ', "cafe\u0301": 1}', "normal form NFC"),
+    (lambda t: t[: len(t) // 2], "not valid JSON"),
+])
+def test_text_that_is_not_strict_json_is_refused_at_load(forge, said, tmp_path, capsys):
+    """Item 1: duplicate keys, non-finite literals, deep nesting, huge integers and non-NFC keys are a malformed
+    file (exit 2, one line naming the problem), never parsed into something another reader would see otherwise."""
+    from nmpnn_design.certificate import load_certificate
+    from nmpnn_design.errors import CertificateError
+
+    cert = built("paper")
+    assert any(c["holds"] is False for c in cert["claims"])
+    path = tmp_path / "c.json"
+    path.write_text(forge(_text(cert)), encoding="utf-8")
+    with pytest.raises(CertificateError, match=said.replace("(", r"\(")):
+        load_certificate(path)
+    assert cli.main(["verify", str(path)]) == cli.EXIT_INPUT
+    err = capsys.readouterr().err
+    assert said in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("forge, field", [
+    (lambda c: c.__setitem__("signature", "trusted"), "unknown field 'signature'"),
+    (lambda c: c.__setitem__("approved_by", "reviewer"), "unknown field 'approved_by'"),
+    (lambda c: claim(c, "closed_loop.local_stability").__setitem__("h\u043elds", True), "unknown field 'hоlds'"),
+    (lambda c: claim(c, "section42.spr").__setitem__("details", {"note": "fine"}), "unknown field 'details'"),
+    (lambda c: claim(c, "section42.spr")["numbers"]["margin"].__setitem__("note", "x"), "unknown field 'note'"),
+    (lambda c: claim(c, "theorem1.lyapunov")["numbers"].__setitem__("approved", 1), "unknown field 'approved'"),
+    (lambda c: c["conclusion"].__setitem__("verdict", "stable"), "unknown field 'verdict'"),
+    (lambda c: c["conclusion"]["hypotheses"].__setitem__("proved", []), "unknown field 'proved'"),
+    (lambda c: c["versions"].__setitem__("approval", {"by": "x"}), "versions.approval"),
+    (lambda c: claim(c, "closed_loop.local_stability").__setitem__("witness", {"note": {"a": 1}}), "witness.note"),
+])
+def test_a_field_outside_the_closed_schema_makes_the_certificate_wrong(forge, field):
+    """Item 1: every level is closed (additionalProperties: false); a field nothing checks is not shown to a reader
+    as part of a verified certificate."""
+    cert = built("paper_repaired")
+    forge(cert)
+    assert field in rejected(cert, "schema")
+
+
+def test_the_schema_check_agrees_with_jsonschema_on_mutated_certificates():
+    """The toolbox's own subset of JSON Schema (the runtime has no jsonschema) against the jsonschema package, on
+    the committed certificates and 400 seeded mutations (fields added, removed, retyped, at every depth)."""
+    import random
+
+    import jsonschema
+    from helpers import COMMITTED_CERTIFICATES
+    from nmpnn_design import _schema
+    from nmpnn_design.certificate import certificate_schema
+
+    schema = certificate_schema()
+    reference = jsonschema.Draft202012Validator(schema)
+    rng = random.Random(27)
+    bases = [json.loads(p.read_text()) for p in COMMITTED_CERTIFICATES[::4]]
+    replacements = (None, True, 1, 1.5, "x", [], {}, {"value": 1.0, "hex": "0x1p+0"}, [1, 2])
+    disagreements, invalid = [], 0
+    for i in range(400):
+        cert = copy.deepcopy(rng.choice(bases))
+        node, depth = cert, rng.randint(1, 6)
+        for _ in range(depth):                        # walk down to a random container
+            children = list(node.items()) if isinstance(node, dict) else list(enumerate(node))
+            children = [(k, v) for k, v in children if isinstance(v, (dict, list)) and v]
+            if not children:
+                break
+            _, node = rng.choice(children)
+        keys = list(node) if isinstance(node, dict) else list(range(len(node)))
+        action = rng.choice(("add", "remove", "retype"))
+        if action == "add" and isinstance(node, dict):
+            node[rng.choice(("note", "hex", "holds", "value", "zz"))] = rng.choice(replacements)
+        elif action == "remove" and keys:
+            del node[rng.choice(keys)]
+        elif keys:
+            node[rng.choice(keys)] = rng.choice(replacements)
+        ours = _schema.problem(schema, cert)
+        theirs = reference.is_valid(cert)
+        invalid += not theirs
+        if (ours is None) != theirs:
+            disagreements.append((i, action, ours))
+    assert not disagreements, disagreements[:5]
+    assert 100 < invalid < 400                         # both verdicts occur
+    for path in COMMITTED_CERTIFICATES:
+        assert _schema.problem(schema, json.loads(path.read_text())) is None, path
+
+
+@pytest.mark.parametrize("entry, value, parameter", [
+    ("nn.hidden", 100000, "nn.hidden"),
+    ("nn.n1", 2000, "nn.n1"),
+    ("simulation.t_final", 1e9, "simulation.t_final"),
+])
+def test_a_certificate_whose_verification_is_too_large_is_refused_before_any_work(entry, value, parameter,
+                                                                                   monkeypatch, tmp_path, capsys):
+    """Item 4: the spec is priced (limits.estimate with verify's evidence runs) before anything is built; nothing
+    of the closed loop is touched (the simulator's constructor would fail the test)."""
+    from nmpnn_design import simulate
+    from nmpnn_design.errors import CertificateError
+
+    cert = built("paper_repaired")
+    section, key = entry.split(".")
+    cert["spec"][section][key] = value
+    monkeypatch.setattr(simulate.Simulator, "__init__", lambda *a, **k: pytest.fail("work started"))
+    with pytest.raises(CertificateError) as info:
+        nd.verify_certificate(cert)
+    assert info.value.parameter == parameter and "--allow-large" in str(info.value)
+    path = tmp_path / "c.json"
+    path.write_text(_text(cert))
+    assert cli.main(["verify", str(path)]) == cli.EXIT_INPUT
+    assert "estimated peak memory" in capsys.readouterr().err
+
+
+def test_stored_proofs_beyond_the_node_budget_are_refused_unless_allowed():
+    """Item 4: a proof of 2²⁴ − 1 nodes (the format's own maximum) is more than verify replays by default."""
+    from nmpnn_design.errors import CertificateError
+    from nmpnn_design.verify import MAX_PROOF_NODES_TOTAL, check_verification_size
+
+    cert = built("paper_repaired")
+    spec = nd.load_spec(cert["spec"])
+    assert check_verification_size(spec, cert).holds            # the genuine certificate is well within
+    claim(cert, "assumption2.input_sign")["proofs"]["signed_db_du"]["n_nodes"] = (1 << 24) - 1
+    with pytest.raises(CertificateError, match="branch-and-bound nodes") as info:
+        check_verification_size(spec, cert)
+    assert info.value.parameter == "proofs" and (1 << 24) - 1 > MAX_PROOF_NODES_TOTAL
+    check_verification_size(spec, cert, allow_large=True)         # lifted: the replay itself then judges the proof
+    report = verify(cert, allow_large=True)
+    check = next(c for c in report.checks if c.key == "assumption2.input_sign")
+    assert check.outcome == "wrong" and "n_nodes" in check.message and not report.internal_errors, report.table()
+
+
+def test_a_huge_file_and_a_fifo_are_refused_without_reading_them(tmp_path, capsys):
+    """Item 4: a 1 GiB file (sparse: it costs no disk) is refused by its size before a byte is read; a FIFO is not
+    opened for a blocking read."""
+    import os
+
+    from nmpnn_design.certificate import MAX_FILE_BYTES, load_certificate
+    from nmpnn_design.errors import CertificateError
+
+    big = tmp_path / "big.json"
+    with open(big, "wb") as fh:
+        fh.truncate(1 << 30)
+    with pytest.raises(CertificateError, match="more than the limit"):
+        load_certificate(big)
+    assert cli.main(["verify", str(big)]) == cli.EXIT_INPUT and "--allow-large" in capsys.readouterr().err
+    assert (1 << 30) > MAX_FILE_BYTES
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    with pytest.raises(CertificateError, match="not a regular file"):
+        load_certificate(fifo)
+
+
+@pytest.mark.parametrize("name", ["paper", "paper_repaired"])
+def test_a_witness_with_a_foreign_or_missing_coordinate_is_wrong_not_an_internal_error(name):
+    """Every stored witness of the paper's (ten failing claims) and the repaired certificates: a coordinate added,
+    one removed and one renamed are each wrong, with no verifier crashing on them."""
+    base = built(name)
+    witnessed = [c["key"] for c in base["claims"] if c["witness"]]
+    assert witnessed
+    for key in witnessed:
+        for change in ("add", "remove", "rename"):
+            cert = copy.deepcopy(base)
+            witness = claim(cert, key)["witness"]
+            first = sorted(witness)[0]
+            if change == "add":
+                witness["zz_extra"] = encode(1.0)
+            elif change == "remove":
+                del witness[first]
+            else:
+                witness["zz_" + first] = witness.pop(first)
+            report = verify(cert)
+            assert not report.passed and not report.internal_errors, (key, change, report.table())

@@ -306,6 +306,9 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         if claim.witness is not None:
             if fresh.witness is None:
                 raise Mismatch(f"an unstable eigenvalue is stored, none is recomputed: {fresh.reason}")
+            if set(claim.witness) != set(fresh.witness) or not all(isinstance(v, float)
+                                                                    for v in claim.witness.values()):
+                raise Mismatch(f"witness: {sorted(claim.witness)} are not the numbers {sorted(fresh.witness)}")
             for name in ("eigenvalue_re", "eigenvalue_im", "modulus"):
                 _within(f"witness.{name}", claim.witness[name], fresh.witness[name], tau + tau_here)
             _within("witness.rate", claim.witness["rate"], fresh.witness["rate"],
