@@ -42,6 +42,7 @@ from typing import Any, Optional, Union
 import numpy as np
 
 from . import __version__
+from ._files import write_text
 from .errors import CertificateError
 from .results import to_jsonable
 
@@ -180,12 +181,9 @@ def build_certificate(design) -> dict:
 
 
 def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
-    """Write a certificate dict to ``path`` as strict JSON (parents created); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(cert, indent=1, ensure_ascii=False, allow_nan=False) + "\n",
-                    encoding="utf-8")
-    return path
+    """Write a certificate dict to ``path`` as strict JSON, atomically (:mod:`nmpnn_design._files`: whole or not
+    at all; parents created); returns the path."""
+    return write_text(path, json.dumps(cert, indent=1, ensure_ascii=False, allow_nan=False) + "\n")
 
 
 #: Largest certificate file read without ``allow_large`` (bytes; the committed ones are below 70 kB).

@@ -20,10 +20,10 @@ from typing import Optional, Sequence
 from . import __version__
 from .errors import NmpnnError
 
-__all__ = ["EXIT_CODES", "EXIT_OK", "EXIT_WRONG", "EXIT_INPUT", "EXIT_INTERNAL", "COMMANDS",
+__all__ = ["EXIT_CODES", "EXIT_OK", "EXIT_WRONG", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "COMMANDS",
            "exit_code_table", "build_parser", "main"]
 
-EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: Exit codes of ``nmpnn-design``, one meaning each (the single definition; docs derive from it).
 EXIT_CODES = {
     EXIT_OK: "success: the command ran (whatever the verdict of an analysis), or `verify` "
@@ -35,6 +35,8 @@ EXIT_CODES = {
                 "PARAMETER: ...` on stderr, no traceback",
     EXIT_INTERNAL: "internal error: a bug of the toolbox (never a verdict); the message names the "
                    "exception and where it happened, please report it",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C): one line on stderr; the files finished before it are kept whole, "
+                      "none is left half-written",
 }
 
 #: Subcommands in the order shown by ``--help``.
@@ -100,6 +102,13 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except NmpnnError as exc:
         print(f"nmpnn-design {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as exc:                         # a full disk, a folder removed meanwhile: the path, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"nmpnn-design {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"\nnmpnn-design {args.command}: interrupted", file=sys.stderr)     # (a progress bar may hold the line)
+        return EXIT_INTERRUPTED
     except Exception as exc:                       # a bug: say so, with where, and a distinct code
         where = traceback.extract_tb(exc.__traceback__)[-1]
         print(f"nmpnn-design {args.command}: internal error: {type(exc).__name__}: {exc} "

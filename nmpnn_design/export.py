@@ -36,6 +36,8 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -43,6 +45,7 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
+from ._files import atomic_path, write_text
 from .controller import LAW_VECTORS, Controller
 from .errors import InputError
 from .results import dataclass_to_dict
@@ -171,7 +174,8 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
     files = {}
     for name, fn in functions.items():
         path = out / f"{name}.casadi"
-        fn.save(str(path))
+        with atomic_path(path) as tmp:
+            fn.save(str(tmp))
         files[name] = str(path)
 
     skipped = {}
@@ -213,9 +217,8 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
             files[f"{name}_in"], files[f"{name}_out"] = _driver_files(fn, cases[0], out / name)
     files["test_vectors"] = _write_json(out / "test_vectors.json",
                                         {"format": "nmpnn-design test vectors 1", "functions": vectors})
-    readme = out / "README.md"
-    readme.write_text(_readme(controller, spec, tuple(c_functions), skipped, n_vectors, targets, verdict),
-                      encoding="utf-8")
+    readme = write_text(out / "README.md",
+                        _readme(controller, spec, tuple(c_functions), skipped, n_vectors, targets, verdict))
     files["readme"] = str(readme)
     return ExportResult(directory=str(out), files=files, c_functions=tuple(c_functions), skipped_c=skipped,
                         n_vectors=n_vectors)
@@ -234,34 +237,38 @@ def _comment_safe(text: str) -> str:
 
 
 def _prepend(path: Path, line: str) -> None:
-    path.write_text(line + path.read_text(encoding="utf-8"), encoding="utf-8")
+    write_text(path, line + path.read_text(encoding="utf-8"))
 
 
 def _generate_c(functions: dict, out: Path, basename: str, options: dict) -> str:
     """Generate ``basename.c`` (and what ``options`` add) with every Function of ``functions`` in ``out``.
 
     CasADi 3.8 writes the ``sfun_<function>.c`` files of ``with_sfunction`` into
-    the working directory whatever the prefix of ``generate``, hence the chdir.
+    the working directory whatever the prefix of ``generate``, hence the chdir — into a fresh folder inside
+    ``out``, whose files are then renamed into ``out`` (each appears whole or not at all).
     """
     cg = ca.CodeGenerator(f"{basename}.c", options)
     for fn in functions.values():
         cg.add(fn)
-    with contextlib.chdir(out):
+    with tempfile.TemporaryDirectory(dir=out, prefix=".generate-") as tmp, contextlib.chdir(tmp):
         cg.generate("")
+        for name in sorted(os.listdir(tmp)):
+            os.replace(os.path.join(tmp, name), out / name)
     return str(out / f"{basename}.c")
 
 
 def _driver_files(fn: ca.Function, case: dict, stem: Path) -> tuple:
     """``stem_in.txt`` / ``stem_out.txt``: one test vector in the driver's text format."""
     path_in, path_out = f"{stem}_in.txt", f"{stem}_out.txt"
-    fn.generate_in(path_in, [ca.DM(case["inputs"][k]) for k in fn.name_in()])
-    fn.generate_out(path_out, [ca.DM(case["outputs"][k]) for k in fn.name_out()])
+    with atomic_path(path_in) as tmp:
+        fn.generate_in(str(tmp), [ca.DM(case["inputs"][k]) for k in fn.name_in()])
+    with atomic_path(path_out) as tmp:
+        fn.generate_out(str(tmp), [ca.DM(case["outputs"][k]) for k in fn.name_out()])
     return path_in, path_out
 
 
 def _write_json(path: Path, data) -> str:
-    path.write_text(json.dumps(data, indent=1) + "\n", encoding="utf-8")
-    return str(path)
+    return str(write_text(path, json.dumps(data, indent=1) + "\n"))
 
 
 def _signature(fn: ca.Function) -> dict:

@@ -7,9 +7,12 @@ One small module so that the analyses that draw (:mod:`~nmpnn_design.spr`, :mod:
 from __future__ import annotations
 
 import io
+import os
 from dataclasses import dataclass, field
 
 from matplotlib.figure import Figure
+
+from ._files import atomic_path
 
 __all__ = ["Plot"]
 
@@ -35,9 +38,13 @@ class Plot:
     artists: dict = field(default_factory=dict)
     notes: tuple = ()
 
-    def savefig(self, *args, **kwargs):
-        """``figure.savefig``."""
-        return self.figure.savefig(*args, **kwargs)
+    def savefig(self, fname, **kwargs):
+        """``figure.savefig``; a path is written atomically (:func:`nmpnn_design._files.atomic_path`), a file
+        object as given."""
+        if not isinstance(fname, (str, os.PathLike)):
+            return self.figure.savefig(fname, **kwargs)
+        with atomic_path(fname) as tmp:
+            return self.figure.savefig(tmp, **kwargs)
 
     def _repr_png_(self) -> bytes:
         buf = io.BytesIO()

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
+from ._files import write_text
 from .design import Design
 from .errors import InputError
 
@@ -137,7 +138,7 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     basins_png, basins_json = out / f"{name}_basins.png", out / f"{name}_basins.json"
     plot_basins(basins, title=f"{design.spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s").savefig(
         basins_png, dpi=110)
-    basins_json.write_text(json.dumps(basins.to_dict(), indent=1) + "\n", encoding="utf-8")
+    write_text(basins_json, json.dumps(basins.to_dict(), indent=1) + "\n")
 
     stage("export")
     export = design.export(out / "controller", allow_uncertified=True)     # a study: the files say NOT CERTIFIED

@@ -29,6 +29,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from . import _format
+from ._files import atomic_path
 from .errors import InputError
 from .figure import Plot
 from .results import to_jsonable
@@ -428,7 +429,8 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
                             f"{_format.kc(spec.internal.k_c, k_c, source=k_c_source)}, {sim.mode} mode, {horizon}")
     fig = drawn.figure
     if path is not None:
-        fig.savefig(path, dpi=120)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=120)
     return Fig2Reproduction(results=results, verdicts=verdicts, figure=fig, x0=x0, t_final=t_final,
                             k_c=k_c, k_c_spec=spec.internal.k_c, mode=sim.mode, k_c_source=k_c_source,
                             notes=drawn.notes)

@@ -64,6 +64,7 @@ from typing import Callable, Mapping, Optional, Sequence, Union
 import casadi as ca
 import numpy as np
 
+from ._files import atomic_path
 from ._validate import positive_integer, positive_number
 from .errors import InputError, SimulationError
 from .results import dataclass_to_dict, to_jsonable
@@ -469,7 +470,7 @@ class SimulationResult(Brief):
     def to_csv(self, path) -> Path:
         """Write every column (``columns``) with a header row; returns the path."""
         path = Path(path)
-        with path.open("w", newline="", encoding="utf-8") as fh:
+        with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
             writer.writerow(self.columns)
             for row in self.table():
@@ -486,7 +487,8 @@ class SimulationResult(Brief):
             arrays["contraction"] = self.contraction
         if self.xc is not None:
             arrays["xc"] = self.xc
-        np.savez(path, summary=json.dumps(self.to_dict()), **arrays)
+        with atomic_path(path if path.suffix == ".npz" else path.with_name(path.name + ".npz")) as tmp:
+            np.savez(tmp, summary=json.dumps(self.to_dict()), **arrays)
         return path
 
     def final(self, name: str) -> float:

@@ -65,6 +65,8 @@ from typing import Callable, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from . import _format
+from ._files import write_text
+from ._files import write_text
 from ._validate import positive_integer, positive_number
 from .claims import CERTIFYING_KINDS, certification
 from .errors import InputError, NmpnnError
@@ -651,12 +653,8 @@ class TuneResult(Brief):
         return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
 
     def write_spec(self, path) -> "os.PathLike":
-        """Write :meth:`tuned_toml` to ``path``; returns the path."""
-        from pathlib import Path
-
-        path = Path(path)
-        path.write_text(self.tuned_toml(), encoding="utf-8")
-        return path
+        """Write :meth:`tuned_toml` to ``path`` atomically; returns the path."""
+        return write_text(path, self.tuned_toml())
 
     def plot(self, path=None):
         """Before/after figure: the basin of u_L + u_ad − u_R and Fig. 2 of the spec as given and of the tuned
@@ -683,9 +681,10 @@ class TuneResult(Brief):
                                      title=f"{label}: Fig. 2 from x0 = {_format.point(fig2.x0, 3)}").axes)
         fig.suptitle(f"tune {self.spec_name}: {self.evaluations} evaluations, {self.stop}"
                      + "".join(f"\n{note}" for note in notes))
+        plot = Plot(figure=fig, axes=tuple(panels), artists=artists, notes=notes)
         if path is not None:
-            fig.savefig(path, dpi=110)
-        return Plot(figure=fig, axes=tuple(panels), artists=artists, notes=notes)
+            plot.savefig(path, dpi=110)
+        return plot
 
 
 #: Hypotheses decided on the operating box (shrinking it can make them hold).

@@ -33,13 +33,13 @@ def test_an_unexpected_exception_is_an_internal_error_with_its_own_code(monkeypa
     err = capsys.readouterr().err
     assert "internal error" in err and "RuntimeError: a bug" in err and "report" in err
     assert "Traceback" not in err
-    assert set(cli.EXIT_CODES) == {0, 1, 2, 3}
+    assert set(cli.EXIT_CODES) == {0, 1, 2, 3, 130}
 
 
 def test_the_readme_exit_code_table_is_derived_from_exit_codes():
     readme = (Path(__file__).parent.parent / "README.md").read_text(encoding="utf-8")
     assert cli.exit_code_table() in readme
-    assert [cli.EXIT_OK, cli.EXIT_WRONG, cli.EXIT_INPUT, cli.EXIT_INTERNAL] == sorted(cli.EXIT_CODES)
+    assert [cli.EXIT_OK, cli.EXIT_WRONG, cli.EXIT_INPUT, cli.EXIT_INTERNAL, cli.EXIT_INTERRUPTED] == sorted(cli.EXIT_CODES)
 
 
 def test_a_usage_error_is_one_line_with_code_2(capsys):

@@ -280,3 +280,75 @@ def test_simulate_reports_a_run_that_ends_non_finite(capsys):
     assert cli.main(["simulate", "paper", "--rtol", "2", "--tf", "5"]) == 0
     out = capsys.readouterr().out
     assert out.count("diverged") >= 3 and "internal error" not in out
+
+
+# -- issue 27 item 7: outputs appear whole or not at all ---------------------------------------------------------
+def test_a_full_disk_leaves_no_half_written_certificate_and_exits_2(tmp_path, monkeypatch, capsys):
+    """The write fails half way (as on a full file system): the certificate is not there under its name, no
+    temporary file is left, an existing older file is unchanged, and the CLI exits 2 naming the path."""
+    import errno
+
+    from nmpnn_design import _files
+
+    real = Path.write_text
+
+    def half(self, text, *args, **kwargs):
+        real(self, text[: len(text) // 2], *args, **kwargs)
+        raise OSError(errno.ENOSPC, "No space left on device", str(self))
+    out = tmp_path / "cert.json"
+    out.write_text("the previous certificate\n")
+    monkeypatch.setattr(Path, "write_text", half)
+    assert cli.main(["design", "paper_repaired", "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "cert" in err and "Traceback" not in err
+    monkeypatch.setattr(Path, "write_text", real)
+    assert out.read_text() == "the previous certificate\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cert.json"]          # no temporary file left
+    with pytest.raises(OSError):
+        with _files.atomic_path(tmp_path / "x.png") as tmp:
+            tmp.write_bytes(b"partial")
+            raise OSError(errno.ENOSPC, "No space left on device")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cert.json"]
+
+
+def test_an_output_that_is_a_device_is_refused_before_any_work(capsys):
+    assert cli.main(["design", "paper_repaired", "-o", "/dev/full"]) == 2
+    assert "not a regular file" in capsys.readouterr().err
+
+
+def test_atomic_files_keep_the_suffix_and_the_umask_mode(tmp_path):
+    import os
+    import stat
+
+    from nmpnn_design import _files
+
+    path = _files.write_text(tmp_path / "sub" / "a.json", "{}\n")
+    assert path.read_text() == "{}\n"
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
+    with _files.atomic_path(tmp_path / "b.png") as tmp:
+        assert tmp.suffix == ".png" and tmp.parent == tmp_path and tmp.name.startswith(".b.")
+
+
+@pytest.mark.slow
+def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path):
+    """A real SIGINT during a design: exit 130, one line on stderr, no traceback, no certificate and no temporary
+    file left."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "c.json"
+    proc = subprocess.Popen([sys.executable, "-m", "nmpnn_design.cli", "design", "paper_repaired", "-o", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(4)                                   # imports done, the design running
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    lines = re.split(r"[\r\n]", err)             # (a progress bar may still redraw itself after the line)
+    assert lines.count("nmpnn-design design: interrupted") == 1 and "Traceback" not in err, err[-2000:]
+    assert not any(tmp_path.iterdir())

@@ -171,6 +171,9 @@ def output_file(text: str) -> Path:
     _link_problem(p)
     if p.is_dir():
         _fail(f"{p} is a directory; give a file name")
+    if p.exists() and not p.is_file():
+        _fail(f"{p} is not a regular file (a device or FIFO): outputs are written whole under a temporary name "
+              "and renamed onto their name")
     if p.exists() and not os.access(p, os.W_OK):
         _fail(f"{p} is not writable")
     _creatable(p)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 
+from .._files import atomic_path
 from ..contraction import (VALID_RANGE_MODES, contraction_map, find_valid_range, plot_contraction_map,
                            spec_contraction_inputs)
 from ..design import Design
@@ -63,7 +64,8 @@ def run(args) -> int:
         ax.set_title(f"(23) for {spec.name}, b̂ = {spec.model.text.get('bhat', '')}"
                      + (f"\n({others} over their whole ranges)" if others else ""))
         ax.figure.tight_layout()
-        ax.figure.savefig(args.plot, dpi=120)
+        with atomic_path(args.plot) as tmp:
+            ax.figure.savefig(tmp, dpi=120)
         plt.close(ax.figure)
     if args.json:
         payload = {"spec": spec.name, "contraction": result.to_dict(),

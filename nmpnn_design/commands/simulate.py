@@ -18,6 +18,7 @@ import sys
 
 import numpy as np
 
+from .._files import write_text
 from ..errors import InputError
 from ..results import to_jsonable
 from ..simulate import INTEGRATORS
@@ -116,7 +117,7 @@ def run(args) -> int:
         payload = {"spec": spec.name, "x0": x0, "t_final": t_final, "mode": sim.mode,
                    "k_c": design.internal.k_c, "k_c_spec": spec.internal.k_c,
                    "runs": {name: dict(r.to_dict(), verdict=classify(r)) for name, r in results.items()}}
-        args.json.write_text(json.dumps(to_jsonable(payload), indent=2), encoding="utf-8")
+        write_text(args.json, json.dumps(to_jsonable(payload), indent=2))
         print(f"summary written to {args.json}")
     if args.plot is not None:
         fig = plot_fig2(results, title=f"{spec.name}: x0 = {_format.point(x0, 4)}, {kc_text}, {sim.mode} mode") \

@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 
+from .._files import write_text
 from ..cli import EXIT_OK, EXIT_WRONG
 from ..errors import InputError
 from ..tuning import MIN_POPULATION, PARAMETERS, check_range
@@ -121,7 +122,7 @@ def run(args) -> int:
                   progress=not args.quiet)
     print(result.summary())
     make_parents(out, certificate, figure, record)
-    record.write_text(json.dumps(result.to_dict(), indent=1, default=str), encoding="utf-8")
+    write_text(record, json.dumps(result.to_dict(), indent=1, default=str))
     print(f"\nrecord of the search written to {record}")
     if result.figures:
         result.plot(figure)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import sys
 
+from .._files import write_text
 from ..certificate import MAX_FILE_BYTES, load_certificate
 from ..cli import EXIT_INPUT, EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
 from ..errors import CertificateError
@@ -70,5 +71,5 @@ def run(args) -> int:
             print(text)
         else:
             make_parents(args.json)
-            args.json.write_text(text + "\n", encoding="utf-8")
+            write_text(args.json, text + "\n")
     return max(r["exit_code"] for r in results)
