@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["MAX_MAGNITUDE", "bounded_coefficients", "finite_number", "positive_number",
+__all__ = ["MAX_MAGNITUDE", "MAX_DEGREE", "check_degree", "bounded_coefficients", "finite_number", "positive_number",
            "nonnegative_number", "integer", "positive_integer",
            "relative_degree", "finite_square_matrix"]
 
@@ -24,6 +24,10 @@ _REAL = (int, float, np.integer, np.floating)
 #: normalisation of the companion form, eq. 32), so values near the float range overflow:
 #: ``N_L = [1e308, 5, 1]`` must be rejected when it is read, not fail inside a solver.
 MAX_MAGNITUDE = 1e15
+#: Highest degree of a polynomial (and order of a realization) accepted.  The exact tests of Section 4.2 work on
+#: rationals whose size grows with the degree: the exact SPR test took 0.6 s at degree 50, 5 s at 100 and 23 s at
+#: 200 (degree 600: about a minute) on a 2-core machine; the paper's polynomials have degree ≤ 3.
+MAX_DEGREE = 100
 
 
 def _real(value, parameter: str, kind: str) -> float:
@@ -34,9 +38,18 @@ def _real(value, parameter: str, kind: str) -> float:
     return float(value)
 
 
+def check_degree(degree: int, parameter: str, *, error=InputError) -> None:
+    """Refuse a polynomial of degree (or a realization of order) above :data:`MAX_DEGREE`, before any work."""
+    if degree > MAX_DEGREE:
+        raise error(f"degree {degree} is above the limit {MAX_DEGREE} (the exact tests' work grows quickly with "
+                    "it: 23 s at degree 200)", parameter)
+
+
 def bounded_coefficients(values, parameter: str, *, error=InputError) -> list:
     """Finite coefficients whose non-zero magnitudes lie in [1/MAX_MAGNITUDE, MAX_MAGNITUDE]
-    (:data:`MAX_MAGNITUDE`); ``error`` is the exception class (``SpecError`` in the loader)."""
+    (:data:`MAX_MAGNITUDE`), at most :data:`MAX_DEGREE` + 1 of them; ``error`` is the exception class
+    (``SpecError`` in the loader)."""
+    check_degree(len(values) - 1, parameter, error=error)
     for value in values:                              # floats or exact Fractions
         if isinstance(value, float) and not math.isfinite(value):
             raise error(f"coefficients must be finite, got {value}", parameter)

@@ -48,6 +48,7 @@ import numpy as np
 from ._files import atomic_path, write_text
 from .controller import LAW_VECTORS, Controller
 from .errors import InputError
+from .limits import check_vectors
 from .results import dataclass_to_dict
 from .verdict import Brief
 
@@ -131,9 +132,13 @@ def evaluate_named(fn: ca.Function, inputs: dict) -> dict:
     return {k: np.array(out[k], dtype=float).ravel(order="F") for k in fn.name_out()}
 
 
-def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: int = 8,
+#: Random test vectors per Function written by default.
+DEFAULT_VECTORS = 8
+
+
+def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: int = DEFAULT_VECTORS,
                       seed: int = 0, driver: bool = True, mex: bool = True,
-                      sfunction: bool = True, certification=None) -> ExportResult:
+                      sfunction: bool = True, certification=None, allow_large: bool = False) -> ExportResult:
     """Write the controller's Functions, C code, README and test vectors into ``out_dir``.
 
     Parameters
@@ -158,12 +163,18 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
         heads the README and every C file, and ``interface.json`` holds it with the failing
         claims.  Without it the files say that the certification is unknown.  (The refusal to
         export an uncertified design is :meth:`nmpnn_design.design.Design.export`'s.)
+    allow_large : bool
+        Write also more test vectors than the size limits allow (:func:`nmpnn_design.limits.check_vectors`,
+        checked before any file is written).
     """
     if not isinstance(controller, Controller):
         raise InputError(f"must be a Controller (build_controller), got {type(controller).__name__}",
                          "controller")
     if isinstance(n_vectors, bool) or not isinstance(n_vectors, int) or n_vectors < 1:
         raise InputError(f"must be a positive integer, got {n_vectors!r}", "n_vectors")
+    if not isinstance(allow_large, bool):
+        raise InputError(f"must be True or False, got {allow_large!r}", "allow_large")
+    check_vectors(controller.n_xc, n_vectors, override=allow_large)
     targets = {"driver": driver, "mex": mex, "sfunction": sfunction}
     for key, value in targets.items():
         if not isinstance(value, bool):

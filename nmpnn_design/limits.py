@@ -23,8 +23,10 @@ export (all targets)          6.5 kB per state                0.6 ms per state
 compile the simulator         110 kB per state                9 µs per state²
 one closed-loop run           8 B per sample per recorded     75 ns per sample
                               value (plant, xc, signals)      per state
+test vectors of the export    650 B per vector per state      9 µs per vector per state
 ============================  ==============================  ==================
 
+(Test vectors: ``paper_repaired``, 326 states, 2000 vectors: 5.8 s, 406 MB, a 73 MB JSON file.)
 Growth was linear in n_xc over that range except the simulator's C compilation
 (gcc, 1.1 s at 326 states, 23 s at 1606: quadratic fit).  Times are CPU seconds
 on one core (the basins sweep spreads its runs over the cores; the estimate does
@@ -46,7 +48,7 @@ from .results import dataclass_to_dict
 from .spec import DesignSpec
 from .verdict import Verdict
 
-__all__ = ["MEMORY_LIMIT", "TIME_LIMIT", "OVERRIDE_FLAG", "SizeEstimate", "estimate", "check_size"]
+__all__ = ["MEMORY_LIMIT", "TIME_LIMIT", "OVERRIDE_FLAG", "SizeEstimate", "estimate", "check_size", "check_vectors"]
 
 #: Estimated peak memory above which :func:`check_size` refuses (bytes).
 MEMORY_LIMIT = 4e9
@@ -63,6 +65,10 @@ BYTES_PER_STATE_SIMULATOR = 1.1e5
 SECONDS_PER_STATE2_SIMULATOR = 9e-6
 BYTES_PER_RECORDED_VALUE = 8.0
 SECONDS_PER_SAMPLE_STATE = 7.5e-8
+BYTES_PER_VECTOR_STATE = 650.0
+SECONDS_PER_VECTOR_STATE = 9e-6
+#: Samples of a run beyond which its horizon (or Td), not the number of runs, is what to reduce (10 000 s at Td = 0.01).
+LONG_RUN_SAMPLES = 10**6
 #: Laws of Fig. 2 simulated per basin grid point.
 BASIN_LAWS = 3
 
@@ -127,6 +133,26 @@ def _states(spec: DesignSpec) -> tuple:
     return max(s.stop for s in layout.values()), line.n_zeta, m
 
 
+def _vectors_cost(states: float, vectors: int) -> tuple:
+    """(bytes, seconds) of ``vectors`` test vectors per Function of an export of ``states`` controller states."""
+    return BYTES_PER_VECTOR_STATE * states * vectors, SECONDS_PER_VECTOR_STATE * states * vectors
+
+
+def check_vectors(states: int, vectors: int, *, override: bool = False) -> None:
+    """Price the test vectors of an export before any is computed (:func:`nmpnn_design.export.export_controller`).
+
+    Raises
+    ------
+    SpecError
+        (parameter ``vectors``) above :data:`MEMORY_LIMIT` or :data:`TIME_LIMIT` unless ``override``.
+    """
+    memory, seconds = _vectors_cost(float(states), vectors)
+    if (memory > MEMORY_LIMIT or seconds > TIME_LIMIT) and not override:
+        raise SpecError(f"{vectors} test vectors of {states} controller states need an estimated {_size(memory)} and "
+                        f"{_duration(seconds)} (limits {_size(MEMORY_LIMIT)} and {_duration(TIME_LIMIT)}); pass "
+                        f"{OVERRIDE_FLAG} (allow_large=True) to write them anyway", "vectors")
+
+
 def _count(value, parameter: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise InputError(f"must be a non-negative integer, got {value!r}", parameter)
@@ -148,6 +174,7 @@ def _duration(s: float) -> str:
 
 
 def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, basin_points: int = 0,
+             t_final: Optional[float] = None, vectors: int = 0,
              memory_limit: float = MEMORY_LIMIT, time_limit: float = TIME_LIMIT) -> SizeEstimate:
     """Memory and time of building the controller of ``spec`` and of the requested stages.
 
@@ -160,6 +187,10 @@ def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, ba
         Closed-loop runs over ``spec.simulation.t_final`` (Fig. 2: 3).
     basin_points : int
         Points per axis of the basins grid (``basin_points``² × 3 runs); 0 = no basins.
+    t_final : float, optional
+        Horizon of the runs when it is not the spec's (``--tf``); the samples are t_final / Td (nn.Td).
+    vectors : int
+        Test vectors per Function of the export (``--vectors``).
     memory_limit, time_limit : float
         Bytes and CPU seconds for the verdict.
     """
@@ -170,23 +201,32 @@ def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, ba
         raise InputError(f"must be True or False, got {export!r}", "export")
     simulations = _count(simulations, "simulations")
     basin_points = _count(basin_points, "basin_points")
+    vectors = _count(vectors, "vectors")
+    horizon_name = "simulation.t_final" if t_final is None else "t_final"
+    t_final = spec.simulation.t_final if t_final is None else float(t_final)
+    if not (math.isfinite(t_final) and t_final > 0):
+        raise InputError(f"must be a positive finite number, got {t_final!r}", "t_final")
     n_xc, n_zeta, m = _states(spec)
     states = float(min(n_xc, 10**300))
-    samples = math.ceil(spec.simulation.t_final / spec.nn.Td)
+    samples = math.ceil(t_final / spec.nn.Td)
+    by_samples = "nn.Td" if spec.nn.Td < 1e-4 else horizon_name
     runs = simulations + BASIN_LAWS * basin_points**2
     by_states = "nn.hidden" if m >= n_zeta else "nn.n1"
     stages = {"controller": (BYTES_PER_STATE_BUILD * states, SECONDS_PER_STATE_BUILD * states, by_states)}
     if export:
         stages["export"] = (BYTES_PER_STATE_EXPORT * states, SECONDS_PER_STATE_EXPORT * states, by_states)
+    if vectors:
+        stages["test vectors"] = (*_vectors_cost(states, vectors), "vectors")
     if runs:
         stages["simulator"] = (BYTES_PER_STATE_SIMULATOR * states, SECONDS_PER_STATE2_SIMULATOR * states * states,
                                by_states)
         recorded = spec.plant.r + spec.plant.n_eta + states + len(SIGNAL_NAMES)
         per_run = (BYTES_PER_RECORDED_VALUE * samples * recorded, SECONDS_PER_SAMPLE_STATE * samples * states)
         if simulations:
-            stages["simulations"] = (per_run[0], per_run[1] * simulations, "simulation.t_final")
+            stages["simulations"] = (per_run[0], per_run[1] * simulations, by_samples)
         if basin_points:
-            stages["basins"] = (per_run[0], per_run[1] * BASIN_LAWS * basin_points**2, "basin_points")
+            stages["basins"] = (per_run[0], per_run[1] * BASIN_LAWS * basin_points**2,
+                                by_samples if samples > LONG_RUN_SAMPLES else "basin_points")
     base = stages["controller"][0]
     memory = base + max((v[0] for k, v in stages.items() if k != "controller"), default=0.0)
     seconds = sum(v[1] for v in stages.values())

@@ -35,7 +35,7 @@ import numpy as np
 from . import _format
 from ._exact import (fmpq_matrix, fmpq_of, fraction_of_decimal, fraction_of_float,
                      fraction_of_fmpq)
-from ._validate import relative_degree
+from ._validate import check_degree, relative_degree
 from .errors import InputError
 from .results import dataclass_to_dict
 from .verdict import Brief, Verdict
@@ -94,6 +94,7 @@ def as_poly(coeffs, name: str, allow_zero: bool = False) -> Poly:
     arr = np.asarray(coeffs, dtype=object)
     if arr.ndim != 1 or arr.size == 0:
         raise InputError(f"expected a non-empty 1-D coefficient list, got shape {arr.shape}", name)
+    check_degree(arr.size - 1, name)
     poly = [exact_number(c, name) for c in arr.tolist()]
     while poly and poly[0] == 0:
         poly.pop(0)
@@ -211,9 +212,13 @@ def magnitude_squared(poly: Poly) -> flint.fmpq_poly:
 
 
 def evaluate(p: flint.fmpq_poly, x: float) -> float:
-    """Value of an exact polynomial at a float point (evaluated exactly, then rounded)."""
+    """Value of an exact polynomial at a float point (evaluated exactly, then rounded; ±inf beyond the float
+    range, with the exact sign)."""
     q = p(flint.fmpq(*Fraction(x).as_integer_ratio()))
-    return int(q.p) / int(q.q)  # correctly rounded for integers of any size
+    try:
+        return int(q.p) / int(q.q)  # correctly rounded for integers of any size
+    except OverflowError:
+        return math.inf if int(q.p) > 0 else -math.inf
 
 
 @dataclass(frozen=True, kw_only=True, repr=False)
@@ -435,6 +440,7 @@ def _ss_exact(A, b, c, d) -> tuple:
     Am = np.asarray(A, dtype=object)
     if Am.ndim != 2 or Am.shape[0] != Am.shape[1] or Am.shape[0] == 0:
         raise InputError(f"must be a non-empty square matrix, got shape {Am.shape}", "A")
+    check_degree(Am.shape[0], "A")
     n = Am.shape[0]
     vecs = []
     for name, v in (("b", b), ("c", c)):

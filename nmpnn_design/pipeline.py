@@ -113,12 +113,13 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
         raise InputError(f"must be an integer ≥ 2, got {basin_points!r}", "basin_points")
     from .limits import check_size
 
-    check_size(design.spec, export=True, simulations=3, basin_points=basin_points, override=design.allow_large)
+    t_final = design.spec.simulation.t_final if t_final is None else float(t_final)
+    check_size(design.spec, export=True, simulations=3, basin_points=basin_points, t_final=t_final,
+               override=design.allow_large)
     started = time.perf_counter()
     name = design.spec.name
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    t_final = design.spec.simulation.t_final if t_final is None else float(t_final)
 
     def stage(text: str):
         if progress:

@@ -50,10 +50,12 @@ from .sets import Box
 from .verdict import Verdict
 
 __all__ = ["ModelValidity", "ModelExpression", "check_model_validity", "model_expressions",
-           "require_model_validity", "DEFAULT_MAX_SECONDS"]
+           "require_model_validity", "DEFAULT_MAX_BOXES"]
 
-#: Total wall-clock budget of :func:`check_model_validity` (seconds), shared by the expressions.
-DEFAULT_MAX_SECONDS = 3.0
+#: Total budget of :func:`check_model_validity` in boxes evaluated, shared by the expressions: a count of work, not
+#: a time, so that the same spec is decided the same way on every machine, busy or idle (``verify`` re-decides it
+#: when it loads the spec).  About 3 s on a 2-core machine (370 000 boxes a second).
+DEFAULT_MAX_BOXES = 1_000_000
 # Boxes narrower than this fraction of the initial width on every axis are not split further.
 _MIN_RELATIVE_WIDTH = 2.0 ** -30
 _BATCH = 4096
@@ -172,8 +174,8 @@ def model_expressions(plant, sets, model=None) -> tuple:
     return tuple(out)
 
 
-def check_model_validity(plant, sets, model=None, *,
-                         max_seconds: float = DEFAULT_MAX_SECONDS) -> ModelValidity:
+def check_model_validity(plant, sets, model=None, *, max_boxes: int = DEFAULT_MAX_BOXES,
+                         max_seconds: Optional[float] = None) -> ModelValidity:
     """Decide whether every model expression and its gradient are finite on the operating set.
 
     Parameters
@@ -185,8 +187,12 @@ def check_model_validity(plant, sets, model=None, *,
     model : ModelSpec, optional
         b̂(y, u) of eq. (15) and b̂⁻¹(y, v) (domain: the image of the (z1, u) box, module
         docstring).
-    max_seconds : float
-        Total budget, shared by the expressions (each gets an equal share of what is left).
+    max_boxes : int
+        Total budget in boxes evaluated, shared by the expressions (each gets an equal share of what is left):
+        the decision depends on the spec and this number only.
+    max_seconds : float, optional
+        An additional wall-clock cap, for interactive use only: with it the outcome may depend on the machine's
+        speed (the spec loader and ``verify`` never pass it).
 
     Returns
     -------
@@ -194,14 +200,19 @@ def check_model_validity(plant, sets, model=None, *,
         Holds (proved), fails at a witness (the first failing expression, in the order of
         :func:`model_expressions`) or undecided (``"sampled"``).
     """
-    if not (isinstance(max_seconds, (int, float)) and max_seconds > 0):
+    if isinstance(max_boxes, bool) or not isinstance(max_boxes, int) or max_boxes < 1:
+        raise InputError(f"must be a positive integer, got {max_boxes!r}", "max_boxes")
+    if max_seconds is not None and not (isinstance(max_seconds, (int, float)) and max_seconds > 0):
         raise InputError(f"must be a positive number, got {max_seconds!r}", "max_seconds")
     targets = model_expressions(plant, sets, model)
     start = time.perf_counter()
     n_boxes, undecided, notes = 0, [], []
     for i, target in enumerate(targets):
-        left = max_seconds - (time.perf_counter() - start)
-        outcome = _decide(target, time.perf_counter() + max(left, 0.0) / (len(targets) - i))
+        share = max(max_boxes - n_boxes, 0) // (len(targets) - i)
+        deadline = None
+        if max_seconds is not None:
+            deadline = time.perf_counter() + max(max_seconds - (time.perf_counter() - start), 0.0) / (len(targets) - i)
+        outcome = _decide(target, share, deadline)
         n_boxes += outcome.n_boxes
         if outcome.witness is not None:
             return ModelValidity(holds=False, method="proved", reason=outcome.reason,
@@ -214,8 +225,9 @@ def check_model_validity(plant, sets, model=None, *,
     keys = tuple(t.key for t in targets)
     elapsed = time.perf_counter() - start
     if undecided:
+        budget = f"{max_boxes} boxes" + ("" if max_seconds is None else f" or {max_seconds:g} s")
         reason = (f"finiteness of {', '.join(undecided)} and their first derivatives on the "
-                  f"operating set neither proved nor refuted within {max_seconds:g} s; accepted: "
+                  f"operating set neither proved nor refuted within {budget}; accepted: "
                   + "; ".join(notes))
         return ModelValidity(holds=None, method="sampled", reason=reason, witness=None,
                              parameter=None, expressions=keys, undecided=tuple(undecided),
@@ -226,8 +238,8 @@ def check_model_validity(plant, sets, model=None, *,
                          expressions=keys, undecided=(), n_boxes=n_boxes, elapsed_seconds=elapsed)
 
 
-def require_model_validity(plant, sets, model=None, *,
-                           max_seconds: float = DEFAULT_MAX_SECONDS) -> ModelValidity:
+def require_model_validity(plant, sets, model=None, *, max_boxes: int = DEFAULT_MAX_BOXES,
+                           max_seconds: Optional[float] = None) -> ModelValidity:
     """:func:`check_model_validity`, raising when an expression fails.
 
     Raises
@@ -236,7 +248,7 @@ def require_model_validity(plant, sets, model=None, *,
         (a :class:`~nmpnn_design.errors.SpecError`) naming the failing expression key, with
         the witness in the message and the result in ``.result``.
     """
-    result = check_model_validity(plant, sets, model, max_seconds=max_seconds)
+    result = check_model_validity(plant, sets, model, max_boxes=max_boxes, max_seconds=max_seconds)
     if result.holds is False:
         raise ModelValidityError(result.reason, result.parameter, result)
     return result
@@ -297,7 +309,9 @@ class _Compiled:
         return where
 
 
-def _decide(target: ModelExpression, deadline: float) -> _Outcome:
+def _decide(target: ModelExpression, max_boxes: int, deadline: Optional[float]) -> _Outcome:
+    """Prove, refute (a witness) or leave undecided the finiteness of one expression, evaluating at most
+    ``max_boxes`` boxes in the bisection (and stopping at ``deadline`` of ``time.perf_counter`` when given)."""
     comp = _Compiled(target)
     box = target.box
     prog = comp.program
@@ -329,8 +343,8 @@ def _decide(target: ModelExpression, deadline: float) -> _Outcome:
     q_lo, q_hi = box.lower[None, :].copy(), box.upper[None, :].copy()
     stalled_lo, stalled_hi = [], []
     n_boxes = 0
-    while len(q_lo) and time.perf_counter() < deadline:
-        take = min(len(q_lo), _BATCH)
+    while len(q_lo) and n_boxes < max_boxes and (deadline is None or time.perf_counter() < deadline):
+        take = min(len(q_lo), _BATCH, max_boxes - n_boxes)
         b_lo, b_hi = q_lo[:take], q_hi[:take]
         q_lo, q_hi = q_lo[take:], q_hi[take:]
         n_boxes += take
@@ -365,7 +379,7 @@ def _decide(target: ModelExpression, deadline: float) -> _Outcome:
                                 zip(left_lo[:_POLE_SEARCH_BOXES], left_hi[:_POLE_SEARCH_BOXES])])
     if pole is not None:
         return _Outcome(False, pole[0], pole[1], n_boxes)
-    why = ("time budget exhausted" if len(q_lo) else
+    why = ("budget exhausted" if len(q_lo) else
            f"boxes reached the minimum relative width {_MIN_RELATIVE_WIDTH:g}")
     return _Outcome(False, None, f"{why} with {len(left_lo)} boxes left whose interval "
                     "enclosure is not finite; float64 evaluation finite at every probed point",

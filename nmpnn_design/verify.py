@@ -180,7 +180,7 @@ def check_verification_size(spec, cert: dict, *, allow_large: bool = False):
         Above a limit without ``allow_large``; the parameter is the spec entry (or ``proofs``) to blame and the
         message carries the estimate.
     """
-    size = estimate(spec, simulations=2 * EVIDENCE_RUNS + 1)
+    size = estimate(spec, simulations=2 * EVIDENCE_RUNS + 1)      # (the runs Design prices too)
     if not size.holds and not allow_large:
         raise CertificateError(f"verifying it needs {size.reason}; pass {OVERRIDE_FLAG} (allow_large=True) to "
                                "verify it anyway", size.parameter)

@@ -352,3 +352,52 @@ def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path):
     lines = re.split(r"[\r\n]", err)             # (a progress bar may still redraw itself after the line)
     assert lines.count("nmpnn-design design: interrupted") == 1 and "Traceback" not in err, err[-2000:]
     assert not any(tmp_path.iterdir())
+
+
+# -- issue 27 item 6: every size is priced before any work, the refusal names the parameter ----------------------
+def _spec_file(tmp_path, section, key, value):
+    from nmpnn_design.spec import spec_to_toml
+
+    raw = copy.deepcopy(load_example("paper_repaired").raw)
+    raw[section][key] = value
+    path = tmp_path / f"{key}.toml"
+    path.write_text(spec_to_toml(raw))
+    return str(path)
+
+
+@pytest.mark.parametrize("argv, parameter", [
+    (lambda t: ["design", _spec_file(t, "simulation", "t_final", 1e9), "-o", str(t / "c.json")], "simulation.t_final"),
+    (lambda t: ["design", _spec_file(t, "nn", "Td", 1e-7), "-o", str(t / "c.json")], "nn.Td"),
+    (lambda t: ["simulate", "paper_repaired", "--tf", "1e9"], "t_final"),
+    (lambda t: ["example", "paper_repaired", "--tf", "1e9", "--out", str(t / "out")], "t_final"),
+    (lambda t: ["export", "paper_repaired", "--out", str(t / "out"), "--vectors", "100000000"], "vectors"),
+    (lambda t: ["spr", "--num", "1", "--den", " ".join(["1"] * 602)], "--den"),
+])
+def test_a_job_above_the_size_limits_is_refused_before_any_work(argv, parameter, tmp_path, capsys):
+    """``example --tf 1e9``, ``simulate --tf 1e9``, a spec with t_final = 1e9 or Td = 1e-7, ``export --vectors
+    100000000`` and a 601st-degree denominator ran until killed (or left partial files); each is now refused with
+    exit 2, one line naming the parameter, and nothing written."""
+    args = argv(tmp_path)
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert f"{parameter}: " in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists() and not (tmp_path / "c.json").exists()
+
+
+def test_the_api_refuses_a_degree_or_order_above_the_limit():
+    import control
+    import numpy as np
+
+    from nmpnn_design._validate import MAX_DEGREE
+    from nmpnn_design.errors import InputError
+    from nmpnn_design.linear import as_poly, statespace_tf
+
+    with pytest.raises(InputError) as info:
+        spr_test([1.0], [1.0] * (MAX_DEGREE + 2))
+    assert info.value.parameter == "G.den"
+    n = MAX_DEGREE + 1                 # a realization of that order is converted exactly only when it must be
+    with pytest.raises(InputError) as info:
+        statespace_tf(control.ss(-np.eye(n), np.ones((n, 1)), np.ones((1, n)), 0.0))
+    assert info.value.parameter == "A"
+    assert spr_test(control.ss(-np.eye(n), np.ones((n, 1)), np.ones((1, n)), 0.0)).holds   # (decided on it directly)
+    assert len(as_poly([1.0] * (MAX_DEGREE + 1), "p")) == MAX_DEGREE + 1             # degree 100 is accepted

@@ -172,6 +172,25 @@ def test_undecided_within_the_budget_is_accepted_with_a_stated_reason():
     assert res.elapsed_seconds < 1.0
 
 
+def test_the_budget_is_work_not_time_so_a_slow_machine_decides_alike(monkeypatch):
+    """Issue 27 item 5: with the default (a box count) the outcome is the same when the clock runs 1000 s per
+    reading (an artificially slow, busy machine); a wall-clock cap, asked for, is what makes it differ."""
+    from nmpnn_design import validity
+
+    plant, sets = _parts(lambda z1, z2, eta, u: z2 + u + 1 / (z1 ** 2 - z1 + 0.25 + 1e-12), BOX)
+    normal = check_model_validity(plant, sets, max_boxes=20_000)
+    ticks = iter(range(0, 10**9, 1000))
+    monkeypatch.setattr(validity.time, "perf_counter", lambda: float(next(ticks)))
+    slow = check_model_validity(plant, sets, max_boxes=20_000)
+    assert (normal.holds, normal.n_boxes, normal.undecided) == (slow.holds, slow.n_boxes, slow.undecided)
+    assert normal.holds is None and "20000 boxes" in normal.reason and normal.n_boxes <= 20_000
+    capped = check_model_validity(plant, sets, max_boxes=20_000, max_seconds=1.0)
+    assert capped.n_boxes < normal.n_boxes
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(nd.InputError, match="max_boxes"):
+            check_model_validity(plant, sets, max_boxes=bad)
+
+
 def test_the_check_alone_returns_a_failing_verdict():
     plant, sets = _parts(lambda z1, z2, eta, u: z2 + u * ca.sqrt(z1), BOX)
     res = check_model_validity(plant, sets)

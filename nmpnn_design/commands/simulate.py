@@ -80,6 +80,7 @@ def run(args) -> int:
     from ..basins import classify
     from ..design import Design
     from ..examples import resolve_spec
+    from ..limits import check_size
     from ..plots import plot_fig2, plot_run
     from ..simulate import SimulationOptions, spec_with
 
@@ -93,8 +94,9 @@ def run(args) -> int:
     if unknown:
         raise InputError(f"unknown state {', '.join(unknown)}; the states are {', '.join(x0)}", "--x0")
     x0.update(args.x0 or {})
-    make_parents(args.json, args.plot, args.csv)
     t_final = spec.simulation.t_final if args.tf is None else args.tf
+    check_size(spec, simulations=len(laws), t_final=t_final, override=args.allow_large)     # before any work
+    make_parents(args.json, args.plot, args.csv)
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
     options = SimulationOptions(jit=args.jit, integrator=args.integrator, **opts)
     design = Design(spec, allow_large=args.allow_large)
