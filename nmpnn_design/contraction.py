@@ -39,6 +39,7 @@ of the box must shrink for (23) to be proved.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Mapping, Optional, Sequence
 
@@ -55,7 +56,7 @@ from .verdict import Verdict
 
 __all__ = ["ContractionResult", "ValidRange", "check_contraction", "check_spec_contraction",
            "contraction_functions", "contraction_map", "find_valid_range", "plot_contraction_map",
-           "spec_contraction_inputs", "VALID_RANGE_MODES"]
+           "probed_counterexample", "spec_contraction_inputs", "VALID_RANGE_MODES"]
 
 #: How :func:`find_valid_range` shrinks an axis (see :class:`ValidRange`).
 VALID_RANGE_MODES = ("lower", "upper", "symmetric")
@@ -202,6 +203,22 @@ def contraction_functions(b, bhat, u, box: Box) -> dict:
     c = _Conditions(b, bhat, u, box)
     return {"sign": c.sign, "ratio": c.ratio, "factor": c.factor, "combined": c.combined,
             "values": c.values}
+
+
+def probed_counterexample(b, bhat, u, box: Box) -> Optional[dict]:
+    """The counterexample to (23) that the first probes of :func:`check_contraction` find, or None.
+
+    Each proof of :func:`check_contraction` starts by evaluating the corners, the centre and seeded random points
+    of the box (:func:`~nmpnn_design.interval.prove`, before any budget is looked at), so a counterexample among
+    them is found by every run, whatever its time or box budget: a certificate that stores (23) as undecided
+    while this finds one hides a refutation (``verify`` uses it so).
+    """
+    cond = _Conditions(b, bhat, u, box)
+    for condition in (cond.sign, cond.ratio):
+        probe = prove(condition, box, ">", 0.0, max_boxes=1, max_seconds=math.inf)
+        if probe.is_refuted:
+            return probe.witness
+    return None
 
 
 def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,

@@ -455,3 +455,15 @@ def test_a_witness_with_a_foreign_or_missing_coordinate_is_wrong_not_an_internal
                 witness["zz_" + first] = witness.pop(first)
             report = verify(cert)
             assert not report.passed and not report.internal_errors, (key, change, report.table())
+
+
+def test_a_refutation_of_23_cannot_be_downgraded_to_undecided():
+    """Item 3: on the paper's certificate the proved failure of (23) rewritten as holds null, method sampled, no
+    witness, no numbers was accepted; verify now re-runs the design's first probes (corners, centre, seeded points:
+    every design evaluates them, whatever its budget) and finds the counterexample."""
+    cert = built("paper")
+    c = claim(cert, "assumption3.contraction")
+    assert c["holds"] is False and c["witness"]
+    c.update(holds=None, method="sampled", witness=None, numbers={}, proofs={})
+    message = rejected(cert, "assumption3.contraction")
+    assert "cannot be stored as undecided" in message

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contraction import contraction_functions, spec_contraction_inputs
+from ..contraction import contraction_functions, probed_counterexample, spec_contraction_inputs
 from ..plant import check_stabilizability
 from .base import (ClaimDef, Mismatch, Number, replay, same_array, same_witness, violated_at,
                    witness_point)
@@ -199,7 +199,13 @@ class Contraction(ClaimDef):
                                f"{value:.6g}")
             return False, "proved", f"(23) fails at the witness: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} ≤ 0"
         if "sign_margin" not in n:
-            return None, "sampled", "undecided: no proof and no witness stored"
+            found = probed_counterexample(b, bhat, u, box)
+            if found is not None:       # every design finds it: a stored "undecided" hides the refutation
+                return False, "proved", ("(23) fails at " + ", ".join(f"{k} = {v:.6g}" for k, v in found.items())
+                                         + ", a point the design's first probes evaluate whatever its budget: it "
+                                           "cannot be stored as undecided")
+            return None, "sampled", ("undecided: no proof and no witness stored (and none of the design's first "
+                                     "probes is a counterexample)")
         sign = replay(claim, "sign", functions["sign"], box, ">", 0.0)
         ratio = replay(claim, "ratio", functions["ratio"], box, ">", 0.0)
         same_array("sign_margin", n["sign_margin"], sign.min_margin)
