@@ -261,10 +261,11 @@ def _generate_c(functions: dict, out: Path, basename: str, options: dict) -> str
     cg = ca.CodeGenerator(f"{basename}.c", options)
     for fn in functions.values():
         cg.add(fn)
-    with tempfile.TemporaryDirectory(dir=out, prefix=".generate-") as tmp, contextlib.chdir(tmp):
+    target = Path(out).absolute()               # (a relative ``out`` means nothing inside the chdir)
+    with tempfile.TemporaryDirectory(dir=target, prefix=".generate-") as tmp, contextlib.chdir(tmp):
         cg.generate("")
-        for name in sorted(os.listdir(tmp)):
-            os.replace(os.path.join(tmp, name), out / name)
+        for name in sorted(os.listdir(".")):
+            os.replace(name, target / name)
     return str(out / f"{basename}.c")
 
 

@@ -48,6 +48,18 @@ def library(exported):
     return lib
 
 
+def test_an_export_into_a_relative_folder_writes_every_file_there(tmp_path, monkeypatch):
+    """Regression: the README's main job (``--out nmpnn-out``, relative) failed in the C generation, which runs in
+    a private folder inside the target (atomic outputs) after a chdir."""
+    spec = example_spec("paper")
+    ctrl = build_controller(spec, reference=_reference())
+    monkeypatch.chdir(tmp_path)
+    result = export_controller(ctrl, Path("rel") / "controller", spec=spec, n_vectors=1)
+    written = sorted(p.name for p in (tmp_path / "rel" / "controller").iterdir())
+    assert "nmpnn_controller.c" in written and not [n for n in written if n.startswith(".")]
+    assert Path(result.files["c_source"]).exists()
+
+
 def test_export_writes_every_artefact(exported):
     _, ctrl, result, out = exported
     names = {p.name for p in out.iterdir()}
