@@ -467,3 +467,13 @@ def test_a_refutation_of_23_cannot_be_downgraded_to_undecided():
     c.update(holds=None, method="sampled", witness=None, numbers={}, proofs={})
     message = rejected(cert, "assumption3.contraction")
     assert "cannot be stored as undecided" in message
+
+
+@pytest.mark.parametrize("delta", [1, -1])
+def test_the_model_finite_box_count_is_pinned(delta):
+    """The issue's first list: model.finite.n_boxes ±1 was unchecked; with a budget of boxes (not seconds) the count
+    is the same on every machine, and verify requires it exactly."""
+    cert = built("paper_repaired")
+    n = claim(cert, "model.finite")["numbers"]
+    n["n_boxes"] = n["n_boxes"] + delta
+    assert "n_boxes" in rejected(cert, "model.finite")

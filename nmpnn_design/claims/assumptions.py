@@ -37,6 +37,8 @@ class ModelFinite(ClaimDef):
     def verify(self, spec, claim, earlier, memo):
         fresh = self._claim(spec.validity)       # re-run by load_spec, which raises when it fails
         same_array("n_expressions", claim.numbers["n_expressions"], fresh.numbers["n_expressions"], rtol=0)
+        # the budget is a count of boxes (validity.DEFAULT_MAX_BOXES), so the count is the same on every machine
+        same_array("n_boxes", claim.numbers["n_boxes"], fresh.numbers["n_boxes"], rtol=0)
         return fresh.holds, fresh.method, fresh.reason
 
 
