@@ -345,9 +345,15 @@ def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "nmpnn_design.cli", "design", "paper_repaired", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(4)                                   # imports done, the design running
+    seen, deadline = "", time.time() + 120
+    while "[Assumption 3" not in seen and time.time() < deadline:   # the design is running (its first stages)
+        chunk = os.read(proc.stderr.fileno(), 4096).decode(errors="replace")
+        if not chunk:
+            break
+        seen += chunk
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
+    err = seen + err
     assert proc.returncode == 130, err[-2000:]
     lines = re.split(r"[\r\n]", err)             # (a progress bar may still redraw itself after the line)
     assert lines.count("nmpnn-design design: interrupted") == 1 and "Traceback" not in err, err[-2000:]
