@@ -3,7 +3,7 @@
 :func:`problem` returns the first place where a parsed JSON value breaks a schema, or None.  The keywords are
 exactly those :func:`nmpnn_design.certificate.certificate_schema` writes: ``type``, ``const``, ``enum``,
 ``required``, ``properties``, ``additionalProperties`` (``False`` or a schema), ``items``, ``minItems``,
-``maxItems``, ``maxLength``, ``pattern``, ``oneOf``, ``anyOf`` (``title``, ``description`` and ``$``-keywords
+``maxItems``, ``maxLength``, ``minimum``, ``pattern``, ``oneOf``, ``anyOf`` (``title``, ``description`` and ``$``-keywords
 are annotations).  Another keyword is a bug of the schema and raises.  JSON semantics, not Python's: ``true``
 is not the integer 1, ``1.0`` is not an integer, and ``const``/``enum`` compare types as well as values.
 The test suite checks every verdict against the ``jsonschema`` package on mutated certificates.
@@ -18,7 +18,7 @@ __all__ = ["problem"]
 
 _ANNOTATIONS = {"title", "description", "$schema", "$id"}
 _KEYWORDS = {"type", "const", "enum", "required", "properties", "additionalProperties", "items", "minItems",
-             "maxItems", "maxLength", "pattern", "oneOf", "anyOf"} | _ANNOTATIONS
+             "maxItems", "maxLength", "minimum", "pattern", "oneOf", "anyOf"} | _ANNOTATIONS
 _TYPES = {"object": lambda v: isinstance(v, dict), "array": lambda v: isinstance(v, list),
           "string": lambda v: isinstance(v, str), "boolean": lambda v: isinstance(v, bool),
           "null": lambda v: v is None,
@@ -56,6 +56,8 @@ def problem(schema: dict, value: Any, path: str = "") -> Optional[str]:
         return f"{_where(path)}: must be {schema['const']!r:.120}"
     if "enum" in schema and not any(_same(value, e) for e in schema["enum"]):
         return f"{_where(path)}: must be one of {schema['enum']}, got {value!r:.60}"
+    if "minimum" in schema and _TYPES["number"](value) and value < schema["minimum"]:
+        return f"{_where(path)}: must be at least {schema['minimum']}, got {value!r}"
     if isinstance(value, str):
         if "maxLength" in schema and len(value) > schema["maxLength"]:
             return f"{_where(path)}: a string of {len(value)} characters (at most {schema['maxLength']})"

@@ -343,11 +343,13 @@ _KEY_LISTS = {"type": "object", "required": ["holds", "fails", "undecided"], "ad
 
 def _number_schema(number) -> dict:
     if number.integer and number.shape == "scalar":
-        return {"type": "integer", "description": number.description}
+        return {"type": "integer", "description": number.description,
+                **({"minimum": 0} if number.nonnegative else {})}
     base = _LOSSLESS_FLOAT if number.shape == "scalar" else _LOSSLESS_ARRAY
     if number.complex:
         base = _complex(base)
-    return dict(base, description=f"{number.shape}: {number.description}".rstrip(": "))
+    sign = " (≥ 0)" if number.nonnegative else ""
+    return dict(base, description=f"{number.shape}{sign}: {number.description}".rstrip(": "))
 
 
 def certificate_schema() -> dict:

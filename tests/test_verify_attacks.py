@@ -477,3 +477,25 @@ def test_the_model_finite_box_count_is_pinned(delta):
     n = claim(cert, "model.finite")["numbers"]
     n["n_boxes"] = n["n_boxes"] + delta
     assert "n_boxes" in rejected(cert, "model.finite")
+
+
+def test_a_norm_or_count_stored_negative_is_wrong():
+    """Item 3: a number that is a norm, count, radius, tolerance or horizon (Number.nonnegative) stored negative —
+    e.g. a residual of −1e-12, inside an absolute tolerance around 0 — is malformed."""
+    from nmpnn_design.claims import by_key
+
+    base = built("paper_repaired")
+    tried = 0
+    for c in base["claims"]:
+        for number in by_key()[c["key"]].numbers:
+            if not number.nonnegative or number.name not in c["numbers"]:
+                continue
+            cert = copy.deepcopy(base)
+            entry = claim(cert, c["key"])["numbers"]
+            value = decode(entry[number.name])
+            entry[number.name] = -1 if number.integer and number.shape == "scalar" else encode(
+                -1e-12 + 0 * np.asarray(value, float) if np.ndim(value) else -1e-12)
+            report = verify(cert)
+            assert not report.passed and not report.internal_errors, (c["key"], number.name, report.table())
+            tried += 1
+    assert tried >= 12

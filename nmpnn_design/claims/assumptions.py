@@ -21,8 +21,8 @@ class ModelFinite(ClaimDef):
 
     key = "model.finite"
     title = "Model finite on the operating set"
-    numbers = (Number("n_expressions", integer=True, description="model expressions checked"),
-               Number("n_boxes", integer=True, description="interval evaluations of the proof"))
+    numbers = (Number("n_expressions", integer=True, nonnegative=True, description="model expressions checked"),
+               Number("n_boxes", integer=True, nonnegative=True, description="interval evaluations of the proof"))
     method = ("proved (interval enclosures of every expression and its gradient on a cover of the box); "
               "re-run by verify when the spec is loaded")
 
@@ -91,7 +91,7 @@ class InputSign(ClaimDef):
     hypotheses = (ModelFinite.key,)
     numbers = (Number("sign", integer=True, description="+1 or −1: the sign of ∂b/∂u at the box centre "
                                                         "(0: it vanishes or is not finite)"),
-               Number("min_abs_value", optional=True,
+               Number("min_abs_value", optional=True, nonnegative=True,
                       description="smallest sign·∂b/∂u at the deterministic sample points (when it holds)"),
                Number("proved_lower_bound", optional=True,
                       description="rigorous lower bound of sign·∂b/∂u on the box (when proved)"),
@@ -159,7 +159,7 @@ class Contraction(ClaimDef):
                Number("ratio_margin", optional=True, description="rigorous lower bound of 2|b̂_u| − |b_u|"),
                Number("factor_target", optional=True,
                       description="t of the proved |1 − b_u/b̂_u| < t (eq. 22)"),
-               Number("contraction_bound", optional=True,
+               Number("contraction_bound", optional=True, nonnegative=True,
                       description="rigorous L ≥ sup |∂Δ/∂u_ad| on the box (eq. 22)"),
                Number("witness_db_du", optional=True, description="∂b/∂u at the witness"),
                Number("witness_dbhat_du", optional=True, description="∂b̂/∂u at the witness"))

@@ -67,6 +67,9 @@ class Number:
         May be complex.
     nonfinite : bool
         May be ±inf or nan (e.g. "no lower bound"); every other number must be finite.
+    nonnegative : bool
+        A norm, count, radius, tolerance or horizon: a stored negative value is malformed (whatever tolerance its
+        comparison with the recomputation allows, e.g. an absolute one near 0).
     """
 
     name: str
@@ -77,6 +80,7 @@ class Number:
     optional: bool = False
     complex: bool = False
     nonfinite: bool = False
+    nonnegative: bool = False
 
     @property
     def ndim(self) -> int:
@@ -280,14 +284,15 @@ _MAX_INTEGER = 2 ** 53
 def _fits(number: Number, value) -> bool:
     """Does ``value`` have the type, dimensions and finiteness of ``number``?"""
     if number.integer and number.ndim == 0:
-        return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and abs(int(value)) <= _MAX_INTEGER
+        return (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and abs(int(value)) <= _MAX_INTEGER
+                and not (number.nonnegative and value < 0))
     if number.integer:                 # an array of integers (stored losslessly as floats)
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError, OverflowError):
             return False
         return (arr.ndim == number.ndim and bool(np.all(np.isfinite(arr))) and bool(np.all(arr == np.round(arr)))
-                and bool(np.all(np.abs(arr) <= _MAX_INTEGER)))
+                and bool(np.all(np.abs(arr) <= _MAX_INTEGER)) and not (number.nonnegative and bool(np.any(arr < 0))))
     kinds = (float, int, np.floating, np.integer) + ((complex, np.complexfloating) if number.complex else ())
     if isinstance(value, bool) or not isinstance(value, (np.ndarray, list, tuple) + kinds):
         return False
@@ -295,7 +300,8 @@ def _fits(number: Number, value) -> bool:
         arr = np.asarray(value, dtype=complex if number.complex else float)
     except (TypeError, ValueError, OverflowError):
         return False
-    return arr.ndim == number.ndim and (number.nonfinite or bool(np.all(np.isfinite(arr))))
+    return (arr.ndim == number.ndim and (number.nonfinite or bool(np.all(np.isfinite(arr))))
+            and not (number.nonnegative and not bool(np.all(arr.real >= 0))))
 
 
 # -- helpers for the verifiers ---------------------------------------------------------------

@@ -220,18 +220,18 @@ class LocalStabilityClaim(_OfTheClosedLoop):
     kind = "established"
     numbers = (Number("x_star", "(r + n_eta,)", optional=True, description="plant part of the equilibrium"),
                Number("u_star", optional=True, description="equilibrium input u* (generally not 0)"),
-               Number("residual", optional=True,
+               Number("residual", optional=True, nonnegative=True,
                       description="‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) of the one-period map (limit RESIDUAL_LIMIT)"),
-               Number("jacobian_mismatch", optional=True,
+               Number("jacobian_mismatch", optional=True, nonnegative=True,
                       description="relative difference of the AD and expm transition matrices (limit MISMATCH_LIMIT)"),
-               Number("spectral_radius", optional=True, description="max |λ| of the one-period transition matrix"),
-               Number("transverse_spectral_radius", optional=True,
+               Number("spectral_radius", optional=True, nonnegative=True, description="max |λ| of the one-period transition matrix"),
+               Number("transverse_spectral_radius", optional=True, nonnegative=True,
                       description="ρ_t = max |λ| without the eigenvalues 1 of the equilibrium manifold"),
-               Number("radius_tolerance", optional=True,
+               Number("radius_tolerance", optional=True, nonnegative=True,
                       description="τ, the error estimate of ρ_t: unstable when ρ_t > 1 + τ, stable when ρ_t < 1 − τ"),
-               Number("manifold_dimension", integer=True, optional=True,
+               Number("manifold_dimension", integer=True, optional=True, nonnegative=True,
                       description="dimension of the manifold of equilibria (NN weights, φ)"),
-               Number("eigenvalues_near_one", integer=True, optional=True,
+               Number("eigenvalues_near_one", integer=True, optional=True, nonnegative=True,
                       description="eigenvalues within their band of 1 (must equal the manifold's dimension)"),
                Number("manifold_order", optional=True, nonfinite=True,
                       description="order in ε of the re-solve distances (≥ ORDER_LIMIT confirms the manifold)"))
@@ -333,12 +333,12 @@ class SimulationRuns(_OfTheClosedLoop):
     key = "closed_loop.simulations"
     title = "Closed loop: simulation evidence"
     kind = "evidence"
-    numbers = (Number("n_runs", integer=True, description="runs from the certified region (z-box × η-box)"),
-               *(Number(o, integer=True, description=f"runs labelled {o!r} (basins.run_fates)") for o in EVIDENCE_LABELS),
+    numbers = (Number("n_runs", integer=True, nonnegative=True, description="runs from the certified region (z-box × η-box)"),
+               *(Number(o, integer=True, nonnegative=True, description=f"runs labelled {o!r} (basins.run_fates)") for o in EVIDENCE_LABELS),
                Number("fates", "(n_runs,)", integer=True,
                       description="per run, the bit mask of the classes it may have (1 converged, 2 bounded, "
                                   "4 diverged, 8 failed; one bit: decided, several: sensitive)"),
-               Number("t_final", unit="s", description="horizon of each run"))
+               Number("t_final", unit="s", nonnegative=True, description="horizon of each run"))
     witness = "the initial state of the first run decided diverged (state names) and its stop time t_stop"
     reads = (KcAdmissible.key, LocalStabilityClaim.key)
     method = (f"sampled: {EVIDENCE_RUNS} runs of {PAPER_LAW} over max({EVIDENCE_HORIZON:g} s, t_final) (the origin, "

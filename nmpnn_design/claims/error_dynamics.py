@@ -30,8 +30,8 @@ class ErrorDynamicsStructure(ClaimDef):
                Number("G_num", "(deg,)"), Number("G_den", "(deg,)"),
                Number("Gbar_num", "(p,)"), Number("Gbar_den", "(p + 1,)"),
                Number("G_ad_dc", description="G_ad(0)"),
-               Number("G_inf", description="inf_ω |G_ad(jω)| (eq. 49)"),
-               Number("Tinv_hinf", description="‖T⁻¹‖_∞"),
+               Number("G_inf", nonnegative=True, description="inf_ω |G_ad(jω)| (eq. 49)"),
+               Number("Tinv_hinf", nonnegative=True, description="‖T⁻¹‖_∞"),
                Number("rho", integer=True, description="relative degree of G (28)"),
                Number("p", integer=True, description="order of Ḡ (31)"))
     witness = "root: a root of s^r D_L + N_L with Re ≥ 0"

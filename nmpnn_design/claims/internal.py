@@ -79,8 +79,8 @@ class Sector(_Section3):
                Number("c_lp", "(3,)", "LP optimum of (c0, c1, c2) on the deterministic sample"),
                Number("inflation", description="ρ with c = (1 + ρ) c_lp + ρ (c0_bump, 0, 0)"),
                Number("c0_bump", description="added to c0 per unit ρ"),
-               Number("n_samples", integer=True, description="points of the LP's sample"),
-               Number("g_norm", description="‖g‖"))
+               Number("n_samples", integer=True, nonnegative=True, description="points of the LP's sample"),
+               Number("g_norm", nonnegative=True, description="‖g‖"))
     witness = "none (a failing proof is reported in the reason)"
     proofs = ("sector",)
     method = "proved (the LP constants inflated until interval branch and bound proves them)"
