@@ -346,7 +346,7 @@ def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen, deadline = "", time.time() + 120
-    while "[Assumption 3" not in seen and time.time() < deadline:   # the design is running (its first stages)
+    while "closed loop:" not in seen and time.time() < deadline:    # the design is in its closed-loop stage
         chunk = os.read(proc.stderr.fileno(), 4096).decode(errors="replace")
         if not chunk:
             break
