@@ -118,14 +118,14 @@ class Design:
             raise InputError(f"must be a DesignSpec, a spec dict (as TOML reads it), an example name or a spec path, "
                              f"got {type(spec).__name__}", "spec")
         from ._validate import positive_number
-        from .claims.closed_loop import EVIDENCE_RUNS
+        from .claims.closed_loop import CLOSED_LOOP_RUNS
         from .limits import check_size
 
         #: The size estimate of the design (:func:`~nmpnn_design.limits.check_size`): building the controller and
         #: the closed-loop claims' runs (the evidence runs, each integrated twice, and the local-stability
         #: analysis, over the spec's t_final at its Td); a spec above the limits is refused here, before anything
         #: is built, unless ``allow_large``.
-        self.size = check_size(spec, simulations=2 * EVIDENCE_RUNS + 1, override=allow_large)
+        self.size = check_size(spec, simulations=CLOSED_LOOP_RUNS, override=allow_large)
         self.allow_large = allow_large
         self.spec = spec
         self.proof_seconds = positive_number(proof_seconds, "proof_seconds")
@@ -387,13 +387,13 @@ class Design:
             (parameter ``allow_uncertified``) the design is not certified and ``allow_uncertified`` is False.
         """
         from .export import DEFAULT_VECTORS, export_controller
-        from .limits import check_size
+        from .limits import check_vectors
 
         if not isinstance(allow_uncertified, bool):
             raise InputError(f"must be True or False, got {allow_uncertified!r}", "allow_uncertified")
         n_vectors = kwargs.get("n_vectors", DEFAULT_VECTORS)
-        if isinstance(n_vectors, int) and not isinstance(n_vectors, bool) and n_vectors > 0:   # (else export says)
-            check_size(self.spec, export=True, vectors=n_vectors, override=self.allow_large)     # before any work
+        if isinstance(n_vectors, int):           # priced before the claims are computed (a bad value: export says)
+            check_vectors(self.size.n_xc, n_vectors, override=self.allow_large)
         verdict = self.certification
         if not verdict.certified and not allow_uncertified:
             raise InputError(f"refused: {verdict.summary()}; pass allow_uncertified=True (CLI: --allow-uncertified) "

@@ -713,11 +713,14 @@ def _conflict(bound: KcBound, pieces: list, best: float) -> str:
             f"at most {best:.4g} ≤ 0 (its ultimate set (D + L|e|)/m does not fit in the η-box)")
 
 
-def _maximise(fn, pieces_kappa: list, fn_grid=None) -> tuple:
-    """(max, argmax) of ``fn`` over open κ-intervals: a grid (linear on finite intervals, logarithmic
-    towards an infinite end), then bounded Brent between the best grid point's neighbours; ``fn_grid``:
-    ``fn`` at every point of an array at once (the same values), used for the grid."""
+def _maximise(values_at, pieces_kappa: list) -> tuple:
+    """(max, argmax) of a function over open κ-intervals: a grid (linear on finite intervals, logarithmic
+    towards an infinite end), then bounded Brent between the best grid point's neighbours; ``values_at``
+    gives the function at every point of an array at once."""
     from scipy.optimize import minimize_scalar
+
+    def fn(x):
+        return values_at([x])[0]
 
     best = (-math.inf, None)
     for lo_k, hi_k in pieces_kappa:
@@ -728,7 +731,7 @@ def _maximise(fn, pieces_kappa: list, fn_grid=None) -> tuple:
             base = lo_k if math.isfinite(lo_k) else hi_k
             side = 1.0 if math.isfinite(lo_k) else -1.0
             grid = base + side * unit * np.logspace(-6, 4, 400)
-        values = np.array([fn(x) for x in grid]) if fn_grid is None else np.asarray(fn_grid(grid), float)
+        values = np.asarray(values_at(grid), float)
         i = int(np.argmax(values))
         lo_r, hi_r = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
         res = minimize_scalar(lambda x: -fn(x), bounds=(min(lo_r, hi_r), max(lo_r, hi_r)),
@@ -757,38 +760,32 @@ def choose_kc(spec_kc, bound: KcBound, *, k, P1, Q1, g, beta1, c, eta_box, z1_ra
         ``"auto"`` and the corrected (13) admits no k_c at all (parameter ``"internal.k_c"``).
     """
     c0, c1, _ = c
-    s_max = float(np.linalg.eigvalsh(P1).max())
-    D, L = c0 * s_max, float(np.linalg.norm(P1 @ g)) + c1 * s_max
+    s_max, h = float(np.linalg.eigvalsh(P1).max()), P1 @ g
+    D, L = c0 * s_max, float(np.linalg.norm(h)) + c1 * s_max
     r_box = math.sqrt(2 * level_in_box(P1, eta_box) / s_max)
-
-    corners = eta_box.corners()
+    corners, k_vec = eta_box.corners(), np.asarray(k)
 
     def tolerable_at(kappas):
         """t(κ) at every κ of ``kappas``: the chain's decay m(κ) of all at once (:func:`chain_decays`)."""
         ms, _ = chain_decays(P1, Q1, g, beta1, c1, kappas)
-        return [min(inner_error_range(np.asarray(k) - kappa * (P1 @ g), eta_box, z1_range, corners),
+        return [min(inner_error_range(k_vec - kappa * h, eta_box, z1_range, corners),
                     (m * r_box - D) / L) if m > 0 else -math.inf for kappa, m in zip(kappas, ms.tolist())]
-
-    def tolerable(kappa):
-        return tolerable_at([kappa])[0]
 
     pieces = _feasible_pieces(bound)
     i13 = _format.intervals(bound.intervals) or "∅"
     if spec_kc == "auto":
         if not bound.intervals:
             raise AssumptionError(bound.reason, "internal.k_c")
-        best, kappa = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in bound.intervals],
-                                tolerable_at)
+        best, kappa = _maximise(tolerable_at, [(lo / bound.factor, hi / bound.factor) for lo, hi in bound.intervals])
         if not best > 0 and pieces:
-            best_k, kappa_k = _maximise(tolerable, [(lo / bound.factor, hi / bound.factor) for lo, hi in pieces],
-                                        tolerable_at)
+            best_k, kappa_k = _maximise(tolerable_at, [(lo / bound.factor, hi / bound.factor) for lo, hi in pieces])
             if best_k > best:
                 best, kappa = best_k, kappa_k
         k_c, source = kappa * bound.factor, "auto"
     else:
         k_c, source = float(spec_kc), "user"
         kappa = k_c / bound.factor
-        best = tolerable(kappa)
+        best = tolerable_at([kappa])[0]
     admits = bound.admits(k_c)
     op = bound.operating_interval
     in_op = op is not None and op[0] < k_c < op[1]

@@ -133,11 +133,6 @@ def _states(spec: DesignSpec) -> tuple:
     return max(s.stop for s in layout.values()), line.n_zeta, m
 
 
-def _vectors_cost(states: float, vectors: int) -> tuple:
-    """(bytes, seconds) of ``vectors`` test vectors per Function of an export of ``states`` controller states."""
-    return BYTES_PER_VECTOR_STATE * states * vectors, SECONDS_PER_VECTOR_STATE * states * vectors
-
-
 def check_vectors(states: int, vectors: int, *, override: bool = False) -> None:
     """Price the test vectors of an export before any is computed (:func:`nmpnn_design.export.export_controller`).
 
@@ -146,7 +141,7 @@ def check_vectors(states: int, vectors: int, *, override: bool = False) -> None:
     SpecError
         (parameter ``vectors``) above :data:`MEMORY_LIMIT` or :data:`TIME_LIMIT` unless ``override``.
     """
-    memory, seconds = _vectors_cost(float(states), vectors)
+    memory, seconds = BYTES_PER_VECTOR_STATE * states * vectors, SECONDS_PER_VECTOR_STATE * states * vectors
     if (memory > MEMORY_LIMIT or seconds > TIME_LIMIT) and not override:
         raise SpecError(f"{vectors} test vectors of {states} controller states need an estimated {_size(memory)} and "
                         f"{_duration(seconds)} (limits {_size(MEMORY_LIMIT)} and {_duration(TIME_LIMIT)}); pass "
@@ -174,8 +169,8 @@ def _duration(s: float) -> str:
 
 
 def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, basin_points: int = 0,
-             t_final: Optional[float] = None, vectors: int = 0,
-             memory_limit: float = MEMORY_LIMIT, time_limit: float = TIME_LIMIT) -> SizeEstimate:
+             t_final: Optional[float] = None, memory_limit: float = MEMORY_LIMIT,
+             time_limit: float = TIME_LIMIT) -> SizeEstimate:
     """Memory and time of building the controller of ``spec`` and of the requested stages.
 
     Parameters
@@ -189,8 +184,6 @@ def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, ba
         Points per axis of the basins grid (``basin_points``² × 3 runs); 0 = no basins.
     t_final : float, optional
         Horizon of the runs when it is not the spec's (``--tf``); the samples are t_final / Td (nn.Td).
-    vectors : int
-        Test vectors per Function of the export (``--vectors``).
     memory_limit, time_limit : float
         Bytes and CPU seconds for the verdict.
     """
@@ -201,7 +194,6 @@ def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, ba
         raise InputError(f"must be True or False, got {export!r}", "export")
     simulations = _count(simulations, "simulations")
     basin_points = _count(basin_points, "basin_points")
-    vectors = _count(vectors, "vectors")
     horizon_name = "simulation.t_final" if t_final is None else "t_final"
     t_final = spec.simulation.t_final if t_final is None else float(t_final)
     if not (math.isfinite(t_final) and t_final > 0):
@@ -215,8 +207,6 @@ def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, ba
     stages = {"controller": (BYTES_PER_STATE_BUILD * states, SECONDS_PER_STATE_BUILD * states, by_states)}
     if export:
         stages["export"] = (BYTES_PER_STATE_EXPORT * states, SECONDS_PER_STATE_EXPORT * states, by_states)
-    if vectors:
-        stages["test vectors"] = (*_vectors_cost(states, vectors), "vectors")
     if runs:
         stages["simulator"] = (BYTES_PER_STATE_SIMULATOR * states, SECONDS_PER_STATE2_SIMULATOR * states * states,
                                by_states)
@@ -259,7 +249,7 @@ def check_size(spec: DesignSpec, *, override: bool = False, **stages) -> SizeEst
     override : bool
         Return the estimate even above the limits (:data:`OVERRIDE_FLAG`).
     **stages
-        ``export``, ``simulations``, ``basin_points``, ``memory_limit``,
+        ``export``, ``simulations``, ``basin_points``, ``t_final``, ``memory_limit``,
         ``time_limit`` of :func:`estimate`.
 
     Raises

@@ -66,7 +66,6 @@ import numpy as np
 
 from . import _format
 from ._files import write_text
-from ._files import write_text
 from ._validate import positive_integer, positive_number
 from .claims import CERTIFYING_KINDS, certification
 from .errors import InputError, NmpnnError

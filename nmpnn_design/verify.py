@@ -25,7 +25,7 @@ from . import _schema
 from .certificate import CLAIM_FIELDS, REQUIRED_FIELDS, TamperedNumber, certificate_schema, decode, plant_hash
 from .claims import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
 from .claims.base import StoredClaims, StoredNumbers
-from .claims.closed_loop import EVIDENCE_RUNS
+from .claims.closed_loop import CLOSED_LOOP_RUNS
 from .errors import CertificateError, InputError, NmpnnError
 from .limits import OVERRIDE_FLAG, estimate
 from .memo import Memo
@@ -180,7 +180,7 @@ def check_verification_size(spec, cert: dict, *, allow_large: bool = False):
         Above a limit without ``allow_large``; the parameter is the spec entry (or ``proofs``) to blame and the
         message carries the estimate.
     """
-    size = estimate(spec, simulations=2 * EVIDENCE_RUNS + 1)      # (the runs Design prices too)
+    size = estimate(spec, simulations=CLOSED_LOOP_RUNS)
     if not size.holds and not allow_large:
         raise CertificateError(f"verifying it needs {size.reason}; pass {OVERRIDE_FLAG} (allow_large=True) to "
                                "verify it anyway", size.parameter)

@@ -14,8 +14,9 @@ import os
 #: One BLAS/OpenMP thread for the tests and the background jobs they start (set before numpy is imported; a value
 #: already in the environment is kept).  Measured on 2 cores, nothing else running: tests/test_library.py's main jobs
 #: take 93 s (91 s of CPU) with one thread and 115 s (132 s of CPU) with OpenBLAS's default two (its threads cost
-#: more than they save on matrices of a few hundred rows), and the background jobs need the second core.  (The verdicts do not depend on it: tests/test_portability.py compares verifications with one and
-#: two stepper threads, and the committed certificates were written with the default.)
+#: more than they save on matrices of a few hundred rows), and the background jobs need the second core.  (The
+#: verdicts do not depend on it: tests/test_portability.py compares verifications with one and two stepper threads,
+#: and the committed certificates were written with the default.)
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 for _name, _value in ONE_THREAD.items():
     os.environ.setdefault(_name, _value)

@@ -157,11 +157,17 @@ NOTEBOOKS = tuple(sorted((ROOT / "notebooks").glob("*.ipynb")))
 def verified_here(path) -> dict:
     """The verification of a committed certificate on this machine (compiler and stepper cache as they are):
     ``{"passed", "checks"}`` as ``VerificationReport.to_dict`` (:class:`HereVerification`, run once per session)."""
+    code, by_path, stderr = _here_reports()
+    if str(path) not in by_path:
+        raise AssertionError(f"{path} was not verified (exit {code}):\n{stderr[-3000:]}")
+    return by_path[str(path)]
+
+
+@functools.lru_cache(maxsize=None)
+def _here_reports() -> tuple:
+    """(exit code, {certificate path: report}, stderr) of :class:`HereVerification`, read once."""
     code, results, stderr = HereVerification.result()
-    for entry in results:
-        if entry["certificate"] == str(path):
-            return entry
-    raise AssertionError(f"{path} was not verified (exit {code}):\n{stderr[-3000:]}")
+    return code, {entry["certificate"]: entry for entry in results}, stderr
 
 
 class Background:

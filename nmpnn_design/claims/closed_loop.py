@@ -27,7 +27,7 @@ from .base import ClaimDef, Mismatch, Number, same_array, same_witness, weakest_
 from .error_dynamics import KYP, ErrorDynamicsStructure, Theorem2
 from .internal import ISPS, KcAdmissible
 
-__all__ = ["EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
+__all__ = ["CLOSED_LOOP_RUNS", "EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
            "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
            "rebuilt_simulator", "stability_of"]
 
@@ -37,6 +37,9 @@ PAPER_LAW = "L+ad-R"
 STABILITY_OPTIONS = SimulationOptions(rtol=1e-10, atol=1e-12)
 #: Number of closed-loop runs of the simulation evidence, and the seed of their initial states.
 EVIDENCE_RUNS = 12
+#: Closed-loop runs the claims of a design make (each evidence run integrated twice, and the local-stability
+#: analysis): what :class:`~nmpnn_design.design.Design` and ``verify`` price before any work (:mod:`~nmpnn_design.limits`).
+CLOSED_LOOP_RUNS = 2 * EVIDENCE_RUNS + 1
 EVIDENCE_SEED = 0
 #: Shortest horizon of an evidence run (s); the spec's t_final when longer.
 EVIDENCE_HORIZON = 20.0
