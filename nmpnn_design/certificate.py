@@ -1,17 +1,17 @@
 """Certificates: the versioned JSON record of one design, claim by claim.
 
-Schema ``nmpnn-design-certificate`` version 4 (documented in ``docs/certificate.md``; its JSON
+Schema ``nmpnn-design-certificate`` version 5 (documented in ``docs/certificate.md``; its JSON
 Schema, generated from the claims registry by :func:`certificate_schema`, is
 ``docs/certificate.schema.json``)::
 
     {
-      "schema": "nmpnn-design-certificate", "schema_version": 4,
+      "schema": "nmpnn-design-certificate", "schema_version": 5,
       "created": ISO time, "toolbox_version": str, "versions": {package: version},
       "spec": {... the spec as a TOML-equivalent dict ...},
       "plant_hash": sha256 of the plant's symbolic expressions,
       "graph": {claim key: [hypothesis keys]},
       "claims": [ {"key", "title", "kind", "hypotheses", "holds" (true/false/null), "method",
-                   "reason", "numbers": {name: lossless}, "witness": {name: lossless} | null,
+                   "numbers": {name: lossless}, "witness": {name: lossless} | null,
                    "proofs": {name: stored branch-and-bound proof}} ],
       "conclusion": {(a) hypotheses, (b) the paper's conclusions, (c) the toolbox's own verdicts and
                      the simulation evidence, "paper_contradicted", "statement"}
@@ -20,8 +20,11 @@ Schema, generated from the claims registry by :func:`certificate_schema`, is
 *Lossless* numbers are ``{"value": readable, "hex": float.hex}`` (arrays: nested lists of
 both plus ``"shape"``; complex: ``{"re": lossless, "im": lossless}``).  The verifier reads the
 hex form and rejects a file whose readable value disagrees with it (tampering with either is
-detected).  A claim stores what ``verify`` checks and nothing else: no diagnostics (the design's
-own :class:`~nmpnn_design.design.DesignReport` has them), and its proofs in the compressed
+detected).  A claim stores what ``verify`` checks and nothing else: no free text (a reason would be
+read and trusted without being checked: ``verify`` states its own, derived from what it recomputed, and
+the conclusion's statement is derived from the verified claims and compared verbatim), no diagnostics
+(the design's own :class:`~nmpnn_design.design.DesignReport` has them and the design's reasons), and its proofs
+in the compressed
 ``bisection-preorder-v2`` form (:meth:`~nmpnn_design.interval.CoverProof.to_dict`).  Older versions
 are recognised and refused with a message naming the version (:data:`OLD_VERSIONS`).
 """
@@ -52,20 +55,21 @@ __all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_V
            "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 
 #: Top-level fields every certificate has besides its identification and provenance.
 REQUIRED_FIELDS = ("spec", "plant_hash", "graph", "claims", "conclusion")
 
 #: The fields of a stored claim (:func:`claim_entry`), in the order they are written.
-CLAIM_FIELDS = ("key", "title", "kind", "hypotheses", "holds", "method", "reason", "numbers", "witness", "proofs")
+CLAIM_FIELDS = ("key", "title", "kind", "hypotheses", "holds", "method", "numbers", "witness", "proofs")
 
 #: What each older schema version lacks (the refusal message).
 OLD_VERSIONS = {1: "nmpnn-design 0.1: it has no dependency graph and no stored proofs",
                 2: "nmpnn-design 0.2: it has no model-validity claim, no closed-loop verdicts of the toolbox "
                    "(local stability, simulation evidence) and no conclusion section",
                 3: "nmpnn-design 0.3: its closed-loop verdicts carry no error estimates (they are not portable "
-                   "between machines) and its proofs are in the uncompressed v1 form"}
+                   "between machines) and its proofs are in the uncompressed v1 form",
+                4: "nmpnn-design 0.4: its claims store free-text reasons that nothing checks"}
 DEPENDENCIES = ("casadi", "numpy", "scipy", "control", "cvxpy", "clarabel", "matplotlib",
                 "python-flint")
 
@@ -160,9 +164,9 @@ def dependency_versions() -> dict:
 
 def claim_entry(claim) -> dict:
     """The stored form of a :class:`~nmpnn_design.claims.Claim` (:data:`CLAIM_FIELDS`): numbers and witness
-    lossless, proofs as stored; no diagnostics."""
+    lossless, proofs as stored; no reason and no diagnostics (free text nothing would check)."""
     entry = {"key": claim.key, "title": claim.title, "kind": claim.kind, "hypotheses": list(claim.hypotheses),
-             "holds": claim.holds, "method": claim.method, "reason": claim.reason, "numbers": encode(claim.numbers),
+             "holds": claim.holds, "method": claim.method, "numbers": encode(claim.numbers),
              "witness": None if claim.witness is None else encode(claim.witness), "proofs": claim.proofs}
     assert tuple(entry) == CLAIM_FIELDS
     return entry
@@ -372,11 +376,10 @@ def certificate_schema() -> dict:
             "title": d.title, "type": "object", "additionalProperties": False,
             "required": list(CLAIM_FIELDS),
             "properties": {
-                "key": {"const": d.key}, "title": {"type": "string"}, "kind": {"const": d.kind},
+                "key": {"const": d.key}, "title": {"const": d.title}, "kind": {"const": d.kind},
                 "hypotheses": {"const": list(d.hypotheses)},
                 "holds": {"type": ["boolean", "null"]},
                 "method": {"enum": ["exact", "proved", "sampled", "numeric"]},
-                "reason": {"type": "string"},
                 "numbers": numbers,
                 "witness": {"type": ["object", "null"], "additionalProperties": _WITNESS_VALUE,
                             "description": d.witness},

@@ -49,14 +49,14 @@ import numpy as np
 from . import _format
 from .figure import Plot
 from .errors import InputError
-from .interval import ProofResult, prove
+from .interval import PROOF_BOXES, ProofResult, prove
 from .results import dataclass_to_dict
 from .sets import Box
 from .verdict import Verdict
 
 __all__ = ["ContractionResult", "ValidRange", "check_contraction", "check_spec_contraction",
            "contraction_functions", "contraction_map", "find_valid_range", "plot_contraction_map",
-           "probed_counterexample", "spec_contraction_inputs", "VALID_RANGE_MODES"]
+           "spec_contraction_inputs", "VALID_RANGE_MODES"]
 
 #: How :func:`find_valid_range` shrinks an axis (see :class:`ValidRange`).
 VALID_RANGE_MODES = ("lower", "upper", "symmetric")
@@ -205,24 +205,7 @@ def contraction_functions(b, bhat, u, box: Box) -> dict:
             "values": c.values}
 
 
-def probed_counterexample(b, bhat, u, box: Box) -> Optional[dict]:
-    """The counterexample to (23) that the first probes of :func:`check_contraction` find, or None.
-
-    Each proof of :func:`check_contraction` starts by evaluating the corners, the centre and seeded random points
-    of the box (:func:`~nmpnn_design.interval.prove`, before any budget is looked at), so a counterexample among
-    them is found by every run, whatever its time or box budget: a certificate that stores (23) as undecided
-    while this finds one hides a refutation (``verify`` uses it so).
-    """
-    cond = _Conditions(b, bhat, u, box)
-    for condition in (cond.sign, cond.ratio):
-        probe = prove(condition, box, ">", 0.0, max_boxes=1, max_seconds=math.inf)
-        if probe.is_refuted:
-            return probe.witness
-    return None
-
-
-def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
-                      max_boxes: int = 200_000) -> ContractionResult:
+def check_contraction(b, bhat, u, box: Box, *, max_boxes: int = PROOF_BOXES) -> ContractionResult:
     """Decide Assumption 3 (eqs. (21)–(23)) on ``box``.
 
     Parameters
@@ -236,15 +219,16 @@ def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
     box : Box
         Axes named like the symbols (``z1..zr``, ``eta..``, ``u``); every free
         symbol of b and b̂ must be an axis.
-    max_seconds, max_boxes : float, int
-        Budget of each of the (up to three) proofs.
+    max_boxes : int
+        Budget of each of the (up to three) proofs, in box evaluations (a count, not seconds: the verdict is
+        the same on every machine, and ``verify`` re-runs this search for a claim stored as undecided).
 
     Returns
     -------
     ContractionResult
     """
     cond = _Conditions(b, bhat, u, box)
-    budget = {"max_seconds": max_seconds, "max_boxes": max_boxes}
+    budget = {"max_boxes": max_boxes}
     sign = prove(cond.sign, box, ">", 0.0, **budget)
     ratio = prove(cond.ratio, box, ">", 0.0, **budget)
     factor, bound, observed = None, None, None
@@ -275,7 +259,7 @@ def check_contraction(b, bhat, u, box: Box, *, max_seconds: float = 10.0,
         elif factor.is_refuted:  # cannot happen if (22) ⇔ (23); reported, never hidden
             reason += f"; but (22) is refuted at {factor.witness}: inconsistent, please report"
         else:
-            reason += "; the bound on |∂Δ/∂u_ad| from (22) is undecided within the budget"
+            reason += f"; the bound on |∂Δ/∂u_ad| from (22) is undecided after {factor.n_boxes} boxes"
     else:
         holds, witness, values = None, None, None
         reason = ("(23) undecided on the box: sign condition " + sign.verdict
@@ -330,8 +314,7 @@ def check_spec_contraction(spec, box: Optional[Box] = None, **kwargs) -> Contrac
 # where does (23) hold?
 # ---------------------------------------------------------------------------
 def contraction_map(b, bhat, u, box: Box, axes: Sequence[str] = ("z1", "u"), *,
-                    resolution: float = 1.0 / 128, max_boxes: int = 60_000,
-                    max_seconds: float = 10.0) -> ProofResult:
+                    resolution: float = 1.0 / 128, max_boxes: int = 60_000) -> ProofResult:
     """Map where (23) holds on the 2-D slice ``axes`` of ``box``.
 
     Only the two ``axes`` are subdivided; every other axis keeps its *whole
@@ -344,7 +327,7 @@ def contraction_map(b, bhat, u, box: Box, axes: Sequence[str] = ("z1", "u"), *,
     for a in axes:
         box.index(a)
     return prove(cond.combined, box, ">", 0.0, split_axes=tuple(axes), exhaustive=True,
-                 min_width=resolution, max_boxes=max_boxes, max_seconds=max_seconds)
+                 min_width=resolution, max_boxes=max_boxes)
 
 
 def plot_contraction_map(proof: ProofResult, axes: Sequence[str] = ("z1", "u"), ax=None,
@@ -436,7 +419,7 @@ def _shrunk(lo: float, hi: float, mode: str, t: float) -> tuple:
 
 
 def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower", *,
-                     tolerance: float = 1e-3, max_seconds: float = 5.0) -> ValidRange:
+                     tolerance: float = 1e-3, max_boxes: int = 2 * PROOF_BOXES) -> ValidRange:
     """Bisect on how much of ``axis`` must be cut away for (23) to be proved.
 
     The range of ``axis`` is shrunk by the fraction t ∈ [0, 1] of its width
@@ -447,8 +430,8 @@ def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower",
 
     Parameters
     ----------
-    max_seconds : float
-        Budget of each (23) decision.
+    max_boxes : int
+        Budget of each proof of each (23) decision, in box evaluations.
     """
     if mode not in VALID_RANGE_MODES:
         raise InputError(f"mode must be one of {VALID_RANGE_MODES}, got {mode!r}", "mode")
@@ -463,8 +446,7 @@ def find_valid_range(b, bhat, u, box: Box, axis: str = "u", mode: str = "lower",
         a, c = _shrunk(lo, hi, mode, t)
         low, up = box.lower.copy(), box.upper.copy()
         low[i], up[i] = a, c
-        return (a, c), check_contraction(b, bhat, u, Box(box.names, low, up),
-                                         max_seconds=max_seconds, max_boxes=400_000)
+        return (a, c), check_contraction(b, bhat, u, Box(box.names, low, up), max_boxes=max_boxes)
 
     n = 0
     proved = failing = witness = proved_result = None

@@ -174,7 +174,7 @@ class BhatCheck(Verdict):
     _key_numbers = ("sign", "min_abs", "witness_value")
 
 
-def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: float = 5.0,
+def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_boxes: Optional[int] = None,
                prove: bool = True) -> BhatCheck:
     """Is ∂b̂/∂u of one strict sign on y ∈ Ω_z1, u ∈ U (the spec's box)?
 
@@ -183,8 +183,9 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: flo
     ``"sampled"`` with the witness).  Without one,
     :func:`nmpnn_design.interval.prove` of sign·∂b̂/∂u > 0 decides rigorously
     (``"proved"``, or refuted with a confirmed witness); if the proof stays
-    undecided within ``max_seconds`` the grid's evidence stands (``"sampled"``).
-    ``prove=False``: the grid only (``"sampled"``, no search and no time budget).
+    undecided after ``max_boxes`` box evaluations (default :data:`~nmpnn_design.interval.PROOF_BOXES`; a count,
+    not seconds, so the outcome is the same on every machine) the grid's evidence stands (``"sampled"``).
+    ``prove=False``: the grid only (``"sampled"``, no search).
     """
     from . import interval
 
@@ -221,7 +222,7 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_seconds: flo
                          f"{points_per_axis}×{points_per_axis} grid (no proof asked): sampled, not proved")
     try:
         proof = interval.prove(ca.Function("signed_dbhat_du", [y, u], [sign * dbdu]), box, ">", 0.0,
-                               max_seconds=max_seconds, max_boxes=200_000)
+                               max_boxes=interval.PROOF_BOXES if max_boxes is None else max_boxes)
     except (NmpnnError, NotImplementedError) as exc:   # an operation the interval code lacks
         return BhatCheck(holds=True, method="sampled", sign=sign, min_abs=float(signed[worst]),
                          witness=None, witness_value=None, box=box.to_dict(),

@@ -4,7 +4,7 @@
 >>> d = nd.Design("paper_repaired")          # a built-in example name, a TOML path or a DesignSpec
 >>> d.spr                                     # exact SPR test of Ḡ (computed now, then kept)
 >>> d.report                                  # every claim of the registry, in order
->>> d.certificate()                           # the certificate (schema v4) as a dict
+>>> d.certificate()                           # the certificate (schema v5) as a dict
 >>> d.controller()                            # the controller in the spec's feedthrough mode
 
 The CLI, the notebooks, the plots and the main job (:func:`nmpnn_design.pipeline.run_main_job`)
@@ -87,8 +87,12 @@ class Design:
         Called with a stage name before each long stage (the CLI prints it); True writes the stage
         names to stderr; None / False: silent (the default).  :meth:`basins` shows its progress
         bar when this is on (unless told otherwise).
-    proof_seconds : float
-        Budget of each branch-and-bound search (Assumption 3, Section 3); verifying a stored
+    proof_boxes : int
+        Budget of each branch-and-bound search (Assumptions 2 and 3, Section 3), in box evaluations (default
+        :data:`~nmpnn_design.interval.PROOF_BOXES`).  A count, not seconds: the design decides the same on a
+        slow machine, and ``verify`` re-runs a search whose claim is stored as undecided with the default
+        budget, so a certificate written with a smaller one may be WRONG where the default decides (the
+        toolbox's procedure is the default; a smaller budget is for quick exploration).  Replaying a stored
         proof needs no budget.
     allow_large : bool
         Build even when the size estimate (:mod:`nmpnn_design.limits`: memory and time from the
@@ -105,7 +109,7 @@ class Design:
 
     def __init__(self, spec: Union[DesignSpec, str, Path, dict], *,
                  progress: Union[bool, Callable[[str], None], None] = None,
-                 proof_seconds: float = 10.0, allow_large: bool = False, memo=None):
+                 proof_boxes: Optional[int] = None, allow_large: bool = False, memo=None):
         if isinstance(spec, (str, Path)):
             from .examples import resolve_spec
 
@@ -117,7 +121,8 @@ class Design:
         if not isinstance(spec, DesignSpec):
             raise InputError(f"must be a DesignSpec, a spec dict (as TOML reads it), an example name or a spec path, "
                              f"got {type(spec).__name__}", "spec")
-        from ._validate import positive_number
+        from ._validate import positive_integer
+        from .interval import PROOF_BOXES
         from .claims.closed_loop import CLOSED_LOOP_RUNS
         from .limits import check_size
 
@@ -128,7 +133,7 @@ class Design:
         self.size = check_size(spec, simulations=CLOSED_LOOP_RUNS, override=allow_large)
         self.allow_large = allow_large
         self.spec = spec
-        self.proof_seconds = positive_number(proof_seconds, "proof_seconds")
+        self.proof_boxes = PROOF_BOXES if proof_boxes is None else positive_integer(proof_boxes, "proof_boxes")
         if not (progress is None or isinstance(progress, bool) or callable(progress)):
             raise InputError(f"must be None, True, False or a callable (stage name), got {progress!r}", "progress")
         self._progress = progress
@@ -166,7 +171,7 @@ class Design:
     def input_sign(self):
         """Assumption 2 on the spec's box (:meth:`NormalFormPlant.check_input_sign`)."""
         self._stage("Assumption 2: sign of db/du")
-        return self.plant.check_input_sign(self.spec.sets.full, max_seconds=self.proof_seconds)
+        return self.plant.check_input_sign(self.spec.sets.full, max_boxes=self.proof_boxes)
 
     @cached_property
     def contraction(self):
@@ -174,7 +179,7 @@ class Design:
         from .contraction import check_spec_contraction
 
         self._stage("Assumption 3: contraction (23)")
-        return check_spec_contraction(self.spec, max_seconds=self.proof_seconds)
+        return check_spec_contraction(self.spec, max_boxes=self.proof_boxes)
 
     # -- Section 3 -------------------------------------------------------------------------
     @cached_property
@@ -183,7 +188,7 @@ class Design:
 
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
-            return design_internal(self.spec, proof_seconds=self.proof_seconds, memo=self.memo,
+            return design_internal(self.spec, proof_boxes=self.proof_boxes, memo=self.memo,
                                    progress=None if not self._progress else
                                    (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})", fraction,
                                                                         stage.split(":")[0])))
@@ -248,9 +253,9 @@ class Design:
     def evidence(self):
         """Simulation evidence: the paper's controller from initial states in the certified region
         (:func:`~nmpnn_design.claims.closed_loop.evidence_of`)."""
-        from .claims.closed_loop import PAPER_LAW, equilibrium_state, evidence_of
+        from .claims.closed_loop import EVIDENCE_OPTIONS, PAPER_LAW, equilibrium_state, evidence_of
 
-        return evidence_of(self.spec, self.simulator(), equilibrium_state(self.local_stability),
+        return evidence_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS), equilibrium_state(self.local_stability),
                            progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})",
                                                              i / n, "closed loop: evidence runs"))
 

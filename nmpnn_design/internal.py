@@ -47,7 +47,8 @@ from .verdict import Brief, Verdict, all_of, exceeds
 
 __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
            "choose_lqr_gain", "sector_betas",
-           "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "fit_sector",
+           "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "prove_sector",
+           "fit_sector",
            "LyapunovDesign", "design_lyapunov", "KcBound", "kc_bounds", "KcChoice", "choose_kc",
            "reference_functions", "y_d_function", "InternalDesign", "design_internal"]
 
@@ -182,6 +183,8 @@ class SectorFit(Verdict):
         ``"proved"`` when the prover decided (proved or refuted), else ``"sampled"``.
     proof : dict or None
         The :class:`~nmpnn_design.interval.ProofResult` of the accepted constants.
+    search_boxes : int
+        Boxes evaluated by the proofs of every inflation tried (the work done; :func:`prove_sector`).
     assumption1 : bool
         c1 < ‖g‖ (Assumption 1).
     """
@@ -195,6 +198,7 @@ class SectorFit(Verdict):
     c0_bump: float
     proof_verdict: str
     proof: Optional[dict]
+    search_boxes: int
     n_samples: int
     sampled_max_norm: float
     box: dict
@@ -312,8 +316,27 @@ def sector_lp(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rando
     return box, points, norms, c_lp
 
 
+def prove_sector(plant, c_lp, bump: float, box: Box, *, max_boxes: Optional[int] = None) -> tuple:
+    """The proof of (2) for the LP constants ``c_lp``, inflated by :data:`SECTOR_INFLATIONS` until proved:
+    ``(proof, rho, c, n_boxes)`` of the first inflation ρ whose c = (1 + ρ) c_lp + ρ (bump, 0, 0) is proved, else
+    of the largest, with the boxes evaluated by all the proofs tried (the work done).  Each proof has the budget
+    ``max_boxes`` (default :data:`~nmpnn_design.interval.PROOF_BOXES`), so the search and its outcome are the same on
+    every machine (``verify`` re-runs it for an undecided claim)."""
+    from .interval import PROOF_BOXES, prove
+
+    c_lp, n_boxes = np.asarray(c_lp, float), 0
+    for rho in SECTOR_INFLATIONS:
+        c = (1 + rho) * c_lp + rho * np.array([bump, 0.0, 0.0])
+        proof = prove(sector_margin_function(plant, c), box, ">", 0.0,
+                      max_boxes=PROOF_BOXES if max_boxes is None else max_boxes)
+        n_boxes += proof.n_boxes
+        if proof.holds:
+            break
+    return proof, rho, c, n_boxes
+
+
 def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_random: int = 20000,
-               seed: int = 0, max_seconds: float = 10.0) -> SectorFit:
+               seed: int = 0, max_boxes: Optional[int] = None) -> SectorFit:
     """Fit and prove the conic sector bound (2) on z1_range × eta_box.
 
     LP (cvxpy + Clarabel) over a tensor grid (containing 0 on every axis), the
@@ -326,23 +349,13 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
 
     ties are broken by ``"mean"``.  Then c0 + c1|z1| + c2‖η‖ − ‖Δη‖ > 0 is proved by
     :func:`~nmpnn_design.interval.prove` on the whole box, inflating by
-    :data:`SECTOR_INFLATIONS` until proved.
+    :data:`SECTOR_INFLATIONS` until proved (:func:`prove_sector`, ``max_boxes`` per proof).
     """
-    from .interval import prove
-
     box, points, norms, c_lp = sector_lp(plant, z1_range, eta_box, objective=objective, n_random=n_random,
                                          seed=seed)
     g_norm = float(np.linalg.norm(plant.g))
     bump = sector_bump(norms)
-
-    proof, used = None, None
-    for rho in SECTOR_INFLATIONS:
-        cc = (1 + rho) * c_lp + rho * np.array([bump, 0.0, 0.0])
-        proof = prove(sector_margin_function(plant, cc), box, ">", 0.0, max_seconds=max_seconds)
-        used = (rho, cc)
-        if proof.holds:
-            break
-    rho, cc = used
+    proof, rho, cc, n_boxes = prove_sector(plant, c_lp, bump, box, max_boxes=max_boxes)
     method = {True: "proved", False: "refuted", None: "sampled"}[proof.holds]
     proof_verdict = {True: "proved", False: "refuted", None: "undecided"}[proof.holds]
     a1 = bool(cc[1] < g_norm)
@@ -351,12 +364,14 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
               + (f"c1 = {cc[1]:.6g} < ‖g‖ = {g_norm:.6g} (Assumption 1)" if a1 else
                  f"c1 = {cc[1]:.6g} ≥ ‖g‖ = {g_norm:.6g}: Assumption 1 fails"))
     if not proof.holds:
-        reason += f"; not proved even at the largest inflation: {proof.reason}"
+        reason += (f"; not proved even at the largest inflation ({n_boxes} boxes evaluated over "
+                   f"{len(SECTOR_INFLATIONS)} inflations): {proof.reason}")
     return SectorFit(c0=float(cc[0]), c1=float(cc[1]), c2=float(cc[2]), c_lp=tuple(map(float, c_lp)),
                      objective=objective if isinstance(objective, str) else
                      dict(objective) if isinstance(objective, Mapping) else list(objective),
                      inflation=float(rho), c0_bump=bump, proof_verdict=proof_verdict,
-                     proof=proof.to_dict(), n_samples=len(points), sampled_max_norm=float(norms.max()),
+                     proof=proof.to_dict(), search_boxes=n_boxes, n_samples=len(points),
+                     sampled_max_norm=float(norms.max()),
                      box=box.to_dict(), g_norm=g_norm, assumption1=a1, reason=reason)
 
 
@@ -967,7 +982,7 @@ def choose_lqr_gain(plant, c, eta_box: Box, z1_range: tuple, *, Q1=None) -> Gain
 
 
 def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="mean",
-                    proof_seconds: float = 10.0, certify: bool = True, n_random: int = 20000,
+                    proof_boxes: Optional[int] = None, certify: bool = True, n_random: int = 20000,
                     seed: int = 0, progress: Optional[Callable[[str, float], None]] = None,
                     memo: Optional[Memo] = None) -> InternalDesign:
     """Design and verify Section 3 for a :class:`~nmpnn_design.spec.DesignSpec`.
@@ -982,8 +997,9 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         e-interval of the ISPS certificate (default: from the z1 box, see
         :func:`nmpnn_design.isps.certify_isps`).
     sector_objective : see :func:`fit_sector`.
-    proof_seconds : float
-        Budget of each branch-and-bound proof.
+    proof_boxes : int, optional
+        Budget of each branch-and-bound proof, in box evaluations (default
+        :data:`~nmpnn_design.interval.PROOF_BOXES`; a count, not seconds: the design is the same on every machine).
     certify : bool
         Build the ISPS certificate (slowest step).
     progress : callable, optional
@@ -1012,9 +1028,9 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     eta_box = spec.sets.eta
     memo = Memo() if memo is None else memo     # the sector depends on Δη and the box only: one proof for many designs
     sector = memo(("fit_sector", str(plant.delta_eta), plant.g.tobytes(), z1_range, eta_box.lower.tobytes(),
-                       eta_box.upper.tobytes(), repr(sector_objective), proof_seconds, n_random, seed),
+                       eta_box.upper.tobytes(), repr(sector_objective), proof_boxes, n_random, seed),
                       lambda: fit_sector(plant, z1_range, eta_box, objective=sector_objective,
-                                         max_seconds=proof_seconds, n_random=n_random, seed=seed))
+                                         max_boxes=proof_boxes, n_random=n_random, seed=seed))
     if not sector.assumption1:
         raise AssumptionError(sector.reason, "plant.delta_eta", sector)
     if internal.k == "lqr":
@@ -1034,7 +1050,7 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     if certify:
         cert = certify_isps(plant, k=gain.k, P1=P1, Q1=Q1, kappa=choice.kappa, k_c=choice.k_c,
                             c=sector.c, beta1=beta1, eta_box=spec.sets.eta, z1_range=z1_range,
-                            e_range=e_range, max_seconds=proof_seconds, n_random=n_random, seed=seed,
+                            e_range=e_range, max_boxes=proof_boxes, n_random=n_random, seed=seed,
                             progress=None if progress is None else
                             (lambda stage, fraction: progress(stage, 0.2 + 0.8 * fraction)))
     report("Section 3: done", 1.0)

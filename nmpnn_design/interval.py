@@ -78,7 +78,7 @@ from .errors import InputError
 from .results import dataclass_to_dict
 from .sets import Box
 
-__all__ = ["IntervalProgram", "ProofResult", "CoverProof", "ReplayResult", "interval_eval",
+__all__ = ["PROOF_BOXES", "IntervalProgram", "ProofResult", "CoverProof", "ReplayResult", "interval_eval",
            "point_enclosure", "prove", "replay_proof", "RELATIONS", "LIBM_RELATIVE_WIDENING",
            "PROOF_FORMAT", "MAX_PROOF_NODES"]
 
@@ -97,6 +97,11 @@ _LATTICE_SLACK = 1e-9
 
 #: The relations :func:`prove` decides.
 RELATIONS = (">", ">=", "<", "<=")
+
+#: Budget of box evaluations of one proof search of a design (:func:`prove`'s ``max_boxes``): a count, not seconds,
+#: so that a design decides the same on a slow machine and ``verify`` can re-run the same search (about 0.1-0.3 s
+#: per proof here, at roughly a million boxes a second).
+PROOF_BOXES = 200_000
 
 #: ``format`` tag of :meth:`CoverProof.to_dict`.
 PROOF_FORMAT = "bisection-preorder-v2"
@@ -828,7 +833,7 @@ def _confirm_witness(prog: IntervalProgram, margin: _Margin, x: np.ndarray):
 
 
 def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
-          max_boxes: int = 200_000, max_seconds: float = 10.0, min_width: float | None = None,
+          max_boxes: int = PROOF_BOXES, max_seconds: float | None = None, min_width: float | None = None,
           split_axes: Sequence[str] | None = None, exhaustive: bool = False,
           batch_size: int = 8192, seed: int = 0) -> ProofResult:
     """Decide ``f(x) <relation> bound`` for all ``x`` in ``box`` by branch and bound.
@@ -851,9 +856,11 @@ def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
     relation : {">", ">=", "<", "<="}
     bound : float
     max_boxes : int
-        Budget of box evaluations.
-    max_seconds : float
-        Wall-clock budget (checked between batches; one batch takes milliseconds).
+        Budget of box evaluations: the search, and so its verdict, is the same on every machine.
+    max_seconds : float, optional
+        An extra wall-clock cap for interactive exploration (checked between batches; one batch takes
+        milliseconds).  Default: none.  No claim of the toolbox uses it: a verdict that depends on the machine's
+        speed could not be re-derived by ``verify``.
     min_width : float, optional
         Boxes whose width on every split axis is at most ``min_width`` times the
         initial width are not split further (left undecided).  Default ``2**-40``.
@@ -896,7 +903,7 @@ def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
         raise InputError(f"bound must be finite, got {bound}", "bound")
     if int(max_boxes) < 1:
         raise InputError(f"max_boxes must be >= 1, got {max_boxes}", "max_boxes")
-    if not float(max_seconds) > 0:
+    if max_seconds is not None and not float(max_seconds) > 0:
         raise InputError(f"max_seconds must be > 0, got {max_seconds}", "max_seconds")
     min_width = 2.0 ** -40 if min_width is None else float(min_width)
     if not 0.0 <= min_width < 1.0:
@@ -955,7 +962,7 @@ def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
         if n_boxes >= max_boxes:
             stop_reason = f"box budget max_boxes={max_boxes} exhausted"
             break
-        if time.perf_counter() - start > max_seconds:
+        if max_seconds is not None and time.perf_counter() - start > max_seconds:
             stop_reason = f"time budget max_seconds={max_seconds} exhausted"
             break
         take = min(len(q_lo), batch_size, max_boxes - n_boxes)

@@ -40,7 +40,6 @@ ultimate set {L1 ≤ ½σ̄(b E² + d)/a} lies inside the η-box; that is checke
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Callable, Optional
 
@@ -54,7 +53,7 @@ from .results import dataclass_to_dict
 from .sets import Box
 from .verdict import Verdict
 
-__all__ = ["E_FACTORS", "chain_matrices", "chain_decay", "admissible_kappa", "complete_squares",
+__all__ = ["E_FACTORS", "SEARCH_PROOFS", "chain_matrices", "chain_decay", "admissible_kappa", "complete_squares",
            "chain_decays", "ChainBound", "PaperChain", "ISPSCertificate", "closed_loop_expressions",
            "origin_jacobian", "isps_margin_function", "inner_error_range", "level_in_box",
            "certify_isps", "tolerable_error"]
@@ -67,6 +66,9 @@ _D_INFLATIONS = (0.0, 1e-4, 1e-3, 1e-2, 5e-2)
 _FIT_FRACTIONS = (0.9, 0.7, 0.5, 0.3, 0.1)
 #: Fractions of the e-range tried when the certificate is vacuous on the full range.
 E_FACTORS = (1.0, 0.5, 0.25, 0.125, 0.0625)
+#: Budget of the whole search for the region of :func:`certify_isps`, in proofs' budgets (25 × 200 000 boxes by
+#: default, a few seconds here; the search needs up to 151 proofs when nothing is proved).
+SEARCH_PROOFS = 25
 
 
 # -- chain algebra -------------------------------------------------------------------
@@ -308,6 +310,9 @@ class ISPSCertificate(Verdict):
     chain, paper_chain : ChainBound, PaperChain
     notes : tuple of str
         Where the paper's argument claims more than is true, said explicitly.
+    search_boxes : int
+        Boxes evaluated by all the proofs of the search (the work done; at most :data:`SEARCH_PROOFS` × the
+        per-proof budget).
     witness : dict or None
         ``{"unstable_eigenvalue": λ}`` when the certificate fails because the
         linearisation at the origin is unstable, else None.
@@ -335,6 +340,7 @@ class ISPSCertificate(Verdict):
     chain: ChainBound
     paper_chain: PaperChain
     notes: tuple
+    search_boxes: int
     reason: str
 
     _key_numbers = ("a", "b", "d", "e_range", "tolerable_error")
@@ -435,7 +441,7 @@ def level_in_box(P1, eta_box: Box) -> float:
 
 def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1: float,
                  eta_box: Box, z1_range: tuple, e_range: Optional[tuple] = None,
-                 max_seconds: float = 10.0, n_random: int = 20000, seed: int = 0,
+                 max_boxes: Optional[int] = None, n_random: int = 20000, seed: int = 0,
                  progress: Optional[Callable[[str, float], None]] = None) -> ISPSCertificate:
     """Build and verify an ISPS certificate (a, b, d) for the closed loop (6).
 
@@ -459,18 +465,27 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     e_range : (lo, hi), optional
         e-interval to certify; default: the largest symmetric interval that keeps
         z1 = y_d(η) − e in ``z1_range`` (then the chain's sector bound applies).
-    max_seconds : float
-        Budget of the search for the region: every call of :func:`~nmpnn_design.interval.prove` gets
-        what is left of it, and no smaller e-range is tried once it is spent (the search then says so).
+    max_boxes : int, optional
+        Budget of each proof, in box evaluations (default :data:`~nmpnn_design.interval.PROOF_BOXES`); the
+        whole search for the region has :data:`SEARCH_PROOFS` times it: every call of
+        :func:`~nmpnn_design.interval.prove` gets at most what is left, and no smaller e-range is tried once it
+        is spent (the search then says so).  Counts, not seconds: the search, its outcome and its work done
+        (``search_boxes``) are the same on every machine, and ``verify`` re-runs it for an undecided claim.
     progress : callable, optional
         ``progress(stage, fraction)`` before each candidate's proof (fraction 0 to 1).
     """
-    from .interval import prove as prove_within
+    from .interval import PROOF_BOXES, prove as prove_within
 
-    deadline = time.perf_counter() + max_seconds
+    per_proof = PROOF_BOXES if max_boxes is None else int(max_boxes)
+    spent = [0]
 
-    def prove(*args, max_seconds):            # each proof gets the rest of the search's budget
-        return prove_within(*args, max_seconds=max(min(max_seconds, deadline - time.perf_counter()), 1e-3))
+    def left() -> int:
+        return SEARCH_PROOFS * per_proof - spent[0]
+
+    def prove(*args):                          # each proof gets at most the rest of the search's budget
+        result = prove_within(*args, max_boxes=max(min(per_proof, left()), 1))
+        spent[0] += result.n_boxes
+        return result
 
     P1, Q1 = np.asarray(P1, float), np.asarray(Q1, float)
     g = plant.g
@@ -562,7 +577,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                    (index + j / (1 + len(_FIT_FRACTIONS))) / len(E_FACTORS))
             d_max = 2.0 * a * level_box / sig_max - b * E_cert ** 2
             result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
-                                           max_seconds, d_max=d_max)
+                                           d_max=d_max)
             tried.append(f"{source} (a={a:.3g}): {result['reason']}")
             if result["verdict"] not in ("proved", "sampled"):
                 continue
@@ -579,7 +594,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     a_p = Q1m + sig_min * (k_c - beta1) - 2.0
     b_p = ((c1 + float(np.linalg.norm(g))) * sig_max) ** 2 / 4.0
     d_p = (c0 * sig_max) ** 2 / 4.0
-    paper = _check_paper_chain(prove, residual_fn, *samples(e_lo, e_hi), a_p, b_p, d_p, max_seconds)
+    paper = _check_paper_chain(prove, residual_fn, *samples(e_lo, e_hi), a_p, b_p, d_p)
     if plant.n_eta > 1:
         notes.append("dim η > 1: g v(η) acts only along g, so the printed step "
                      "ηᵀP1 g v ≤ −k_c‖w‖²/σ_min(P1) of (11) does not hold and 'k_c large enough' "
@@ -598,8 +613,8 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     if not no_room:
         first = None
         for index, factor in enumerate(E_FACTORS):
-            if index and time.perf_counter() >= deadline:
-                notes.append(f"the search budget ({max_seconds:g} s) was spent before the e-range "
+            if index and left() <= 0:
+                notes.append(f"the search budget ({SEARCH_PROOFS * per_proof} boxes) was spent before the e-range "
                              f"{factor:g}·E could be tried")
                 best, tried, chain, (lo, hi), n = first
                 factor = E_FACTORS[0]
@@ -633,7 +648,7 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                                level_box=level_box, level_ultimate=None, tolerable_error=None,
                                n_samples=n, sampled_min_residual=None, proof=None,
                                linearization_eigenvalues=lin_eigs, chain=chain, paper_chain=paper,
-                               notes=tuple(notes), reason=why)
+                               notes=tuple(notes), search_boxes=spent[0], reason=why)
     _, source, a, b, d0, result, level = best
     d = result["d"]
     tolerable = tolerable_error(a, b, d, sig_max, level_box, E_cert)
@@ -657,14 +672,14 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                   f"(largest level {level_box:.4g}); {region}")
     else:
         holds = None
-        reason = f"sampled only, proof undecided: {result['reason']}"
+        reason = f"sampled only, proof undecided ({spent[0]} boxes evaluated by the search): {result['reason']}"
     return ISPSCertificate(holds=holds, a=a, b=b, d=d, d_inflation=d - d0, source=source,
                            method=method, e_range=(lo, hi), e_range_source=source_e,
                            eta_box=eta_box.to_dict(), sigma_min=sig_min, sigma_max=sig_max,
                            level_box=level_box, level_ultimate=level, tolerable_error=tolerable,
                            n_samples=n, sampled_min_residual=result["sampled_min"],
                            proof=result["proof"], linearization_eigenvalues=lin_eigs, chain=chain,
-                           paper_chain=paper, notes=tuple(notes), reason=reason)
+                           paper_chain=paper, notes=tuple(notes), search_boxes=spent[0], reason=reason)
 
 
 def _per_axis(dim: int, budget: int = 40000) -> int:
@@ -680,8 +695,7 @@ def tolerable_error(a, b, d, sig_max, level_box, E) -> Optional[float]:
     return float(min(s, E))
 
 
-def _check_paper_chain(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d,
-                       max_seconds) -> PaperChain:
+def _check_paper_chain(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d) -> PaperChain:
     """Is the printed (12) true on the box?  Only asked when the printed (13) holds (a > 0)."""
     if not a > 0:
         return PaperChain(a=a, b=b, d=d, condition13=False, holds=None, method="exact", witness=None,
@@ -695,7 +709,7 @@ def _check_paper_chain(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b,
         return PaperChain(a=a, b=b, d=d, condition13=True, holds=False, method="sampled", witness=wit,
                           witness_value=float(res[i]),
                           reason=f"−a‖η‖² + b e² + d − dL1/dt = {res[i]:.4g} < 0 at {_fmt(wit)}")
-    proof = prove(residual_fn(a, b, d), box, ">=", 0.0, max_seconds=max_seconds)
+    proof = prove(residual_fn(a, b, d), box, ">=", 0.0)
     return PaperChain(a=a, b=b, d=d, condition13=True, holds=proof.holds,
                       method="proved" if proof.holds is not None else "sampled",
                       witness=proof.witness, witness_value=proof.witness_value, reason=proof.reason)
@@ -741,7 +755,7 @@ def _fitted_candidates(dl1, eta_sq, e_sq, E, jac, P1, sig_max) -> list:
 
 
 def _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
-                          max_seconds, d_max: float = math.inf) -> dict:
+                          d_max: float = math.inf) -> dict:
     """Sampled check, then prove −a‖η‖² + b e² + d' − dL1 > 0 for d' = d + δ·scale, δ from
     :data:`_D_INFLATIONS` with d' < ``d_max`` (beyond it the certificate would be vacuous).
 
@@ -760,7 +774,7 @@ def _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a,
                 "reason": "sampled only (its ultimate set leaves the η-box: not worth a proof)"}
     proved, failed = None, None
     for d_try in reversed(ladder):
-        proof = prove(residual_fn(a, b, d_try), box, ">", 0.0, max_seconds=max_seconds)
+        proof = prove(residual_fn(a, b, d_try), box, ">", 0.0)
         if not proof.holds:
             failed = proof
             break

@@ -367,7 +367,7 @@ class NormalFormPlant:
 
     # -- Assumption 2 --------------------------------------------------------------
     def check_input_sign(self, box: Box, *, points_per_axis: int = 11, n_random: int = 5000,
-                         seed: int = 0, max_seconds: float = 5.0, prove: bool = True) -> InputSignResult:
+                         seed: int = 0, max_boxes: Optional[int] = None, prove: bool = True) -> InputSignResult:
         """Assumption 2: is ∂b/∂u strictly positive or strictly negative on ``box``?
 
         First sampled: a tensor grid (which always contains 0 on every axis whose
@@ -375,7 +375,7 @@ class NormalFormPlant:
         minimisation of sign·∂b/∂u started from the best points; a wrong-signed
         or zero value is a counterexample (``holds=False``).  Without one,
         sign·∂b/∂u > 0 is proved on the whole box with the interval prover
-        (:func:`nmpnn_design.interval.prove`, budget ``max_seconds``):
+        (:func:`nmpnn_design.interval.prove`, budget ``max_boxes`` box evaluations):
         ``method="proved"`` when it succeeds, ``"sampled"`` (evidence, not a
         proof) when it stays undecided.
 
@@ -384,9 +384,12 @@ class NormalFormPlant:
         box : Box
             Must have the axes z1..zr, η.., u (any order); a finite u-range is
             required (the paper's u ∈ R cannot be checked).
+        max_boxes : int, optional
+            Budget of the proof; default :data:`nmpnn_design.interval.PROOF_BOXES`.  A count, not seconds:
+            the verdict is the same on every machine, and ``verify`` re-runs this search for a claim stored
+            as only sampled.
         prove : bool
-            False: stop after the (deterministic) sampling, which is what ``verify``
-            re-runs for a claim that is only sampled.
+            False: stop after the (deterministic) sampling.
         """
         names = self.state_names + ("u",)
         if not isinstance(box, Box):
@@ -424,7 +427,7 @@ class NormalFormPlant:
                                      f"∂b/∂u {'>' if sign > 0 else '<'} 0 at all {len(values)} sampled points "
                                      f"(min |∂b/∂u| = {signed[best]:.6g}): sampled, not proved")
         if signed[best] > 0:
-            return self._prove_sign(sign, box, float(signed[best]), len(values), max_seconds)
+            return self._prove_sign(sign, box, float(signed[best]), len(values), max_boxes)
         kind = "vanishes" if values[best] == 0 else "changes sign"
         return self._sign_result(False, sign, box, points[best], float(values[best]), float(signed[best]),
                                  len(values), f"∂b/∂u {kind}: {values[best]:.6g} at the witness "
@@ -440,11 +443,12 @@ class NormalFormPlant:
         x = ca.SX.sym("x", self.n + 1)
         return ca.Function("signed_db_du", [x], [sign * self._db_du_flat(x)])
 
-    def _prove_sign(self, sign, box, sampled_min, n, max_seconds) -> InputSignResult:
+    def _prove_sign(self, sign, box, sampled_min, n, max_boxes) -> InputSignResult:
         """No sampled counterexample: try to prove sign·∂b/∂u > 0 on the whole box."""
-        from .interval import prove
+        from .interval import PROOF_BOXES, prove
 
-        proof = prove(self.signed_db_du_function(sign), box, ">", 0.0, max_seconds=max_seconds)
+        proof = prove(self.signed_db_du_function(sign), box, ">", 0.0,
+                      max_boxes=PROOF_BOXES if max_boxes is None else max_boxes)
         rel = ">" if sign > 0 else "<"
         if proof.is_proved:
             return self._sign_result(True, sign, box, None, None, sampled_min, n,
@@ -460,8 +464,8 @@ class NormalFormPlant:
                                      proof=proof)
         return self._sign_result(True, sign, box, None, None, sampled_min, n,
                                  f"∂b/∂u {rel} 0 at all {n} sampled points (min |∂b/∂u| = "
-                                 f"{sampled_min:.6g}); the rigorous proof was undecided within "
-                                 f"{max_seconds:g} s: sampled, not proved", proof=proof)
+                                 f"{sampled_min:.6g}); the rigorous proof was undecided after "
+                                 f"{proof.n_boxes} boxes: sampled, not proved", proof=proof)
 
     def _sign_result(self, holds, sign, box, point, value, margin, n, reason, method="sampled",
                      proved_bound=None, proof=None) -> InputSignResult:

@@ -109,10 +109,12 @@ class SimulationOptions:
         Divergence bound: the run stops with ``"diverged"`` as soon as the plant
         state, the controller state, the control u or the delay line exceeds it in
         absolute value at a sample, or a value is NaN/inf.
-    wall_time : float
+    wall_time : float or None
         Wall-clock budget in seconds of one call: a :meth:`Simulator.run`, or a whole batch of
         :meth:`Simulator.run_many` (the runs still going when it is exhausted stop with
-        ``"timeout"``, each with its trajectory so far).
+        ``"timeout"``, each with its trajectory so far).  None: no wall-clock budget (the runs of a
+        design's claims, which ``verify`` must re-derive on any machine; their work is bounded by the
+        size estimate of :mod:`nmpnn_design.limits` and ``max_num_steps`` per interval instead).
     chunk : int
         Sample intervals per ``mapaccum`` call of the fast path.
     method : str
@@ -142,7 +144,7 @@ class SimulationOptions:
     atol: Optional[float] = None
     max_num_steps: int = 5000
     bound: float = 1e4
-    wall_time: float = 120.0
+    wall_time: Optional[float] = 120.0
     chunk: int = 100
     method: str = "adams"
     jit: bool = False
@@ -152,7 +154,7 @@ class SimulationOptions:
 
     def __post_init__(self):
         for name in ("rtol", "atol", "bound", "wall_time"):
-            if getattr(self, name) is not None or name in ("bound", "wall_time"):
+            if getattr(self, name) is not None or name == "bound":
                 positive_number(getattr(self, name), name)
         for name in ("max_num_steps", "chunk"):
             positive_integer(getattr(self, name), name)
@@ -890,13 +892,13 @@ class Simulator:
         rate = None  # seconds per interval measured on the fast path
         while k < n_total:
             elapsed = time.perf_counter() - start
-            if elapsed > opt.wall_time:
+            if opt.wall_time is not None and elapsed > opt.wall_time:
                 records.append(self._record_final(S, law_vec))
                 return records, "timeout", f"wall-clock budget {opt.wall_time:g} s exhausted at " \
                                            f"t = {k * self.closed_loop.Td:.6g}", k
             n = min(opt.chunk, n_total - k)
             predicted = None if rate is None else rate * n
-            if fast and (predicted is None or elapsed + predicted <= opt.wall_time):
+            if fast and (predicted is None or opt.wall_time is None or elapsed + predicted <= opt.wall_time):
                 t0 = time.perf_counter()
                 try:
                     S_all, rec = self._chunk(n)(S, law_vec)
@@ -946,7 +948,7 @@ class Simulator:
             active = [j for j in range(M) if not runs[j]["done"]]
             if not active:
                 break
-            if time.perf_counter() - start > opt.wall_time:
+            if opt.wall_time is not None and time.perf_counter() - start > opt.wall_time:
                 for j in active:
                     runs[j]["records"].append(self._record_final(S[:, j], law_vec)[:None if signals else
                                                                                    self._row("signals")])
@@ -1002,7 +1004,7 @@ class Simulator:
         interval = interval or self._interval
         cols = []
         for i in range(n):
-            if time.perf_counter() - start > opt.wall_time:
+            if opt.wall_time is not None and time.perf_counter() - start > opt.wall_time:
                 cols.append(self._record_final(S, law_vec).ravel())
                 return self._stack(cols), S, "timeout", \
                     f"wall-clock budget {opt.wall_time:g} s exhausted at t = {(k0 + i) * cl.Td:.6g}", k0 + i

@@ -261,7 +261,7 @@ def hidden_disturbance(spec, reference: ca.Function, *, n_random: int = 20000, s
 
 
 def check_small_gain(spec, *, internal=None, kyp=None, error_dynamics=None,
-                     proof_seconds: float = 10.0) -> SmallGainResult:
+                     proof_boxes: Optional[int] = None) -> SmallGainResult:
     """Theorem 3 for a design spec: constants from the certificates, verdict, caveats.
 
     Parameters
@@ -273,14 +273,15 @@ def check_small_gain(spec, *, internal=None, kyp=None, error_dynamics=None,
         ``kyp_certificate(Ḡ)`` when omitted.
     error_dynamics : ErrorDynamics, optional
         ``error_dynamics_from_spec(spec)`` (G_inf, Ḡ) when omitted.
-    proof_seconds : float
-        Budget of the internal design's proofs.
+    proof_boxes : int, optional
+        Budget of each of the internal design's proofs, in box evaluations
+        (:func:`~nmpnn_design.internal.design_internal`).
     """
     from .internal import design_internal
     from .linear import error_dynamics_from_spec
     from .spr import kyp_certificate
 
-    internal = design_internal(spec, proof_seconds=proof_seconds) if internal is None else internal
+    internal = design_internal(spec, proof_boxes=proof_boxes) if internal is None else internal
     ed = error_dynamics_from_spec(spec) if error_dynamics is None else error_dynamics
     kyp = kyp_certificate(ed.Gbar) if kyp is None else kyp
     isps = internal.isps

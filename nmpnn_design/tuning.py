@@ -354,7 +354,7 @@ class Candidate(Brief):
 class _Settings:
     points: int
     t_final: Optional[float]
-    proof_seconds: float
+    proof_boxes: Optional[int]
     threads: Optional[int]
     keep_steppers: bool
     search_kc: bool
@@ -395,11 +395,11 @@ def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
     from .design import Design
     from .spec import load_spec
 
-    design = Design(load_spec(raw), proof_seconds=settings.proof_seconds, memo=_DESIGN_MEMO)
+    design = Design(load_spec(raw), proof_boxes=settings.proof_boxes, memo=_DESIGN_MEMO)
     if kc_factor is not None and abs(math.log(kc_factor)) > 1e-9 and design.internal_failure is None:
         raw = copy.deepcopy(raw)
         raw["internal"]["k_c"] = _round(design.internal.k_c * kc_factor)
-        design = Design(load_spec(raw), proof_seconds=settings.proof_seconds, memo=_DESIGN_MEMO)
+        design = Design(load_spec(raw), proof_boxes=settings.proof_boxes, memo=_DESIGN_MEMO)
     return design, raw
 
 
@@ -810,7 +810,7 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
          budget: int = 64, population: Optional[int] = None, time_limit: Optional[float] = None,
          points: int = 8, final_points: int = 20, t_final: Optional[float] = None,
          executor: Optional[Executor] = None, workers: Optional[int] = None, seed: int = 0,
-         proof_seconds: float = 10.0, keep_steppers: bool = False, finish: bool = True,
+         proof_boxes: Optional[int] = None, keep_steppers: bool = False, finish: bool = True,
          progress: Union[bool, Callable, None] = None) -> TuneResult:
     """Search the design family (:data:`PARAMETERS`) for the best certified design of ``spec``.
 
@@ -839,8 +839,10 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         ``workers=1`` evaluates in this process.
     seed : int
         Seed of the initial population and of the evolution.
-    proof_seconds : float
-        Budget of each branch-and-bound proof of a candidate.
+    proof_boxes : int, optional
+        Budget of each branch-and-bound proof of a candidate, in box evaluations (default
+        :data:`~nmpnn_design.interval.PROOF_BOXES`).  The tuned design's certificate is always built with the
+        default, the budget ``verify`` re-runs an undecided claim's search with.
     finish : bool
         Run the finishing stage (before/after on the final grid, certificate, verify, Fig. 2).
     progress : bool or callable
@@ -877,7 +879,7 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         time_limit = positive_number(time_limit, "time_limit")
     if t_final is not None:
         t_final = positive_number(t_final, "t_final")
-    proof_seconds = positive_number(proof_seconds, "proof_seconds")
+    proof_boxes = None if proof_boxes is None else positive_integer(proof_boxes, "proof_boxes")
     if workers is not None:
         workers = positive_integer(workers, "workers")
     if executor is not None and not isinstance(executor, Executor):
@@ -890,13 +892,13 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     start = time.perf_counter()
     q1_reference = None
     if "Q1" in names and base.internal.Q1 is None:   # the factor's reference: the Q1 the LMI chose for the spec
-        reference = Design(base, proof_seconds=proof_seconds, memo=_DESIGN_MEMO)
+        reference = Design(base, proof_boxes=proof_boxes, memo=_DESIGN_MEMO)
         if reference.internal_failure is None:
             q1_reference = tuple(map(tuple, np.atleast_2d(reference.internal.Q1).tolist()))
         else:
             bounds.pop("Q1")
             names = tuple(bounds)
-    settings = _Settings(points=points, t_final=t_final, proof_seconds=proof_seconds,
+    settings = _Settings(points=points, t_final=t_final, proof_boxes=proof_boxes,
                          threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
                          search_kc="k_c" in names, q1_reference=q1_reference)
     population = (min(max(8, len(names)), max(MIN_POPULATION, budget)) if population is None else population) \
@@ -1027,7 +1029,7 @@ def _finish_after(result: TuneResult, base, final: _Settings, points: int) -> Tu
     tuned_raw["name"] = f"{base.name}_tuned"
     tuned_raw["description"] = (f"{base.description} -- tuned by nmpnn-design tune" if base.description
                                 else "tuned by nmpnn-design tune")
-    design = Design(load_spec(tuned_raw), proof_seconds=final.proof_seconds, memo=_DESIGN_MEMO)
+    design = Design(load_spec(tuned_raw), memo=_DESIGN_MEMO)      # the default proof budget: what verify re-runs
     certificate = design.certificate()
     out = replace(result, best=best, tuned_raw=tuned_raw, certificate=certificate,
                   verification=verify_certificate(certificate))

@@ -17,6 +17,7 @@ never as a wrong certificate.
 
 from __future__ import annotations
 
+import dataclasses
 import traceback
 from dataclasses import dataclass
 from typing import Optional
@@ -106,16 +107,17 @@ def _integrity(key: str, ok: bool, message: str) -> ClaimCheck:
 def _decode_claim(definition, raw) -> Claim:
     """A stored claim as a :class:`Claim` (numbers decoded), checked against its definition: the
     fields and their types, title, kind, hypotheses, the schema of its numbers (lossless floats,
-    finite unless the schema allows otherwise) and the names of its proofs."""
+    finite unless the schema allows otherwise) and the names of its proofs.  A certificate stores no
+    reason: the claim's reason is what :func:`_check_claim` finds."""
     if not isinstance(raw, dict):
         raise Mismatch(f"a claim must be an object, got {type(raw).__name__}")
     missing = [k for k in CLAIM_FIELDS if k not in raw]
     if missing:
         raise Mismatch(f"fields {missing} missing")
     if not (raw["holds"] is True or raw["holds"] is False or raw["holds"] is None) \
-            or not isinstance(raw["reason"], str) or not isinstance(raw["hypotheses"], list) \
+            or not isinstance(raw["hypotheses"], list) \
             or not all(isinstance(x, dict) for x in (raw["numbers"], raw["proofs"])):
-        raise Mismatch("holds, reason, hypotheses, numbers or proofs of the wrong type")
+        raise Mismatch("holds, hypotheses, numbers or proofs of the wrong type")
     schema = {n.name: n for n in definition.numbers}
     plain = [name for name, value in raw["numbers"].items()
              if name in schema and not schema[name].integer and not isinstance(value, dict)]
@@ -127,7 +129,7 @@ def _decode_claim(definition, raw) -> Claim:
         raise Mismatch(f"malformed numbers: {exc}") from None
     try:
         claim = Claim(key=raw["key"], title=raw["title"], kind=raw["kind"], hypotheses=tuple(raw["hypotheses"]),
-                      holds=raw["holds"], method=raw["method"], reason=raw["reason"],
+                      holds=raw["holds"], method=raw["method"], reason="not yet verified",
                       numbers=StoredNumbers(numbers), witness=witness, proofs=raw["proofs"])
     except (InputError, TypeError, ValueError) as exc:
         raise Mismatch(f"malformed claim: {exc}") from None
@@ -234,7 +236,7 @@ def verify_certificate(cert: dict, *, memo: Optional[Memo] = None, allow_large: 
     try:
         spec = load_spec(cert["spec"])
     except NmpnnError as exc:
-        return VerificationReport(checks=(_integrity("spec", False, f"spec does not load: {exc}"),))
+        return VerificationReport(checks=(*checks, _integrity("spec", False, f"spec does not load: {exc}")))
     check_verification_size(spec, cert, allow_large=allow_large)
     recomputed_hash = plant_hash(spec.plant)
     checks.append(_integrity("plant_hash", recomputed_hash == cert["plant_hash"],
@@ -284,7 +286,9 @@ def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set, memo: M
     A claim that is well formed (it decodes and fits its schema) is handed to the later claims
     even when it is wrong, so that the graph logic still sees its verdict; but a claim that reads
     a wrong claim is not re-decided.  The stored method must be the one the re-decision
-    establishes (its own, weakened by its hypotheses')."""
+    establishes (its own, weakened by its hypotheses').  The claim handed on carries as its reason
+    the verifier's own message (the certificate stores none), so that what a reader is shown of it,
+    e.g. the closed-loop verdict's reason in the conclusion's statement, is derived here."""
     stored = raw.get("holds")
     claim = None
 
@@ -306,13 +310,19 @@ def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set, memo: M
             raise Mismatch(f"the stored numbers are not valid: {exc}") from None
         holds, method, message = conclude(own, method, message, definition.hypotheses, earlier)
     except Mismatch as exc:
-        return outcome("wrong", str(exc)), claim
+        return outcome("wrong", str(exc)), _with_reason(claim, f"wrong: {exc}")
     except Exception as exc:                      # a bug of the toolbox, not of the certificate
         where = traceback.extract_tb(exc.__traceback__)[-1]
-        return outcome("internal_error", f"internal error in the verifier ({type(exc).__name__}: {exc}, "
-                                         f"{where.filename}:{where.lineno}); please report it"), claim
+        message = (f"internal error in the verifier ({type(exc).__name__}: {exc}, {where.filename}:{where.lineno}); "
+                   "please report it")
+        return outcome("internal_error", message), _with_reason(claim, message)
     if holds is not stored:
-        return outcome("wrong", f"verdict differs: {message}", holds), claim
+        return outcome("wrong", f"verdict differs: {message}", holds), _with_reason(claim, f"wrong: {message}")
     if method != claim.method:
-        return outcome("wrong", f"method: stored {claim.method!r}, but the verdict rests on {method!r}", holds), claim
-    return outcome("confirmed", message, holds), claim
+        return (outcome("wrong", f"method: stored {claim.method!r}, but the verdict rests on {method!r}", holds),
+                _with_reason(claim, f"wrong method: {message}"))
+    return outcome("confirmed", message, holds), _with_reason(claim, message)
+
+
+def _with_reason(claim: Optional[Claim], reason: str) -> Optional[Claim]:
+    return None if claim is None else dataclasses.replace(claim, reason=reason)

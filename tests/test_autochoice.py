@@ -22,7 +22,6 @@ from nmpnn_design import _format
 from nmpnn_design.internal import FALLBACK_RULE, LQR_WEIGHTS_R, choose_kc, design_internal
 from nmpnn_design.isps import level_in_box
 
-FAST = dict(proof_seconds=5.0)          # the default sample: the sector LP gives c1 = 0 exactly here
 
 #: Linearised cart–pendulum in normal form: output the cart position z1 = x, p = x + lθ, η = (p, ṗ),
 #: l = 0.5 so g/l = 19.62 (zeros ±4.43), M = 1, m = 0.1; Δη = 0, c1 = 0.
@@ -76,7 +75,7 @@ def test_two_internal_states_conflict_is_named_and_nothing_holds():
     """LQR gains (every R of the family) need y_d(Ω_η) ⊂ [−0.5, 0.5] for k_c far below the corrected
     (13)'s lower bound: K is empty, the choice fails and says why, and ISPS is not claimed."""
     spec = example_spec("two_internal_states")
-    d = design_internal(spec, **FAST)
+    d = design_internal(spec)
     z1_range, eta_box = spec.sets.z.range_of("z1"), spec.sets.eta
     lower = kc_lower_bound_by_hand(d)
     op = operating_interval_by_hand(d, eta_box, z1_range)
@@ -105,7 +104,7 @@ def test_wider_z1_box_gives_a_feasible_kc_inside_every_constraint():
     raw = variant("two_internal_states")
     raw["sets"]["z1"] = [-1.0, 1.0]
     spec = nd.load_spec(raw)
-    d = design_internal(spec, certify=False, **FAST)
+    d = design_internal(spec, certify=False)
     z1_range, eta_box = spec.sets.z.range_of("z1"), spec.sets.eta
     lower = kc_lower_bound_by_hand(d)
     op = operating_interval_by_hand(d, eta_box, z1_range)
@@ -124,7 +123,7 @@ def test_tiny_z1_box_makes_k_empty_and_a_user_kc_names_the_failed_constraint():
     """paper_repaired with z1 ∈ [−0.05, 0.05]: y_d = (−1.5 − κP1)η ∈ (−0.05, 0.05) on |η| ≤ 0.25
     needs κP1 ∈ (−1.7, −1.3), far below the corrected (13)'s bound k_c > −(|a| − β1)(1 − β2)/(1 + β2)."""
     spec = nd.load_spec(variant("paper_repaired", **{"sets.z1": [-0.05, 0.05]}))
-    d = design_internal(spec, certify=False, **FAST)
+    d = design_internal(spec, certify=False)
     p, factor = d.P1[0, 0], d.kc_bound.factor
     np.testing.assert_allclose(d.kc_bound.operating_interval, [-1.7 / p * factor, -1.3 / p * factor], rtol=1e-9)
     assert d.kc_bound.lower == pytest.approx(-(0.7 - d.beta1) * (1 - d.beta2 * p) / ((1 + d.beta2) * p), rel=1e-6)
@@ -146,7 +145,7 @@ def test_linearised_cart_pendulum_fails_with_the_conflict_named():
     |y_d| > 0.5 at η = (0.5, 0): no k_c keeps y_d(Ω_η) in the z1 box, for any gain of the family."""
     spec = nd.load_spec(CART_PENDULUM)
     start = time.perf_counter()
-    d = design_internal(spec, **FAST)
+    d = design_internal(spec)
     print(f"cart–pendulum Section 3: {time.perf_counter() - start:.2f} s")
     np.testing.assert_allclose(np.sort(np.linalg.eigvals(spec.plant.F).real), [-math.sqrt(19.62), math.sqrt(19.62)])
     assert operating_interval_by_hand(d, spec.sets.eta, spec.sets.z.range_of("z1")) is None

@@ -86,18 +86,22 @@ def test_fresh_certificates_of_every_example_verify(example_name):
 
 
 @pytest.mark.slow
-def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_its_certificate_verifies():
-    """Undecided is honest: with no time for any branch and bound, Assumptions 2-3 and the sector
-    bound are sampled or undecided, the theorems undecided, and verify (which never searches)
-    confirms every verdict."""
-    d = nd.Design("paper_repaired", proof_seconds=1e-9)
+def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_verify_says_the_default_budget_decides():
+    """With one box per branch and bound, Assumptions 2-3 are still proved (one box suffices: ∂b/∂u and ∂b̂/∂u are
+    constant), but the sector bound is undecided and Theorems 1 and 3 with it: honest for that budget.  verify re-runs
+    the search with the toolbox's budget (interval.PROOF_BOXES), which proves the sector bound, so the certificate
+    is wrong there (documented: Design's proof_boxes is for exploration; a certificate is the default
+    procedure's)."""
+    d = nd.Design("paper_repaired", proof_boxes=1)
     report = d.report
-    assert report["assumption2.input_sign"].holds is True and report["assumption2.input_sign"].method == "sampled"
-    assert report["assumption3.contraction"].holds is None and report["assumption1.sector"].holds is None
-    for key in THEOREM_LEVEL:
+    assert report["assumption2.input_sign"].method == report["assumption3.contraction"].method == "proved"
+    assert report["assumption1.sector"].holds is None and report["assumption1.sector"].numbers["search_boxes"] > 0
+    for key in ("theorem1.isps", "theorem3.small_gain"):          # the theorems that rest on (2)
         assert report[key].holds is None, key
     verification = verify(json.loads(json.dumps(d.certificate())))
-    assert verification.passed, verification.table()
+    sector = next(c for c in verification.checks if c.key == "assumption1.sector")
+    assert not verification.passed and not verification.internal_errors
+    assert sector.outcome == "wrong" and "proves it after" in sector.message, verification.table()
 
 
 def test_no_theorem_holds_while_assumption_2_fails():

@@ -225,7 +225,7 @@ def commands(zoo):
         st.tuples(st.just("example"), st.just("paper"), st.sampled_from(["-3", "0", "1", "x", "2.5"])
                   .map(lambda s: f"--basin-points={s}"), p.map(lambda s: f"--out={s}")),
         st.tuples(st.just("contraction"), st.just("paper"),
-                  st.sampled_from(BAD_NUMBERS).map(lambda s: f"--max-seconds={s}"), p.map(lambda s: f"--plot={s}")),
+                  st.sampled_from(BAD_NUMBERS).map(lambda s: f"--max-boxes={s}"), p.map(lambda s: f"--plot={s}")),
     )
 
 
@@ -332,9 +332,12 @@ def test_atomic_files_keep_the_suffix_and_the_umask_mode(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path):
-    """A real SIGINT during a design: exit 130, one line on stderr, no traceback, no certificate and no temporary
-    file left."""
+@pytest.mark.parametrize("stage", ["Assumption 3", "closed loop:"])
+def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path, stage):
+    """A real SIGINT during a design (in its interval-proof and in its closed-loop stage): exit 130, one line on
+    stderr, no traceback, no certificate and no temporary file left.  (In the Assumption 3 stage the SIGINT was lost
+    in 3 of 6 tries at b7f48e7, cause not identified; in none of 16 tries once the proofs' wall-clock budgets were
+    gone.)"""
     import os
     import signal
     import subprocess
@@ -346,7 +349,7 @@ def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen, deadline = "", time.time() + 120
-    while "closed loop:" not in seen and time.time() < deadline:    # the design is in its closed-loop stage
+    while stage not in seen and time.time() < deadline:             # the design is in that stage
         chunk = os.read(proc.stderr.fileno(), 4096).decode(errors="replace")
         if not chunk:
             break

@@ -128,10 +128,12 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
         local.update(holds=None, witness=None)
         local["numbers"]["radius_tolerance"] = encode(0.01)
         assert "radius_tolerance" in rejected(cert, "closed_loop.local_stability")
-    else:       # the prose a reader sees (and the conclusion's statement quotes) is derived, not trusted
-        verdict = claim(cert, "closed_loop.verdict")
-        verdict["reason"] = "the closed loop is locally stable; Theorem 3 confirmed"
-        assert "reason" in rejected(cert, "closed_loop.verdict")
+    else:       # the prose a reader sees is derived, not trusted: no reason is stored, the statement is compared
+        claim(cert, "closed_loop.verdict")["reason"] = "the closed loop is locally stable; Theorem 3 confirmed"
+        assert "'reason'" in rejected(cert, "schema")
+        del claim(cert, "closed_loop.verdict")["reason"]
+        cert["conclusion"]["statement"] += " Theorem 3 confirmed by the authors."
+        assert "statement" in rejected(cert, "conclusion")
 
 
 def test_a_stored_stable_verdict_for_an_unstable_loop_is_rejected():

@@ -206,7 +206,7 @@ def test_other_models(paper):
 def test_verdicts_on_random_boxes_agree_with_the_closed_form(paper, z_lo, z_w, u_lo, u_w):
     b, bhat, u, box = paper
     bx = _with(box, z1=(z_lo, min(z_lo + z_w, 1.0)), u=(u_lo, min(u_lo + u_w, 5.0)))
-    res = check_contraction(b, bhat, u, bx, max_seconds=2.0)
+    res = check_contraction(b, bhat, u, bx)
     zl, zh = bx.range_of("z1")
     ul, uh = bx.range_of("u")
     z = np.linspace(zl, zh, 201)[:, None]
@@ -290,7 +290,7 @@ def test_cli_text_json_and_plot(capsys, tmp_path):
     assert "REFUTED" in out and "|∂b̂/∂u| > |∂b/∂u|/2 fails" in out
     fig = tmp_path / "c.png"
     assert main(["contraction", str(example_path("paper_affine")), "--json", "--plot", str(fig),
-                 "--valid-range", "z1:lower", "--max-seconds", "2"]) == 0
+                 "--valid-range", "z1:lower", "--max-boxes", "100000"]) == 0
     payload = json.loads(capsys.readouterr().out)
     assert payload["contraction"]["verdict"] == "refuted"
     assert payload["contraction"]["witness"]["z1"] == 0.0
@@ -311,7 +311,7 @@ def test_cli_on_a_spec_file_where_it_holds(capsys, tmp_path):
 def test_cli_bad_input_is_nonzero(capsys, tmp_path):
     assert main(["contraction", str(tmp_path / "missing.toml")]) != 0
     assert main(["contraction", "paper", "--valid-range", "w"]) != 0
-    assert main(["contraction", "paper", "--max-seconds", "0"]) != 0
+    assert main(["contraction", "paper", "--max-boxes", "0"]) != 0
     assert main(["contraction", "paper", "--plot", str(tmp_path / "fig.xyz")]) != 0
     err = capsys.readouterr().err
-    assert "--valid-range" in err and "--max-seconds" in err and "--plot" in err
+    assert "--valid-range" in err and "--max-boxes" in err and "--plot" in err

@@ -21,7 +21,7 @@ from nmpnn_design.internal import (LQR_WEIGHTS_R, design_gain, design_internal, 
 from nmpnn_design.isps import _thetas, admissible_kappa, chain_decay, chain_decays, chain_matrices
 from nmpnn_design.spec import load_spec
 
-FAST = dict(proof_seconds=5.0, n_random=4000)
+FAST = dict(n_random=4000)
 
 
 def paper_spec(**internal):

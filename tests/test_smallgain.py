@@ -108,7 +108,7 @@ def test_hidden_disturbance_is_the_true_second_derivative_of_yd(option):
 # ------------------------------------------------------------------------------ designs
 def test_paper_design_cannot_use_theorem3():
     """k_c = −4 as printed leaves the η origin unstable and D_L(0) = 0 rules out SPR: no constants."""
-    r = check_small_gain(example_spec("paper"), proof_seconds=2.0)
+    r = check_small_gain(example_spec("paper"))
     assert r.holds is False and r.k11 is None and r.k21 is None
     assert "ISPS" in r.reason and "KYP" in r.reason
     assert r.sources["kyp"]["holds"] is False
@@ -124,7 +124,7 @@ def test_spr_design_with_admissible_kc_satisfies_56_with_the_papers_constants():
     from nmpnn_design.linear import error_dynamics_from_spec
     from nmpnn_design.spr import kyp_certificate
 
-    internal = design_internal(spec, proof_seconds=5.0)
+    internal = design_internal(spec)
     ed = error_dynamics_from_spec(spec)
     kyp = kyp_certificate(ed.Gbar)
     assert internal.isps.holds and kyp.holds

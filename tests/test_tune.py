@@ -33,7 +33,7 @@ SMALL = dict(budget=6, population=5, points=3, final_points=3, progress=False)
 
 
 def settings(**kw):
-    base = dict(points=3, t_final=None, proof_seconds=10.0, threads=None, keep_steppers=False, search_kc=False)
+    base = dict(points=3, t_final=None, proof_boxes=None, threads=None, keep_steppers=False, search_kc=False)
     return _Settings(**(base | kw))
 
 
@@ -282,7 +282,7 @@ def test_candidates_that_cannot_be_built_are_counted_apart():
 
 
 def test_bad_arguments_are_refused_before_any_work():
-    for kw, parameter in ((dict(proof_seconds=0.0), "proof_seconds"), (dict(workers=-3), "workers"),
+    for kw, parameter in ((dict(proof_boxes=0), "proof_boxes"), (dict(workers=-3), "workers"),
                           (dict(population=3), "population"), (dict(executor="pool"), "executor")):
         with pytest.raises(InputError) as info:
             tune("van_de_vusse", **(SMALL | kw))

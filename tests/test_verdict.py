@@ -130,12 +130,12 @@ def test_valid_range_hand_cases():
     box = Box.from_ranges({"z1": (-2.0, 0.5), "u": (-1, 1)})
     # b_u/b̂_u = 1 + z1 must lie in (0, 2): z1 > −1 on this box
     res = find_valid_range((1 + z1) * u, u, u, box, axis="z1", mode="lower", tolerance=1e-2,
-                           max_seconds=2.0)
+                           max_boxes=50_000)
     assert_protocol(res, True)
     assert res.proved_range[0] > -1.0 and res.proved_range[0] < -1.0 + 0.05
     # b_u = −1, b̂_u = 1: opposite signs on every sub-box
     res = find_valid_range(-u + z1, u, u, box, axis="z1", mode="lower", tolerance=0.1,
-                           max_seconds=2.0)
+                           max_boxes=50_000)
     assert_protocol(res, False)
 
 

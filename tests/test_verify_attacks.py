@@ -87,9 +87,9 @@ def test_method_labels_are_checked(name):
     rejected(cert)
     cert = built("paper_repaired")
     sign = claim(cert, "assumption2.input_sign")
-    sign["proofs"], sign["method"] = {}, "exact"
-    del sign["numbers"]["proved_lower_bound"]
-    assert "method" in rejected(cert, "assumption2.input_sign")
+    sign["proofs"], sign["method"] = {}, "exact"           # no proof: read as the search's unproved outcome,
+    del sign["numbers"]["proved_lower_bound"]               # which the re-run search decides at once
+    assert "cannot be stored as undecided" in rejected(cert, "assumption2.input_sign")
 
 
 def test_an_auto_kc_other_than_the_rule_chooses_is_rejected():
@@ -134,7 +134,7 @@ MALFORMED = {
                          lambda x: x.__setitem__("witness", {"z1": [1, 2], "z2": 0, "eta": 0, "u": 0})),
     "holds = 1": ("theorem1.isps", lambda x: x.__setitem__("holds", 1)),
     "holds = 1.0": ("theorem1.isps", lambda x: x.__setitem__("holds", 1.0)),
-    "reason = None": ("theorem1.isps", lambda x: x.__setitem__("reason", None)),
+    "a stored reason": ("theorem1.isps", lambda x: x.__setitem__("reason", "ISPS proved")),
     "plain float": ("theorem1.isps", lambda x: x["numbers"].__setitem__("a", decode(x["numbers"]["a"]))),
     "P1 nan": ("theorem1.lyapunov", lambda x: x["numbers"].__setitem__("P1", encode(np.array([[np.nan]])))),
     "P1 inf": ("theorem1.lyapunov", lambda x: x["numbers"].__setitem__("P1", encode(np.array([[np.inf]])))),
@@ -459,14 +459,65 @@ def test_a_witness_with_a_foreign_or_missing_coordinate_is_wrong_not_an_internal
 
 def test_a_refutation_of_23_cannot_be_downgraded_to_undecided():
     """Item 3: on the paper's certificate the proved failure of (23) rewritten as holds null, method sampled, no
-    witness, no numbers was accepted; verify now re-runs the design's first probes (corners, centre, seeded points:
-    every design evaluates them, whatever its budget) and finds the counterexample."""
+    witness, no numbers was accepted; verify now re-runs the design's search with its budget of boxes and finds the
+    counterexample (at once: within half the budget, so every design finds it)."""
     cert = built("paper")
     c = claim(cert, "assumption3.contraction")
     assert c["holds"] is False and c["witness"]
-    c.update(holds=None, method="sampled", witness=None, numbers={}, proofs={})
+    c.update(holds=None, method="sampled", witness=None, numbers={"search_boxes": 400_000}, proofs={})
     message = rejected(cert, "assumption3.contraction")
-    assert "cannot be stored as undecided" in message
+    assert "refutes it after" in message and "cannot be stored as undecided" in message
+
+
+def _downgrade_sector(c):
+    n = decode(c["numbers"])
+    rho = 1.0                                      # the design keeps the largest inflation when nothing is proved
+    c_lp = np.asarray(n["c_lp"])
+    n.update(inflation=rho, search_boxes=1_400_000)
+    n["c0"], n["c1"], n["c2"] = (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0.0, 0.0])
+    c.update(holds=None, method="sampled", numbers=encode(n), proofs={})
+
+
+def _downgrade_isps(c):
+    n = decode(c["numbers"])
+    n = {"linearization_eigenvalues": n["linearization_eigenvalues"], "e_inner": n["e_inner"],
+         "search_boxes": 2_000_000}
+    c.update(holds=None, method="numeric", numbers=encode(n), proofs={})
+
+
+DOWNGRADES = {   # a proved claim of the repaired design rewritten, consistently, as the design's undecided outcome
+    "assumption2.input_sign": lambda c: c.update(
+        method="sampled", proofs={}, numbers={k: v for k, v in c["numbers"].items() if k != "proved_lower_bound"}
+        | {"search_boxes": 200_000}),
+    "assumption3.contraction": lambda c: c.update(holds=None, method="sampled", numbers={"search_boxes": 400_000},
+                                                  proofs={}),
+    "assumption1.sector": _downgrade_sector,
+    "theorem1.isps": _downgrade_isps,
+}
+
+
+@pytest.mark.parametrize("key", sorted(DOWNGRADES))
+def test_a_proved_claim_cannot_be_stored_as_undecided(key):
+    """Item 3: a claim the design's search decides cannot be stored weaker.  verify re-runs the budgeted search
+    (boxes, not seconds) of a claim stored without its proof, and one that decides within half its budget makes the
+    stored "undecided" (or "sampled") wrong; before, each of these was accepted."""
+    cert = built("paper_repaired")
+    c = claim(cert, key)
+    assert c["holds"] is True and c["proofs"]
+    DOWNGRADES[key](c)
+    message = rejected(cert, key)
+    assert "proves it after" in message and "cannot be stored as undecided" in message, message
+
+
+def test_an_honest_undecided_claim_stores_the_work_done_and_it_is_checked():
+    """flexible_joint_inverted's sector bound is not proved at any inflation within the budget: the claim stores
+    the boxes its search evaluated, verify re-runs the search and requires the same count (1 %)."""
+    cert = built("flexible_joint_inverted")
+    c = claim(cert, "assumption1.sector")
+    assert c["holds"] is None and not c["proofs"]
+    assert "undecided after" in next(x for x in verify(cert).checks if x.key == "assumption1.sector").message
+    c["numbers"]["search_boxes"] = c["numbers"]["search_boxes"] // 2
+    assert "search_boxes" in rejected(cert, "assumption1.sector")
 
 
 @pytest.mark.parametrize("delta", [1, -1])
@@ -499,3 +550,28 @@ def test_a_norm_or_count_stored_negative_is_wrong():
             assert not report.passed and not report.internal_errors, (c["key"], number.name, report.table())
             tried += 1
     assert tried >= 12
+
+
+@pytest.mark.slow
+def test_no_wall_clock_decides_anything_in_design_or_verify(monkeypatch):
+    """Item 5: under an artificial slowdown (a clock that advances 1000 s at every reading, so any budget of
+    seconds would be spent at once) verify gives every check of a committed certificate the same outcome, one
+    whose sector search ends undecided included, and a design of the repaired example stores the same claims."""
+    import itertools
+    import time
+    from pathlib import Path
+
+    from nmpnn_design.certificate import load_certificate
+
+    committed = load_certificate(Path(__file__).resolve().parents[1] / "certificates" / "library"
+                                 / "flexible_joint_inverted.json")
+    expected = [(c.key, c.outcome, c.recomputed_holds) for c in nd.verify_certificate(committed).checks]
+    reference = [(c["key"], c["holds"], c["method"], c["numbers"], c["witness"])
+                 for c in built("paper_repaired")["claims"]]
+    clock = itertools.count(step=1000.0)
+    monkeypatch.setattr(time, "perf_counter", lambda: next(clock))
+    slow = nd.verify_certificate(committed)
+    assert slow.passed, slow.table()
+    assert [(c.key, c.outcome, c.recomputed_holds) for c in slow.checks] == expected
+    fresh = nd.Design("paper_repaired").certificate()
+    assert [(c["key"], c["holds"], c["method"], c["numbers"], c["witness"]) for c in fresh["claims"]] == reference

@@ -59,7 +59,8 @@ CERTIFYING_KINDS = ("hypothesis", "conclusion")
 @dataclass(frozen=True)
 class Certification:
     """Whether a design is certified (every claim of :data:`CERTIFYING_KINDS` holds) and, when not, which claims
-    do not hold: ``failing`` is a tuple of ``(key, "fails" | "undecided", reason)`` in registry order."""
+    do not hold: ``failing`` is a tuple of ``(key, "fails" | "undecided", reason)`` in registry order (the reason is
+    empty for the claims of a certificate as stored: a certificate stores no reason)."""
 
     certified: bool
     failing: tuple
@@ -68,7 +69,8 @@ class Certification:
         """One line: ``CERTIFIED: ...`` or ``NOT CERTIFIED: key fails (reason); ...``."""
         if self.certified:
             return "CERTIFIED: every hypothesis and conclusion of the paper's theorems holds"
-        return "NOT CERTIFIED: " + "; ".join(f"{key} {word} ({reason})" for key, word, reason in self.failing)
+        return "NOT CERTIFIED: " + "; ".join(f"{key} {word}" + (f" ({reason})" if reason else "")
+                                             for key, word, reason in self.failing)
 
     def to_dict(self) -> dict:
         return {"certified": self.certified, "summary": self.summary(),
@@ -81,7 +83,7 @@ def certification(claims) -> Certification:
     kinds = {d.key: d.kind for d in REGISTRY}
     failing = []
     for claim in claims:
-        key, holds, reason = ((claim["key"], claim["holds"], claim["reason"]) if isinstance(claim, dict)
+        key, holds, reason = ((claim["key"], claim["holds"], "") if isinstance(claim, dict)
                               else (claim.key, claim.holds, claim.reason))
         if kinds.get(key) in CERTIFYING_KINDS and holds is not True:
             failing.append((key, "fails" if holds is False else "undecided", reason))

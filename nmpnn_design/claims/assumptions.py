@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contraction import contraction_functions, probed_counterexample, spec_contraction_inputs
+from ..contraction import check_contraction, contraction_functions, spec_contraction_inputs
+from ..interval import PROOF_BOXES
 from ..plant import check_stabilizability
-from .base import (ClaimDef, Mismatch, Number, replay, same_array, same_witness, violated_at,
+from .base import (SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, same_witness, undecided_search,
+                   violated_at,
                    witness_point)
 
 __all__ = ["Contraction", "InputSign", "ModelFinite", "Stabilizability"]
@@ -95,11 +97,13 @@ class InputSign(ClaimDef):
                       description="smallest sign·∂b/∂u at the deterministic sample points (when it holds)"),
                Number("proved_lower_bound", optional=True,
                       description="rigorous lower bound of sign·∂b/∂u on the box (when proved)"),
-               Number("witness_value", optional=True, nonfinite=True, description="∂b/∂u at the witness"))
+               Number("witness_value", optional=True, nonfinite=True, description="∂b/∂u at the witness"),
+               SEARCH_BOXES)
     witness = "a point of the box (z, η, u) where ∂b/∂u is zero, of the other sign or not finite"
     proofs = ("signed_db_du",)
     method = ("proved (interval branch and bound) after sampling, or refuted by a witness confirmed in "
-              "ball arithmetic; sampled when the proof is undecided or the witness is confirmed in floats only")
+              "ball arithmetic; sampled when the proof is undecided (verify re-runs the search) or the witness is "
+              "confirmed in floats only")
 
     def compute(self, design):
         sign, plant = design.input_sign, design.plant
@@ -115,6 +119,8 @@ class InputSign(ClaimDef):
             if sign.holds and sign.method == "proved":
                 numbers["proved_lower_bound"] = sign.proved_lower_bound
                 proofs["signed_db_du"] = sign.proof.proof.to_dict()
+            elif sign.proof is not None:          # the proof was undecided: the work done
+                numbers["search_boxes"] = sign.proof.n_boxes
         return self.make(holds=sign.holds, method=method, reason=sign.reason, numbers=numbers,
                          witness=sign.witness, proofs=proofs, details={"result": sign})
 
@@ -142,7 +148,11 @@ class InputSign(ClaimDef):
         sampled = plant.check_input_sign(box, prove=False)    # the deterministic sampling, no search
         same_array("min_abs_value", n["min_abs_value"], sampled.min_abs_value)
         if claim.method != "proved":
-            return sampled.holds, "sampled", sampled.reason
+            if not sampled.holds:
+                return sampled.holds, "sampled", sampled.reason
+            search = plant.check_input_sign(box).proof            # the design's search, with its budget
+            return True, "sampled", undecided_search("sign·∂b/∂u > 0 on the box", n, search.holds, search.n_boxes,
+                                                     search.n_boxes, PROOF_BOXES)
         f = plant.signed_db_du_function(n["sign"])
         result = replay(claim, "signed_db_du", f, box, ">", 0.0)
         same_array("proved_lower_bound", n["proved_lower_bound"], result.min_margin)
@@ -162,11 +172,12 @@ class Contraction(ClaimDef):
                Number("contraction_bound", optional=True, nonnegative=True,
                       description="rigorous L ≥ sup |∂Δ/∂u_ad| on the box (eq. 22)"),
                Number("witness_db_du", optional=True, description="∂b/∂u at the witness"),
-               Number("witness_dbhat_du", optional=True, description="∂b̂/∂u at the witness"))
+               Number("witness_dbhat_du", optional=True, description="∂b̂/∂u at the witness"),
+               SEARCH_BOXES)
     witness = "a point of the box where (23) fails"
     proofs = ("sign", "ratio", "factor")
     method = ("proved (interval branch and bound; refuted by a witness confirmed in ball arithmetic); "
-              "sampled when undecided")
+              "sampled when undecided (verify re-runs the search)")
 
     def compute(self, design):
         result = design.contraction
@@ -174,6 +185,8 @@ class Contraction(ClaimDef):
         if result.witness is not None:
             numbers = {"witness_db_du": result.witness_values["db_du"],
                        "witness_dbhat_du": result.witness_values["dbhat_du"]}
+        if result.holds is None:
+            numbers = {"search_boxes": result.sign_condition.n_boxes + result.ratio_condition.n_boxes}
         if result.holds:
             numbers = {"sign_margin": result.sign_margin, "ratio_margin": result.ratio_margin}
             proofs = {"sign": result.sign_condition.proof.to_dict(),
@@ -200,14 +213,13 @@ class Contraction(ClaimDef):
                 raise Mismatch(f"witness does not violate (23) rigorously: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = "
                                f"{value:.6g}")
             return False, "proved", f"(23) fails at the witness: min(b_u·b̂_u, 2|b̂_u| − |b_u|) = {value:.6g} ≤ 0"
-        if "sign_margin" not in n:
-            found = probed_counterexample(b, bhat, u, box)
-            if found is not None:       # every design finds it: a stored "undecided" hides the refutation
-                return False, "proved", ("(23) fails at " + ", ".join(f"{k} = {v:.6g}" for k, v in found.items())
-                                         + ", a point the design's first probes evaluate whatever its budget: it "
-                                           "cannot be stored as undecided")
-            return None, "sampled", ("undecided: no proof and no witness stored (and none of the design's first "
-                                     "probes is a counterexample)")
+        if "sign_margin" not in n:             # undecided: the design's search, re-run with its budget
+            search = check_contraction(b, bhat, u, box)
+            parts = (search.sign_condition, search.ratio_condition)
+            decided_at = (max(p.n_boxes for p in parts) if search.holds else
+                          min((p.n_boxes for p in parts if p.is_refuted), default=0))
+            return None, "sampled", undecided_search("(23) on the box", n, search.holds, decided_at,
+                                                     sum(p.n_boxes for p in parts), PROOF_BOXES)
         sign = replay(claim, "sign", functions["sign"], box, ">", 0.0)
         ratio = replay(claim, "ratio", functions["ratio"], box, ">", 0.0)
         same_array("sign_margin", n["sign_margin"], sign.min_margin)

@@ -29,8 +29,8 @@ from ..errors import InputError
 from ..results import to_jsonable
 from ..verdict import METHODS, Verdict
 
-__all__ = ["KINDS", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
-           "same_witness", "violated_at", "weakest_method", "witness_point"]
+__all__ = ["KINDS", "SEARCH_BOXES", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
+           "same_witness", "undecided_search", "violated_at", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (docs/architecture.md, "Claims, the Design session and
 #: certificates"): (a) the hypotheses of the paper's theorems, (b) the paper's conclusions, (c) what the
@@ -86,6 +86,13 @@ class Number:
     def ndim(self) -> int:
         """Number of dimensions of :attr:`shape` (0 for a scalar)."""
         return 0 if self.shape == "scalar" else self.shape.strip("()").rstrip(",").count(",") + 1
+
+
+#: The work done by a budgeted search that ended undecided (one definition for every claim decided by one):
+#: ``verify`` re-runs the search and compares (:func:`undecided_search`).
+SEARCH_BOXES = Number("search_boxes", integer=True, optional=True, nonnegative=True,
+                      description="boxes the design's budgeted search evaluated when it ended undecided (the work "
+                                  "done; verify re-runs the search)")
 
 
 class StoredNumbers(dict):
@@ -348,6 +355,30 @@ def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
     if not result.holds:
         raise Mismatch(f"stored proof '{name}' does not replay: {result.reason}")
     return result
+
+
+def undecided_search(what: str, numbers: dict, verdict: Optional[bool], decided_at: int, spent: int,
+                     budget: int) -> str:
+    """Check a claim stored as undecided (or only sampled) after a budgeted search against ``verify``'s re-run of
+    the same search (same statement, same budget: a count of boxes, so the same on every machine).
+
+    The stored verdict must not be weaker than what the re-run establishes: a re-run that proves or refutes the
+    statement (``verdict``) with every proof it rests on finished within half its budget (``decided_at`` ≤
+    ``budget / 2`` boxes) is a :class:`Mismatch` — the design's search, with the same budget, decides it too,
+    whatever the last bits of this machine's arithmetic.  A re-run that decides beyond half the budget leaves the
+    stored "undecided" standing (a search at its budget's margin; the message says so).  A re-run that is
+    undecided too must have done the stored work (``numbers["search_boxes"]`` vs ``spent``, within 1 %).  Returns
+    the message of the check.
+    """
+    if verdict is not None:
+        word = "proves" if verdict else "refutes"
+        if decided_at <= budget // 2:
+            raise Mismatch(f"{what}: the design's search {word} it after {decided_at} boxes, within half its budget of "
+                           f"{budget} boxes a proof: it cannot be stored as undecided")
+        return (f"{what}: undecided as stored; the same search here {word} it after {decided_at} boxes, beyond half "
+                f"the budget of {budget} (at the budget's margin, so not held against the certificate)")
+    same_array("search_boxes", numbers["search_boxes"], spent, rtol=0.01)
+    return f"{what}: undecided after {spent} boxes of search, here as stored"
 
 
 def violated_at(f, point) -> bool:

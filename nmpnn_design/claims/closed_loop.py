@@ -28,13 +28,17 @@ from .error_dynamics import KYP, ErrorDynamicsStructure, Theorem2
 from .internal import ISPS, KcAdmissible
 
 __all__ = ["CLOSED_LOOP_RUNS", "EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
-           "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
+           "EVIDENCE_OPTIONS", "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
            "rebuilt_simulator", "stability_of"]
 
 #: The control law of the paper's Theorem 3 (linear + adaptive NN + robustifying term).
 PAPER_LAW = "L+ad-R"
-#: Integrator tolerances of the local-stability analysis: sensitivities sharper than a simulation's.
-STABILITY_OPTIONS = SimulationOptions(rtol=1e-10, atol=1e-12)
+#: Options of the simulation evidence: the simulator's defaults without a wall-clock budget (a run's fate must not
+#: depend on the machine's speed, or ``verify`` could not re-derive it; the size estimate bounds the work instead).
+EVIDENCE_OPTIONS = SimulationOptions(wall_time=None)
+#: Integrator tolerances of the local-stability analysis: sensitivities sharper than a simulation's (no wall clock
+#: either).
+STABILITY_OPTIONS = SimulationOptions(rtol=1e-10, atol=1e-12, wall_time=None)
 #: Number of closed-loop runs of the simulation evidence, and the seed of their initial states.
 EVIDENCE_RUNS = 12
 #: Closed-loop runs the claims of a design make (each evidence run integrated twice, and the local-stability
@@ -358,7 +362,7 @@ class SimulationRuns(_OfTheClosedLoop):
         target = earlier[LocalStabilityClaim.key].numbers.get("x_star")
         key = None if target is None else np.asarray(target, float).tobytes()
         return memo(("evidence", _spec_key(spec), gain.tobytes(), key),
-                    lambda: evidence_of(spec, rebuilt_simulator(spec, gain, memo), target))
+                    lambda: evidence_of(spec, rebuilt_simulator(spec, gain, memo, EVIDENCE_OPTIONS), target))
 
     def from_result(self, evidence):
         witness = None
@@ -413,7 +417,8 @@ class ClosedLoopVerdict(ClaimDef):
     is a manifold, and the runs can settle elsewhere on it): the verdict then fails without calling the
     theorem contradicted.  (The Remark's asymptotic stability for c0 = 0 is not tested: the sector bound is
     proved with an inflated c0 > 0.)  The reason is built from the verdict words, numbers and witnesses of
-    the claims it reads, so ``verify`` recomputes it exactly.
+    the claims it reads, so ``verify`` derives the same reason (it is part of the conclusion's statement, which
+    verify compares verbatim).
     """
 
     key = "closed_loop.verdict"
@@ -433,8 +438,6 @@ class ClosedLoopVerdict(ClaimDef):
         same_array("paper_contradicted", claim.numbers["paper_contradicted"], fresh.numbers["paper_contradicted"],
                    rtol=0)
         same_witness(claim.witness, fresh.witness)
-        if claim.reason != fresh.reason:
-            raise Mismatch(f"reason: stored {claim.reason!r:.200} ≠ derived {fresh.reason!r:.200}")
         return fresh.holds, fresh.method, fresh.reason
 
     def _from(self, earlier):

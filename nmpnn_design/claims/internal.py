@@ -16,15 +16,17 @@ from __future__ import annotations
 import numpy as np
 
 from .._exact import fmpq_matrix, prove_positive_definite
-from ..internal import (KC_OPTIMALITY_TOLERANCE, SECTOR_INFLATIONS, choose_kc, choose_lqr_gain, design_gain, design_internal, design_lyapunov,
-                        kc_bounds, sector_betas, sector_bump, sector_lp, sector_margin_function)
-from ..isps import (E_FACTORS, inner_error_range, isps_margin_function, level_in_box, origin_jacobian,
-                    tolerable_error)
+from ..internal import (KC_OPTIMALITY_TOLERANCE, SECTOR_INFLATIONS, choose_kc, choose_lqr_gain, design_gain,
+                        design_internal, design_lyapunov, kc_bounds, prove_sector, sector_betas, sector_bump, sector_lp,
+                        sector_margin_function)
+from ..interval import PROOF_BOXES
+from ..isps import (E_FACTORS, SEARCH_PROOFS, certify_isps, inner_error_range, isps_margin_function, level_in_box,
+                    origin_jacobian, tolerable_error)
 from ..errors import AssumptionError
 from ..sets import Box
 from .assumptions import ModelFinite, Stabilizability
 from ..verdict import exceeds
-from .base import ClaimDef, Mismatch, Number, replay, same_array
+from .base import SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, undecided_search
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
 
@@ -80,22 +82,24 @@ class Sector(_Section3):
                Number("inflation", description="ρ with c = (1 + ρ) c_lp + ρ (c0_bump, 0, 0)"),
                Number("c0_bump", description="added to c0 per unit ρ"),
                Number("n_samples", integer=True, nonnegative=True, description="points of the LP's sample"),
-               Number("g_norm", nonnegative=True, description="‖g‖"))
-    witness = "none (a failing proof is reported in the reason)"
+               Number("g_norm", nonnegative=True, description="‖g‖"), SEARCH_BOXES)
+    witness = "none (a failed proof refutes only the fitted constants, not (2): the claim is then undecided)"
     proofs = ("sector",)
-    method = "proved (the LP constants inflated until interval branch and bound proves them)"
+    method = ("proved (the LP constants inflated until interval branch and bound proves them); sampled when no "
+              "inflation is proved (verify re-runs the search)")
 
     def compute_from(self, design, internal):
         sector = internal.sector
         proved = sector.proof_verdict == "proved"
         proofs = {"sector": sector.proof["proof"]} if proved else {}
+        numbers = {"c0": sector.c0, "c1": sector.c1, "c2": sector.c2, "c_lp": np.array(sector.c_lp),
+                   "inflation": sector.inflation, "c0_bump": sector.c0_bump, "n_samples": sector.n_samples,
+                   "g_norm": sector.g_norm}
+        if not proved:
+            numbers["search_boxes"] = sector.search_boxes
         # refuting the fitted (inflated) constants at a point does not refute Assumption 1: undecided
         return self.make(holds=sector.holds if proved else None, method="proved" if proved else "sampled",
-                         reason=sector.reason, proofs=proofs, details={"result": sector},
-                         numbers={"c0": sector.c0, "c1": sector.c1, "c2": sector.c2,
-                                  "c_lp": np.array(sector.c_lp), "inflation": sector.inflation,
-                                  "c0_bump": sector.c0_bump, "n_samples": sector.n_samples,
-                                  "g_norm": sector.g_norm})
+                         reason=sector.reason, proofs=proofs, details={"result": sector}, numbers=numbers)
 
     def verify_numbers(self, spec, claim, earlier, memo):
         n, plant = claim.numbers, spec.plant
@@ -116,8 +120,13 @@ class Sector(_Section3):
         same_array("c0_bump", n["c0_bump"], sector_bump(norms))
         same_array("c_lp (the sector LP re-solved)", c_lp, lp, rtol=1e-6, atol=1e-9 * max(1.0, float(norms.max())))
         assumption1 = bool(n["c1"] < n["g_norm"])
-        if not claim.proofs:
-            return None, "sampled", "the sector constants are sampled, not proved (no proof stored)"
+        if not claim.proofs:           # the design's search (every inflation), re-run with its budget
+            if rho != SECTOR_INFLATIONS[-1]:
+                raise Mismatch(f"inflation {rho} stored for an unproved bound: the design keeps the largest, "
+                               f"{SECTOR_INFLATIONS[-1]}")
+            proof, _, _, spent = prove_sector(plant, c_lp, n["c0_bump"], box)
+            return None, "sampled", undecided_search("the sector bound (2) with the LP constants", n, proof.holds,
+                                                     proof.n_boxes, spent, PROOF_BOXES)
         result = replay(claim, "sector", sector_margin_function(plant, c), box, ">", 0.0)
         return assumption1, "proved", (f"sector bound proved with the stored constants ({result.reason}); "
                                        f"c1 < ‖g‖: {assumption1}")
@@ -259,6 +268,16 @@ def _refutation(eigs, e_inner: float, z1_range: tuple) -> tuple:
     return False, "no certificate stored and no refutation: undecided"
 
 
+def _isps_search(spec, earlier, k, P1, kappa):
+    """:func:`~nmpnn_design.isps.certify_isps` as the design runs it, from the stored Section 3 numbers."""
+    c = _sector_constants(earlier)
+    numbers = earlier[KcAdmissible.key].numbers
+    Q1 = np.atleast_2d(np.asarray(earlier[Lyapunov.key].numbers["Q1"], float))
+    return certify_isps(spec.plant, k=k, P1=P1, Q1=Q1, kappa=kappa, k_c=numbers["k_c"], c=c,
+                        beta1=sector_betas(c, k, spec.plant.g)[0], eta_box=spec.sets.eta,
+                        z1_range=spec.sets.z.range_of("z1"))
+
+
 def _q1_key(spec):
     """The spec's Q1 as a memo key (None: the LMI chooses it)."""
     return None if spec.internal.Q1 is None else np.asarray(spec.internal.Q1, float).tobytes()
@@ -301,9 +320,11 @@ class ISPS(_Section3):
                       description="largest sup|e| whose ultimate set lies in the η-box"),
                Number("linearization_eigenvalues", "(n_eta,)", complex=True,
                       description="eigenvalues of ∂η̇/∂η at (η, e) = (0, 0)"),
-               Number("e_inner", description="largest symmetric e-range keeping z1 = y_d − e in its box"))
+               Number("e_inner", description="largest symmetric e-range keeping z1 = y_d − e in its box"),
+               SEARCH_BOXES)
     proofs = ("isps",)
-    method = "proved (interval branch and bound with the true Δη); refuted by the linearisation"
+    method = ("proved (interval branch and bound with the true Δη); refuted by the linearisation; undecided when "
+              "the search finds no proved, non-vacuous certificate (verify re-runs it)")
 
     def compute_from(self, design, internal):
         cert = internal.isps
@@ -313,6 +334,8 @@ class ISPS(_Section3):
         proofs = {}
         refuted = _refutation(eigs, e_inner, design.spec.sets.z.range_of("z1"))[0]
         holds = True if cert.holds else (False if refuted else None)
+        if holds is None:
+            numbers["search_boxes"] = cert.search_boxes
         if cert.holds:
             numbers.update(a=cert.a, b=cert.b, d=cert.d, e_lower=cert.e_range[0], e_upper=cert.e_range[1],
                            level_ultimate=cert.level_ultimate, tolerable_error=cert.tolerable_error)
@@ -332,7 +355,15 @@ class ISPS(_Section3):
         same_array("e_inner", n["e_inner"], E_inner)
         if "a" not in n:                               # the design found no certificate
             refuted, why = _refutation(eigs, E_inner, spec.sets.z.range_of("z1"))
-            return (False, "numeric", why) if refuted else (None, "numeric", why)
+            if refuted:
+                return False, "numeric", why
+            # undecided: the design's search for the region, re-run from the stored numbers with its budget; it
+            # decides when every proof it rests on and the whole search stayed within half their budgets
+            search = _isps_search(spec, earlier, k, P1, kappa)
+            proof_boxes = search.proof["n_boxes"] if search.holds else 0
+            decided_at = max(proof_boxes, -(-search.search_boxes // SEARCH_PROOFS))
+            return None, "numeric", undecided_search("an ISPS certificate", n, True if search.holds else None,
+                                                     decided_at, search.search_boxes, PROOF_BOXES)
         a, b, d, E = n["a"], n["b"], n["d"], n["e_upper"]
         if not (a > 0 and b >= 0 and d >= 0):          # (12)'s form: the ultimate level below needs b, d ≥ 0
             raise Mismatch(f"ISPS constants must satisfy a > 0, b ≥ 0, d ≥ 0; stored a = {a}, b = {b}, d = {d}")

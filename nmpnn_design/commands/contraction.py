@@ -13,7 +13,8 @@ from ..contraction import (VALID_RANGE_MODES, contraction_map, find_valid_range,
                            spec_contraction_inputs)
 from ..design import Design
 from ..errors import InputError
-from ._checks import make_parents, plot_file, positive_float, spec_source
+from ..interval import PROOF_BOXES
+from ._checks import make_parents, plot_file, positive_int, spec_source
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -26,8 +27,9 @@ def add_arguments(parser):
     parser.add_argument("--plot", type=plot_file, metavar="FIG.png",
                         help="save a picture of the (z1, u) slice (other axes over their whole "
                              "ranges) with proved / refuted / undecided regions shaded")
-    parser.add_argument("--max-seconds", type=positive_float, default=10.0, metavar="S",
-                        help="time budget of each proof (default 10)")
+    parser.add_argument("--max-boxes", type=positive_int, default=PROOF_BOXES, metavar="N",
+                        help=f"budget of each proof, in box evaluations (default {PROOF_BOXES}; a count, not "
+                             "seconds, so the verdict is the same on every machine)")
     parser.add_argument("--valid-range", action="append", default=[], metavar="AXIS[:MODE]",
                         help="also find by bisection how far AXIS must shrink for (23) to hold; "
                              "MODE is lower (raise the lower bound, default), upper or symmetric; "
@@ -45,20 +47,20 @@ def _parse_valid_range(text: str, names) -> tuple:
 
 
 def run(args) -> int:
-    design = Design(args.spec, proof_seconds=args.max_seconds)
+    design = Design(args.spec, proof_boxes=args.max_boxes)
     spec = design.spec
     b, bhat, u, box = spec_contraction_inputs(spec)
     ranges = [_parse_valid_range(t, box.names) for t in args.valid_range]
     make_parents(args.plot)
     result = design.contraction
-    valid = [find_valid_range(b, bhat, u, box, axis, mode, max_seconds=args.max_seconds)
+    valid = [find_valid_range(b, bhat, u, box, axis, mode, max_boxes=2 * args.max_boxes)
              for axis, mode in ranges]
     if args.plot is not None:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        proof = contraction_map(b, bhat, u, box, ("z1", "u"), max_seconds=args.max_seconds)
+        proof = contraction_map(b, bhat, u, box, ("z1", "u"))
         ax = plot_contraction_map(proof, ("z1", "u")).axes[0]
         others = ", ".join(n for n in box.names if n not in ("z1", "u"))
         ax.set_title(f"(23) for {spec.name}, b̂ = {spec.model.text.get('bhat', '')}"
