@@ -28,10 +28,10 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from nmpnn_design.controller import build_controller
-from nmpnn_design.internal import design_internal
-from nmpnn_design.examples import load_example
-from nmpnn_design.export import C_BASENAME, export_controller
+from nmpnn_design.controller.build import build_controller
+from nmpnn_design.section3.reference import design_internal
+from nmpnn_design.model.examples import load_example
+from nmpnn_design.controller.export import C_BASENAME, export_controller
 
 DRIVER = r"""
 #include <stdio.h>

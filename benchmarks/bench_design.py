@@ -41,7 +41,7 @@ def measure(name: str) -> dict:
 
 
 def main(names):
-    from nmpnn_design.examples import EXAMPLES
+    from nmpnn_design.model.examples import EXAMPLES
 
     names = names or list(EXAMPLES)
     print(f"{'plant':28s} {'design [s]':>10s}   slowest stages")

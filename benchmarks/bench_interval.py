@@ -7,9 +7,9 @@ Prints
 * the time to decide (23) on the default box of the built-in specs, and on boxes where
   it holds, so that the prover really has to prove (target < 5 s);
 * for every proof found there, and for a family of proofs with up to ~10⁶ leaves, its
-  stored form (:class:`~nmpnn_design.interval.CoverProof`):
+  stored form (:class:`~nmpnn_design.proofs.interval.CoverProof`):
   leaves, bytes of ``json.dumps(proof.to_dict())``, prove time and the time of
-  :func:`~nmpnn_design.interval.replay_proof` (no search: one evaluation per leaf).
+  :func:`~nmpnn_design.proofs.interval.replay_proof` (no search: one evaluation per leaf).
 
 Run: ``python benchmarks/bench_interval.py``.
 """
@@ -22,11 +22,11 @@ import time
 import casadi as ca
 import numpy as np
 
-from nmpnn_design.contraction import (check_contraction, contraction_functions,
+from nmpnn_design.model.contraction import (check_contraction, contraction_functions,
                                       spec_contraction_inputs)
-from nmpnn_design.examples import load_example
-from nmpnn_design.interval import IntervalProgram, prove, replay_proof
-from nmpnn_design.sets import Box
+from nmpnn_design.model.examples import load_example
+from nmpnn_design.proofs.interval import IntervalProgram, prove, replay_proof
+from nmpnn_design.core.sets import Box
 
 
 def _best_of(fn, repeats: int = 5) -> float:

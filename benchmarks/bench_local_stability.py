@@ -2,7 +2,7 @@
 
 For each built-in example (default: ``paper`` and ``paper_repaired``) builds the simulator with
 tight tolerances once (reported separately), then runs
-:func:`nmpnn_design.local_stability.local_stability_of_design` for the three laws of Fig. 2 and
+:func:`nmpnn_design.closed_loop.local_stability.local_stability_of_design` for the three laws of Fig. 2 and
 prints the verdict, the transverse spectral radius, the manifold dimension, the number of
 Gauss–Newton iterations and the wall time.  The first law also pays for the symbolic Jacobians
 (built once per simulator).  Target (issue 12): under 3 s per law on the paper's example.
@@ -19,8 +19,8 @@ import sys
 import time
 
 import nmpnn_design as nd
-from nmpnn_design.local_stability import local_stability_of_design
-from nmpnn_design.simulate import SimulationOptions
+from nmpnn_design.closed_loop.local_stability import local_stability_of_design
+from nmpnn_design.closed_loop.simulate import SimulationOptions
 
 
 def main(names) -> None:

@@ -35,11 +35,11 @@ import casadi as ca
 import numpy as np
 
 import nmpnn_design as nd
-from nmpnn_design import stepper
-from nmpnn_design.basins import classify, grid_initial_conditions
-from nmpnn_design.controller import rk4
-from nmpnn_design.simulate import DEFAULT_PAIR, DEFAULT_TOLERANCES, PAIRS, SimulationOptions, simulate_reference
-from nmpnn_design.spec import LAWS
+from nmpnn_design.closed_loop import stepper
+from nmpnn_design.closed_loop.basins import classify, grid_initial_conditions
+from nmpnn_design.controller.build import rk4
+from nmpnn_design.closed_loop.simulate import DEFAULT_PAIR, DEFAULT_TOLERANCES, PAIRS, SimulationOptions, simulate_reference
+from nmpnn_design.model.spec import LAWS
 
 T_FINAL = 20.0
 REFERENCE = SimulationOptions(rtol=1e-10, atol=1e-12, integrator="cvodes", max_num_steps=100000)

@@ -21,8 +21,8 @@ import re
 import sys
 from pathlib import Path
 
-from nmpnn_design.basins import EVIDENCE_LABELS
-from nmpnn_design.certificate import certificate_schema
+from nmpnn_design.closed_loop.basins import EVIDENCE_LABELS
+from nmpnn_design.claims.certificate import certificate_schema
 from nmpnn_design.claims import claims_table
 
 DOCS = Path(__file__).resolve().parent
@@ -46,7 +46,7 @@ def _block(name: str) -> re.Pattern:
 
 
 def library_names() -> tuple:
-    from nmpnn_design.examples import EXAMPLES
+    from nmpnn_design.model.examples import EXAMPLES
 
     return tuple(n for n in EXAMPLES if n not in PAPER_EXAMPLES)
 
@@ -60,7 +60,7 @@ def _word(keys: dict, key: str) -> str:
 
 def library_table() -> str:
     """The Markdown verdict table of every library plant, from its committed certificate."""
-    from nmpnn_design.examples import example_summaries
+    from nmpnn_design.model.examples import example_summaries
 
     summaries = {s.name: s for s in example_summaries()}
     rows = ["| plant | r | dim η | affine | (a) hypotheses | (b) Theorem 1 / 2 / 3 | (c) local stability | "
@@ -119,8 +119,8 @@ def write_certificates():
 def write_tuned(names=()):
     """``tune`` every example: first with the operating box kept; when no candidate is feasible, again with
     ``allow_box`` (shrinking the z1 and η ranges).  Writes the tuned spec, its certificate and the record."""
-    from nmpnn_design.certificate import write_certificate
-    from nmpnn_design.examples import EXAMPLES
+    from nmpnn_design.claims.certificate import write_certificate
+    from nmpnn_design.model.examples import EXAMPLES
     from nmpnn_design.tuning import tune
 
     TUNED.mkdir(exist_ok=True)
@@ -152,7 +152,7 @@ def _count(c: dict) -> str:
 
 def tuned_table() -> str:
     """The Markdown table of ``docs/tune.md``, from the committed records ``docs/tuned/<name>.tune.json``."""
-    from nmpnn_design.examples import EXAMPLES
+    from nmpnn_design.model.examples import EXAMPLES
     from nmpnn_design.tuning import claim_kind
 
     rows = ["| spec | box searched | before: claims failing | before: L+ad−R converges | after: L+ad−R converges "

@@ -23,37 +23,37 @@ try:
 except PackageNotFoundError:  # running from a source tree without install
     __version__ = "0.0.0+local"
 
-from .errors import (AssumptionError, CertificateError, InputError, ModelValidityError, NmpnnError,
+from .core.errors import (AssumptionError, CertificateError, InputError, ModelValidityError, NmpnnError,
                      SimulationError, SolverError, SpecError)
 
 #: Public name -> the module that defines it.
 _API = {
     # specs and examples
-    "load_spec": "spec", "DesignSpec": "spec", "LAWS": "spec", "FEEDTHROUGH_MODES": "spec",
-    "load_example": "examples", "EXAMPLES": "examples",
+    "load_spec": "model.spec", "DesignSpec": "model.spec", "LAWS": "model.spec", "FEEDTHROUGH_MODES": "model.spec",
+    "load_example": "model.examples", "EXAMPLES": "model.examples",
     # the plant and its sets
-    "NormalFormPlant": "plant", "NormalFormSymbols": "plant", "Box": "sets",
-    "check_model_validity": "validity", "ModelValidity": "validity",
+    "NormalFormPlant": "model.plant", "NormalFormSymbols": "model.plant", "Box": "core.sets",
+    "check_model_validity": "model.validity", "ModelValidity": "model.validity",
     # the session, the main job, claims and certificates
     "Design": "design", "DesignReport": "design", "run_main_job": "pipeline",
     "REGISTRY": "claims", "Claim": "claims",
-    "load_certificate": "certificate", "write_certificate": "certificate",
-    "verify_certificate": "verify",
+    "load_certificate": "claims.certificate", "write_certificate": "claims.certificate",
+    "verify_certificate": "claims.verify",
     # the analyses, one per section of the paper
-    "check_contraction": "contraction", "design_internal": "internal",
-    "error_dynamics": "linear", "error_dynamics_from_spec": "linear",
-    "spr_test": "spr", "kyp_certificate": "spr", "synthesize_spr": "spr",
-    "passivity_indices": "passivity", "plot_passivity": "passivity",
-    "statespace_tf": "linear", "closed_loop_nlsys": "interop", "nlsys_response": "interop",
-    "check_small_gain": "smallgain", "prove": "interval", "replay_proof": "interval",
+    "check_contraction": "model.contraction", "design_internal": "section3.reference",
+    "error_dynamics": "error_dynamics.linear", "error_dynamics_from_spec": "error_dynamics.linear",
+    "spr_test": "error_dynamics.spr", "kyp_certificate": "error_dynamics.spr", "synthesize_spr": "error_dynamics.spr",
+    "passivity_indices": "error_dynamics.passivity", "plot_passivity": "error_dynamics.passivity",
+    "statespace_tf": "error_dynamics.linear", "closed_loop_nlsys": "closed_loop.interop", "nlsys_response": "closed_loop.interop",
+    "check_small_gain": "closed_loop.smallgain", "prove": "proofs.interval", "replay_proof": "proofs.interval",
     # controller, simulation, export, plots
-    "build_controller": "controller", "export_controller": "export",
-    "Simulator": "simulate", "SimulationOptions": "simulate",
-    "local_stability_of_design": "local_stability", "LocalStability": "local_stability",
-    "sweep": "basins", "grid_initial_conditions": "basins",
+    "build_controller": "controller.build", "export_controller": "controller.export",
+    "Simulator": "closed_loop.simulate", "SimulationOptions": "closed_loop.simulate",
+    "local_stability_of_design": "closed_loop.local_stability", "LocalStability": "closed_loop.local_stability",
+    "sweep": "closed_loop.basins", "grid_initial_conditions": "closed_loop.basins",
     # the search for a certified design
     "tune": "tuning", "TuneResult": "tuning",
-    "plot_fig2": "plots", "plot_basins": "plots", "plot_run": "plots", "Plot": "figure",
+    "plot_fig2": "closed_loop.plots", "plot_basins": "closed_loop.plots", "plot_run": "closed_loop.plots", "Plot": "core.figure",
 }
 
 __all__ = sorted(_API) + ["AssumptionError", "CertificateError", "InputError", "ModelValidityError",

@@ -20,9 +20,9 @@ from functools import cached_property
 from pathlib import Path
 from typing import Callable, Optional, Union
 
-from .errors import AssumptionError, InputError
-from .memo import Memo
-from .spec import LAWS, DesignSpec
+from .core.errors import AssumptionError, InputError
+from .core.memo import Memo
+from .model.spec import LAWS, DesignSpec
 
 __all__ = ["Design", "DesignReport"]
 
@@ -62,14 +62,14 @@ class DesignReport:
 
     def table(self) -> str:
         """A fixed-width verdict table for the terminal."""
-        from ._format import table
+        from .core.format import table
 
         return table(("claim", "verdict", "method", "reason"),
                      [(c.title, {"holds": "holds", "fails": "FAILS"}.get(c.verdict_word, "undecided"),
                        c.method, c.reason) for c in self.claims])
 
     def _repr_html_(self) -> str:
-        from ._format import html_table
+        from .core.format import html_table
 
         return html_table(("claim", "verdict", "method", "reason"),
                           [(c.title, c.verdict_word, c.method, c.reason) for c in self.claims])
@@ -81,7 +81,7 @@ class Design:
     Parameters
     ----------
     spec : DesignSpec, dict, str or Path
-        A loaded spec, a spec as the dict TOML reads (:func:`~nmpnn_design.spec.load_spec`), a built-in example name
+        A loaded spec, a spec as the dict TOML reads (:func:`~nmpnn_design.model.spec.load_spec`), a built-in example name
         (``"paper"``) or a TOML path.
     progress : bool or callable, optional
         Called with a stage name before each long stage (the CLI prints it); True writes the stage
@@ -89,20 +89,20 @@ class Design:
         bar when this is on (unless told otherwise).
     proof_boxes : int
         Budget of each branch-and-bound search (Assumptions 2 and 3, Section 3), in box evaluations (default
-        :data:`~nmpnn_design.interval.PROOF_BOXES`).  A count, not seconds: the design decides the same on a
+        :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`).  A count, not seconds: the design decides the same on a
         slow machine, and ``verify`` re-runs a search whose claim is stored as undecided with the default
         budget, so a certificate written with a smaller one may be WRONG where the default decides (the
         toolbox's procedure is the default; a smaller budget is for quick exploration).  Replaying a stored
         proof needs no budget.
     allow_large : bool
-        Build even when the size estimate (:mod:`nmpnn_design.limits`: memory and time from the
+        Build even when the size estimate (:mod:`nmpnn_design.controller.limits`: memory and time from the
         hidden neurons, taps and controller states) is above the documented limits; otherwise such a
-        spec raises :class:`~nmpnn_design.errors.SpecError` naming the entry to reduce.
+        spec raises :class:`~nmpnn_design.core.errors.SpecError` naming the entry to reduce.
     memo : Memo, optional
         Where computations that depend on the plant and its box only (the sector fit (2)) are kept
-        (:class:`~nmpnn_design.memo.Memo`): the candidates of one tune search share the search's memo.
+        (:class:`~nmpnn_design.core.memo.Memo`): the candidates of one tune search share the search's memo.
         Default: a memo of this Design alone.  Nothing a Design computes is seen by
-        :func:`~nmpnn_design.verify.verify_certificate`, which starts from nothing.
+        :func:`~nmpnn_design.claims.verify.verify_certificate`, which starts from nothing.
 
     Every property is computed on first use and kept; nothing is computed twice.
     """
@@ -111,22 +111,22 @@ class Design:
                  progress: Union[bool, Callable[[str], None], None] = None,
                  proof_boxes: Optional[int] = None, allow_large: bool = False, memo=None):
         if isinstance(spec, (str, Path)):
-            from .examples import resolve_spec
+            from .model.examples import resolve_spec
 
             spec = resolve_spec(str(spec))
         elif isinstance(spec, dict):
-            from .spec import load_spec
+            from .model.spec import load_spec
 
             spec = load_spec(spec)
         if not isinstance(spec, DesignSpec):
             raise InputError(f"must be a DesignSpec, a spec dict (as TOML reads it), an example name or a spec path, "
                              f"got {type(spec).__name__}", "spec")
-        from ._validate import positive_integer
-        from .interval import PROOF_BOXES
-        from .claims.closed_loop import CLOSED_LOOP_RUNS
-        from .limits import check_size
+        from .core.validate import positive_integer
+        from .proofs.interval import PROOF_BOXES
+        from .claims.theorem3 import CLOSED_LOOP_RUNS
+        from .controller.limits import check_size
 
-        #: The size estimate of the design (:func:`~nmpnn_design.limits.check_size`): building the controller and
+        #: The size estimate of the design (:func:`~nmpnn_design.controller.limits.check_size`): building the controller and
         #: the closed-loop claims' runs (the evidence runs, each integrated twice, and the local-stability
         #: analysis, over the spec's t_final at its Td); a spec above the limits is refused here, before anything
         #: is built, unless ``allow_large``.
@@ -141,8 +141,8 @@ class Design:
         self._controllers: dict = {}
         self._simulators: dict = {}
         if memo is not None and not isinstance(memo, Memo):
-            raise InputError(f"must be a nmpnn_design.memo.Memo, got {type(memo).__name__}", "memo")
-        #: The :class:`~nmpnn_design.memo.Memo` of this session.
+            raise InputError(f"must be a nmpnn_design.core.memo.Memo, got {type(memo).__name__}", "memo")
+        #: The :class:`~nmpnn_design.core.memo.Memo` of this session.
         self.memo = Memo() if memo is None else memo
 
     def __repr__(self) -> str:
@@ -175,8 +175,8 @@ class Design:
 
     @cached_property
     def contraction(self):
-        """Assumption 3, (23) on the spec's box (:func:`~nmpnn_design.contraction.check_spec_contraction`)."""
-        from .contraction import check_spec_contraction
+        """Assumption 3, (23) on the spec's box (:func:`~nmpnn_design.model.contraction.check_spec_contraction`)."""
+        from .model.contraction import check_spec_contraction
 
         self._stage("Assumption 3: contraction (23)")
         return check_spec_contraction(self.spec, max_boxes=self.proof_boxes)
@@ -184,7 +184,7 @@ class Design:
     # -- Section 3 -------------------------------------------------------------------------
     @cached_property
     def _internal_outcome(self):
-        from .internal import design_internal
+        from .section3.reference import design_internal
 
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
@@ -197,7 +197,7 @@ class Design:
 
     @property
     def internal(self):
-        """The Section 3 design (:func:`~nmpnn_design.internal.design_internal`).
+        """The Section 3 design (:func:`~nmpnn_design.section3.reference.design_internal`).
 
         Raises
         ------
@@ -218,23 +218,23 @@ class Design:
     # -- Section 4.2 -----------------------------------------------------------------------
     @cached_property
     def error_dynamics(self):
-        """G, ρ, Ḡ and their checks, exact (:func:`~nmpnn_design.linear.error_dynamics_from_spec`)."""
-        from .linear import error_dynamics_from_spec
+        """G, ρ, Ḡ and their checks, exact (:func:`~nmpnn_design.error_dynamics.linear.error_dynamics_from_spec`)."""
+        from .error_dynamics.linear import error_dynamics_from_spec
 
         return error_dynamics_from_spec(self.spec)
 
     @cached_property
     def spr(self):
-        """The exact SPR test of the exact Ḡ (:func:`~nmpnn_design.spr.spr_test`)."""
-        from .spr import spr_test
+        """The exact SPR test of the exact Ḡ (:func:`~nmpnn_design.error_dynamics.spr.spr_test`)."""
+        from .error_dynamics.spr import spr_test
 
         self._stage("Section 4.2: exact SPR test")
         return spr_test(self.error_dynamics.Gbar)
 
     @cached_property
     def kyp(self):
-        """The KYP certificate (33)–(34) of Ḡ (:func:`~nmpnn_design.spr.kyp_certificate`)."""
-        from .spr import kyp_certificate
+        """The KYP certificate (33)–(34) of Ḡ (:func:`~nmpnn_design.error_dynamics.spr.kyp_certificate`)."""
+        from .error_dynamics.spr import kyp_certificate
 
         self._stage("Eqs. (33)-(34): KYP certificate")
         return kyp_certificate(self.spr.G, frequency=self.spr)
@@ -242,8 +242,8 @@ class Design:
     # -- Theorem 3 -------------------------------------------------------------------------
     @cached_property
     def small_gain(self):
-        """Theorem 3 (:func:`~nmpnn_design.smallgain.check_small_gain`) from the designs above."""
-        from .smallgain import check_small_gain
+        """Theorem 3 (:func:`~nmpnn_design.closed_loop.smallgain.check_small_gain`) from the designs above."""
+        from .closed_loop.smallgain import check_small_gain
 
         return check_small_gain(self.spec, internal=self.internal, kyp=self.kyp,
                                 error_dynamics=self.error_dynamics)
@@ -252,8 +252,8 @@ class Design:
     @cached_property
     def evidence(self):
         """Simulation evidence: the paper's controller from initial states in the certified region
-        (:func:`~nmpnn_design.claims.closed_loop.evidence_of`)."""
-        from .claims.closed_loop import EVIDENCE_OPTIONS, PAPER_LAW, equilibrium_state, evidence_of
+        (:func:`~nmpnn_design.claims.theorem3.evidence_of`)."""
+        from .claims.theorem3 import EVIDENCE_OPTIONS, PAPER_LAW, equilibrium_state, evidence_of
 
         return evidence_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS), equilibrium_state(self.local_stability),
                            progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})",
@@ -262,8 +262,8 @@ class Design:
     @cached_property
     def local_stability(self):
         """Local stability of the sampled-data loop with the paper's law at its equilibrium
-        (:func:`~nmpnn_design.local_stability.local_stability`)."""
-        from .claims.closed_loop import PAPER_LAW, STABILITY_OPTIONS, stability_of
+        (:func:`~nmpnn_design.closed_loop.local_stability.local_stability`)."""
+        from .claims.theorem3 import PAPER_LAW, STABILITY_OPTIONS, stability_of
 
         return stability_of(self.simulator(options=STABILITY_OPTIONS), self.controller(),
                             progress=lambda phase, fraction: self._stage(
@@ -286,28 +286,28 @@ class Design:
 
     @cached_property
     def _certificate(self) -> dict:
-        from .certificate import build_certificate
+        from .claims.certificate import build_certificate
 
         return build_certificate(self)
 
     def certificate(self) -> dict:
-        """The certificate (:mod:`nmpnn_design.certificate`, schema version :data:`~nmpnn_design.certificate.SCHEMA_VERSION`) as a fresh dict."""
+        """The certificate (:mod:`nmpnn_design.claims.certificate`, schema version :data:`~nmpnn_design.claims.certificate.SCHEMA_VERSION`) as a fresh dict."""
         import copy
 
         return copy.deepcopy(self._certificate)
 
     def write_certificate(self, path) -> Path:
         """Write :meth:`certificate` to ``path`` (strict JSON, parents created); returns the path.  Re-check it with
-        :func:`~nmpnn_design.verify.verify_certificate` or ``nmpnn-design verify PATH``."""
-        from .certificate import write_certificate
+        :func:`~nmpnn_design.claims.verify.verify_certificate` or ``nmpnn-design verify PATH``."""
+        from .claims.certificate import write_certificate
 
         return write_certificate(self._certificate, path)
 
     # -- controller, simulation, export ---------------------------------------------------------
     def controller(self, mode: Optional[str] = None):
-        """The controller (:func:`~nmpnn_design.controller.build_controller`) in ``mode`` (default: the
+        """The controller (:func:`~nmpnn_design.controller.build.build_controller`) in ``mode`` (default: the
         spec's feedthrough), built once per mode from this session's y_d(η)."""
-        from .controller import build_controller
+        from .controller.build import build_controller
 
         mode = self.spec.nn.feedthrough if mode is None else mode
         if mode not in self._controllers:
@@ -317,9 +317,9 @@ class Design:
         return self._controllers[mode]
 
     def simulator(self, mode: Optional[str] = None, options=None):
-        """A :class:`~nmpnn_design.simulate.Simulator` of the closed loop with :meth:`controller`,
+        """A :class:`~nmpnn_design.closed_loop.simulate.Simulator` of the closed loop with :meth:`controller`,
         kept per (mode, options)."""
-        from .simulate import SimulationOptions, Simulator
+        from .closed_loop.simulate import SimulationOptions, Simulator
 
         options = SimulationOptions() if options is None else options
         controller = self.controller(mode)
@@ -339,9 +339,9 @@ class Design:
 
     def fig2(self, *, t_final: Optional[float] = None, x0=None, mode: Optional[str] = None, options=None,
              path=None, ax=None, fig=None):
-        """Fig. 2 of the paper for this design (:func:`~nmpnn_design.plots.reproduce_fig2`; ``ax``: 4 Axes or
+        """Fig. 2 of the paper for this design (:func:`~nmpnn_design.closed_loop.plots.reproduce_fig2`; ``ax``: 4 Axes or
         ``fig``: a Figure / SubFigure to draw in)."""
-        from .plots import reproduce_fig2
+        from .closed_loop.plots import reproduce_fig2
 
         return reproduce_fig2(self.spec, t_final=t_final, x0=x0, simulator=self.simulator(mode, options),
                               path=path, k_c_value=self.internal.k_c, k_c_source=self.internal.kc_choice.source,
@@ -350,9 +350,9 @@ class Design:
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options=None, executor=None, progress=None, laws=None):
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
-        (:func:`~nmpnn_design.basins.sweep`; ``progress``: True / False / a callable (runs done, total), as
+        (:func:`~nmpnn_design.closed_loop.basins.sweep`; ``progress``: True / False / a callable (runs done, total), as
         there; default: a bar when this session reports progress)."""
-        from .basins import grid_initial_conditions, sweep
+        from .closed_loop.basins import grid_initial_conditions, sweep
 
         eta1 = self.plant.symbols.eta_names[0]
         ranges = {"z1": self.spec.sets.z.range_of("z1"), eta1: self.spec.sets.eta.range_of(eta1)}
@@ -372,7 +372,7 @@ class Design:
         return certification(self.claims)
 
     def export(self, directory, *, mode: Optional[str] = None, allow_uncertified: bool = False, **kwargs):
-        """Export :meth:`controller` (:func:`~nmpnn_design.export.export_controller`), its files headed by
+        """Export :meth:`controller` (:func:`~nmpnn_design.controller.export.export_controller`), its files headed by
         :attr:`certification`.
 
         Parameters
@@ -384,15 +384,15 @@ class Design:
             unless True: its controller can then be studied elsewhere, and every file says NOT CERTIFIED with
             the failing claims.
         **kwargs
-            Passed on to :func:`~nmpnn_design.export.export_controller`.
+            Passed on to :func:`~nmpnn_design.controller.export.export_controller`.
 
         Raises
         ------
         InputError
             (parameter ``allow_uncertified``) the design is not certified and ``allow_uncertified`` is False.
         """
-        from .export import DEFAULT_VECTORS, export_controller
-        from .limits import check_vectors
+        from .controller.export import DEFAULT_VECTORS, export_controller
+        from .controller.limits import check_vectors
 
         if not isinstance(allow_uncertified, bool):
             raise InputError(f"must be True or False, got {allow_uncertified!r}", "allow_uncertified")

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
-from ._files import write_text
+from .core.files import write_text
 from .design import Design
-from .errors import InputError
+from .core.errors import InputError
 
 __all__ = ["MainJobResult", "run_main_job"]
 
@@ -98,20 +98,20 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     t_final : float, optional
         Horizon of Fig. 2 and of the basins (default: the spec's).
     integrator : str
-        :attr:`~nmpnn_design.simulate.SimulationOptions.integrator` of Fig. 2 and the basins
+        :attr:`~nmpnn_design.closed_loop.simulate.SimulationOptions.integrator` of Fig. 2 and the basins
         (``"auto"``: the compiled stepper, compiled once per design and cached; CVODES without a
         C compiler, said once).
     progress : callable, optional
         Called with the name of each stage.
     """
-    from .plots import plot_basins
-    from .certificate import load_certificate
-    from .simulate import SimulationOptions
-    from .verify import verify_certificate
+    from .closed_loop.plots import plot_basins
+    from .claims.certificate import load_certificate
+    from .closed_loop.simulate import SimulationOptions
+    from .claims.verify import verify_certificate
 
     if isinstance(basin_points, bool) or not isinstance(basin_points, int) or basin_points < 2:
         raise InputError(f"must be an integer ≥ 2, got {basin_points!r}", "basin_points")
-    from .limits import check_size
+    from .controller.limits import check_size
 
     t_final = design.spec.simulation.t_final if t_final is None else float(t_final)
     check_size(design.spec, export=True, simulations=3, basin_points=basin_points, t_final=t_final,

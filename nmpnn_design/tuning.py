@@ -10,7 +10,7 @@ is never "best so far", whatever its basin.
 The objective (maximised, lexicographic)
 ----------------------------------------
 1. the fraction of the (z1, η1) grid of the candidate's operating box from which the law
-   ``u_L + u_ad − u_R`` converges (:func:`~nmpnn_design.basins.classify`: the tail of the run
+   ``u_L + u_ad − u_R`` converges (:func:`~nmpnn_design.closed_loop.basins.classify`: the tail of the run
    within ``converged_tol`` of the origin) over the spec's horizon;
 2. then the SPR margin of Ḡ (claim ``section42.spr``);
 3. then the chain's tolerable |e| of Section 3 (``KcChoice.tolerable_error``, eq. (13)).
@@ -39,7 +39,7 @@ Evaluations, parallelism, interruption
 The search evaluates a whole generation at once through the ``workers`` hook of
 ``differential_evolution``: the candidates are submitted to an :class:`concurrent.futures.Executor`
 (a process pool by default, any executor, or a Dask cluster's ``client.get_executor()``, the same
-mechanism as :func:`~nmpnn_design.basins.sweep`); each task carries the base spec's raw dict and
+mechanism as :func:`~nmpnn_design.closed_loop.basins.sweep`); each task carries the base spec's raw dict and
 the parameter values (no CasADi object is shipped; a worker builds and compiles its candidate,
 the stepper's disk cache is shared).  Every evaluation is kept in :attr:`TuneResult.history` in
 this process, so the best feasible design survives a ``KeyboardInterrupt``, a time limit or an
@@ -48,7 +48,7 @@ its sweep unless ``keep_steppers``; the final design's is kept.
 
 The finishing stage re-evaluates the spec as given ("before") and the best design ("after") on a
 finer grid (``final_points``, 20 × 20 by default), builds the best design's full certificate
-(including the toolbox's own closed-loop claims), re-verifies it (:func:`~nmpnn_design.verify.
+(including the toolbox's own closed-loop claims), re-verifies it (:func:`~nmpnn_design.claims.verify.
 verify_certificate`) and simulates Fig. 2 of both.
 """
 
@@ -64,13 +64,13 @@ from typing import Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from . import _format
-from ._files import write_text
-from ._validate import positive_integer, positive_number
+from .core import format as _format
+from .core.files import write_text
+from .core.validate import positive_integer, positive_number
 from .claims import CERTIFYING_KINDS, certification
-from .errors import InputError, NmpnnError
-from .memo import Memo
-from .verdict import Brief
+from .core.errors import InputError, NmpnnError
+from .core.memo import Memo
+from .core.verdict import Brief
 
 __all__ = ["PARAMETERS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
            "tune", "evaluate_candidate", "tunable_parameters", "check_range"]
@@ -182,7 +182,7 @@ def _applies(name: str, raw: Mapping, allow_box: bool) -> bool:
     if name == "T_speed":
         return len(ed["T"]) > 1
     if name == "epsilon":
-        from .spec import NNSpec
+        from .model.spec import NNSpec
 
         return float(nn.get("epsilon", NNSpec().epsilon)) > 0
     return True
@@ -226,7 +226,7 @@ def apply_parameters(raw: Mapping, values: Mapping, q1_reference=None) -> dict:
     spec as given, :func:`tune`); a factor of 1 on an unspecified Q1 leaves the spec's own rule.  A given Q1
     makes (7) a Lyapunov equation (for the spec's k the same P1 at factor 1); with ``k = "lqr"`` it also
     enters the choice of k, so there the axis jumps at 1."""
-    from .spec import NNSpec
+    from .model.spec import NNSpec
 
     out = copy.deepcopy(dict(raw))
     ed = out["error_dynamics"]
@@ -383,7 +383,7 @@ def required_claims(design) -> dict:
     return earlier
 
 
-#: The memo of the candidates' Designs in this process (:class:`~nmpnn_design.memo.Memo`): the candidates of a
+#: The memo of the candidates' Designs in this process (:class:`~nmpnn_design.core.memo.Memo`): the candidates of a
 #: search share a plant and, unless the box is searched, a box, so the sector fit (2) is proved once.  It is
 #: handed to Designs only; the verification of a tuned certificate starts from nothing.
 _DESIGN_MEMO = Memo()
@@ -393,7 +393,7 @@ def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
     """(Design, raw) of a candidate: k_c = "auto" first, then the factor on the value it chose (a factor of 1
     keeps "auto": the spec's own rule)."""
     from .design import Design
-    from .spec import load_spec
+    from .model.spec import load_spec
 
     design = Design(load_spec(raw), proof_boxes=settings.proof_boxes, memo=_DESIGN_MEMO)
     if kc_factor is not None and abs(math.log(kc_factor)) > 1e-9 and design.internal_failure is None:
@@ -405,7 +405,7 @@ def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
 
 def _basin(design, settings: _Settings, points: int):
     """:meth:`Design.basins` of :data:`TUNED_LAW`; the stepper compiled for it removed unless kept."""
-    from .simulate import SimulationOptions
+    from .closed_loop.simulate import SimulationOptions
 
     options = SimulationOptions(threads=settings.threads)
     try:
@@ -632,7 +632,7 @@ class TuneResult(Brief):
 
     def tuned_toml(self) -> str:
         """The tuned spec as TOML, its header saying what changed and why (InputError when none was found)."""
-        from .spec import spec_to_toml
+        from .model.spec import spec_to_toml
 
         if self.tuned_raw is None:
             raise InputError("no feasible design was found: nothing to write", "tuned")
@@ -657,11 +657,11 @@ class TuneResult(Brief):
 
     def plot(self, path=None):
         """Before/after figure: the basin of u_L + u_ad − u_R and Fig. 2 of the spec as given and of the tuned
-        design (a :class:`~nmpnn_design.figure.Plot`)."""
+        design (a :class:`~nmpnn_design.core.figure.Plot`)."""
         import matplotlib.pyplot as plt
 
-        from .figure import Plot
-        from .plots import plot_basins, plot_fig2
+        from .core.figure import Plot
+        from .closed_loop.plots import plot_basins, plot_fig2
 
         if not self.figures:
             raise InputError("nothing was simulated (no finishing stage, or the spec cannot be built)", "tuned")
@@ -841,7 +841,7 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         Seed of the initial population and of the evolution.
     proof_boxes : int, optional
         Budget of each branch-and-bound proof of a candidate, in box evaluations (default
-        :data:`~nmpnn_design.interval.PROOF_BOXES`).  The tuned design's certificate is always built with the
+        :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`).  The tuned design's certificate is always built with the
         default, the budget ``verify`` re-runs an undecided claim's search with.
     finish : bool
         Run the finishing stage (before/after on the final grid, certificate, verify, Fig. 2).
@@ -858,9 +858,9 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     from scipy.stats import qmc
 
     from .design import Design
-    from .examples import resolve_spec
-    from .simulate import _cpus
-    from .spec import DesignSpec
+    from .model.examples import resolve_spec
+    from .closed_loop.simulate import _cpus
+    from .model.spec import DesignSpec
 
     base = spec.spec if isinstance(spec, Design) else (resolve_spec(str(spec)) if isinstance(spec, (str, os.PathLike))
                                                        else spec)
@@ -1012,8 +1012,8 @@ def _finish_before(result: TuneResult, final: _Settings, points: int) -> TuneRes
 
 def _finish_after(result: TuneResult, base, final: _Settings, points: int) -> TuneResult:
     from .design import Design
-    from .spec import load_spec
-    from .verify import verify_certificate
+    from .model.spec import load_spec
+    from .claims.verify import verify_certificate
 
     ranked = sorted((c for c in result.history if c.feasible), key=lambda c: c.rank, reverse=True)
     for cand in ranked[:_FINAL_TRIES]:

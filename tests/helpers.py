@@ -13,8 +13,8 @@ import numpy as np
 from hypothesis import strategies as st
 
 import nmpnn_design as nd
-from nmpnn_design.expressions import FUNCTIONS
-from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
+from nmpnn_design.model.expressions import FUNCTIONS
+from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
 
 
 @functools.lru_cache(maxsize=None)
@@ -40,7 +40,7 @@ def variant(name: str, **changes) -> dict:
     the key): a new plant for the tests, e.g. ``variant("paper_repaired", **{"plant.b": "z1*u"})``."""
     import tomllib
 
-    from nmpnn_design.examples import example_path
+    from nmpnn_design.model.examples import example_path
 
     raw = tomllib.loads(example_path(name).read_text(encoding="utf-8"))
     for dotted, value in changes.items():
@@ -235,7 +235,7 @@ class CommittedVerification(Background):
         import os
         import sys
 
-        return ([sys.executable, "-m", "nmpnn_design.cli", "verify", *map(str, COMMITTED_CERTIFICATES),
+        return ([sys.executable, "-m", "nmpnn_design", "verify", *map(str, COMMITTED_CERTIFICATES),
                  "--json", os.path.join(folder, "report.json")], cls.environment(folder))
 
     @classmethod
@@ -341,7 +341,7 @@ SHARED_MEMO = None
 def verify(cert, **options):
     """``nd.verify_certificate(cert, **options)`` with the session's :data:`SHARED_MEMO`."""
     global SHARED_MEMO
-    from nmpnn_design.memo import Memo
+    from nmpnn_design.core.memo import Memo
 
     if SHARED_MEMO is None:
         SHARED_MEMO = Memo(limit=4096)
@@ -351,7 +351,7 @@ def verify(cert, **options):
 def agreement(key, name) -> float:
     """The absolute agreement verify allows between a stored and a recomputed number (0 where it demands equality
     or a relative agreement): the local-stability analysis declares its own (:class:`LocalStabilityClaim`)."""
-    from nmpnn_design.claims.closed_loop import LocalStabilityClaim
+    from nmpnn_design.claims.theorem3 import LocalStabilityClaim
 
     if key != LocalStabilityClaim.key:
         return 0.0

@@ -18,9 +18,9 @@ import scipy.linalg
 
 from helpers import example_spec, variant
 import nmpnn_design as nd
-from nmpnn_design import _format
-from nmpnn_design.internal import FALLBACK_RULE, LQR_WEIGHTS_R, choose_kc, design_internal
-from nmpnn_design.isps import level_in_box
+from nmpnn_design.core import format as _format
+from nmpnn_design.section3.reference import FALLBACK_RULE, LQR_WEIGHTS_R, choose_kc, design_internal
+from nmpnn_design.section3.isps import level_in_box
 
 
 #: Linearised cart–pendulum in normal form: output the cart position z1 = x, p = x + lθ, η = (p, ṗ),

@@ -1,4 +1,4 @@
-"""Basins of attraction (nmpnn_design.basins): classification, executors, picture.
+"""Basins of attraction (nmpnn_design.closed_loop.basins): classification, executors, picture.
 
 A linear plant with a linear stand-in controller (see tests/helpers.py) has a
 closed loop whose stability is known in closed form (eigenvalues of the sampled
@@ -19,11 +19,11 @@ import pytest
 from scipy.linalg import expm
 
 from helpers import LAW_VECTORS, PLANT, LinearGains, linear_controller, linear_plant
-from nmpnn_design.basins import (BasinCriteria, classify, grid_initial_conditions,
+from nmpnn_design.closed_loop.basins import (BasinCriteria, classify, grid_initial_conditions,
                                  random_initial_conditions, sweep)
-from nmpnn_design.errors import InputError
-from nmpnn_design.plots import plot_basins
-from nmpnn_design.simulate import SimulationOptions, Simulator
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.closed_loop.plots import plot_basins
+from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
 
 NAMES = ("z1", "z2", "eta")
 RANGES = {"z1": (-0.5, 0.5), "eta": (-0.3, 0.3)}
@@ -223,7 +223,7 @@ def test_progress_switches(stable_sim, capsys):
 # -- evidence runs: two integrations per run, a band around every threshold (issue 21) ---------------------------
 def fake_run(tail: float, status: str = "ok", t_final: float = 10.0):
     """A SimulationResult whose plant state sits at ``tail`` over the whole run (one state)."""
-    from nmpnn_design.simulate import SimulationResult
+    from nmpnn_design.closed_loop.simulate import SimulationResult
 
     t = np.arange(0.0, t_final + 1e-9, 1.0)
     return SimulationResult(t=t, x=np.full((t.size, 1), tail), state_names=("z1",), u=np.zeros(t.size), signals={},
@@ -232,7 +232,7 @@ def fake_run(tail: float, status: str = "ok", t_final: float = 10.0):
 
 
 def fates(primary, check):
-    from nmpnn_design.basins import mask_fates, run_fates
+    from nmpnn_design.closed_loop.basins import mask_fates, run_fates
 
     return mask_fates(run_fates(primary, check))
 
@@ -245,7 +245,7 @@ def test_a_run_is_decided_when_both_integrations_agree_away_from_the_thresholds(
 
 
 def test_a_run_is_sensitive_when_the_integrations_disagree_or_sit_on_a_threshold():
-    from nmpnn_design.basins import SENSITIVE, mask_label, run_fates
+    from nmpnn_design.closed_loop.basins import SENSITIVE, mask_label, run_fates
 
     assert fates(fake_run(1.0), fake_run(np.nan, "diverged")) == ("bounded", "diverged")
     # 0.0499 and 0.0501 straddle converged_tol = 0.05: the band (10 x their difference) covers both sides
@@ -259,7 +259,7 @@ def test_a_run_is_sensitive_when_the_integrations_disagree_or_sit_on_a_threshold
 
 
 def test_the_evidence_verdict_follows_from_the_labels_alone():
-    from nmpnn_design.basins import evidence_verdict
+    from nmpnn_design.closed_loop.basins import evidence_verdict
 
     assert evidence_verdict(["converged", "bounded"]) == (True, None)
     assert evidence_verdict(["converged", "sensitive", "diverged", "diverged"]) == (False, 2)

@@ -13,11 +13,11 @@ import pytest
 import nmpnn_design as nd
 from helpers import agreement, certificate as built, design, verify
 from nmpnn_design import cli
-from nmpnn_design.certificate import (SCHEMA_VERSION, TamperedNumber, decode, encode, load_certificate,
+from nmpnn_design.claims.certificate import (SCHEMA_VERSION, TamperedNumber, decode, encode, load_certificate,
                                       write_certificate)
 from nmpnn_design.claims import by_key
-from nmpnn_design.errors import CertificateError
-from nmpnn_design.interval import CoverProof
+from nmpnn_design.core.errors import CertificateError
+from nmpnn_design.proofs.interval import CoverProof
 
 
 @pytest.fixture
@@ -318,7 +318,7 @@ def test_the_dependency_graph_is_checked():
 def test_a_changed_plant_is_detected_also_with_its_hash_recomputed():
     """A forger who changes the plant can recompute the plant hash too: the claims must then be wrong on their own
     (they are re-decided from the changed spec), besides the plant hash when it is left alone."""
-    from nmpnn_design.certificate import plant_hash
+    from nmpnn_design.claims.certificate import plant_hash
 
     bad = built("paper_repaired")
     bad["spec"]["plant"]["b"] = bad["spec"]["plant"]["b"] + " + 0.001*u"
@@ -385,7 +385,7 @@ def test_unreadable_and_version_1_files_exit_2(certificate, tmp_path, capsys):
 
 def test_verify_replays_and_does_not_search(monkeypatch):
     """verify never calls the branch-and-bound search: it replays the stored proofs."""
-    import nmpnn_design.interval as interval
+    import nmpnn_design.proofs.interval as interval
 
     cert = built("paper_repaired")
     design("paper_repaired")                         # (designed before the search is forbidden)

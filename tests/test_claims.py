@@ -15,7 +15,7 @@ import nmpnn_design as nd
 from helpers import design, verify
 from nmpnn_design.claims import KINDS, REGISTRY, by_key, conclude, graph
 from nmpnn_design.claims.base import Claim, ClaimDef, Mismatch, Number
-from nmpnn_design.certificate import certificate_schema
+from nmpnn_design.claims.certificate import certificate_schema
 
 ROOT = Path(__file__).resolve().parents[1]
 THEOREM_LEVEL = ("theorem1.isps", "theorem2.tracking", "theorem3.small_gain")
@@ -170,8 +170,8 @@ def test_fresh_and_committed_certificates_match_the_json_schema(example_name):
 
 @pytest.mark.slow
 def test_a_design_computes_each_artifact_once(monkeypatch):
-    import nmpnn_design.controller as controller
-    import nmpnn_design.internal as internal
+    import nmpnn_design.controller.build as controller
+    import nmpnn_design.section3.reference as internal
 
     calls = {"design_internal": 0, "build_controller": 0}
 
@@ -197,8 +197,8 @@ def test_a_design_computes_each_artifact_once(monkeypatch):
 
 @pytest.mark.slow
 def test_the_main_job_designs_once_and_builds_one_controller(monkeypatch, tmp_path):
-    import nmpnn_design.controller as controller
-    import nmpnn_design.internal as internal
+    import nmpnn_design.controller.build as controller
+    import nmpnn_design.section3.reference as internal
 
     calls = {"design_internal": 0, "build_controller": 0, "check_bhat": 0}
     for module, name in ((internal, "design_internal"), (controller, "build_controller"),
@@ -266,9 +266,9 @@ def test_the_api_accepts_what_its_siblings_accept(tmp_path):
     number near 1 lies on."""
     import matplotlib.pyplot as plt
 
-    from nmpnn_design.errors import InputError
-    from nmpnn_design.examples import EXAMPLES, example_path
-    from nmpnn_design.local_stability import LocalStability
+    from nmpnn_design.core.errors import InputError
+    from nmpnn_design.model.examples import EXAMPLES, example_path
+    from nmpnn_design.closed_loop.local_stability import LocalStability
 
     raw = tomllib.loads(example_path("paper_repaired").read_text())
     d = nd.Design(raw)

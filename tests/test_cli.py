@@ -18,13 +18,13 @@ def test_help_lists_every_subcommand(capsys):
 
 
 def test_console_script_runs():
-    proc = subprocess.run([sys.executable, "-m", "nmpnn_design.cli", "--help"],
+    proc = subprocess.run([sys.executable, "-m", "nmpnn_design", "--help"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0 and "nmpnn-design" in proc.stdout
 
 
 def test_an_unexpected_exception_is_an_internal_error_with_its_own_code(monkeypatch, capsys):
-    from nmpnn_design.commands import spr
+    from nmpnn_design.cli.commands import spr
 
     def broken(args):
         raise RuntimeError("a bug")

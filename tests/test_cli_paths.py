@@ -21,12 +21,12 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from nmpnn_design import cli
-from nmpnn_design.errors import SpecError
-from nmpnn_design.examples import load_example
-from nmpnn_design.spec import load_spec
-from nmpnn_design.spr import spr_test
+from nmpnn_design.core.errors import SpecError
+from nmpnn_design.model.examples import load_example
+from nmpnn_design.model.spec import load_spec
+from nmpnn_design.error_dynamics.spr import spr_test
 
-PAPER_TOML = Path(__file__).parent.parent / "nmpnn_design" / "examples" / "paper.toml"
+PAPER_TOML = Path(__file__).parent.parent / "nmpnn_design" / "model" / "examples" / "paper.toml"
 UNWRITABLE = "/proc/nmpnn-design-test/out.json"
 
 
@@ -148,7 +148,7 @@ def test_export_out_must_be_a_directory_that_can_be_written(zoo, capsys, target,
 
 
 def test_example_rejects_its_grid_while_parsing(tmp_path, capsys, monkeypatch):
-    from nmpnn_design.commands import example
+    from nmpnn_design.cli.commands import example
 
     monkeypatch.setattr(example, "run_main_job", lambda *a, **k: pytest.fail("work started"))
     assert_input_error(["example", "paper", "--out", tmp_path / "o", "--basin-points", "0"], capsys,
@@ -250,7 +250,7 @@ def test_an_oversized_network_is_refused_before_anything_is_built(tmp_path, caps
     refuses it at once (exit 2, naming nn.hidden and the override flag), for every command that builds."""
     import time
 
-    from nmpnn_design.examples import example_path
+    from nmpnn_design.model.examples import example_path
 
     text = example_path("paper_repaired").read_text().replace("hidden = 20", "hidden = 100000000")
     spec = tmp_path / "huge.toml"
@@ -288,7 +288,7 @@ def test_a_full_disk_leaves_no_half_written_certificate_and_exits_2(tmp_path, mo
     temporary file is left, an existing older file is unchanged, and the CLI exits 2 naming the path."""
     import errno
 
-    from nmpnn_design import _files
+    from nmpnn_design.core import files as _files
 
     real = Path.write_text
 
@@ -320,7 +320,7 @@ def test_atomic_files_keep_the_suffix_and_the_umask_mode(tmp_path):
     import os
     import stat
 
-    from nmpnn_design import _files
+    from nmpnn_design.core import files as _files
 
     path = _files.write_text(tmp_path / "sub" / "a.json", "{}\n")
     assert path.read_text() == "{}\n"
@@ -345,7 +345,7 @@ def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path, stage):
     import time
 
     out = tmp_path / "c.json"
-    proc = subprocess.Popen([sys.executable, "-m", "nmpnn_design.cli", "design", "paper_repaired", "-o", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "nmpnn_design", "design", "paper_repaired", "-o", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen, deadline = "", time.time() + 120
@@ -365,7 +365,7 @@ def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path, stage):
 
 # -- issue 27 item 6: every size is priced before any work, the refusal names the parameter ----------------------
 def _spec_file(tmp_path, section, key, value):
-    from nmpnn_design.spec import spec_to_toml
+    from nmpnn_design.model.spec import spec_to_toml
 
     raw = copy.deepcopy(load_example("paper_repaired").raw)
     raw[section][key] = value
@@ -397,9 +397,9 @@ def test_the_api_refuses_a_degree_or_order_above_the_limit():
     import control
     import numpy as np
 
-    from nmpnn_design._validate import MAX_DEGREE
-    from nmpnn_design.errors import InputError
-    from nmpnn_design.linear import as_poly, statespace_tf
+    from nmpnn_design.core.validate import MAX_DEGREE
+    from nmpnn_design.core.errors import InputError
+    from nmpnn_design.error_dynamics.linear import as_poly, statespace_tf
 
     with pytest.raises(InputError) as info:
         spr_test([1.0], [1.0] * (MAX_DEGREE + 2))

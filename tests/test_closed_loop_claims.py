@@ -15,10 +15,10 @@ import pytest
 
 import nmpnn_design as nd
 from helpers import certificate as built, design, verify
-from nmpnn_design.basins import classify, evidence_initial_conditions
-from nmpnn_design.certificate import decode, encode
-from nmpnn_design.claims.closed_loop import EVIDENCE_HORIZON, EVIDENCE_RUNS, certified_region
-from nmpnn_design.simulate import SimulationOptions
+from nmpnn_design.closed_loop.basins import classify, evidence_initial_conditions
+from nmpnn_design.claims.certificate import decode, encode
+from nmpnn_design.claims.theorem3 import EVIDENCE_HORIZON, EVIDENCE_RUNS, certified_region
+from nmpnn_design.closed_loop.simulate import SimulationOptions
 
 
 def claim(cert, key):

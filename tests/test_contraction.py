@@ -28,12 +28,12 @@ from scipy.special import lambertw
 
 from helpers import example_spec
 from nmpnn_design.cli import main
-from nmpnn_design.contraction import (check_contraction, check_spec_contraction,
+from nmpnn_design.model.contraction import (check_contraction, check_spec_contraction,
                                       contraction_map, find_valid_range, plot_contraction_map,
                                       spec_contraction_inputs)
-from nmpnn_design.errors import InputError
-from nmpnn_design.examples import example_path
-from nmpnn_design.sets import Box
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.model.examples import example_path
+from nmpnn_design.core.sets import Box
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,11 @@ from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 
 from helpers import design, example_spec
-from nmpnn_design.controller import (INPUT_NAMES, OUTPUT_NAMES, SIGNAL_NAMES, build_controller,
+from nmpnn_design.controller.build import (INPUT_NAMES, OUTPUT_NAMES, SIGNAL_NAMES, build_controller,
                                      check_bhat, law_vector, realize)
-from nmpnn_design.errors import InputError, SpecError
-from nmpnn_design.examples import example_path
-from nmpnn_design.spec import load_spec
+from nmpnn_design.core.errors import InputError, SpecError
+from nmpnn_design.model.examples import example_path
+from nmpnn_design.model.spec import load_spec
 
 K = -1.5  # y_d(eta) = K eta, the paper's k (tests do not depend on the internal design)
 

@@ -11,9 +11,9 @@ import pytest
 from scipy.linalg import solve_continuous_lyapunov
 
 from helpers import example_spec
-from nmpnn_design.errors import SpecError
-from nmpnn_design.examples import example_path
-from nmpnn_design.spec import load_spec
+from nmpnn_design.core.errors import SpecError
+from nmpnn_design.model.examples import example_path
+from nmpnn_design.model.spec import load_spec
 
 
 def test_erratum1_printed_plant_is_affine_and_its_derivative_is_not_the_printed_one():

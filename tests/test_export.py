@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from helpers import design, example_spec
-from nmpnn_design.controller import build_controller
-from nmpnn_design.errors import InputError
-from nmpnn_design.examples import example_path
-from nmpnn_design.export import evaluate_named, export_controller, random_inputs
-from nmpnn_design.spec import load_spec
+from nmpnn_design.controller.build import build_controller
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.model.examples import example_path
+from nmpnn_design.controller.export import evaluate_named, export_controller, random_inputs
+from nmpnn_design.model.spec import load_spec
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 
@@ -326,7 +326,7 @@ def test_export_rejects_bad_arguments(tmp_path, exported):
 
 def test_export_command_on_a_builtin_example_and_a_file(tmp_path, capsys):
     from nmpnn_design import cli
-    from nmpnn_design.commands import export as command
+    from nmpnn_design.cli.commands import export as command
     assert cli.main(["export", "paper_repaired", "--out", str(tmp_path / "a"), "--vectors", "1"]) == 0
     assert (tmp_path / "a" / "controller.casadi").exists()
     out = capsys.readouterr().out

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from nmpnn_design.errors import SpecError
-from nmpnn_design.expressions import FUNCTIONS, parse_expression
+from nmpnn_design.core.errors import SpecError
+from nmpnn_design.model.expressions import FUNCTIONS, parse_expression
 
 NAMES = ("z1", "z2", "eta", "u")
 

@@ -14,12 +14,12 @@ import scipy.linalg
 from hypothesis import given, settings, strategies as st
 
 from helpers import example_spec
-from nmpnn_design.errors import AssumptionError, InputError
-from nmpnn_design._exact import exactly_positive_definite
-from nmpnn_design.internal import (LQR_WEIGHTS_R, design_gain, design_internal, design_lyapunov, fit_sector,
+from nmpnn_design.core.errors import AssumptionError, InputError
+from nmpnn_design.proofs.exact import exactly_positive_definite
+from nmpnn_design.section3.reference import (LQR_WEIGHTS_R, design_gain, design_internal, design_lyapunov, fit_sector,
                                    kc_bounds)
-from nmpnn_design.isps import _thetas, admissible_kappa, chain_decay, chain_decays, chain_matrices
-from nmpnn_design.spec import load_spec
+from nmpnn_design.section3.isps import _thetas, admissible_kappa, chain_decay, chain_decays, chain_matrices
+from nmpnn_design.model.spec import load_spec
 
 FAST = dict(n_random=4000)
 

@@ -14,9 +14,9 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from nmpnn_design.errors import InputError
-from nmpnn_design.linear import RationalTF, as_rational, error_dynamics, statespace_tf
-from nmpnn_design.spr import kyp_certificate, spr_test
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.error_dynamics.linear import RationalTF, as_rational, error_dynamics, statespace_tf
+from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test
 
 control = pytest.importorskip("control")
 
@@ -82,9 +82,9 @@ def test_error_dynamics_accepts_statespace_and_gives_control_objects():
 
 def test_nlsys_reproduces_the_simulator_for_law_L():
     import nmpnn_design as nd
-    from nmpnn_design.controller import build_controller
-    from nmpnn_design.interop import closed_loop_nlsys, nlsys_response
-    from nmpnn_design.simulate import SimulationOptions, Simulator
+    from nmpnn_design.controller.build import build_controller
+    from nmpnn_design.closed_loop.interop import closed_loop_nlsys, nlsys_response
+    from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
 
     spec = nd.load_example("boost_converter")   # r = 1, one internal state
     sim = Simulator(spec.plant, build_controller(spec),

@@ -17,9 +17,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from helpers import EXPRESSIONS
-from nmpnn_design.errors import InputError
-from nmpnn_design.expressions import parse_expression
-from nmpnn_design.interval import (LIBM_RELATIVE_WIDENING, IntervalProgram, interval_eval,
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.model.expressions import parse_expression
+from nmpnn_design.proofs.interval import (LIBM_RELATIVE_WIDENING, IntervalProgram, interval_eval,
                                   point_enclosure)
 
 X, Y, Z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")

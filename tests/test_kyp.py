@@ -15,8 +15,8 @@ import flint
 import numpy as np
 import pytest
 
-from nmpnn_design._exact import ldl_pivots, prove_positive_definite
-from nmpnn_design.spr import kyp_certificate, spr_test
+from nmpnn_design.proofs.exact import ldl_pivots, prove_positive_definite
+from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test
 
 
 def check_certificate(k, num, den):
@@ -85,7 +85,7 @@ def test_relative_degree_zero_not_applicable():
 
 
 def test_bad_kappas():
-    from nmpnn_design.errors import InputError
+    from nmpnn_design.core.errors import InputError
 
     with pytest.raises(InputError):
         kyp_certificate([1], [1, 1], kappas=(0.5,))
@@ -194,8 +194,8 @@ def test_a_diagonal_realization_is_certified_in_its_own_coordinates(n):
 def test_a_failing_solver_is_an_undecided_verdict_with_its_reason(monkeypatch):
     """Issue 21 item 5: when the float candidate fails and Clarabel raises on every kappa, the certificate is
     undecided (holds None) and the reason names the solver failure; nothing is raised."""
-    import nmpnn_design.spr as spr
-    from nmpnn_design.errors import SolverError
+    import nmpnn_design.error_dynamics.spr as spr
+    from nmpnn_design.core.errors import SolverError
 
     def failing(*args, **kwargs):
         raise SolverError("Clarabel failed on the KYP LMI: injected")
@@ -207,8 +207,8 @@ def test_a_failing_solver_is_an_undecided_verdict_with_its_reason(monkeypatch):
 
 
 def test_a_tune_candidate_whose_kyp_solver_fails_is_evaluated_undecided_not_unbuilt(monkeypatch):
-    import nmpnn_design.spr as spr
-    from nmpnn_design.errors import SolverError
+    import nmpnn_design.error_dynamics.spr as spr
+    from nmpnn_design.core.errors import SolverError
     from nmpnn_design.tuning import tune
 
     def failing(*args, **kwargs):

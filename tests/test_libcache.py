@@ -1,4 +1,4 @@
-"""The private cache of compiled libraries trusts nothing by name (nmpnn_design/libcache.py, issue 21 item 3).
+"""The private cache of compiled libraries trusts nothing by name (nmpnn_design/closed_loop/libcache.py, issue 21 item 3).
 
 Every way an entry can be wrong — truncated, another closed loop's library under this name, a symbolic link, a
 FIFO, a manifest of another source — is ignored with one warning and the library is compiled anew (or CVODES
@@ -20,8 +20,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from nmpnn_design import libcache, stepper
-from nmpnn_design.simulate import SimulationOptions, Simulator
+from nmpnn_design.closed_loop import libcache
+
+from nmpnn_design.closed_loop import stepper
+from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
 
 from helpers import PLANT
 from test_simulate import X0, linear_controller, linear_plant
@@ -103,7 +105,7 @@ def test_a_truncated_library_does_not_kill_a_fresh_process(cache, tmp_path):
     library, _ = entry(build())
     library.write_bytes(library.read_bytes()[:4096])
     code = ("from test_simulate import linear_plant, linear_controller, X0\n"
-            "from nmpnn_design.simulate import Simulator\n"
+            "from nmpnn_design.closed_loop.simulate import Simulator\n"
             "sim = Simulator(linear_plant(), linear_controller())\n"
             "print(sim.stepper.compiled, sim.run(X0, 'L', 1.0).status)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO / "tests",
@@ -210,7 +212,7 @@ def test_verify_of_a_genuine_certificate_is_not_misled_by_a_planted_library(tmp_
     env = dict(os.environ, NMPNN_DESIGN_CACHE=str(tmp_path / "cache"))
     code = ("import nmpnn_design as nd, shutil\n"
             "from test_simulate import linear_plant, linear_controller\n"
-            "from nmpnn_design.simulate import Simulator\n"
+            "from nmpnn_design.closed_loop.simulate import Simulator\n"
             "d = nd.Design('paper_repaired')\n"
             "ours = d.simulator().stepper.entry\n"
             "theirs = Simulator(linear_plant(), linear_controller()).stepper.entry\n"
@@ -219,7 +221,7 @@ def test_verify_of_a_genuine_certificate_is_not_misled_by_a_planted_library(tmp_
             "print(ours)")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, cwd=REPO / "tests", env=env,
                    timeout=600)
-    proc = subprocess.run([sys.executable, "-m", "nmpnn_design.cli", "verify", str(REPO / "certificates" /
+    proc = subprocess.run([sys.executable, "-m", "nmpnn_design", "verify", str(REPO / "certificates" /
                                                                                    "paper_repaired.json")],
                           capture_output=True, text=True, cwd=tmp_path, env=env, timeout=600)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -1,4 +1,4 @@
-"""The plant library (nmpnn_design/examples/*.toml, docs/plant-library.md).
+"""The plant library (nmpnn_design/model/examples/*.toml, docs/plant-library.md).
 
 Independent references: each literature plant's original model is written here by hand from the
 source's equations (one function per model, usable with numpy and with CasADi); the tests
@@ -20,7 +20,7 @@ from scipy.integrate import solve_ivp
 import nmpnn_design as nd
 from nmpnn_design import cli
 from nmpnn_design.claims import by_key
-from nmpnn_design.examples import EXAMPLES, example_summaries
+from nmpnn_design.model.examples import EXAMPLES, example_summaries
 
 #: name: (r, dim eta, affine in u, zero-dynamics eigenvalues from the spec's comments)
 LIBRARY = {

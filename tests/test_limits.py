@@ -6,12 +6,12 @@ import casadi as ca
 import pytest
 
 from helpers import example_spec, variant
-from nmpnn_design.controller import build_controller
-from nmpnn_design.errors import InputError, SpecError
-from nmpnn_design.examples import EXAMPLES
-from nmpnn_design.limits import (BYTES_PER_STATE_BUILD, MEMORY_LIMIT, OVERRIDE_FLAG, TIME_LIMIT,
+from nmpnn_design.controller.build import build_controller
+from nmpnn_design.core.errors import InputError, SpecError
+from nmpnn_design.model.examples import EXAMPLES
+from nmpnn_design.controller.limits import (BYTES_PER_STATE_BUILD, MEMORY_LIMIT, OVERRIDE_FLAG, TIME_LIMIT,
                                  check_size, estimate)
-from nmpnn_design.spec import load_spec
+from nmpnn_design.model.spec import load_spec
 
 MAIN_JOB = {"export": True, "simulations": 3, "basin_points": 20}
 

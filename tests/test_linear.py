@@ -1,4 +1,4 @@
-"""Tests of nmpnn_design.linear: exact polynomials, Hurwitz test, error dynamics of Section 4.2.
+"""Tests of nmpnn_design.error_dynamics.linear: exact polynomials, Hurwitz test, error dynamics of Section 4.2.
 
 References are independent: hand derivations, closed forms, numpy roots, python-control
 transfer-function algebra, scipy step responses.
@@ -16,8 +16,8 @@ import pytest
 import scipy.signal
 from hypothesis import given, settings, strategies as st
 
-from nmpnn_design.errors import InputError
-from nmpnn_design.linear import (as_poly, as_rational, check_filter, error_dynamics,
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.error_dynamics.linear import (as_poly, as_rational, check_filter, error_dynamics,
                                  error_dynamics_from_spec, evaluate, exact_number, halfline_roots,
                                  hurwitz_test, magnitude_squared, ratio_minimum,
                                  real_part_numerator, to_fmpq)

@@ -1,4 +1,4 @@
-"""Local stability of the sampled-data loop (nmpnn_design.local_stability, docs/local-stability.md).
+"""Local stability of the sampled-data loop (nmpnn_design.closed_loop.local_stability, docs/local-stability.md).
 
 References, all independent of the module:
 
@@ -31,9 +31,9 @@ from scipy.optimize import linear_sum_assignment
 
 import nmpnn_design as nd
 from helpers import LinearGains, linear_controller, linear_plant, variant
-from nmpnn_design.local_stability import local_stability, local_stability_of_design, state_labels
-from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
-from nmpnn_design.simulate import SimulationOptions, Simulator
+from nmpnn_design.closed_loop.local_stability import local_stability, local_stability_of_design, state_labels
+from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
+from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
 
 TIGHT = SimulationOptions(rtol=1e-10, atol=1e-12)
 
@@ -278,7 +278,7 @@ def test_slow_adaptation_mode_is_resolved():
 
 
 def _expm_matrix(d, res) -> np.ndarray:
-    from nmpnn_design.local_stability import _loop
+    from nmpnn_design.closed_loop.local_stability import _loop
 
     sim = d.simulator(None, TIGHT)
     return _loop(sim).expm_transition(res.fixed_point, res.equilibrium["u"],
@@ -320,7 +320,7 @@ def test_unstable_mode_grows_at_the_predicted_rate_in_a_long_simulation():
 def _mode_vector(sim, res) -> np.ndarray:
     """Re of the eigenvector of the witness eigenvalue (the full vector, by inverse iteration
     on the transition matrix that the result's eigenvalues come from)."""
-    from nmpnn_design.local_stability import _loop
+    from nmpnn_design.closed_loop.local_stability import _loop
 
     M = _loop(sim).jacobian(res.fixed_point, sim.closed_loop.laws[res.law]).full()
     lam = complex(*res.witness["eigenvalue"])

@@ -10,8 +10,8 @@ from hypothesis import given, settings, strategies as st
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
-from nmpnn_design.errors import InputError
-from nmpnn_design.nn import (ChannelFilter, DelayLine, MLP, adaptation_laws, initial_weights,
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.controller.nn import (ChannelFilter, DelayLine, MLP, adaptation_laws, initial_weights,
                              robust_gain, robust_term, solve_feedthrough, switching)
 
 SEEDS = st.integers(min_value=0, max_value=2**31 - 1)
@@ -208,7 +208,7 @@ def test_adaptation_rejects_non_positive_learning_rates(key, value):
 
 # ---------------------------------------------------------------------------- T^-1 filters
 def _tinv(T):
-    from nmpnn_design.controller import realize
+    from nmpnn_design.controller.build import realize
     return realize([1.0], T, "T^-1")
 
 

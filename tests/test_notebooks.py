@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from helpers import NOTEBOOKS, ROOT, NotebookRun
-from nmpnn_design.certificate import decode, load_certificate
+from nmpnn_design.claims.certificate import decode, load_certificate
 
 CERTIFICATES = sorted((ROOT / "certificates").glob("*.json"))
 

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from helpers import example_spec
-from nmpnn_design.errors import AssumptionError, InputError, NmpnnError
-from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols, check_stabilizability
-from nmpnn_design.sets import Box
+from nmpnn_design.core.errors import AssumptionError, InputError, NmpnnError
+from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols, check_stabilizability
+from nmpnn_design.core.sets import Box
 
 
 def paper_plant(affine=False):

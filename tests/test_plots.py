@@ -1,4 +1,4 @@
-"""Plots (nmpnn_design.plots): axes given or not, figure and artists returned, legends, clipping, titles.
+"""Plots (nmpnn_design.closed_loop.plots): axes given or not, figure and artists returned, legends, clipping, titles.
 
 The runs are hand-made :class:`SimulationResult` objects with known signals (no simulation), so
 what each panel must show is known exactly: a run that completes, one that escapes in finite time
@@ -15,10 +15,10 @@ import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from nmpnn_design.basins import OUTCOMES, BasinCriteria, BasinResult
-from nmpnn_design.errors import InputError
-from nmpnn_design.plots import STOP_LABEL, Plot, plot_basins, plot_fig2, plot_run
-from nmpnn_design.simulate import SimulationResult
+from nmpnn_design.closed_loop.basins import OUTCOMES, BasinCriteria, BasinResult
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.closed_loop.plots import STOP_LABEL, Plot, plot_basins, plot_fig2, plot_run
+from nmpnn_design.closed_loop.simulate import SimulationResult
 
 NAMES = ("z1", "z2", "eta")
 SIGNALS = ("y_d", "u_L", "u_ad", "u_R", "e", "e_tilde", "norm_w", "norm_V", "phi")
@@ -188,7 +188,7 @@ def test_results_plot_themselves():
 
 
 def test_spr_result_plots_its_transfer_function():
-    from nmpnn_design.spr import spr_test
+    from nmpnn_design.error_dynamics.spr import spr_test
 
     res = spr_test([1.0, 2.0], [1.0, 3.0, 2.0])  # (s + 2) / ((s + 1)(s + 2)) = 1/(s + 1): SPR
     fig, ax = new_axes(1)

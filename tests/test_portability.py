@@ -13,8 +13,8 @@ import pytest
 
 import nmpnn_design as nd
 from helpers import COMMITTED_CERTIFICATES, NoCompilerVerification, ROOT, verified_here
-from nmpnn_design.certificate import load_certificate
-from nmpnn_design.local_stability import decide
+from nmpnn_design.claims.certificate import load_certificate
+from nmpnn_design.closed_loop.local_stability import decide
 
 
 def outcomes(report: dict) -> list:
@@ -50,7 +50,7 @@ def test_committed_certificates_verify_without_a_compiler_with_the_same_result()
 
 def test_one_or_two_threads_verify_alike(monkeypatch):
     """Item 1: the number of threads of the batched runs does not change a verification."""
-    from nmpnn_design import simulate
+    from nmpnn_design.closed_loop import simulate
 
     path = ROOT / "certificates" / "paper_repaired.json"
     monkeypatch.setattr(simulate, "_cpus", lambda: 1)
@@ -82,8 +82,8 @@ def test_the_recomputed_number_may_differ_within_the_stored_tolerance(monkeypatc
     import dataclasses
 
     from helpers import certificate
-    from nmpnn_design.certificate import decode
-    from nmpnn_design.claims import closed_loop
+    from nmpnn_design.claims.certificate import decode
+    from nmpnn_design.claims import theorem3 as closed_loop
 
     cert = certificate("boost_converter")
     local = next(c for c in cert["claims"] if c["key"] == "closed_loop.local_stability")

@@ -15,10 +15,10 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from helpers import EXPRESSIONS
-from nmpnn_design.errors import InputError
-from nmpnn_design.expressions import parse_expression
-from nmpnn_design.interval import point_enclosure, prove, replay_proof
-from nmpnn_design.sets import Box
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.model.expressions import parse_expression
+from nmpnn_design.proofs.interval import point_enclosure, prove, replay_proof
+from nmpnn_design.core.sets import Box
 
 X, Y = ca.SX.sym("x"), ca.SX.sym("y")
 

@@ -13,7 +13,7 @@ tested is that every stage runs and agrees with an independent reference:
 * the delay-line lengths against eq. (35): ζ has 1 + n1 + (n1 − r) entries;
 * certificate → verify passes (whatever the verdicts);
 * a 1 s closed-loop run of law "L" ends "ok" or "diverged", and for the linear plant agrees with
-  :func:`~nmpnn_design.simulate.simulate_reference` (scipy ``solve_ivp``, its own tap bookkeeping;
+  :func:`~nmpnn_design.closed_loop.simulate.simulate_reference` (scipy ``solve_ivp``, its own tap bookkeeping;
   the plant Function it shares is itself checked against numpy by the first test);
 * export writes the controller files for r = 1 and 3.
 """
@@ -31,9 +31,9 @@ import pytest
 
 import nmpnn_design as nd
 from helpers import variant
-from nmpnn_design.internal import design_internal
-from nmpnn_design.linear import error_dynamics_from_spec
-from nmpnn_design.simulate import SimulationOptions, Simulator, simulate, simulate_reference
+from nmpnn_design.section3.reference import design_internal
+from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
+from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator, simulate, simulate_reference
 
 R_VALUES = (1, 2, 3, 4)
 
@@ -161,7 +161,7 @@ def test_error_dynamics_against_python_control(r):
 def test_hidden_disturbance_r1_against_hand_derivative():
     """Theorem 3's d = y_d^{(r)} − 0 (yd_derivative "none") for r = 1: y_d' = y_d'(η) f_η(z1, η),
     by a central difference of the reference function, on the points the function samples."""
-    from nmpnn_design.smallgain import hidden_disturbance
+    from nmpnn_design.closed_loop.smallgain import hidden_disturbance
 
     sp = spec(1)
     ref = design_internal(sp, certify=False).reference_function
@@ -251,7 +251,7 @@ def _compiled(directory) -> ca.Function:
 def test_fig2_plots_any_relative_degree(r):
     """Fig. 2 of a short run of every law: the output panel shows y = z1, the internal-state panel η, the
     input panel u, whatever r."""
-    from nmpnn_design.plots import plot_fig2
+    from nmpnn_design.closed_loop.plots import plot_fig2
 
     d = design(r)
     results = {law: d.simulate(law, t_final=0.3) for law in ("L", "L+ad", "L+ad-R")}

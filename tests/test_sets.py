@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from nmpnn_design.errors import InputError, NmpnnError
-from nmpnn_design.sets import Box
+from nmpnn_design.core.errors import InputError, NmpnnError
+from nmpnn_design.core.sets import Box
 
 
 def test_basic_box():

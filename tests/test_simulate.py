@@ -1,4 +1,4 @@
-"""Closed-loop simulation (nmpnn_design.simulate) against independent references.
+"""Closed-loop simulation (nmpnn_design.closed_loop.simulate) against independent references.
 
 * a linear plant + linear controller in the contract form (tests/helpers.py): the sampled closed
   loop is linear between samples, so its exact solution is a matrix
@@ -7,7 +7,7 @@
 * failures (divergence, finite-time escape, too much work, timeout, loss of
   contraction) are results with a partial trajectory;
 * implicit vs delayed modes as Td → 0;
-* the paper's controller (when ``nmpnn_design.controller`` is available).
+* the paper's controller (when ``nmpnn_design.controller.build`` is available).
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from scipy.linalg import expm
 import nmpnn_design as nd
 from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, design, example_spec,
                      linear_controller, linear_plant)
-from nmpnn_design.errors import InputError
-from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
-from nmpnn_design.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator, spec_with,
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
+from nmpnn_design.closed_loop.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator, spec_with,
                                    simulate_reference)
 
 
@@ -330,8 +330,8 @@ def paper_auto():
     uses by default (design_internal(spec, certify=False)), designed once for the module
     rather than once per controller.  Section 3 does not read [nn], so it is also the
     reference of every spec_with(spec, Td=...)."""
-    from nmpnn_design.internal import design_internal
-    from nmpnn_design.simulate import spec_with
+    from nmpnn_design.section3.reference import design_internal
+    from nmpnn_design.closed_loop.simulate import spec_with
 
     spec = spec_with(example_spec("paper"), k_c="auto")
     return spec, design_internal(spec, certify=False).reference_function
@@ -340,7 +340,7 @@ def paper_auto():
 @pytest.fixture(scope="module")
 def paper(paper_auto):
     """That spec and its (delayed) controller."""
-    from nmpnn_design.controller import build_controller
+    from nmpnn_design.controller.build import build_controller
 
     spec, reference = paper_auto
     return spec, build_controller(spec, reference=reference)
@@ -364,8 +364,8 @@ def test_paper_implicit_and_delayed_agree_for_small_td(paper_auto):
     """Law L+ad, whose algebraic loop is a strong contraction (|∂u/∂u_now| ≈ 2e-4).
     (With u_R the factor grows with φ and the implicit loop loses contraction: see
     test_paper_implicit_robust_law_reports_loss_of_contraction.)"""
-    from nmpnn_design.controller import build_controller
-    from nmpnn_design.simulate import spec_with
+    from nmpnn_design.controller.build import build_controller
+    from nmpnn_design.closed_loop.simulate import spec_with
 
     spec, reference = paper_auto
     x0 = [spec.simulation.x0[n] for n in spec.plant.state_names]
@@ -385,7 +385,7 @@ def test_paper_implicit_robust_law_reports_loss_of_contraction(paper_auto):
     """u_R = −gφ tanh(ẽ/ε) depends on u(t) through ‖ζ‖ in g (Lemma 2): as φ adapts the
     fixed-point map of the implicit loop stops being a contraction and IDAS fails;
     the result says so (status, time, contraction factor) instead of hanging."""
-    from nmpnn_design.controller import build_controller
+    from nmpnn_design.controller.build import build_controller
 
     spec, reference = paper_auto
     res = Simulator(spec.plant, build_controller(spec, reference=reference, mode="implicit"),
@@ -397,7 +397,7 @@ def test_paper_implicit_robust_law_reports_loss_of_contraction(paper_auto):
 def test_paper_printed_gains_diverge_with_partial_trajectory():
     """The printed k_c = −4 makes y_d(η) ≈ +2.9η, so η̇ ≈ 3.7η: every law diverges
     (erratum 2).  Law L: a partial trajectory, status "diverged", a time, quickly."""
-    from nmpnn_design.simulate import spec_with
+    from nmpnn_design.closed_loop.simulate import spec_with
 
     spec = spec_with(example_spec("paper"), k_c=-4.0)
     sim = Simulator.from_spec(spec, options=SimulationOptions(wall_time=30))
@@ -413,7 +413,7 @@ def test_paper_printed_gains_diverge_with_partial_trajectory():
 # plots, Fig. 2 in one call, CLI
 # ---------------------------------------------------------------------------------------
 def test_plots_return_figures(plant, tmp_path):
-    from nmpnn_design.plots import plot_fig2, plot_run
+    from nmpnn_design.closed_loop.plots import plot_fig2, plot_run
 
     sim = Simulator(plant, linear_controller())
     results = {law: sim.run(X0, law, 1.0) for law in ("L", "L+ad", "L+ad-R")}
@@ -429,7 +429,7 @@ def test_plots_return_figures(plant, tmp_path):
 
 
 def test_reproduce_fig2_on_the_paper(paper, tmp_path):
-    from nmpnn_design.plots import reproduce_fig2
+    from nmpnn_design.closed_loop.plots import reproduce_fig2
 
     spec, ctrl = paper
     out = reproduce_fig2(spec, t_final=3.0, controller=ctrl, path=tmp_path / "fig2.png")
@@ -473,7 +473,7 @@ def test_tap_shift_and_history_by_hand(plant):
 
 
 def test_simulate_convenience_uses_spec_defaults(paper):
-    from nmpnn_design.simulate import simulate
+    from nmpnn_design.closed_loop.simulate import simulate
 
     spec, ctrl = paper
     res = simulate(spec, law="L", t_final=0.5, controller=ctrl)
@@ -498,7 +498,7 @@ def test_fig2_title_shows_the_numeric_kc_and_no_python_reprs(tmp_path):
 @pytest.mark.slow
 def test_fig2_shows_the_norm_of_several_internal_states():
     """With two internal states panel (b) is ‖η‖, labelled so, not η1 labelled η."""
-    from nmpnn_design.plots import plot_fig2
+    from nmpnn_design.closed_loop.plots import plot_fig2
 
     d = design("two_internal_states")
     res = d.simulate("L", t_final=0.2)

@@ -7,9 +7,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from helpers import example_spec
-from nmpnn_design.errors import NmpnnError, SpecError
-from nmpnn_design.examples import EXAMPLES, example_path, load_example, resolve_spec
-from nmpnn_design.spec import load_spec
+from nmpnn_design.core.errors import NmpnnError, SpecError
+from nmpnn_design.model.examples import EXAMPLES, example_path, load_example, resolve_spec
+from nmpnn_design.model.spec import load_spec
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The compiled closed-loop stepper (nmpnn_design/stepper.py): tableaux, accuracy against CVODES, the disk
+"""The compiled closed-loop stepper (nmpnn_design/closed_loop/stepper.py): tableaux, accuracy against CVODES, the disk
 cache, pickling to workers, the no-compiler path, batched runs."""
 
 from __future__ import annotations
@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 import nmpnn_design as nd
-from nmpnn_design import stepper
-from nmpnn_design.basins import classify, grid_initial_conditions
-from nmpnn_design.errors import InputError
-from nmpnn_design.simulate import PAIRS, SimulationOptions, Simulator
-from nmpnn_design.spec import LAWS
+from nmpnn_design.closed_loop import stepper
+from nmpnn_design.closed_loop.basins import classify, grid_initial_conditions
+from nmpnn_design.core.errors import InputError
+from nmpnn_design.closed_loop.simulate import PAIRS, SimulationOptions, Simulator
+from nmpnn_design.model.spec import LAWS
 
 from test_simulate import X0, linear_controller, linear_plant
 
@@ -123,7 +123,7 @@ def _run_in_fresh_process(code: str, cache: Path, **env) -> str:
 
 
 BUILD = ("from test_simulate import linear_plant, linear_controller, X0\n"
-         "from nmpnn_design.simulate import Simulator\n"
+         "from nmpnn_design.closed_loop.simulate import Simulator\n"
          "sim = Simulator(linear_plant(), linear_controller())\n"
          "res = sim.run(X0, 'L', 1.0)\n"
          "print(sim.stepper.compiled, repr(float(res.x[-1, 0])))")
@@ -158,7 +158,7 @@ def test_without_a_compiler_cvodes_runs_and_says_so_once(tmp_path, monkeypatch):
     monkeypatch.setenv("NMPNN_DESIGN_CACHE", str(tmp_path))
     monkeypatch.setattr(stepper, "compiler", lambda: None)
     monkeypatch.setattr(stepper, "_LOADED", {})
-    from nmpnn_design import simulate
+    from nmpnn_design.closed_loop import simulate
 
     monkeypatch.setattr(simulate, "_SAID", set())
     with warnings.catch_warnings(record=True) as caught:
@@ -210,7 +210,7 @@ def test_basin_outcomes_agree_with_tight_cvodes_on_a_coarse_grid(paper_design):
 def test_an_unwritable_cache_directory_falls_back_to_a_private_folder_of_the_process(tmp_path, monkeypatch):
     """A cache under a file (as a read-only HOME on a cluster node): the library goes to a fresh private folder
     of this process (mode 0700, never a shared temporary folder), said once, and the run is the same."""
-    from nmpnn_design import libcache
+    from nmpnn_design.closed_loop import libcache
 
     blocker = tmp_path / "file"
     blocker.write_text("not a directory")

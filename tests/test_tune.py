@@ -13,17 +13,17 @@ import numpy as np
 import pytest
 
 import nmpnn_design as nd
-from nmpnn_design.certificate import load_certificate
+from nmpnn_design.claims.certificate import load_certificate
 from nmpnn_design.claims import REGISTRY
 from nmpnn_design.cli import main
-from nmpnn_design.errors import InputError, SpecError
+from nmpnn_design.core.errors import InputError, SpecError
 from nmpnn_design.claims import CERTIFYING_KINDS
-from nmpnn_design.examples import EXAMPLES, load_example
-from nmpnn_design.results import to_jsonable
-from nmpnn_design.spec import load_spec, spec_to_toml
+from nmpnn_design.model.examples import EXAMPLES, load_example
+from nmpnn_design.core.jsonable import to_jsonable
+from nmpnn_design.model.spec import load_spec, spec_to_toml
 from nmpnn_design.tuning import (PARAMETERS, _score, _Settings, apply_parameters,
                                evaluate_candidate, tunable_parameters, tune)
-from nmpnn_design.verify import verify_certificate
+from nmpnn_design.claims.verify import verify_certificate
 from helpers import verified_here
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -314,7 +314,7 @@ def test_cli_tune_writes_spec_certificate_figure_and_record(tmp_path, capsys):
 
 
 def test_cli_default_outputs_sit_beside_the_tuned_spec():
-    from nmpnn_design.commands.tune import sibling
+    from nmpnn_design.cli.commands.tune import sibling
 
     assert sibling(Path("d/paper.tuned.toml"), ".json") == Path("d/paper.tuned.json")
     assert sibling(Path("d/t.json"), ".json") == Path("d/t.json.json")
@@ -399,7 +399,7 @@ def test_ctrl_c_on_the_cli_keeps_the_best_design(tmp_path):
     import time
 
     out = tmp_path / "t.toml"
-    cmd = [sys.executable, "-m", "nmpnn_design.cli", "tune", "van_de_vusse", "-o", str(out), "--budget", "60",
+    cmd = [sys.executable, "-m", "nmpnn_design", "tune", "van_de_vusse", "-o", str(out), "--budget", "60",
            "--points", "3", "--final-points", "3"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 import nmpnn_design as nd
-from nmpnn_design.errors import ModelValidityError, SpecError
-from nmpnn_design.interval import interval_eval
-from nmpnn_design.plant import NormalFormPlant, NormalFormSymbols
-from nmpnn_design.spec import OperatingSets
-from nmpnn_design.validity import check_model_validity
+from nmpnn_design.core.errors import ModelValidityError, SpecError
+from nmpnn_design.proofs.interval import interval_eval
+from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
+from nmpnn_design.model.spec import OperatingSets
+from nmpnn_design.model.validity import check_model_validity
 
 from helpers import variant
 
@@ -175,7 +175,7 @@ def test_undecided_within_the_budget_is_accepted_with_a_stated_reason():
 def test_the_budget_is_work_not_time_so_a_slow_machine_decides_alike(monkeypatch):
     """Issue 27 item 5: with the default (a box count) the outcome is the same when the clock runs 1000 s per
     reading (an artificially slow, busy machine); a wall-clock cap, asked for, is what makes it differ."""
-    from nmpnn_design import validity
+    from nmpnn_design.model import validity
 
     plant, sets = _parts(lambda z1, z2, eta, u: z2 + u + 1 / (z1 ** 2 - z1 + 0.25 + 1e-12), BOX)
     normal = check_model_validity(plant, sets, max_boxes=20_000)

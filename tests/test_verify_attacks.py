@@ -11,10 +11,10 @@ import pytest
 import nmpnn_design as nd
 from helpers import agreement, certificate as built, variant, verify
 from nmpnn_design import cli
-from nmpnn_design.certificate import decode, encode
-from nmpnn_design.internal import kc_bounds
-from nmpnn_design.isps import isps_margin_function, level_in_box, tolerable_error
-from nmpnn_design.sets import Box
+from nmpnn_design.claims.certificate import decode, encode
+from nmpnn_design.section3.reference import kc_bounds
+from nmpnn_design.section3.isps import isps_margin_function, level_in_box, tolerable_error
+from nmpnn_design.core.sets import Box
 
 
 def claim(cert, key):
@@ -198,7 +198,7 @@ def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_erro
 def test_a_p1_that_is_not_the_specs_design_is_rejected():
     """Second review: a certificate computed with another Q1 (so another P1, κ and y_d) passed for
     the spec without Q1; (7) is now re-solved and P1 compared."""
-    from nmpnn_design.simulate import spec_with
+    from nmpnn_design.closed_loop.simulate import spec_with
 
     spec = spec_with(nd.load_example("paper_repaired"), k_c=-4.0)
     raw = copy.deepcopy(spec.raw)
@@ -211,7 +211,7 @@ def test_a_p1_that_is_not_the_specs_design_is_rejected():
 def test_sector_constants_that_are_not_the_lp_optimum_are_rejected(monkeypatch):
     """Second review: forged (c1, c2) with a genuine proof moved β1, β2, κ and the k_c interval;
     the sector LP is now re-solved and c_lp compared."""
-    import nmpnn_design.internal as internal
+    import nmpnn_design.section3.reference as internal
 
     original = internal.sector_lp
 
@@ -244,7 +244,7 @@ def test_a_weakened_isps_certificate_cannot_make_theorem_1_fail():
 
 def test_a_certificate_whose_spec_is_a_file_name_is_rejected(tmp_path):
     cert = built("paper_repaired")
-    from nmpnn_design.examples import example_path
+    from nmpnn_design.model.examples import example_path
 
     path = tmp_path / "spec.toml"
     path.write_text(example_path("paper_repaired").read_text(encoding="utf-8"), encoding="utf-8")
@@ -259,7 +259,7 @@ def test_a_design_in_the_same_process_lends_verify_nothing(monkeypatch):
     the design and verify used to hand verify the design's own numbers)."""
     import dataclasses
 
-    from nmpnn_design.claims import closed_loop
+    from nmpnn_design.claims import theorem3 as closed_loop
 
     genuine = closed_loop.stability_of
 
@@ -293,8 +293,8 @@ def _text(cert) -> str:
 def test_text_that_is_not_strict_json_is_refused_at_load(forge, said, tmp_path, capsys):
     """Item 1: duplicate keys, non-finite literals, deep nesting, huge integers and non-NFC keys are a malformed
     file (exit 2, one line naming the problem), never parsed into something another reader would see otherwise."""
-    from nmpnn_design.certificate import load_certificate
-    from nmpnn_design.errors import CertificateError
+    from nmpnn_design.claims.certificate import load_certificate
+    from nmpnn_design.core.errors import CertificateError
 
     cert = built("paper")
     assert any(c["holds"] is False for c in cert["claims"])
@@ -334,8 +334,8 @@ def test_the_schema_check_agrees_with_jsonschema_on_mutated_certificates():
 
     import jsonschema
     from helpers import COMMITTED_CERTIFICATES
-    from nmpnn_design import _schema
-    from nmpnn_design.certificate import certificate_schema
+    from nmpnn_design.core import schema as _schema
+    from nmpnn_design.claims.certificate import certificate_schema
 
     schema = certificate_schema()
     reference = jsonschema.Draft202012Validator(schema)
@@ -380,8 +380,8 @@ def test_a_certificate_whose_verification_is_too_large_is_refused_before_any_wor
                                                                                    monkeypatch, tmp_path, capsys):
     """Item 4: the spec is priced (limits.estimate with verify's evidence runs) before anything is built; nothing
     of the closed loop is touched (the simulator's constructor would fail the test)."""
-    from nmpnn_design import simulate
-    from nmpnn_design.errors import CertificateError
+    from nmpnn_design.closed_loop import simulate
+    from nmpnn_design.core.errors import CertificateError
 
     cert = built("paper_repaired")
     section, key = entry.split(".")
@@ -398,8 +398,8 @@ def test_a_certificate_whose_verification_is_too_large_is_refused_before_any_wor
 
 def test_stored_proofs_beyond_the_node_budget_are_refused_unless_allowed():
     """Item 4: a proof of 2²⁴ − 1 nodes (the format's own maximum) is more than verify replays by default."""
-    from nmpnn_design.errors import CertificateError
-    from nmpnn_design.verify import MAX_PROOF_NODES_TOTAL, check_verification_size
+    from nmpnn_design.core.errors import CertificateError
+    from nmpnn_design.claims.verify import MAX_PROOF_NODES_TOTAL, check_verification_size
 
     cert = built("paper_repaired")
     spec = nd.load_spec(cert["spec"])
@@ -419,8 +419,8 @@ def test_a_huge_file_and_a_fifo_are_refused_without_reading_them(tmp_path, capsy
     opened for a blocking read."""
     import os
 
-    from nmpnn_design.certificate import MAX_FILE_BYTES, load_certificate
-    from nmpnn_design.errors import CertificateError
+    from nmpnn_design.claims.certificate import MAX_FILE_BYTES, load_certificate
+    from nmpnn_design.core.errors import CertificateError
 
     big = tmp_path / "big.json"
     with open(big, "wb") as fh:
@@ -561,7 +561,7 @@ def test_no_wall_clock_decides_anything_in_design_or_verify(monkeypatch):
     import time
     from pathlib import Path
 
-    from nmpnn_design.certificate import load_certificate
+    from nmpnn_design.claims.certificate import load_certificate
 
     committed = load_certificate(Path(__file__).resolve().parents[1] / "certificates" / "library"
                                  / "flexible_joint_inverted.json")

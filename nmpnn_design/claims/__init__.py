@@ -2,9 +2,9 @@
 
 :data:`REGISTRY` lists every claim in dependency order (a claim's hypotheses come before it).
 :func:`compute_claims` runs their ``compute`` for a :class:`~nmpnn_design.design.Design`,
-:func:`nmpnn_design.verify.verify_certificate` their ``verify``; the claim table of
+:func:`nmpnn_design.claims.verify.verify_certificate` their ``verify``; the claim table of
 ``docs/certificate.md`` (:func:`claims_table`) and the JSON Schema of the certificate
-(:func:`nmpnn_design.certificate.certificate_schema`) are generated from it.
+(:func:`nmpnn_design.claims.certificate.certificate_schema`) are generated from it.
 
 Groups: :mod:`.assumptions` (Assumptions 1–3), :mod:`.internal` (Section 3, Theorem 1),
 :mod:`.error_dynamics` (Section 4.2, Theorem 2), :mod:`.closed_loop` (Theorem 3, and the toolbox's own verdicts on the closed loop).
@@ -17,9 +17,9 @@ from typing import Callable, Optional
 
 from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
 from .base import KINDS, Claim, ClaimDef, Mismatch, Number, conclude
-from .closed_loop import ClosedLoopVerdict, LocalStabilityClaim, SimulationRuns, SmallGain
-from .error_dynamics import KYP, SPR, ErrorDynamicsStructure, Theorem2
-from .internal import ISPS, KcAdmissible, Lyapunov, Sector
+from .theorem3 import ClosedLoopVerdict, LocalStabilityClaim, SimulationRuns, SmallGain
+from .theorem2 import KYP, SPR, ErrorDynamicsStructure, Theorem2
+from .theorem1 import ISPS, KcAdmissible, Lyapunov, Sector
 
 __all__ = ["CERTIFYING_KINDS", "CONCLUSION_PARTS", "KINDS", "REGISTRY", "Certification", "Claim", "ClaimDef",
            "Mismatch", "Number", "by_key", "certification", "claims_table", "compute_claims", "conclude", "conclusion",
@@ -98,7 +98,7 @@ CONCLUSION_PARTS = {"hypothesis": "hypotheses", "conclusion": "paper_conclusions
 def conclusion(claims) -> dict:
     """The conclusion section of a certificate, derived from its claims (one definition for ``design`` and
     ``verify``): per kind, the keys that hold, fail and are undecided; whether the paper's theorem is
-    contradicted on this plant (:class:`~nmpnn_design.claims.closed_loop.ClosedLoopVerdict`); a statement."""
+    contradicted on this plant (:class:`~nmpnn_design.claims.theorem3.ClosedLoopVerdict`); a statement."""
     claims = list(claims.values()) if isinstance(claims, dict) else list(claims)
     out = {}
     for kind, part in CONCLUSION_PARTS.items():

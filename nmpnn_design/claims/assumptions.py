@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contraction import check_contraction, contraction_functions, spec_contraction_inputs
-from ..interval import PROOF_BOXES
-from ..plant import check_stabilizability
+from ..model.contraction import check_contraction, contraction_functions, spec_contraction_inputs
+from ..proofs.interval import PROOF_BOXES
+from ..model.plant import check_stabilizability
 from .base import (SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, same_witness, undecided_search,
                    violated_at,
                    witness_point)
@@ -18,7 +18,7 @@ __all__ = ["Contraction", "InputSign", "ModelFinite", "Stabilizability"]
 
 class ModelFinite(ClaimDef):
     """The model expressions (b, f_η or Δη, b̂, b̂⁻¹) and their first derivatives are finite on the
-    operating set (:func:`~nmpnn_design.validity.check_model_validity`): every other check evaluates
+    operating set (:func:`~nmpnn_design.model.validity.check_model_validity`): every other check evaluates
     them there.  A spec that fails it does not load, so a certificate holds or leaves it undecided."""
 
     key = "model.finite"

@@ -10,7 +10,7 @@ two methods kept together like cvxpy's ``Reduction.apply``/``invert``:
     re-decide it from a spec and the numbers stored in a certificate, without the design
     solvers, raising :class:`Mismatch` when a stored number, witness or proof disagrees; the
     method it returns is the one ``compute`` must have stored (it is compared).  ``memo`` is the
-    :class:`~nmpnn_design.memo.Memo` of this verification (its recomputations only: never a value of
+    :class:`~nmpnn_design.core.memo.Memo` of this verification (its recomputations only: never a value of
     the design that wrote the certificate).
 
 The hypothesis logic is applied here, once, for both directions: a claim whose
@@ -25,9 +25,9 @@ from typing import Optional
 
 import numpy as np
 
-from ..errors import InputError
-from ..results import to_jsonable
-from ..verdict import METHODS, Verdict
+from ..core.errors import InputError
+from ..core.jsonable import to_jsonable
+from ..core.verdict import METHODS, Verdict
 
 __all__ = ["KINDS", "SEARCH_BOXES", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
            "same_witness", "undecided_search", "violated_at", "weakest_method", "witness_point"]
@@ -130,7 +130,7 @@ class Claim(Verdict):
     witness : dict or None
         The counterexample, or the point that decided the claim.
     proofs : dict
-        Name -> stored proof (:meth:`nmpnn_design.interval.CoverProof.to_dict`) of every
+        Name -> stored proof (:meth:`nmpnn_design.proofs.interval.CoverProof.to_dict`) of every
         branch-and-bound statement the verdict rests on; replayed by ``verify``.
     details : dict
         The full result objects as plain JSON (diagnostics; not re-checked).
@@ -339,10 +339,10 @@ def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
 
     The statement (``f``, ``box``, ``relation``, ``bound``) is rebuilt by the caller from the
     spec and the stored numbers; the file only supplies the cover of boxes.  Returns the
-    :class:`~nmpnn_design.interval.ReplayResult`; raises :class:`Mismatch` when the proof is
+    :class:`~nmpnn_design.proofs.interval.ReplayResult`; raises :class:`Mismatch` when the proof is
     missing, malformed, about another statement, or does not replay.
     """
-    from ..interval import CoverProof, replay_proof
+    from ..proofs.interval import CoverProof, replay_proof
 
     stored = claim.proofs.get(name)
     if stored is None:
@@ -384,7 +384,7 @@ def undecided_search(what: str, numbers: dict, verdict: Optional[bool], decided_
 def violated_at(f, point) -> bool:
     """Is ``f(point) ≤ 0`` rigorously (ball arithmetic at 128 and 512 bits)?  For a witness of a
     statement ``f > 0``."""
-    from ..interval import point_enclosure
+    from ..proofs.interval import point_enclosure
 
     for prec in (128, 512):
         ball = point_enclosure(f, point, prec)[0]

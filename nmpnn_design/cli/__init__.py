@@ -1,0 +1,116 @@
+"""Command-line interface ``nmpnn-design``.
+
+Each subcommand lives in ``nmpnn_design/cli/commands/<name>.py`` and exposes
+``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
+
+Exit codes (:data:`EXIT_CODES`, one meaning each; the README's table is
+:func:`exit_code_table`).  Every option and path is checked while the arguments are parsed
+(:mod:`nmpnn_design.cli.commands._checks`), before any work; a bad one ends the command with
+code 2 and one line naming it, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import traceback
+from typing import Optional, Sequence
+
+from .. import __version__
+from ..core.errors import NmpnnError
+
+__all__ = ["EXIT_CODES", "EXIT_OK", "EXIT_WRONG", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "COMMANDS",
+           "exit_code_table", "build_parser", "main"]
+
+EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+#: Exit codes of ``nmpnn-design``, one meaning each (the single definition; docs derive from it).
+EXIT_CODES = {
+    EXIT_OK: "success: the command ran (whatever the verdict of an analysis), or `verify` "
+             "confirmed every claim",
+    EXIT_WRONG: "the certificate is wrong: `verify` found a stored number, verdict, proof or "
+                "dependency wrong, or the fresh certificate of `example` or `tune` did not re-verify",
+    EXIT_INPUT: "bad input or usage: an unknown option, a bad value, an unreadable or unwritable "
+                "path, a malformed spec or certificate; one line `nmpnn-design COMMAND: error: "
+                "PARAMETER: ...` on stderr, no traceback",
+    EXIT_INTERNAL: "internal error: a bug of the toolbox (never a verdict); the message names the "
+                   "exception and where it happened, please report it",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C): one line on stderr; the files finished before it are kept whole, "
+                      "none is left half-written",
+}
+
+#: Subcommands in the order shown by ``--help``.
+COMMANDS = {
+    "example": "run a built-in example end to end (the main job)",
+    "design": "run every design and check of a spec and write a certificate",
+    "verify": "re-verify a certificate without trusting it",
+    "spr": "exact SPR test and KYP certificate of a transfer function or a design",
+    "contraction": "decide the contraction condition (23) on the spec's box",
+    "simulate": "simulate the closed loop (Fig. 2 of the paper)",
+    "export": "export the controller as .casadi files and C code",
+    "tune": "search for the certified design with the largest basin (writes the tuned spec)",
+}
+
+
+def exit_code_table() -> str:
+    """The Markdown table of :data:`EXIT_CODES` (the README's CLI section holds it verbatim)."""
+    rows = [f"| {code} | {meaning} |" for code, meaning in EXIT_CODES.items()]
+    return "\n".join(["| exit code | meaning |", "|---|---|", *rows])
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose usage errors are one line (exit code 2, no usage dump)."""
+
+    def _get_values(self, action, arg_strings):
+        # argparse drops the value of ``--tf=--`` and then skips the option's type check
+        if arg_strings == ["--"] and action.nargs is None and action.option_strings:
+            self.error(f"argument {'/'.join(action.option_strings)}: expected one argument, got '--'")
+        return super()._get_values(action, arg_strings)
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="nmpnn-design",
+        description="Design and verify adaptive NN output-feedback controllers for uncertain "
+                    "non-minimum-phase nonlinear systems.")
+    parser.add_argument("--version", action="version", version=f"nmpnn-design {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_text in COMMANDS.items():
+        module = importlib.import_module(f"nmpnn_design.cli.commands.{name}")
+        p = sub.add_parser(name, help=help_text, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(handler=module.run)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point; returns the exit code (``sys.exit(main())`` in the script): 0 also after
+    ``--help`` / ``--version``, 2 for a usage error (printed by the parser)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:                       # --help, --version, or a usage error
+        return EXIT_OK if exc.code is None else int(exc.code)
+    if not getattr(args, "handler", None):
+        parser.print_help()
+        return EXIT_INPUT
+    try:
+        return int(args.handler(args))
+    except NmpnnError as exc:
+        print(f"nmpnn-design {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:                         # a full disk, a folder removed meanwhile: the path, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"nmpnn-design {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print(f"\nnmpnn-design {args.command}: interrupted", file=sys.stderr)     # (a progress bar may hold the line)
+        return EXIT_INTERRUPTED
+    except Exception as exc:                       # a bug: say so, with where, and a distinct code
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        print(f"nmpnn-design {args.command}: internal error: {type(exc).__name__}: {exc} "
+              f"({where.filename}:{where.lineno}); please report it", file=sys.stderr)
+        return EXIT_INTERNAL

@@ -1,0 +1,600 @@
+"""Basins of attraction: closed-loop runs over many initial conditions, for each law.
+
+Every initial plant state [z; η] of a grid (:func:`grid_initial_conditions`) or of a
+random sample (:func:`random_initial_conditions`) is simulated with each control law
+(``"L"``, ``"L+ad"``, ``"L+ad-R"``, Fig. 2) by :class:`~nmpnn_design.closed_loop.simulate.Simulator`
+and classified by :func:`classify`.
+
+Outcome of one run (:class:`BasinCriteria`)
+-------------------------------------------
+``converged``
+    The run completed (status ``"ok"``) and max_i |x_i(t) − x*_i| ≤ ``converged_tol`` over
+    the last ``tail_fraction`` of the horizon (plant state x = [z; η]; the target x* is the
+    origin unless given, e.g. the closed loop's equilibrium, which is not 0 when D_L has a leak).
+``bounded``
+    Completed, not converged, and max |x_i| ≤ ``escape_tol`` over that tail
+    (oscillating, or settled away from the origin).
+``diverged``
+    The state left the simulator's divergence bound (status ``"diverged"``), or the
+    run completed with a tail beyond ``escape_tol``.
+``failed``
+    The integration failed (``"solver_error"``: too much work, non-finite RHS, loss
+    of contraction) or ran out of wall-clock budget (``"timeout"``).  Kept apart: a
+    failure is not evidence of divergence.
+
+Parallelism
+-----------
+With the compiled stepper (the default in ``delayed`` mode, :mod:`nmpnn_design.closed_loop.stepper`) a
+batch of initial conditions is one call per chunk of sample intervals of the chunk Function
+mapped over the batch in threads (:meth:`~nmpnn_design.closed_loop.simulate.Simulator.run_many`).
+Without an executor the whole sweep of a law is one batch in this process, on all CPUs.
+With a :class:`concurrent.futures.Executor` (any object with ``submit``: a process pool, a
+Dask ``distributed`` client's ``get_executor()``) the initial conditions are split into
+batches, one task each; the payload is the picklable
+:class:`~nmpnn_design.closed_loop.simulate.ClosedLoop`, the options and the compiled library's bytes, so a
+worker — on this machine or another — loads the library instead of compiling, builds its
+Simulator once and caches it.  With CVODES / IDAS (``integrator="cvodes"``, the implicit
+mode, no C compiler) each task runs its batch one run after another, in a process pool on
+all cores by default.  The results do not depend on the executor or the batching (the
+same compiled code and the same arithmetic for every run).
+
+Progress
+--------
+``sweep(..., progress=True)`` shows a :mod:`tqdm` bar (``tqdm.auto``: a widget in a notebook
+with ipywidgets, text on stderr otherwise) counted in runs.  In this process it advances after
+every chunk of sample intervals of the compiled stepper by the work done (a run still going
+counts k/n of its n intervals), so its rate and ETA come from completed work, not from a first
+batch or the compilation; with an executor it advances as batches complete.  Each batch is a
+stride of the initial conditions and the laws are interleaved, so that every stretch of the sweep
+mixes cheap and costly runs alike and the rate so far predicts the rest.
+``progress=False`` is silent; a callable is called with (runs done, total runs) instead.
+"""
+
+from __future__ import annotations
+
+import multiprocessing.util
+import sys
+import threading
+import time
+import uuid
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from typing import Callable, Mapping, Optional, Sequence, Union
+
+import numpy as np
+
+from ..core import format as _format
+from ..core.validate import positive_integer
+from ..core.errors import InputError
+from ..core.jsonable import dataclass_to_dict, to_jsonable
+from ..core.sets import Box
+from ..core.verdict import Brief, Verdict, exceeds
+from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator, _cpus
+from ..model.spec import LAWS
+
+__all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
+           "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
+           "CHECK_TOLERANCE_FACTOR", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
+           "evidence_verdict", "fate_mask", "mask_fates", "mask_label", "run_fates", "simulation_evidence"]
+
+OUTCOMES = ("converged", "bounded", "diverged", "failed")
+
+
+@dataclass(frozen=True)
+class BasinCriteria:
+    """Thresholds of :func:`classify` (module docstring)."""
+
+    converged_tol: float = 0.05
+    escape_tol: float = 100.0
+    tail_fraction: float = 0.1
+
+    def __post_init__(self):
+        if not (0 < self.converged_tol < self.escape_tol):
+            raise InputError("need 0 < converged_tol < escape_tol", "criteria")
+        if not (0 < self.tail_fraction <= 1):
+            raise InputError("must be in (0, 1]", "tail_fraction")
+
+    def to_dict(self) -> dict:
+        return dataclass_to_dict(self)
+
+
+def tail_max(result: SimulationResult, tail_fraction: float, target=None) -> float:
+    """max_i |x_i − target_i| over the last ``tail_fraction`` of the requested horizon (NaN if the
+    run stopped before that window); ``target`` defaults to the origin."""
+    start = (1.0 - tail_fraction) * result.t_final
+    window = result.t >= start - 1e-12
+    if not window.any() or result.t_stop < result.t_final:
+        return float("nan")
+    offset = 0.0 if target is None else np.asarray(target, float)
+    return float(np.max(np.abs(result.x[window] - offset)))
+
+
+def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria(), target=None) -> str:
+    """``"converged"``, ``"bounded"``, ``"diverged"`` or ``"failed"`` (module docstring); converged
+    means to ``target`` (a plant state, e.g. the closed loop's equilibrium; default the origin)."""
+    if result.status == "diverged":
+        return "diverged"
+    if result.status != "ok":
+        return "failed"
+    tail = tail_max(result, criteria.tail_fraction, target)
+    if tail <= criteria.converged_tol:
+        return "converged"
+    if tail <= criteria.escape_tol:
+        return "bounded"
+    return "diverged"
+
+
+# ---------------------------------------------------------------------------------------
+# initial conditions
+# ---------------------------------------------------------------------------------------
+def grid_initial_conditions(state_names: Sequence[str], ranges: Mapping, points: int = 20,
+                            base: Optional[Mapping] = None) -> np.ndarray:
+    """Tensor grid over the named ``ranges`` (``{"z1": (-1, 1), "eta": (-0.5, 0.5)}``),
+    other states at ``base`` (default 0); rows are full plant states in ``state_names``
+    order.  The first axis varies slowest."""
+    box = _ranges_box(state_names, ranges)
+    points = positive_integer(points, "points")
+    axes = [np.linspace(lo, hi, points) for lo, hi in zip(box.lower, box.upper)]
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return _fill(state_names, box.names, np.column_stack([m.ravel() for m in mesh]), base)
+
+
+def random_initial_conditions(state_names: Sequence[str], ranges: Mapping, n: int, *, seed: int = 0,
+                              base: Optional[Mapping] = None) -> np.ndarray:
+    """``n`` uniform random points in the named ``ranges`` (seeded); rows are full states."""
+    box = _ranges_box(state_names, ranges)
+    n = positive_integer(n, "n")
+    return _fill(state_names, box.names, box.sample(n, seed), base)
+
+
+def _ranges_box(state_names, ranges) -> Box:
+    if isinstance(ranges, Box):
+        box = ranges
+    elif isinstance(ranges, Mapping) and ranges:
+        box = Box.from_ranges(ranges)
+    else:
+        raise InputError("must be a non-empty {state: (lower, upper)} mapping or a Box", "ranges")
+    unknown = [n for n in box.names if n not in state_names]
+    if unknown:
+        raise InputError(f"unknown states {unknown}; states are {tuple(state_names)}", "ranges")
+    return box
+
+
+def _fill(state_names, axis_names, values, base) -> np.ndarray:
+    base = dict(base or {})
+    unknown = set(base) - set(state_names)
+    if unknown:
+        raise InputError(f"unknown states {sorted(unknown)}", "base")
+    out = np.tile([float(base.get(n, 0.0)) for n in state_names], (values.shape[0], 1))
+    for j, name in enumerate(axis_names):
+        out[:, list(state_names).index(name)] = values[:, j]
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# result
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class BasinResult(Brief):
+    """Outcome of every (initial condition, law) pair.
+
+    Attributes
+    ----------
+    initial_conditions : ndarray (M, n)
+        Plant states [z; η] at t = 0 (columns ``state_names``).
+    axes : tuple
+        Names of the states that vary across the sweep.
+    outcome : dict
+        law -> ndarray (M,) of outcome strings (:data:`OUTCOMES`).
+    t_stop : dict
+        law -> ndarray (M,): time reached by each run.
+    tail_max : dict
+        law -> ndarray (M,): max |x_i| over the tail window (NaN if not reached).
+    reasons : dict
+        law -> tuple of the runs' ``reason`` strings.
+    integrator : str
+        What integrated the runs (:attr:`nmpnn_design.closed_loop.simulate.SimulationResult.integrator`;
+        a compiled pair falls back to CVODES on single intervals, see each run's stats).
+    """
+
+    initial_conditions: np.ndarray
+    state_names: tuple
+    axes: tuple
+    laws: tuple
+    outcome: dict
+    t_stop: dict
+    tail_max: dict
+    reasons: dict
+    t_final: float
+    mode: str
+    criteria: BasinCriteria
+    wall_time: float
+    n_workers: int
+    options: dict = field(default_factory=dict)
+    integrator: str = ""
+
+    _key_numbers = ("t_final", "wall_time", "n_workers")
+
+    def _headline(self) -> str:
+        per_law = "; ".join(f"{law} " + " ".join(f"{n} {o}" for o, n in self.counts(law).items() if n)
+                            for law in self.laws)
+        return f"{self.initial_conditions.shape[0]} initial conditions — {per_law}"
+
+    def counts(self, law: str) -> dict:
+        """``{outcome: number of initial conditions}`` for one law."""
+        values = self.outcome[law]
+        return {o: int(np.sum(values == o)) for o in OUTCOMES}
+
+    def plot(self, **kwargs):
+        """Draw the basins (:func:`nmpnn_design.closed_loop.plots.plot_basins`; keywords ``ax``, ``fig``,
+        ``axes_names``, ``title``); returns the :class:`~nmpnn_design.closed_loop.plots.Plot`."""
+        from .plots import plot_basins
+
+        return plot_basins(self, **kwargs)
+
+    def fraction(self, law: str, outcome: str = "converged") -> float:
+        return float(np.mean(self.outcome[law] == outcome))
+
+    def to_dict(self) -> dict:
+        """Summary: counts per law plus every initial condition with its outcomes."""
+        return to_jsonable({
+            "state_names": self.state_names, "axes": self.axes, "laws": self.laws,
+            "t_final": self.t_final, "mode": self.mode, "criteria": self.criteria.to_dict(),
+            "wall_time": self.wall_time, "n_workers": self.n_workers, "options": self.options,
+            "integrator": self.integrator,
+            "n_initial_conditions": int(self.initial_conditions.shape[0]),
+            "counts": {law: self.counts(law) for law in self.laws},
+            "runs": [{"x0": dict(zip(self.state_names, map(float, x0))),
+                      **{law: {"outcome": str(self.outcome[law][i]),
+                               "t_stop": float(self.t_stop[law][i])} for law in self.laws}}
+                     for i, x0 in enumerate(self.initial_conditions)]})
+
+
+# ---------------------------------------------------------------------------------------
+# the sweep
+# ---------------------------------------------------------------------------------------
+def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAWS,
+          t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
+          executor: Optional[Executor] = None, max_workers: Optional[int] = None,
+          batch_size: Optional[int] = None,
+          progress: Union[bool, Callable[[float, int], None]] = True) -> BasinResult:
+    """Simulate every initial condition with every law and classify the runs.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        Its :class:`~nmpnn_design.closed_loop.simulate.ClosedLoop` and options are shipped to the
+        workers (which rebuild and cache the integrators once each).
+    initial_conditions : array_like (M, n)
+        Full plant states (e.g. from :func:`grid_initial_conditions`).
+    laws : sequence of str
+    t_final : float
+    criteria : BasinCriteria
+    executor : concurrent.futures.Executor, optional
+        Used as given (not shut down), e.g. ``distributed.Client(address).get_executor()``
+        for a Dask cluster.  Default: with the compiled stepper, this process (threads);
+        with CVODES / IDAS, a ProcessPoolExecutor with ``max_workers`` (default: the CPUs)
+        processes.
+    batch_size : int, optional
+        Runs per task (default: about 4 tasks per worker and law; a quarter of a law's runs
+        when the compiled stepper runs in this process).
+    progress : bool or callable
+        True: a tqdm bar (module docstring, "Progress"); False: none; a callable: called with
+        (runs done, total runs) as the work advances (runs done is a float, partial runs
+        counted by their share of sample intervals).
+    """
+    if not isinstance(simulator, Simulator):
+        raise InputError("must be a nmpnn_design.closed_loop.simulate.Simulator", "simulator")
+    cl = simulator.closed_loop
+    ics = cl.plant_states(initial_conditions, "initial_conditions")
+    laws = tuple(laws)
+    for law in laws:
+        cl.law(law)  # validates
+    if not isinstance(criteria, BasinCriteria):
+        raise InputError("must be a BasinCriteria", "criteria")
+    n_workers = int(max_workers or _cpus())
+    M = ics.shape[0]
+    stepper = simulator.stepper
+    inline = executor is None and stepper is not None
+    if batch_size is None:  # inline: a few batches per law (fewer threads' worth of runs are slower)
+        batch_size = max(1, int(np.ceil(M / (4 if inline else 4 * n_workers))))
+    # every batch a stride of the initial conditions, the laws interleaved: runs cost differently
+    # across a grid and across laws (up to 10x), so each stretch of the sweep mixes them alike and
+    # the rate so far predicts the rest (the ETA)
+    n_batches = int(np.ceil(M / positive_integer(batch_size, "batch_size")))
+    batches = [(law, np.arange(k, M, n_batches)) for k in range(n_batches) for law in laws]
+    token = uuid.uuid4().hex
+    own = executor is None and not inline
+    if own:
+        executor = ProcessPoolExecutor(max_workers=n_workers)
+    start = time.perf_counter()
+    outcome = {law: np.empty(M, dtype=object) for law in laws}
+    t_stop = {law: np.full(M, np.nan) for law in laws}
+    tails = {law: np.full(M, np.nan) for law in laws}
+    reasons = {law: [""] * M for law in laws}
+    bar = _Progress(progress, M * len(laws), "basins")
+    finished = [0]  # runs of completed batches
+
+    def store(law, rows, results):
+        for i, (out, ts, tm, why) in zip(rows, results):
+            outcome[law][i], t_stop[law][i], tails[law][i], reasons[law][i] = out, ts, tm, why
+        finished[0] += len(rows)
+        bar.set(finished[0])
+
+    payload = (token, cl, simulator.options, stepper)
+    try:
+        if inline:  # the compiled stepper's threads do the parallel work in this process
+            for law, rows in batches:
+                store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria,
+                                            simulator=simulator,
+                                            progress=lambda done: bar.set(finished[0] + done)))
+        else:
+            futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria):
+                       (law, rows) for law, rows in batches}
+            for fut in as_completed(futures):
+                store(*futures[fut], fut.result())
+    finally:
+        bar.close()
+        if own:
+            executor.shutdown(wait=True, cancel_futures=True)
+    varying = tuple(n for j, n in enumerate(cl.state_names) if np.ptp(ics[:, j]) > 0)
+    return BasinResult(initial_conditions=ics, state_names=cl.state_names, axes=varying, laws=laws,
+                       outcome={law: outcome[law].astype(str) for law in laws}, t_stop=t_stop,
+                       tail_max=tails, reasons={law: tuple(r) for law, r in reasons.items()},
+                       t_final=float(t_final), mode=cl.mode, criteria=criteria,
+                       wall_time=time.perf_counter() - start,
+                       n_workers=n_workers, options=simulator.options.to_dict(),
+                       integrator=simulator.integrator)
+
+
+_CACHE = threading.local()
+_BUILD_LOCK = threading.Lock()
+
+
+def _worker_simulator(token: str, closed_loop: ClosedLoop, options: SimulationOptions,
+                      stepper=None) -> Simulator:
+    """The Simulator of this sweep in this worker (process or thread), built once (with the
+    compiled stepper it was sent, if any: no compilation in a worker)."""
+    cache = getattr(_CACHE, "sims", None)
+    if cache is None or cache[0] != token:
+        if cache is None and multiprocessing.parent_process() is not None:
+            multiprocessing.util.Finalize(None, _release_worker_cache, exitpriority=0)
+        with _BUILD_LOCK:  # CasADi symbolic construction is not thread safe
+            sim = Simulator(closed_loop=closed_loop, options=options, stepper=stepper)
+        _CACHE.sims = cache = (token, sim)
+    return cache[1]
+
+
+def _release_worker_cache():
+    """Free a pool worker's Simulator at its exit, so that CasADi unloads the JIT-compiled
+    libraries and deletes their files (workers end with ``os._exit``, skipping destructors)."""
+    _CACHE.__dict__.pop("sims", None)
+
+
+def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, simulator=None,
+               progress=None) -> list:
+    sim = simulator or _worker_simulator(token, closed_loop, options, stepper)
+    return [(classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction), res.reason)
+            for res in sim.run_many(ics, law, t_final, signals=False, progress=progress)]
+
+
+# ---------------------------------------------------------------------------------------
+# simulation evidence over the certified region (a claim of the certificate, labelled evidence)
+# ---------------------------------------------------------------------------------------
+def evidence_initial_conditions(box: Box, n: int, *, x0=None, seed: int = 0) -> np.ndarray:
+    """``n`` plant states from the certified region ``box`` (axes = the plant's states, in order):
+    the origin, then ``x0`` when it lies in the box, then uniform random points (seeded)."""
+    n = positive_integer(n, "n")
+    rows = [np.zeros(box.dim)]
+    if x0 is not None and bool(box.contains(np.asarray(x0, float)[None, :])[0]):
+        rows.append(np.asarray(x0, float))
+    if n > len(rows):
+        rows.extend(box.sample(n - len(rows), seed))
+    return np.array(rows[:n], dtype=float)
+
+
+#: Factor on the integrator's tolerances of the check integration of every evidence run (:func:`run_fates`).
+CHECK_TOLERANCE_FACTOR = 10.0
+#: Label of an evidence run whose class the two integrations do not decide (:func:`run_fates`).
+SENSITIVE = "sensitive"
+#: Labels of evidence runs: a class of :data:`OUTCOMES` when decided, else :data:`SENSITIVE`.
+EVIDENCE_LABELS = OUTCOMES + (SENSITIVE,)
+
+
+def fate_mask(fates) -> int:
+    """The classes ``fates`` (names of :data:`OUTCOMES`) as a bit mask: bit i for ``OUTCOMES[i]``."""
+    return sum(1 << OUTCOMES.index(f) for f in set(fates))
+
+
+def mask_fates(mask: int) -> tuple:
+    """The classes of a bit mask of :func:`fate_mask`, in :data:`OUTCOMES` order."""
+    return tuple(o for i, o in enumerate(OUTCOMES) if mask >> i & 1)
+
+
+def mask_label(mask: int) -> str:
+    """The label of a run with the classes ``mask``: its class when there is one, else :data:`SENSITIVE`."""
+    fates = mask_fates(mask)
+    return fates[0] if len(fates) == 1 else SENSITIVE
+
+
+def run_fates(primary: SimulationResult, check: SimulationResult, criteria: BasinCriteria = BasinCriteria(),
+              target=None) -> int:
+    """The classes one run may have, from two integrations of it (a bit mask of :func:`fate_mask`).
+
+    ``primary`` at the simulator's tolerances, ``check`` at :data:`CHECK_TOLERANCE_FACTOR` times them.  The
+    run's fate is decided when both integrations are classified alike (:func:`classify`) *and* neither tail
+    lies within the undecided band of a threshold of :class:`BasinCriteria` (``converged_tol``,
+    ``escape_tol``): band = 10·|tail_primary − tail_check| (the integrations' disagreement estimates their
+    error) + 1e-9·threshold.  Otherwise the run may have every class either integration or band allows
+    (:data:`SENSITIVE`: its fate depends on the step sequence or sits on a threshold).  A run that ran out of
+    wall-clock time decides nothing: every class.
+    """
+    if "timeout" in (primary.status, check.status):
+        return fate_mask(OUTCOMES)
+    tails = [tail_max(r, criteria.tail_fraction, target) for r in (primary, check)]
+    fates = {classify(primary, criteria, target), classify(check, criteria, target)}
+    spread = abs(tails[0] - tails[1]) if all(np.isfinite(tails)) else 0.0
+    for threshold, below, above in ((criteria.converged_tol, "converged", "bounded"),
+                                    (criteria.escape_tol, "bounded", "diverged")):
+        band = 10.0 * spread + 1e-9 * threshold
+        if any(np.isfinite(t) and exceeds(t, threshold, band) is None for t in tails):
+            fates |= {below, above}
+    return fate_mask(fates)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class SimulationEvidence(Verdict):
+    """Closed-loop runs from initial states sampled in the certified region: evidence, not proof.
+
+    Every run is integrated twice (:func:`run_fates`): its label is its class when the two integrations
+    decide it, :data:`SENSITIVE` otherwise.  Verdict (``method`` "sampled"), on what the paper's Theorem 3
+    concludes (the loop is uniformly ultimately bounded): ``holds`` True when every run is decided converged
+    or bounded, False when one is decided diverged (``witness``: the first such run's initial state and stop
+    time), None otherwise (a sensitive run, or a failed integration, and none decided diverged).  The
+    verdict is a function of the labels only (:func:`evidence_verdict`), so a certificate's stored labels
+    decide it on any machine.
+
+    Attributes
+    ----------
+    law : str
+    t_final : float
+    state_names : tuple
+        The plant's states, the columns of ``initial_conditions``.
+    initial_conditions : ndarray (M, n)
+    fates : tuple of int
+        Per run, the bit mask of the classes it may have (:func:`fate_mask`, :func:`run_fates`).
+    outcomes : tuple of str
+        Per run, its label (:data:`EVIDENCE_LABELS`).
+    t_stop : ndarray (M,)
+        Time reached by the primary integration of each run.
+    counts : dict
+        ``{label: number of runs}`` over :data:`EVIDENCE_LABELS`.
+    region : dict
+        The box the initial states were drawn from.
+    criteria : BasinCriteria
+        The thresholds of :func:`classify`.
+    target : ndarray or None
+        The plant state "converged" refers to (None: the origin).
+    Td : float
+        The loop's sample period.
+    """
+
+    law: str
+    t_final: float
+    state_names: tuple
+    initial_conditions: np.ndarray
+    fates: tuple
+    outcomes: tuple
+    t_stop: np.ndarray
+    counts: dict
+    region: dict
+    criteria: BasinCriteria
+    target: Optional[np.ndarray]
+    Td: float
+    holds: Optional[bool]
+    reason: str
+    witness: Optional[dict]
+
+    _key_numbers = ("law", "t_final")
+
+    @property
+    def method(self) -> str:
+        return "sampled"
+
+
+def evidence_verdict(labels) -> tuple:
+    """(holds, index of the witness run or None) of evidence runs with these labels (:class:`SimulationEvidence`)."""
+    labels = list(labels)
+    if "diverged" in labels:
+        return False, labels.index("diverged")
+    return (True if all(label in ("converged", "bounded") for label in labels) else None), None
+
+
+def evidence_reason(counts: dict, n: int, law: str, t_final: float, witness: Optional[dict]) -> str:
+    """The reason of evidence runs with these label ``counts`` (one text for the design and for ``verify``)."""
+    tally = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
+    text = f"evidence: {tally} of {n} runs of {law} over {t_final:g} s from the certified region"
+    if witness is not None:
+        x0 = {k: v for k, v in witness.items() if k != "t_stop"}
+        return text + f"; the run from {_format.value(x0)} diverged at t = {witness['t_stop']:.4g} s"
+    if counts.get(SENSITIVE) or counts.get("failed"):
+        return text + (": none decided diverged, but the fate of some runs is not decided (sensitive: the two "
+                       "integrations disagree or sit on a threshold; failed: the integrator failed)")
+    return text + ": none diverged"
+
+
+def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None, law: str = "L+ad-R",
+                        t_final: float = 20.0, seed: int = 0, criteria: BasinCriteria = BasinCriteria(),
+                        target=None, progress: Optional[Callable[[int, int], None]] = None) -> SimulationEvidence:
+    """Run ``law`` from :func:`evidence_initial_conditions` twice (the simulator's tolerances and
+    :data:`CHECK_TOLERANCE_FACTOR` times them) and label each run (:func:`run_fates`).
+
+    Parameters
+    ----------
+    simulator : Simulator
+    box : Box
+        The certified region, with the plant's state names as axes.
+    n, x0, seed
+        See :func:`evidence_initial_conditions`.
+    target : array_like, optional
+        The plant state a converged run settles at (the closed loop's equilibrium; default the origin).
+    progress : callable, optional
+        Called with (run number, number of runs) before each run.
+    """
+    names = simulator.closed_loop.state_names
+    box = box.select(names)
+    ics = evidence_initial_conditions(box, n, x0=x0, seed=seed)
+    checker = Simulator(closed_loop=simulator.closed_loop, stepper=simulator.stepper, options=replace(
+        simulator.options, rtol=CHECK_TOLERANCE_FACTOR * simulator.rtol, atol=CHECK_TOLERANCE_FACTOR * simulator.atol))
+    fates, t_stop = [], []
+    for i, row in enumerate(ics):
+        if progress:
+            progress(i + 1, len(ics))
+        primary = simulator.run(row, law, t_final)
+        fates.append(run_fates(primary, checker.run(row, law, t_final), criteria, target))
+        t_stop.append(primary.t_stop)
+    labels = tuple(mask_label(m) for m in fates)
+    counts = {label: labels.count(label) for label in EVIDENCE_LABELS}
+    holds, first = evidence_verdict(labels)
+    witness = None if first is None else {"x0": dict(zip(names, map(float, ics[first]))), "law": law,
+                                          "t_stop": float(t_stop[first])}
+    reason = evidence_reason(counts, len(ics), law, t_final,
+                             None if witness is None else dict(witness["x0"], t_stop=witness["t_stop"]))
+    return SimulationEvidence(law=law, t_final=float(t_final), state_names=tuple(names), initial_conditions=ics,
+                              fates=tuple(fates), outcomes=labels, t_stop=np.array(t_stop), counts=counts,
+                              region=box.to_dict(), criteria=criteria,
+                              target=None if target is None else np.asarray(target, float),
+                              Td=float(simulator.closed_loop.Td), holds=holds, reason=reason, witness=witness)
+
+
+class _Progress:
+    """Progress of ``total`` units of work: a tqdm bar (``progress=True``), a callback
+    ``progress(done, total)`` or nothing (``False``); :meth:`set` takes the work done so far."""
+
+    def __init__(self, progress, total: int, desc: str):
+        if not (isinstance(progress, bool) or callable(progress)):
+            raise InputError(f"must be True, False or a callable (done, total), got {progress!r}", "progress")
+        self.total, self.done = total, 0.0
+        self.callback = None if isinstance(progress, bool) else progress
+        self.bar = None
+        if progress is True:
+            from tqdm.auto import tqdm
+
+            # the stream is bound now: the simulations divert sys.stderr while they run
+            # smoothing 0: the rate is the work done over the time since the start (the first report
+            # comes after one chunk; a moving average swings with each batch's early exits)
+            self.bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True, smoothing=0,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} runs "
+                                       "[{elapsed}<{remaining}, {rate_fmt}]")
+
+    def set(self, done: float):
+        done = min(float(done), float(self.total))
+        if self.bar is not None and done > self.done:
+            self.bar.update(done - self.done)
+        self.done = done
+        if self.callback is not None:
+            self.callback(done, self.total)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()

@@ -1,0 +1,1314 @@
+"""Closed-loop simulation: plant (1) + the controller Function, with SUNDIALS through CasADi.
+
+The closed loop is the true plant, eq. (1) (``plant.dynamics_function(x, u) ->
+(xdot, y)``, with the true b and Δη), in feedback with the controller Function
+of ``docs/controller-interface.md``::
+
+    controller(xc, y, eta, taps, u_now, law) -> (xc_dot, u, signals)
+
+Tapped delay line (eq. 35, docs/architecture.md, Semantics)
+-------------------------------------
+The line is sampled at t_k = k·Td.  On [t_k, t_{k+1}) the taps are held::
+
+    taps_k = [y(t_{k-1}), ..., y(t_{k-n1+1}), u(t_k^-), ..., u(t_{k-(n1-r-1)}^-)]
+
+and at t_{k+1} they are shifted: y taps <- [y(t_k), y taps[:-1]], u taps <-
+[u(t_{k+1}^-), u taps[:-1]], where u(t_{k+1}^-) is the control at the end of
+interval k (left limit).  Before t = 0 the history is y(0) and u = 0.
+
+Feedthrough modes (the algebraic loop of eq. 20)
+-------------------------------------------------
+``delayed``
+    The controller is explicit (u(t) inside ζ is the first u tap); one CVODES
+    integrator over [0, Td] with parameters (taps, law).
+``implicit``
+    u is an algebraic variable of a semi-explicit DAE, ``0 = u − controller(..,
+    u_now=u, ..).u``, integrated by IDAS.  At each t_k the consistent u is found
+    first with a Newton rootfinder (initial guess u(t_k^-)) and passed as z0.  The
+    contraction factor |∂u/∂u_now| of the fixed-point map (Assumption 3, eq. 21)
+    is recorded at every sample; a value ≥ 1 ends the run as a ``solver_error``
+    (loss of contraction).
+
+Speed and failures
+------------------
+One integrator over one sample interval is built once.  A step Function (interval
+integration + tap shift + the samples to record) is chained with ``mapaccum``
+over chunks of the horizon, so each chunk is one CasADi call.  Inside the step a
+``Function.conditional`` freezes the state once it leaves the divergence bound
+(or is NaN), so a diverging chunk costs almost nothing more.  When a chunk raises
+(e.g. CVODES ``CV_TOO_MUCH_WORK``), it is re-run step by step from its start to
+keep the trajectory up to the failing interval.  Failures are results
+(:class:`SimulationResult` with ``status`` ``"diverged"``, ``"solver_error"`` or
+``"timeout"``), never exceptions; bad *input* raises
+:class:`~nmpnn_design.core.errors.InputError`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import glob
+import io
+import math
+import os
+import re
+import sys
+import tempfile
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Callable, Mapping, Optional, Sequence, Union
+
+import casadi as ca
+import numpy as np
+
+from ..core.files import atomic_path
+from ..core.validate import positive_integer, positive_number
+from ..core.errors import InputError, SimulationError
+from ..core.jsonable import dataclass_to_dict, to_jsonable
+from ..model.spec import FEEDTHROUGH_MODES, LAWS
+from .stepper import PAIRS, STATUS, compiled_stepper
+from ..core.verdict import Brief
+
+__all__ = ["STATUSES", "INTEGRATORS", "DEFAULT_TOLERANCES", "FALLBACK_STEPS", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
+           "simulate", "simulate_laws", "simulate_reference", "spec_with"]
+
+#: Values of :attr:`SimulationResult.status`.
+STATUSES = ("ok", "diverged", "solver_error", "timeout")
+
+#: The compiled stepper's CVODES fallback may take this many times ``max_num_steps`` on its interval.
+FALLBACK_STEPS = 20
+
+#: The compiled pair of ``integrator="auto"`` (the fastest at the basin grid's accuracy, docs/simulation.md).
+DEFAULT_PAIR = "dopri5"
+
+#: Default (rtol, atol) of the compiled pairs and of SUNDIALS (:meth:`SimulationOptions.tolerances`).
+DEFAULT_TOLERANCES = {"compiled": (1e-8, 1e-10), "sundials": (1e-6, 1e-8)}
+
+#: Values of :attr:`SimulationOptions.integrator`.
+INTEGRATORS = ("auto",) + tuple(PAIRS) + ("cvodes", "idas")
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """Integrator and run options (defaults suit the paper's example).
+
+    Attributes
+    ----------
+    rtol, atol : float or None
+        Relative / absolute tolerances of the integrator; None (default): those of
+        :data:`DEFAULT_TOLERANCES` for it — 1e-8 / 1e-10 for the compiled pairs, 1e-6 / 1e-8
+        for CVODES / IDAS (the accuracy each needs for the basin classification, see
+        ``docs/simulation.md``).
+    max_num_steps : int
+        Maximum internal steps per sample interval Td (SUNDIALS ``mxstep``);
+        exceeding it is a ``solver_error`` ("too much work").
+    bound : float
+        Divergence bound: the run stops with ``"diverged"`` as soon as the plant
+        state, the controller state, the control u or the delay line exceeds it in
+        absolute value at a sample, or a value is NaN/inf.
+    wall_time : float or None
+        Wall-clock budget in seconds of one call: a :meth:`Simulator.run`, or a whole batch of
+        :meth:`Simulator.run_many` (the runs still going when it is exhausted stop with
+        ``"timeout"``, each with its trajectory so far).  None: no wall-clock budget (the runs of a
+        design's claims, which ``verify`` must re-derive on any machine; their work is bounded by the
+        size estimate of :mod:`nmpnn_design.controller.limits` and ``max_num_steps`` per interval instead).
+    chunk : int
+        Sample intervals per ``mapaccum`` call of the fast path.
+    method : str
+        CVODES method: ``"adams"`` (default; Adams–Moulton with functional
+        iteration, no Jacobian: fastest for the non-stiff loops of the paper,
+        whose state is mostly the 300+ NN weights and filters) or ``"bdf"``
+        (Newton with a sparse direct linear solver, for stiff plants).  IDAS
+        (``implicit`` mode) always uses BDF.
+    jit : bool
+        Compile CVODES' / IDAS' right-hand side to C with CasADi's JIT when one of them is
+        the integrator (needs a C compiler; seconds more construction, faster runs of
+        those integrators; not cached).  Ignored with a compiled pair.
+    store_controller_state : bool
+        Keep the controller state trajectory xc(t_k) in the result.
+    integrator : str
+        ``"auto"`` (default): the compiled stepper :data:`DEFAULT_PAIR` in ``delayed`` mode when a C
+        compiler is available (else CVODES, said once per process), IDAS in ``implicit``
+        mode.  ``"rk43"``, ``"dopri5"``, ``"bs32"``: the compiled embedded Runge–Kutta pairs
+        of :mod:`nmpnn_design.closed_loop.stepper` (``delayed`` mode; CVODES is their fallback on an
+        interval they cannot integrate).  ``"cvodes"``: SUNDIALS CVODES (``delayed``).
+        ``"idas"``: SUNDIALS IDAS (either mode; the only one for ``implicit``).
+    threads : int or None
+        Threads of a batched run (:meth:`Simulator.run_many`); None = the CPUs available.
+    """
+
+    rtol: Optional[float] = None
+    atol: Optional[float] = None
+    max_num_steps: int = 5000
+    bound: float = 1e4
+    wall_time: Optional[float] = 120.0
+    chunk: int = 100
+    method: str = "adams"
+    jit: bool = False
+    store_controller_state: bool = False
+    integrator: str = "auto"
+    threads: Optional[int] = None
+
+    def __post_init__(self):
+        for name in ("rtol", "atol", "bound", "wall_time"):
+            if getattr(self, name) is not None or name == "bound":
+                positive_number(getattr(self, name), name)
+        for name in ("max_num_steps", "chunk"):
+            positive_integer(getattr(self, name), name)
+        if self.method not in ("bdf", "adams"):
+            raise InputError(f"must be 'bdf' or 'adams', got {self.method!r}", "method")
+        if self.integrator not in INTEGRATORS:
+            raise InputError(f"must be one of {INTEGRATORS}, got {self.integrator!r}", "integrator")
+        if self.threads is not None:
+            positive_integer(self.threads, "threads")
+
+    def tolerances(self, integrator: str) -> tuple:
+        """(rtol, atol) used with ``integrator`` (a key of :data:`PAIRS`, ``"cvodes"``, ``"idas"``)."""
+        rtol, atol = DEFAULT_TOLERANCES["compiled" if integrator in PAIRS else "sundials"]
+        return (rtol if self.rtol is None else self.rtol), (atol if self.atol is None else self.atol)
+
+    def to_dict(self) -> dict:
+        """The options as plain JSON."""
+        return dataclass_to_dict(self)
+
+
+# ---------------------------------------------------------------------------------------
+# the closed loop as plain, picklable data
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, kw_only=True, repr=False)
+class ClosedLoop(Brief):
+    """Everything the simulator needs, as picklable data (CasADi Functions pickle).
+
+    Build it with :meth:`from_parts` from a :class:`~nmpnn_design.model.plant.NormalFormPlant`
+    and a controller following ``docs/controller-interface.md``.
+    """
+
+    plant_function: ca.Function
+    state_names: tuple
+    r: int
+    n_eta: int
+    controller_function: ca.Function
+    xc0: np.ndarray
+    mode: str
+    Td: float
+    n_y_taps: int
+    n_u_taps: int
+    signal_names: tuple
+    laws: dict
+    xc0_function: Optional[ca.Function] = None
+
+    _key_numbers = ("n_x", "n_xc", "n_taps", "Td")
+
+    def _headline(self) -> str:
+        return f"plant ({', '.join(self.state_names)}) + controller, {self.mode} feedthrough"
+
+    @classmethod
+    def from_parts(cls, plant, controller) -> "ClosedLoop":
+        """Check the controller against the interface contract and package it."""
+        for attr in ("function", "xc0", "mode", "Td", "n_y_taps", "n_u_taps", "signal_names",
+                     "law_vector"):
+            if not hasattr(controller, attr):
+                raise InputError(f"lacks the attribute {attr!r} of the controller interface "
+                                 "(docs/controller-interface.md)", "controller")
+        fn = controller.function
+        if not isinstance(fn, ca.Function):
+            raise InputError("controller.function must be a casadi.Function", "controller")
+        expected_in = ["xc", "y", "eta", "taps", "u_now", "law"]
+        expected_out = ["xc_dot", "u", "signals"]
+        if fn.name_in() != expected_in or fn.name_out() != expected_out:
+            raise InputError(f"controller.function must have inputs {expected_in} and outputs "
+                             f"{expected_out}, got {fn.name_in()} -> {fn.name_out()}", "controller")
+        mode = str(controller.mode)
+        if mode not in FEEDTHROUGH_MODES:
+            raise InputError(f"controller.mode must be one of {FEEDTHROUGH_MODES}, got {mode!r}", "controller")
+        xc0 = np.asarray(controller.xc0, dtype=float).ravel()
+        n_taps = int(controller.n_y_taps) + int(controller.n_u_taps)
+        shapes = {"xc": xc0.size, "y": 1, "eta": plant.n_eta, "taps": n_taps, "u_now": 1, "law": 2}
+        for name, size in shapes.items():
+            got = fn.size_in(name)
+            if got[0] * got[1] != size:
+                raise InputError(f"controller.function input {name!r} has shape {got}, expected "
+                                 f"{size} entries", "controller")
+        signal_names = tuple(controller.signal_names)
+        if fn.numel_out("signals") != len(signal_names):
+            raise InputError(f"controller.function returns {fn.numel_out('signals')} signals but "
+                             f"signal_names has {len(signal_names)}", "controller")
+        if fn.numel_out("xc_dot") != xc0.size or fn.numel_out("u") != 1:
+            raise InputError("controller.function outputs xc_dot / u have wrong sizes", "controller")
+        if int(controller.n_u_taps) < 1:
+            raise InputError("the delay line must hold at least one input tap (n_u_taps ≥ 1)",
+                             "controller")
+        Td = float(controller.Td)
+        if not (math.isfinite(Td) and Td > 0):
+            raise InputError(f"controller.Td must be positive, got {Td}", "controller")
+        laws = {name: np.asarray(controller.law_vector(name), dtype=float).ravel() for name in LAWS}
+        xc0.setflags(write=False)
+        xc0_function = getattr(controller, "initial_state_function", None)
+        if not isinstance(xc0_function, ca.Function):
+            xc0_function = None
+        return cls(plant_function=plant.dynamics_function, state_names=tuple(plant.state_names),
+                   r=int(plant.r), n_eta=int(plant.n_eta), controller_function=fn, xc0=xc0, mode=mode,
+                   Td=Td, n_y_taps=int(controller.n_y_taps), n_u_taps=int(controller.n_u_taps),
+                   signal_names=signal_names, laws=laws, xc0_function=xc0_function)
+
+    @property
+    def n_x(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def n_xc(self) -> int:
+        return int(self.xc0.size)
+
+    @property
+    def n_taps(self) -> int:
+        return self.n_y_taps + self.n_u_taps
+
+    def initial_controller_state(self, y0: float) -> np.ndarray:
+        """xc(0) for the history y(t ≤ 0) = y0, u(t < 0) = 0.
+
+        Uses the controller's optional ``initial_state_function(y0, taps0, u_hist)``
+        (filter states at the steady state of that history, Lemma 2) when it has
+        one, else the fixed ``xc0``.
+        """
+        if self.xc0_function is None:
+            return np.array(self.xc0, dtype=float)
+        return np.array(self.xc0_function(float(y0), self.initial_taps(y0), 0.0),
+                        dtype=float).ravel()
+
+    def plant_state(self, x0) -> np.ndarray:
+        """The plant state vector of ``x0``: a dict by state name (missing names 0), a vector of
+        :attr:`n_x` numbers, or None (the origin).
+
+        Raises
+        ------
+        InputError
+            (parameter ``x0``) unknown names, a wrong length or a non-finite entry.
+        """
+        if x0 is None:
+            return np.zeros(self.n_x)
+        if isinstance(x0, Mapping):
+            unknown = set(x0) - set(self.state_names)
+            if unknown:
+                raise InputError(f"unknown state names {sorted(unknown)}; states are {self.state_names}", "x0")
+            vec = np.array([float(x0.get(n, 0.0)) for n in self.state_names])
+        else:
+            vec = np.asarray(x0, dtype=float).ravel()
+            if vec.size != self.n_x:
+                raise InputError(f"must have {self.n_x} entries {self.state_names}, got {vec.size}", "x0")
+        if not np.all(np.isfinite(vec)):
+            raise InputError(f"must be finite, got {vec.tolist()}", "x0")
+        return vec
+
+    def initial_taps(self, y0: float) -> np.ndarray:
+        """History before t = 0: y(0) in every y tap, u = 0 in every u tap."""
+        return np.concatenate([np.full(self.n_y_taps, float(y0)), np.zeros(self.n_u_taps)])
+
+    def shift_taps(self, taps, y_k, u_next):
+        """Taps of [t_{k+1}, t_{k+2}) from those of [t_k, t_{k+1}) (works for numbers and MX)."""
+        ny = self.n_y_taps
+        y_part = ([y_k] + [taps[i] for i in range(ny - 1)]) if ny else []
+        u_part = [u_next] + [taps[ny + i] for i in range(self.n_u_taps - 1)]
+        parts = y_part + u_part
+        if isinstance(taps, np.ndarray):
+            return np.array([float(p) for p in parts])
+        return ca.vertcat(*parts)
+
+    def plant_states(self, values, name: str) -> np.ndarray:
+        """``values`` as an (M, n_x) array of finite plant states, or InputError naming ``name``."""
+        states = np.asarray(values, dtype=float)
+        if states.ndim != 2 or states.shape[1] != self.n_x or states.shape[0] < 1:
+            raise InputError(f"must be an (M, {self.n_x}) array of plant states {self.state_names}, got "
+                             f"shape {states.shape}", name)
+        if not np.all(np.isfinite(states)):
+            raise InputError("must be finite", name)
+        return states
+
+    def law(self, law: Union[str, Sequence[float]]) -> tuple:
+        """(name, vector) of a law given by name or as [a_ad, a_R]."""
+        if isinstance(law, str):
+            if law not in self.laws:
+                raise InputError(f"unknown law {law!r}; choose one of {LAWS}", "law")
+            return law, self.laws[law]
+        vec = np.asarray(law, dtype=float).ravel()
+        if vec.size != 2 or not np.all(np.isfinite(vec)):
+            raise InputError(f"must be a law name {LAWS} or [a_ad, a_R], got {law!r}", "law")
+        for name, v in self.laws.items():
+            if np.array_equal(v, vec):
+                return name, vec
+        return f"[{vec[0]:g}, {vec[1]:g}]", vec
+
+
+# ---------------------------------------------------------------------------------------
+# result
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
+class SimulationResult(Brief):
+    """One closed-loop run (a failing run is a result too).
+
+    Not a verdict: ``status`` says how the run ended, which is not a claim about the
+    closed loop (an ``"ok"`` run may still oscillate; see :func:`nmpnn_design.closed_loop.basins.classify`
+    for converged / bounded / diverged).  The repr is one line.
+
+    Attributes
+    ----------
+    t : ndarray (K,)
+        Sample instants t_k = k·Td that were reached (t_0 = 0).
+    x : ndarray (K, n)
+        Plant state [z; η] at t_k (columns ``state_names``).
+    u : ndarray (K,)
+        Control u(t_k^+) applied from t_k on.
+    signals : dict
+        Controller signals at t_k by name (``signal_names`` of the controller:
+        e, e_tilde, y_d, v, u_L, u_ad, u_R, norm_w, norm_V, phi, ...).
+    status : str
+        ``"ok"``, ``"diverged"``, ``"solver_error"`` or ``"timeout"``.
+    reason : str
+        What happened, with the time and the offending value.
+    t_stop : float
+        Time the run reached: t_final when ``ok``; otherwise the sample where the
+        bound was exceeded, or the start of the interval whose integration failed.
+    t_final : float
+        Requested horizon (rounded to a multiple of Td).
+    mode, law : str
+        Feedthrough mode used and control law (``"L"``, ``"L+ad"``, ``"L+ad-R"``).
+    law_vector : tuple
+        [a_ad, a_R] passed to the controller.
+    x0 : ndarray
+        Initial plant state.
+    contraction : ndarray (K,) or None
+        |∂u/∂u_now| at t_k (``implicit`` mode only; Assumption 3 needs < 1).
+    xc : ndarray (K, n_xc) or None
+        Controller state (only with ``store_controller_state``).
+    wall_time : float
+        Seconds spent in the run (construction excluded).
+    solver_messages : tuple
+        SUNDIALS / CasADi diagnostics printed during the run (deduplicated),
+        captured instead of flooding stderr.
+    integrator : str
+        What integrated the run: a compiled pair (``"rk43"``, ``"dopri5"``, ``"bs32"``),
+        ``"cvodes"`` or ``"idas"``.
+    integrator_stats : dict
+        Compiled pairs: accepted / rejected steps, right-hand-side evaluations, and
+        ``fallbacks``: ``[t_k, why]`` of every interval CVODES integrated instead.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    state_names: tuple
+    u: np.ndarray
+    signals: dict
+    status: str
+    reason: str
+    t_stop: float
+    t_final: float
+    mode: str
+    law: str
+    law_vector: tuple
+    Td: float
+    x0: np.ndarray
+    contraction: Optional[np.ndarray] = None
+    xc: Optional[np.ndarray] = None
+    wall_time: float = 0.0
+    options: dict = field(default_factory=dict)
+    solver_messages: tuple = ()
+    integrator: str = ""
+    integrator_stats: dict = field(default_factory=dict)
+
+    _key_numbers = ("t_stop", "t_final", "wall_time")
+
+    def _headline(self) -> str:
+        head = f"{self.status}, law {self.law} ({self.mode})"
+        if len(self.t):
+            head += f", final y = {float(self.x[-1, 0]):.4g}"
+        return head if self.status == "ok" else f"{head}: {self.reason}"
+
+    def plot(self, **kwargs):
+        """Draw this run (:func:`nmpnn_design.closed_loop.plots.plot_run`; keywords ``ax``, ``fig``, ``title``);
+        returns the :class:`~nmpnn_design.closed_loop.plots.Plot`."""
+        from .plots import plot_run
+
+        return plot_run(self, **kwargs)
+
+    @property
+    def ok(self) -> bool:
+        """True when the whole horizon was simulated within the bound."""
+        return self.status == "ok"
+
+    @property
+    def y(self) -> np.ndarray:
+        """Output y = z1."""
+        return self.x[:, 0]
+
+    @property
+    def eta(self) -> np.ndarray:
+        """Internal state η (K, n_eta)."""
+        return self.x[:, [i for i, n in enumerate(self.state_names) if n.startswith("eta")]]
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A column by name: ``"t"``, a state name, ``"u"``, ``"y"`` or a controller signal."""
+        if name == "t":
+            return self.t
+        if name == "u":
+            return self.u
+        if name == "y":
+            return self.y
+        if name in self.state_names:
+            return self.x[:, self.state_names.index(name)]
+        if name in self.signals:
+            return self.signals[name]
+        raise KeyError(f"no column {name!r}; available: {', '.join(self.columns)}")
+
+    @property
+    def columns(self) -> tuple:
+        return ("t",) + self.state_names + ("u",) + tuple(self.signals)
+
+    def table(self) -> np.ndarray:
+        """All columns as one (K, len(columns)) array."""
+        return np.column_stack([self[c] for c in self.columns])
+
+    def to_csv(self, path) -> Path:
+        """Write every column (``columns``) with a header row; returns the path."""
+        path = Path(path)
+        with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(self.columns)
+            for row in self.table():
+                writer.writerow([repr(float(v)) for v in row])
+        return path
+
+    def to_npz(self, path) -> Path:
+        """Write the arrays and the summary (as a JSON string under ``summary``)."""
+        import json
+
+        path = Path(path)
+        arrays = {c: self[c] for c in self.columns}
+        if self.contraction is not None:
+            arrays["contraction"] = self.contraction
+        if self.xc is not None:
+            arrays["xc"] = self.xc
+        with atomic_path(path if path.suffix == ".npz" else path.with_name(path.name + ".npz")) as tmp:
+            np.savez(tmp, summary=json.dumps(self.to_dict()), **arrays)
+        return path
+
+    def final(self, name: str) -> float:
+        """Last recorded value of a column."""
+        return float(self[name][-1])
+
+    def to_dict(self) -> dict:
+        """Summary: status, reason, times, and for every column its final, max |.| and
+        the max |.| over the last 10 % of the horizon reached."""
+        n = len(self.t)
+        tail = slice(max(0, n - max(1, n // 10)), n)
+        stats = {}
+        for c in self.columns[1:]:
+            v = self[c]
+            finite = v[np.isfinite(v)]
+            stats[c] = {"final": float(v[-1]) if n else float("nan"),
+                        "max_abs": float(np.max(np.abs(finite))) if finite.size else float("nan"),
+                        "tail_max_abs": float(np.nanmax(np.abs(v[tail]))) if n and
+                        np.isfinite(v[tail]).any() else float("nan")}
+        out = {"status": self.status, "reason": self.reason, "t_stop": self.t_stop,
+               "t_final": self.t_final, "mode": self.mode, "law": self.law,
+               "law_vector": list(self.law_vector), "Td": self.Td, "n_samples": n,
+               "x0": dict(zip(self.state_names, map(float, self.x0))),
+               "wall_time": self.wall_time, "options": self.options, "columns": stats,
+               "solver_messages": list(self.solver_messages), "integrator": self.integrator,
+               "integrator_stats": self.integrator_stats}
+        if self.contraction is not None and self.contraction.size:
+            out["max_contraction"] = float(np.nanmax(self.contraction))
+        return to_jsonable(out)
+
+
+# ---------------------------------------------------------------------------------------
+# simulator
+# ---------------------------------------------------------------------------------------
+class Simulator:
+    """Closed loop of a plant and a controller Function, integrators built once.
+
+    Parameters
+    ----------
+    plant : NormalFormPlant or None
+        The true plant of eq. (1) (uses ``dynamics_function``, ``state_names``,
+        ``r``, ``n_eta``).  Omit when ``closed_loop`` is given.
+    controller : Controller
+        Anything with the attributes of ``docs/controller-interface.md``.
+    options : SimulationOptions, optional
+    closed_loop : ClosedLoop, optional
+        Prepackaged closed loop (used when rebuilding in worker processes).
+
+    Notes
+    -----
+    Construction (integrator, rootfinder, step and chunk Functions) is the
+    expensive part; :meth:`run` then reuses them for any initial state, law and
+    horizon.  A Simulator pickles by its :class:`ClosedLoop` and options and is
+    rebuilt on unpickling.
+    """
+
+    def __init__(self, plant=None, controller=None, options: Optional[SimulationOptions] = None, *,
+                 closed_loop: Optional[ClosedLoop] = None, stepper=None):
+        if closed_loop is None:
+            if plant is None or controller is None:
+                raise InputError("give plant and controller, or closed_loop", "controller")
+            closed_loop = ClosedLoop.from_parts(plant, controller)
+        if options is None:
+            options = SimulationOptions()
+        if not isinstance(options, SimulationOptions):
+            raise InputError("must be a SimulationOptions", "options")
+        self.closed_loop = closed_loop
+        self.options = options
+        t0 = time.perf_counter()
+        #: What integrates the runs (:attr:`SimulationResult.integrator`).
+        self.integrator = self._integrator_name()
+        #: Tolerances used (those of the integrator asked for, also when CVODES stands in for it).
+        self.rtol, self.atol = options.tolerances(self.integrator)
+        self._build()
+        self._stepper = None
+        if self.integrator in PAIRS:
+            self._stepper = stepper if stepper is not None else self._compile()
+            if self._stepper is None:
+                self.integrator = "cvodes"
+        self._chunks = {}
+        self._chunk(options.chunk)  # the fast-path Function, built now rather than at the first run
+        #: Seconds spent building the integrator, the step and the chunk Functions.
+        self.construction_time = time.perf_counter() - t0
+
+    @classmethod
+    def from_spec(cls, spec, *, mode: Optional[str] = None, controller=None,
+                  options: Optional[SimulationOptions] = None, **controller_kwargs) -> "Simulator":
+        """Simulator of ``spec.plant`` with ``build_controller(spec, mode=mode, ...)``
+        (or the given ``controller``)."""
+        if controller is None:
+            from ..controller.build import build_controller
+
+            controller = build_controller(spec, mode=mode, **controller_kwargs)
+        return cls(spec.plant, controller, options)
+
+    def __reduce__(self):
+        return (_rebuild_simulator, (self.closed_loop, self.options, self._stepper))
+
+    @property
+    def stepper(self):
+        """The :class:`~nmpnn_design.closed_loop.stepper.CompiledStepper` used, or None (CVODES / IDAS)."""
+        return self._stepper
+
+    @property
+    def mode(self) -> str:
+        """The feedthrough mode of the closed loop (``"delayed"`` or ``"implicit"``)."""
+        return self.closed_loop.mode
+
+    @property
+    def interval_function(self) -> ca.Function:
+        """The one-period map of the sampled-data loop, ``advance(S, law) -> (S_next, record)``
+        on S = [x; xc; taps] (what every run chains; :mod:`nmpnn_design.closed_loop.local_stability`
+        linearises it)."""
+        return self._interval
+
+    # -- construction ------------------------------------------------------------------
+    def _build(self):
+        cl, opt = self.closed_loop, self.options
+        use_sx = cl.controller_function.is_a("SXFunction") and cl.plant_function.is_a("SXFunction")
+        Sym = ca.SX if use_sx else ca.MX
+        nx, nxc, nt = cl.n_x, cl.n_xc, cl.n_taps
+        X = Sym.sym("X", nx + nxc)
+        taps = Sym.sym("taps", nt)
+        law = Sym.sym("law", 2)
+        u_alg = Sym.sym("u")
+        x, xc = X[:nx], X[nx:]
+        y = cl.plant_function(x, 0)[1]  # y = z1 does not depend on u
+        eta = x[cl.r:]
+        u_prev = taps[cl.n_y_taps]  # u(t_k^-), the first u tap
+        u_now = u_alg if cl.mode == "implicit" else u_prev
+        xc_dot, u_ctrl, signals = cl.controller_function(xc, y, eta, taps, u_now, law)
+        p = ca.vertcat(taps, law)
+
+        # controller outputs at a given (X, taps, u_now, law) for recording
+        jit, jit_name = {}, None
+        if opt.jit and self.integrator not in PAIRS:  # (the compiled pairs' CVODES fallback is interpreted)
+            # generated C and shared objects go to the temp dir, not the working dir
+            jit_dir = os.path.join(tempfile.gettempdir(), "nmpnn_design_jit")
+            os.makedirs(jit_dir, exist_ok=True)
+            jit_name = f"nmpnn_closed_loop_{os.getpid()}_{id(self):x}_"
+            jit = dict(jit=True, compiler="shell", jit_name=jit_name,
+                       jit_options={"flags": ["-O2"], "directory": jit_dir})
+        self._ctrl = ca.Function("ctrl", [X, taps, u_alg, law],
+                                 [u_ctrl, _cse(signals), ca.jacobian(u_ctrl, u_alg)],
+                                 jit if use_sx else {})
+        common = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": int(opt.max_num_steps),
+                  "disable_internal_warnings": True, **jit}
+        if cl.mode == "delayed":
+            xdot = cl.plant_function(x, u_ctrl)[0]
+            ode = _cse(self._guard(ca.vertcat(xdot, xc_dot), X))
+            dae = {"x": X, "p": p, "ode": ode}
+            if self.integrator == "idas":
+                self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td, common)
+            else:
+                cv = dict(common)
+                if opt.method == "adams":
+                    cv.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+                self._integrator = ca.integrator("interval", "cvodes", dae, 0.0, cl.Td, cv)
+            self._rootfinder = None
+            self._fallback_parts, self._fallback = (dae, common), None
+            # the compiled stepper's two Functions (delayed mode: ∂u/∂u_now ≡ 0); dense outputs (generated
+            # C writes structural nonzeros only); the guard is applied in C (a third of the instructions)
+            raw = ca.densify(_cse(ca.vertcat(xdot, xc_dot)))
+            self._stepper_functions = (
+                ca.Function("nmpnn_rhs", [X, taps, law], [raw, ca.densify(u_ctrl)]),
+                ca.Function("nmpnn_record", [X, taps, law], [ca.densify(_cse(signals)),
+                                                             ca.densify(ca.jacobian(u_ctrl, u_alg)),
+                                                             raw, ca.densify(u_ctrl)]))
+        else:
+            xdot = cl.plant_function(x, u_alg)[0]
+            dae = {"x": X, "z": u_alg, "p": p, "ode": _cse(self._guard(ca.vertcat(xdot, xc_dot), X)),
+                   "alg": _cse(u_alg - u_ctrl)}
+            self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td,
+                                             dict(common, calc_ic=True))
+            residual = ca.Function("loop_residual", [u_alg, ca.vertcat(X, taps, law)],
+                                   [u_alg - u_ctrl])
+            self._rootfinder = ca.rootfinder("algebraic_loop", "newton", residual,
+                                             {"abstol": 1e-12, "max_iter": 50,
+                                              "error_on_fail": True})
+        if jit_name:  # CasADi 3.7 also leaves a copy of the generated source in the cwd
+            for leftover in glob.glob(os.path.join(os.getcwd(), glob.escape(jit_name) + "*.c")):
+                with contextlib.suppress(OSError):
+                    os.remove(leftover)
+
+        # one sample interval in MX: record at t_k^+, integrate, shift the taps.
+        # Record rows: kept states | u | |∂u/∂u_now| | max|S| | signals (see _row).
+        self._n_rec = self._n_rec_state() + 3 + len(cl.signal_names)
+        S = ca.MX.sym("S", nx + nxc + nt)
+        L = ca.MX.sym("law", 2)
+        Xk, Tk = S[:nx + nxc], S[nx + nxc:]
+        if cl.mode == "implicit":
+            uk = self._rootfinder(Tk[cl.n_y_taps], ca.vertcat(Xk, Tk, L))
+            # IDACalcIC (consistent ẋ(t_k), u(t_k)) reports a spurious IDA_LINESEARCH_FAIL (or
+            # IDA_CONV_FAIL) when the algebraic correction is zero or below its own tolerance, i.e.
+            # when z0 is (nearly) exact; start it a relative 1e-5 off the Newton solution, which it
+            # then corrects to the integrator's accuracy.  (1e-7 still failed on 4 of 405 linear
+            # loops, e.g. z1 = 1, η = 0, Td = 0.02, law L+ad; 1e-5 on none, with the same accuracy.)
+            z0 = uk + 1e-5 * (1 + ca.fabs(uk))
+            res = self._integrator(x0=Xk, z0=z0, p=ca.vertcat(Tk, L))
+            X_next, u_next = res["xf"], res["zf"]
+        else:
+            uk = Tk[cl.n_y_taps]
+            X_next = self._integrator(x0=Xk, p=ca.vertcat(Tk, L))["xf"]
+            u_next = None
+        u_k, sig_k, du_k = self._ctrl(Xk, Tk, uk, L)
+        if u_next is None:
+            u_next = self._ctrl(X_next, Tk, uk, L)[0]
+        S_next = ca.vertcat(X_next, cl.shift_taps(Tk, Xk[0], u_next))
+        s_max = ca.mmax(ca.fabs(S))
+        rec = ca.vertcat(Xk[:self._n_rec_state()], u_k, ca.fabs(du_k), s_max, sig_k)
+        self._record = ca.Function("record", [S, L], [rec])
+        self._interval = ca.Function("advance", [S, L], [S_next, rec])
+        nan = ca.DM.nan(1, 1)
+        frozen = ca.Function("frozen", [S, L], [S, ca.vertcat(
+            Xk[:self._n_rec_state()], nan, nan, s_max, ca.DM.nan(len(cl.signal_names), 1))])
+        switch = ca.Function.conditional("guarded", [frozen], self._interval)
+        inside = s_max <= opt.bound  # states and taps (y, u history); False for NaN
+        self._step = ca.Function("step", [S, L], switch(inside, S, L))
+
+    def _fallback_interval(self) -> ca.Function:
+        """``advance(S, law)`` by CVODES (Adams, the options' tolerances, :data:`FALLBACK_STEPS` ×
+        ``max_num_steps``): the fallback of the compiled stepper on an
+        interval it cannot integrate (an escape, an overflow), built at its first use."""
+        if self._fallback is None:
+            cl, opt = self.closed_loop, self.options
+            dae, common = self._fallback_parts
+            integrator = ca.integrator("fallback", "cvodes", dae, 0.0, cl.Td, dict(
+                common, max_num_steps=FALLBACK_STEPS * int(opt.max_num_steps), linear_multistep_method="adams",
+                nonlinear_solver_iteration="functional"))
+            S, L = ca.MX.sym("S", cl.n_x + cl.n_xc + cl.n_taps), ca.MX.sym("law", 2)
+            Xk, Tk = S[:cl.n_x + cl.n_xc], S[cl.n_x + cl.n_xc:]
+            uk = Tk[cl.n_y_taps]
+            X_next = integrator(x0=Xk, p=ca.vertcat(Tk, L))["xf"]
+            S_next = ca.vertcat(X_next, cl.shift_taps(Tk, Xk[0], self._ctrl(X_next, Tk, uk, L)[0]))
+            self._fallback = ca.Function("fallback", [S, L], [S_next, self._record(S, L)])
+        return self._fallback
+
+    def _integrator_name(self) -> str:
+        name, mode = self.options.integrator, self.closed_loop.mode
+        if mode == "implicit":
+            if name not in ("auto", "idas"):
+                raise InputError(f"{name!r} integrates the delayed mode only; the implicit mode (the DAE "
+                                 "of eq. 20) needs 'idas' (or 'auto')", "integrator")
+            return "idas"
+        return DEFAULT_PAIR if name == "auto" else name
+
+    def _compile(self):
+        """The compiled stepper from the cache or the C compiler; None (CVODES, said once) without one."""
+        cl, opt = self.closed_loop, self.options
+        rhs, record = self._stepper_functions
+        try:
+            stepper = compiled_stepper(rhs, record, Td=cl.Td, n_y_taps=cl.n_y_taps,
+                                       n_rec_state=self._n_rec_state(), chunk=opt.chunk, pair=self.integrator)
+        except (RuntimeError, SimulationError) as exc:  # no C for this controller, or the compiler failed
+            _say_once(f"the compiled stepper is not available for this closed loop ({exc}); "
+                      "simulations use CVODES")
+            return None
+        if stepper is None:
+            _say_once("no C compiler found (CC, gcc, cc): simulations use CVODES, interpreted")
+        return stepper
+
+    def _guard(self, rhs, X):
+        """Freeze each state component once it leaves the divergence bound *inside* an
+        interval: a finite-time escape (η̇ ∼ η²) then ends as ``"diverged"`` at the next
+        sample instead of exhausting the integrator.  Below the bound the RHS is
+        unchanged; component-wise so that the Jacobian keeps its sparsity."""
+        return ca.if_else(ca.fabs(X) <= self.options.bound, rhs, ca.DM.zeros(rhs.shape))
+
+    def _row(self, name: str) -> int:
+        """Row of a record column: ``"u"``, ``"contraction"``, ``"s_max"``, ``"signals"``."""
+        return self._n_rec_state() + ("u", "contraction", "s_max", "signals").index(name)
+
+    def _frozen_record(self, S) -> np.ndarray:
+        """Record column of a state that is out of bound or non-finite (no signals)."""
+        col = np.full(self._n_rec, np.nan)
+        col[:self._n_rec_state()] = S[:self._n_rec_state()]
+        col[self._row("s_max")] = np.max(np.abs(S)) if np.all(np.isfinite(S)) else np.nan
+        return col
+
+    def _chunk(self, n: int) -> ca.Function:
+        if n not in self._chunks:
+            self._chunks[n] = self._step.mapaccum(f"chunk{n}", n)
+        return self._chunks[n]
+
+    # -- run -------------------------------------------------------------------------------
+    def run(self, x0: Union[Mapping, Sequence[float], None] = None, law="L+ad-R",
+            t_final: float = 20.0, *, xc0=None, fast: bool = True) -> SimulationResult:
+        """Simulate from plant state ``x0`` (dict by state name or vector) over [0, t_final].
+
+        Parameters
+        ----------
+        x0 : dict or array_like
+            Initial plant state [z; η]; missing names in a dict are 0.
+        law : str or array_like
+            ``"L"``, ``"L+ad"``, ``"L+ad-R"`` or [a_ad, a_R].
+        t_final : float
+            Horizon; rounded to the nearest multiple of Td.
+        xc0 : array_like, optional
+            Initial controller state (default:
+            :meth:`ClosedLoop.initial_controller_state` of y(0) = x0[0]).
+        fast : bool
+            Use the chunked ``mapaccum`` path (default); False runs every
+            interval separately (the fallback path).
+        """
+        cl = self.closed_loop
+        x0 = self.closed_loop.plant_state(x0)
+        law_name, law_vec = cl.law(law)
+        n_total = self._intervals(t_final)
+        xc_init = cl.initial_controller_state(x0[0]) if xc0 is None else \
+            np.asarray(xc0, dtype=float).ravel()
+        if xc_init.size != cl.n_xc or not np.all(np.isfinite(xc_init)):
+            raise InputError(f"must be {cl.n_xc} finite numbers", "xc0")
+        S = np.concatenate([x0, xc_init, cl.initial_taps(x0[0])])
+        start = time.perf_counter()
+        with _captured_stderr() as captured:
+            compiled = self._stepper is not None and fast
+            if compiled:
+                outcome = self._advance_compiled(S[:, None], law_vec, n_total, start, True)[0]
+            else:
+                outcome = self._advance(S, law_vec, n_total, start, fast) + ({},)
+        wall = time.perf_counter() - start
+        return self._finish(outcome, n_total, law_name, law_vec, x0, wall, captured.getvalue(), True,
+                            self.integrator if compiled else self._sundials)
+
+    def run_many(self, initial_states, law="L+ad-R", t_final: float = 20.0, *,
+                 signals: bool = True, progress: Optional[Callable[[float], None]] = None) -> list:
+        """Simulate many initial plant states with one law; a list of :class:`SimulationResult`.
+
+        With a compiled stepper the runs advance together, one chunk of sample intervals per
+        call of the chunk Function mapped over all of them in ``options.threads`` threads
+        (``Function.map(M, "thread", n)``); otherwise one :meth:`run` after another.
+        ``options.wall_time`` is the budget of the whole batch: when it runs out, the runs
+        not yet finished end with ``"timeout"``.
+
+        Parameters
+        ----------
+        initial_states : array_like (M, n)
+            Plant states [z; η] (rows; columns ``closed_loop.state_names``).
+        law, t_final
+            As in :meth:`run`.
+        signals : bool
+            Record the controller signals (False: ``signals`` is empty, as a sweep needs only
+            the states and u; faster).
+        progress : callable, optional
+            Called with the runs' worth of work done so far, a float in [0, M] (a finished run counts
+            1, one still going k/n of its n sample intervals): after each chunk with a compiled
+            stepper, after each run otherwise.  It runs in this thread while the solvers' stderr
+            is captured: write to a stream bound before the call.
+        """
+        cl = self.closed_loop
+        x0s = cl.plant_states(initial_states, "initial_states")
+        if self._stepper is None:
+            results = []
+            for x0 in x0s:
+                results.append(self.run(x0, law, t_final))
+                if progress:
+                    progress(float(len(results)))
+            return results
+        law_name, law_vec = cl.law(law)
+        n_total = self._intervals(t_final)
+        S = np.column_stack([np.concatenate([x0, cl.initial_controller_state(x0[0]), cl.initial_taps(x0[0])])
+                             for x0 in x0s])
+        start = time.perf_counter()
+        with _captured_stderr() as captured:
+            outcomes = self._advance_compiled(S, law_vec, n_total, start, bool(signals), progress)
+        wall = (time.perf_counter() - start) / len(x0s)
+        text = captured.getvalue()
+        return [self._finish(o, n_total, law_name, law_vec, x0, wall, text, signals, self.integrator)
+                for o, x0 in zip(outcomes, x0s)]
+
+    def _intervals(self, t_final) -> int:
+        """Sample intervals of the horizon ``t_final`` (rounded to a multiple of Td)."""
+        if isinstance(t_final, bool) or not isinstance(t_final, (int, float)) or \
+                not math.isfinite(t_final) or t_final <= 0:
+            raise InputError(f"must be a positive finite number, got {t_final!r}", "t_final")
+        return max(1, int(round(t_final / self.closed_loop.Td)))
+
+    @property
+    def _sundials(self) -> str:
+        """The SUNDIALS integrator of the reference / fallback path."""
+        return "idas" if self.integrator == "idas" else "cvodes"
+
+    def _finish(self, outcome, n_total, law_name, law_vec, x0, wall, text, signals,
+                integrator) -> SimulationResult:
+        records, status, reason, k_stop, stats = outcome
+        res = self._result(records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall, signals)
+        messages = _solver_lines(text)
+        reason = res.reason
+        if res.status == "solver_error" and any("detected for output" in m for m in messages):
+            reason += "; the right-hand side became non-finite (overflow) inside the interval"
+        return replace(res, reason=reason, solver_messages=messages, integrator=integrator,
+                       integrator_stats=stats)
+
+    def _advance(self, S, law_vec, n_total, start, fast):
+        """Run n_total intervals from S; returns (records list of (n_rec, m) arrays,
+        status, reason, index of the stop sample or None)."""
+        opt = self.options
+        records, k, S = [], 0, np.asarray(S, dtype=float)
+        rate = None  # seconds per interval measured on the fast path
+        while k < n_total:
+            elapsed = time.perf_counter() - start
+            if opt.wall_time is not None and elapsed > opt.wall_time:
+                records.append(self._record_final(S, law_vec))
+                return records, "timeout", f"wall-clock budget {opt.wall_time:g} s exhausted at " \
+                                           f"t = {k * self.closed_loop.Td:.6g}", k
+            n = min(opt.chunk, n_total - k)
+            predicted = None if rate is None else rate * n
+            if fast and (predicted is None or opt.wall_time is None or elapsed + predicted <= opt.wall_time):
+                t0 = time.perf_counter()
+                try:
+                    S_all, rec = self._chunk(n)(S, law_vec)
+                except RuntimeError:
+                    pass  # re-run this chunk step by step to keep the partial trajectory
+                else:
+                    rec = np.array(rec, dtype=float)
+                    records.append(rec)
+                    S = np.array(S_all[:, -1], dtype=float).ravel()
+                    rate = (time.perf_counter() - t0) / n
+                    bad = self._first_bad(rec)
+                    if bad is not None:
+                        return records, None, None, k + bad
+                    k += n
+                    continue
+            outcome = self._advance_stepwise(S, law_vec, n, start, k)
+            recs, S, status, reason, k_bad = outcome
+            if recs.size:
+                records.append(recs)
+            if status is not None or k_bad is not None:
+                return records, status, reason, k_bad
+            k += n
+        records.append(self._record_final(S, law_vec))
+        bad = self._first_bad(records[-1])
+        return records, None, None, (n_total if bad is not None else None)
+
+    def _advance_compiled(self, S0, law_vec, n_total, start, signals, progress=None) -> list:
+        """Runs from the columns of S0 by the compiled stepper, all chunks mapped over the runs still
+        going; an interval the stepper cannot integrate is integrated by CVODES (:meth:`_advance_stepwise`)
+        and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column.
+
+        The map hands each thread a contiguous block of columns; the columns are dealt out round-robin
+        (neighbouring initial states of a grid, which tend to cost alike, go to different threads) and
+        the outcomes returned in the original order."""
+        opt, cl, st = self.options, self.closed_loop, self._stepper
+        M, C = S0.shape[1], st.chunk
+        threads = opt.threads or _cpus()
+        order = np.argsort(np.arange(M) % min(threads, M), kind="stable")
+        S, h, k = np.array(S0, dtype=float)[:, order], np.zeros(M), np.zeros(M, dtype=int)
+        runs = [{"records": [], "status": None, "reason": None, "k_stop": None, "done": False,
+                 "stats": {"accepted": 0, "rejected": 0, "rhs_evaluations": 0, "fallbacks": []}}
+                for _ in range(M)]
+        laws = np.tile(np.asarray(law_vec, float)[:, None], (1, M))
+        settings = np.tile(np.array([[self.rtol], [self.atol], [opt.bound], [opt.max_num_steps], [0.0]]), (1, M))
+        fn = st.mapped(M, threads, signals)
+        while True:
+            active = [j for j in range(M) if not runs[j]["done"]]
+            if not active:
+                break
+            if opt.wall_time is not None and time.perf_counter() - start > opt.wall_time:
+                for j in active:
+                    runs[j]["records"].append(self._record_final(S[:, j], law_vec)[:None if signals else
+                                                                                   self._row("signals")])
+                    runs[j].update(done=True, status="timeout", k_stop=int(k[j]),
+                                   reason=f"wall-clock budget {opt.wall_time:g} s exhausted at "
+                                          f"t = {k[j] * cl.Td:.6g}")
+                break
+            n = np.where([r["done"] for r in runs], 0, np.minimum(C, n_total - k))
+            settings[4] = n
+            S_end, h_end, rec, info = fn(S, h, laws, settings)
+            S_end, h, rec, info = (np.array(S_end), np.array(h_end).ravel(), np.array(rec), np.array(info))
+            for j in active:
+                run, stats = runs[j], runs[j]["stats"]
+                done, status = int(info[0, j]), int(info[1, j])
+                for i, name in ((2, "accepted"), (3, "rejected"), (4, "rhs_evaluations")):
+                    stats[name] += int(info[i, j])
+                # on a failed interval its record (taken at t_k^+, before integrating) is checked too
+                block = rec[:, j * C: j * C + (done + 1 if status >= 2 else int(n[j]))]
+                bad = self._first_bad(block, signals)
+                if status >= 2 and bad is None:
+                    block = block[:, :done]  # the fallback records that interval again
+                if block.size:
+                    run["records"].append(block if bad is None else block[:, :bad + 1])
+                if bad is not None:
+                    run.update(done=True, k_stop=int(k[j]) + bad)
+                    continue
+                k[j] += done
+                S[:, j] = S_end[:, j]
+                if status >= 2:  # CVODES integrates the interval the stepper could not
+                    stats["fallbacks"].append([float(k[j] * cl.Td), STATUS[status]])
+                    cols, S_j, why, reason, k_bad = self._advance_stepwise(S[:, j], law_vec, 1, start, int(k[j]),
+                                                                           self._fallback_interval())
+                    if cols.size:
+                        run["records"].append(cols if signals else cols[:self._row("signals")])
+                    if why is not None or k_bad is not None:
+                        if why == "solver_error":
+                            reason += f" (CVODES fallback, after the compiled stepper's: {STATUS[status]})"
+                        run.update(done=True, status=why, reason=reason, k_stop=k_bad)
+                        continue
+                    S[:, j], h[j] = S_j, 0.0
+                    k[j] += 1
+                if k[j] >= n_total:
+                    final = self._record_final(S[:, j], law_vec)[:None if signals else self._row("signals")]
+                    run["records"].append(final)
+                    run.update(done=True, k_stop=n_total if self._first_bad(final, signals) is not None else None)
+            if progress:
+                progress(float(sum(1.0 if r["done"] else kj / n_total for r, kj in zip(runs, k))))
+        back = np.argsort(order)
+        return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in (runs[j] for j in back)]
+
+    def _advance_stepwise(self, S, law_vec, n, start, k0, interval=None):
+        opt, cl = self.options, self.closed_loop
+        interval = interval or self._interval
+        cols = []
+        for i in range(n):
+            if opt.wall_time is not None and time.perf_counter() - start > opt.wall_time:
+                cols.append(self._record_final(S, law_vec).ravel())
+                return self._stack(cols), S, "timeout", \
+                    f"wall-clock budget {opt.wall_time:g} s exhausted at t = {(k0 + i) * cl.Td:.6g}", k0 + i
+            if not self._inside(S):
+                cols.append(self._frozen_record(S))
+                return self._stack(cols), S, None, None, k0 + i
+            try:
+                S_next, rec = interval(S, law_vec)
+            except RuntimeError as exc:
+                try:
+                    cols.append(np.array(self._record(S, law_vec), dtype=float).ravel())
+                except RuntimeError:
+                    pass
+                t = (k0 + i) * cl.Td
+                reason = f"{_solver_message(exc)} while integrating [{t:.6g}, {t + cl.Td:.6g}]"
+                if cl.mode == "implicit" and cols and cols[-1][self._row("contraction")] > 0.5:
+                    reason += (f"; contraction factor |∂u/∂u_now| = "
+                               f"{cols[-1][self._row('contraction')]:.3g} at t = {t:.6g}: the "
+                               "algebraic loop (20) is probably losing contraction (Assumption 3)")
+                return self._stack(cols), S, "solver_error", reason, k0 + i
+            cols.append(np.array(rec, dtype=float).ravel())
+            S = np.array(S_next, dtype=float).ravel()
+            if self._first_bad(cols[-1][:, None]) is not None:
+                return self._stack(cols), S, None, None, k0 + i
+        return self._stack(cols), S, None, None, None
+
+    def _record_final(self, S, law_vec) -> np.ndarray:
+        if self._inside(S):
+            try:
+                return np.array(self._record(S, law_vec), dtype=float)
+            except RuntimeError:
+                pass
+        return self._frozen_record(S)[:, None]
+
+    def _n_rec_state(self) -> int:
+        cl = self.closed_loop
+        return cl.n_x + (cl.n_xc if self.options.store_controller_state else 0)
+
+    def _stack(self, cols) -> np.ndarray:
+        return np.column_stack(cols) if cols else np.zeros((self._n_rec, 0))
+
+    def _inside(self, S) -> bool:
+        return bool(np.all(np.isfinite(S)) and np.max(np.abs(S)) <= self.options.bound)
+
+    def _first_bad(self, rec, signals: bool = True) -> Optional[int]:
+        """First column of a record block that is out of bound, non-finite, or (implicit
+        mode) has lost contraction; None when all are fine.  ``signals=False``: the
+        contraction and signal rows were not recorded and are not checked."""
+        state_u = rec[:self._row("u") + 1]  # recorded states and u
+        checked = rec if signals else np.vstack([state_u, rec[self._row("s_max")]])
+        bad = ~np.all(np.isfinite(checked), axis=0) | (np.max(np.abs(np.nan_to_num(state_u, nan=np.inf)),
+                                                              axis=0) > self.options.bound)
+        bad |= ~(rec[self._row("s_max")] <= self.options.bound)
+        if self.closed_loop.mode == "implicit":
+            bad |= ~(rec[self._row("contraction")] < 1.0)
+        idx = np.flatnonzero(bad)
+        return int(idx[0]) if idx.size else None
+
+    def _result(self, records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall, signals=True):
+        cl, opt = self.closed_loop, self.options
+        rec = np.hstack(records) if records else np.zeros((self._n_rec if signals else self._row("signals"), 0))
+        if status is None and k_stop is not None:
+            rec = rec[:, :k_stop + 1]
+            status, reason = self._classify_stop(rec[:, -1], k_stop)
+        elif status is not None:
+            rec = rec[:, :k_stop + 1]
+        else:
+            status, reason = "ok", f"simulated [0, {n_total * cl.Td:.6g}] within the bound {opt.bound:g}"
+        K = rec.shape[1]
+        nx, ns = cl.n_x, self._n_rec_state()
+        t = np.arange(K) * cl.Td
+        x = rec[:nx].T.copy()
+        xc = rec[nx:ns].T.copy() if opt.store_controller_state else None
+        u = rec[self._row("u")].copy()
+        contraction = rec[self._row("contraction")].copy() if cl.mode == "implicit" else None
+        first = self._row("signals")
+        signals = {name: rec[first + i].copy() for i, name in enumerate(cl.signal_names)} if signals else {}
+        t_stop = n_total * cl.Td if status == "ok" else (k_stop * cl.Td if k_stop is not None
+                                                         else (K - 1) * cl.Td)
+        return SimulationResult(t=t, x=x, state_names=cl.state_names, u=u, signals=signals,
+                                status=status, reason=reason, t_stop=float(t_stop),
+                                t_final=float(n_total * cl.Td), mode=cl.mode, law=law_name,
+                                law_vector=tuple(map(float, law_vec)), Td=cl.Td, x0=x0,
+                                contraction=contraction, xc=xc, wall_time=float(wall),
+                                options=dict(opt.to_dict(), rtol=self.rtol, atol=self.atol))
+
+    def _classify_stop(self, col, k) -> tuple:
+        cl, opt = self.closed_loop, self.options
+        t = k * cl.Td
+        u, factor, s_max = (col[self._row(n)] for n in ("u", "contraction", "s_max"))
+        state = col[:cl.n_x]
+        if not np.all(np.isfinite(state)):
+            return "diverged", f"non-finite plant state at t = {t:.6g}"
+        big = np.max(np.abs(state)) if state.size else 0.0
+        if big > opt.bound:
+            i = int(np.argmax(np.abs(state)))
+            return "diverged", (f"|{cl.state_names[i]}| = {abs(state[i]):.6g} exceeds the bound "
+                                f"{opt.bound:g} at t = {t:.6g}")
+        if np.isfinite(u) and abs(u) > opt.bound:
+            return "diverged", f"|u| = {abs(u):.6g} exceeds the bound {opt.bound:g} at t = {t:.6g}"
+        if not s_max <= opt.bound:
+            what = "is non-finite" if not np.isfinite(s_max) else \
+                f"exceeds the bound {opt.bound:g} (max |.| = {s_max:.6g})"
+            return "diverged", f"the controller state or the delay line {what} at t = {t:.6g}"
+        if cl.mode == "implicit" and np.isfinite(factor) and factor >= 1.0:
+            return "solver_error", (f"loss of contraction of the algebraic loop (Assumption 3, "
+                                    f"eq. 21): |∂u/∂u_now| = {factor:.6g} ≥ 1 at t = {t:.6g}")
+        return "diverged", f"non-finite controller output or signal at t = {t:.6g}"
+
+
+class _StderrProxy(io.TextIOBase):
+    """sys.stderr stand-in that diverts writes of capturing threads to their buffer
+    (CasADi prints failing Functions' inputs and SUNDIALS warnings through Python's
+    sys.stderr; a failing run is a result, so they go into ``solver_messages``)."""
+
+    def __init__(self, target):
+        self.target = target
+        self.local = threading.local()
+
+    def write(self, text):
+        buf = getattr(self.local, "buffer", None)
+        return (buf if buf is not None else self.target).write(text)
+
+    def flush(self):
+        if getattr(self.local, "buffer", None) is None:
+            self.target.flush()
+
+
+_PROXY_LOCK = threading.Lock()
+_PROXY_STATE = {"proxy": None, "users": 0}
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    with _PROXY_LOCK:
+        if _PROXY_STATE["proxy"] is None or sys.stderr is not _PROXY_STATE["proxy"]:
+            _PROXY_STATE["proxy"] = _StderrProxy(sys.stderr)
+            sys.stderr = _PROXY_STATE["proxy"]
+        proxy = _PROXY_STATE["proxy"]
+        _PROXY_STATE["users"] += 1
+    buffer = io.StringIO()
+    previous = getattr(proxy.local, "buffer", None)
+    proxy.local.buffer = buffer
+    try:
+        yield buffer
+    finally:
+        proxy.local.buffer = previous
+        with _PROXY_LOCK:
+            _PROXY_STATE["users"] -= 1
+            if _PROXY_STATE["users"] == 0 and sys.stderr is proxy:
+                sys.stderr = proxy.target
+                _PROXY_STATE["proxy"] = None
+
+
+def _solver_lines(text: str, limit: int = 20) -> tuple:
+    """The informative lines of captured CasADi output (no input dumps), deduplicated."""
+    keep = []
+    for line in text.splitlines():
+        line = re.sub(r"^CasADi - \S+ \S+ ", "CasADi ", line.strip())
+        if not line or line.startswith(("Function ", "Input ", "[", "Output ")):
+            continue
+        if line not in keep:
+            keep.append(line)
+    return tuple(keep[:limit])
+
+
+_SAID = set()
+
+
+def _say_once(message: str):
+    """A RuntimeWarning the first time a message occurs in this process."""
+    if message not in _SAID:
+        _SAID.add(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def _cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _cse(expr):
+    """Common-subexpression elimination of an SX expression (fewer RHS instructions)."""
+    return ca.cse(expr) if isinstance(expr, ca.SX) else expr
+
+
+def _rebuild_simulator(closed_loop, options, stepper=None):
+    return Simulator(closed_loop=closed_loop, options=options, stepper=stepper)
+
+
+def _solver_message(exc: Exception) -> str:
+    """The SUNDIALS / CasADi reason from a nested CasADi error message."""
+    text = str(exc).strip().splitlines()
+    for line in reversed(text):
+        if "returned" in line or "failed" in line.lower() or "error" in line.lower():
+            return "solver error: " + line.split(": ", 1)[-1].strip()
+    return "solver error: " + (text[-1] if text else type(exc).__name__)
+
+
+# ---------------------------------------------------------------------------------------
+# convenience
+# ---------------------------------------------------------------------------------------
+def simulate(spec, *, law="L+ad-R", t_final: Optional[float] = None, x0=None,
+             mode: Optional[str] = None, options: Optional[SimulationOptions] = None,
+             controller=None) -> SimulationResult:
+    """One run of the closed loop of a spec (x0 and t_final default to ``spec.simulation``)."""
+    sim = Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
+    return sim.run(spec.simulation.x0 if x0 is None else x0, law,
+                   spec.simulation.t_final if t_final is None else t_final)
+
+
+def simulate_laws(spec, laws: Union[str, Sequence[str]] = "all", *, t_final: Optional[float] = None,
+                  x0=None, mode: Optional[str] = None, options: Optional[SimulationOptions] = None,
+                  controller=None, simulator: Optional[Simulator] = None) -> dict:
+    """Run several laws from the same initial state with one Simulator; ``{law: result}``."""
+    if laws == "all":
+        laws = LAWS
+    elif isinstance(laws, str):
+        laws = (laws,)
+    for law in laws:
+        if law not in LAWS:
+            raise InputError(f"unknown law {law!r}; choose from {LAWS} or 'all'", "law")
+    sim = simulator or Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
+    x0 = spec.simulation.x0 if x0 is None else x0
+    t_final = spec.simulation.t_final if t_final is None else t_final
+    return {law: sim.run(x0, law, t_final) for law in laws}
+
+
+# ---------------------------------------------------------------------------------------
+# independent reference: scipy solve_ivp with its own tap bookkeeping
+# ---------------------------------------------------------------------------------------
+def simulate_reference(closed_loop: ClosedLoop, x0, law, t_final: float, *, rtol: float = 1e-8,
+                       atol: float = 1e-10, method: str = "LSODA") -> dict:
+    """Reference solution with :func:`scipy.integrate.solve_ivp`, sharing only the
+    plant and controller Functions with :class:`Simulator` (numeric calls, no
+    CasADi integrator, own delay-line bookkeeping).  ``delayed`` mode only.
+
+    Returns ``{"t": (K,), "x": (K, n), "u": (K,), "xc_final": ndarray}`` at the
+    samples t_k; raises :class:`SimulationError` if solve_ivp fails.
+    """
+    from scipy.integrate import solve_ivp
+
+    cl = closed_loop
+    if cl.mode != "delayed":
+        raise InputError("the scipy reference covers the delayed mode only", "closed_loop")
+    law_vec = cl.law(law)[1]
+    x0 = np.asarray(x0, dtype=float).ravel()
+    nx = cl.n_x
+    ctrl = cl.controller_function
+    plant = cl.plant_function
+    n = int(round(t_final / cl.Td))
+    ny = cl.n_y_taps
+    y_hist = [x0[0]] * ny           # y(t_{k-1}), ..., newest first
+    u_hist = [0.0] * cl.n_u_taps    # u(t_k^-), ..., newest first
+    X = np.concatenate([x0, cl.initial_controller_state(x0[0])])
+
+    def controller_at(Xv, taps):
+        xc_dot, u, _ = ctrl(Xv[nx:], Xv[0], Xv[cl.r:nx], taps, taps[ny], law_vec)
+        return np.asarray(xc_dot, dtype=float).ravel(), float(u)
+
+    ts, xs, us = [], [], []
+    for k in range(n):
+        taps = np.array(y_hist + u_hist, dtype=float)
+        ts.append(k * cl.Td)
+        xs.append(X[:nx].copy())
+        us.append(controller_at(X, taps)[1])
+
+        def rhs(_t, Xv, taps=taps):
+            xc_dot, u = controller_at(Xv, taps)
+            xdot = np.asarray(plant(Xv[:nx], u)[0], dtype=float).ravel()
+            return np.concatenate([xdot, xc_dot])
+
+        sol = solve_ivp(rhs, (0.0, cl.Td), X, method=method, rtol=rtol, atol=atol)
+        if not sol.success:
+            raise SimulationError(f"solve_ivp failed on [{k * cl.Td}, {(k + 1) * cl.Td}]: "
+                                  f"{sol.message}", "reference")
+        y_k = X[0]
+        X = sol.y[:, -1]
+        u_next = controller_at(X, taps)[1]
+        y_hist = ([y_k] + y_hist[:-1]) if ny else []
+        u_hist = [u_next] + u_hist[:-1]
+    taps = np.array(y_hist + u_hist, dtype=float)
+    ts.append(n * cl.Td)
+    xs.append(X[:nx].copy())
+    us.append(controller_at(X, taps)[1])
+    return {"t": np.array(ts), "x": np.array(xs), "u": np.array(us), "xc_final": X[nx:].copy()}
+
+
+# ---------------------------------------------------------------------------------------
+# spec variants (the paper's printed gains vs corrected ones, Td studies)
+# ---------------------------------------------------------------------------------------
+def spec_with(spec, *, k_c=None, Td=None, feedthrough=None):
+    """A copy of ``spec`` with ``internal.k_c``, ``nn.Td`` or ``nn.feedthrough`` replaced
+    (re-parsed from ``spec.raw``, so every check of :func:`~nmpnn_design.model.spec.load_spec`
+    applies).  ``k_c="auto"`` selects the corrected design of eq. (13) (erratum 2)."""
+    from ..model.spec import load_spec
+
+    raw = {key: (dict(value) if isinstance(value, dict) else value) for key, value in spec.raw.items()}
+    if k_c is not None:
+        raw.setdefault("internal", {})["k_c"] = k_c if isinstance(k_c, str) else float(k_c)
+    if Td is not None:
+        raw.setdefault("nn", {})["Td"] = float(Td)
+    if feedthrough is not None:
+        raw.setdefault("nn", {})["feedthrough"] = str(feedthrough)
+    return load_spec(raw)
