@@ -29,9 +29,9 @@ import casadi as ca
 import numpy as np
 
 from nmpnn_design.controller.build import build_controller
-from nmpnn_design.section3.reference import design_internal
-from nmpnn_design.model.examples import load_example
 from nmpnn_design.controller.export import C_BASENAME, export_controller
+from nmpnn_design.model.examples import load_example
+from nmpnn_design.section3.reference import design_internal
 
 DRIVER = r"""
 #include <stdio.h>

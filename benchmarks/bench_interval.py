@@ -22,11 +22,10 @@ import time
 import casadi as ca
 import numpy as np
 
-from nmpnn_design.model.contraction import (check_contraction, contraction_functions,
-                                      spec_contraction_inputs)
+from nmpnn_design.core.sets import Box
+from nmpnn_design.model.contraction import check_contraction, contraction_functions, spec_contraction_inputs
 from nmpnn_design.model.examples import load_example
 from nmpnn_design.proofs.interval import IntervalProgram, prove, replay_proof
-from nmpnn_design.core.sets import Box
 
 
 def _best_of(fn, repeats: int = 5) -> float:
@@ -61,18 +60,18 @@ def decision_times() -> None:
         cases.append((f"{name}, default box {box.to_dict()}", b, bhat, u, box))
     b, bhat, u, box = spec_contraction_inputs(load_example("paper"))
     held = Box(box.names, np.where(np.array(box.names) == "u", 0.01, box.lower), box.upper)
-    cases.append((f"paper, u in [0.01, 5] (holds)", b, bhat, u, held))
+    cases.append(("paper, u in [0.01, 5] (holds)", b, bhat, u, held))
     narrow = Box(box.names, np.where(np.array(box.names) == "z1", -0.5, box.lower),
                  np.where(np.array(box.names) == "z1", 0.5, box.upper))
-    cases.append((f"paper, z1 in [-0.5, 0.5] (holds)", b, bhat, u, narrow))
+    cases.append(("paper, z1 in [-0.5, 0.5] (holds)", b, bhat, u, narrow))
     near = Box(box.names, np.where(np.array(box.names) == "z1", -2.0,
                                    np.where(np.array(box.names) == "u", 0.4, box.lower)),
                np.where(np.array(box.names) == "z1", 2.0, box.upper))
-    cases.append((f"paper, z1 in [-2, 2], u in [0.4, 5] (holds, close to the boundary)",
+    cases.append(("paper, z1 in [-2, 2], u in [0.4, 5] (holds, close to the boundary)",
                   b, bhat, u, near))
     b, bhat, u, box = spec_contraction_inputs(load_example("paper_affine"))
     off = Box(box.names, np.where(np.array(box.names) == "z1", 0.05, box.lower), box.upper)
-    cases.append((f"paper_affine, z1 in [0.05, 1] (holds)", b, bhat, u, off))
+    cases.append(("paper_affine, z1 in [0.05, 1] (holds)", b, bhat, u, off))
     for label, b, bhat, u, bx in cases:
         t0 = time.perf_counter()
         res = check_contraction(b, bhat, u, bx)

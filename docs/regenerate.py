@@ -21,9 +21,9 @@ import re
 import sys
 from pathlib import Path
 
-from nmpnn_design.closed_loop.basins import EVIDENCE_LABELS
 from nmpnn_design.claims.certificate import certificate_schema
-from nmpnn_design.claims import claims_table
+from nmpnn_design.claims.registry import claims_table
+from nmpnn_design.closed_loop.basins import EVIDENCE_LABELS
 
 DOCS = Path(__file__).resolve().parent
 SCHEMA_FILE = DOCS / "certificate.schema.json"

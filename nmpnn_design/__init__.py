@@ -16,15 +16,18 @@ cvxpy or matplotlib.
 """
 
 from importlib import import_module
-from importlib.metadata import PackageNotFoundError, version as _version
 
-try:
-    __version__ = _version("nmpnn-design")
-except PackageNotFoundError:  # running from a source tree without install
-    __version__ = "0.0.0+local"
-
-from .core.errors import (AssumptionError, CertificateError, InputError, ModelValidityError, NmpnnError,
-                     SimulationError, SolverError, SpecError)
+from .core.errors import (
+    AssumptionError,
+    CertificateError,
+    InputError,
+    ModelValidityError,
+    NmpnnError,
+    SimulationError,
+    SolverError,
+    SpecError,
+)
+from .core.version import __version__
 
 #: Public name -> the module that defines it.
 _API = {
@@ -36,7 +39,7 @@ _API = {
     "check_model_validity": "model.validity", "ModelValidity": "model.validity",
     # the session, the main job, claims and certificates
     "Design": "design", "DesignReport": "design", "run_main_job": "pipeline",
-    "REGISTRY": "claims", "Claim": "claims",
+    "REGISTRY": "claims.registry", "Claim": "claims.registry",
     "load_certificate": "claims.certificate", "write_certificate": "claims.certificate",
     "verify_certificate": "claims.verify",
     # the analyses, one per section of the paper

@@ -121,10 +121,10 @@ class Design:
         if not isinstance(spec, DesignSpec):
             raise InputError(f"must be a DesignSpec, a spec dict (as TOML reads it), an example name or a spec path, "
                              f"got {type(spec).__name__}", "spec")
-        from .core.validate import positive_integer
-        from .proofs.interval import PROOF_BOXES
         from .claims.theorem3 import CLOSED_LOOP_RUNS
         from .controller.limits import check_size
+        from .core.validate import positive_integer
+        from .proofs.interval import PROOF_BOXES
 
         #: The size estimate of the design (:func:`~nmpnn_design.controller.limits.check_size`): building the controller and
         #: the closed-loop claims' runs (the evidence runs, each integrated twice, and the local-stability
@@ -274,7 +274,7 @@ class Design:
     @cached_property
     def claims(self) -> tuple:
         """Every claim of the registry (:mod:`nmpnn_design.claims`)."""
-        from .claims import compute_claims
+        from .claims.registry import compute_claims
 
         return compute_claims(self)
 
@@ -366,8 +366,8 @@ class Design:
     @property
     def certification(self):
         """Whether this design is certified: every hypothesis and conclusion of the paper's theorems holds
-        (:func:`nmpnn_design.claims.certification` of :attr:`claims`), with the claims that do not."""
-        from .claims import certification
+        (:func:`nmpnn_design.claims.registry.certification` of :attr:`claims`), with the claims that do not."""
+        from .claims.registry import certification
 
         return certification(self.claims)
 

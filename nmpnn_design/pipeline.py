@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
+from .core.errors import InputError
 from .core.files import write_text
 from .design import Design
-from .core.errors import InputError
 
 __all__ = ["MainJobResult", "run_main_job"]
 
@@ -104,10 +104,10 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     progress : callable, optional
         Called with the name of each stage.
     """
-    from .closed_loop.plots import plot_basins
     from .claims.certificate import load_certificate
-    from .closed_loop.simulate import SimulationOptions
     from .claims.verify import verify_certificate
+    from .closed_loop.plots import plot_basins
+    from .closed_loop.simulate import SimulationOptions
 
     if isinstance(basin_points, bool) or not isinstance(basin_points, int) or basin_points < 2:
         raise InputError(f"must be an integer ≥ 2, got {basin_points!r}", "basin_points")

@@ -64,12 +64,12 @@ from typing import Callable, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
+from .claims.registry import CERTIFYING_KINDS, certification
 from .core import format as _format
-from .core.files import write_text
-from .core.validate import positive_integer, positive_number
-from .claims import CERTIFYING_KINDS, certification
 from .core.errors import InputError, NmpnnError
+from .core.files import write_text
 from .core.memo import Memo
+from .core.validate import positive_integer, positive_number
 from .core.verdict import Brief
 
 __all__ = ["PARAMETERS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
@@ -281,7 +281,7 @@ class Candidate(Brief):
     raw : dict
         The candidate's spec (raw dict), exactly as evaluated.
     feasible : bool
-        Every claim of :data:`~nmpnn_design.claims.CERTIFYING_KINDS` holds.
+        Every claim of :data:`~nmpnn_design.claims.registry.CERTIFYING_KINDS` holds.
     score : float
         The number minimised (module docstring).
     converged, grid : int
@@ -373,8 +373,8 @@ def _score(converged: int, grid: int, margin, tolerable, box_scale: float = 1.0)
 
 
 def required_claims(design) -> dict:
-    """The claims of :data:`~nmpnn_design.claims.CERTIFYING_KINDS` of ``design``, by key (registry order, hypothesis logic applied)."""
-    from .claims import REGISTRY
+    """The claims of :data:`~nmpnn_design.claims.registry.CERTIFYING_KINDS` of ``design``, by key (registry order, hypothesis logic applied)."""
+    from .claims.registry import REGISTRY
 
     earlier = {}
     for definition in REGISTRY:
@@ -660,8 +660,8 @@ class TuneResult(Brief):
         design (a :class:`~nmpnn_design.core.figure.Plot`)."""
         import matplotlib.pyplot as plt
 
-        from .core.figure import Plot
         from .closed_loop.plots import plot_basins, plot_fig2
+        from .core.figure import Plot
 
         if not self.figures:
             raise InputError("nothing was simulated (no finishing stage, or the spec cannot be built)", "tuned")
@@ -692,7 +692,7 @@ _BOX_DEPENDENT = {"assumption2.input_sign", "assumption3.contraction", "assumpti
 
 def claim_kind(key: str) -> str:
     """The kind of a registry claim (``hypothesis``, ``conclusion`` ...)."""
-    from .claims import by_key
+    from .claims.registry import by_key
 
     return by_key()[key].kind
 
@@ -857,9 +857,9 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     from scipy.optimize import differential_evolution
     from scipy.stats import qmc
 
+    from .closed_loop.simulate import _cpus
     from .design import Design
     from .model.examples import resolve_spec
-    from .closed_loop.simulate import _cpus
     from .model.spec import DesignSpec
 
     base = spec.spec if isinstance(spec, Design) else (resolve_spec(str(spec)) if isinstance(spec, (str, os.PathLike))
@@ -1011,9 +1011,9 @@ def _finish_before(result: TuneResult, final: _Settings, points: int) -> TuneRes
 
 
 def _finish_after(result: TuneResult, base, final: _Settings, points: int) -> TuneResult:
+    from .claims.verify import verify_certificate
     from .design import Design
     from .model.spec import load_spec
-    from .claims.verify import verify_certificate
 
     ranked = sorted((c for c in result.history if c.feasible), key=lambda c: c.rank, reverse=True)
     for cand in ranked[:_FINAL_TRIES]:

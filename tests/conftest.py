@@ -21,9 +21,8 @@ ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THRE
 for _name, _value in ONE_THREAD.items():
     os.environ.setdefault(_name, _value)
 
-import pytest  # noqa: E402
-
 import helpers  # noqa: E402
+import pytest  # noqa: E402
 
 
 @pytest.fixture(scope="session", params=["paper", "paper_affine", "paper_repaired"])
@@ -60,6 +59,12 @@ def pytest_collection_modifyitems(session, config, items):
     session to finish in."""
     waits = [any(job.needed_by(item.nodeid) for job in BACKGROUND) for item in items]
     items[:] = [item for item, w in zip(items, waits) if not w] + [item for item, w in zip(items, waits) if w]
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """Background jobs end with the session that started them, finished or not (:meth:`helpers.Background.stop`)."""
+    for job in BACKGROUND:
+        job.stop()
 
 
 def pytest_collection_finish(session):

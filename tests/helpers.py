@@ -180,6 +180,7 @@ class Background:
     #: Texts one of which is in the id of every test that needs the job.
     needed_in = ()
     _folder = None
+    _process = None
 
     @classmethod
     def needed_by(cls, nodeid: str) -> bool:
@@ -201,11 +202,24 @@ class Background:
                  '"$NMPNN_BACKGROUND_FOLDER/exit"'
         # a lower priority: the job fills the core the tests leave idle instead of competing for both (its BLAS
         # threads are limited with the tests', tests/conftest.py)
-        subprocess.Popen(["/bin/sh", "-c", script, "sh", *argv], stdout=subprocess.DEVNULL, stderr=log,
-                         env=dict(env, NMPNN_BACKGROUND_FOLDER=folder), cwd=folder,
-                         preexec_fn=lambda: os.nice(10))
+        cls._process = subprocess.Popen(["/bin/sh", "-c", script, "sh", *argv], stdout=subprocess.DEVNULL,
+                                        stderr=log, env=dict(env, NMPNN_BACKGROUND_FOLDER=folder), cwd=folder,
+                                        preexec_fn=lambda: os.nice(10), start_new_session=True)
         cls._folder = folder
         return folder
+
+    @classmethod
+    def stop(cls):
+        """End the job if it still runs (its whole process group): a session that stops early (``-x``, Ctrl-C)
+        must not leave verifications running for the next one to compete with."""
+        import os
+        import signal
+
+        if cls._process is not None and cls._process.poll() is None:
+            try:
+                os.killpg(cls._process.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
 
     @classmethod
     def wait(cls, timeout: float = 1800) -> tuple:

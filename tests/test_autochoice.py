@@ -15,13 +15,12 @@ import time
 import numpy as np
 import pytest
 import scipy.linalg
-
 from helpers import example_spec, variant
+
 import nmpnn_design as nd
 from nmpnn_design.core import format as _format
-from nmpnn_design.section3.reference import FALLBACK_RULE, LQR_WEIGHTS_R, choose_kc, design_internal
 from nmpnn_design.section3.isps import level_in_box
-
+from nmpnn_design.section3.reference import FALLBACK_RULE, LQR_WEIGHTS_R, choose_kc, design_internal
 
 #: Linearised cart–pendulum in normal form: output the cart position z1 = x, p = x + lθ, η = (p, ṗ),
 #: l = 0.5 so g/l = 19.62 (zeros ±4.43), M = 1, m = 0.1; Δη = 0, c1 = 0.

@@ -16,14 +16,19 @@ from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 import pytest
+from helpers import LAW_VECTORS, PLANT, LinearGains, linear_controller, linear_plant
 from scipy.linalg import expm
 
-from helpers import LAW_VECTORS, PLANT, LinearGains, linear_controller, linear_plant
-from nmpnn_design.closed_loop.basins import (BasinCriteria, classify, grid_initial_conditions,
-                                 random_initial_conditions, sweep)
-from nmpnn_design.core.errors import InputError
+from nmpnn_design.closed_loop.basins import (
+    BasinCriteria,
+    classify,
+    grid_initial_conditions,
+    random_initial_conditions,
+    sweep,
+)
 from nmpnn_design.closed_loop.plots import plot_basins
 from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
+from nmpnn_design.core.errors import InputError
 
 NAMES = ("z1", "z2", "eta")
 RANGES = {"z1": (-0.5, 0.5), "eta": (-0.3, 0.3)}

@@ -9,13 +9,20 @@ import zlib
 
 import numpy as np
 import pytest
+from helpers import agreement, design, verify
+from helpers import certificate as built
 
 import nmpnn_design as nd
-from helpers import agreement, certificate as built, design, verify
 from nmpnn_design import cli
-from nmpnn_design.claims.certificate import (SCHEMA_VERSION, TamperedNumber, decode, encode, load_certificate,
-                                      write_certificate)
-from nmpnn_design.claims import by_key
+from nmpnn_design.claims.certificate import (
+    SCHEMA_VERSION,
+    TamperedNumber,
+    decode,
+    encode,
+    load_certificate,
+    write_certificate,
+)
+from nmpnn_design.claims.registry import by_key
 from nmpnn_design.core.errors import CertificateError
 from nmpnn_design.proofs.interval import CoverProof
 

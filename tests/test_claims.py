@@ -4,18 +4,18 @@ verify, the generated docs and JSON Schema, and the Design session that computes
 import dataclasses
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 import jsonschema
 import numpy as np
 import pytest
+import tomllib
+from helpers import design, verify
 
 import nmpnn_design as nd
-from helpers import design, verify
-from nmpnn_design.claims import KINDS, REGISTRY, by_key, conclude, graph
 from nmpnn_design.claims.base import Claim, ClaimDef, Mismatch, Number
 from nmpnn_design.claims.certificate import certificate_schema
+from nmpnn_design.claims.registry import KINDS, REGISTRY, by_key, conclude, graph
 
 ROOT = Path(__file__).resolve().parents[1]
 THEOREM_LEVEL = ("theorem1.isps", "theorem2.tracking", "theorem3.small_gain")
@@ -266,9 +266,9 @@ def test_the_api_accepts_what_its_siblings_accept(tmp_path):
     number near 1 lies on."""
     import matplotlib.pyplot as plt
 
+    from nmpnn_design.closed_loop.local_stability import LocalStability
     from nmpnn_design.core.errors import InputError
     from nmpnn_design.model.examples import EXAMPLES, example_path
-    from nmpnn_design.closed_loop.local_stability import LocalStability
 
     raw = tomllib.loads(example_path("paper_repaired").read_text())
     d = nd.Design(raw)

@@ -109,9 +109,27 @@ def test_spr_prints_the_passivity_indices_beside_the_verdict(capsys):
     """Issue 15 item 5: ν of Ḡ is the most negative Re Ḡ(jω), i.e. the SPR test's own witness on the paper."""
     import json
 
-    assert cli.main(["spr", "paper", "--json"]) == 0
+    assert cli.main(["spr", "paper", "--json", "-"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["passivity"]["nu"] == pytest.approx(data["spr"]["re_at_witness"], rel=1e-9)
     assert data["passivity"]["nu_omega"] == pytest.approx(data["spr"]["witness_omega"], rel=1e-6)
     assert cli.main(["spr", "paper"]) == 0
     assert "input-feedforward index nu" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv", [["spr", "--num", "1 2", "--den", "1 4 3"], ["contraction", "paper"],
+                                  ["simulate", "paper", "--law", "L", "--tf", "0.2"]])
+def test_json_has_one_meaning_in_every_command(argv, tmp_path, capsys):
+    """Issue 22, item 5: ``--json PATH|-`` everywhere: ``-`` makes standard output the JSON alone (the text goes to
+    standard error), a PATH gets the same JSON while the text stays on standard output."""
+    import json
+
+    assert cli.main([*argv, "--json", "-"]) == 0
+    captured = capsys.readouterr()
+    to_stdout = json.loads(captured.out)
+    assert captured.err.strip()                                   # the human-readable lines, on stderr
+    path = tmp_path / "sub" / "out.json"
+    assert cli.main([*argv, "--json", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip() and not captured.out.lstrip().startswith("{")
+    assert set(json.loads(path.read_text())) == set(to_stdout)

@@ -18,13 +18,14 @@ from fractions import Fraction
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nmpnn_design import cli
 from nmpnn_design.core.errors import SpecError
+from nmpnn_design.error_dynamics.spr import spr_test
 from nmpnn_design.model.examples import load_example
 from nmpnn_design.model.spec import load_spec
-from nmpnn_design.error_dynamics.spr import spr_test
 
 PAPER_TOML = Path(__file__).parent.parent / "nmpnn_design" / "model" / "examples" / "paper.toml"
 UNWRITABLE = "/proc/nmpnn-design-test/out.json"
@@ -170,7 +171,7 @@ def test_simulate_rejects_an_unknown_state_before_its_header(capsys):
 
 # -- spr --num/--den: integers, decimals, exact rationals (item 8) -----------------------------
 def spr_json(capsys, num, den):
-    code, out, err = run(["spr", "--num", num, "--den", den, "--json"], capsys)
+    code, out, err = run(["spr", "--num", num, "--den", den, "--json", "-"], capsys)
     assert code == 0, err
     return json.loads(out)["spr"]
 
@@ -397,8 +398,8 @@ def test_the_api_refuses_a_degree_or_order_above_the_limit():
     import control
     import numpy as np
 
-    from nmpnn_design.core.validate import MAX_DEGREE
     from nmpnn_design.core.errors import InputError
+    from nmpnn_design.core.validate import MAX_DEGREE
     from nmpnn_design.error_dynamics.linear import as_poly, statespace_tf
 
     with pytest.raises(InputError) as info:

@@ -12,12 +12,13 @@ import math
 
 import numpy as np
 import pytest
+from helpers import certificate as built
+from helpers import design, verify
 
 import nmpnn_design as nd
-from helpers import certificate as built, design, verify
-from nmpnn_design.closed_loop.basins import classify, evidence_initial_conditions
 from nmpnn_design.claims.certificate import decode, encode
 from nmpnn_design.claims.theorem3 import EVIDENCE_HORIZON, EVIDENCE_RUNS, certified_region
+from nmpnn_design.closed_loop.basins import classify, evidence_initial_conditions
 from nmpnn_design.closed_loop.simulate import SimulationOptions
 
 

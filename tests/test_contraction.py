@@ -22,18 +22,23 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 import pytest
+from helpers import example_spec
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import lambertw
 
-from helpers import example_spec
 from nmpnn_design.cli import main
-from nmpnn_design.model.contraction import (check_contraction, check_spec_contraction,
-                                      contraction_map, find_valid_range, plot_contraction_map,
-                                      spec_contraction_inputs)
 from nmpnn_design.core.errors import InputError
-from nmpnn_design.model.examples import example_path
 from nmpnn_design.core.sets import Box
+from nmpnn_design.model.contraction import (
+    check_contraction,
+    check_spec_contraction,
+    contraction_map,
+    find_valid_range,
+    plot_contraction_map,
+    spec_contraction_inputs,
+)
+from nmpnn_design.model.examples import example_path
 
 
 @pytest.fixture(scope="module")
@@ -289,7 +294,7 @@ def test_cli_text_json_and_plot(capsys, tmp_path):
     out = capsys.readouterr().out
     assert "REFUTED" in out and "|∂b̂/∂u| > |∂b/∂u|/2 fails" in out
     fig = tmp_path / "c.png"
-    assert main(["contraction", str(example_path("paper_affine")), "--json", "--plot", str(fig),
+    assert main(["contraction", str(example_path("paper_affine")), "--json", "-", "--plot", str(fig),
                  "--valid-range", "z1:lower", "--max-boxes", "100000"]) == 0
     payload = json.loads(capsys.readouterr().out)
     assert payload["contraction"]["verdict"] == "refuted"

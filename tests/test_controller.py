@@ -2,18 +2,26 @@
 Fig. 2, the implicit loop (20), b̂⁻¹ by rootfinder, the discrete step, and bad input."""
 
 import dataclasses
-import tomllib
 
 import casadi as ca
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+import tomllib
+from helpers import design, example_spec
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from helpers import design, example_spec
-from nmpnn_design.controller.build import (INPUT_NAMES, OUTPUT_NAMES, SIGNAL_NAMES, build_controller,
-                                     check_bhat, law_vector, realize)
+from nmpnn_design.controller.build import (
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    SIGNAL_NAMES,
+    build_controller,
+    check_bhat,
+    law_vector,
+    realize,
+)
 from nmpnn_design.core.errors import InputError, SpecError
 from nmpnn_design.model.examples import example_path
 from nmpnn_design.model.spec import load_spec

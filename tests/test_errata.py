@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 import pytest
+from helpers import example_spec
 from scipy.linalg import solve_continuous_lyapunov
 
-from helpers import example_spec
 from nmpnn_design.core.errors import SpecError
 from nmpnn_design.model.examples import example_path
 from nmpnn_design.model.spec import load_spec

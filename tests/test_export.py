@@ -7,18 +7,18 @@ import json
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
-
+import tomllib
 from helpers import design, example_spec
+
 from nmpnn_design.controller.build import build_controller
+from nmpnn_design.controller.export import evaluate_named, export_controller, random_inputs
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.examples import example_path
-from nmpnn_design.controller.export import evaluate_named, export_controller, random_inputs
 from nmpnn_design.model.spec import load_spec
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")

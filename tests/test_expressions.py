@@ -5,7 +5,8 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nmpnn_design.core.errors import SpecError
 from nmpnn_design.model.expressions import FUNCTIONS, parse_expression

@@ -11,15 +11,22 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-from hypothesis import given, settings, strategies as st
-
 from helpers import example_spec
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from nmpnn_design.core.errors import AssumptionError, InputError
-from nmpnn_design.proofs.exact import exactly_positive_definite
-from nmpnn_design.section3.reference import (LQR_WEIGHTS_R, design_gain, design_internal, design_lyapunov, fit_sector,
-                                   kc_bounds)
-from nmpnn_design.section3.isps import _thetas, admissible_kappa, chain_decay, chain_decays, chain_matrices
 from nmpnn_design.model.spec import load_spec
+from nmpnn_design.proofs.exact import exactly_positive_definite
+from nmpnn_design.section3.isps import _thetas, admissible_kappa, chain_decay, chain_decays, chain_matrices
+from nmpnn_design.section3.reference import (
+    LQR_WEIGHTS_R,
+    design_gain,
+    design_internal,
+    design_lyapunov,
+    fit_sector,
+    kc_bounds,
+)
 
 FAST = dict(n_random=4000)
 

@@ -13,14 +13,13 @@ import casadi as ca
 import numpy as np
 import pytest
 from flint import arb, ctx
+from helpers import EXPRESSIONS
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from helpers import EXPRESSIONS
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.expressions import parse_expression
-from nmpnn_design.proofs.interval import (LIBM_RELATIVE_WIDENING, IntervalProgram, interval_eval,
-                                  point_enclosure)
+from nmpnn_design.proofs.interval import LIBM_RELATIVE_WIDENING, IntervalProgram, interval_eval, point_enclosure
 
 X, Y, Z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")
 SYMBOLS = {"x": X, "y": Y, "z": Z}

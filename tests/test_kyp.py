@@ -15,8 +15,8 @@ import flint
 import numpy as np
 import pytest
 
-from nmpnn_design.proofs.exact import ldl_pivots, prove_positive_definite
 from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test
+from nmpnn_design.proofs.exact import ldl_pivots, prove_positive_definite
 
 
 def check_certificate(k, num, den):

@@ -19,14 +19,11 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 import pytest
-
-from nmpnn_design.closed_loop import libcache
-
-from nmpnn_design.closed_loop import stepper
-from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
-
 from helpers import PLANT
 from test_simulate import X0, linear_controller, linear_plant
+
+from nmpnn_design.closed_loop import libcache, stepper
+from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
 
 REPO = Path(__file__).resolve().parents[1]
 

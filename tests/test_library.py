@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 
 import nmpnn_design as nd
 from nmpnn_design import cli
-from nmpnn_design.claims import by_key
+from nmpnn_design.claims.registry import by_key
 from nmpnn_design.model.examples import EXAMPLES, example_summaries
 
 #: name: (r, dim eta, affine in u, zero-dynamics eigenvalues from the spec's comments)

@@ -4,13 +4,13 @@ anything is built (memory, simulation horizon, basin grid), the override, bad ar
 
 import casadi as ca
 import pytest
-
 from helpers import example_spec, variant
+
 from nmpnn_design.controller.build import build_controller
+from nmpnn_design.controller.limits import BYTES_PER_STATE_BUILD, MEMORY_LIMIT, TIME_LIMIT, check_size, estimate
 from nmpnn_design.core.errors import InputError, SpecError
+from nmpnn_design.core.validate import OVERRIDE_FLAG
 from nmpnn_design.model.examples import EXAMPLES
-from nmpnn_design.controller.limits import (BYTES_PER_STATE_BUILD, MEMORY_LIMIT, OVERRIDE_FLAG, TIME_LIMIT,
-                                 check_size, estimate)
 from nmpnn_design.model.spec import load_spec
 
 MAIN_JOB = {"export": True, "simulations": 3, "basin_points": 20}

@@ -14,13 +14,25 @@ import control
 import numpy as np
 import pytest
 import scipy.signal
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nmpnn_design.core.errors import InputError
-from nmpnn_design.error_dynamics.linear import (as_poly, as_rational, check_filter, error_dynamics,
-                                 error_dynamics_from_spec, evaluate, exact_number, halfline_roots,
-                                 hurwitz_test, magnitude_squared, ratio_minimum,
-                                 real_part_numerator, to_fmpq)
+from nmpnn_design.error_dynamics.linear import (
+    as_poly,
+    as_rational,
+    check_filter,
+    error_dynamics,
+    error_dynamics_from_spec,
+    evaluate,
+    exact_number,
+    halfline_roots,
+    hurwitz_test,
+    magnitude_squared,
+    ratio_minimum,
+    real_part_numerator,
+    to_fmpq,
+)
 
 PAPER = dict(r=2, L=([18, 16, 12], [1, 7, 0]), G_ad=([50, 300, 300], [1, 30, 200]), T=[0.5, 1])
 

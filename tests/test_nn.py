@@ -6,13 +6,23 @@ import casadi as ca
 import control
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from nmpnn_design.controller.nn import (
+    MLP,
+    ChannelFilter,
+    DelayLine,
+    adaptation_laws,
+    initial_weights,
+    robust_gain,
+    robust_term,
+    solve_feedthrough,
+    switching,
+)
 from nmpnn_design.core.errors import InputError
-from nmpnn_design.controller.nn import (ChannelFilter, DelayLine, MLP, adaptation_laws, initial_weights,
-                             robust_gain, robust_term, solve_feedthrough, switching)
 
 SEEDS = st.integers(min_value=0, max_value=2**31 - 1)
 

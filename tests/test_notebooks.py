@@ -6,8 +6,8 @@ import re
 import nbformat
 import numpy as np
 import pytest
-
 from helpers import NOTEBOOKS, ROOT, NotebookRun
+
 from nmpnn_design.claims.certificate import decode, load_certificate
 
 CERTIFICATES = sorted((ROOT / "certificates").glob("*.json"))

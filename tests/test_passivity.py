@@ -13,8 +13,8 @@ import math
 import numpy as np
 import pytest
 
-from nmpnn_design.error_dynamics.passivity import PassivityIndices, passivity_indices, plot_passivity
 from nmpnn_design.core.jsonable import to_jsonable
+from nmpnn_design.error_dynamics.passivity import PassivityIndices, passivity_indices, plot_passivity
 
 
 @pytest.mark.parametrize("num, den, nu, nu_omega, rho, rho_omega", [

@@ -5,12 +5,13 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
-
 from helpers import example_spec
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from nmpnn_design.core.errors import AssumptionError, InputError, NmpnnError
-from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols, check_stabilizability
 from nmpnn_design.core.sets import Box
+from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols, check_stabilizability
 
 
 def paper_plant(affine=False):

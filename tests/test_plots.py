@@ -16,9 +16,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from nmpnn_design.closed_loop.basins import OUTCOMES, BasinCriteria, BasinResult
-from nmpnn_design.core.errors import InputError
 from nmpnn_design.closed_loop.plots import STOP_LABEL, Plot, plot_basins, plot_fig2, plot_run
 from nmpnn_design.closed_loop.simulate import SimulationResult
+from nmpnn_design.core.errors import InputError
 
 NAMES = ("z1", "z2", "eta")
 SIGNALS = ("y_d", "u_L", "u_ad", "u_R", "e", "e_tilde", "norm_w", "norm_V", "phi")
@@ -178,13 +178,16 @@ def test_titles_are_readable_text_without_python_reprs():
             assert not PYTHON_REPR.search(ax.get_title() + ax.get_title(loc="left"))
 
 
-def test_results_plot_themselves():
+def test_runs_and_basins_are_drawn_by_the_plot_functions():
+    """One way to draw each (issue 22): plot_run and plot_basins; the results have no plot method (it made
+    simulate, basins and plots import each other)."""
     res, basins = CALM["L+ad"], basin_result()
-    mine = res.plot()
+    assert not hasattr(res, "plot") and not hasattr(basins, "plot")
+    mine = plot_run(res)
     assert isinstance(mine, Plot) and len(mine.axes) == 6
     np.testing.assert_array_equal(mine.axes[0].lines[0].get_ydata(), res.y)
     fig, axes = new_axes(2)
-    assert basins.plot(ax=axes, title="mine").figure is fig and fig._suptitle.get_text() == "mine\nslice: $z_{2}$ = 0"   # (the slice is always stated)
+    assert plot_basins(basins, ax=axes, title="mine").figure is fig and fig._suptitle.get_text() == "mine\nslice: $z_{2}$ = 0"   # (the slice is always stated)
 
 
 def test_spr_result_plots_its_transfer_function():

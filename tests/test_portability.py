@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import COMMITTED_CERTIFICATES, ROOT, NoCompilerVerification, verified_here
 
 import nmpnn_design as nd
-from helpers import COMMITTED_CERTIFICATES, NoCompilerVerification, ROOT, verified_here
 from nmpnn_design.claims.certificate import load_certificate
 from nmpnn_design.closed_loop.local_stability import decide
 
@@ -82,8 +82,9 @@ def test_the_recomputed_number_may_differ_within_the_stored_tolerance(monkeypatc
     import dataclasses
 
     from helpers import certificate
-    from nmpnn_design.claims.certificate import decode
+
     from nmpnn_design.claims import theorem3 as closed_loop
+    from nmpnn_design.claims.certificate import decode
 
     cert = certificate("boost_converter")
     local = next(c for c in cert["claims"] if c["key"] == "closed_loop.local_stability")

@@ -17,10 +17,9 @@ import numpy as np
 import pytest
 
 from nmpnn_design.core.errors import InputError
-from nmpnn_design.proofs.interval import (PROOF_FORMAT, CoverProof, IntervalProgram, ReplayResult,
-                                   prove, replay_proof)
-from nmpnn_design.section3.isps import closed_loop_expressions
 from nmpnn_design.core.sets import Box
+from nmpnn_design.proofs.interval import PROOF_FORMAT, CoverProof, IntervalProgram, ReplayResult, prove, replay_proof
+from nmpnn_design.section3.isps import closed_loop_expressions
 
 X, Y, Z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")
 # (x − y)² + 0.1 ≥ 0.1 > 0 everywhere, written expanded (the interval enclosure has to split)

@@ -11,14 +11,14 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 import pytest
+from helpers import EXPRESSIONS
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from helpers import EXPRESSIONS
 from nmpnn_design.core.errors import InputError
+from nmpnn_design.core.sets import Box
 from nmpnn_design.model.expressions import parse_expression
 from nmpnn_design.proofs.interval import point_enclosure, prove, replay_proof
-from nmpnn_design.core.sets import Box
 
 X, Y = ca.SX.sym("x"), ca.SX.sym("y")
 

@@ -28,12 +28,12 @@ import casadi as ca
 import control
 import numpy as np
 import pytest
+from helpers import variant
 
 import nmpnn_design as nd
-from helpers import variant
-from nmpnn_design.section3.reference import design_internal
-from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
 from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator, simulate, simulate_reference
+from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
+from nmpnn_design.section3.reference import design_internal
 
 R_VALUES = (1, 2, 3, 4)
 

@@ -4,7 +4,8 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nmpnn_design.core.errors import InputError, NmpnnError
 from nmpnn_design.core.sets import Box

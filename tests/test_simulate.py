@@ -18,16 +18,32 @@ import pickle
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import example, given, settings, strategies as st
+from helpers import (
+    LAW_VECTORS,
+    PLANT,
+    SIGNALS,
+    LinearGains,
+    StandInController,
+    design,
+    example_spec,
+    linear_controller,
+    linear_plant,
+)
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 from scipy.linalg import expm
 
 import nmpnn_design as nd
-from helpers import (LAW_VECTORS, PLANT, SIGNALS, LinearGains, StandInController, design, example_spec,
-                     linear_controller, linear_plant)
+from nmpnn_design.closed_loop.simulate import (
+    ClosedLoop,
+    SimulationOptions,
+    SimulationResult,
+    Simulator,
+    simulate_reference,
+    spec_with,
+)
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
-from nmpnn_design.closed_loop.simulate import (ClosedLoop, SimulationOptions, SimulationResult, Simulator, spec_with,
-                                   simulate_reference)
 
 
 def closed_form(x0, law, t_final, mode, Td, n1=3, r=2, gains=LinearGains()):
@@ -330,8 +346,8 @@ def paper_auto():
     uses by default (design_internal(spec, certify=False)), designed once for the module
     rather than once per controller.  Section 3 does not read [nn], so it is also the
     reference of every spec_with(spec, Td=...)."""
-    from nmpnn_design.section3.reference import design_internal
     from nmpnn_design.closed_loop.simulate import spec_with
+    from nmpnn_design.section3.reference import design_internal
 
     spec = spec_with(example_spec("paper"), k_c="auto")
     return spec, design_internal(spec, certify=False).reference_function
@@ -364,8 +380,8 @@ def test_paper_implicit_and_delayed_agree_for_small_td(paper_auto):
     """Law L+ad, whose algebraic loop is a strong contraction (|∂u/∂u_now| ≈ 2e-4).
     (With u_R the factor grows with φ and the implicit loop loses contraction: see
     test_paper_implicit_robust_law_reports_loss_of_contraction.)"""
-    from nmpnn_design.controller.build import build_controller
     from nmpnn_design.closed_loop.simulate import spec_with
+    from nmpnn_design.controller.build import build_controller
 
     spec, reference = paper_auto
     x0 = [spec.simulation.x0[n] for n in spec.plant.state_names]

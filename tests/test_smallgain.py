@@ -2,17 +2,21 @@
 
 import json
 import math
-import tomllib
 
 import casadi as ca
 import numpy as np
 import pytest
-
+import tomllib
 from helpers import example_spec
+
+from nmpnn_design.closed_loop.smallgain import (
+    check_small_gain,
+    error_dynamics_bound,
+    hidden_disturbance,
+    small_gain_condition,
+)
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.examples import example_path
-from nmpnn_design.closed_loop.smallgain import (check_small_gain, error_dynamics_bound, hidden_disturbance,
-                                    small_gain_condition)
 from nmpnn_design.model.spec import load_spec
 
 
@@ -120,9 +124,9 @@ def test_spr_design_with_admissible_kc_satisfies_56_with_the_papers_constants():
     raw["error_dynamics"]["D_L"] = [1, 7, 1]      # no integrator: Gbar can be SPR
     raw["internal"]["k_c"] = "auto"
     spec = load_spec(raw)
-    from nmpnn_design.section3.reference import design_internal
     from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
     from nmpnn_design.error_dynamics.spr import kyp_certificate
+    from nmpnn_design.section3.reference import design_internal
 
     internal = design_internal(spec)
     ed = error_dynamics_from_spec(spec)

@@ -1,12 +1,13 @@
 """TOML specs: the built-in examples, rejection of malformed content."""
 
 import copy
-import tomllib
 
 import pytest
-from hypothesis import given, settings, strategies as st
-
+import tomllib
 from helpers import example_spec
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from nmpnn_design.core.errors import NmpnnError, SpecError
 from nmpnn_design.model.examples import EXAMPLES, example_path, load_example, resolve_spec
 from nmpnn_design.model.spec import load_spec

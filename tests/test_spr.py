@@ -10,12 +10,12 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.error_dynamics.linear import error_dynamics
-from nmpnn_design.error_dynamics.spr import (kyp_certificate, plot_nyquist, plot_real_part, spr_test,
-                              synthesize_spr)
+from nmpnn_design.error_dynamics.spr import kyp_certificate, plot_nyquist, plot_real_part, spr_test, synthesize_spr
 
 PAPER_GBAR = ([25, 375, 1850, 3450, 2100, 0], [1, 37, 428, 1956, 4092, 3560, 2400])
 
@@ -302,7 +302,7 @@ def cli(argv):
 
 
 def test_cli_json_spr(capsys):
-    assert cli(["spr", "--num", "1 2", "--den", "1 4 3", "--json"]) == 0
+    assert cli(["spr", "--num", "1 2", "--den", "1 4 3", "--json", "-"]) == 0
     out = json.loads(capsys.readouterr().out)
     spr = out["spr"]            # SPRResult.to_dict(), KYPResult.to_dict(): one JSON shape each
     for key in ("holds", "method", "reason", "witness", "hurwitz", "witness_omega", "re_at_witness", "margin"):
@@ -317,7 +317,7 @@ def test_cli_json_spr(capsys):
 def test_cli_json_not_spr(capsys):
     num = " ".join(str(c) for c in PAPER_GBAR[0])
     den = ",".join(str(c) for c in PAPER_GBAR[1])
-    assert cli(["spr", "--num", num, "--den", den, "--json"]) == 0
+    assert cli(["spr", "--num", num, "--den", den, "--json", "-"]) == 0
     out = json.loads(capsys.readouterr().out)
     spr = out["spr"]
     assert spr["holds"] is False and out["kyp"]["holds"] is False and out["kyp"]["P"] is None
@@ -348,7 +348,7 @@ def test_cli_spec_paper(capsys, tmp_path):
     text = capsys.readouterr().out
     assert "SPR: False" in text and "D_L(0) = 0" in text
     assert png.exists() and (tmp_path / "re_nyquist.png").exists()
-    assert cli(["spr", "paper", "--json"]) == 0
+    assert cli(["spr", "paper", "--json", "-"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["spr"]["holds"] is False and out["checks"]["closed_loop_hurwitz"] is True
     assert out["error_dynamics"]["p"] == 6
@@ -356,7 +356,7 @@ def test_cli_spec_paper(capsys, tmp_path):
 
 @pytest.mark.slow
 def test_cli_spec_synthesize_json(capsys):
-    assert cli(["spr", "paper", "--synthesize", "--json"]) == 0
+    assert cli(["spr", "paper", "--synthesize", "--json", "-"]) == 0
     out = json.loads(capsys.readouterr().out)
     synth = out["synthesis"]
     assert synth["feasible"] is False and synth["remedy"]["epsilon"] == pytest.approx(0.01)
@@ -407,7 +407,7 @@ def test_state_space_python_control_input_and_relative_degree():
 
 
 def test_state_space_agrees_with_exact_tf_test_on_random_small_systems():
-    from nmpnn_design.error_dynamics.spr import _ss_transfer_function, _ss_exact, spr_test_ss
+    from nmpnn_design.error_dynamics.spr import _ss_exact, _ss_transfer_function, spr_test_ss
 
     rng = np.random.default_rng(7)
     routes, verdicts = set(), set()

@@ -13,15 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_simulate import X0, linear_controller, linear_plant
 
 import nmpnn_design as nd
 from nmpnn_design.closed_loop import stepper
 from nmpnn_design.closed_loop.basins import classify, grid_initial_conditions
-from nmpnn_design.core.errors import InputError
 from nmpnn_design.closed_loop.simulate import PAIRS, SimulationOptions, Simulator
+from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.spec import LAWS
-
-from test_simulate import X0, linear_controller, linear_plant
 
 REPO = Path(__file__).resolve().parents[1]
 

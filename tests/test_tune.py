@@ -11,20 +11,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import verified_here
 
 import nmpnn_design as nd
 from nmpnn_design.claims.certificate import load_certificate
-from nmpnn_design.claims import REGISTRY
+from nmpnn_design.claims.registry import CERTIFYING_KINDS, REGISTRY
+from nmpnn_design.claims.verify import verify_certificate
 from nmpnn_design.cli import main
 from nmpnn_design.core.errors import InputError, SpecError
-from nmpnn_design.claims import CERTIFYING_KINDS
-from nmpnn_design.model.examples import EXAMPLES, load_example
 from nmpnn_design.core.jsonable import to_jsonable
+from nmpnn_design.model.examples import EXAMPLES, load_example
 from nmpnn_design.model.spec import load_spec, spec_to_toml
-from nmpnn_design.tuning import (PARAMETERS, _score, _Settings, apply_parameters,
-                               evaluate_candidate, tunable_parameters, tune)
-from nmpnn_design.claims.verify import verify_certificate
-from helpers import verified_here
+from nmpnn_design.tuning import (
+    PARAMETERS,
+    _score,
+    _Settings,
+    apply_parameters,
+    evaluate_candidate,
+    tunable_parameters,
+    tune,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 TUNED_CERTIFICATES = sorted((ROOT / "certificates" / "tuned").glob("*.json"))

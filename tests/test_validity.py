@@ -10,15 +10,14 @@ from fractions import Fraction
 import casadi as ca
 import numpy as np
 import pytest
+from helpers import variant
 
 import nmpnn_design as nd
 from nmpnn_design.core.errors import ModelValidityError, SpecError
-from nmpnn_design.proofs.interval import interval_eval
 from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
 from nmpnn_design.model.spec import OperatingSets
 from nmpnn_design.model.validity import check_model_validity
-
-from helpers import variant
+from nmpnn_design.proofs.interval import interval_eval
 
 
 def _rejected(name="paper", **changes) -> SpecError:

@@ -18,22 +18,22 @@ import control
 import numpy as np
 import pytest
 import scipy.signal
-
 from helpers import example_spec, linear_controller, linear_plant
+
 from nmpnn_design.closed_loop.basins import grid_initial_conditions, sweep
-from nmpnn_design.model.contraction import check_contraction, find_valid_range
-from nmpnn_design.controller.build import check_bhat
-from nmpnn_design.section3.reference import design_lyapunov
-from nmpnn_design.error_dynamics.linear import check_filter, companion_realization, error_dynamics, hurwitz_test
-from nmpnn_design.controller.nn import solve_feedthrough
-from nmpnn_design.model.plant import check_stabilizability
-from nmpnn_design.core.jsonable import to_jsonable
-from nmpnn_design.core.sets import Box
 from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
 from nmpnn_design.closed_loop.smallgain import error_dynamics_bound, small_gain_condition
-from nmpnn_design.model.spec import load_spec
-from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test, synthesize_spr
+from nmpnn_design.controller.build import check_bhat
+from nmpnn_design.controller.nn import solve_feedthrough
+from nmpnn_design.core.jsonable import to_jsonable
+from nmpnn_design.core.sets import Box
 from nmpnn_design.core.verdict import METHODS
+from nmpnn_design.error_dynamics.linear import check_filter, companion_realization, error_dynamics, hurwitz_test
+from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test, synthesize_spr
+from nmpnn_design.model.contraction import check_contraction, find_valid_range
+from nmpnn_design.model.plant import check_stabilizability
+from nmpnn_design.model.spec import load_spec
+from nmpnn_design.section3.reference import design_lyapunov
 
 WORDS = {True: "holds", False: "fails", None: "undecided"}
 

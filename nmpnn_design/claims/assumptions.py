@@ -7,11 +7,20 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.contraction import check_contraction, contraction_functions, spec_contraction_inputs
-from ..proofs.interval import PROOF_BOXES
 from ..model.plant import check_stabilizability
-from .base import (SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, same_witness, undecided_search,
-                   violated_at,
-                   witness_point)
+from ..proofs.interval import PROOF_BOXES
+from .base import (
+    SEARCH_BOXES,
+    ClaimDef,
+    Mismatch,
+    Number,
+    replay,
+    same_array,
+    same_witness,
+    undecided_search,
+    violated_at,
+    witness_point,
+)
 
 __all__ = ["Contraction", "InputSign", "ModelFinite", "Stabilizability"]
 

@@ -38,20 +38,21 @@ import math
 import os
 import stat
 import unicodedata
-from importlib.metadata import PackageNotFoundError, version as _version
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _version
 from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
 
-from .. import __version__
-from ..core.files import write_text
 from ..core.errors import CertificateError
+from ..core.files import write_text
 from ..core.jsonable import to_jsonable
+from ..core.version import __version__
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_VERSIONS", "DEPENDENCIES",
            "TamperedNumber", "encode", "decode", "plant_hash", "dependency_versions", "claim_entry", "build_certificate",
-           "write_certificate", "MAX_FILE_BYTES", "MAX_DEPTH", "MAX_INT_DIGITS", "parse_strict", "load_certificate",
+           "write_certificate", "MAX_FILE_BYTES", "MAX_PROOF_NODES_TOTAL", "MAX_DEPTH", "MAX_INT_DIGITS", "parse_strict", "load_certificate",
            "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
@@ -174,7 +175,7 @@ def claim_entry(claim) -> dict:
 
 def build_certificate(design) -> dict:
     """The certificate of a :class:`~nmpnn_design.design.Design` (every claim of the registry)."""
-    from . import conclusion, graph
+    from .registry import conclusion, graph
 
     claims = [claim_entry(claim) for claim in design.claims]
     return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION,
@@ -192,6 +193,9 @@ def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
 
 #: Largest certificate file read without ``allow_large`` (bytes; the committed ones are below 70 kB).
 MAX_FILE_BYTES = 16 * 1024 * 1024
+#: Most branch-and-bound nodes of all the stored proofs of one certificate that verify replays without
+#: ``allow_large`` (the committed certificates have at most 250 000; 2²¹ nodes replay in about 40 s).
+MAX_PROOF_NODES_TOTAL = 1 << 21
 #: Deepest nesting of arrays and objects read (a certificate of this version needs 7).
 MAX_DEPTH = 32
 #: Most digits of a JSON integer (every stored integer is below 2⁵³, 16 digits).
@@ -363,7 +367,7 @@ def certificate_schema() -> dict:
     certificate (:func:`nmpnn_design.claims.verify.verify_certificate` reports it wrong before anything else).  Only the
     spec is an open object here: its whitelist parser (:func:`nmpnn_design.model.spec.load_spec`) refuses unknown keys.
     """
-    from . import REGISTRY
+    from .registry import REGISTRY
 
     claim_schemas = []
     for d in REGISTRY:

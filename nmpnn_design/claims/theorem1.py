@@ -15,17 +15,37 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..proofs.exact import fmpq_matrix, prove_positive_definite
-from ..section3.reference import (KC_OPTIMALITY_TOLERANCE, SECTOR_INFLATIONS, choose_kc, choose_lqr_gain, design_gain,
-                        design_internal, design_lyapunov, kc_bounds, prove_sector, sector_betas, sector_bump, sector_lp,
-                        sector_margin_function)
-from ..proofs.interval import PROOF_BOXES
-from ..section3.isps import (E_FACTORS, SEARCH_PROOFS, certify_isps, inner_error_range, isps_margin_function, level_in_box,
-                    origin_jacobian, tolerable_error)
 from ..core.errors import AssumptionError
 from ..core.sets import Box
-from .assumptions import ModelFinite, Stabilizability
 from ..core.verdict import exceeds
+from ..proofs.exact import fmpq_matrix, prove_positive_definite
+from ..proofs.interval import PROOF_BOXES
+from ..section3.isps import (
+    E_FACTORS,
+    SEARCH_PROOFS,
+    certify_isps,
+    inner_error_range,
+    isps_margin_function,
+    level_in_box,
+    origin_jacobian,
+    tolerable_error,
+)
+from ..section3.reference import (
+    KC_OPTIMALITY_TOLERANCE,
+    SECTOR_INFLATIONS,
+    choose_kc,
+    choose_lqr_gain,
+    design_gain,
+    design_internal,
+    design_lyapunov,
+    kc_bounds,
+    prove_sector,
+    sector_betas,
+    sector_bump,
+    sector_lp,
+    sector_margin_function,
+)
+from .assumptions import ModelFinite, Stabilizability
 from .base import SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, undecided_search
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]

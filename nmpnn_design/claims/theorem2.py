@@ -7,9 +7,9 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..proofs.exact import prove_positive_definite
 from ..error_dynamics.linear import companion_realization, error_dynamics_from_spec, poly_floats
 from ..error_dynamics.spr import spr_test
+from ..proofs.exact import prove_positive_definite
 from .assumptions import Contraction, InputSign
 from .base import ClaimDef, Mismatch, Number, same_array, same_witness
 

@@ -16,16 +16,24 @@ import json
 
 import numpy as np
 
-from ..core import format as _format
-from ..closed_loop.basins import (EVIDENCE_LABELS, OUTCOMES, evidence_reason, evidence_verdict, fate_mask, mask_fates,
-                      mask_label, simulation_evidence)
+from ..closed_loop.basins import (
+    EVIDENCE_LABELS,
+    OUTCOMES,
+    evidence_reason,
+    evidence_verdict,
+    fate_mask,
+    mask_fates,
+    mask_label,
+    simulation_evidence,
+)
 from ..closed_loop.local_stability import MISMATCH_LIMIT, RESIDUAL_LIMIT
-from ..core.jsonable import to_jsonable
 from ..closed_loop.simulate import SimulationOptions
 from ..closed_loop.smallgain import error_dynamics_bound, small_gain_condition
+from ..core import format as _format
+from ..core.jsonable import to_jsonable
 from .base import ClaimDef, Mismatch, Number, same_array, same_witness, weakest_method
-from .theorem2 import KYP, ErrorDynamicsStructure, Theorem2
 from .theorem1 import ISPS, KcAdmissible
+from .theorem2 import KYP, ErrorDynamicsStructure, Theorem2
 
 __all__ = ["CLOSED_LOOP_RUNS", "EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
            "EVIDENCE_OPTIONS", "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",

@@ -22,17 +22,26 @@ import traceback
 from dataclasses import dataclass
 from typing import Optional
 
+from ..controller.limits import estimate
 from ..core import schema as _schema
-from .certificate import CLAIM_FIELDS, REQUIRED_FIELDS, TamperedNumber, certificate_schema, decode, plant_hash
-from . import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
-from .base import StoredClaims, StoredNumbers
-from .theorem3 import CLOSED_LOOP_RUNS
 from ..core.errors import CertificateError, InputError, NmpnnError
-from ..controller.limits import OVERRIDE_FLAG, estimate
 from ..core.memo import Memo
+from ..core.validate import OVERRIDE_FLAG
 from ..model.spec import load_spec
+from .base import StoredClaims, StoredNumbers
+from .certificate import (
+    CLAIM_FIELDS,
+    MAX_PROOF_NODES_TOTAL,
+    REQUIRED_FIELDS,
+    TamperedNumber,
+    certificate_schema,
+    decode,
+    plant_hash,
+)
+from .registry import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
+from .theorem3 import CLOSED_LOOP_RUNS
 
-__all__ = ["OUTCOMES", "MAX_PROOF_NODES_TOTAL", "ClaimCheck", "VerificationReport", "check_verification_size",
+__all__ = ["OUTCOMES", "ClaimCheck", "VerificationReport", "check_verification_size",
            "verify_certificate"]
 
 #: Outcomes of a check: the stored claim is confirmed, it is wrong, or the verifier itself failed.
@@ -161,9 +170,6 @@ def _top_level_problem(cert) -> Optional[str]:
     return None
 
 
-#: Most branch-and-bound nodes of all the stored proofs of one certificate that verify replays without
-#: ``allow_large`` (the committed certificates have at most 250 000; 2²¹ nodes replay in about 40 s).
-MAX_PROOF_NODES_TOTAL = 1 << 21
 
 
 def check_verification_size(spec, cert: dict, *, allow_large: bool = False):

@@ -3,8 +3,8 @@
 Each subcommand lives in ``nmpnn_design/cli/commands/<name>.py`` and exposes
 ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``.
 
-Exit codes (:data:`EXIT_CODES`, one meaning each; the README's table is
-:func:`exit_code_table`).  Every option and path is checked while the arguments are parsed
+Exit codes (:data:`~nmpnn_design.cli.exit_codes.EXIT_CODES`, one meaning each; the README's table is
+:func:`~nmpnn_design.cli.exit_codes.exit_code_table`; re-exported here).  Every option and path is checked while the arguments are parsed
 (:mod:`nmpnn_design.cli.commands._checks`), before any work; a bad one ends the command with
 code 2 and one line naming it, never a traceback.
 """
@@ -17,27 +17,12 @@ import sys
 import traceback
 from typing import Optional, Sequence
 
-from .. import __version__
 from ..core.errors import NmpnnError
+from ..core.version import __version__
+from .exit_codes import EXIT_CODES, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK, EXIT_WRONG, exit_code_table
 
 __all__ = ["EXIT_CODES", "EXIT_OK", "EXIT_WRONG", "EXIT_INPUT", "EXIT_INTERNAL", "EXIT_INTERRUPTED", "COMMANDS",
            "exit_code_table", "build_parser", "main"]
-
-EXIT_OK, EXIT_WRONG, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-#: Exit codes of ``nmpnn-design``, one meaning each (the single definition; docs derive from it).
-EXIT_CODES = {
-    EXIT_OK: "success: the command ran (whatever the verdict of an analysis), or `verify` "
-             "confirmed every claim",
-    EXIT_WRONG: "the certificate is wrong: `verify` found a stored number, verdict, proof or "
-                "dependency wrong, or the fresh certificate of `example` or `tune` did not re-verify",
-    EXIT_INPUT: "bad input or usage: an unknown option, a bad value, an unreadable or unwritable "
-                "path, a malformed spec or certificate; one line `nmpnn-design COMMAND: error: "
-                "PARAMETER: ...` on stderr, no traceback",
-    EXIT_INTERNAL: "internal error: a bug of the toolbox (never a verdict); the message names the "
-                   "exception and where it happened, please report it",
-    EXIT_INTERRUPTED: "interrupted (Ctrl-C): one line on stderr; the files finished before it are kept whole, "
-                      "none is left half-written",
-}
 
 #: Subcommands in the order shown by ``--help``.
 COMMANDS = {
@@ -50,12 +35,6 @@ COMMANDS = {
     "export": "export the controller as .casadi files and C code",
     "tune": "search for the certified design with the largest basin (writes the tuned spec)",
 }
-
-
-def exit_code_table() -> str:
-    """The Markdown table of :data:`EXIT_CODES` (the README's CLI section holds it verbatim)."""
-    rows = [f"| {code} | {meaning} |" for code, meaning in EXIT_CODES.items()]
-    return "\n".join(["| exit code | meaning |", "|---|---|", *rows])
 
 
 class _Parser(argparse.ArgumentParser):
@@ -71,7 +50,10 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: Optional[str] = None) -> argparse.ArgumentParser:
+    """The parser of ``nmpnn-design``; only ``command``'s module is imported and its arguments added (every
+    command is listed, with its one-line help from :data:`COMMANDS`), so that ``nmpnn-design --help`` and
+    ``nmpnn-design COMMAND --help`` load only what that command's arguments need."""
     parser = _Parser(
         prog="nmpnn-design",
         description="Design and verify adaptive NN output-feedback controllers for uncertain "
@@ -79,6 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"nmpnn-design {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, help_text in COMMANDS.items():
+        if name != command:
+            sub.add_parser(name, help=help_text)
+            continue
         module = importlib.import_module(f"nmpnn_design.cli.commands.{name}")
         p = sub.add_parser(name, help=help_text, description=module.HELP)
         module.add_arguments(p)
@@ -89,7 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point; returns the exit code (``sys.exit(main())`` in the script): 0 also after
     ``--help`` / ``--version``, 2 for a usage error (printed by the parser)."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(next((arg for arg in argv if not arg.startswith("-")), None))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:                       # --help, --version, or a usage error

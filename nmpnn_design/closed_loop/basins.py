@@ -64,13 +64,13 @@ from typing import Callable, Mapping, Optional, Sequence, Union
 import numpy as np
 
 from ..core import format as _format
-from ..core.validate import positive_integer
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict, to_jsonable
 from ..core.sets import Box
+from ..core.validate import positive_integer
 from ..core.verdict import Brief, Verdict, exceeds
-from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator, _cpus
 from ..model.spec import LAWS
+from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator, _cpus
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
@@ -224,13 +224,6 @@ class BasinResult(Brief):
         """``{outcome: number of initial conditions}`` for one law."""
         values = self.outcome[law]
         return {o: int(np.sum(values == o)) for o in OUTCOMES}
-
-    def plot(self, **kwargs):
-        """Draw the basins (:func:`nmpnn_design.closed_loop.plots.plot_basins`; keywords ``ax``, ``fig``,
-        ``axes_names``, ``title``); returns the :class:`~nmpnn_design.closed_loop.plots.Plot`."""
-        from .plots import plot_basins
-
-        return plot_basins(self, **kwargs)
 
     def fraction(self, law: str, outcome: str = "converged") -> float:
         return float(np.mean(self.outcome[law] == outcome))

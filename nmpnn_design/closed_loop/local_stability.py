@@ -49,9 +49,9 @@ import numpy as np
 import scipy.linalg
 
 from ..core import format as _format
-from ..core.validate import positive_number
 from ..core.errors import InputError
 from ..core.jsonable import to_jsonable
+from ..core.validate import positive_number
 from ..core.verdict import Verdict, exceeds
 
 __all__ = ["MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",

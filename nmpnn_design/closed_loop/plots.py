@@ -29,13 +29,14 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 from ..core import format as _format
-from ..core.files import atomic_path
 from ..core.errors import InputError
 from ..core.figure import Plot
+from ..core.files import atomic_path
 from ..core.jsonable import to_jsonable
-from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_laws, spec_with
-from ..model.spec import LAWS
 from ..core.verdict import Brief
+from ..model.spec import LAWS
+from .basins import classify
+from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_laws, spec_with
 
 __all__ = ["LAW_STYLES", "OUTCOME_COLORS", "Plot", "plot_fig2", "plot_run", "plot_basins",
            "Fig2Reproduction", "reproduce_fig2"]
@@ -408,7 +409,6 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
     ax, fig : optional
         Where to draw (:func:`plot_fig2`: 4 Axes, or a Figure / SubFigure).
     """
-    from .basins import classify
 
     if simulator is not None and (k_c, mode, options, controller) != (None, None, None, None):
         raise InputError("give either simulator or k_c/mode/options/controller, not both", "simulator")

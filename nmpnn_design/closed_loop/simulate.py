@@ -64,13 +64,13 @@ from typing import Callable, Mapping, Optional, Sequence, Union
 import casadi as ca
 import numpy as np
 
-from ..core.files import atomic_path
-from ..core.validate import positive_integer, positive_number
 from ..core.errors import InputError, SimulationError
+from ..core.files import atomic_path
 from ..core.jsonable import dataclass_to_dict, to_jsonable
+from ..core.validate import positive_integer, positive_number
+from ..core.verdict import Brief
 from ..model.spec import FEEDTHROUGH_MODES, LAWS
 from .stepper import PAIRS, STATUS, compiled_stepper
-from ..core.verdict import Brief
 
 __all__ = ["STATUSES", "INTEGRATORS", "DEFAULT_TOLERANCES", "FALLBACK_STEPS", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
            "simulate", "simulate_laws", "simulate_reference", "spec_with"]
@@ -424,13 +424,6 @@ class SimulationResult(Brief):
         if len(self.t):
             head += f", final y = {float(self.x[-1, 0]):.4g}"
         return head if self.status == "ok" else f"{head}: {self.reason}"
-
-    def plot(self, **kwargs):
-        """Draw this run (:func:`nmpnn_design.closed_loop.plots.plot_run`; keywords ``ax``, ``fig``, ``title``);
-        returns the :class:`~nmpnn_design.closed_loop.plots.Plot`."""
-        from .plots import plot_run
-
-        return plot_run(self, **kwargs)
 
     @property
     def ok(self) -> bool:

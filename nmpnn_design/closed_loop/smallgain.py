@@ -42,11 +42,11 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
-from ..core.validate import finite_number, finite_square_matrix
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict
-from ..model.plant import chain_rates
+from ..core.validate import finite_number, finite_square_matrix
 from ..core.verdict import Brief, Verdict
+from ..model.plant import chain_rates
 
 __all__ = ["SmallGainResult", "small_gain_condition", "ErrorDynamicsBound", "error_dynamics_bound",
            "hidden_disturbance", "check_small_gain"]
@@ -277,9 +277,9 @@ def check_small_gain(spec, *, internal=None, kyp=None, error_dynamics=None,
         Budget of each of the internal design's proofs, in box evaluations
         (:func:`~nmpnn_design.section3.reference.design_internal`).
     """
-    from ..section3.reference import design_internal
     from ..error_dynamics.linear import error_dynamics_from_spec
     from ..error_dynamics.spr import kyp_certificate
+    from ..section3.reference import design_internal
 
     internal = design_internal(spec, proof_boxes=proof_boxes) if internal is None else internal
     ed = error_dynamics_from_spec(spec) if error_dynamics is None else error_dynamics

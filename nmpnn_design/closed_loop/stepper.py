@@ -70,8 +70,8 @@ from typing import Optional
 
 import casadi as ca
 
-from . import libcache
 from ..core.errors import SimulationError
+from . import libcache
 from .libcache import cache_dir
 
 __all__ = ["PAIRS", "STATUS", "SETTINGS", "INFO", "cache_dir", "compiler", "CompiledStepper", "compiled_stepper"]

@@ -88,14 +88,24 @@ import casadi as ca
 import numpy as np
 
 from ..core.errors import InputError, NmpnnError
-from ..error_dynamics.linear import RationalTF, as_poly, as_rational, companion_realization, degree
-from .nn import (ChannelFilter, DelayLine, FeedthroughResult, MLP, adaptation_laws,
-                 initial_weights, nonnegative_number, positive_number, robust_gain, robust_term,
-                 solve_feedthrough)
-from ..core.validate import positive_integer as _positive_int
 from ..core.sets import Box
-from ..model.spec import FEEDTHROUGH_MODES, LAWS, YD_DERIVATIVE_MODES, DesignSpec
+from ..core.validate import positive_integer as _positive_int
 from ..core.verdict import Brief, Verdict
+from ..error_dynamics.linear import RationalTF, as_poly, as_rational, companion_realization, degree
+from ..model.spec import FEEDTHROUGH_MODES, LAWS, YD_DERIVATIVE_MODES, DesignSpec
+from .nn import (
+    MLP,
+    ChannelFilter,
+    DelayLine,
+    FeedthroughResult,
+    adaptation_laws,
+    initial_weights,
+    nonnegative_number,
+    positive_number,
+    robust_gain,
+    robust_term,
+    solve_feedthrough,
+)
 
 __all__ = ["LAW_VECTORS", "SIGNAL_NAMES", "INPUT_NAMES", "OUTPUT_NAMES", "STEP_INPUT_NAMES",
            "STEP_OUTPUT_NAMES", "law_vector", "realize", "BhatCheck", "check_bhat", "Controller",
@@ -388,7 +398,7 @@ class Controller(Brief):
 def _reference_function(spec: DesignSpec, reference) -> ca.Function:
     n_eta = spec.plant.n_eta
     if reference is None:
-        from ..section3.reference import design_internal   # heavy (cvxpy): only when needed
+        from ..section3.reference import design_internal  # heavy (cvxpy): only when needed
 
         reference = design_internal(spec, certify=False).reference_function
     if not isinstance(reference, ca.Function):

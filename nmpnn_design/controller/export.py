@@ -45,12 +45,12 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
-from ..core.files import atomic_path, write_text
-from .build import LAW_VECTORS, Controller
 from ..core.errors import InputError
-from .limits import check_vectors
+from ..core.files import atomic_path, write_text
 from ..core.jsonable import dataclass_to_dict
 from ..core.verdict import Brief
+from .build import LAW_VECTORS, Controller
+from .limits import check_vectors
 
 __all__ = ["C_BASENAME", "C_TARGETS", "ExportResult", "random_inputs", "evaluate_named", "export_controller"]
 
@@ -159,7 +159,7 @@ def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: 
         S-functions (:data:`C_TARGETS`).
     certification : Certification, optional
         The verdict of the design the controller comes from
-        (:func:`nmpnn_design.claims.certification`, ``Design.certification``): its summary
+        (:func:`nmpnn_design.claims.registry.certification`, ``Design.certification``): its summary
         heads the README and every C file, and ``interface.json`` holds it with the failing
         claims.  Without it the files say that the certification is unknown.  (The refusal to
         export an uncertified design is :meth:`nmpnn_design.design.Design.export`'s.)

@@ -40,22 +40,20 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from ..core.validate import positive_integer
-from .build import SIGNAL_NAMES, _layout, realize
 from ..core.errors import InputError, SpecError
-from .nn import DelayLine
 from ..core.jsonable import dataclass_to_dict
-from ..model.spec import DesignSpec
+from ..core.validate import OVERRIDE_FLAG, positive_integer
 from ..core.verdict import Verdict
+from ..model.spec import DesignSpec
+from .build import SIGNAL_NAMES, _layout, realize
+from .nn import DelayLine
 
-__all__ = ["MEMORY_LIMIT", "TIME_LIMIT", "OVERRIDE_FLAG", "SizeEstimate", "estimate", "check_size", "check_vectors"]
+__all__ = ["MEMORY_LIMIT", "TIME_LIMIT", "SizeEstimate", "estimate", "check_size", "check_vectors"]
 
 #: Estimated peak memory above which :func:`check_size` refuses (bytes).
 MEMORY_LIMIT = 4e9
 #: Estimated CPU time above which :func:`check_size` refuses (seconds).
 TIME_LIMIT = 3600.0
-#: The command-line flag that passes ``override=True``.
-OVERRIDE_FLAG = "--allow-large"
 
 BYTES_PER_STATE_BUILD = 6.5e3
 SECONDS_PER_STATE_BUILD = 7e-5

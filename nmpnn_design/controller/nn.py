@@ -58,12 +58,12 @@ from typing import Optional
 import casadi as ca
 import numpy as np
 
-from ..core.validate import integer as _integer
-from ..core.validate import nonnegative_number, positive_number  # noqa: F401  (used by the controller too)
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict
-from ..model.spec import ACTIVATIONS, FEEDTHROUGH_MODES
+from ..core.validate import integer as _integer
+from ..core.validate import nonnegative_number, positive_number  # noqa: F401  (used by the controller too)
 from ..core.verdict import Verdict
+from ..model.spec import ACTIVATIONS, FEEDTHROUGH_MODES
 
 __all__ = ["DelayLine", "MLP", "initial_weights", "robust_gain", "switching", "robust_term",
            "ChannelFilter", "adaptation_laws", "FeedthroughResult", "solve_feedthrough"]

@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["MAX_MAGNITUDE", "MAX_DEGREE", "check_degree", "bounded_coefficients", "finite_number", "positive_number",
+__all__ = ["MAX_MAGNITUDE", "MAX_DEGREE", "OVERRIDE_FLAG", "check_degree", "bounded_coefficients", "finite_number", "positive_number",
            "nonnegative_number", "integer", "positive_integer",
            "relative_degree", "finite_square_matrix"]
 
@@ -28,6 +28,9 @@ MAX_MAGNITUDE = 1e15
 #: rationals whose size grows with the degree: the exact SPR test took 0.6 s at degree 50, 5 s at 100 and 23 s at
 #: 200 (degree 600: about a minute) on a 2-core machine; the paper's polynomials have degree ≤ 3.
 MAX_DEGREE = 100
+#: The command-line flag (``allow_large=True`` / ``override=True`` in Python) that lifts the documented size limits
+#: of a build (:mod:`nmpnn_design.controller.limits`) and of a verification (:mod:`nmpnn_design.claims.verify`).
+OVERRIDE_FLAG = "--allow-large"
 
 
 def _real(value, parameter: str, kind: str) -> float:

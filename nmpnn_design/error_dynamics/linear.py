@@ -33,12 +33,11 @@ import flint
 import numpy as np
 
 from ..core import format as _format
-from ..proofs.exact import (fmpq_matrix, fmpq_of, fraction_of_decimal, fraction_of_float,
-                     fraction_of_fmpq)
-from ..core.validate import check_degree, relative_degree
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict
+from ..core.validate import check_degree, relative_degree
 from ..core.verdict import Brief, Verdict
+from ..proofs.exact import fmpq_matrix, fmpq_of, fraction_of_decimal, fraction_of_float, fraction_of_fmpq
 
 __all__ = ["exact_number", "as_poly", "to_fmpq", "from_fmpq", "degree", "poly_floats", "poly_str",
            "integer_poly", "roots", "roots_float", "even_odd_parts", "X", "real_part_numerator",

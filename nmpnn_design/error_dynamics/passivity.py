@@ -35,11 +35,10 @@ from dataclasses import dataclass
 from typing import Optional
 
 from ..core.figure import Plot
-from .linear import (RationalTF, as_rational, hurwitz_test, magnitude_squared, ratio_minimum,
-                     real_part_numerator)
 from ..core.jsonable import dataclass_to_dict
-from .spr import SPRResult, _frequencies, _sign_bands, spr_test
 from ..core.verdict import Verdict
+from .linear import RationalTF, as_rational, hurwitz_test, magnitude_squared, ratio_minimum, real_part_numerator
+from .spr import SPRResult, _frequencies, _sign_bands, spr_test
 
 __all__ = ["PassivityIndices", "passivity_indices", "plot_passivity"]
 

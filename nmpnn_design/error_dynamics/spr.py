@@ -52,23 +52,55 @@ import flint
 import numpy as np
 import scipy.linalg as sla
 
-from ..proofs.exact import (EXACT_LDL_MAX_ORDER, _inflate, enclose_product, enclosure,
-                     float_matrix as _fmat, fmpq_matrix as _qmat, fraction_of_decimal,
-                     fraction_of_fmpq as _fr, prove_lyapunov_pair,
-                     prove_positive_definite, prove_spd_float, rational_of_ball as _rational,
-                     verified_solve)
-from ..core.validate import positive_number, relative_degree
 from ..core.errors import InputError, SolverError
 from ..core.figure import Plot
-from .linear import (RationalTF, as_poly, as_rational, degree, evaluate, even_odd_parts,
-                     fmpq_of, from_fmpq, integer_poly,
-                     halfline_roots, hurwitz_test, imag_part_numerator, leading,
-                     magnitude_squared, nonnegative_on_halfline, poly_floats, poly_str,
-                     positive_on_halfline, ratio_minimum, real_part_numerator, to_fmpq,
-                     companion_realization, is_statespace, _exact_real, _ss_exact,
-                     _ss_transfer_function, _unpack_statespace)
 from ..core.jsonable import dataclass_to_dict
+from ..core.validate import positive_number, relative_degree
 from ..core.verdict import Verdict
+from ..proofs.exact import (
+    EXACT_LDL_MAX_ORDER,
+    _inflate,
+    enclose_product,
+    enclosure,
+    fraction_of_decimal,
+    prove_lyapunov_pair,
+    prove_positive_definite,
+    prove_spd_float,
+    verified_solve,
+)
+from ..proofs.exact import float_matrix as _fmat
+from ..proofs.exact import fmpq_matrix as _qmat
+from ..proofs.exact import fraction_of_fmpq as _fr
+from ..proofs.exact import rational_of_ball as _rational
+from .linear import (
+    RationalTF,
+    _exact_real,
+    _ss_exact,
+    _ss_transfer_function,
+    _unpack_statespace,
+    as_poly,
+    as_rational,
+    companion_realization,
+    degree,
+    evaluate,
+    even_odd_parts,
+    fmpq_of,
+    from_fmpq,
+    halfline_roots,
+    hurwitz_test,
+    imag_part_numerator,
+    integer_poly,
+    is_statespace,
+    leading,
+    magnitude_squared,
+    nonnegative_on_halfline,
+    poly_floats,
+    poly_str,
+    positive_on_halfline,
+    ratio_minimum,
+    real_part_numerator,
+    to_fmpq,
+)
 
 __all__ = ["SPRResult", "KYPResult", "SynthesisResult", "spr_test", "spr_test_ss",
            "TF_SPAN_WARNING", "kyp_certificate",

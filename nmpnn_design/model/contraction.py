@@ -39,7 +39,6 @@ of the box must shrink for (23) to be proved.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Mapping, Optional, Sequence
 
@@ -47,12 +46,12 @@ import casadi as ca
 import numpy as np
 
 from ..core import format as _format
-from ..core.figure import Plot
 from ..core.errors import InputError
-from ..proofs.interval import PROOF_BOXES, ProofResult, prove
+from ..core.figure import Plot
 from ..core.jsonable import dataclass_to_dict
 from ..core.sets import Box
 from ..core.verdict import Verdict
+from ..proofs.interval import PROOF_BOXES, ProofResult, prove
 
 __all__ = ["ContractionResult", "ValidRange", "check_contraction", "check_spec_contraction",
            "contraction_functions", "contraction_map", "find_valid_range", "plot_contraction_map",

@@ -29,11 +29,11 @@ import casadi as ca
 import numpy as np
 
 from ..core import format as _format
-from ..core.validate import positive_integer
 from ..core.errors import AssumptionError, InputError
-from .expressions import free_symbol_names
 from ..core.sets import Box
+from ..core.validate import positive_integer
 from ..core.verdict import Verdict
+from .expressions import free_symbol_names
 
 __all__ = ["state_symbol_names", "chain_rates", "NormalFormSymbols", "StabilizabilityResult",
            "check_stabilizability", "InputSignResult", "NormalFormPlant"]

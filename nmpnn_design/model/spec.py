@@ -43,21 +43,21 @@ derivatives are proved finite on the operating set (:mod:`nmpnn_design.model.val
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping, Optional, Union
 
 import casadi as ca
 import numpy as np
+import tomllib
 
-from ..core.validate import MAX_MAGNITUDE, bounded_coefficients
 from ..core.errors import SpecError
+from ..core.sets import Box
+from ..core.validate import MAX_MAGNITUDE, bounded_coefficients
+from ..core.verdict import Brief
 from .expressions import parse_expression
 from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
-from ..core.sets import Box
 from .validity import ModelValidity, require_model_validity
-from ..core.verdict import Brief
 
 __all__ = ["LAWS", "FEEDTHROUGH_MODES", "YD_DERIVATIVE_MODES", "ACTIVATIONS", "OperatingSets",
            "ModelSpec", "InternalSpec", "ErrorDynamicsSpec", "NNSpec", "SimulationSpec",

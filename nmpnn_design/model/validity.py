@@ -45,9 +45,9 @@ import numpy as np
 
 from ..core import format as _format
 from ..core.errors import InputError, ModelValidityError
-from ..proofs.interval import IntervalProgram
 from ..core.sets import Box
 from ..core.verdict import Verdict
+from ..proofs.interval import IntervalProgram
 
 __all__ = ["ModelValidity", "ModelExpression", "check_model_validity", "model_expressions",
            "require_model_validity", "DEFAULT_MAX_BOXES"]

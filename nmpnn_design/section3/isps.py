@@ -474,7 +474,8 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     progress : callable, optional
         ``progress(stage, fraction)`` before each candidate's proof (fraction 0 to 1).
     """
-    from ..proofs.interval import PROOF_BOXES, prove as prove_within
+    from ..proofs.interval import PROOF_BOXES
+    from ..proofs.interval import prove as prove_within
 
     per_proof = PROOF_BOXES if max_boxes is None else int(max_boxes)
     spent = [0]

@@ -34,16 +34,23 @@ import numpy as np
 import scipy.linalg
 
 from ..core import format as _format
-from ..proofs.exact import fmpq_matrix, is_symmetric, prove_positive_definite
-from ..core.validate import finite_square_matrix
 from ..core.errors import AssumptionError, InputError, SolverError
-from ..core.memo import Memo
-from .isps import (ISPSCertificate, admissible_kappa, certify_isps, chain_decays,
-                   closed_loop_expressions, inner_error_range, level_in_box)
-from ..model.plant import check_stabilizability
 from ..core.jsonable import dataclass_to_dict
+from ..core.memo import Memo
 from ..core.sets import Box
+from ..core.validate import finite_square_matrix
 from ..core.verdict import Brief, Verdict, all_of, exceeds
+from ..model.plant import check_stabilizability
+from ..proofs.exact import fmpq_matrix, is_symmetric, prove_positive_definite
+from .isps import (
+    ISPSCertificate,
+    admissible_kappa,
+    certify_isps,
+    chain_decays,
+    closed_loop_expressions,
+    inner_error_range,
+    level_in_box,
+)
 
 __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
            "choose_lqr_gain", "sector_betas",

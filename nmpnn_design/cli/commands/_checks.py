@@ -2,7 +2,7 @@
 
 Each function is an ``argparse`` ``type=``: it returns the cleaned value or raises
 :class:`argparse.ArgumentTypeError` with a message that the parser prints on one line
-after the option's name (exit code 2, :data:`nmpnn_design.cli.EXIT_INPUT`).
+after the option's name (exit code 2, :data:`nmpnn_design.cli.exit_codes.EXIT_INPUT`).
 
 Output paths: missing parent directories are created (``mkdir -p``) just before the
 command writes (:func:`make_parents`); what is checked here is that they *can* be: the
@@ -15,15 +15,17 @@ file (for a directory), nor a dangling or looping symbolic link.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import re
+import sys
 import tempfile
 from fractions import Fraction
 from pathlib import Path
 
-from ...core.validate import MAX_MAGNITUDE, bounded_coefficients
 from ...core.errors import InputError
+from ...core.validate import MAX_MAGNITUDE, OVERRIDE_FLAG, bounded_coefficients
 
 __all__ = ["positive_float", "positive_int", "nonnegative_int", "grid_points", "coefficients",
            "gain", "spec_source", "input_file", "output_file", "output_prefix", "output_directory",
@@ -223,9 +225,41 @@ def make_parents(*paths) -> None:
             Path(p).absolute().parent.mkdir(parents=True, exist_ok=True)
 
 
+def json_target(text: str):
+    """The value of ``--json``: ``-`` (standard output) or an output file (:func:`output_file`)."""
+    return text if text == "-" else output_file(text)
+
+
+def json_option(parser, what: str) -> None:
+    """``--json PATH|-``, one meaning in every command: also write ``what`` as JSON to PATH, or with ``-`` to standard
+    output, the human-readable lines then going to standard error (:func:`text_stream`, :func:`write_json`)."""
+    parser.add_argument("--json", type=json_target, metavar="PATH|-",
+                        help=f"also write {what} as JSON to PATH (-: standard output, the text then goes to "
+                             "standard error)")
+
+
+def text_stream(args):
+    """Where a command prints its human-readable lines: standard error when ``--json -`` owns standard output."""
+    return sys.stderr if getattr(args, "json", None) == "-" else sys.stdout
+
+
+def write_json(target, payload) -> None:
+    """Write ``payload`` (made JSON-able losslessly) to ``target`` of :func:`json_option`: standard output for ``-``,
+    else the file, atomically, its folder created."""
+    from ...core.files import write_text
+    from ...core.jsonable import to_jsonable
+
+    text = json.dumps(to_jsonable(payload), indent=1, ensure_ascii=False, allow_nan=False)
+    if target == "-":
+        print(text)
+        return
+    make_parents(target)
+    write_text(target, text + "\n")
+
+
 def allow_large(parser) -> None:
     """The ``--allow-large`` flag of the commands that build a controller (:mod:`nmpnn_design.controller.limits`)."""
-    parser.add_argument("--allow-large", action="store_true",
+    parser.add_argument(OVERRIDE_FLAG, action="store_true",
                         help="build even above the size limits (memory/time estimate, nmpnn_design.controller.limits)")
 
 

@@ -6,15 +6,18 @@ spec, bad option) raises the package's errors, which the CLI turns into 2.
 
 from __future__ import annotations
 
-import json
-
-from ...core.files import atomic_path
-from ...model.contraction import (VALID_RANGE_MODES, contraction_map, find_valid_range, plot_contraction_map,
-                           spec_contraction_inputs)
-from ...design import Design
 from ...core.errors import InputError
+from ...core.files import atomic_path
+from ...design import Design
+from ...model.contraction import (
+    VALID_RANGE_MODES,
+    contraction_map,
+    find_valid_range,
+    plot_contraction_map,
+    spec_contraction_inputs,
+)
 from ...proofs.interval import PROOF_BOXES
-from ._checks import make_parents, plot_file, positive_int, spec_source
+from ._checks import json_option, make_parents, plot_file, positive_int, spec_source, text_stream, write_json
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -23,7 +26,7 @@ HELP = "decide the contraction condition (23) (Assumption 3) on the spec's box"
 
 def add_arguments(parser):
     parser.add_argument("spec", type=spec_source, help="spec TOML file, or a built-in example name (paper, paper_affine)")
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    json_option(parser, "the result")
     parser.add_argument("--plot", type=plot_file, metavar="FIG.png",
                         help="save a picture of the (z1, u) slice (other axes over their whole "
                              "ranges) with proved / refuted / undecided regions shaded")
@@ -69,26 +72,24 @@ def run(args) -> int:
         with atomic_path(args.plot) as tmp:
             ax.figure.savefig(tmp, dpi=120)
         plt.close(ax.figure)
-    if args.json:
-        payload = {"spec": spec.name, "contraction": result.to_dict(),
-                   "valid_ranges": [v.to_dict() for v in valid]}
-        if args.plot is not None:
-            payload["plot"] = str(args.plot)
-        print(json.dumps(payload, indent=2, ensure_ascii=False))
-        return 0
+    out = text_stream(args)
     print(f"contraction condition (23) for {spec.name} on the box "
-          + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in result.box.items()))
-    print(f"  ∂b/∂u = {result.db_du}    ∂b̂/∂u = {result.dbhat_du}")
-    print(f"  verdict: {result.verdict.upper()}")
-    print(f"  {result.reason}")
+          + ", ".join(f"{k} ∈ [{lo:g}, {hi:g}]" for k, (lo, hi) in result.box.items()), file=out)
+    print(f"  ∂b/∂u = {result.db_du}    ∂b̂/∂u = {result.dbhat_du}", file=out)
+    print(f"  verdict: {result.verdict.upper()}", file=out)
+    print(f"  {result.reason}", file=out)
     for label, p in (("sign  b_u·b̂_u > 0", result.sign_condition),
                      ("ratio 2|b̂_u| − |b_u| > 0", result.ratio_condition)):
         margin = "" if p.min_margin is None else f", margin ≥ {p.min_margin:.6g}"
-        print(f"  {label}: {p.verdict} ({p.n_boxes} boxes, {p.elapsed_seconds:.3f} s{margin})")
+        print(f"  {label}: {p.verdict} ({p.n_boxes} boxes, {p.elapsed_seconds:.3f} s{margin})", file=out)
     if result.contraction_bound is not None:
-        print(f"  |∂Δ/∂u_ad| ≤ {result.contraction_bound:.6g} on the box (eq. 22)")
+        print(f"  |∂Δ/∂u_ad| ≤ {result.contraction_bound:.6g} on the box (eq. 22)", file=out)
     for v in valid:
-        print(f"  valid range of {v.axis} ({v.mode}): {v.reason}")
+        print(f"  valid range of {v.axis} ({v.mode}): {v.reason}", file=out)
     if args.plot is not None:
-        print(f"  picture written to {args.plot}")
+        print(f"  picture written to {args.plot}", file=out)
+    if args.json is not None:
+        write_json(args.json, {"spec": spec.name, "contraction": result.to_dict(),
+                               "valid_ranges": [v.to_dict() for v in valid],
+                               "plot": None if args.plot is None else str(args.plot)})
     return 0

@@ -5,13 +5,14 @@ examples with their relative degree, number of internal states, affinity in u an
 from __future__ import annotations
 
 import sys
-from .. import EXIT_OK, EXIT_WRONG
-from ...design import Design
-from ...core.format import table
+
+from ...closed_loop.simulate import INTEGRATORS
 from ...core.errors import InputError
+from ...core.format import table
+from ...design import Design
 from ...model.examples import EXAMPLES, example_summaries
 from ...pipeline import run_main_job
-from ...closed_loop.simulate import INTEGRATORS
+from ..exit_codes import EXIT_OK, EXIT_WRONG
 from ._checks import allow_large, grid_points, output_directory, positive_float, quiet
 
 __all__ = ["HELP", "add_arguments", "run"]

@@ -12,18 +12,24 @@ checked before the first line is printed; missing parent directories of the
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import sys
 
 import numpy as np
 
-from ...core.files import write_text
-from ...core.errors import InputError
-from ...core.jsonable import to_jsonable
 from ...closed_loop.simulate import INTEGRATORS
-from ._checks import (allow_large, gain, make_parents, output_file, output_prefix, plot_file, positive_float,
-                      spec_source)
+from ...core.errors import InputError
+from ._checks import (
+    allow_large,
+    gain,
+    json_option,
+    make_parents,
+    output_prefix,
+    plot_file,
+    positive_float,
+    spec_source,
+    text_stream,
+    write_json,
+)
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -52,7 +58,7 @@ def add_arguments(parser):
                              "a compiled pair (dopri5, rk43, bs32), cvodes or idas")
     parser.add_argument("--jit", action="store_true",
                         help="JIT-compile CVODES' / IDAS' right-hand side (with --integrator cvodes/idas)")
-    parser.add_argument("--json", type=output_file, default=None, metavar="OUT", help="write the summaries as JSON")
+    json_option(parser, "the runs' summaries")
     parser.add_argument("--csv", type=output_prefix, default=None, metavar="PREFIX",
                         help="write each run's trajectory to PREFIX_<law>.csv")
     parser.add_argument("--plot", type=plot_file, default=None, metavar="FIG.png", help="save the figure")
@@ -76,13 +82,13 @@ def _parse_x0(text: str) -> dict:
 
 
 def run(args) -> int:
-    from ...core import format as _format
     from ...closed_loop.basins import classify
-    from ...design import Design
-    from ...model.examples import resolve_spec
-    from ...controller.limits import check_size
     from ...closed_loop.plots import plot_fig2, plot_run
     from ...closed_loop.simulate import SimulationOptions, spec_with
+    from ...controller.limits import check_size
+    from ...core import format as _format
+    from ...design import Design
+    from ...model.examples import resolve_spec
 
     spec = resolve_spec(args.spec)
     if args.k_c is not None:
@@ -96,14 +102,15 @@ def run(args) -> int:
     x0.update(args.x0 or {})
     t_final = spec.simulation.t_final if args.tf is None else args.tf
     check_size(spec, simulations=len(laws), t_final=t_final, override=args.allow_large)     # before any work
-    make_parents(args.json, args.plot, args.csv)
+    make_parents(None if args.json == "-" else args.json, args.plot, args.csv)
     opts = {k: v for k, v in (("rtol", args.rtol), ("atol", args.atol)) if v is not None}
     options = SimulationOptions(jit=args.jit, integrator=args.integrator, **opts)
     design = Design(spec, allow_large=args.allow_large)
     sim = design.simulator(args.mode, options)
+    out = text_stream(args)
     kc_text = _format.kc(spec.internal.k_c, design.internal.k_c, source=design.internal.kc_choice.source)
     print(f"simulate {spec.name}: x0 = {_format.point(x0)}, t_final = {t_final:g} s, mode = {sim.mode}, "
-          f"{kc_text} (integrators built in {sim.construction_time:.2f} s)")
+          f"{kc_text} (integrators built in {sim.construction_time:.2f} s)", file=out)
     results = {}
     for name in laws:
         res = sim.run(x0, name, t_final)
@@ -112,19 +119,20 @@ def run(args) -> int:
         tail = np.abs(res.y[-max(1, len(res.y) // 10):]) if len(res.y) else np.array([np.nan])
         print(f"  {name:7s} {classify(res):9s} {res.status:12s} t_stop = {res.t_stop:7.3f} s  "
               f"final y = {final:+.4g}  tail max|y| = {float(np.max(tail)):.4g}  "
-              f"({res.wall_time:.2f} s)  {res.reason}")
+              f"({res.wall_time:.2f} s)  {res.reason}", file=out)
         if args.csv is not None:
             res.to_csv(f"{args.csv}_{name}.csv")
     if args.json is not None:
         payload = {"spec": spec.name, "x0": x0, "t_final": t_final, "mode": sim.mode,
                    "k_c": design.internal.k_c, "k_c_spec": spec.internal.k_c,
                    "runs": {name: dict(r.to_dict(), verdict=classify(r)) for name, r in results.items()}}
-        write_text(args.json, json.dumps(to_jsonable(payload), indent=2))
-        print(f"summary written to {args.json}")
+        write_json(args.json, payload)
+        if args.json != "-":
+            print(f"summary written to {args.json}", file=out)
     if args.plot is not None:
         fig = plot_fig2(results, title=f"{spec.name}: x0 = {_format.point(x0, 4)}, {kc_text}, {sim.mode} mode") \
             if len(results) > 1 else plot_run(next(iter(results.values())))
         fig.savefig(args.plot, dpi=120)
-        print(f"figure written to {args.plot}")
-    sys.stdout.flush()
+        print(f"figure written to {args.plot}", file=out)
+    out.flush()
     return 0

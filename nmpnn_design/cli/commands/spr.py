@@ -17,12 +17,19 @@ the imaginary axis) are written as the strings "inf" / "-inf".
 
 from __future__ import annotations
 
-import json
 import re
 
 from ...core.errors import InputError
-from ...core.jsonable import to_jsonable
-from ._checks import coefficients, make_parents, plot_file, positive_float, spec_source
+from ._checks import (
+    coefficients,
+    json_option,
+    make_parents,
+    plot_file,
+    positive_float,
+    spec_source,
+    text_stream,
+    write_json,
+)
 
 __all__ = ["HELP", "add_arguments", "run"]
 
@@ -37,7 +44,7 @@ def add_arguments(parser) -> None:
                              'rationals p/q: "1 2", "1/3 0.5"')
     parser.add_argument("--den", type=coefficients,
                         help='denominator coefficients, highest power first: "1 4 3"')
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    json_option(parser, "the results")
     parser.add_argument("--omega-ref", type=positive_float, default=1.0,
                         help="reference frequency of the SPR margin weight (rad/s, default 1)")
     parser.add_argument("--synthesize", action="store_true",
@@ -76,14 +83,13 @@ def run(args) -> int:
         res = spr_test(args.num, args.den, omega_ref=args.omega_ref)
         kyp = kyp_certificate(res.G, frequency=res)
         plots = _save_plots(res.G, res, args.plot) if args.plot else []
-        if args.json:
-            print(json.dumps(to_jsonable({"spr": res.to_dict(), "kyp": kyp.to_dict(), "plots": plots}),
-                             allow_nan=False))
-        else:
-            print(res.summary())
-            print(kyp.summary())
-            for p in plots:
-                print(f"plot written to {p}")
+        out = text_stream(args)
+        print(res.summary(), file=out)
+        print(kyp.summary(), file=out)
+        for p in plots:
+            print(f"plot written to {p}", file=out)
+        if args.json is not None:
+            write_json(args.json, {"spr": res.to_dict(), "kyp": kyp.to_dict(), "plots": plots})
         return 0
 
     from ...design import Design
@@ -104,23 +110,21 @@ def run(args) -> int:
     from ...error_dynamics.passivity import passivity_indices
 
     indices = passivity_indices(ed.Gbar)
-    if args.json:
-        print(json.dumps(to_jsonable({"spr": res.to_dict(), "kyp": kyp.to_dict(),
-                                      "passivity": indices.to_dict(),
-                                      "error_dynamics": ed.to_dict(), "checks": ed.checks(),
-                                      "synthesis": None if synth is None else synth.to_dict(),
-                                      "plots": plots}), allow_nan=False))
-    else:
-        print(f"spec: {args.spec}")
-        print(ed.summary())
-        print("-- exact SPR test of Gbar = G T (eq. 31)")
-        print(res.summary())
-        print("-- passivity indices of Gbar (exact critical points)")
-        print("\n".join(indices.summary().splitlines()[1:]))
-        print(kyp.summary())
-        if synth is not None:
-            print("-- SPR synthesis (N_ad, T)")
-            print(synth.summary())
-        for p in plots:
-            print(f"plot written to {p}")
+    out = text_stream(args)
+    print(f"spec: {args.spec}", file=out)
+    print(ed.summary(), file=out)
+    print("-- exact SPR test of Gbar = G T (eq. 31)", file=out)
+    print(res.summary(), file=out)
+    print("-- passivity indices of Gbar (exact critical points)", file=out)
+    print("\n".join(indices.summary().splitlines()[1:]), file=out)
+    print(kyp.summary(), file=out)
+    if synth is not None:
+        print("-- SPR synthesis (N_ad, T)", file=out)
+        print(synth.summary(), file=out)
+    for p in plots:
+        print(f"plot written to {p}", file=out)
+    if args.json is not None:
+        write_json(args.json, {"spr": res.to_dict(), "kyp": kyp.to_dict(), "passivity": indices.to_dict(),
+                               "error_dynamics": ed.to_dict(), "checks": ed.checks(),
+                               "synthesis": None if synth is None else synth.to_dict(), "plots": plots})
     return 0

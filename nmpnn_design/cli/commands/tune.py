@@ -13,12 +13,22 @@ import argparse
 import json
 import sys
 
-from ...core.files import write_text
-from .. import EXIT_OK, EXIT_WRONG
 from ...core.errors import InputError
+from ...core.files import write_text
 from ...tuning import MIN_POPULATION, PARAMETERS, check_range
-from ._checks import (_fail, grid_points, make_parents, output_file, plot_file, positive_float, positive_int,
-                      nonnegative_int, quiet, spec_source)
+from ..exit_codes import EXIT_OK, EXIT_WRONG
+from ._checks import (
+    _fail,
+    grid_points,
+    make_parents,
+    nonnegative_int,
+    output_file,
+    plot_file,
+    positive_float,
+    positive_int,
+    quiet,
+    spec_source,
+)
 
 __all__ = ["HELP", "add_arguments", "run"]
 

@@ -11,30 +11,22 @@ largest of their codes.  ``--json PATH`` (``-``: standard output, the tables the
 
 from __future__ import annotations
 
-import json
 import sys
 
-from ...core.files import write_text
-from ...claims.certificate import MAX_FILE_BYTES, load_certificate
-from .. import EXIT_INPUT, EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
+from ...claims.certificate import MAX_FILE_BYTES, MAX_PROOF_NODES_TOTAL, load_certificate
 from ...core.errors import CertificateError
-from ...controller.limits import OVERRIDE_FLAG
-from ...claims.verify import MAX_PROOF_NODES_TOTAL, verify_certificate
-from ._checks import input_file, make_parents, output_file
+from ...core.validate import OVERRIDE_FLAG
+from ..exit_codes import EXIT_INPUT, EXIT_INTERNAL, EXIT_OK, EXIT_WRONG
+from ._checks import input_file, json_option, text_stream, write_json
 
 __all__ = ["HELP", "add_arguments", "run"]
 
 HELP = "re-verify certificates (exit 0 confirmed, 1 wrong, 2 unreadable, 3 internal error)"
 
 
-def _json_target(text: str):
-    return text if text == "-" else output_file(text)
-
-
 def add_arguments(parser):
     parser.add_argument("certificate", type=input_file, nargs="+", help="certificate JSON file(s)")
-    parser.add_argument("--json", type=_json_target, metavar="PATH|-",
-                        help="also write the checks as JSON to PATH (- for standard output)")
+    json_option(parser, "the checks")
     parser.add_argument(OVERRIDE_FLAG, action="store_true",
                         help=f"verify also a certificate above the size limits (a file over "
                              f"{MAX_FILE_BYTES // 2**20} MiB, a closed loop estimated above the limits of "
@@ -42,6 +34,8 @@ def add_arguments(parser):
 
 
 def _verify_one(path, out, allow_large: bool) -> dict:
+    from ...claims.verify import verify_certificate  # the verifiers (casadi, solvers): not needed to parse
+
     try:
         cert = load_certificate(path, allow_large=allow_large)
         report = verify_certificate(cert, allow_large=allow_large)
@@ -59,17 +53,12 @@ def _verify_one(path, out, allow_large: bool) -> dict:
 
 
 def run(args) -> int:
-    out = sys.stderr if args.json == "-" else sys.stdout
+    out = text_stream(args)
     results = []
     for i, path in enumerate(args.certificate):
         if len(args.certificate) > 1:
             print(("\n" if i else "") + f"== {path} ==", file=out)
         results.append(_verify_one(path, out, args.allow_large))
     if args.json is not None:
-        text = json.dumps(results, indent=1, ensure_ascii=False)
-        if args.json == "-":
-            print(text)
-        else:
-            make_parents(args.json)
-            write_text(args.json, text + "\n")
+        write_json(args.json, results)
     return max(r["exit_code"] for r in results)
