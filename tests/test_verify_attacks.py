@@ -7,14 +7,15 @@ import json
 
 import numpy as np
 import pytest
+from helpers import agreement, variant, verify
+from helpers import certificate as built
 
 import nmpnn_design as nd
-from helpers import agreement, certificate as built, variant, verify
 from nmpnn_design import cli
 from nmpnn_design.claims.certificate import decode, encode
-from nmpnn_design.section3.reference import kc_bounds
-from nmpnn_design.section3.isps import isps_margin_function, level_in_box, tolerable_error
 from nmpnn_design.core.sets import Box
+from nmpnn_design.section3.isps import isps_margin_function, level_in_box, tolerable_error
+from nmpnn_design.section3.reference import kc_bounds
 
 
 def claim(cert, key):
@@ -127,6 +128,14 @@ def test_a_section_3_design_that_cannot_be_built_gives_a_certificate_that_verifi
 
 
 MALFORMED = {
+    "P 1x1 for a larger realisation": ("section42.kyp", lambda x: x["numbers"].__setitem__("P", encode(np.array([[1.0]])))),
+    "c_lp of 2 entries": ("assumption1.sector", lambda x: x["numbers"].__setitem__("c_lp", encode(np.array([0.1, 0.2])))),
+    "a witness value that is a string": ("closed_loop.local_stability",
+                                         lambda x: x["witness"].__setitem__(next(iter(x["witness"])), "abc")),
+    "a complex witness value for a real one": ("closed_loop.local_stability", lambda x: x["witness"].__setitem__(
+        "modulus", encode(complex(decode(x["witness"]["modulus"]), 0.0)))),
+    "a witness on a claim that has none": ("theorem1.lyapunov",
+                                           lambda x: x.__setitem__("witness", {"note": "re-proved by hand"})),
     "witness is a number": ("assumption2.input_sign", lambda x: x.__setitem__("witness", 5)),
     "witness of strings": ("assumption2.input_sign",
                            lambda x: x.__setitem__("witness", {"z1": "a", "z2": "b", "eta": "c", "u": "d"})),
@@ -316,7 +325,7 @@ def test_text_that_is_not_strict_json_is_refused_at_load(forge, said, tmp_path, 
     (lambda c: claim(c, "theorem1.lyapunov")["numbers"].__setitem__("approved", 1), "unknown field 'approved'"),
     (lambda c: c["conclusion"].__setitem__("verdict", "stable"), "unknown field 'verdict'"),
     (lambda c: c["conclusion"]["hypotheses"].__setitem__("proved", []), "unknown field 'proved'"),
-    (lambda c: c["versions"].__setitem__("approval", {"by": "x"}), "versions.approval"),
+    (lambda c: c["versions"].__setitem__("approval", {"by": "x"}), "versions: unknown field 'approval'"),
     (lambda c: claim(c, "closed_loop.local_stability").__setitem__("witness", {"note": {"a": 1}}), "witness.note"),
 ])
 def test_a_field_outside_the_closed_schema_makes_the_certificate_wrong(forge, field):
@@ -334,8 +343,9 @@ def test_the_schema_check_agrees_with_jsonschema_on_mutated_certificates():
 
     import jsonschema
     from helpers import COMMITTED_CERTIFICATES
-    from nmpnn_design.core import schema as _schema
+
     from nmpnn_design.claims.certificate import certificate_schema
+    from nmpnn_design.core import schema as _schema
 
     schema = certificate_schema()
     reference = jsonschema.Draft202012Validator(schema)
@@ -398,8 +408,9 @@ def test_a_certificate_whose_verification_is_too_large_is_refused_before_any_wor
 
 def test_stored_proofs_beyond_the_node_budget_are_refused_unless_allowed():
     """Item 4: a proof of 2²⁴ − 1 nodes (the format's own maximum) is more than verify replays by default."""
+    from nmpnn_design.claims.certificate import MAX_PROOF_NODES_TOTAL
+    from nmpnn_design.claims.verify import check_verification_size
     from nmpnn_design.core.errors import CertificateError
-    from nmpnn_design.claims.verify import MAX_PROOF_NODES_TOTAL, check_verification_size
 
     cert = built("paper_repaired")
     spec = nd.load_spec(cert["spec"])
@@ -533,7 +544,7 @@ def test_the_model_finite_box_count_is_pinned(delta):
 def test_a_norm_or_count_stored_negative_is_wrong():
     """Item 3: a number that is a norm, count, radius, tolerance or horizon (Number.nonnegative) stored negative —
     e.g. a residual of −1e-12, inside an absolute tolerance around 0 — is malformed."""
-    from nmpnn_design.claims import by_key
+    from nmpnn_design.claims.registry import by_key
 
     base = built("paper_repaired")
     tried = 0
@@ -575,3 +586,92 @@ def test_no_wall_clock_decides_anything_in_design_or_verify(monkeypatch):
     assert [(c.key, c.outcome, c.recomputed_holds) for c in slow.checks] == expected
     fresh = nd.Design("paper_repaired").certificate()
     assert [(c["key"], c["holds"], c["method"], c["numbers"], c["witness"]) for c in fresh["claims"]] == reference
+
+
+# -- a stranger's review of f9d1044 (issue 27): each forgery it found verified, or made verify fail ------------------
+def test_a_withheld_kyp_certificate_is_wrong():
+    """The KYP certificate deleted and the claim stored undecided ("Ḡ is SPR, so a certificate exists, but none is
+    stored") was accepted; verify now runs the design's procedure, which certifies exactly."""
+    cert = built("paper_repaired")
+    kyp = claim(cert, "section42.kyp")
+    assert kyp["holds"] is True
+    kyp.update(numbers={}, holds=None, method="numeric", witness=None)
+    assert "cannot be stored as undecided" in rejected(cert, "section42.kyp")
+
+
+def test_a_withheld_bound_of_22_is_wrong():
+    cert = built("paper_repaired")
+    c = claim(cert, "assumption3.contraction")
+    for name in ("factor_target", "contraction_bound"):
+        del c["numbers"][name]
+    del c["proofs"]["factor"]
+    assert "cannot be withheld" in rejected(cert, "assumption3.contraction")
+
+
+def test_a_larger_sector_inflation_than_the_designs_is_wrong():
+    """A larger ρ also proves (a weaker, true bound), but it moves k, P1 and k_c: the constants must be the design's,
+    whose search stops at the first inflation that proves."""
+    from nmpnn_design.proofs.interval import prove
+    from nmpnn_design.section3.reference import SECTOR_INFLATIONS, sector_lp, sector_margin_function
+
+    cert = built("paper_repaired")
+    spec = nd.load_spec(cert["spec"])
+    c = claim(cert, "assumption1.sector")
+    n = decode(c["numbers"])
+    rho = SECTOR_INFLATIONS[SECTOR_INFLATIONS.index(n["inflation"]) + 1]
+    box = sector_lp(spec.plant, spec.sets.z.range_of("z1"), spec.sets.eta)[0]
+    constants = (1 + rho) * np.asarray(n["c_lp"]) + rho * np.array([n["c0_bump"], 0.0, 0.0])
+    proof = prove(sector_margin_function(spec.plant, constants), box, ">", 0.0)
+    assert proof.holds
+    n.update(inflation=rho, c0=constants[0], c1=constants[1], c2=constants[2])
+    c["numbers"], c["proofs"] = encode(n), {"sector": proof.proof.to_dict()}
+    assert "not the design's" in rejected(cert, "assumption1.sector")
+
+
+def test_a_proof_the_verdict_does_not_rest_on_is_wrong():
+    """A proof object stored beside a verdict that never replays it is text nobody checked."""
+    cert, proved = built("paper"), built("paper_repaired")
+    isps = claim(cert, "theorem1.isps")
+    assert isps["holds"] is False and not isps["proofs"]
+    isps["proofs"] = claim(proved, "theorem1.isps")["proofs"]
+    assert "not replayed" in rejected(cert, "theorem1.isps")
+
+
+@pytest.mark.parametrize("mutate, key", [
+    (lambda c: c["versions"].__setitem__("x" * 5000, "1"), "schema"),
+    (lambda c: c["spec"].__setitem__("description", "certified safe by hand. " * 500), "spec"),
+    (lambda c: c["spec"]["plant"].__setitem__("relative_degree", 10 ** 7), "spec"),
+])
+def test_unbounded_text_and_dimensions_are_refused(mutate, key):
+    """Provenance is closed (one version per dependency), a spec's texts and dimensions are bounded when read
+    (a relative degree of 10⁷ once built 10⁷ symbols before the size estimate ran)."""
+    cert = built("paper_repaired")
+    mutate(cert)
+    rejected(cert, key)
+
+
+def test_a_lone_surrogate_is_not_strict_json(tmp_path):
+    from nmpnn_design.claims.certificate import load_certificate
+
+    path = tmp_path / "c.json"
+    text = json.dumps(built("paper_repaired")).replace('"versions": {', '"versions": {"\\ud800x": "1", ', 1)
+    path.write_text(text)
+    with pytest.raises(nd.CertificateError, match="surrogate"):
+        load_certificate(path)
+    assert cli.main(["verify", str(path)]) == cli.EXIT_INPUT
+
+
+@pytest.mark.slow
+def test_an_isps_proof_found_late_in_the_budget_cannot_be_withheld():
+    """cart_pendulum_linear's ISPS proof needs 124 639 boxes, more than half the 200 000 of a proof: with a margin of
+    half the budget a withheld proof was accepted; the margin is now the last tenth."""
+    from pathlib import Path
+
+    from nmpnn_design.claims.certificate import load_certificate
+
+    cert = load_certificate(Path(__file__).resolve().parents[1] / "certificates" / "library"
+                            / "cart_pendulum_linear.json")
+    c = claim(cert, "theorem1.isps")
+    assert c["holds"] is True and c["proofs"]["isps"]["n_nodes"] > 100_000
+    _downgrade_isps(c)
+    assert "cannot be stored as undecided" in rejected(cert, "theorem1.isps")

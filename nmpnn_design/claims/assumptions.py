@@ -8,9 +8,10 @@ import numpy as np
 
 from ..model.contraction import check_contraction, contraction_functions, spec_contraction_inputs
 from ..model.plant import check_stabilizability
-from ..proofs.interval import PROOF_BOXES
+from ..proofs.interval import PROOF_BOXES, prove
 from .base import (
     SEARCH_BOXES,
+    SEARCH_MARGIN,
     ClaimDef,
     Mismatch,
     Number,
@@ -239,4 +240,10 @@ class Contraction(ClaimDef):
             same_array("contraction_bound", n["contraction_bound"],
                        np.nextafter(n["factor_target"] - factor.min_margin, np.inf))
             message += f"; |∂Δ/∂u_ad| ≤ {n['contraction_bound']:.6g}"
+        else:                                 # the design always tries (22): a proof it finds cannot be withheld
+            factor = prove(functions["factor"], box, "<", 1.0, max_boxes=PROOF_BOXES)
+            if factor.is_proved and factor.n_boxes <= SEARCH_MARGIN * PROOF_BOXES:
+                raise Mismatch(f"no bound of (22) stored, but the design's proof of |∂Δ/∂u_ad| < 1 succeeds after "
+                               f"{factor.n_boxes} boxes: it cannot be withheld")
+            message += "; the bound of (22) is undecided here too"
         return True, "proved", message

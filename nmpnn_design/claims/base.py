@@ -29,7 +29,7 @@ from ..core.errors import InputError
 from ..core.jsonable import to_jsonable
 from ..core.verdict import METHODS, Verdict
 
-__all__ = ["KINDS", "SEARCH_BOXES", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "conclude", "replay", "same_array",
+__all__ = ["KINDS", "SEARCH_BOXES", "SEARCH_MARGIN", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "StoredProofs", "conclude", "replay", "same_array",
            "same_witness", "undecided_search", "violated_at", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (docs/architecture.md, "Claims, the Design session and
@@ -100,6 +100,19 @@ class StoredNumbers(dict):
 
     def __missing__(self, key):
         raise Mismatch(f"number {key!r} is missing")
+
+
+class StoredProofs(dict):
+    """The proofs of a claim read from a certificate; :attr:`read` records the names a verifier looked up, so that a
+    stored proof the verdict does not rest on (free text in a proof's place) is a :class:`Mismatch`."""
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.read = set()
+
+    def get(self, key, default=None):
+        self.read.add(key)
+        return super().get(key, default)
 
 
 class StoredClaims(dict):
@@ -280,8 +293,42 @@ class ClaimDef:
                                f"{'integer' if number.integer else 'finite number' if not number.nonfinite else 'number'}"
                                f": {value!r:.80}")
 
+    def check_shapes(self, numbers: dict, dims: dict):
+        """Every array has the sizes its schema names: the plant's dimensions (``dims``: ``n_eta``, ``r``) exactly,
+        any other symbol (``p``, ``n_runs``) the same wherever it occurs in this claim, ``deg`` free; raises
+        :class:`Mismatch` (a 1×1 P for a 6-state realisation would otherwise reach the verifier)."""
+        bound = dict(dims)
+        for number in self.numbers:
+            if number.ndim == 0 or number.name not in numbers:
+                continue
+            sizes = np.shape(numbers[number.name])
+            for term, size in zip(_shape_terms(number.shape), sizes):
+                symbols = [t for t in term if isinstance(t, str)]
+                if symbols == ["deg"]:
+                    continue
+                constant = sum(t for t in term if isinstance(t, int))
+                unknown = [s for s in symbols if s not in bound]
+                known = constant + sum(bound[s] for s in symbols if s in bound)
+                if len(unknown) == 1:
+                    bound[unknown[0]] = size - known
+                    if bound[unknown[0]] < 0:
+                        raise Mismatch(f"number {number.name} of {self.key} has {size} entries, fewer than "
+                                       f"{number.shape} allows")
+                elif size != known:
+                    raise Mismatch(f"number {number.name} of {self.key} has shape {sizes}, not {number.shape} with "
+                                   + ", ".join(f"{k} = {v}" for k, v in bound.items()))
+
     def __repr__(self) -> str:
         return f"<ClaimDef {self.key}: {self.title}>"
+
+
+def _shape_terms(shape: str) -> list:
+    """``"(r + n_eta, p)"`` -> ``[["r", "n_eta"], ["p"]]`` (integers as ints): a shape of the schema as data."""
+    terms = []
+    for item in shape.strip("()").split(","):
+        if item.strip():
+            terms.append([int(t) if t.strip().isdigit() else t.strip() for t in item.split("+")])
+    return terms
 
 
 #: Largest integer a certificate may store (larger ones are no count of anything here).
@@ -313,9 +360,15 @@ def _fits(number: Number, value) -> bool:
 
 # -- helpers for the verifiers ---------------------------------------------------------------
 def same_array(name: str, stored, recomputed, rtol: float = RTOL, atol: float = 0.0):
-    """Raise :class:`Mismatch` unless ``stored`` and ``recomputed`` agree (NaN equals NaN)."""
-    stored = np.asarray(stored, dtype=complex if np.iscomplexobj(stored) else float)
-    recomputed = np.asarray(recomputed, dtype=stored.dtype)
+    """Raise :class:`Mismatch` unless ``stored`` and ``recomputed`` agree (NaN equals NaN); a stored value that is
+    not a number, or complex where the recomputation is real, is a :class:`Mismatch` too."""
+    if np.iscomplexobj(stored) and not np.iscomplexobj(recomputed):
+        raise Mismatch(f"{name}: stored {stored!r:.80} is complex, the recomputed value is real")
+    try:
+        stored = np.asarray(stored, dtype=complex if np.iscomplexobj(stored) else float)
+        recomputed = np.asarray(recomputed, dtype=stored.dtype)
+    except (TypeError, ValueError, OverflowError):
+        raise Mismatch(f"{name}: stored {stored!r:.80} is not a number") from None
     if stored.shape != recomputed.shape or not np.allclose(stored, recomputed, rtol=rtol, atol=atol,
                                                            equal_nan=True):
         raise Mismatch(f"{name}: stored {np.array2string(stored, precision=10)} ≠ recomputed "
@@ -357,26 +410,36 @@ def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
     return result
 
 
+#: A budgeted search that decides within this fraction of its budget decides on every machine (see
+#: :func:`undecided_search`).
+SEARCH_MARGIN = 0.9
+
+
 def undecided_search(what: str, numbers: dict, verdict: Optional[bool], decided_at: int, spent: int,
                      budget: int) -> str:
     """Check a claim stored as undecided (or only sampled) after a budgeted search against ``verify``'s re-run of
     the same search (same statement, same budget: a count of boxes, so the same on every machine).
 
     The stored verdict must not be weaker than what the re-run establishes: a re-run that proves or refutes the
-    statement (``verdict``) with every proof it rests on finished within half its budget (``decided_at`` ≤
-    ``budget / 2`` boxes) is a :class:`Mismatch` — the design's search, with the same budget, decides it too,
-    whatever the last bits of this machine's arithmetic.  A re-run that decides beyond half the budget leaves the
-    stored "undecided" standing (a search at its budget's margin; the message says so).  A re-run that is
-    undecided too must have done the stored work (``numbers["search_boxes"]`` vs ``spent``, within 1 %).  Returns
-    the message of the check.
+    statement (``verdict``) with every proof it rests on finished within :data:`SEARCH_MARGIN` of its budget
+    (``decided_at`` ≤ 0.9 ``budget`` boxes) is a :class:`Mismatch` — the design's search, with the same budget,
+    decides it too, whatever the last bits of this machine's arithmetic (they move a search tree by a few boxes,
+    not by a tenth of its budget).  A re-run that decides in the last tenth leaves the stored "undecided" standing
+    (a search at its budget's margin; the message says so) provided the stored work covers the re-run's
+    (``numbers["search_boxes"]`` ≥ ``spent``).  A re-run that is undecided too must have done the stored work
+    (within 1 %).  Returns the message of the check.
     """
     if verdict is not None:
         word = "proves" if verdict else "refutes"
-        if decided_at <= budget // 2:
-            raise Mismatch(f"{what}: the design's search {word} it after {decided_at} boxes, within half its budget of "
-                           f"{budget} boxes a proof: it cannot be stored as undecided")
-        return (f"{what}: undecided as stored; the same search here {word} it after {decided_at} boxes, beyond half "
-                f"the budget of {budget} (at the budget's margin, so not held against the certificate)")
+        if decided_at <= SEARCH_MARGIN * budget:
+            raise Mismatch(f"{what}: the design's search {word} it after {decided_at} boxes, within "
+                           f"{SEARCH_MARGIN:.0%} of its budget of {budget} boxes a proof: it cannot be stored as "
+                           "undecided")
+        if numbers["search_boxes"] < spent:
+            raise Mismatch(f"{what}: stored work {numbers['search_boxes']} boxes, less than the {spent} the search "
+                           "needs to reach its margin")
+        return (f"{what}: undecided as stored; the same search here {word} it after {decided_at} boxes, in the last "
+                f"tenth of the budget of {budget} (at the budget's margin, so not held against the certificate)")
     same_array("search_boxes", numbers["search_boxes"], spent, rtol=0.01)
     return f"{what}: undecided after {spent} boxes of search, here as stored"
 

@@ -262,8 +262,13 @@ def parse_strict(text: str) -> Any:
     if problem:
         raise CertificateError(f"not a certificate: {problem}", "certificate")
     try:
-        return json.loads(text, object_pairs_hook=_strict_object, parse_constant=_no_constant,
-                          parse_int=_bounded_int)
+        value = json.loads(text, object_pairs_hook=_strict_object, parse_constant=_no_constant,
+                           parse_int=_bounded_int)
+        json.dumps(value, ensure_ascii=False).encode("utf-8")      # a lone surrogate (\\ud800) is no text
+        return value
+    except UnicodeEncodeError:
+        raise CertificateError("not strict JSON: a string with a lone surrogate escape (not Unicode text)",
+                               "certificate") from None
     except _NotStrict as exc:
         raise CertificateError(f"not strict JSON: {exc}", "certificate") from None
     except json.JSONDecodeError as exc:
@@ -398,7 +403,8 @@ def certificate_schema() -> dict:
         "properties": {
             "schema": {"const": SCHEMA}, "schema_version": {"const": SCHEMA_VERSION},
             "created": {"type": "string", "maxLength": 64}, "toolbox_version": {"type": "string", "maxLength": 64},
-            "versions": {"type": "object", "additionalProperties": {"type": ["string", "null"], "maxLength": 64}},
+            "versions": {"type": "object", "additionalProperties": False, "required": list(DEPENDENCIES),
+                         "properties": {name: {"type": ["string", "null"], "maxLength": 64} for name in DEPENDENCIES}},
             "spec": {"type": "object"},
             "plant_hash": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
             "graph": {"const": {d.key: list(d.hypotheses) for d in REGISTRY}},

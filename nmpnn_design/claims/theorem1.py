@@ -19,7 +19,7 @@ from ..core.errors import AssumptionError
 from ..core.sets import Box
 from ..core.verdict import exceeds
 from ..proofs.exact import fmpq_matrix, prove_positive_definite
-from ..proofs.interval import PROOF_BOXES
+from ..proofs.interval import PROOF_BOXES, prove
 from ..section3.isps import (
     E_FACTORS,
     SEARCH_PROOFS,
@@ -46,7 +46,7 @@ from ..section3.reference import (
     sector_margin_function,
 )
 from .assumptions import ModelFinite, Stabilizability
-from .base import SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, undecided_search
+from .base import SEARCH_BOXES, SEARCH_MARGIN, ClaimDef, Mismatch, Number, replay, same_array, undecided_search
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
 
@@ -103,10 +103,10 @@ class Sector(_Section3):
                Number("c0_bump", description="added to c0 per unit ρ"),
                Number("n_samples", integer=True, nonnegative=True, description="points of the LP's sample"),
                Number("g_norm", nonnegative=True, description="‖g‖"), SEARCH_BOXES)
-    witness = "none (a failed proof refutes only the fitted constants, not (2): the claim is then undecided)"
     proofs = ("sector",)
     method = ("proved (the LP constants inflated until interval branch and bound proves them); sampled when no "
-              "inflation is proved (verify re-runs the search)")
+              "inflation is proved (verify re-runs the search; a failed proof refutes only the fitted constants, "
+              "not (2), so there is no witness)")
 
     def compute_from(self, design, internal):
         sector = internal.sector
@@ -148,6 +148,12 @@ class Sector(_Section3):
             return None, "sampled", undecided_search("the sector bound (2) with the LP constants", n, proof.holds,
                                                      proof.n_boxes, spent, PROOF_BOXES)
         result = replay(claim, "sector", sector_margin_function(plant, c), box, ">", 0.0)
+        for smaller in SECTOR_INFLATIONS[:SECTOR_INFLATIONS.index(rho)]:       # the design stops at the first proof
+            c_smaller = (1 + smaller) * c_lp + smaller * np.array([n["c0_bump"], 0, 0])
+            earlier_proof = prove(sector_margin_function(plant, c_smaller), box, ">", 0.0, max_boxes=PROOF_BOXES)
+            if earlier_proof.holds and earlier_proof.n_boxes <= SEARCH_MARGIN * PROOF_BOXES:
+                raise Mismatch(f"inflation {rho} stored, but the design's search proves (2) at the smaller {smaller} "
+                               f"(after {earlier_proof.n_boxes} boxes): the constants are not the design's")
         return assumption1, "proved", (f"sector bound proved with the stored constants ({result.reason}); "
                                        f"c1 < ‖g‖: {assumption1}")
 

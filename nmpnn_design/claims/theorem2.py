@@ -8,7 +8,7 @@ from fractions import Fraction
 import numpy as np
 
 from ..error_dynamics.linear import companion_realization, error_dynamics_from_spec, poly_floats
-from ..error_dynamics.spr import spr_test
+from ..error_dynamics.spr import kyp_certificate, spr_test
 from ..proofs.exact import prove_positive_definite
 from .assumptions import Contraction, InputSign
 from .base import ClaimDef, Mismatch, Number, same_array, same_witness
@@ -120,7 +120,12 @@ class KYP(ClaimDef):
         if "P" not in n:
             same_witness(claim.witness, _spr_witness(frequency), rtol=1e-7)
             if frequency.is_spr:
-                return None, "numeric", "Ḡ is SPR, so a certificate exists, but none is stored"
+                found = kyp_certificate(frequency.G, frequency=frequency)      # the design's procedure
+                if found.status == "certified":
+                    raise Mismatch("no KYP certificate stored, but the design's procedure finds one and proves it "
+                                   "exactly: it cannot be stored as undecided")
+                return None, "numeric", ("Ḡ is SPR, so a certificate exists, but the design's procedure finds none "
+                                         f"here either ({found.reason})")
             return False, "exact", f"no P can exist (KYP lemma): {frequency.reason}"
         real = companion_realization(frequency.G)
         for name in ("A", "b", "c"):

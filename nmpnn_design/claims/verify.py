@@ -28,7 +28,7 @@ from ..core.errors import CertificateError, InputError, NmpnnError
 from ..core.memo import Memo
 from ..core.validate import OVERRIDE_FLAG
 from ..model.spec import load_spec
-from .base import StoredClaims, StoredNumbers
+from .base import StoredClaims, StoredNumbers, StoredProofs
 from .certificate import (
     CLAIM_FIELDS,
     MAX_PROOF_NODES_TOTAL,
@@ -139,7 +139,7 @@ def _decode_claim(definition, raw) -> Claim:
     try:
         claim = Claim(key=raw["key"], title=raw["title"], kind=raw["kind"], hypotheses=tuple(raw["hypotheses"]),
                       holds=raw["holds"], method=raw["method"], reason="not yet verified",
-                      numbers=StoredNumbers(numbers), witness=witness, proofs=raw["proofs"])
+                      numbers=StoredNumbers(numbers), witness=witness, proofs=StoredProofs(raw["proofs"]))
     except (InputError, TypeError, ValueError) as exc:
         raise Mismatch(f"malformed claim: {exc}") from None
     for name, value in (("title", definition.title), ("kind", definition.kind),
@@ -147,6 +147,9 @@ def _decode_claim(definition, raw) -> Claim:
         if getattr(claim, name) != value:
             raise Mismatch(f"{name} {getattr(claim, name)!r} is not the registry's {value!r}")
     definition.check_schema(claim.numbers)
+    if not definition.witness and claim.witness is not None and not (definition.failure_outcome and not claim.numbers):
+        raise Mismatch(f"a witness is stored, but {definition.key} has none (only a design that could not be built "
+                       "names its parameter)")
     unknown = sorted(set(claim.proofs) - set(definition.proofs))
     if unknown:
         raise Mismatch(f"proofs {unknown} are not in the schema of {definition.key}")
@@ -310,10 +313,14 @@ def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set, memo: M
         unreliable = sorted(wrong & set(definition.hypotheses + definition.reads))
         if unreliable:
             raise Mismatch(f"not re-decided: it rests on {', '.join(unreliable)}, which is wrong")
+        definition.check_shapes(claim.numbers, {"n_eta": spec.plant.n_eta, "r": spec.plant.r})
         try:
             own, method, message = definition.verify(spec, claim, earlier, memo)
         except NmpnnError as exc:            # the stored numbers are not valid input of a check
             raise Mismatch(f"the stored numbers are not valid: {exc}") from None
+        unused = sorted(set(claim.proofs) - claim.proofs.read)
+        if unused:
+            raise Mismatch(f"stored proofs {unused} are not replayed: the verdict does not rest on them")
         holds, method, message = conclude(own, method, message, definition.hypotheses, earlier)
     except Mismatch as exc:
         return outcome("wrong", str(exc)), _with_reason(claim, f"wrong: {exc}")

@@ -103,9 +103,10 @@ def positive_integer(value, parameter: str) -> int:
 
 
 def relative_degree(value, parameter: str = "r") -> int:
-    """The relative degree r of eq. (1): an integer ≥ 1."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InputError(f"relative degree must be an integer >= 1, got {value!r}", parameter)
+    """The relative degree r of eq. (1): an integer from 1 to :data:`MAX_DEGREE` (r symbols, polynomials of degree
+    r and more are built from it: a larger one is refused before any of them)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not 1 <= value <= MAX_DEGREE:
+        raise InputError(f"relative degree must be an integer from 1 to {MAX_DEGREE}, got {value!r:.40}", parameter)
     return int(value)
 
 

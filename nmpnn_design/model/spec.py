@@ -53,7 +53,7 @@ import tomllib
 
 from ..core.errors import SpecError
 from ..core.sets import Box
-from ..core.validate import MAX_MAGNITUDE, bounded_coefficients
+from ..core.validate import MAX_DEGREE, MAX_MAGNITUDE, bounded_coefficients
 from ..core.verdict import Brief
 from .expressions import parse_expression
 from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
@@ -71,6 +71,9 @@ ACTIVATIONS = ("tanh",)
 #: The sections of a spec, in the order of the README, the examples and :func:`spec_to_toml`.
 _SECTION_ORDER = ("plant", "sets", "model", "internal", "error_dynamics", "nn", "simulation")
 _SECTIONS = {"name", "description", *_SECTION_ORDER}
+#: Longest text of a spec (its name, description, an expression): a spec is data a certificate carries, a reader
+#: may be shown it, and nothing longer is a plant's.
+MAX_TEXT = 2000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -268,7 +271,7 @@ def _build(raw: dict, path: Optional[str]) -> DesignSpec:
 def _build_plant(sec: dict) -> NormalFormPlant:
     _reject_unknown(sec, {"relative_degree", "internal_dimension", "b", "f_eta", "F", "g",
                           "delta_eta"}, "plant")
-    r = _positive_int(_required(sec, "relative_degree", "plant"), "plant.relative_degree")
+    r = _positive_int(_required(sec, "relative_degree", "plant"), "plant.relative_degree", maximum=MAX_DEGREE)
     has_fe = "f_eta" in sec
     has_lin = [key for key in ("F", "g", "delta_eta") if key in sec]
     if has_fe and has_lin:
@@ -464,6 +467,8 @@ def _required(sec: dict, key: str, where: str):
 def _string(value, where: str) -> str:
     if not isinstance(value, str):
         raise SpecError(f"must be a string, got {type(value).__name__}", where)
+    if len(value) > MAX_TEXT:
+        raise SpecError(f"has {len(value)} characters, more than {MAX_TEXT}", where)
     return value
 
 
@@ -476,10 +481,12 @@ def _number(value, where: str) -> float:
     return value
 
 
-def _positive_int(value, where: str, allow_zero: bool = False) -> int:
+def _positive_int(value, where: str, allow_zero: bool = False, maximum: Optional[int] = None) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < (0 if allow_zero else 1):
         kind = "non-negative" if allow_zero else "positive"
-        raise SpecError(f"must be a {kind} integer, got {value!r}", where)
+        raise SpecError(f"must be a {kind} integer, got {value!r:.40}", where)
+    if maximum is not None and value > maximum:
+        raise SpecError(f"must be at most {maximum}, got {value!r:.40}", where)
     return int(value)
 
 
