@@ -7,7 +7,8 @@ nmpnn_design as nd`` gives the whole public API (:data:`__all__`)::
 
     >>> import nmpnn_design as nd
     >>> d = nd.Design(nd.load_example("paper_repaired"))
-    >>> d.report                       # every claim, with verdict, method, reason, witness
+    >>> d.report["section42.kyp"].holds          # every claim, with verdict, method, reason, witness
+    True
     >>> nd.verify_certificate(d.certificate()).passed
     True
 

@@ -2,10 +2,14 @@
 
 >>> import nmpnn_design as nd
 >>> d = nd.Design("paper_repaired")          # a built-in example name, a TOML path or a DesignSpec
->>> d.spr                                     # exact SPR test of Ḡ (computed now, then kept)
->>> d.report                                  # every claim of the registry, in order
->>> d.certificate()                           # the certificate (schema v5) as a dict
->>> d.controller()                            # the controller in the spec's feedthrough mode
+>>> d.spr.holds, d.spr.method                 # exact SPR test of Ḡ (computed now, then kept)
+(True, 'exact')
+>>> d.report["theorem1.isps"].verdict_word    # every claim of the registry, in order
+'holds'
+>>> d.certificate()["schema_version"]         # the certificate (schema v5) as a dict
+5
+>>> d.controller().mode                       # the controller in the spec's feedthrough mode
+'delayed'
 
 The CLI, the notebooks, the plots and the main job (:func:`nmpnn_design.pipeline.run_main_job`)
 consume a :class:`Design` instead of redesigning: one internal design, one controller build per
@@ -298,15 +302,28 @@ class Design:
 
     def write_certificate(self, path) -> Path:
         """Write :meth:`certificate` to ``path`` (strict JSON, parents created); returns the path.  Re-check it with
-        :func:`~nmpnn_design.claims.verify.verify_certificate` or ``nmpnn-design verify PATH``."""
+        :func:`~nmpnn_design.claims.verify.verify_certificate` or ``nmpnn-design verify PATH``.
+
+        Parameters
+        ----------
+        path : str or Path
+            The certificate file (written to a temporary name beside it, then renamed).
+        """
         from .claims.certificate import write_certificate
 
         return write_certificate(self._certificate, path)
 
     # -- controller, simulation, export ---------------------------------------------------------
     def controller(self, mode: Optional[str] = None):
-        """The controller (:func:`~nmpnn_design.controller.build.build_controller`) in ``mode`` (default: the
-        spec's feedthrough), built once per mode from this session's y_d(η)."""
+        """The controller (:func:`~nmpnn_design.controller.build.build_controller`) in ``mode``, built once per mode
+        from this session's y_d(η).
+
+        Parameters
+        ----------
+        mode : {"delayed", "implicit"}, optional
+            How the NN's own output enters its input (``nn.feedthrough``, docs/controller-interface.md); default: the
+            spec's.
+        """
         from .controller.build import build_controller
 
         mode = self.spec.nn.feedthrough if mode is None else mode
@@ -318,7 +335,15 @@ class Design:
 
     def simulator(self, mode: Optional[str] = None, options=None):
         """A :class:`~nmpnn_design.closed_loop.simulate.Simulator` of the closed loop with :meth:`controller`,
-        kept per (mode, options)."""
+        kept per (mode, options).
+
+        Parameters
+        ----------
+        mode : {"delayed", "implicit"}, optional
+            The controller's mode (:meth:`controller`); default: the spec's.
+        options : SimulationOptions, optional
+            Integrator, tolerances, bounds and budgets; default ``SimulationOptions()``.
+        """
         from .closed_loop.simulate import SimulationOptions, Simulator
 
         options = SimulationOptions() if options is None else options
@@ -331,7 +356,19 @@ class Design:
 
     def simulate(self, law: Optional[str] = None, *, x0=None, t_final: Optional[float] = None,
                  mode: Optional[str] = None, options=None):
-        """One run (x0, t_final and law default to the spec's ``[simulation]``)."""
+        """One run of the closed loop (:meth:`Simulator.run <nmpnn_design.closed_loop.simulate.Simulator.run>`).
+
+        Parameters
+        ----------
+        law : {"L", "L+ad", "L+ad-R"}, optional
+            The control law (Fig. 2's three); default: the spec's ``simulation.law``.
+        x0 : mapping of state name to value, optional
+            The initial plant state; default: the spec's ``simulation.x0``.
+        t_final : float, optional
+            The horizon (s); default: the spec's ``simulation.t_final``.
+        mode, options
+            As for :meth:`simulator`.
+        """
         sim = self.simulator(mode, options)
         law = self.spec.simulation.law if law is None else law
         return sim.run(self.spec.simulation.x0 if x0 is None else x0, law,
@@ -339,8 +376,24 @@ class Design:
 
     def fig2(self, *, t_final: Optional[float] = None, x0=None, mode: Optional[str] = None, options=None,
              path=None, ax=None, fig=None):
-        """Fig. 2 of the paper for this design (:func:`~nmpnn_design.closed_loop.plots.reproduce_fig2`; ``ax``: 4 Axes or
-        ``fig``: a Figure / SubFigure to draw in)."""
+        """Fig. 2 of the paper for this design (:func:`~nmpnn_design.closed_loop.plots.reproduce_fig2`): the three
+        laws from one initial state, with their verdicts.
+
+        Parameters
+        ----------
+        t_final : float, optional
+            The horizon (s); default: the spec's ``simulation.t_final``.
+        x0 : mapping of state name to value, optional
+            The initial plant state; default: the spec's ``simulation.x0``.
+        mode, options
+            As for :meth:`simulator`.
+        path : str or Path, optional
+            Also save the figure there.
+        ax : sequence of 4 Axes, optional
+            Where to draw the four panels.
+        fig : Figure or SubFigure, optional
+            Where to draw them instead (a new figure by default).
+        """
         from .closed_loop.plots import reproduce_fig2
 
         return reproduce_fig2(self.spec, t_final=t_final, x0=x0, simulator=self.simulator(mode, options),
@@ -350,8 +403,24 @@ class Design:
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options=None, executor=None, progress=None, laws=None):
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
-        (:func:`~nmpnn_design.closed_loop.basins.sweep`; ``progress``: True / False / a callable (runs done, total), as
-        there; default: a bar when this session reports progress)."""
+        (:func:`~nmpnn_design.closed_loop.basins.sweep`).
+
+        Parameters
+        ----------
+        points : int
+            Grid points per axis (``points²`` initial states; the other states at 0).
+        t_final : float, optional
+            The horizon of each run (s); default: the spec's ``simulation.t_final``.
+        mode, options
+            As for :meth:`simulator`.
+        executor : concurrent.futures.Executor, optional
+            Where the batches run (a Dask client's executor beyond one machine); default: this process, batched.
+        progress : bool or callable, optional
+            True / False / a callable (runs done, total), as in ``sweep``; default: a bar when this session
+            reports progress.
+        laws : sequence of str, optional
+            The laws to sweep; default all three.
+        """
         from .closed_loop.basins import grid_initial_conditions, sweep
 
         eta1 = self.plant.symbols.eta_names[0]

@@ -478,6 +478,8 @@ class TuneResult(Brief):
     Attributes
     ----------
     spec_name : str
+    base_raw : dict
+        The spec as given (a raw dict, as TOML reads it), from which the tuned spec is written.
     parameters : dict
         Name -> (lower, upper) searched.
     before : Candidate
@@ -652,12 +654,24 @@ class TuneResult(Brief):
         return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
 
     def write_spec(self, path) -> "os.PathLike":
-        """Write :meth:`tuned_toml` to ``path`` atomically; returns the path."""
+        """Write :meth:`tuned_toml` to ``path`` atomically; returns the path.
+
+        Parameters
+        ----------
+        path : str or Path
+            The tuned spec's file.
+        """
         return write_text(path, self.tuned_toml())
 
     def plot(self, path=None):
         """Before/after figure: the basin of u_L + u_ad − u_R and Fig. 2 of the spec as given and of the tuned
-        design (a :class:`~nmpnn_design.core.figure.Plot`)."""
+        design (a :class:`~nmpnn_design.core.figure.Plot`).
+
+        Parameters
+        ----------
+        path : str or Path, optional
+            Also save the figure there.
+        """
         import matplotlib.pyplot as plt
 
         from .closed_loop.plots import plot_basins, plot_fig2
@@ -837,12 +851,17 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         Where the evaluations run (any ``concurrent.futures.Executor``, e.g. Dask's ``client.get_executor()``);
         used as given and not shut down.  Default: a process pool of ``workers`` processes (default the CPUs);
         ``workers=1`` evaluates in this process.
+    workers : int, optional
+        The size of that default pool.
     seed : int
         Seed of the initial population and of the evolution.
     proof_boxes : int, optional
         Budget of each branch-and-bound proof of a candidate, in box evaluations (default
         :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`).  The tuned design's certificate is always built with the
         default, the budget ``verify`` re-runs an undecided claim's search with.
+    keep_steppers : bool
+        Keep the compiled steppers of the candidates in the private cache (default: remove those of candidates that
+        lost, so that a search does not fill the cache).
     finish : bool
         Run the finishing stage (before/after on the final grid, certificate, verify, Fig. 2).
     progress : bool or callable

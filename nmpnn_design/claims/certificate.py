@@ -187,7 +187,15 @@ def build_certificate(design) -> dict:
 
 def write_certificate(cert: dict, path: Union[str, Path]) -> Path:
     """Write a certificate dict to ``path`` as strict JSON, atomically (:mod:`nmpnn_design.core.files`: whole or not
-    at all; parents created); returns the path."""
+    at all; parents created); returns the path.
+
+    Parameters
+    ----------
+    cert : dict
+        A certificate (:func:`build_certificate`, ``Design.certificate()``).
+    path : str or Path
+        The file.
+    """
     return write_text(path, json.dumps(cert, indent=1, ensure_ascii=False, allow_nan=False) + "\n")
 
 
@@ -305,6 +313,13 @@ def load_certificate(path: Union[str, Path], *, allow_large: bool = False) -> di
     The file must be a regular file of at most :data:`MAX_FILE_BYTES` bytes (``allow_large``: no size limit) and
     strict JSON (:func:`parse_strict`); the schema and version are checked here, the closed schema of every field by
     :func:`~nmpnn_design.claims.verify.verify_certificate` (a field that breaks it makes the certificate wrong).
+
+    Parameters
+    ----------
+    path : str or Path
+        The certificate file.
+    allow_large : bool
+        Read a file above :data:`MAX_FILE_BYTES` too.
 
     Raises
     ------

@@ -129,9 +129,20 @@ def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria()
 # ---------------------------------------------------------------------------------------
 def grid_initial_conditions(state_names: Sequence[str], ranges: Mapping, points: int = 20,
                             base: Optional[Mapping] = None) -> np.ndarray:
-    """Tensor grid over the named ``ranges`` (``{"z1": (-1, 1), "eta": (-0.5, 0.5)}``),
-    other states at ``base`` (default 0); rows are full plant states in ``state_names``
-    order.  The first axis varies slowest."""
+    """Tensor grid over the named ranges, the other states at ``base``; rows are full plant states.  The first axis
+    varies slowest.
+
+    Parameters
+    ----------
+    state_names : sequence of str
+        The plant's states, in the order of the rows' columns.
+    ranges : mapping
+        ``{"z1": (-1, 1), "eta": (-0.5, 0.5)}``: the states swept and their ranges.
+    points : int
+        Points per swept axis (``points**len(ranges)`` rows).
+    base : mapping, optional
+        Values of the states not swept (default 0).
+    """
     box = _ranges_box(state_names, ranges)
     points = positive_integer(points, "points")
     axes = [np.linspace(lo, hi, points) for lo, hi in zip(box.lower, box.upper)]
@@ -268,6 +279,8 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
         for a Dask cluster.  Default: with the compiled stepper, this process (threads);
         with CVODES / IDAS, a ProcessPoolExecutor with ``max_workers`` (default: the CPUs)
         processes.
+    max_workers : int, optional
+        The size of that pool (also the batch count's basis with a given executor).
     batch_size : int, optional
         Runs per task (default: about 4 tasks per worker and law; a quarter of a law's runs
         when the compiled stepper runs in this process).

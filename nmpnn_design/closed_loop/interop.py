@@ -92,6 +92,25 @@ def nlsys_response(system, x0, law="L", t_final: float = 1.0, *, rtol: float = 1
     y(t <= 0) = y(0), u = 0 (:meth:`ClosedLoop.initial_taps`) and xc(0) from
     :meth:`ClosedLoop.initial_controller_state`, as :meth:`Simulator.run`.
 
+    Parameters
+    ----------
+    system : Simulator or ClosedLoop
+        The closed loop.
+    x0 : mapping or array_like
+        The initial plant state.
+    law : {"L", "L+ad", "L+ad-R"}
+        The control law.
+    t_final : float
+        The horizon (s), a whole number of sample periods.
+    rtol, atol : float
+        Tolerances of ``solve_ivp``.
+    method : str
+        The ``solve_ivp`` method.
+    xc0 : array_like, optional
+        The controller's initial state (default: :meth:`ClosedLoop.initial_controller_state`).
+    model : control.NonlinearIOSystem, optional
+        A :func:`closed_loop_nlsys` of this loop and law from an earlier call (built when omitted).
+
     Returns
     -------
     dict

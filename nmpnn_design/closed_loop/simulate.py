@@ -166,7 +166,13 @@ class SimulationOptions:
             positive_integer(self.threads, "threads")
 
     def tolerances(self, integrator: str) -> tuple:
-        """(rtol, atol) used with ``integrator`` (a key of :data:`PAIRS`, ``"cvodes"``, ``"idas"``)."""
+        """(rtol, atol) used with an integrator: the options' own, else that integrator's defaults.
+
+        Parameters
+        ----------
+        integrator : str
+            A key of :data:`PAIRS`, ``"cvodes"`` or ``"idas"``.
+        """
         rtol, atol = DEFAULT_TOLERANCES["compiled" if integrator in PAIRS else "sundials"]
         return (rtol if self.rtol is None else self.rtol), (atol if self.atol is None else self.atol)
 
@@ -531,6 +537,9 @@ class Simulator:
     options : SimulationOptions, optional
     closed_loop : ClosedLoop, optional
         Prepackaged closed loop (used when rebuilding in worker processes).
+    stepper : CompiledStepper, optional
+        A compiled stepper already loaded for this closed loop (a Design lends its own); default: found in the
+        private cache or compiled (:mod:`nmpnn_design.closed_loop.stepper`), CVODES when no compiler is found.
 
     Notes
     -----

@@ -64,8 +64,17 @@ class SpecError(InputError):
 
 class ModelValidityError(SpecError):
     """A model expression of a spec, or one of its first derivatives, is not finite somewhere
-    on the operating set (:mod:`nmpnn_design.model.validity`).  ``parameter`` is the expression key
-    (``"plant.b"``); the attached ``result`` (a ``ModelValidity``) carries the witness point."""
+    on the operating set (:mod:`nmpnn_design.model.validity`).
+
+    Parameters
+    ----------
+    message : str
+        Human readable explanation.
+    parameter : str, optional
+        The expression key (``"plant.b"``).
+    result : ModelValidity, optional
+        The check, with the witness point.
+    """
 
     def __init__(self, message: str, parameter: str | None = None, result=None):
         self.result = result
@@ -74,8 +83,17 @@ class ModelValidityError(SpecError):
 
 class AssumptionError(NmpnnError):
     """A structural hypothesis that the construction itself needs does not
-    hold (e.g. (F, g) not stabilizable, Assumption 1).  The attached
-    ``result`` carries the numbers and the witness."""
+    hold (e.g. (F, g) not stabilizable, Assumption 1).
+
+    Parameters
+    ----------
+    message : str
+        Human readable explanation.
+    parameter : str, optional
+        The spec entry to change (``"internal.k"``, ``"plant.delta_eta"``).
+    result : Verdict, optional
+        The check that failed, with its numbers and witness.
+    """
 
     def __init__(self, message: str, parameter: str | None = None, result=None):
         self.result = result

@@ -40,7 +40,13 @@ class Plot:
 
     def savefig(self, fname, **kwargs):
         """``figure.savefig``; a path is written atomically (:func:`nmpnn_design.core.files.atomic_path`), a file
-        object as given."""
+        object as given.
+
+        Parameters
+        ----------
+        fname : str, Path or file object
+            Where to save (the extension chooses the format).
+        """
         if not isinstance(fname, (str, os.PathLike)):
             return self.figure.savefig(fname, **kwargs)
         with atomic_path(fname) as tmp:

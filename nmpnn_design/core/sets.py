@@ -87,29 +87,59 @@ class Box:
         return self.upper - self.lower
 
     def range_of(self, name: str) -> tuple:
-        """``(lower, upper)`` of one named axis."""
+        """``(lower, upper)`` of one named axis.
+
+        Parameters
+        ----------
+        name : str
+            The axis (``"z1"``, ``"eta"``, ``"u"``).
+        """
         i = self.index(name)
         return float(self.lower[i]), float(self.upper[i])
 
     def index(self, name: str) -> int:
-        """The position of the axis ``name``."""
+        """The position of an axis; raises :class:`~nmpnn_design.core.errors.InputError` for an unknown one.
+
+        Parameters
+        ----------
+        name : str
+            The axis.
+        """
         try:
             return self.names.index(name)
         except ValueError:
             raise InputError(f"box has no axis {name!r}; axes are {self.names}", name) from None
 
     def contains(self, points) -> np.ndarray:
-        """Boolean mask of the rows of ``points`` (shape (N, dim)) inside the box."""
+        """Boolean mask of the points inside the box (bounds included).
+
+        Parameters
+        ----------
+        points : array_like, shape (N, dim) or (dim,)
+            Points in axis order.
+        """
         p = np.atleast_2d(np.asarray(points, dtype=float))
         return np.all((p >= self.lower) & (p <= self.upper), axis=1)
 
     def select(self, names: Iterable[str]) -> "Box":
-        """The box restricted to (and reordered as) ``names``."""
+        """The box restricted to (and reordered as) ``names``.
+
+        Parameters
+        ----------
+        names : iterable of str
+            Axes of this box.
+        """
         idx = [self.index(n) for n in names]
         return Box(tuple(self.names[i] for i in idx), self.lower[idx], self.upper[idx])
 
     def product(self, other: "Box") -> "Box":
-        """Cartesian product ``self × other`` (axis names must not clash)."""
+        """Cartesian product ``self × other`` (axis names must not clash).
+
+        Parameters
+        ----------
+        other : Box
+            The box whose axes follow this one's.
+        """
         return Box(self.names + other.names, np.concatenate([self.lower, other.lower]),
                    np.concatenate([self.upper, other.upper]))
 
@@ -121,7 +151,13 @@ class Box:
     def grid(self, points_per_axis: int) -> np.ndarray:
         """A tensor grid with ``points_per_axis`` points per axis, plus, on every
         axis whose range contains 0, the value 0 itself (so that special points
-        like z1 = 0 are never missed by a sampled check)."""
+        like z1 = 0 are never missed by a sampled check).
+
+        Parameters
+        ----------
+        points_per_axis : int
+            Points per axis (at least 2), shape of the result (about ``points_per_axis**dim``, dim).
+        """
         axes = []
         for lo, hi in zip(self.lower, self.upper):
             vals = np.linspace(lo, hi, max(int(points_per_axis), 2))
@@ -132,7 +168,15 @@ class Box:
         return np.stack([g.ravel() for g in grids], axis=1)
 
     def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
-        """``n`` uniform random points, shape (n, dim)."""
+        """``n`` uniform random points, shape (n, dim).
+
+        Parameters
+        ----------
+        n : int
+            How many.
+        rng : numpy.random.Generator or int, optional
+            The generator, or its seed (reproducible); default: a fresh one.
+        """
         rng = np.random.default_rng(rng)
         return self.lower + rng.random((int(n), self.dim)) * self.widths
 

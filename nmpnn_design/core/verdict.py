@@ -147,7 +147,20 @@ class Verdict(Brief):
     """Mixin of the verdict protocol (module docstring).
 
     The class provides ``holds``, ``method``, ``reason`` and ``witness`` (fields or
-    properties); ``__post_init__`` here checks that ``method`` is one of
+    properties):
+
+    Attributes
+    ----------
+    holds : bool or None
+        The verdict; None: undecided.
+    method : {"exact", "proved", "numeric", "sampled"}
+        How it was decided (:data:`METHODS`).
+    reason : str
+        One line for humans, with the numbers it rests on.
+    witness : dict or None
+        The counterexample, or the point that decided it.
+
+    ``__post_init__`` here checks that ``method`` is one of
     :data:`METHODS` and ``holds`` is True, False or None (numpy bools are
     normalised when ``holds`` is a field).
     """

@@ -1068,7 +1068,12 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
 
 
 def error_dynamics_from_spec(spec) -> ErrorDynamics:
-    """:func:`error_dynamics` on a :class:`~nmpnn_design.model.spec.DesignSpec`
-    (``spec.plant.r`` and ``spec.linear``)."""
+    """:func:`error_dynamics` on a :class:`~nmpnn_design.model.spec.DesignSpec`.
+
+    Parameters
+    ----------
+    spec : DesignSpec
+        Its ``plant.r`` and its ``[error_dynamics]`` section (L = N_L/D_L, G_ad = N_ad/D_ad, T).
+    """
     lin = spec.linear
     return error_dynamics(spec.plant.r, (lin.N_L, lin.D_L), (lin.N_ad, lin.D_ad), lin.T)

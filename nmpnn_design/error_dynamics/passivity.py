@@ -152,6 +152,16 @@ def passivity_indices(num, den=None) -> PassivityIndices:
 def plot_passivity(num, den=None, *, ax=None, result: Optional[PassivityIndices] = None):
     """Re G(jw) against w (log axis), the bands where Re G(jw) < 0 shaded, nu marked.
 
+    Parameters
+    ----------
+    num, den
+        G = num/den (coefficients highest power first, or a transfer function as ``num``), as in
+        :func:`passivity_indices`.
+    ax : matplotlib Axes, optional
+        Where to draw (a new figure by default).
+    result : PassivityIndices, optional
+        The indices of G when already computed.
+
     Returns
     -------
     Plot

@@ -1718,6 +1718,10 @@ tied range is returned -- the choice farthest from the grid points that lose SPR
         deg T (default r - 1, the least allowed by eq. (29) with deg N_ad <= deg D_L).
     tau_grid : sequence of float, optional
         Candidate time constants (default 13 log-spaced values in [0.01, 10]).
+    omega_ref : float
+        Reference frequency of the SPR margin's weight (rad/s), as in :func:`spr_test`.
+    round_digits : int
+        Significant digits the designed coefficients are rounded to before the exact test certifies them.
     remedy : bool
         When impossible because D_L(0) = 0, propose a leaky integrator
         s -> (s + eps) and synthesise it.

@@ -260,6 +260,21 @@ class NormalFormPlant:
     input_sign : InputSignResult or None
         Assumption 2 decided on the ``box`` given at construction (a result,
         never an exception), None without a box.
+
+    Parameters
+    ----------
+    symbols : NormalFormSymbols
+    b, F, g, delta_eta
+        As the attributes of the same names.
+    derived : bool
+        F, g and Δη were derived from a given f_η (:meth:`from_internal_dynamics`) rather than given.
+    require_stabilizable : bool
+        Raise :class:`~nmpnn_design.core.errors.AssumptionError` when (F, g) is not stabilizable (Assumption 1);
+        False keeps the verdict in :attr:`stabilizability` only.
+    expressions : dict, optional
+        The source text of the expressions (a spec's), kept for reports.
+    box : Box, optional
+        An operating box (z, η, u) on which Assumption 2 is decided at once (:attr:`input_sign`).
     """
 
     def __init__(self, symbols: NormalFormSymbols, b, F, g, delta_eta, *,
@@ -388,6 +403,12 @@ class NormalFormPlant:
             Budget of the proof; default :data:`nmpnn_design.proofs.interval.PROOF_BOXES`.  A count, not seconds:
             the verdict is the same on every machine, and ``verify`` re-runs this search for a claim stored
             as only sampled.
+        points_per_axis : int
+            Points per axis of the tensor grid of the sampling.
+        n_random : int
+            Seeded uniform points added to the grid.
+        seed : int
+            Their seed (the sampling is deterministic).
         prove : bool
             False: stop after the (deterministic) sampling.
         """
@@ -439,7 +460,13 @@ class NormalFormPlant:
 
     def signed_db_du_function(self, sign: int) -> ca.Function:
         """sign·∂b/∂u as a Function of the flat point (z1..zr, η.., u): the statement that
-        Assumption 2 proves positive on a box (used by the prover and the verifier alike)."""
+        Assumption 2 proves positive on a box (used by the prover and the verifier alike).
+
+        Parameters
+        ----------
+        sign : {1, -1}
+            The sign of ∂b/∂u at the box centre.
+        """
         x = ca.SX.sym("x", self.n + 1)
         return ca.Function("signed_db_du", [x], [sign * self._db_du_flat(x)])
 

@@ -171,7 +171,34 @@ class SimulationSpec:
 
 @dataclass(frozen=True, kw_only=True, repr=False)
 class DesignSpec(Brief):
-    """A parsed spec: the plant, the sets and every design choice of the paper."""
+    """A parsed spec: the plant, the sets and every design choice of the paper (docs: the README's spec section).
+
+    Attributes
+    ----------
+    name, description : str
+        The spec's own words (at most :data:`MAX_TEXT` characters each).
+    plant : NormalFormPlant
+        ``[plant]``: eq. (1).
+    sets : OperatingSets
+        ``[sets]``: the compact operating boxes of z, η and u.
+    model : ModelSpec
+        ``[model]``: b̂(y, u) of (15) and its inverse.
+    internal : InternalSpec
+        ``[internal]``: k, Q1, k_c of Section 3.
+    error_dynamics : ErrorDynamicsSpec
+        ``[error_dynamics]``: L, G_ad, T of Section 4.2.
+    nn : NNSpec
+        ``[nn]``: the MLP, its delay line and adaptation gains.
+    simulation : SimulationSpec
+        ``[simulation]``: x0, horizon, law.
+    raw : dict
+        The spec as read (TOML-equivalent), what a certificate stores.
+    validity : ModelValidity
+        Every model expression and its first derivatives finite on the operating set
+        (:func:`~nmpnn_design.model.validity.check_model_validity`, proved before any design step).
+    source : str, optional
+        The file it was read from.
+    """
 
     name: str
     description: str
@@ -183,8 +210,6 @@ class DesignSpec(Brief):
     nn: NNSpec
     simulation: SimulationSpec
     raw: dict
-    #: Every model expression and its first derivatives finite on the operating set
-    #: (:func:`~nmpnn_design.model.validity.check_model_validity`, proved before any design step).
     validity: ModelValidity
     source: Optional[str] = None
 
@@ -201,6 +226,12 @@ class DesignSpec(Brief):
 
 def load_spec(source: Union[str, Path, Mapping]) -> DesignSpec:
     """Read a spec from a TOML file path, a TOML string or an already parsed dict.
+
+    Parameters
+    ----------
+    source : str, Path or mapping
+        A path to a TOML file, TOML text, or the dict ``tomllib`` reads from one (never evaluated: a whitelist
+        parser reads every expression).
 
     Raises
     ------

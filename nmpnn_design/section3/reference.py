@@ -1009,6 +1009,8 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`; a count, not seconds: the design is the same on every machine).
     certify : bool
         Build the ISPS certificate (slowest step).
+    n_random, seed : int
+        Seeded random points added to the deterministic grids of the sector LP and the ISPS samples.
     progress : callable, optional
         ``progress(stage, fraction)`` before each step (fraction of Section 3 done, 0 to 1).
     memo : Memo, optional

@@ -90,7 +90,13 @@ def example_path(name: str) -> Path:
 
 
 def load_example(name: str = "paper"):
-    """The parsed :class:`~nmpnn_design.model.spec.DesignSpec` of a built-in example."""
+    """The parsed :class:`~nmpnn_design.model.spec.DesignSpec` of a built-in example.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`EXAMPLES` (the paper's three readings and the plant library).
+    """
     from ..spec import load_spec
 
     return load_spec(example_path(name))
