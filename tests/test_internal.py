@@ -67,7 +67,7 @@ def test_paper_example_matches_hand_derivation():
     # y_d(η) = (−1.5 − κ)η must stay in [−1, 1] for |η| ≤ 0.5: −3.5 < κ < 0.5, k_c = 0.9κ ∈ (−3.15, 0.45).
     np.testing.assert_allclose(d.kc_bound.operating_interval, [-3.5 * 0.9, 0.5 * 0.9], rtol=2e-3)
     # The paper's k_c = −4 is below the bound: a verdict, not an error.
-    assert d.k_c == -4.0 and not d.kc_choice.admissible
+    assert d.k_c == -4.0 and not d.kc_choice.holds
     assert "NOT admissible" in d.kc_choice.reason
 
 
@@ -112,7 +112,7 @@ def test_auto_kc_for_the_paper_example_and_its_certificate():
     kappa = (0.25 * (1 + c1) - 0.5 * (0.7 - b1) + c0) / (0.5 * p * (1 + c1) + 0.5 * (1 - b2) * p)
     assert d.kappa == pytest.approx(kappa, rel=1e-6) and kappa == pytest.approx(0.25, abs=1e-3)
     assert d.k_c == pytest.approx(kappa * (1 - b2 * p), rel=1e-6)
-    assert d.kc_choice.admissible
+    assert d.kc_choice.holds
     assert d.kc_choice.predicted_tolerable_error == pytest.approx(0.25 - 0.5 * p * kappa, rel=1e-6)
     cert = d.isps
     assert cert.holds is True and cert.method == "proved" and cert.a > 0
@@ -149,7 +149,7 @@ def test_kc_minus_4_is_admissible_only_for_a_tiny_p1_scale():
     assert d.P1[0, 0] == pytest.approx(0.01, rel=1e-12)
     assert d.kc_lower_bound == pytest.approx(-(0.7 - d.beta1) * (1 - 0.01 * d.beta2) / ((1 + d.beta2) * 0.01),
                                              rel=1e-6)
-    assert d.kc_lower_bound < -4 and d.kc_choice.admissible
+    assert d.kc_lower_bound < -4 and d.kc_choice.holds
 
 
 # -- k_c bound: scalar closed form vs the general computation --------------------------------
@@ -214,7 +214,7 @@ def test_lyapunov_against_scipy_and_kronecker(seed):
     R = rng.normal(size=(n, n))
     Q = R @ R.T + 0.5 * np.eye(n)
     res = design_lyapunov(A, Q1=Q)
-    assert res.feasible and res.exact_pd and res.residual < 1e-10
+    assert res.holds and res.exact_pd and res.residual < 1e-10
     np.testing.assert_allclose(res.P1, scipy.linalg.solve_continuous_lyapunov(A.T, -Q), rtol=1e-9, atol=1e-12)
     # independent: vec(AᵀP + PA) = (I⊗Aᵀ + Aᵀ⊗I) vec(P)
     K = np.kron(np.eye(n), A.T) + np.kron(A.T, np.eye(n))
@@ -222,7 +222,7 @@ def test_lyapunov_against_scipy_and_kronecker(seed):
     # LMI: its P1 solves (7) with its own Q1, and λ_min(Q1) is at least that of the scipy
     # solution for Q = I rescaled to σ_max = 1 (a feasible point of the LMI).
     lmi = design_lyapunov(A)
-    assert lmi.feasible and lmi.status == "optimal" and lmi.exact_pd
+    assert lmi.holds and lmi.status == "optimal" and lmi.exact_pd
     np.testing.assert_allclose(lmi.P1, scipy.linalg.solve_continuous_lyapunov(A.T, -lmi.Q1), rtol=1e-7,
                                atol=1e-9)
     assert lmi.sigma_max <= 1 + 1e-7 and np.all(lmi.eig_Q1 > 0) and np.all(lmi.eig_P1 > 0)
@@ -271,7 +271,7 @@ def test_two_dimensional_eta_printed_chain_refuted_weaker_bound_proved():
     paper = cert.paper_chain
     # Printed (13) holds (a = Q1m + σ_min(k_c − β1) − 2 = 1 + 3 − β1 − 2 > 0) but (12) is false:
     assert paper.condition13 and paper.a == pytest.approx(2 - d.beta1)
-    assert paper.claim_holds is False and paper.witness is not None
+    assert paper.holds is False and paper.witness is not None
     w = paper.witness
     # independent check at the witness: with P1 = I, dL1/dt = η1 η̇1 + η2 η̇2
     gain1 = -1.5 - d.kappa
@@ -284,7 +284,7 @@ def test_two_dimensional_eta_printed_chain_refuted_weaker_bound_proved():
     assert any("dim η > 1" in n for n in cert.notes) and any("printed (12)" in n for n in cert.notes)
     # ... while a weaker, true certificate is proved (a below the printed one) and not vacuous.
     assert cert.holds is True and cert.method == "proved"
-    assert 0 < cert.a < paper.a and cert.chain.valid and cert.chain.m < paper.a
+    assert 0 < cert.a < paper.a and cert.chain.holds and cert.chain.m < paper.a
     assert cert.level_ultimate < cert.level_box
     rng = np.random.default_rng(11)
     n1, n2 = rng.uniform(-0.5, 0.5, (2, 40000))
@@ -296,7 +296,7 @@ def test_two_dimensional_eta_printed_chain_refuted_weaker_bound_proved():
     upper = d.kc_bound.intervals[-1][1]
     assert math.isfinite(upper)
     big = design_internal(two_dim_spec(2 * upper), certify=False, **FAST)
-    assert not big.kc_choice.admissible
+    assert not big.kc_choice.holds
     # y_d is a named Function of η ∈ R²
     f = d.reference_function
     assert (f.name(), f.name_in(), f.name_out()) == ("y_d", ["eta"], ["y_d"])
@@ -349,9 +349,9 @@ def test_sector_objectives_and_independent_check():
 @pytest.mark.filterwarnings("ignore:Solution may be inaccurate")
 def test_infeasible_lmi_and_non_optimal_status_are_not_feasible():
     bad = design_lyapunov(np.array([[0.3, 1.0], [0.0, -1.0]]))       # not Hurwitz
-    assert not bad.feasible and "infeasible" in bad.status and bad.P1 is None
+    assert not bad.holds and "infeasible" in bad.status and bad.P1 is None
     capped = design_lyapunov(random_hurwitz(np.random.default_rng(1), 3), solver_options={"max_iter": 1})
-    assert capped.status != "optimal" and not capped.feasible
+    assert capped.status != "optimal" and not capped.holds
     with pytest.raises(InputError) as info:
         design_lyapunov(np.array([[-1.0]]), Q1=[[-1.0]])
     assert info.value.parameter == "internal.Q1"
@@ -391,7 +391,7 @@ def test_random_scalar_plants_lqr_auto_certificate_is_sound(seed):
     R = d.gain.lqr_R
     assert R in LQR_WEIGHTS_R and d.kc_choice.holds
     assert d.k[0] == pytest.approx(-(F + math.sqrt(F ** 2 + g ** 2 / R)) / g, rel=1e-8)
-    assert d.lyapunov.feasible and d.lyapunov.exact_pd and d.P1[0, 0] == pytest.approx(1.0, abs=1e-6)
+    assert d.lyapunov.holds and d.lyapunov.exact_pd and d.P1[0, 0] == pytest.approx(1.0, abs=1e-6)
     cert = d.isps
     assert cert.holds is True and cert.method == "proved"
     eta = rng.uniform(-0.5, 0.5, 30000)

@@ -38,7 +38,7 @@ def check_certificate(k, num, den):
 @pytest.mark.parametrize("num, den", [([1], [1, 1]), ([1, 2], [1, 4, 3]), ([1, 2.99], [1, 3, 2]),
                                       ([2, 1, 3], [1, 2, 3, 1])])
 def test_certified_spr_cases(num, den):
-    assert spr_test(num, den).is_spr
+    assert spr_test(num, den).holds
     k = kyp_certificate(num, den)
     assert k.status == "certified" and k.holds and k.agrees is True
     assert k.route == "riccati" or (k.solver_status == "optimal" and k.tau > 0)
@@ -142,7 +142,7 @@ def test_exact_test_and_kyp_agree_on_240_random_systems():
         res = spr_test(num, den)
         k = kyp_certificate(num, den, frequency=res)
         orders.add(res.reduced.order)
-        counts[(res.is_spr, k.status)] += 1
+        counts[(res.holds, k.status)] += 1
         assert k.agrees is not False, (num, den, res.reason, k.reason)
         if k.status == "undecided":
             ref = abs(res.limit_at_infinity) + abs(num[-1] / den[-1])

@@ -85,7 +85,7 @@ def test_transfer_function_input_is_accepted():
 ])
 def test_hurwitz_known_answers(poly, hurwitz):
     res = hurwitz_test(poly)
-    assert res.is_hurwitz is hurwitz
+    assert res.holds is hurwitz
     if not hurwitz:
         worst = np.max(np.roots(poly).real)
         assert res.max_real_part == pytest.approx(worst, abs=1e-9)
@@ -107,7 +107,7 @@ def test_hurwitz_agrees_with_numpy_roots(real_parts):
         return
     poly = np.poly(rts).real
     expected = all(r.real < 0 for r in rts)
-    assert hurwitz_test(list(poly)).is_hurwitz is expected
+    assert hurwitz_test(list(poly)).holds is expected
 
 
 # ---------------------------------------------------------------- x = w^2 forms
@@ -217,7 +217,7 @@ def test_paper_error_dynamics_against_python_control():
     assert ed.rho == 2 and ed.rho_formula == 2
     assert ed.degree_rule_holds and ed.p == 6 and ed.order == 6
     assert ed.gbar_relative_degree == 1
-    assert ed.closed_loop.is_hurwitz and ed.complete
+    assert ed.closed_loop.holds and ed.complete
     assert ed.closed_loop_poly == (1, 7, 18, 16, 12)
     assert ed.gad_dc == pytest.approx(1.5) and ed.gad_dc_nonzero
     assert ed.G_inf == pytest.approx(1.5) and ed.G_inf_omega == 0.0
@@ -243,7 +243,7 @@ def test_error_dynamics_from_spec_matches_direct(paper_spec):
 
 def test_error_dynamics_unstable_incomplete_closed_loop():
     ed = error_dynamics(2, ([1], [1]), ([1], [1]), [1])   # s^2 + 1: incomplete, on the axis
-    assert not ed.complete and not ed.closed_loop.is_hurwitz
+    assert not ed.complete and not ed.closed_loop.holds
     assert abs(ed.closed_loop.witness_root.imag) == pytest.approx(1.0)
     assert ed.closed_loop.witness_root.real == pytest.approx(0.0, abs=1e-12)
 

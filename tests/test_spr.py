@@ -41,7 +41,7 @@ def re_g(num, den, w):
 ])
 def test_spr_known_cases(num, den, margin, limit):
     res = spr_test(num, den)
-    assert res.is_spr and res.is_weak_spr and res.is_pr and res.hurwitz
+    assert res.holds and res.is_weak_spr and res.is_pr and res.hurwitz
     assert res.failed_condition is None and res.witness_omega is None
     assert res.margin == pytest.approx(margin, rel=1e-12)
     assert res.limit_at_infinity == pytest.approx(limit, rel=1e-12)
@@ -55,7 +55,7 @@ def test_weak_spr_trap_fails_only_at_infinity():
     num, den = [1, 3], [1, 3, 2]
     res = spr_test(num, den)
     assert res.p_x == (6,)
-    assert not res.is_spr and res.is_weak_spr and res.is_pr
+    assert not res.holds and res.is_weak_spr and res.is_pr
     assert res.failed_condition == "infinity"
     assert res.limit_at_infinity == 0.0 and res.margin == pytest.approx(0.0, abs=1e-15)
     assert res.witness_omega is None
@@ -77,7 +77,7 @@ def test_weak_spr_trap_fails_only_at_infinity():
 ])
 def test_pr_but_not_spr(num, den, failed):
     res = spr_test(num, den)
-    assert res.is_pr and not res.is_spr and res.failed_condition == failed
+    assert res.is_pr and not res.holds and res.failed_condition == failed
 
 
 def test_pr_touching_zero_has_witness_at_the_touching_frequency():
@@ -96,13 +96,13 @@ def test_pr_touching_zero_has_witness_at_the_touching_frequency():
 ])
 def test_not_pr(num, den):
     res = spr_test(num, den)
-    assert not res.is_pr and not res.is_spr
+    assert not res.is_pr and not res.holds
 
 
 @pytest.mark.parametrize("num, den", [([1], [1, -1]), ([1, 1], [1, -1, 1]), ([1, 2], [1, 1, -2])])
 def test_non_hurwitz_denominators(num, den):
     res = spr_test(num, den)
-    assert not res.hurwitz and not res.is_spr and not res.is_pr
+    assert not res.hurwitz and not res.holds and not res.is_pr
     assert res.failed_condition == "hurwitz"
     assert res.witness_root is not None and res.witness_root.real > 0
     assert res.margin <= 0
@@ -111,7 +111,7 @@ def test_non_hurwitz_denominators(num, den):
 def test_relative_degree_two_with_witness():
     # 1/(s+1)^2: Re = (1 - x)/(1 + x)^2 < 0 for w > 1
     res = spr_test([1], [1, 2, 1])
-    assert not res.is_spr and res.failed_condition == "relative_degree"
+    assert not res.holds and res.failed_condition == "relative_degree"
     assert res.witness_omega > 1 and res.re_at_witness < 0
     assert res.re_at_witness == pytest.approx(re_g([1], [1, 2, 1], res.witness_omega))
     assert res.violation_bands[0][0] == pytest.approx(1.0)
@@ -120,19 +120,19 @@ def test_relative_degree_two_with_witness():
 def test_non_minimum_phase_relative_degree_zero():
     # (s-1)/(s+1): Re = (x - 1)/(x + 1) < 0 for w < 1, witness at w = 0 with Re = -1
     res = spr_test([1, -1], [1, 1])
-    assert not res.is_spr and res.failed_condition == "re_positive"
+    assert not res.holds and res.failed_condition == "re_positive"
     assert res.witness_omega == 0.0 and res.re_at_witness == pytest.approx(-1.0)
     assert res.violation_bands == ((0.0, pytest.approx(1.0)),)
 
 
 def test_cancellations():
     res = spr_test([1, 1], [1, 3, 2])                 # (s+1)/((s+1)(s+2)) = 1/(s+2)
-    assert res.is_spr and res.reduced.den == (1, 2) and res.reduced.num == (1,)
+    assert res.holds and res.reduced.den == (1, 2) and res.reduced.num == (1,)
     assert res.cancelled == (1, 1)
     res = spr_test([1, 2, 1], [1, 6, 11, 6])          # (s+1)^2/((s+1)(s+2)(s+3))
-    assert res.is_spr                                 # p = 6 + 4x for (s+1)/((s+2)(s+3))
+    assert res.holds                                 # p = 6 + 4x for (s+1)/((s+2)(s+3))
     hidden = spr_test([1, -1], [1, 1, -2])            # (s-1)/((s-1)(s+2))
-    assert not hidden.is_spr and hidden.failed_condition == "hidden_mode"
+    assert not hidden.holds and hidden.failed_condition == "hidden_mode"
     assert not hidden.hidden_modes_stable and hidden.witness_root.real == pytest.approx(1.0)
 
 
@@ -158,7 +158,7 @@ def test_bad_input_errors():
 def test_second_order_family_closed_form(z, p1, p2):
     # (s+z)/((s+p1)(s+p2)): p(x) = z p1 p2 + x (p1 + p2 - z); SPR iff 0 < z < p1 + p2
     res = spr_test([1, z], [1, p1 + p2, p1 * p2])
-    assert res.is_spr is (0 < z < p1 + p2)
+    assert res.holds is (0 < z < p1 + p2)
     assert res.is_weak_spr is (0 < z <= p1 + p2)
     assert res.limit_at_infinity == pytest.approx(p1 + p2 - z)   # lim w^2 Re G
 
@@ -170,9 +170,9 @@ def test_first_order_family_closed_form(b1, b0, a):
     if b1 == 0 and b0 == 0:
         return
     if b1 != 0 and b0 * 1 == b1 * a:       # cancellation: G = b1 constant
-        assert spr_test([b1, b0], [1, a]).is_spr is (b1 > 0)
+        assert spr_test([b1, b0], [1, a]).holds is (b1 > 0)
         return
-    assert spr_test([b1, b0], [1, a]).is_spr is (b0 > 0 and b1 >= 0)
+    assert spr_test([b1, b0], [1, a]).holds is (b0 > 0 and b1 >= 0)
 
 
 def test_margin_against_dense_grid_on_random_systems():
@@ -187,14 +187,14 @@ def test_margin_against_dense_grid_on_random_systems():
         grid_min = min(grid_min, res.limit_at_infinity)
         assert res.margin <= grid_min + 1e-9 * max(1, abs(grid_min))
         assert res.margin == pytest.approx(grid_min, rel=1e-4, abs=1e-9)
-        assert res.is_spr is (res.margin > 0)
+        assert res.holds is (res.margin > 0)
 
 
 # ---------------------------------------------------------------- the paper's design
 
 def test_paper_gbar_is_not_spr_with_witness():
     res = spr_test(*PAPER_GBAR)
-    assert not res.is_spr and res.hurwitz and res.failed_condition == "re_positive"
+    assert not res.holds and res.hurwitz and res.failed_condition == "re_positive"
     # Gbar(0) = 0 (the s of D_L): Re Gbar(j0) = 0, and Re < 0 just above 0
     assert res.p_x[-1] == 0
     assert res.witness_omega == pytest.approx(0.30899, abs=1e-4)   # argmin Re Gbar(jw)
@@ -215,7 +215,7 @@ def test_paper_error_dynamics_pipeline():
     ed = error_dynamics(2, ([18, 16, 12], [1, 7, 0]), ([50, 300, 300], [1, 30, 200]), [0.5, 1])
     assert [float(c) for c in ed.Gbar.num] == PAPER_GBAR[0]
     assert [float(c) for c in ed.Gbar.den] == PAPER_GBAR[1]
-    assert not spr_test(ed.Gbar).is_spr
+    assert not spr_test(ed.Gbar).holds
 
 
 # ---------------------------------------------------------------- synthesis
@@ -223,19 +223,19 @@ def test_paper_error_dynamics_pipeline():
 @pytest.mark.slow
 def test_synthesis_paper_impossible_and_leaky_remedy_certified():
     out = synthesize_spr(2, ([18, 16, 12], [1, 7, 0]), [1, 30, 200], dc_gain=1.5)
-    assert not out.feasible and out.N_ad is None
+    assert not out.holds and out.N_ad is None
     assert "D_L(0) = 0" in out.reason
     fix = out.remedy
     assert fix["epsilon"] == pytest.approx(0.01)
     assert fix["D_L"] == pytest.approx([1.0, 7.01, 0.07])
     design = fix["design"]
-    assert design.feasible
+    assert design.holds
     # independent re-check: build Gbar from the proposed polynomials and test it again
     ed = error_dynamics(2, ([18, 16, 12], fix["D_L"]), (design.N_ad, [1, 30, 200]), design.T)
-    assert ed.closed_loop.is_hurwitz and ed.filter.holds and ed.degree_rule_holds
+    assert ed.closed_loop.holds and ed.filter.holds and ed.degree_rule_holds
     assert ed.gad_dc == pytest.approx(1.5, rel=1e-6)
     res = spr_test(ed.Gbar)
-    assert res.is_spr
+    assert res.holds
     # the margin is bounded by Re Gbar(j0) = Gbar(0) = G_ad(0) D_L(0)/N_L(0) = 1.5*0.07/12
     gbar0 = 1.5 * 0.07 / 12
     assert res.margin <= gbar0 + 1e-12 and res.margin == pytest.approx(gbar0, rel=1e-3)
@@ -248,20 +248,20 @@ def test_synthesis_paper_impossible_and_leaky_remedy_certified():
 
 def test_synthesis_rhp_zero_of_D_L_is_impossible():
     out = synthesize_spr(2, ([18, 16, 12], [1, 6, -7]), [1, 30, 200], remedy=False)
-    assert not out.feasible and "right half-plane" in out.reason
+    assert not out.holds and "right half-plane" in out.reason
 
 
 def test_synthesis_unstable_closed_loop_is_impossible():
     out = synthesize_spr(2, ([1], [1, 1]), [1, 3], remedy=False)   # s^3 + s^2 + 1
-    assert not out.feasible and "not Hurwitz" in out.reason
+    assert not out.holds and "not Hurwitz" in out.reason
 
 
 def test_synthesis_relative_degree_one():
     # r = 1, L = 4/(s+1): closed loop s^2 + s + 4, T = 1, deg N_ad = 1
     out = synthesize_spr(1, ([4], [1, 1]), [1, 5], dc_gain=1.0, tau_grid=[1.0])
-    assert out.feasible and out.T == (1.0,)
+    assert out.holds and out.T == (1.0,)
     res = spr_test(np.polymul([1, 1], out.N_ad), np.polymul([1, 5], [1, 1, 4]))
-    assert res.is_spr and res.margin == pytest.approx(out.margin)
+    assert res.holds and res.margin == pytest.approx(out.margin)
 
 
 def test_synthesis_bad_input():

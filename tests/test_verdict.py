@@ -165,12 +165,12 @@ def test_internal_design_of_the_printed_paper(paper, internal_paper):
     # ... but not the printed k_c = −4 (erratum 2)
     assert d.k_c == -4 < lower
     assert_protocol(d.kc_choice, False)
-    assert d.kc_choice.admissible is False
+    assert d.kc_choice.holds is False
     # printed (13): a = λ(Q1) + σ(P1)(k_c − β1) − 2 ≤ 0, so the printed chain claims nothing
     a_printed = d.Q1[0, 0] + d.P1[0, 0] * (d.k_c - d.beta1) - 2
     assert a_printed < 0
     assert_protocol(d.isps.paper_chain, None)
-    assert d.isps.paper_chain.claim_holds is None
+    assert d.isps.paper_chain.holds is None
     # ISPS: the linearisation of η̇ = f_η(y_d(η), η) at 0 (central differences) is unstable
     gain = float(d.y_d_gain[0])
     f = lambda eta: float(paper.plant.f_eta_function(gain * eta, eta))
@@ -183,7 +183,7 @@ def test_internal_design_of_the_printed_paper(paper, internal_paper):
     z_lo, z_hi = paper.sets.z.range_of("z1")
     assert min(z_hi - corners.max(), corners.min() - z_lo) < 0
     assert_protocol(d.isps.chain, False)
-    assert d.isps.chain.valid is False
+    assert d.isps.chain.holds is False
 
 
 def test_internal_design_of_the_repaired_example(internal_repaired):
@@ -198,7 +198,7 @@ def test_lyapunov_of_an_unstable_matrix_fails():
     # A = 1: AᵀP + PA = 2P = −Q has no solution with P, Q ≻ 0
     res = design_lyapunov([[1.0]], Q1=[[1.0]])
     assert_protocol(res, False)
-    assert res.feasible is False and res.construction == "lyapunov" and res.method == "numeric"
+    assert res.holds is False and res.construction == "lyapunov" and res.method == "numeric"
 
 
 # -- Section 4.2 --------------------------------------------------------------------------------
@@ -207,7 +207,7 @@ def test_hurwitz_against_numpy_roots():
         truth = bool(np.all(np.roots(poly).real < 0))
         res = hurwitz_test(poly)
         assert_protocol(res, truth)
-        assert res.is_hurwitz is truth
+        assert res.holds is truth
         if not truth:
             z = res.witness["root"]
             assert z.real >= 0 and np.min(np.abs(np.roots(poly) - z)) < 1e-9
@@ -256,7 +256,7 @@ def test_spr_against_python_control(paper_design):
     ed = paper_design.error_dynamics
     res = spr_test(ed.Gbar)
     assert_protocol(res, False)
-    assert res.is_spr is False
+    assert res.holds is False
     assert np.real(ed.Gbar.to_control()(1j * res.witness["omega"])) < 0
     assert res.witness["omega"] == pytest.approx(0.30899, abs=1e-4)
 
@@ -288,7 +288,7 @@ def test_synthesis_verdicts():
     # D_L(0) = 0 (integral action): G(0) = 0, so Re Gbar(j0) = 0 for every N_ad, T
     res = synthesize_spr(2, ([18, 16, 12], [1, 7, 0]), [1, 30, 200], dc_gain=1.5, remedy=False)
     assert_protocol(res, False)
-    assert res.feasible is False
+    assert res.holds is False
 
 
 # -- Theorem 3 ----------------------------------------------------------------------------------

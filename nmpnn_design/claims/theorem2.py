@@ -77,7 +77,7 @@ class SPR(ClaimDef):
 
     def compute(self, design):
         spr = design.spr
-        return self.make(holds=spr.is_spr, method="exact", reason=spr.reason,
+        return self.make(holds=spr.holds, method="exact", reason=spr.reason,
                          numbers={"margin": spr.margin, "limit_at_infinity": spr.limit_at_infinity},
                          witness=_spr_witness(spr), details={"result": spr})
 
@@ -86,7 +86,7 @@ class SPR(ClaimDef):
         same_array("margin", claim.numbers["margin"], result.margin, rtol=1e-7)
         same_array("limit_at_infinity", claim.numbers["limit_at_infinity"], result.limit_at_infinity)
         same_witness(claim.witness, _spr_witness(result), rtol=1e-7)
-        return result.is_spr, "exact", result.reason
+        return result.holds, "exact", result.reason
 
 
 class KYP(ClaimDef):
@@ -119,7 +119,7 @@ class KYP(ClaimDef):
         n = claim.numbers
         if "P" not in n:
             same_witness(claim.witness, _spr_witness(frequency), rtol=1e-7)
-            if frequency.is_spr:
+            if frequency.holds:
                 found = kyp_certificate(frequency.G, frequency=frequency)      # the design's procedure
                 if found.status == "certified":
                     raise Mismatch("no KYP certificate stored, but the design's procedure finds one and proves it "
@@ -154,7 +154,7 @@ class KYP(ClaimDef):
         q_ok, q_piv, _ = prove_positive_definite(Q)
         return (p_ok and q_ok), "exact", (f"P b = c after exact projection; exact LDLᵀ: P ≻ 0 {p_ok} (min pivot "
                                  f"{p_piv:.3g}), Q ≻ 0 {q_ok} (min pivot {q_piv:.3g}); exact test: SPR "
-                                 f"{frequency.is_spr}")
+                                 f"{frequency.holds}")
 
 
 class Theorem2(ClaimDef):

@@ -540,7 +540,7 @@ def as_polynomial_tf(value, name: str) -> Poly:
 class HurwitzResult(Verdict):
     """Routh-Hurwitz verdict on a polynomial, decided in exact rationals (``method`` "exact").
 
-    ``holds``: every root in the open left half-plane (``is_hurwitz`` is the old name).
+    ``holds``: every root in the open left half-plane.
     ``routh_column`` is the first column of the Routh array (exact, as far as it
     was built); ``witness_root`` the root with the largest real part (rigorous
     enclosure midpoint) when the polynomial is not Hurwitz (``witness``: ``{"root": z}``).
@@ -561,11 +561,6 @@ class HurwitzResult(Verdict):
         return "exact"
 
     @property
-    def is_hurwitz(self) -> bool:
-        """Old name of :attr:`holds`."""
-        return self.holds
-
-    @property
     def witness(self) -> Optional[dict]:
         return None if self.witness_root is None else {"root": self.witness_root}
 
@@ -573,7 +568,6 @@ class HurwitzResult(Verdict):
         d = dataclass_to_dict(self, exclude=("polynomial", "routh_column"))
         d["polynomial"] = [float(c) for c in self.polynomial]
         d["routh_column"] = [float(c) for c in self.routh_column]
-        d["is_hurwitz"] = self.holds
         return d | self.protocol_dict()
 
 
@@ -716,13 +710,13 @@ def check_filter(T, name: str = "T") -> FilterCheck:
     ext = ratio_minimum(mag, flint.fmpq_poly([1]))
     hinf = math.inf if ext.value <= 0 else 1.0 / math.sqrt(ext.value)
     hinf_omega = math.sqrt(ext.x) if math.isfinite(ext.x) else math.inf
-    hinf_holds = hz.is_hurwitz and nonnegative_on_halfline(mag - 1)
+    hinf_holds = hz.holds and nonnegative_on_halfline(mag - 1)
     rts = roots(T)
     real_neg = all(z.imag == 0 and z.real < 0 for z, _ in rts)
     n = degree(T)
     overshoot, t_os = None, None
     method = "exact"
-    if not hz.is_hurwitz:
+    if not hz.holds:
         verdict, why = "fails", f"T^(-1) is unstable: {hz.reason}"
     elif T[-1] < 0:  # Hurwitz: all coefficients share the sign of T(0)
         verdict = "fails"
@@ -755,7 +749,7 @@ def check_filter(T, name: str = "T") -> FilterCheck:
             verdict = "fails"
             why = (f"overshoot proved by ball arithmetic: step response exceeds its final "
                    f"value by {100 * overshoot:.4g} % at t = {t_os:.6g}")
-    return FilterCheck(T=T, hurwitz=hz.is_hurwitz, hinf_norm=hinf, hinf_omega=hinf_omega,
+    return FilterCheck(T=T, hurwitz=hz.holds, hinf_norm=hinf, hinf_omega=hinf_omega,
                        hinf_holds=hinf_holds,
                        overshoot_holds={"holds": True, "fails": False, "undecided": None}[verdict],
                        overshoot=overshoot, overshoot_time=t_os, overshoot_reason=why,
@@ -950,12 +944,12 @@ class ErrorDynamics(Verdict):
     def checks(self) -> dict:
         """Name -> bool of every check (the verdict table)."""
         return {
-            "closed_loop_hurwitz": self.closed_loop.is_hurwitz,
+            "closed_loop_hurwitz": self.closed_loop.holds,
             "closed_loop_complete": self.complete,
             "deg_N_ad_le_deg_D_L": self.deg_nad_le_deg_dl,
             "deg_D_ad_eq_deg_D_L": self.deg_dad_eq_deg_dl,
             "degree_rule_29": self.degree_rule_holds,
-            "D_ad_hurwitz": self.gad_hurwitz.is_hurwitz,
+            "D_ad_hurwitz": self.gad_hurwitz.holds,
             "G_ad_0_nonzero": self.gad_dc_nonzero,
             "Tinv_hinf_le_1": self.filter.hinf_holds,
             "Tinv_no_overshoot": self.filter.overshoot_holds is True,
@@ -1035,7 +1029,7 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
     notes = []
     if degree(cancelled) > 0:
         notes.append(f"Gbar has the common factor {poly_str(cancelled)} (cancelled; hidden "
-                     f"mode(s) {'stable' if hurwitz_test(cancelled).is_hurwitz else 'UNSTABLE'})")
+                     f"mode(s) {'stable' if hurwitz_test(cancelled).holds else 'UNSTABLE'})")
     realization = None
     if red.num and degree(red.num) < degree(red.den):
         realization = companion_realization(red)
@@ -1046,7 +1040,7 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
                      "Gbar cannot be SPR for any N_ad, T")
     gad_dc = float(N_ad[-1] / D_ad[-1]) if D_ad[-1] != 0 else math.inf
     gad_h = hurwitz_test(D_ad, "D_ad")
-    if gad_h.is_hurwitz:
+    if gad_h.holds:
         ext = ratio_minimum(magnitude_squared(N_ad), magnitude_squared(D_ad))
         g_inf = math.sqrt(max(ext.value, 0.0))
         g_inf_w = math.sqrt(ext.x) if math.isfinite(ext.x) else math.inf

@@ -126,7 +126,7 @@ def passivity_indices(num, den=None) -> PassivityIndices:
     G = as_rational(num, den, "G")
     freq = spr_test(G)
     red: RationalTF = freq.reduced
-    stable = bool(freq.hidden_modes_stable) and hurwitz_test(red.den).is_hurwitz
+    stable = bool(freq.hidden_modes_stable) and hurwitz_test(red.den).holds
     p = real_part_numerator(red.num, red.den) if red.num else None
     bands = _sign_bands(p)[0] if p is not None and not p.is_zero() else ()
     nu = nu_w = rho = rho_w = None
@@ -139,7 +139,7 @@ def passivity_indices(num, den=None) -> PassivityIndices:
             nu, nu_w = float(ext.value), _omega(ext.x)
             inv = ratio_minimum(real_part_numerator(red.den, red.num), magnitude_squared(red.num))
             rho, rho_w = float(inv.value), _omega(inv.x)
-            rho_is_index = hurwitz_test(red.num).is_hurwitz if len(red.num) > 1 else True
+            rho_is_index = hurwitz_test(red.num).holds if len(red.num) > 1 else True
         else:
             nu, nu_w = 0.0, 0.0
         reason = (f"D Hurwitz; nu = inf Re G(jw) = {nu:.6g} "

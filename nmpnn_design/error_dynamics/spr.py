@@ -119,7 +119,7 @@ class SPRResult(Verdict):
     Attributes
     ----------
     holds : bool
-        G is SPR (``is_spr`` is the old name); ``method`` is ``"exact"``.
+        G is SPR; ``method`` is ``"exact"``.
     is_weak_spr, is_pr : bool
         The weaker verdicts (SPR => weak SPR => PR).
     hurwitz : bool
@@ -190,11 +190,6 @@ class SPRResult(Verdict):
         return "exact"
 
     @property
-    def is_spr(self) -> bool:
-        """Old name of :attr:`holds`."""
-        return self.holds
-
-    @property
     def witness(self) -> Optional[dict]:
         if self.witness_omega is not None:
             return {"omega": self.witness_omega, "re_G": self.re_at_witness}
@@ -204,7 +199,7 @@ class SPRResult(Verdict):
 
     def summary(self) -> str:
         lines = [f"G(s) = {self.G}" if self.G is not None else f"G: {self.realization}",
-                 f"SPR: {self.is_spr}  (weak SPR: {self.is_weak_spr}, PR: {self.is_pr}, "
+                 f"SPR: {self.holds}  (weak SPR: {self.is_weak_spr}, PR: {self.is_pr}, "
                  f"denominator Hurwitz: {self.hurwitz})",
                  f"reason: {self.reason}  [route: {self.route}]"]
         if self.margin is not None:
@@ -222,7 +217,6 @@ class SPRResult(Verdict):
         d = dataclass_to_dict(self, exclude=("p_x", "cancelled"))
         d["p_x"] = [str(c) for c in self.p_x]
         d["cancelled"] = [float(c) for c in self.cancelled]
-        d["is_spr"] = self.holds
         return d | self.protocol_dict()
 
     def plot(self, kind: str = "real_part", **kwargs):
@@ -410,9 +404,9 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
                                 realization="controllable canonical form (32) of the reduced "
                                             "G, exact similarity by a float modal basis")
     hz = hurwitz_test(G.den, "D")
-    hidden_ok = coprime or hurwitz_test(cancelled).is_hurwitz
+    hidden_ok = coprime or hurwitz_test(cancelled).holds
     if not red.num:
-        return SPRResult(holds=False, is_weak_spr=False, is_pr=True, hurwitz=hz.is_hurwitz,
+        return SPRResult(holds=False, is_weak_spr=False, is_pr=True, hurwitz=hz.holds,
                          reason="G = 0: PR but not SPR", failed_condition="re_positive",
                          witness_omega=0.0, re_at_witness=0.0, witness_root=None,
                          relative_degree=0, limit_at_infinity=0.0, margin=0.0, margin_omega=0.0,
@@ -433,8 +427,8 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
     finite_pos = positive_on_halfline(p)
     finite_nonneg = nonnegative_on_halfline(p)
     bands, touching = _sign_bands(p)
-    weak = red_hz.is_hurwitz and hidden_ok and finite_pos
-    if red_hz.is_hurwitz:
+    weak = red_hz.holds and hidden_ok and finite_pos
+    if red_hz.holds:
         is_pr = finite_nonneg and rel <= 1 and hidden_ok
     else:
         pole_ok, _ = _pr_poles(red)
@@ -447,7 +441,7 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
         reason = (f"unstable pole-zero cancellation {poly_str(cancelled)}: the reduced "
                   f"{red} is tested, but N/D as given has an unstable hidden mode")
         w_root = complex(hurwitz_test(cancelled).witness_root)
-    elif not red_hz.is_hurwitz:
+    elif not red_hz.holds:
         failed, reason, w_root = "hurwitz", f"denominator {red_hz.reason}", red_hz.witness_root
     elif rel >= 2:
         failed = "relative_degree"
@@ -476,7 +470,7 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
                                    else f"G(inf) = {lim:.6g} > 0"))
     if failed in ("hurwitz", "hidden_mode"):
         margin = min(margin, 0.0)
-    return SPRResult(holds=spr, is_weak_spr=weak, is_pr=is_pr, hurwitz=hz.is_hurwitz, reason=reason,
+    return SPRResult(holds=spr, is_weak_spr=weak, is_pr=is_pr, hurwitz=hz.holds, reason=reason,
                      failed_condition=failed, witness_omega=w_omega, re_at_witness=w_re,
                      witness_root=w_root, relative_degree=rel, limit_at_infinity=lim, margin=margin,
                      margin_omega=margin_omega, omega_ref=float(omega_ref), violation_bands=bands,
@@ -1445,7 +1439,7 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     red = freq.reduced
 
     def result(status, reason, proved=False, kappa=kappas[-1], method="numeric", **kw):
-        agrees = {"certified": freq.is_spr, "infeasible": not freq.is_spr}.get(status)
+        agrees = {"certified": freq.holds, "infeasible": not freq.holds}.get(status)
         if proved or status == "not_applicable":
             method = "exact"
         vals = dict(solver_status=None, A=None, b=None, c=None, P=None, Q=None,
@@ -1466,7 +1460,7 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     if freq.relative_degree == 0:
         return result("not_applicable", "relative degree 0: (33)-(34) assume D = 0; use the "
                       "exact frequency test (or the KYP block LMI with D != 0)")
-    if not hurwitz_test(red.den).is_hurwitz:
+    if not hurwitz_test(red.den).holds:
         return result("infeasible", "A_cl is not Hurwitz, so A^T P + P A = -Q < 0 has no "
                       "P > 0 (Lyapunov)", True)
     if freq.relative_degree >= 2:
@@ -1549,7 +1543,7 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
 class SynthesisResult(Verdict):
     """Best N_ad (and T = prod(tau_i s + 1)) making Gbar SPR, certified exactly.
 
-    ``holds`` (old name ``feasible``) is the exact verdict on the returned design
+    ``holds`` is the exact verdict on the returned design
     (``spr``, ``method`` "exact"; ``witness`` its frequency-domain witness when not SPR);
     ``sos_margin`` the SOS optimum, ``margin`` the exact test's margin of the
     rounded design.  When infeasible for every choice, ``reason`` says why and
@@ -1577,11 +1571,6 @@ class SynthesisResult(Verdict):
         return "exact"
 
     @property
-    def feasible(self) -> bool:
-        """Old name of :attr:`holds`."""
-        return self.holds
-
-    @property
     def witness(self) -> Optional[dict]:
         return None if self.holds or self.spr is None else self.spr.witness
 
@@ -1592,7 +1581,7 @@ class SynthesisResult(Verdict):
             text = (f"synthesis: N_ad = {poly_str(tuple(Fraction(v) for v in self.N_ad))}, "
                     f"T = {poly_str(tuple(Fraction(v) for v in self.T))}, exact margin "
                     f"{self.margin:.6g} (SOS {self.sos_margin:.6g}); SPR certified: "
-                    f"{self.feasible}")
+                    f"{self.holds}")
         if self.remedy:
             text += f"\n  remedy: {self.remedy['text']}"
             if self.remedy.get("design") is not None:
@@ -1669,14 +1658,14 @@ def _impossibility(D_L, N_L, D_ad, r) -> Optional[str]:
     """Reasons why no N_ad, T can make Gbar SPR (exact)."""
     cl = from_fmpq(flint.fmpq_poly([0] * r + [1]) * to_fmpq(D_L) + to_fmpq(N_L))
     h = hurwitz_test(cl, "s^r D_L + N_L")
-    if not h.is_hurwitz:
+    if not h.holds:
         return f"the closed loop s^r D_L + N_L is not Hurwitz ({h.reason}): Gbar is unstable"
     h = hurwitz_test(D_ad, "D_ad")
-    if not h.is_hurwitz:
+    if not h.holds:
         return f"D_ad is not Hurwitz ({h.reason})"
     if degree(D_L) >= 1:
         h = hurwitz_test(D_L, "D_L")
-        if not h.is_hurwitz:
+        if not h.holds:
             at0 = D_L[-1] == 0
             return (("D_L(0) = 0 (pure integrator): G(0) = 0, so Re Gbar(j0) = 0 for every "
                      "N_ad, T" if at0 else
@@ -1770,8 +1759,8 @@ tied range is returned -- the choice farthest from the grid points that lose SPR
         tried.append((taus, res.margin))
         candidates.append((nad, T, res, m))
     if candidates:
-        top = max((c[2].is_spr, c[2].margin) for c in candidates)
-        ties = [c for c in candidates if c[2].is_spr == top[0]
+        top = max((c[2].holds, c[2].margin) for c in candidates)
+        ties = [c for c in candidates if c[2].holds == top[0]
                 and c[2].margin >= top[1] - 1e-9 * abs(top[1])]
         best = ties[len(ties) // 2]
     if best is None:
@@ -1779,9 +1768,9 @@ tied range is returned -- the choice farthest from the grid points that lose SPR
                                N_ad=None, D_ad=D_ad, T=None, N_L=N_L, D_L=D_L, r=r, margin=None,
                                sos_margin=None, spr=None, tried=tuple(tried), remedy=None)
     nad, T, res, m = best
-    reason = ("certified SPR by the exact test" if res.is_spr else
+    reason = ("certified SPR by the exact test" if res.holds else
               f"best design is not SPR: {res.reason}")
-    return SynthesisResult(holds=res.is_spr, reason=reason, N_ad=nad, D_ad=D_ad,
+    return SynthesisResult(holds=res.holds, reason=reason, N_ad=nad, D_ad=D_ad,
                            T=tuple(float(c) for c in T), N_L=N_L, D_L=D_L, r=r, margin=res.margin,
                            sos_margin=m, spr=res, tried=tuple(tried), remedy=None)
 
@@ -1801,8 +1790,8 @@ def _leaky_remedy(r, N_L, D_L, D_ad, dc_gain, T_degree, grid, omega_ref) -> dict
             continue
         design = synthesize_spr(r, (N_L, new), D_ad, dc_gain=dc_gain, T_degree=T_degree,
                                 tau_grid=grid, omega_ref=omega_ref, remedy=False)
-        ladder.append({"epsilon": eps, "feasible": design.feasible, "margin": design.margin})
-        if design.feasible and chosen is None:
+        ladder.append({"epsilon": eps, "feasible": design.holds, "margin": design.margin})
+        if design.holds and chosen is None:
             chosen = (eps, new, design)
     if chosen is None:
         return {"text": "replacing the integrator by a leaky one (s -> s + eps, eps <= 1) did "
@@ -1870,7 +1859,7 @@ def plot_real_part(num, den=None, *, result: Optional[SPRResult] = None, omega=N
         ax.set_yscale("symlog", linthresh=-low / 10)
     ax.set_xlabel("ω [rad/s]")
     ax.set_ylabel("Re G(jω)")
-    ax.set_title(f"SPR: {res.is_spr}" + ("" if res.margin is None else f" — margin {res.margin:.3g}"))
+    ax.set_title(f"SPR: {res.holds}" + ("" if res.margin is None else f" — margin {res.margin:.3g}"))
     ax.grid(True, which="both", alpha=0.3)
     legend = ax.legend(loc="best", fontsize=8)
     return Plot(figure=fig, axes=(ax,), artists={"lines": lines, "bands": bands, "points": points,
@@ -1900,7 +1889,7 @@ def plot_nyquist(num, den=None, *, result: Optional[SPRResult] = None, omega=Non
         points = tuple(ax.plot([gw.real], [gw.imag], "o", color="C3", label=f"witness ω* = {res.witness_omega:.3g}"))
     ax.set_xlabel("Re")
     ax.set_ylabel("Im")
-    ax.set_title(f"Nyquist — SPR: {res.is_spr}")
+    ax.set_title(f"Nyquist — SPR: {res.holds}")
     ax.grid(True, alpha=0.3)
     legend = ax.legend(loc="best", fontsize=8)
     return Plot(figure=fig, axes=(ax,), artists={"lines": lines, "points": points, "legends": (legend,)})

@@ -209,7 +209,7 @@ def complete_squares(m: float, D: float, L: float, E: float) -> Optional[tuple]:
 class ChainBound(Verdict):
     """The corrected inequality chain of Theorem 1 for the chosen κ.
 
-    ``holds`` (old name ``valid``) is False when the chain does not apply (m ≤ 0, or
+    ``holds`` is False when the chain does not apply (m ≤ 0, or
     the e-range lets z1 = y_d(η) − e leave the box on which the sector bound (2) was
     proved); ``method`` "numeric" (eigenvalues in floating point).
     """
@@ -233,11 +233,6 @@ class ChainBound(Verdict):
         return "numeric"
 
     @property
-    def valid(self) -> bool:
-        """Old name of :attr:`holds`."""
-        return self.holds
-
-    @property
     def witness(self) -> None:
         return None
 
@@ -250,8 +245,8 @@ class PaperChain(Verdict):
     """The printed (12)–(13) evaluated for this design, and whether (12) is true.
 
     a = Q1m + σ_min(P1)(k_c − β1) − 2, b = ((c1 + ‖g‖)σ̄(P1))²/4, d = (c0σ̄(P1))²/4.
-    ``condition13`` is the printed (13) (a > 0).  ``holds`` (old name
-    ``claim_holds``) is the verdict on the printed (12) itself, checked on the box
+    ``condition13`` is the printed (13) (a > 0).  ``holds`` is the
+    verdict on the printed (12) itself, checked on the box
     with the true Δη: False with a witness means the paper's chain claims more than
     is true; None when the printed (13) fails (the chain claims nothing) or the
     proof is undecided.
@@ -268,11 +263,6 @@ class PaperChain(Verdict):
     reason: str
 
     _key_numbers = ("a", "b", "d", "witness_value")
-
-    @property
-    def claim_holds(self) -> Optional[bool]:
-        """Old name of :attr:`holds`."""
-        return self.holds
 
     def to_dict(self) -> dict:
         return dataclass_to_dict(self) | {"claim_holds": self.holds} | self.protocol_dict()

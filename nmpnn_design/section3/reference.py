@@ -390,8 +390,7 @@ class LyapunovDesign(Verdict):
     Attributes
     ----------
     holds : bool
-        True only for solver status ``optimal`` *and* every re-check passing
-        (``feasible`` is the old name).
+        True only for solver status ``optimal`` *and* every re-check passing.
     method : {"exact", "numeric"}
         ``"exact"`` when the returned matrices were checked in exact rational
         arithmetic, ``"numeric"`` when the solver (or the Hurwitz test of F + gk)
@@ -429,11 +428,6 @@ class LyapunovDesign(Verdict):
     reason: str
 
     _key_numbers = ("sigma_min", "sigma_max", "residual", "min_pivot_Q1")
-
-    @property
-    def feasible(self) -> bool:
-        """Old name of :attr:`holds`."""
-        return self.holds
 
     @property
     def witness(self) -> None:
@@ -528,7 +522,7 @@ def design_lyapunov(A, *, Q1=None, beta2: float = 0.0,
                                     + (" (F + gk not Hurwitz?)" if "infeasible" in str(prob.status) else ""))
     design = _checked_lyapunov(A, np.asarray(P.value, float), np.asarray(Q.value, float), "lmi",
                                str(prob.status), beta2)
-    if not design.feasible:
+    if not design.holds:
         return design
     # downstream numbers use Q1 := −(AᵀP1 + P1A) as defined by (7), from the stored P1
     P1 = design.P1
@@ -663,7 +657,7 @@ class KcChoice(Verdict):
     operating interval), r_box = sqrt(2ℓ_box/σ_max) the radius whose L1-level fits the η-box,
     D = c0σ_max, L = ‖P1g‖ + c1σ_max (corrected (11)–(12)).
 
-    Verdict: ``holds`` (old name ``admissible``) -- k_c ∈ K (``method`` "numeric", eigenvalues
+    Verdict: ``holds`` -- k_c ∈ K (``method`` "numeric", eigenvalues
     in floating point; None when k_c lies within the band :data:`KC_BAND` of K's boundary).  ``"auto"`` maximises t over K; when K is empty it falls back to
     the maximiser of t over the corrected (13)'s set (:data:`FALLBACK_RULE`, so that y_d can still be built and
     simulated): ``source`` is then ``"fallback"``, ``holds`` is False and ``reason`` names the constraints that
@@ -692,11 +686,6 @@ class KcChoice(Verdict):
     @property
     def method(self) -> str:
         return "numeric"
-
-    @property
-    def admissible(self) -> bool:
-        """Old name of :attr:`holds`."""
-        return self.holds
 
     @property
     def predicted_tolerable_error(self) -> Optional[float]:
@@ -944,7 +933,7 @@ def _section3_for_gain(plant, k, c, eta_box: Box, z1_range: tuple, Q1, k_c) -> t
     A = plant.F + np.outer(plant.g, k)
     beta1, beta2 = sector_betas(c, k, plant.g)
     lyap = design_lyapunov(A, Q1=Q1, beta2=beta2)
-    if not lyap.feasible:
+    if not lyap.holds:
         return lyap, None, None
     bound = kc_bounds(A, lyap.P1, lyap.Q1, plant.g, beta1, beta2, c[1], k=k, eta_box=eta_box, z1_range=z1_range)
     choice = choose_kc(k_c, bound, k=k, P1=lyap.P1, Q1=lyap.Q1, g=plant.g, beta1=beta1, c=c, eta_box=eta_box,
@@ -1049,7 +1038,7 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     beta1, beta2 = sector_betas(sector.c, gain.k, plant.g)
     lyap, bound, choice = _section3_for_gain(plant, gain.k, sector.c, spec.sets.eta, z1_range, internal.Q1,
                                              internal.k_c)
-    if not lyap.feasible:
+    if not lyap.holds:
         raise AssumptionError(f"eq. (7): {lyap.reason}", "internal.Q1", lyap)
     P1, Q1 = lyap.P1, lyap.Q1
     v_fn, yd_fn = reference_functions(plant.eta, gain.k, P1, plant.g, choice.kappa)
