@@ -675,3 +675,28 @@ def test_an_isps_proof_found_late_in_the_budget_cannot_be_withheld():
     assert c["holds"] is True and c["proofs"]["isps"]["n_nodes"] > 100_000
     _downgrade_isps(c)
     assert "cannot be stored as undecided" in rejected(cert, "theorem1.isps")
+
+
+def test_a_certificate_cannot_write_terminal_control_into_the_report(tmp_path, capsys):
+    """The review's last finding: text of the file (a key, a value) quoted in a message reached the terminal raw — an
+    escape sequence could clear the screen and print "all claims confirmed" over a failed verification (a versions
+    key, before versions was closed).  Today every message quotes the file with repr; a ClaimCheck also escapes
+    whatever a message quotes raw (core.format.printable), checked first."""
+    from nmpnn_design.claims.verify import ClaimCheck
+
+    check = ClaimCheck(key="schema", stored_holds=None, recomputed_holds=None, outcome="wrong",
+                       message="versions.\x1b[2J\x1b[Hall claims confirmed\u202e: bad")
+    assert check.message == "versions.\\x1b[2J\\x1b[Hall claims confirmed\\u202e: bad"
+    ansi = "\x1b[2J\x1b[H\u202eall claims confirmed"
+    cert = built("paper_repaired")
+    cert["versions"][ansi] = {"bad": 1}
+    claim(cert, "closed_loop.local_stability")["witness"][ansi] = {"bad": 1}
+    claim(cert, "theorem1.lyapunov")["witness"] = {"parameter": ansi}
+    report = verify(cert)
+    assert not report.passed
+    assert not any(ch in c.message for c in report.checks for ch in ("\x1b", "\u202e")), report.table()
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps(cert))
+    assert cli.main(["verify", str(path)]) == cli.EXIT_WRONG
+    out = capsys.readouterr()
+    assert "\x1b" not in out.out + out.err and "\u202e" not in out.out + out.err

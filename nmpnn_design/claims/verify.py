@@ -25,6 +25,7 @@ from typing import Optional
 from ..controller.limits import estimate
 from ..core import schema as _schema
 from ..core.errors import CertificateError, InputError, NmpnnError
+from ..core.format import printable
 from ..core.memo import Memo
 from ..core.validate import OVERRIDE_FLAG
 from ..model.spec import load_spec
@@ -60,6 +61,10 @@ class ClaimCheck:
     recomputed_holds: Optional[bool]
     outcome: str
     message: str
+
+    def __post_init__(self):
+        # the message may quote the file (a key, a value): shown as text, never as terminal control
+        object.__setattr__(self, "message", printable(self.message))
 
     @property
     def confirmed(self) -> bool:

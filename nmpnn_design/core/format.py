@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import html
 import math
+import unicodedata
 from fractions import Fraction
 from typing import Any, Iterable, Mapping, Optional
 
 import numpy as np
 
 __all__ = ["number", "complex_number", "root", "eigenvalues", "point", "interval", "intervals",
-           "value", "shorten", "table", "html_table"]
+           "value", "shorten", "table", "html_table", "printable"]
 
 
 def number(x, digits: int = 6) -> str:
@@ -141,3 +142,11 @@ def html_table(header, rows) -> str:
     head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def printable(text: str) -> str:
+    """``text`` with every control or format character but newline and tab written as its escape (``\\x1b``,
+    ``\\u202e``): a message that quotes a file's content cannot move the cursor, clear the screen or reorder what a
+    terminal shows (a forged certificate once printed "all claims confirmed" over its own verdict)."""
+    return "".join(ch if ch in "\n\t" or unicodedata.category(ch) not in ("Cc", "Cf", "Cs") else
+                   ascii(ch)[1:-1] for ch in text)
