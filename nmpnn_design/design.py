@@ -26,6 +26,7 @@ from typing import Callable, Optional, Union
 
 from .core.errors import AssumptionError, InputError
 from .core.memo import Memo
+from .core.verdict import VERDICT_WORDS
 from .model.spec import LAWS, DesignSpec
 
 __all__ = ["Design", "DesignReport"]
@@ -57,7 +58,7 @@ class DesignReport:
         return False if False in verdicts else (None if None in verdicts else True)
 
     def __repr__(self) -> str:
-        counts = {w: sum(c.verdict_word == w for c in self.claims) for w in ("holds", "fails", "undecided")}
+        counts = {w: sum(c.verdict_word == w for c in self.claims) for w in VERDICT_WORDS.values()}
         return f"<DesignReport {self.spec_name}: " + ", ".join(f"{v} {k}" for k, v in counts.items()) + ">"
 
     def to_dict(self) -> dict:

@@ -11,7 +11,6 @@ from ..model.plant import check_stabilizability
 from ..proofs.interval import PROOF_BOXES, prove
 from .base import (
     SEARCH_BOXES,
-    SEARCH_MARGIN,
     ClaimDef,
     Mismatch,
     Number,
@@ -20,6 +19,7 @@ from .base import (
     same_witness,
     undecided_search,
     violated_at,
+    within_margin,
     witness_point,
 )
 
@@ -242,7 +242,7 @@ class Contraction(ClaimDef):
             message += f"; |∂Δ/∂u_ad| ≤ {n['contraction_bound']:.6g}"
         else:                                 # the design always tries (22): a proof it finds cannot be withheld
             factor = prove(functions["factor"], box, "<", 1.0, max_boxes=PROOF_BOXES)
-            if factor.is_proved and factor.n_boxes <= SEARCH_MARGIN * PROOF_BOXES:
+            if factor.is_proved and within_margin(factor.n_boxes, PROOF_BOXES):
                 raise Mismatch(f"no bound of (22) stored, but the design's proof of |∂Δ/∂u_ad| < 1 succeeds after "
                                f"{factor.n_boxes} boxes: it cannot be withheld")
             message += "; the bound of (22) is undecided here too"

@@ -30,7 +30,7 @@ from ..core.jsonable import to_jsonable
 from ..core.verdict import METHODS, Verdict
 
 __all__ = ["KINDS", "SEARCH_BOXES", "SEARCH_MARGIN", "Claim", "ClaimDef", "Mismatch", "Number", "StoredClaims", "StoredNumbers", "StoredProofs", "conclude", "replay", "same_array",
-           "same_witness", "undecided_search", "violated_at", "weakest_method", "witness_point"]
+           "same_witness", "undecided_search", "violated_at", "within_margin", "weakest_method", "witness_point"]
 
 #: Kinds of statement a certificate keeps apart (docs/architecture.md, "Claims, the Design session and
 #: certificates"): (a) the hypotheses of the paper's theorems, (b) the paper's conclusions, (c) what the
@@ -415,6 +415,12 @@ def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
 SEARCH_MARGIN = 0.9
 
 
+def within_margin(boxes: int, budget: int) -> bool:
+    """Did a search that decided after ``boxes`` of its ``budget`` decide within :data:`SEARCH_MARGIN` of it, so that
+    the design's search, with the same budget, decides it too on any machine?"""
+    return boxes <= SEARCH_MARGIN * budget
+
+
 def undecided_search(what: str, numbers: dict, verdict: Optional[bool], decided_at: int, spent: int,
                      budget: int) -> str:
     """Check a claim stored as undecided (or only sampled) after a budgeted search against ``verify``'s re-run of
@@ -431,7 +437,7 @@ def undecided_search(what: str, numbers: dict, verdict: Optional[bool], decided_
     """
     if verdict is not None:
         word = "proves" if verdict else "refutes"
-        if decided_at <= SEARCH_MARGIN * budget:
+        if within_margin(decided_at, budget):
             raise Mismatch(f"{what}: the design's search {word} it after {decided_at} boxes, within "
                            f"{SEARCH_MARGIN:.0%} of its budget of {budget} boxes a proof: it cannot be stored as "
                            "undecided")

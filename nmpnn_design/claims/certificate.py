@@ -24,8 +24,7 @@ detected).  A claim stores what ``verify`` checks and nothing else: no free text
 read and trusted without being checked: ``verify`` states its own, derived from what it recomputed, and
 the conclusion's statement is derived from the verified claims and compared verbatim), no diagnostics
 (the design's own :class:`~nmpnn_design.design.DesignReport` has them and the design's reasons), and its proofs
-in the compressed
-``bisection-preorder-v2`` form (:meth:`~nmpnn_design.proofs.interval.CoverProof.to_dict`).  Older versions
+in the compressed ``bisection-preorder-v2`` form (:meth:`~nmpnn_design.proofs.interval.CoverProof.to_dict`).  Older versions
 are recognised and refused with a message naming the version (:data:`OLD_VERSIONS`).
 """
 
@@ -48,6 +47,8 @@ import numpy as np
 from ..core.errors import CertificateError
 from ..core.files import write_text
 from ..core.jsonable import to_jsonable
+from ..core.validate import OVERRIDE_FLAG
+from ..core.verdict import VERDICT_WORDS
 from ..core.version import __version__
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_VERSIONS", "DEPENDENCIES",
@@ -297,7 +298,7 @@ def _read_bounded(path: Path, limit: Optional[int]) -> str:
                 raise CertificateError(f"cannot read {path}: not a regular file", "certificate")
             if limit is not None and st.st_size > limit:
                 raise CertificateError(f"{path} has {st.st_size} bytes, more than the limit of {limit} (a "
-                                       "certificate of this toolbox has well under 1 MB); pass --allow-large "
+                                       f"certificate of this toolbox has well under 1 MB); pass {OVERRIDE_FLAG} "
                                        "(allow_large=True) to read it anyway", "certificate")
             data = fh.read() if limit is None else fh.read(limit + 1)
         if limit is not None and len(data) > limit:
@@ -365,8 +366,8 @@ def _complex(base: dict) -> dict:
 #: A coordinate of a witness: a lossless number, array or complex, an integer, or a short name.
 _WITNESS_VALUE = {"anyOf": [_LOSSLESS_FLOAT, _LOSSLESS_ARRAY, _complex(_LOSSLESS_FLOAT), _complex(_LOSSLESS_ARRAY),
                             {"type": "integer"}, {"type": "string", "maxLength": 200}]}
-_KEY_LISTS = {"type": "object", "required": ["holds", "fails", "undecided"], "additionalProperties": False,
-              "properties": {w: {"type": "array", "items": {"type": "string"}} for w in ("holds", "fails", "undecided")}}
+_KEY_LISTS = {"type": "object", "required": list(VERDICT_WORDS.values()), "additionalProperties": False,
+              "properties": {w: {"type": "array", "items": {"type": "string"}} for w in VERDICT_WORDS.values()}}
 
 
 def _number_schema(number) -> dict:
@@ -387,7 +388,7 @@ def certificate_schema() -> dict:
     certificate (:func:`nmpnn_design.claims.verify.verify_certificate` reports it wrong before anything else).  Only the
     spec is an open object here: its whitelist parser (:func:`nmpnn_design.model.spec.load_spec`) refuses unknown keys.
     """
-    from .registry import REGISTRY
+    from .registry import CONCLUSION_PARTS, REGISTRY
 
     claim_schemas = []
     for d in REGISTRY:
@@ -428,9 +429,7 @@ def certificate_schema() -> dict:
             "conclusion": {"type": "object", "description": "derived from the claims (claims.conclusion); verify "
                                                             "recomputes it",
                            "additionalProperties": False,
-                           "required": ["hypotheses", "paper_conclusions", "established", "evidence",
-                                        "paper_contradicted", "statement"],
-                           "properties": {"hypotheses": _KEY_LISTS, "paper_conclusions": _KEY_LISTS,
-                                          "established": _KEY_LISTS, "evidence": _KEY_LISTS,
+                           "required": [*CONCLUSION_PARTS.values(), "paper_contradicted", "statement"],
+                           "properties": {**{part: _KEY_LISTS for part in CONCLUSION_PARTS.values()},
                                           "paper_contradicted": {"type": "boolean"},
                                           "statement": {"type": "string"}}}}}

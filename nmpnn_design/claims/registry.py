@@ -16,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, Optional
 
+from ..core.verdict import VERDICT_WORDS
 from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
 from .base import KINDS, Claim, ClaimDef, Mismatch, Number, conclude
 from .theorem1 import ISPS, KcAdmissible, Lyapunov, Sector
@@ -105,7 +106,7 @@ def conclusion(claims) -> dict:
     for kind, part in CONCLUSION_PARTS.items():
         members = [c for c in claims if c.kind == kind]
         out[part] = {word: [c.key for c in members if c.verdict_word == word]
-                     for word in ("holds", "fails", "undecided")}
+                     for word in VERDICT_WORDS.values()}
     verdict = next(c for c in claims if c.key == ClosedLoopVerdict.key)
     out["paper_contradicted"] = bool(verdict.numbers.get("paper_contradicted", 0))
 

@@ -38,6 +38,7 @@ from ..section3.reference import (
     design_gain,
     design_internal,
     design_lyapunov,
+    inflated,
     kc_bounds,
     prove_sector,
     sector_betas,
@@ -46,7 +47,7 @@ from ..section3.reference import (
     sector_margin_function,
 )
 from .assumptions import ModelFinite, Stabilizability
-from .base import SEARCH_BOXES, SEARCH_MARGIN, ClaimDef, Mismatch, Number, replay, same_array, undecided_search
+from .base import SEARCH_BOXES, ClaimDef, Mismatch, Number, replay, same_array, undecided_search, within_margin
 
 __all__ = ["ISPS", "KcAdmissible", "Lyapunov", "Sector"]
 
@@ -130,7 +131,7 @@ class Sector(_Section3):
         if rho not in SECTOR_INFLATIONS:
             raise Mismatch(f"inflation {rho} is not one of the design's {SECTOR_INFLATIONS}")
         c = np.array([n["c0"], n["c1"], n["c2"]])
-        same_array("c", c, (1 + rho) * c_lp + rho * np.array([n["c0_bump"], 0, 0]))
+        same_array("c", c, inflated(c_lp, n["c0_bump"], rho))
         # the LP is deterministic and has no time budget: re-solved, it pins (c0, c1, c2) up to the inflation
         z1_range = spec.sets.z.range_of("z1")
         box, points, norms, lp = memo(("sector_lp", str(plant.delta_eta), z1_range, spec.sets.eta.lower.tobytes(),
@@ -149,9 +150,9 @@ class Sector(_Section3):
                                                      proof.n_boxes, spent, PROOF_BOXES)
         result = replay(claim, "sector", sector_margin_function(plant, c), box, ">", 0.0)
         for smaller in SECTOR_INFLATIONS[:SECTOR_INFLATIONS.index(rho)]:       # the design stops at the first proof
-            c_smaller = (1 + smaller) * c_lp + smaller * np.array([n["c0_bump"], 0, 0])
-            earlier_proof = prove(sector_margin_function(plant, c_smaller), box, ">", 0.0, max_boxes=PROOF_BOXES)
-            if earlier_proof.holds and earlier_proof.n_boxes <= SEARCH_MARGIN * PROOF_BOXES:
+            earlier_proof = prove(sector_margin_function(plant, inflated(c_lp, n["c0_bump"], smaller)), box, ">", 0.0,
+                                  max_boxes=PROOF_BOXES)
+            if earlier_proof.holds and within_margin(earlier_proof.n_boxes, PROOF_BOXES):
                 raise Mismatch(f"inflation {rho} stored, but the design's search proves (2) at the smaller {smaller} "
                                f"(after {earlier_proof.n_boxes} boxes): the constants are not the design's")
         return assumption1, "proved", (f"sector bound proved with the stored constants ({result.reason}); "
@@ -384,7 +385,7 @@ class ISPS(_Section3):
             if refuted:
                 return False, "numeric", why
             # undecided: the design's search for the region, re-run from the stored numbers with its budget; it
-            # decides when every proof it rests on and the whole search stayed within half their budgets
+            # decides when every proof it rests on and the whole search stayed within the margin of their budgets
             search = _isps_search(spec, earlier, k, P1, kappa)
             proof_boxes = search.proof["n_boxes"] if search.holds else 0
             decided_at = max(proof_boxes, -(-search.search_boxes // SEARCH_PROOFS))

@@ -273,8 +273,8 @@ def verify_certificate(cert: dict, *, memo: Optional[Memo] = None, allow_large: 
             continue
         check, claim = _check_claim(spec, definition, raw, earlier, wrong, memo)
         checks.append(check)
-        if claim is not None:
-            earlier[definition.key] = claim
+        if claim is not None:      # its reason is the check's message (a certificate stores none): derived here
+            earlier[definition.key] = dataclasses.replace(claim, reason=check.message)
         if not check.confirmed:
             wrong.add(definition.key)
     checks.append(_conclusion_check(cert, earlier))
@@ -300,9 +300,9 @@ def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set, memo: M
     A claim that is well formed (it decodes and fits its schema) is handed to the later claims
     even when it is wrong, so that the graph logic still sees its verdict; but a claim that reads
     a wrong claim is not re-decided.  The stored method must be the one the re-decision
-    establishes (its own, weakened by its hypotheses').  The claim handed on carries as its reason
-    the verifier's own message (the certificate stores none), so that what a reader is shown of it,
-    e.g. the closed-loop verdict's reason in the conclusion's statement, is derived here."""
+    establishes (its own, weakened by its hypotheses').  The caller hands the claim on with the check's
+    message as its reason (the certificate stores none), so that what a reader is shown of it, e.g. the
+    closed-loop verdict's reason in the conclusion's statement, is derived by verify."""
     stored = raw.get("holds")
     claim = None
 
@@ -328,19 +328,14 @@ def _check_claim(spec, definition, raw: dict, earlier: dict, wrong: set, memo: M
             raise Mismatch(f"stored proofs {unused} are not replayed: the verdict does not rest on them")
         holds, method, message = conclude(own, method, message, definition.hypotheses, earlier)
     except Mismatch as exc:
-        return outcome("wrong", str(exc)), _with_reason(claim, f"wrong: {exc}")
+        return outcome("wrong", str(exc)), claim
     except Exception as exc:                      # a bug of the toolbox, not of the certificate
         where = traceback.extract_tb(exc.__traceback__)[-1]
         message = (f"internal error in the verifier ({type(exc).__name__}: {exc}, {where.filename}:{where.lineno}); "
                    "please report it")
-        return outcome("internal_error", message), _with_reason(claim, message)
+        return outcome("internal_error", message), claim
     if holds is not stored:
-        return outcome("wrong", f"verdict differs: {message}", holds), _with_reason(claim, f"wrong: {message}")
+        return outcome("wrong", f"verdict differs: {message}", holds), claim
     if method != claim.method:
-        return (outcome("wrong", f"method: stored {claim.method!r}, but the verdict rests on {method!r}", holds),
-                _with_reason(claim, f"wrong method: {message}"))
-    return outcome("confirmed", message, holds), _with_reason(claim, message)
-
-
-def _with_reason(claim: Optional[Claim], reason: str) -> Optional[Claim]:
-    return None if claim is None else dataclasses.replace(claim, reason=reason)
+        return outcome("wrong", f"method: stored {claim.method!r}, but the verdict rests on {method!r}", holds), claim
+    return outcome("confirmed", message, holds), claim

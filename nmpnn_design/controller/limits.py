@@ -42,7 +42,7 @@ from typing import Optional
 
 from ..core.errors import InputError, SpecError
 from ..core.jsonable import dataclass_to_dict
-from ..core.validate import OVERRIDE_FLAG, positive_integer
+from ..core.validate import OVERRIDE_FLAG, positive_integer, positive_number
 from ..core.verdict import Verdict
 from ..model.spec import DesignSpec
 from .build import SIGNAL_NAMES, _layout, realize
@@ -193,9 +193,7 @@ def estimate(spec: DesignSpec, *, export: bool = False, simulations: int = 0, ba
     simulations = _count(simulations, "simulations")
     basin_points = _count(basin_points, "basin_points")
     horizon_name = "simulation.t_final" if t_final is None else "t_final"
-    t_final = spec.simulation.t_final if t_final is None else float(t_final)
-    if not (math.isfinite(t_final) and t_final > 0):
-        raise InputError(f"must be a positive finite number, got {t_final!r}", "t_final")
+    t_final = spec.simulation.t_final if t_final is None else positive_number(t_final, "t_final")
     n_xc, n_zeta, m = _states(spec)
     states = float(min(n_xc, 10**300))
     samples = math.ceil(t_final / spec.nn.Td)

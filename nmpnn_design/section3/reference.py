@@ -54,7 +54,7 @@ from .isps import (
 
 __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
            "choose_lqr_gain", "sector_betas",
-           "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "prove_sector",
+           "SectorFit", "sector_margin_function", "sector_samples", "sector_lp", "sector_bump", "inflated", "prove_sector",
            "fit_sector",
            "LyapunovDesign", "design_lyapunov", "KcBound", "kc_bounds", "KcChoice", "choose_kc",
            "reference_functions", "y_d_function", "InternalDesign", "design_internal"]
@@ -323,6 +323,11 @@ def sector_lp(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rando
     return box, points, norms, c_lp
 
 
+def inflated(c_lp, bump: float, rho: float) -> np.ndarray:
+    """The sector constants (c0, c1, c2) = (1 + ρ) c_lp + ρ (bump, 0, 0) of inflation ρ (:data:`SECTOR_INFLATIONS`)."""
+    return (1 + rho) * np.asarray(c_lp, float) + rho * np.array([bump, 0.0, 0.0])
+
+
 def prove_sector(plant, c_lp, bump: float, box: Box, *, max_boxes: Optional[int] = None) -> tuple:
     """The proof of (2) for the LP constants ``c_lp``, inflated by :data:`SECTOR_INFLATIONS` until proved:
     ``(proof, rho, c, n_boxes)`` of the first inflation ρ whose c = (1 + ρ) c_lp + ρ (bump, 0, 0) is proved, else
@@ -331,9 +336,9 @@ def prove_sector(plant, c_lp, bump: float, box: Box, *, max_boxes: Optional[int]
     every machine (``verify`` re-runs it for an undecided claim)."""
     from ..proofs.interval import PROOF_BOXES, prove
 
-    c_lp, n_boxes = np.asarray(c_lp, float), 0
+    n_boxes = 0
     for rho in SECTOR_INFLATIONS:
-        c = (1 + rho) * c_lp + rho * np.array([bump, 0.0, 0.0])
+        c = inflated(c_lp, bump, rho)
         proof = prove(sector_margin_function(plant, c), box, ">", 0.0,
                       max_boxes=PROOF_BOXES if max_boxes is None else max_boxes)
         n_boxes += proof.n_boxes
