@@ -263,6 +263,21 @@ def test_a_run_is_sensitive_when_the_integrations_disagree_or_sit_on_a_threshold
     assert fates(fake_run(0.01, "timeout"), fake_run(0.01)) == ("converged", "bounded", "diverged", "failed")
 
 
+def test_a_clearly_decided_run_keeps_one_class_with_the_bands_widened_ten_times():
+    """``SimulationEvidence.clear_fates``: the band factor widens both threshold bands; a run decided under it is
+    decided clearly (what verify holds a certificate to), a run near a threshold is not."""
+    from nmpnn_design.closed_loop.basins import CLEAR_BAND_FACTOR, mask_fates, run_fates
+
+    assert CLEAR_BAND_FACTOR == 10.0
+    # 0.045 and 0.0451: the band 10 x 1e-4 = 1e-3 reaches 0.05 only when widened (1e-2)
+    assert fates(fake_run(0.045), fake_run(0.0451)) == ("converged",)
+    assert mask_fates(run_fates(fake_run(0.045), fake_run(0.0451), band_factor=CLEAR_BAND_FACTOR)) == \
+        ("converged", "bounded")
+    assert mask_fates(run_fates(fake_run(0.01), fake_run(0.0100001), band_factor=CLEAR_BAND_FACTOR)) == ("converged",)
+    assert mask_fates(run_fates(fake_run(np.nan, "diverged"), fake_run(np.nan, "diverged"),
+                                band_factor=CLEAR_BAND_FACTOR)) == ("diverged",)
+
+
 def test_the_evidence_verdict_follows_from_the_labels_alone():
     from nmpnn_design.closed_loop.basins import evidence_verdict
 

@@ -94,7 +94,7 @@ def test_the_repaired_design_is_locally_unstable_but_bounded_and_the_theorem_not
 
 
 @pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness",
-                                   "verdict_reason", "fate", "tolerance"])
+                                   "verdict_reason", "fate", "hidden_fate", "tolerance"])
 def test_forged_closed_loop_numbers_are_rejected(forge):
     cert = copy.deepcopy(built("paper_repaired"))
     if forge == "spectral_radius":
@@ -124,6 +124,15 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
         n["fates"][first], n["bounded"], n["converged"] = 1, n["bounded"] - 1, n["converged"] + 1
         runs["numbers"] = encode(n)
         assert "stored converged, but here bounded" in rejected(cert, "closed_loop.simulations")
+    elif forge == "hidden_fate":  # a clearly bounded run stored sensitive (bounded or diverged): the fates overlap,
+        runs = claim(cert, "closed_loop.simulations")            # but a clear decision cannot be stored otherwise
+        n = decode(runs["numbers"])
+        first = int(np.flatnonzero(np.asarray(n["fates"]) == 2)[0])
+        n["fates"][first], n["bounded"], n["sensitive"] = 2 | 4, n["bounded"] - 1, n["sensitive"] + 1
+        runs["numbers"] = encode(n)
+        runs["holds"] = None
+        message = rejected(cert, "closed_loop.simulations")
+        assert "stored bounded/diverged, but here it is clearly bounded" in message, message
     elif forge == "tolerance":    # τ widened until the unstable loop reads undecided: τ must match the estimate
         local = claim(cert, "closed_loop.local_stability")
         local.update(holds=None, witness=None)

@@ -107,3 +107,28 @@ def test_the_recomputed_number_may_differ_within_the_stored_tolerance(monkeypatc
     report = nd.verify_certificate(cert)
     check = next(c for c in report.checks if c.key == "closed_loop.local_stability")
     assert check.outcome == "wrong" and "transverse_spectral_radius" in check.message
+
+
+@pytest.mark.parametrize("factor", [1.9, 8.0])
+def test_a_stable_verdict_cannot_be_stored_undecided_by_widening_its_tolerance(factor):
+    """Issue 27 item 3 (the review's hole 4): τ may differ from the recomputed τ′ by TOLERANCE_FACTOR (2) only.
+    The boost converter's ρ_t lies 7τ′ below 1, outside the threshold band 5τ′: widened 8 times τ is refused as
+    not the error estimate; widened 1.9 times (accepted as an estimate) it still decides 'stable', so a stored
+    'undecided' is not what the stored numbers say."""
+    from helpers import certificate
+
+    from nmpnn_design.claims import theorem3 as closed_loop
+    from nmpnn_design.claims.certificate import decode, encode
+
+    assert closed_loop.LocalStabilityClaim.TOLERANCE_FACTOR == 2.0
+    cert = certificate("boost_converter")
+    local = next(c for c in cert["claims"] if c["key"] == "closed_loop.local_stability")
+    n = decode(local["numbers"])
+    gap = (1 - n["transverse_spectral_radius"]) / n["radius_tolerance"]
+    assert local["holds"] is True and gap > 2 * closed_loop.LocalStabilityClaim.TOLERANCE_FACTOR + 1
+    local["numbers"]["radius_tolerance"] = encode(factor * n["radius_tolerance"])
+    local["holds"] = None
+    report = nd.verify_certificate(cert)
+    check = next(c for c in report.checks if c.key == "closed_loop.local_stability")
+    assert check.outcome == "wrong", report.table()
+    assert ("radius_tolerance" in check.message) == (factor > 2), check.message

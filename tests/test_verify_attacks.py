@@ -531,6 +531,21 @@ def test_an_honest_undecided_claim_stores_the_work_done_and_it_is_checked():
     assert "search_boxes" in rejected(cert, "assumption1.sector")
 
 
+def test_diverged_runs_cannot_be_hidden_as_sensitive():
+    """Item 3 (the review's hole 1): on cart_pendulum_linear every evidence run diverges and Theorem 3 is
+    contradicted; every run stored "bounded or diverged" (sensitive, so the evidence undecided and nothing
+    contradicted) overlapped the recomputed fates and was accepted.  A run clearly diverged here must be stored so."""
+    cert = built("cart_pendulum_linear")
+    runs = claim(cert, "closed_loop.simulations")
+    n = decode(runs["numbers"])
+    assert runs["holds"] is False and set(n["fates"]) == {4}
+    n["fates"] = [2 | 4] * n["n_runs"]
+    n["sensitive"], n["diverged"] = n["n_runs"], 0
+    runs.update(holds=None, witness=None, numbers=encode(n))
+    message = rejected(cert, "closed_loop.simulations")
+    assert "stored bounded/diverged, but here it is clearly diverged" in message, message
+
+
 @pytest.mark.parametrize("delta", [1, -1])
 def test_the_model_finite_box_count_is_pinned(delta):
     """The issue's first list: model.finite.n_boxes ±1 was unchecked; with a budget of boxes (not seconds) the count

@@ -17,6 +17,7 @@ import json
 import numpy as np
 
 from ..closed_loop.basins import (
+    CLEAR_BAND_FACTOR,
     EVIDENCE_LABELS,
     OUTCOMES,
     evidence_reason,
@@ -255,8 +256,13 @@ class LocalStabilityClaim(_OfTheClosedLoop):
               "sensitivities cross-checked with expm; the verdict from the numbers with the error estimate τ; "
               "verify recomputes the numbers")
 
-    #: τ stored and τ′ recomputed must agree within this factor.
-    TOLERANCE_FACTOR = 10.0
+    #: τ stored and τ′ recomputed must agree within this factor.  τ is the floor
+    #: :data:`~nmpnn_design.closed_loop.local_stability.RADIUS_TOLERANCE_FLOOR` plus ten times the AD/expm
+    #: disagreement, which is integrator noise (1e-12–1e-11 on the plant library, the same with the compiled stepper
+    #: and CVODES), so τ′/τ is 1 to a few parts in 10⁴ between machines.  A stored τ widened to move a verdict to
+    #: undecided can therefore only do so for ρ_t within (2·factor + 1)·τ′ = 5τ′ of 1 — the threshold band, where
+    #: machines may disagree and either verdict is portable.
+    TOLERANCE_FACTOR = 2.0
     #: Agreement of the manifold's re-solve order (it is capped at 2; a tangent direction gives 2, a
     #: transverse one 1).
     ORDER_AGREEMENT = 0.4
@@ -343,7 +349,9 @@ class SimulationRuns(_OfTheClosedLoop):
     :func:`~nmpnn_design.closed_loop.basins.evidence_verdict` of the stored labels.  ``verify`` re-runs every run on this
     machine (with whatever integrator it has) and accepts a run when the classes recorded and the classes found
     here overlap: a decided run must be found decided alike or sensitive with its class among the fates here;
-    a sensitive run must be found with one of its fates."""
+    a sensitive run must be found with one of its fates.  No run found *clearly* decided here (one class with
+    the bands widened :data:`~nmpnn_design.closed_loop.basins.CLEAR_BAND_FACTOR` times) may be stored otherwise: a
+    diverged run cannot be hidden as sensitive, nor a bounded one stored converged/bounded."""
 
     key = "closed_loop.simulations"
     title = "Closed loop: simulation evidence"
@@ -393,11 +401,14 @@ class SimulationRuns(_OfTheClosedLoop):
         for label in EVIDENCE_LABELS:
             same_array(label, n[label], labels.count(label), rtol=0)
         names = evidence.state_names
-        for i, (stored, here) in enumerate(zip(masks, evidence.fates)):
+        for i, (stored, here, clear) in enumerate(zip(masks, evidence.fates, evidence.clear_fates)):
+            x0 = _format.point(dict(zip(names, evidence.initial_conditions[i])), 5)
             if not stored & here:
-                x0 = _format.point(dict(zip(names, evidence.initial_conditions[i])), 5)
                 raise Mismatch(f"run {i + 1} from {x0}: stored {'/'.join(mask_fates(stored))}, but here "
                                f"{'/'.join(mask_fates(here))}")
+            if len(mask_fates(clear)) == 1 and stored != clear:
+                raise Mismatch(f"run {i + 1} from {x0}: stored {'/'.join(mask_fates(stored))}, but here it is clearly "
+                               f"{mask_fates(clear)[0]} (one class with the bands widened {CLEAR_BAND_FACTOR:g} times)")
         holds, first = evidence_verdict(labels)
         witness = None
         if first is not None:                 # the run decided diverged in the certificate diverges here too

@@ -74,7 +74,7 @@ from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
-           "CHECK_TOLERANCE_FACTOR", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
+           "CHECK_TOLERANCE_FACTOR", "CLEAR_BAND_FACTOR", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
            "evidence_verdict", "fate_mask", "mask_fates", "mask_label", "run_fates", "simulation_evidence"]
 
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
@@ -401,6 +401,10 @@ def evidence_initial_conditions(box: Box, n: int, *, x0=None, seed: int = 0) -> 
 
 #: Factor on the integrator's tolerances of the check integration of every evidence run (:func:`run_fates`).
 CHECK_TOLERANCE_FACTOR = 10.0
+#: Factor on the undecided bands of :func:`run_fates` under which a run still has one class: such a run is decided
+#: beyond what another machine's integrator may change (``SimulationEvidence.clear_fates``), so a certificate
+#: must store it with that class (``verify`` refuses it stored as sensitive).
+CLEAR_BAND_FACTOR = 10.0
 #: Label of an evidence run whose class the two integrations do not decide (:func:`run_fates`).
 SENSITIVE = "sensitive"
 #: Labels of evidence runs: a class of :data:`OUTCOMES` when decided, else :data:`SENSITIVE`.
@@ -424,7 +428,7 @@ def mask_label(mask: int) -> str:
 
 
 def run_fates(primary: SimulationResult, check: SimulationResult, criteria: BasinCriteria = BasinCriteria(),
-              target=None) -> int:
+              target=None, band_factor: float = 1.0) -> int:
     """The classes one run may have, from two integrations of it (a bit mask of :func:`fate_mask`).
 
     ``primary`` at the simulator's tolerances, ``check`` at :data:`CHECK_TOLERANCE_FACTOR` times them.  The
@@ -433,7 +437,8 @@ def run_fates(primary: SimulationResult, check: SimulationResult, criteria: Basi
     ``escape_tol``): band = 10·|tail_primary − tail_check| (the integrations' disagreement estimates their
     error) + 1e-9·threshold.  Otherwise the run may have every class either integration or band allows
     (:data:`SENSITIVE`: its fate depends on the step sequence or sits on a threshold).  A run that ran out of
-    wall-clock time decides nothing: every class.
+    wall-clock time decides nothing: every class.  ``band_factor`` widens both bands (:data:`CLEAR_BAND_FACTOR`:
+    a run decided under it is decided clearly).
     """
     if "timeout" in (primary.status, check.status):
         return fate_mask(OUTCOMES)
@@ -442,7 +447,7 @@ def run_fates(primary: SimulationResult, check: SimulationResult, criteria: Basi
     spread = abs(tails[0] - tails[1]) if all(np.isfinite(tails)) else 0.0
     for threshold, below, above in ((criteria.converged_tol, "converged", "bounded"),
                                     (criteria.escape_tol, "bounded", "diverged")):
-        band = 10.0 * spread + 1e-9 * threshold
+        band = band_factor * (10.0 * spread + 1e-9 * threshold)
         if any(np.isfinite(t) and exceeds(t, threshold, band) is None for t in tails):
             fates |= {below, above}
     return fate_mask(fates)
@@ -469,6 +474,9 @@ class SimulationEvidence(Verdict):
     initial_conditions : ndarray (M, n)
     fates : tuple of int
         Per run, the bit mask of the classes it may have (:func:`fate_mask`, :func:`run_fates`).
+    clear_fates : tuple of int
+        The same with the bands widened by :data:`CLEAR_BAND_FACTOR`: a run with one class here is *clearly*
+        decided (``verify`` requires a certificate to store it so, whatever the author's machine found).
     outcomes : tuple of str
         Per run, its label (:data:`EVIDENCE_LABELS`).
     t_stop : ndarray (M,)
@@ -490,6 +498,7 @@ class SimulationEvidence(Verdict):
     state_names: tuple
     initial_conditions: np.ndarray
     fates: tuple
+    clear_fates: tuple
     outcomes: tuple
     t_stop: np.ndarray
     counts: dict
@@ -552,13 +561,14 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
     ics = evidence_initial_conditions(box, n, x0=x0, seed=seed)
     checker = Simulator(closed_loop=simulator.closed_loop, stepper=simulator.stepper, options=replace(
         simulator.options, rtol=CHECK_TOLERANCE_FACTOR * simulator.rtol, atol=CHECK_TOLERANCE_FACTOR * simulator.atol))
-    fates, t_stop = [], []
+    fates, clear_fates, t_stop = [], [], []
     for i, row in enumerate(ics):
         if progress:
             progress(i + 1, len(ics))
-        primary = simulator.run(row, law, t_final)
-        fates.append(run_fates(primary, checker.run(row, law, t_final), criteria, target))
-        t_stop.append(primary.t_stop)
+        runs = simulator.run(row, law, t_final), checker.run(row, law, t_final)
+        fates.append(run_fates(*runs, criteria, target))
+        clear_fates.append(run_fates(*runs, criteria, target, band_factor=CLEAR_BAND_FACTOR))
+        t_stop.append(runs[0].t_stop)
     labels = tuple(mask_label(m) for m in fates)
     counts = {label: labels.count(label) for label in EVIDENCE_LABELS}
     holds, first = evidence_verdict(labels)
@@ -567,7 +577,8 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
     reason = evidence_reason(counts, len(ics), law, t_final,
                              None if witness is None else dict(witness["x0"], t_stop=witness["t_stop"]))
     return SimulationEvidence(law=law, t_final=float(t_final), state_names=tuple(names), initial_conditions=ics,
-                              fates=tuple(fates), outcomes=labels, t_stop=np.array(t_stop), counts=counts,
+                              fates=tuple(fates), clear_fates=tuple(clear_fates), outcomes=labels,
+                              t_stop=np.array(t_stop), counts=counts,
                               region=box.to_dict(), criteria=criteria,
                               target=None if target is None else np.asarray(target, float),
                               Td=float(simulator.closed_loop.Td), holds=holds, reason=reason, witness=witness)
