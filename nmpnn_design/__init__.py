@@ -33,7 +33,7 @@ from .core.version import __version__
 #: Public name -> the module that defines it.
 _API = {
     # specs and examples
-    "load_spec": "model.spec", "DesignSpec": "model.spec", "LAWS": "model.spec", "FEEDTHROUGH_MODES": "model.spec",
+    "load_spec": "model.spec", "spec_with": "model.spec", "DesignSpec": "model.spec", "LAWS": "model.spec", "FEEDTHROUGH_MODES": "model.spec",
     "load_example": "model.examples", "EXAMPLES": "model.examples",
     # the plant and its sets
     "NormalFormPlant": "model.plant", "NormalFormSymbols": "model.plant", "Box": "core.sets",

@@ -397,7 +397,7 @@ class Design:
         """
         from .closed_loop.plots import reproduce_fig2
 
-        return reproduce_fig2(self.spec, t_final=t_final, x0=x0, simulator=self.simulator(mode, options),
+        return reproduce_fig2(self.spec, self.simulator(mode, options), t_final=t_final, x0=x0,
                               path=path, k_c_value=self.internal.k_c, k_c_source=self.internal.kc_choice.source,
                               ax=ax, fig=fig)
 

@@ -31,7 +31,7 @@ import pytest
 from helpers import variant
 
 import nmpnn_design as nd
-from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator, simulate, simulate_reference
+from nmpnn_design.closed_loop.simulate import SimulationOptions, simulate_reference
 from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
 from nmpnn_design.section3.reference import design_internal
 
@@ -196,7 +196,7 @@ def test_certificate_verifies(r):
 @pytest.mark.slow
 @pytest.mark.parametrize("r", R_VALUES)
 def test_short_simulation_runs(r):
-    res = simulate(spec(r), law="L", t_final=1.0)
+    res = nd.Design(spec(r)).simulate("L", t_final=1.0)
     assert res.status in ("ok", "diverged"), res.reason
     assert res.x.shape[1] == r + 1
 
@@ -205,7 +205,7 @@ def test_short_simulation_runs(r):
 @pytest.mark.parametrize("r", R_VALUES)
 def test_linear_plant_matches_scipy_reference(r):
     sp = spec(r, linear=True)
-    sim = Simulator.from_spec(sp, mode="delayed", options=SimulationOptions(rtol=1e-10, atol=1e-12))
+    sim = nd.Design(sp).simulator("delayed", SimulationOptions(rtol=1e-10, atol=1e-12))
     res = sim.run(sp.simulation.x0, "L", 1.0)
     assert res.status == "ok", res.reason
     x0 = [sp.simulation.x0[name] for name in sp.plant.state_names]

@@ -40,10 +40,10 @@ from nmpnn_design.closed_loop.simulate import (
     SimulationResult,
     Simulator,
     simulate_reference,
-    spec_with,
 )
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
+from nmpnn_design.model.spec import spec_with
 
 
 def closed_form(x0, law, t_final, mode, Td, n1=3, r=2, gains=LinearGains()):
@@ -346,7 +346,7 @@ def paper_auto():
     uses by default (design_internal(spec, certify=False)), designed once for the module
     rather than once per controller.  Section 3 does not read [nn], so it is also the
     reference of every spec_with(spec, Td=...)."""
-    from nmpnn_design.closed_loop.simulate import spec_with
+    from nmpnn_design.model.spec import spec_with
     from nmpnn_design.section3.reference import design_internal
 
     spec = spec_with(example_spec("paper"), k_c="auto")
@@ -380,8 +380,8 @@ def test_paper_implicit_and_delayed_agree_for_small_td(paper_auto):
     """Law L+ad, whose algebraic loop is a strong contraction (|∂u/∂u_now| ≈ 2e-4).
     (With u_R the factor grows with φ and the implicit loop loses contraction: see
     test_paper_implicit_robust_law_reports_loss_of_contraction.)"""
-    from nmpnn_design.closed_loop.simulate import spec_with
     from nmpnn_design.controller.build import build_controller
+    from nmpnn_design.model.spec import spec_with
 
     spec, reference = paper_auto
     x0 = [spec.simulation.x0[n] for n in spec.plant.state_names]
@@ -413,10 +413,10 @@ def test_paper_implicit_robust_law_reports_loss_of_contraction(paper_auto):
 def test_paper_printed_gains_diverge_with_partial_trajectory():
     """The printed k_c = −4 makes y_d(η) ≈ +2.9η, so η̇ ≈ 3.7η: every law diverges
     (erratum 2).  Law L: a partial trajectory, status "diverged", a time, quickly."""
-    from nmpnn_design.closed_loop.simulate import spec_with
+    from nmpnn_design.model.spec import spec_with
 
     spec = spec_with(example_spec("paper"), k_c=-4.0)
-    sim = Simulator.from_spec(spec, options=SimulationOptions(wall_time=30))
+    sim = nd.Design(spec).simulator(options=SimulationOptions(wall_time=30))
     res = sim.run(spec.simulation.x0, "L", 20.0)
     assert res.status == "diverged" and "exceeds the bound" in res.reason
     assert 0.5 < res.t_stop < 5.0 and len(res.t) == int(round(res.t_stop / 0.01)) + 1
@@ -448,7 +448,7 @@ def test_reproduce_fig2_on_the_paper(paper, tmp_path):
     from nmpnn_design.closed_loop.plots import reproduce_fig2
 
     spec, ctrl = paper
-    out = reproduce_fig2(spec, t_final=3.0, controller=ctrl, path=tmp_path / "fig2.png")
+    out = reproduce_fig2(spec, Simulator(spec.plant, ctrl), t_final=3.0, path=tmp_path / "fig2.png")
     assert set(out.results) == {"L", "L+ad", "L+ad-R"}
     assert all(r.status == "ok" for r in out.results.values())
     assert out.verdicts["L+ad-R"] in ("converged", "bounded")
@@ -488,13 +488,17 @@ def test_tap_shift_and_history_by_hand(plant):
     assert np.array_equal(cl.initial_controller_state(0.7), [0.0])  # no initial_state_function
 
 
-def test_simulate_convenience_uses_spec_defaults(paper):
-    from nmpnn_design.closed_loop.simulate import simulate
+def test_simulate_laws_runs_each_law_from_one_state_with_the_given_simulator(paper):
+    from nmpnn_design.closed_loop.simulate import simulate_laws
 
     spec, ctrl = paper
-    res = simulate(spec, law="L", t_final=0.5, controller=ctrl)
-    assert res.status == "ok" and res.law == "L" and res.t_final == pytest.approx(0.5)
-    assert res.x[0].tolist() == [spec.simulation.x0[n] for n in spec.plant.state_names]
+    sim = Simulator(spec.plant, ctrl)
+    runs = simulate_laws(sim, "all", x0=spec.simulation.x0, t_final=0.5)
+    assert tuple(runs) == ("L", "L+ad", "L+ad-R") and all(r.status == "ok" for r in runs.values())
+    assert runs["L"].x[0].tolist() == [spec.simulation.x0[n] for n in spec.plant.state_names]
+    np.testing.assert_array_equal(runs["L"].x, sim.run(spec.simulation.x0, "L", 0.5).x)
+    with pytest.raises(InputError, match="law"):
+        simulate_laws(sim, "L+R", x0=spec.simulation.x0, t_final=0.5)
 
 
 @pytest.mark.slow

@@ -110,13 +110,21 @@ def test_hidden_disturbance_is_the_true_second_derivative_of_yd(option):
 
 
 # ------------------------------------------------------------------------------ designs
-def test_paper_design_cannot_use_theorem3():
+def test_paper_design_cannot_use_theorem3(paper_design):
     """k_c = −4 as printed leaves the η origin unstable and D_L(0) = 0 rules out SPR: no constants."""
-    r = check_small_gain(example_spec("paper"))
+    d = paper_design
+    r = check_small_gain(d.spec, internal=d.internal, kyp=d.kyp, error_dynamics=d.error_dynamics)
+    assert r.to_dict() == d.small_gain.to_dict()
     assert r.holds is False and r.k11 is None and r.k21 is None
     assert "ISPS" in r.reason and "KYP" in r.reason
     assert r.sources["kyp"]["holds"] is False
     json.dumps(r.to_dict())
+
+
+def test_small_gain_computes_no_design_of_its_own():
+    """Issue 22 item 4: the designs are the caller's (the Design session's), never re-run inside."""
+    with pytest.raises(TypeError, match="internal"):
+        check_small_gain(example_spec("paper"))
 
 
 def test_spr_design_with_admissible_kc_satisfies_56_with_the_papers_constants():

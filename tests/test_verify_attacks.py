@@ -207,7 +207,7 @@ def test_every_number_replaced_by_an_extreme_value_is_wrong_not_an_internal_erro
 def test_a_p1_that_is_not_the_specs_design_is_rejected():
     """Second review: a certificate computed with another Q1 (so another P1, κ and y_d) passed for
     the spec without Q1; (7) is now re-solved and P1 compared."""
-    from nmpnn_design.closed_loop.simulate import spec_with
+    from nmpnn_design.model.spec import spec_with
 
     spec = spec_with(nd.load_example("paper_repaired"), k_c=-4.0)
     raw = copy.deepcopy(spec.raw)

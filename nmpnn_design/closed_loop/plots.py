@@ -36,7 +36,7 @@ from ..core.jsonable import to_jsonable
 from ..core.verdict import Brief
 from ..model.spec import LAWS
 from .basins import classify
-from .simulate import SimulationOptions, SimulationResult, Simulator, simulate_laws, spec_with
+from .simulate import SimulationResult, Simulator, simulate_laws
 
 __all__ = ["LAW_STYLES", "OUTCOME_COLORS", "Plot", "plot_fig2", "plot_run", "plot_basins",
            "Fig2Reproduction", "reproduce_fig2"]
@@ -378,26 +378,24 @@ class Fig2Reproduction(Brief):
                             "runs": {law: r.to_dict() for law, r in self.results.items()}})
 
 
-def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
-                   mode: Optional[str] = None, laws=LAWS, options: Optional[SimulationOptions] = None,
-                   controller=None, simulator: Optional[Simulator] = None, path=None,
+def reproduce_fig2(spec, simulator: Simulator, *, t_final: Optional[float] = None, x0=None, laws=LAWS, path=None,
                    k_c_value: Optional[float] = None, k_c_source: Optional[str] = None, ax=None,
                    fig=None) -> Fig2Reproduction:
     """Run the laws of Fig. 2 from one initial state and draw the figure.
 
+    Runs the given simulator and designs nothing (``Design.fig2`` passes its own; another k_c is another
+    design: ``Design(spec_with(spec, k_c=...)).fig2()``, :func:`~nmpnn_design.model.spec.spec_with`).
+
     Parameters
     ----------
     spec : DesignSpec
+    simulator : Simulator
+        The simulator of this spec's closed loop (:meth:`Design.simulator <nmpnn_design.design.Design.simulator>`).
     t_final, x0 : optional
         Default ``spec.simulation`` (the paper gives neither; docs/simulation.md); x0 a dict by state name or a
         vector, as :meth:`~nmpnn_design.closed_loop.simulate.Simulator.run`.
-    k_c : float or "auto", optional
-        Override ``internal.k_c`` (the printed k_c = −4 destabilises the η-subsystem,
-        erratum 2; ``"auto"`` is the corrected design).
-    mode : "delayed" or "implicit", optional
-    simulator : Simulator, optional
-        An existing simulator of this spec's closed loop (e.g. :meth:`Design.simulator`); then
-        ``k_c``, ``mode``, ``options`` and ``controller`` must not be given.
+    laws : sequence of str
+        The laws drawn (default all three of :data:`~nmpnn_design.model.spec.LAWS`).
     path : str or Path, optional
         Save the figure there.
     k_c_value : float, optional
@@ -410,15 +408,13 @@ def reproduce_fig2(spec, *, t_final: Optional[float] = None, x0=None, k_c=None,
         Where to draw (:func:`plot_fig2`: 4 Axes, or a Figure / SubFigure).
     """
 
-    if simulator is not None and (k_c, mode, options, controller) != (None, None, None, None):
-        raise InputError("give either simulator or k_c/mode/options/controller, not both", "simulator")
-    if k_c is not None:
-        spec = spec_with(spec, k_c=k_c)
-    sim = simulator or Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
+    if not isinstance(simulator, Simulator):
+        raise InputError(f"must be a Simulator (e.g. Design.simulator()), got {type(simulator).__name__}", "simulator")
+    sim = simulator
     x0 = dict(spec.simulation.x0) if x0 is None else dict(zip(sim.closed_loop.state_names,
                                                                map(float, sim.closed_loop.plant_state(x0))))
     t_final = spec.simulation.t_final if t_final is None else float(t_final)
-    results = simulate_laws(spec, laws, t_final=t_final, x0=x0, simulator=sim)
+    results = simulate_laws(sim, laws, t_final=t_final, x0=x0)
     verdicts = {law: classify(r) for law, r in results.items()}
     k_c = k_c_value if spec.internal.k_c == "auto" else spec.internal.k_c
     ends = [r.t_stop for r in results.values()]

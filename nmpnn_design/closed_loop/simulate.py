@@ -73,7 +73,7 @@ from ..model.spec import FEEDTHROUGH_MODES, LAWS
 from .stepper import PAIRS, STATUS, compiled_stepper
 
 __all__ = ["STATUSES", "INTEGRATORS", "DEFAULT_TOLERANCES", "FALLBACK_STEPS", "SimulationOptions", "ClosedLoop", "SimulationResult", "Simulator",
-           "simulate", "simulate_laws", "simulate_reference", "spec_with"]
+           "simulate_laws", "simulate_reference"]
 
 #: Values of :attr:`SimulationResult.status`.
 STATUSES = ("ok", "diverged", "solver_error", "timeout")
@@ -576,17 +576,6 @@ class Simulator:
         self._chunk(options.chunk)  # the fast-path Function, built now rather than at the first run
         #: Seconds spent building the integrator, the step and the chunk Functions.
         self.construction_time = time.perf_counter() - t0
-
-    @classmethod
-    def from_spec(cls, spec, *, mode: Optional[str] = None, controller=None,
-                  options: Optional[SimulationOptions] = None, **controller_kwargs) -> "Simulator":
-        """Simulator of ``spec.plant`` with ``build_controller(spec, mode=mode, ...)``
-        (or the given ``controller``)."""
-        if controller is None:
-            from ..controller.build import build_controller
-
-            controller = build_controller(spec, mode=mode, **controller_kwargs)
-        return cls(spec.plant, controller, options)
 
     def __reduce__(self):
         return (_rebuild_simulator, (self.closed_loop, self.options, self._stepper))
@@ -1211,19 +1200,18 @@ def _solver_message(exc: Exception) -> str:
 # ---------------------------------------------------------------------------------------
 # convenience
 # ---------------------------------------------------------------------------------------
-def simulate(spec, *, law="L+ad-R", t_final: Optional[float] = None, x0=None,
-             mode: Optional[str] = None, options: Optional[SimulationOptions] = None,
-             controller=None) -> SimulationResult:
-    """One run of the closed loop of a spec (x0 and t_final default to ``spec.simulation``)."""
-    sim = Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
-    return sim.run(spec.simulation.x0 if x0 is None else x0, law,
-                   spec.simulation.t_final if t_final is None else t_final)
+def simulate_laws(simulator: "Simulator", laws: Union[str, Sequence[str]] = "all", *, x0, t_final: float) -> dict:
+    """Run several laws from the same initial state with one Simulator; ``{law: result}``.
 
-
-def simulate_laws(spec, laws: Union[str, Sequence[str]] = "all", *, t_final: Optional[float] = None,
-                  x0=None, mode: Optional[str] = None, options: Optional[SimulationOptions] = None,
-                  controller=None, simulator: Optional[Simulator] = None) -> dict:
-    """Run several laws from the same initial state with one Simulator; ``{law: result}``."""
+    Parameters
+    ----------
+    simulator : Simulator
+        The closed loop's simulator (e.g. :meth:`Design.simulator <nmpnn_design.design.Design.simulator>`).
+    laws : str or sequence of str
+        Laws of :data:`~nmpnn_design.model.spec.LAWS`, one of them, or ``"all"``.
+    x0, t_final
+        As :meth:`Simulator.run`.
+    """
     if laws == "all":
         laws = LAWS
     elif isinstance(laws, str):
@@ -1231,10 +1219,7 @@ def simulate_laws(spec, laws: Union[str, Sequence[str]] = "all", *, t_final: Opt
     for law in laws:
         if law not in LAWS:
             raise InputError(f"unknown law {law!r}; choose from {LAWS} or 'all'", "law")
-    sim = simulator or Simulator.from_spec(spec, mode=mode, controller=controller, options=options)
-    x0 = spec.simulation.x0 if x0 is None else x0
-    t_final = spec.simulation.t_final if t_final is None else t_final
-    return {law: sim.run(x0, law, t_final) for law in laws}
+    return {law: simulator.run(x0, law, t_final) for law in laws}
 
 
 # ---------------------------------------------------------------------------------------
@@ -1295,22 +1280,3 @@ def simulate_reference(closed_loop: ClosedLoop, x0, law, t_final: float, *, rtol
     xs.append(X[:nx].copy())
     us.append(controller_at(X, taps)[1])
     return {"t": np.array(ts), "x": np.array(xs), "u": np.array(us), "xc_final": X[nx:].copy()}
-
-
-# ---------------------------------------------------------------------------------------
-# spec variants (the paper's printed gains vs corrected ones, Td studies)
-# ---------------------------------------------------------------------------------------
-def spec_with(spec, *, k_c=None, Td=None, feedthrough=None):
-    """A copy of ``spec`` with ``internal.k_c``, ``nn.Td`` or ``nn.feedthrough`` replaced
-    (re-parsed from ``spec.raw``, so every check of :func:`~nmpnn_design.model.spec.load_spec`
-    applies).  ``k_c="auto"`` selects the corrected design of eq. (13) (erratum 2)."""
-    from ..model.spec import load_spec
-
-    raw = {key: (dict(value) if isinstance(value, dict) else value) for key, value in spec.raw.items()}
-    if k_c is not None:
-        raw.setdefault("internal", {})["k_c"] = k_c if isinstance(k_c, str) else float(k_c)
-    if Td is not None:
-        raw.setdefault("nn", {})["Td"] = float(Td)
-    if feedthrough is not None:
-        raw.setdefault("nn", {})["feedthrough"] = str(feedthrough)
-    return load_spec(raw)

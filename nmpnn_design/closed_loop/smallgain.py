@@ -260,30 +260,24 @@ def hidden_disturbance(spec, reference: ca.Function, *, n_random: int = 20000, s
     return float(np.max(vals)), gain
 
 
-def check_small_gain(spec, *, internal=None, kyp=None, error_dynamics=None,
-                     proof_boxes: Optional[int] = None) -> SmallGainResult:
-    """Theorem 3 for a design spec: constants from the certificates, verdict, caveats.
+def check_small_gain(spec, *, internal, kyp, error_dynamics) -> SmallGainResult:
+    """Theorem 3 for a design: constants from its certificates, verdict, caveats.
+
+    Takes what a design computed and computes no design itself (``Design.small_gain`` calls it with the
+    session's results).
 
     Parameters
     ----------
     spec : DesignSpec
-    internal : InternalDesign, optional
-        ``design_internal(spec)`` (with its ISPS certificate) when omitted.
-    kyp : KYPResult, optional
-        ``kyp_certificate(Ḡ)`` when omitted.
-    error_dynamics : ErrorDynamics, optional
-        ``error_dynamics_from_spec(spec)`` (G_inf, Ḡ) when omitted.
-    proof_boxes : int, optional
-        Budget of each of the internal design's proofs, in box evaluations
-        (:func:`~nmpnn_design.section3.reference.design_internal`).
+    internal : InternalDesign
+        The Section 3 design with its ISPS certificate (``Design.internal``,
+        :func:`~nmpnn_design.section3.reference.design_internal`).
+    kyp : KYPResult
+        The KYP certificate of Ḡ (``Design.kyp``, :func:`~nmpnn_design.error_dynamics.spr.kyp_certificate`).
+    error_dynamics : ErrorDynamics
+        G_inf and Ḡ (``Design.error_dynamics``, :func:`~nmpnn_design.error_dynamics.linear.error_dynamics_from_spec`).
     """
-    from ..error_dynamics.linear import error_dynamics_from_spec
-    from ..error_dynamics.spr import kyp_certificate
-    from ..section3.reference import design_internal
-
-    internal = design_internal(spec, proof_boxes=proof_boxes) if internal is None else internal
-    ed = error_dynamics_from_spec(spec) if error_dynamics is None else error_dynamics
-    kyp = kyp_certificate(ed.Gbar) if kyp is None else kyp
+    ed = error_dynamics
     isps = internal.isps
     sources = {"isps": None if isps is None else {"holds": isps.holds, "method": isps.method,
                                                     "reason": isps.reason},

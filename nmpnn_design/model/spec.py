@@ -61,7 +61,7 @@ from .validity import ModelValidity, require_model_validity
 
 __all__ = ["LAWS", "FEEDTHROUGH_MODES", "YD_DERIVATIVE_MODES", "ACTIVATIONS", "OperatingSets",
            "ModelSpec", "InternalSpec", "ErrorDynamicsSpec", "NNSpec", "SimulationSpec",
-           "DesignSpec", "load_spec"]
+           "DesignSpec", "load_spec", "spec_with"]
 
 LAWS = ("L", "L+ad", "L+ad-R")
 FEEDTHROUGH_MODES = ("delayed", "implicit")
@@ -254,6 +254,28 @@ def load_spec(source: Union[str, Path, Mapping]) -> DesignSpec:
     else:
         raise SpecError(f"expected a path, a TOML string or a dict, got {type(source).__name__}", "spec")
     return _build(raw, path)
+
+
+def spec_with(spec: DesignSpec, *, k_c=None, Td=None, feedthrough=None) -> DesignSpec:
+    """A copy of ``spec`` with ``internal.k_c``, ``nn.Td`` or ``nn.feedthrough`` replaced (re-parsed from
+    ``spec.raw``, so every check of :func:`load_spec` applies): the paper's printed gains against corrected ones,
+    Td studies.  ``k_c="auto"`` selects the corrected design of eq. (13) (erratum 2).
+
+    Parameters
+    ----------
+    spec : DesignSpec
+    k_c : float or "auto", optional
+    Td : float, optional
+    feedthrough : {"delayed", "implicit"}, optional
+    """
+    raw = {key: (dict(value) if isinstance(value, dict) else value) for key, value in spec.raw.items()}
+    if k_c is not None:
+        raw.setdefault("internal", {})["k_c"] = k_c if isinstance(k_c, str) else float(k_c)
+    if Td is not None:
+        raw.setdefault("nn", {})["Td"] = float(Td)
+    if feedthrough is not None:
+        raw.setdefault("nn", {})["feedthrough"] = str(feedthrough)
+    return load_spec(raw)
 
 
 def _read_text(source) -> tuple:

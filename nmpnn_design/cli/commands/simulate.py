@@ -84,11 +84,12 @@ def _parse_x0(text: str) -> dict:
 def run(args) -> int:
     from ...closed_loop.basins import classify
     from ...closed_loop.plots import plot_fig2, plot_run
-    from ...closed_loop.simulate import SimulationOptions, spec_with
+    from ...closed_loop.simulate import SimulationOptions
     from ...controller.limits import check_size
     from ...core import format as _format
     from ...design import Design
     from ...model.examples import resolve_spec
+    from ...model.spec import spec_with
 
     spec = resolve_spec(args.spec)
     if args.k_c is not None:
