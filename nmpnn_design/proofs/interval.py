@@ -832,6 +832,197 @@ def _confirm_witness(prog: IntervalProgram, margin: _Margin, x: np.ndarray):
     return None
 
 
+def _check_prove_args(prog: IntervalProgram, box, relation, bound, max_boxes, max_seconds, min_width,
+                      split_axes) -> tuple:
+    """Validate the arguments of :func:`prove`.
+
+    Returns
+    -------
+    bound : float
+    min_width : float
+        The relative minimum width (default ``2**-40``).
+    split_idx : ndarray of int
+        Indices of the axes that may be bisected.
+    """
+    if not isinstance(box, Box):
+        raise InputError(f"box must be a nmpnn_design.core.sets.Box, got {type(box).__name__}", "box")
+    if prog.n_out != 1:
+        raise InputError(f"prove needs a scalar-output Function, got {prog.n_out} outputs", "f")
+    if box.dim != prog.dim:
+        raise InputError(f"box has {box.dim} axes {box.names} but f has {prog.dim} inputs "
+                         f"{prog.input_names}", "box")
+    if relation not in RELATIONS:
+        raise InputError(f"relation must be one of {RELATIONS}, got {relation!r}", "relation")
+    try:
+        bound = float(bound)
+    except (TypeError, ValueError):
+        raise InputError(f"bound must be a number, got {bound!r}", "bound") from None
+    if not math.isfinite(bound):
+        raise InputError(f"bound must be finite, got {bound}", "bound")
+    if int(max_boxes) < 1:
+        raise InputError(f"max_boxes must be >= 1, got {max_boxes}", "max_boxes")
+    if max_seconds is not None and not float(max_seconds) > 0:
+        raise InputError(f"max_seconds must be > 0, got {max_seconds}", "max_seconds")
+    min_width = 2.0 ** -40 if min_width is None else float(min_width)
+    if not 0.0 <= min_width < 1.0:
+        raise InputError(f"min_width must be in [0, 1), got {min_width}", "min_width")
+    split_idx = np.array(prog.used_inputs if split_axes is None else
+                         [box.index(a) for a in split_axes], dtype=int)
+    return bound, min_width, split_idx
+
+
+class _BranchAndBound:
+    """State of one :func:`prove` search: the queue of boxes, the findings and the bisection tree.
+
+    The bisection tree (recorded for the CoverProof): every queued box has a node id
+    (the root is 0, children get consecutive ids when created); per batch, the split
+    nodes with their axes and the proved leaves with their margin lower bounds.
+    """
+
+    def __init__(self, prog: IntervalProgram, box: Box, margin: _Margin, split_idx: np.ndarray,
+                 min_width: float):
+        self.prog, self.box, self.margin, self.min_width = prog, box, margin, min_width
+        widths0 = box.widths.copy()
+        self.scale = np.where(widths0 > 0, widths0, _INF)   # zero-width axes are never split
+        self.mask_axes = np.zeros(box.dim, dtype=bool)
+        self.mask_axes[split_idx] = True
+        self.proved, self.refuted, self.final = [], [], []
+        self.min_margin = _INF
+        self.n_boxes = 0
+        self.witness_x, self.witness_value = None, None
+        self.domain_points = 0
+        self.q_lo, self.q_hi = box.lower[None, :].copy(), box.upper[None, :].copy()
+        self.q_id = np.zeros(1, dtype=np.int64)
+        self.n_nodes = 1
+        self.split_log, self.leaf_log = [], []
+
+    def search(self, points: np.ndarray):
+        """Rigorous point enclosures at ``points``; confirm the most violating few."""
+        if self.witness_x is not None or len(points) == 0:
+            return
+        lo, hi, dom = self.prog.evaluate(points, points)
+        self.domain_points += int(dom[:, 0].sum())
+        m_lo, m_hi = self.margin.bounds(lo[:, 0], hi[:, 0])
+        with np.errstate(all="ignore"):
+            approx = 0.5 * (m_lo + m_hi)
+        cand = np.flatnonzero((approx <= 0.0) & ~dom[:, 0])
+        for i in cand[np.argsort(approx[cand])][:4]:
+            value = _confirm_witness(self.prog, self.margin, points[i])
+            if value is not None:
+                self.witness_x, self.witness_value = points[i].copy(), value
+                return
+
+    def probe(self, seed: int):
+        """Search counterexamples at the corners (up to 12 axes), the centre and 64 random points of the box."""
+        rng = np.random.default_rng(seed)
+        probes = [self.box.center[None, :], self.box.sample(64, rng)]
+        if self.box.dim <= 12:
+            probes.insert(0, self.box.corners())
+        self.search(np.concatenate(probes))
+
+    def run(self, max_boxes, max_seconds, batch_size: int, exhaustive: bool, start: float) -> str:
+        """Process the queue batch by batch until it is empty or a budget or a counterexample stops it.
+
+        Returns the reason of the stop, ``""`` when the queue ran empty.
+        """
+        while len(self.q_lo):
+            if self.witness_x is not None and not exhaustive:
+                return "counterexample found"
+            if self.n_boxes >= max_boxes:
+                return f"box budget max_boxes={max_boxes} exhausted"
+            if max_seconds is not None and time.perf_counter() - start > max_seconds:
+                return f"time budget max_seconds={max_seconds} exhausted"
+            self._step(min(len(self.q_lo), batch_size, max_boxes - self.n_boxes))
+        return ""
+
+    def _step(self, take: int):
+        """Evaluate the first ``take`` queued boxes: record the proved and refuted ones, bisect the others."""
+        b_lo, b_hi, b_id = self.q_lo[:take], self.q_hi[:take], self.q_id[:take]
+        self.q_lo, self.q_hi, self.q_id = self.q_lo[take:], self.q_hi[take:], self.q_id[take:]
+        self.n_boxes += take
+        lo, hi, _ = self.prog.evaluate(b_lo, b_hi)
+        m_lo, m_hi = self.margin.bounds(lo[:, 0], hi[:, 0])
+        ok = self.margin.holds(m_lo)
+        bad = self.margin.violated(m_hi) & ~ok
+        if ok.any():
+            self.proved.append(np.stack([b_lo[ok], b_hi[ok]], axis=1))
+            self.min_margin = min(self.min_margin, float(m_lo[ok].min()))
+            self.leaf_log.append((b_id[ok], m_lo[ok]))
+        if bad.any():
+            self.refuted.append(np.stack([b_lo[bad], b_hi[bad]], axis=1))
+            if self.witness_x is None:
+                # the enclosure violates the relation on the whole box: any point is a witness
+                self.witness_x = 0.5 * (b_lo[bad][0] + b_hi[bad][0])
+                self.witness_value = _plain_value(self.prog.function, self.witness_x)
+        rest = ~(ok | bad)
+        if rest.any():
+            self._bisect(b_id[rest], b_lo[rest], b_hi[rest])
+
+    def _bisect(self, u_id: np.ndarray, u_lo: np.ndarray, u_hi: np.ndarray):
+        """Search their midpoints, then queue both halves of the undecided boxes along their widest split axis.
+
+        Boxes already at the minimum width on every split axis are set aside as final (undecided).
+        """
+        mid = 0.5 * (u_lo + u_hi)
+        self.search(mid)
+        rel = np.where(self.mask_axes, (u_hi - u_lo) / self.scale, -1.0)
+        axis = np.argmax(rel, axis=1)
+        small = rel[np.arange(len(axis)), axis] <= self.min_width
+        if small.any():
+            self.final.append(np.stack([u_lo[small], u_hi[small]], axis=1))
+        keep = ~small
+        s_lo, s_hi, s_ax, s_mid = u_lo[keep], u_hi[keep], axis[keep], mid[keep]
+        rows = np.arange(len(s_ax))
+        left_hi = s_hi.copy()
+        left_hi[rows, s_ax] = s_mid[rows, s_ax]
+        right_lo = s_lo.copy()
+        right_lo[rows, s_ax] = s_mid[rows, s_ax]
+        self.q_lo = np.concatenate([self.q_lo, s_lo, right_lo])
+        self.q_hi = np.concatenate([self.q_hi, left_hi, s_hi])
+        # children ids: the left ones n_nodes .. n_nodes+k-1, then the right ones
+        self.split_log.append((u_id[keep], s_ax, self.n_nodes))
+        self.q_id = np.concatenate([self.q_id, np.arange(self.n_nodes, self.n_nodes + 2 * len(s_ax))])
+        self.n_nodes += 2 * len(s_ax)
+
+    def result(self, relation: str, bound: float, stop_reason: str, start: float) -> ProofResult:
+        """The verdict, its reason and (when proved) the :class:`CoverProof`, as a :class:`ProofResult`."""
+        box = self.box
+        if len(self.q_lo):
+            self.final.append(np.stack([self.q_lo, self.q_hi], axis=1))
+        empty = np.zeros((0, 2, box.dim))
+        proved_b = np.concatenate(self.proved) if self.proved else empty
+        refuted_b = np.concatenate(self.refuted) if self.refuted else empty
+        undecided_b = np.concatenate(self.final) if self.final else empty
+        n_proved = len(proved_b)
+        statement = f"f {relation} {bound:g} on the box"
+        proof = None
+        if self.witness_x is not None:
+            verdict, holds = "refuted", False
+            reason = (f"{statement} fails at {_fmt_point(box.names, self.witness_x)}: "
+                      f"f = {self.witness_value:.6g} (confirmed by plain float and rigorous evaluation)")
+        elif len(undecided_b) == 0 and len(refuted_b) == 0:
+            verdict, holds = "proved", True
+            reason = (f"{statement} proved on {n_proved} boxes; rigorous margin >= {self.min_margin:.6g}")
+            proof = _cover_proof(box, relation, bound, self.n_nodes, self.split_log, self.leaf_log)
+        else:
+            verdict, holds = "undecided", None
+            why = stop_reason or ("boxes reached the minimum width "
+                                  f"{self.min_width:g} (relative) without a decision")
+            reason = (f"{statement} undecided: {why}; {len(undecided_b)} boxes left undecided, "
+                      f"{n_proved} proved, no counterexample found")
+            if self.domain_points:
+                reason += (f"; f is undefined (outside the domain of some operation) at "
+                           f"{self.domain_points} probed points")
+        return ProofResult(
+            verdict=verdict, holds=holds, relation=relation, bound=bound, names=box.names,
+            n_boxes=self.n_boxes, n_proved_boxes=n_proved,
+            min_margin=None if n_proved == 0 else float(self.min_margin),
+            witness=None if self.witness_x is None else dict(zip(box.names, map(float, self.witness_x))),
+            witness_value=None if self.witness_value is None else float(self.witness_value),
+            proved_boxes=proved_b, refuted_boxes=refuted_b, undecided_boxes=undecided_b,
+            elapsed_seconds=time.perf_counter() - start, reason=reason, proof=proof)
+
+
 def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
           max_boxes: int = PROOF_BOXES, max_seconds: float | None = None, min_width: float | None = None,
           split_axes: Sequence[str] | None = None, exhaustive: bool = False,
@@ -886,162 +1077,13 @@ def prove(f: ca.Function, box: Box, relation: str = ">", bound: float = 0.0, *,
         leaves with their margin lower bounds.  :func:`replay_proof` re-checks it.
     """
     prog = _program(f)
-    if not isinstance(box, Box):
-        raise InputError(f"box must be a nmpnn_design.core.sets.Box, got {type(box).__name__}", "box")
-    if prog.n_out != 1:
-        raise InputError(f"prove needs a scalar-output Function, got {prog.n_out} outputs", "f")
-    if box.dim != prog.dim:
-        raise InputError(f"box has {box.dim} axes {box.names} but f has {prog.dim} inputs "
-                         f"{prog.input_names}", "box")
-    if relation not in RELATIONS:
-        raise InputError(f"relation must be one of {RELATIONS}, got {relation!r}", "relation")
-    try:
-        bound = float(bound)
-    except (TypeError, ValueError):
-        raise InputError(f"bound must be a number, got {bound!r}", "bound") from None
-    if not math.isfinite(bound):
-        raise InputError(f"bound must be finite, got {bound}", "bound")
-    if int(max_boxes) < 1:
-        raise InputError(f"max_boxes must be >= 1, got {max_boxes}", "max_boxes")
-    if max_seconds is not None and not float(max_seconds) > 0:
-        raise InputError(f"max_seconds must be > 0, got {max_seconds}", "max_seconds")
-    min_width = 2.0 ** -40 if min_width is None else float(min_width)
-    if not 0.0 <= min_width < 1.0:
-        raise InputError(f"min_width must be in [0, 1), got {min_width}", "min_width")
-    split_idx = np.array(prog.used_inputs if split_axes is None else
-                         [box.index(a) for a in split_axes], dtype=int)
-
+    bound, min_width, split_idx = _check_prove_args(prog, box, relation, bound, max_boxes, max_seconds,
+                                                    min_width, split_axes)
     start = time.perf_counter()
-    margin = _Margin(relation, bound)
-    widths0 = box.widths.copy()
-    scale = np.where(widths0 > 0, widths0, _INF)   # zero-width axes are never split
-    mask_axes = np.zeros(box.dim, dtype=bool)
-    mask_axes[split_idx] = True
-
-    proved, refuted, final = [], [], []
-    min_margin = _INF
-    n_boxes = 0
-    witness_x, witness_value = None, None
-    domain_points = 0
-    stop_reason = ""
-
-    def search(points: np.ndarray):
-        """Rigorous point enclosures at ``points``; confirm the most violating few."""
-        nonlocal witness_x, witness_value, domain_points
-        if witness_x is not None or len(points) == 0:
-            return
-        lo, hi, dom = prog.evaluate(points, points)
-        domain_points += int(dom[:, 0].sum())
-        m_lo, m_hi = margin.bounds(lo[:, 0], hi[:, 0])
-        with np.errstate(all="ignore"):
-            approx = 0.5 * (m_lo + m_hi)
-        cand = np.flatnonzero((approx <= 0.0) & ~dom[:, 0])
-        for i in cand[np.argsort(approx[cand])][:4]:
-            value = _confirm_witness(prog, margin, points[i])
-            if value is not None:
-                witness_x, witness_value = points[i].copy(), value
-                return
-
-    rng = np.random.default_rng(seed)
-    probes = [box.center[None, :], box.sample(64, rng)]
-    if box.dim <= 12:
-        probes.insert(0, box.corners())
-    search(np.concatenate(probes))
-
-    # The bisection tree (recorded for the CoverProof): every queued box has a node id
-    # (the root is 0, children get consecutive ids when created); per batch, the split
-    # nodes with their axes and the proved leaves with their margin lower bounds.
-    q_lo, q_hi = box.lower[None, :].copy(), box.upper[None, :].copy()
-    q_id = np.zeros(1, dtype=np.int64)
-    n_nodes = 1
-    split_log, leaf_log = [], []
-    while len(q_lo):
-        if witness_x is not None and not exhaustive:
-            stop_reason = "counterexample found"
-            break
-        if n_boxes >= max_boxes:
-            stop_reason = f"box budget max_boxes={max_boxes} exhausted"
-            break
-        if max_seconds is not None and time.perf_counter() - start > max_seconds:
-            stop_reason = f"time budget max_seconds={max_seconds} exhausted"
-            break
-        take = min(len(q_lo), batch_size, max_boxes - n_boxes)
-        b_lo, b_hi, b_id = q_lo[:take], q_hi[:take], q_id[:take]
-        q_lo, q_hi, q_id = q_lo[take:], q_hi[take:], q_id[take:]
-        n_boxes += take
-        lo, hi, _ = prog.evaluate(b_lo, b_hi)
-        m_lo, m_hi = margin.bounds(lo[:, 0], hi[:, 0])
-        ok = margin.holds(m_lo)
-        bad = margin.violated(m_hi) & ~ok
-        if ok.any():
-            proved.append(np.stack([b_lo[ok], b_hi[ok]], axis=1))
-            min_margin = min(min_margin, float(m_lo[ok].min()))
-            leaf_log.append((b_id[ok], m_lo[ok]))
-        if bad.any():
-            refuted.append(np.stack([b_lo[bad], b_hi[bad]], axis=1))
-            if witness_x is None:
-                # the enclosure violates the relation on the whole box: any point is a witness
-                witness_x = 0.5 * (b_lo[bad][0] + b_hi[bad][0])
-                witness_value = _plain_value(prog.function, witness_x)
-        rest = ~(ok | bad)
-        if not rest.any():
-            continue
-        u_lo, u_hi = b_lo[rest], b_hi[rest]
-        mid = 0.5 * (u_lo + u_hi)
-        search(mid)
-        rel = np.where(mask_axes, (u_hi - u_lo) / scale, -1.0)
-        axis = np.argmax(rel, axis=1)
-        small = rel[np.arange(len(axis)), axis] <= min_width
-        if small.any():
-            final.append(np.stack([u_lo[small], u_hi[small]], axis=1))
-        keep = ~small
-        s_lo, s_hi, s_ax, s_mid = u_lo[keep], u_hi[keep], axis[keep], mid[keep]
-        rows = np.arange(len(s_ax))
-        left_hi = s_hi.copy()
-        left_hi[rows, s_ax] = s_mid[rows, s_ax]
-        right_lo = s_lo.copy()
-        right_lo[rows, s_ax] = s_mid[rows, s_ax]
-        q_lo = np.concatenate([q_lo, s_lo, right_lo])
-        q_hi = np.concatenate([q_hi, left_hi, s_hi])
-        # children ids: the left ones n_nodes .. n_nodes+k-1, then the right ones
-        split_log.append((b_id[rest][keep], s_ax, n_nodes))
-        q_id = np.concatenate([q_id, np.arange(n_nodes, n_nodes + 2 * len(s_ax))])
-        n_nodes += 2 * len(s_ax)
-
-    if len(q_lo):
-        final.append(np.stack([q_lo, q_hi], axis=1))
-    empty = np.zeros((0, 2, box.dim))
-    proved_b = np.concatenate(proved) if proved else empty
-    refuted_b = np.concatenate(refuted) if refuted else empty
-    undecided_b = np.concatenate(final) if final else empty
-    n_proved = len(proved_b)
-    statement = f"f {relation} {bound:g} on the box"
-    proof = None
-    if witness_x is not None:
-        verdict, holds = "refuted", False
-        reason = (f"{statement} fails at {_fmt_point(box.names, witness_x)}: "
-                  f"f = {witness_value:.6g} (confirmed by plain float and rigorous evaluation)")
-    elif len(undecided_b) == 0 and len(refuted_b) == 0:
-        verdict, holds = "proved", True
-        reason = (f"{statement} proved on {n_proved} boxes; rigorous margin >= {min_margin:.6g}")
-        proof = _cover_proof(box, relation, bound, n_nodes, split_log, leaf_log)
-    else:
-        verdict, holds = "undecided", None
-        why = stop_reason or ("boxes reached the minimum width "
-                              f"{min_width:g} (relative) without a decision")
-        reason = (f"{statement} undecided: {why}; {len(undecided_b)} boxes left undecided, "
-                  f"{n_proved} proved, no counterexample found")
-        if domain_points:
-            reason += (f"; f is undefined (outside the domain of some operation) at "
-                       f"{domain_points} probed points")
-    return ProofResult(
-        verdict=verdict, holds=holds, relation=relation, bound=bound, names=box.names,
-        n_boxes=n_boxes, n_proved_boxes=n_proved,
-        min_margin=None if n_proved == 0 else float(min_margin),
-        witness=None if witness_x is None else dict(zip(box.names, map(float, witness_x))),
-        witness_value=None if witness_value is None else float(witness_value),
-        proved_boxes=proved_b, refuted_boxes=refuted_b, undecided_boxes=undecided_b,
-        elapsed_seconds=time.perf_counter() - start, reason=reason, proof=proof)
+    bnb = _BranchAndBound(prog, box, _Margin(relation, bound), split_idx, min_width)
+    bnb.probe(seed)
+    stop_reason = bnb.run(max_boxes, max_seconds, batch_size, exhaustive, start)
+    return bnb.result(relation, bound, stop_reason, start)
 
 
 def _fmt_point(names, x) -> str:
