@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 import nmpnn_design as nd
-from nmpnn_design.proofs.interval import CoverProof
+from nmpnn_design.proofs.cover import CoverProof
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -7,9 +7,9 @@ Prints
 * the time to decide (23) on the default box of the built-in specs, and on boxes where
   it holds, so that the prover really has to prove (target < 5 s);
 * for every proof found there, and for a family of proofs with up to ~10⁶ leaves, its
-  stored form (:class:`~nmpnn_design.proofs.interval.CoverProof`):
+  stored form (:class:`~nmpnn_design.proofs.cover.CoverProof`):
   leaves, bytes of ``json.dumps(proof.to_dict())``, prove time and the time of
-  :func:`~nmpnn_design.proofs.interval.replay_proof` (no search: one evaluation per leaf).
+  :func:`~nmpnn_design.proofs.cover.replay_proof` (no search: one evaluation per leaf).
 
 Run: ``python benchmarks/bench_interval.py``.
 """
@@ -25,7 +25,9 @@ import numpy as np
 from nmpnn_design.core.sets import Box
 from nmpnn_design.model.contraction import check_contraction, contraction_functions, spec_contraction_inputs
 from nmpnn_design.model.examples import load_example
-from nmpnn_design.proofs.interval import IntervalProgram, prove, replay_proof
+from nmpnn_design.proofs.cover import replay_proof
+from nmpnn_design.proofs.interval import IntervalProgram
+from nmpnn_design.proofs.prover import prove
 
 
 def _best_of(fn, repeats: int = 5) -> float:

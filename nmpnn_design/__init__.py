@@ -49,7 +49,7 @@ _API = {
     "spr_test": "error_dynamics.spr", "kyp_certificate": "error_dynamics.spr", "synthesize_spr": "error_dynamics.spr",
     "passivity_indices": "error_dynamics.passivity", "plot_passivity": "error_dynamics.passivity",
     "statespace_tf": "error_dynamics.linear", "closed_loop_nlsys": "closed_loop.interop", "nlsys_response": "closed_loop.interop",
-    "check_small_gain": "closed_loop.smallgain", "prove": "proofs.interval", "replay_proof": "proofs.interval",
+    "check_small_gain": "closed_loop.smallgain", "prove": "proofs.prover", "replay_proof": "proofs.cover",
     # controller, simulation, export, plots
     "build_controller": "controller.build", "export_controller": "controller.export",
     "Simulator": "closed_loop.simulate", "SimulationOptions": "closed_loop.simulate",

@@ -94,7 +94,7 @@ class Design:
         bar when this is on (unless told otherwise).
     proof_boxes : int
         Budget of each branch-and-bound search (Assumptions 2 and 3, Section 3), in box evaluations (default
-        :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`).  A count, not seconds: the design decides the same on a
+        :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`).  A count, not seconds: the design decides the same on a
         slow machine, and ``verify`` re-runs a search whose claim is stored as undecided with the default
         budget, so a certificate written with a smaller one may be WRONG where the default decides (the
         toolbox's procedure is the default; a smaller budget is for quick exploration).  Replaying a stored
@@ -129,7 +129,7 @@ class Design:
         from .claims.theorem3 import CLOSED_LOOP_RUNS
         from .controller.limits import check_size
         from .core.validate import positive_integer
-        from .proofs.interval import PROOF_BOXES
+        from .proofs.prover import PROOF_BOXES
 
         #: The size estimate of the design (:func:`~nmpnn_design.controller.limits.check_size`): building the controller and
         #: the closed-loop claims' runs (the evidence runs, each integrated twice, and the local-stability

@@ -857,7 +857,7 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         Seed of the initial population and of the evolution.
     proof_boxes : int, optional
         Budget of each branch-and-bound proof of a candidate, in box evaluations (default
-        :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`).  The tuned design's certificate is always built with the
+        :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`).  The tuned design's certificate is always built with the
         default, the budget ``verify`` re-runs an undecided claim's search with.
     keep_steppers : bool
         Keep the compiled steppers of the candidates in the private cache (default: remove those of candidates that

@@ -24,7 +24,7 @@ from nmpnn_design.claims.certificate import (
 )
 from nmpnn_design.claims.registry import by_key
 from nmpnn_design.core.errors import CertificateError
-from nmpnn_design.proofs.interval import CoverProof
+from nmpnn_design.proofs.cover import CoverProof
 
 
 @pytest.fixture
@@ -392,12 +392,12 @@ def test_unreadable_and_version_1_files_exit_2(certificate, tmp_path, capsys):
 
 def test_verify_replays_and_does_not_search(monkeypatch):
     """verify never calls the branch-and-bound search: it replays the stored proofs."""
-    import nmpnn_design.proofs.interval as interval
+    import nmpnn_design.proofs.prover as prover
 
     cert = built("paper_repaired")
     design("paper_repaired")                         # (designed before the search is forbidden)
 
     def forbidden(*args, **kwargs):
         raise AssertionError("verify searched")
-    monkeypatch.setattr(interval, "prove", forbidden)
+    monkeypatch.setattr(prover, "prove", forbidden)
     assert nd.verify_certificate(cert).passed

@@ -89,7 +89,7 @@ def test_fresh_certificates_of_every_example_verify(example_name):
 def test_a_design_whose_proofs_ran_out_of_budget_is_undecided_and_verify_says_the_default_budget_decides():
     """With one box per branch and bound, Assumptions 2-3 are still proved (one box suffices: ∂b/∂u and ∂b̂/∂u are
     constant), but the sector bound is undecided and Theorems 1 and 3 with it: honest for that budget.  verify re-runs
-    the search with the toolbox's budget (interval.PROOF_BOXES), which proves the sector bound, so the certificate
+    the search with the toolbox's budget (prover.PROOF_BOXES), which proves the sector bound, so the certificate
     is wrong there (documented: Design's proof_boxes is for exploration; a certificate is the default
     procedure's)."""
     d = nd.Design("paper_repaired", proof_boxes=1)

@@ -18,7 +18,9 @@ import pytest
 
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.core.sets import Box
-from nmpnn_design.proofs.interval import PROOF_FORMAT, CoverProof, IntervalProgram, ReplayResult, prove, replay_proof
+from nmpnn_design.proofs.cover import PROOF_FORMAT, CoverProof, ReplayResult, replay_proof
+from nmpnn_design.proofs.interval import IntervalProgram
+from nmpnn_design.proofs.prover import prove
 from nmpnn_design.section3.isps import closed_loop_expressions
 
 X, Y, Z = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("z")

@@ -18,7 +18,9 @@ from hypothesis import strategies as st
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.core.sets import Box
 from nmpnn_design.model.expressions import parse_expression
-from nmpnn_design.proofs.interval import point_enclosure, prove, replay_proof
+from nmpnn_design.proofs.cover import replay_proof
+from nmpnn_design.proofs.interval import point_enclosure
+from nmpnn_design.proofs.prover import prove
 
 X, Y = ca.SX.sym("x"), ca.SX.sym("y")
 

@@ -626,7 +626,7 @@ def test_a_withheld_bound_of_22_is_wrong():
 def test_a_larger_sector_inflation_than_the_designs_is_wrong():
     """A larger ρ also proves (a weaker, true bound), but it moves k, P1 and k_c: the constants must be the design's,
     whose search stops at the first inflation that proves."""
-    from nmpnn_design.proofs.interval import prove
+    from nmpnn_design.proofs.prover import prove
     from nmpnn_design.section3.reference import SECTOR_INFLATIONS, sector_lp, sector_margin_function
 
     cert = built("paper_repaired")

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..model.contraction import check_contraction, contraction_functions, spec_contraction_inputs
 from ..model.plant import check_stabilizability
-from ..proofs.interval import PROOF_BOXES, prove
+from ..proofs.prover import PROOF_BOXES, prove
 from .base import (
     SEARCH_BOXES,
     ClaimDef,

@@ -143,7 +143,7 @@ class Claim(Verdict):
     witness : dict or None
         The counterexample, or the point that decided the claim.
     proofs : dict
-        Name -> stored proof (:meth:`nmpnn_design.proofs.interval.CoverProof.to_dict`) of every
+        Name -> stored proof (:meth:`nmpnn_design.proofs.cover.CoverProof.to_dict`) of every
         branch-and-bound statement the verdict rests on; replayed by ``verify``.
     details : dict
         The full result objects as plain JSON (diagnostics; not re-checked).
@@ -392,10 +392,10 @@ def replay(claim: Claim, name: str, f, box, relation: str, bound: float):
 
     The statement (``f``, ``box``, ``relation``, ``bound``) is rebuilt by the caller from the
     spec and the stored numbers; the file only supplies the cover of boxes.  Returns the
-    :class:`~nmpnn_design.proofs.interval.ReplayResult`; raises :class:`Mismatch` when the proof is
+    :class:`~nmpnn_design.proofs.cover.ReplayResult`; raises :class:`Mismatch` when the proof is
     missing, malformed, about another statement, or does not replay.
     """
-    from ..proofs.interval import CoverProof, replay_proof
+    from ..proofs.cover import CoverProof, replay_proof
 
     stored = claim.proofs.get(name)
     if stored is None:

@@ -24,7 +24,7 @@ detected).  A claim stores what ``verify`` checks and nothing else: no free text
 read and trusted without being checked: ``verify`` states its own, derived from what it recomputed, and
 the conclusion's statement is derived from the verified claims and compared verbatim), no diagnostics
 (the design's own :class:`~nmpnn_design.design.DesignReport` has them and the design's reasons), and its proofs
-in the compressed ``bisection-preorder-v2`` form (:meth:`~nmpnn_design.proofs.interval.CoverProof.to_dict`).  Older versions
+in the compressed ``bisection-preorder-v2`` form (:meth:`~nmpnn_design.proofs.cover.CoverProof.to_dict`).  Older versions
 are recognised and refused with a message naming the version (:data:`OLD_VERSIONS`).
 """
 

@@ -19,7 +19,7 @@ from ..core.errors import AssumptionError
 from ..core.sets import Box
 from ..core.verdict import exceeds
 from ..proofs.exact import fmpq_matrix, prove_positive_definite
-from ..proofs.interval import PROOF_BOXES, prove
+from ..proofs.prover import PROOF_BOXES, prove
 from ..section3.isps import (
     E_FACTORS,
     SEARCH_PROOFS,

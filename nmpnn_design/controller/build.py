@@ -168,7 +168,7 @@ class BhatCheck(Verdict):
     """∂b̂/∂u ≠ 0 on the y/u box (needed for u = b̂⁻¹(y, v), eq. 15).
 
     ``method`` is ``"proved"`` (interval branch and bound,
-    :func:`nmpnn_design.proofs.interval.prove`) or ``"sampled"`` (dense grid, when
+    :func:`nmpnn_design.proofs.prover.prove`) or ``"sampled"`` (dense grid, when
     the proof is undecided: evidence, not a proof).
     """
 
@@ -191,13 +191,13 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_boxes: Optio
     A dense ``points_per_axis``² grid (containing 0 on every axis whose range
     does) looks for a zero or a sign change first (a counterexample is final:
     ``"sampled"`` with the witness).  Without one,
-    :func:`nmpnn_design.proofs.interval.prove` of sign·∂b̂/∂u > 0 decides rigorously
+    :func:`nmpnn_design.proofs.prover.prove` of sign·∂b̂/∂u > 0 decides rigorously
     (``"proved"``, or refuted with a confirmed witness); if the proof stays
-    undecided after ``max_boxes`` box evaluations (default :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`; a count,
+    undecided after ``max_boxes`` box evaluations (default :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`; a count,
     not seconds, so the outcome is the same on every machine) the grid's evidence stands (``"sampled"``).
     ``prove=False``: the grid only (``"sampled"``, no search).
     """
-    from ..proofs import interval
+    from ..proofs import prover
 
     model = spec.model
     y, u = model.y, spec.plant.u
@@ -231,8 +231,8 @@ def check_bhat(spec: DesignSpec, *, points_per_axis: int = 201, max_boxes: Optio
                          witness_value=None, box=box.to_dict(), reason=f"|∂b̂/∂u| ≥ {signed[worst]:.6g} on a "
                          f"{points_per_axis}×{points_per_axis} grid (no proof asked): sampled, not proved")
     try:
-        proof = interval.prove(ca.Function("signed_dbhat_du", [y, u], [sign * dbdu]), box, ">", 0.0,
-                               max_boxes=interval.PROOF_BOXES if max_boxes is None else max_boxes)
+        proof = prover.prove(ca.Function("signed_dbhat_du", [y, u], [sign * dbdu]), box, ">", 0.0,
+                               max_boxes=prover.PROOF_BOXES if max_boxes is None else max_boxes)
     except (NmpnnError, NotImplementedError) as exc:   # an operation the interval code lacks
         return BhatCheck(holds=True, method="sampled", sign=sign, min_abs=float(signed[worst]),
                          witness=None, witness_value=None, box=box.to_dict(),

@@ -24,7 +24,7 @@ They are decided in the division-free forms
   both non-zero; implies ``|b_u|/2 > 0`` and b̂_u ≠ 0);
 * **ratio condition** (second line, scaled by 2): ``2|b̂_u| − |b_u| > 0``;
 
-each with :func:`nmpnn_design.proofs.interval.prove` on the whole box z × η × u (the
+each with :func:`nmpnn_design.proofs.prover.prove` on the whole box z × η × u (the
 paper's "entire input domain"; a bounded u-range is required, erratum 5).
 When both are proved, the contraction constant is bounded rigorously by
 proving (22) itself, ``|1 − b_u/b̂_u| < 1``: its margin m gives
@@ -51,7 +51,7 @@ from ..core.figure import Plot
 from ..core.jsonable import dataclass_to_dict
 from ..core.sets import Box
 from ..core.verdict import Verdict
-from ..proofs.interval import PROOF_BOXES, ProofResult, prove
+from ..proofs.prover import PROOF_BOXES, ProofResult, prove
 
 __all__ = ["ContractionResult", "ValidRange", "check_contraction", "check_spec_contraction",
            "contraction_functions", "contraction_map", "find_valid_range", "plot_contraction_map",

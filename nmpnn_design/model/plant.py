@@ -390,7 +390,7 @@ class NormalFormPlant:
         minimisation of sign·∂b/∂u started from the best points; a wrong-signed
         or zero value is a counterexample (``holds=False``).  Without one,
         sign·∂b/∂u > 0 is proved on the whole box with the interval prover
-        (:func:`nmpnn_design.proofs.interval.prove`, budget ``max_boxes`` box evaluations):
+        (:func:`nmpnn_design.proofs.prover.prove`, budget ``max_boxes`` box evaluations):
         ``method="proved"`` when it succeeds, ``"sampled"`` (evidence, not a
         proof) when it stays undecided.
 
@@ -400,7 +400,7 @@ class NormalFormPlant:
             Must have the axes z1..zr, η.., u (any order); a finite u-range is
             required (the paper's u ∈ R cannot be checked).
         max_boxes : int, optional
-            Budget of the proof; default :data:`nmpnn_design.proofs.interval.PROOF_BOXES`.  A count, not seconds:
+            Budget of the proof; default :data:`nmpnn_design.proofs.prover.PROOF_BOXES`.  A count, not seconds:
             the verdict is the same on every machine, and ``verify`` re-runs this search for a claim stored
             as only sampled.
         points_per_axis : int
@@ -472,7 +472,7 @@ class NormalFormPlant:
 
     def _prove_sign(self, sign, box, sampled_min, n, max_boxes) -> InputSignResult:
         """No sampled counterexample: try to prove sign·∂b/∂u > 0 on the whole box."""
-        from ..proofs.interval import PROOF_BOXES, prove
+        from ..proofs.prover import PROOF_BOXES, prove
 
         proof = prove(self.signed_db_du_function(sign), box, ">", 0.0,
                       max_boxes=PROOF_BOXES if max_boxes is None else max_boxes)

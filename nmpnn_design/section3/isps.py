@@ -32,7 +32,7 @@ a = m − ε1 − ε2, b = L²/(4ε2), d = D²/(4ε1).  Differences to the print
 * the printed (12) uses ε1 = ε2 = 1 (the "−2") and (c1 + ‖g‖)σ̄ for L.
 
 Every certificate is verified directly on the box with the *true* Δη: dense
-sampling and :func:`nmpnn_design.proofs.interval.prove` of
+sampling and :func:`nmpnn_design.proofs.prover.prove` of
 −a‖η‖² + b e² + d − dL1/dt > 0.  The result is non-vacuous only when the
 ultimate set {L1 ≤ ½σ̄(b E² + d)/a} lies inside the η-box; that is checked too.
 """
@@ -456,16 +456,16 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         e-interval to certify; default: the largest symmetric interval that keeps
         z1 = y_d(η) − e in ``z1_range`` (then the chain's sector bound applies).
     max_boxes : int, optional
-        Budget of each proof, in box evaluations (default :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`); the
+        Budget of each proof, in box evaluations (default :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`); the
         whole search for the region has :data:`SEARCH_PROOFS` times it: every call of
-        :func:`~nmpnn_design.proofs.interval.prove` gets at most what is left, and no smaller e-range is tried once it
+        :func:`~nmpnn_design.proofs.prover.prove` gets at most what is left, and no smaller e-range is tried once it
         is spent (the search then says so).  Counts, not seconds: the search, its outcome and its work done
         (``search_boxes``) are the same on every machine, and ``verify`` re-runs it for an undecided claim.
     progress : callable, optional
         ``progress(stage, fraction)`` before each candidate's proof (fraction 0 to 1).
     """
-    from ..proofs.interval import PROOF_BOXES
-    from ..proofs.interval import prove as prove_within
+    from ..proofs.prover import PROOF_BOXES
+    from ..proofs.prover import prove as prove_within
 
     per_proof = PROOF_BOXES if max_boxes is None else int(max_boxes)
     spent = [0]

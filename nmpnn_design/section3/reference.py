@@ -189,7 +189,7 @@ class SectorFit(Verdict):
     method : {"proved", "sampled"}
         ``"proved"`` when the prover decided (proved or refuted), else ``"sampled"``.
     proof : dict or None
-        The :class:`~nmpnn_design.proofs.interval.ProofResult` of the accepted constants.
+        The :class:`~nmpnn_design.proofs.prover.ProofResult` of the accepted constants.
     search_boxes : int
         Boxes evaluated by the proofs of every inflation tried (the work done; :func:`prove_sector`).
     assumption1 : bool
@@ -332,9 +332,9 @@ def prove_sector(plant, c_lp, bump: float, box: Box, *, max_boxes: Optional[int]
     """The proof of (2) for the LP constants ``c_lp``, inflated by :data:`SECTOR_INFLATIONS` until proved:
     ``(proof, rho, c, n_boxes)`` of the first inflation ρ whose c = (1 + ρ) c_lp + ρ (bump, 0, 0) is proved, else
     of the largest, with the boxes evaluated by all the proofs tried (the work done).  Each proof has the budget
-    ``max_boxes`` (default :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`), so the search and its outcome are the same on
+    ``max_boxes`` (default :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`), so the search and its outcome are the same on
     every machine (``verify`` re-runs it for an undecided claim)."""
-    from ..proofs.interval import PROOF_BOXES, prove
+    from ..proofs.prover import PROOF_BOXES, prove
 
     n_boxes = 0
     for rho in SECTOR_INFLATIONS:
@@ -360,7 +360,7 @@ def fit_sector(plant, z1_range: tuple, eta_box: Box, *, objective="mean", n_rand
     * a list of names, e.g. ``["c1", "c2"]``: lexicographic (min c1, then c2 …);
 
     ties are broken by ``"mean"``.  Then c0 + c1|z1| + c2‖η‖ − ‖Δη‖ > 0 is proved by
-    :func:`~nmpnn_design.proofs.interval.prove` on the whole box, inflating by
+    :func:`~nmpnn_design.proofs.prover.prove` on the whole box, inflating by
     :data:`SECTOR_INFLATIONS` until proved (:func:`prove_sector`, ``max_boxes`` per proof).
     """
     box, points, norms, c_lp = sector_lp(plant, z1_range, eta_box, objective=objective, n_random=n_random,
@@ -1000,7 +1000,7 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
     sector_objective : see :func:`fit_sector`.
     proof_boxes : int, optional
         Budget of each branch-and-bound proof, in box evaluations (default
-        :data:`~nmpnn_design.proofs.interval.PROOF_BOXES`; a count, not seconds: the design is the same on every machine).
+        :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`; a count, not seconds: the design is the same on every machine).
     certify : bool
         Build the ISPS certificate (slowest step).
     n_random, seed : int

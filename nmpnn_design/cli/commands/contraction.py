@@ -16,7 +16,7 @@ from ...model.contraction import (
     plot_contraction_map,
     spec_contraction_inputs,
 )
-from ...proofs.interval import PROOF_BOXES
+from ...proofs.prover import PROOF_BOXES
 from ._checks import json_option, make_parents, plot_file, positive_int, spec_source, text_stream, write_json
 
 __all__ = ["HELP", "add_arguments", "run"]
