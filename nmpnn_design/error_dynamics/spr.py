@@ -74,6 +74,7 @@ from ..proofs.exact import fraction_of_fmpq as _fr
 from ..proofs.exact import rational_of_ball as _rational
 from .linear import (
     RationalTF,
+    Realization,
     _exact_real,
     _ss_exact,
     _ss_transfer_function,
@@ -392,17 +393,9 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
     cancelled = G.common_factor()
     coprime = degree(cancelled) < 1
     if coprime and red.num and red.relative_degree == 1:
-        decision = _decide_tf(red, witness=not margin)
-        if decision[0] is not None:
-            p, q = real_part_numerator(red.num, red.den), magnitude_squared(red.den)
-            m, m_omega = _margin(p, q, 1, omega_ref) if margin else (None, None)
-            return _fast_result(decision, float(leading(p) / leading(q))
-                                if p.degree() == degree(red.den) - 1 else 0.0,
-                                omega_ref=float(omega_ref), G=G, reduced=red,
-                                cancelled=cancelled, p_x=from_fmpq(p), margin=m,
-                                margin_omega=m_omega,
-                                realization="controllable canonical form (32) of the reduced "
-                                            "G, exact similarity by a float modal basis")
+        fast = _spr_fast(G, red, cancelled, omega_ref, margin)
+        if fast is not None:
+            return fast
     hz = hurwitz_test(G.den, "D")
     hidden_ok = coprime or hurwitz_test(cancelled).holds
     if not red.num:
@@ -412,54 +405,118 @@ def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> S
                          relative_degree=0, limit_at_infinity=0.0, margin=0.0, margin_omega=0.0,
                          omega_ref=omega_ref, violation_bands=(), touching_omegas=(), G=G,
                          reduced=red, cancelled=cancelled, hidden_modes_stable=hidden_ok, p_x=())
+    return _spr_exact(G, red, cancelled, coprime, hz, hidden_ok, omega_ref)
+
+
+def _spr_fast(G: RationalTF, red: RationalTF, cancelled, omega_ref: float,
+              margin: bool) -> Optional[SPRResult]:
+    """The fast routes of :func:`spr_test` for a coprime G of relative degree 1, or None.
+
+    The verdict sought on a realization exactly similar to the controllable canonical
+    form (32) (:func:`_decide_tf`: a KYP certificate, or with ``margin=False`` a
+    witness); None when inconclusive (the exact test then decides).
+    """
+    decision = _decide_tf(red, witness=not margin)
+    if decision[0] is None:
+        return None
+    p, q = real_part_numerator(red.num, red.den), magnitude_squared(red.den)
+    m, m_omega = _margin(p, q, 1, omega_ref) if margin else (None, None)
+    return _fast_result(decision, float(leading(p) / leading(q))
+                        if p.degree() == degree(red.den) - 1 else 0.0,
+                        omega_ref=float(omega_ref), G=G, reduced=red,
+                        cancelled=cancelled, p_x=from_fmpq(p), margin=m,
+                        margin_omega=m_omega,
+                        realization="controllable canonical form (32) of the reduced "
+                                    "G, exact similarity by a float modal basis")
+
+
+def _at_infinity(red: RationalTF, p: flint.fmpq_poly, q: flint.fmpq_poly, rel: int) -> tuple:
+    """(limit, ok) of the condition at infinity: G(inf) > 0 for relative degree 0,
+    lim w^2 Re G(jw) > 0 for relative degree 1 (never ok for relative degree >= 2)."""
+    if rel == 0:
+        lim = float(red.num[0] / red.den[0])
+        return lim, lim > 0
+    n = degree(red.den)  # w^2 Re G(jw) = x p(x)/q(x) with deg q = n
+    lim = float(leading(p) / leading(q)) if p.degree() == n - 1 else 0.0
+    return lim, rel == 1 and p.degree() == n - 1 and leading(p) > 0
+
+
+def _is_pr(red: RationalTF, reduced_hurwitz: bool, finite_nonneg: bool, rel: int,
+           hidden_ok: bool) -> bool:
+    """The PR verdict: Re G(jw) >= 0, relative degree <= 1, stable hidden modes, and
+    (for a non-Hurwitz reduced D) the pole conditions of :func:`_pr_poles`."""
+    if reduced_hurwitz:
+        return finite_nonneg and rel <= 1 and hidden_ok
+    pole_ok, _ = _pr_poles(red)
+    return pole_ok and finite_nonneg and rel <= 1 and hidden_ok
+
+
+def _hidden_mode_failure(red: RationalTF, cancelled) -> tuple:
+    """(reason, witness_root) of an unstable pole-zero cancellation."""
+    reason = (f"unstable pole-zero cancellation {poly_str(cancelled)}: the reduced "
+              f"{red} is tested, but N/D as given has an unstable hidden mode")
+    return reason, complex(hurwitz_test(cancelled).witness_root)
+
+
+def _relative_degree_failure(rel: int, p: flint.fmpq_poly, q: flint.fmpq_poly) -> tuple:
+    """(reason, witness_omega, re_at_witness) of relative degree >= 2; the witness is the
+    most negative Re G(jw) when there is one (else None, None)."""
+    reason = f"relative degree {rel} >= 2 (SPR needs 0 or 1)"
+    lowest = ratio_minimum(p, q)
+    if lowest.value < 0 and math.isfinite(lowest.x):
+        w_omega, w_re = math.sqrt(lowest.x), lowest.value
+        return reason + f"; Re G(jw) = {w_re:.6g} at w = {w_omega:.6g} rad/s", w_omega, w_re
+    return reason, None, None
+
+
+def _re_positive_failure(red: RationalTF, p: flint.fmpq_poly, q: flint.fmpq_poly,
+                         bands: tuple, touching: tuple) -> tuple:
+    """(reason, witness_omega, re_at_witness) of Re G(jw) <= 0 at some finite w: the most
+    negative point, else a touching point (or the start of a band)."""
+    lowest = ratio_minimum(p, q)
+    if lowest.value < 0 and math.isfinite(lowest.x):
+        w_omega = math.sqrt(lowest.x)
+    else:  # Re G >= 0 touching 0 (or 0 only at w = 0)
+        w_omega = touching[0] if touching else bands[0][0]
+    w_re = _re_at(p, q, w_omega ** 2)
+    reason = (f"Re G(jw) = {w_re:.6g} <= 0 at w = {w_omega:.6g} rad/s"
+              + (" (a zero of G at s = 0)" if red.num[-1] == 0 and w_omega == 0 else ""))
+    return reason, w_omega, w_re
+
+
+def _spr_exact(G: RationalTF, red: RationalTF, cancelled, coprime: bool, hz, hidden_ok: bool,
+               omega_ref: float) -> SPRResult:
+    """The full exact test of :func:`spr_test` (route ``"sturm"``) of a non-zero G.
+
+    Routh-Hurwitz, certified root isolation of p on [0, inf) and leading coefficients
+    (the definitions of the module docstring); the first failed condition (hidden mode,
+    Hurwitz, relative degree, Re G > 0, infinity) gives the reason and the witness.
+    """
     rel = red.relative_degree
     p = real_part_numerator(red.num, red.den)
     q = magnitude_squared(red.den)
-    n = degree(red.den)
-    if rel == 0:
-        lim = float(red.num[0] / red.den[0])
-        at_inf_ok = lim > 0
-    else:  # w^2 Re G(jw) = x p(x)/q(x) with deg q = n
-        lim = float(leading(p) / leading(q)) if p.degree() == n - 1 else 0.0
-        at_inf_ok = rel == 1 and p.degree() == n - 1 and leading(p) > 0
+    lim, at_inf_ok = _at_infinity(red, p, q, rel)
     red_hz = hz if coprime else hurwitz_test(red.den, "reduced D")   # same roots if coprime
     margin, margin_omega = _margin(p, q, rel, omega_ref)
     finite_pos = positive_on_halfline(p)
     finite_nonneg = nonnegative_on_halfline(p)
     bands, touching = _sign_bands(p)
     weak = red_hz.holds and hidden_ok and finite_pos
-    if red_hz.holds:
-        is_pr = finite_nonneg and rel <= 1 and hidden_ok
-    else:
-        pole_ok, _ = _pr_poles(red)
-        is_pr = pole_ok and finite_nonneg and rel <= 1 and hidden_ok
+    is_pr = _is_pr(red, red_hz.holds, finite_nonneg, rel, hidden_ok)
     spr = weak and rel <= 1 and at_inf_ok
     w_omega = w_re = w_root = None
     failed = None
     if not hidden_ok:
         failed = "hidden_mode"
-        reason = (f"unstable pole-zero cancellation {poly_str(cancelled)}: the reduced "
-                  f"{red} is tested, but N/D as given has an unstable hidden mode")
-        w_root = complex(hurwitz_test(cancelled).witness_root)
+        reason, w_root = _hidden_mode_failure(red, cancelled)
     elif not red_hz.holds:
         failed, reason, w_root = "hurwitz", f"denominator {red_hz.reason}", red_hz.witness_root
     elif rel >= 2:
         failed = "relative_degree"
-        reason = f"relative degree {rel} >= 2 (SPR needs 0 or 1)"
-        lowest = ratio_minimum(p, q)  # the most negative Re G(jw): the witness
-        if lowest.value < 0 and math.isfinite(lowest.x):
-            w_omega, w_re = math.sqrt(lowest.x), lowest.value
-            reason += f"; Re G(jw) = {w_re:.6g} at w = {w_omega:.6g} rad/s"
+        reason, w_omega, w_re = _relative_degree_failure(rel, p, q)
     elif not finite_pos:
         failed = "re_positive"
-        lowest = ratio_minimum(p, q)
-        if lowest.value < 0 and math.isfinite(lowest.x):
-            w_omega = math.sqrt(lowest.x)
-        else:  # Re G >= 0 touching 0 (or 0 only at w = 0)
-            w_omega = touching[0] if touching else bands[0][0]
-        w_re = _re_at(p, q, w_omega ** 2)
-        reason = (f"Re G(jw) = {w_re:.6g} <= 0 at w = {w_omega:.6g} rad/s"
-                  + (" (a zero of G at s = 0)" if red.num[-1] == 0 and w_omega == 0 else ""))
+        reason, w_omega, w_re = _re_positive_failure(red, p, q, bands, touching)
     elif not at_inf_ok:
         failed = "infinity"
         reason = (f"Re G(jw) > 0 at every finite w (weak SPR) but lim w^2 Re G(jw) = "
@@ -1426,19 +1483,63 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
         P, Q in the coordinates of (A, b, c); compared with the exact frequency
         test (``agrees``); when SPR fails it carries the frequency-domain witness.
     """
-    kappas = tuple(kappas)
-    if not kappas or not all(isinstance(k, (int, float)) and math.isfinite(k) and k > 1
-                             for k in kappas):
-        raise InputError(f"must be finite numbers > 1, got {kappas!r}", "kappas")
+    kappas = _checked_kappas(kappas)
     t0 = time.perf_counter()
     given = _given_coordinates(num, den, frequency, t0)
     if given is not None:
         return given
     G = as_rational(num, den, "G")
     freq = frequency if frequency is not None else spr_test(G)
+    result = _KYPAssembly(freq, t0, kappas[-1])
+    ruled_out = _ruled_out(result, freq)
+    if ruled_out is not None:
+        return ruled_out
     red = freq.reduced
+    comp = companion_realization(red)
+    cb = float(red.num[0] / red.den[0])  # c^T b = lim s G(s)
+    if cb <= 0:
+        return result("infeasible", f"c^T b = {cb:.6g} <= 0: P b = c gives b^T P b = c^T b, "
+                      "impossible for P > 0", True, A=comp.A, b=comp.b, c=comp.c)
+    k = _kyp_coordinates(comp)
+    riccati = _riccati_route(result, k)
+    if riccati is not None:
+        return riccati
+    tried = []
+    for kappa in kappas:
+        try:
+            status, that, Pf = _solve_kyp_lmi(k.Af, k.bf, k.cf, kappa)
+        except SolverError as exc:            # a failed solve decides nothing: the next kappa, else undecided
+            status, that, Pf = f"solver error ({exc})", None, None
+        tried.append((kappa, status, that))
+        if that is None or that < tol or Pf is None:
+            continue
+        return _sdp_route(result, k, Pf, status, that, kappa)
+    return _lmi_verdict(result, tried, tol, k.base)
 
-    def result(status, reason, proved=False, kappa=kappas[-1], method="numeric", **kw):
+
+def _checked_kappas(kappas) -> tuple:
+    """``kappas`` of :func:`kyp_certificate` as a tuple of finite numbers > 1 (InputError otherwise)."""
+    kappas = tuple(kappas)
+    if not kappas or not all(isinstance(k, (int, float)) and math.isfinite(k) and k > 1
+                             for k in kappas):
+        raise InputError(f"must be finite numbers > 1, got {kappas!r}", "kappas")
+    return kappas
+
+
+@dataclass(frozen=True)
+class _KYPAssembly:
+    """Builds the :class:`KYPResult` of :func:`kyp_certificate` against the exact frequency
+    verdict ``frequency`` (``agrees``, the witness, a DISAGREES note in the reason), timed
+    from ``t0``; ``kappa`` is the default condition bound (the largest tried)."""
+
+    frequency: SPRResult
+    t0: float
+    kappa: float
+
+    def __call__(self, status, reason, proved=False, kappa=None, method="numeric", **kw) -> KYPResult:
+        """The result of ``status`` (``"certified"``, ``"infeasible"``, ``"undecided"`` or
+        ``"not_applicable"``); ``proved``: decided by an exact argument; ``kw``: KYPResult fields."""
+        freq = self.frequency
         agrees = {"certified": freq.holds, "infeasible": not freq.holds}.get(status)
         if proved or status == "not_applicable":
             method = "exact"
@@ -1450,11 +1551,16 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
             reason += f" -- DISAGREES with the exact test ({freq.reason})"
         return KYPResult(holds={"certified": True, "infeasible": False}.get(status), method=method,
                          reason=reason,
-                         kappa=float(kappa), infeasible_proved=proved, frequency=freq,
-                         agrees=agrees, witness_omega=freq.witness_omega,
+                         kappa=float(self.kappa if kappa is None else kappa), infeasible_proved=proved,
+                         frequency=freq, agrees=agrees, witness_omega=freq.witness_omega,
                          re_at_witness=freq.re_at_witness,
-                         solve_time=time.perf_counter() - t0, **vals)
+                         solve_time=time.perf_counter() - self.t0, **vals)
 
+
+def _ruled_out(result: _KYPAssembly, freq: SPRResult) -> Optional[KYPResult]:
+    """The verdicts of :func:`kyp_certificate` decided without a realization (G = 0, relative
+    degree 0 or >= 2, non-Hurwitz D, unstable hidden mode), or None."""
+    red = freq.reduced
     if not red.num:
         return result("infeasible", "G = 0: P b = c = 0 contradicts P > 0", True)
     if freq.relative_degree == 0:
@@ -1469,56 +1575,95 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     if not freq.hidden_modes_stable:
         return result("infeasible", "unstable hidden mode: no internally stable realization",
                       True)
-    comp = companion_realization(red)
-    Aq = _qmat(comp.A_exact)
-    bq = _qmat([[v] for v in comp.b_exact])
-    cq = _qmat([[v] for v in comp.c_exact])
-    cb = float(red.num[0] / red.den[0])  # c^T b = lim s G(s)
-    if cb <= 0:
-        return result("infeasible", f"c^T b = {cb:.6g} <= 0: P b = c gives b^T P b = c^T b, "
-                      "impossible for P > 0", True, A=comp.A, b=comp.b, c=comp.c)
+    return None
+
+
+@dataclass(frozen=True)
+class _KYPCoordinates:
+    """The realization of :func:`kyp_certificate`: the companion form (32) ``comp``, exact
+    (Aq, bq, cq), the rational well-conditioned coordinates x_f = S x (Sq, Wq ~ S^{-1},
+    named ``name``) and the floats (Af, bf, cf) and W there."""
+
+    comp: Realization
+    Aq: flint.fmpq_mat
+    bq: flint.fmpq_mat
+    cq: flint.fmpq_mat
+    Sq: flint.fmpq_mat
+    Wq: flint.fmpq_mat
+    name: str
+    Wf: np.ndarray
+    Af: np.ndarray
+    bf: np.ndarray
+    cf: np.ndarray
+
+    @property
+    def base(self) -> dict:
+        """The KYPResult fields of the realization (A, b, c, realization, T)."""
+        return dict(A=self.comp.A, b=self.comp.b, c=self.comp.c, realization=self.name, T=self.Wf)
+
+
+def _kyp_coordinates(comp: Realization) -> _KYPCoordinates:
+    """The exact companion form (32) and its well-conditioned coordinates (:func:`_coordinates`)."""
     Sq, Wq, name = _coordinates(comp)
     Sf, Wf = _fmat(Sq), _fmat(Wq)
-    Af, bf, cf = Sf @ comp.A @ Wf, Sf @ comp.b, Wf.T @ comp.c
-    tried = []
-    base = dict(A=comp.A, b=comp.b, c=comp.c, realization=name, T=Wf)
-    Pr = _pr_riccati(Af, bf, cf)
-    if Pr is not None:
-        cert = _certify_kyp(Aq, bq, cq, Pr, Sq, Wq)
-        if cert["ok"]:
-            Qr = -(Af.T @ Pr + Pr @ Af)
-            vals = {k: cert[k] for k in ("P", "Q", "P_f", "Q_f", "ldl_min_pivot_P",
-                                         "ldl_min_pivot_Q", "decay_rate")}
-            return result("certified", f"P = P^T > 0 and Q > 0 proved by {cert['method']} "
-                          "(candidate: positive-real Riccati equation); P b = c holds exactly",
-                          method="exact" if cert["method"].startswith("exact") else "proved",
-                          route="riccati",
-                          residual_Pb_c=float(np.linalg.norm(Pr @ bf - cf) / np.linalg.norm(cf)),
-                          min_eig_P=float(np.linalg.eigvalsh(Pr)[0]),
-                          min_eig_Q=float(np.linalg.eigvalsh((Qr + Qr.T) / 2)[0]), **base, **vals)
-    for kappa in kappas:
-        try:
-            status, that, Pf = _solve_kyp_lmi(Af, bf, cf, kappa)
-        except SolverError as exc:            # a failed solve decides nothing: the next kappa, else undecided
-            status, that, Pf = f"solver error ({exc})", None, None
-        tried.append((kappa, status, that))
-        if that is None or that < tol or Pf is None:
-            continue
-        Qf = -(Af.T @ Pf + Pf @ Af)
-        cert = _certify_kyp(Aq, bq, cq, Pf, Sq, Wq)
-        base = dict(base, solver_status=status, tau=that, kappa=kappa, route="sdp",
-                    residual_Pb_c=float(np.linalg.norm(Pf @ bf - cf) / np.linalg.norm(cf)),
-                    min_eig_P=float(np.linalg.eigvalsh(Pf)[0]),
-                    min_eig_Q=float(np.linalg.eigvalsh((Qf + Qf.T) / 2)[0]),
-                    **{k: cert[k] for k in ("P", "Q", "P_f", "Q_f", "ldl_min_pivot_P",
-                                            "ldl_min_pivot_Q", "decay_rate")})
-        if cert["ok"]:
-            return result("certified", f"P = P^T > 0 and Q > 0 proved by {cert['method']} "
-                          f"(cond(P_f) <= {kappa:g}); P b = c holds exactly",
-                          method="exact" if cert["method"].startswith("exact") else "proved",
-                          **base)
-        return result("undecided", "the LDL^T proof of P > 0 and Q > 0 failed after "
-                      f"rounding (tau*/kappa = {that:.3g}, close to the boundary)", **base)
+    return _KYPCoordinates(comp=comp, Aq=_qmat(comp.A_exact), bq=_qmat([[v] for v in comp.b_exact]),
+                           cq=_qmat([[v] for v in comp.c_exact]), Sq=Sq, Wq=Wq, name=name, Wf=Wf,
+                           Af=Sf @ comp.A @ Wf, bf=Sf @ comp.b, cf=Wf.T @ comp.c)
+
+
+def _float_rechecks(k: _KYPCoordinates, P: np.ndarray) -> dict:
+    """The floating-point re-checks of a candidate P_f: relative residual of P b = c and the
+    smallest eigenvalues of P_f and of Q_f = -(A_f^T P_f + P_f A_f)."""
+    Q = -(k.Af.T @ P + P @ k.Af)
+    return dict(residual_Pb_c=float(np.linalg.norm(P @ k.bf - k.cf) / np.linalg.norm(k.cf)),
+                min_eig_P=float(np.linalg.eigvalsh(P)[0]),
+                min_eig_Q=float(np.linalg.eigvalsh((Q + Q.T) / 2)[0]))
+
+
+def _proof_fields(cert: dict) -> dict:
+    """The KYPResult fields of a :func:`_certify_kyp` proof attempt."""
+    return {k: cert[k] for k in ("P", "Q", "P_f", "Q_f", "ldl_min_pivot_P", "ldl_min_pivot_Q",
+                                 "decay_rate")}
+
+
+def _proof_method(cert: dict) -> str:
+    """``"exact"`` for an exact LDL^T proof, else ``"proved"`` (ball arithmetic)."""
+    return "exact" if cert["method"].startswith("exact") else "proved"
+
+
+def _riccati_route(result: _KYPAssembly, k: _KYPCoordinates) -> Optional[KYPResult]:
+    """The certificate from the float candidate of the positive-real Riccati equation
+    (:func:`_pr_riccati`) proved exactly (:func:`_certify_kyp`), or None."""
+    Pr = _pr_riccati(k.Af, k.bf, k.cf)
+    if Pr is None:
+        return None
+    cert = _certify_kyp(k.Aq, k.bq, k.cq, Pr, k.Sq, k.Wq)
+    if not cert["ok"]:
+        return None
+    return result("certified", f"P = P^T > 0 and Q > 0 proved by {cert['method']} "
+                  "(candidate: positive-real Riccati equation); P b = c holds exactly",
+                  method=_proof_method(cert), route="riccati", **_float_rechecks(k, Pr),
+                  **k.base, **_proof_fields(cert))
+
+
+def _sdp_route(result: _KYPAssembly, k: _KYPCoordinates, Pf: np.ndarray, status: str,
+               that: float, kappa: float) -> KYPResult:
+    """Certified or undecided: the exact proof (:func:`_certify_kyp`) of the LMI's P_f
+    (optimum tau*/kappa = ``that`` >= tol at this ``kappa``), with its float re-checks."""
+    cert = _certify_kyp(k.Aq, k.bq, k.cq, Pf, k.Sq, k.Wq)
+    fields = dict(k.base, solver_status=status, tau=that, kappa=kappa, route="sdp",
+                  **_float_rechecks(k, Pf), **_proof_fields(cert))
+    if cert["ok"]:
+        return result("certified", f"P = P^T > 0 and Q > 0 proved by {cert['method']} "
+                      f"(cond(P_f) <= {kappa:g}); P b = c holds exactly",
+                      method=_proof_method(cert), **fields)
+    return result("undecided", "the LDL^T proof of P > 0 and Q > 0 failed after "
+                  f"rounding (tau*/kappa = {that:.3g}, close to the boundary)", **fields)
+
+
+def _lmi_verdict(result: _KYPAssembly, tried: list, tol: float, base: dict) -> KYPResult:
+    """Infeasible or undecided from the LMI optima ``tried`` ((kappa, status, tau*/kappa) for
+    each kappa) when none gave a candidate to prove."""
     optimal = [(k, t) for k, st, t in tried if t is not None]
     if not optimal:
         return result("undecided", "solver status not optimal: "
