@@ -873,10 +873,34 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         Also after a ``KeyboardInterrupt`` or an executor's failure during the search (``stop``), or during the
         finishing stage (``finish_error``): what was computed is kept.
     """
-    from scipy.optimize import differential_evolution
-    from scipy.stats import qmc
-
     from .closed_loop.simulate import _cpus
+
+    base = _resolve_base(spec)
+    base_raw = copy.deepcopy(base.raw)
+    bounds = _bounds(parameters, base_raw, allow_box)
+    budget, points, final_points, time_limit, t_final, proof_boxes, workers = _checked_arguments(
+        budget, points, final_points, time_limit, t_final, proof_boxes, workers, executor, population)
+    n_workers = workers or _cpus()
+    own = executor is None and n_workers > 1
+    start = time.perf_counter()
+    q1_reference, bounds = _q1_reference(base, bounds, proof_boxes)
+    names = tuple(bounds)
+    settings = _Settings(points=points, t_final=t_final, proof_boxes=proof_boxes,
+                         threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
+                         search_kc="k_c" in names, q1_reference=q1_reference)
+    population = _population_size(population, names, budget)
+    pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
+    search = _Search(base_raw, names, bounds, settings, pool, budget, time_limit, progress)
+    _run_search(search, population, seed, own)
+    search_time = time.perf_counter() - start
+    result = _search_result(base, search, search_time)
+    if finish:
+        result = _finish(result, base, settings, final_points)
+    return replace(result, wall_time=time.perf_counter() - start)
+
+
+def _resolve_base(spec):
+    """The DesignSpec behind ``spec`` (a spec, a Design, an example name or a TOML path)."""
     from .design import Design
     from .model.examples import resolve_spec
     from .model.spec import DesignSpec
@@ -886,9 +910,13 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     if not isinstance(base, DesignSpec):
         raise InputError(f"must be a DesignSpec, a Design, an example name or a spec path, got {type(spec).__name__}",
                          "spec")
-    base_raw = copy.deepcopy(base.raw)
-    bounds = _bounds(parameters, base_raw, allow_box)
-    names = tuple(bounds)
+    return base
+
+
+def _checked_arguments(budget, points, final_points, time_limit, t_final, proof_boxes, workers, executor,
+                       population) -> tuple:
+    """The budgets and sizes of :func:`tune` checked, in its parameters' order: ``(budget, points, final_points,
+    time_limit, t_final, proof_boxes, workers)`` normalised (``executor`` and ``population`` are only checked)."""
     budget = positive_integer(budget, "budget")
     points, final_points = (positive_integer(p, name) for p, name in ((points, "points"),
                                                                       (final_points, "final_points")))
@@ -906,58 +934,77 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
     if population is not None and positive_integer(population, "population") < MIN_POPULATION:
         raise InputError(f"differential evolution needs a population of at least {MIN_POPULATION}, got {population}",
                          "population")
-    n_workers = workers or _cpus()
-    own = executor is None and n_workers > 1
-    start = time.perf_counter()
-    q1_reference = None
-    if "Q1" in names and base.internal.Q1 is None:   # the factor's reference: the Q1 the LMI chose for the spec
-        reference = Design(base, proof_boxes=proof_boxes, memo=_DESIGN_MEMO)
-        if reference.internal_failure is None:
-            q1_reference = tuple(map(tuple, np.atleast_2d(reference.internal.Q1).tolist()))
-        else:
-            bounds.pop("Q1")
-            names = tuple(bounds)
-    settings = _Settings(points=points, t_final=t_final, proof_boxes=proof_boxes,
-                         threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
-                         search_kc="k_c" in names, q1_reference=q1_reference)
-    population = (min(max(8, len(names)), max(MIN_POPULATION, budget)) if population is None else population) \
-        if names else 1
-    pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
-    search = _Search(base_raw, names, bounds, settings, pool, budget, time_limit, progress)
+    return budget, points, final_points, time_limit, t_final, proof_boxes, workers
+
+
+def _q1_reference(base, bounds: dict, proof_boxes) -> tuple:
+    """``(q1_reference, bounds)``: the reference of the Q1 factor, the Q1 the LMI chose for the spec (None when
+    Q1 is not searched or the spec gives its own), and the bounds, without Q1 when that LMI failed."""
+    from .design import Design
+
+    if "Q1" not in bounds or base.internal.Q1 is not None:
+        return None, bounds
+    reference = Design(base, proof_boxes=proof_boxes, memo=_DESIGN_MEMO)
+    if reference.internal_failure is not None:
+        return None, {n: b for n, b in bounds.items() if n != "Q1"}
+    return tuple(map(tuple, np.atleast_2d(reference.internal.Q1).tolist())), bounds
+
+
+def _population_size(population, names: tuple, budget: int):
+    """The population of differential evolution: as given, or max(8, number of parameters) capped by the budget
+    (a cap of at least :data:`MIN_POPULATION`); 1 when there is nothing to search."""
+    if not names:
+        return 1
+    return min(max(8, len(names)), max(MIN_POPULATION, budget)) if population is None else population
+
+
+def _run_search(search: _Search, population, seed: int, own: bool) -> None:
+    """Run the search, recording why it stopped in ``search.stop`` (also after an interrupt or an executor's
+    failure); shut down the pool if it is our own and close the progress bar."""
     try:
-        if not names:
-            search.map(None, [[]])
-            search.stop = "nothing to search"
-        else:
-            base_point = [_base_unit(n, base_raw, bounds[n]) for n in names]
-            init = qmc.LatinHypercube(d=len(names), seed=seed).random(population)
-            init[0] = base_point
-            maxiter = max(0, math.ceil(budget / population) - 1)
-            res = differential_evolution(lambda x: 3.0, [(0.0, 1.0)] * len(names), init=init, maxiter=maxiter,
-                                         workers=search.map, updating="deferred", polish=False, rng=seed,
-                                         callback=search.callback, tol=0.0)
-            search.stop = search.stop or ("converged" if res.success and len(search.history) < budget
-                                          else "budget")  # converged: the whole population scores the same
+        _evolve(search, population, seed)
     except KeyboardInterrupt:
         search.stop = "interrupted"
     except Exception as exc:   # an executor failed (a worker died, a lost Dask worker): keep what was evaluated
         search.stop = f"error: {type(exc).__name__}: {exc}"
     finally:
         if own:
-            pool.shutdown(wait=search.stop != "interrupted", cancel_futures=True)
+            search.executor.shutdown(wait=search.stop != "interrupted", cancel_futures=True)
         close = getattr(search.bar, "bar", None)
         if close is not None:
             close.close()
-    search_time = time.perf_counter() - start
-    result = TuneResult(spec_name=base.name, parameters=bounds, before=search.history[0] if search.history else
-                        evaluate_candidate(base_raw, {}, replace(settings, search_kc=False)), best=search.best,
-                        history=tuple(search.history), best_so_far=tuple(search.best_so_far), stop=search.stop,
-                        wall_time=search_time, search_time=search_time,
-                        infeasibility=_infeasibility(search.history), base_raw=base_raw,
-                        unbuilt=sum(not c.built for c in search.history))
-    if finish:
-        result = _finish(result, base, settings, final_points)
-    return replace(result, wall_time=time.perf_counter() - start)
+
+
+def _evolve(search: _Search, population, seed: int) -> None:
+    """Differential evolution over the unit cube of ``search.names``, from a Latin hypercube whose first point is
+    the spec's own choice; with nothing to search, only the spec itself is evaluated."""
+    from scipy.optimize import differential_evolution
+    from scipy.stats import qmc
+
+    names, budget = search.names, search.budget
+    if not names:
+        search.map(None, [[]])
+        search.stop = "nothing to search"
+        return
+    base_point = [_base_unit(n, search.base_raw, search.bounds[n]) for n in names]
+    init = qmc.LatinHypercube(d=len(names), seed=seed).random(population)
+    init[0] = base_point
+    maxiter = max(0, math.ceil(budget / population) - 1)
+    res = differential_evolution(lambda x: 3.0, [(0.0, 1.0)] * len(names), init=init, maxiter=maxiter,
+                                 workers=search.map, updating="deferred", polish=False, rng=seed,
+                                 callback=search.callback, tol=0.0)
+    search.stop = search.stop or ("converged" if res.success and len(search.history) < budget
+                                  else "budget")  # converged: the whole population scores the same
+
+
+def _search_result(base, search: _Search, search_time: float) -> TuneResult:
+    """The TuneResult of the search alone (before: the spec as given, the first evaluation of the search)."""
+    return TuneResult(spec_name=base.name, parameters=search.bounds, before=search.history[0] if search.history else
+                      evaluate_candidate(search.base_raw, {}, replace(search.settings, search_kc=False)),
+                      best=search.best, history=tuple(search.history), best_so_far=tuple(search.best_so_far),
+                      stop=search.stop, wall_time=search_time, search_time=search_time,
+                      infeasibility=_infeasibility(search.history), base_raw=search.base_raw,
+                      unbuilt=sum(not c.built for c in search.history))
 
 
 def _bounds(parameters, base_raw, allow_box) -> dict:
