@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import casadi as ca
 import numpy as np
@@ -467,25 +467,78 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
     from ..proofs.prover import PROOF_BOXES
     from ..proofs.prover import prove as prove_within
 
-    per_proof = PROOF_BOXES if max_boxes is None else int(max_boxes)
-    spent = [0]
+    budget = _ProofBudget(PROOF_BOXES if max_boxes is None else int(max_boxes), prove_within)
+    search = _ISPSSearch(plant, k=k, P1=np.asarray(P1, float), Q1=np.asarray(Q1, float), kappa=kappa, c=c,
+                         beta1=beta1, eta_box=eta_box, z1_range=z1_range, e_range=e_range, n_random=n_random,
+                         seed=seed, progress=progress, budget=budget)
+    paper = search.paper_chain(k_c)
+    # With y_d(Ω_η) outside the z1 box no e-range keeps z1 in its operating set: the verdict is False
+    # whatever is proved, so nothing is searched.
+    no_room = search.source_e == "z1-box" and search.E_inner <= 0
+    if no_room:
+        found, factor = _Attempt(None, [], search.chain_at(0.0), (0.0, 0.0), 0), 1.0
+    else:
+        found, factor = search.search_region()
+    search.report("ISPS certificate: done", 1.0)
+    return search.certificate(found, factor, paper, no_room)
 
-    def left() -> int:
-        return SEARCH_PROOFS * per_proof - spent[0]
 
-    def prove(*args):                          # each proof gets at most the rest of the search's budget
-        result = prove_within(*args, max_boxes=max(min(per_proof, left()), 1))
-        spent[0] += result.n_boxes
+class _ProofBudget:
+    """The budget of the whole search, :data:`SEARCH_PROOFS` proofs' worth of box evaluations."""
+
+    def __init__(self, per_proof: int, prove_within: Callable):
+        self.per_proof = per_proof
+        self.total = SEARCH_PROOFS * per_proof
+        self.spent = 0
+        self._prove_within = prove_within
+
+    def left(self) -> int:
+        """Box evaluations still left to the search."""
+        return self.total - self.spent
+
+    def prove(self, *args):
+        """:func:`~nmpnn_design.proofs.interval.prove` with at most one proof's budget and at most the rest of the
+        search's, counting the boxes it evaluated."""
+        result = self._prove_within(*args, max_boxes=max(min(self.per_proof, self.left()), 1))
+        self.spent += result.n_boxes
         return result
 
-    P1, Q1 = np.asarray(P1, float), np.asarray(Q1, float)
-    g = plant.g
-    c0, c1, _ = (float(x) for x in c)
-    eig_p = np.linalg.eigvalsh(P1)
-    sig_min, sig_max = float(eig_p.min()), float(eig_p.max())
-    gain = np.asarray(k, float).ravel() - kappa * (P1 @ g)
-    E_inner = inner_error_range(gain, eta_box, z1_range)
-    notes = []
+
+class _Best(NamedTuple):
+    """A candidate (a, b, d) that passed: its rank (proved, ultimate set inside the η-box, −level), its source,
+    its constants before inflation, the result of :func:`_prove_with_inflation` and its ultimate level."""
+    rank: tuple
+    source: str
+    a: float
+    b: float
+    d: float
+    result: dict
+    level: float
+
+    @property
+    def certified(self) -> bool:
+        """Proved, with the ultimate set inside the η-box."""
+        return bool(self.rank[0] and self.rank[1])
+
+
+class _Attempt(NamedTuple):
+    """What one e-range gave: the best candidate (or None), what was tried, the corrected chain, the e-range and
+    the number of samples."""
+    best: Optional[_Best]
+    tried: list
+    chain: ChainBound
+    e_range: tuple
+    n_samples: int
+
+    @property
+    def certified(self) -> bool:
+        """A proved, non-vacuous certificate was found on this e-range."""
+        return self.best is not None and self.best.certified
+
+
+def _error_range(e_range: Optional[tuple], E_inner: float, z1_range: tuple) -> tuple:
+    """The e-range to certify, ``(source, e_lo, e_hi, E = sup|e|, notes)``: by default the largest symmetric
+    interval keeping z1 = y_d(η) − e in the z1 box, else the user's (a finite interval containing 0)."""
     if e_range is None:
         source_e = "z1-box"
         E = max(E_inner, 0.0)
@@ -496,29 +549,72 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         if not (math.isfinite(e_lo) and math.isfinite(e_hi)) or e_lo > e_hi or e_lo > 0 or e_hi < 0:
             raise InputError(f"must be a finite interval containing 0, got {e_range!r}", "e_range")
         E = max(-e_lo, e_hi)
+    notes = []
     if E > E_inner:
         notes.append(f"the e-range lets z1 = y_d(η) − e leave the z1 box {list(z1_range)}: the "
                      "inequality is verified with the model's Δη outside the operating set there")
     if E_inner <= 0:
         notes.append(f"y_d(η) leaves the z1 box {list(z1_range)} on the η-box (max margin {E_inner:.4g}): "
                      "z1 cannot stay in its operating set even with e = 0")
+    return source_e, e_lo, e_hi, E, notes
 
-    eta, e, eta_dot, dL1 = closed_loop_expressions(plant, k, P1, kappa)
-    jac = origin_jacobian(plant, k, P1, kappa)
-    lin_eigs = np.linalg.eigvals(jac)
 
-    # corrected chain
-    m, theta = chain_decay(P1, Q1, g, beta1, c1, kappa)
-    D, L = c0 * sig_max, float(np.linalg.norm(P1 @ g)) + c1 * sig_max
-    level_box = level_in_box(P1, eta_box)
+class _ISPSSearch:
+    """The steps of :func:`certify_isps` and the state they share: the closed loop (6), the corrected chain's
+    constants, the e-range, the samples of each e-range tried (cached), the proof budget and the notes."""
 
-    def chain_at(E_cert):
+    def __init__(self, plant, *, k, P1, Q1, kappa, c, beta1, eta_box, z1_range, e_range, n_random, seed,
+                 progress, budget: _ProofBudget):
+        self.plant, self.k, self.P1, self.Q1, self.kappa, self.beta1 = plant, k, P1, Q1, kappa, beta1
+        self.eta_box, self.n_random, self.seed = eta_box, n_random, seed
+        self.progress, self.budget = progress, budget
+        g = plant.g
+        self.c0, self.c1, _ = (float(x) for x in c)
+        eig_p = np.linalg.eigvalsh(P1)
+        self.sig_min, self.sig_max = float(eig_p.min()), float(eig_p.max())
+        gain = np.asarray(k, float).ravel() - kappa * (P1 @ g)
+        self.E_inner = inner_error_range(gain, eta_box, z1_range)
+        self.source_e, self.e_lo, self.e_hi, self.E, self.notes = _error_range(e_range, self.E_inner, z1_range)
+
+        eta, e, _, dL1 = closed_loop_expressions(plant, k, P1, kappa)
+        self.jac = origin_jacobian(plant, k, P1, kappa)
+        self.lin_eigs = np.linalg.eigvals(self.jac)
+
+        # corrected chain
+        self.m, self.theta = chain_decay(P1, Q1, g, beta1, self.c1, kappa)
+        self.D = self.c0 * self.sig_max
+        self.L = float(np.linalg.norm(P1 @ g)) + self.c1 * self.sig_max
+        self.level_box = level_in_box(P1, eta_box)
+        self._dL1 = ca.Function("dL1", [ca.vertcat(eta, e)], [dL1])
+        self._sampled = {}
+
+    def report(self, stage: str, fraction: float) -> None:
+        """Tell ``progress`` (if given) the stage and the fraction done."""
+        if self.progress is not None:
+            self.progress(stage, fraction)
+
+    def residual_fn(self, a: float, b: float, d: float) -> ca.Function:
+        """The margin −a‖η‖² + b e² + d − dL1/dt the proofs show positive (:func:`isps_margin_function`)."""
+        return isps_margin_function(self.plant, self.k, self.P1, self.kappa, a, b, d)
+
+    def samples(self, lo: float, hi: float) -> tuple:
+        """η-box × [lo, hi] with its samples (grid, corners, random): ``(box, points, dL1, ‖η‖², e²)``, cached."""
+        if (lo, hi) not in self._sampled:
+            box = self.eta_box.product(Box(("e",), np.array([lo]), np.array([hi])))
+            points = np.vstack([box.grid(_per_axis(box.dim)), box.corners(), box.sample(self.n_random, self.seed)])
+            dl1 = np.array(self._dL1.map(points.shape[0])(points.T)).ravel()
+            self._sampled[(lo, hi)] = box, points, dl1, np.sum(points[:, :-1] ** 2, axis=1), points[:, -1] ** 2
+        return self._sampled[(lo, hi)]
+
+    def chain_at(self, E_cert: float) -> ChainBound:
+        """The corrected chain (13) completed to (a, b, d) for sup|e| = ``E_cert`` (erratum 4)."""
+        m, theta, D, L = self.m, self.theta, self.D, self.L
         sq = complete_squares(m, D, L, E_cert)
         none = dict(a=None, b=None, d=None, epsilon1=None, epsilon2=None)
-        if not E_cert <= E_inner:
+        if not E_cert <= self.E_inner:
             return ChainBound(holds=False, m=m, theta=theta, D=D, L=L, **none,
                               reason=f"the e-range lets z1 = y_d − e leave the z1 box (needs |e| ≤ "
-                                     f"{E_inner:.4g}): the sector bound (2) does not apply")
+                                     f"{self.E_inner:.4g}): the sector bound (2) does not apply")
         if sq is None:
             return ChainBound(holds=False, m=m, theta=theta, D=D, L=L, **none,
                               reason=f"m = λ_min(M(κ, θ)) = {m:.4g} ≤ 0: the corrected (13) fails "
@@ -528,149 +624,135 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
                           epsilon2=e2, reason=f"m = {m:.6g} (θ = {theta:.4g}); a = m − ε1 − ε2, "
                                               f"ε chosen for sup|e| = {E_cert:.4g}")
 
-    def residual_fn(a, b, d):
-        return isps_margin_function(plant, k, P1, kappa, a, b, d)
+    def paper_chain(self, k_c: float) -> PaperChain:
+        """The printed chain (12)–(13), checked on the full e-range; notes where the printed proof claims more
+        than is true (erratum 4)."""
+        Q1m = float(np.linalg.eigvalsh(self.Q1).min())
+        a_p = Q1m + self.sig_min * (k_c - self.beta1) - 2.0
+        b_p = ((self.c1 + float(np.linalg.norm(self.plant.g))) * self.sig_max) ** 2 / 4.0
+        d_p = (self.c0 * self.sig_max) ** 2 / 4.0
+        paper = _check_paper_chain(self.budget.prove, self.residual_fn, *self.samples(self.e_lo, self.e_hi),
+                                   a_p, b_p, d_p)
+        if self.plant.n_eta > 1:
+            self.notes.append("dim η > 1: g v(η) acts only along g, so the printed step "
+                              "ηᵀP1 g v ≤ −k_c‖w‖²/σ_min(P1) of (11) does not hold and 'k_c large enough' "
+                              "in (13) is not a valid conclusion; the chain here uses −κ(gᵀP1η)² only")
+        if paper.holds is False:
+            self.notes.append(f"the printed (12) with a = {a_p:.4g}, b = {b_p:.4g}, d = {d_p:.4g} is false on "
+                              f"this box: {paper.reason}")
+        self.notes.append("the printed (11) has −Q1m‖η‖²; for L1 = ½ηᵀP1η it is −½Q1m‖η‖² (erratum 4)")
+        return paper
 
-    eval_fn = ca.Function("dL1", [ca.vertcat(eta, e)], [dL1])
+    def _candidates(self, chain: ChainBound, dl1, eta_sq, e_sq, E_cert: float):
+        """Candidates ``(source, a, b, d)``: the chain first; the fitted LPs only when it does not suffice."""
+        if chain.holds:
+            yield "chain", chain.a, chain.b, chain.d
+        yield from _fitted_candidates(dl1, eta_sq, e_sq, E_cert, self.jac, self.P1, self.sig_max)
 
-    sampled = {}
-
-    def samples(lo, hi):
-        if (lo, hi) not in sampled:
-            box = eta_box.product(Box(("e",), np.array([lo]), np.array([hi])))
-            points = np.vstack([box.grid(_per_axis(box.dim)), box.corners(), box.sample(n_random, seed)])
-            dl1 = np.array(eval_fn.map(points.shape[0])(points.T)).ravel()
-            sampled[(lo, hi)] = box, points, dl1, np.sum(points[:, :-1] ** 2, axis=1), points[:, -1] ** 2
-        return sampled[(lo, hi)]
-
-    def report(stage, fraction):
-        if progress is not None:
-            progress(stage, fraction)
-
-    def attempt(index, factor):
-        """Best certificate on η-box × factor·[e_lo, e_hi]: (rank, source, a, b, d, result, level).
+    def attempt(self, index: int, factor: float) -> _Attempt:
+        """Best certificate on η-box × factor·[e_lo, e_hi].
 
         d is inflated only while the ultimate set stays inside the η-box (d < d_max): a vacuous
         certificate is not worth a proof."""
-        lo, hi, E_cert = factor * e_lo, factor * e_hi, factor * E
-        box, points, dl1, eta_sq, e_sq = samples(lo, hi)
+        lo, hi, E_cert = factor * self.e_lo, factor * self.e_hi, factor * self.E
+        box, points, dl1, eta_sq, e_sq = self.samples(lo, hi)
         scale = float(max(np.max(np.abs(dl1)), 1e-12))
-        chain = chain_at(E_cert)
+        chain = self.chain_at(E_cert)
         best, tried = None, []
-
-        def candidates():                # the chain first; the fitted LPs only when it does not suffice
-            if chain.holds:
-                yield "chain", chain.a, chain.b, chain.d
-            yield from _fitted_candidates(dl1, eta_sq, e_sq, E_cert, jac, P1, sig_max)
-
-        for j, (source, a, b, d) in enumerate(candidates()):
-            report(f"ISPS certificate: |e| ≤ {factor:g}·E, candidate {j + 1} ({source})",
-                   (index + j / (1 + len(_FIT_FRACTIONS))) / len(E_FACTORS))
-            d_max = 2.0 * a * level_box / sig_max - b * E_cert ** 2
-            result = _prove_with_inflation(prove, residual_fn, box, points, dl1, eta_sq, e_sq, a, b, d, scale,
-                                           d_max=d_max)
+        for j, (source, a, b, d) in enumerate(self._candidates(chain, dl1, eta_sq, e_sq, E_cert)):
+            self.report(f"ISPS certificate: |e| ≤ {factor:g}·E, candidate {j + 1} ({source})",
+                        (index + j / (1 + len(_FIT_FRACTIONS))) / len(E_FACTORS))
+            d_max = 2.0 * a * self.level_box / self.sig_max - b * E_cert ** 2
+            result = _prove_with_inflation(self.budget.prove, self.residual_fn, box, points, dl1, eta_sq, e_sq,
+                                           a, b, d, scale, d_max=d_max)
             tried.append(f"{source} (a={a:.3g}): {result['reason']}")
             if result["verdict"] not in ("proved", "sampled"):
                 continue
-            level = 0.5 * sig_max * (b * E_cert ** 2 + result["d"]) / a
-            rank = (result["verdict"] == "proved", level < level_box, -level)
-            if best is None or rank > best[0]:
-                best = (rank, source, a, b, d, result, level)
-            if rank[0] and rank[1]:
+            level = 0.5 * self.sig_max * (b * E_cert ** 2 + result["d"]) / a
+            rank = (result["verdict"] == "proved", level < self.level_box, -level)
+            if best is None or rank > best.rank:
+                best = _Best(rank, source, a, b, d, result, level)
+            if best.certified:
                 break
-        return best, tried, chain, (lo, hi), len(points)
+        return _Attempt(best, tried, chain, (lo, hi), len(points))
 
-    # printed chain (12)-(13), checked on the full e-range
-    Q1m = float(np.linalg.eigvalsh(Q1).min())
-    a_p = Q1m + sig_min * (k_c - beta1) - 2.0
-    b_p = ((c1 + float(np.linalg.norm(g))) * sig_max) ** 2 / 4.0
-    d_p = (c0 * sig_max) ** 2 / 4.0
-    paper = _check_paper_chain(prove, residual_fn, *samples(e_lo, e_hi), a_p, b_p, d_p)
-    if plant.n_eta > 1:
-        notes.append("dim η > 1: g v(η) acts only along g, so the printed step "
-                     "ηᵀP1 g v ≤ −k_c‖w‖²/σ_min(P1) of (11) does not hold and 'k_c large enough' "
-                     "in (13) is not a valid conclusion; the chain here uses −κ(gᵀP1η)² only")
-    if paper.holds is False:
-        notes.append(f"the printed (12) with a = {a_p:.4g}, b = {b_p:.4g}, d = {d_p:.4g} is false on "
-                     f"this box: {paper.reason}")
-    notes.append("the printed (11) has −Q1m‖η‖²; for L1 = ½ηᵀP1η it is −½Q1m‖η‖² (erratum 4)")
-
-    # the region: the largest e-range (full, then shrunk by E_FACTORS) with a proved, non-vacuous
-    # certificate.  With y_d(Ω_η) outside the z1 box no e-range keeps z1 in its operating set: the
-    # verdict is False whatever is proved, so nothing is searched.
-    no_room = source_e == "z1-box" and E_inner <= 0
-    best, tried, chain, (lo, hi), n = None, [], chain_at(0.0), (0.0, 0.0), 0
-    factor = 1.0
-    if not no_room:
+    def search_region(self) -> tuple:
+        """The region, ``(attempt, factor)``: the largest e-range (full, then shrunk by :data:`E_FACTORS`) with a
+        proved, non-vacuous certificate; else (none found, or the budget spent) the full e-range's attempt."""
         first = None
         for index, factor in enumerate(E_FACTORS):
-            if index and left() <= 0:
-                notes.append(f"the search budget ({SEARCH_PROOFS * per_proof} boxes) was spent before the e-range "
-                             f"{factor:g}·E could be tried")
-                best, tried, chain, (lo, hi), n = first
-                factor = E_FACTORS[0]
-                break
-            best, tried, chain, (lo, hi), n = attempt(index, factor)
-            first = first or (best, tried, chain, (lo, hi), n)
-            if best is not None and best[0][0] and best[0][1]:
-                break
-        else:
-            best, tried, chain, (lo, hi), n = first
-            factor = E_FACTORS[0]
-    if factor < 1.0 and best is not None and best[0][0] and best[0][1]:
-        notes.append(f"no non-vacuous certificate on the full e-range [{e_lo:.4g}, {e_hi:.4g}]; "
-                     f"certified on the reduced range [{lo:.4g}, {hi:.4g}]")
-    E_cert = max(-lo, hi)
-    report("ISPS certificate: done", 1.0)
+            if index and self.budget.left() <= 0:
+                self.notes.append(f"the search budget ({self.budget.total} boxes) was spent before the e-range "
+                                  f"{factor:g}·E could be tried")
+                return first, E_FACTORS[0]
+            found = self.attempt(index, factor)
+            first = found if first is None else first
+            if found.certified:
+                if factor < 1.0:
+                    lo, hi = found.e_range
+                    self.notes.append(f"no non-vacuous certificate on the full e-range [{self.e_lo:.4g}, "
+                                      f"{self.e_hi:.4g}]; certified on the reduced range [{lo:.4g}, {hi:.4g}]")
+                return found, factor
+        return first, E_FACTORS[0]
 
-    unstable = bool(np.any(lin_eigs.real > 0))
-    if best is None:
-        why = ("the origin is unstable: the linearisation at (η, e) = (0, 0) has eigenvalues "
-               f"{_format.eigenvalues(lin_eigs)} (Lyapunov's indirect method), so no ISPS certificate with "
-               "a > 0 exists near η = 0" if unstable else
-               f"y_d(η) leaves the z1 box on the η-box (needs margin > 0, has {E_inner:.4g}): no e-range keeps "
-               "z1 in its operating set, so ISPS with input e cannot be shown (nothing searched)" if no_room else
-               "no candidate (a, b, d) with a > 0 passed the sampled check")
+    def _failure_reason(self, no_room: bool, tried: list) -> str:
+        """Why no candidate passed: an unstable origin, no room in the z1 box, or the failed candidates."""
+        if bool(np.any(self.lin_eigs.real > 0)):
+            why = ("the origin is unstable: the linearisation at (η, e) = (0, 0) has eigenvalues "
+                   f"{_format.eigenvalues(self.lin_eigs)} (Lyapunov's indirect method), so no ISPS certificate "
+                   "with a > 0 exists near η = 0")
+        elif no_room:
+            why = (f"y_d(η) leaves the z1 box on the η-box (needs margin > 0, has {self.E_inner:.4g}): no e-range "
+                   "keeps z1 in its operating set, so ISPS with input e cannot be shown (nothing searched)")
+        else:
+            why = "no candidate (a, b, d) with a > 0 passed the sampled check"
         if tried:
             why += "; tried: " + "; ".join(tried)
-        return ISPSCertificate(holds=False, a=None, b=None, d=None, d_inflation=0.0, source=None,
-                               method="sampled", e_range=(lo, hi), e_range_source=source_e,
-                               eta_box=eta_box.to_dict(), sigma_min=sig_min, sigma_max=sig_max,
-                               level_box=level_box, level_ultimate=None, tolerable_error=None,
-                               n_samples=n, sampled_min_residual=None, proof=None,
-                               linearization_eigenvalues=lin_eigs, chain=chain, paper_chain=paper,
-                               notes=tuple(notes), search_boxes=spent[0], reason=why)
-    _, source, a, b, d0, result, level = best
-    d = result["d"]
-    tolerable = tolerable_error(a, b, d, sig_max, level_box, E_cert)
-    method = "proved" if result["verdict"] == "proved" else "sampled"
-    region = (f"region Ω_η × |e| ≤ {E_cert:.4g} ({factor:g} × the {source_e} e-range, the largest of "
-              f"{list(E_FACTORS)} × it with a proved, non-vacuous certificate)")
-    if level >= level_box:
-        holds = False
-        reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on the box, but the ultimate set "
-                  f"{{L1 ≤ {level:.4g}}} for sup|e| = {E_cert:.4g} is not inside the η-box (largest "
-                  f"level inside: {level_box:.4g}), also on the reduced e-ranges tried (notes): the "
-                  "certificate is vacuous on this box")
-    elif not (tolerable is not None and tolerable > 0):
-        holds = False
-        reason = (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on η-box × e ∈ [{lo:.4g}, {hi:.4g}], but the "
-                  "e-range has no positive |e|: ISPS with input e is not shown")
-    elif method == "proved":
-        holds = True
-        reason = (f"proved on η-box × e ∈ [{lo:.4g}, {hi:.4g}] ({source} constants; "
-                  f"{result['reason']}); ultimate set {{L1 ≤ {level:.4g}}} inside the η-box "
-                  f"(largest level {level_box:.4g}); {region}")
-    else:
-        holds = None
-        reason = f"sampled only, proof undecided ({spent[0]} boxes evaluated by the search): {result['reason']}"
-    return ISPSCertificate(holds=holds, a=a, b=b, d=d, d_inflation=d - d0, source=source,
-                           method=method, e_range=(lo, hi), e_range_source=source_e,
-                           eta_box=eta_box.to_dict(), sigma_min=sig_min, sigma_max=sig_max,
-                           level_box=level_box, level_ultimate=level, tolerable_error=tolerable,
-                           n_samples=n, sampled_min_residual=result["sampled_min"],
-                           proof=result["proof"], linearization_eigenvalues=lin_eigs, chain=chain,
-                           paper_chain=paper, notes=tuple(notes), search_boxes=spent[0], reason=reason)
+        return why
+
+    def _verdict(self, best: _Best, method: str, factor: float, e_range: tuple, tolerable) -> tuple:
+        """``(holds, reason)`` of a passed candidate: vacuous (ultimate set not inside the η-box), no positive
+        tolerable |e|, proved, or sampled only."""
+        lo, hi = e_range
+        E_cert = max(-lo, hi)
+        if best.level >= self.level_box:
+            return False, (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on the box, but the ultimate set "
+                           f"{{L1 ≤ {best.level:.4g}}} for sup|e| = {E_cert:.4g} is not inside the η-box (largest "
+                           f"level inside: {self.level_box:.4g}), also on the reduced e-ranges tried (notes): the "
+                           "certificate is vacuous on this box")
+        if not (tolerable is not None and tolerable > 0):
+            return False, (f"dL1/dt ≤ −a‖η‖² + b e² + d {method} on η-box × e ∈ [{lo:.4g}, {hi:.4g}], but the "
+                           "e-range has no positive |e|: ISPS with input e is not shown")
+        if method == "proved":
+            region = (f"region Ω_η × |e| ≤ {E_cert:.4g} ({factor:g} × the {self.source_e} e-range, the largest of "
+                      f"{list(E_FACTORS)} × it with a proved, non-vacuous certificate)")
+            return True, (f"proved on η-box × e ∈ [{lo:.4g}, {hi:.4g}] ({best.source} constants; "
+                          f"{best.result['reason']}); ultimate set {{L1 ≤ {best.level:.4g}}} inside the η-box "
+                          f"(largest level {self.level_box:.4g}); {region}")
+        return None, (f"sampled only, proof undecided ({self.budget.spent} boxes evaluated by the search): "
+                      f"{best.result['reason']}")
+
+    def certificate(self, found: _Attempt, factor: float, paper: PaperChain, no_room: bool) -> ISPSCertificate:
+        """The :class:`ISPSCertificate` of the region found (a failed one when no candidate passed)."""
+        common = dict(e_range=found.e_range, e_range_source=self.source_e, eta_box=self.eta_box.to_dict(),
+                      sigma_min=self.sig_min, sigma_max=self.sig_max, level_box=self.level_box,
+                      n_samples=found.n_samples, linearization_eigenvalues=self.lin_eigs, chain=found.chain,
+                      paper_chain=paper, notes=tuple(self.notes), search_boxes=self.budget.spent)
+        best = found.best
+        if best is None:
+            return ISPSCertificate(holds=False, a=None, b=None, d=None, d_inflation=0.0, source=None,
+                                   method="sampled", level_ultimate=None, tolerable_error=None,
+                                   sampled_min_residual=None, proof=None,
+                                   reason=self._failure_reason(no_room, found.tried), **common)
+        d = best.result["d"]
+        lo, hi = found.e_range
+        tolerable = tolerable_error(best.a, best.b, d, self.sig_max, self.level_box, max(-lo, hi))
+        method = "proved" if best.result["verdict"] == "proved" else "sampled"
+        holds, reason = self._verdict(best, method, factor, found.e_range, tolerable)
+        return ISPSCertificate(holds=holds, a=best.a, b=best.b, d=d, d_inflation=d - best.d, source=best.source,
+                               method=method, level_ultimate=best.level, tolerable_error=tolerable,
+                               sampled_min_residual=best.result["sampled_min"], proof=best.result["proof"],
+                               reason=reason, **common)
 
 
 def _per_axis(dim: int, budget: int = 40000) -> int:
