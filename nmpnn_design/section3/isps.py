@@ -497,7 +497,7 @@ class _ProofBudget:
         return self.total - self.spent
 
     def prove(self, *args):
-        """:func:`~nmpnn_design.proofs.interval.prove` with at most one proof's budget and at most the rest of the
+        """:func:`~nmpnn_design.proofs.prover.prove` with at most one proof's budget and at most the rest of the
         search's, counting the boxes it evaluated."""
         result = self._prove_within(*args, max_boxes=max(min(self.per_proof, self.left()), 1))
         self.spent += result.n_boxes
