@@ -42,7 +42,7 @@ from __future__ import annotations
 import time
 import weakref
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, NamedTuple, Optional
 
 import casadi as ca
 import numpy as np
@@ -400,23 +400,10 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     law_name, law_vec = cl.law(law)
     loop = _loop(simulator)
     names = state_labels(cl, state_layout)
-    x_start = np.zeros(cl.n_x) if x_start is None else np.asarray(x_start, dtype=float).ravel()
-    if x_start.size != cl.n_x or not np.all(np.isfinite(x_start)):
-        raise InputError(f"must be {cl.n_x} finite numbers {cl.state_names}", "x_start")
-    S0 = np.concatenate([x_start, cl.initial_controller_state(x_start[0]),
-                         cl.initial_taps(x_start[0])])
-    Z0 = np.concatenate([S0, [0.0]])
-    Z0[-1] = loop.consistent_u(Z0, law_vec)
+    Z0 = _nominal_start(cl, loop, law_vec, x_start)
     bound = simulator.options.bound
-    pin = tuple(n for n in ("phi",) if n in names) if pin is None else tuple(pin)
-    unknown = sorted(set(pin) - set(names))
-    if unknown:
-        raise InputError(f"unknown state names {unknown}", "pin")
-    def report(stage, fraction):
-        if progress is not None:
-            progress(stage, fraction)
-
-    report("equilibrium (Gauss–Newton)", 0.0)
+    pin = _pin_names(pin, names)
+    _report(progress, "equilibrium (Gauss–Newton)", 0.0)
     frozen = loop.frozen(Z0, law_vec, seed)
     pinned = frozen | np.isin(np.array(names), list(pin))
     Z, eq_res, iters, ok = loop.solve(Z0, law_vec, max_iter=max_iter, bound=bound, tol=1e-12,
@@ -425,75 +412,155 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                   mode=cl.mode, Td=cl.Td, equation_residual=eq_res, iterations=iters,
                   frozen_states=int(frozen.sum()), state_names=names)
     if not ok:
-        return LocalStability(
-            holds=None, witness=None, equilibrium=None, residual=None, fixed_point=None,
-            spectral_radius=None, transverse_spectral_radius=None, radius_tolerance=None,
-            manifold_dimension=None, eigenvalues_near_one=None,
-            manifold_check=None, eigenvalues=np.zeros(0, complex), jacobian_mismatch=None,
-            spectrum_mismatch=None, wall_time=time.perf_counter() - t0, **common,
-            reason=(f"no equilibrium found: Gauss–Newton from the nominal start ended after "
-                    f"{iters} iterations with equation residual {eq_res:.3g} (|S| up to "
-                    f"{np.max(np.abs(Z)):.3g})"))
+        return _no_equilibrium(Z, eq_res, iters, common, t0)
     S, u_star = Z[:-1], float(Z[-1])
     equilibrium = {n: float(v) for n, v in zip(cl.state_names, S[:cl.n_x])} | \
         {"u": u_star, "y": float(S[0])}
     residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)) / (1.0 + np.max(np.abs(S))))
-    report("one-period Jacobian (sensitivities, expm cross-check)", 0.4)
+    _report(progress, "one-period Jacobian (sensitivities, expm cross-check)", 0.4)
+    M, M_ref, mismatch, kink_columns = _one_period_jacobian(loop, Z, law_vec, cl.Td)
+    spectrum = _spectrum(M, M_ref, mismatch, tol=tol, null_tol=null_tol)
+    k = spectrum.basis.shape[1]
+    _report(progress, f"spectrum and manifold of equilibria (dimension {k})", 0.7)
+    check = _manifold_check(loop, Z, spectrum.basis, law_vec, epsilon=epsilon, directions=directions,
+                            seed=seed, bound=bound, pinned=pinned, kinks=kink_columns,
+                            names=names) if k else None
+    result = dict(equilibrium=equilibrium, residual=residual, spectral_radius=spectrum.radius,
+                  transverse_spectral_radius=spectrum.transverse_radius,
+                  radius_tolerance=spectrum.radius_tolerance, manifold_dimension=k,
+                  eigenvalues_near_one=spectrum.near_one, manifold_check=check,
+                  eigenvalues=spectrum.eigenvalues, jacobian_mismatch=mismatch,
+                  spectrum_mismatch=spectrum.mismatch, fixed_point=S)
+    at = _equilibrium_text(S, u_star, residual, k, pinned_phi="phi" in pin and law_vec[1] != 0)
+    return _verdict(result, spectrum, at, names, cl.Td, common, t0)
+
+
+def _report(progress, stage: str, fraction: float) -> None:
+    """``progress(stage, fraction)`` when a progress callback was given."""
+    if progress is not None:
+        progress(stage, fraction)
+
+
+def _nominal_start(cl, loop, law_vec, x_start) -> np.ndarray:
+    """Z0 = [S0; u0], the rootfinder's start: the plant at ``x_start`` (default 0), xc from
+    ``ClosedLoop.initial_controller_state``, the taps at rest, u0 consistent with the controller."""
+    x_start = np.zeros(cl.n_x) if x_start is None else np.asarray(x_start, dtype=float).ravel()
+    if x_start.size != cl.n_x or not np.all(np.isfinite(x_start)):
+        raise InputError(f"must be {cl.n_x} finite numbers {cl.state_names}", "x_start")
+    S0 = np.concatenate([x_start, cl.initial_controller_state(x_start[0]),
+                         cl.initial_taps(x_start[0])])
+    Z0 = np.concatenate([S0, [0.0]])
+    Z0[-1] = loop.consistent_u(Z0, law_vec)
+    return Z0
+
+
+def _pin_names(pin, names) -> tuple:
+    """The entries of S held at their start value: ``pin``, checked against ``names``; default φ
+    when S has one."""
+    pin = tuple(n for n in ("phi",) if n in names) if pin is None else tuple(pin)
+    unknown = sorted(set(pin) - set(names))
+    if unknown:
+        raise InputError(f"unknown state names {unknown}", "pin")
+    return pin
+
+
+def _no_equilibrium(Z, eq_res, iters, common, t0) -> LocalStability:
+    """The undecided result when Gauss–Newton found no equilibrium (ended at Z)."""
+    return LocalStability(
+        holds=None, witness=None, equilibrium=None, residual=None, fixed_point=None,
+        spectral_radius=None, transverse_spectral_radius=None, radius_tolerance=None,
+        manifold_dimension=None, eigenvalues_near_one=None,
+        manifold_check=None, eigenvalues=np.zeros(0, complex), jacobian_mismatch=None,
+        spectrum_mismatch=None, wall_time=time.perf_counter() - t0, **common,
+        reason=(f"no equilibrium found: Gauss–Newton from the nominal start ended after "
+                f"{iters} iterations with equation residual {eq_res:.3g} (|S| up to "
+                f"{np.max(np.abs(Z)):.3g})"))
+
+
+def _one_period_jacobian(loop, Z, law_vec, Td) -> tuple:
+    """M = ∂Φ/∂S at the equilibrium Z = [S*; u*] by AD through the integrator, its expm
+    cross-check M_ref (module docstring, step 2) and their relative mismatch over the rows that
+    are differentiable at S*; returns (M, M_ref, mismatch, kink coordinates)."""
+    S, u_star = Z[:-1], float(Z[-1])
     M = _dense(loop.jacobian(S, law_vec))
-    M_ref, A = loop.expm_transition(S, u_star, law_vec, cl.Td)
+    M_ref, A = loop.expm_transition(S, u_star, law_vec, Td)
     kink_columns, kink_rows = loop.kinks(Z, law_vec)
     smooth = np.setdiff1d(np.arange(loop.nX), _downstream(A, kink_rows))
     mismatch = float(np.max(np.abs(M[smooth] - M_ref[smooth]), initial=0.0)
                      / max(1.0, np.max(np.abs(M))))
+    return M, M_ref, mismatch, kink_columns
+
+
+class _Spectrum(NamedTuple):
+    """The spectrum of M split into the manifold directions and the transverse part."""
+
+    eigenvalues: np.ndarray       # of M, by decreasing modulus
+    vectors: np.ndarray           # their eigenvectors (columns)
+    basis: np.ndarray             # orthonormal basis of the null space of M − I
+    transverse: np.ndarray        # indices of the eigenvalues left after the k nearest to 1
+    near_one: int                 # eigenvalues within their band of 1
+    radius: float                 # ρ = max |λ|
+    transverse_radius: float      # ρ_t
+    radius_tolerance: float       # τ
+    mismatch: float               # largest distance to the expm spectrum
+
+
+def _spectrum(M, M_ref, mismatch, *, tol, null_tol) -> _Spectrum:
+    """Eigenvalues of M, the nullity k of M − I, the multiplicity of λ = 1, the transverse spectral
+    radius ρ_t and its error estimate τ; each eigenvalue's band is max(tol, 10·mismatch) plus
+    10× its distance to the nearest eigenvalue of M_ref."""
     eig, vec = np.linalg.eig(M)
     order = np.argsort(-np.abs(eig), kind="stable")
     eig, vec = eig[order], vec[:, order]
     # per eigenvalue: distance to the nearest eigenvalue of the expm matrix (its uncertainty)
     delta = np.min(np.abs(eig[:, None] - np.linalg.eigvals(M_ref)[None, :]), axis=1)
-    spectrum_mismatch = float(np.max(delta, initial=0.0))
     basis = _null_space(M, null_tol)
-    k = basis.shape[1]
     band = max(tol, 10 * mismatch) + 10 * delta
-    near_one = np.argsort(np.abs(eig - 1.0), kind="stable")[:k]
-    multiplicity = int(np.sum(np.abs(eig - 1.0) <= band))
+    near_one = np.argsort(np.abs(eig - 1.0), kind="stable")[:basis.shape[1]]
     transverse = np.delete(np.arange(eig.size), near_one)
-    rho = float(np.max(np.abs(eig)))
-    rho_t = float(np.max(np.abs(eig[transverse]))) if transverse.size else 0.0
-    report(f"spectrum and manifold of equilibria (dimension {k})", 0.7)
-    check = _manifold_check(loop, Z, basis, law_vec, epsilon=epsilon, directions=directions,
-                            seed=seed, bound=bound, pinned=pinned, kinks=kink_columns,
-                            names=names) if k else None
-    result = dict(equilibrium=equilibrium, residual=residual, spectral_radius=rho,
-                  transverse_spectral_radius=rho_t, manifold_dimension=k, manifold_check=check,
-                  eigenvalues=eig, jacobian_mismatch=mismatch,
-                  spectrum_mismatch=spectrum_mismatch, fixed_point=S)
+    return _Spectrum(
+        eigenvalues=eig, vectors=vec, basis=basis, transverse=transverse,
+        near_one=int(np.sum(np.abs(eig - 1.0) <= band)), radius=float(np.max(np.abs(eig))),
+        transverse_radius=float(np.max(np.abs(eig[transverse]))) if transverse.size else 0.0,
+        radius_tolerance=_radius_tolerance(eig, band, transverse, tol),
+        mismatch=float(np.max(delta, initial=0.0)))
+
+
+def _equilibrium_text(S, u_star, residual, k, *, pinned_phi: bool) -> str:
+    """The part of the reason that says where the loop was analysed (and, with φ pinned under
+    adaptation, what the linearisation does not see)."""
     at = (f"equilibrium y* = {S[0]:.4g}, u* = {u_star:.4g} (‖Φ(S*) − S*‖ = {residual:.2g}·(1 + ‖S*‖)); "
           f"manifold of fixed points of dimension {k}")
-    if "phi" in pin and law_vec[1] != 0:
+    if pinned_phi:
         at += ("; φ held at φ0: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47) moves nearby trajectories to larger φ, "
                "which the linearisation does not see")
-    top = int(transverse[np.argmax(np.abs(eig[transverse]))]) if transverse.size else None
-    numbers = dict(residual=residual, jacobian_mismatch=mismatch, manifold_dimension=k,
-                   eigenvalues_near_one=multiplicity,
-                   manifold_order=None if check is None else check["order"],
-                   transverse_spectral_radius=rho_t, radius_tolerance=_radius_tolerance(eig, band, transverse, tol))
-    holds, problems = decide(**numbers)
-    result |= dict(radius_tolerance=numbers["radius_tolerance"], eigenvalues_near_one=multiplicity)
-    if holds is False:
-        witness = _witness(eig[top], vec[:, top], names, cl.Td)
-        reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(eig[top], 6)} of "
-                  f"the one-period map, |λ| = {abs(eig[top]):.8g} > 1 + {numbers['radius_tolerance']:.2g} (rate "
-                  f"{witness['rate']:.4g} /s), mode {_mode_text(witness['mode'])}; {at}")
-        return LocalStability(holds=False, witness=witness, reason=reason,
-                              wall_time=time.perf_counter() - t0, **common, **result)
-    if problems:
-        return LocalStability(holds=None, witness=None, reason="undecided: " + "; ".join(problems)
-                              + f"; {at}", wall_time=time.perf_counter() - t0, **common, **result)
-    return LocalStability(holds=True, witness=None, reason=(
-        f"locally stable: transverse spectral radius {rho_t:.8g} < 1 − {numbers['radius_tolerance']:.2g} (every "
-        f"trajectory near S* converges to a fixed point of the manifold); {at}"),
-        wall_time=time.perf_counter() - t0, **common, **result)
+    return at
 
+
+def _verdict(result, spectrum, at, names, Td, common, t0) -> LocalStability:
+    """The result: :func:`decide` of the numbers in ``result``, with the unstable eigenvalue's
+    witness or the problems in the reason."""
+    check = result["manifold_check"]
+    holds, problems = decide(
+        manifold_order=None if check is None else check["order"],
+        **{name: result[name] for name in ("residual", "jacobian_mismatch", "manifold_dimension",
+                                           "eigenvalues_near_one", "transverse_spectral_radius",
+                                           "radius_tolerance")})
+    witness, tau = None, result["radius_tolerance"]
+    if holds is False:
+        eig, transverse = spectrum.eigenvalues, spectrum.transverse
+        top = int(transverse[np.argmax(np.abs(eig[transverse]))])
+        witness = _witness(eig[top], spectrum.vectors[:, top], names, Td)
+        reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(eig[top], 6)} of "
+                  f"the one-period map, |λ| = {abs(eig[top]):.8g} > 1 + {tau:.2g} (rate "
+                  f"{witness['rate']:.4g} /s), mode {_mode_text(witness['mode'])}; {at}")
+    elif problems:
+        reason = "undecided: " + "; ".join(problems) + f"; {at}"
+    else:
+        reason = (f"locally stable: transverse spectral radius {spectrum.transverse_radius:.8g} < 1 − {tau:.2g} "
+                  f"(every trajectory near S* converges to a fixed point of the manifold); {at}")
+    return LocalStability(holds=holds, witness=witness, reason=reason,
+                          wall_time=time.perf_counter() - t0, **common, **result)
 
 def _radius_tolerance(eig, band, transverse, tol: float) -> float:
     """τ of the transverse spectral radius ρ_t: the largest band of the transverse eigenvalues whose band
