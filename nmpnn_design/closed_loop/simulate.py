@@ -59,7 +59,7 @@ import time
 import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Mapping, Optional, Sequence, Union
+from typing import Callable, Mapping, NamedTuple, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -599,7 +599,31 @@ class Simulator:
 
     # -- construction ------------------------------------------------------------------
     def _build(self):
-        cl, opt = self.closed_loop, self.options
+        """Build the closed loop's CasADi Functions: the controller outputs ``_ctrl``, the interval
+        integrator of the mode (and its rootfinder or the compiled stepper's Functions) and the
+        one-interval Functions ``_record``, ``_interval`` and ``_step``."""
+        loop = self._loop_symbols()
+        jit, jit_name = self._jit_options()
+        # controller outputs at a given (X, taps, u_now, law) for recording
+        self._ctrl = ca.Function("ctrl", [loop.X, loop.taps, loop.u_alg, loop.law],
+                                 [loop.u_ctrl, _cse(loop.signals), ca.jacobian(loop.u_ctrl, loop.u_alg)],
+                                 jit if loop.use_sx else {})
+        common = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": int(self.options.max_num_steps),
+                  "disable_internal_warnings": True, **jit}
+        if self.closed_loop.mode == "delayed":
+            self._build_delayed(loop, common)
+        else:
+            self._build_implicit(loop, common)
+        if jit_name:  # CasADi 3.7 also leaves a copy of the generated source in the cwd
+            for leftover in glob.glob(os.path.join(os.getcwd(), glob.escape(jit_name) + "*.c")):
+                with contextlib.suppress(OSError):
+                    os.remove(leftover)
+        self._build_interval()
+
+    def _loop_symbols(self) -> "_LoopSymbols":
+        """The symbols of the held-tap loop (SX when plant and controller are SXFunctions) and the
+        controller's outputs on them."""
+        cl = self.closed_loop
         use_sx = cl.controller_function.is_a("SXFunction") and cl.plant_function.is_a("SXFunction")
         Sym = ca.SX if use_sx else ca.MX
         nx, nxc, nt = cl.n_x, cl.n_xc, cl.n_taps
@@ -613,60 +637,67 @@ class Simulator:
         u_prev = taps[cl.n_y_taps]  # u(t_k^-), the first u tap
         u_now = u_alg if cl.mode == "implicit" else u_prev
         xc_dot, u_ctrl, signals = cl.controller_function(xc, y, eta, taps, u_now, law)
-        p = ca.vertcat(taps, law)
+        return _LoopSymbols(use_sx=use_sx, X=X, taps=taps, law=law, u_alg=u_alg, x=x, xc_dot=xc_dot,
+                            u_ctrl=u_ctrl, signals=signals, p=ca.vertcat(taps, law))
 
-        # controller outputs at a given (X, taps, u_now, law) for recording
-        jit, jit_name = {}, None
-        if opt.jit and self.integrator not in PAIRS:  # (the compiled pairs' CVODES fallback is interpreted)
-            # generated C and shared objects go to the temp dir, not the working dir
-            jit_dir = os.path.join(tempfile.gettempdir(), "nmpnn_design_jit")
-            os.makedirs(jit_dir, exist_ok=True)
-            jit_name = f"nmpnn_closed_loop_{os.getpid()}_{id(self):x}_"
-            jit = dict(jit=True, compiler="shell", jit_name=jit_name,
-                       jit_options={"flags": ["-O2"], "directory": jit_dir})
-        self._ctrl = ca.Function("ctrl", [X, taps, u_alg, law],
-                                 [u_ctrl, _cse(signals), ca.jacobian(u_ctrl, u_alg)],
-                                 jit if use_sx else {})
-        common = {"abstol": self.atol, "reltol": self.rtol, "max_num_steps": int(opt.max_num_steps),
-                  "disable_internal_warnings": True, **jit}
-        if cl.mode == "delayed":
-            xdot = cl.plant_function(x, u_ctrl)[0]
-            ode = _cse(self._guard(ca.vertcat(xdot, xc_dot), X))
-            dae = {"x": X, "p": p, "ode": ode}
-            if self.integrator == "idas":
-                self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td, common)
-            else:
-                cv = dict(common)
-                if opt.method == "adams":
-                    cv.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
-                self._integrator = ca.integrator("interval", "cvodes", dae, 0.0, cl.Td, cv)
-            self._rootfinder = None
-            self._fallback_parts, self._fallback = (dae, common), None
-            # the compiled stepper's two Functions (delayed mode: ∂u/∂u_now ≡ 0); dense outputs (generated
-            # C writes structural nonzeros only); the guard is applied in C (a third of the instructions)
-            raw = ca.densify(_cse(ca.vertcat(xdot, xc_dot)))
-            self._stepper_functions = (
-                ca.Function("nmpnn_rhs", [X, taps, law], [raw, ca.densify(u_ctrl)]),
-                ca.Function("nmpnn_record", [X, taps, law], [ca.densify(_cse(signals)),
-                                                             ca.densify(ca.jacobian(u_ctrl, u_alg)),
-                                                             raw, ca.densify(u_ctrl)]))
+    def _jit_options(self) -> tuple:
+        """``(options, name)`` of CasADi's JIT when the options ask for it and the loop is not
+        integrated by a compiled pair (whose CVODES fallback is interpreted); ``({}, None)`` else."""
+        if not (self.options.jit and self.integrator not in PAIRS):
+            return {}, None
+        # generated C and shared objects go to the temp dir, not the working dir
+        jit_dir = os.path.join(tempfile.gettempdir(), "nmpnn_design_jit")
+        os.makedirs(jit_dir, exist_ok=True)
+        jit_name = f"nmpnn_closed_loop_{os.getpid()}_{id(self):x}_"
+        return dict(jit=True, compiler="shell", jit_name=jit_name,
+                    jit_options={"flags": ["-O2"], "directory": jit_dir}), jit_name
+
+    def _build_delayed(self, loop: "_LoopSymbols", common: dict):
+        """Delayed mode: the ODE integrator (CVODES, or IDAS when asked for), the parts of the
+        CVODES fallback and the compiled stepper's two Functions."""
+        cl, opt = self.closed_loop, self.options
+        X, taps, law = loop.X, loop.taps, loop.law
+        xdot = cl.plant_function(loop.x, loop.u_ctrl)[0]
+        ode = _cse(self._guard(ca.vertcat(xdot, loop.xc_dot), X))
+        dae = {"x": X, "p": loop.p, "ode": ode}
+        if self.integrator == "idas":
+            self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td, common)
         else:
-            xdot = cl.plant_function(x, u_alg)[0]
-            dae = {"x": X, "z": u_alg, "p": p, "ode": _cse(self._guard(ca.vertcat(xdot, xc_dot), X)),
-                   "alg": _cse(u_alg - u_ctrl)}
-            self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td,
-                                             dict(common, calc_ic=True))
-            residual = ca.Function("loop_residual", [u_alg, ca.vertcat(X, taps, law)],
-                                   [u_alg - u_ctrl])
-            self._rootfinder = ca.rootfinder("algebraic_loop", "newton", residual,
-                                             {"abstol": 1e-12, "max_iter": 50,
-                                              "error_on_fail": True})
-        if jit_name:  # CasADi 3.7 also leaves a copy of the generated source in the cwd
-            for leftover in glob.glob(os.path.join(os.getcwd(), glob.escape(jit_name) + "*.c")):
-                with contextlib.suppress(OSError):
-                    os.remove(leftover)
+            cv = dict(common)
+            if opt.method == "adams":
+                cv.update(linear_multistep_method="adams", nonlinear_solver_iteration="functional")
+            self._integrator = ca.integrator("interval", "cvodes", dae, 0.0, cl.Td, cv)
+        self._rootfinder = None
+        self._fallback_parts, self._fallback = (dae, common), None
+        # the compiled stepper's two Functions (delayed mode: ∂u/∂u_now ≡ 0); dense outputs (generated
+        # C writes structural nonzeros only); the guard is applied in C (a third of the instructions)
+        raw = ca.densify(_cse(ca.vertcat(xdot, loop.xc_dot)))
+        self._stepper_functions = (
+            ca.Function("nmpnn_rhs", [X, taps, law], [raw, ca.densify(loop.u_ctrl)]),
+            ca.Function("nmpnn_record", [X, taps, law], [ca.densify(_cse(loop.signals)),
+                                                         ca.densify(ca.jacobian(loop.u_ctrl, loop.u_alg)),
+                                                         raw, ca.densify(loop.u_ctrl)]))
 
-        # one sample interval in MX: record at t_k^+, integrate, shift the taps.
+    def _build_implicit(self, loop: "_LoopSymbols", common: dict):
+        """Implicit mode: the semi-explicit DAE of eq. (20) by IDAS and the Newton rootfinder of the
+        consistent u at t_k."""
+        cl, X, u_alg = self.closed_loop, loop.X, loop.u_alg
+        xdot = cl.plant_function(loop.x, u_alg)[0]
+        dae = {"x": X, "z": u_alg, "p": loop.p, "ode": _cse(self._guard(ca.vertcat(xdot, loop.xc_dot), X)),
+               "alg": _cse(u_alg - loop.u_ctrl)}
+        self._integrator = ca.integrator("interval", "idas", dae, 0.0, cl.Td,
+                                         dict(common, calc_ic=True))
+        residual = ca.Function("loop_residual", [u_alg, ca.vertcat(X, loop.taps, loop.law)],
+                               [u_alg - loop.u_ctrl])
+        self._rootfinder = ca.rootfinder("algebraic_loop", "newton", residual,
+                                         {"abstol": 1e-12, "max_iter": 50,
+                                          "error_on_fail": True})
+
+    def _build_interval(self):
+        """One sample interval in MX: record at t_k^+, integrate, shift the taps (``_record``,
+        ``_interval``), and ``_step``, which freezes a state outside the bound."""
+        cl, opt = self.closed_loop, self.options
+        nx, nxc, nt = cl.n_x, cl.n_xc, cl.n_taps
         # Record rows: kept states | u | |∂u/∂u_now| | max|S| | signals (see _row).
         self._n_rec = self._n_rec_state() + 3 + len(cl.signal_names)
         S = ca.MX.sym("S", nx + nxc + nt)
@@ -1104,6 +1135,21 @@ class Simulator:
             return "solver_error", (f"loss of contraction of the algebraic loop (Assumption 3, "
                                     f"eq. 21): |∂u/∂u_now| = {factor:.6g} ≥ 1 at t = {t:.6g}")
         return "diverged", f"non-finite controller output or signal at t = {t:.6g}"
+
+
+class _LoopSymbols(NamedTuple):
+    """The symbols of :meth:`Simulator._build` (SX or MX) and the controller's outputs on them."""
+
+    use_sx: bool
+    X: object            # [x; xc]
+    taps: object
+    law: object          # [a_ad, a_R]
+    u_alg: object        # u as an unknown (the algebraic variable of the implicit mode)
+    x: object            # the plant part of X
+    xc_dot: object
+    u_ctrl: object
+    signals: object
+    p: object            # the integrator's parameters [taps; law]
 
 
 class _StderrProxy(io.TextIOBase):
