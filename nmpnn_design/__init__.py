@@ -46,7 +46,7 @@ _API = {
     # the analyses, one per section of the paper
     "check_contraction": "model.contraction", "design_internal": "section3.reference",
     "error_dynamics": "error_dynamics.linear", "error_dynamics_from_spec": "error_dynamics.linear",
-    "spr_test": "error_dynamics.spr", "kyp_certificate": "error_dynamics.spr", "synthesize_spr": "error_dynamics.spr",
+    "spr_test": "error_dynamics.spr.decision", "kyp_certificate": "error_dynamics.spr.kyp", "synthesize_spr": "error_dynamics.spr.synthesis",
     "passivity_indices": "error_dynamics.passivity", "plot_passivity": "error_dynamics.passivity",
     "statespace_tf": "error_dynamics.linear", "closed_loop_nlsys": "closed_loop.interop", "nlsys_response": "closed_loop.interop",
     "check_small_gain": "closed_loop.smallgain", "prove": "proofs.prover", "replay_proof": "proofs.cover",

@@ -230,16 +230,16 @@ class Design:
 
     @cached_property
     def spr(self):
-        """The exact SPR test of the exact Ḡ (:func:`~nmpnn_design.error_dynamics.spr.spr_test`)."""
-        from .error_dynamics.spr import spr_test
+        """The exact SPR test of the exact Ḡ (:func:`~nmpnn_design.error_dynamics.spr.decision.spr_test`)."""
+        from .error_dynamics.spr.decision import spr_test
 
         self._stage("Section 4.2: exact SPR test")
         return spr_test(self.error_dynamics.Gbar)
 
     @cached_property
     def kyp(self):
-        """The KYP certificate (33)–(34) of Ḡ (:func:`~nmpnn_design.error_dynamics.spr.kyp_certificate`)."""
-        from .error_dynamics.spr import kyp_certificate
+        """The KYP certificate (33)–(34) of Ḡ (:func:`~nmpnn_design.error_dynamics.spr.kyp.kyp_certificate`)."""
+        from .error_dynamics.spr.kyp import kyp_certificate
 
         self._stage("Eqs. (33)-(34): KYP certificate")
         return kyp_certificate(self.spr.G, frequency=self.spr)

@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 from nmpnn_design import cli
 from nmpnn_design.core.errors import SpecError
-from nmpnn_design.error_dynamics.spr import spr_test
+from nmpnn_design.error_dynamics.spr.decision import spr_test
 from nmpnn_design.model.examples import load_example
 from nmpnn_design.model.spec import load_spec
 

@@ -16,7 +16,8 @@ import pytest
 
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.error_dynamics.linear import RationalTF, as_rational, error_dynamics, statespace_tf
-from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test
+from nmpnn_design.error_dynamics.spr.decision import spr_test
+from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
 
 control = pytest.importorskip("control")
 

@@ -15,7 +15,8 @@ import flint
 import numpy as np
 import pytest
 
-from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test
+from nmpnn_design.error_dynamics.spr.decision import spr_test
+from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
 from nmpnn_design.proofs.exact import ldl_pivots, prove_positive_definite
 
 
@@ -194,27 +195,31 @@ def test_a_diagonal_realization_is_certified_in_its_own_coordinates(n):
 def test_a_failing_solver_is_an_undecided_verdict_with_its_reason(monkeypatch):
     """Issue 21 item 5: when the float candidate fails and Clarabel raises on every kappa, the certificate is
     undecided (holds None) and the reason names the solver failure; nothing is raised."""
-    import nmpnn_design.error_dynamics.spr as spr
     from nmpnn_design.core.errors import SolverError
+    from nmpnn_design.error_dynamics.spr import kyp as spr_kyp
+    from nmpnn_design.error_dynamics.spr import routes as spr_routes
 
     def failing(*args, **kwargs):
         raise SolverError("Clarabel failed on the KYP LMI: injected")
-    monkeypatch.setattr(spr, "_pr_riccati", lambda *a: None)
-    monkeypatch.setattr(spr, "_solve_kyp_lmi", failing)
+    for module in (spr_kyp, spr_routes):                   # the float candidate, wherever it is used
+        monkeypatch.setattr(module, "_pr_riccati", lambda *a: None)
+    monkeypatch.setattr(spr_kyp, "_solve_kyp_lmi", failing)
     k = kyp_certificate([1, 1], [1, 3, 2])
     assert k.holds is None and k.status == "undecided" and "injected" in k.reason
     assert k.frequency.holds is True                                            # the exact verdict stands
 
 
 def test_a_tune_candidate_whose_kyp_solver_fails_is_evaluated_undecided_not_unbuilt(monkeypatch):
-    import nmpnn_design.error_dynamics.spr as spr
     from nmpnn_design.core.errors import SolverError
+    from nmpnn_design.error_dynamics.spr import kyp as spr_kyp
+    from nmpnn_design.error_dynamics.spr import routes as spr_routes
     from nmpnn_design.tuning import tune
 
     def failing(*args, **kwargs):
         raise SolverError("Clarabel failed on the KYP LMI: injected")
-    monkeypatch.setattr(spr, "_pr_riccati", lambda *a: None)
-    monkeypatch.setattr(spr, "_solve_kyp_lmi", failing)
+    for module in (spr_kyp, spr_routes):                   # the float candidate, wherever it is used
+        monkeypatch.setattr(module, "_pr_riccati", lambda *a: None)
+    monkeypatch.setattr(spr_kyp, "_solve_kyp_lmi", failing)
     r = tune("van_de_vusse", workers=1, budget=5, population=5, points=3, final_points=3, finish=False,
              parameters=["gamma_w"])
     assert r.unbuilt == 0 and all(c.built for c in r.history)

@@ -191,14 +191,14 @@ def test_runs_and_basins_are_drawn_by_the_plot_functions():
 
 
 def test_spr_result_plots_its_transfer_function():
-    from nmpnn_design.error_dynamics.spr import spr_test
+    from nmpnn_design.error_dynamics.spr.decision import spr_test
+    from nmpnn_design.error_dynamics.spr.plots import plot_nyquist, plot_real_part
 
     res = spr_test([1.0, 2.0], [1.0, 3.0, 2.0])  # (s + 2) / ((s + 1)(s + 2)) = 1/(s + 1): SPR
     fig, ax = new_axes(1)
-    drawn = res.plot(ax=ax)
+    drawn = plot_real_part(res.G, result=res, ax=ax)
     assert drawn.figure is fig and drawn.axes == (ax,) and drawn.artists["lines"][0] is ax.lines[0]
     w, re_g = ax.lines[0].get_data()
     np.testing.assert_allclose(re_g, 1.0 / (1.0 + w ** 2), rtol=1e-9)  # Re 1/(jw + 1)
-    assert res.plot("nyquist", ax=new_axes(1)[1]) is not None
-    with pytest.raises(InputError, match="kind"):
-        res.plot("bode")
+    assert plot_nyquist(res.G, result=res, ax=new_axes(1)[1]) is not None
+    assert not hasattr(res, "plot")          # one way to draw it: the plot functions

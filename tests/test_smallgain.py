@@ -133,7 +133,7 @@ def test_spr_design_with_admissible_kc_satisfies_56_with_the_papers_constants():
     raw["internal"]["k_c"] = "auto"
     spec = load_spec(raw)
     from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
-    from nmpnn_design.error_dynamics.spr import kyp_certificate
+    from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
     from nmpnn_design.section3.reference import design_internal
 
     internal = design_internal(spec)

@@ -15,7 +15,10 @@ from hypothesis import strategies as st
 
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.error_dynamics.linear import error_dynamics
-from nmpnn_design.error_dynamics.spr import kyp_certificate, plot_nyquist, plot_real_part, spr_test, synthesize_spr
+from nmpnn_design.error_dynamics.spr.decision import spr_test
+from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
+from nmpnn_design.error_dynamics.spr.plots import plot_nyquist, plot_real_part
+from nmpnn_design.error_dynamics.spr.synthesis import synthesize_spr
 
 PAPER_GBAR = ([25, 375, 1850, 3450, 2100, 0], [1, 37, 428, 1956, 4092, 3560, 2400])
 
@@ -375,7 +378,7 @@ def _ss_system(n, rng, c_of_b):
 
 @pytest.mark.parametrize("n", [40, 100])
 def test_state_space_high_order_decided_exactly(n):
-    from nmpnn_design.error_dynamics.spr import spr_test_ss
+    from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
 
     rng = np.random.default_rng(n)
     A, b, c = _ss_system(n, rng, lambda b: b)
@@ -392,7 +395,7 @@ def test_state_space_high_order_decided_exactly(n):
 def test_state_space_python_control_input_and_relative_degree():
     import control
 
-    from nmpnn_design.error_dynamics.spr import spr_test_ss
+    from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
 
     A = np.array([[0.0, 1.0], [-2.0, -3.0]])
     sys = control.ss(A, [[0.0], [1.0]], [[1.0, 0.0]], 0)   # 1/(s^2 + 3s + 2): degree 2
@@ -407,7 +410,8 @@ def test_state_space_python_control_input_and_relative_degree():
 
 
 def test_state_space_agrees_with_exact_tf_test_on_random_small_systems():
-    from nmpnn_design.error_dynamics.spr import _ss_exact, _ss_transfer_function, spr_test_ss
+    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
+    from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
 
     rng = np.random.default_rng(7)
     routes, verdicts = set(), set()
@@ -498,19 +502,20 @@ def test_verified_solve_encloses_the_exact_solution_and_rejects_singular_systems
 def test_state_space_float_proof_failing_falls_back_to_ball_arithmetic(monkeypatch):
     """The precision ladder: when the 53-bit proof is inconclusive the candidate is proved in
     128-bit ball arithmetic (n > 12) or exact LDL^T (n <= 12); verdicts unchanged."""
-    import nmpnn_design.error_dynamics.spr as spr
+    from nmpnn_design.error_dynamics.spr import decision, routes
 
     rng = np.random.default_rng(11)
-    monkeypatch.setattr(spr, "prove_spd_float", lambda mid, rad: (False, math.inf))
+    monkeypatch.setattr(routes, "prove_spd_float", lambda mid, rad: (False, math.inf))
     for n, method in ((5, "exact rational LDL^T"), (16, "128-bit ball arithmetic")):
         A, b, c = _ss_system(n, rng, lambda b: b)
-        res = spr.spr_test_ss(A, b, c)
+        res = decision.spr_test_ss(A, b, c)
         assert res.holds and res.route == "kyp-certificate" and method in res.reason
 
 
 def test_certify_float_rejects_a_wrong_candidate():
     """A P of an SPR system is no certificate for a non-SPR one: the proof must fail."""
-    from nmpnn_design.error_dynamics.spr import _certify_float, _pr_riccati
+    from nmpnn_design.error_dynamics.spr.candidates import _pr_riccati
+    from nmpnn_design.error_dynamics.spr.routes import _certify_float
 
     rng = np.random.default_rng(12)
     A, b, c = _ss_system(10, rng, lambda b: b)
@@ -525,7 +530,8 @@ def test_certify_float_rejects_a_wrong_candidate():
 def test_state_space_near_the_boundary_is_decided_exactly():
     """G = c^T (sI - A)^-1 b with c = b + t w across the SPR boundary t*: the fast routes
     must either agree with the exact TF test or hand over to it (route "sturm")."""
-    from nmpnn_design.error_dynamics.spr import _ss_exact, _ss_transfer_function, spr_test_ss
+    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
+    from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
 
     A = np.array([[-1.0, 2.0], [-2.0, -1.0]])
     b, w = np.array([1.0, 0.0]), np.array([0.0, 1.0])
@@ -546,7 +552,7 @@ def test_state_space_near_the_boundary_is_decided_exactly():
 def test_state_space_rational_entries_use_enclosures():
     from fractions import Fraction
 
-    from nmpnn_design.error_dynamics.spr import spr_test_ss
+    from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
 
     A = [[Fraction(-1, 3), Fraction(1, 7)], [Fraction(-1, 7), Fraction(-2, 3)]]
     res = spr_test_ss(A, [Fraction(1, 3), Fraction(1)], [Fraction(1, 3), Fraction(1)])
@@ -584,7 +590,7 @@ def test_tf_witness_route_only_without_margin():
 
 def _tf_of_ss(n, seed, c_of_b):
     """Float TF coefficients (nearest floats of the exact TF) of a seeded _ss_system."""
-    from nmpnn_design.error_dynamics.spr import _ss_exact, _ss_transfer_function
+    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
 
     A, b, c = _ss_system(n, np.random.default_rng(seed), c_of_b)
     G = _ss_transfer_function(*_ss_exact(A, b, c, 0))
@@ -597,7 +603,7 @@ def test_tf_modal_enclosures_contain_the_exact_realization():
     import flint
 
     from nmpnn_design.error_dynamics.linear import as_rational
-    from nmpnn_design.error_dynamics.spr import _arb_of, _ball_floats, _tf_modal_basis, _tf_modal_enclosed
+    from nmpnn_design.error_dynamics.spr.routes import _arb_of, _ball_floats, _tf_modal_basis, _tf_modal_enclosed
 
     red = as_rational(*_tf_of_ss(8, 5, lambda b: b), "G").reduced()
     a, bn, cq, sd, W, d = _tf_modal_basis(red)
@@ -646,7 +652,7 @@ def test_tf_fast_routes_agree_with_sturm_on_random_systems():
     by an exact common factor (s + 3), on 60 seeded systems sweeping the SPR boundary."""
     from fractions import Fraction
 
-    from nmpnn_design.error_dynamics.spr import _ss_exact, _ss_transfer_function
+    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
 
     def times(p):   # p (s + 3) exactly
         return [x + 3 * y for x, y in zip(list(p) + [Fraction(0)], [Fraction(0)] + list(p))]

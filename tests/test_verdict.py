@@ -29,7 +29,9 @@ from nmpnn_design.core.jsonable import to_jsonable
 from nmpnn_design.core.sets import Box
 from nmpnn_design.core.verdict import METHODS
 from nmpnn_design.error_dynamics.linear import check_filter, companion_realization, error_dynamics, hurwitz_test
-from nmpnn_design.error_dynamics.spr import kyp_certificate, spr_test, synthesize_spr
+from nmpnn_design.error_dynamics.spr.decision import spr_test
+from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
+from nmpnn_design.error_dynamics.spr.synthesis import synthesize_spr
 from nmpnn_design.model.contraction import check_contraction, find_valid_range
 from nmpnn_design.model.plant import check_stabilizability
 from nmpnn_design.model.spec import load_spec

@@ -8,7 +8,8 @@ from fractions import Fraction
 import numpy as np
 
 from ..error_dynamics.linear import companion_realization, error_dynamics_from_spec, poly_floats
-from ..error_dynamics.spr import kyp_certificate, spr_test
+from ..error_dynamics.spr.decision import spr_test
+from ..error_dynamics.spr.kyp import kyp_certificate
 from ..proofs.exact import prove_positive_definite
 from .assumptions import Contraction, InputSign
 from .base import ClaimDef, Mismatch, Number, same_array, same_witness

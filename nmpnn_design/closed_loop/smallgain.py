@@ -14,7 +14,7 @@ Where the constants come from
   (:mod:`nmpnn_design.section3.isps`: L̇1 ≤ −a‖η‖² + b|e|² + d proved on the box), so
   k11 = a, γ11 = b and γ12‖δ‖² = d (a constant: δ ≡ 1).
 * k21, γ21: Theorem 2, eq. (49), from the KYP certificate (33)–(34) of Ḡ
-  (:func:`nmpnn_design.error_dynamics.spr.kyp_certificate`): L̇2 ≤ −½Q_m‖ξ‖² ≤ −½Q_m/‖c_cl‖²·|ẽ|².
+  (:func:`nmpnn_design.error_dynamics.spr.kyp.kyp_certificate`): L̇2 ≤ −½Q_m‖ξ‖² ≤ −½Q_m/‖c_cl‖²·|ẽ|².
   The printed (49) then writes −½Q_m/(G_inf²‖c_cl‖²)|ẽ|²; to reach (55) in
   x2 = e one needs |ẽ| ≥ G_inf|e|, which gives ½Q_m·G_inf²/‖c_cl‖² (G_inf
   multiplies, it does not divide) — and holds only in the L2 sense (Parseval,
@@ -273,7 +273,7 @@ def check_small_gain(spec, *, internal, kyp, error_dynamics) -> SmallGainResult:
         The Section 3 design with its ISPS certificate (``Design.internal``,
         :func:`~nmpnn_design.section3.reference.design_internal`).
     kyp : KYPResult
-        The KYP certificate of Ḡ (``Design.kyp``, :func:`~nmpnn_design.error_dynamics.spr.kyp_certificate`).
+        The KYP certificate of Ḡ (``Design.kyp``, :func:`~nmpnn_design.error_dynamics.spr.kyp.kyp_certificate`).
     error_dynamics : ErrorDynamics
         G_inf and Ḡ (``Design.error_dynamics``, :func:`~nmpnn_design.error_dynamics.linear.error_dynamics_from_spec`).
     """

@@ -26,7 +26,7 @@ A class names its key numbers for the repr in ``_key_numbers`` (attribute or
 property names; None values are skipped) and may override ``_headline()`` (default:
 the reason).
 
->>> from nmpnn_design.error_dynamics.spr import spr_test
+>>> from nmpnn_design.error_dynamics.spr.decision import spr_test
 >>> r = spr_test([1, 1], [1, 3, 2])
 >>> r.holds, r.method, r.verdict_word
 (True, 'exact', 'holds')

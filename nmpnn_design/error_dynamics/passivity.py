@@ -24,7 +24,7 @@ Both infima come from the rigorously isolated critical points of the ratio
 (:func:`nmpnn_design.error_dynamics.linear.ratio_minimum`, the machinery of the SPR margin; no grid),
 attained at ``nu_omega`` / ``rho_omega`` (inf: only in the limit).  The verdict
 ``holds`` is "G is passive" (positive real), decided exactly by
-:func:`nmpnn_design.error_dynamics.spr.spr_test` (``is_pr``); with D Hurwitz that is nu >= 0.
+:func:`nmpnn_design.error_dynamics.spr.decision.spr_test` (``is_pr``); with D Hurwitz that is nu >= 0.
 A frequency grid only draws :func:`plot_passivity`.
 """
 
@@ -38,7 +38,10 @@ from ..core.figure import Plot
 from ..core.jsonable import dataclass_to_dict
 from ..core.verdict import Verdict
 from .linear import RationalTF, as_rational, hurwitz_test, magnitude_squared, ratio_minimum, real_part_numerator
-from .spr import SPRResult, _frequencies, _sign_bands, spr_test
+from .spr.decision import spr_test
+from .spr.exact import _sign_bands
+from .spr.plots import _frequencies
+from .spr.result import SPRResult
 
 __all__ = ["PassivityIndices", "passivity_indices", "plot_passivity"]
 

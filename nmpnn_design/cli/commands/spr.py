@@ -59,7 +59,7 @@ def _save_plots(G, res, path) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ...error_dynamics.spr import plot_nyquist, plot_real_part
+    from ...error_dynamics.spr.plots import plot_nyquist, plot_real_part
 
     make_parents(path)
     path, out = str(path), []
@@ -73,7 +73,9 @@ def _save_plots(G, res, path) -> list:
 
 
 def run(args) -> int:
-    from ...error_dynamics.spr import kyp_certificate, spr_test, synthesize_spr
+    from ...error_dynamics.spr.decision import spr_test
+    from ...error_dynamics.spr.kyp import kyp_certificate
+    from ...error_dynamics.spr.synthesis import synthesize_spr
 
     if args.spec is not None and (args.num is not None or args.den is not None):
         raise InputError("give either SPEC or --num/--den, not both", "spec")
