@@ -48,7 +48,7 @@ _API = {
     "error_dynamics": "error_dynamics.linear", "error_dynamics_from_spec": "error_dynamics.linear",
     "spr_test": "error_dynamics.spr.decision", "kyp_certificate": "error_dynamics.spr.kyp", "synthesize_spr": "error_dynamics.spr.synthesis",
     "passivity_indices": "error_dynamics.passivity", "plot_passivity": "error_dynamics.passivity",
-    "statespace_tf": "error_dynamics.linear", "closed_loop_nlsys": "closed_loop.interop", "nlsys_response": "closed_loop.interop",
+    "statespace_tf": "error_dynamics.transfer", "closed_loop_nlsys": "closed_loop.interop", "nlsys_response": "closed_loop.interop",
     "check_small_gain": "closed_loop.smallgain", "prove": "proofs.prover", "replay_proof": "proofs.cover",
     # controller, simulation, export, plots
     "build_controller": "controller.build", "export_controller": "controller.export",

@@ -400,7 +400,8 @@ def test_the_api_refuses_a_degree_or_order_above_the_limit():
 
     from nmpnn_design.core.errors import InputError
     from nmpnn_design.core.validate import MAX_DEGREE
-    from nmpnn_design.error_dynamics.linear import as_poly, statespace_tf
+    from nmpnn_design.error_dynamics.polynomials import as_poly
+    from nmpnn_design.error_dynamics.transfer import statespace_tf
 
     with pytest.raises(InputError) as info:
         spr_test([1.0], [1.0] * (MAX_DEGREE + 2))

@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from nmpnn_design.core.errors import InputError
-from nmpnn_design.error_dynamics.linear import RationalTF, as_rational, error_dynamics, statespace_tf
+from nmpnn_design.error_dynamics.linear import error_dynamics
 from nmpnn_design.error_dynamics.spr.decision import spr_test
 from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
+from nmpnn_design.error_dynamics.transfer import RationalTF, as_rational, statespace_tf
 
 control = pytest.importorskip("control")
 

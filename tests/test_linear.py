@@ -18,12 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from nmpnn_design.core.errors import InputError
-from nmpnn_design.error_dynamics.linear import (
+from nmpnn_design.error_dynamics.linear import check_filter, error_dynamics, error_dynamics_from_spec
+from nmpnn_design.error_dynamics.polynomials import (
     as_poly,
-    as_rational,
-    check_filter,
-    error_dynamics,
-    error_dynamics_from_spec,
     evaluate,
     exact_number,
     halfline_roots,
@@ -33,6 +30,7 @@ from nmpnn_design.error_dynamics.linear import (
     real_part_numerator,
     to_fmpq,
 )
+from nmpnn_design.error_dynamics.transfer import as_rational
 
 PAPER = dict(r=2, L=([18, 16, 12], [1, 7, 0]), G_ad=([50, 300, 300], [1, 30, 200]), T=[0.5, 1])
 

@@ -410,8 +410,8 @@ def test_state_space_python_control_input_and_relative_degree():
 
 
 def test_state_space_agrees_with_exact_tf_test_on_random_small_systems():
-    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
     from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
+    from nmpnn_design.error_dynamics.transfer import _ss_exact, _ss_transfer_function
 
     rng = np.random.default_rng(7)
     routes, verdicts = set(), set()
@@ -530,8 +530,8 @@ def test_certify_float_rejects_a_wrong_candidate():
 def test_state_space_near_the_boundary_is_decided_exactly():
     """G = c^T (sI - A)^-1 b with c = b + t w across the SPR boundary t*: the fast routes
     must either agree with the exact TF test or hand over to it (route "sturm")."""
-    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
     from nmpnn_design.error_dynamics.spr.decision import spr_test_ss
+    from nmpnn_design.error_dynamics.transfer import _ss_exact, _ss_transfer_function
 
     A = np.array([[-1.0, 2.0], [-2.0, -1.0]])
     b, w = np.array([1.0, 0.0]), np.array([0.0, 1.0])
@@ -590,7 +590,7 @@ def test_tf_witness_route_only_without_margin():
 
 def _tf_of_ss(n, seed, c_of_b):
     """Float TF coefficients (nearest floats of the exact TF) of a seeded _ss_system."""
-    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
+    from nmpnn_design.error_dynamics.transfer import _ss_exact, _ss_transfer_function
 
     A, b, c = _ss_system(n, np.random.default_rng(seed), c_of_b)
     G = _ss_transfer_function(*_ss_exact(A, b, c, 0))
@@ -602,8 +602,8 @@ def test_tf_modal_enclosures_contain_the_exact_realization():
     X = W^-1 [A_s W, b_s] and W^T c_s, checked against a 400-bit arb solve."""
     import flint
 
-    from nmpnn_design.error_dynamics.linear import as_rational
     from nmpnn_design.error_dynamics.spr.routes import _arb_of, _ball_floats, _tf_modal_basis, _tf_modal_enclosed
+    from nmpnn_design.error_dynamics.transfer import as_rational
 
     red = as_rational(*_tf_of_ss(8, 5, lambda b: b), "G").reduced()
     a, bn, cq, sd, W, d = _tf_modal_basis(red)
@@ -652,7 +652,7 @@ def test_tf_fast_routes_agree_with_sturm_on_random_systems():
     by an exact common factor (s + 3), on 60 seeded systems sweeping the SPR boundary."""
     from fractions import Fraction
 
-    from nmpnn_design.error_dynamics.linear import _ss_exact, _ss_transfer_function
+    from nmpnn_design.error_dynamics.transfer import _ss_exact, _ss_transfer_function
 
     def times(p):   # p (s + 3) exactly
         return [x + 3 * y for x, y in zip(list(p) + [Fraction(0)], [Fraction(0)] + list(p))]

@@ -28,7 +28,8 @@ from nmpnn_design.controller.nn import solve_feedthrough
 from nmpnn_design.core.jsonable import to_jsonable
 from nmpnn_design.core.sets import Box
 from nmpnn_design.core.verdict import METHODS
-from nmpnn_design.error_dynamics.linear import check_filter, companion_realization, error_dynamics, hurwitz_test
+from nmpnn_design.error_dynamics.linear import check_filter, companion_realization, error_dynamics
+from nmpnn_design.error_dynamics.polynomials import hurwitz_test
 from nmpnn_design.error_dynamics.spr.decision import spr_test
 from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
 from nmpnn_design.error_dynamics.spr.synthesis import synthesize_spr

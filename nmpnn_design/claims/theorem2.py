@@ -7,7 +7,8 @@ from fractions import Fraction
 
 import numpy as np
 
-from ..error_dynamics.linear import companion_realization, error_dynamics_from_spec, poly_floats
+from ..error_dynamics.linear import companion_realization, error_dynamics_from_spec
+from ..error_dynamics.polynomials import poly_floats
 from ..error_dynamics.spr.decision import spr_test
 from ..error_dynamics.spr.kyp import kyp_certificate
 from ..proofs.exact import prove_positive_definite

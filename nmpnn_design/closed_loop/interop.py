@@ -15,7 +15,7 @@ held in between.  It is represented faithfully as
   (y taps <- y(t_k), u taps <- u(t_{k+1}^-)).
 
 The other direction (python-control objects into the toolbox) is
-:func:`nmpnn_design.error_dynamics.linear.as_rational` / :func:`~nmpnn_design.error_dynamics.linear.statespace_tf`.
+:func:`nmpnn_design.error_dynamics.transfer.as_rational` / :func:`~nmpnn_design.error_dynamics.transfer.statespace_tf`.
 """
 
 from __future__ import annotations

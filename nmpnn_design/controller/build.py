@@ -91,7 +91,9 @@ from ..core.errors import InputError, NmpnnError
 from ..core.sets import Box
 from ..core.validate import positive_integer as _positive_int
 from ..core.verdict import Brief, Verdict
-from ..error_dynamics.linear import RationalTF, as_poly, as_rational, companion_realization, degree
+from ..error_dynamics.linear import companion_realization
+from ..error_dynamics.polynomials import as_poly, degree
+from ..error_dynamics.transfer import RationalTF, as_rational
 from ..model.spec import FEEDTHROUGH_MODES, LAWS, YD_DERIVATIVE_MODES, DesignSpec
 from .nn import (
     MLP,

@@ -12,7 +12,7 @@ For G with D Hurwitz (hidden modes included) these are, in the frequency domain
 (KYP lemma, Khalil Lemma 6.2, with PR <=> passive for a minimal realization):
 
 * **nu** = inf over w in [0, inf] of Re G(j w) = inf p(x) / |D|^2(x), x = w^2
-  (p of :func:`nmpnn_design.error_dynamics.linear.real_part_numerator`), the limit w -> inf included;
+  (p of :func:`nmpnn_design.error_dynamics.polynomials.real_part_numerator`), the limit w -> inf included;
 * **rho** = inf over w in [0, inf] of Re[1/G(j w)] = inf Re[D(jw) N(-jw)] / |N(jw)|^2,
   i.e. the largest rho with Re G(jw) >= rho |G(jw)|^2 for all w.  This is the index
   when N is Hurwitz too (then 1/G - rho is PR, and so is its inverse G/(1 - rho G));
@@ -21,7 +21,7 @@ For G with D Hurwitz (hidden modes included) these are, in the frequency domain
   poles.  Relative degree >= 2 gives rho = -inf (Re 1/G(jw) ~ -w^2 / g).
 
 Both infima come from the rigorously isolated critical points of the ratio
-(:func:`nmpnn_design.error_dynamics.linear.ratio_minimum`, the machinery of the SPR margin; no grid),
+(:func:`nmpnn_design.error_dynamics.polynomials.ratio_minimum`, the machinery of the SPR margin; no grid),
 attained at ``nu_omega`` / ``rho_omega`` (inf: only in the limit).  The verdict
 ``holds`` is "G is passive" (positive real), decided exactly by
 :func:`nmpnn_design.error_dynamics.spr.decision.spr_test` (``is_pr``); with D Hurwitz that is nu >= 0.
@@ -37,11 +37,12 @@ from typing import Optional
 from ..core.figure import Plot
 from ..core.jsonable import dataclass_to_dict
 from ..core.verdict import Verdict
-from .linear import RationalTF, as_rational, hurwitz_test, magnitude_squared, ratio_minimum, real_part_numerator
+from .polynomials import hurwitz_test, magnitude_squared, ratio_minimum, real_part_numerator
 from .spr.decision import spr_test
 from .spr.exact import _sign_bands
 from .spr.plots import _frequencies
 from .spr.result import SPRResult
+from .transfer import RationalTF, as_rational
 
 __all__ = ["PassivityIndices", "passivity_indices", "plot_passivity"]
 
@@ -118,7 +119,7 @@ def passivity_indices(num, den=None) -> PassivityIndices:
     ----------
     num, den : coefficient lists (highest power first), or ``num`` a python-control
         ``TransferFunction`` / ``StateSpace`` (converted exactly on its realization) /
-        :class:`~nmpnn_design.error_dynamics.linear.RationalTF` / ``(num, den)`` pair.
+        :class:`~nmpnn_design.error_dynamics.transfer.RationalTF` / ``(num, den)`` pair.
 
     Returns
     -------

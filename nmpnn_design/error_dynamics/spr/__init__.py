@@ -18,7 +18,7 @@ p(x) = Re[N(j w) D(-j w)] (x = w^2), so that Re G(j w) = p(w^2) / |D(j w)|^2:
   simple with real positive residues, and Re G(j w) >= 0 wherever defined.
 
 Every condition is decided exactly: Routh-Hurwitz in rationals, real roots of
-p on [0, inf) by certified root isolation (:func:`nmpnn_design.error_dynamics.linear.halfline_roots`),
+p on [0, inf) by certified root isolation (:func:`nmpnn_design.error_dynamics.polynomials.halfline_roots`),
 leading coefficients for the limits.  A frequency grid only draws the plots.
 Faster routes give the same verdicts as proofs, never estimates: a KYP certificate proved
 in floating point with rigorous error bounds (or ball arithmetic), or a frequency witness

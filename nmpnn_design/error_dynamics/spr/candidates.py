@@ -17,9 +17,7 @@ from ...proofs.exact import (
 )
 from ...proofs.exact import float_matrix as _fmat
 from ...proofs.exact import fmpq_matrix as _qmat
-from ..linear import (
-    fmpq_of,
-)
+from ..linear import fmpq_of
 
 __all__ = []
 

@@ -10,18 +10,8 @@ from fractions import Fraction
 from typing import Optional
 
 from ...core.validate import positive_number
-from ..linear import (
-    RationalTF,
-    _ss_transfer_function,
-    as_rational,
-    degree,
-    from_fmpq,
-    hurwitz_test,
-    is_statespace,
-    leading,
-    magnitude_squared,
-    real_part_numerator,
-)
+from ..polynomials import degree, from_fmpq, hurwitz_test, leading, magnitude_squared, real_part_numerator
+from ..transfer import RationalTF, _ss_transfer_function, as_rational, is_statespace
 from .exact import _margin, _spr_exact
 from .result import SPRResult
 from .routes import _decide_enclosed, _decide_tf, _fast_result, _limit_ss, _relative_degree_ss, _ss_enclosed

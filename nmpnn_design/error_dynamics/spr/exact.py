@@ -11,12 +11,11 @@ import flint
 from ...proofs.exact import (
     fraction_of_decimal,
 )
-from ..linear import (
-    RationalTF,
+from ..linear import fmpq_of
+from ..polynomials import (
     degree,
     evaluate,
     even_odd_parts,
-    fmpq_of,
     from_fmpq,
     halfline_roots,
     hurwitz_test,
@@ -31,6 +30,7 @@ from ..linear import (
     real_part_numerator,
     to_fmpq,
 )
+from ..transfer import RationalTF
 from .result import SPRResult
 
 __all__ = []
@@ -117,7 +117,7 @@ def _pr_poles(red: RationalTF) -> tuple:
 
 def _margin(p: flint.fmpq_poly, q: flint.fmpq_poly, rel: int, omega_ref) -> tuple:
     """(margin, margin_omega) of the module docstring from the rigorously isolated critical
-    points of (1 + x/omega_ref^2)^k p(x)/q(x) (:func:`nmpnn_design.error_dynamics.linear.ratio_minimum`)."""
+    points of (1 + x/omega_ref^2)^k p(x)/q(x) (:func:`nmpnn_design.error_dynamics.polynomials.ratio_minimum`)."""
     k = 0 if rel == 0 else 1
     weight = flint.fmpq_poly([1, fmpq_of(1 / fraction_of_decimal(omega_ref) ** 2)]) ** k
     ext = ratio_minimum(weight * p, q)

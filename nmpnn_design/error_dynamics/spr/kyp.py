@@ -20,17 +20,9 @@ from ...core.verdict import Verdict
 from ...proofs.exact import float_matrix as _fmat
 from ...proofs.exact import fmpq_matrix as _qmat
 from ...proofs.exact import rational_of_ball as _rational
-from ..linear import (
-    Realization,
-    _unpack_statespace,
-    as_rational,
-    companion_realization,
-    degree,
-    hurwitz_test,
-    integer_poly,
-    is_statespace,
-    to_fmpq,
-)
+from ..linear import Realization, companion_realization
+from ..polynomials import degree, hurwitz_test, integer_poly, to_fmpq
+from ..transfer import _unpack_statespace, as_rational, is_statespace
 from .candidates import _certify_kyp, _pr_riccati, _same_block
 from .decision import spr_test, spr_test_ss
 from .result import SPRResult
@@ -347,7 +339,7 @@ def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
     Parameters
     ----------
     num, den : see :func:`spr_test`; a python-control ``StateSpace`` is converted exactly
-        on its realization (:func:`nmpnn_design.error_dynamics.linear.statespace_tf`; hidden modes kept
+        on its realization (:func:`nmpnn_design.error_dynamics.transfer.statespace_tf`; hidden modes kept
         as common factors) and the certificate is built on the controllable canonical
         form of the reduced exact TF (``to_control()`` gives that realization back).
     kappas : sequence of float > 1

@@ -9,12 +9,8 @@ from typing import Optional
 import numpy as np
 
 from ...core.figure import Plot
-from ..linear import (
-    RationalTF,
-    as_rational,
-    degree,
-    poly_floats,
-)
+from ..polynomials import degree, poly_floats
+from ..transfer import RationalTF, as_rational
 from .decision import spr_test
 from .result import SPRResult
 

@@ -7,9 +7,7 @@ from typing import Optional
 
 from ...core.jsonable import dataclass_to_dict
 from ...core.verdict import Verdict
-from ..linear import (
-    RationalTF,
-)
+from ..transfer import RationalTF
 
 __all__ = ["SPRResult"]
 

@@ -22,14 +22,8 @@ from ...proofs.exact import (
     verified_solve,
 )
 from ...proofs.exact import fmpq_matrix as _qmat
-from ..linear import (
-    RationalTF,
-    _exact_real,
-    _ss_exact,
-    _unpack_statespace,
-    companion_realization,
-    fmpq_of,
-)
+from ..linear import companion_realization, fmpq_of
+from ..transfer import RationalTF, _exact_real, _ss_exact, _unpack_statespace
 from .candidates import _certify_kyp, _pencil_zeros, _pr_riccati, _re_g_ball
 from .result import SPRResult
 

@@ -21,11 +21,10 @@ from ...proofs.exact import (
     fraction_of_decimal,
 )
 from ...proofs.exact import fraction_of_fmpq as _fr
-from ..linear import (
+from ..linear import fmpq_of
+from ..polynomials import (
     as_poly,
-    as_rational,
     degree,
-    fmpq_of,
     from_fmpq,
     hurwitz_test,
     leading,
@@ -34,6 +33,7 @@ from ..linear import (
     real_part_numerator,
     to_fmpq,
 )
+from ..transfer import as_rational
 from .decision import spr_test
 from .result import SPRResult
 
