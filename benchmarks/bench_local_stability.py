@@ -20,7 +20,7 @@ import time
 
 import nmpnn_design as nd
 from nmpnn_design.closed_loop.local_stability import local_stability_of_design
-from nmpnn_design.closed_loop.simulate import SimulationOptions
+from nmpnn_design.closed_loop.options import SimulationOptions
 
 
 def main(names) -> None:

@@ -37,13 +37,9 @@ import numpy as np
 import nmpnn_design as nd
 from nmpnn_design.closed_loop import stepper
 from nmpnn_design.closed_loop.basins import classify, grid_initial_conditions
-from nmpnn_design.closed_loop.simulate import (
-    DEFAULT_PAIR,
-    DEFAULT_TOLERANCES,
-    PAIRS,
-    SimulationOptions,
-    simulate_reference,
-)
+from nmpnn_design.closed_loop.options import DEFAULT_PAIR, DEFAULT_TOLERANCES, SimulationOptions
+from nmpnn_design.closed_loop.reference import simulate_reference
+from nmpnn_design.closed_loop.simulate import PAIRS
 from nmpnn_design.controller.build import rk4
 from nmpnn_design.model.spec import LAWS
 

@@ -52,7 +52,7 @@ _API = {
     "check_small_gain": "closed_loop.smallgain", "prove": "proofs.prover", "replay_proof": "proofs.cover",
     # controller, simulation, export, plots
     "build_controller": "controller.build", "export_controller": "controller.export",
-    "Simulator": "closed_loop.simulate", "SimulationOptions": "closed_loop.simulate",
+    "Simulator": "closed_loop.simulate", "SimulationOptions": "closed_loop.options",
     "local_stability_of_design": "closed_loop.local_stability", "LocalStability": "closed_loop.local_stability",
     "sweep": "closed_loop.basins", "grid_initial_conditions": "closed_loop.basins",
     # the search for a certified design

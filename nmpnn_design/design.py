@@ -345,7 +345,8 @@ class Design:
         options : SimulationOptions, optional
             Integrator, tolerances, bounds and budgets; default ``SimulationOptions()``.
         """
-        from .closed_loop.simulate import SimulationOptions, Simulator
+        from .closed_loop.options import SimulationOptions
+        from .closed_loop.simulate import Simulator
 
         options = SimulationOptions() if options is None else options
         controller = self.controller(mode)

@@ -98,7 +98,7 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     t_final : float, optional
         Horizon of Fig. 2 and of the basins (default: the spec's).
     integrator : str
-        :attr:`~nmpnn_design.closed_loop.simulate.SimulationOptions.integrator` of Fig. 2 and the basins
+        :attr:`~nmpnn_design.closed_loop.options.SimulationOptions.integrator` of Fig. 2 and the basins
         (``"auto"``: the compiled stepper, compiled once per design and cached; CVODES without a
         C compiler, said once).
     progress : callable, optional
@@ -106,8 +106,8 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     """
     from .claims.certificate import load_certificate
     from .claims.verify import verify_certificate
+    from .closed_loop.options import SimulationOptions
     from .closed_loop.plots import plot_basins
-    from .closed_loop.simulate import SimulationOptions
 
     if isinstance(basin_points, bool) or not isinstance(basin_points, int) or basin_points < 2:
         raise InputError(f"must be an integer ≥ 2, got {basin_points!r}", "basin_points")

@@ -405,7 +405,7 @@ def _design_of(raw: dict, settings: _Settings, kc_factor: Optional[float]):
 
 def _basin(design, settings: _Settings, points: int):
     """:meth:`Design.basins` of :data:`TUNED_LAW`; the stepper compiled for it removed unless kept."""
-    from .closed_loop.simulate import SimulationOptions
+    from .closed_loop.options import SimulationOptions
 
     options = SimulationOptions(threads=settings.threads)
     try:

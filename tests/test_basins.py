@@ -26,8 +26,9 @@ from nmpnn_design.closed_loop.basins import (
     random_initial_conditions,
     sweep,
 )
+from nmpnn_design.closed_loop.options import SimulationOptions
 from nmpnn_design.closed_loop.plots import plot_basins
-from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
+from nmpnn_design.closed_loop.simulate import Simulator
 from nmpnn_design.core.errors import InputError
 
 NAMES = ("z1", "z2", "eta")
@@ -228,7 +229,7 @@ def test_progress_switches(stable_sim, capsys):
 # -- evidence runs: two integrations per run, a band around every threshold (issue 21) ---------------------------
 def fake_run(tail: float, status: str = "ok", t_final: float = 10.0):
     """A SimulationResult whose plant state sits at ``tail`` over the whole run (one state)."""
-    from nmpnn_design.closed_loop.simulate import SimulationResult
+    from nmpnn_design.closed_loop.result import SimulationResult
 
     t = np.arange(0.0, t_final + 1e-9, 1.0)
     return SimulationResult(t=t, x=np.full((t.size, 1), tail), state_names=("z1",), u=np.zeros(t.size), signals={},

@@ -19,7 +19,7 @@ import nmpnn_design as nd
 from nmpnn_design.claims.certificate import decode, encode
 from nmpnn_design.claims.theorem3 import EVIDENCE_HORIZON, EVIDENCE_RUNS, certified_region
 from nmpnn_design.closed_loop.basins import classify, evidence_initial_conditions
-from nmpnn_design.closed_loop.simulate import SimulationOptions
+from nmpnn_design.closed_loop.options import SimulationOptions
 
 
 def claim(cert, key):

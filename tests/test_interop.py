@@ -85,7 +85,8 @@ def test_error_dynamics_accepts_statespace_and_gives_control_objects():
 def test_nlsys_reproduces_the_simulator_for_law_L():
     import nmpnn_design as nd
     from nmpnn_design.closed_loop.interop import closed_loop_nlsys, nlsys_response
-    from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
+    from nmpnn_design.closed_loop.options import SimulationOptions
+    from nmpnn_design.closed_loop.simulate import Simulator
     from nmpnn_design.controller.build import build_controller
 
     spec = nd.load_example("boost_converter")   # r = 1, one internal state

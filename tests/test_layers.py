@@ -130,4 +130,4 @@ def test_no_import_cycle():
 def test_the_reader_sees_lazy_and_importlib_imports():
     """The graph is not vacuous: a function-level import and an import_module of an f-string are both read."""
     assert "nmpnn_design.cli.commands.verify" in GRAPH["nmpnn_design.cli"]
-    assert "nmpnn_design.closed_loop.simulate" in GRAPH["nmpnn_design.closed_loop.local_stability"]
+    assert "nmpnn_design.closed_loop.options" in GRAPH["nmpnn_design.closed_loop.local_stability"]

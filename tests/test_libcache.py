@@ -23,7 +23,8 @@ from helpers import PLANT
 from test_simulate import X0, linear_controller, linear_plant
 
 from nmpnn_design.closed_loop import libcache, stepper
-from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
+from nmpnn_design.closed_loop.options import SimulationOptions
+from nmpnn_design.closed_loop.simulate import Simulator
 
 REPO = Path(__file__).resolve().parents[1]
 

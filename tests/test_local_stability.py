@@ -32,7 +32,8 @@ from scipy.optimize import linear_sum_assignment
 
 import nmpnn_design as nd
 from nmpnn_design.closed_loop.local_stability import local_stability, local_stability_of_design, state_labels
-from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
+from nmpnn_design.closed_loop.options import SimulationOptions
+from nmpnn_design.closed_loop.simulate import Simulator
 from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
 
 TIGHT = SimulationOptions(rtol=1e-10, atol=1e-12)

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 
 from nmpnn_design.closed_loop.basins import OUTCOMES, BasinCriteria, BasinResult
 from nmpnn_design.closed_loop.plots import STOP_LABEL, Plot, plot_basins, plot_fig2, plot_run
-from nmpnn_design.closed_loop.simulate import SimulationResult
+from nmpnn_design.closed_loop.result import SimulationResult
 from nmpnn_design.core.errors import InputError
 
 NAMES = ("z1", "z2", "eta")

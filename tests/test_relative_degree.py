@@ -13,7 +13,7 @@ tested is that every stage runs and agrees with an independent reference:
 * the delay-line lengths against eq. (35): ζ has 1 + n1 + (n1 − r) entries;
 * certificate → verify passes (whatever the verdicts);
 * a 1 s closed-loop run of law "L" ends "ok" or "diverged", and for the linear plant agrees with
-  :func:`~nmpnn_design.closed_loop.simulate.simulate_reference` (scipy ``solve_ivp``, its own tap bookkeeping;
+  :func:`~nmpnn_design.closed_loop.reference.simulate_reference` (scipy ``solve_ivp``, its own tap bookkeeping;
   the plant Function it shares is itself checked against numpy by the first test);
 * export writes the controller files for r = 1 and 3.
 """
@@ -31,7 +31,8 @@ import pytest
 from helpers import variant
 
 import nmpnn_design as nd
-from nmpnn_design.closed_loop.simulate import SimulationOptions, simulate_reference
+from nmpnn_design.closed_loop.options import SimulationOptions
+from nmpnn_design.closed_loop.reference import simulate_reference
 from nmpnn_design.error_dynamics.linear import error_dynamics_from_spec
 from nmpnn_design.section3.reference import design_internal
 

@@ -34,13 +34,11 @@ from hypothesis import strategies as st
 from scipy.linalg import expm
 
 import nmpnn_design as nd
-from nmpnn_design.closed_loop.simulate import (
-    ClosedLoop,
-    SimulationOptions,
-    SimulationResult,
-    Simulator,
-    simulate_reference,
-)
+from nmpnn_design.closed_loop.loop import ClosedLoop
+from nmpnn_design.closed_loop.options import SimulationOptions
+from nmpnn_design.closed_loop.reference import simulate_reference
+from nmpnn_design.closed_loop.result import SimulationResult
+from nmpnn_design.closed_loop.simulate import Simulator
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.plant import NormalFormPlant, NormalFormSymbols
 from nmpnn_design.model.spec import spec_with

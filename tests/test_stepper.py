@@ -18,7 +18,8 @@ from test_simulate import X0, linear_controller, linear_plant
 import nmpnn_design as nd
 from nmpnn_design.closed_loop import stepper
 from nmpnn_design.closed_loop.basins import classify, grid_initial_conditions
-from nmpnn_design.closed_loop.simulate import PAIRS, SimulationOptions, Simulator
+from nmpnn_design.closed_loop.options import SimulationOptions
+from nmpnn_design.closed_loop.simulate import PAIRS, Simulator
 from nmpnn_design.core.errors import InputError
 from nmpnn_design.model.spec import LAWS
 

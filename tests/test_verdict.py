@@ -21,7 +21,8 @@ import scipy.signal
 from helpers import example_spec, linear_controller, linear_plant
 
 from nmpnn_design.closed_loop.basins import grid_initial_conditions, sweep
-from nmpnn_design.closed_loop.simulate import SimulationOptions, Simulator
+from nmpnn_design.closed_loop.options import SimulationOptions
+from nmpnn_design.closed_loop.simulate import Simulator
 from nmpnn_design.closed_loop.smallgain import error_dynamics_bound, small_gain_condition
 from nmpnn_design.controller.build import check_bhat
 from nmpnn_design.controller.nn import solve_feedthrough

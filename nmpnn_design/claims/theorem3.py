@@ -28,7 +28,7 @@ from ..closed_loop.basins import (
     simulation_evidence,
 )
 from ..closed_loop.local_stability import MISMATCH_LIMIT, RESIDUAL_LIMIT
-from ..closed_loop.simulate import SimulationOptions
+from ..closed_loop.options import SimulationOptions
 from ..closed_loop.smallgain import error_dynamics_bound, small_gain_condition
 from ..core import format as _format
 from ..core.jsonable import to_jsonable
@@ -148,7 +148,8 @@ def rebuilt_controller(spec, y_d_gain, memo):
 
 def rebuilt_simulator(spec, y_d_gain, memo, options=None):
     """A :class:`~nmpnn_design.closed_loop.simulate.Simulator` of :func:`rebuilt_controller` with ``options``."""
-    from ..closed_loop.simulate import SimulationOptions, Simulator
+    from ..closed_loop.options import SimulationOptions
+    from ..closed_loop.simulate import Simulator
 
     options = SimulationOptions() if options is None else options
     return memo(("simulator", _spec_key(spec), np.asarray(y_d_gain, float).tobytes(), options),

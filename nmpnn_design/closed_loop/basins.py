@@ -31,7 +31,7 @@ Without an executor the whole sweep of a law is one batch in this process, on al
 With a :class:`concurrent.futures.Executor` (any object with ``submit``: a process pool, a
 Dask ``distributed`` client's ``get_executor()``) the initial conditions are split into
 batches, one task each; the payload is the picklable
-:class:`~nmpnn_design.closed_loop.simulate.ClosedLoop`, the options and the compiled library's bytes, so a
+:class:`~nmpnn_design.closed_loop.loop.ClosedLoop`, the options and the compiled library's bytes, so a
 worker — on this machine or another — loads the library instead of compiling, builds its
 Simulator once and caches it.  With CVODES / IDAS (``integrator="cvodes"``, the implicit
 mode, no C compiler) each task runs its batch one run after another, in a process pool on
@@ -70,7 +70,10 @@ from ..core.sets import Box
 from ..core.validate import positive_integer
 from ..core.verdict import Brief, Verdict, exceeds
 from ..model.spec import LAWS
-from .simulate import ClosedLoop, SimulationOptions, SimulationResult, Simulator, _cpus
+from .loop import ClosedLoop
+from .options import SimulationOptions
+from .result import SimulationResult
+from .simulate import Simulator, _cpus
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
@@ -204,7 +207,7 @@ class BasinResult(Brief):
     reasons : dict
         law -> tuple of the runs' ``reason`` strings.
     integrator : str
-        What integrated the runs (:attr:`nmpnn_design.closed_loop.simulate.SimulationResult.integrator`;
+        What integrated the runs (:attr:`nmpnn_design.closed_loop.result.SimulationResult.integrator`;
         a compiled pair falls back to CVODES on single intervals, see each run's stats).
     """
 
@@ -267,7 +270,7 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     Parameters
     ----------
     simulator : Simulator
-        Its :class:`~nmpnn_design.closed_loop.simulate.ClosedLoop` and options are shipped to the
+        Its :class:`~nmpnn_design.closed_loop.loop.ClosedLoop` and options are shipped to the
         workers (which rebuild and cache the integrators once each).
     initial_conditions : array_like (M, n)
         Full plant states (e.g. from :func:`grid_initial_conditions`).

@@ -25,7 +25,7 @@ from typing import Optional
 import numpy as np
 
 from ..core.errors import InputError, SimulationError
-from .simulate import ClosedLoop
+from .loop import ClosedLoop
 
 __all__ = ["closed_loop_nlsys", "nlsys_response"]
 

@@ -724,7 +724,7 @@ def local_stability_of_design(design, law="L+ad-R", mode: Optional[str] = None, 
     >>> nd.local_stability_of_design(nd.Design("paper_repaired"), "L").holds   # doctest: +SKIP
     False
     """
-    from .simulate import SimulationOptions
+    from .options import SimulationOptions
 
     options = SimulationOptions(rtol=1e-10, atol=1e-12) if options is None else options
     sim = design.simulator(mode, options)

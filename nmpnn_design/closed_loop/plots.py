@@ -5,7 +5,7 @@ subfigure (``fig=``), or else into a new :class:`matplotlib.figure.Figure` on th
 display needed), and returns a :class:`Plot`: the figure, its panels, the artists by role and the
 notes the figure states (e.g. clipped y-limits).  Save it with ``plot.savefig(path)``; in a
 notebook it shows as the picture.  The results have ``plot()`` methods that call these:
-:meth:`SimulationResult.plot <nmpnn_design.closed_loop.simulate.SimulationResult.plot>` (:func:`plot_run`),
+:meth:`SimulationResult.plot <nmpnn_design.closed_loop.result.SimulationResult.plot>` (:func:`plot_run`),
 :meth:`BasinResult.plot <nmpnn_design.closed_loop.basins.BasinResult.plot>` (:func:`plot_basins`).
 
 Fig. 2 of the paper: (a) output y, (b) internal dynamic η, (c) control signal u,
@@ -36,7 +36,8 @@ from ..core.jsonable import to_jsonable
 from ..core.verdict import Brief
 from ..model.spec import LAWS
 from .basins import classify
-from .simulate import SimulationResult, Simulator, simulate_laws
+from .result import SimulationResult
+from .simulate import Simulator, simulate_laws
 
 __all__ = ["LAW_STYLES", "OUTCOME_COLORS", "Plot", "plot_fig2", "plot_run", "plot_basins",
            "Fig2Reproduction", "reproduce_fig2"]

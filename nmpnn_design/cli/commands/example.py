@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import sys
 
-from ...closed_loop.simulate import INTEGRATORS
+from ...closed_loop.options import INTEGRATORS
 from ...core.errors import InputError
 from ...core.format import table
 from ...design import Design

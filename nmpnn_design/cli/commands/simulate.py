@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ...closed_loop.simulate import INTEGRATORS
+from ...closed_loop.options import INTEGRATORS
 from ...core.errors import InputError
 from ._checks import (
     allow_large,
@@ -83,8 +83,8 @@ def _parse_x0(text: str) -> dict:
 
 def run(args) -> int:
     from ...closed_loop.basins import classify
+    from ...closed_loop.options import SimulationOptions
     from ...closed_loop.plots import plot_fig2, plot_run
-    from ...closed_loop.simulate import SimulationOptions
     from ...controller.limits import check_size
     from ...core import format as _format
     from ...design import Design
