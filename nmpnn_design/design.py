@@ -18,14 +18,14 @@ mode.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Callable, Optional, Union
+from typing import Optional, Union
 
 from .core.errors import AssumptionError, InputError
 from .core.memo import Memo
+from .core.progress import Progress, Reporter
 from .core.verdict import VERDICT_WORDS
 from .model.spec import LAWS, DesignSpec
 
@@ -88,10 +88,11 @@ class Design:
     spec : DesignSpec, dict, str or Path
         A loaded spec, a spec as the dict TOML reads (:func:`~nmpnn_design.model.spec.load_spec`), a built-in example name
         (``"paper"``) or a TOML path.
-    progress : bool or callable, optional
-        Called with a stage name before each long stage (the CLI prints it); True writes the stage
-        names to stderr; None / False: silent (the default).  :meth:`basins` shows its progress
-        bar when this is on (unless told otherwise).
+    progress : None, bool or callable, optional
+        The toolbox's one progress protocol (:mod:`nmpnn_design.core.progress`): a callable
+        ``progress(stage, done, total)`` is told each long stage and how far it is; True draws a bar for each
+        stage that measures its work and a ``[stage]`` line for the others on stderr; None / False: silent (the
+        default).  :meth:`basins` reports through it too (unless told otherwise).
     proof_boxes : int
         Budget of each branch-and-bound search (Assumptions 2 and 3, Section 3), in box evaluations (default
         :data:`~nmpnn_design.proofs.prover.PROOF_BOXES`).  A count, not seconds: the design decides the same on a
@@ -113,7 +114,7 @@ class Design:
     """
 
     def __init__(self, spec: Union[DesignSpec, str, Path, dict], *,
-                 progress: Union[bool, Callable[[str], None], None] = None,
+                 progress: Progress = None,
                  proof_boxes: Optional[int] = None, allow_large: bool = False, memo=None):
         if isinstance(spec, (str, Path)):
             from .model.examples import resolve_spec
@@ -139,10 +140,7 @@ class Design:
         self.allow_large = allow_large
         self.spec = spec
         self.proof_boxes = PROOF_BOXES if proof_boxes is None else positive_integer(proof_boxes, "proof_boxes")
-        if not (progress is None or isinstance(progress, bool) or callable(progress)):
-            raise InputError(f"must be None, True, False or a callable (stage name), got {progress!r}", "progress")
-        self._progress = progress
-        self._bars = None
+        self._progress = Reporter(progress)
         self._controllers: dict = {}
         self._simulators: dict = {}
         if memo is not None and not isinstance(memo, Memo):
@@ -156,15 +154,9 @@ class Design:
         return (f"<Design {self.spec.name}: r = {self.plant.r}, dim η = {self.plant.n_eta}; computed: "
                 f"{', '.join(done) or 'nothing yet'}; controllers: {', '.join(self._controllers) or 'none'}>")
 
-    def _stage(self, name: str, fraction: Optional[float] = None, group: Optional[str] = None):
-        """Report a stage: ``name`` to a callable ``progress``; with ``progress=True`` a line on stderr, or for
-        a stage that reports its ``fraction`` done a ``tqdm.auto`` bar per ``group``."""
-        if self._progress is True:
-            if self._bars is None:
-                self._bars = _StageBars()
-            self._bars.show(name, fraction, group)
-        elif self._progress:
-            self._progress(name)
+    def _stage(self, name: str):
+        """Report that the stage ``name`` starts (:mod:`nmpnn_design.core.progress`, ``total = 0``)."""
+        self._progress(name)
 
     # -- the plant and its assumptions ----------------------------------------------------
     @property
@@ -194,9 +186,7 @@ class Design:
         self._stage("Section 3: y_d(eta), P1, k_c, ISPS certificate")
         try:
             return design_internal(self.spec, proof_boxes=self.proof_boxes, memo=self.memo,
-                                   progress=None if not self._progress else
-                                   (lambda stage, fraction: self._stage(f"{stage} ({fraction:.0%})", fraction,
-                                                                        stage.split(":")[0])))
+                                   progress=self._progress)
         except AssumptionError as exc:
             return exc
 
@@ -258,11 +248,10 @@ class Design:
     def evidence(self):
         """Simulation evidence: the paper's controller from initial states in the certified region
         (:func:`~nmpnn_design.claims.theorem3.evidence_of`)."""
-        from .claims.theorem3 import EVIDENCE_OPTIONS, PAPER_LAW, equilibrium_state, evidence_of
+        from .claims.theorem3 import EVIDENCE_OPTIONS, equilibrium_state, evidence_of
 
         return evidence_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS), equilibrium_state(self.local_stability),
-                           progress=lambda i, n: self._stage(f"closed loop: evidence run {i}/{n} ({PAPER_LAW})",
-                                                             i / n, "closed loop: evidence runs"))
+                           progress=self._progress.part("closed loop: evidence "))
 
     @cached_property
     def local_stability(self):
@@ -271,9 +260,7 @@ class Design:
         from .claims.theorem3 import PAPER_LAW, STABILITY_OPTIONS, stability_of
 
         return stability_of(self.simulator(options=STABILITY_OPTIONS), self.controller(),
-                            progress=lambda phase, fraction: self._stage(
-                                f"closed loop, local stability ({PAPER_LAW}): {phase} ({fraction:.0%})", fraction,
-                                "closed loop, local stability"))
+                            progress=self._progress.part(f"closed loop, local stability ({PAPER_LAW}): "))
 
     # -- claims and certificate --------------------------------------------------------------
     @cached_property
@@ -403,7 +390,7 @@ class Design:
                               ax=ax, fig=fig)
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
-               options=None, executor=None, progress=None, laws=None):
+               options=None, executor=None, progress: Progress = None, laws=None):
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
         (:func:`~nmpnn_design.closed_loop.basins.sweep`).
 
@@ -417,9 +404,8 @@ class Design:
             As for :meth:`simulator`.
         executor : concurrent.futures.Executor, optional
             Where the batches run (a Dask client's executor beyond one machine); default: this process, batched.
-        progress : bool or callable, optional
-            True / False / a callable (runs done, total), as in ``sweep``; default: a bar when this session
-            reports progress.
+        progress : None, bool or callable, optional
+            As in ``sweep`` (:mod:`nmpnn_design.core.progress`); default: this session's ``progress``.
         laws : sequence of str, optional
             The laws to sweep; default all three.
         """
@@ -430,7 +416,8 @@ class Design:
         ics = grid_initial_conditions(self.plant.state_names, ranges, points=points)
         t_final = self.spec.simulation.t_final if t_final is None else t_final
         self._stage(f"basins ({len(ics)} initial conditions)")
-        progress = bool(self._progress) if progress is None else progress
+        if progress is None:
+            progress = True if self._progress.bars else self._progress.callback
         return sweep(self.simulator(mode, options), ics, laws=LAWS if laws is None else laws, t_final=t_final,
                      executor=executor, progress=progress)
 
@@ -477,35 +464,3 @@ class Design:
         self._stage("export")
         return export_controller(self.controller(mode), directory, spec=self.spec, certification=verdict,
                                  **{"allow_large": self.allow_large, **kwargs})
-
-
-class _StageBars:
-    """``Design(progress=True)``: a ``tqdm.auto`` bar (a widget in a notebook) for each stage that reports the
-    fraction it has done (Section 3's searches, the local-stability analysis, the evidence runs), the other
-    stages as ``[stage]`` lines written through tqdm (so that they do not break a bar)."""
-
-    def __init__(self):
-        self.bar, self.group = None, None
-
-    def show(self, text: str, fraction: Optional[float], group: Optional[str]):
-        from tqdm.auto import tqdm
-
-        if fraction is None:
-            self.close()
-            tqdm.write(f"[{text}]", file=sys.stderr)
-            return
-        if group != self.group:
-            self.close()
-            self.bar = tqdm(total=100, desc=group, unit="%", file=sys.stderr, leave=True,
-                            bar_format="{desc}: {percentage:3.0f}%|{bar:20}| {elapsed} {postfix}")
-            self.group = group
-        self.bar.n = min(100, round(100 * fraction))
-        self.bar.set_postfix_str(text.split(": ", 1)[-1][:50], refresh=True)
-        if fraction >= 1:
-            self.close()
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
-        self.bar, self.group = None, None
-

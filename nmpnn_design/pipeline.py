@@ -11,10 +11,11 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 from .core.errors import InputError
 from .core.files import write_text
+from .core.progress import Progress, Reporter
 from .design import Design
 
 __all__ = ["MainJobResult", "run_main_job"]
@@ -79,7 +80,7 @@ class MainJobResult:
 
 
 def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Optional[float] = None,
-                 integrator: str = "auto", progress: Optional[Callable[[str], None]] = None) -> MainJobResult:
+                 integrator: str = "auto", progress: Progress = None) -> MainJobResult:
     """Run the main job of ``design`` into the directory ``out``.
 
     The main job studies any design, certified or not (the paper's own example is not: (23) fails): its summary
@@ -101,8 +102,9 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
         :attr:`~nmpnn_design.closed_loop.options.SimulationOptions.integrator` of Fig. 2 and the basins
         (``"auto"``: the compiled stepper, compiled once per design and cached; CVODES without a
         C compiler, said once).
-    progress : callable, optional
-        Called with the name of each stage.
+    progress : None, bool or callable, optional
+        Told each stage of the main job as ``progress("main job (12.3 s): stage", 0, 0)`` and the basins' runs
+        (:mod:`nmpnn_design.core.progress`).
     """
     from .claims.certificate import load_certificate
     from .claims.verify import verify_certificate
@@ -121,9 +123,10 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 
+    reporter = Reporter(progress)
+
     def stage(text: str):
-        if progress:
-            progress(f"[{time.perf_counter() - started:6.1f} s] {text}")
+        reporter(f"main job ({time.perf_counter() - started:.1f} s): {text}")
 
     stage("design and checks")
     cert_path = design.write_certificate(out / f"{name}_certificate.json")
@@ -135,7 +138,7 @@ def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Option
     fig2 = design.fig2(t_final=t_final, path=fig2_path, options=options)
 
     stage(f"basins ({basin_points}x{basin_points} initial conditions, 3 laws)")
-    basins = design.basins(basin_points, t_final=t_final, options=options, progress=progress is not None)
+    basins = design.basins(basin_points, t_final=t_final, options=options, progress=progress)
     basins_png, basins_json = out / f"{name}_basins.png", out / f"{name}_basins.json"
     plot_basins(basins, title=f"{design.spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s").savefig(
         basins_png, dpi=110)

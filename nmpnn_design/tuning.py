@@ -60,7 +60,7 @@ import os
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
-from typing import Callable, Mapping, Optional, Sequence, Union
+from typing import Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -69,6 +69,7 @@ from .core import format as _format
 from .core.errors import InputError, NmpnnError
 from .core.files import write_text
 from .core.memo import Memo
+from .core.progress import Progress, Reporter
 from .core.validate import positive_integer, positive_number
 from .core.verdict import Brief
 
@@ -801,22 +802,13 @@ class _Search:
 
 
 def _bar(progress, budget):
-    """A progress reporter ``(evaluations done, best Candidate or None)``: a tqdm bar (True), a callable
-    ``(done, budget, best fraction or None)``, or nothing."""
-    if not progress:
-        return lambda done, best: None
-    if callable(progress) and progress is not True:
-        return lambda done, best: progress(done, budget, None if best is None else best.fraction)
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=budget, desc="tune", unit="design", leave=True)
+    """A progress reporter ``(evaluations done, best Candidate or None)`` telling ``progress`` (the one protocol,
+    :mod:`nmpnn_design.core.progress`) ``("tune: best feasible …", done, budget)``."""
+    reporter = Reporter(progress, unit="design")
 
     def show(done, best):
-        bar.n = done
-        bar.set_postfix_str("best feasible: " + ("none yet" if best is None else _fraction(best)), refresh=True)
-        if done >= budget:
-            bar.close()
-    show.bar = bar
+        reporter("tune: best feasible " + ("none yet" if best is None else _fraction(best)), done, budget)
+    show.close = reporter.close
     return show
 
 
@@ -825,7 +817,7 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
          points: int = 8, final_points: int = 20, t_final: Optional[float] = None,
          executor: Optional[Executor] = None, workers: Optional[int] = None, seed: int = 0,
          proof_boxes: Optional[int] = None, keep_steppers: bool = False, finish: bool = True,
-         progress: Union[bool, Callable, None] = None) -> TuneResult:
+         progress: Progress = None) -> TuneResult:
     """Search the design family (:data:`PARAMETERS`) for the best certified design of ``spec``.
 
     Parameters
@@ -864,8 +856,9 @@ def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, al
         lost, so that a search does not fill the cache).
     finish : bool
         Run the finishing stage (before/after on the final grid, certificate, verify, Fig. 2).
-    progress : bool or callable
-        True: a tqdm bar showing the best feasible fraction so far; a callable ``(done, budget, best)``.
+    progress : None, bool or callable
+        True: a tqdm bar showing the best feasible fraction so far; a callable is told
+        ``progress("tune: best feasible …", evaluations done, budget)`` (:mod:`nmpnn_design.core.progress`).
 
     Returns
     -------
@@ -970,9 +963,7 @@ def _run_search(search: _Search, population, seed: int, own: bool) -> None:
     finally:
         if own:
             search.executor.shutdown(wait=search.stop != "interrupted", cancel_futures=True)
-        close = getattr(search.bar, "bar", None)
-        if close is not None:
-            close.close()
+        search.bar.close()
 
 
 def _evolve(search: _Search, population, seed: int) -> None:

@@ -158,15 +158,16 @@ def test_linearised_cart_pendulum_fails_with_the_conflict_named():
 @pytest.mark.slow
 def test_paper_repaired_region_is_stated_and_progress_is_reported():
     messages = []
-    d = nd.Design("paper_repaired", progress=messages.append)
+    d = nd.Design("paper_repaired", progress=lambda *event: messages.append(event))
     cert = d.internal.isps
     assert cert.holds is True
     E = cert.e_range[1]
     assert f"region Ω_η × |e| ≤ {E:.4g} (1 × the z1-box e-range" in cert.reason
     assert cert.tolerable_error == pytest.approx(E) and E > 0
-    stages = [m for m in messages if m.endswith("%)")]             # design_internal's (stage, fraction)
-    assert stages[0].startswith("Section 3: sector bound (2) (0%)") and stages[-1] == "Section 3: done (100%)"
-    assert any(m.startswith("ISPS certificate: |e| ≤ 1·E, candidate 1 (chain)") for m in stages)
-    fractions = [float(m.rsplit("(", 1)[1].rstrip("%)")) for m in stages]
-    assert fractions == sorted(fractions)
+    # the one protocol (stage, done, total): design_internal's stages as fractions of Section 3
+    stages = [(stage, done) for stage, done, total in messages if stage.startswith("Section 3: ") and total == 1.0]
+    assert stages[0] == ("Section 3: sector bound (2)", 0.0) and stages[-1] == ("Section 3: done", 1.0)
+    assert any(s.startswith("Section 3: ISPS certificate: |e| ≤ 1·E, candidate 1 (chain)") for s, _ in stages)
+    fractions = [done for _, done in stages]
+    assert fractions == sorted(fractions) and all(0 <= f <= 1 for f in fractions)
     assert d.report["theorem1.kc"].holds and d.report["theorem1.isps"].holds

@@ -196,10 +196,10 @@ def test_sweep_progress_counts_completed_work_chunk_by_chunk(stable_sim):
     assert stable_sim.stepper is not None and stable_sim.stepper.chunk == 100
     ics = grid_initial_conditions(NAMES, RANGES, 3)
     calls = []
-    res = sweep(stable_sim, ics, laws=("L",), t_final=15.0, progress=lambda done, total: calls.append((done, total)))
+    res = sweep(stable_sim, ics, laws=("L",), t_final=15.0, progress=lambda *event: calls.append(event))
     assert res.counts("L")["converged"] == 9
-    done = [d for d, _ in calls]
-    assert {n for _, n in calls} == {9} and done[-1] == 9.0
+    done = [d for _, d, _ in calls]
+    assert {s for s, _, _ in calls} == {"basins"} and {n for _, _, n in calls} == {9} and done[-1] == 9.0
     assert done[0] == pytest.approx(0.2) and np.all(np.diff(done) >= 0)
     assert len(calls) >= 3 * 15 and sum(d != int(d) for d in done) >= 6  # partial runs reported
 
@@ -208,8 +208,8 @@ def test_run_many_reports_each_run_without_the_compiled_stepper():
     sim = Simulator(linear_plant(), linear_controller(), SimulationOptions(integrator="cvodes"))
     assert sim.stepper is None
     seen = []
-    sim.run_many(np.zeros((3, 3)), "L", 0.2, progress=seen.append)
-    assert seen == [1.0, 2.0, 3.0]
+    sim.run_many(np.zeros((3, 3)), "L", 0.2, progress=lambda *event: seen.append(event))
+    assert seen == [("runs", 1.0, 3.0), ("runs", 2.0, 3.0), ("runs", 3.0, 3.0)]
 
 
 def test_progress_switches(stable_sim, capsys):

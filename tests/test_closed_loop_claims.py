@@ -171,12 +171,16 @@ def test_every_long_stage_of_a_design_reports_its_name_and_progress():
     """Issue 12 item 7: the stages that can take seconds (Section 3 and its ISPS search, the local
     stability analysis, the evidence runs) announce themselves with a fraction or a count.  (Every
     Design computes them afresh: there is no per-process memo.)"""
-    stages = []
-    nd.Design("boost_converter", progress=stages.append).report
-    text = "\n".join(stages)
-    for expected in ("Section 3: sector bound (2) (0%)", "ISPS certificate: |e| ≤ 1·E", "ISPS certificate: done (100%)",
-                     "local stability (L+ad-R): equilibrium (Gauss–Newton) (0%)",
-                     "local stability (L+ad-R): one-period Jacobian", f"evidence run {EVIDENCE_RUNS}/{EVIDENCE_RUNS}"):
+    events = []
+    nd.Design("boost_converter", progress=lambda *event: events.append(event)).report
+    assert all(isinstance(s, str) and isinstance(d, float) and isinstance(t, float) for s, d, t in events)
+    text = "\n".join(f"{s} {d:g}/{t:g}" for s, d, t in events)
+    for expected in ("Section 3: sector bound (2) 0/1", "Section 3: ISPS certificate: |e| ≤ 1·E",
+                     "Section 3: ISPS certificate: done", "Section 3: done 1/1",
+                     "closed loop, local stability (L+ad-R): equilibrium (Gauss–Newton) 0/1",
+                     "closed loop, local stability (L+ad-R): one-period Jacobian",
+                     f"closed loop: evidence run {EVIDENCE_RUNS}/{EVIDENCE_RUNS} (L+ad-R)",
+                     "Assumption 2: sign of db/du 0/0"):
         assert expected in text, (expected, text)
 
 
@@ -187,5 +191,5 @@ def test_progress_true_draws_a_bar_for_each_long_stage(capsys):
     nd.Design("boost_converter", progress=True).report
     err = capsys.readouterr().err
     assert "[Assumption 2: sign of db/du]" in err
-    for bar in ("Section 3:", "closed loop, local stability:", "closed loop: evidence runs: 100%|"):
+    for bar in ("Section 3:", "closed loop, local stability (L+ad-R):", "closed loop:"):
         assert bar in err, bar

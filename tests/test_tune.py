@@ -24,6 +24,7 @@ from nmpnn_design.model.examples import EXAMPLES, load_example
 from nmpnn_design.model.spec import load_spec, spec_to_toml
 from nmpnn_design.tuning import (
     PARAMETERS,
+    _fraction,
     _score,
     _Settings,
     apply_parameters,
@@ -245,13 +246,14 @@ def test_process_pool_and_dask_evaluate_the_same_search(small_tune):
 def test_interrupting_keeps_the_best_design_found():
     calls = []
 
-    def progress(done, budget, best):
-        calls.append((done, best))
+    def progress(stage, done, total):
+        calls.append((stage, done, total))
         if done == 3:
             raise KeyboardInterrupt
     r = tune("van_de_vusse", workers=1, finish=False, **(SMALL | dict(progress=progress)))
     assert r.stop == "interrupted" and r.evaluations == 3
-    assert calls[-1][0] == 3 and r.best is not None and r.best.fraction == calls[-1][1]
+    assert calls[-1][1:] == (3, SMALL["budget"]) and r.best is not None
+    assert calls[-1][0] == f"tune: best feasible {_fraction(r.best)}"
 
 
 def test_a_time_limit_stops_after_the_running_generation():
@@ -386,7 +388,7 @@ def test_nd_tune_is_the_function_also_after_importing_its_module():
 
 @pytest.mark.slow
 def test_interrupting_a_pool_search_keeps_what_finished_and_still_finishes():
-    def progress(done, budget, best):
+    def progress(stage, done, total):
         if done == 3:
             raise KeyboardInterrupt
     with ProcessPoolExecutor(max_workers=2) as pool:

@@ -14,7 +14,6 @@ loop).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
 
 from ..core.verdict import VERDICT_WORDS
 from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
@@ -43,12 +42,11 @@ def graph() -> dict:
     return {d.key: list(d.hypotheses) for d in REGISTRY}
 
 
-def compute_claims(design, progress: Optional[Callable[[str], None]] = None) -> tuple:
-    """Every claim of :data:`REGISTRY` for ``design``, with the hypothesis logic applied."""
+def compute_claims(design) -> tuple:
+    """Every claim of :data:`REGISTRY` for ``design``, with the hypothesis logic applied (the long stages report
+    through the design's own ``progress``)."""
     earlier = {}
     for definition in REGISTRY:
-        if progress:
-            progress(definition.title)
         earlier[definition.key] = definition.evaluate(design, earlier)
     return tuple(earlier.values())
 

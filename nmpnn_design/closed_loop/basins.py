@@ -47,25 +47,26 @@ counts k/n of its n intervals), so its rate and ETA come from completed work, no
 batch or the compilation; with an executor it advances as batches complete.  Each batch is a
 stride of the initial conditions and the laws are interleaved, so that every stretch of the sweep
 mixes cheap and costly runs alike and the rate so far predicts the rest.
-``progress=False`` is silent; a callable is called with (runs done, total runs) instead.
+``progress=False`` is silent; a callable is told ``progress("basins", runs done, total runs)`` instead (the
+toolbox's one protocol, :mod:`nmpnn_design.core.progress`).
 """
 
 from __future__ import annotations
 
 import multiprocessing.util
-import sys
 import threading
 import time
 import uuid
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
-from typing import Callable, Mapping, Optional, Sequence, Union
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
 from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict, to_jsonable
+from ..core.progress import Progress, Reporter
 from ..core.sets import Box
 from ..core.validate import positive_integer
 from ..core.verdict import Brief, Verdict, exceeds
@@ -264,7 +265,7 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
           t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
           executor: Optional[Executor] = None, max_workers: Optional[int] = None,
           batch_size: Optional[int] = None,
-          progress: Union[bool, Callable[[float, int], None]] = True) -> BasinResult:
+          progress: Progress = True) -> BasinResult:
     """Simulate every initial condition with every law and classify the runs.
 
     Parameters
@@ -287,10 +288,10 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     batch_size : int, optional
         Runs per task (default: about 4 tasks per worker and law; a quarter of a law's runs
         when the compiled stepper runs in this process).
-    progress : bool or callable
-        True: a tqdm bar (module docstring, "Progress"); False: none; a callable: called with
-        (runs done, total runs) as the work advances (runs done is a float, partial runs
-        counted by their share of sample intervals).
+    progress : None, bool or callable
+        True: a tqdm bar (module docstring, "Progress"); None / False: none; a callable: told
+        ``progress("basins", runs done, total runs)`` as the work advances (runs done is a float, partial runs
+        counted by their share of sample intervals; :mod:`nmpnn_design.core.progress`).
     """
     if not isinstance(simulator, Simulator):
         raise InputError("must be a nmpnn_design.closed_loop.simulate.Simulator", "simulator")
@@ -321,14 +322,15 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
     t_stop = {law: np.full(M, np.nan) for law in laws}
     tails = {law: np.full(M, np.nan) for law in laws}
     reasons = {law: [""] * M for law in laws}
-    bar = _Progress(progress, M * len(laws), "basins")
+    bar = Reporter(progress, unit="run")
+    total = M * len(laws)
     finished = [0]  # runs of completed batches
 
     def store(law, rows, results):
         for i, (out, ts, tm, why) in zip(rows, results):
             outcome[law][i], t_stop[law][i], tails[law][i], reasons[law][i] = out, ts, tm, why
         finished[0] += len(rows)
-        bar.set(finished[0])
+        bar("basins", finished[0], total)
 
     payload = (token, cl, simulator.options, stepper)
     try:
@@ -336,7 +338,7 @@ def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAW
             for law, rows in batches:
                 store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria,
                                             simulator=simulator,
-                                            progress=lambda done: bar.set(finished[0] + done)))
+                                            progress=lambda _, done, __: bar("basins", finished[0] + done, total)))
         else:
             futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria):
                        (law, rows) for law, rows in batches}
@@ -543,7 +545,7 @@ def evidence_reason(counts: dict, n: int, law: str, t_final: float, witness: Opt
 
 def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None, law: str = "L+ad-R",
                         t_final: float = 20.0, seed: int = 0, criteria: BasinCriteria = BasinCriteria(),
-                        target=None, progress: Optional[Callable[[int, int], None]] = None) -> SimulationEvidence:
+                        target=None, progress: Progress = None) -> SimulationEvidence:
     """Run ``law`` from :func:`evidence_initial_conditions` twice (the simulator's tolerances and
     :data:`CHECK_TOLERANCE_FACTOR` times them) and label each run (:func:`run_fates`).
 
@@ -556,8 +558,8 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
         See :func:`evidence_initial_conditions`.
     target : array_like, optional
         The plant state a converged run settles at (the closed loop's equilibrium; default the origin).
-    progress : callable, optional
-        Called with (run number, number of runs) before each run.
+    progress : None, bool or callable, optional
+        Told ``progress("run i/n (law)", i − 1, n)`` before each run (:mod:`nmpnn_design.core.progress`).
     """
     names = simulator.closed_loop.state_names
     box = box.select(names)
@@ -565,13 +567,14 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
     checker = Simulator(closed_loop=simulator.closed_loop, stepper=simulator.stepper, options=replace(
         simulator.options, rtol=CHECK_TOLERANCE_FACTOR * simulator.rtol, atol=CHECK_TOLERANCE_FACTOR * simulator.atol))
     fates, clear_fates, t_stop = [], [], []
+    report = Reporter(progress, unit="run")
     for i, row in enumerate(ics):
-        if progress:
-            progress(i + 1, len(ics))
+        report(f"run {i + 1}/{len(ics)} ({law})", i, len(ics))
         runs = simulator.run(row, law, t_final), checker.run(row, law, t_final)
         fates.append(run_fates(*runs, criteria, target))
         clear_fates.append(run_fates(*runs, criteria, target, band_factor=CLEAR_BAND_FACTOR))
         t_stop.append(runs[0].t_stop)
+    report(f"runs done ({law})", len(ics), len(ics))
     labels = tuple(mask_label(m) for m in fates)
     counts = {label: labels.count(label) for label in EVIDENCE_LABELS}
     holds, first = evidence_verdict(labels)
@@ -585,36 +588,3 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
                               region=box.to_dict(), criteria=criteria,
                               target=None if target is None else np.asarray(target, float),
                               Td=float(simulator.closed_loop.Td), holds=holds, reason=reason, witness=witness)
-
-
-class _Progress:
-    """Progress of ``total`` units of work: a tqdm bar (``progress=True``), a callback
-    ``progress(done, total)`` or nothing (``False``); :meth:`set` takes the work done so far."""
-
-    def __init__(self, progress, total: int, desc: str):
-        if not (isinstance(progress, bool) or callable(progress)):
-            raise InputError(f"must be True, False or a callable (done, total), got {progress!r}", "progress")
-        self.total, self.done = total, 0.0
-        self.callback = None if isinstance(progress, bool) else progress
-        self.bar = None
-        if progress is True:
-            from tqdm.auto import tqdm
-
-            # the stream is bound now: the simulations divert sys.stderr while they run
-            # smoothing 0: the rate is the work done over the time since the start (the first report
-            # comes after one chunk; a moving average swings with each batch's early exits)
-            self.bar = tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True, smoothing=0,
-                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.0f}/{total} runs "
-                                       "[{elapsed}<{remaining}, {rate_fmt}]")
-
-    def set(self, done: float):
-        done = min(float(done), float(self.total))
-        if self.bar is not None and done > self.done:
-            self.bar.update(done - self.done)
-        self.done = done
-        if self.callback is not None:
-            self.callback(done, self.total)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()

@@ -42,7 +42,7 @@ from __future__ import annotations
 import time
 import weakref
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Optional
+from typing import NamedTuple, Optional
 
 import casadi as ca
 import numpy as np
@@ -51,6 +51,7 @@ import scipy.linalg
 from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import to_jsonable
+from ..core.progress import Progress, Reporter
 from ..core.validate import positive_number
 from ..core.verdict import Verdict, exceeds
 
@@ -346,7 +347,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                     tol: float = RADIUS_TOLERANCE_FLOOR, null_tol: Optional[float] = None, epsilon: float = 1e-3,
                     directions: int = 3, max_iter: int = 60, x_start=None,
                     pin: Optional[tuple] = None, seed: int = 0,
-                    progress: Optional[Callable[[str, float], None]] = None) -> LocalStability:
+                    progress: Progress = None) -> LocalStability:
     """Decide local stability of the sampled-data loop of ``simulator`` for ``law``.
 
     Parameters
@@ -381,9 +382,9 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         (an anti-robust term).
     seed : int
         Seed of the random points of the frozen-state test and of the tangent directions.
-    progress : callable, optional
-        ``progress(phase, fraction)`` at the start of each phase (equilibrium, Jacobian, spectrum
-        and manifold test).
+    progress : None, bool or callable, optional
+        Told ``progress(phase, fraction, 1)`` at the start of each phase (equilibrium, Jacobian, spectrum and
+        manifold test; :mod:`nmpnn_design.core.progress`).
 
     Returns
     -------
@@ -391,6 +392,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         A result in every case (no equilibrium: ``holds`` None with the reason).
     """
     t0 = time.perf_counter()
+    report = Reporter(progress)
     tol = positive_number(tol, "tol")
     null_tol = tol / 10 if null_tol is None else positive_number(null_tol, "null_tol")
     epsilon = positive_number(epsilon, "epsilon")
@@ -403,7 +405,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     Z0 = _nominal_start(cl, loop, law_vec, x_start)
     bound = simulator.options.bound
     pin = _pin_names(pin, names)
-    _report(progress, "equilibrium (Gauss–Newton)", 0.0)
+    report("equilibrium (Gauss–Newton)", 0.0, 1.0)
     frozen = loop.frozen(Z0, law_vec, seed)
     pinned = frozen | np.isin(np.array(names), list(pin))
     Z, eq_res, iters, ok = loop.solve(Z0, law_vec, max_iter=max_iter, bound=bound, tol=1e-12,
@@ -417,11 +419,11 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     equilibrium = {n: float(v) for n, v in zip(cl.state_names, S[:cl.n_x])} | \
         {"u": u_star, "y": float(S[0])}
     residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)) / (1.0 + np.max(np.abs(S))))
-    _report(progress, "one-period Jacobian (sensitivities, expm cross-check)", 0.4)
+    report("one-period Jacobian (sensitivities, expm cross-check)", 0.4, 1.0)
     M, M_ref, mismatch, kink_columns = _one_period_jacobian(loop, Z, law_vec, cl.Td)
     spectrum = _spectrum(M, M_ref, mismatch, tol=tol, null_tol=null_tol)
     k = spectrum.basis.shape[1]
-    _report(progress, f"spectrum and manifold of equilibria (dimension {k})", 0.7)
+    report(f"spectrum and manifold of equilibria (dimension {k})", 0.7, 1.0)
     check = _manifold_check(loop, Z, spectrum.basis, law_vec, epsilon=epsilon, directions=directions,
                             seed=seed, bound=bound, pinned=pinned, kinks=kink_columns,
                             names=names) if k else None
@@ -433,12 +435,6 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                   spectrum_mismatch=spectrum.mismatch, fixed_point=S)
     at = _equilibrium_text(S, u_star, residual, k, pinned_phi="phi" in pin and law_vec[1] != 0)
     return _verdict(result, spectrum, at, names, cl.Td, common, t0)
-
-
-def _report(progress, stage: str, fraction: float) -> None:
-    """``progress(stage, fraction)`` when a progress callback was given."""
-    if progress is not None:
-        progress(stage, fraction)
 
 
 def _nominal_start(cl, loop, law_vec, x_start) -> np.ndarray:

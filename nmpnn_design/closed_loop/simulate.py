@@ -57,12 +57,13 @@ import threading
 import time
 import warnings
 from dataclasses import replace
-from typing import Callable, Mapping, NamedTuple, Optional, Sequence, Union
+from typing import Mapping, NamedTuple, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
 
 from ..core.errors import InputError, SimulationError
+from ..core.progress import Progress, Reporter
 from ..model.spec import LAWS
 from .loop import ClosedLoop
 from .options import DEFAULT_PAIR, FALLBACK_STEPS, SimulationOptions
@@ -389,7 +390,7 @@ class Simulator:
                             self.integrator if compiled else self._sundials)
 
     def run_many(self, initial_states, law="L+ad-R", t_final: float = 20.0, *,
-                 signals: bool = True, progress: Optional[Callable[[float], None]] = None) -> list:
+                 signals: bool = True, progress: Progress = None) -> list:
         """Simulate many initial plant states with one law; a list of :class:`SimulationResult`.
 
         With a compiled stepper the runs advance together, one chunk of sample intervals per
@@ -407,20 +408,20 @@ class Simulator:
         signals : bool
             Record the controller signals (False: ``signals`` is empty, as a sweep needs only
             the states and u; faster).
-        progress : callable, optional
-            Called with the runs' worth of work done so far, a float in [0, M] (a finished run counts
-            1, one still going k/n of its n sample intervals): after each chunk with a compiled
-            stepper, after each run otherwise.  It runs in this thread while the solvers' stderr
-            is captured: write to a stream bound before the call.
+        progress : None, bool or callable, optional
+            Told ``progress("runs", done, M)`` (:mod:`nmpnn_design.core.progress`), ``done`` the runs' worth of
+            work done so far (a finished run counts 1, one still going k/n of its n sample intervals): after each
+            chunk with a compiled stepper, after each run otherwise.  It runs in this thread while the solvers'
+            stderr is captured: a callable writes to a stream bound before the call (the bars of ``True`` are).
         """
         cl = self.closed_loop
         x0s = cl.plant_states(initial_states, "initial_states")
+        reporter = Reporter(progress, unit="run")
         if self._stepper is None:
             results = []
             for x0 in x0s:
                 results.append(self.run(x0, law, t_final))
-                if progress:
-                    progress(float(len(results)))
+                reporter("runs", len(results), len(x0s))
             return results
         law_name, law_vec = cl.law(law)
         n_total = self._intervals(t_final)
@@ -428,7 +429,7 @@ class Simulator:
                              for x0 in x0s])
         start = time.perf_counter()
         with _captured_stderr() as captured:
-            outcomes = self._advance_compiled(S, law_vec, n_total, start, bool(signals), progress)
+            outcomes = self._advance_compiled(S, law_vec, n_total, start, bool(signals), reporter)
         wall = (time.perf_counter() - start) / len(x0s)
         text = captured.getvalue()
         return [self._finish(o, n_total, law_name, law_vec, x0, wall, text, signals, self.integrator)
@@ -498,7 +499,7 @@ class Simulator:
         bad = self._first_bad(records[-1])
         return records, None, None, (n_total if bad is not None else None)
 
-    def _advance_compiled(self, S0, law_vec, n_total, start, signals, progress=None) -> list:
+    def _advance_compiled(self, S0, law_vec, n_total, start, signals, progress: Optional[Reporter] = None) -> list:
         """Runs from the columns of S0 by the compiled stepper, all chunks mapped over the runs still
         going; an interval the stepper cannot integrate is integrated by CVODES (:meth:`_advance_stepwise`)
         and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column.
@@ -568,7 +569,7 @@ class Simulator:
                     run["records"].append(final)
                     run.update(done=True, k_stop=n_total if self._first_bad(final, signals) is not None else None)
             if progress:
-                progress(float(sum(1.0 if r["done"] else kj / n_total for r, kj in zip(runs, k))))
+                progress("runs", sum(1.0 if r["done"] else kj / n_total for r, kj in zip(runs, k)), len(runs))
         back = np.argsort(order)
         return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in (runs[j] for j in back)]
 

@@ -50,6 +50,7 @@ import scipy.linalg
 from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict
+from ..core.progress import Progress, Reporter
 from ..core.sets import Box
 from ..core.verdict import Verdict
 
@@ -432,7 +433,7 @@ def level_in_box(P1, eta_box: Box) -> float:
 def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1: float,
                  eta_box: Box, z1_range: tuple, e_range: Optional[tuple] = None,
                  max_boxes: Optional[int] = None, n_random: int = 20000, seed: int = 0,
-                 progress: Optional[Callable[[str, float], None]] = None) -> ISPSCertificate:
+                 progress: Progress = None) -> ISPSCertificate:
     """Build and verify an ISPS certificate (a, b, d) for the closed loop (6).
 
     The region is part of the choice: the e-range is the largest of ``E_FACTORS`` × the default
@@ -461,8 +462,9 @@ def certify_isps(plant, *, k, P1, Q1, kappa: float, k_c: float, c: tuple, beta1:
         :func:`~nmpnn_design.proofs.prover.prove` gets at most what is left, and no smaller e-range is tried once it
         is spent (the search then says so).  Counts, not seconds: the search, its outcome and its work done
         (``search_boxes``) are the same on every machine, and ``verify`` re-runs it for an undecided claim.
-    progress : callable, optional
-        ``progress(stage, fraction)`` before each candidate's proof (fraction 0 to 1).
+    progress : None, bool or callable, optional
+        Told ``progress(stage, fraction of the search, 1)`` before each candidate's proof
+        (:mod:`nmpnn_design.core.progress`).
     """
     from ..proofs.prover import PROOF_BOXES
     from ..proofs.prover import prove as prove_within
@@ -567,7 +569,7 @@ class _ISPSSearch:
                  progress, budget: _ProofBudget):
         self.plant, self.k, self.P1, self.Q1, self.kappa, self.beta1 = plant, k, P1, Q1, kappa, beta1
         self.eta_box, self.n_random, self.seed = eta_box, n_random, seed
-        self.progress, self.budget = progress, budget
+        self.progress, self.budget = Reporter(progress), budget
         g = plant.g
         self.c0, self.c1, _ = (float(x) for x in c)
         eig_p = np.linalg.eigvalsh(P1)
@@ -589,9 +591,8 @@ class _ISPSSearch:
         self._sampled = {}
 
     def report(self, stage: str, fraction: float) -> None:
-        """Tell ``progress`` (if given) the stage and the fraction done."""
-        if self.progress is not None:
-            self.progress(stage, fraction)
+        """Tell ``progress`` the stage and the fraction of the search done."""
+        self.progress(stage, fraction, 1.0)
 
     def residual_fn(self, a: float, b: float, d: float) -> ca.Function:
         """The margin −a‖η‖² + b e² + d − dL1/dt the proofs show positive (:func:`isps_margin_function`)."""

@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, Optional, Sequence, Union
+from typing import Any, Mapping, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -37,6 +37,7 @@ from ..core import format as _format
 from ..core.errors import AssumptionError, InputError, SolverError
 from ..core.jsonable import dataclass_to_dict
 from ..core.memo import Memo
+from ..core.progress import Progress, Reporter
 from ..core.sets import Box
 from ..core.validate import finite_square_matrix
 from ..core.verdict import Brief, Verdict, all_of, exceeds
@@ -984,7 +985,7 @@ def choose_lqr_gain(plant, c, eta_box: Box, z1_range: tuple, *, Q1=None) -> Gain
 
 def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="mean",
                     proof_boxes: Optional[int] = None, certify: bool = True, n_random: int = 20000,
-                    seed: int = 0, progress: Optional[Callable[[str, float], None]] = None,
+                    seed: int = 0, progress: Progress = None,
                     memo: Optional[Memo] = None) -> InternalDesign:
     """Design and verify Section 3 for a :class:`~nmpnn_design.model.spec.DesignSpec`.
 
@@ -1005,8 +1006,8 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         Build the ISPS certificate (slowest step).
     n_random, seed : int
         Seeded random points added to the deterministic grids of the sector LP and the ISPS samples.
-    progress : callable, optional
-        ``progress(stage, fraction)`` before each step (fraction of Section 3 done, 0 to 1).
+    progress : None, bool or callable, optional
+        Told each step as ``progress("Section 3: step", fraction done, 1)`` (:mod:`nmpnn_design.core.progress`).
     memo : Memo, optional
         Where the sector fit (2) is kept by plant and box (:class:`~nmpnn_design.core.memo.Memo`): the designs of
         one tune search share it.  Default: a fresh one (nothing shared).
@@ -1019,9 +1020,10 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         k_c for ``"auto"`` (``internal.k_c``).  A k_c outside the feasible set is a verdict
         (``kc_choice.holds``), not an error.
     """
+    reporter = Reporter(progress)
+
     def report(stage, fraction):
-        if progress is not None:
-            progress(stage, fraction)
+        reporter(stage, fraction, 1.0)
 
     plant = spec.plant
     internal = spec.internal
@@ -1054,8 +1056,7 @@ def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="
         cert = certify_isps(plant, k=gain.k, P1=P1, Q1=Q1, kappa=choice.kappa, k_c=choice.k_c,
                             c=sector.c, beta1=beta1, eta_box=spec.sets.eta, z1_range=z1_range,
                             e_range=e_range, max_boxes=proof_boxes, n_random=n_random, seed=seed,
-                            progress=None if progress is None else
-                            (lambda stage, fraction: progress(stage, 0.2 + 0.8 * fraction)))
+                            progress=reporter.part("Section 3: ", 0.2, 0.8))
     report("Section 3: done", 1.0)
     return InternalDesign(k=gain.k, g=plant.g.copy(), P1=P1, Q1=Q1, k_c=choice.k_c, kappa=choice.kappa,
                           beta1=beta1, beta2=beta2, gain=gain, sector=sector, lyapunov=lyap,

@@ -4,8 +4,6 @@ examples with their relative degree, number of internal states, affinity in u an
 
 from __future__ import annotations
 
-import sys
-
 from ...closed_loop.options import INTEGRATORS
 from ...core.errors import InputError
 from ...core.format import table
@@ -45,12 +43,9 @@ def run(args) -> int:
     if args.name is None:
         raise InputError("give the name of a built-in example, or --list to see them", "name")
 
-    def progress(text):
-        print(text, file=sys.stderr, flush=True)
-
-    design = Design(args.name, progress=None if args.quiet else (lambda stage: progress(f"           {stage}")),
-                    allow_large=args.allow_large)
+    design = Design(args.name, progress=not args.quiet, allow_large=args.allow_large)
     result = run_main_job(design, args.out, basin_points=args.basin_points, t_final=args.tf,
-                          integrator=args.integrator, progress=None if args.quiet else progress)
+                          integrator=args.integrator, progress=not args.quiet)
     print(result.summary())
     return EXIT_OK if result.verification.passed else EXIT_WRONG
+
