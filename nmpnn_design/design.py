@@ -21,13 +21,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Optional, Union
+from typing import TYPE_CHECKING, Optional, Sequence, Union
 
 from .core.errors import AssumptionError, InputError
 from .core.memo import Memo
 from .core.progress import Progress, Reporter
 from .core.verdict import VERDICT_WORDS
 from .model.spec import LAWS, DesignSpec
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor
+
+    from matplotlib.axes import Axes
+    from matplotlib.figure import FigureBase
+
+    from .closed_loop.basins import BasinResult
+    from .closed_loop.options import SimulationOptions
+    from .closed_loop.plots import Fig2Reproduction
+    from .closed_loop.result import SimulationResult
+    from .closed_loop.simulate import Simulator
+    from .controller.build import Controller
+    from .controller.export import ExportResult
+    from .core.types import PathLike, StateValues
 
 __all__ = ["Design", "DesignReport"]
 
@@ -115,7 +130,7 @@ class Design:
 
     def __init__(self, spec: Union[DesignSpec, str, Path, dict], *,
                  progress: Progress = None,
-                 proof_boxes: Optional[int] = None, allow_large: bool = False, memo=None):
+                 proof_boxes: Optional[int] = None, allow_large: bool = False, memo: Optional[Memo] = None):
         if isinstance(spec, (str, Path)):
             from .model.examples import resolve_spec
 
@@ -288,7 +303,7 @@ class Design:
 
         return copy.deepcopy(self._certificate)
 
-    def write_certificate(self, path) -> Path:
+    def write_certificate(self, path: PathLike) -> Path:
         """Write :meth:`certificate` to ``path`` (strict JSON, parents created); returns the path.  Re-check it with
         :func:`~nmpnn_design.claims.verify.verify_certificate` or ``nmpnn-design verify PATH``.
 
@@ -302,7 +317,7 @@ class Design:
         return write_certificate(self._certificate, path)
 
     # -- controller, simulation, export ---------------------------------------------------------
-    def controller(self, mode: Optional[str] = None):
+    def controller(self, mode: Optional[str] = None) -> Controller:
         """The controller (:func:`~nmpnn_design.controller.build.build_controller`) in ``mode``, built once per mode
         from this session's y_d(η).
 
@@ -321,7 +336,7 @@ class Design:
                                                        mode=mode)
         return self._controllers[mode]
 
-    def simulator(self, mode: Optional[str] = None, options=None):
+    def simulator(self, mode: Optional[str] = None, options: Optional[SimulationOptions] = None) -> Simulator:
         """A :class:`~nmpnn_design.closed_loop.simulate.Simulator` of the closed loop with :meth:`controller`,
         kept per (mode, options).
 
@@ -343,8 +358,8 @@ class Design:
             self._simulators[key] = Simulator(self.plant, controller, options)
         return self._simulators[key]
 
-    def simulate(self, law: Optional[str] = None, *, x0=None, t_final: Optional[float] = None,
-                 mode: Optional[str] = None, options=None):
+    def simulate(self, law: Optional[str] = None, *, x0: Optional[StateValues] = None, t_final: Optional[float] = None,
+                 mode: Optional[str] = None, options: Optional[SimulationOptions] = None) -> SimulationResult:
         """One run of the closed loop (:meth:`Simulator.run <nmpnn_design.closed_loop.simulate.Simulator.run>`).
 
         Parameters
@@ -363,8 +378,9 @@ class Design:
         return sim.run(self.spec.simulation.x0 if x0 is None else x0, law,
                        self.spec.simulation.t_final if t_final is None else t_final)
 
-    def fig2(self, *, t_final: Optional[float] = None, x0=None, mode: Optional[str] = None, options=None,
-             path=None, ax=None, fig=None):
+    def fig2(self, *, t_final: Optional[float] = None, x0: Optional[StateValues] = None, mode: Optional[str] = None,
+             options: Optional[SimulationOptions] = None, path: Optional[PathLike] = None,
+             ax: Optional[Sequence[Axes]] = None, fig: Optional[FigureBase] = None) -> Fig2Reproduction:
         """Fig. 2 of the paper for this design (:func:`~nmpnn_design.closed_loop.plots.reproduce_fig2`): the three
         laws from one initial state, with their verdicts.
 
@@ -390,7 +406,8 @@ class Design:
                               ax=ax, fig=fig)
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
-               options=None, executor=None, progress: Progress = None, laws=None):
+               options: Optional[SimulationOptions] = None, executor: Optional[Executor] = None,
+               progress: Progress = None, laws: Optional[Sequence[str]] = None) -> BasinResult:
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
         (:func:`~nmpnn_design.closed_loop.basins.sweep`).
 
@@ -429,7 +446,8 @@ class Design:
 
         return certification(self.claims)
 
-    def export(self, directory, *, mode: Optional[str] = None, allow_uncertified: bool = False, **kwargs):
+    def export(self, directory: PathLike, *, mode: Optional[str] = None, allow_uncertified: bool = False,
+               **kwargs) -> ExportResult:
         """Export :meth:`controller` (:func:`~nmpnn_design.controller.export.export_controller`), its files headed by
         :attr:`certification`.
 

@@ -11,12 +11,15 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 from .core.errors import InputError
 from .core.files import write_text
 from .core.progress import Progress, Reporter
 from .design import Design
+
+if TYPE_CHECKING:
+    from .core.types import PathLike
 
 __all__ = ["MainJobResult", "run_main_job"]
 
@@ -79,7 +82,7 @@ class MainJobResult:
         return "\n".join(lines)
 
 
-def run_main_job(design: Design, out, *, basin_points: int = 20, t_final: Optional[float] = None,
+def run_main_job(design: Design, out: PathLike, *, basin_points: int = 20, t_final: Optional[float] = None,
                  integrator: str = "auto", progress: Progress = None) -> MainJobResult:
     """Run the main job of ``design`` into the directory ``out``.
 

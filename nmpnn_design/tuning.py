@@ -60,7 +60,7 @@ import os
 import time
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
-from typing import Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -72,6 +72,14 @@ from .core.memo import Memo
 from .core.progress import Progress, Reporter
 from .core.validate import positive_integer, positive_number
 from .core.verdict import Brief
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from .core.figure import Plot
+    from .core.types import PathLike
+    from .design import Design
+    from .model.spec import DesignSpec
 
 __all__ = ["PARAMETERS", "TUNED_LAW", "MIN_POPULATION", "Parameter", "Candidate", "TuneResult",
            "tune", "evaluate_candidate", "tunable_parameters", "check_range"]
@@ -654,7 +662,7 @@ class TuneResult(Brief):
             comments[where] = f"tuned, was {old}"
         return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
 
-    def write_spec(self, path) -> "os.PathLike":
+    def write_spec(self, path: PathLike) -> Path:
         """Write :meth:`tuned_toml` to ``path`` atomically; returns the path.
 
         Parameters
@@ -664,7 +672,7 @@ class TuneResult(Brief):
         """
         return write_text(path, self.tuned_toml())
 
-    def plot(self, path=None):
+    def plot(self, path: Optional[PathLike] = None) -> Plot:
         """Before/after figure: the basin of u_L + u_ad − u_R and Fig. 2 of the spec as given and of the tuned
         design (a :class:`~nmpnn_design.core.figure.Plot`).
 
@@ -812,7 +820,8 @@ def _bar(progress, budget):
     return show
 
 
-def tune(spec, *, parameters: Optional[Union[Sequence[str], Mapping]] = None, allow_box: bool = False,
+def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
+         parameters: Optional[Union[Sequence[str], Mapping]] = None, allow_box: bool = False,
          budget: int = 64, population: Optional[int] = None, time_limit: Optional[float] = None,
          points: int = 8, final_points: int = 20, t_final: Optional[float] = None,
          executor: Optional[Executor] = None, workers: Optional[int] = None, seed: int = 0,

@@ -1,7 +1,8 @@
 """The house keeps its layering (issue 22, item 2): read every import of the package — at module level and inside
 functions, relative and absolute, and ``importlib.import_module`` of a literal or an f-string with a literal
 prefix — and require (1) that a part of the package imports only parts below it (docs/architecture.md draws
-them) and (2) that no module imports itself back through others (no cycle, lazy imports included)."""
+them, and an import for type checking only must go down too) and (2) that no module imports itself back through
+others at run time (no cycle, lazy imports included; an ``if TYPE_CHECKING:`` import runs at no time)."""
 
 from __future__ import annotations
 
@@ -44,12 +45,23 @@ def _targets(importer: str, dotted: str) -> set:
     return {dotted} if dotted in MODULES else set()
 
 
-def imports(name: str) -> set:
-    """Every module of the package that module ``name`` imports, anywhere in its body."""
+def _type_checking_only(tree) -> set:
+    """The ids of the nodes inside ``if TYPE_CHECKING:`` blocks."""
+    return {id(inner) for node in ast.walk(tree)
+            if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING"
+            for statement in node.body for inner in ast.walk(statement)}
+
+
+def imports(name: str, type_checking: bool = True) -> set:
+    """Every module of the package that module ``name`` imports, anywhere in its body (without the imports for type
+    checking only when ``type_checking`` is False)."""
     tree = ast.parse(MODULES[name].read_text(encoding="utf-8"))
     package = _package_of(name)
+    skipped = set() if type_checking else _type_checking_only(tree)
     found = set()
     for node in ast.walk(tree):
+        if id(node) in skipped:
+            continue
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")[:len(package.split(".")) - node.level + 1]
@@ -78,6 +90,8 @@ def imports(name: str) -> set:
 
 
 GRAPH = {name: imports(name) for name in MODULES}
+#: The imports that run (the cycles' graph).
+RUN_TIME = {name: imports(name, type_checking=False) for name in MODULES}
 
 
 def part(name: str) -> str:
@@ -96,7 +110,7 @@ def test_a_part_imports_only_the_parts_below_it(name):
 
 
 def test_no_import_cycle():
-    """Tarjan's strongly connected components of the import graph: each must be a single module."""
+    """Tarjan's strongly connected components of the run-time import graph: each must be a single module."""
     index, low, stack, on_stack, cycles, counter = {}, {}, [], set(), [], [0]
 
     def visit(v):
@@ -104,7 +118,7 @@ def test_no_import_cycle():
         counter[0] += 1
         stack.append(v)
         on_stack.add(v)
-        for w in sorted(GRAPH[v]):
+        for w in sorted(RUN_TIME[v]):
             if w not in index:
                 visit(w)
                 low[v] = min(low[v], low[w])
@@ -121,7 +135,7 @@ def test_no_import_cycle():
             if len(component) > 1:
                 cycles.append(sorted(component))
 
-    for v in sorted(GRAPH):
+    for v in sorted(RUN_TIME):
         if v not in index:
             visit(v)
     assert not cycles, f"import cycles: {cycles}"
@@ -131,3 +145,11 @@ def test_the_reader_sees_lazy_and_importlib_imports():
     """The graph is not vacuous: a function-level import and an import_module of an f-string are both read."""
     assert "nmpnn_design.cli.commands.verify" in GRAPH["nmpnn_design.cli"]
     assert "nmpnn_design.closed_loop.options" in GRAPH["nmpnn_design.closed_loop.local_stability"]
+
+
+def test_imports_for_type_checking_only_are_read_and_kept_apart():
+    """validity's hints name spec's types, and spec imports validity: no cycle at run time, still a downward
+    import (both in model)."""
+    assert "nmpnn_design.model.spec" in GRAPH["nmpnn_design.model.validity"]
+    assert "nmpnn_design.model.spec" not in RUN_TIME["nmpnn_design.model.validity"]
+    assert "nmpnn_design.model.validity" in RUN_TIME["nmpnn_design.model.spec"]

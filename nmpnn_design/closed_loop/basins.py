@@ -59,7 +59,7 @@ import time
 import uuid
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
-from typing import Mapping, Optional, Sequence
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -75,6 +75,9 @@ from .loop import ClosedLoop
 from .options import SimulationOptions
 from .result import SimulationResult
 from .simulate import Simulator, _cpus
+
+if TYPE_CHECKING:
+    from ..core.types import ArrayLike
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
@@ -261,7 +264,7 @@ class BasinResult(Brief):
 # ---------------------------------------------------------------------------------------
 # the sweep
 # ---------------------------------------------------------------------------------------
-def sweep(simulator: Simulator, initial_conditions, *, laws: Sequence[str] = LAWS,
+def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence[str] = LAWS,
           t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
           executor: Optional[Executor] = None, max_workers: Optional[int] = None,
           batch_size: Optional[int] = None,

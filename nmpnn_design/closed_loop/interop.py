@@ -20,12 +20,18 @@ The other direction (python-control objects into the toolbox) is
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import TYPE_CHECKING, Optional, Sequence, Union
 
 import numpy as np
 
 from ..core.errors import InputError, SimulationError
 from .loop import ClosedLoop
+
+if TYPE_CHECKING:
+    from control import NonlinearIOSystem
+
+    from ..core.types import StateValues
+    from .simulate import Simulator
 
 __all__ = ["closed_loop_nlsys", "nlsys_response"]
 
@@ -40,7 +46,7 @@ def _closed_loop(system) -> ClosedLoop:
     return cl
 
 
-def closed_loop_nlsys(system, law="L"):
+def closed_loop_nlsys(system: Union[ClosedLoop, Simulator], law: Union[str, Sequence[float]] = "L") -> NonlinearIOSystem:
     """The closed loop of plant (1) and controller as a ``control.nlsys`` (module docstring).
 
     Parameters
@@ -81,9 +87,10 @@ def closed_loop_nlsys(system, law="L"):
                          params={"law": np.array(cl.law(law)[1])}, name="nmpnn_closed_loop")
 
 
-def nlsys_response(system, x0, law="L", t_final: float = 1.0, *, rtol: float = 1e-10,
+def nlsys_response(system: Union[ClosedLoop, Simulator], x0: StateValues, law: Union[str, Sequence[float]] = "L",
+                   t_final: float = 1.0, *, rtol: float = 1e-10,
                    atol: float = 1e-12, method: str = "DOP853", xc0: Optional[np.ndarray] = None,
-                   model=None) -> dict:
+                   model: Optional[NonlinearIOSystem] = None) -> dict:
     """Run :func:`closed_loop_nlsys` under the zero-order hold of the delay line from the plant state ``x0`` (a dict
     by state name or a vector, as :meth:`Simulator.run`: :meth:`ClosedLoop.plant_state`).
 

@@ -42,7 +42,7 @@ from __future__ import annotations
 import time
 import weakref
 from dataclasses import dataclass
-from typing import NamedTuple, Optional
+from typing import TYPE_CHECKING, Any, NamedTuple, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -54,6 +54,9 @@ from ..core.jsonable import to_jsonable
 from ..core.progress import Progress, Reporter
 from ..core.validate import positive_number
 from ..core.verdict import Verdict, exceeds
+
+if TYPE_CHECKING:
+    from .options import SimulationOptions
 
 __all__ = ["MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
            "local_stability", "local_stability_of_design", "state_labels"]
@@ -698,8 +701,9 @@ def _mode_text(mode: dict) -> str:
     return ", ".join(f"{n} {m:.2g}" for n, m in mode.items())
 
 
-def local_stability_of_design(design, law="L+ad-R", mode: Optional[str] = None, *,
-                              options=None, **kwargs) -> LocalStability:
+def local_stability_of_design(design: Any, law: Union[str, Sequence[float]] = "L+ad-R",
+                              mode: Optional[str] = None, *, options: Optional[SimulationOptions] = None,
+                              **kwargs) -> LocalStability:
     """:func:`local_stability` of a :class:`~nmpnn_design.design.Design`'s closed loop.
 
     Parameters

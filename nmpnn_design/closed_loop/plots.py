@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Mapping, Optional
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -38,6 +38,9 @@ from ..model.spec import LAWS
 from .basins import classify
 from .result import SimulationResult
 from .simulate import Simulator, simulate_laws
+
+if TYPE_CHECKING:
+    from .basins import BasinResult
 
 __all__ = ["LAW_STYLES", "OUTCOME_COLORS", "Plot", "plot_fig2", "plot_run", "plot_basins",
            "Fig2Reproduction", "reproduce_fig2"]
@@ -96,7 +99,8 @@ def _stop_handle() -> Line2D:
     return Line2D([], [], marker="x", color="0.3", markersize=8, linestyle="none", label=STOP_LABEL)
 
 
-def plot_fig2(results: Mapping[str, SimulationResult], *, ax=None, fig=None, title: Optional[str] = None,
+def plot_fig2(results: Mapping[str, SimulationResult], *, ax: Optional[Sequence[Axes]] = None,
+              fig: Optional[FigureBase] = None, title: Optional[str] = None,
               ylim_factor: float = 3.0) -> Plot:
     """Fig. 2 layout from ``{law: result}`` (any subset of the three laws).
 
@@ -206,7 +210,8 @@ def _coinciding(results: Mapping[str, SimulationResult], get, height: float) -> 
     return notes
 
 
-def plot_run(result: SimulationResult, *, ax=None, fig=None, title: Optional[str] = None) -> Plot:
+def plot_run(result: SimulationResult, *, ax: Optional[Sequence[Axes]] = None, fig: Optional[FigureBase] = None,
+             title: Optional[str] = None) -> Plot:
     """One run: y and y_d; η; u with u_L, u_ad, u_R; e and ẽ; ‖w‖, ‖V‖_F and φ.
 
     Parameters
@@ -270,7 +275,7 @@ def _outcome_labels(criteria) -> dict:
             "failed": "failed: integrator error or timeout (not divergence)"}
 
 
-def plot_basins(basins, *, ax=None, fig=None, axes_names: Optional[tuple] = None,
+def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional[FigureBase] = None, axes_names: Optional[tuple] = None,
                 title: Optional[str] = None) -> Plot:
     """One panel per law: each initial condition colored by its outcome
     (:func:`~nmpnn_design.closed_loop.basins.classify`); the legend defines all four classes and gives their

@@ -57,7 +57,7 @@ import threading
 import time
 import warnings
 from dataclasses import replace
-from typing import Mapping, NamedTuple, Optional, Sequence, Union
+from typing import TYPE_CHECKING, NamedTuple, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -69,6 +69,12 @@ from .loop import ClosedLoop
 from .options import DEFAULT_PAIR, FALLBACK_STEPS, SimulationOptions
 from .result import SimulationResult
 from .stepper import PAIRS, STATUS, compiled_stepper
+
+if TYPE_CHECKING:
+    from ..controller.build import Controller
+    from ..core.types import ArrayLike, StateValues
+    from ..model.plant import NormalFormPlant
+    from .stepper import CompiledStepper
 
 __all__ = ["Simulator", "simulate_laws"]
 
@@ -101,8 +107,9 @@ class Simulator:
     rebuilt on unpickling.
     """
 
-    def __init__(self, plant=None, controller=None, options: Optional[SimulationOptions] = None, *,
-                 closed_loop: Optional[ClosedLoop] = None, stepper=None):
+    def __init__(self, plant: Optional[NormalFormPlant] = None, controller: Optional[Controller] = None,
+                 options: Optional[SimulationOptions] = None, *, closed_loop: Optional[ClosedLoop] = None,
+                 stepper: Optional[CompiledStepper] = None):
         if closed_loop is None:
             if plant is None or controller is None:
                 raise InputError("give plant and controller, or closed_loop", "controller")
@@ -350,8 +357,8 @@ class Simulator:
         return self._chunks[n]
 
     # -- run -------------------------------------------------------------------------------
-    def run(self, x0: Union[Mapping, Sequence[float], None] = None, law="L+ad-R",
-            t_final: float = 20.0, *, xc0=None, fast: bool = True) -> SimulationResult:
+    def run(self, x0: Optional[StateValues] = None, law: Union[str, Sequence[float]] = "L+ad-R",
+            t_final: float = 20.0, *, xc0: Optional[ArrayLike] = None, fast: bool = True) -> SimulationResult:
         """Simulate from plant state ``x0`` (dict by state name or vector) over [0, t_final].
 
         Parameters
@@ -389,8 +396,8 @@ class Simulator:
         return self._finish(outcome, n_total, law_name, law_vec, x0, wall, captured.getvalue(), True,
                             self.integrator if compiled else self._sundials)
 
-    def run_many(self, initial_states, law="L+ad-R", t_final: float = 20.0, *,
-                 signals: bool = True, progress: Progress = None) -> list:
+    def run_many(self, initial_states: ArrayLike, law: Union[str, Sequence[float]] = "L+ad-R", t_final: float = 20.0,
+                 *, signals: bool = True, progress: Progress = None) -> list:
         """Simulate many initial plant states with one law; a list of :class:`SimulationResult`.
 
         With a compiled stepper the runs advance together, one chunk of sample intervals per

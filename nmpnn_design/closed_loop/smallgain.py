@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import casadi as ca
 import numpy as np
@@ -47,6 +47,12 @@ from ..core.jsonable import dataclass_to_dict
 from ..core.validate import finite_number, finite_square_matrix
 from ..core.verdict import Brief, Verdict
 from ..model.plant import chain_rates
+
+if TYPE_CHECKING:
+    from ..error_dynamics.linear import ErrorDynamics
+    from ..error_dynamics.spr.kyp import KYPResult
+    from ..model.spec import DesignSpec
+    from ..section3.reference import InternalDesign
 
 __all__ = ["SmallGainResult", "small_gain_condition", "ErrorDynamicsBound", "error_dynamics_bound",
            "hidden_disturbance", "check_small_gain"]
@@ -260,7 +266,8 @@ def hidden_disturbance(spec, reference: ca.Function, *, n_random: int = 20000, s
     return float(np.max(vals)), gain
 
 
-def check_small_gain(spec, *, internal, kyp, error_dynamics) -> SmallGainResult:
+def check_small_gain(spec: DesignSpec, *, internal: InternalDesign, kyp: KYPResult,
+                     error_dynamics: ErrorDynamics) -> SmallGainResult:
     """Theorem 3 for a design: constants from its certificates, verdict, caveats.
 
     Takes what a design computed and computes no design itself (``Design.small_gain`` calls it with the

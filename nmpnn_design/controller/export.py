@@ -40,7 +40,7 @@ import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Mapping, Optional
 
 import casadi as ca
 import numpy as np
@@ -51,6 +51,10 @@ from ..core.jsonable import dataclass_to_dict
 from ..core.verdict import Brief
 from .build import LAW_VECTORS, Controller
 from .limits import check_vectors
+
+if TYPE_CHECKING:
+    from ..core.types import PathLike
+    from ..model.spec import DesignSpec
 
 __all__ = ["C_BASENAME", "C_TARGETS", "ExportResult", "random_inputs", "evaluate_named", "export_controller"]
 
@@ -136,9 +140,10 @@ def evaluate_named(fn: ca.Function, inputs: dict) -> dict:
 DEFAULT_VECTORS = 8
 
 
-def export_controller(controller: Controller, out_dir, *, spec=None, n_vectors: int = DEFAULT_VECTORS,
+def export_controller(controller: Controller, out_dir: PathLike, *, spec: Optional[DesignSpec] = None, n_vectors: int = DEFAULT_VECTORS,
                       seed: int = 0, driver: bool = True, mex: bool = True,
-                      sfunction: bool = True, certification=None, allow_large: bool = False) -> ExportResult:
+                      sfunction: bool = True, certification: Optional[Mapping] = None,
+                      allow_large: bool = False) -> ExportResult:
     """Write the controller's Functions, C code, README and test vectors into ``out_dir``.
 
     Parameters

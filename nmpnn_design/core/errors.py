@@ -76,7 +76,7 @@ class ModelValidityError(SpecError):
         The check, with the witness point.
     """
 
-    def __init__(self, message: str, parameter: str | None = None, result=None):
+    def __init__(self, message: str, parameter: str | None = None, result: object = None):
         self.result = result
         super().__init__(message, parameter)
 
@@ -95,7 +95,7 @@ class AssumptionError(NmpnnError):
         The check that failed, with its numbers and witness.
     """
 
-    def __init__(self, message: str, parameter: str | None = None, result=None):
+    def __init__(self, message: str, parameter: str | None = None, result: object = None):
         self.result = result
         super().__init__(message, parameter)
 

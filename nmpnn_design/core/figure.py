@@ -9,10 +9,14 @@ from __future__ import annotations
 import io
 import os
 from dataclasses import dataclass, field
+from typing import IO, TYPE_CHECKING, Union
 
 from matplotlib.figure import Figure
 
 from .files import atomic_path
+
+if TYPE_CHECKING:
+    from .types import PathLike
 
 __all__ = ["Plot"]
 
@@ -38,7 +42,7 @@ class Plot:
     artists: dict = field(default_factory=dict)
     notes: tuple = ()
 
-    def savefig(self, fname, **kwargs):
+    def savefig(self, fname: Union[PathLike, IO], **kwargs) -> None:
         """``figure.savefig``; a path is written atomically (:func:`nmpnn_design.core.files.atomic_path`), a file
         object as given.
 

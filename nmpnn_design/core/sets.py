@@ -9,11 +9,14 @@ naming the variable (erratum 5 in ``docs/errata.md``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, Iterable, Mapping, Sequence
 
 import numpy as np
 
 from .errors import InputError
+
+if TYPE_CHECKING:
+    from .types import ArrayLike
 
 __all__ = ["Box"]
 
@@ -110,7 +113,7 @@ class Box:
         except ValueError:
             raise InputError(f"box has no axis {name!r}; axes are {self.names}", name) from None
 
-    def contains(self, points) -> np.ndarray:
+    def contains(self, points: ArrayLike) -> np.ndarray:
         """Boolean mask of the points inside the box (bounds included).
 
         Parameters

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from fractions import Fraction
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import flint
 import numpy as np
@@ -37,6 +37,9 @@ from .polynomials import (
     to_fmpq,
 )
 from .transfer import RationalTF, as_polynomial_tf, as_rational
+
+if TYPE_CHECKING:
+    from ..model.spec import DesignSpec
 
 __all__ = ["FilterCheck", "check_filter", "Realization", "companion_realization", "ErrorDynamics", "error_dynamics", "error_dynamics_from_spec"]
 
@@ -483,7 +486,7 @@ def error_dynamics(r: int, L, G_ad, T) -> ErrorDynamics:
         notes=tuple(notes))
 
 
-def error_dynamics_from_spec(spec) -> ErrorDynamics:
+def error_dynamics_from_spec(spec: DesignSpec) -> ErrorDynamics:
     """:func:`error_dynamics` on a :class:`~nmpnn_design.model.spec.DesignSpec`.
 
     Parameters

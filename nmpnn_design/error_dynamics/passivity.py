@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 from ..core.figure import Plot
 from ..core.jsonable import dataclass_to_dict
@@ -43,6 +43,11 @@ from .spr.exact import _sign_bands
 from .spr.plots import _frequencies
 from .spr.result import SPRResult
 from .transfer import RationalTF, as_rational
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+
+    from ..core.types import Coefficients
 
 __all__ = ["PassivityIndices", "passivity_indices", "plot_passivity"]
 
@@ -112,7 +117,7 @@ def _omega(x: float) -> float:
     return math.sqrt(x) if math.isfinite(x) else math.inf
 
 
-def passivity_indices(num, den=None) -> PassivityIndices:
+def passivity_indices(num: Coefficients, den: Optional[Coefficients] = None) -> PassivityIndices:
     """The passivity indices nu, rho of G = N/D with the exact PR verdict.
 
     Parameters
@@ -153,7 +158,8 @@ def passivity_indices(num, den=None) -> PassivityIndices:
                             spr=freq)
 
 
-def plot_passivity(num, den=None, *, ax=None, result: Optional[PassivityIndices] = None):
+def plot_passivity(num: Coefficients, den: Optional[Coefficients] = None, *, ax: Optional[Axes] = None,
+                   result: Optional[PassivityIndices] = None) -> Plot:
     """Re G(jw) against w (log axis), the bands where Re G(jw) < 0 shaded, nu marked.
 
     Parameters

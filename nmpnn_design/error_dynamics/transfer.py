@@ -8,6 +8,7 @@ import math
 import numbers
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import TYPE_CHECKING, Any, Optional, Union
 
 import numpy as np
 
@@ -16,6 +17,9 @@ from ..core.validate import check_degree
 from ..core.verdict import Brief
 from ..proofs.exact import fmpq_matrix, fmpq_of, fraction_of_float
 from .polynomials import Poly, as_poly, degree, from_fmpq, leading, poly_floats, poly_str, to_fmpq
+
+if TYPE_CHECKING:
+    from ..core.types import ArrayLike, Matrix
 
 __all__ = ["RationalTF", "is_statespace", "statespace_tf", "as_rational", "as_polynomial_tf"]
 
@@ -151,7 +155,8 @@ def _ss_transfer_function(Aq, bq, cq, d: Fraction) -> RationalTF:
     return RationalTF(from_fmpq(num), from_fmpq(den))
 
 
-def statespace_tf(A, b=None, c=None, d=0) -> RationalTF:
+def statespace_tf(A: Union[Matrix, Any], b: Optional[ArrayLike] = None, c: Optional[ArrayLike] = None,
+                  d: float = 0) -> RationalTF:
     """The exact transfer function cᵀ(sI - A)⁻¹b + d of a SISO realization.
 
     The entries are read exactly (a float is the binary number it is, not its decimal

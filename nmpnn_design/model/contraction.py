@@ -204,7 +204,7 @@ def contraction_functions(b, bhat, u, box: Box) -> dict:
             "values": c.values}
 
 
-def check_contraction(b, bhat, u, box: Box, *, max_boxes: int = PROOF_BOXES) -> ContractionResult:
+def check_contraction(b: ca.SX, bhat: ca.SX, u: ca.SX, box: Box, *, max_boxes: int = PROOF_BOXES) -> ContractionResult:
     """Decide Assumption 3 (eqs. (21)–(23)) on ``box``.
 
     Parameters

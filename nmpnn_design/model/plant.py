@@ -23,7 +23,7 @@ Construction checks shapes and symbol usage and the stabilizability of
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence
+from typing import TYPE_CHECKING, Any, Optional, Sequence
 
 import casadi as ca
 import numpy as np
@@ -34,6 +34,9 @@ from ..core.sets import Box
 from ..core.validate import positive_integer
 from ..core.verdict import Verdict
 from .expressions import free_symbol_names
+
+if TYPE_CHECKING:
+    from ..core.types import ArrayLike, Matrix
 
 __all__ = ["state_symbol_names", "chain_rates", "NormalFormSymbols", "StabilizabilityResult",
            "check_stabilizability", "InputSignResult", "NormalFormPlant"]
@@ -277,7 +280,7 @@ class NormalFormPlant:
         An operating box (z, η, u) on which Assumption 2 is decided at once (:attr:`input_sign`).
     """
 
-    def __init__(self, symbols: NormalFormSymbols, b, F, g, delta_eta, *,
+    def __init__(self, symbols: NormalFormSymbols, b: ca.SX, F: Matrix, g: ArrayLike, delta_eta: ca.SX, *,
                  derived: bool = False, require_stabilizable: bool = True,
                  expressions: Optional[dict] = None, box: Optional[Box] = None):
         if not isinstance(symbols, NormalFormSymbols):

@@ -256,7 +256,8 @@ def load_spec(source: Union[str, Path, Mapping]) -> DesignSpec:
     return _build(raw, path)
 
 
-def spec_with(spec: DesignSpec, *, k_c=None, Td=None, feedthrough=None) -> DesignSpec:
+def spec_with(spec: DesignSpec, *, k_c: Union[float, str, None] = None, Td: Optional[float] = None,
+              feedthrough: Optional[str] = None) -> DesignSpec:
     """A copy of ``spec`` with ``internal.k_c``, ``nn.Td`` or ``nn.feedthrough`` replaced (re-parsed from
     ``spec.raw``, so every check of :func:`load_spec` applies): the paper's printed gains against corrected ones,
     Td studies.  ``k_c="auto"`` selects the corrected design of eq. (13) (erratum 2).

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import casadi as ca
 import numpy as np
@@ -48,6 +48,10 @@ from ..core.errors import InputError, ModelValidityError
 from ..core.sets import Box
 from ..core.verdict import Verdict
 from ..proofs.interval import IntervalProgram
+
+if TYPE_CHECKING:
+    from .plant import NormalFormPlant
+    from .spec import ModelSpec, OperatingSets
 
 __all__ = ["ModelValidity", "ModelExpression", "check_model_validity", "model_expressions",
            "require_model_validity", "DEFAULT_MAX_BOXES"]
@@ -174,7 +178,7 @@ def model_expressions(plant, sets, model=None) -> tuple:
     return tuple(out)
 
 
-def check_model_validity(plant, sets, model=None, *, max_boxes: int = DEFAULT_MAX_BOXES,
+def check_model_validity(plant: NormalFormPlant, sets: OperatingSets, model: Optional[ModelSpec] = None, *, max_boxes: int = DEFAULT_MAX_BOXES,
                          max_seconds: Optional[float] = None) -> ModelValidity:
     """Decide whether every model expression and its gradient are finite on the operating set.
 

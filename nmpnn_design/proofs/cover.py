@@ -10,7 +10,7 @@ import math
 import time
 import zlib
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 
@@ -18,6 +18,9 @@ from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict
 from ..core.sets import Box
 from .interval import RELATIONS, RelationMargin, format_box, program_of
+
+if TYPE_CHECKING:
+    import casadi as ca
 
 __all__ = ["CoverProof", "ReplayResult", "replay_proof", "PROOF_FORMAT", "MAX_PROOF_NODES"]
 
@@ -431,7 +434,7 @@ class ReplayResult:
                 f"{self.elapsed_seconds:.3g} s: {self.reason})")
 
 
-def replay_proof(f, proof: CoverProof, box: Box | None = None, relation: str | None = None,
+def replay_proof(f: ca.Function, proof: CoverProof, box: Box | None = None, relation: str | None = None,
                  bound: float | None = None, *, batch_size: int = 65536) -> ReplayResult:
     """Re-check a stored :class:`CoverProof` of ``f <relation> bound`` on a box.
 

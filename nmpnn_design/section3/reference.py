@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Any, Mapping, Optional, Sequence, Union
 
 import casadi as ca
 import numpy as np
@@ -52,6 +52,9 @@ from .isps import (
     inner_error_range,
     level_in_box,
 )
+
+if TYPE_CHECKING:
+    from ..model.spec import DesignSpec
 
 __all__ = ["LMI_MARGIN_P", "LMI_MARGIN_Q", "LQR_WEIGHTS_R", "SECTOR_INFLATIONS", "GainDesign", "design_gain",
            "choose_lqr_gain", "sector_betas",
@@ -983,7 +986,7 @@ def choose_lqr_gain(plant, c, eta_box: Box, z1_range: tuple, *, Q1=None) -> Gain
                                             f"over the {family}")
 
 
-def design_internal(spec, *, e_range: Optional[tuple] = None, sector_objective="mean",
+def design_internal(spec: DesignSpec, *, e_range: Optional[tuple] = None, sector_objective: str = "mean",
                     proof_boxes: Optional[int] = None, certify: bool = True, n_random: int = 20000,
                     seed: int = 0, progress: Progress = None,
                     memo: Optional[Memo] = None) -> InternalDesign:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from fractions import Fraction
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 from ...core.validate import positive_number
 from ..polynomials import degree, from_fmpq, hurwitz_test, leading, magnitude_squared, real_part_numerator
@@ -15,6 +15,9 @@ from ..transfer import RationalTF, _ss_transfer_function, as_rational, is_states
 from .exact import _margin, _spr_exact
 from .result import SPRResult
 from .routes import _decide_enclosed, _decide_tf, _fast_result, _limit_ss, _relative_degree_ss, _ss_enclosed
+
+if TYPE_CHECKING:
+    from ...core.types import Coefficients
 
 __all__ = ["spr_test", "spr_test_ss", "TF_SPAN_WARNING"]
 
@@ -31,7 +34,7 @@ def _warn_span(G: RationalTF) -> None:
                       stacklevel=3)
 
 
-def spr_test(num, den=None, *, omega_ref: float = 1.0, margin: bool = True) -> SPRResult:
+def spr_test(num: Coefficients, den: Optional[Coefficients] = None, *, omega_ref: float = 1.0, margin: bool = True) -> SPRResult:
     """Decide exactly whether G = N/D is strictly positive real.
 
     Float first, exact always: for coprime N/D of relative degree 1 the verdict is first

@@ -8,7 +8,7 @@ import time
 import warnings
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Optional
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import flint
 import numpy as np
@@ -27,6 +27,9 @@ from .candidates import _certify_kyp, _pr_riccati, _same_block
 from .decision import spr_test, spr_test_ss
 from .result import SPRResult
 from .routes import _float_array
+
+if TYPE_CHECKING:
+    from ...core.types import Coefficients
 
 __all__ = ["KYPResult", "kyp_certificate"]
 
@@ -315,7 +318,8 @@ def _given_coordinates(num, den, frequency: Optional[SPRResult], t0: float) -> O
                      realization="the given state-space realization", T=np.eye(n))
 
 
-def kyp_certificate(num, den=None, *, kappas=(1e2, 1e4, 1e6), tol: float = 1e-9,
+def kyp_certificate(num: Coefficients, den: Optional[Coefficients] = None, *,
+                    kappas: Sequence[float] = (1e2, 1e4, 1e6), tol: float = 1e-9,
                     frequency: Optional[SPRResult] = None) -> KYPResult:
     """Find and rigorously verify the KYP certificate (33)-(34) for G = N/D.
 

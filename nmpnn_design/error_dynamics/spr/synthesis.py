@@ -8,7 +8,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Optional
+from typing import TYPE_CHECKING, Optional, Sequence
 
 import flint
 import numpy as np
@@ -36,6 +36,9 @@ from ..polynomials import (
 from ..transfer import as_rational
 from .decision import spr_test
 from .result import SPRResult
+
+if TYPE_CHECKING:
+    from ...core.types import Coefficients
 
 __all__ = ["SynthesisResult", "synthesize_spr"]
 
@@ -181,8 +184,8 @@ def _impossibility(D_L, N_L, D_ad, r) -> Optional[str]:
     return None
 
 
-def synthesize_spr(r: int, L, D_ad, *, dc_gain: float = 1.0, T_degree: Optional[int] = None,
-                   tau_grid=None, omega_ref: float = 1.0, remedy: bool = True,
+def synthesize_spr(r: int, L: Sequence[Coefficients], D_ad: Coefficients, *, dc_gain: float = 1.0, T_degree: Optional[int] = None,
+                   tau_grid: Optional[Sequence[float]] = None, omega_ref: float = 1.0, remedy: bool = True,
                    round_digits: int = 6) -> SynthesisResult:
     """SPR synthesis: choose N_ad and T to make Gbar = G T SPR with the largest margin.
 

@@ -41,10 +41,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import casadi as ca
 
 from ...core.errors import InputError
+
+if TYPE_CHECKING:
+    from ..spec import DesignSpec
 
 __all__ = ["EXAMPLES", "ExampleSummary", "example_path", "example_summaries", "load_example",
            "resolve_spec"]
@@ -89,7 +93,7 @@ def example_path(name: str) -> Path:
     return Path(str(resources.files(__package__).joinpath(f"{name}.toml")))
 
 
-def load_example(name: str = "paper"):
+def load_example(name: str = "paper") -> DesignSpec:
     """The parsed :class:`~nmpnn_design.model.spec.DesignSpec` of a built-in example.
 
     Parameters
