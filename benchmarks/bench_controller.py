@@ -124,16 +124,16 @@ def main(argv=None) -> int:
 
     spec = load_example("paper")
     t0 = time.perf_counter()
-    ctrl = build_controller(spec)          # no reference given: runs Section 3 (without the ISPS proof) first
-    t_no_reference = time.perf_counter() - t0
     reference = design_internal(spec, certify=False).reference_function
+    ctrl = build_controller(spec, reference=reference)   # first call: the imports and the Section 3 design first
+    t_first = time.perf_counter() - t0
     builds = []
     for _ in range(5):                     # the Design path: y_d(η) given, only the controller is assembled
         t0 = time.perf_counter()
         build_controller(spec, reference=reference)
         builds.append(time.perf_counter() - t0)
     print(f"build_controller: {statistics.median(builds) * 1e3:.1f} ms with y_d(η) given (median of 5; target "
-          f"≤ 300 ms), {t_no_reference:.2f} s without (first call: imports and the Section 3 design)")
+          f"≤ 300 ms), {t_first:.2f} s for the first (imports and the Section 3 design)")
     print(f"paper controller: m = {ctrl.mlp.m}, n_zeta = {ctrl.n_zeta}, n_xc = {ctrl.n_xc}, "
           f"mode = {ctrl.mode}, SX instructions: controller {ctrl.function.n_instructions()}, "
           f"controller_step {ctrl.step_function.n_instructions()}")

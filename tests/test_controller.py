@@ -445,8 +445,8 @@ def test_non_hurwitz_T_is_rejected():
     assert exc.value.parameter == "T"
 
 
-def test_default_reference_is_the_internal_design(paper):
-    c = build_controller(paper)
+def test_the_design_sessions_controller_tracks_the_internal_designs_reference(paper):
+    c = design("paper").controller()
     gain = float(design("paper").internal.y_d_gain[0])
     _, _, sig = evaluate(c, c.xc0, 0.2, 0.1, c.initial_taps(0.2), 0.0, law_vector("L"))
     assert sig["y_d"] == pytest.approx(gain * 0.1, rel=1e-12)

@@ -87,10 +87,9 @@ def test_nlsys_reproduces_the_simulator_for_law_L():
     from nmpnn_design.closed_loop.interop import closed_loop_nlsys, nlsys_response
     from nmpnn_design.closed_loop.options import SimulationOptions
     from nmpnn_design.closed_loop.simulate import Simulator
-    from nmpnn_design.controller.build import build_controller
 
     spec = nd.load_example("boost_converter")   # r = 1, one internal state
-    sim = Simulator(spec.plant, build_controller(spec),
+    sim = Simulator(spec.plant, nd.Design(spec).controller(),
                     SimulationOptions(integrator="cvodes", rtol=1e-11, atol=1e-13))
     x0 = [spec.simulation.x0[n] for n in spec.plant.state_names]
     res = sim.run(x0, "L", 0.1)

@@ -399,10 +399,6 @@ class Controller(Brief):
 
 def _reference_function(spec: DesignSpec, reference) -> ca.Function:
     n_eta = spec.plant.n_eta
-    if reference is None:
-        from ..section3.reference import design_internal  # heavy (cvxpy): only when needed
-
-        reference = design_internal(spec, certify=False).reference_function
     if not isinstance(reference, ca.Function):
         raise InputError(f"must be a casadi.Function eta -> y_d, got {type(reference).__name__}",
                          "reference")
@@ -446,7 +442,7 @@ def yd_derivative_expression(spec: DesignSpec, yd_expr, eta, y, option: str):
     return lie
 
 
-def build_controller(spec: DesignSpec, *, reference: Optional[ca.Function] = None,
+def build_controller(spec: DesignSpec, *, reference: ca.Function,
                      mode: Optional[str] = None, weights: Optional[dict] = None,
                      substeps: int = 1, newton_iterations: int = 30, prove_bhat: bool = True) -> Controller:
     """Assemble the controller of Sections 4–5 (module docstring).
@@ -454,9 +450,9 @@ def build_controller(spec: DesignSpec, *, reference: Optional[ca.Function] = Non
     Parameters
     ----------
     spec : DesignSpec
-    reference : casadi.Function, optional
-        η ↦ y_d (eqs. 5, 9); default ``design_internal(spec, certify=False).reference_function``
-        (the ISPS certificate is not needed to build the controller).
+    reference : casadi.Function
+        η ↦ y_d (eqs. 5, 9): the Section 3 design's ``reference_function`` (``Design.controller`` passes its own;
+        the controller designs nothing itself).
     mode : {"delayed", "implicit"}, optional
         Default ``spec.nn.feedthrough``.
     weights : dict, optional
