@@ -8,6 +8,7 @@ returns what it made (:class:`MainJobResult`).  ``nmpnn-design example NAME`` is
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ from .design import Design
 if TYPE_CHECKING:
     from .core.types import PathLike
 
-__all__ = ["MainJobResult", "run_main_job"]
+__all__ = ["MainJobResult", "file_stem", "run_main_job"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -82,6 +83,17 @@ class MainJobResult:
         return "\n".join(lines)
 
 
+def file_stem(name: str) -> str:
+    """``name`` (a spec's, which is the author's text) as a file name: letters, digits, ``.``, ``_`` and ``-`` kept,
+    any other run of characters one ``_``, at most 64 characters, never empty or hidden (``"spec"`` then).
+
+    >>> file_stem("my plant / v2")
+    'my_plant_v2'
+    """
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._")[:64]
+    return stem or "spec"
+
+
 def run_main_job(design: Design, out: PathLike, *, basin_points: int = 20, t_final: Optional[float] = None,
                  integrator: str = "auto", progress: Progress = None) -> MainJobResult:
     """Run the main job of ``design`` into the directory ``out``.
@@ -96,7 +108,8 @@ def run_main_job(design: Design, out: PathLike, *, basin_points: int = 20, t_fin
     design : Design
     out : str or Path
         Created if needed.  Files: ``<name>_certificate.json``, ``<name>_fig2.png``,
-        ``<name>_basins.png``, ``<name>_basins.json``, ``controller/``.
+        ``<name>_basins.png``, ``<name>_basins.json``, ``controller/``, ``<name>`` the spec's name made safe for a
+        file name (:func:`file_stem`).
     basin_points : int
         Grid points per axis of the basin sweep (``basin_points²`` runs per law), ≥ 2.
     t_final : float, optional
@@ -122,7 +135,7 @@ def run_main_job(design: Design, out: PathLike, *, basin_points: int = 20, t_fin
     check_size(design.spec, export=True, simulations=3, basin_points=basin_points, t_final=t_final,
                override=design.allow_large)
     started = time.perf_counter()
-    name = design.spec.name
+    name = file_stem(design.spec.name)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
 

@@ -133,3 +133,31 @@ def test_json_has_one_meaning_in_every_command(argv, tmp_path, capsys):
     captured = capsys.readouterr()
     assert captured.out.strip() and not captured.out.lstrip().startswith("{")
     assert set(json.loads(path.read_text())) == set(to_stdout)
+
+
+@pytest.mark.slow
+def test_example_runs_the_main_job_on_a_spec_file(tmp_path, capsys):
+    """Issue 26 item 1: ``example SPEC.toml`` is the main job on the user's own plant (the library's boost converter
+    written to a file under another name), with the same outputs and exit code as for a built-in name; the
+    files are named after the spec's name made safe for a file name."""
+    from helpers import variant
+
+    from nmpnn_design.model.spec import spec_to_toml
+
+    raw = variant("boost_converter")
+    raw["name"] = "my plant / v2"
+    spec = tmp_path / "mine.toml"
+    spec.write_text(spec_to_toml(raw), encoding="utf-8")
+    out = tmp_path / "out"
+    code = cli.main(["example", str(spec), "--out", str(out), "--tf", "1", "--basin-points", "2",
+                     "--integrator", "cvodes", "--quiet"])
+    text = capsys.readouterr().out
+    assert code == (0 if "every claim confirmed" in text else 1)
+    assert text.startswith(("CERTIFIED", "NOT CERTIFIED")) and "example my plant / v2" in text
+    for name in ("my_plant_v2_certificate.json", "my_plant_v2_fig2.png", "my_plant_v2_basins.json",
+                 "controller/nmpnn_controller.c"):
+        assert (out / name).stat().st_size > 0, name
+    assert cli.main(["verify", str(out / "my_plant_v2_certificate.json")]) == 0
+    # a name that is neither an example nor a file: exit 2 naming SPEC, nothing written
+    assert cli.main(["example", "no_such_plant", "--out", str(tmp_path / "none")]) == 2
+    assert "no_such_plant" in capsys.readouterr().err and not (tmp_path / "none").exists()

@@ -1,6 +1,7 @@
-"""``nmpnn-design example NAME --out DIR``: the main job on a built-in example
-(:func:`nmpnn_design.pipeline.run_main_job`); ``nmpnn-design example --list``: the built-in
-examples with their relative degree, number of internal states, affinity in u and source."""
+"""``nmpnn-design example SPEC --out DIR``: the main job (:func:`nmpnn_design.pipeline.run_main_job`) on a built-in
+example or on any spec file (one command for both: a name of the library or a TOML path, as every command's SPEC);
+``nmpnn-design example --list``: the built-in examples with their relative degree, number of internal states,
+affinity in u and source."""
 
 from __future__ import annotations
 
@@ -8,18 +9,19 @@ from ...closed_loop.options import INTEGRATORS
 from ...core.errors import InputError
 from ...core.format import table
 from ...design import Design
-from ...model.examples import EXAMPLES, example_summaries
+from ...model.examples import EXAMPLES, example_summaries, resolve_spec
 from ...pipeline import run_main_job
 from ..exit_codes import EXIT_OK, EXIT_WRONG
 from ._checks import allow_large, grid_points, output_directory, positive_float, quiet
 
 __all__ = ["HELP", "add_arguments", "run"]
 
-HELP = "run a built-in example end to end: certificate, Fig. 2, basins, exported controller"
+HELP = "run the main job on a built-in example or a spec file: certificate, Fig. 2, basins, exported controller"
 
 
 def add_arguments(parser):
-    parser.add_argument("name", nargs="?", choices=EXAMPLES, help="built-in example (see --list)")
+    parser.add_argument("name", nargs="?", metavar="SPEC",
+                        help=f"a built-in example ({', '.join(EXAMPLES)}; see --list) or a spec TOML file")
     parser.add_argument("--list", action="store_true",
                         help="list the built-in examples (name, r, dim eta, affine in u, source) and exit")
     parser.add_argument("--out", type=output_directory, default="nmpnn-out",
@@ -41,9 +43,9 @@ def run(args) -> int:
                      for s in example_summaries()]))
         return EXIT_OK
     if args.name is None:
-        raise InputError("give the name of a built-in example, or --list to see them", "name")
+        raise InputError("give a built-in example's name or a spec file, or --list to see the examples", "SPEC")
 
-    design = Design(args.name, progress=not args.quiet, allow_large=args.allow_large)
+    design = Design(resolve_spec(args.name), progress=not args.quiet, allow_large=args.allow_large)
     result = run_main_job(design, args.out, basin_points=args.basin_points, t_final=args.tf,
                           integrator=args.integrator, progress=not args.quiet)
     print(result.summary())
