@@ -58,6 +58,7 @@ import copy
 import math
 import os
 import time
+from time import perf_counter
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
@@ -747,12 +748,17 @@ def _why(where: str, values: Mapping) -> str:
     return ", ".join(f"{n} = {values[n]:.4g}" + (" × auto" if n == "k_c" else "") for n in names)
 
 
+#: Default wall-clock seconds of :func:`tune`'s search (its ``time``): with the finishing stage, ``tune SPEC`` stays
+#: under 3 minutes on 2 cores on every library plant (measured: ``benchmarks/bench_tune.py --library``).
+DEFAULT_TIME = 90.0
+
+
 class _Search:
     """The state of one search: the archive of evaluations, the best so far, the budget and the progress."""
 
-    def __init__(self, base_raw, names, bounds, settings, executor, budget, time_limit, progress):
+    def __init__(self, base_raw, names, bounds, settings, executor, budget, seconds, progress):
         self.base_raw, self.names, self.bounds, self.settings = base_raw, names, bounds, settings
-        self.executor, self.budget, self.time_limit = executor, budget, time_limit
+        self.executor, self.budget, self.seconds = executor, budget, seconds
         self.history, self.best_so_far, self.best = [], [], None
         self.start = time.perf_counter()
         self.stop = None
@@ -762,7 +768,7 @@ class _Search:
         return {n: PARAMETERS[n].from_unit(float(xi), *self.bounds[n]) for n, xi in zip(self.names, x)}
 
     def out_of_time(self) -> bool:
-        return self.time_limit is not None and time.perf_counter() - self.start > self.time_limit
+        return self.seconds is not None and time.perf_counter() - self.start > self.seconds
 
     def map(self, func, population):
         """The ``workers`` hook of differential_evolution: evaluate a generation on the executor and record it
@@ -776,6 +782,9 @@ class _Search:
         if self.executor is None:
             scores = []
             for task in tasks:
+                if self.history and self.out_of_time():       # the time is up within the generation: stop here
+                    self.stop = self.stop or "time limit"
+                    break
                 self.record(_evaluate_task(task))
                 scores.append(self.history[-1].score)
             return scores + [3.0] * (len(population) - len(scores))
@@ -783,15 +792,21 @@ class _Search:
         done = {}
         try:
             for fut in as_completed(futures):
+                if fut.cancelled():
+                    continue
                 done[fut] = fut.result()
                 self.bar(len(self.history) + len(done), self.best)
+                if self.out_of_time():      # the evaluations not started are cancelled, the running ones finish
+                    self.stop = self.stop or "time limit"
+                    for other in futures:
+                        other.cancel()
         finally:   # what finished is kept (in the population's order, as in this process), the rest cancelled
             for fut in futures:
                 if fut in done:
                     self.record(done[fut], show=False)
                 else:
                     fut.cancel()
-        return [done[fut].score for fut in futures] + [3.0] * (len(population) - len(futures))
+        return [done[fut].score if fut in done else 3.0 for fut in futures] + [3.0] * (len(population) - len(futures))
 
     def record(self, cand: Candidate, show: bool = True):
         self.history.append(cand)
@@ -822,7 +837,7 @@ def _bar(progress, budget):
 
 def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
          parameters: Optional[Union[Sequence[str], Mapping]] = None, allow_box: bool = False,
-         budget: int = 64, population: Optional[int] = None, time_limit: Optional[float] = None,
+         budget: int = 64, population: Optional[int] = None, time: Optional[float] = DEFAULT_TIME,
          points: int = 8, final_points: int = 20, t_final: Optional[float] = None,
          executor: Optional[Executor] = None, workers: Optional[int] = None, seed: int = 0,
          proof_boxes: Optional[int] = None, keep_steppers: bool = False, finish: bool = True,
@@ -842,8 +857,11 @@ def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
         Evaluations of the search (the base point included).
     population : int, optional
         Population of differential evolution (≥ 5; default max(8, number of parameters) capped by the budget).
-    time_limit : float, optional
-        Seconds of search; the running generation finishes.
+    time : float or None
+        Wall-clock seconds of the search (default :data:`DEFAULT_TIME`; None: the ``budget`` alone): once spent, no
+        evaluation starts, those running finish, and the best candidate so far is finished (before/after,
+        certificate, verification, Fig. 2) and returned.  The default keeps ``tune SPEC`` under 3 minutes on 2
+        cores on every library plant (``benchmarks/bench_tune.py --library``).
     points, final_points : int
         Grid points per axis during the search and in the final comparison.
     t_final : float, optional
@@ -880,11 +898,11 @@ def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
     base = _resolve_base(spec)
     base_raw = copy.deepcopy(base.raw)
     bounds = _bounds(parameters, base_raw, allow_box)
-    budget, points, final_points, time_limit, t_final, proof_boxes, workers = _checked_arguments(
-        budget, points, final_points, time_limit, t_final, proof_boxes, workers, executor, population)
+    budget, points, final_points, seconds, t_final, proof_boxes, workers = _checked_arguments(
+        budget, points, final_points, time, t_final, proof_boxes, workers, executor, population)
     n_workers = workers or _cpus()
     own = executor is None and n_workers > 1
-    start = time.perf_counter()
+    start = perf_counter()
     q1_reference, bounds = _q1_reference(base, bounds, proof_boxes)
     names = tuple(bounds)
     settings = _Settings(points=points, t_final=t_final, proof_boxes=proof_boxes,
@@ -892,13 +910,13 @@ def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
                          search_kc="k_c" in names, q1_reference=q1_reference)
     population = _population_size(population, names, budget)
     pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
-    search = _Search(base_raw, names, bounds, settings, pool, budget, time_limit, progress)
+    search = _Search(base_raw, names, bounds, settings, pool, budget, seconds, progress)
     _run_search(search, population, seed, own)
-    search_time = time.perf_counter() - start
+    search_time = perf_counter() - start
     result = _search_result(base, search, search_time)
     if finish:
         result = _finish(result, base, settings, final_points)
-    return replace(result, wall_time=time.perf_counter() - start)
+    return replace(result, wall_time=perf_counter() - start)
 
 
 def _resolve_base(spec):
@@ -915,17 +933,17 @@ def _resolve_base(spec):
     return base
 
 
-def _checked_arguments(budget, points, final_points, time_limit, t_final, proof_boxes, workers, executor,
+def _checked_arguments(budget, points, final_points, seconds, t_final, proof_boxes, workers, executor,
                        population) -> tuple:
     """The budgets and sizes of :func:`tune` checked, in its parameters' order: ``(budget, points, final_points,
-    time_limit, t_final, proof_boxes, workers)`` normalised (``executor`` and ``population`` are only checked)."""
+    seconds, t_final, proof_boxes, workers)`` normalised (``executor`` and ``population`` are only checked)."""
     budget = positive_integer(budget, "budget")
     points, final_points = (positive_integer(p, name) for p, name in ((points, "points"),
                                                                       (final_points, "final_points")))
     if points < 2 or final_points < 2:
         raise InputError("a grid needs at least 2 points per axis", "points" if points < 2 else "final_points")
-    if time_limit is not None:
-        time_limit = positive_number(time_limit, "time_limit")
+    if seconds is not None:
+        seconds = positive_number(seconds, "time")
     if t_final is not None:
         t_final = positive_number(t_final, "t_final")
     proof_boxes = None if proof_boxes is None else positive_integer(proof_boxes, "proof_boxes")
@@ -936,7 +954,7 @@ def _checked_arguments(budget, points, final_points, time_limit, t_final, proof_
     if population is not None and positive_integer(population, "population") < MIN_POPULATION:
         raise InputError(f"differential evolution needs a population of at least {MIN_POPULATION}, got {population}",
                          "population")
-    return budget, points, final_points, time_limit, t_final, proof_boxes, workers
+    return budget, points, final_points, seconds, t_final, proof_boxes, workers
 
 
 def _q1_reference(base, bounds: dict, proof_boxes) -> tuple:

@@ -256,9 +256,14 @@ def test_interrupting_keeps_the_best_design_found():
     assert calls[-1][0] == f"tune: best feasible {_fraction(r.best)}"
 
 
-def test_a_time_limit_stops_after_the_running_generation():
-    r = tune("van_de_vusse", workers=1, finish=False, time_limit=1e-3, **SMALL)
-    assert r.stop == "time limit" and r.evaluations == 5          # the first generation, then stop
+def test_the_time_stops_the_search_within_a_generation_and_the_best_is_still_finished():
+    """Issue 26 item 2: once ``time`` is spent no evaluation starts (in this process: after the first), the
+    search stops with "time limit", and the best candidate so far is finished (certificate, verification)."""
+    r = tune("van_de_vusse", workers=1, time=1e-3, **SMALL)
+    assert r.stop == "time limit" and r.evaluations == 1          # the spec's own point, then the time is up
+    assert r.best is not None and r.certified and r.tuned_toml().startswith("#")
+    with pytest.raises(InputError, match="time"):
+        tune("van_de_vusse", workers=1, time=-1.0, **SMALL)
 
 
 def test_no_feasible_candidate_names_the_claim_none_could_meet():

@@ -15,7 +15,7 @@ import sys
 
 from ...core.errors import InputError
 from ...core.files import write_text
-from ...tuning import MIN_POPULATION, PARAMETERS, check_range
+from ...tuning import DEFAULT_TIME, MIN_POPULATION, PARAMETERS, check_range
 from ..exit_codes import EXIT_OK, EXIT_WRONG
 from ._checks import (
     _fail,
@@ -88,7 +88,10 @@ def add_arguments(parser):
     parser.add_argument("--budget", type=positive_int, default=64, help="evaluations of the search (default 64)")
     parser.add_argument("--population", type=_population, default=None,
                         help="population of differential evolution (default max(8, parameters))")
-    parser.add_argument("--time-limit", type=positive_float, default=None, help="seconds of search")
+    parser.add_argument("--time", type=positive_float, default=DEFAULT_TIME, metavar="SECONDS",
+                        help=f"wall-clock seconds of the search, then the best candidate so far is finished and "
+                             f"written (default {DEFAULT_TIME:g}: tune stays under 3 minutes on 2 cores on every "
+                             f"library plant)")
     parser.add_argument("--points", type=grid_points, default=8,
                         help="grid points per axis of the basin during the search (default 8)")
     parser.add_argument("--final-points", type=grid_points, default=20,
@@ -127,7 +130,7 @@ def run(args) -> int:
         parameters = {n: ranges.get(n, (PARAMETERS[n].lower, PARAMETERS[n].upper)) for n in names}
     executor = _dask_executor(args.dask) if args.dask else None
     result = tune(spec, parameters=parameters, allow_box=args.allow_box, budget=args.budget,
-                  population=args.population, time_limit=args.time_limit, points=args.points,
+                  population=args.population, time=args.time, points=args.points,
                   final_points=args.final_points, executor=executor, workers=args.workers, seed=args.seed,
                   progress=not args.quiet)
     print(result.summary())
