@@ -58,9 +58,9 @@ import copy
 import math
 import os
 import time
-from time import perf_counter
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
+from time import perf_counter
 from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
 
 import numpy as np
@@ -280,6 +280,63 @@ def _eta_names(raw: Mapping) -> list:
 
 
 # -- one evaluation ---------------------------------------------------------------------------
+def _finite(x) -> Optional[float]:
+    return float(x) if x is not None and np.ndim(x) == 0 and math.isfinite(float(x)) else None
+
+
+def _input_sign_margin(n: Mapping) -> tuple:
+    if "min_abs_value" in n:
+        return "min |∂b/∂u| on the box", _finite(n["min_abs_value"])
+    return "−|∂b/∂u| where it takes the other sign", _finite(-abs(n.get("witness_value", math.nan)))
+
+
+def _contraction_margin(n: Mapping) -> tuple:
+    if "ratio_margin" in n:
+        return ("1 − |1 − (∂b/∂u)/(∂b̂/∂u)| of (23) on the box",
+                _finite(min(n["ratio_margin"], n.get("sign_margin", math.inf))))
+    db, dbhat = n.get("witness_db_du"), n.get("witness_dbhat_du")
+    return ("1 − |1 − (∂b/∂u)/(∂b̂/∂u)| of (23) at the counterexample",
+            _finite(1.0 - abs(1.0 - db / dbhat)) if db is not None and dbhat else None)
+
+
+def _isps_margin(n: Mapping) -> tuple:
+    eigs = np.atleast_1d(np.asarray(n.get("linearization_eigenvalues", []), dtype=complex))
+    if eigs.size and float(np.max(eigs.real)) >= 0:
+        return "−max Re λ of (6) at the origin", _finite(-float(np.max(eigs.real)))
+    if "tolerable_error" in n:
+        return "the certificate's tolerable |e|", _finite(n["tolerable_error"])
+    return "the e-range keeping z1 in its box (E_inner)", _finite(n.get("e_inner"))
+
+
+#: How close a required claim came, from its numbers: claim key -> function(numbers, candidate's tolerable |e|) ->
+#: (what is measured, value or None).  Positive: the claim's inequality holds with that room; negative: violated by
+#: that much (each in its own units).  The claims without a scalar measure (model.finite, stabilizability, (7)'s
+#: LMI, the sector fit, the error dynamics' exact checks, Theorem 2) have none.
+CLAIM_MARGINS = {
+    "assumption2.input_sign": lambda n, t: _input_sign_margin(n),
+    "assumption3.contraction": lambda n, t: _contraction_margin(n),
+    "theorem1.kc": lambda n, t: (("the chain's tolerable |e| at k_c (> 0 in the feasible set)", _finite(t))
+                                 if t is not None else
+                                 ("k_c − the corrected (13)'s bound", _finite(n.get("k_c", math.nan)
+                                                                             - n.get("kc_lower_bound", math.nan)))),
+    "theorem1.isps": lambda n, t: _isps_margin(n),
+    "section42.spr": lambda n, t: ("the SPR margin of Ḡ", _finite(n.get("margin"))),
+    "section42.kyp": lambda n, t: ("the KYP decay rate", _finite(n.get("decay_rate"))),
+    "theorem3.small_gain": lambda n, t: ("1 − the ratio of (56)", _finite(1.0 - n["ratio"]) if "ratio" in n else None),
+}
+
+
+def claim_margins(claims: Mapping, tolerable_error: Optional[float]) -> dict:
+    """``{claim key: (what, margin)}`` of the claims of :data:`CLAIM_MARGINS` that have a finite margin."""
+    out = {}
+    for key, claim in claims.items():
+        if key in CLAIM_MARGINS:
+            label, value = CLAIM_MARGINS[key](claim.numbers, tolerable_error)
+            if value is not None:
+                out[key] = (label, value)
+    return out
+
+
 @dataclass(frozen=True, kw_only=True, repr=False)
 class Candidate(Brief):
     """One evaluated design.
@@ -304,6 +361,9 @@ class Candidate(Brief):
         Claim key -> ``holds`` / ``fails`` / ``undecided`` for the required claims.
     failing : tuple of str
         Required claims that do not hold.
+    margins : dict
+        ``{claim key: (what, margin)}`` of the required claims with a scalar measure (:data:`CLAIM_MARGINS`):
+        how close a failing claim came, how much room a holding one has.
     reason : str
         Why infeasible (the first failing claim's reason, or the error), or "" when feasible.
     error : str or None
@@ -323,6 +383,7 @@ class Candidate(Brief):
     tolerable_error: Optional[float] = None
     verdicts: dict = field(default_factory=dict)
     failing: tuple = ()
+    margins: dict = field(default_factory=dict)
     reason: str = ""
     error: Optional[str] = None
     seconds: float = 0.0
@@ -455,7 +516,7 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
         tol = None if choice is None else choice.tolerable_error
         spr = None if spr is None or not math.isfinite(spr) else float(spr)
         common = dict(values=values, raw=raw, spr_margin=spr, tolerable_error=tol,
-                      verdicts=verdicts, failing=failing)
+                      verdicts=verdicts, failing=failing, margins=claim_margins(claims, tol))
         if failing:
             first = claims[failing[0]]
             cand = Candidate(feasible=False, score=1.0 + len(failing) / len(claims),
@@ -575,6 +636,80 @@ class TuneResult(Brief):
         """The hypotheses of the paper's theorems that no candidate could meet."""
         return tuple(key for key in self.never_held if claim_kind(key) == "hypothesis")
 
+    @property
+    def best_infeasible(self) -> Optional[Candidate]:
+        """The closest infeasible candidate (None when one is feasible or none was built): the fewest failing
+        required claims, then the largest margin of its first failing claim (registry order,
+        :data:`CLAIM_MARGINS`), then the score."""
+        if self.best is not None:
+            return None
+        built = [c for c in self.history if c.built and not c.feasible]
+        if not built:
+            return None
+
+        def closeness(c):
+            first = c.margins.get(c.failing[0], (None, -math.inf))[1] if c.failing else -math.inf
+            return (-len(c.failing), first, -c.score)
+        return max(built, key=closeness)
+
+    def closest(self) -> list:
+        """How close the search came to each required claim that failed in some candidate: rows ``{"claim",
+        "failed_in", "measure", "best_margin", "at", "factor", "rho"}`` (most often failing first): the largest
+        margin (:data:`CLAIM_MARGINS`) of the claim among the candidates in which it failed, the parameter values
+        there, and the searched factor whose values move the margin most over every candidate that measured it so
+        (the same measure; Spearman's ρ; None with fewer than 3 or no variation).  A failing claim with a positive margin holds its
+        own inequality and fails through a hypothesis (or a part without a measure)."""
+        rows = []
+        for key in sorted(self.infeasibility, key=lambda k: -self.infeasibility[k]):
+            if not self.infeasibility[key]:
+                continue
+            measured = [c for c in self.history if key in c.margins]
+            failed = [c for c in measured if key in c.failing]
+            row = {"claim": key, "failed_in": self.infeasibility[key], "measure": None, "best_margin": None,
+                   "at": None, "factor": None, "rho": None}
+            if failed:
+                top = max(failed, key=lambda c: c.margins[key][1])
+                measure = top.margins[key][0]
+                row.update(measure=measure, best_margin=top.margins[key][1], at=dict(top.values))
+                row.update(_strongest_factor([c for c in measured if c.margins[key][0] == measure], key,
+                                             self.parameters))
+            rows.append(row)
+        return rows
+
+    def infeasible_toml(self) -> str:
+        """The closest infeasible candidate (:attr:`best_infeasible`) as TOML, marked NOT CERTIFIED in its name and
+        header with its failing claims and how close the search came (InputError when a design was found or none
+        was built)."""
+        from .model.spec import spec_to_toml
+
+        cand = self.best_infeasible
+        if cand is None:
+            raise InputError("a feasible design was found, or no candidate was built: no infeasible spec to write",
+                             "infeasible")
+        raw = copy.deepcopy(cand.raw)
+        raw["name"] = f"{self.spec_name}_infeasible"
+        raw["description"] = "NOT CERTIFIED: the closest infeasible candidate of nmpnn-design tune"
+        header = [f"{raw['name']}: NOT CERTIFIED -- no feasible design was found; this is the closest candidate of",
+                  f"`nmpnn-design tune` from {self.spec_name!r} ({self.evaluations} evaluations, stopped: {self.stop}).",
+                  f"Failing claims: {', '.join(cand.failing)}."]
+        for key in cand.failing:
+            if key in cand.margins:
+                header.append(f"  {key}: {cand.margins[key][0]} = {cand.margins[key][1]:.4g}")
+        header.append("How close the search came (the largest margin among the candidates a claim failed in; the factor "
+                      "that moves it most):")
+        header += ["  " + _closest_text(row) for row in self.closest()]
+        return spec_to_toml(raw, header=tuple(header))
+
+    def write_infeasible_spec(self, path: PathLike) -> Path:
+        """Write :meth:`infeasible_toml` to ``path`` atomically; returns the path.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file, e.g. ``TUNED.infeasible.toml`` beside the tuned spec's name.
+        """
+        return write_text(path, self.infeasible_toml())
+
     def _headline(self) -> str:
         if self.best is None:
             return f"{self.spec_name}: no feasible design ({self.stop})"
@@ -613,6 +748,9 @@ class TuneResult(Brief):
                     lines.append("  the operating box was kept: allow_box / --allow-box lets the search shrink it")
             worst = sorted(self.infeasibility.items(), key=lambda kv: -kv[1])
             lines.append("  failing claims (candidates): " + ", ".join(f"{k} ({v})" for k, v in worst if v))
+            lines.append("  how close the search came (the largest margin among the candidates a claim failed in; the factor that "
+                         "moves it most):")
+            lines += ["    " + _closest_text(row) for row in self.closest()]
         else:
             lines.append(f"  after:  {_describe(self.best)}")
             for where, old, new in self.changes():
@@ -640,6 +778,7 @@ class TuneResult(Brief):
                 "infeasibility": self.infeasibility, "unbuilt": self.unbuilt, "finish_error": self.finish_error,
                 "never_held": list(self.never_held),
                 "never_held_hypotheses": list(self.never_held_hypotheses),
+                "closest": self.closest(),
                 "certified": self.certified, "changes": [list(c) for c in self.changes()]}
 
     def tuned_toml(self) -> str:
@@ -737,6 +876,41 @@ def _describe(c: Candidate) -> str:
         text += f", tolerable |e| {c.tolerable_error:.4g}"
     if not c.feasible:
         text += f"; fails: {', '.join(c.failing) or c.error}"
+    return text
+
+
+def _strongest_factor(candidates, key: str, parameters) -> dict:
+    """``{"factor", "rho"}``: the searched parameter whose values correlate most with the margin of ``key`` over
+    ``candidates`` (Spearman's ρ, the Pearson correlation of the ranks; None with fewer than 3 candidates or no
+    variation)."""
+    def ranks(x):
+        return np.argsort(np.argsort(np.asarray(x, float), kind="stable"), kind="stable").astype(float)
+
+    margins = [c.margins[key][1] for c in candidates]
+    best = {"factor": None, "rho": None}
+    if len(candidates) < 3 or np.ptp(margins) == 0:
+        return best
+    for name in parameters:
+        values = [c.values.get(name, math.nan) for c in candidates]
+        if not all(math.isfinite(v) for v in values) or np.ptp(values) == 0:
+            continue
+        rho = float(np.corrcoef(ranks(values), ranks(margins))[0, 1])
+        if math.isfinite(rho) and (best["rho"] is None or abs(rho) > abs(best["rho"])):
+            best = {"factor": name, "rho": rho}
+    return best
+
+
+def _closest_text(row: dict) -> str:
+    """One line of :meth:`TuneResult.closest`."""
+    text = f"{row['claim']} (failed in {row['failed_in']}): "
+    if row["best_margin"] is None:
+        return text + "no scalar measure"
+    text += f"best {row['measure']} = {row['best_margin']:.4g}"
+    if row["best_margin"] > 0:
+        text += " (> 0: its own inequality holds, it fails through a hypothesis)"
+    if row["factor"] is not None:
+        text += (f"; moved most by {row['factor']} (Spearman ρ = {row['rho']:+.2f}: "
+                 f"{'larger' if row['rho'] > 0 else 'smaller'} values raise it)")
     return text
 
 

@@ -286,6 +286,47 @@ def test_no_feasible_candidate_names_the_claim_none_could_meet():
         r.tuned_toml()
 
 
+def test_an_infeasible_search_says_how_close_it_came_and_writes_the_closest_candidate(tmp_path):
+    """Issue 26 item 3: on the paper's box no candidate meets (23) (b̂ = u, ∂b/∂u = 1 + z1²·exp(−z1²u) by hand);
+    the result reports, per failing claim, the largest margin among the candidates it failed in — for (23) the
+    margin 1 − |1 − ∂b/∂u / ∂b̂/∂u| at the stored counterexample, recomputed here from the hand formula — and
+    writes the closest candidate as a spec marked NOT CERTIFIED, which loads."""
+    import tomllib
+
+    r = tune("paper", workers=1, finish=False, **(SMALL | dict(budget=6)))
+    assert r.best is None and r.best_infeasible is not None
+    rows = {row["claim"]: row for row in r.closest()}
+    contraction = rows["assumption3.contraction"]
+    assert contraction["failed_in"] == r.evaluations - r.unbuilt and contraction["best_margin"] < 0
+    top = max((c for c in r.history if "assumption3.contraction" in c.margins),
+              key=lambda c: c.margins["assumption3.contraction"][1])
+    design = nd.Design(load_spec(top.raw))
+    witness = design.contraction.witness
+    z1, u = witness["z1"], witness["u"]
+    by_hand = 1 - abs(1 - (1 + z1 ** 2 * np.exp(-z1 ** 2 * u)) / 1.0)
+    assert contraction["best_margin"] == pytest.approx(by_hand, rel=1e-9)
+    text = r.infeasible_toml()
+    assert "NOT CERTIFIED" in text.splitlines()[0] and "assumption3.contraction" in text
+    spec = load_spec(tomllib.loads(text))
+    assert spec.name == "paper_infeasible" and spec.description.startswith("NOT CERTIFIED")
+    assert "how close the search came" in r.summary() and r.to_dict()["closest"][0]["claim"] in rows
+    written = r.write_infeasible_spec(tmp_path / "t.infeasible.toml")
+    assert written.read_text(encoding="utf-8") == text
+
+
+def test_the_factor_that_moves_a_margin_most_is_the_one_its_ranks_follow():
+    """Spearman's ρ of each searched factor against a claim's margin: the margin rises with a (ρ = +1), b is noise,
+    c is constant (no variation: never chosen)."""
+    from nmpnn_design.tuning import Candidate, _strongest_factor
+
+    rng = np.random.default_rng(0)
+    cands = [Candidate(values={"a": a, "b": float(rng.uniform()), "c": 1.0}, raw={}, feasible=False, score=1.0,
+                       margins={"section42.spr": ("m", a ** 3 - 1.0)}) for a in np.linspace(0.5, 2.0, 7)]
+    found = _strongest_factor(cands, "section42.spr", ("a", "b", "c"))
+    assert found == {"factor": "a", "rho": pytest.approx(1.0)}
+    assert _strongest_factor(cands[:2], "section42.spr", ("a",)) == {"factor": None, "rho": None}
+
+
 def test_candidates_that_cannot_be_built_are_counted_apart():
     raw = copy.deepcopy(load_example("van_de_vusse").raw)
     raw["error_dynamics"]["D_ad"] = [1.0, -30.0, 200.0]          # unstable D_ad: every candidate is refused
@@ -425,3 +466,15 @@ def test_ctrl_c_on_the_cli_keeps_the_best_design(tmp_path):
     assert proc.returncode == 0, rest[-2000:]
     assert "stopped: interrupted" in stdout and out.exists() and (tmp_path / "t.json").exists()
     assert main(["verify", str(tmp_path / "t.json")]) == 0
+
+
+def test_the_cli_writes_the_closest_infeasible_candidate_beside_the_tuned_specs_name(tmp_path, capsys):
+    from nmpnn_design import cli
+
+    out = tmp_path / "t.toml"
+    assert cli.main(["tune", "paper", "-o", str(out), "--budget", "6", "--population", "5", "--points", "3",
+                     "--final-points", "3", "--workers", "1", "--quiet"]) == 0
+    printed = capsys.readouterr()
+    assert not out.exists() and (tmp_path / "t.infeasible.toml").exists()
+    assert "NOT CERTIFIED" in printed.out and "how close the search came" in printed.out
+    assert "nothing written to" in printed.err

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from ...core.errors import InputError
 from ...core.files import write_text
@@ -142,6 +143,9 @@ def run(args) -> int:
         print(f"figure written to {figure}")
     if result.best is None:
         print("no feasible design: nothing written to " + str(out), file=sys.stderr)
+        if result.best_infeasible is not None:
+            closest = result.write_infeasible_spec(infeasible_path(out))
+            print(f"the closest infeasible candidate (NOT CERTIFIED) written to {closest}")
         return EXIT_OK
     result.write_spec(out)
     from ...claims.certificate import write_certificate
@@ -163,3 +167,10 @@ def _dask_executor(address: str):
     except Exception as exc:    # a malformed address (ValueError), no scheduler there (OSError, TimeoutError)
         raise InputError(f"cannot connect to the Dask scheduler {address!r}: {type(exc).__name__}: {exc}",
                          "--dask") from None
+
+
+def infeasible_path(out: Path) -> Path:
+    """Where the closest infeasible candidate goes beside the tuned spec's path: ``TUNED.toml`` →
+    ``TUNED.infeasible.toml``."""
+    out = Path(out)
+    return out.with_name((out.stem if out.suffix == ".toml" else out.name) + ".infeasible.toml")
