@@ -22,7 +22,7 @@ t0 = time.perf_counter()
 import nmpnn_design as nd
 t_import = time.perf_counter() - t0
 marks = []
-design = nd.Design(sys.argv[1], progress=lambda stage: marks.append((stage, time.perf_counter())))
+design = nd.Design(sys.argv[1], progress=lambda stage, *measure: marks.append((stage, time.perf_counter())))
 start = time.perf_counter()
 report = design.report
 end = time.perf_counter()
