@@ -38,9 +38,8 @@ import warnings  # noqa: E402
 import control  # noqa: E402
 import numpy as np  # noqa: E402
 
-from nmpnn_design.error_dynamics.spr import spr_test_ss  # noqa: E402
-from nmpnn_design.error_dynamics.spr.decision import spr_test
-from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate
+from nmpnn_design.error_dynamics.spr.decision import spr_test, spr_test_ss  # noqa: E402
+from nmpnn_design.error_dynamics.spr.kyp import kyp_certificate  # noqa: E402
 
 #: Issue 13 targets [s]: the SPR verdict (any input kind) and the KYP certificate.
 TARGETS = {("spr", 40): 0.020, ("spr", 100): 0.200, ("kyp", 40): 0.300, ("kyp", 20): 0.300}

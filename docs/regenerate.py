@@ -33,8 +33,8 @@ LIBRARY_CERTIFICATES = DOCS.parent / "certificates" / "library"
 TUNE_FILE = DOCS / "tune.md"
 TUNED = DOCS / "tuned"
 TUNED_CERTIFICATES = DOCS.parent / "certificates" / "tuned"
-#: Settings of the committed tune runs (the budget of `nmpnn-design tune`'s default).
-TUNE_SETTINGS = {"budget": 64, "seed": 0}
+#: The committed tuned records: 64 evaluations each, deterministic (no wall-clock budget: `time=None`).
+TUNE_SETTINGS = {"budget": 64, "seed": 0, "time": None}
 #: The paper's own three readings are not part of the library table (their certificates are the notebooks').
 PAPER_EXAMPLES = ("paper", "paper_affine", "paper_repaired")
 #: Examples whose before/after figure is committed (docs/figures/tuned_<name>.png).

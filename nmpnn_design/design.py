@@ -266,7 +266,7 @@ class Design:
         from .claims.theorem3 import EVIDENCE_OPTIONS, equilibrium_state, evidence_of
 
         return evidence_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS), equilibrium_state(self.local_stability),
-                           progress=self._progress.part("closed loop: evidence "))
+                           progress=self._progress.part("closed loop: "))
 
     @cached_property
     def local_stability(self):

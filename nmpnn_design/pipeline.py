@@ -75,7 +75,7 @@ class MainJobResult:
                                                            "VERIFICATION FAILED\n" + self.verification.table()),
                  "", self.fig2.summary(), "",
                  f"basins over {', '.join(self.basins.axes)} ({self.basins.initial_conditions.shape[0]} initial conditions, "
-                 f"{self.basins.wall_time:.1f} s, {self.integrator}):"]
+                 f"{self.basins.wall_time:.1f} s wall time, {self.integrator}):"]
         lines += [f"  {law:7s} " + ", ".join(f"{k} {v}" for k, v in self.basins.counts(law).items())
                   for law in self.basins.laws]
         lines += ["", f"written to {self.out}/: " + ", ".join(p.name for p in self.files)

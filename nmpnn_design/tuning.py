@@ -65,7 +65,7 @@ from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
 
 import numpy as np
 
-from .claims.registry import CERTIFYING_KINDS, certification
+from .claims.registry import CERTIFYING_KINDS, REGISTRY, certification
 from .core import format as _format
 from .core.errors import InputError, NmpnnError
 from .core.files import write_text
@@ -284,54 +284,80 @@ def _finite(x) -> Optional[float]:
     return float(x) if x is not None and np.ndim(x) == 0 and math.isfinite(float(x)) else None
 
 
-def _input_sign_margin(n: Mapping) -> tuple:
+def _input_sign_margin(claim, kc_choice) -> tuple:
+    n = claim.numbers
     if "min_abs_value" in n:
         return "min |∂b/∂u| on the box", _finite(n["min_abs_value"])
     return "−|∂b/∂u| where it takes the other sign", _finite(-abs(n.get("witness_value", math.nan)))
 
 
-def _contraction_margin(n: Mapping) -> tuple:
-    if "ratio_margin" in n:
-        return ("1 − |1 − (∂b/∂u)/(∂b̂/∂u)| of (23) on the box",
-                _finite(min(n["ratio_margin"], n.get("sign_margin", math.inf))))
+def _contraction_margin(claim, kc_choice) -> tuple:
+    n = claim.numbers
+    label = "1 − |1 − (∂b/∂u)/(∂b̂/∂u)| of (23)"
+    if "contraction_bound" in n:
+        return label + ", its proved bound on the box", _finite(1.0 - n["contraction_bound"])
     db, dbhat = n.get("witness_db_du"), n.get("witness_dbhat_du")
-    return ("1 − |1 − (∂b/∂u)/(∂b̂/∂u)| of (23) at the counterexample",
-            _finite(1.0 - abs(1.0 - db / dbhat)) if db is not None and dbhat else None)
+    return label + " at the counterexample", (_finite(1.0 - abs(1.0 - db / dbhat)) if db is not None and dbhat
+                                              else None)
 
 
-def _isps_margin(n: Mapping) -> tuple:
+def _kc_margin(claim, kc_choice) -> tuple:
+    if kc_choice is None:
+        return None, None
+    if kc_choice.tolerable_error is not None:
+        return "the chain's tolerable |e| at k_c (> 0 in the feasible set)", _finite(kc_choice.tolerable_error)
+    pieces = kc_choice.feasible_intervals
+    if not pieces:
+        return None, None
+    k_c = kc_choice.k_c
+    inside = [min(k_c - lo, hi - k_c) for lo, hi in pieces if lo < k_c < hi]
+    distance = max(inside) if inside else -min(min(abs(k_c - lo), abs(k_c - hi)) for lo, hi in pieces)
+    return "the distance of k_c into the corrected (13) ∩ operating interval (< 0: outside)", _finite(distance)
+
+
+def _isps_margin(claim, kc_choice) -> tuple:
+    n = claim.numbers
     eigs = np.atleast_1d(np.asarray(n.get("linearization_eigenvalues", []), dtype=complex))
     if eigs.size and float(np.max(eigs.real)) >= 0:
         return "−max Re λ of (6) at the origin", _finite(-float(np.max(eigs.real)))
-    if "tolerable_error" in n:
+    if claim.holds is True and "tolerable_error" in n:
         return "the certificate's tolerable |e|", _finite(n["tolerable_error"])
-    return "the e-range keeping z1 in its box (E_inner)", _finite(n.get("e_inner"))
+    if n.get("e_inner", 1.0) <= 0:
+        return "the e-range keeping z1 in its box (E_inner)", _finite(n["e_inner"])
+    return None, None          # stable at the origin, y_d in the box, no certificate: no scalar says how far
 
 
-#: How close a required claim came, from its numbers: claim key -> function(numbers, candidate's tolerable |e|) ->
-#: (what is measured, value or None).  Positive: the claim's inequality holds with that room; negative: violated by
-#: that much (each in its own units).  The claims without a scalar measure (model.finite, stabilizability, (7)'s
-#: LMI, the sector fit, the error dynamics' exact checks, Theorem 2) have none.
+def _scalar(name: str, label: str, transform=lambda x: x):
+    """A margin that is one number of the claim (transformed)."""
+    def margin(claim, kc_choice):
+        value = claim.numbers.get(name)
+        return (label, _finite(transform(value))) if value is not None else (None, None)
+    return margin
+
+
+#: How close a required claim came, from its numbers: claim key -> function(claim, the candidate's k_c choice) ->
+#: (what is measured, value), (None, None) without a measure.  Positive: the claim's inequality holds with that room;
+#: negative: violated by that much (each in its own units; (23)'s and Assumption 2's at the counterexample the prover
+#: found, which need not be the worst point).  The claims without a scalar measure (model.finite, stabilizability,
+#: (7)'s LMI, the sector fit, the error dynamics' exact checks, Theorem 2) have none.
 CLAIM_MARGINS = {
-    "assumption2.input_sign": lambda n, t: _input_sign_margin(n),
-    "assumption3.contraction": lambda n, t: _contraction_margin(n),
-    "theorem1.kc": lambda n, t: (("the chain's tolerable |e| at k_c (> 0 in the feasible set)", _finite(t))
-                                 if t is not None else
-                                 ("k_c − the corrected (13)'s bound", _finite(n.get("k_c", math.nan)
-                                                                             - n.get("kc_lower_bound", math.nan)))),
-    "theorem1.isps": lambda n, t: _isps_margin(n),
-    "section42.spr": lambda n, t: ("the SPR margin of Ḡ", _finite(n.get("margin"))),
-    "section42.kyp": lambda n, t: ("the KYP decay rate", _finite(n.get("decay_rate"))),
-    "theorem3.small_gain": lambda n, t: ("1 − the ratio of (56)", _finite(1.0 - n["ratio"]) if "ratio" in n else None),
+    "assumption2.input_sign": _input_sign_margin,
+    "assumption3.contraction": _contraction_margin,
+    "theorem1.kc": _kc_margin,
+    "theorem1.isps": _isps_margin,
+    "section42.spr": _scalar("margin", "the SPR margin of Ḡ"),
+    "section42.kyp": _scalar("decay_rate", "the KYP decay rate"),
+    "theorem3.small_gain": _scalar("ratio", "1 − the ratio of (56)", lambda r: 1.0 - r),
 }
 
 
-def claim_margins(claims: Mapping, tolerable_error: Optional[float]) -> dict:
-    """``{claim key: (what, margin)}`` of the claims of :data:`CLAIM_MARGINS` that have a finite margin."""
+def claim_margins(claims: Mapping, kc_choice) -> dict:
+    """``{claim key: (what, margin)}`` of the claims of :data:`CLAIM_MARGINS` that have a finite margin
+    (``kc_choice``: the candidate's :class:`~nmpnn_design.section3.reference.KcChoice`, or None)."""
     out = {}
     for key, claim in claims.items():
         if key in CLAIM_MARGINS:
-            label, value = CLAIM_MARGINS[key](claim.numbers, tolerable_error)
+            label, value = CLAIM_MARGINS[key](claim, kc_choice)
             if value is not None:
                 out[key] = (label, value)
     return out
@@ -445,8 +471,6 @@ def _score(converged: int, grid: int, margin, tolerable, box_scale: float = 1.0)
 
 def required_claims(design) -> dict:
     """The claims of :data:`~nmpnn_design.claims.registry.CERTIFYING_KINDS` of ``design``, by key (registry order, hypothesis logic applied)."""
-    from .claims.registry import REGISTRY
-
     earlier = {}
     for definition in REGISTRY:
         if definition.kind in CERTIFYING_KINDS:
@@ -516,7 +540,7 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
         tol = None if choice is None else choice.tolerable_error
         spr = None if spr is None or not math.isfinite(spr) else float(spr)
         common = dict(values=values, raw=raw, spr_margin=spr, tolerable_error=tol,
-                      verdicts=verdicts, failing=failing, margins=claim_margins(claims, tol))
+                      verdicts=verdicts, failing=failing, margins=claim_margins(claims, choice))
         if failing:
             first = claims[failing[0]]
             cand = Candidate(feasible=False, score=1.0 + len(failing) / len(claims),
@@ -639,17 +663,20 @@ class TuneResult(Brief):
     @property
     def best_infeasible(self) -> Optional[Candidate]:
         """The closest infeasible candidate (None when one is feasible or none was built): the fewest failing
-        required claims, then the largest margin of its first failing claim (registry order,
-        :data:`CLAIM_MARGINS`), then the score."""
+        required claims, then the one whose first failing claim comes latest in the registry (it meets more of the
+        earlier hypotheses), then the largest margin of that claim (:data:`CLAIM_MARGINS`), then the score."""
         if self.best is not None:
             return None
         built = [c for c in self.history if c.built and not c.feasible]
         if not built:
             return None
 
-        def closeness(c):
-            first = c.margins.get(c.failing[0], (None, -math.inf))[1] if c.failing else -math.inf
-            return (-len(c.failing), first, -c.score)
+        order = {d.key: i for i, d in enumerate(REGISTRY)}
+
+        def closeness(c):       # fewer failures; a first failure later in the registry; then that claim's margin
+            first = c.failing[0] if c.failing else None
+            return (-len(c.failing), order.get(first, len(order)),
+                    c.margins.get(first, (None, -math.inf))[1], -c.score)
         return max(built, key=closeness)
 
     def closest(self) -> list:
@@ -666,11 +693,12 @@ class TuneResult(Brief):
             measured = [c for c in self.history if key in c.margins]
             failed = [c for c in measured if key in c.failing]
             row = {"claim": key, "failed_in": self.infeasibility[key], "measure": None, "best_margin": None,
-                   "at": None, "factor": None, "rho": None}
+                   "verdict": None, "at": None, "factor": None, "rho": None}
             if failed:
                 top = max(failed, key=lambda c: c.margins[key][1])
                 measure = top.margins[key][0]
-                row.update(measure=measure, best_margin=top.margins[key][1], at=dict(top.values))
+                row.update(measure=measure, best_margin=top.margins[key][1], verdict=top.verdicts.get(key),
+                           at=dict(top.values))
                 row.update(_strongest_factor([c for c in measured if c.margins[key][0] == measure], key,
                                              self.parameters))
             rows.append(row)
@@ -732,8 +760,8 @@ class TuneResult(Brief):
 
     def summary(self) -> str:
         """What the search found, in words: the best candidate, the claims no candidate met and what to change."""
-        lines = [f"tune {self.spec_name}: {self.evaluations} evaluations in {self.search_time:.1f} s "
-                 f"({self.evaluations_per_second:.2f} /s), stopped: {self.stop}",
+        lines = [f"tune {self.spec_name}: {self.evaluations} evaluations in {self.search_time:.1f} s of search "
+                 f"({self.evaluations_per_second:.2f} /s; {self.wall_time:.1f} s in all), stopped: {self.stop}",
                  f"  searched: {', '.join(self.parameters)}",
                  f"  before: {_describe(self.before)}"]
         if self.best is None:
@@ -746,6 +774,9 @@ class TuneResult(Brief):
                              f"  no candidate meets: {', '.join(rest)}")
                 if set(hyp) & _BOX_DEPENDENT and not any(n in self.parameters for n in _BOX):
                     lines.append("  the operating box was kept: allow_box / --allow-box lets the search shrink it")
+                if "assumption3.contraction" in hyp:
+                    lines.append("  (23) is a condition on the model b̂ ([model] bhat) against b over the box: tune does "
+                                 "not search b̂, a better model (or a smaller box) is the user's change")
             worst = sorted(self.infeasibility.items(), key=lambda kv: -kv[1])
             lines.append("  failing claims (candidates): " + ", ".join(f"{k} ({v})" for k, v in worst if v))
             lines.append("  how close the search came (the largest margin among the candidates a claim failed in; the factor that "
@@ -755,6 +786,8 @@ class TuneResult(Brief):
             lines.append(f"  after:  {_describe(self.best)}")
             for where, old, new in self.changes():
                 lines.append(f"    {where}: {old} → {new}")
+            if not self.changes():
+                lines.append("    no change: no candidate beat the spec as given, whose design is kept")
             if self.verification is not None:
                 lines.append("  certificate: " + ("re-verified" if self.verification.passed else "VERIFICATION FAILED"))
         if self.unbuilt:
@@ -788,7 +821,8 @@ class TuneResult(Brief):
         if self.tuned_raw is None:
             raise InputError("no feasible design was found: nothing to write", "tuned")
         header = [f"{self.tuned_raw['name']}: written by `nmpnn-design tune` from {self.spec_name!r}.",
-                  f"Objective ({TUNED_LAW} converging on the {self.best.grid}-point (z1, eta1) grid of the operating",
+                  f"Objective ({TUNED_LAW} converging on the {self.best.grid}-point grid of (z1, the first internal "
+                  "state) over the operating",
                   "box, then the box's size, the SPR margin, the tolerable |e|), every hypothesis and conclusion claim",
                   "holding" + ("" if self.certified else " -- NOT CERTIFIED: see the certificate") + ":",
                   f"  before: {_describe(self.before)}",
@@ -800,6 +834,8 @@ class TuneResult(Brief):
             why = _why(where, self.best.values)
             header.append(f"  {where}: {old} -> {new}" + (f"  ({why})" if why else ""))
             comments[where] = f"tuned, was {old}"
+        if not self.changes():
+            header.append("  nothing: no candidate beat the spec as given, whose design is kept")
         return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
 
     def write_spec(self, path: PathLike) -> Path:
@@ -883,8 +919,10 @@ def _strongest_factor(candidates, key: str, parameters) -> dict:
     """``{"factor", "rho"}``: the searched parameter whose values correlate most with the margin of ``key`` over
     ``candidates`` (Spearman's ρ, the Pearson correlation of the ranks; None with fewer than 3 candidates or no
     variation)."""
+    from scipy.stats import rankdata
+
     def ranks(x):
-        return np.argsort(np.argsort(np.asarray(x, float), kind="stable"), kind="stable").astype(float)
+        return rankdata(x)                  # ties share their average rank
 
     margins = [c.margins[key][1] for c in candidates]
     best = {"factor": None, "rho": None}
@@ -907,7 +945,8 @@ def _closest_text(row: dict) -> str:
         return text + "no scalar measure"
     text += f"best {row['measure']} = {row['best_margin']:.4g}"
     if row["best_margin"] > 0:
-        text += " (> 0: its own inequality holds, it fails through a hypothesis)"
+        text += (" (> 0, but not proved: undecided)" if row["verdict"] == "undecided" else
+                 " (> 0: this measure is met; the claim fails through a hypothesis)")
     if row["factor"] is not None:
         text += (f"; moved most by {row['factor']} (Spearman ρ = {row['rho']:+.2f}: "
                  f"{'larger' if row['rho'] > 0 else 'smaller'} values raise it)")
@@ -980,6 +1019,7 @@ class _Search:
                     self.record(done[fut], show=False)
                 else:
                     fut.cancel()
+        self.bar(len(self.history), self.best)      # the best of the generation, now that it is recorded
         return [done[fut].score if fut in done else 3.0 for fut in futures] + [3.0] * (len(population) - len(futures))
 
     def record(self, cand: Candidate, show: bool = True):

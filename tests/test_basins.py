@@ -277,6 +277,15 @@ def test_a_clearly_decided_run_keeps_one_class_with_the_bands_widened_ten_times(
     assert mask_fates(run_fates(fake_run(0.01), fake_run(0.0100001), band_factor=CLEAR_BAND_FACTOR)) == ("converged",)
     assert mask_fates(run_fates(fake_run(np.nan, "diverged"), fake_run(np.nan, "diverged"),
                                 band_factor=CLEAR_BAND_FACTOR)) == ("diverged",)
+    # the review's honest author: their integrations (0.045, 0.046) straddle the band, this machine's agree closely
+    # (0.045, 0.04501); at 0.005 from the threshold 0.05 the run is not *clearly* converged (a tenth of 0.05)
+    from nmpnn_design.closed_loop.basins import CLEAR_RELATIVE_BAND
+
+    assert fates(fake_run(0.045), fake_run(0.046)) == ("converged", "bounded")
+    assert mask_fates(run_fates(fake_run(0.045), fake_run(0.04501), band_factor=CLEAR_BAND_FACTOR,
+                                relative_band=CLEAR_RELATIVE_BAND)) == ("converged", "bounded")
+    assert mask_fates(run_fates(fake_run(0.01), fake_run(0.01001), band_factor=CLEAR_BAND_FACTOR,
+                                relative_band=CLEAR_RELATIVE_BAND)) == ("converged",)
 
 
 def test_the_evidence_verdict_follows_from_the_labels_alone():

@@ -179,7 +179,7 @@ def test_every_long_stage_of_a_design_reports_its_name_and_progress():
                      "Section 3: ISPS certificate: done", "Section 3: done 1/1",
                      "closed loop, local stability (L+ad-R): equilibrium (Gauss–Newton) 0/1",
                      "closed loop, local stability (L+ad-R): one-period Jacobian",
-                     f"closed loop: evidence run {EVIDENCE_RUNS}/{EVIDENCE_RUNS} (L+ad-R)",
+                     f"closed loop: evidence: run {EVIDENCE_RUNS}/{EVIDENCE_RUNS} (L+ad-R)",
                      "Assumption 2: sign of db/du 0/0"):
         assert expected in text, (expected, text)
 

@@ -51,9 +51,11 @@ def test_true_draws_one_bar_per_part_and_a_line_for_a_stage_without_a_measure(mo
     report("Assumption 3: contraction (23)")
     report("basins", 2, 4)
     report("basins", 4, 4)                          # done: the bar closes
+    report("basins", 4, 4)                          # done again (sweep's last batch): no second bar
     report("closed loop: evidence run 1/2", 0, 2)
     report.close()
     text = stream.getvalue()
     assert "[Assumption 3: contraction (23)]\n" in text
-    assert "basins: 100%" in text and "4/4 runs" in text
+    assert "basins: 100%" in text and "4/4 runs" in text and text.count("basins:  50%") == 1
+    assert text.count("4/4 runs") == text.count("basins: 100%")
     assert "closed loop:   0%" in text and "evidence run 1/2" in text

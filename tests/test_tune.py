@@ -478,3 +478,37 @@ def test_the_cli_writes_the_closest_infeasible_candidate_beside_the_tuned_specs_
     assert not out.exists() and (tmp_path / "t.infeasible.toml").exists()
     assert "NOT CERTIFIED" in printed.out and "how close the search came" in printed.out
     assert "nothing written to" in printed.err
+
+
+def test_the_margins_signs_follow_each_claims_inequality():
+    """Review findings: (13)'s margin is the signed distance of k_c into its feasible intervals (both ends: a k_c
+    above the upper end is negative); an ISPS claim that fails with the origin stable and y_d in the box has no
+    scalar margin (not E_inner > 0); (23)'s margin when it holds is 1 − its proved contraction bound."""
+    from types import SimpleNamespace
+
+    from nmpnn_design.tuning import CLAIM_MARGINS
+
+    choice = SimpleNamespace(tolerable_error=None, feasible_intervals=[(-3.26, 159255.0)], k_c=2e5)
+    assert CLAIM_MARGINS["theorem1.kc"](None, choice)[1] == pytest.approx(159255.0 - 2e5)
+    inside = SimpleNamespace(tolerable_error=None, feasible_intervals=[(-3.26, 159255.0)], k_c=0.74)
+    assert CLAIM_MARGINS["theorem1.kc"](None, inside)[1] == pytest.approx(4.0)
+    vacuous = SimpleNamespace(holds=False, numbers={"linearization_eigenvalues": np.array([-0.7 + 0j]),
+                                                    "e_inner": 0.23, "tolerable_error": 0.1})
+    assert CLAIM_MARGINS["theorem1.isps"](vacuous, None) == (None, None)
+    unstable = SimpleNamespace(holds=False, numbers={"linearization_eigenvalues": np.array([3.74 + 0j])})
+    assert CLAIM_MARGINS["theorem1.isps"](unstable, None)[1] == pytest.approx(-3.74)
+    proved = SimpleNamespace(holds=True, numbers={"contraction_bound": 0.8726, "ratio_margin": 1.402})
+    label, value = CLAIM_MARGINS["assumption3.contraction"](proved, None)
+    assert value == pytest.approx(1 - 0.8726) and "proved bound" in label
+
+
+def test_tied_margins_share_their_rank_as_in_scipy():
+    from scipy.stats import spearmanr
+
+    from nmpnn_design.tuning import Candidate, _strongest_factor
+
+    margins = [-0.4] * 5 + [-0.1]
+    cands = [Candidate(values={"a": float(a)}, raw={}, feasible=False, score=1.0,
+                       margins={"section42.spr": ("m", m)}) for a, m in zip(range(1, 7), margins)]
+    rho = _strongest_factor(cands, "section42.spr", ("a",))["rho"]
+    assert rho == pytest.approx(spearmanr(range(1, 7), margins).statistic) and rho < 0.7

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..closed_loop.basins import (
     CLEAR_BAND_FACTOR,
+    CLEAR_RELATIVE_BAND,
     EVIDENCE_LABELS,
     OUTCOMES,
     evidence_reason,
@@ -257,12 +258,13 @@ class LocalStabilityClaim(_OfTheClosedLoop):
               "sensitivities cross-checked with expm; the verdict from the numbers with the error estimate τ; "
               "verify recomputes the numbers")
 
-    #: τ stored and τ′ recomputed must agree within this factor.  τ is the floor
-    #: :data:`~nmpnn_design.closed_loop.local_stability.RADIUS_TOLERANCE_FLOOR` plus ten times the AD/expm
-    #: disagreement, which is integrator noise (1e-12–1e-11 on the plant library, the same with the compiled stepper
-    #: and CVODES), so τ′/τ is 1 to a few parts in 10⁴ between machines.  A stored τ widened to move a verdict to
-    #: undecided can therefore only do so for ρ_t within (2·factor + 1)·τ′ = 5τ′ of 1 — the threshold band, where
-    #: machines may disagree and either verdict is portable.
+    #: τ stored and τ′ recomputed must agree within this factor.  τ is max(floor, 10 × the AD/expm disagreement)
+    #: plus 10 × the eigenvalue's distance to the expm spectrum (the floor
+    #: :data:`~nmpnn_design.closed_loop.local_stability.RADIUS_TOLERANCE_FLOOR`; the rest is integrator noise,
+    #: 1e-12–1e-11 on the plant library, the same with the compiled stepper and CVODES), so τ′/τ is 1 to a few parts
+    #: in 10⁴ between machines.  A stored τ widened to move a verdict to undecided can therefore only do so for ρ_t
+    #: within (2·factor + 1)·τ′ = 5τ′ of 1 — the threshold band, where machines may disagree and either verdict is
+    #: portable.
     TOLERANCE_FACTOR = 2.0
     #: Agreement of the manifold's re-solve order (it is capped at 2; a tangent direction gives 2, a
     #: transverse one 1).
@@ -351,8 +353,10 @@ class SimulationRuns(_OfTheClosedLoop):
     machine (with whatever integrator it has) and accepts a run when the classes recorded and the classes found
     here overlap: a decided run must be found decided alike or sensitive with its class among the fates here;
     a sensitive run must be found with one of its fates.  No run found *clearly* decided here (one class with
-    the bands widened :data:`~nmpnn_design.closed_loop.basins.CLEAR_BAND_FACTOR` times) may be stored otherwise: a
-    diverged run cannot be hidden as sensitive, nor a bounded one stored converged/bounded."""
+    the bands widened :data:`~nmpnn_design.closed_loop.basins.CLEAR_BAND_FACTOR` times and to at least
+    :data:`~nmpnn_design.closed_loop.basins.CLEAR_RELATIVE_BAND` of each threshold, so that an honest author's
+    integrator disagreeing with itself more than this machine's does not make its certificate wrong) may be stored
+    otherwise: a diverged run cannot be hidden as sensitive, nor a bounded one stored converged/bounded."""
 
     key = "closed_loop.simulations"
     title = "Closed loop: simulation evidence"
@@ -409,7 +413,8 @@ class SimulationRuns(_OfTheClosedLoop):
                                f"{'/'.join(mask_fates(here))}")
             if len(mask_fates(clear)) == 1 and stored != clear:
                 raise Mismatch(f"run {i + 1} from {x0}: stored {'/'.join(mask_fates(stored))}, but here it is clearly "
-                               f"{mask_fates(clear)[0]} (one class with the bands widened {CLEAR_BAND_FACTOR:g} times)")
+                               f"{mask_fates(clear)[0]} (one class with the bands widened {CLEAR_BAND_FACTOR:g} times "
+                               f"and to at least {CLEAR_RELATIVE_BAND:g} of each threshold)")
         holds, first = evidence_verdict(labels)
         witness = None
         if first is not None:                 # the run decided diverged in the certificate diverges here too

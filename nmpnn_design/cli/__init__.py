@@ -26,7 +26,7 @@ __all__ = ["EXIT_CODES", "EXIT_OK", "EXIT_WRONG", "EXIT_INPUT", "EXIT_INTERNAL",
 
 #: Subcommands in the order shown by ``--help``.
 COMMANDS = {
-    "example": "run a built-in example end to end (the main job)",
+    "example": "run the main job on a built-in example or a spec file",
     "design": "run every design and check of a spec and write a certificate",
     "verify": "re-verify a certificate without trusting it",
     "spr": "exact SPR test and KYP certificate of a transfer function or a design",

@@ -12,8 +12,9 @@ EXIT_CODES = {
     EXIT_WRONG: "the certificate is wrong: `verify` found a stored number, verdict, proof or "
                 "dependency wrong, or the fresh certificate of `example` or `tune` did not re-verify",
     EXIT_INPUT: "bad input or usage: an unknown option, a bad value, an unreadable or unwritable "
-                "path, a malformed spec or certificate; one line `nmpnn-design COMMAND: error: "
-                "PARAMETER: ...` on stderr, no traceback",
+                "path, a malformed spec or certificate; one message `nmpnn-design COMMAND: error: "
+                "PARAMETER: ...` on stderr (a spec expression's error adds the expression and a caret under the "
+                "fault), no traceback",
     EXIT_INTERNAL: "internal error: a bug of the toolbox (never a verdict); the message names the "
                    "exception and where it happened, please report it",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C): one line on stderr; the files finished before it are kept whole, "

@@ -81,7 +81,7 @@ if TYPE_CHECKING:
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
-           "CHECK_TOLERANCE_FACTOR", "CLEAR_BAND_FACTOR", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
+           "CHECK_TOLERANCE_FACTOR", "CLEAR_BAND_FACTOR", "CLEAR_RELATIVE_BAND", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
            "evidence_verdict", "fate_mask", "mask_fates", "mask_label", "run_fates", "simulation_evidence"]
 
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
@@ -413,6 +413,9 @@ CHECK_TOLERANCE_FACTOR = 10.0
 #: beyond what another machine's integrator may change (``SimulationEvidence.clear_fates``), so a certificate
 #: must store it with that class (``verify`` refuses it stored as sensitive).
 CLEAR_BAND_FACTOR = 10.0
+#: Least half-width of a widened band, relative to its threshold: another machine's integrator may disagree with
+#: itself more than this one does, so a run is clearly decided only at least a tenth of the threshold away from it.
+CLEAR_RELATIVE_BAND = 0.1
 #: Label of an evidence run whose class the two integrations do not decide (:func:`run_fates`).
 SENSITIVE = "sensitive"
 #: Labels of evidence runs: a class of :data:`OUTCOMES` when decided, else :data:`SENSITIVE`.
@@ -436,7 +439,7 @@ def mask_label(mask: int) -> str:
 
 
 def run_fates(primary: SimulationResult, check: SimulationResult, criteria: BasinCriteria = BasinCriteria(),
-              target=None, band_factor: float = 1.0) -> int:
+              target=None, band_factor: float = 1.0, relative_band: float = 0.0) -> int:
     """The classes one run may have, from two integrations of it (a bit mask of :func:`fate_mask`).
 
     ``primary`` at the simulator's tolerances, ``check`` at :data:`CHECK_TOLERANCE_FACTOR` times them.  The
@@ -445,8 +448,9 @@ def run_fates(primary: SimulationResult, check: SimulationResult, criteria: Basi
     ``escape_tol``): band = 10·|tail_primary − tail_check| (the integrations' disagreement estimates their
     error) + 1e-9·threshold.  Otherwise the run may have every class either integration or band allows
     (:data:`SENSITIVE`: its fate depends on the step sequence or sits on a threshold).  A run that ran out of
-    wall-clock time decides nothing: every class.  ``band_factor`` widens both bands (:data:`CLEAR_BAND_FACTOR`:
-    a run decided under it is decided clearly).
+    wall-clock time decides nothing: every class.  ``band_factor`` widens both bands and ``relative_band`` sets
+    their least half-width relative to the threshold (:data:`CLEAR_BAND_FACTOR`, :data:`CLEAR_RELATIVE_BAND`: a run
+    decided under both is decided clearly).
     """
     if "timeout" in (primary.status, check.status):
         return fate_mask(OUTCOMES)
@@ -455,7 +459,7 @@ def run_fates(primary: SimulationResult, check: SimulationResult, criteria: Basi
     spread = abs(tails[0] - tails[1]) if all(np.isfinite(tails)) else 0.0
     for threshold, below, above in ((criteria.converged_tol, "converged", "bounded"),
                                     (criteria.escape_tol, "bounded", "diverged")):
-        band = band_factor * (10.0 * spread + 1e-9 * threshold)
+        band = max(band_factor * (10.0 * spread + 1e-9 * threshold), relative_band * threshold)
         if any(np.isfinite(t) and exceeds(t, threshold, band) is None for t in tails):
             fates |= {below, above}
     return fate_mask(fates)
@@ -483,8 +487,9 @@ class SimulationEvidence(Verdict):
     fates : tuple of int
         Per run, the bit mask of the classes it may have (:func:`fate_mask`, :func:`run_fates`).
     clear_fates : tuple of int
-        The same with the bands widened by :data:`CLEAR_BAND_FACTOR`: a run with one class here is *clearly*
-        decided (``verify`` requires a certificate to store it so, whatever the author's machine found).
+        The same with the bands widened by :data:`CLEAR_BAND_FACTOR` and at least :data:`CLEAR_RELATIVE_BAND` of
+        their threshold: a run with one class here is *clearly* decided (``verify`` requires a certificate to store
+        it so).
     outcomes : tuple of str
         Per run, its label (:data:`EVIDENCE_LABELS`).
     t_stop : ndarray (M,)
@@ -562,7 +567,8 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
     target : array_like, optional
         The plant state a converged run settles at (the closed loop's equilibrium; default the origin).
     progress : None, bool or callable, optional
-        Told ``progress("run i/n (law)", i − 1, n)`` before each run (:mod:`nmpnn_design.core.progress`).
+        Told ``progress("evidence: run i/n (law)", i − 1, n)`` before each run and ``(…, n, n)`` after the last
+        (:mod:`nmpnn_design.core.progress`).
     """
     names = simulator.closed_loop.state_names
     box = box.select(names)
@@ -572,12 +578,13 @@ def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None,
     fates, clear_fates, t_stop = [], [], []
     report = Reporter(progress, unit="run")
     for i, row in enumerate(ics):
-        report(f"run {i + 1}/{len(ics)} ({law})", i, len(ics))
+        report(f"evidence: run {i + 1}/{len(ics)} ({law})", i, len(ics))
         runs = simulator.run(row, law, t_final), checker.run(row, law, t_final)
         fates.append(run_fates(*runs, criteria, target))
-        clear_fates.append(run_fates(*runs, criteria, target, band_factor=CLEAR_BAND_FACTOR))
+        clear_fates.append(run_fates(*runs, criteria, target, band_factor=CLEAR_BAND_FACTOR,
+                                     relative_band=CLEAR_RELATIVE_BAND))
         t_stop.append(runs[0].t_stop)
-    report(f"runs done ({law})", len(ics), len(ics))
+    report(f"evidence: {len(ics)} runs done ({law})", len(ics), len(ics))
     labels = tuple(mask_label(m) for m in fates)
     counts = {label: labels.count(label) for label in EVIDENCE_LABELS}
     holds, first = evidence_verdict(labels)

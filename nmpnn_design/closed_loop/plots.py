@@ -4,9 +4,7 @@ Every function draws into the axes it is given (``ax=``, one Axes per panel) or 
 subfigure (``fig=``), or else into a new :class:`matplotlib.figure.Figure` on the Agg backend (no
 display needed), and returns a :class:`Plot`: the figure, its panels, the artists by role and the
 notes the figure states (e.g. clipped y-limits).  Save it with ``plot.savefig(path)``; in a
-notebook it shows as the picture.  The results have ``plot()`` methods that call these:
-:meth:`SimulationResult.plot <nmpnn_design.closed_loop.result.SimulationResult.plot>` (:func:`plot_run`),
-:meth:`BasinResult.plot <nmpnn_design.closed_loop.basins.BasinResult.plot>` (:func:`plot_basins`).
+notebook it shows as the picture (the results have no ``plot()`` methods: one way to draw each).
 
 Fig. 2 of the paper: (a) output y, (b) internal dynamic η, (c) control signal u,
 (d) norms of the NN weights; the laws u_L (dash-dot, blue), u_L + u_ad (dotted,

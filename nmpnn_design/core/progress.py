@@ -1,11 +1,11 @@
 """One progress protocol for every long computation of the toolbox (issue 22, item 4).
 
 Every ``progress`` argument (``Design``, ``design_internal``, ``certify_isps``, ``local_stability``,
-``Simulator.run_many``, ``sweep``, ``simulation_evidence``, ``tune``, ``run_main_job``, ``compute_claims``) takes the
-same values:
+``Simulator.run_many``, ``sweep``, ``simulation_evidence``, ``tune``, ``run_main_job``) takes the same values:
 
 * ``None`` or ``False``: silent;
-* ``True``: ``tqdm.auto`` bars on stderr (a widget in a notebook), one per part of the work;
+* ``True``: ``tqdm.auto`` bars on stderr (a widget in a notebook), one per part of the work (a part reported done
+  twice draws one bar);
 * a callable ``progress(stage, done, total)`` (:data:`ProgressCallback`): ``stage`` says what is being done, in the
   form ``"part: detail"`` (the part before the first ``": "`` is stable while that piece of work goes on, e.g.
   ``"basins"``, ``"Section 3"``, ``"closed loop: evidence runs"`` … ), ``done`` of ``total`` units of it are done
@@ -59,6 +59,7 @@ class Reporter:
         self.unit = unit
         self.stream = sys.stderr
         self._bar, self._part = None, None
+        self._finished = None          # (part, total) of the bar closed last at its total
 
     def __bool__(self) -> bool:
         """Whether anything is reported (a computation may skip the work of describing its progress)."""
@@ -83,6 +84,8 @@ class Reporter:
         from tqdm.auto import tqdm
 
         part, _, detail = stage.partition(": ")
+        if done >= total > 0 and self._finished == (part, total):
+            return                      # that part was reported done already: no second bar at 100 %
         if total <= 0:
             self.close()
             tqdm.write(f"[{stage}]", file=self.stream)
@@ -98,6 +101,7 @@ class Reporter:
         self._bar.set_postfix_str(detail[:50], refresh=True)
         if done >= total:
             self.close()
+            self._finished = (part, total)
 
     def close(self) -> None:
         """Close the bar drawn last (if any)."""

@@ -79,7 +79,9 @@ def add_arguments(parser):
     parser.add_argument("--certificate", type=output_file, default=None, help="certificate JSON of the tuned design")
     parser.add_argument("--figure", type=plot_file, default=None, help="before/after figure (basins and Fig. 2)")
     parser.add_argument("--record", type=output_file, default=None,
-                        help="JSON record of the search (every evaluation, the best-so-far progression)")
+                        help="JSON record of the search (its stop, times, the number of evaluations, the best feasible "
+                             "fraction after each evaluation, the before/best candidates, how close an infeasible "
+                             "search came)")
     parser.add_argument("--parameters", type=_names, default=None,
                         help="comma-separated parameters to search (default: all that apply): " + ", ".join(PARAMETERS))
     parser.add_argument("--range", type=_range, action="append", default=[], metavar="NAME=LO:HI",
@@ -89,10 +91,10 @@ def add_arguments(parser):
     parser.add_argument("--budget", type=positive_int, default=64, help="evaluations of the search (default 64)")
     parser.add_argument("--population", type=_population, default=None,
                         help="population of differential evolution (default max(8, parameters))")
-    parser.add_argument("--time", type=positive_float, default=DEFAULT_TIME, metavar="SECONDS",
+    parser.add_argument("--time", type=_seconds, default=DEFAULT_TIME, metavar="SECONDS",
                         help=f"wall-clock seconds of the search, then the best candidate so far is finished and "
                              f"written (default {DEFAULT_TIME:g}: tune stays under 3 minutes on 2 cores on every "
-                             f"library plant)")
+                             f"library plant; 0: no limit, the budget alone)")
     parser.add_argument("--points", type=grid_points, default=8,
                         help="grid points per axis of the basin during the search (default 8)")
     parser.add_argument("--final-points", type=grid_points, default=20,
@@ -131,7 +133,7 @@ def run(args) -> int:
         parameters = {n: ranges.get(n, (PARAMETERS[n].lower, PARAMETERS[n].upper)) for n in names}
     executor = _dask_executor(args.dask) if args.dask else None
     result = tune(spec, parameters=parameters, allow_box=args.allow_box, budget=args.budget,
-                  population=args.population, time=args.time, points=args.points,
+                  population=args.population, time=args.time or None, points=args.points,
                   final_points=args.final_points, executor=executor, workers=args.workers, seed=args.seed,
                   progress=not args.quiet)
     print(result.summary())
@@ -174,3 +176,16 @@ def infeasible_path(out: Path) -> Path:
     ``TUNED.infeasible.toml``."""
     out = Path(out)
     return out.with_name((out.stem if out.suffix == ".toml" else out.name) + ".infeasible.toml")
+
+
+def _seconds(text: str) -> float:
+    """``--time``: seconds ≥ 0, finite (0: no limit)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be finite and ≥ 0 (0: no limit), got {text!r}")
+    return value
