@@ -32,7 +32,7 @@ def run(name: str, allow_box: bool, budget: int, workers, seconds=None):
     infeasible = [c for c in result.history if not c.feasible]
     mean = lambda cs: sum(c.seconds for c in cs) / len(cs) if cs else float("nan")
     print(f"\n== tune {name}{' --allow-box' if allow_box else ''}: {total:.1f} s in total "
-          f"(search {result.search_time:.1f} s, finishing stage {total - result.search_time:.1f} s; target < 300 s)")
+          f"(search {result.search_time:.1f} s, finishing stage {total - result.search_time:.1f} s; target < 300 s for tune paper --allow-box, 180 s for tune SPEC)")
     print(f"   {result.evaluations} evaluations, {result.evaluations_per_second:.2f} /s; "
           f"{len(feasible)} feasible ({mean(feasible):.2f} s each, one worker), "
           f"{len(infeasible)} infeasible ({mean(infeasible):.2f} s each)")
