@@ -337,8 +337,8 @@ def test_atomic_files_keep_the_suffix_and_the_umask_mode(tmp_path):
 def test_ctrl_c_exits_130_with_one_line_and_no_partial_file(tmp_path, stage):
     """A real SIGINT during a design (in its interval-proof and in its closed-loop stage): exit 130, one line on
     stderr, no traceback, no certificate and no temporary file left.  (In the Assumption 3 stage the SIGINT was lost
-    in 3 of 6 tries at b7f48e7, cause not identified; in none of 16 tries once the proofs' wall-clock budgets were
-    gone.)"""
+    in 3 of 6 tries at b7f48e7 and once in CI at f16f040 — swallowed inside a native call; core.interrupt now
+    records it, so the command ends interrupted wherever it was swallowed.)"""
     import os
     import signal
     import subprocess
@@ -412,3 +412,28 @@ def test_the_api_refuses_a_degree_or_order_above_the_limit():
     assert info.value.parameter == "A"
     assert spr_test(control.ss(-np.eye(n), np.ones((n, 1)), np.ones((1, n)), 0.0)).holds   # (decided on it directly)
     assert len(as_poly([1.0] * (MAX_DEGREE + 1), "p")) == MAX_DEGREE + 1             # degree 100 is accepted
+
+
+def test_a_sigint_a_library_swallows_still_interrupts_the_command(tmp_path, monkeypatch, capsys):
+    """A SIGINT turned into a library's own error (CasADi's interrupt check raises RuntimeError, which a handler may
+    take for a solver failure) or swallowed outright: core.interrupt recorded it, so the command ends with 130, one
+    line, and the certificate is not renamed into place."""
+    import signal
+
+    from nmpnn_design import cli
+    from nmpnn_design.design import Design
+
+    def swallowed(self, path):                   # a library that catches the interrupt and carries on
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            pass
+        from nmpnn_design.core.files import write_text
+
+        return write_text(path, "{}")
+    monkeypatch.setattr(Design, "write_certificate", swallowed)
+    out = tmp_path / "c.json"
+    assert cli.main(["design", "paper", "-o", str(out), "--quiet"]) == cli.EXIT_INTERRUPTED
+    err = capsys.readouterr().err
+    assert err.strip() == "nmpnn-design design: interrupted" and not out.exists() and not any(tmp_path.iterdir())
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler      # the previous handler is back

@@ -17,6 +17,7 @@ import sys
 import traceback
 from typing import Optional, Sequence
 
+from ..core import interrupt
 from ..core.errors import NmpnnError
 from ..core.version import __version__
 from .exit_codes import EXIT_CODES, EXIT_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK, EXIT_WRONG, exit_code_table
@@ -84,19 +85,33 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         parser.print_help()
         return EXIT_INPUT
     try:
-        return int(args.handler(args))
-    except NmpnnError as exc:
+        with interrupt.catching():
+            code = int(args.handler(args))
+            interrupt.check()               # a SIGINT a native library swallowed still interrupts the command
+            return code
+    except KeyboardInterrupt:
+        return _interrupted(args)
+    except Exception as exc:
+        if interrupt.interrupted():                # a SIGINT a library turned into an error of its own
+            return _interrupted(args)
+        return _failed(args, exc)
+
+
+def _interrupted(args) -> int:
+    print(f"\nnmpnn-design {args.command}: interrupted", file=sys.stderr)     # (a progress bar may hold the line)
+    return EXIT_INTERRUPTED
+
+
+def _failed(args, exc: Exception) -> int:
+    """The exit code and one message of a command that raised ``exc``."""
+    if isinstance(exc, NmpnnError):
         print(f"nmpnn-design {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
-    except OSError as exc:                         # a full disk, a folder removed meanwhile: the path, no traceback
+    if isinstance(exc, OSError):                   # a full disk, a folder removed meanwhile: the path, no traceback
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"nmpnn-design {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return EXIT_INPUT
-    except KeyboardInterrupt:
-        print(f"\nnmpnn-design {args.command}: interrupted", file=sys.stderr)     # (a progress bar may hold the line)
-        return EXIT_INTERRUPTED
-    except Exception as exc:                       # a bug: say so, with where, and a distinct code
-        where = traceback.extract_tb(exc.__traceback__)[-1]
-        print(f"nmpnn-design {args.command}: internal error: {type(exc).__name__}: {exc} "
-              f"({where.filename}:{where.lineno}); please report it", file=sys.stderr)
-        return EXIT_INTERNAL
+    where = traceback.extract_tb(exc.__traceback__)[-1]      # a bug: say so, with where, and a distinct code
+    print(f"nmpnn-design {args.command}: internal error: {type(exc).__name__}: {exc} "
+          f"({where.filename}:{where.lineno}); please report it", file=sys.stderr)
+    return EXIT_INTERNAL

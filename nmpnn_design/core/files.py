@@ -14,6 +14,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterator, Union
 
+from . import interrupt
+
 __all__ = ["atomic_path", "write_text"]
 
 
@@ -28,6 +30,7 @@ def atomic_path(path: Union[str, Path]) -> Iterator[Path]:
     tmp = Path(tmp)
     try:
         yield tmp
+        interrupt.check()                       # an interrupted command renames nothing into place
         os.chmod(tmp, 0o666 & ~_UMASK)          # what open() would have made (mkstemp makes 0600)
         os.replace(tmp, path)
     except BaseException:
