@@ -67,6 +67,7 @@ import numpy as np
 
 from .claims.registry import CERTIFYING_KINDS, REGISTRY, certification
 from .core import format as _format
+from .core import interrupt
 from .core.errors import InputError, NmpnnError
 from .core.files import write_text
 from .core.memo import Memo
@@ -999,6 +1000,7 @@ class _Search:
                     self.stop = self.stop or "time limit"
                     break
                 self.record(_evaluate_task(task))
+                interrupt.check()            # a Ctrl-C a library swallowed inside the evaluation stops the search
                 scores.append(self.history[-1].score)
             return scores + [3.0] * (len(population) - len(scores))
         futures = [self.executor.submit(_evaluate_task, task) for task in tasks]
@@ -1008,6 +1010,7 @@ class _Search:
                 if fut.cancelled():
                     continue
                 done[fut] = fut.result()
+                interrupt.check()
                 self.bar(len(self.history) + len(done), self.best)
                 if self.out_of_time():      # the evaluations not started are cancelled, the running ones finish
                     self.stop = self.stop or "time limit"
@@ -1199,6 +1202,7 @@ def _run_search(search: _Search, population, seed: int, own: bool) -> None:
         _evolve(search, population, seed)
     except KeyboardInterrupt:
         search.stop = "interrupted"
+        interrupt.acknowledge()             # handled on purpose: the best design is finished and written
     except Exception as exc:   # an executor failed (a worker died, a lost Dask worker): keep what was evaluated
         search.stop = f"error: {type(exc).__name__}: {exc}"
     finally:
@@ -1290,6 +1294,7 @@ def _finish(result: TuneResult, base, settings: _Settings, final_points: int) ->
         if result.best is not None:
             out = _finish_after(out, base, final, final_points)
     except KeyboardInterrupt:
+        interrupt.acknowledge()
         return replace(out, finish_error="interrupted")
     except Exception as exc:
         return replace(out, finish_error=f"{type(exc).__name__}: {exc}")

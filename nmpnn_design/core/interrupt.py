@@ -7,7 +7,8 @@ Ctrl-C had not been pressed (``tests/test_cli_paths.py``: the SIGINT was lost no
 stage).  :func:`catching` (the command line's) records every SIGINT before raising ``KeyboardInterrupt``;
 :func:`check` raises it again where it matters — before an output file is renamed into place
 (:func:`nmpnn_design.core.files.atomic_path`) and when the command returns — so an interrupt that was swallowed
-still ends the command with exit 130 and no file written after it.
+still ends the command with exit 130 and no file written after it.  A computation that handles Ctrl-C on purpose
+(``tune`` keeps the best design found) says so with :func:`acknowledge`.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import contextlib
 import signal
 import threading
 
-__all__ = ["catching", "check", "interrupted"]
+__all__ = ["acknowledge", "catching", "check", "interrupted"]
 
 _EVENT = threading.Event()
 
@@ -30,6 +31,12 @@ def check() -> None:
     """Raise ``KeyboardInterrupt`` if a SIGINT arrived inside :func:`catching` (swallowed or not)."""
     if _EVENT.is_set():
         raise KeyboardInterrupt
+
+
+def acknowledge() -> None:
+    """The SIGINT was handled on purpose (``tune`` stops its search and keeps the best design): the command goes on
+    and may write its files."""
+    _EVENT.clear()
 
 
 @contextlib.contextmanager
