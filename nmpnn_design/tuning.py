@@ -536,10 +536,9 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
         claims = required_claims(design)
         verdicts = {key: c.verdict_word for key, c in claims.items()}
         failing = tuple(key for key, word in verdicts.items() if word != "holds")
-        spr = claims["section42.spr"].numbers.get("margin")
+        spr = _finite(claims["section42.spr"].numbers.get("margin"))
         choice = None if design.internal_failure else design.internal.kc_choice
         tol = None if choice is None else choice.tolerable_error
-        spr = None if spr is None or not math.isfinite(spr) else float(spr)
         common = dict(values=values, raw=raw, spr_margin=spr, tolerable_error=tol,
                       verdicts=verdicts, failing=failing, margins=claim_margins(claims, choice))
         if failing:
@@ -682,11 +681,12 @@ class TuneResult(Brief):
 
     def closest(self) -> list:
         """How close the search came to each required claim that failed in some candidate: rows ``{"claim",
-        "failed_in", "measure", "best_margin", "at", "factor", "rho"}`` (most often failing first): the largest
-        margin (:data:`CLAIM_MARGINS`) of the claim among the candidates in which it failed, the parameter values
-        there, and the searched factor whose values move the margin most over every candidate that measured it so
-        (the same measure; Spearman's ρ; None with fewer than 3 or no variation).  A failing claim with a positive margin holds its
-        own inequality and fails through a hypothesis (or a part without a measure)."""
+        "failed_in", "measure", "best_margin", "verdict", "at", "factor", "rho"}`` (most often failing first): the
+        largest margin (:data:`CLAIM_MARGINS`) of the claim among the candidates in which it failed, its verdict
+        there, the parameter values there, and the searched factor whose values move the margin most over every
+        candidate that measured it so (the same measure; Spearman's ρ; None with fewer than 3 or no variation).  A
+        failing claim with a positive margin meets its own measure and fails through a hypothesis (or is undecided:
+        the measure is met but not proved)."""
         rows = []
         for key in sorted(self.infeasibility, key=lambda k: -self.infeasibility[k]):
             if not self.infeasibility[key]:
@@ -724,8 +724,7 @@ class TuneResult(Brief):
         for key in cand.failing:
             if key in cand.margins:
                 header.append(f"  {key}: {cand.margins[key][0]} = {cand.margins[key][1]:.4g}")
-        header.append("How close the search came (the largest margin among the candidates a claim failed in; the factor "
-                      "that moves it most):")
+        header.append(_CLOSEST_HEADING[0].upper() + _CLOSEST_HEADING[1:])
         header += ["  " + _closest_text(row) for row in self.closest()]
         return spec_to_toml(raw, header=tuple(header))
 
@@ -780,15 +779,14 @@ class TuneResult(Brief):
                                  "not search b̂, a better model (or a smaller box) is the user's change")
             worst = sorted(self.infeasibility.items(), key=lambda kv: -kv[1])
             lines.append("  failing claims (candidates): " + ", ".join(f"{k} ({v})" for k, v in worst if v))
-            lines.append("  how close the search came (the largest margin among the candidates a claim failed in; the factor that "
-                         "moves it most):")
+            lines.append(f"  {_CLOSEST_HEADING}")
             lines += ["    " + _closest_text(row) for row in self.closest()]
         else:
             lines.append(f"  after:  {_describe(self.best)}")
             for where, old, new in self.changes():
                 lines.append(f"    {where}: {old} → {new}")
             if not self.changes():
-                lines.append("    no change: no candidate beat the spec as given, whose design is kept")
+                lines.append(f"    no change: {_KEPT}")
             if self.verification is not None:
                 lines.append("  certificate: " + ("re-verified" if self.verification.passed else "VERIFICATION FAILED"))
         if self.unbuilt:
@@ -836,7 +834,7 @@ class TuneResult(Brief):
             header.append(f"  {where}: {old} -> {new}" + (f"  ({why})" if why else ""))
             comments[where] = f"tuned, was {old}"
         if not self.changes():
-            header.append("  nothing: no candidate beat the spec as given, whose design is kept")
+            header.append(f"  nothing: {_KEPT}")
         return spec_to_toml(self.tuned_raw, header=tuple(header), comments=comments)
 
     def write_spec(self, path: PathLike) -> Path:
@@ -920,10 +918,7 @@ def _strongest_factor(candidates, key: str, parameters) -> dict:
     """``{"factor", "rho"}``: the searched parameter whose values correlate most with the margin of ``key`` over
     ``candidates`` (Spearman's ρ, the Pearson correlation of the ranks; None with fewer than 3 candidates or no
     variation)."""
-    from scipy.stats import rankdata
-
-    def ranks(x):
-        return rankdata(x)                  # ties share their average rank
+    from scipy.stats import rankdata  # ties share their average rank
 
     margins = [c.margins[key][1] for c in candidates]
     best = {"factor": None, "rho": None}
@@ -933,10 +928,17 @@ def _strongest_factor(candidates, key: str, parameters) -> dict:
         values = [c.values.get(name, math.nan) for c in candidates]
         if not all(math.isfinite(v) for v in values) or np.ptp(values) == 0:
             continue
-        rho = float(np.corrcoef(ranks(values), ranks(margins))[0, 1])
+        rho = float(np.corrcoef(rankdata(values), rankdata(margins))[0, 1])
         if math.isfinite(rho) and (best["rho"] is None or abs(rho) > abs(best["rho"])):
             best = {"factor": name, "rho": rho}
     return best
+
+
+#: The heading of :meth:`TuneResult.closest`'s lines (the summary's and the infeasible spec's).
+_CLOSEST_HEADING = ("how close the search came (the largest margin among the candidates a claim failed in; the factor "
+                    "that moves it most):")
+#: What the summary and the tuned spec say when the search changed nothing.
+_KEPT = "no candidate beat the spec as given, whose design is kept"
 
 
 def _closest_text(row: dict) -> str:
@@ -976,7 +978,7 @@ class _Search:
         self.history, self.best_so_far, self.best = [], [], None
         self.start = time.perf_counter()
         self.stop = None
-        self.bar = _bar(progress, budget)
+        self.reporter = Reporter(progress, unit="design")
 
     def values(self, x) -> dict:
         return {n: PARAMETERS[n].from_unit(float(xi), *self.bounds[n]) for n, xi in zip(self.names, x)}
@@ -1011,7 +1013,7 @@ class _Search:
                     continue
                 done[fut] = fut.result()
                 interrupt.check()
-                self.bar(len(self.history) + len(done), self.best)
+                self.show(len(self.history) + len(done))
                 if self.out_of_time():      # the evaluations not started are cancelled, the running ones finish
                     self.stop = self.stop or "time limit"
                     for other in futures:
@@ -1022,7 +1024,7 @@ class _Search:
                     self.record(done[fut], show=False)
                 else:
                     fut.cancel()
-        self.bar(len(self.history), self.best)      # the best of the generation, now that it is recorded
+        self.show(len(self.history))      # the best of the generation, now that it is recorded
         return [done[fut].score if fut in done else 3.0 for fut in futures] + [3.0] * (len(population) - len(futures))
 
     def record(self, cand: Candidate, show: bool = True):
@@ -1031,7 +1033,13 @@ class _Search:
             self.best = cand
         self.best_so_far.append(self.best.fraction if self.best else float("nan"))
         if show:
-            self.bar(len(self.history), self.best)
+            self.show(len(self.history))
+
+    def show(self, done: int):
+        """Tell ``progress`` (the one protocol, :mod:`nmpnn_design.core.progress`) the evaluations done and the best
+        feasible fraction so far: ``("tune: best feasible …", done, budget)``."""
+        self.reporter("tune: best feasible " + ("none yet" if self.best is None else _fraction(self.best)), done,
+                      self.budget)
 
     def callback(self, intermediate_result=None) -> bool:
         if len(self.history) >= self.budget:
@@ -1039,17 +1047,6 @@ class _Search:
         elif self.out_of_time():
             self.stop = self.stop or "time limit"
         return self.stop is not None
-
-
-def _bar(progress, budget):
-    """A progress reporter ``(evaluations done, best Candidate or None)`` telling ``progress`` (the one protocol,
-    :mod:`nmpnn_design.core.progress`) ``("tune: best feasible …", done, budget)``."""
-    reporter = Reporter(progress, unit="design")
-
-    def show(done, best):
-        reporter("tune: best feasible " + ("none yet" if best is None else _fraction(best)), done, budget)
-    show.close = reporter.close
-    return show
 
 
 def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
@@ -1208,7 +1205,7 @@ def _run_search(search: _Search, population, seed: int, own: bool) -> None:
     finally:
         if own:
             search.executor.shutdown(wait=search.stop != "interrupted", cancel_futures=True)
-        search.bar.close()
+        search.reporter.close()
 
 
 def _evolve(search: _Search, population, seed: int) -> None:

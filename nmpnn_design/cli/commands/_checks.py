@@ -27,7 +27,7 @@ from pathlib import Path
 from ...core.errors import InputError
 from ...core.validate import MAX_MAGNITUDE, OVERRIDE_FLAG, bounded_coefficients
 
-__all__ = ["positive_float", "positive_int", "nonnegative_int", "grid_points", "coefficients",
+__all__ = ["positive_float", "nonnegative_float", "positive_int", "nonnegative_int", "grid_points", "coefficients",
            "gain", "spec_source", "input_file", "output_file", "output_prefix", "output_directory",
            "plot_file", "plot_formats", "make_parents", "allow_large", "quiet"]
 
@@ -36,15 +36,25 @@ def _fail(message: str):
     raise argparse.ArgumentTypeError(message)
 
 
-def positive_float(text: str) -> float:
-    """A finite number > 0 of magnitude at most :data:`~nmpnn_design.core.validate.MAX_MAGNITUDE`."""
+def _float(text: str, zero: bool) -> float:
     try:
         value = float(text)
     except ValueError:
         _fail(f"not a number: {text!r}")
-    if not (math.isfinite(value) and 0 < value <= MAX_MAGNITUDE):
-        _fail(f"must be a positive finite number at most {MAX_MAGNITUDE:g}, got {text!r}")
+    if not (math.isfinite(value) and (0 <= value if zero else 0 < value) and value <= MAX_MAGNITUDE):
+        _fail(f"must be a {'non-negative' if zero else 'positive'} finite number at most {MAX_MAGNITUDE:g}, "
+              f"got {text!r}")
     return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0 of magnitude at most :data:`~nmpnn_design.core.validate.MAX_MAGNITUDE`."""
+    return _float(text, zero=False)
+
+
+def nonnegative_float(text: str) -> float:
+    """A finite number ≥ 0 of magnitude at most :data:`~nmpnn_design.core.validate.MAX_MAGNITUDE`."""
+    return _float(text, zero=True)
 
 
 def _integer(text: str, minimum: int) -> int:

@@ -22,6 +22,7 @@ from ._checks import (
     _fail,
     grid_points,
     make_parents,
+    nonnegative_float,
     nonnegative_int,
     output_file,
     plot_file,
@@ -91,7 +92,7 @@ def add_arguments(parser):
     parser.add_argument("--budget", type=positive_int, default=64, help="evaluations of the search (default 64)")
     parser.add_argument("--population", type=_population, default=None,
                         help="population of differential evolution (default max(8, parameters))")
-    parser.add_argument("--time", type=_seconds, default=DEFAULT_TIME, metavar="SECONDS",
+    parser.add_argument("--time", type=nonnegative_float, default=DEFAULT_TIME, metavar="SECONDS",
                         help=f"wall-clock seconds of the search, then the best candidate so far is finished and "
                              f"written (default {DEFAULT_TIME:g}: tune stays under 3 minutes on 2 cores on every "
                              f"library plant; 0: no limit, the budget alone)")
@@ -177,15 +178,3 @@ def infeasible_path(out: Path) -> Path:
     out = Path(out)
     return out.with_name((out.stem if out.suffix == ".toml" else out.name) + ".infeasible.toml")
 
-
-def _seconds(text: str) -> float:
-    """``--time``: seconds ≥ 0, finite (0: no limit)."""
-    import math
-
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number of seconds, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"must be finite and ≥ 0 (0: no limit), got {text!r}")
-    return value
