@@ -47,8 +47,13 @@ def test_a_parameter_growing_like_a_power_law_is_drift_even_while_the_error_deca
     assert out.drift["norm_w"]["settled"]
 
 
-def test_a_stopped_run_is_diverged_and_bad_arguments_are_refused():
+def test_a_stopped_run_is_diverged_or_failed_and_bad_arguments_are_refused():
     assert long_run_behaviour(run(np.exp(0.1 * T), status="diverged")).label == "diverged"
+    assert long_run_behaviour(run(np.exp(-T), status="solver_error")).label == "failed"     # never "bounded"
+    short = SimulationResult(**{**vars(run(np.exp(-T))), "t": T[:10], "x": np.zeros((10, 2)), "u": np.zeros(10),
+                                "signals": {"e": np.zeros(10)}})
+    with pytest.raises(InputError, match="result"):
+        long_run_behaviour(short)
     assert LONG_RUN_CLASSES[0] == "diverged"
     with pytest.raises(InputError, match="tail_fraction"):
         long_run_behaviour(run(np.exp(-T)), tail_fraction=0)

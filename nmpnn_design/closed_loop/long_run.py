@@ -14,8 +14,9 @@ projection.  :func:`long_run_behaviour` reads the tail of a run instead:
   exponent b of log |p(t) − p(0)| against log t reported.
 
 Classes (:data:`LONG_RUN_CLASSES`), the first that applies: ``diverged`` (the run stopped: state beyond the bound
-or non-finite); ``drifting`` (a parameter does not settle over the horizon — "not settled within the horizon" also
-covers a settling slower than the run); ``converged`` (the envelope reaches the numerical floor, or decays
+or non-finite); ``failed`` (the integration stopped otherwise: a solver error, a timeout); ``drifting`` (a
+parameter does not settle over the horizon — "not settled within the horizon" also covers a settling slower than
+the run); ``converged`` (the envelope reaches the numerical floor, or decays
 exponentially: R² ≥ :data:`FIT_R2` with a negative rate); ``slowly converging`` (algebraic decay fits better, a < 0);
 ``bounded`` (the envelope neither decays nor grows: an oscillation or an offset).
 """
@@ -36,7 +37,7 @@ from .result import SimulationResult
 __all__ = ["LONG_RUN_CLASSES", "SETTLING_RATIO", "FIT_R2", "LongRunBehaviour", "long_run_behaviour"]
 
 #: The classes of :func:`long_run_behaviour`, in the order they are tested.
-LONG_RUN_CLASSES = ("diverged", "drifting", "converged", "slowly converging", "bounded")
+LONG_RUN_CLASSES = ("diverged", "failed", "drifting", "converged", "slowly converging", "bounded")
 #: A parameter settles when its change over the last quarter of the run is below this fraction of its change over the
 #: quarter before (a power law t^b with 0 < b ≤ 1 gives 0.84–0.9; an exponential with a time constant of a tenth of
 #: the run gives 0.08).
@@ -145,11 +146,12 @@ def long_run_behaviour(result: SimulationResult, *, tail_fraction: float = 0.5, 
     if windows < 4:
         raise InputError(f"must be at least 4, got {windows!r}", "windows")
     t = np.asarray(result.t, float)
-    if result.status != "ok" or t.size < 2 * windows or result.t_stop < result.t_final:
-        return LongRunBehaviour(label="diverged" if result.status == "diverged" else "bounded", rate=None,
+    if result.status != "ok" or result.t_stop < result.t_final:
+        return LongRunBehaviour(label="diverged" if result.status == "diverged" else "failed", rate=None,
                                 exponent=None, t_final=result.t_final,
-                                reason=f"the run stopped at t = {result.t_stop:.4g} s ({result.status}): "
-                                       f"{result.reason}" if result.status != "ok" else "the run is too short")
+                                reason=f"the run stopped at t = {result.t_stop:.4g} s ({result.status}): {result.reason}")
+    if t.size < 2 * windows:
+        raise InputError(f"has {t.size} samples; the envelope needs at least {2 * windows}", "result")
     start = t[-1] - tail_fraction * (t[-1] - t[0])
     error = np.asarray(result["e"] if "e" in result.signals else result.y, float)
     mids, env = _envelope(t, error, start, windows)
