@@ -274,7 +274,7 @@ class Design:
         (:func:`~nmpnn_design.closed_loop.local_stability.local_stability`)."""
         from .claims.theorem3 import PAPER_LAW, STABILITY_OPTIONS, stability_of
 
-        return stability_of(self.simulator(options=STABILITY_OPTIONS), self.controller(),
+        return stability_of(self.spec, self.simulator(options=STABILITY_OPTIONS), self.controller(),
                             progress=self._progress.part(f"closed loop, local stability ({PAPER_LAW}): "))
 
     # -- claims and certificate --------------------------------------------------------------

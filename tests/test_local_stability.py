@@ -27,7 +27,7 @@ import control
 import numpy as np
 import pytest
 import scipy.linalg
-from helpers import LinearGains, linear_controller, linear_plant, variant
+from helpers import LinearGains, design, linear_controller, linear_plant, variant
 from scipy.optimize import linear_sum_assignment
 
 import nmpnn_design as nd
@@ -279,10 +279,10 @@ def test_slow_adaptation_mode_is_resolved():
 
 
 def _expm_matrix(d, res) -> np.ndarray:
-    from nmpnn_design.closed_loop.local_stability import _loop
+    from nmpnn_design.closed_loop.equilibrium import equations_of
 
     sim = d.simulator(None, TIGHT)
-    return _loop(sim).expm_transition(res.fixed_point, res.equilibrium["u"],
+    return equations_of(sim).expm_transition(res.fixed_point, res.equilibrium["u"],
                                       sim.closed_loop.laws[res.law], res.Td)[0]
 
 
@@ -321,9 +321,9 @@ def test_unstable_mode_grows_at_the_predicted_rate_in_a_long_simulation():
 def _mode_vector(sim, res) -> np.ndarray:
     """Re of the eigenvector of the witness eigenvalue (the full vector, by inverse iteration
     on the transition matrix that the result's eigenvalues come from)."""
-    from nmpnn_design.closed_loop.local_stability import _loop
+    from nmpnn_design.closed_loop.equilibrium import equations_of
 
-    M = _loop(sim).jacobian(res.fixed_point, sim.closed_loop.laws[res.law]).full()
+    M = equations_of(sim).jacobian(res.fixed_point, sim.closed_loop.laws[res.law]).full()
     lam = complex(*res.witness["eigenvalue"])
     v = np.linalg.solve(M - (lam + 1e-9) * np.eye(M.shape[0]), np.ones(M.shape[0]))
     return np.real(v / v[np.argmax(np.abs(v))])
@@ -341,3 +341,122 @@ def test_manifold_of_fixed_points_with_adaptation():
     assert adaptive.manifold_check["passed"] and adaptive.manifold_check["order"] > 1.8
     assert frozen.manifold_dimension == frozen.frozen_states == free
     assert frozen.manifold_check["passed"]
+
+
+# ---------------------------------------------------------------------------------------
+# (c) the equilibrium found robustly, and the manifold of equilibria from the equations
+# ---------------------------------------------------------------------------------------
+def _plant_origin_input(spec):
+    """u0 with b(0, 0, u0) = 0 by scipy's brentq on the spec's U (None when b(0, 0, ·) has no sign change
+    there, ``"any"`` when it vanishes on U), and whether f_η(0, 0) = 0: the origin is then an exact equilibrium of the plant, found here
+    without the toolbox's rootfinder."""
+    from scipy.optimize import brentq
+
+    plant = spec.plant
+    z0, eta0 = np.zeros(plant.r), np.zeros(plant.n - plant.r)
+    lo, hi = spec.sets.u.lower[0], spec.sets.u.upper[0]
+    b = lambda u: float(plant.b_function(z0, eta0, u))                      # noqa: E731
+    f_eta = np.asarray(plant.f_eta_function(0.0, eta0)).ravel()
+    if all(b(u) == 0 for u in np.linspace(lo, hi, 11)):
+        return "any", bool(np.all(f_eta == 0))       # paper_affine: b(0, 0, u) = u − u, the printed typo
+    if np.sign(b(lo)) == np.sign(b(hi)):
+        return None, False
+    return brentq(b, lo, hi, xtol=1e-15, rtol=1e-15), bool(np.all(f_eta == 0))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", nd.EXAMPLES)
+def test_every_built_in_plant_has_its_equilibrium_found(name):
+    """Item 1 of issue 23: the origin of every built-in plant is an exact equilibrium (u0 from brentq, f_η(0, 0) = 0);
+    the loop's equilibrium under the paper's law is found there, x* = 0 and u* = u0, accepted by the scaled residual
+    and confirmed by the one-period map — including relative_degree_4, where the scaled Gauss–Newton alone stalls at a
+    scaled residual of 1.5e-10 and the committed v5 certificate said "no equilibrium"."""
+    from nmpnn_design.closed_loop.equilibrium import SCALED_RESIDUAL_LIMIT
+
+    res = design(name).local_stability
+    u0, origin = _plant_origin_input(design(name).spec)
+    assert u0 is not None and origin, "every built-in plant has its origin as an equilibrium"
+    assert res.equilibrium is not None, res.reason
+    assert res.scaled_residual <= SCALED_RESIDUAL_LIMIT and res.residual <= 1e-12
+    x_star = np.array([res.equilibrium[n] for n in design(name).spec.plant.state_names])
+    assert np.max(np.abs(x_star)) < 1e-9
+    assert u0 == "any" or res.equilibrium["u"] == pytest.approx(u0, abs=1e-9)
+    assert res.holds is not None, res.reason           # decided on every built-in plant
+
+
+def test_polish_finishes_where_gauss_newton_stalls():
+    """relative_degree_4: the scaled Gauss–Newton's line search stalls at a scaled residual of 1.5e-10 (a slow
+    transverse direction: the step that removes it is 10⁵ times larger); the Newton polish reaches rounding."""
+    from nmpnn_design.claims.theorem3 import STABILITY_OPTIONS
+    from nmpnn_design.closed_loop import equilibrium as eq
+
+    d = design("relative_degree_4")
+    sim = d.simulator(options=STABILITY_OPTIONS)
+    equations, law = eq.equations_of(sim), sim.closed_loop.laws["L+ad-R"]
+    names = state_labels(sim.closed_loop, d.controller().state_layout)
+    Z0 = eq.nominal_start(equations, law)
+    pinned = equations.frozen(Z0, law) | np.isin(np.array(names), ["phi"])
+    free = np.append(~pinned, True)
+    Z, _, stop = eq._gauss_newton(equations, Z0.copy(), law, free, 60, 1e4)
+    assert stop == "the line search stalled" and eq.scaled_residual(*equations.evaluate(Z, law), Z) > 1e-11
+    root = eq.solve_equilibrium(equations, Z0, law, max_iter=60, bound=1e4, pinned=pinned)
+    assert root.converged and root.scaled_residual < 1e-15
+
+
+def test_no_equilibrium_reports_the_landscape_of_the_box():
+    """b = z2 + 2 + tanh(u) ≥ 1 whenever z2 = 0: no root anywhere; from the box's centre and its 8 corners the
+    rootfinder ends with scaled residuals bounded away from 0, and the reason says so."""
+    s = NormalFormSymbols(2, 1)
+    plant = NormalFormPlant.from_linear_part(s, s.z[1] + 2 + ca.tanh(s.u), [[0.8]], [1.0], [0.0])
+    sim = Simulator(plant, linear_controller("delayed", Td=0.05), TIGHT)
+    box = [[-0.5, 0.5], [-1.0, 1.0], [-0.5, 0.5]]
+    res = local_stability(sim, "L", max_iter=20, box=box)
+    assert res.holds is None and res.equilibrium is None
+    assert len(res.landscape) == 9 and not any(entry["converged"] for entry in res.landscape)
+    assert min(entry["scaled_residual"] for entry in res.landscape) > 1e-3
+    assert "none converged" in res.reason and "least scaled residual" in res.reason
+    assert json.loads(json.dumps(res.to_dict()))["landscape"][0]["start"] == res.landscape[0]["start"]
+    with pytest.raises(nd.InputError, match="box"):
+        local_stability(sim, "L", box=[[1.0, 0.0], [0, 1], [0, 1]])
+
+
+@pytest.mark.slow
+def test_manifold_is_the_null_space_of_the_equations_not_eigenvalues_near_one():
+    """Item 2: van_de_vusse has a transverse eigenvalue 1 − 4.7e-8 (the adaptation's own mode along the normal of
+    u_ad(W) = v*).  An analysis that counts eigenvalues near 1 may take it for a manifold direction (an independent
+    one did, and reported 0.99754); the equations say it is not: the algebraic Jacobian's singular value along it is
+    10⁷ times its null ones (``tangent_gap``), and re-solving from S* + εv along it moves the point O(ε) (a
+    transverse direction), while along the tangent space O(ε²)."""
+    from nmpnn_design.claims.theorem3 import STABILITY_OPTIONS
+    from nmpnn_design.closed_loop import equilibrium as eq
+
+    d = design("van_de_vusse")
+    res = d.local_stability
+    assert res.holds is True and 1 - 1e-7 < res.transverse_spectral_radius < 1 - 1e-8
+    assert res.tangent_gap > 1e6 and res.invariance < 1e-10
+    sim = d.simulator(options=STABILITY_OPTIONS)
+    equations, law = eq.equations_of(sim), sim.closed_loop.laws["L+ad-R"]
+    Z = np.append(res.fixed_point, res.equilibrium["u"])
+    tangent = eq.tangent_space(equations.evaluate(Z, law)[1])
+    assert tangent.dimension == res.manifold_dimension
+    M = equations.jacobian(res.fixed_point, law).full()
+    lam, vec = np.linalg.eig(tangent.complement.T @ M @ tangent.complement)
+    slow = tangent.complement @ vec[:, np.argmax(np.abs(lam))].real
+    slow /= np.linalg.norm(slow)
+    names = res.state_names
+    weights = [i for i, n in enumerate(names) if n.startswith(("w[", "V["))]
+    assert np.linalg.norm(slow[weights]) > 0.9                  # a direction in weight space
+    pinned = equations.frozen(Z, law) | np.isin(np.array(names), ["phi"])
+
+    def distance(v, eps):
+        start = Z.copy()
+        start[:-1] += eps * v
+        start[-1] = equations.consistent_u(start, law)
+        root = eq.solve_equilibrium(equations, start, law, max_iter=60, bound=1e4, pinned=pinned)
+        assert root.converged
+        return np.linalg.norm(root.Z[:-1] - start[:-1])
+    for eps in (1e-4, 1e-5, 1e-6):
+        assert distance(slow, eps) >= 0.9 * eps           # moved back by the whole offset: O(ε), not on the manifold
+    along = tangent.basis @ np.random.default_rng(1).standard_normal(tangent.dimension)
+    along /= np.linalg.norm(along)
+    assert distance(along, 1e-4) < 1e-7                 # O(ε²) along the tangent space

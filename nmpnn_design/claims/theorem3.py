@@ -28,7 +28,8 @@ from ..closed_loop.basins import (
     mask_label,
     simulation_evidence,
 )
-from ..closed_loop.local_stability import MISMATCH_LIMIT, RESIDUAL_LIMIT
+from ..closed_loop.equilibrium import GAP_LIMIT
+from ..closed_loop.local_stability import DECIDING_NUMBERS, INVARIANCE_LIMIT, MISMATCH_LIMIT, RESIDUAL_LIMIT, decide
 from ..closed_loop.options import SimulationOptions
 from ..closed_loop.smallgain import error_dynamics_bound, small_gain_condition
 from ..core import format as _format
@@ -126,13 +127,15 @@ def evidence_of(spec, simulator, target=None, progress=None):
                                target=target, progress=progress)
 
 
-def stability_of(simulator, controller, progress=None):
+def stability_of(spec, simulator, controller, progress=None):
     """The local stability of :class:`LocalStabilityClaim`: the paper's law in the simulator's mode, the
-    controller's state layout naming the states of an unstable mode; ``simulator`` built with
-    :data:`STABILITY_OPTIONS`."""
+    controller's state layout naming the states of an unstable mode, the certified region as the box where a
+    missing equilibrium is looked for; ``simulator`` built with :data:`STABILITY_OPTIONS`."""
     from ..closed_loop.local_stability import local_stability
 
-    return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout, progress=progress)
+    region = certified_region(spec)
+    return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout,
+                           box=np.column_stack([region.lower, region.upper]), progress=progress)
 
 
 def rebuilt_controller(spec, y_d_gain, memo):
@@ -222,6 +225,17 @@ def _within(name: str, stored, recomputed, tolerance: float):
     same_array(name, stored, recomputed, rtol=0.0, atol=tolerance)
 
 
+def _gap_agrees(stored, recomputed, factor: float):
+    """Raise :class:`Mismatch` unless two tangent gaps agree within ``factor`` or are both clearly separating
+    (≥ GAP_LIMIT·factor: the null singular value is rounding noise there, its ratio free to differ more)."""
+    if not stored > 0:
+        raise Mismatch(f"tangent_gap: stored {stored!r}, but it is a ratio of singular values (positive)")
+    if stored == recomputed or (min(stored, recomputed) >= GAP_LIMIT * factor) or \
+            (recomputed / factor <= stored <= recomputed * factor):
+        return
+    raise Mismatch(f"tangent_gap: stored {stored!r} is not within a factor {factor:g} of {recomputed!r} recomputed here")
+
+
 class LocalStabilityClaim(_OfTheClosedLoop):
     """The toolbox's own verdict: the sampled-data loop (plant, controller and delay line at Td, the
     spec's feedthrough mode, the paper's law) linearised at its equilibrium is Schur-stable
@@ -248,9 +262,13 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                Number("radius_tolerance", optional=True, nonnegative=True,
                       description="τ, the error estimate of ρ_t: unstable when ρ_t > 1 + τ, stable when ρ_t < 1 − τ"),
                Number("manifold_dimension", integer=True, optional=True, nonnegative=True,
-                      description="dimension of the manifold of equilibria (NN weights, φ)"),
-               Number("eigenvalues_near_one", integer=True, optional=True, nonnegative=True,
-                      description="eigenvalues within their band of 1 (must equal the manifold's dimension)"),
+                      description="dimension of the manifold of equilibria (NN weights, φ): the null space of the "
+                                  "algebraic Jacobian at the root"),
+               Number("tangent_gap", optional=True, nonnegative=True, nonfinite=True,
+                      description="first non-null over largest null singular value of that Jacobian (≥ GAP_LIMIT "
+                                  "separates the manifold from the transverse directions; inf without a manifold)"),
+               Number("invariance", optional=True, nonnegative=True,
+                      description="max |M T − T|/max(1, max |M|) on the tangent basis T (limit INVARIANCE_LIMIT)"),
                Number("manifold_order", optional=True, nonfinite=True,
                       description="order in ε of the re-solve distances (≥ ORDER_LIMIT confirms the manifold)"))
     witness = "the unstable eigenvalue (re, im), its modulus and rate log|λ|/Td (its mode in the reason)"
@@ -272,14 +290,18 @@ class LocalStabilityClaim(_OfTheClosedLoop):
     #: Agreement of the two error sizes of the point and the matrix (norms, so never negative): half their limits
     #: (:data:`~nmpnn_design.closed_loop.local_stability.RESIDUAL_LIMIT`, :data:`~nmpnn_design.closed_loop.local_stability.MISMATCH_LIMIT`);
     #: they are integrator noise, whose size differs between integrators (the compiled stepper, CVODES).
-    ERROR_AGREEMENT = {"residual": RESIDUAL_LIMIT / 2, "jacobian_mismatch": MISMATCH_LIMIT / 2}
+    ERROR_AGREEMENT = {"residual": RESIDUAL_LIMIT / 2, "jacobian_mismatch": MISMATCH_LIMIT / 2,
+                       "invariance": INVARIANCE_LIMIT / 2}
+    #: Agreement of the tangent gap, a ratio of singular values whose null one is rounding noise (it differs
+    #: between machines by small factors): within this factor, or both at least GAP_LIMIT times it.
+    GAP_AGREEMENT = 100.0
 
     def result(self, design):
         return design.local_stability
 
     def recompute(self, spec, gain, earlier, memo):
         return memo(("stability", _spec_key(spec), gain.tobytes()),
-                    lambda: stability_of(rebuilt_simulator(spec, gain, memo, STABILITY_OPTIONS),
+                    lambda: stability_of(spec, rebuilt_simulator(spec, gain, memo, STABILITY_OPTIONS),
                                          rebuilt_controller(spec, gain, memo)))
 
     def from_result(self, result):
@@ -287,7 +309,7 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         if result.equilibrium is not None:
             numbers.update(x_star=equilibrium_state(result), u_star=result.equilibrium["u"], residual=result.residual)
         for name in ("jacobian_mismatch", "spectral_radius", "transverse_spectral_radius", "radius_tolerance",
-                     "manifold_dimension", "eigenvalues_near_one"):
+                     "manifold_dimension", "tangent_gap", "invariance"):
             if getattr(result, name) is not None:
                 numbers[name] = getattr(result, name)
         if result.manifold_check is not None:
@@ -301,8 +323,6 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                          witness=witness, details={"result": result})
 
     def check(self, claim, fresh, result):
-        from ..closed_loop.local_stability import decide
-
         n, f = claim.numbers, fresh.numbers
         if "transverse_spectral_radius" not in n:
             return None, "numeric", f"no equilibrium, here too: {fresh.reason}"
@@ -312,8 +332,8 @@ class LocalStabilityClaim(_OfTheClosedLoop):
             if not n[name] >= 0:
                 raise Mismatch(f"{name}: stored {n[name]!r}, but it is a norm (never negative)")
             _within(name, n[name], f[name], tolerance)
-        for name in ("manifold_dimension", "eigenvalues_near_one"):
-            same_array(name, n[name], f[name], rtol=0)
+        same_array("manifold_dimension", n["manifold_dimension"], f["manifold_dimension"], rtol=0)
+        _gap_agrees(n["tangent_gap"], f["tangent_gap"], self.GAP_AGREEMENT)
         if ("manifold_order" in n) and not (np.isnan(n["manifold_order"]) and np.isnan(f["manifold_order"])):
             _within("manifold_order", n["manifold_order"], f["manifold_order"], self.ORDER_AGREEMENT)
         tau, tau_here = n["radius_tolerance"], f["radius_tolerance"]
@@ -322,9 +342,7 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                            f"error estimate recomputed here, {tau_here!r}")
         for name in ("transverse_spectral_radius", "spectral_radius"):
             _within(name, n[name], f[name], tau + tau_here)
-        holds, problems = decide(**{k: n.get(k) for k in ("residual", "jacobian_mismatch", "manifold_dimension",
-                                                          "eigenvalues_near_one", "manifold_order",
-                                                          "transverse_spectral_radius", "radius_tolerance")})
+        holds, problems = decide(**{k: n.get(k) for k in DECIDING_NUMBERS})
         if (claim.witness is None) != (holds is not False):
             raise Mismatch("a witness is stored exactly when the stored numbers decide 'unstable'")
         if claim.witness is not None:

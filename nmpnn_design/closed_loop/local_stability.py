@@ -8,43 +8,41 @@ S = [x; xc; taps] and one sample interval is the map S_{k+1} = Φ(S_k)
 
 1. **Equilibrium**, found, not assumed: an equilibrium of the held-tap vector field with
    every y tap = y*, every u tap = u* and u* = controller(..) is a fixed point of Φ.  It is
-   solved from these algebraic equations by Gauss–Newton with minimal-norm steps
-   (``numpy.linalg.lstsq``, each unknown measured in units of its own coupling |∂r_j/∂Z_j|,
-   backtracking on ‖r‖₂), started at the spec's nominal start (plant at 0, xc from
-   ``ClosedLoop.initial_controller_state``), with the states the law keeps constant (the
-   weights when adaptation is off) and φ pinned.  On a manifold of equilibria the step lands
-   near the point closest to the start in that metric (the weights move as little as the
-   equations need).  Φ(S*) − S* is then evaluated with the simulator's own map and
-   reported.
+   solved from these algebraic equations (:mod:`nmpnn_design.closed_loop.equilibrium`): scaled
+   Gauss–Newton from the spec's nominal start (plant at 0, xc from
+   ``ClosedLoop.initial_controller_state``), the states the law keeps constant and φ pinned, then a
+   Newton polish, accepted by a residual scaled by the size of each equation's terms.  φ is
+   analysed at φ0, on the reachable side of the kink of |φ| when φ0 = 0.  Φ(S*) − S* is then
+   evaluated with the simulator's own map and reported.  When no root is accepted and a plant box
+   is given, the rootfinder is run from its centre and corners and the landscape reported.
 2. **M = ∂Φ/∂S at S\\***, by CasADi AD through the integrator (forward sensitivities), and
    independently from the held-tap linearisation: ẋ = A δX + B δtaps over [0, Td] is exact at
    an equilibrium, so [[E, Γ], [0, I]] = expm([[A, B], [0, 0]]·Td) (``scipy.linalg.expm``)
    plus the tap shift gives M again.  The two must agree.
-3. **Manifold of fixed points.**  With adaptation (47) on, every weight vector with ẽ = 0 and
-   u_ad(W) = v* is a fixed point; with a law that freezes the weights (a_ad = 0, a_R = 0) they
-   are constants.  Its dimension k is the nullity of M − I; it is confirmed a manifold of
-   fixed points by re-solving from S* + εv for tangent v (the distance to the new fixed point
-   must be O(ε²)) and the eigenvalue 1 must be semisimple (as many eigenvalues within ``tol``
-   of 1 as the nullity).  Then, by the implicit function theorem, the fixed points of Φ near
-   S* are exactly that manifold (no Td-periodic orbits hide among them).
-4. **Verdict** on the transverse spectrum (the other eigenvalues), each with a band of width
-   tol plus its AD/expm uncertainty; ρ_t, the largest transverse |λ|, carries the error estimate
-   τ (the largest band of the eigenvalues that may be the largest).  :func:`decide` takes the
-   verdict from these numbers alone: ρ_t < 1 − τ: locally stable (every nearby trajectory
-   converges to some fixed point of the manifold); ρ_t > 1 + τ: unstable, with the eigenvalue,
-   log(λ)/Td and its mode; otherwise undecided.  ``verify`` recomputes the numbers and requires
-   the stored verdict to be :func:`decide` of the stored ones (docs/certificate.md, "Portable
-   verdicts"), so a machine whose ρ_t lands a hair away cannot flip a certificate.
+3. **Manifold of equilibria**, from the equations, not from eigenvalues near 1: its tangent space
+   is the null space of the algebraic Jacobian ∂r/∂Z at the root (exact AD, no integrator;
+   singular values separated by a gap of 10⁵–10¹¹ on the plant library).  With adaptation (47) on,
+   every weight vector with ẽ = 0 and u_ad(W) = v* is an equilibrium, and so is every φ; with a law
+   that freezes the weights they are constants.  The manifold is confirmed by re-solving from
+   S* + εv for tangent v (the distance to the new root must be O(ε²)) and M must fix its tangent
+   space T (``invariance``).  Then [T C]ᵀ M [T C] = [[I, ·], [0, CᵀMC]] (C the orthonormal
+   complement): the transverse spectrum is that of CᵀMC.
+4. **Verdict** on the transverse spectrum, each eigenvalue with a band of width tol plus its
+   AD/expm uncertainty; ρ_t, the largest transverse |λ|, carries the error estimate τ (the largest
+   band of the eigenvalues that may be the largest).  :func:`decide` takes the verdict from these
+   numbers alone: ρ_t < 1 − τ: locally stable (every nearby trajectory converges to some point of
+   the manifold); ρ_t > 1 + τ: unstable, with the eigenvalue, log(λ)/Td and its mode; otherwise
+   undecided.  ``verify`` recomputes the numbers and requires the stored verdict to be :func:`decide`
+   of the stored ones (docs/certificate.md, "Portable verdicts"), so a machine whose ρ_t lands a
+   hair away cannot flip a certificate.
 """
 
 from __future__ import annotations
 
 import time
-import weakref
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple, Optional, Sequence, Union
 
-import casadi as ca
 import numpy as np
 import scipy.linalg
 
@@ -52,19 +50,33 @@ from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import to_jsonable
 from ..core.progress import Progress, Reporter
-from ..core.validate import positive_number
+from ..core.validate import nonnegative_number, positive_number
 from ..core.verdict import Verdict, exceeds
+from .equilibrium import (
+    GAP_LIMIT,
+    PHI_REACHABLE_SIDE,
+    SCALED_RESIDUAL_LIMIT,
+    dense,
+    equations_of,
+    landscape,
+    nominal_start,
+    solve_equilibrium,
+    tangent_space,
+)
 
 if TYPE_CHECKING:
     from .options import SimulationOptions
 
-__all__ = ["MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
+__all__ = ["DECIDING_NUMBERS", "INVARIANCE_LIMIT", "MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
            "local_stability", "local_stability_of_design", "state_labels"]
 
 #: Largest relative ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) of a fixed point.
 RESIDUAL_LIMIT = 1e-8
 #: Largest relative difference of the AD and expm transition matrices that confirms M.
 MISMATCH_LIMIT = 1e-5
+#: Largest relative max |M T − T| (T the tangent basis of the manifold of equilibria): the one-period map
+#: fixes the manifold's tangent space, so CᵀMC is the map transverse to it.
+INVARIANCE_LIMIT = 1e-5
 #: Smallest order in ε of the re-solve distances that confirms a manifold of fixed points (tangent
 #: directions give 2, transverse ones 1; a distance at the rootfinder's noise counts as 2).
 ORDER_LIMIT = 1.5
@@ -80,9 +92,9 @@ class LocalStability(Verdict):
     Attributes
     ----------
     holds : bool or None
-        True: every eigenvalue of M transverse to the manifold of fixed points has
-        |λ| < 1 − tol; False: one has |λ| > 1 + tol (``witness``); None: no equilibrium
-        found, the manifold test failed, the two Jacobians disagree, or |λ| within tol of 1.
+        :func:`decide` of the numbers: True: every transverse eigenvalue (of CᵀMC, C orthogonal to the
+        manifold of equilibria) has |λ| < 1 − τ; False: one has |λ| > 1 + τ (``witness``); None: no
+        equilibrium found, the manifold not confirmed, the two Jacobians disagree, or ρ_t within τ of 1.
     method : str
         ``"numeric"`` (floating point: rootfinder, integrator sensitivities, eigenvalues).
     witness : dict or None
@@ -99,19 +111,27 @@ class LocalStability(Verdict):
     residual : float or None
         ‖Φ(S*) − S*‖_∞ / (1 + ‖S*‖_∞) with the simulator's one-period map.
     equation_residual : float
-        ‖·‖_∞ of the equilibrium equations at the last Gauss–Newton iterate.
+        ‖·‖_∞ of the equilibrium equations at the last iterate.
+    scaled_residual : float
+        The same relative to the size of each equation's terms
+        (:func:`~nmpnn_design.closed_loop.equilibrium.scaled_residual`): the root is accepted at
+        :data:`~nmpnn_design.closed_loop.equilibrium.SCALED_RESIDUAL_LIMIT`.
     iterations : int
-        Gauss–Newton iterations.
+        Gauss–Newton and Newton-polish iterations.
     spectral_radius, transverse_spectral_radius : float or None
-        max |λ| of M, and over the eigenvalues left after removing the k nearest to 1.
+        max |λ| of M, and of the transverse block CᵀMC.
     radius_tolerance : float or None
         τ, the error estimate of the transverse spectral radius ρ_t: the largest band (below) of the
         transverse eigenvalues that may be the largest.  The verdict is :func:`decide` of the numbers:
         ρ_t > 1 + τ unstable, ρ_t < 1 − τ stable (with the manifold confirmed), else undecided.
     manifold_dimension : int or None
-        k = nullity of M − I.
-    eigenvalues_near_one : int or None
-        Eigenvalues within their band of 1 (must be k: eigenvalue 1 semisimple).
+        k = dimension of the null space of the algebraic Jacobian ∂r/∂Z at the root (S part): the
+        manifold of equilibria (:func:`~nmpnn_design.closed_loop.equilibrium.tangent_space`).
+    tangent_gap : float or None
+        Its first non-null over its largest null singular value (inf when k = 0): how clearly the
+        dimension is a fact of the equations (≥ :data:`~nmpnn_design.closed_loop.equilibrium.GAP_LIMIT`).
+    invariance : float or None
+        max |M T − T| / max(1, max |M|) for the tangent basis T (≤ :data:`INVARIANCE_LIMIT`).
     frozen_states : int
         States the law keeps constant (their equation vanishes identically: the weights and φ
         when adaptation is off); they are pinned in the rootfinder and are part of the k
@@ -121,17 +141,22 @@ class LocalStability(Verdict):
         ε/10), ``order`` (observed order of the distance in ε), ``passed``.
     eigenvalues : ndarray (complex)
         Eigenvalues of M sorted by decreasing modulus.
+    transverse_eigenvalues : ndarray (complex)
+        Eigenvalues of CᵀMC sorted by decreasing modulus (spec M = {1 (k times)} ∪ these).
     jacobian_mismatch : float or None
         max |M_AD − M_expm| / max(1, max |M|) over the plant and controller rows whose
         equations are differentiable at S* (at a kink the two pick different one-sided
         derivatives).
     spectrum_mismatch : float or None
-        max over the eigenvalues of M_AD of the distance to the nearest eigenvalue of M_expm.
+        max over the transverse eigenvalues of the distance to the nearest eigenvalue of CᵀM_expm C.
         Each eigenvalue's own distance widens its undecided band (10×): a Jordan block of a
         repeated root of T(s) scatters like √eps, far from the unit circle, without widening
         the band of the others.
     fixed_point : ndarray or None
         S* = [x*; xc*; taps*] (not in ``to_dict``).
+    landscape : list or None
+        When no root was accepted and a ``box`` was given: the rootfinder from the box's centre and
+        corners, each ``start``, ``end`` (plant state), ``scaled_residual``, ``converged``, ``stop``.
     state_names : tuple
         Names of the entries of S.
     wall_time : float
@@ -149,18 +174,22 @@ class LocalStability(Verdict):
     equilibrium: Optional[dict]
     residual: Optional[float]
     equation_residual: float
+    scaled_residual: float
     iterations: int
     spectral_radius: Optional[float]
     transverse_spectral_radius: Optional[float]
     radius_tolerance: Optional[float]
     manifold_dimension: Optional[int]
-    eigenvalues_near_one: Optional[int]
+    tangent_gap: Optional[float]
+    invariance: Optional[float]
     frozen_states: int
     manifold_check: Optional[dict]
     eigenvalues: np.ndarray
+    transverse_eigenvalues: np.ndarray
     jacobian_mismatch: Optional[float]
     spectrum_mismatch: Optional[float]
     fixed_point: Optional[np.ndarray]
+    landscape: Optional[list]
     state_names: tuple
     wall_time: float
 
@@ -172,12 +201,13 @@ class LocalStability(Verdict):
         out = {"holds": self.holds, "method": self.method, "reason": self.reason,
                "witness": to_jsonable(self.witness), "law": self.law,
                "law_vector": list(self.law_vector), "mode": self.mode, "Td": self.Td}
-        for name in ("equilibrium", "residual", "equation_residual", "iterations",
+        for name in ("equilibrium", "residual", "equation_residual", "scaled_residual", "iterations",
                      "spectral_radius", "transverse_spectral_radius", "radius_tolerance", "manifold_dimension",
-                     "eigenvalues_near_one", "frozen_states", "manifold_check", "jacobian_mismatch",
-                     "spectrum_mismatch", "wall_time"):
+                     "tangent_gap", "invariance", "frozen_states", "manifold_check", "jacobian_mismatch",
+                     "spectrum_mismatch", "landscape", "wall_time"):
             out[name] = to_jsonable(getattr(self, name))
-        out["eigenvalues"] = [[float(z.real), float(z.imag)] for z in self.eigenvalues]
+        for name in ("eigenvalues", "transverse_eigenvalues"):
+            out[name] = [[float(z.real), float(z.imag)] for z in getattr(self, name)]
         return out
 
 
@@ -207,150 +237,12 @@ def state_labels(closed_loop, state_layout: Optional[dict] = None) -> tuple:
 
 
 # ---------------------------------------------------------------------------------------
-# the held-tap vector field and its equilibrium equations
-# ---------------------------------------------------------------------------------------
-class _Loop:
-    """Symbolic pieces of one closed loop: the equilibrium residual in Z = [X; taps; u] and
-    the held-tap linearisation, as CasADi Functions with their Jacobians."""
-
-    def __init__(self, simulator):
-        cl = simulator.closed_loop
-        self.cl = cl
-        self.nX, self.nT = cl.n_x + cl.n_xc, cl.n_taps
-        n = self.nX + self.nT
-        X, taps, u, law = ca.MX.sym("X", self.nX), ca.MX.sym("taps", self.nT), ca.MX.sym("u"), \
-            ca.MX.sym("law", 2)
-        x, xc = X[:cl.n_x], X[cl.n_x:]
-        y = x[0]
-        u_now = u if cl.mode == "implicit" else taps[cl.n_y_taps]
-        xc_dot, u_ctrl, _ = cl.controller_function(xc, y, x[cl.r:], taps, u_now, law)
-        f = ca.vertcat(cl.plant_function(x, u)[0], xc_dot)        # u held as an unknown
-        tap_eq = taps - ca.vertcat(ca.repmat(y, cl.n_y_taps, 1), ca.repmat(u, cl.n_u_taps, 1))
-        Z = ca.vertcat(X, taps, u)
-        residual = ca.vertcat(f, tap_eq, u - u_ctrl)
-        self.residual = ca.Function("equilibrium_residual", [Z, law],
-                                    [residual, ca.jacobian(residual, Z)])
-        self.residual_only = ca.Function("residual", [Z, law], [residual])
-        # held-tap linearisation: f_X, f_T, f_u and the controller's u_X, u_T, u_u
-        self.linear = ca.Function("held_tap_linearisation", [X, taps, u, law],
-                                  [ca.jacobian(f, X), ca.jacobian(f, taps), ca.jacobian(f, u),
-                                   ca.jacobian(u_ctrl, X), ca.jacobian(u_ctrl, taps),
-                                   ca.jacobian(u_ctrl, u)])
-        S, L = ca.MX.sym("S", n), ca.MX.sym("law", 2)
-        S_next = simulator.interval_function(S, L)[0]
-        self.phi = ca.Function("one_period_map", [S, L], [S_next])
-        self.jacobian = ca.Function("one_period_jacobian", [S, L], [ca.jacobian(S_next, S)])
-
-    def consistent_u(self, Z, law) -> float:
-        """u solving u = controller(.., u) at the state of Z (Newton on the last equation)."""
-        Z = np.array(Z, dtype=float)
-        for _ in range(50):
-            r, J = self.residual(Z, law)
-            r_u, d_u = float(r[-1]), float(J[-1, -1])
-            if abs(r_u) <= 1e-14 * (1 + abs(Z[-1])) or d_u == 0:
-                break
-            Z[-1] -= r_u / d_u
-        return float(Z[-1])
-
-    def frozen(self, Z0, law, seed: int = 0) -> np.ndarray:
-        """Mask of the states the law keeps constant: their equation and its gradient vanish at
-        Z0 and at a random point near it (the weights and φ when a_ad = a_R = 0)."""
-        n = Z0.size - 1
-        mask = np.ones(n, dtype=bool)
-        for Z in (Z0, Z0 + 1e-2 * np.random.default_rng(seed).standard_normal(Z0.size)):
-            r, J = self._eval(Z, law)
-            mask &= (r[:n] == 0) & np.all(J[:n] == 0, axis=1)
-        return mask
-
-    def solve(self, Z0, law, *, max_iter: int, bound: float, tol: float,
-              pinned: Optional[np.ndarray] = None) -> tuple:
-        """Gauss–Newton with minimal-norm steps in the unpinned coordinates, backtracking on
-        ‖r‖₂ (the merit GN descends); returns (Z, ‖r‖_∞, iterations, converged)."""
-        Z = np.asarray(Z0, dtype=float).copy()
-        free = np.ones(Z.size, dtype=bool)
-        if pinned is not None:
-            free[:pinned.size] = ~pinned
-        r, J = self._eval(Z, law)
-        for it in range(max_iter + 1):
-            norm = float(np.max(np.abs(r)))
-            if norm <= tol * (1.0 + np.max(np.abs(Z))):
-                return Z, norm, it, True
-            if it == max_iter or np.max(np.abs(Z)) > bound:
-                break
-            # minimal-norm step in units of each unknown's own coupling |∂r_j/∂Z_j|: states with
-            # restoring dynamics (plant, filters, taps) move freely, those without (weights,
-            # an integrator) only as far as the equations need
-            scale = np.abs(np.diag(J))[free] + 1e-3
-            step = np.zeros(Z.size)
-            step[free] = scale * np.linalg.lstsq(J[:, free] * scale, -r, rcond=1e-12)[0]
-            merit, t = float(np.linalg.norm(r)), 1.0
-            while t > 1e-6:
-                rt = _dense(self.residual_only(Z + t * step, law)).ravel()
-                if np.all(np.isfinite(rt)) and np.linalg.norm(rt) < merit:
-                    break
-                t /= 2
-            else:
-                break
-            Z = Z + t * step
-            r, J = self._eval(Z, law)
-        return Z, float(np.max(np.abs(r))), it, False
-
-    def _eval(self, Z, law) -> tuple:
-        r, J = self.residual(Z, law)
-        return _dense(r).ravel(), _dense(J)
-
-    def kinks(self, Z, law) -> tuple:
-        """Where the equilibrium equations are not differentiable at Z: the one-sided difference
-        quotients differ (e.g. |φ| of Lemma 2's gain g at φ = 0, |ẽ| of (47) at ẽ = 0).
-        Returns (coordinates, equations), index arrays."""
-        n = Z.size - 1                     # the unknown u is not a state
-        h = 1e-6 * (1.0 + np.abs(Z[:n]))
-        steps = np.zeros((Z.size, 2 * n))
-        steps[np.arange(n), np.arange(n)] = h
-        steps[np.arange(n), n + np.arange(n)] = -h
-        values = _dense(self.residual_only.map(2 * n)(Z[:, None] + steps, law))
-        r0 = _dense(self.residual_only(Z, law))
-        plus, minus = (values[:, :n] - r0) / h, (r0 - values[:, n:]) / h
-        kink = np.abs(plus - minus) > 1e-3 * (1.0 + np.max(np.abs(plus), axis=0))
-        return np.flatnonzero(kink.any(axis=0)), np.flatnonzero(kink.any(axis=1))
-
-    def expm_transition(self, S, u, law, Td) -> tuple:
-        """M from the held-tap linearisation and the ZOH expm (exact at an equilibrium), and the
-        held-tap Jacobian A = ∂Ẋ/∂X."""
-        cl, nX, nT = self.cl, self.nX, self.nT
-        fX, fT, fu, uX, uT, uu = (_dense(a) for a in
-                                  self.linear(S[:nX], S[nX:], u, law))
-        # implicit function u = h(X, taps, u): du = (1 - h_u)^-1 (h_X dX + h_T dT); delayed: h_u = 0
-        if cl.mode == "implicit":
-            scale = 1.0 / (1.0 - float(uu[0, 0]))
-        else:
-            scale = 1.0
-        uX, uT = scale * uX, scale * uT
-        A = fX + fu @ uX
-        B = fT + fu @ uT
-        aug = np.zeros((nX + nT, nX + nT))
-        aug[:nX, :nX], aug[:nX, nX:] = A * Td, B * Td
-        E = scipy.linalg.expm(aug)
-        M = np.zeros((nX + nT, nX + nT))
-        M[:nX, :] = E[:nX, :]
-        ny = cl.n_y_taps
-        rows = nX + np.arange(nT)
-        if ny:
-            M[nX, 0] = 1.0                                       # y_tap_1 <- y(t_k)
-            M[rows[1:ny], rows[:ny - 1]] = 1.0
-        M[nX + ny, :] = uX @ M[:nX, :] + np.concatenate([np.zeros(nX), uT.ravel()])  # u(t_{k+1}^-)
-        M[rows[ny + 1:], rows[ny:nT - 1]] = 1.0
-        return M, A
-
-
-# ---------------------------------------------------------------------------------------
 # the analysis
 # ---------------------------------------------------------------------------------------
 def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
-                    tol: float = RADIUS_TOLERANCE_FLOOR, null_tol: Optional[float] = None, epsilon: float = 1e-3,
-                    directions: int = 3, max_iter: int = 60, x_start=None,
-                    pin: Optional[tuple] = None, seed: int = 0,
-                    progress: Progress = None) -> LocalStability:
+                    tol: float = RADIUS_TOLERANCE_FLOOR, epsilon: float = 1e-3, directions: int = 3,
+                    max_iter: int = 60, x_start=None, phi: Optional[float] = None, pin: Optional[tuple] = None,
+                    box=None, seed: int = 0, progress: Progress = None) -> LocalStability:
     """Decide local stability of the sampled-data loop of ``simulator`` for ``law``.
 
     Parameters
@@ -363,26 +255,30 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     state_layout : dict, optional
         ``Controller.state_layout`` to name controller states in the mode of ``witness``.
     tol : float
-        Band around |λ| = 1 (and around λ = 1 for the multiplicity count) where the verdict is
-        undecided, widened to 10× the AD/expm mismatch of M when that is larger, plus 10× the
-        eigenvalue's distance to the expm spectrum; with Td = 0.01 the default is a
-        continuous rate of 1e-6 /s.
-    null_tol : float, optional
-        Singular values of M − I below it span the manifold directions (default ``tol / 10``).
+        Floor of each transverse eigenvalue's band around |λ| = 1 where the verdict is undecided,
+        widened to 10× the AD/expm mismatch of M when that is larger, plus 10× the eigenvalue's
+        distance to the expm spectrum; with Td = 0.01 the default is a continuous rate of 1e-6 /s.
     epsilon : float
         Size of the tangent perturbations of the re-solve test.
     directions : int
-        Tangent directions tested (random combinations of the null space, ``seed``).
+        Tangent directions tested (random combinations of the tangent space, ``seed``).
     max_iter : int
         Gauss–Newton iterations allowed.
     x_start : array_like, optional
         Plant state to start the rootfinder from (default 0; xc from
         ``ClosedLoop.initial_controller_state``).
+    phi : float, optional
+        The point of the manifold to analyse along φ (default φ0 of the controller's initial state,
+        taken as φ0⁺ = :data:`~nmpnn_design.closed_loop.equilibrium.PHI_REACHABLE_SIDE` when φ0 = 0).
     pin : tuple of str, optional
         Entries of S (by :func:`state_labels` name) held at their start value by the
         rootfinder.  Default ``("phi",)`` when S has a φ: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only
         φ ≥ φ0 is reachable, and a free φ lets the minimal-norm step meet u = v* with φ < 0
         (an anti-robust term).
+    box : array_like, optional
+        (n_x, 2) bounds of the plant state: when no root is found from the nominal start, the
+        rootfinder is run from the box's centre and corners too, and the result's ``landscape``
+        says where each ended (the "no equilibrium in the box" reason rests on it).
     seed : int
         Seed of the random points of the frozen-state test and of the tangent directions.
     progress : None, bool or callable, optional
@@ -397,60 +293,72 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     t0 = time.perf_counter()
     report = Reporter(progress)
     tol = positive_number(tol, "tol")
-    null_tol = tol / 10 if null_tol is None else positive_number(null_tol, "null_tol")
     epsilon = positive_number(epsilon, "epsilon")
     if not hasattr(simulator, "interval_function") or not hasattr(simulator, "closed_loop"):
         raise InputError(f"must be a Simulator, got {type(simulator).__name__}", "simulator")
     cl = simulator.closed_loop
     law_name, law_vec = cl.law(law)
-    loop = _loop(simulator)
+    equations = equations_of(simulator)
     names = state_labels(cl, state_layout)
-    Z0 = _nominal_start(cl, loop, law_vec, x_start)
+    Z0 = _start(equations, law_vec, x_start, phi, names)
+    box = None if box is None else _box(box, cl)
     bound = simulator.options.bound
     pin = _pin_names(pin, names)
-    report("equilibrium (Gauss–Newton)", 0.0, 1.0)
-    frozen = loop.frozen(Z0, law_vec, seed)
+    report("equilibrium (Gauss–Newton, Newton polish)", 0.0, 1.0)
+    frozen = equations.frozen(Z0, law_vec, seed)
     pinned = frozen | np.isin(np.array(names), list(pin))
-    Z, eq_res, iters, ok = loop.solve(Z0, law_vec, max_iter=max_iter, bound=bound, tol=1e-12,
-                                      pinned=pinned)
+    root = solve_equilibrium(equations, Z0, law_vec, max_iter=max_iter, bound=bound, pinned=pinned)
     common = dict(method="numeric", law=law_name, law_vector=tuple(map(float, law_vec)),
-                  mode=cl.mode, Td=cl.Td, equation_residual=eq_res, iterations=iters,
-                  frozen_states=int(frozen.sum()), state_names=names)
-    if not ok:
-        return _no_equilibrium(Z, eq_res, iters, common, t0)
+                  mode=cl.mode, Td=cl.Td, equation_residual=root.residual, scaled_residual=root.scaled_residual,
+                  iterations=root.iterations, frozen_states=int(frozen.sum()), state_names=names)
+    if not root.converged:
+        found = None if box is None else landscape(equations, law_vec, box, pinned=pinned, bound=bound,
+                                                    max_iter=max_iter)
+        return _no_equilibrium(root, found, common, t0)
+    Z = root.Z
     S, u_star = Z[:-1], float(Z[-1])
-    equilibrium = {n: float(v) for n, v in zip(cl.state_names, S[:cl.n_x])} | \
-        {"u": u_star, "y": float(S[0])}
-    residual = float(np.max(np.abs(_dense(loop.phi(S, law_vec)).ravel() - S)) / (1.0 + np.max(np.abs(S))))
+    equilibrium = {n: float(v) for n, v in zip(cl.state_names, S[:cl.n_x])} | {"u": u_star, "y": float(S[0])}
+    residual = float(np.max(np.abs(dense(equations.phi(S, law_vec)).ravel() - S)) / (1.0 + np.max(np.abs(S))))
     report("one-period Jacobian (sensitivities, expm cross-check)", 0.4, 1.0)
-    M, M_ref, mismatch, kink_columns = _one_period_jacobian(loop, Z, law_vec, cl.Td)
-    spectrum = _spectrum(M, M_ref, mismatch, tol=tol, null_tol=null_tol)
-    k = spectrum.basis.shape[1]
+    M, M_ref, mismatch, kink_columns = _one_period_jacobian(equations, Z, law_vec, cl.Td)
+    tangent = tangent_space(equations.evaluate(Z, law_vec)[1])
+    spectrum = _spectrum(M, M_ref, tangent, mismatch, tol=tol)
+    k = tangent.dimension
     report(f"spectrum and manifold of equilibria (dimension {k})", 0.7, 1.0)
-    check = _manifold_check(loop, Z, spectrum.basis, law_vec, epsilon=epsilon, directions=directions,
-                            seed=seed, bound=bound, pinned=pinned, kinks=kink_columns,
-                            names=names) if k else None
+    check = _manifold_check(equations, Z, tangent.basis, law_vec, epsilon=epsilon, directions=directions,
+                            seed=seed, bound=bound, pinned=pinned, kinks=kink_columns, names=names) if k else None
     result = dict(equilibrium=equilibrium, residual=residual, spectral_radius=spectrum.radius,
-                  transverse_spectral_radius=spectrum.transverse_radius,
-                  radius_tolerance=spectrum.radius_tolerance, manifold_dimension=k,
-                  eigenvalues_near_one=spectrum.near_one, manifold_check=check,
-                  eigenvalues=spectrum.eigenvalues, jacobian_mismatch=mismatch,
-                  spectrum_mismatch=spectrum.mismatch, fixed_point=S)
-    at = _equilibrium_text(S, u_star, residual, k, pinned_phi="phi" in pin and law_vec[1] != 0)
+                  transverse_spectral_radius=spectrum.transverse_radius, radius_tolerance=spectrum.radius_tolerance,
+                  manifold_dimension=k, tangent_gap=tangent.gap, invariance=spectrum.invariance,
+                  manifold_check=check, eigenvalues=spectrum.eigenvalues,
+                  transverse_eigenvalues=spectrum.transverse, jacobian_mismatch=mismatch,
+                  spectrum_mismatch=spectrum.mismatch, fixed_point=S, landscape=None)
+    at = _equilibrium_text(S, u_star, residual, k, names, pinned_phi="phi" in pin and law_vec[1] != 0)
     return _verdict(result, spectrum, at, names, cl.Td, common, t0)
 
 
-def _nominal_start(cl, loop, law_vec, x_start) -> np.ndarray:
-    """Z0 = [S0; u0], the rootfinder's start: the plant at ``x_start`` (default 0), xc from
-    ``ClosedLoop.initial_controller_state``, the taps at rest, u0 consistent with the controller."""
-    x_start = np.zeros(cl.n_x) if x_start is None else np.asarray(x_start, dtype=float).ravel()
-    if x_start.size != cl.n_x or not np.all(np.isfinite(x_start)):
-        raise InputError(f"must be {cl.n_x} finite numbers {cl.state_names}", "x_start")
-    S0 = np.concatenate([x_start, cl.initial_controller_state(x_start[0]),
-                         cl.initial_taps(x_start[0])])
-    Z0 = np.concatenate([S0, [0.0]])
-    Z0[-1] = loop.consistent_u(Z0, law_vec)
+def _start(equations, law_vec, x_start, phi, names) -> np.ndarray:
+    """The rootfinder's start (:func:`~nmpnn_design.closed_loop.equilibrium.nominal_start`) with φ at ``phi``
+    (default φ0), moved to the reachable side of the kink of |φ| when it is 0."""
+    Z0 = nominal_start(equations, law_vec, x_start)
+    if "phi" in names:
+        i = names.index("phi")
+        if phi is not None:
+            Z0[i] = nonnegative_number(phi, "phi")
+        if Z0[i] == 0.0:
+            Z0[i] = PHI_REACHABLE_SIDE
+        Z0[-1] = equations.consistent_u(Z0, law_vec)
+    elif phi is not None:
+        raise InputError("the controller has no φ state", "phi")
     return Z0
+
+
+def _box(box, cl) -> np.ndarray:
+    """``box`` as checked (n_x, 2) finite bounds with lower ≤ upper."""
+    arr = np.asarray(box, dtype=float)
+    if arr.shape != (cl.n_x, 2) or not np.all(np.isfinite(arr)) or np.any(arr[:, 0] > arr[:, 1]):
+        raise InputError(f"must be {cl.n_x} finite [lower, upper] pairs for {cl.state_names}", "box")
+    return arr
 
 
 def _pin_names(pin, names) -> tuple:
@@ -463,77 +371,90 @@ def _pin_names(pin, names) -> tuple:
     return pin
 
 
-def _no_equilibrium(Z, eq_res, iters, common, t0) -> LocalStability:
-    """The undecided result when Gauss–Newton found no equilibrium (ended at Z)."""
+def _no_equilibrium(root, found, common, t0) -> LocalStability:
+    """The undecided result when no root was accepted (``found``: the landscape from the box, or None)."""
+    reason = (f"no equilibrium found: from the nominal start the rootfinder stopped ({root.stop}) after "
+              f"{root.iterations} iterations at scaled residual {root.scaled_residual:.3g} (limit "
+              f"{SCALED_RESIDUAL_LIMIT:g}; |S| up to {np.max(np.abs(root.Z)):.3g})")
+    if found:
+        best = found[0]
+        reason += (f"; from the centre and the {len(found) - 1} corners of the plant box none converged either: "
+                   f"the least scaled residual is {best['scaled_residual']:.3g}, ending at plant state "
+                   f"{_format.value(best['end'], 4, max_items=8)} ({best['stop']})") if not best["converged"] else \
+            (f"; a root exists in the box (from plant state {_format.value(best['start'], 4, max_items=8)}), "
+             "not reached from the nominal start")
     return LocalStability(
         holds=None, witness=None, equilibrium=None, residual=None, fixed_point=None,
         spectral_radius=None, transverse_spectral_radius=None, radius_tolerance=None,
-        manifold_dimension=None, eigenvalues_near_one=None,
-        manifold_check=None, eigenvalues=np.zeros(0, complex), jacobian_mismatch=None,
-        spectrum_mismatch=None, wall_time=time.perf_counter() - t0, **common,
-        reason=(f"no equilibrium found: Gauss–Newton from the nominal start ended after "
-                f"{iters} iterations with equation residual {eq_res:.3g} (|S| up to "
-                f"{np.max(np.abs(Z)):.3g})"))
+        manifold_dimension=None, tangent_gap=None, invariance=None, manifold_check=None,
+        eigenvalues=np.zeros(0, complex), transverse_eigenvalues=np.zeros(0, complex), jacobian_mismatch=None,
+        spectrum_mismatch=None, landscape=found, wall_time=time.perf_counter() - t0, **common, reason=reason)
 
 
-def _one_period_jacobian(loop, Z, law_vec, Td) -> tuple:
+def _one_period_jacobian(equations, Z, law_vec, Td) -> tuple:
     """M = ∂Φ/∂S at the equilibrium Z = [S*; u*] by AD through the integrator, its expm
     cross-check M_ref (module docstring, step 2) and their relative mismatch over the rows that
     are differentiable at S*; returns (M, M_ref, mismatch, kink coordinates)."""
     S, u_star = Z[:-1], float(Z[-1])
-    M = _dense(loop.jacobian(S, law_vec))
-    M_ref, A = loop.expm_transition(S, u_star, law_vec, Td)
-    kink_columns, kink_rows = loop.kinks(Z, law_vec)
-    smooth = np.setdiff1d(np.arange(loop.nX), _downstream(A, kink_rows))
+    M = dense(equations.jacobian(S, law_vec))
+    M_ref, A = equations.expm_transition(S, u_star, law_vec, Td)
+    kink_columns, kink_rows = equations.kinks(Z, law_vec)
+    smooth = np.setdiff1d(np.arange(equations.nX), _downstream(A, kink_rows))
     mismatch = float(np.max(np.abs(M[smooth] - M_ref[smooth]), initial=0.0)
                      / max(1.0, np.max(np.abs(M))))
     return M, M_ref, mismatch, kink_columns
 
 
 class _Spectrum(NamedTuple):
-    """The spectrum of M split into the manifold directions and the transverse part."""
+    """The spectrum of M and of its transverse block C_ᵀMC (C orthonormal, orthogonal to the tangent space)."""
 
     eigenvalues: np.ndarray       # of M, by decreasing modulus
-    vectors: np.ndarray           # their eigenvectors (columns)
-    basis: np.ndarray             # orthonormal basis of the null space of M − I
-    transverse: np.ndarray        # indices of the eigenvalues left after the k nearest to 1
-    near_one: int                 # eigenvalues within their band of 1
-    radius: float                 # ρ = max |λ|
-    transverse_radius: float      # ρ_t
+    transverse: np.ndarray        # of CᵀMC, by decreasing modulus
+    vectors: np.ndarray           # their eigenvectors in S coordinates (columns): C times those of CᵀMC
+    radius: float                 # ρ = max |λ(M)|
+    transverse_radius: float      # ρ_t = max |λ(CᵀMC)|
     radius_tolerance: float       # τ
-    mismatch: float               # largest distance to the expm spectrum
+    invariance: float             # max |M T − T| / max(1, max |M|): the tangent space is fixed by M
+    mismatch: float               # largest distance of a transverse eigenvalue to those of CᵀM_ref C
 
 
-def _spectrum(M, M_ref, mismatch, *, tol, null_tol) -> _Spectrum:
-    """Eigenvalues of M, the nullity k of M − I, the multiplicity of λ = 1, the transverse spectral
-    radius ρ_t and its error estimate τ; each eigenvalue's band is max(tol, 10·mismatch) plus
-    10× its distance to the nearest eigenvalue of M_ref."""
-    eig, vec = np.linalg.eig(M)
-    order = np.argsort(-np.abs(eig), kind="stable")
-    eig, vec = eig[order], vec[:, order]
-    # per eigenvalue: distance to the nearest eigenvalue of the expm matrix (its uncertainty)
-    delta = np.min(np.abs(eig[:, None] - np.linalg.eigvals(M_ref)[None, :]), axis=1)
-    basis = _null_space(M, null_tol)
+def _spectrum(M, M_ref, tangent, mismatch, *, tol) -> _Spectrum:
+    """The transverse spectrum: with T the tangent basis and C its orthonormal complement, M T = T makes
+    [T C]ᵀ M [T C] = [[I, TᵀMC], [0, CᵀMC]], so spec M = {1 (k times)} ∪ spec CᵀMC, and the eigenvalues of
+    CᵀMC are the transverse ones (none is picked by its distance to 1).  Each has the band
+    max(tol, 10·mismatch) + 10× its distance to the nearest eigenvalue of CᵀM_ref C; ρ_t and τ from them."""
+    T, C = tangent.basis, tangent.complement
+    eig = np.linalg.eigvals(M)
+    eig = eig[np.argsort(-np.abs(eig), kind="stable")]
+    t_eig, t_vec = np.linalg.eig(C.T @ M @ C)
+    order = np.argsort(-np.abs(t_eig), kind="stable")
+    t_eig, t_vec = t_eig[order], t_vec[:, order]
+    delta = np.min(np.abs(t_eig[:, None] - np.linalg.eigvals(C.T @ M_ref @ C)[None, :]), axis=1, initial=np.inf) \
+        if t_eig.size else np.zeros(0)
     band = max(tol, 10 * mismatch) + 10 * delta
-    near_one = np.argsort(np.abs(eig - 1.0), kind="stable")[:basis.shape[1]]
-    transverse = np.delete(np.arange(eig.size), near_one)
+    invariance = float(np.max(np.abs(M @ T - T), initial=0.0) / max(1.0, np.max(np.abs(M))))
     return _Spectrum(
-        eigenvalues=eig, vectors=vec, basis=basis, transverse=transverse,
-        near_one=int(np.sum(np.abs(eig - 1.0) <= band)), radius=float(np.max(np.abs(eig))),
-        transverse_radius=float(np.max(np.abs(eig[transverse]))) if transverse.size else 0.0,
-        radius_tolerance=_radius_tolerance(eig, band, transverse, tol),
+        eigenvalues=eig, transverse=t_eig, vectors=C @ t_vec, radius=float(np.max(np.abs(eig))),
+        transverse_radius=float(np.abs(t_eig[0])) if t_eig.size else 0.0,
+        radius_tolerance=_radius_tolerance(t_eig, band, tol), invariance=invariance,
         mismatch=float(np.max(delta, initial=0.0)))
 
 
-def _equilibrium_text(S, u_star, residual, k, *, pinned_phi: bool) -> str:
+def _equilibrium_text(S, u_star, residual, k, names, *, pinned_phi: bool) -> str:
     """The part of the reason that says where the loop was analysed (and, with φ pinned under
     adaptation, what the linearisation does not see)."""
     at = (f"equilibrium y* = {S[0]:.4g}, u* = {u_star:.4g} (‖Φ(S*) − S*‖ = {residual:.2g}·(1 + ‖S*‖)); "
-          f"manifold of fixed points of dimension {k}")
+          f"manifold of equilibria of dimension {k}")
+    if "phi" in names:
+        at += f", analysed at φ = {_phi_text(S[names.index('phi')])}"
     if pinned_phi:
-        at += ("; φ held at φ0: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47) moves nearby trajectories to larger φ, "
+        at += ("; φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47) moves nearby trajectories to larger φ, "
                "which the linearisation does not see")
     return at
+
+
+def _phi_text(value: float) -> str:
+    return "0⁺" if value == PHI_REACHABLE_SIDE else f"{value:.6g}"
 
 
 def _verdict(result, spectrum, at, names, Td, common, t0) -> LocalStability:
@@ -542,37 +463,40 @@ def _verdict(result, spectrum, at, names, Td, common, t0) -> LocalStability:
     check = result["manifold_check"]
     holds, problems = decide(
         manifold_order=None if check is None else check["order"],
-        **{name: result[name] for name in ("residual", "jacobian_mismatch", "manifold_dimension",
-                                           "eigenvalues_near_one", "transverse_spectral_radius",
-                                           "radius_tolerance")})
+        **{name: result[name] for name in DECIDING_NUMBERS if name != "manifold_order"})
     witness, tau = None, result["radius_tolerance"]
     if holds is False:
-        eig, transverse = spectrum.eigenvalues, spectrum.transverse
-        top = int(transverse[np.argmax(np.abs(eig[transverse]))])
-        witness = _witness(eig[top], spectrum.vectors[:, top], names, Td)
-        reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(eig[top], 6)} of "
-                  f"the one-period map, |λ| = {abs(eig[top]):.8g} > 1 + {tau:.2g} (rate "
+        lam = spectrum.transverse[0]
+        witness = _witness(lam, spectrum.vectors[:, 0], names, Td)
+        reason = (f"unstable: transverse eigenvalue λ = {_format.complex_number(lam, 6)} of "
+                  f"the one-period map, |λ| = {abs(lam):.8g} > 1 + {tau:.2g} (rate "
                   f"{witness['rate']:.4g} /s), mode {_mode_text(witness['mode'])}; {at}")
     elif problems:
         reason = "undecided: " + "; ".join(problems) + f"; {at}"
     else:
         reason = (f"locally stable: transverse spectral radius {spectrum.transverse_radius:.8g} < 1 − {tau:.2g} "
-                  f"(every trajectory near S* converges to a fixed point of the manifold); {at}")
+                  f"(every trajectory near S* converges to an equilibrium of the manifold); {at}")
     return LocalStability(holds=holds, witness=witness, reason=reason,
                           wall_time=time.perf_counter() - t0, **common, **result)
 
-def _radius_tolerance(eig, band, transverse, tol: float) -> float:
+
+def _radius_tolerance(eig, band, tol: float) -> float:
     """τ of the transverse spectral radius ρ_t: the largest band of the transverse eigenvalues whose band
     reaches ρ_t (any of them may be the largest one); ``tol`` when there is none."""
-    if not transverse.size:
+    if not eig.size:
         return float(tol)
-    moduli = np.abs(eig[transverse])
-    reach = moduli + band[transverse] >= moduli.max()
-    return float(np.max(band[transverse][reach]))
+    moduli = np.abs(eig)
+    reach = moduli + band >= moduli.max()
+    return float(np.max(band[reach]))
 
 
-def decide(*, residual: float, jacobian_mismatch: float, manifold_dimension: int, eigenvalues_near_one: int,
-           manifold_order: Optional[float], transverse_spectral_radius: float,
+#: The numbers :func:`decide` takes (the certificate stores exactly these, with the equilibrium).
+DECIDING_NUMBERS = ("residual", "jacobian_mismatch", "invariance", "manifold_dimension", "tangent_gap",
+                    "manifold_order", "transverse_spectral_radius", "radius_tolerance")
+
+
+def decide(*, residual: float, jacobian_mismatch: float, invariance: Optional[float], manifold_dimension: int,
+           tangent_gap: float, manifold_order: Optional[float], transverse_spectral_radius: float,
            radius_tolerance: float) -> tuple:
     """The verdict of :func:`local_stability` from its numbers alone: ``(holds, problems)``.
 
@@ -580,30 +504,34 @@ def decide(*, residual: float, jacobian_mismatch: float, manifold_dimension: int
     their tolerances and requires the stored verdict to be this function of the *stored* numbers (so a
     number that lands on the other side of a threshold on another machine cannot flip a verdict):
 
-    1. the point and the matrix: ``residual`` = ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) ≤ :data:`RESIDUAL_LIMIT` and the
-       AD/expm ``jacobian_mismatch`` ≤ :data:`MISMATCH_LIMIT`, else undecided;
+    1. the point and the matrix: ``residual`` = ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) ≤ :data:`RESIDUAL_LIMIT`, the
+       AD/expm ``jacobian_mismatch`` ≤ :data:`MISMATCH_LIMIT` and the tangent space fixed by M
+       (``invariance`` ≤ :data:`INVARIANCE_LIMIT`: else CᵀMC is not the transverse map), else undecided;
     2. unstable when ρ_t > 1 + τ (``transverse_spectral_radius``, ``radius_tolerance``:
        :func:`~nmpnn_design.core.verdict.exceeds`);
-    3. stable when ρ_t < 1 − τ, the manifold of fixed points is confirmed (the re-solve test's order ≥
-       :data:`ORDER_LIMIT`, as many eigenvalues within their band of 1 as its dimension); else undecided.
+    3. stable when ρ_t < 1 − τ and the manifold of equilibria is confirmed: its dimension separated from the
+       transverse directions by ``tangent_gap`` ≥ :data:`~nmpnn_design.closed_loop.equilibrium.GAP_LIMIT` and the
+       re-solve test's order ≥ :data:`ORDER_LIMIT`; else undecided.
     """
     point = []
     if not residual <= RESIDUAL_LIMIT:
         point.append(f"‖Φ(S*) − S*‖ = {residual:.2g}·(1 + ‖S*‖): not a fixed point of the map")
     if not jacobian_mismatch <= MISMATCH_LIMIT:
         point.append(f"the AD and expm transition matrices differ by {jacobian_mismatch:.2g}")
+    if manifold_dimension and not invariance <= INVARIANCE_LIMIT:
+        point.append(f"the one-period map moves the tangent space of the manifold by {invariance:.2g}")
     if point:
         return None, point
     side = exceeds(transverse_spectral_radius, 1.0, radius_tolerance)
     if side is True:
         return False, []
     problems = []
+    if manifold_dimension and not tangent_gap >= GAP_LIMIT:
+        problems.append(f"the manifold's dimension {manifold_dimension} is not separated from the transverse "
+                        f"directions (singular-value gap {tangent_gap:.3g} < {GAP_LIMIT:g})")
     if manifold_dimension and not (manifold_order is not None and manifold_order >= ORDER_LIMIT):
-        problems.append("the re-solve test does not confirm a manifold of fixed points "
+        problems.append("the re-solve test does not confirm a manifold of equilibria "
                         f"(distance order {manifold_order:.3g} in ε)")
-    if eigenvalues_near_one != manifold_dimension:
-        problems.append(f"{eigenvalues_near_one} eigenvalues within their band of 1 but nullity {manifold_dimension}: "
-                        "eigenvalue 1 not semisimple, or a transverse eigenvalue near 1")
     if side is None:
         problems.append(f"transverse spectral radius {transverse_spectral_radius:.10g} within {radius_tolerance:.2g} "
                         "of 1")
@@ -625,56 +553,31 @@ def _downstream(A, rows) -> np.ndarray:
         affected = grown
 
 
-def _dense(value) -> np.ndarray:
-    """A CasADi DM as a float ndarray (``full()``: much faster than ``np.array(DM)``)."""
-    return value.full()
-
-
-def _loop(simulator) -> _Loop:
-    """The :class:`_Loop` of a simulator, built once (the Jacobians take about a second)."""
-    loop = _LOOPS.get(simulator)
-    if loop is None:
-        loop = _LOOPS[simulator] = _Loop(simulator)
-    return loop
-
-
-_LOOPS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-
-
-def _null_space(M, null_tol) -> np.ndarray:
-    """Orthonormal basis of the right singular vectors of M − I below ``null_tol``."""
-    _, sv, vt = np.linalg.svd(M - np.eye(M.shape[0]))
-    return vt[sv <= null_tol].T
-
-
-def _manifold_check(loop, Z, basis, law, *, epsilon, directions, seed, bound, pinned, kinks,
+def _manifold_check(equations, Z, basis, law, *, epsilon, directions, seed, bound, pinned, kinks,
                     names) -> dict:
-    """Re-solve from S* + εv (v tangent): the distance to the fixed point found is O(ε²).
+    """Re-solve from S* + εv (v tangent): the distance to the equilibrium found is O(ε²).
 
-    Tangent directions are drawn from the null space of M − I with no component on the
-    coordinates where the equations have a kink at S* (there the fixed-point set is only a
-    Lipschitz graph and the distance is O(ε))."""
+    Tangent directions are drawn from the tangent space with no component on the coordinates where the
+    equations have a kink at S* (there the set of equilibria is only a Lipschitz graph and the distance
+    is O(ε))."""
     if kinks.size:
         basis = basis @ scipy.linalg.null_space(basis[kinks, :])
     if basis.shape[1] == 0:
         return {"epsilon": epsilon, "distances": [], "order": float("nan"), "passed": False,
                 "kinks": [names[i] for i in kinks]}
     rng = np.random.default_rng(seed)
-    coeffs = rng.standard_normal((basis.shape[1], directions))
-    vs = basis @ coeffs
+    vs = basis @ rng.standard_normal((basis.shape[1], directions))
     vs /= np.linalg.norm(vs, axis=0)
     distances, orders = [], []
-    scale = 1.0 + np.max(np.abs(Z))
-    floor = 1e-10 * scale            # the rootfinder's noise (it stops at a residual of 1e-12·scale)
+    floor = 1e-10 * (1.0 + np.max(np.abs(Z)))     # the rootfinder's noise
     for v in vs.T:
         pair = []
         for eps in (epsilon, epsilon / 10):
             start = Z.copy()
             start[:-1] += eps * v
-            start[-1] = loop.consistent_u(start, law)
-            found, _, _, ok = loop.solve(start, law, max_iter=30, bound=bound, tol=1e-12,
-                                         pinned=pinned)
-            pair.append(float(np.linalg.norm(found[:-1] - start[:-1])) if ok else np.inf)
+            start[-1] = equations.consistent_u(start, law)
+            root = solve_equilibrium(equations, start, law, max_iter=30, bound=bound, pinned=pinned)
+            pair.append(float(np.linalg.norm(root.Z[:-1] - start[:-1])) if root.converged else np.inf)
         distances.append(pair)
         # a distance within 100x of the noise is far below the O(ε) of a transverse direction (ε = 1e-3 ≫ 1e-8):
         # order 2, as a tangent direction's; above it the observed order, capped at 2 (a log of noise otherwise)
