@@ -55,10 +55,10 @@ _API = {
     "Simulator": "closed_loop.simulate", "SimulationOptions": "closed_loop.options",
     "local_stability_of_design": "closed_loop.local_stability", "LocalStability": "closed_loop.local_stability",
     "sweep": "closed_loop.basins", "grid_initial_conditions": "closed_loop.basins",
-    "long_run_behaviour": "closed_loop.long_run",
+    "long_run_behaviour": "closed_loop.long_run", "along_phi": "closed_loop.manifold",
     # the search for a certified design
     "tune": "tuning", "TuneResult": "tuning",
-    "plot_fig2": "closed_loop.plots", "plot_basins": "closed_loop.plots", "plot_run": "closed_loop.plots", "Plot": "core.figure",
+    "plot_fig2": "closed_loop.plots", "plot_basins": "closed_loop.plots", "plot_manifold": "closed_loop.plots", "plot_run": "closed_loop.plots", "Plot": "core.figure",
 }
 
 __all__ = sorted(_API) + ["AssumptionError", "CertificateError", "InputError", "ModelValidityError",

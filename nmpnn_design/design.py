@@ -269,6 +269,19 @@ class Design:
                            progress=self._progress.part("closed loop: "))
 
     @cached_property
+    def long_runs(self):
+        """Long runs classified by rate, and where the converged ones settle
+        (:func:`~nmpnn_design.claims.theorem3.long_runs_of`)."""
+        from .claims.theorem3 import EVIDENCE_OPTIONS, STABILITY_OPTIONS, long_runs_of
+
+        along = self.local_stability.along
+        radius = [float("nan") if p.transverse_spectral_radius is None else p.transverse_spectral_radius
+                  for p in along] if along else None
+        return long_runs_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS),
+                            self.simulator(options=STABILITY_OPTIONS), self.controller(), radius,
+                            progress=self._progress.part("closed loop: "))
+
+    @cached_property
     def local_stability(self):
         """Local stability of the sampled-data loop with the paper's law at its equilibrium
         (:func:`~nmpnn_design.closed_loop.local_stability.local_stability`)."""

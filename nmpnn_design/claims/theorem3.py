@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 
@@ -21,6 +22,7 @@ from ..closed_loop.basins import (
     CLEAR_RELATIVE_BAND,
     EVIDENCE_LABELS,
     OUTCOMES,
+    evidence_initial_conditions,
     evidence_reason,
     evidence_verdict,
     fate_mask,
@@ -30,6 +32,17 @@ from ..closed_loop.basins import (
 )
 from ..closed_loop.equilibrium import GAP_LIMIT
 from ..closed_loop.local_stability import DECIDING_NUMBERS, INVARIANCE_LIMIT, MISMATCH_LIMIT, RESIDUAL_LIMIT, decide
+from ..closed_loop.long_run import CLEAR_BAND_FACTOR as LONG_CLEAR_FACTOR
+from ..closed_loop.long_run import (
+    LONG_HORIZON_MAX,
+    LONG_RUN_CLASSES,
+    long_horizon,
+    long_run_evidence,
+    long_run_reason,
+    long_run_verdict,
+    mask_classes,
+)
+from ..closed_loop.manifold import POINT_BAND
 from ..closed_loop.options import SimulationOptions
 from ..closed_loop.smallgain import error_dynamics_bound, small_gain_condition
 from ..core import format as _format
@@ -38,9 +51,9 @@ from .base import ClaimDef, Mismatch, Number, same_array, same_witness, weakest_
 from .theorem1 import ISPS, KcAdmissible
 from .theorem2 import KYP, ErrorDynamicsStructure, Theorem2
 
-__all__ = ["CLOSED_LOOP_RUNS", "EVIDENCE_HORIZON", "EVIDENCE_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "SimulationRuns", "SmallGain",
+__all__ = ["CLOSED_LOOP_RUNS", "EVIDENCE_HORIZON", "EVIDENCE_RUNS", "LONG_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "LongRuns", "SimulationRuns", "SmallGain",
            "EVIDENCE_OPTIONS", "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
-           "rebuilt_simulator", "stability_of"]
+           "long_runs_of", "rebuilt_simulator", "stability_of"]
 
 #: The control law of the paper's Theorem 3 (linear + adaptive NN + robustifying term).
 PAPER_LAW = "L+ad-R"
@@ -52,12 +65,15 @@ EVIDENCE_OPTIONS = SimulationOptions(wall_time=None)
 STABILITY_OPTIONS = SimulationOptions(rtol=1e-10, atol=1e-12, wall_time=None)
 #: Number of closed-loop runs of the simulation evidence, and the seed of their initial states.
 EVIDENCE_RUNS = 12
-#: Closed-loop runs the claims of a design make (each evidence run integrated twice, and the local-stability
-#: analysis): what :class:`~nmpnn_design.design.Design` and ``verify`` price before any work (:mod:`~nmpnn_design.controller.limits`).
-CLOSED_LOOP_RUNS = 2 * EVIDENCE_RUNS + 1
 EVIDENCE_SEED = 0
 #: Shortest horizon of an evidence run (s); the spec's t_final when longer.
 EVIDENCE_HORIZON = 20.0
+#: Runs of the long-horizon evidence (:class:`LongRuns`): the evidence's initial states after the origin.  Few:
+#: each is up to LONG_HORIZON_MAX = 400 s, 20 evidence runs' worth (3 s with CVODES on a machine without a compiler).
+LONG_RUNS = 3
+#: Closed-loop runs the claims of a design make, in runs of EVIDENCE_HORIZON (each evidence run integrated twice, the
+#: local-stability analysis and the long runs): what :class:`~nmpnn_design.design.Design` and ``verify`` price before any work (:mod:`~nmpnn_design.controller.limits`).
+CLOSED_LOOP_RUNS = 2 * EVIDENCE_RUNS + 1 + int(LONG_RUNS * LONG_HORIZON_MAX / EVIDENCE_HORIZON)
 
 #: The constants of (54)–(56), in the order of :class:`~nmpnn_design.closed_loop.smallgain.SmallGainResult`.
 _CONSTANTS = ("k11", "gamma11", "gamma12", "k21", "gamma21", "ratio", "eps1", "eps2", "lhs")
@@ -130,12 +146,15 @@ def evidence_of(spec, simulator, target=None, progress=None):
 def stability_of(spec, simulator, controller, progress=None):
     """The local stability of :class:`LocalStabilityClaim`: the paper's law in the simulator's mode, the
     controller's state layout naming the states of an unstable mode, the certified region as the box where a
-    missing equilibrium is looked for; ``simulator`` built with :data:`STABILITY_OPTIONS`."""
+    missing equilibrium is looked for, with the transverse spectrum along φ ≥ φ0
+    (:func:`~nmpnn_design.closed_loop.manifold.along_phi`); ``simulator`` built with :data:`STABILITY_OPTIONS`."""
     from ..closed_loop.local_stability import local_stability
+    from ..closed_loop.manifold import along_phi
 
     region = certified_region(spec)
-    return local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout,
-                           box=np.column_stack([region.lower, region.upper]), progress=progress)
+    result = local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout,
+                             box=np.column_stack([region.lower, region.upper]), progress=progress)
+    return replace(result, along=along_phi(simulator, PAPER_LAW, state_layout=controller.state_layout))
 
 
 def rebuilt_controller(spec, y_d_gain, memo):
@@ -270,7 +289,12 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                Number("invariance", optional=True, nonnegative=True,
                       description="max |M T − T|/max(1, max |M|) on the tangent basis T (limit INVARIANCE_LIMIT)"),
                Number("manifold_order", optional=True, nonfinite=True,
-                      description="order in ε of the re-solve distances (≥ ORDER_LIMIT confirms the manifold)"))
+                      description="order in ε of the re-solve distances (≥ ORDER_LIMIT confirms the manifold)"),
+               Number("phi_grid", "(n_phi,)", optional=True, nonnegative=True,
+                      description="φ of the points along the manifold through S* (φ0 + manifold.PHI_OFFSETS)"),
+               Number("phi_radius", "(n_phi,)", optional=True, nonfinite=True,
+                      description="ρ_t at each of them (expm route; NaN where no root): manifold.point_verdict "
+                                  "against 1 with the band POINT_BAND"))
     witness = "the unstable eigenvalue (re, im), its modulus and rate log|λ|/Td (its mode in the reason)"
     method = ("numeric: equilibrium by Gauss–Newton on the one-period map, Jacobian by integrator "
               "sensitivities cross-checked with expm; the verdict from the numbers with the error estimate τ; "
@@ -292,6 +316,9 @@ class LocalStabilityClaim(_OfTheClosedLoop):
     #: they are integrator noise, whose size differs between integrators (the compiled stepper, CVODES).
     ERROR_AGREEMENT = {"residual": RESIDUAL_LIMIT / 2, "jacobian_mismatch": MISMATCH_LIMIT / 2,
                        "invariance": INVARIANCE_LIMIT / 2}
+    #: Agreement of ρ_t along φ: roots of the algebraic equations and the expm of their exact linearisation, no
+    #: integrator (machines differ in the last digits); a tenth of the points' band POINT_BAND.
+    ALONG_AGREEMENT = 1e-7
     #: Agreement of the tangent gap, a ratio of singular values whose null one is rounding noise (it differs
     #: between machines by small factors): within this factor, or both at least GAP_LIMIT times it.
     GAP_AGREEMENT = 100.0
@@ -314,6 +341,10 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                 numbers[name] = getattr(result, name)
         if result.manifold_check is not None:
             numbers["manifold_order"] = result.manifold_check["order"]
+        if result.along:
+            numbers["phi_grid"] = np.array([p.phi for p in result.along])
+            numbers["phi_radius"] = np.array([np.nan if p.transverse_spectral_radius is None
+                                              else p.transverse_spectral_radius for p in result.along])
         witness = None
         if result.witness is not None:
             w = result.witness
@@ -336,6 +367,9 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         _gap_agrees(n["tangent_gap"], f["tangent_gap"], self.GAP_AGREEMENT)
         if ("manifold_order" in n) and not (np.isnan(n["manifold_order"]) and np.isnan(f["manifold_order"])):
             _within("manifold_order", n["manifold_order"], f["manifold_order"], self.ORDER_AGREEMENT)
+        if "phi_grid" in n:
+            same_array("phi_grid", n["phi_grid"], f["phi_grid"], rtol=1e-12)
+            _within("phi_radius", n["phi_radius"], f["phi_radius"], self.ALONG_AGREEMENT)
         tau, tau_here = n["radius_tolerance"], f["radius_tolerance"]
         if not (tau_here / self.TOLERANCE_FACTOR <= tau <= self.TOLERANCE_FACTOR * tau_here):
             raise Mismatch(f"radius_tolerance: stored {tau!r} is not within a factor {self.TOLERANCE_FACTOR:g} of the "
@@ -449,11 +483,132 @@ class SimulationRuns(_OfTheClosedLoop):
                                            if note else " (re-run here: every run alike)")
 
 
+def long_runs_of(spec, simulator, stability_simulator, controller, phi_radius, progress=None):
+    """The long-horizon evidence of :class:`LongRuns` (one definition of its runs): :data:`LONG_RUNS` of the
+    evidence's initial states after the origin, over :func:`~nmpnn_design.closed_loop.long_run.long_horizon` of the
+    ρ_t along φ (``phi_radius``, the local-stability claim's), the converged runs' end points analysed with
+    ``stability_simulator``'s equations."""
+    ics = evidence_initial_conditions(certified_region(spec).select(spec.plant.state_names), EVIDENCE_RUNS,
+                                      x0=_x0_vector(spec), seed=EVIDENCE_SEED)[1:1 + LONG_RUNS]
+    horizon = long_horizon(() if phi_radius is None else np.atleast_1d(phi_radius), simulator.closed_loop.Td)
+    return long_run_evidence(simulator, stability_simulator, ics, law=PAPER_LAW, t_final=horizon,
+                             state_layout=controller.state_layout, progress=progress)
+
+
+class LongRuns(_OfTheClosedLoop):
+    """Long-horizon evidence (not proof): a few runs of the paper's controller long enough to be classified by rate
+    (:mod:`nmpnn_design.closed_loop.long_run`): converged (exponential, with its rate), slowly converging
+    (algebraic), bounded, drifting (an adaptive parameter not settling), diverged; and where each converged run
+    settles on the manifold of equilibria, with the transverse spectral radius there.
+
+    The horizon is :func:`~nmpnn_design.closed_loop.long_run.long_horizon` of the stored ρ_t along φ (five time
+    constants of the slowest stable point, 100–400 s).  Portable like :class:`SimulationRuns`: each run is stored
+    with the classes the thresholds' bands allow (:func:`~nmpnn_design.closed_loop.long_run.long_run_fates`), the
+    verdict is :func:`~nmpnn_design.closed_loop.long_run.long_run_verdict` of the stored numbers, and ``verify``
+    re-runs every run: the classes must overlap, a run clearly decided here (bands ×
+    :data:`~nmpnn_design.closed_loop.long_run.CLEAR_BAND_FACTOR`) must be stored with that class, and a converged
+    run's rate and reached ρ_t must agree."""
+
+    key = "closed_loop.long_runs"
+    title = "Closed loop: long runs (rates, drift, where runs settle)"
+    kind = "evidence"
+    numbers = (Number("n_runs", integer=True, nonnegative=True, description="long runs"),
+               Number("t_final", unit="s", nonnegative=True, description="their horizon (long_run.long_horizon)"),
+               Number("fates", "(n_runs,)", integer=True,
+                      description="per run, the bit mask of the classes it may have (1 diverged, 2 failed, 4 drifting, "
+                                  "8 converged, 16 slowly converging, 32 bounded; several bits: on a threshold)"),
+               Number("rate", "(n_runs,)", nonfinite=True,
+                      description="per run, the decay rate of |e|'s envelope over the last half (1/s; NaN if it stopped)"),
+               Number("exponent", "(n_runs,)", nonfinite=True,
+                      description="per run, the algebraic exponent of that envelope (|e| ~ t^exponent)"),
+               Number("reached_phi", "(n_runs,)", nonfinite=True,
+                      description="φ of the equilibrium a converged run settles at (NaN for the others)"),
+               Number("reached_radius", "(n_runs,)", nonfinite=True,
+                      description="ρ_t there (manifold.point_verdict with the band POINT_BAND)"),
+               Number("reached_distance", "(n_runs,)", nonfinite=True,
+                      description="‖S(t_final) − S*‖∞/(1 + ‖S*‖∞) of the run's end from that equilibrium"))
+    witness = "the first run that diverged or settles at a transversally unstable point: its index and initial state"
+    reads = (KcAdmissible.key, LocalStabilityClaim.key)
+    method = (f"sampled: {LONG_RUNS} runs of {PAPER_LAW} (the spec's x0 and seeded points of the certified region) over "
+              "five time constants of the slowest stable point of the manifold (100–400 s), classified by rate; verify "
+              "re-runs them")
+    decided_by = "sampled"
+    #: Agreement of a converged run's decay rate: relative, plus an absolute 1e-4 /s.
+    RATE_RTOL = 0.05
+
+    def result(self, design):
+        return design.long_runs
+
+    def recompute(self, spec, gain, earlier, memo):
+        radius = earlier[LocalStabilityClaim.key].numbers.get("phi_radius")
+        return memo(("long runs", _spec_key(spec), gain.tobytes()),
+                    lambda: long_runs_of(spec, rebuilt_simulator(spec, gain, memo, EVIDENCE_OPTIONS),
+                                         rebuilt_simulator(spec, gain, memo, STABILITY_OPTIONS),
+                                         rebuilt_controller(spec, gain, memo), radius))
+
+    def from_result(self, evidence):
+        witness = None
+        if evidence.holds is False:
+            first = long_run_verdict(evidence.fates, _reached(evidence, "transverse_spectral_radius"))[1]
+            witness = {"run": float(first + 1),
+                       **dict(zip(evidence.state_names, map(float, evidence.initial_conditions[first])))}
+        numbers = {"n_runs": len(evidence.fates), "t_final": evidence.t_final, "fates": np.array(evidence.fates),
+                   "rate": np.array([_nan(b.rate) for b in evidence.behaviours]),
+                   "exponent": np.array([_nan(b.exponent) for b in evidence.behaviours]),
+                   "reached_phi": np.array(_reached(evidence, "phi")),
+                   "reached_radius": np.array(_reached(evidence, "transverse_spectral_radius")),
+                   "reached_distance": np.array(_reached(evidence, "distance"))}
+        return self.make(holds=evidence.holds, method="sampled", reason=evidence.reason, numbers=numbers,
+                         witness=witness, details={"long_runs": evidence})
+
+    def check(self, claim, fresh, evidence):
+        n = claim.numbers
+        same_array("n_runs", n["n_runs"], len(evidence.fates), rtol=0)
+        same_array("t_final", n["t_final"], evidence.t_final, rtol=0)
+        masks = [int(m) for m in np.atleast_1d(np.asarray(n["fates"], float))]
+        if len(masks) != n["n_runs"] or not all(0 < m < 1 << len(LONG_RUN_CLASSES) for m in masks):
+            raise Mismatch(f"fates {masks} are not {n['n_runs']} non-empty masks of the classes {LONG_RUN_CLASSES}")
+        for i, (stored, here, clear) in enumerate(zip(masks, evidence.fates, evidence.clear_fates)):
+            if not stored & here:
+                raise Mismatch(f"long run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here "
+                               f"{'/'.join(mask_classes(here))}")
+            if len(mask_classes(clear)) == 1 and stored != clear:
+                raise Mismatch(f"long run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here it is clearly "
+                               f"{mask_classes(clear)[0]} (one class with the bands widened {LONG_CLEAR_FACTOR:g} times)")
+        radius = np.atleast_1d(np.asarray(n["reached_radius"], float))
+        here_radius = np.array(_reached(evidence, "transverse_spectral_radius"))
+        for i, stored in enumerate(masks):
+            if mask_classes(stored) == ("converged",) and evidence.fates[i] == stored:
+                rate = np.atleast_1d(n["rate"])[i]
+                _within(f"rate[{i}]", rate, evidence.behaviours[i].rate, self.RATE_RTOL * abs(rate) + 1e-4)
+                _within(f"reached_radius[{i}]", radius[i], here_radius[i], POINT_BAND)
+        holds, first = long_run_verdict(masks, [None if np.isnan(r) else float(r) for r in radius])
+        if (claim.witness is None) != (holds is not False):
+            raise Mismatch("a witness is stored exactly when the stored numbers decide 'fails'")
+        if claim.witness is not None and int(claim.witness.get("run", -1)) != first + 1:
+            raise Mismatch(f"witness: run {claim.witness.get('run')!r}, but the stored numbers give run {first + 1}")
+        return holds, "sampled", long_run_reason(masks, [None if np.isnan(r) else float(r) for r in radius],
+                                                 n["t_final"], first) + " (re-run here)"
+
+
+def _nan(value) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def _reached(evidence, name: str) -> list:
+    """Per long run, the attribute ``name`` of the point it settles at (NaN without one)."""
+    return [float("nan") if p is None or getattr(p, name) is None else float(getattr(p, name))
+            for p in evidence.reached]
+
+
 class ClosedLoopVerdict(ClaimDef):
     """The toolbox's verdict on the closed loop, set against Theorem 3.
 
-    The closed loop is stable when it is locally stable and every run from the certified region stayed
-    bounded.  The paper's Theorem 3 is *contradicted on this plant* (by simulation evidence) when Theorem 3
+    The closed loop is stable when every run from the certified region stayed bounded and the long runs settle
+    (:class:`LongRuns`: converged, slowly converging or bounded, no adaptive parameter drifting), each converged one
+    at a transversally stable point of the manifold of equilibria.  The local stability at S*(φ0), the point of
+    the manifold nearest the initial weights, is reported but does not decide: no trajectory need go there (the
+    weights and φ move along the manifold as a run settles; docs/local-stability.md).  The paper's Theorem 3 is *contradicted on this plant* (by simulation evidence) when Theorem 3
     holds — all its hypotheses as the toolbox checks them, and (56) — and a run from inside the certified
     region diverges: the Remark after Theorem 3 concludes uniform ultimate boundedness, which that run
     refutes.  A locally unstable equilibrium whose runs stay bounded does not refute it (the equilibrium set
@@ -470,8 +625,8 @@ class ClosedLoopVerdict(ClaimDef):
     numbers = (Number("paper_contradicted", integer=True,
                       description="1 when Theorem 3 holds but a run from the certified region diverged"),)
     witness = "the witness of the failing part (the diverged run's initial state, or the unstable eigenvalue)"
-    reads = (SmallGain.key, LocalStabilityClaim.key, SimulationRuns.key)
-    method = "the weakest of its parts (numeric local stability, sampled evidence), from the claims above"
+    reads = (SmallGain.key, LocalStabilityClaim.key, SimulationRuns.key, LongRuns.key)
+    method = "the weakest of its parts (sampled evidence, long runs), from the claims above"
 
     def evaluate(self, design, earlier):
         return self._from(earlier)
@@ -484,29 +639,40 @@ class ClosedLoopVerdict(ClaimDef):
         return fresh.holds, fresh.method, fresh.reason
 
     def _from(self, earlier):
-        local, runs, theorem = earlier[LocalStabilityClaim.key], earlier[SimulationRuns.key], earlier[SmallGain.key]
-        failing = [c for c in (runs, local) if c.holds is False]
-        holds = False if failing else (True if local.holds is True and runs.holds is True else None)
+        local, runs, long, theorem = (earlier[k] for k in (LocalStabilityClaim.key, SimulationRuns.key, LongRuns.key,
+                                                             SmallGain.key))
+        failing = [c for c in (runs, long) if c.holds is False]
+        holds = False if failing else (True if runs.holds is True and long.holds is True else None)
         contradicted = bool(theorem.holds is True and runs.holds is False)
-        parts = f"local stability {_local_text(local)}; simulation evidence {_runs_text(runs)}"
+        parts = (f"simulation evidence {_runs_text(runs)}; long runs {_long_text(long)}; local stability at the "
+                 f"equilibrium nearest the initial weights {_local_text(local)}")
         if contradicted:
             reason = ("THE PAPER'S THEOREM 3 IS CONTRADICTED ON THIS PLANT (simulation evidence): it holds — its "
                       "hypotheses as checked here and (56) — so it concludes uniform ultimate boundedness, yet a run "
                       "from inside the certified region diverged; " + parts)
-        elif holds is False and theorem.holds is True:
-            reason = ("the closed loop is not locally stable, but no run from the certified region diverged: Theorem "
-                      "3's uniform ultimate boundedness is not contradicted; " + parts)
         elif holds is False:
-            reason = "the closed loop is not stable (Theorem 3 does not hold, so nothing is contradicted); " + parts
+            reason = "the closed loop is not stable: a run diverged or settles at an unstable point; " + parts
         elif holds:
-            reason = "the closed loop is locally stable and every run from the certified region stayed bounded; " + parts
+            reason = ("every run from the certified region stayed bounded and the long runs settle, at transversally "
+                      "stable points when they converge; " + parts)
         else:
-            reason = "the closed loop's stability is undecided; " + parts
-        method = weakest_method(local.method, runs.method)
+            reason = "the closed loop's stability is undecided (a long run drifts, failed or sits on a threshold); " + parts
+        method = weakest_method(runs.method, long.method)
         witness = (([runs] if contradicted else []) + failing + [None])[0]
         return self.make(holds=holds, method=method, reason=reason,
                          numbers={"paper_contradicted": int(contradicted)},
                          witness=None if witness is None else witness.witness)
+
+
+def _long_text(claim) -> str:
+    """The long-run claim in words and stored numbers only."""
+    n = claim.numbers
+    if not n:
+        return claim.verdict_word + " (no runs)"
+    masks = [int(m) for m in np.atleast_1d(n["fates"])]
+    radius = np.atleast_1d(np.asarray(n["reached_radius"], float))
+    return f"{claim.verdict_word}: " + long_run_reason(masks, [None if np.isnan(r) else float(r) for r in radius],
+                                                      n["t_final"], None)
 
 
 def _local_text(claim) -> str:

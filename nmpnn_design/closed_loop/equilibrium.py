@@ -22,9 +22,10 @@ import numpy as np
 import scipy.linalg
 
 from ..core.errors import InputError
+from ..core.validate import nonnegative_number
 
 __all__ = ["GAP_LIMIT", "NULL_RELATIVE", "SCALED_RESIDUAL_LIMIT", "LoopEquations", "Root", "Tangent", "equations_of",
-           "landscape", "nominal_start", "scaled_residual", "solve_equilibrium", "tangent_space"]
+           "landscape", "nominal_start", "scaled_residual", "solve_equilibrium", "start_point", "tangent_space"]
 
 #: A root is accepted when every equation's residual is at most this fraction of the size of its terms
 #: (:func:`scaled_residual`): rounding leaves about n·eps ≈ 1e-13 on the 200–600 equations of the library.
@@ -168,6 +169,22 @@ def nominal_start(equations: LoopEquations, law_vec, x_start=None) -> np.ndarray
     return Z0
 
 
+def start_point(equations: LoopEquations, law_vec, names, *, x_start=None, phi: Optional[float] = None) -> np.ndarray:
+    """The rootfinder's start of the analysis: :func:`nominal_start` with φ (named ``"phi"`` in ``names``, the
+    entries of S) at ``phi`` (default φ0), moved to :data:`PHI_REACHABLE_SIDE` when it is 0."""
+    Z0 = nominal_start(equations, law_vec, x_start)
+    if "phi" in names:
+        i = names.index("phi")
+        if phi is not None:
+            Z0[i] = nonnegative_number(phi, "phi")
+        if Z0[i] == 0.0:
+            Z0[i] = PHI_REACHABLE_SIDE
+        Z0[-1] = equations.consistent_u(Z0, law_vec)
+    elif phi is not None:
+        raise InputError("the controller has no φ state", "phi")
+    return Z0
+
+
 # ---------------------------------------------------------------------------------------
 # the root
 # ---------------------------------------------------------------------------------------
@@ -193,19 +210,33 @@ class Root(NamedTuple):
 
 
 def solve_equilibrium(equations: LoopEquations, Z0, law, *, max_iter: int, bound: float,
-                      pinned: Optional[np.ndarray] = None) -> Root:
+                      pinned: Optional[np.ndarray] = None, near: bool = False) -> Root:
     """A root of the held-tap equations from Z0, the ``pinned`` states held.
 
     Gauss–Newton with minimal-norm steps in units of each unknown's own coupling |∂r_j/∂Z_j| and
     backtracking on ‖r‖₂ takes the iterate to the root (states with restoring dynamics move freely,
     weights and integrators only as far as the equations need: docs/local-stability.md); full Newton
-    steps (minimal-norm, unscaled) then polish it while ‖r‖₂ still falls.  Accepted when
-    :func:`scaled_residual` ≤ :data:`SCALED_RESIDUAL_LIMIT`."""
+    steps (minimal-norm, unscaled) then polish it.  ``near``: Z0 is close to the set of roots (the end of a run that
+    converged) and the root wanted is the nearest: the Newton steps from Z0 alone are tried too and the accepted
+    root closer to Z0 is returned (near a slow transverse direction either may travel far: tuned paper_repaired
+    0.6 % with Gauss–Newton against 11 % with Newton alone, flexible_joint_inverted the other way round).
+    Accepted when :func:`scaled_residual` ≤ :data:`SCALED_RESIDUAL_LIMIT`."""
     free = np.ones(np.asarray(Z0).size, dtype=bool)
     if pinned is not None:
         free[:pinned.size] = ~pinned
-    Z, iterations, stop = _gauss_newton(equations, np.asarray(Z0, dtype=float).copy(), law, free, max_iter, bound)
-    Z, polished = _polish(equations, Z, law, free, bound)
+    Z0 = np.asarray(Z0, dtype=float).copy()
+    Z, iterations, stop = _gauss_newton(equations, Z0, law, free, max_iter, bound)
+    roots = [_root(equations, law, *_polish(equations, Z, law, free, bound), iterations, stop)]
+    if near:
+        roots.append(_root(equations, law, *_polish(equations, Z0, law, free, bound), 0, "Newton steps stalled"))
+    accepted = [root for root in roots if root.converged]
+    if not accepted:
+        return roots[0]
+    return min(accepted, key=lambda root: float(np.max(np.abs(root.Z - Z0))))
+
+
+def _root(equations, law, Z, polished, iterations, stop) -> Root:
+    """The :class:`Root` of an iterate Z reached after ``iterations`` + ``polished`` steps."""
     r, J = equations.evaluate(Z, law)
     scaled = scaled_residual(r, J, Z)
     converged = bool(np.all(np.isfinite(Z)) and scaled <= SCALED_RESIDUAL_LIMIT)
@@ -224,14 +255,30 @@ def _gauss_newton(equations, Z, law, free, max_iter, bound) -> tuple:
         if np.max(np.abs(Z)) > bound:
             return Z, it, f"|S| left the bound {bound:g}"
         scale = np.abs(np.diag(J))[free] + 1e-3
-        step = np.zeros(Z.size)
-        step[free] = scale * np.linalg.lstsq(J[:, free] * scale, -r, rcond=1e-12)[0]
+        step = _step(J[:, free] * scale, r, 1e-12, Z.size, free, scale)
+        if step is None:
+            return Z, it, "the Jacobian is not finite or its SVD did not converge"
         t = _backtrack(equations, Z, step, law, float(np.linalg.norm(r)))
         if t is None:
             return Z, it, "the line search stalled"
         Z = Z + t * step
         r, J = equations.evaluate(Z, law)
     raise AssertionError("unreachable")                               # pragma: no cover
+
+
+def _step(J_free, r, rcond, n, free, scale=1.0) -> Optional[np.ndarray]:
+    """The minimal-norm solution of J_free·y = −r (``lstsq``, singular values below ``rcond`` of the largest cut),
+    times ``scale``, in the free coordinates of a vector of size n; None when J or r is not finite or the SVD
+    does not converge (the iteration then stops with what it has)."""
+    if not (np.all(np.isfinite(J_free)) and np.all(np.isfinite(r))):
+        return None
+    try:
+        y = np.linalg.lstsq(J_free, -r, rcond=rcond)[0]
+    except np.linalg.LinAlgError:
+        return None
+    step = np.zeros(n)
+    step[free] = scale * y
+    return step
 
 
 def _backtrack(equations, Z, step, law, merit) -> Optional[float]:
@@ -254,8 +301,9 @@ def _polish(equations, Z, law, free, bound: float, iterations: int = 30) -> tupl
     r, J = equations.evaluate(Z, law)
     best, best_scaled, current = Z, scaled_residual(r, J, Z), Z
     for taken in range(1, iterations + 1):
-        step = np.zeros(Z.size)
-        step[free] = np.linalg.lstsq(J[:, free], -r, rcond=NULL_RELATIVE)[0]
+        step = _step(J[:, free], r, NULL_RELATIVE, Z.size, free)
+        if step is None:
+            return best, taken
         current = current + step
         if not np.all(np.isfinite(current)) or np.max(np.abs(current)) > bound:
             return best, taken

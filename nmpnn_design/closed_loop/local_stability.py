@@ -50,7 +50,7 @@ from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import to_jsonable
 from ..core.progress import Progress, Reporter
-from ..core.validate import nonnegative_number, positive_number
+from ..core.validate import positive_number
 from ..core.verdict import Verdict, exceeds
 from .equilibrium import (
     GAP_LIMIT,
@@ -59,15 +59,15 @@ from .equilibrium import (
     dense,
     equations_of,
     landscape,
-    nominal_start,
     solve_equilibrium,
+    start_point,
     tangent_space,
 )
 
 if TYPE_CHECKING:
     from .options import SimulationOptions
 
-__all__ = ["DECIDING_NUMBERS", "INVARIANCE_LIMIT", "MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
+__all__ = ["DECIDING_NUMBERS", "transverse_spectrum", "INVARIANCE_LIMIT", "MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
            "local_stability", "local_stability_of_design", "state_labels"]
 
 #: Largest relative ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) of a fixed point.
@@ -157,6 +157,9 @@ class LocalStability(Verdict):
     landscape : list or None
         When no root was accepted and a ``box`` was given: the rootfinder from the box's centre and
         corners, each ``start``, ``end`` (plant state), ``scaled_residual``, ``converged``, ``stop``.
+    along : tuple
+        The transverse spectrum along φ ≥ φ0 (:func:`~nmpnn_design.closed_loop.manifold.along_phi`) when the
+        analysis was asked for it (the claims do), else empty.
     state_names : tuple
         Names of the entries of S.
     wall_time : float
@@ -191,6 +194,7 @@ class LocalStability(Verdict):
     fixed_point: Optional[np.ndarray]
     landscape: Optional[list]
     state_names: tuple
+    along: tuple = ()
     wall_time: float
 
     _key_numbers = ("transverse_spectral_radius", "radius_tolerance", "manifold_dimension", "residual")
@@ -208,6 +212,7 @@ class LocalStability(Verdict):
             out[name] = to_jsonable(getattr(self, name))
         for name in ("eigenvalues", "transverse_eigenvalues"):
             out[name] = [[float(z.real), float(z.imag)] for z in getattr(self, name)]
+        out["along"] = [point.to_dict() for point in self.along]
         return out
 
 
@@ -300,7 +305,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     law_name, law_vec = cl.law(law)
     equations = equations_of(simulator)
     names = state_labels(cl, state_layout)
-    Z0 = _start(equations, law_vec, x_start, phi, names)
+    Z0 = start_point(equations, law_vec, names, x_start=x_start, phi=phi)
     box = None if box is None else _box(box, cl)
     bound = simulator.options.bound
     pin = _pin_names(pin, names)
@@ -335,22 +340,6 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                   spectrum_mismatch=spectrum.mismatch, fixed_point=S, landscape=None)
     at = _equilibrium_text(S, u_star, residual, k, names, pinned_phi="phi" in pin and law_vec[1] != 0)
     return _verdict(result, spectrum, at, names, cl.Td, common, t0)
-
-
-def _start(equations, law_vec, x_start, phi, names) -> np.ndarray:
-    """The rootfinder's start (:func:`~nmpnn_design.closed_loop.equilibrium.nominal_start`) with φ at ``phi``
-    (default φ0), moved to the reachable side of the kink of |φ| when it is 0."""
-    Z0 = nominal_start(equations, law_vec, x_start)
-    if "phi" in names:
-        i = names.index("phi")
-        if phi is not None:
-            Z0[i] = nonnegative_number(phi, "phi")
-        if Z0[i] == 0.0:
-            Z0[i] = PHI_REACHABLE_SIDE
-        Z0[-1] = equations.consistent_u(Z0, law_vec)
-    elif phi is not None:
-        raise InputError("the controller has no φ state", "phi")
-    return Z0
 
 
 def _box(box, cl) -> np.ndarray:
@@ -418,6 +407,15 @@ class _Spectrum(NamedTuple):
     mismatch: float               # largest distance of a transverse eigenvalue to those of CᵀM_ref C
 
 
+def transverse_spectrum(M, tangent) -> tuple:
+    """The eigenvalues of CᵀMC (C the orthonormal complement of the manifold's tangent space), by decreasing
+    modulus, and their eigenvectors in S coordinates (C times those of CᵀMC)."""
+    C = tangent.complement
+    t_eig, t_vec = np.linalg.eig(C.T @ M @ C)
+    order = np.argsort(-np.abs(t_eig), kind="stable")
+    return t_eig[order], C @ t_vec[:, order]
+
+
 def _spectrum(M, M_ref, tangent, mismatch, *, tol) -> _Spectrum:
     """The transverse spectrum: with T the tangent basis and C its orthonormal complement, M T = T makes
     [T C]ᵀ M [T C] = [[I, TᵀMC], [0, CᵀMC]], so spec M = {1 (k times)} ∪ spec CᵀMC, and the eigenvalues of
@@ -426,15 +424,13 @@ def _spectrum(M, M_ref, tangent, mismatch, *, tol) -> _Spectrum:
     T, C = tangent.basis, tangent.complement
     eig = np.linalg.eigvals(M)
     eig = eig[np.argsort(-np.abs(eig), kind="stable")]
-    t_eig, t_vec = np.linalg.eig(C.T @ M @ C)
-    order = np.argsort(-np.abs(t_eig), kind="stable")
-    t_eig, t_vec = t_eig[order], t_vec[:, order]
+    t_eig, t_vec = transverse_spectrum(M, tangent)
     delta = np.min(np.abs(t_eig[:, None] - np.linalg.eigvals(C.T @ M_ref @ C)[None, :]), axis=1, initial=np.inf) \
         if t_eig.size else np.zeros(0)
     band = max(tol, 10 * mismatch) + 10 * delta
     invariance = float(np.max(np.abs(M @ T - T), initial=0.0) / max(1.0, np.max(np.abs(M))))
     return _Spectrum(
-        eigenvalues=eig, transverse=t_eig, vectors=C @ t_vec, radius=float(np.max(np.abs(eig))),
+        eigenvalues=eig, transverse=t_eig, vectors=t_vec, radius=float(np.max(np.abs(eig))),
         transverse_radius=float(np.abs(t_eig[0])) if t_eig.size else 0.0,
         radius_tolerance=_radius_tolerance(t_eig, band, tol), invariance=invariance,
         mismatch=float(np.max(delta, initial=0.0)))

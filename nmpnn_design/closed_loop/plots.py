@@ -1,4 +1,5 @@
-"""Plots of closed-loop runs: Fig. 2 of the paper, a single run, basins of attraction.
+"""Plots of closed-loop runs: Fig. 2 of the paper, a single run, basins of attraction, the transverse spectrum
+along the manifold of equilibria.
 
 Every function draws into the axes it is given (``ax=``, one Axes per panel) or into a figure or
 subfigure (``fig=``), or else into a new :class:`matplotlib.figure.Figure` on the Agg backend (no
@@ -41,7 +42,7 @@ if TYPE_CHECKING:
     from .basins import BasinResult
 
 __all__ = ["LAW_STYLES", "OUTCOME_COLORS", "Plot", "plot_fig2", "plot_run", "plot_basins",
-           "Fig2Reproduction", "reproduce_fig2"]
+           "Fig2Reproduction", "plot_manifold", "reproduce_fig2"]
 
 #: Line styles of Fig. 2 (paper's caption).
 LAW_STYLES = {
@@ -325,6 +326,50 @@ def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional
     heading = title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)"
     host.suptitle(heading + (f"\nslice: {slice_text}" if fixed else ""), fontsize=10)
     return Plot(figure=root, axes=panels, artists={"points": tuple(points), "legends": (legend,)}, notes=notes)
+
+
+def plot_manifold(along: Sequence, reached: Sequence = (), *, Td: float, ax: Optional[Axes] = None,
+                  fig: Optional[FigureBase] = None, title: Optional[str] = None) -> Plot:
+    """The transverse spectrum along the manifold of equilibria: the slowest transverse rate log ρ_t / Td (1/s;
+    above 0 unstable) against φ for the points of
+    :func:`~nmpnn_design.closed_loop.manifold.along_phi` (a line), and the points where runs settle
+    (:func:`~nmpnn_design.closed_loop.manifold.reached`, markers).  φ on a symmetric-log axis (φ0 = 0⁺ drawn at 0).
+
+    Parameters
+    ----------
+    along, reached : sequence of ManifoldPoint
+        ``reached`` may hold None for runs that settle nowhere (skipped).
+    Td : float
+        Sample period (the rate of a point is log ρ_t / Td).
+    ax : Axes, optional
+    fig : Figure or SubFigure, optional
+    title : str, optional
+    """
+    root, (panel,), host = _panels(1, ax, fig, (6.0, 4.0), 1, 1)
+    found = [p for p in along if p.found]
+    if not found:
+        raise InputError("no point of the manifold was found: nothing to draw", "along")
+    phi = np.array([0.0 if p.phi < 1e-200 else p.phi for p in found])
+    rate = np.array([np.log(p.transverse_spectral_radius) / Td for p in found])
+    line = panel.plot(phi, rate, marker="o", color="tab:blue", label="along φ (root re-solved, φ held)")
+    settled = [p for p in reached if p is not None and p.found]
+    marks = []
+    if settled:
+        marks = panel.plot([p.phi for p in settled], [np.log(p.transverse_spectral_radius) / Td for p in settled],
+                           marker="*", markersize=12, linestyle="none", color="tab:green",
+                           label="where the long runs settle (Newton from their end)")
+    panel.axhline(0.0, color="black", linewidth=0.8)
+    low, high = panel.get_ylim()
+    panel.axhspan(0.0, max(high, 1e-3), color="#d62728", alpha=0.08, label="unstable (rate > 0)")
+    panel.set_ylim(low, max(high, 1e-3))
+    panel.set_xscale("symlog", linthresh=1e-3)
+    panel.set_xlabel(r"$\varphi$ (adaptive gain of $u_R$)")
+    panel.set_ylabel(r"slowest transverse rate $\log\rho_t / T_d$ (1/s)")
+    panel.grid(True, alpha=0.2)
+    legend = panel.legend(fontsize=7, loc="best")
+    host.suptitle(title or "transverse spectrum along the manifold of equilibria", fontsize=10)
+    return Plot(figure=root, axes=(panel,), artists={"along": tuple(line), "reached": tuple(marks),
+                                                      "legends": (legend,)}, notes=())
 
 
 def _state_label(name: str) -> str:

@@ -69,6 +69,10 @@ class SimulationResult(Brief):
     integrator_stats : dict
         Compiled pairs: accepted / rejected steps, right-hand-side evaluations, and
         ``fallbacks``: ``[t_k, why]`` of every interval CVODES integrated instead.
+    final_state : ndarray or None
+        The loop's whole state S = [x; xc; taps] where the run ended (at t_stop, or the start of the
+        interval that failed): where a run that converges sits on the manifold of equilibria
+        (:mod:`nmpnn_design.closed_loop.manifold`).
     """
 
     t: np.ndarray
@@ -92,6 +96,7 @@ class SimulationResult(Brief):
     solver_messages: tuple = ()
     integrator: str = ""
     integrator_stats: dict = field(default_factory=dict)
+    final_state: Optional[np.ndarray] = None
 
     _key_numbers = ("t_stop", "t_final", "wall_time")
 

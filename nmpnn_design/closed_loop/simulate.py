@@ -391,7 +391,8 @@ class Simulator:
             if compiled:
                 outcome = self._advance_compiled(S[:, None], law_vec, n_total, start, True)[0]
             else:
-                outcome = self._advance(S, law_vec, n_total, start, fast) + ({},)
+                records, status, reason, k_stop, final = self._advance(S, law_vec, n_total, start, fast)
+                outcome = (records, status, reason, k_stop, {}, final)
         wall = time.perf_counter() - start
         return self._finish(outcome, n_total, law_name, law_vec, x0, wall, captured.getvalue(), True,
                             self.integrator if compiled else self._sundials)
@@ -456,18 +457,18 @@ class Simulator:
 
     def _finish(self, outcome, n_total, law_name, law_vec, x0, wall, text, signals,
                 integrator) -> SimulationResult:
-        records, status, reason, k_stop, stats = outcome
+        records, status, reason, k_stop, stats, final = outcome
         res = self._result(records, status, reason, k_stop, n_total, law_name, law_vec, x0, wall, signals)
         messages = _solver_lines(text)
         reason = res.reason
         if res.status == "solver_error" and any("detected for output" in m for m in messages):
             reason += "; the right-hand side became non-finite (overflow) inside the interval"
         return replace(res, reason=reason, solver_messages=messages, integrator=integrator,
-                       integrator_stats=stats)
+                       integrator_stats=stats, final_state=np.array(final, dtype=float).ravel())
 
     def _advance(self, S, law_vec, n_total, start, fast):
         """Run n_total intervals from S; returns (records list of (n_rec, m) arrays,
-        status, reason, index of the stop sample or None)."""
+        status, reason, index of the stop sample or None, the state S where the run ended)."""
         opt = self.options
         records, k, S = [], 0, np.asarray(S, dtype=float)
         rate = None  # seconds per interval measured on the fast path
@@ -476,7 +477,7 @@ class Simulator:
             if opt.wall_time is not None and elapsed > opt.wall_time:
                 records.append(self._record_final(S, law_vec))
                 return records, "timeout", f"wall-clock budget {opt.wall_time:g} s exhausted at " \
-                                           f"t = {k * self.closed_loop.Td:.6g}", k
+                                           f"t = {k * self.closed_loop.Td:.6g}", k, S
             n = min(opt.chunk, n_total - k)
             predicted = None if rate is None else rate * n
             if fast and (predicted is None or opt.wall_time is None or elapsed + predicted <= opt.wall_time):
@@ -492,7 +493,7 @@ class Simulator:
                     rate = (time.perf_counter() - t0) / n
                     bad = self._first_bad(rec)
                     if bad is not None:
-                        return records, None, None, k + bad
+                        return records, None, None, k + bad, S
                     k += n
                     continue
             outcome = self._advance_stepwise(S, law_vec, n, start, k)
@@ -500,16 +501,16 @@ class Simulator:
             if recs.size:
                 records.append(recs)
             if status is not None or k_bad is not None:
-                return records, status, reason, k_bad
+                return records, status, reason, k_bad, S
             k += n
         records.append(self._record_final(S, law_vec))
         bad = self._first_bad(records[-1])
-        return records, None, None, (n_total if bad is not None else None)
+        return records, None, None, (n_total if bad is not None else None), S
 
     def _advance_compiled(self, S0, law_vec, n_total, start, signals, progress: Optional[Reporter] = None) -> list:
         """Runs from the columns of S0 by the compiled stepper, all chunks mapped over the runs still
         going; an interval the stepper cannot integrate is integrated by CVODES (:meth:`_advance_stepwise`)
-        and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats) per column.
+        and recorded in ``fallbacks``.  One (records, status, reason, k_stop, stats, final state) per column.
 
         The map hands each thread a contiguous block of columns; the columns are dealt out round-robin
         (neighbouring initial states of a grid, which tend to cost alike, go to different threads) and
@@ -578,7 +579,8 @@ class Simulator:
             if progress:
                 progress("runs", sum(1.0 if r["done"] else kj / n_total for r, kj in zip(runs, k)), len(runs))
         back = np.argsort(order)
-        return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"]) for r in (runs[j] for j in back)]
+        return [(r["records"], r["status"], r["reason"], r["k_stop"], r["stats"], S[:, j].copy())
+                for r, j in ((runs[j], j) for j in back)]
 
     def _advance_stepwise(self, S, law_vec, n, start, k0, interval=None):
         opt, cl = self.options, self.closed_loop
