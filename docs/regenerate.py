@@ -6,6 +6,7 @@
                                               # the paper's two (as the notebooks write them) and the tuned
                                               # specs' (from docs/tuned/<name>.toml, without re-running tune)
     python docs/regenerate.py --tuned [NAME ...]   # first re-run `tune` on every (or the named) example (slow)
+    python docs/regenerate.py --figures            # first redraw docs/figures/manifold_paper_repaired.png
 
 The verdict table of ``docs/plant-library.md`` is derived from the committed certificates in
 ``certificates/library/`` (one per plant of the library, re-verified by the test suite), so checking it
@@ -63,9 +64,9 @@ def library_table() -> str:
     from nmpnn_design.model.examples import example_summaries
 
     summaries = {s.name: s for s in example_summaries()}
-    rows = ["| plant | r | dim η | affine | (a) hypotheses | (b) Theorem 1 / 2 / 3 | (c) local stability | "
-            "(c) simulations (evidence) | paper contradicted |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| plant | r | dim η | affine | (a) hypotheses | (b) Theorem 1 / 2 / 3 | (c) local stability at S*(φ0) | "
+            "(c) simulations (evidence) | (c) long runs (evidence) | (c) closed-loop verdict | paper contradicted |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in library_names():
         path = LIBRARY_CERTIFICATES / f"{name}.json"
         if not path.exists():
@@ -84,8 +85,23 @@ def library_table() -> str:
         rows.append(f"| `{name}` | {s.r} | {s.n_eta} | {'yes' if s.affine else 'no'} | {hyp_text} | {theorems} | "
                     f"{_word(c['established'], 'closed_loop.local_stability')} | "
                     f"{_word(c['evidence'], 'closed_loop.simulations')} ({tally}) | "
+                    f"{_word(c['evidence'], 'closed_loop.long_runs')} ({_long_tally(cert)}) | "
+                    f"{_word(c['established'], 'closed_loop.verdict')} | "
                     f"{'**yes**' if c['paper_contradicted'] else 'no'} |")
     return "\n".join(rows) + "\n"
+
+
+def _long_tally(cert) -> str:
+    """The long runs' classes in a few words, from a certificate's stored fates."""
+    from nmpnn_design.claims.certificate import decode
+    from nmpnn_design.closed_loop.long_run import LONG_RUN_CLASSES, SENSITIVE, mask_classes
+
+    numbers = decode(next(cl for cl in cert["claims"] if cl["key"] == "closed_loop.long_runs")["numbers"])
+    if not numbers:
+        return "not run"
+    labels = [c[0] if len(c) == 1 else SENSITIVE for c in (mask_classes(int(m)) for m in numbers["fates"])]
+    return ", ".join(f"{labels.count(c)} {c}" for c in LONG_RUN_CLASSES + (SENSITIVE,) if labels.count(c)) + \
+        f" over {numbers['t_final']:g} s"
 
 
 #: The paper's certificates committed at the top of certificates/ (written by the notebooks paper_example.ipynb
@@ -156,7 +172,7 @@ def tuned_table() -> str:
     from nmpnn_design.tuning import claim_kind
 
     rows = ["| spec | box searched | before: claims failing | before: L+ad−R converges | after: L+ad−R converges "
-            "| SPR margin | tolerable \\|e\\| | evaluations (s) | result | (c) local stability / evidence | paper contradicted |",
+            "| SPR margin | tolerable \\|e\\| | evaluations (s) | result | (c) local stability / evidence / long runs / verdict | paper contradicted |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in EXAMPLES:
         path = TUNED / f"{name}.tune.json"
@@ -180,7 +196,9 @@ def tuned_table() -> str:
         if best is not None:
             c = json.loads(cert_path.read_text(encoding="utf-8"))["conclusion"]
             closed = (f"{_word(c['established'], 'closed_loop.local_stability')} / "
-                      f"{_word(c['evidence'], 'closed_loop.simulations')}")
+                      f"{_word(c['evidence'], 'closed_loop.simulations')} / "
+                      f"{_word(c['evidence'], 'closed_loop.long_runs')} / "
+                      f"{_word(c['established'], 'closed_loop.verdict')}")
             contradicted = "**yes**" if c["paper_contradicted"] else "no"
         rows.append(f"| `{name}` | {'yes' if rec['allow_box'] else 'no'} | {failing} | {_count(before)} | {after} | "
                     f"{margin} | {tol} | {rec['evaluations']} ({rec['search_time']:.0f} s) | {result} | {closed} | "
@@ -210,9 +228,31 @@ def expected() -> dict:
     return out
 
 
+def write_manifold_figure():
+    """docs/figures/manifold_paper_repaired.png: ρ_t along φ for paper_repaired and its tuned design, with the points
+    where the tuned design's long runs settle (paper_repaired's drift: none)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    import nmpnn_design as nd
+
+    fig = Figure(figsize=(11.0, 4.2), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    panels = fig.subplots(1, 2)
+    for panel, (spec, label) in zip(panels, (("paper_repaired", "paper_repaired (long runs drift)"),
+                                             (str(TUNED / "paper_repaired.toml"), "tuned paper_repaired"))):
+        design = nd.Design(spec)
+        nd.plot_manifold(design.local_stability.along, design.long_runs.reached, Td=design.spec.nn.Td, ax=panel)
+        panel.set_title(label, fontsize=9)
+    fig.suptitle("slowest transverse rate along the manifold of equilibria (L+ad−R)", fontsize=10)
+    fig.savefig(DOCS / "figures" / "manifold_paper_repaired.png", dpi=110)
+
+
 def main(argv) -> int:
     if "--certificates" in argv:
         write_certificates()
+    if "--figures" in argv:
+        write_manifold_figure()
     if "--tuned" in argv:
         write_tuned([a for a in argv if not a.startswith("--")])
     stale = [path for path, text in expected().items()

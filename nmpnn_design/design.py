@@ -6,7 +6,7 @@
 (True, 'exact')
 >>> d.report["theorem1.isps"].verdict_word    # every claim of the registry, in order
 'holds'
->>> d.certificate()["schema_version"]         # the certificate (schema v5) as a dict
+>>> d.certificate()["schema_version"]         # the certificate (schema v6) as a dict
 5
 >>> d.controller().mode                       # the controller in the spec's feedthrough mode
 'delayed'

@@ -1,4 +1,4 @@
-"""Certificates (schema v5): round trip design -> verify, seeded mutations of numbers, verdicts, the
+"""Certificates (schema v6): round trip design -> verify, seeded mutations of numbers, verdicts, the
 dependency graph and the stored proofs, unreadable and version-1 files, internal errors."""
 
 import base64

@@ -94,7 +94,8 @@ def test_the_repaired_design_is_locally_unstable_but_bounded_and_the_theorem_not
 
 
 @pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness",
-                                   "verdict_reason", "fate", "hidden_fate", "tolerance"])
+                                   "verdict_reason", "fate", "hidden_fate", "tolerance", "along_phi", "tangent_gap",
+                                   "long_fate", "long_point"])
 def test_forged_closed_loop_numbers_are_rejected(forge):
     cert = copy.deepcopy(built("paper_repaired"))
     if forge == "spectral_radius":
@@ -133,6 +134,29 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
         runs["holds"] = None
         message = rejected(cert, "closed_loop.simulations")
         assert "stored bounded/diverged, but here it is clearly bounded" in message, message
+    elif forge == "along_phi":    # the transverse spectrum along φ made stable everywhere
+        local = claim(cert, "closed_loop.local_stability")
+        n = decode(local["numbers"])
+        n["phi_radius"] = np.full_like(n["phi_radius"], 0.99)
+        local["numbers"] = encode(n)
+        assert "phi_radius" in rejected(cert, "closed_loop.local_stability")
+    elif forge == "tangent_gap":  # a clear manifold stored as one not separated from the transverse directions (it
+        local = claim(cert, "closed_loop.local_stability")       # would make a stable verdict undecided)
+        local["numbers"]["tangent_gap"] = encode(50.0)
+        assert "tangent_gap" in rejected(cert, "closed_loop.local_stability")
+    elif forge == "long_fate":    # a drifting long run stored converged (paper_repaired's φ grows like t^0.7)
+        long = claim(cert, "closed_loop.long_runs")
+        n = decode(long["numbers"])
+        assert list(n["fates"]) == [4, 4, 4], "paper_repaired's long runs drift (bit 4)"
+        n["fates"][0] = 8
+        long["numbers"] = encode(n)
+        assert "stored converged, but here drifting" in rejected(cert, "closed_loop.long_runs")
+    elif forge == "long_point":   # a point where a drifting run "settles", made up
+        long = claim(cert, "closed_loop.long_runs")
+        n = decode(long["numbers"])
+        n["reached_radius"][1] = 0.9999
+        long["numbers"] = encode(n)
+        assert "settles is" in rejected(cert, "closed_loop.long_runs")
     elif forge == "tolerance":    # τ widened until the unstable loop reads undecided: τ must match the estimate
         local = claim(cert, "closed_loop.local_stability")
         local.update(holds=None, witness=None)
@@ -163,7 +187,8 @@ def test_certificates_round_trip_through_json_with_the_closed_loop_claims(repair
     report = verify(json.loads(json.dumps(repaired_design.certificate())))
     assert report.passed, report.table()
     keys = {c.key for c in report.checks}
-    assert {"closed_loop.local_stability", "closed_loop.simulations", "closed_loop.verdict", "conclusion"} <= keys
+    assert {"closed_loop.local_stability", "closed_loop.simulations", "closed_loop.long_runs", "closed_loop.verdict",
+            "conclusion"} <= keys
 
 
 @pytest.mark.slow
@@ -177,9 +202,11 @@ def test_every_long_stage_of_a_design_reports_its_name_and_progress():
     text = "\n".join(f"{s} {d:g}/{t:g}" for s, d, t in events)
     for expected in ("Section 3: sector bound (2) 0/1", "Section 3: ISPS certificate: |e| ≤ 1·E",
                      "Section 3: ISPS certificate: done", "Section 3: done 1/1",
-                     "closed loop, local stability (L+ad-R): equilibrium (Gauss–Newton) 0/1",
+                     "closed loop, local stability (L+ad-R): equilibrium (Gauss–Newton, Newton polish) 0/1",
                      "closed loop, local stability (L+ad-R): one-period Jacobian",
+                     "closed loop, local stability (L+ad-R): along φ: point 1/7",
                      f"closed loop: evidence: run {EVIDENCE_RUNS}/{EVIDENCE_RUNS} (L+ad-R)",
+                     "closed loop: long runs: 3 × ",
                      "Assumption 2: sign of db/du 0/0"):
         assert expected in text, (expected, text)
 

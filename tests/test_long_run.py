@@ -74,3 +74,97 @@ def test_paper_repaireds_phi_drift_is_reported_as_drift():
     assert out.label == "drifting" and not out.drift["phi"]["settled"]
     assert out.drift["phi"]["exponent"] == pytest.approx(0.64, abs=0.05)
     assert out.exponent == pytest.approx(-0.71, abs=0.05) and out.fit_r2["algebraic"] > 0.99
+
+
+# ---------------------------------------------------------------------------------------
+# the bands of the classes, the verdict and the horizon (hand cases)
+# ---------------------------------------------------------------------------------------
+def test_fates_are_one_class_far_from_every_threshold_and_several_on_one():
+    from nmpnn_design.closed_loop.long_run import long_run_fates, mask_classes
+
+    assert mask_classes(long_run_fates(run(0.3 * np.exp(-0.05 * T), phi=1.0 - np.exp(-T)))) == ("converged",)
+    assert mask_classes(long_run_fates(run(0.3 * (1.0 + T) ** -0.71, phi=0.1 * (1.0 + T) ** 0.64))) == ("drifting",)
+    # φ's last-quarter change exactly half the previous one: on the settling threshold SETTLING_RATIO = 0.5
+    quarter = np.interp(T, [0, 200, 300, 400], [0.0, 0.0, 1.0, 1.5])
+    assert set(mask_classes(long_run_fates(run(0.3 * np.exp(-0.05 * T), phi=quarter)))) == {"drifting", "converged"}
+
+
+def test_a_fast_algebraic_decay_is_converged_and_a_slow_one_is_not():
+    """Over a tail [T/2, T] t^−4 and e^{−4t/T} differ too little to tell apart: t^−4 is "converged" at its rate,
+    t^−0.7 (the drift-coupled decay) "slowly converging" (SLOW_EXPONENT = 2)."""
+    fast = long_run_behaviour(run(0.3 * (1.0 + T) ** -4.0))
+    assert fast.label == "converged" and fast.exponent == pytest.approx(-4.0, abs=0.1)
+    assert long_run_behaviour(run(0.3 * (1.0 + T) ** -0.7)).label == "slowly converging"
+
+
+def test_an_error_reduced_100_dB_has_converged_and_a_creeping_parameter_has_settled():
+    """The boost converter's long runs: |e| ends at 5e-6 of its start, decaying at the slow adaptation mode's
+    7e-6 /s, while φ creeps by 1e-7: converged, not bounded, and no drift (CONVERGED_FRACTION, DRIFT_FLOOR)."""
+    from nmpnn_design.closed_loop.long_run import long_run_fates, mask_classes
+
+    e = 0.1 * np.exp(-T) + 5e-7 * np.exp(-7e-6 * T)
+    out = long_run_behaviour(run(e, phi=1e-9 * T))
+    assert out.label == "converged" and out.drift["phi"]["settled"]
+    assert mask_classes(long_run_fates(run(e, phi=1e-9 * T))) == ("converged",)
+    # the same decay at |e| = 5e-3: converged at its rate 7e-6 /s, but within SLOPE_BAND of not decaying at all
+    slow = run(0.1 * np.exp(-T) + 5e-3 * np.exp(-7e-6 * T))
+    assert long_run_behaviour(slow).label == "converged" and long_run_behaviour(slow).rate == pytest.approx(7e-6, rel=0.01)
+    assert {"converged", "bounded"} <= set(mask_classes(long_run_fates(slow)))      # on a threshold: not decided
+
+
+def test_the_verdict_of_long_runs_from_their_fates_and_the_points_they_reach():
+    from nmpnn_design.closed_loop.long_run import LONG_RUN_CLASSES, long_run_verdict
+
+    bit = {c: 1 << i for i, c in enumerate(LONG_RUN_CLASSES)}
+    nan = float("nan")
+    assert long_run_verdict([bit["converged"], bit["bounded"]], [0.9999, nan]) == (True, None)
+    assert long_run_verdict([bit["converged"] | bit["slowly converging"]], [nan]) == (True, None)   # settles either way
+    assert long_run_verdict([bit["converged"], bit["diverged"]], [0.9999, nan]) == (False, 1)
+    assert long_run_verdict([bit["converged"]], [1.001]) == (False, 0)          # settles at an unstable point
+    assert long_run_verdict([bit["converged"]], [1 - 1e-9]) == (None, None)       # within POINT_BAND of 1
+    assert long_run_verdict([bit["drifting"], bit["converged"]], [nan, 0.99]) == (None, None)
+    assert long_run_verdict([bit["drifting"] | bit["converged"]], [nan]) == (None, None)
+
+
+def test_the_horizon_spans_five_time_constants_of_the_slowest_stable_point():
+    from nmpnn_design.closed_loop.long_run import LONG_HORIZON_MAX, LONG_HORIZON_MIN, long_horizon
+
+    Td = 0.01
+    rho = np.exp(-Td / 50.0)                                                     # time constant 50 s
+    assert long_horizon([1.001, rho, np.exp(-Td / 10.0), float("nan")], Td) == 250.0
+    assert long_horizon([np.exp(-Td / 5.0)], Td) == LONG_HORIZON_MIN
+    assert long_horizon([np.exp(-Td / 1e3)], Td) == LONG_HORIZON_MAX
+    assert long_horizon([1.001, float("nan")], Td) == LONG_HORIZON_MAX         # nothing stable to wait for
+    assert long_horizon([], Td) == LONG_HORIZON_MAX
+
+
+# ---------------------------------------------------------------------------------------
+# the library: paper_repaired drifts, tuned paper_repaired settles where the manifold is stable
+# ---------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_long_runs_of_paper_repaired_drift_and_of_its_tuned_design_settle_at_stable_points():
+    """Issue 23: paper_repaired (every paper claim holds) drifts (φ ~ t^0.7); tuned paper_repaired converges
+    exponentially, every run settling at φ ≈ 1–1.4 where ρ_t ≈ 0.99989 (the issue's independent runs: φ → 1.3654,
+    |λ| = 0.99985).  The rate the runs decay at is that of the point they settle at (within 50 %: the point moves
+    along the manifold during the tail)."""
+    from helpers import design
+
+    from nmpnn_design.closed_loop.long_run import mask_classes
+
+    drift = design("paper_repaired").long_runs
+    assert drift.holds is None and all(mask_classes(m) == ("drifting",) for m in drift.fates)
+    assert all(b.drift["phi"]["exponent"] == pytest.approx(0.7, abs=0.1) for b in drift.behaviours)
+    tuned = _tuned("paper_repaired").long_runs
+    assert tuned.holds is True and all(mask_classes(m) == ("converged",) for m in tuned.fates)
+    for behaviour, point in zip(tuned.behaviours, tuned.reached):
+        assert point.holds is True and 0.9 < point.phi < 1.5 and point.distance < 0.01
+        assert 0.9998 < point.transverse_spectral_radius < 0.99995
+        assert behaviour.rate == pytest.approx(-point.rate, rel=0.5)
+
+
+def _tuned(name):
+    from helpers import ROOT
+
+    import nmpnn_design as nd
+
+    return nd.Design(nd.load_spec(ROOT / "docs" / "tuned" / f"{name}.toml"))

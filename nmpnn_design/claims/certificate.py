@@ -1,11 +1,11 @@
 """Certificates: the versioned JSON record of one design, claim by claim.
 
-Schema ``nmpnn-design-certificate`` version 5 (documented in ``docs/certificate.md``; its JSON
+Schema ``nmpnn-design-certificate`` version 6 (documented in ``docs/certificate.md``; its JSON
 Schema, generated from the claims registry by :func:`certificate_schema`, is
 ``docs/certificate.schema.json``)::
 
     {
-      "schema": "nmpnn-design-certificate", "schema_version": 5,
+      "schema": "nmpnn-design-certificate", "schema_version": 6,
       "created": ISO time, "toolbox_version": str, "versions": {package: version},
       "spec": {... the spec as a TOML-equivalent dict ...},
       "plant_hash": sha256 of the plant's symbolic expressions,
@@ -57,7 +57,7 @@ __all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_V
            "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 
 #: Top-level fields every certificate has besides its identification and provenance.
 REQUIRED_FIELDS = ("spec", "plant_hash", "graph", "claims", "conclusion")
@@ -71,7 +71,9 @@ OLD_VERSIONS = {1: "nmpnn-design 0.1: it has no dependency graph and no stored p
                    "(local stability, simulation evidence) and no conclusion section",
                 3: "nmpnn-design 0.3: its closed-loop verdicts carry no error estimates (they are not portable "
                    "between machines) and its proofs are in the uncompressed v1 form",
-                4: "nmpnn-design 0.4: its claims store free-text reasons that nothing checks"}
+                4: "nmpnn-design 0.4: its claims store free-text reasons that nothing checks",
+                5: "nmpnn-design 0.4: its local stability counts eigenvalues near 1 as the manifold of equilibria and "
+                   "it has no long runs (rates, drift, where the runs settle)"}
 DEPENDENCIES = ("casadi", "numpy", "scipy", "control", "cvxpy", "clarabel", "matplotlib",
                 "python-flint")
 

@@ -154,7 +154,8 @@ def stability_of(spec, simulator, controller, progress=None):
     region = certified_region(spec)
     result = local_stability(simulator, PAPER_LAW, state_layout=controller.state_layout,
                              box=np.column_stack([region.lower, region.upper]), progress=progress)
-    return replace(result, along=along_phi(simulator, PAPER_LAW, state_layout=controller.state_layout))
+    return replace(result, along=along_phi(simulator, PAPER_LAW, state_layout=controller.state_layout,
+                                           progress=progress))
 
 
 def rebuilt_controller(spec, y_d_gain, memo):
@@ -318,7 +319,7 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                        "invariance": INVARIANCE_LIMIT / 2}
     #: Agreement of ρ_t along φ: roots of the algebraic equations and the expm of their exact linearisation, no
     #: integrator (machines differ in the last digits); a tenth of the points' band POINT_BAND.
-    ALONG_AGREEMENT = 1e-7
+    ALONG_AGREEMENT = POINT_BAND / 10
     #: Agreement of the tangent gap, a ratio of singular values whose null one is rounding noise (it differs
     #: between machines by small factors): within this factor, or both at least GAP_LIMIT times it.
     GAP_AGREEMENT = 100.0
@@ -535,6 +536,9 @@ class LongRuns(_OfTheClosedLoop):
     decided_by = "sampled"
     #: Agreement of a converged run's decay rate: relative, plus an absolute 1e-4 /s.
     RATE_RTOL = 0.05
+    #: Agreement of φ where a converged run settles, relative to 1 + |φ| (measured between the compiled stepper and
+    #: CVODES: 1e-4); its distance from the run's end agrees within half its value plus 1e-4.
+    PHI_RTOL = 1e-3
 
     def result(self, design):
         return design.long_runs
@@ -549,9 +553,8 @@ class LongRuns(_OfTheClosedLoop):
     def from_result(self, evidence):
         witness = None
         if evidence.holds is False:
-            first = long_run_verdict(evidence.fates, _reached(evidence, "transverse_spectral_radius"))[1]
-            witness = {"run": float(first + 1),
-                       **dict(zip(evidence.state_names, map(float, evidence.initial_conditions[first])))}
+            witness = _long_witness(evidence, long_run_verdict(evidence.fates,
+                                                               _reached(evidence, "transverse_spectral_radius"))[1])
         numbers = {"n_runs": len(evidence.fates), "t_final": evidence.t_final, "fates": np.array(evidence.fates),
                    "rate": np.array([_nan(b.rate) for b in evidence.behaviours]),
                    "exponent": np.array([_nan(b.exponent) for b in evidence.behaviours]),
@@ -576,19 +579,35 @@ class LongRuns(_OfTheClosedLoop):
                 raise Mismatch(f"long run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here it is clearly "
                                f"{mask_classes(clear)[0]} (one class with the bands widened {LONG_CLEAR_FACTOR:g} times)")
         radius = np.atleast_1d(np.asarray(n["reached_radius"], float))
-        here_radius = np.array(_reached(evidence, "transverse_spectral_radius"))
+        stored_points = {name: np.atleast_1d(np.asarray(n[name], float))
+                         for name in ("reached_phi", "reached_radius", "reached_distance")}
+        here = {name: np.array(_reached(evidence, attribute)) for name, attribute in
+                (("reached_phi", "phi"), ("reached_radius", "transverse_spectral_radius"),
+                 ("reached_distance", "distance"))}
         for i, stored in enumerate(masks):
-            if mask_classes(stored) == ("converged",) and evidence.fates[i] == stored:
+            if mask_classes(stored) != ("converged",):
+                if not all(np.isnan(values[i]) for values in stored_points.values()):
+                    raise Mismatch(f"long run {i + 1} is not stored decided converged, yet a point where it settles is")
+            elif evidence.fates[i] == stored:
                 rate = np.atleast_1d(n["rate"])[i]
                 _within(f"rate[{i}]", rate, evidence.behaviours[i].rate, self.RATE_RTOL * abs(rate) + 1e-4)
-                _within(f"reached_radius[{i}]", radius[i], here_radius[i], POINT_BAND)
+                _within(f"reached_radius[{i}]", radius[i], here["reached_radius"][i], POINT_BAND)
+                phi = stored_points["reached_phi"][i]
+                _within(f"reached_phi[{i}]", phi, here["reached_phi"][i], self.PHI_RTOL * (1.0 + abs(phi)))
+                distance = stored_points["reached_distance"][i]
+                _within(f"reached_distance[{i}]", distance, here["reached_distance"][i], 0.5 * distance + 1e-4)
         holds, first = long_run_verdict(masks, [None if np.isnan(r) else float(r) for r in radius])
         if (claim.witness is None) != (holds is not False):
             raise Mismatch("a witness is stored exactly when the stored numbers decide 'fails'")
-        if claim.witness is not None and int(claim.witness.get("run", -1)) != first + 1:
-            raise Mismatch(f"witness: run {claim.witness.get('run')!r}, but the stored numbers give run {first + 1}")
+        if claim.witness is not None:
+            same_witness(claim.witness, _long_witness(evidence, first))
         return holds, "sampled", long_run_reason(masks, [None if np.isnan(r) else float(r) for r in radius],
                                                  n["t_final"], first) + " (re-run here)"
+
+
+def _long_witness(evidence, run: int) -> dict:
+    """The witness of :class:`LongRuns`: the failing run's number (1-based) and its initial state by name."""
+    return {"run": float(run + 1), **dict(zip(evidence.state_names, map(float, evidence.initial_conditions[run])))}
 
 
 def _nan(value) -> float:

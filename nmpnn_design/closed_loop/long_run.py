@@ -298,7 +298,7 @@ def long_horizon(radii: Sequence[float], Td: float) -> float:
     if not stable:
         return LONG_HORIZON_MAX
     slowest = max(-Td / np.log(r) for r in stable)
-    return float(np.ceil(min(LONG_HORIZON_MAX, max(LONG_HORIZON_MIN, HORIZON_TIME_CONSTANTS * slowest))))
+    return float(np.ceil(min(LONG_HORIZON_MAX, max(LONG_HORIZON_MIN, HORIZON_TIME_CONSTANTS * slowest)) - 1e-6))
 
 
 @dataclass(frozen=True, kw_only=True, repr=False)

@@ -20,23 +20,29 @@ band :data:`POINT_BAND`.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Optional, Sequence, Union
 
 import numpy as np
 
 from ..core.jsonable import to_jsonable
+from ..core.progress import Progress, Reporter
 from ..core.verdict import exceeds
 from .equilibrium import PHI_REACHABLE_SIDE, equations_of, solve_equilibrium, start_point, tangent_space
-from .local_stability import state_labels, transverse_spectrum
+from .local_stability import RADIUS_TOLERANCE_FLOOR, state_labels, transverse_spectrum
+
+if TYPE_CHECKING:
+    from ..core.types import ArrayLike
+    from .simulate import Simulator
 
 __all__ = ["PHI_OFFSETS", "POINT_BAND", "ManifoldPoint", "along_phi", "point_verdict", "reached"]
 
 #: Offsets above φ0 of the points of :func:`along_phi` (0 is φ0 itself, taken as 0⁺ when φ0 = 0).
-PHI_OFFSETS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 3.0, 10.0)
-#: Band of a point's verdict on |λ| = 1: the point a run settles at is known to the integrator's accuracy and
-#: its ρ_t moves with it (measured on the plant library: ≤ 3e-8 between the compiled stepper and CVODES), so a
-#: ρ_t within 1e-6 of 1 — with Td = 0.01 a rate of 1e-4 /s, a time constant of 3 hours — is undecided.
-POINT_BAND = 1e-6
+PHI_OFFSETS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0)
+#: Band of a point's verdict on |λ| = 1, the local-stability claim's floor (RADIUS_TOLERANCE_FLOOR).  The point a
+#: run settles at is known to the integrator's accuracy and its ρ_t moves with it: measured between the compiled
+#: stepper and CVODES on the points where the long runs of boost_converter, flexible_joint_inverted and tuned
+#: paper_repaired settle, |Δρ_t| ≤ 6e-10 (φ differing by up to 1e-4), a sixteenth of the band.
+POINT_BAND = RADIUS_TOLERANCE_FLOOR
 
 
 @dataclass(frozen=True)
@@ -97,12 +103,28 @@ def point_verdict(radius: Optional[float], band: float = POINT_BAND) -> Optional
     return None if side is None else not side
 
 
-def along_phi(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
-              offsets: Sequence[float] = PHI_OFFSETS, max_iter: int = 60) -> tuple:
+def along_phi(simulator: Simulator, law: Union[str, Sequence[float]] = "L+ad-R", *, state_layout: Optional[dict] = None,
+              offsets: Sequence[float] = PHI_OFFSETS, max_iter: int = 60, progress: Progress = None) -> tuple:
     """The transverse spectrum at φ = φ0 + each of ``offsets`` (module docstring): a :class:`ManifoldPoint` per
     offset, in increasing order, along the curve of the manifold through S*(φ0) — each root re-solved with φ
     held there from the root at the previous φ (continuation; from the nominal start each would land anywhere
-    on the 160-dimensional manifold).  Empty when the controller has no φ."""
+    on the 160-dimensional manifold).  Empty when the controller has no φ.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        The closed loop (its equations; no integration is done).
+    law : str or array_like
+        ``"L"``, ``"L+ad"``, ``"L+ad-R"`` or [a_ad, a_R] (eq. 18).
+    state_layout : dict, optional
+        ``Controller.state_layout`` (names φ and the weights among the controller states).
+    offsets : sequence of float
+        φ − φ0 of the points (default :data:`PHI_OFFSETS`).
+    max_iter : int
+        Gauss–Newton iterations allowed per point.
+    progress : None, bool or callable, optional
+        Told ``progress("along φ: point i/n", i − 1, n)`` before each point (:mod:`nmpnn_design.core.progress`).
+    """
     cl = simulator.closed_loop
     names = state_labels(cl, state_layout)
     if "phi" not in names:
@@ -113,7 +135,9 @@ def along_phi(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
     phi0 = float(start[names.index("phi")])
     phi0 = 0.0 if phi0 == PHI_REACHABLE_SIDE else phi0
     points, previous = [], start
-    for offset in sorted(float(o) for o in offsets):
+    report, offsets = Reporter(progress, unit="point"), sorted(float(o) for o in offsets)
+    for i, offset in enumerate(offsets):
+        report(f"along φ: point {i + 1}/{len(offsets)}", i, len(offsets))
         Z0 = previous.copy()                            # continuation: from the root at the previous φ
         Z0[names.index("phi")] = phi0 + offset if phi0 + offset > 0 else PHI_REACHABLE_SIDE
         Z0[-1] = equations.consistent_u(Z0, law_vec)
@@ -124,8 +148,8 @@ def along_phi(simulator, law="L+ad-R", *, state_layout: Optional[dict] = None,
     return tuple(points)
 
 
-def reached(simulator, law, final_states, *, state_layout: Optional[dict] = None, runs: Optional[Sequence] = None,
-            max_iter: int = 60) -> tuple:
+def reached(simulator: Simulator, law: Union[str, Sequence[float]], final_states: ArrayLike, *,
+            state_layout: Optional[dict] = None, runs: Optional[Sequence] = None, max_iter: int = 60) -> tuple:
     """The equilibrium each run settles at and its transverse spectrum: Newton from each row of
     ``final_states`` (S(t_final) of a run, :attr:`SimulationResult.final_state
     <nmpnn_design.closed_loop.result.SimulationResult.final_state>`), φ held at its final value; ``runs`` the

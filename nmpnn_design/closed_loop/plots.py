@@ -333,7 +333,8 @@ def plot_manifold(along: Sequence, reached: Sequence = (), *, Td: float, ax: Opt
     """The transverse spectrum along the manifold of equilibria: the slowest transverse rate log ρ_t / Td (1/s;
     above 0 unstable) against φ for the points of
     :func:`~nmpnn_design.closed_loop.manifold.along_phi` (a line), and the points where runs settle
-    (:func:`~nmpnn_design.closed_loop.manifold.reached`, markers).  φ on a symmetric-log axis (φ0 = 0⁺ drawn at 0).
+    (:func:`~nmpnn_design.closed_loop.manifold.reached`, markers).  Both axes symmetric-log (linear within 10⁻³ of
+    0; φ0 = 0⁺ drawn at 0).
 
     Parameters
     ----------
@@ -359,10 +360,12 @@ def plot_manifold(along: Sequence, reached: Sequence = (), *, Td: float, ax: Opt
                            marker="*", markersize=12, linestyle="none", color="tab:green",
                            label="where the long runs settle (Newton from their end)")
     panel.axhline(0.0, color="black", linewidth=0.8)
+    panel.set_yscale("symlog", linthresh=1e-3)
     low, high = panel.get_ylim()
     panel.axhspan(0.0, max(high, 1e-3), color="#d62728", alpha=0.08, label="unstable (rate > 0)")
     panel.set_ylim(low, max(high, 1e-3))
     panel.set_xscale("symlog", linthresh=1e-3)
+    panel.set_xlim(0.0, 2.0 * max(float(phi.max()), 1e-2))
     panel.set_xlabel(r"$\varphi$ (adaptive gain of $u_R$)")
     panel.set_ylabel(r"slowest transverse rate $\log\rho_t / T_d$ (1/s)")
     panel.grid(True, alpha=0.2)
