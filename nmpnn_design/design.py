@@ -7,7 +7,7 @@
 >>> d.report["theorem1.isps"].verdict_word    # every claim of the registry, in order
 'holds'
 >>> d.certificate()["schema_version"]         # the certificate (schema v6) as a dict
-5
+6
 >>> d.controller().mode                       # the controller in the spec's feedthrough mode
 'delayed'
 

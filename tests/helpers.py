@@ -362,12 +362,21 @@ def verify(cert, **options):
     return nd.verify_certificate(cert, memo=SHARED_MEMO, **options)
 
 
-def agreement(key, name) -> float:
-    """The absolute agreement verify allows between a stored and a recomputed number (0 where it demands equality
-    or a relative agreement): the local-stability analysis declares its own (:class:`LocalStabilityClaim`)."""
-    from nmpnn_design.claims.theorem3 import LocalStabilityClaim
+def agreement(key, name, value=None) -> float:
+    """The absolute agreement verify allows between a stored number (``value``, where the agreement is relative) and
+    a recomputed one (0 where it demands equality): the closed-loop claims declare their own
+    (:class:`LocalStabilityClaim`, :class:`LongRuns`)."""
+    from nmpnn_design.claims.theorem3 import LocalStabilityClaim, LongRuns
+    from nmpnn_design.closed_loop.manifold import POINT_BAND
 
-    if key != LocalStabilityClaim.key:
-        return 0.0
-    declared = dict(LocalStabilityClaim.ERROR_AGREEMENT, manifold_order=LocalStabilityClaim.ORDER_AGREEMENT)
-    return declared.get(name, 0.0)
+    if key == LocalStabilityClaim.key:
+        declared = dict(LocalStabilityClaim.ERROR_AGREEMENT, manifold_order=LocalStabilityClaim.ORDER_AGREEMENT,
+                        phi_radius=LocalStabilityClaim.ALONG_AGREEMENT,
+                        transverse_singular_value=LocalStabilityClaim.SINGULAR_VALUE_AGREEMENT)
+        return declared.get(name, 0.0)
+    if key == LongRuns.key and value is not None:
+        value = float(value)
+        return {"rate": LongRuns.rate_agreement(value), "exponent": LongRuns.rate_agreement(value),
+                "reached_radius": POINT_BAND, "reached_phi": LongRuns.PHI_RTOL * (1.0 + abs(value)),
+                "reached_distance": 0.5 * abs(value) + 1e-4}.get(name, 0.0)
+    return 0.0

@@ -202,9 +202,11 @@ def test_every_seeded_mutation_is_detected(certificate):
             continue
         if report.passed and kind == "numbers":
             key, name = label.split(".numbers.")[0], label.split(".numbers.")[1].split(".")[0]
-            change = np.max(np.abs(np.subtract(decode(claim(bad, key)["numbers"][name]),
-                                               decode(claim(certificate, key)["numbers"][name]))))
-            assert change <= agreement(key, name), label          # moved within what verify tolerates
+            before = np.ravel(decode(claim(certificate, key)["numbers"][name]))
+            moved_by = np.nan_to_num(np.abs(np.ravel(decode(claim(bad, key)["numbers"][name])) - before))   # NaN: unchanged
+            i = int(np.argmax(moved_by))
+            change = moved_by[i]
+            assert change <= agreement(key, name, before[i]), label          # moved within what verify tolerates
             moved += 1
             continue
         assert not report.passed, f"mutation {label} was not detected"

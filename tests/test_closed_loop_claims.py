@@ -94,7 +94,7 @@ def test_the_repaired_design_is_locally_unstable_but_bounded_and_the_theorem_not
 
 
 @pytest.mark.parametrize("forge", ["spectral_radius", "bounded_count", "contradicted", "conclusion", "witness",
-                                   "verdict_reason", "fate", "hidden_fate", "tolerance", "along_phi", "tangent_gap",
+                                   "verdict_reason", "fate", "hidden_fate", "tolerance", "along_phi", "transverse_singular_value",
                                    "long_fate", "long_point"])
 def test_forged_closed_loop_numbers_are_rejected(forge):
     cert = copy.deepcopy(built("paper_repaired"))
@@ -140,10 +140,10 @@ def test_forged_closed_loop_numbers_are_rejected(forge):
         n["phi_radius"] = np.full_like(n["phi_radius"], 0.99)
         local["numbers"] = encode(n)
         assert "phi_radius" in rejected(cert, "closed_loop.local_stability")
-    elif forge == "tangent_gap":  # a clear manifold stored as one not separated from the transverse directions (it
+    elif forge == "transverse_singular_value":  # a clear manifold stored as one not separated from the transverse directions (it
         local = claim(cert, "closed_loop.local_stability")       # would make a stable verdict undecided)
-        local["numbers"]["tangent_gap"] = encode(50.0)
-        assert "tangent_gap" in rejected(cert, "closed_loop.local_stability")
+        local["numbers"]["transverse_singular_value"] = encode(1e-13)
+        assert "transverse_singular_value" in rejected(cert, "closed_loop.local_stability")
     elif forge == "long_fate":    # a drifting long run stored converged (paper_repaired's φ grows like t^0.7)
         long = claim(cert, "closed_loop.long_runs")
         n = decode(long["numbers"])

@@ -425,7 +425,7 @@ def test_manifold_is_the_null_space_of_the_equations_not_eigenvalues_near_one():
     """Item 2: van_de_vusse has a transverse eigenvalue 1 − 4.7e-8 (the adaptation's own mode along the normal of
     u_ad(W) = v*).  An analysis that counts eigenvalues near 1 may take it for a manifold direction (an independent
     one did, and reported 0.99754); the equations say it is not: the algebraic Jacobian's singular value along it is
-    10⁷ times its null ones (``tangent_gap``), and re-solving from S* + εv along it moves the point O(ε) (a
+    1.8e-8 of the largest (``transverse_singular_value``), 10⁹ times the null ones, and re-solving from S* + εv along it moves the point O(ε) (a
     transverse direction), while along the tangent space O(ε²)."""
     from nmpnn_design.claims.theorem3 import STABILITY_OPTIONS
     from nmpnn_design.closed_loop import equilibrium as eq
@@ -433,7 +433,7 @@ def test_manifold_is_the_null_space_of_the_equations_not_eigenvalues_near_one():
     d = design("van_de_vusse")
     res = d.local_stability
     assert res.holds is True and 1 - 1e-7 < res.transverse_spectral_radius < 1 - 1e-8
-    assert res.tangent_gap > 1e6 and res.invariance < 1e-10
+    assert 1e-9 < res.transverse_singular_value < 1e-7 and res.invariance < 1e-10      # 1e8 times the null ones
     sim = d.simulator(options=STABILITY_OPTIONS)
     equations, law = eq.equations_of(sim), sim.closed_loop.laws["L+ad-R"]
     Z = np.append(res.fixed_point, res.equilibrium["u"])

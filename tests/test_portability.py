@@ -64,7 +64,7 @@ def test_a_stored_verdict_is_judged_by_its_stored_numbers_not_by_the_recomputed_
     """Item 1: the local-stability verdict is ``decide`` of the stored numbers; a transverse spectral radius on the
     edge of its band (here 1 − τ, where a recomputation a hair away may land on either side) keeps its stored
     verdict, and verify accepts a recomputation within τ + τ′."""
-    base = dict(residual=1e-17, jacobian_mismatch=1e-11, invariance=1e-12, manifold_dimension=2, tangent_gap=1e8,
+    base = dict(residual=1e-17, jacobian_mismatch=1e-11, invariance=1e-12, manifold_dimension=2, transverse_singular_value=1e-8,
                 manifold_order=2.0, radius_tolerance=1e-8)
     assert decide(**base, transverse_spectral_radius=1 - 2e-8) == (True, [])
     assert decide(**base, transverse_spectral_radius=1 - 0.5e-8)[0] is None
@@ -73,12 +73,12 @@ def test_a_stored_verdict_is_judged_by_its_stored_numbers_not_by_the_recomputed_
     assert holds is None and "re-solve test" in problems[0]
     holds, problems = decide(**(base | dict(residual=1e-6)), transverse_spectral_radius=1.5)
     assert holds is None and "not a fixed point" in problems[0]
-    holds, problems = decide(**(base | dict(tangent_gap=10.0)), transverse_spectral_radius=0.5)
+    holds, problems = decide(**(base | dict(transverse_singular_value=1e-13)), transverse_spectral_radius=0.5)
     assert holds is None and "not separated" in problems[0]
-    assert decide(**(base | dict(tangent_gap=10.0)), transverse_spectral_radius=1.5)[0] is False
+    assert decide(**(base | dict(transverse_singular_value=1e-13)), transverse_spectral_radius=1.5)[0] is False
     holds, problems = decide(**(base | dict(invariance=1e-3)), transverse_spectral_radius=1.5)
     assert holds is None and "moves the tangent space" in problems[0]
-    assert decide(**(base | dict(manifold_dimension=0, tangent_gap=float("inf"), invariance=0.0,
+    assert decide(**(base | dict(manifold_dimension=0, transverse_singular_value=1e-3, invariance=0.0,
                                  manifold_order=None)), transverse_spectral_radius=0.5) == (True, [])
 
 

@@ -19,7 +19,7 @@ from ..core.verdict import VERDICT_WORDS
 from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
 from .base import KINDS, Claim, ClaimDef, Mismatch, Number, conclude
 from .theorem1 import ISPS, KcAdmissible, Lyapunov, Sector
-from .theorem2 import KYP, SPR, ErrorDynamicsStructure, Theorem2
+from .theorem2 import KYP, SPR, AdaptiveLaw, ErrorDynamicsStructure, Theorem2
 from .theorem3 import ClosedLoopVerdict, LocalStabilityClaim, LongRuns, SimulationRuns, SmallGain
 
 __all__ = ["CERTIFYING_KINDS", "CONCLUSION_PARTS", "KINDS", "REGISTRY", "Certification", "Claim", "ClaimDef",
@@ -28,7 +28,7 @@ __all__ = ["CERTIFYING_KINDS", "CONCLUSION_PARTS", "KINDS", "REGISTRY", "Certifi
 
 #: Every claim, in dependency order.
 REGISTRY: tuple = (ModelFinite(), Stabilizability(), InputSign(), Contraction(), Sector(), Lyapunov(), KcAdmissible(),
-                   ISPS(), ErrorDynamicsStructure(), SPR(), KYP(), Theorem2(), SmallGain(),
+                   ISPS(), ErrorDynamicsStructure(), SPR(), KYP(), AdaptiveLaw(), Theorem2(), SmallGain(),
                    LocalStabilityClaim(), SimulationRuns(), LongRuns(), ClosedLoopVerdict())
 
 

@@ -15,7 +15,7 @@ from ..proofs.exact import prove_positive_definite
 from .assumptions import Contraction, InputSign
 from .base import ClaimDef, Mismatch, Number, same_array, same_witness
 
-__all__ = ["ErrorDynamicsStructure", "KYP", "SPR", "Theorem2"]
+__all__ = ["AdaptiveLaw", "ErrorDynamicsStructure", "KYP", "SPR", "Theorem2"]
 
 
 def _spr_witness(result):
@@ -159,6 +159,44 @@ class KYP(ClaimDef):
                                  f"{frequency.holds}")
 
 
+class AdaptiveLaw(ClaimDef):
+    """Sec. 4.3: the adaptive laws are the paper's (47), the law Theorem 2's proof is about.
+
+    A robust modification (``[nn] robust`` = ``"sigma"``, ``"e-mod"``, ``"projection"``, or a ``dead_zone``;
+    :class:`~nmpnn_design.controller.nn.RobustAdaptation`) is beyond the paper: no theorem of the paper covers it,
+    so this hypothesis fails, Theorems 2 and 3 are not concluded, and what is said about the closed loop rests on
+    the toolbox's own claims (local stability, the simulation evidence and the long runs)."""
+
+    key = "section43.adaptive_law"
+    title = "Sec. 4.3: the adaptive laws are (47)"
+    witness = "the modification beyond the paper: its nonzero constants (sigma, nu, bound_w, bound_V, bound_phi, dead_zone)"
+    method = "exact (read from the spec)"
+
+    def compute(self, design):
+        return self._from(design.spec)
+
+    def verify(self, spec, claim, earlier, memo):
+        fresh = self._from(spec)
+        same_witness(claim.witness, fresh.witness)
+        return fresh.holds, "exact", fresh.reason
+
+    def _from(self, spec):
+        from ..controller.nn import RobustAdaptation
+
+        robust = RobustAdaptation.of(spec.nn)
+        if robust.is_paper:
+            return self.make(holds=True, method="exact", reason="the laws (47) (no robust modification)")
+        constants = {name: float(getattr(robust, name)) for name in ("sigma", "nu", "bound_w", "bound_V",
+                                                                     "bound_phi", "dead_zone")
+                     if getattr(robust, name)}
+        law = {"none": "(47)", "sigma": "σ-modification", "e-mod": "e-modification",
+               "projection": "projection"}[robust.law] + (" with a dead zone" if robust.dead_zone else "")
+        return self.make(holds=False, method="exact", witness=constants,
+                         reason=f"{law} ({', '.join(f'{k} = {v:g}' for k, v in constants.items())}): beyond the "
+                                "paper, whose Theorem 2 is proved for (47) only; the closed loop's verdicts rest on the "
+                                "toolbox's own claims")
+
+
 class Theorem2(ClaimDef):
     """Theorem 2's conclusion: with the adaptation laws (47), ẽ → 0, e → 0 and the NN weights stay
     bounded — as the paper's proof concludes from its hypotheses.
@@ -170,7 +208,7 @@ class Theorem2(ClaimDef):
     key = "theorem2.tracking"
     title = "Theorem 2: tracking error -> 0, weights bounded"
     kind = "conclusion"
-    hypotheses = (InputSign.key, Contraction.key, ErrorDynamicsStructure.key, SPR.key, KYP.key)
+    hypotheses = (InputSign.key, Contraction.key, ErrorDynamicsStructure.key, SPR.key, KYP.key, AdaptiveLaw.key)
     method = "the weakest method of its hypotheses"
 
     def compute(self, design):

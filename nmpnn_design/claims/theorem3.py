@@ -30,7 +30,6 @@ from ..closed_loop.basins import (
     mask_label,
     simulation_evidence,
 )
-from ..closed_loop.equilibrium import GAP_LIMIT
 from ..closed_loop.local_stability import DECIDING_NUMBERS, INVARIANCE_LIMIT, MISMATCH_LIMIT, RESIDUAL_LIMIT, decide
 from ..closed_loop.long_run import CLEAR_BAND_FACTOR as LONG_CLEAR_FACTOR
 from ..closed_loop.long_run import (
@@ -245,17 +244,6 @@ def _within(name: str, stored, recomputed, tolerance: float):
     same_array(name, stored, recomputed, rtol=0.0, atol=tolerance)
 
 
-def _gap_agrees(stored, recomputed, factor: float):
-    """Raise :class:`Mismatch` unless two tangent gaps agree within ``factor`` or are both clearly separating
-    (≥ GAP_LIMIT·factor: the null singular value is rounding noise there, its ratio free to differ more)."""
-    if not stored > 0:
-        raise Mismatch(f"tangent_gap: stored {stored!r}, but it is a ratio of singular values (positive)")
-    if stored == recomputed or (min(stored, recomputed) >= GAP_LIMIT * factor) or \
-            (recomputed / factor <= stored <= recomputed * factor):
-        return
-    raise Mismatch(f"tangent_gap: stored {stored!r} is not within a factor {factor:g} of {recomputed!r} recomputed here")
-
-
 class LocalStabilityClaim(_OfTheClosedLoop):
     """The toolbox's own verdict: the sampled-data loop (plant, controller and delay line at Td, the
     spec's feedthrough mode, the paper's law) linearised at its equilibrium is Schur-stable
@@ -284,9 +272,9 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                Number("manifold_dimension", integer=True, optional=True, nonnegative=True,
                       description="dimension of the manifold of equilibria (NN weights, φ): the null space of the "
                                   "algebraic Jacobian at the root"),
-               Number("tangent_gap", optional=True, nonnegative=True, nonfinite=True,
-                      description="first non-null over largest null singular value of that Jacobian (≥ GAP_LIMIT "
-                                  "separates the manifold from the transverse directions; inf without a manifold)"),
+               Number("transverse_singular_value", optional=True, nonnegative=True,
+                      description="first non-null singular value of that Jacobian over its largest (≥ SEPARATION "
+                                  "separates the manifold from the transverse directions)"),
                Number("invariance", optional=True, nonnegative=True,
                       description="max |M T − T|/max(1, max |M|) on the tangent basis T (limit INVARIANCE_LIMIT)"),
                Number("manifold_order", optional=True, nonfinite=True,
@@ -317,12 +305,14 @@ class LocalStabilityClaim(_OfTheClosedLoop):
     #: they are integrator noise, whose size differs between integrators (the compiled stepper, CVODES).
     ERROR_AGREEMENT = {"residual": RESIDUAL_LIMIT / 2, "jacobian_mismatch": MISMATCH_LIMIT / 2,
                        "invariance": INVARIANCE_LIMIT / 2}
-    #: Agreement of ρ_t along φ: roots of the algebraic equations and the expm of their exact linearisation, no
-    #: integrator (machines differ in the last digits); a tenth of the points' band POINT_BAND.
-    ALONG_AGREEMENT = POINT_BAND / 10
-    #: Agreement of the tangent gap, a ratio of singular values whose null one is rounding noise (it differs
-    #: between machines by small factors): within this factor, or both at least GAP_LIMIT times it.
-    GAP_AGREEMENT = 100.0
+    #: Agreement of ρ_t along φ.  No integrator is involved, but the point of the 160-dimensional manifold the
+    #: rootfinder lands on moves with the rounding of its minimal-norm steps (a slow transverse direction amplifies it
+    #: 10⁵ times), and the continuation along φ carries it on: measured between two processes with other BLAS
+    #: threads, up to 1.1e-6 (tuned paper at φ0⁺) and 8e-7 (tuned relative_degree_3 at φ0 + 10); ten times that.
+    ALONG_AGREEMENT = 1e-5
+    #: Agreement of the transverse singular value, relative to the largest: a singular value's absolute error is
+    #: about eps·√n of the largest (5e-15 for 600 unknowns); ten times the null threshold NULL_RELATIVE.
+    SINGULAR_VALUE_AGREEMENT = 1e-13
 
     def result(self, design):
         return design.local_stability
@@ -337,7 +327,7 @@ class LocalStabilityClaim(_OfTheClosedLoop):
         if result.equilibrium is not None:
             numbers.update(x_star=equilibrium_state(result), u_star=result.equilibrium["u"], residual=result.residual)
         for name in ("jacobian_mismatch", "spectral_radius", "transverse_spectral_radius", "radius_tolerance",
-                     "manifold_dimension", "tangent_gap", "invariance"):
+                     "manifold_dimension", "transverse_singular_value", "invariance"):
             if getattr(result, name) is not None:
                 numbers[name] = getattr(result, name)
         if result.manifold_check is not None:
@@ -365,7 +355,8 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                 raise Mismatch(f"{name}: stored {n[name]!r}, but it is a norm (never negative)")
             _within(name, n[name], f[name], tolerance)
         same_array("manifold_dimension", n["manifold_dimension"], f["manifold_dimension"], rtol=0)
-        _gap_agrees(n["tangent_gap"], f["tangent_gap"], self.GAP_AGREEMENT)
+        _within("transverse_singular_value", n["transverse_singular_value"], f["transverse_singular_value"],
+                self.SINGULAR_VALUE_AGREEMENT)
         if ("manifold_order" in n) and not (np.isnan(n["manifold_order"]) and np.isnan(f["manifold_order"])):
             _within("manifold_order", n["manifold_order"], f["manifold_order"], self.ORDER_AGREEMENT)
         if "phi_grid" in n:
@@ -534,18 +525,26 @@ class LongRuns(_OfTheClosedLoop):
               "five time constants of the slowest stable point of the manifold (100–400 s), classified by rate; verify "
               "re-runs them")
     decided_by = "sampled"
-    #: Agreement of a converged run's decay rate: relative, plus an absolute 1e-4 /s.
-    RATE_RTOL = 0.05
-    #: Agreement of φ where a converged run settles, relative to 1 + |φ| (measured between the compiled stepper and
-    #: CVODES: 1e-4); its distance from the run's end agrees within half its value plus 1e-4.
-    PHI_RTOL = 1e-3
+    #: Agreement of a run's decay rate and algebraic exponent: relative, plus RATE_ATOL (measured between the compiled
+    #: stepper and CVODES: 7e-5 relative on tuned paper_repaired, 7e-6 on boost_converter; a hundred times that).
+    RATE_RTOL, RATE_ATOL = 1e-2, 1e-4
+    #: Agreement of φ where a converged run settles, relative to 1 + |φ|: φ still creeps at the end of a run, by an
+    #: amount the integrator sets (measured between the compiled stepper and CVODES: up to 5e-3 at φ = 1.25 and
+    #: 4e-3 at φ = 2.2, i.e. 1.6e-3 of 1 + |φ|); its distance from the run's end agrees within half its value + 1e-4.
+    PHI_RTOL = 1e-2
 
     def result(self, design):
         return design.long_runs
 
+    @classmethod
+    def rate_agreement(cls, value: float) -> float:
+        """How far a recomputed rate or exponent may be from the stored ``value``."""
+        return cls.RATE_RTOL * abs(value) + cls.RATE_ATOL if np.isfinite(value) else 0.0
+
     def recompute(self, spec, gain, earlier, memo):
         radius = earlier[LocalStabilityClaim.key].numbers.get("phi_radius")
-        return memo(("long runs", _spec_key(spec), gain.tobytes()),
+        key = None if radius is None else np.asarray(radius, float).tobytes()      # the horizon follows from it
+        return memo(("long runs", _spec_key(spec), gain.tobytes(), key),
                     lambda: long_runs_of(spec, rebuilt_simulator(spec, gain, memo, EVIDENCE_OPTIONS),
                                          rebuilt_simulator(spec, gain, memo, STABILITY_OPTIONS),
                                          rebuilt_controller(spec, gain, memo), radius))
@@ -585,12 +584,13 @@ class LongRuns(_OfTheClosedLoop):
                 (("reached_phi", "phi"), ("reached_radius", "transverse_spectral_radius"),
                  ("reached_distance", "distance"))}
         for i, stored in enumerate(masks):
+            for name, value in (("rate", evidence.behaviours[i].rate), ("exponent", evidence.behaviours[i].exponent)):
+                mine = float(np.atleast_1d(n[name])[i])
+                _within(f"{name}[{i}]", mine, _nan(value), self.rate_agreement(mine))
             if mask_classes(stored) != ("converged",):
                 if not all(np.isnan(values[i]) for values in stored_points.values()):
                     raise Mismatch(f"long run {i + 1} is not stored decided converged, yet a point where it settles is")
             elif evidence.fates[i] == stored:
-                rate = np.atleast_1d(n["rate"])[i]
-                _within(f"rate[{i}]", rate, evidence.behaviours[i].rate, self.RATE_RTOL * abs(rate) + 1e-4)
                 _within(f"reached_radius[{i}]", radius[i], here["reached_radius"][i], POINT_BAND)
                 phi = stored_points["reached_phi"][i]
                 _within(f"reached_phi[{i}]", phi, here["reached_phi"][i], self.PHI_RTOL * (1.0 + abs(phi)))

@@ -25,18 +25,18 @@ from ..core.errors import InputError
 from ..core.validate import nonnegative_number
 
 __all__ = ["GAP_LIMIT", "NULL_RELATIVE", "SCALED_RESIDUAL_LIMIT", "LoopEquations", "Root", "Tangent", "equations_of",
-           "landscape", "nominal_start", "scaled_residual", "solve_equilibrium", "start_point", "tangent_space"]
+           "landscape", "nominal_start", "phi_is_free", "scaled_residual", "solve_equilibrium", "start_point", "tangent_space"]
 
 #: A root is accepted when every equation's residual is at most this fraction of the size of its terms
 #: (:func:`scaled_residual`): rounding leaves about n·eps ≈ 1e-13 on the 200–600 equations of the library.
 SCALED_RESIDUAL_LIMIT = 1e-11
-#: Singular values of the algebraic Jacobian at most this fraction of the largest one span its null space
-#: (rounding puts them at 1e-17–1e-14 of it on the plant library; the slowest transverse direction found is
-#: 5.8e-10 of it, paper_repaired at φ = 5).
-NULL_RELATIVE = 1e-12
-#: Smallest ratio of the first non-null to the largest null singular value that makes the dimension of the
-#: manifold a structural fact rather than a choice of threshold (measured: 10⁵–10¹¹ on the plant library).
-GAP_LIMIT = 1e3
+#: Singular values of the algebraic Jacobian at most this fraction of the largest span its null space: rounding
+#: puts the exact zeros at 2e-19–7e-18 of the largest on the plant library, the slowest transverse direction found
+#: is 1.4e-11 of it (relative_degree_4: the slow adaptation mode), so the threshold sits three decades from each.
+NULL_RELATIVE = 1e-14
+#: The first non-null singular value must be at least this many times NULL_RELATIVE (relative to the largest) for the
+#: manifold's dimension to be a fact of the equations, not of the threshold (relative_degree_4: 1360).
+GAP_LIMIT = 100.0
 #: φ is analysed at φ0 + this when φ0 = 0: Lemma 2's gain g contains |φ|, whose kink at 0 is reached from
 #: above only (φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0, (47)), so the right-sided derivative is the one a trajectory sees.
 PHI_REACHABLE_SIDE = 1e-300
@@ -185,6 +185,16 @@ def start_point(equations: LoopEquations, law_vec, names, *, x_start=None, phi: 
     return Z0
 
 
+def phi_is_free(equations: LoopEquations, Z0, law_vec, names) -> bool:
+    """Whether φ is a direction of the manifold of equilibria, to be held by the rootfinder: its equation does not
+    depend on φ itself (∂φ̇/∂φ = 0 exactly at Z0, as in (47) and under projection inside its bound).  Under σ- or
+    e-modification (away from ẽ = 0) φ is pulled back to φ0 and the equilibrium decides it; False when S has no φ."""
+    if "phi" not in names:
+        return False
+    i = names.index("phi")
+    return bool(equations.evaluate(Z0, law_vec)[1][i, i] == 0.0)
+
+
 # ---------------------------------------------------------------------------------------
 # the root
 # ---------------------------------------------------------------------------------------
@@ -286,8 +296,9 @@ def _backtrack(equations, Z, step, law, merit) -> Optional[float]:
     t = 1.0
     while t > 1e-6:
         rt = dense(equations.residual_only(Z + t * step, law)).ravel()
-        if np.all(np.isfinite(rt)) and np.linalg.norm(rt) < merit:
-            return t
+        with np.errstate(over="ignore"):                # a trial far out: its norm may overflow (then refused)
+            if np.all(np.isfinite(rt)) and np.linalg.norm(rt) < merit:
+                return t
         t /= 2
     return None
 
@@ -343,28 +354,29 @@ def landscape(equations: LoopEquations, law, box, *, pinned, bound: float, max_i
 class Tangent(NamedTuple):
     """The tangent space of the set of equilibria at a root, from the algebraic Jacobian."""
 
-    basis: np.ndarray           # orthonormal (n_S, k): the S part of the null space of ∂r/∂Z
-    complement: np.ndarray      # orthonormal (n_S, n_S − k), orthogonal to ``basis``
-    dimension: int              # k
-    gap: float                  # first non-null over largest null singular value (inf when k = 0)
-    null_singular_value: float  # the largest null singular value over the largest one (0 when k = 0)
+    basis: np.ndarray                    # orthonormal (n_S, k): the S part of the null space of ∂r/∂Z
+    complement: np.ndarray               # orthonormal (n_S, n_S − k), orthogonal to ``basis``
+    dimension: int                       # k
+    transverse_singular_value: float     # the first non-null singular value over the largest (1 when none)
+    null_singular_value: float           # the largest null singular value over the largest (0 when k = 0)
 
 
 def tangent_space(J: np.ndarray) -> Tangent:
     """Null space of the algebraic Jacobian J = ∂r/∂Z at a root, projected on S (the unknown u is the last
     coordinate of Z and follows S).  Its dimension is the number of singular values below
-    :data:`NULL_RELATIVE` of the largest; ``gap`` says how clearly (decide requires :data:`GAP_LIMIT`).
+    :data:`NULL_RELATIVE` of the largest; ``transverse_singular_value``, the first one above, says how clearly
+    (decide requires :data:`GAP_LIMIT` × NULL_RELATIVE).  It is known to about eps of the largest whatever the
+    machine (a singular value's absolute error), so a certificate can store it.
 
     Each null vector is tangent to the set of roots (implicit function theorem on the non-null part), so
     this is the manifold of equilibria (NN weights with u_ad(W) = v*, φ, frozen states, any integrator
     state), exactly as the equations give it: no eigenvalue of the one-period map is compared with 1."""
     _, sv, vt = np.linalg.svd(J)
-    top = sv[0] if sv.size else 0.0
+    top = sv[0] if sv.size and sv[0] > 0 else 1.0
     null = sv <= NULL_RELATIVE * top
     k = int(np.sum(null))
-    floor = np.finfo(float).eps * top
-    gap = float("inf") if k == 0 or k == sv.size else float(sv[~null][-1] / max(sv[null][0], floor))
     basis = scipy.linalg.orth(vt[null].T[:-1]) if k else np.zeros((J.shape[1] - 1, 0))
     complement = scipy.linalg.null_space(basis.T) if k else np.eye(J.shape[1] - 1)
-    return Tangent(basis=basis, complement=complement, dimension=int(basis.shape[1]), gap=gap,
+    return Tangent(basis=basis, complement=complement, dimension=int(basis.shape[1]),
+                   transverse_singular_value=float(sv[~null][-1] / top) if np.any(~null) else 1.0,
                    null_singular_value=float(sv[null][0] / top) if k else 0.0)

@@ -54,11 +54,13 @@ from ..core.validate import positive_number
 from ..core.verdict import Verdict, exceeds
 from .equilibrium import (
     GAP_LIMIT,
+    NULL_RELATIVE,
     PHI_REACHABLE_SIDE,
     SCALED_RESIDUAL_LIMIT,
     dense,
     equations_of,
     landscape,
+    phi_is_free,
     solve_equilibrium,
     start_point,
     tangent_space,
@@ -67,13 +69,16 @@ from .equilibrium import (
 if TYPE_CHECKING:
     from .options import SimulationOptions
 
-__all__ = ["DECIDING_NUMBERS", "transverse_spectrum", "INVARIANCE_LIMIT", "MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
+__all__ = ["DECIDING_NUMBERS", "SEPARATION", "transverse_spectrum", "INVARIANCE_LIMIT", "MISMATCH_LIMIT", "ORDER_LIMIT", "RADIUS_TOLERANCE_FLOOR", "RESIDUAL_LIMIT", "LocalStability", "decide",
            "local_stability", "local_stability_of_design", "state_labels"]
 
 #: Largest relative ‖Φ(S*) − S*‖∞/(1 + ‖S*‖∞) of a fixed point.
 RESIDUAL_LIMIT = 1e-8
 #: Largest relative difference of the AD and expm transition matrices that confirms M.
 MISMATCH_LIMIT = 1e-5
+#: Least first non-null singular value of the algebraic Jacobian, relative to its largest, of a confirmed manifold:
+#: GAP_LIMIT times the null threshold NULL_RELATIVE (:mod:`~nmpnn_design.closed_loop.equilibrium`).
+SEPARATION = GAP_LIMIT * NULL_RELATIVE
 #: Largest relative max |M T − T| (T the tangent basis of the manifold of equilibria): the one-period map
 #: fixes the manifold's tangent space, so CᵀMC is the map transverse to it.
 INVARIANCE_LIMIT = 1e-5
@@ -127,9 +132,9 @@ class LocalStability(Verdict):
     manifold_dimension : int or None
         k = dimension of the null space of the algebraic Jacobian ∂r/∂Z at the root (S part): the
         manifold of equilibria (:func:`~nmpnn_design.closed_loop.equilibrium.tangent_space`).
-    tangent_gap : float or None
-        Its first non-null over its largest null singular value (inf when k = 0): how clearly the
-        dimension is a fact of the equations (≥ :data:`~nmpnn_design.closed_loop.equilibrium.GAP_LIMIT`).
+    transverse_singular_value : float or None
+        The algebraic Jacobian's first non-null singular value over its largest: how clearly the manifold's
+        dimension is a fact of the equations (≥ :data:`SEPARATION`; 1 when nothing is null).
     invariance : float or None
         max |M T − T| / max(1, max |M|) for the tangent basis T (≤ :data:`INVARIANCE_LIMIT`).
     frozen_states : int
@@ -183,7 +188,7 @@ class LocalStability(Verdict):
     transverse_spectral_radius: Optional[float]
     radius_tolerance: Optional[float]
     manifold_dimension: Optional[int]
-    tangent_gap: Optional[float]
+    transverse_singular_value: Optional[float]
     invariance: Optional[float]
     frozen_states: int
     manifold_check: Optional[dict]
@@ -207,7 +212,7 @@ class LocalStability(Verdict):
                "law_vector": list(self.law_vector), "mode": self.mode, "Td": self.Td}
         for name in ("equilibrium", "residual", "equation_residual", "scaled_residual", "iterations",
                      "spectral_radius", "transverse_spectral_radius", "radius_tolerance", "manifold_dimension",
-                     "tangent_gap", "invariance", "frozen_states", "manifold_check", "jacobian_mismatch",
+                     "transverse_singular_value", "invariance", "frozen_states", "manifold_check", "jacobian_mismatch",
                      "spectrum_mismatch", "landscape", "wall_time"):
             out[name] = to_jsonable(getattr(self, name))
         for name in ("eigenvalues", "transverse_eigenvalues"):
@@ -277,9 +282,10 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
         taken as φ0⁺ = :data:`~nmpnn_design.closed_loop.equilibrium.PHI_REACHABLE_SIDE` when φ0 = 0).
     pin : tuple of str, optional
         Entries of S (by :func:`state_labels` name) held at their start value by the
-        rootfinder.  Default ``("phi",)`` when S has a φ: φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only
-        φ ≥ φ0 is reachable, and a free φ lets the minimal-norm step meet u = v* with φ < 0
-        (an anti-robust term).
+        rootfinder.  Default ``("phi",)`` when φ is a direction of the manifold (its equation does not
+        depend on it: (47), projection): φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0 (47), so only φ ≥ φ0 is reachable, and a
+        free φ lets the minimal-norm step meet u = v* with φ < 0 (an anti-robust term); none under σ- or
+        e-modification, whose leakage decides φ.
     box : array_like, optional
         (n_x, 2) bounds of the plant state: when no root is found from the nominal start, the
         rootfinder is run from the box's centre and corners too, and the result's ``landscape``
@@ -308,7 +314,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
     Z0 = start_point(equations, law_vec, names, x_start=x_start, phi=phi)
     box = None if box is None else _box(box, cl)
     bound = simulator.options.bound
-    pin = _pin_names(pin, names)
+    pin = _pin_names(pin, names, phi_is_free(equations, Z0, law_vec, names))
     report("equilibrium (Gauss–Newton, Newton polish)", 0.0, 1.0)
     frozen = equations.frozen(Z0, law_vec, seed)
     pinned = frozen | np.isin(np.array(names), list(pin))
@@ -334,7 +340,7 @@ def local_stability(simulator, law="L+ad-R", *, state_layout: Optional[dict] = N
                             seed=seed, bound=bound, pinned=pinned, kinks=kink_columns, names=names) if k else None
     result = dict(equilibrium=equilibrium, residual=residual, spectral_radius=spectrum.radius,
                   transverse_spectral_radius=spectrum.transverse_radius, radius_tolerance=spectrum.radius_tolerance,
-                  manifold_dimension=k, tangent_gap=tangent.gap, invariance=spectrum.invariance,
+                  manifold_dimension=k, transverse_singular_value=tangent.transverse_singular_value, invariance=spectrum.invariance,
                   manifold_check=check, eigenvalues=spectrum.eigenvalues,
                   transverse_eigenvalues=spectrum.transverse, jacobian_mismatch=mismatch,
                   spectrum_mismatch=spectrum.mismatch, fixed_point=S, landscape=None)
@@ -350,10 +356,10 @@ def _box(box, cl) -> np.ndarray:
     return arr
 
 
-def _pin_names(pin, names) -> tuple:
-    """The entries of S held at their start value: ``pin``, checked against ``names``; default φ
-    when S has one."""
-    pin = tuple(n for n in ("phi",) if n in names) if pin is None else tuple(pin)
+def _pin_names(pin, names, free_phi: bool) -> tuple:
+    """The entries of S held at their start value: ``pin``, checked against ``names``; default φ when it is a
+    direction of the manifold (``free_phi``: :func:`~nmpnn_design.closed_loop.equilibrium.phi_is_free`)."""
+    pin = (("phi",) if free_phi else ()) if pin is None else tuple(pin)
     unknown = sorted(set(pin) - set(names))
     if unknown:
         raise InputError(f"unknown state names {unknown}", "pin")
@@ -375,7 +381,7 @@ def _no_equilibrium(root, found, common, t0) -> LocalStability:
     return LocalStability(
         holds=None, witness=None, equilibrium=None, residual=None, fixed_point=None,
         spectral_radius=None, transverse_spectral_radius=None, radius_tolerance=None,
-        manifold_dimension=None, tangent_gap=None, invariance=None, manifold_check=None,
+        manifold_dimension=None, transverse_singular_value=None, invariance=None, manifold_check=None,
         eigenvalues=np.zeros(0, complex), transverse_eigenvalues=np.zeros(0, complex), jacobian_mismatch=None,
         spectrum_mismatch=None, landscape=found, wall_time=time.perf_counter() - t0, **common, reason=reason)
 
@@ -487,12 +493,12 @@ def _radius_tolerance(eig, band, tol: float) -> float:
 
 
 #: The numbers :func:`decide` takes (the certificate stores exactly these, with the equilibrium).
-DECIDING_NUMBERS = ("residual", "jacobian_mismatch", "invariance", "manifold_dimension", "tangent_gap",
+DECIDING_NUMBERS = ("residual", "jacobian_mismatch", "invariance", "manifold_dimension", "transverse_singular_value",
                     "manifold_order", "transverse_spectral_radius", "radius_tolerance")
 
 
 def decide(*, residual: float, jacobian_mismatch: float, invariance: Optional[float], manifold_dimension: int,
-           tangent_gap: float, manifold_order: Optional[float], transverse_spectral_radius: float,
+           transverse_singular_value: float, manifold_order: Optional[float], transverse_spectral_radius: float,
            radius_tolerance: float) -> tuple:
     """The verdict of :func:`local_stability` from its numbers alone: ``(holds, problems)``.
 
@@ -506,7 +512,7 @@ def decide(*, residual: float, jacobian_mismatch: float, invariance: Optional[fl
     2. unstable when ρ_t > 1 + τ (``transverse_spectral_radius``, ``radius_tolerance``:
        :func:`~nmpnn_design.core.verdict.exceeds`);
     3. stable when ρ_t < 1 − τ and the manifold of equilibria is confirmed: its dimension separated from the
-       transverse directions by ``tangent_gap`` ≥ :data:`~nmpnn_design.closed_loop.equilibrium.GAP_LIMIT` and the
+       transverse directions by ``transverse_singular_value`` ≥ :data:`SEPARATION` and the
        re-solve test's order ≥ :data:`ORDER_LIMIT`; else undecided.
     """
     point = []
@@ -522,9 +528,10 @@ def decide(*, residual: float, jacobian_mismatch: float, invariance: Optional[fl
     if side is True:
         return False, []
     problems = []
-    if manifold_dimension and not tangent_gap >= GAP_LIMIT:
+    if manifold_dimension and not transverse_singular_value >= SEPARATION:
         problems.append(f"the manifold's dimension {manifold_dimension} is not separated from the transverse "
-                        f"directions (singular-value gap {tangent_gap:.3g} < {GAP_LIMIT:g})")
+                        f"directions (first non-null singular value {transverse_singular_value:.3g} of the largest "
+                        f"< {SEPARATION:g})")
     if manifold_dimension and not (manifold_order is not None and manifold_order >= ORDER_LIMIT):
         problems.append("the re-solve test does not confirm a manifold of equilibria "
                         f"(distance order {manifold_order:.3g} in ε)")

@@ -27,7 +27,7 @@ import numpy as np
 from ..core.jsonable import to_jsonable
 from ..core.progress import Progress, Reporter
 from ..core.verdict import exceeds
-from .equilibrium import PHI_REACHABLE_SIDE, equations_of, solve_equilibrium, start_point, tangent_space
+from .equilibrium import PHI_REACHABLE_SIDE, equations_of, phi_is_free, solve_equilibrium, start_point, tangent_space
 from .local_stability import RADIUS_TOLERANCE_FLOOR, state_labels, transverse_spectrum
 
 if TYPE_CHECKING:
@@ -64,7 +64,7 @@ class ManifoldPoint:
     rate : float or None
         log ρ_t / Td (1/s): the point's slowest transverse rate (negative when stable).
     manifold_dimension : int or None
-    tangent_gap : float or None
+    transverse_singular_value : float or None
     scaled_residual : float
     weight_shift : float or None
         max |W* − W0| over the NN weights (how far the adaptation has moved them from the initial ones).
@@ -81,7 +81,7 @@ class ManifoldPoint:
     eigenvalue: Optional[complex]
     rate: Optional[float]
     manifold_dimension: Optional[int]
-    tangent_gap: Optional[float]
+    transverse_singular_value: Optional[float]
     scaled_residual: float
     weight_shift: Optional[float]
     distance: Optional[float] = None
@@ -108,7 +108,8 @@ def along_phi(simulator: Simulator, law: Union[str, Sequence[float]] = "L+ad-R",
     """The transverse spectrum at φ = φ0 + each of ``offsets`` (module docstring): a :class:`ManifoldPoint` per
     offset, in increasing order, along the curve of the manifold through S*(φ0) — each root re-solved with φ
     held there from the root at the previous φ (continuation; from the nominal start each would land anywhere
-    on the 160-dimensional manifold).  Empty when the controller has no φ.
+    on the 160-dimensional manifold).  Empty when the controller has no φ or φ is not a direction of the manifold
+    (σ- or e-modification decide it: :func:`~nmpnn_design.closed_loop.equilibrium.phi_is_free`).
 
     Parameters
     ----------
@@ -127,11 +128,13 @@ def along_phi(simulator: Simulator, law: Union[str, Sequence[float]] = "L+ad-R",
     """
     cl = simulator.closed_loop
     names = state_labels(cl, state_layout)
-    if "phi" not in names:
-        return ()
     _, law_vec = cl.law(law)
     equations = equations_of(simulator)
+    if "phi" not in names:
+        return ()
     start = start_point(equations, law_vec, names)
+    if not phi_is_free(equations, start, law_vec, names):
+        return ()                                        # a leakage decides φ: no curve of equilibria along it
     phi0 = float(start[names.index("phi")])
     phi0 = 0.0 if phi0 == PHI_REACHABLE_SIDE else phi0
     points, previous = [], start
@@ -175,13 +178,13 @@ def _point(simulator, equations, Z0, law_vec, names, start, *, max_iter, near: b
     """The root from Z0 with the law's frozen states and φ held, and its transverse spectrum (expm route):
     (:class:`ManifoldPoint`, S* or None); ``start`` the nominal start, whose weights are the initial ones."""
     frozen = equations.frozen(Z0, law_vec)
-    pinned = frozen | np.isin(np.array(names), ["phi"])
+    pinned = frozen | np.isin(np.array(names), ["phi"] if phi_is_free(equations, Z0, law_vec, names) else [])
     root = solve_equilibrium(equations, Z0, law_vec, max_iter=max_iter, bound=simulator.options.bound,
                              pinned=pinned, near=near)
     phi = float(root.Z[names.index("phi")]) if "phi" in names else float("nan")
     if not root.converged:
         return ManifoldPoint(phi=phi, found=False, transverse_spectral_radius=None, holds=None, eigenvalue=None,
-                             rate=None, manifold_dimension=None, tangent_gap=None,
+                             rate=None, manifold_dimension=None, transverse_singular_value=None,
                              scaled_residual=root.scaled_residual, weight_shift=None), None
     Td = simulator.closed_loop.Td
     S, u_star = root.Z[:-1], float(root.Z[-1])
@@ -193,6 +196,6 @@ def _point(simulator, equations, Z0, law_vec, names, start, *, max_iter, near: b
     return ManifoldPoint(phi=phi, found=True, transverse_spectral_radius=radius, holds=point_verdict(radius),
                          eigenvalue=complex(eig[0]) if eig.size else None,
                          rate=float(np.log(radius) / Td) if radius > 0 else float("-inf"),
-                         manifold_dimension=tangent.dimension, tangent_gap=tangent.gap,
+                         manifold_dimension=tangent.dimension, transverse_singular_value=tangent.transverse_singular_value,
                          scaled_residual=root.scaled_residual,
                          weight_shift=float(np.max(np.abs(S[weights] - start[:-1][weights]), initial=0.0))), S

@@ -97,9 +97,11 @@ from ..error_dynamics.transfer import RationalTF, as_rational
 from ..model.spec import FEEDTHROUGH_MODES, LAWS, YD_DERIVATIVE_MODES, DesignSpec
 from .nn import (
     MLP,
+    PROJECTION_LAYER,
     ChannelFilter,
     DelayLine,
     FeedthroughResult,
+    RobustAdaptation,
     adaptation_laws,
     initial_weights,
     nonnegative_number,
@@ -505,7 +507,9 @@ def build_controller(spec: DesignSpec, *, reference: ca.Function,
 
     layout = _layout(filt_L.order, filt_ad.order, mlp.m, line.n_zeta, filt_T.order)
     n_xc = max(s.stop for s in layout.values())
-    parts = _Parts(spec, line, mlp, ref, filt_L, filt_ad, filt_T, layout, n_xc)
+    anchor = (ca.DM(w0), ca.DM(np.asarray(V0).ravel(order="F")), float(nn.phi0))
+    _check_projection(nn, w0, V0)
+    parts = _Parts(spec, line, mlp, ref, filt_L, filt_ad, filt_T, layout, n_xc, anchor)
     core = parts.core_function()
     inverse_method = "closed_form" if spec.model.bhat_inverse_yv is not None else "rootfinder"
 
@@ -513,7 +517,7 @@ def build_controller(spec: DesignSpec, *, reference: ca.Function,
     step = _step_function(parts, core, inverse_method, newton_iterations, substeps)
     implicit_fn = function if mode == "implicit" else _assemble(
         _Parts(spec, DelayLine(nn.n1, spec.plant.r, nn.Td, "implicit"), mlp, ref, filt_L,
-               filt_ad, filt_T, layout, n_xc), None, "implicit", inverse_method,
+               filt_ad, filt_T, layout, n_xc, anchor), None, "implicit", inverse_method,
         newton_iterations, "continuous")
     feed = _feedthrough_function(implicit_fn, n_xc, spec.plant.n_eta, line.n_taps)
     init_fn = parts.initial_state_function(w0, V0, float(nn.phi0))
@@ -540,11 +544,24 @@ def _layout(n_L: int, n_ad: int, m: int, n_zeta: int, n_T: int) -> dict:
     return layout
 
 
+def _check_projection(nn, w0, V0):
+    """With ``robust = "projection"`` the initial parameters must lie inside the projection's inner layer
+    (0.9 of each bound), where the law is (47)."""
+    if nn.robust != "projection":
+        return
+    for name, value, bound in (("bound_w", np.linalg.norm(w0), nn.bound_w), ("bound_V", np.linalg.norm(V0), nn.bound_V),
+                               ("bound_phi", abs(nn.phi0), nn.bound_phi)):
+        if not value < PROJECTION_LAYER * bound:
+            raise InputError(f"the initial parameter's norm {value:.6g} must be below {PROJECTION_LAYER:g} × {bound:g}",
+                             f"nn.{name}")
+
+
 class _Parts:
     """Symbolic construction shared by the continuous and the discrete Functions."""
 
-    def __init__(self, spec, line, mlp, ref, filt_L, filt_ad, filt_T, layout, n_xc):
+    def __init__(self, spec, line, mlp, ref, filt_L, filt_ad, filt_T, layout, n_xc, anchor=None):
         self.spec, self.line, self.mlp, self.ref = spec, line, mlp, ref
+        self.anchor = anchor                     # (w0, vec V0, φ0): where a robust law's leakage pulls
         self.filt_L, self.filt_ad, self.filt_T = filt_L, filt_ad, filt_T
         self.layout, self.n_xc = layout, n_xc
         self.xc = ca.SX.sym("xc", n_xc)
@@ -587,7 +604,9 @@ class _Parts:
         tinv_g = fT.output(x["Tinv_g"], g)
         w_dot, V_dot, phi_dot = adaptation_laws(e_tilde, psi_f, Psi_f, tinv_g,
                                                 gamma_w=nn.gamma_w, gamma_v=nn.gamma_v,
-                                                gamma_phi=nn.gamma_phi, a_ad=a_ad, a_R=a_R)
+                                                gamma_phi=nn.gamma_phi, a_ad=a_ad, a_R=a_R,
+                                                robust=RobustAdaptation.of(nn), state=(x["w"], x["V"], phi),
+                                                anchor=self.anchor)
         xc_dot = ca.vertcat(fL.derivative(x["u_L"], e), fad.derivative(x["G_ad"], e), w_dot,
                             V_dot, phi_dot, fT.derivative(x["psi_f"], psi),
                             fT.derivative(x["Psi_f"], ca.vec(Psi)), fT.derivative(x["Tinv_g"], g))

@@ -6,7 +6,8 @@
   ψ = σ − σ′Vᵀζ and Ψ = ζ wᵀσ′;
 * :class:`ChannelFilter` — the low-pass filter T⁻¹(s) applied channel-wise,
   giving ψ_f = T⁻¹ψ, Ψ_f = T⁻¹Ψ and T⁻¹g as *states* (eq. 44, 47);
-* :func:`adaptation_laws` — eq. (47) with ψ_f in the law for w (erratum 3);
+* :func:`adaptation_laws` — eq. (47) with ψ_f in the law for w (erratum 3), or a robust modification of it
+  beyond the paper (:class:`RobustAdaptation`: σ-modification, e-modification, projection, dead zone);
 * :func:`robust_gain`, :func:`robust_term` — g of Lemma 2 and
   u_R = −gφ·sgn(ẽ) of eq. (40), with the tanh(ẽ/ε) smoothing of Section 6;
 * :func:`initial_weights` — seeded random or explicit (validated) weights;
@@ -63,10 +64,11 @@ from ..core.jsonable import dataclass_to_dict
 from ..core.validate import integer as _integer
 from ..core.validate import nonnegative_number, positive_number  # noqa: F401  (used by the controller too)
 from ..core.verdict import Verdict
-from ..model.spec import ACTIVATIONS, FEEDTHROUGH_MODES
+from ..model.spec import ACTIVATIONS, FEEDTHROUGH_MODES, ROBUST_LAWS
 
 __all__ = ["DelayLine", "MLP", "initial_weights", "robust_gain", "switching", "robust_term",
-           "ChannelFilter", "adaptation_laws", "FeedthroughResult", "solve_feedthrough"]
+           "ChannelFilter", "adaptation_laws", "FeedthroughResult", "solve_feedthrough", "ROBUST_LAWS",
+           "RobustAdaptation"]
 
 
 # ----------------------------------------------------------------------------------------
@@ -394,14 +396,93 @@ class ChannelFilter:
         return np.kron(s, x1)
 
 
+#: Where the smooth projection starts to act: a fraction of the bound (the boundary layer is [0.9 M, M]).
+PROJECTION_LAYER = 0.9
+
+
+@dataclass(frozen=True)
+class RobustAdaptation:
+    """A robust modification of the adaptive law (47) — beyond the paper: no theorem of the paper covers it.
+
+    With θ ∈ {w, V, φ}, θ0 its initial value, γ its gain and ẽ_d = ẽ − clip(ẽ, −δ, δ) (``dead_zone`` δ ≥ 0: no
+    adaptation while |ẽ| ≤ δ), the law (47) with ẽ_d is modified by (Ioannou & Sun, *Robust Adaptive Control*,
+    1996, ch. 8; Narendra & Annaswamy, IEEE TAC 32, 1987):
+
+    * ``"sigma"`` (σ-modification, a leakage towards θ0): θ̇ = (47) − γσ(θ − θ0);
+    * ``"e-mod"`` (e-modification, a leakage that vanishes with the error): θ̇ = (47) − γν|ẽ_d|(θ − θ0);
+    * ``"projection"`` (smooth projection onto ‖θ‖ ≤ M): the outward part of (47) along θ is removed
+      progressively on the boundary layer ‖θ‖ ∈ [0.9 M, M] (θ̇ = y − c(θ)·max(θᵀy, 0)·θ/‖θ‖²,
+      c = 0 inside 0.9 M, 1 on ‖θ‖ = M); φ̇ ≥ 0, so φ's only bound is from above;
+    * ``"none"``: (47) itself (a dead zone may still be given).
+
+    Any of them removes the drift of (47) under a persistent small error (the leakage and the projection
+    bound the parameters, the dead zone stops adapting on what it cannot distinguish from noise), at the cost
+    of a steady-state error: with leakage ẽ = 0 is no longer an equilibrium of the weights unless u_ad(θ0)
+    already meets the plant, so the loop settles with a small e ≠ 0.
+    """
+
+    law: str = "none"
+    sigma: float = 0.0
+    nu: float = 0.0
+    bound_w: float = 0.0
+    bound_V: float = 0.0
+    bound_phi: float = 0.0
+    dead_zone: float = 0.0
+
+    @classmethod
+    def of(cls, nn) -> "RobustAdaptation":
+        """The modification a spec's ``[nn]`` section chooses (``robust``, ``sigma``, ``nu``, ``bound_w``,
+        ``bound_V``, ``bound_phi``, ``dead_zone``)."""
+        return cls(law=nn.robust, sigma=nn.sigma, nu=nn.nu, bound_w=nn.bound_w, bound_V=nn.bound_V,
+                   bound_phi=nn.bound_phi, dead_zone=nn.dead_zone)
+
+    @property
+    def is_paper(self) -> bool:
+        """True for the paper's law (47) exactly (no modification, no dead zone)."""
+        return self.law == "none" and self.dead_zone == 0.0
+
+    def error(self, e_tilde):
+        """ẽ_d = ẽ − clip(ẽ, −δ, δ), the error the laws adapt on (ẽ itself when δ = 0)."""
+        if self.dead_zone == 0.0:
+            return e_tilde
+        return e_tilde - ca.fmin(ca.fmax(e_tilde, -self.dead_zone), self.dead_zone)
+
+    def modify(self, rate, theta, theta0, gamma: float, e_d, bound: float):
+        """θ̇ of one parameter (``rate`` = its (47) term with ẽ_d, ``theta`` its current value as an SX column,
+        ``theta0`` the initial value, ``bound`` its projection radius)."""
+        if self.law == "sigma":
+            return rate - gamma * self.sigma * (theta - theta0)
+        if self.law == "e-mod":
+            return rate - gamma * self.nu * ca.fabs(e_d) * (theta - theta0)
+        if self.law == "projection":
+            return _projected(theta, rate, bound)
+        return rate
+
+
+def _projected(theta, rate, bound: float):
+    """The smooth projection of ``rate`` at ``theta`` onto ‖θ‖ ≤ bound (:class:`RobustAdaptation`)."""
+    inner = PROJECTION_LAYER * bound
+    square = ca.dot(theta, theta)
+    c = ca.fmin(ca.fmax((square - inner ** 2) / (bound ** 2 - inner ** 2), 0), 1)
+    return rate - c * ca.fmax(ca.dot(theta, rate), 0) * theta / ca.fmax(square, inner ** 2)
+
+
 def adaptation_laws(e_tilde, psi_f, Psi_f, tinv_g, *, gamma_w: float, gamma_v: float,
-                    gamma_phi: float, a_ad=1.0, a_R=1.0) -> tuple:
-    """Eq. (47): ẇ = γ_w ẽ ψ_f, V̇ = γ_v ẽ Ψ_f, φ̇ = γ_φ |ẽ| T⁻¹g.
+                    gamma_phi: float, a_ad=1.0, a_R=1.0, robust: Optional[RobustAdaptation] = None,
+                    state: Optional[tuple] = None, anchor: Optional[tuple] = None) -> tuple:
+    """Eq. (47): ẇ = γ_w ẽ ψ_f, V̇ = γ_v ẽ Ψ_f, φ̇ = γ_φ |ẽ| T⁻¹g, or a robust modification of it.
 
     The paper prints Ψ_f in the law for w; ẇ must have the shape of w (m),
     which is that of ψ_f, not of Ψ_f (n_zeta × m), and the Lyapunov
     argument of Theorem 2 cancels w̃ᵀψ_f ẽ (erratum 3).  ``a_ad`` and ``a_R``
     switch the laws on (1) or freeze them (0), as in the three laws of Fig. 2.
+
+    Parameters
+    ----------
+    robust : RobustAdaptation, optional
+        A modification beyond the paper (default: none, (47) exactly).
+    state, anchor : tuple, optional
+        (w, vec V, φ) now and initially (θ and θ0 of the modification; needed unless ``robust`` is the paper's).
 
     Returns
     -------
@@ -411,10 +492,16 @@ def adaptation_laws(e_tilde, psi_f, Psi_f, tinv_g, *, gamma_w: float, gamma_v: f
     gamma_w = positive_number(gamma_w, "nn.gamma_w")
     gamma_v = positive_number(gamma_v, "nn.gamma_v")
     gamma_phi = positive_number(gamma_phi, "nn.gamma_phi")
-    w_dot = a_ad * gamma_w * e_tilde * psi_f
-    V_dot = a_ad * gamma_v * e_tilde * Psi_f
-    phi_dot = a_R * gamma_phi * ca.fabs(e_tilde) * tinv_g
-    return w_dot, V_dot, phi_dot
+    robust = RobustAdaptation() if robust is None else robust
+    e_d = robust.error(e_tilde)
+    rates = (gamma_w * e_d * psi_f, gamma_v * e_d * Psi_f, gamma_phi * ca.fabs(e_d) * tinv_g)
+    if robust.law != "none":
+        if state is None or anchor is None:
+            raise InputError("a robust adaptive law needs the parameters' current and initial values", "state")
+        rates = tuple(robust.modify(rate, theta, theta0, gamma, e_d, bound) for rate, theta, theta0, gamma, bound in
+                      zip(rates, state, anchor, (gamma_w, gamma_v, gamma_phi),
+                          (robust.bound_w, robust.bound_V, robust.bound_phi)))
+    return a_ad * rates[0], a_ad * rates[1], a_R * rates[2]
 
 
 # ----------------------------------------------------------------------------------------

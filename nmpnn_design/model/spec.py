@@ -34,7 +34,10 @@ derivatives are proved finite on the operating set (:mod:`nmpnn_design.model.val
     Section 4.3: ``hidden`` (m), ``activation``, ``n1``, ``Td``, ``gamma_w``,
     ``gamma_v``, ``gamma_phi``, ``epsilon`` (tanh smoothing; 0 means sgn),
     ``init_scale``, ``seed``, ``phi0``, ``feedthrough`` (``"delayed"`` or
-    ``"implicit"``), ``yd_derivative`` (``"none"`` or ``"model"``).
+    ``"implicit"``), ``yd_derivative`` (``"none"`` or ``"model"``); beyond the paper, ``robust``
+    (``"none"``, ``"sigma"``, ``"e-mod"``, ``"projection"``) with its constants ``sigma``, ``nu`` or
+    ``bound_w``, ``bound_V``, ``bound_phi``, and ``dead_zone`` (any law;
+    :class:`~nmpnn_design.controller.nn.RobustAdaptation`).
 ``[simulation]``
     ``t_final``, ``law`` (``"L"``, ``"L+ad"``, ``"L+ad-R"`` or ``"all"``),
     ``[simulation.x0]`` initial plant state by name.
@@ -59,7 +62,7 @@ from .expressions import parse_expression
 from .plant import NormalFormPlant, NormalFormSymbols, state_symbol_names
 from .validity import ModelValidity, require_model_validity
 
-__all__ = ["LAWS", "FEEDTHROUGH_MODES", "YD_DERIVATIVE_MODES", "ACTIVATIONS", "OperatingSets",
+__all__ = ["LAWS", "FEEDTHROUGH_MODES", "YD_DERIVATIVE_MODES", "ACTIVATIONS", "ROBUST_LAWS", "ROBUST_CONSTANTS", "OperatingSets",
            "ModelSpec", "InternalSpec", "ErrorDynamicsSpec", "NNSpec", "SimulationSpec",
            "DesignSpec", "load_spec", "spec_with"]
 
@@ -67,6 +70,12 @@ LAWS = ("L", "L+ad", "L+ad-R")
 FEEDTHROUGH_MODES = ("delayed", "implicit")
 YD_DERIVATIVE_MODES = ("none", "model")
 ACTIVATIONS = ("tanh",)
+#: The adaptive laws: the paper's (47) and the robust modifications beyond it
+#: (:class:`~nmpnn_design.controller.nn.RobustAdaptation`).
+ROBUST_LAWS = ("none", "sigma", "e-mod", "projection")
+#: The constant each robust law needs (positive), and the ones no law but it may set.
+ROBUST_CONSTANTS = {"sigma": ("sigma",), "e-mod": ("nu",), "projection": ("bound_w", "bound_V", "bound_phi"),
+                    "none": ()}
 
 #: The sections of a spec, in the order of the README, the examples and :func:`spec_to_toml`.
 _SECTION_ORDER = ("plant", "sets", "model", "internal", "error_dynamics", "nn", "simulation")
@@ -158,6 +167,13 @@ class NNSpec:
     phi0: float = 0.0
     feedthrough: str = "delayed"
     yd_derivative: str = "none"
+    robust: str = "none"
+    sigma: float = 0.0
+    nu: float = 0.0
+    bound_w: float = 0.0
+    bound_V: float = 0.0
+    bound_phi: float = 0.0
+    dead_zone: float = 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -461,9 +477,9 @@ def _build_nn(sec: dict, plant: NormalFormPlant) -> NNSpec:
         where = f"nn.{key}"
         if key in ("hidden", "n1", "seed"):
             value = _positive_int(value, where, allow_zero=(key == "seed"))
-        elif key in ("activation", "feedthrough", "yd_derivative"):
+        elif key in ("activation", "feedthrough", "yd_derivative", "robust"):
             allowed = {"activation": ACTIVATIONS, "feedthrough": FEEDTHROUGH_MODES,
-                       "yd_derivative": YD_DERIVATIVE_MODES}[key]
+                       "yd_derivative": YD_DERIVATIVE_MODES, "robust": ROBUST_LAWS}[key]
             value = _string(value, where)
             if value not in allowed:
                 raise SpecError(f"must be one of {allowed}, got {value!r}", where)
@@ -471,13 +487,28 @@ def _build_nn(sec: dict, plant: NormalFormPlant) -> NNSpec:
             value = _number(value, where)
             if key in ("Td", "gamma_w", "gamma_v", "gamma_phi") and value <= 0:
                 raise SpecError(f"must be positive, got {value}", where)
-            if key in ("epsilon", "init_scale", "phi0") and value < 0:
+            if key in ("epsilon", "init_scale", "phi0", "sigma", "nu", "bound_w", "bound_V", "bound_phi",
+                       "dead_zone") and value < 0:
                 raise SpecError(f"must be non-negative, got {value}", where)
         values[key] = value
+    _check_robust(values)
     if values["n1"] < plant.r + 1:
         raise SpecError(f"n1 = {values['n1']} must be at least r + 1 = {plant.r + 1} so that the "
                         "delay line holds at least one input (eq. 35)", "nn.n1")
     return NNSpec(**values)
+
+
+def _check_robust(values: dict):
+    """The robust law's constants: each it needs positive, none of another law's set (a constant that would be
+    silently ignored is an error)."""
+    law = values["robust"]
+    for name in ROBUST_CONSTANTS[law]:
+        if not values[name] > 0:
+            raise SpecError(f"must be positive with robust = {law!r}, got {values[name]}", f"nn.{name}")
+    for other, names in ROBUST_CONSTANTS.items():
+        for name in names:
+            if other != law and values[name] != 0:
+                raise SpecError(f"is a constant of robust = {other!r}, but robust = {law!r}", f"nn.{name}")
 
 
 def _build_simulation(sec: dict, plant: NormalFormPlant) -> SimulationSpec:
