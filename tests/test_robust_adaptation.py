@@ -14,6 +14,7 @@ from helpers import variant
 import nmpnn_design as nd
 from nmpnn_design.controller.nn import PROJECTION_LAYER, RobustAdaptation, adaptation_laws
 from nmpnn_design.core.errors import InputError, SpecError
+from nmpnn_design.model.spec import NNSpec
 
 GAMMA = dict(gamma_w=0.1, gamma_v=0.2, gamma_phi=0.05)
 
@@ -39,19 +40,19 @@ def paper_rates(e):
 
 def test_sigma_and_e_modification_are_47_minus_their_leakage():
     e = 0.2
-    for robust, k in ((RobustAdaptation("sigma", sigma=0.5), 0.5), (RobustAdaptation("e-mod", nu=3.0), 3.0 * e)):
+    for robust, k in ((RobustAdaptation(NNSpec(robust="sigma", sigma=0.5)), 0.5), (RobustAdaptation(NNSpec(robust="e-mod", nu=3.0)), 3.0 * e)):
         got = laws(robust, e, THETA, THETA0)
         for rate, value, start, base, gamma in zip(got, THETA, THETA0, paper_rates(e), GAMMA.values()):
             np.testing.assert_allclose(rate, base - gamma * k * (np.atleast_1d(value) - np.atleast_1d(start)),
                                        rtol=1e-14, atol=1e-15)
     for rate, base in zip(laws(RobustAdaptation(), e, THETA, THETA0), paper_rates(e)):   # "none" is (47)
         np.testing.assert_allclose(rate, base, rtol=1e-14)
-    frozen = laws(RobustAdaptation("sigma", sigma=0.5), e, THETA, THETA0, a=(0.0, 0.0))  # law L freezes all
+    frozen = laws(RobustAdaptation(NNSpec(robust="sigma", sigma=0.5)), e, THETA, THETA0, a=(0.0, 0.0))  # law L freezes all
     assert all(np.all(r == 0) for r in frozen)
 
 
 def test_projection_removes_the_outward_part_on_the_boundary_layer_only():
-    robust = RobustAdaptation("projection", bound_w=1.0, bound_V=1.0, bound_phi=1.0)
+    robust = RobustAdaptation(NNSpec(robust="projection", bound_w=1.0, bound_V=1.0, bound_phi=1.0))
     e = 0.5
     w_rate = paper_rates(e)[0]
     inside = laws(robust, e, (np.array([0.5, 0.0]), THETA[1], 0.3), THETA0)[0]
@@ -71,7 +72,7 @@ def test_projection_removes_the_outward_part_on_the_boundary_layer_only():
 
 
 def test_the_dead_zone_adapts_on_the_error_beyond_it():
-    robust = RobustAdaptation("none", dead_zone=0.1)
+    robust = RobustAdaptation(NNSpec(dead_zone=0.1))
     assert all(np.all(r == 0) for r in laws(robust, 0.08, THETA, THETA0))
     for rate, base in zip(laws(robust, 0.25, THETA, THETA0), paper_rates(0.15)):
         np.testing.assert_allclose(rate, base, rtol=1e-12)

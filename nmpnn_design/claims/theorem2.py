@@ -11,6 +11,7 @@ from ..error_dynamics.linear import companion_realization, error_dynamics_from_s
 from ..error_dynamics.polynomials import poly_floats
 from ..error_dynamics.spr.decision import spr_test
 from ..error_dynamics.spr.kyp import kyp_certificate
+from ..model.spec import ROBUST_CONSTANTS
 from ..proofs.exact import prove_positive_definite
 from .assumptions import Contraction, InputSign
 from .base import ClaimDef, Mismatch, Number, same_array, same_witness
@@ -183,12 +184,13 @@ class AdaptiveLaw(ClaimDef):
     def _from(self, spec):
         from ..controller.nn import RobustAdaptation
 
-        robust = RobustAdaptation.of(spec.nn)
+        robust = RobustAdaptation(spec.nn)
         if robust.is_paper:
             return self.make(holds=True, method="exact", reason="the laws (47) (no robust modification)")
-        constants = {name: float(getattr(robust, name)) for name in ("sigma", "nu", "bound_w", "bound_V",
-                                                                     "bound_phi", "dead_zone")
-                     if getattr(robust, name)}
+        constants = {name: float(getattr(spec.nn, name)) for names in ROBUST_CONSTANTS.values() for name in names
+                     if getattr(spec.nn, name)}
+        if spec.nn.dead_zone:
+            constants["dead_zone"] = float(spec.nn.dead_zone)
         law = {"none": "(47)", "sigma": "σ-modification", "e-mod": "e-modification",
                "projection": "projection"}[robust.law] + (" with a dead zone" if robust.dead_zone else "")
         return self.make(holds=False, method="exact", witness=constants,

@@ -605,7 +605,7 @@ class _Parts:
         w_dot, V_dot, phi_dot = adaptation_laws(e_tilde, psi_f, Psi_f, tinv_g,
                                                 gamma_w=nn.gamma_w, gamma_v=nn.gamma_v,
                                                 gamma_phi=nn.gamma_phi, a_ad=a_ad, a_R=a_R,
-                                                robust=RobustAdaptation.of(nn), state=(x["w"], x["V"], phi),
+                                                robust=RobustAdaptation(nn), state=(x["w"], x["V"], phi),
                                                 anchor=self.anchor)
         xc_dot = ca.vertcat(fL.derivative(x["u_L"], e), fad.derivative(x["G_ad"], e), w_dot,
                             V_dot, phi_dot, fT.derivative(x["psi_f"], psi),

@@ -53,7 +53,7 @@ depends on u(t)), eq. (20).  Two modes:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Optional
 
 import casadi as ca
@@ -64,7 +64,7 @@ from ..core.jsonable import dataclass_to_dict
 from ..core.validate import integer as _integer
 from ..core.validate import nonnegative_number, positive_number  # noqa: F401  (used by the controller too)
 from ..core.verdict import Verdict
-from ..model.spec import ACTIVATIONS, FEEDTHROUGH_MODES, ROBUST_LAWS
+from ..model.spec import ACTIVATIONS, FEEDTHROUGH_MODES, ROBUST_LAWS, NNSpec
 
 __all__ = ["DelayLine", "MLP", "initial_weights", "robust_gain", "switching", "robust_term",
            "ChannelFilter", "adaptation_laws", "FeedthroughResult", "solve_feedthrough", "ROBUST_LAWS",
@@ -421,39 +421,32 @@ class RobustAdaptation:
     already meets the plant, so the loop settles with a small e ≠ 0.
     """
 
-    law: str = "none"
-    sigma: float = 0.0
-    nu: float = 0.0
-    bound_w: float = 0.0
-    bound_V: float = 0.0
-    bound_phi: float = 0.0
-    dead_zone: float = 0.0
+    #: The spec's ``[nn]`` section: its ``robust`` law and constants ``sigma``, ``nu``, ``bound_w``, ``bound_V``,
+    #: ``bound_phi``, ``dead_zone`` (:class:`~nmpnn_design.model.spec.NNSpec`, which checks them).
+    nn: NNSpec = field(default_factory=NNSpec)
 
-    @classmethod
-    def of(cls, nn) -> "RobustAdaptation":
-        """The modification a spec's ``[nn]`` section chooses (``robust``, ``sigma``, ``nu``, ``bound_w``,
-        ``bound_V``, ``bound_phi``, ``dead_zone``)."""
-        return cls(law=nn.robust, sigma=nn.sigma, nu=nn.nu, bound_w=nn.bound_w, bound_V=nn.bound_V,
-                   bound_phi=nn.bound_phi, dead_zone=nn.dead_zone)
+    @property
+    def law(self) -> str:
+        return self.nn.robust
 
     @property
     def is_paper(self) -> bool:
         """True for the paper's law (47) exactly (no modification, no dead zone)."""
-        return self.law == "none" and self.dead_zone == 0.0
+        return self.law == "none" and self.nn.dead_zone == 0.0
 
     def error(self, e_tilde):
         """ẽ_d = ẽ − clip(ẽ, −δ, δ), the error the laws adapt on (ẽ itself when δ = 0)."""
-        if self.dead_zone == 0.0:
+        if self.nn.dead_zone == 0.0:
             return e_tilde
-        return e_tilde - ca.fmin(ca.fmax(e_tilde, -self.dead_zone), self.dead_zone)
+        return e_tilde - ca.fmin(ca.fmax(e_tilde, -self.nn.dead_zone), self.nn.dead_zone)
 
     def modify(self, rate, theta, theta0, gamma: float, e_d, bound: float):
         """θ̇ of one parameter (``rate`` = its (47) term with ẽ_d, ``theta`` its current value as an SX column,
         ``theta0`` the initial value, ``bound`` its projection radius)."""
         if self.law == "sigma":
-            return rate - gamma * self.sigma * (theta - theta0)
+            return rate - gamma * self.nn.sigma * (theta - theta0)
         if self.law == "e-mod":
-            return rate - gamma * self.nu * ca.fabs(e_d) * (theta - theta0)
+            return rate - gamma * self.nn.nu * ca.fabs(e_d) * (theta - theta0)
         if self.law == "projection":
             return _projected(theta, rate, bound)
         return rate
@@ -500,7 +493,7 @@ def adaptation_laws(e_tilde, psi_f, Psi_f, tinv_g, *, gamma_w: float, gamma_v: f
             raise InputError("a robust adaptive law needs the parameters' current and initial values", "state")
         rates = tuple(robust.modify(rate, theta, theta0, gamma, e_d, bound) for rate, theta, theta0, gamma, bound in
                       zip(rates, state, anchor, (gamma_w, gamma_v, gamma_phi),
-                          (robust.bound_w, robust.bound_V, robust.bound_phi)))
+                          (robust.nn.bound_w, robust.nn.bound_V, robust.nn.bound_phi)))
     return a_ad * rates[0], a_ad * rates[1], a_R * rates[2]
 
 
