@@ -374,7 +374,7 @@ def agreement(key, name, value=None) -> float:
                         phi_radius=LocalStabilityClaim.ALONG_AGREEMENT,
                         transverse_singular_value=LocalStabilityClaim.SINGULAR_VALUE_AGREEMENT)
         return declared.get(name, 0.0)
-    if key == LongRuns.key and value is not None:
+    if key == LongRuns.key and value is not None and np.isfinite(value):      # (a NaN entry cannot be moved)
         value = float(value)
         return {"rate": LongRuns.rate_agreement(value), "exponent": LongRuns.rate_agreement(value),
                 "reached_radius": POINT_BAND, "reached_phi": LongRuns.PHI_RTOL * (1.0 + abs(value)),
