@@ -372,7 +372,7 @@ def agreement(key, name, value=None) -> float:
     if key == LocalStabilityClaim.key:
         declared = dict(LocalStabilityClaim.ERROR_AGREEMENT, manifold_order=LocalStabilityClaim.ORDER_AGREEMENT,
                         phi_radius=LocalStabilityClaim.ALONG_AGREEMENT,
-                        transverse_singular_value=LocalStabilityClaim.SINGULAR_VALUE_AGREEMENT)
+                        transverse_singular_value=LocalStabilityClaim.singular_value_agreement(value or 0.0))
         return declared.get(name, 0.0)
     if key == LongRuns.key and value is not None and np.isfinite(value):      # (a NaN entry cannot be moved)
         value = float(value)

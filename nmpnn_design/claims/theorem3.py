@@ -307,15 +307,23 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                        "invariance": INVARIANCE_LIMIT / 2}
     #: Agreement of ρ_t along φ.  No integrator is involved, but the point of the 160-dimensional manifold the
     #: rootfinder lands on moves with the rounding of its minimal-norm steps (a slow transverse direction amplifies it
-    #: 10⁵ times), and the continuation along φ carries it on: measured between two processes with other BLAS
-    #: threads, up to 1.1e-6 (tuned paper at φ0⁺) and 8e-7 (tuned relative_degree_3 at φ0 + 10); ten times that.
-    ALONG_AGREEMENT = 1e-5
-    #: Agreement of the transverse singular value, relative to the largest: a singular value's absolute error is
-    #: about eps·√n of the largest (5e-15 for 600 unknowns); ten times the null threshold NULL_RELATIVE.
+    #: 10⁵ times), and the continuation along φ carries it on: measured between two processes, up to 1.1e-6 (tuned
+    #: paper at φ0⁺) and 5.6e-5 (relative_degree_4 at φ0 + 10); eighteen times that.  ρ_t along φ decides no claim
+    #: (it sets the long runs' horizon, from the stored numbers), so a point within 1e-3 of 1 is informative only.
+    ALONG_AGREEMENT = 1e-3
+    #: Agreement of the transverse singular value (relative to the largest): half of it plus 1e-13.  A singular
+    #: value's rounding error is eps·√n of the largest, but the root itself moves between processes along the slow
+    #: direction (above), and the slow singular value with it: measured 1.16e-11 against 9.7e-12 (relative_degree_4).
     SINGULAR_VALUE_AGREEMENT = 1e-13
+    SINGULAR_VALUE_RTOL = 0.5
 
     def result(self, design):
         return design.local_stability
+
+    @classmethod
+    def singular_value_agreement(cls, value: float) -> float:
+        """How far a recomputed transverse singular value may be from the stored ``value``."""
+        return cls.SINGULAR_VALUE_RTOL * abs(value) + cls.SINGULAR_VALUE_AGREEMENT
 
     def recompute(self, spec, gain, earlier, memo):
         return memo(("stability", _spec_key(spec), gain.tobytes()),
@@ -356,7 +364,7 @@ class LocalStabilityClaim(_OfTheClosedLoop):
             _within(name, n[name], f[name], tolerance)
         same_array("manifold_dimension", n["manifold_dimension"], f["manifold_dimension"], rtol=0)
         _within("transverse_singular_value", n["transverse_singular_value"], f["transverse_singular_value"],
-                self.SINGULAR_VALUE_AGREEMENT)
+                self.singular_value_agreement(n["transverse_singular_value"]))
         if ("manifold_order" in n) and not (np.isnan(n["manifold_order"]) and np.isnan(f["manifold_order"])):
             _within("manifold_order", n["manifold_order"], f["manifold_order"], self.ORDER_AGREEMENT)
         if "phi_grid" in n:
@@ -526,8 +534,9 @@ class LongRuns(_OfTheClosedLoop):
               "re-runs them")
     decided_by = "sampled"
     #: Agreement of a run's decay rate and algebraic exponent: relative, plus RATE_ATOL (measured between the compiled
-    #: stepper and CVODES: 7e-5 relative on tuned paper_repaired, 7e-6 on boost_converter; a hundred times that).
-    RATE_RTOL, RATE_ATOL = 1e-2, 1e-4
+    #: stepper and CVODES: 7e-5 relative on tuned paper_repaired's rates, 1.2e-2 on an exponent of −2.85; four times
+    #: the largest).
+    RATE_RTOL, RATE_ATOL = 5e-2, 1e-4
     #: Agreement of φ where a converged run settles, relative to 1 + |φ|: φ still creeps at the end of a run, by an
     #: amount the integrator sets (measured between the compiled stepper and CVODES: up to 5e-3 at φ = 1.25 and
     #: 4e-3 at φ = 2.2, i.e. 1.6e-3 of 1 + |φ|); its distance from the run's end agrees within half its value + 1e-4.

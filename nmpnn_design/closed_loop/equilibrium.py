@@ -37,6 +37,11 @@ NULL_RELATIVE = 1e-14
 #: The first non-null singular value must be at least this many times NULL_RELATIVE (relative to the largest) for the
 #: manifold's dimension to be a fact of the equations, not of the threshold (relative_degree_4: 1360).
 GAP_LIMIT = 100.0
+#: The Newton polish starts only where the scaled Gauss–Newton left a scaled residual at most this: close enough for
+#: Newton's local convergence.  From farther its minimal-norm steps along the slow transverse direction wander over
+#: the manifold and land where rounding sends them (tuned paper: from 3.9e-5, on points whose ρ_t differed from 1.41
+#: to 7.26 between two processes); there the root is not found, which is reproducible.
+POLISH_FROM = 1e-8
 #: φ is analysed at φ0 + this when φ0 = 0: Lemma 2's gain g contains |φ|, whose kink at 0 is reached from
 #: above only (φ̇ = γ_φ|ẽ|T⁻¹g ≥ 0, (47)), so the right-sided derivative is the one a trajectory sees.
 PHI_REACHABLE_SIDE = 1e-300
@@ -236,7 +241,10 @@ def solve_equilibrium(equations: LoopEquations, Z0, law, *, max_iter: int, bound
         free[:pinned.size] = ~pinned
     Z0 = np.asarray(Z0, dtype=float).copy()
     Z, iterations, stop = _gauss_newton(equations, Z0, law, free, max_iter, bound)
-    roots = [_root(equations, law, *_polish(equations, Z, law, free, bound), iterations, stop)]
+    if scaled_residual(*equations.evaluate(Z, law), Z) <= POLISH_FROM:
+        roots = [_root(equations, law, *_polish(equations, Z, law, free, bound), iterations, stop)]
+    else:                                 # too far for Newton's local convergence: its steps would wander
+        roots = [_root(equations, law, Z, 0, iterations, stop)]
     if near:
         roots.append(_root(equations, law, *_polish(equations, Z0, law, free, bound), 0, "Newton steps stalled"))
     accepted = [root for root in roots if root.converged]

@@ -28,7 +28,7 @@ from ..core.jsonable import to_jsonable
 from ..core.progress import Progress, Reporter
 from ..core.verdict import exceeds
 from .equilibrium import PHI_REACHABLE_SIDE, equations_of, phi_is_free, solve_equilibrium, start_point, tangent_space
-from .local_stability import RADIUS_TOLERANCE_FLOOR, state_labels, transverse_spectrum
+from .local_stability import state_labels, transverse_spectrum
 
 if TYPE_CHECKING:
     from ..core.types import ArrayLike
@@ -38,11 +38,12 @@ __all__ = ["PHI_OFFSETS", "POINT_BAND", "ManifoldPoint", "along_phi", "point_ver
 
 #: Offsets above φ0 of the points of :func:`along_phi` (0 is φ0 itself, taken as 0⁺ when φ0 = 0).
 PHI_OFFSETS = (0.0, 1e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0)
-#: Band of a point's verdict on |λ| = 1, the local-stability claim's floor (RADIUS_TOLERANCE_FLOOR).  The point a
-#: run settles at is known to the integrator's accuracy and its ρ_t moves with it: measured between the compiled
-#: stepper and CVODES on the points where the long runs of boost_converter, flexible_joint_inverted and tuned
-#: paper_repaired settle, |Δρ_t| ≤ 6e-10 (φ differing by up to 1e-4), a sixteenth of the band.
-POINT_BAND = RADIUS_TOLERANCE_FLOOR
+#: Band of a point's verdict on |λ| = 1 (and the agreement verify allows on a reached point's ρ_t).  The point a run
+#: settles at is known to the integrator's accuracy and the rootfinder's rounding, and its ρ_t moves with it:
+#: measured between two processes (the compiled stepper and CVODES, other BLAS threads) up to 1.7e-8 on tuned
+#: paper_repaired's points (ρ_t = 0.99989), 1e-13–1e-10 on the slow-mode points of boost_converter and
+#: flexible_joint_inverted (ρ_t = 1 − 7e-8); three times the largest.
+POINT_BAND = 5e-8
 
 
 @dataclass(frozen=True)
