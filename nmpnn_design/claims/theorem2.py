@@ -192,7 +192,7 @@ class AdaptiveLaw(ClaimDef):
         if spec.nn.dead_zone:
             constants["dead_zone"] = float(spec.nn.dead_zone)
         law = {"none": "(47)", "sigma": "σ-modification", "e-mod": "e-modification",
-               "projection": "projection"}[robust.law] + (" with a dead zone" if robust.dead_zone else "")
+               "projection": "projection"}[robust.law] + (" with a dead zone" if spec.nn.dead_zone else "")
         return self.make(holds=False, method="exact", witness=constants,
                          reason=f"{law} ({', '.join(f'{k} = {v:g}' for k, v in constants.items())}): beyond the "
                                 "paper, whose Theorem 2 is proved for (47) only; the closed loop's verdicts rest on the "
