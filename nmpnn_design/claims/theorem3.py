@@ -25,7 +25,6 @@ from ..closed_loop.basins import (
     evidence_initial_conditions,
     evidence_reason,
     evidence_verdict,
-    fate_mask,
     mask_fates,
     mask_label,
     simulation_evidence,
@@ -396,6 +395,17 @@ class LocalStabilityClaim(_OfTheClosedLoop):
                                   + here)
 
 
+def _stored_masks(numbers, evidence, classes) -> list:
+    """The stored ``fates`` of a claim over runs as ints, after checking ``n_runs`` and ``t_final`` against the runs
+    re-run here and that each is a non-empty bit mask over ``classes``."""
+    same_array("n_runs", numbers["n_runs"], len(evidence.fates), rtol=0)
+    same_array("t_final", numbers["t_final"], evidence.t_final, rtol=0)
+    masks = [int(m) for m in np.atleast_1d(np.asarray(numbers["fates"], float))]
+    if len(masks) != numbers["n_runs"] or not all(0 < m < 1 << len(classes) for m in masks):
+        raise Mismatch(f"fates {masks} are not {numbers['n_runs']} non-empty masks of the classes {classes}")
+    return masks
+
+
 class SimulationRuns(_OfTheClosedLoop):
     """Simulation evidence (not proof): the paper's controller from initial states in the certified region.
 
@@ -448,12 +458,7 @@ class SimulationRuns(_OfTheClosedLoop):
 
     def check(self, claim, fresh, evidence):
         n = claim.numbers
-        same_array("n_runs", n["n_runs"], len(evidence.fates), rtol=0)
-        same_array("t_final", n["t_final"], evidence.t_final, rtol=0)
-        masks = [int(m) for m in np.atleast_1d(np.asarray(n["fates"], float))]
-        everything = fate_mask(OUTCOMES)
-        if len(masks) != n["n_runs"] or not all(0 < m <= everything for m in masks):
-            raise Mismatch(f"fates {masks} are not {n['n_runs']} non-empty masks of the classes {OUTCOMES}")
+        masks = _stored_masks(n, evidence, OUTCOMES)
         labels = [mask_label(m) for m in masks]
         for label in EVIDENCE_LABELS:
             same_array(label, n[label], labels.count(label), rtol=0)
@@ -574,11 +579,7 @@ class LongRuns(_OfTheClosedLoop):
 
     def check(self, claim, fresh, evidence):
         n = claim.numbers
-        same_array("n_runs", n["n_runs"], len(evidence.fates), rtol=0)
-        same_array("t_final", n["t_final"], evidence.t_final, rtol=0)
-        masks = [int(m) for m in np.atleast_1d(np.asarray(n["fates"], float))]
-        if len(masks) != n["n_runs"] or not all(0 < m < 1 << len(LONG_RUN_CLASSES) for m in masks):
-            raise Mismatch(f"fates {masks} are not {n['n_runs']} non-empty masks of the classes {LONG_RUN_CLASSES}")
+        masks = _stored_masks(n, evidence, LONG_RUN_CLASSES)
         for i, (stored, here, clear) in enumerate(zip(masks, evidence.fates, evidence.clear_fates)):
             if not stored & here:
                 raise Mismatch(f"long run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here "
