@@ -154,7 +154,7 @@ def write_tuned(names=()):
             stale.unlink(missing_ok=True)
         if result.best is None:
             continue
-        if not result.certified:
+        if not result.verified:
             raise SystemExit(f"the tuned certificate of {name} does not verify:\n{result.verification.table()}")
         result.write_spec(TUNED / f"{name}.toml")
         write_certificate(result.certificate, TUNED_CERTIFICATES / f"{name}.json")
@@ -171,7 +171,8 @@ def tuned_table() -> str:
     from nmpnn_design.model.examples import EXAMPLES
     from nmpnn_design.tuning import claim_kind
 
-    rows = ["| spec | box searched | before: claims failing | before: L+ad−R converges | after: L+ad−R converges "
+    rows = ["| spec | box searched | before: claims failing | before: L+ad−R converges (spec's box) | after: L+ad−R "
+            "converges (spec's box) "
             "| SPR margin | tolerable \\|e\\| | evaluations (s) | result | (c) local stability / evidence / long runs / verdict | paper contradicted |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in EXAMPLES:
@@ -189,7 +190,8 @@ def tuned_table() -> str:
                 if named else "no feasible design (each required claim held in some candidate, never all together)")
             after = margin = tol = "—"
         else:
-            result = "certified" if rec["certified"] else "**certificate does not verify**"
+            result = ("certified" if rec["certified"] else "beyond the paper, verified" if rec["verified"] else
+                      "**certificate does not verify**")
             after, margin, tol = _count(best), f"{best['spr_margin']:.4g}", f"{best['tolerable_error']:.4g}"
         closed = contradicted = "—"
         cert_path = TUNED_CERTIFICATES / f"{name}.json"

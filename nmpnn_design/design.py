@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Optional, Sequence, Union
+from typing import TYPE_CHECKING, Mapping, Optional, Sequence, Union
 
 from .core.errors import AssumptionError, InputError
 from .core.memo import Memo
@@ -420,7 +420,8 @@ class Design:
 
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options: Optional[SimulationOptions] = None, executor: Optional[Executor] = None,
-               progress: Progress = None, laws: Optional[Sequence[str]] = None) -> BasinResult:
+               progress: Progress = None, laws: Optional[Sequence[str]] = None,
+               ranges: Optional[Mapping] = None) -> BasinResult:
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
         (:func:`~nmpnn_design.closed_loop.basins.sweep`).
 
@@ -438,11 +439,13 @@ class Design:
             As in ``sweep`` (:mod:`nmpnn_design.core.progress`); default: this session's ``progress``.
         laws : sequence of str, optional
             The laws to sweep; default all three.
+        ranges : mapping of state name to (lower, upper), optional
+            The grid's axes instead of the spec's z1 and η1 ranges (e.g. another design's operating box, to compare
+            two designs on the same box: ``tune`` sweeps every candidate on the user's original box).
         """
-        from .closed_loop.basins import grid_initial_conditions, sweep
+        from .closed_loop.basins import grid_initial_conditions, operating_ranges, sweep
 
-        eta1 = self.plant.symbols.eta_names[0]
-        ranges = {"z1": self.spec.sets.z.range_of("z1"), eta1: self.spec.sets.eta.range_of(eta1)}
+        ranges = operating_ranges(self.spec) if ranges is None else ranges
         ics = grid_initial_conditions(self.plant.state_names, ranges, points=points)
         t_final = self.spec.simulation.t_final if t_final is None else t_final
         self._stage(f"basins ({len(ics)} initial conditions)")

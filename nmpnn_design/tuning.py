@@ -4,29 +4,39 @@
 :data:`PARAMETERS`) with scipy's ``differential_evolution`` and returns the best **feasible**
 design: one whose claims of kind ``hypothesis`` and ``conclusion`` of the registry all hold
 (:mod:`nmpnn_design.claims`: Assumptions 1–3, (7), (13), the error-dynamics structure, SPR,
-KYP, and Theorems 1–3).  A candidate that fails or leaves undecided any of them is infeasible and
-is never "best so far", whatever its basin.
+KYP, and Theorems 1–3) *and* whose closed loop the toolbox's own claims accept
+(:func:`closed_loop_acceptance`: ``closed_loop.verdict`` holds, or is undecided on a documented threshold with no
+evidence or long run that diverged, failed or drifted).  A candidate that fails or leaves undecided any of them is
+infeasible and is never "best so far", whatever its basin.  A law beyond the paper (``robust``,
+docs/robust-adaptation.md) cannot meet ``section43.adaptive_law`` nor the theorems resting on it: those are not
+required, and its closed-loop verdict must hold.
 
 The objective (maximised, lexicographic)
 ----------------------------------------
-1. the fraction of the (z1, η1) grid of the candidate's operating box from which the law
-   ``u_L + u_ad − u_R`` converges (:func:`~nmpnn_design.closed_loop.basins.classify`: the tail of the run
-   within ``converged_tol`` of the origin) over the spec's horizon;
-2. then the SPR margin of Ḡ (claim ``section42.spr``);
-3. then the chain's tolerable |e| of Section 3 (``KcChoice.tolerable_error``, eq. (13)).
+1. the fraction of the (z1, η1) grid of the **user's original operating box** (the spec as given, also when
+   ``allow_box`` shrinks the box a candidate's claims are proved on: shrinking the box never enlarges the
+   objective) from which the law ``u_L + u_ad − u_R`` converges
+   (:func:`~nmpnn_design.closed_loop.basins.classify`: the tail of the run within ``converged_tol`` of the
+   origin) over the spec's horizon — an absolute area (:attr:`Candidate.area`, in z1 × η1) on one box;
+2. then the size of the candidate's certified box (``allow_box``);
+3. then the SPR margin of Ḡ (claim ``section42.spr``);
+4. then the chain's tolerable |e| of Section 3 (``KcChoice.tolerable_error``, eq. (13)).
 
 Differential evolution minimises one number, so the tiers are combined as
-``−(fraction + s(margin)/(2G) + s(tolerable)/(2G²))`` with G the number of grid points and
-s(x) = x/(1 + |x|) ∈ (0, 1) for positive x: one more converging grid point outweighs any margin,
-and any margin difference outweighs any tolerable-|e| difference.  An infeasible candidate
-scores ``1 + (failing claims)/(required claims)`` (worse than every feasible one, better the fewer
+``−(fraction + (box scale + s(margin)/4 + s(tolerable)/16)/(2.7 G))`` with G the number of grid points and
+s(x) = x/(1 + |x|) ∈ (0, 1) for positive x: one more converging grid point outweighs the rest.  An infeasible
+candidate scores ``1 + (failing claims)/(required claims + 1)`` (worse than every feasible one, better the fewer
 claims fail, so that the population is drawn towards feasibility); a candidate that could not be
-built (a spec error, Section 3 impossible) scores 2.
+built (a spec error, Section 3 impossible) scores 2.  The order of an evaluation: the paper's claims (a failing one
+ends it), the closed-loop claims (≈ 4–8 s: local stability along φ, 12 evidence runs, 3 long runs), the basin.
 
 The family (:data:`PARAMETERS`)
 -------------------------------
 Each parameter is a factor on the spec's own choice (so one default range serves every plant),
-except the leak and the box factors; log-scaled parameters are searched uniformly in log10.
+except the leak, the box factors and the law; log-scaled parameters are searched uniformly in log10.  The robust
+family (beyond the paper): ``robust_constant`` (σ, ν or the projection bounds) when the spec's law is robust,
+``dead_zone`` when it has one, and with ``robust=True`` the law itself (``robust_law``: (47), σ- or
+e-modification, starting from :data:`ROBUST_START`).
 The polynomial degrees, the network's size and Td are kept: they fix the compiled closed loop's
 structure.  ``k_c`` is a factor on the value the toolbox's ``"auto"`` rule chooses for the
 candidate's own k and Q1 (a second Section 3 design, cheap: its LP and LMI are memoised).  The
@@ -150,12 +160,24 @@ PARAMETERS = {p.name: p for p in (
     Parameter("gamma_v", 0.1, 10.0, True, "factor on the adaptation rate γ_v (47)", ("nn.gamma_v",)),
     Parameter("gamma_phi", 0.01, 10.0, True, "factor on the robust term's rate γ_φ (40)", ("nn.gamma_phi",)),
     Parameter("epsilon", 0.25, 4.0, True, "factor on ε, the tanh smoothing of the robust term (40)", ("nn.epsilon",)),
+    Parameter("robust_constant", 0.1, 10.0, True, "factor on the robust law's constant(s): σ, ν or every projection "
+              "bound (a robust law only; beyond the paper)", ("nn.sigma", "nn.nu", "nn.bound_*")),
+    Parameter("dead_zone", 0.1, 10.0, True, "factor on the dead zone δ on ẽ (a spec with δ > 0 only; beyond the paper)",
+              ("nn.dead_zone",)),
+    Parameter("robust_law", 0.0, 1.0, False, "the adaptive law: (47), σ- or e-modification (robust only; the unit "
+              "interval split evenly among ROBUST_SEARCHED, the spec's projection kept as a fourth choice)",
+              ("nn.robust",)),
     Parameter("box_z1", 0.25, 1.0, False, "factor on the z1 range of the operating box (allow_box only)",
               ("sets.z1",)),
     Parameter("box_eta", 0.25, 1.0, False, "factor on every η range of the operating box (allow_box only)",
               ("sets.eta*",)),
 )}
 _BOX = ("box_z1", "box_eta")
+#: The laws ``robust_law`` chooses among (with the spec's own law, when it is a projection: its bounds are the
+#: user's, tune does not invent them), and the constant a law starts from when the spec has none (``robust_constant``
+#: is a factor on it): σ = 1/s (leakage time constants 1/(γσ) of a second at unit rates), ν = 10.
+ROBUST_SEARCHED = ("none", "sigma", "e-mod")
+ROBUST_START = {"sigma": {"sigma": 1.0}, "e-mod": {"nu": 10.0}}
 #: Smallest population of differential evolution (scipy's initial array needs five members).
 MIN_POPULATION = 5
 
@@ -166,6 +188,9 @@ def check_range(name: str, lower: float, upper: float) -> tuple:
     if not (math.isfinite(lower) and math.isfinite(upper) and lower < upper) or (p.log and lower <= 0):
         raise InputError(f"range of {name!r} must be finite with lower < upper" +
                          (" and lower > 0 (log-scaled)" if p.log else "") + f", got ({lower}, {upper})", "parameters")
+    if name == "robust_law" and not (0 <= lower and upper <= 1):
+        raise InputError(f"the law is chosen from the unit interval: the range of 'robust_law' must lie in [0, 1], "
+                         f"got ({lower}, {upper})", "parameters")
     if name in _BOX and not (0 < lower and upper <= 1):
         raise InputError(f"the box is only shrunk: the range of {name!r} must lie in (0, 1], got ({lower}, {upper})",
                          "parameters")
@@ -181,11 +206,17 @@ def _smallest_real_root(coeffs) -> Optional[tuple]:
     return (roots, i) if abs(roots[i].imag) <= 1e-12 and roots[i].real <= 0 else None
 
 
-def _applies(name: str, raw: Mapping, allow_box: bool) -> bool:
-    """Whether ``name`` changes anything for the spec ``raw``."""
+def _applies(name: str, raw: Mapping, allow_box: bool, robust: bool = False) -> bool:
+    """Whether ``name`` changes anything for the spec ``raw`` (``robust``: the adaptive law is searched too)."""
     ed, nn, internal = raw["error_dynamics"], raw.get("nn", {}), raw.get("internal", {})
     if name in _BOX:
         return allow_box
+    if name == "robust_law":
+        return robust
+    if name == "robust_constant":
+        return robust or nn.get("robust", "none") != "none"
+    if name == "dead_zone":
+        return float(nn.get("dead_zone", 0.0)) > 0
     if name == "k":
         return isinstance(internal.get("k", "lqr"), list)
     if name == "leak":
@@ -199,10 +230,42 @@ def _applies(name: str, raw: Mapping, allow_box: bool) -> bool:
     return True
 
 
-def tunable_parameters(spec, *, allow_box: bool = False) -> tuple:
+def tunable_parameters(spec, *, allow_box: bool = False, robust: bool = False) -> tuple:
     """Names of :data:`PARAMETERS` that change something for ``spec`` (a DesignSpec or its raw dict)."""
     raw = getattr(spec, "raw", spec)
-    return tuple(name for name in PARAMETERS if _applies(name, raw, allow_box))
+    return tuple(name for name in PARAMETERS if _applies(name, raw, allow_box, robust))
+
+
+def robust_choices(raw: Mapping) -> tuple:
+    """The laws ``robust_law`` chooses among for the spec ``raw``: :data:`ROBUST_SEARCHED`, and the spec's own law
+    when it is another (a projection)."""
+    own = raw.get("nn", {}).get("robust", "none")
+    return ROBUST_SEARCHED + (() if own in ROBUST_SEARCHED else (own,))
+
+
+def _robust_law(raw: Mapping, x: float) -> str:
+    """The law at ``x`` ∈ [0, 1] of ``robust_law``: the unit interval split evenly among :func:`robust_choices`."""
+    choices = robust_choices(raw)
+    return choices[min(int(x * len(choices)), len(choices) - 1)]
+
+
+def _apply_robust(nn: dict, values: Mapping) -> None:
+    """``robust_law``, ``robust_constant`` and ``dead_zone`` applied to the spec's ``[nn]`` table ``nn`` (in place):
+    a new law starts from :data:`ROBUST_START` (the constants of the other laws removed: a spec refuses them)."""
+    from .model.spec import ROBUST_CONSTANTS
+
+    law = values.get("robust_law", nn.get("robust", "none"))
+    if law != nn.get("robust", "none"):
+        for names in ROBUST_CONSTANTS.values():
+            for name in names:
+                nn.pop(name, None)
+        nn.update(ROBUST_START.get(law, {}))
+        nn["robust"] = law
+    if "robust_constant" in values:
+        for name in ROBUST_CONSTANTS[law]:
+            nn[name] = _round(float(nn[name]) * values["robust_constant"])
+    if "dead_zone" in values:
+        nn["dead_zone"] = _round(float(nn["dead_zone"]) * values["dead_zone"])
 
 
 def _round(value: float) -> float:
@@ -243,7 +306,9 @@ def apply_parameters(raw: Mapping, values: Mapping, q1_reference=None) -> dict:
     ed = out["error_dynamics"]
     nn = out.setdefault("nn", {})
     internal = out.setdefault("internal", {})
-    v = {name: float(x) for name, x in values.items()}
+    v = {name: float(x) for name, x in values.items() if name != "robust_law"}
+    _apply_robust(nn, v | ({"robust_law": _robust_law(raw, float(values["robust_law"]))} if "robust_law" in values
+                           else {}))
     if "k" in v:
         internal["k"] = _round_all(np.asarray(internal["k"], float) * v["k"])
     if "Q1" in v and ("Q1" in internal or abs(math.log(v["Q1"])) > 1e-9):
@@ -381,13 +446,24 @@ class Candidate(Brief):
     converged, grid : int
         Converging grid points and grid size (0, 0 when infeasible: no sweep is run).
     box_scale : float
-        Product of the box factors (1 when the box is not searched): the size of the operating box
-        relative to the spec's.
+        Product of the box factors (1 when the box is not searched): the size of the candidate's operating box
+        (where its claims are proved) relative to the spec's.
+    area : float or None
+        The converged area on the user's original box: ``converged / grid`` × its (z1, η1) area (None when not
+        swept).
     spr_margin, tolerable_error : float or None
     verdicts : dict
-        Claim key -> ``holds`` / ``fails`` / ``undecided`` for the required claims.
+        Claim key -> ``holds`` / ``fails`` / ``undecided`` for the required claims (and ``closed_loop.verdict`` when
+        the closed-loop claims were computed).
     failing : tuple of str
-        Required claims that do not hold.
+        Required claims that do not hold (not those a law beyond the paper cannot meet), or ``closed_loop.verdict``
+        when :func:`closed_loop_acceptance` refused the toolbox's own closed-loop claims.
+    closed_loop : dict
+        Verdict words of the toolbox's closed-loop claims (local stability, evidence, long runs, verdict), computed
+        when every required claim holds.
+    beyond_paper : bool
+        The adaptive law is not the paper's (47): Theorems 2 and 3 are not required (they cannot hold) and the
+        closed-loop verdict must hold (:func:`beyond_paper_claims`).
     margins : dict
         ``{claim key: (what, margin)}`` of the required claims with a scalar measure (:data:`CLAIM_MARGINS`):
         how close a failing claim came, how much room a holding one has.
@@ -406,10 +482,13 @@ class Candidate(Brief):
     converged: int = 0
     grid: int = 0
     box_scale: float = 1.0
+    area: Optional[float] = None
     spr_margin: Optional[float] = None
     tolerable_error: Optional[float] = None
     verdicts: dict = field(default_factory=dict)
     failing: tuple = ()
+    closed_loop: dict = field(default_factory=dict)
+    beyond_paper: bool = False
     margins: dict = field(default_factory=dict)
     reason: str = ""
     error: Optional[str] = None
@@ -442,7 +521,8 @@ class Candidate(Brief):
     def to_dict(self) -> dict:
         return {"values": self.values, "feasible": self.feasible, "score": self.score,
                 "converged": self.converged, "grid": self.grid, "fraction": self.fraction,
-                "box_scale": self.box_scale,
+                "box_scale": self.box_scale, "area": self.area, "closed_loop": self.closed_loop,
+                "beyond_paper": self.beyond_paper,
                 "spr_margin": self.spr_margin, "tolerable_error": self.tolerable_error,
                 "verdicts": self.verdicts, "failing": list(self.failing), "reason": self.reason,
                 "error": self.error, "seconds": self.seconds}
@@ -457,6 +537,7 @@ class _Settings:
     keep_steppers: bool
     search_kc: bool
     q1_reference: Optional[tuple] = None
+    box: Optional[dict] = None          # the user's original (z1, η1) box: every basin is swept on it
 
 
 def _squash(x: Optional[float]) -> float:
@@ -477,6 +558,72 @@ def required_claims(design) -> dict:
         if definition.kind in CERTIFYING_KINDS:
             earlier[definition.key] = definition.evaluate(design, earlier)
     return earlier
+
+
+def closed_loop_claims(design, earlier: Mapping) -> dict:
+    """The toolbox's own claims on the closed loop (the registry's other kinds: local stability, the simulation
+    evidence, the long runs and the verdict), evaluated after the ``earlier`` ones (:func:`required_claims`)."""
+    out = dict(earlier)
+    for definition in REGISTRY:
+        if definition.key not in out:
+            out[definition.key] = definition.evaluate(design, out)
+    return {key: claim for key, claim in out.items() if key not in earlier}
+
+
+def resting_on_the_paper_law() -> frozenset:
+    """``section43.adaptive_law`` and every claim resting on it in the registry's graph (Theorems 2 and 3): the
+    required claims a law beyond the paper's (47) cannot meet (docs/robust-adaptation.md)."""
+    from .claims.registry import graph
+    from .claims.theorem2 import AdaptiveLaw
+
+    out, hypotheses = {AdaptiveLaw.key}, graph()
+    for definition in REGISTRY:                 # dependency order: a claim's hypotheses come first
+        if out & set(hypotheses[definition.key]):
+            out.add(definition.key)
+    return frozenset(out)
+
+
+def beyond_paper_claims(design) -> frozenset:
+    """:func:`resting_on_the_paper_law` when ``design``'s adaptive law is not (47) (``[nn] robust`` or a dead zone),
+    else empty."""
+    from .controller.nn import RobustAdaptation
+
+    return frozenset() if RobustAdaptation(design.spec.nn).is_paper else resting_on_the_paper_law()
+
+
+#: The run classes a candidate may not show, in any run whose bands allow them: the evidence's (basins.OUTCOMES) and
+#: the long runs' (long_run.LONG_RUN_CLASSES).  A run that failed to integrate is as unknown as a diverged one.
+REFUSED_EVIDENCE = ("diverged", "failed")
+REFUSED_LONG_RUN = ("diverged", "failed", "drifting")
+
+
+def closed_loop_acceptance(claims: Mapping, beyond_paper: bool) -> tuple:
+    """``(accepted, reason)``: whether the toolbox's own closed-loop claims (:func:`closed_loop_claims`) let a candidate
+    be feasible (issue 23 item 6).
+
+    ``closed_loop.verdict`` holds; or, for the paper's law, it is undecided and no run of the evidence or the long
+    runs may have diverged, failed or drifted (the classes of :data:`REFUSED_EVIDENCE` and :data:`REFUSED_LONG_RUN`
+    are not among any run's possible classes): the verdict is then undecided on a documented threshold only (a
+    converged run settles within the band of ρ_t = 1, :data:`~nmpnn_design.closed_loop.manifold.POINT_BAND`).  A law
+    beyond the paper has no theorem behind it: the verdict must hold.
+    """
+    from .closed_loop.basins import mask_fates
+    from .closed_loop.long_run import mask_classes
+
+    verdict = claims["closed_loop.verdict"]
+    if verdict.holds is True:
+        return True, ""
+    refusal = f"closed_loop.verdict {verdict.verdict_word}: {verdict.reason}"
+    if verdict.holds is False or beyond_paper:
+        return False, refusal + (" (a law beyond the paper needs it to hold)" if verdict.holds is None else "")
+    runs = [("evidence run", claims["closed_loop.simulations"], mask_fates, REFUSED_EVIDENCE),
+            ("long run", claims["closed_loop.long_runs"], mask_classes, REFUSED_LONG_RUN)]
+    for what, claim, classes, refused in runs:
+        for i, mask in enumerate(np.atleast_1d(claim.numbers.get("fates", []))):
+            found = set(classes(int(mask))) & set(refused)
+            if found:
+                return False, f"{refusal} ({what} {i} may have {', '.join(sorted(found))})"
+    return True, ""
 
 
 #: The memo of the candidates' Designs in this process (:class:`~nmpnn_design.core.memo.Memo`): the candidates of a
@@ -505,7 +652,8 @@ def _basin(design, settings: _Settings, points: int):
 
     options = SimulationOptions(threads=settings.threads)
     try:
-        return design.basins(points, t_final=settings.t_final, options=options, progress=False, laws=(TUNED_LAW,))
+        return design.basins(points, t_final=settings.t_final, options=options, progress=False, laws=(TUNED_LAW,),
+                         ranges=settings.box)
     finally:
         stepper = design.simulator(options=options).stepper
         if stepper is not None and stepper.compiled and not settings.keep_steppers:
@@ -517,7 +665,9 @@ def _basin(design, settings: _Settings, points: int):
 
 def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, points: Optional[int] = None,
                        *, with_design: bool = False):
-    """Evaluate one candidate (a top-level function: the task an executor runs).
+    """Evaluate one candidate (a top-level function: the task an executor runs): the paper's claims, then (when they
+    hold) the toolbox's closed-loop claims (:func:`closed_loop_acceptance`), then (when accepted) the basin of
+    :data:`TUNED_LAW` on ``settings.box`` (the user's original box; the candidate's own when None).
 
     Returns a :class:`Candidate` (and, with ``with_design``, also its Design and basin sweep).
     """
@@ -534,23 +684,31 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
             raw["internal"]["k_c"] = "auto"
         design, raw = _design_of(raw, settings, kc_factor)
         claims = required_claims(design)
-        verdicts = {key: c.verdict_word for key, c in claims.items()}
-        failing = tuple(key for key, word in verdicts.items() if word != "holds")
+        beyond = beyond_paper_claims(design)
+        failing = tuple(key for key, c in claims.items() if c.holds is not True and key not in beyond)
         spr = _finite(claims["section42.spr"].numbers.get("margin"))
         choice = None if design.internal_failure else design.internal.kc_choice
         tol = None if choice is None else choice.tolerable_error
-        common = dict(values=values, raw=raw, spr_margin=spr, tolerable_error=tol,
-                      verdicts=verdicts, failing=failing, margins=claim_margins(claims, choice))
+        common = dict(values=values, raw=raw, spr_margin=spr, tolerable_error=tol, beyond_paper=bool(beyond),
+                      margins=claim_margins(claims, choice))
+        reason = f"{failing[0]}: {claims[failing[0]].reason}" if failing else ""
+        closed = {}
+        if not failing:
+            closed = closed_loop_claims(design, claims)
+            accepted, reason = closed_loop_acceptance(closed, bool(beyond))
+            failing = () if accepted else ("closed_loop.verdict",)
+        verdicts = {key: c.verdict_word for key, c in claims.items()} | (
+            {"closed_loop.verdict": closed["closed_loop.verdict"].verdict_word} if closed else {})
+        common.update(verdicts=verdicts, failing=failing,
+                      closed_loop={key: c.verdict_word for key, c in closed.items()})
         if failing:
-            first = claims[failing[0]]
-            cand = Candidate(feasible=False, score=1.0 + len(failing) / len(claims),
-                             reason=f"{first.key}: {first.reason}", **common)
+            cand = Candidate(feasible=False, score=1.0 + len(failing) / (len(claims) + 1), reason=reason, **common)
         else:
             basins = _basin(design, settings, points)
             converged = int(np.sum(basins.outcome[TUNED_LAW] == "converged"))
             grid = int(basins.outcome[TUNED_LAW].size)
             cand = Candidate(feasible=True, score=_score(converged, grid, spr, tol, box_scale), converged=converged,
-                             grid=grid, box_scale=box_scale, **common)
+                             grid=grid, box_scale=box_scale, area=converged / grid * _box_area(basins), **common)
     except NmpnnError as exc:
         cand = Candidate(values=values, raw=raw, feasible=False, score=2.0, reason=str(exc), error=str(exc))
     except Exception as exc:  # a bug in one candidate must not end the search: recorded, counted, reported
@@ -558,6 +716,12 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
         cand = Candidate(values=values, raw=raw, feasible=False, score=2.0, reason=text, error=text)
     cand = replace(cand, seconds=time.perf_counter() - start)
     return (cand, design, basins) if with_design else cand
+
+
+def _box_area(basins) -> float:
+    """The area of the box a basin sweep covers (the product of its axes' widths; the units of z1 × η1)."""
+    columns = [basins.state_names.index(name) for name in basins.axes]
+    return math.prod(float(np.ptp(basins.initial_conditions[:, j])) for j in columns)
 
 
 def _evaluate_task(task):
@@ -648,6 +812,20 @@ class TuneResult(Brief):
             return False
         return bool(self.best.feasible and certification(self.certificate["claims"]).certified
                     and self.verification.passed)
+
+    @property
+    def verified(self) -> bool:
+        """A feasible design was found and its certificate re-verifies on its basis: :attr:`certified` for the
+        paper's law; for a law beyond the paper (whose Theorems 2 and 3 cannot hold), every other required claim
+        and the toolbox's closed-loop verdict hold in the certificate."""
+        if self.best is None or not self.best.beyond_paper:
+            return self.certified
+        if self.certificate is None or self.verification is None or not self.verification.passed:
+            return False
+        excluded, holds = resting_on_the_paper_law(), {c["key"]: c["holds"] for c in self.certificate["claims"]}
+        return bool(self.best.feasible and all(
+            holds.get(d.key) is True for d in REGISTRY
+            if (d.kind in CERTIFYING_KINDS and d.key not in excluded) or d.key == "closed_loop.verdict"))
 
     @property
     def never_held(self) -> tuple:
@@ -741,7 +919,7 @@ class TuneResult(Brief):
     def _headline(self) -> str:
         if self.best is None:
             return f"{self.spec_name}: no feasible design ({self.stop})"
-        return (f"{self.spec_name}: converged {_fraction(self.before)} → {_fraction(self.best)} of the grid "
+        return (f"{self.spec_name}: converged {_fraction(self.before)} → {_fraction(self.best)} of the spec's box "
                 f"({self.stop})")
 
     def changes(self) -> list:
@@ -811,7 +989,8 @@ class TuneResult(Brief):
                 "never_held": list(self.never_held),
                 "never_held_hypotheses": list(self.never_held_hypotheses),
                 "closest": self.closest(),
-                "certified": self.certified, "changes": [list(c) for c in self.changes()]}
+                "certified": self.certified, "verified": self.verified,
+                "changes": [list(c) for c in self.changes()]}
 
     def tuned_toml(self) -> str:
         """The tuned spec as TOML, its header saying what changed and why (InputError when none was found)."""
@@ -821,9 +1000,13 @@ class TuneResult(Brief):
             raise InputError("no feasible design was found: nothing to write", "tuned")
         header = [f"{self.tuned_raw['name']}: written by `nmpnn-design tune` from {self.spec_name!r}.",
                   f"Objective ({TUNED_LAW} converging on the {self.best.grid}-point grid of (z1, the first internal "
-                  "state) over the operating",
-                  "box, then the box's size, the SPR margin, the tolerable |e|), every hypothesis and conclusion claim",
-                  "holding" + ("" if self.certified else " -- NOT CERTIFIED: see the certificate") + ":",
+                  "state) over the spec's",
+                  "operating box, then the certified box's size, the SPR margin, the tolerable |e|), every hypothesis "
+                  "and conclusion",
+                  "claim holding and the toolbox's closed-loop verdict accepted" + (
+                      " -- beyond the paper: the adaptive law is not (47), Theorems 2 and 3 are not concluded, the "
+                      "closed-loop verdict holds" if self.best.beyond_paper and self.verified else
+                      "" if self.certified else " -- NOT CERTIFIED: see the certificate") + ":",
                   f"  before: {_describe(self.before)}",
                   f"  after:  {_describe(self.best)}",
                   f"Search: differential evolution, {self.evaluations} evaluations, stopped: {self.stop}.",
@@ -904,11 +1087,17 @@ def _fraction(c: Optional[Candidate]) -> str:
 def _describe(c: Candidate) -> str:
     if not c.feasible and not c.grid:
         return f"infeasible: {c.reason[:160]}"
-    text = f"{TUNED_LAW} converges from {_fraction(c)}"
+    text = f"{TUNED_LAW} converges from {_fraction(c)} of the spec's box"
+    if c.area is not None:
+        text += f" (area {c.area:.4g} in z1 × η1)"
     if c.spr_margin is not None:
         text += f", SPR margin {c.spr_margin:.4g}"
     if c.tolerable_error is not None:
         text += f", tolerable |e| {c.tolerable_error:.4g}"
+    if c.closed_loop:
+        text += "; closed loop " + " / ".join(f"{key.split('.')[-1]} {word}" for key, word in c.closed_loop.items())
+    if c.beyond_paper:
+        text += "; law beyond the paper (Theorems 2, 3 not required)"
     if not c.feasible:
         text += f"; fails: {', '.join(c.failing) or c.error}"
     return text
@@ -1050,7 +1239,7 @@ class _Search:
 
 
 def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
-         parameters: Optional[Union[Sequence[str], Mapping]] = None, allow_box: bool = False,
+         parameters: Optional[Union[Sequence[str], Mapping]] = None, allow_box: bool = False, robust: bool = False,
          budget: int = 64, population: Optional[int] = None, time: Optional[float] = DEFAULT_TIME,
          points: int = 8, final_points: int = 20, t_final: Optional[float] = None,
          executor: Optional[Executor] = None, workers: Optional[int] = None, seed: int = 0,
@@ -1066,7 +1255,11 @@ def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
         What to search (default: every parameter that applies, :func:`tunable_parameters`) and its range
         (default: :data:`PARAMETERS`).
     allow_box : bool
-        Also shrink the operating box (z1 and η ranges).
+        Also shrink the operating box (z1 and η ranges) where the candidate's claims are proved; its basin is still
+        swept on the spec's box.
+    robust : bool
+        Also search the adaptive law (``robust_law``: (47), σ- or e-modification, and ``robust_constant``), beyond the
+        paper: such a candidate is feasible on the toolbox's own closed-loop verdict (docs/robust-adaptation.md).
     budget : int
         Evaluations of the search (the base point included).
     population : int, optional
@@ -1107,11 +1300,12 @@ def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
         Also after a ``KeyboardInterrupt`` or an executor's failure during the search (``stop``), or during the
         finishing stage (``finish_error``): what was computed is kept.
     """
+    from .closed_loop.basins import operating_ranges
     from .closed_loop.simulate import _cpus
 
     base = _resolve_base(spec)
     base_raw = copy.deepcopy(base.raw)
-    bounds = _bounds(parameters, base_raw, allow_box)
+    bounds = _bounds(parameters, base_raw, allow_box, robust)
     budget, points, final_points, seconds, t_final, proof_boxes, workers = _checked_arguments(
         budget, points, final_points, time, t_final, proof_boxes, workers, executor, population)
     n_workers = workers or _cpus()
@@ -1121,7 +1315,7 @@ def tune(spec: Union[DesignSpec, Design, Mapping, PathLike], *,
     names = tuple(bounds)
     settings = _Settings(points=points, t_final=t_final, proof_boxes=proof_boxes,
                          threads=1 if (own or executor is not None) else None, keep_steppers=keep_steppers,
-                         search_kc="k_c" in names, q1_reference=q1_reference)
+                         search_kc="k_c" in names, q1_reference=q1_reference, box=operating_ranges(base))
     population = _population_size(population, names, budget)
     pool = ProcessPoolExecutor(max_workers=n_workers) if own else executor
     search = _Search(base_raw, names, bounds, settings, pool, budget, seconds, progress)
@@ -1240,8 +1434,8 @@ def _search_result(base, search: _Search, search_time: float) -> TuneResult:
                       unbuilt=sum(not c.built for c in search.history))
 
 
-def _bounds(parameters, base_raw, allow_box) -> dict:
-    applicable = tunable_parameters(base_raw, allow_box=allow_box)
+def _bounds(parameters, base_raw, allow_box, robust) -> dict:
+    applicable = tunable_parameters(base_raw, allow_box=allow_box, robust=robust)
     if parameters is None:
         return {n: (PARAMETERS[n].lower, PARAMETERS[n].upper) for n in applicable}
     items = parameters.items() if isinstance(parameters, Mapping) else ((n, None) for n in parameters)
@@ -1250,7 +1444,8 @@ def _bounds(parameters, base_raw, allow_box) -> dict:
         if name not in PARAMETERS:
             raise InputError(f"unknown tunable parameter {name!r} (known: {', '.join(PARAMETERS)})", "parameters")
         if name not in applicable:
-            why = "needs allow_box" if name in _BOX else "changes nothing for this spec"
+            why = ("needs allow_box" if name in _BOX else "needs robust" if name == "robust_law" else
+                   "changes nothing for this spec")
             raise InputError(f"{name!r} {why}", "parameters")
         p = PARAMETERS[name]
         out[name] = check_range(name, *((p.lower, p.upper) if rng is None else (float(rng[0]), float(rng[1]))))
@@ -1259,8 +1454,13 @@ def _bounds(parameters, base_raw, allow_box) -> dict:
 
 def _base_unit(name: str, raw: Mapping, bounds: tuple) -> float:
     """The spec's own choice in the unit cube: factor 1 (k_c: the "auto" value, also for a numeric k_c); the
-    leak at D_L's present smallest root, clamped to the leak's range (an integrator gets the lower end)."""
+    leak at D_L's present smallest root, clamped to the leak's range (an integrator gets the lower end); the spec's
+    own adaptive law (the middle of its share of ``robust_law``'s interval)."""
     p = PARAMETERS[name]
+    if name == "robust_law":
+        choices = robust_choices(raw)
+        own = choices.index(raw.get("nn", {}).get("robust", "none"))
+        return p.to_unit((own + 0.5) / len(choices), *bounds)
     if name == "leak":
         roots, i = _smallest_real_root(raw["error_dynamics"]["D_L"])
         return p.to_unit(max(float(-roots[i].real), bounds[0]), *bounds)
@@ -1268,11 +1468,12 @@ def _base_unit(name: str, raw: Mapping, bounds: tuple) -> float:
 
 
 def _infeasibility(history) -> dict:
-    """Claim key -> built candidates in which the claim did not hold."""
+    """Claim key -> built candidates in which the claim did not hold (as feasibility requires: not the claims a law
+    beyond the paper cannot meet; ``closed_loop.verdict`` when refused by :func:`closed_loop_acceptance`)."""
     counts: dict = {}
     for cand in history:
-        for key, word in cand.verdicts.items():
-            counts[key] = counts.get(key, 0) + (word != "holds")
+        for key in cand.verdicts:
+            counts[key] = counts.get(key, 0) + (key in cand.failing)
     return counts
 
 

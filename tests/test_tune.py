@@ -18,17 +18,22 @@ from nmpnn_design.claims.certificate import load_certificate
 from nmpnn_design.claims.registry import CERTIFYING_KINDS, REGISTRY
 from nmpnn_design.claims.verify import verify_certificate
 from nmpnn_design.cli import main
+from nmpnn_design.closed_loop.basins import operating_ranges
 from nmpnn_design.core.errors import InputError, SpecError
 from nmpnn_design.core.jsonable import to_jsonable
 from nmpnn_design.model.examples import EXAMPLES, load_example
 from nmpnn_design.model.spec import load_spec, spec_to_toml
 from nmpnn_design.tuning import (
     PARAMETERS,
+    _base_unit,
     _fraction,
     _score,
     _Settings,
     apply_parameters,
+    closed_loop_acceptance,
     evaluate_candidate,
+    resting_on_the_paper_law,
+    robust_choices,
     tunable_parameters,
     tune,
 )
@@ -104,6 +109,106 @@ def test_leak_factors_and_box_by_hand():
             load_example("relative_degree_3").raw["error_dynamics"], D_L=[1.0, 1.0, 1.0])}, {"leak": 0.1})
 
 
+def test_the_robust_family_by_hand():
+    """The law is chosen from the unit interval split evenly among (47), σ and e-modification (a projection spec keeps
+    its own as a fourth); a new law starts from ROBUST_START, the constants of the others are removed; the constant
+    and the dead zone are factors."""
+    raw = load_example("paper").raw
+    assert robust_choices(raw) == ("none", "sigma", "e-mod")
+    sigma = apply_parameters(raw, {"robust_law": 0.5, "robust_constant": 3.0})["nn"]
+    assert sigma["robust"] == "sigma" and sigma["sigma"] == 3.0 and "nu" not in sigma
+    emod = apply_parameters(raw, {"robust_law": 0.9})["nn"]
+    assert emod["robust"] == "e-mod" and emod["nu"] == 10.0 and "sigma" not in emod
+    assert "robust" not in apply_parameters(raw, {"robust_law": 0.1})["nn"]          # (47) kept
+    spec_sigma = copy.deepcopy(raw)
+    spec_sigma["nn"] |= {"robust": "sigma", "sigma": 2.0, "dead_zone": 1e-3}
+    back = apply_parameters(spec_sigma, {"robust_law": 0.0, "dead_zone": 4.0})["nn"]
+    assert back["robust"] == "none" and "sigma" not in back and back["dead_zone"] == 0.004
+    projection = copy.deepcopy(raw)
+    projection["nn"] |= {"robust": "projection", "bound_w": 1.0, "bound_V": 2.0, "bound_phi": 3.0}
+    assert robust_choices(projection) == ("none", "sigma", "e-mod", "projection")
+    bounds = apply_parameters(projection, {"robust_law": 0.99, "robust_constant": 0.5})["nn"]
+    assert (bounds["bound_w"], bounds["bound_V"], bounds["bound_phi"]) == (0.5, 1.0, 1.5)
+    for values in ({"robust_law": 0.5}, {"robust_law": 0.9}, {"robust_law": 0.0}):
+        load_spec(apply_parameters(spec_sigma, values))        # every written law is a valid spec
+    # the spec's own law is the search's first point (the middle of its share of the interval)
+    assert _base_unit("robust_law", spec_sigma, (0.0, 1.0)) == pytest.approx(0.5)
+    # what a law beyond the paper cannot meet: (47) itself and the theorems resting on it (the registry's graph)
+    assert resting_on_the_paper_law() == {"section43.adaptive_law", "theorem2.tracking", "theorem3.small_gain"}
+
+
+def _claim(holds, fates=(), numbers=None):
+    from types import SimpleNamespace
+
+    word = {True: "holds", False: "fails", None: "undecided"}[holds]
+    return SimpleNamespace(holds=holds, verdict_word=word, reason=f"stand-in {word}",
+                           numbers={"fates": list(fates)} if numbers is None else numbers)
+
+
+def test_the_closed_loop_acceptance_rule():
+    """Issue 23 item 6: feasible only when the toolbox's verdict holds, or is undecided with no run that may have
+    diverged, failed or drifted; a law beyond the paper needs it to hold."""
+    from nmpnn_design.closed_loop.basins import fate_mask
+    from nmpnn_design.closed_loop.long_run import LONG_RUN_CLASSES
+
+    def long(*classes):
+        return sum(1 << LONG_RUN_CLASSES.index(c) for c in classes)
+
+    def claims(verdict, evidence=(fate_mask(["bounded"]),), long_runs=(long("converged"),)):
+        return {"closed_loop.verdict": _claim(verdict), "closed_loop.simulations": _claim(None, evidence),
+                "closed_loop.long_runs": _claim(None, long_runs)}
+    assert closed_loop_acceptance(claims(True), False) == (True, "")
+    assert closed_loop_acceptance(claims(True), True) == (True, "")
+    ok, why = closed_loop_acceptance(claims(False), False)
+    assert not ok and why.startswith("closed_loop.verdict fails")
+    # undecided on a threshold only (a run converged or bounded): documented, accepted for the paper's law
+    assert closed_loop_acceptance(claims(None, long_runs=(long("converged"), long("converged", "bounded"))), False)[0]
+    ok, why = closed_loop_acceptance(claims(None), True)
+    assert not ok and "beyond the paper" in why
+    ok, why = closed_loop_acceptance(claims(None, long_runs=(long("converged"), long("drifting", "converged"))), False)
+    assert not ok and "long run 1 may have drifting" in why
+    ok, why = closed_loop_acceptance(claims(None, evidence=(fate_mask(["bounded", "diverged"]),)), False)
+    assert not ok and "evidence run 0 may have diverged" in why
+    ok, why = closed_loop_acceptance(claims(None, long_runs=(long("failed"),)), False)
+    assert not ok and "failed" in why
+
+
+@pytest.mark.slow
+def test_drift_makes_a_candidate_infeasible_and_a_leakage_removes_it():
+    """paper_repaired: every paper claim holds, yet its long runs drift (docs/local-stability.md): infeasible, not
+    swept, with the toolbox's reason.  The σ-modification (σ = 5, docs/robust-adaptation.md) is feasible beyond the
+    paper: (47) and the theorems resting on it fail and are not required, every closed-loop claim holds."""
+    raw = load_example("paper_repaired").raw
+    box = operating_ranges(load_example("paper_repaired"))
+    drift = evaluate_candidate(raw, {}, settings(box=box))
+    assert all(drift.verdicts[d.key] == "holds" for d in REGISTRY if d.kind in CERTIFYING_KINDS)
+    assert drift.failing == ("closed_loop.verdict",) and not drift.feasible and drift.grid == 0
+    assert drift.closed_loop["closed_loop.long_runs"] == "undecided" and "drifting" in drift.reason
+    assert 1.0 < drift.score < 2.0 and not drift.beyond_paper
+    leak = evaluate_candidate(raw, {"robust_law": 0.5, "robust_constant": 5.0}, settings(box=box))
+    assert leak.raw["nn"]["robust"] == "sigma" and leak.raw["nn"]["sigma"] == 5.0
+    assert leak.feasible and leak.beyond_paper and leak.grid == 9
+    assert {k for k, w in leak.verdicts.items() if w != "holds"} <= resting_on_the_paper_law()
+    assert leak.verdicts["section43.adaptive_law"] == "fails"
+    assert set(leak.closed_loop.values()) == {"holds"}
+
+
+def test_the_basin_is_swept_on_the_original_box_when_the_box_is_shrunk():
+    """Issue 23 item 6: shrinking the box a candidate's claims are proved on never shrinks the box its basin is
+    measured on; the area is the converged fraction of that box's area."""
+    spec = load_example("van_de_vusse")
+    box = operating_ranges(spec)
+    cand, design, basins = evaluate_candidate(spec.raw, {"box_z1": 0.5, "box_eta": 0.5}, settings(box=box),
+                                              with_design=True)
+    assert cand.feasible, cand.reason
+    assert design.spec.sets.z.range_of("z1") == pytest.approx(np.array(box["z1"]) * 0.5)
+    z1 = basins.initial_conditions[:, basins.state_names.index("z1")]
+    eta = basins.initial_conditions[:, basins.state_names.index(spec.sets.eta.names[0])]
+    assert (z1.min(), z1.max()) == pytest.approx(box["z1"]) and (eta.min(), eta.max()) == pytest.approx(box["eta"])
+    width = (box["z1"][1] - box["z1"][0]) * (box["eta"][1] - box["eta"][0])
+    assert cand.area == pytest.approx(cand.converged / cand.grid * width) and cand.box_scale == 0.25
+
+
 def test_the_q1_reference_is_the_q1_of_the_spec_design():
     """Without a spec Q1 the LMI (7) chooses Q1; for a given k, factor 1 on it gives the same P1 (the Lyapunov
     equation).  (With k = "lqr" the Q1 also chooses k: there the axis jumps at 1, docs/tune.md.)"""
@@ -115,11 +220,15 @@ def test_the_q1_reference_is_the_q1_of_the_spec_design():
 
 
 def test_the_parameters_that_apply_depend_on_the_spec():
-    every = set(PARAMETERS) - {"box_z1", "box_eta"}
+    robust = {"robust_law", "robust_constant", "dead_zone"}
+    every = set(PARAMETERS) - {"box_z1", "box_eta"} - robust
     assert set(tunable_parameters(load_example("paper"))) == every
-    assert set(tunable_parameters(load_example("paper"), allow_box=True)) == set(PARAMETERS)
+    assert set(tunable_parameters(load_example("paper"), allow_box=True, robust=True)) == set(PARAMETERS) - {"dead_zone"}
     vdv = load_example("van_de_vusse")                     # k = "lqr", T = 1: no k factor, no T time scale
     assert set(tunable_parameters(vdv)) == every - {"k", "T_speed"}
+    sigma = copy.deepcopy(load_example("paper").raw)
+    sigma["nn"] |= {"robust": "sigma", "sigma": 2.0, "dead_zone": 1e-3}   # a robust spec: its constants are tuned
+    assert set(tunable_parameters(sigma)) == every | {"robust_constant", "dead_zone"}
     for name in EXAMPLES:
         names = tunable_parameters(load_example(name))
         assert {"Q1", "k_c", "N_L", "gamma_w"} <= set(names)
@@ -168,7 +277,8 @@ def test_a_candidate_failing_a_claim_is_infeasible_and_not_swept():
     assert set(cand.verdicts) == set(required)
     assert set(cand.failing) == {k for k in required if stored[k] is not True}
     assert not cand.feasible and cand.grid == 0 and 1.0 < cand.score <= 2.0
-    assert cand.score == pytest.approx(1.0 + len(cand.failing) / len(required))
+    assert cand.score == pytest.approx(1.0 + len(cand.failing) / (len(required) + 1))
+    assert cand.closed_loop == {}                 # a failing paper claim ends the evaluation before the closed loop
 
 
 def test_a_spec_error_of_a_candidate_is_infeasible_with_its_reason():
@@ -187,7 +297,13 @@ def small_tune():
 def test_tune_finds_a_certified_design_and_writes_it(small_tune, tmp_path):
     r = small_tune
     assert r.evaluations == 6 and r.stop == "budget" and len(r.best_so_far) == 6
-    assert r.best is not None and r.best.feasible and all(w == "holds" for w in r.best.verdicts.values())
+    assert r.best is not None and r.best.feasible and not r.best.failing
+    required = [d.key for d in REGISTRY if d.kind in CERTIFYING_KINDS]
+    assert all(r.best.verdicts[k] == "holds" for k in required)
+    # the toolbox's closed-loop claims were computed and accepted: van_de_vusse's verdict is undecided only because a
+    # long run settles within the band of rho_t = 1 (no drift, no divergence)
+    assert set(r.best.closed_loop) == {d.key for d in REGISTRY if d.kind not in CERTIFYING_KINDS}
+    assert r.best.verdicts["closed_loop.verdict"] == r.best.closed_loop["closed_loop.verdict"] != "fails"
     search_best = min((c for c in r.history if c.feasible), key=lambda c: c.score)
     assert r.best.raw == search_best.raw and r.best.converged == search_best.converged   # same 3 x 3 grid
     assert search_best.rank == max(c.rank for c in r.history if c.feasible)

@@ -79,7 +79,7 @@ from .simulate import Simulator, _cpus
 if TYPE_CHECKING:
     from ..core.types import ArrayLike
 
-__all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions",
+__all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions", "operating_ranges",
            "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
            "CHECK_TOLERANCE_FACTOR", "CLEAR_BAND_FACTOR", "CLEAR_RELATIVE_BAND", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
            "evidence_verdict", "fate_mask", "mask_fates", "mask_label", "run_fates", "simulation_evidence"]
@@ -134,6 +134,13 @@ def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria()
 # ---------------------------------------------------------------------------------------
 # initial conditions
 # ---------------------------------------------------------------------------------------
+def operating_ranges(spec) -> dict:
+    """``{"z1": (lo, hi), η1: (lo, hi)}``: the axes of a basin sweep, z1 and the first internal state over the spec's
+    operating box (:meth:`Design.basins <nmpnn_design.design.Design.basins>`, and ``tune``'s original box)."""
+    eta1 = spec.sets.eta.names[0]
+    return {"z1": tuple(spec.sets.z.range_of("z1")), eta1: tuple(spec.sets.eta.range_of(eta1))}
+
+
 def grid_initial_conditions(state_names: Sequence[str], ranges: Mapping, points: int = 20,
                             base: Optional[Mapping] = None) -> np.ndarray:
     """Tensor grid over the named ranges, the other states at ``base``; rows are full plant states.  The first axis

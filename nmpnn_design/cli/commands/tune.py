@@ -2,7 +2,8 @@
 (:func:`nmpnn_design.tuning.tune`) and write the tuned spec, its certificate, a before/after figure and
 the search's record.
 
-Exit 0 when the search ran: a tuned design was found and certified, or no candidate was feasible (a
+Exit 0 when the search ran: a tuned design was found and certified (``--robust``: a law beyond the paper with its
+closed-loop verdict holding, :attr:`~nmpnn_design.tuning.TuneResult.verified`), or no candidate was feasible (a
 verdict: the claims no candidate met are printed, nothing is written to ``-o``); 1 when the tuned design
 is not certified (its certificate does not re-verify, or a required claim no longer holds in it).
 """
@@ -26,7 +27,6 @@ from ._checks import (
     nonnegative_int,
     output_file,
     plot_file,
-    positive_float,
     positive_int,
     quiet,
     spec_source,
@@ -52,7 +52,7 @@ def _range(text: str) -> tuple:
     if name not in PARAMETERS or not lo or not hi:
         _fail(f"expected NAME=LOWER:UPPER with NAME one of {', '.join(PARAMETERS)}, got {text!r}")
     try:
-        return name, check_range(name, positive_float(lo), positive_float(hi))
+        return name, check_range(name, nonnegative_float(lo), nonnegative_float(hi))
     except argparse.ArgumentTypeError as exc:
         _fail(f"{text!r}: {exc}")
     except InputError as exc:
@@ -89,6 +89,10 @@ def add_arguments(parser):
                         help="search range of a parameter (repeatable; default: nmpnn_design.tuning.PARAMETERS)")
     parser.add_argument("--allow-box", action="store_true",
                         help="also shrink the operating box (z1 and eta ranges; the u-range is kept)")
+    parser.add_argument("--robust", action="store_true",
+                        help="also search the adaptive law (robust_law: the paper's (47), sigma- or e-modification, and "
+                             "its constant): beyond the paper, such a design is feasible on the toolbox's own "
+                             "closed-loop verdict (docs/robust-adaptation.md)")
     parser.add_argument("--budget", type=positive_int, default=64, help="evaluations of the search (default 64)")
     parser.add_argument("--population", type=_population, default=None,
                         help="population of differential evolution (default max(8, parameters))")
@@ -126,14 +130,14 @@ def run(args) -> int:
     if args.range:
         from ...tuning import tunable_parameters
 
-        names = parameters or list(tunable_parameters(spec, allow_box=args.allow_box))
+        names = parameters or list(tunable_parameters(spec, allow_box=args.allow_box, robust=args.robust))
         ranges = dict(args.range)
         missing = [n for n in ranges if n not in names]
         if missing:
             raise InputError(f"--range given for {', '.join(missing)}, which is not searched", "--range")
         parameters = {n: ranges.get(n, (PARAMETERS[n].lower, PARAMETERS[n].upper)) for n in names}
     executor = _dask_executor(args.dask) if args.dask else None
-    result = tune(spec, parameters=parameters, allow_box=args.allow_box, budget=args.budget,
+    result = tune(spec, parameters=parameters, allow_box=args.allow_box, robust=args.robust, budget=args.budget,
                   population=args.population, time=args.time or None, points=args.points,
                   final_points=args.final_points, executor=executor, workers=args.workers, seed=args.seed,
                   progress=not args.quiet)
@@ -155,9 +159,12 @@ def run(args) -> int:
 
     write_certificate(result.certificate, certificate)
     print(f"tuned spec written to {out}\ncertificate written to {certificate}")
-    if not result.certified:
+    if result.verified and not result.certified:
+        print("the tuned design's law is beyond the paper: Theorems 2 and 3 are not concluded, its closed-loop verdict "
+              "holds on the toolbox's own claims (docs/robust-adaptation.md)")
+    elif not result.verified:
         print("the tuned design is NOT certified: see the certificate (nmpnn-design verify)", file=sys.stderr)
-    return EXIT_OK if result.certified else EXIT_WRONG
+    return EXIT_OK if result.verified else EXIT_WRONG
 
 
 def _dask_executor(address: str):
