@@ -231,8 +231,9 @@ def expected() -> dict:
 
 
 def write_manifold_figure():
-    """docs/figures/manifold_paper_repaired.png: ρ_t along φ for paper_repaired and its tuned design, with the points
-    where the tuned design's long runs settle (paper_repaired's drift: none)."""
+    """docs/figures/manifold_paper_repaired.png: ρ_t along φ for paper_repaired and the case
+    docs/cases/paper_repaired_settles_elsewhere.toml (unstable at S*(φ0), stable where its runs settle), with the
+    points where the case's long runs settle (paper_repaired's drift: none)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -242,7 +243,8 @@ def write_manifold_figure():
     FigureCanvasAgg(fig)
     panels = fig.subplots(1, 2)
     for panel, (spec, label) in zip(panels, (("paper_repaired", "paper_repaired (long runs drift)"),
-                                             (str(TUNED / "paper_repaired.toml"), "tuned paper_repaired"))):
+                                             (str(DOCS / "cases" / "paper_repaired_settles_elsewhere.toml"),
+                                              "paper_repaired_settles_elsewhere (v0.4.0's tuned design)"))):
         design = nd.Design(spec)
         nd.plot_manifold(design.local_stability.along, design.long_runs.reached, Td=design.spec.nn.Td, ax=panel)
         panel.set_title(label, fontsize=9)

@@ -421,7 +421,7 @@ class Design:
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options: Optional[SimulationOptions] = None, executor: Optional[Executor] = None,
                progress: Progress = None, laws: Optional[Sequence[str]] = None,
-               ranges: Optional[Mapping] = None) -> BasinResult:
+               ranges: Optional[Mapping] = None, rates: bool = False) -> BasinResult:
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
         (:func:`~nmpnn_design.closed_loop.basins.sweep`).
 
@@ -430,7 +430,8 @@ class Design:
         points : int
             Grid points per axis (``points²`` initial states; the other states at 0).
         t_final : float, optional
-            The horizon of each run (s); default: the spec's ``simulation.t_final``.
+            The horizon of each run (s); default: the spec's ``simulation.t_final``, with ``rates`` the long runs'
+            horizon (:attr:`long_runs`: five time constants of the slowest stable point of the manifold, 100–400 s).
         mode, options
             As for :meth:`simulator`.
         executor : concurrent.futures.Executor, optional
@@ -442,17 +443,21 @@ class Design:
         ranges : mapping of state name to (lower, upper), optional
             The grid's axes instead of the spec's z1 and η1 ranges (e.g. another design's operating box, to compare
             two designs on the same box: ``tune`` sweeps every candidate on the user's original box).
+        rates : bool
+            Also classify every run by rate with the long runs' classes (``sweep(..., rates=True)``:
+            ``BasinResult.behaviour``: converged with its rate, slowly converging, bounded, drifting, diverged).
         """
         from .closed_loop.basins import grid_initial_conditions, operating_ranges, sweep
 
         ranges = operating_ranges(self.spec) if ranges is None else ranges
         ics = grid_initial_conditions(self.plant.state_names, ranges, points=points)
-        t_final = self.spec.simulation.t_final if t_final is None else t_final
+        if t_final is None:
+            t_final = self.long_runs.t_final if rates else self.spec.simulation.t_final
         self._stage(f"basins ({len(ics)} initial conditions)")
         if progress is None:
             progress = True if self._progress.bars else self._progress.callback
         return sweep(self.simulator(mode, options), ics, laws=LAWS if laws is None else laws, t_final=t_final,
-                     executor=executor, progress=progress)
+                     executor=executor, progress=progress, rates=rates)
 
     @property
     def certification(self):

@@ -771,7 +771,12 @@ class TuneResult(Brief):
     tuned_raw : dict or None
         The tuned spec (raw dict) with name ``<name>_tuned``.
     figures : dict
-        ``"before"`` / ``"after"``: (BasinResult, Fig2Reproduction) of the final stage.
+        ``"before"`` / ``"after"`` / ``"refused"``: (BasinResult, Fig2Reproduction) of the final stage.
+    refused : Candidate or None
+        When no candidate was feasible and the closest one (:attr:`best_infeasible`) met every paper claim but the
+        toolbox's closed-loop claims refused it: that candidate on the final grid, its basin on the spec's box swept
+        (a design whose paper claims all hold, as v0.4.0's tune would have certified it; not certified, not written
+        as the tuned spec).
     """
 
     spec_name: str
@@ -791,6 +796,7 @@ class TuneResult(Brief):
     base_raw: dict = field(default_factory=dict)
     unbuilt: int = 0
     finish_error: Optional[str] = None
+    refused: Optional[Candidate] = None
 
     _key_numbers = ("evaluations", "evaluations_per_second")
 
@@ -959,6 +965,8 @@ class TuneResult(Brief):
             lines.append("  failing claims (candidates): " + ", ".join(f"{k} ({v})" for k, v in worst if v))
             lines.append(f"  {_CLOSEST_HEADING}")
             lines += ["    " + _closest_text(row) for row in self.closest()]
+            if self.refused is not None:
+                lines.append(f"  closest, refused by the closed-loop claims: {_describe(self.refused)}")
         else:
             lines.append(f"  after:  {_describe(self.best)}")
             for where, old, new in self.changes():
@@ -989,6 +997,7 @@ class TuneResult(Brief):
                 "never_held": list(self.never_held),
                 "never_held_hypotheses": list(self.never_held_hypotheses),
                 "closest": self.closest(),
+                "refused": None if self.refused is None else self.refused.to_dict(),
                 "certified": self.certified, "verified": self.verified,
                 "changes": [list(c) for c in self.changes()]}
 
@@ -1047,7 +1056,7 @@ class TuneResult(Brief):
         if not self.figures:
             raise InputError("nothing was simulated (no finishing stage, or the spec cannot be built)", "tuned")
         missing = {"before": "the spec as given could not be simulated", "after": "no feasible design was found"}
-        shown = [label for label in ("before", "after") if label in self.figures]
+        shown = [label for label in ("before", "after", "refused") if label in self.figures]
         notes = tuple(f"{label}: {missing[label]}" for label in ("before", "after") if label not in self.figures)
         fig = plt.figure(figsize=(6.5 * len(shown) + 0.5, 11), layout="constrained")   # no blank half
         top, bottom = fig.subfigures(2, 1, height_ratios=(1, 1.6))
@@ -1055,7 +1064,7 @@ class TuneResult(Brief):
         for sub_b, sub_f, label in zip(np.ravel(top.subfigures(1, len(shown), squeeze=False)),
                                        np.ravel(bottom.subfigures(1, len(shown), squeeze=False)), shown):
             basins, fig2 = self.figures[label]
-            cand = self.before if label == "before" else self.best
+            cand = {"before": self.before, "after": self.best, "refused": self.refused}[label]
             panels += list(plot_basins(basins, fig=sub_b, title=f"{label}: {_fraction(cand)} converge").axes)
             panels += list(plot_fig2(fig2.results, fig=sub_f,
                                      title=f"{label}: Fig. 2 from x0 = {_format.point(fig2.x0, 3)}").axes)
@@ -1489,8 +1498,8 @@ def _finish(result: TuneResult, base, settings: _Settings, final_points: int) ->
     out = result
     try:
         out = _finish_before(out, final, final_points)
-        if result.best is not None:
-            out = _finish_after(out, base, final, final_points)
+        out = (_finish_after(out, base, final, final_points) if result.best is not None else
+               _finish_refused(out, final, final_points))
     except KeyboardInterrupt:
         interrupt.acknowledge()
         return replace(out, finish_error="interrupted")
@@ -1499,16 +1508,35 @@ def _finish(result: TuneResult, base, settings: _Settings, final_points: int) ->
     return out
 
 
-def _finish_before(result: TuneResult, final: _Settings, points: int) -> TuneResult:
-    before, design, basins = evaluate_candidate(result.base_raw, {}, final, points, with_design=True)
+def _evaluated_and_swept(raw: Mapping, final: _Settings, points: int) -> tuple:
+    """``(candidate, design, basins)`` of a spec on the final grid, its basin swept also when it is infeasible (the
+    spec as given, the closest refused candidate: their basins are still shown); basins None when it cannot be
+    built."""
+    cand, design, basins = evaluate_candidate(raw, {}, final, points, with_design=True)
     if basins is None and design is not None and design.internal_failure is None:
-        basins = _basin(design, final, points)     # infeasible as given: its basin is still shown
-        before = replace(before, converged=int(np.sum(basins.outcome[TUNED_LAW] == "converged")),
-                         grid=int(basins.outcome[TUNED_LAW].size))
+        basins = _basin(design, final, points)
+        converged, grid = int(np.sum(basins.outcome[TUNED_LAW] == "converged")), int(basins.outcome[TUNED_LAW].size)
+        cand = replace(cand, converged=converged, grid=grid, area=converged / grid * _box_area(basins))
+    return cand, design, basins
+
+
+def _finish_before(result: TuneResult, final: _Settings, points: int) -> TuneResult:
+    before, design, basins = _evaluated_and_swept(result.base_raw, final, points)
     figures = dict(result.figures)
     if basins is not None:
         figures["before"] = (basins, design.fig2())
     return replace(result, before=before, figures=figures)
+
+
+def _finish_refused(result: TuneResult, final: _Settings, points: int) -> TuneResult:
+    """No feasible design, and the closest candidate met every paper claim but the toolbox's closed-loop claims
+    refused it: its basin on the spec's box, for the before/after (``refused``, ``figures["refused"]``)."""
+    closest = result.best_infeasible
+    if closest is None or closest.failing != ("closed_loop.verdict",):
+        return result
+    refused, design, basins = _evaluated_and_swept(closest.raw, final, points)
+    refused = replace(refused, values=closest.values, box_scale=closest.box_scale)
+    return replace(result, refused=refused, figures=dict(result.figures) | {"refused": (basins, design.fig2())})
 
 
 def _finish_after(result: TuneResult, base, final: _Settings, points: int) -> TuneResult:

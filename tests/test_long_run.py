@@ -142,24 +142,32 @@ def test_the_horizon_spans_five_time_constants_of_the_slowest_stable_point():
 # the library: paper_repaired drifts, tuned paper_repaired settles where the manifold is stable
 # ---------------------------------------------------------------------------------------
 @pytest.mark.slow
-def test_long_runs_of_paper_repaired_drift_and_of_its_tuned_design_settle_at_stable_points():
-    """Issue 23: paper_repaired (every paper claim holds) drifts (φ ~ t^0.7); tuned paper_repaired converges
-    exponentially, every run settling at φ ≈ 1–1.4 where ρ_t ≈ 0.99989 (the issue's independent runs: φ → 1.3654,
-    |λ| = 0.99985).  The rate the runs decay at is that of the point they settle at (within 50 %: the point moves
-    along the manifold during the tail)."""
-    from helpers import design
+def test_long_runs_of_paper_repaired_drift_and_elsewhere_settle_at_stable_points():
+    """Issue 23: paper_repaired (every paper claim holds) drifts (φ ~ t^0.7).  The case
+    docs/cases/paper_repaired_settles_elsewhere.toml (v0.4.0's tuned paper_repaired: S*(φ0) unstable, ρ_t = 1.0116)
+    converges exponentially, every run settling at φ ≈ 1–1.4 where ρ_t ≈ 0.99989 (the issue's independent runs:
+    φ → 1.3654, |λ| = 0.99985): a manifold stable on one side only.  The rate the runs decay at is that of the point
+    they settle at (within 50 %: the point moves along the manifold during the tail).  The current tuned design
+    (docs/tuned/paper_repaired.toml) is stable at S*(φ0) and its runs settle at φ ≈ 0.3, ρ_t ≈ 0.9985, their rate
+    the point's within 20 %."""
+    from helpers import ROOT, design
 
+    import nmpnn_design as nd
     from nmpnn_design.closed_loop.long_run import mask_classes
 
     drift = design("paper_repaired").long_runs
     assert drift.holds is None and all(mask_classes(m) == ("drifting",) for m in drift.fates)
     assert all(b.drift["phi"]["exponent"] == pytest.approx(0.7, abs=0.1) for b in drift.behaviours)
-    tuned = _tuned("paper_repaired").long_runs
-    assert tuned.holds is True and all(mask_classes(m) == ("converged",) for m in tuned.fates)
-    for behaviour, point in zip(tuned.behaviours, tuned.reached):
-        assert point.holds is True and 0.9 < point.phi < 1.5 and point.distance < 0.1       # 0.3–5 % from the end
-        assert 0.9998 < point.transverse_spectral_radius < 0.99995
-        assert behaviour.rate == pytest.approx(-point.rate, rel=0.5)
+    elsewhere = nd.Design(nd.load_spec(ROOT / "docs" / "cases" / "paper_repaired_settles_elsewhere.toml"))
+    assert elsewhere.local_stability.holds is False
+    for case, phi, radius, rtol in ((elsewhere, (0.9, 1.5), (0.9998, 0.99995), 0.5),
+                                    (_tuned("paper_repaired"), (0.2, 0.5), (0.998, 0.999), 0.2)):
+        runs = case.long_runs
+        assert runs.holds is True and all(mask_classes(m) == ("converged",) for m in runs.fates)
+        for behaviour, point in zip(runs.behaviours, runs.reached):
+            assert point.holds is True and phi[0] < point.phi < phi[1] and point.distance < 0.1
+            assert radius[0] < point.transverse_spectral_radius < radius[1]
+            assert behaviour.rate == pytest.approx(-point.rate, rel=rtol)
 
 
 def _tuned(name):
@@ -168,3 +176,33 @@ def _tuned(name):
     import nmpnn_design as nd
 
     return nd.Design(nd.load_spec(ROOT / "docs" / "tuned" / f"{name}.toml"))
+
+
+@pytest.mark.slow
+def test_a_basin_classified_by_rate_has_the_long_runs_classes_and_sees_the_drift_the_window_misses():
+    """Issue 23 item 4: the basin sweep classifies by the same classes (``rates=True``), over the design's long-run
+    horizon; each point's class and rate are those of the same run classified on its own (long_run_behaviour).
+    paper_repaired: the fixed window counts its runs converged or bounded, the rates say every one drifts."""
+    from helpers import design
+
+    d = design("paper_repaired")
+    basins = d.basins(2, laws=("L+ad-R",), rates=True, progress=False)
+    assert basins.t_final == d.long_runs.t_final == 400.0
+    sim = d.simulator()
+    for i, x0 in enumerate(basins.initial_conditions):
+        alone = long_run_behaviour(sim.run(x0, "L+ad-R", basins.t_final))
+        assert basins.behaviour["L+ad-R"][i] == alone.label
+        assert basins.rate["L+ad-R"][i] == pytest.approx(alone.rate, rel=1e-3)
+        assert basins.exponent["L+ad-R"][i] == pytest.approx(alone.exponent, rel=1e-3)
+    assert basins.behaviour_counts("L+ad-R")["drifting"] == 4
+    assert set(basins.outcome["L+ad-R"]) <= {"converged", "bounded"}
+    assert basins.to_dict()["runs"][0]["L+ad-R"]["behaviour"] == "drifting"
+    plain = d.basins(2, laws=("L",), t_final=1.0, progress=False)
+    with pytest.raises(InputError, match="rates"):
+        plain.behaviour_counts("L")
+    import nmpnn_design as nd
+
+    with pytest.raises(InputError, match="rates"):
+        nd.plot_basins(plain, by="rate")
+    plot = nd.plot_basins(basins, by="rate")
+    assert "4 drifting" in plot.axes[0].get_title()

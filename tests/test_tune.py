@@ -180,11 +180,17 @@ def test_drift_makes_a_candidate_infeasible_and_a_leakage_removes_it():
     paper: (47) and the theorems resting on it fail and are not required, every closed-loop claim holds."""
     raw = load_example("paper_repaired").raw
     box = operating_ranges(load_example("paper_repaired"))
-    drift = evaluate_candidate(raw, {}, settings(box=box))
+    r = tune("paper_repaired", parameters=[], points=3, final_points=3, workers=1, progress=False)
+    assert r.stop == "nothing to search" and r.best is None and r.never_held == ("closed_loop.verdict",)
+    drift = r.history[0]
     assert all(drift.verdicts[d.key] == "holds" for d in REGISTRY if d.kind in CERTIFYING_KINDS)
     assert drift.failing == ("closed_loop.verdict",) and not drift.feasible and drift.grid == 0
     assert drift.closed_loop["closed_loop.long_runs"] == "undecided" and "drifting" in drift.reason
     assert 1.0 < drift.score < 2.0 and not drift.beyond_paper
+    # the closest candidate met every paper claim: its basin on the spec's box is still measured (not certified)
+    assert r.refused.raw == raw and r.refused.failing == ("closed_loop.verdict",) and r.refused.grid == 9
+    assert "refused" in r.figures and r.to_dict()["refused"]["grid"] == 9 and not r.verified
+    assert "closest, refused by the closed-loop claims" in r.summary()
     leak = evaluate_candidate(raw, {"robust_law": 0.5, "robust_constant": 5.0}, settings(box=box))
     assert leak.raw["nn"]["robust"] == "sigma" and leak.raw["nn"]["sigma"] == 5.0
     assert leak.feasible and leak.beyond_paper and leak.grid == 9

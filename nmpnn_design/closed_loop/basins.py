@@ -220,6 +220,14 @@ class BasinResult(Brief):
     integrator : str
         What integrated the runs (:attr:`nmpnn_design.closed_loop.result.SimulationResult.integrator`;
         a compiled pair falls back to CVODES on single intervals, see each run's stats).
+    behaviour : dict
+        With ``sweep(..., rates=True)``: law -> ndarray (M,) of the long-run classes
+        (:data:`~nmpnn_design.closed_loop.long_run.LONG_RUN_CLASSES`: diverged, failed, drifting, converged,
+        slowly converging, bounded) of :func:`~nmpnn_design.closed_loop.long_run.long_run_behaviour`, the classes
+        of the long runs and the evidence (issue 23 item 4); empty otherwise.
+    rate, exponent : dict
+        With ``rates=True``: law -> ndarray (M,) of each run's decay rate of |e|'s envelope (1/s) and its
+        algebraic exponent (NaN for a run that stopped).
     """
 
     initial_conditions: np.ndarray
@@ -237,6 +245,9 @@ class BasinResult(Brief):
     n_workers: int
     options: dict = field(default_factory=dict)
     integrator: str = ""
+    behaviour: dict = field(default_factory=dict)
+    rate: dict = field(default_factory=dict)
+    exponent: dict = field(default_factory=dict)
 
     _key_numbers = ("t_final", "wall_time", "n_workers")
 
@@ -253,6 +264,15 @@ class BasinResult(Brief):
     def fraction(self, law: str, outcome: str = "converged") -> float:
         return float(np.mean(self.outcome[law] == outcome))
 
+    def behaviour_counts(self, law: str) -> dict:
+        """``{long-run class: number of initial conditions}`` for one law (a sweep with ``rates=True``; InputError
+        otherwise)."""
+        from .long_run import LONG_RUN_CLASSES
+
+        if law not in self.behaviour:
+            raise InputError("the sweep did not classify by rate: sweep(..., rates=True)", "rates")
+        return {c: int(np.sum(self.behaviour[law] == c)) for c in LONG_RUN_CLASSES}
+
     def to_dict(self) -> dict:
         """Summary: counts per law plus every initial condition with its outcomes."""
         return to_jsonable({
@@ -262,9 +282,12 @@ class BasinResult(Brief):
             "integrator": self.integrator,
             "n_initial_conditions": int(self.initial_conditions.shape[0]),
             "counts": {law: self.counts(law) for law in self.laws},
+            **({"behaviour_counts": {law: self.behaviour_counts(law) for law in self.laws}} if self.behaviour else {}),
             "runs": [{"x0": dict(zip(self.state_names, map(float, x0))),
-                      **{law: {"outcome": str(self.outcome[law][i]),
-                               "t_stop": float(self.t_stop[law][i])} for law in self.laws}}
+                      **{law: {"outcome": str(self.outcome[law][i]), "t_stop": float(self.t_stop[law][i]),
+                               **({"behaviour": str(self.behaviour[law][i]), "rate": float(self.rate[law][i]),
+                                   "exponent": float(self.exponent[law][i])} if self.behaviour else {})}
+                         for law in self.laws}}
                      for i, x0 in enumerate(self.initial_conditions)]})
 
 
@@ -275,7 +298,7 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
           t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
           executor: Optional[Executor] = None, max_workers: Optional[int] = None,
           batch_size: Optional[int] = None,
-          progress: Progress = True) -> BasinResult:
+          progress: Progress = True, rates: bool = False) -> BasinResult:
     """Simulate every initial condition with every law and classify the runs.
 
     Parameters
@@ -302,6 +325,12 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
         True: a tqdm bar (module docstring, "Progress"); None / False: none; a callable: told
         ``progress("basins", runs done, total runs)`` as the work advances (runs done is a float, partial runs
         counted by their share of sample intervals; :mod:`nmpnn_design.core.progress`).
+    rates : bool
+        Also classify every run by rate with the long runs' classes
+        (:func:`~nmpnn_design.closed_loop.long_run.long_run_behaviour`: ``BasinResult.behaviour``, ``rate``,
+        ``exponent``); the runs then record their signals (the error and the adaptive parameters), which a worker
+        reads and drops.  Give a horizon long enough for rates (:func:`~nmpnn_design.closed_loop.long_run.long_horizon`;
+        :meth:`Design.basins <nmpnn_design.design.Design.basins>` uses the design's long-run horizon).
     """
     if not isinstance(simulator, Simulator):
         raise InputError("must be a nmpnn_design.closed_loop.simulate.Simulator", "simulator")
@@ -332,13 +361,17 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
     t_stop = {law: np.full(M, np.nan) for law in laws}
     tails = {law: np.full(M, np.nan) for law in laws}
     reasons = {law: [""] * M for law in laws}
+    behaviour = {law: np.empty(M, dtype=object) for law in laws}
+    rate, exponent = ({law: np.full(M, np.nan) for law in laws} for _ in range(2))
     bar = Reporter(progress, unit="run")
     total = M * len(laws)
     finished = [0]  # runs of completed batches
 
     def store(law, rows, results):
-        for i, (out, ts, tm, why) in zip(rows, results):
+        for i, (out, ts, tm, why, by_rate) in zip(rows, results):
             outcome[law][i], t_stop[law][i], tails[law][i], reasons[law][i] = out, ts, tm, why
+            if by_rate is not None:
+                behaviour[law][i], rate[law][i], exponent[law][i] = by_rate
         finished[0] += len(rows)
         bar("basins", finished[0], total)
 
@@ -346,11 +379,11 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
     try:
         if inline:  # the compiled stepper's threads do the parallel work in this process
             for law, rows in batches:
-                store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria,
+                store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria, rates,
                                             simulator=simulator,
                                             progress=lambda _, done, __: bar("basins", finished[0] + done, total)))
         else:
-            futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria):
+            futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria, rates):
                        (law, rows) for law, rows in batches}
             for fut in as_completed(futures):
                 store(*futures[fut], fut.result())
@@ -365,7 +398,9 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
                        t_final=float(t_final), mode=cl.mode, criteria=criteria,
                        wall_time=time.perf_counter() - start,
                        n_workers=n_workers, options=simulator.options.to_dict(),
-                       integrator=simulator.integrator)
+                       integrator=simulator.integrator,
+                       **({"behaviour": {law: behaviour[law].astype(str) for law in laws}, "rate": rate,
+                           "exponent": exponent} if rates else {}))
 
 
 _CACHE = threading.local()
@@ -392,11 +427,21 @@ def _release_worker_cache():
     _CACHE.__dict__.pop("sims", None)
 
 
-def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, simulator=None,
+def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, rates=False, simulator=None,
                progress=None) -> list:
+    """``(outcome, t_stop, tail max, reason, by rate)`` of each run; by rate: ``(long-run class, rate, exponent)``
+    with ``rates``, else None."""
+    from .long_run import long_run_behaviour
+
     sim = simulator or _worker_simulator(token, closed_loop, options, stepper)
-    return [(classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction), res.reason)
-            for res in sim.run_many(ics, law, t_final, signals=False, progress=progress)]
+    out = []
+    for res in sim.run_many(ics, law, t_final, signals=rates, progress=progress):
+        by_rate = None
+        if rates:
+            b = long_run_behaviour(res)
+            by_rate = (b.label, np.nan if b.rate is None else b.rate, np.nan if b.exponent is None else b.exponent)
+        out.append((classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction), res.reason, by_rate))
+    return out
 
 
 # ---------------------------------------------------------------------------------------

@@ -52,6 +52,10 @@ LAW_STYLES = {
 }
 OUTCOME_COLORS = {"converged": "#2ca02c", "bounded": "#ffbf00", "diverged": "#d62728",
                   "failed": "#7f7f7f"}
+#: Colours of the long-run classes (:data:`~nmpnn_design.closed_loop.long_run.LONG_RUN_CLASSES`) in a basin figure
+#: classified by rate.
+BEHAVIOUR_COLORS = {"converged": "#2ca02c", "slowly converging": "#98df8a", "bounded": "#ffbf00",
+                    "drifting": "#9467bd", "diverged": "#d62728", "failed": "#7f7f7f"}
 #: Legend text of the end marker of a stopped run.
 STOP_LABEL = "run stopped here (diverged / solver failure / timeout)"
 
@@ -274,12 +278,25 @@ def _outcome_labels(criteria) -> dict:
             "failed": "failed: integrator error or timeout (not divergence)"}
 
 
+def _behaviour_labels(basins) -> dict:
+    """Legend text of each long-run class (:mod:`nmpnn_design.closed_loop.long_run`), with the rates measured."""
+    rate = np.concatenate([basins.rate[law][basins.behaviour[law] == "converged"] for law in basins.laws])
+    rate = rate[np.isfinite(rate)]
+    measured = f", rate {np.min(rate):.3g}–{np.max(rate):.3g} /s" if rate.size else ""
+    return {"converged": "converged: exponential decay of |e|" + measured,
+            "slowly converging": "slowly converging: algebraic decay of |e|",
+            "bounded": "bounded: neither decays nor grows",
+            "drifting": "drifting: an adaptive parameter does not settle",
+            "diverged": "diverged: left the bound", "failed": "failed: integrator error or timeout"}
+
+
 def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional[FigureBase] = None, axes_names: Optional[tuple] = None,
-                title: Optional[str] = None) -> Plot:
+                title: Optional[str] = None, by: str = "outcome") -> Plot:
     """One panel per law: each initial condition colored by its outcome
-    (:func:`~nmpnn_design.closed_loop.basins.classify`); the legend defines all four classes and gives their
-    counts, "tail" being the last ``criteria.tail_fraction`` of the horizon and x the plant state
-    [z; η].
+    (:func:`~nmpnn_design.closed_loop.basins.classify`), or with ``by="rate"`` by its long-run class
+    (a sweep with ``rates=True``: :func:`~nmpnn_design.closed_loop.long_run.long_run_behaviour`, the legend giving the
+    converged runs' rates); the legend defines all the classes and gives their counts, "tail" being the last
+    ``criteria.tail_fraction`` of the horizon and x the plant state [z; η].
 
     Parameters
     ----------
@@ -291,7 +308,12 @@ def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional
     axes_names : tuple of two state names, optional
         The plotted states (default: the first two that vary).
     title : str, optional
+    by : {"outcome", "rate"}
     """
+    if by not in ("outcome", "rate"):
+        raise InputError(f"must be 'outcome' or 'rate', got {by!r}", "by")
+    if by == "rate" and not basins.behaviour:
+        raise InputError("the sweep did not classify by rate: sweep(..., rates=True)", "by")
     names = tuple(axes_names) if axes_names else tuple(basins.axes[:2])
     if len(names) == 1:
         names = names + (names[0],)
@@ -302,25 +324,30 @@ def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional
     root, panels, host = _panels(len(laws), ax, fig, (4.2 * len(laws), 5.0), 1, len(laws), sharey=True)
     ics = basins.initial_conditions
     size = float(np.clip(12000.0 / max(len(ics), 1), 4.0, 80.0))
-    labels = _outcome_labels(basins.criteria)
-    tail = f"x = [z; η], tail = last {basins.criteria.tail_fraction:.0%} of [0, {basins.t_final:g}] s"
+    labels, colors = ((_outcome_labels(basins.criteria), OUTCOME_COLORS) if by == "outcome" else
+                      (_behaviour_labels(basins), BEHAVIOUR_COLORS))
+    classes = basins.outcome if by == "outcome" else basins.behaviour
+    tail = (f"x = [z; η], tail = last {basins.criteria.tail_fraction:.0%} of [0, {basins.t_final:g}] s" if by == "outcome"
+            else f"classified by rate over the last half of [0, {basins.t_final:g}] s (long_run_behaviour)")
     fixed = [k for k in range(ics.shape[1]) if k not in (i, j)]
     slice_text = ", ".join(f"{_state_label(basins.state_names[k])} = {_slice_value(ics[:, k])}" for k in fixed)
     points = []
     for panel, law in zip(panels, laws):
-        outcome = basins.outcome[law]
+        outcome = classes[law]
         counts = []
-        for name, color in OUTCOME_COLORS.items():
+        for name, color in colors.items():
             sel = outcome == name
             points.append(panel.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", color=color,
                                         label=labels[name], edgecolors="none"))
-            counts.append(f"{int(sel.sum())} {name}")
+            if by == "outcome" or sel.any():         # by rate: the classes present (six do not fit a title)
+                counts.append(f"{int(sel.sum())} {name}")
         panel.set_title(f"{_style(law)['label']}\n{', '.join(counts)}", fontsize=9)
         panel.set_xlabel(_state_label(names[0]))
         panel.grid(True, alpha=0.2)
     panels[0].set_ylabel(_state_label(names[1]))
-    handles = [Patch(color=color, label=labels[name]) for name, color in OUTCOME_COLORS.items()]
-    legend = host.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=7, title=tail,
+    handles = [Patch(color=color, label=labels[name]) for name, color in colors.items()]
+    legend = host.legend(handles=handles, loc="outside lower center", ncol=2 if len(laws) > 1 else 1, fontsize=7,
+                         title=tail,
                          title_fontsize=7)
     notes = (f"slice of the state space: {slice_text}",) if fixed else ()
     heading = title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)"
