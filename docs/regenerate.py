@@ -189,6 +189,8 @@ def tuned_table() -> str:
                 f"`{k}`" + ("" if claim_kind(k) == "hypothesis" else f" ({claim_kind(k)})") for k in named)
                 if named else "no feasible design (each required claim held in some candidate, never all together)")
             after = margin = tol = "—"
+            if rec.get("refused"):        # the closest candidate met every paper claim: its basin, not certified
+                after = f"refused by `closed_loop.verdict`: {_count(rec['refused'])}"
         else:
             result = ("certified" if rec["certified"] else "beyond the paper, verified" if rec["verified"] else
                       "**certificate does not verify**")
