@@ -423,6 +423,8 @@ def test_a_sigint_a_library_swallows_still_interrupts_the_command(tmp_path, monk
     from nmpnn_design import cli
     from nmpnn_design.design import Design
 
+    previous = signal.getsignal(signal.SIGINT)    # the default handler, or SIG_IGN in a job started with `&`
+
     def swallowed(self, path):                   # a library that catches the interrupt and carries on
         try:
             signal.raise_signal(signal.SIGINT)
@@ -436,4 +438,4 @@ def test_a_sigint_a_library_swallows_still_interrupts_the_command(tmp_path, monk
     assert cli.main(["design", "paper", "-o", str(out), "--quiet"]) == cli.EXIT_INTERRUPTED
     err = capsys.readouterr().err
     assert err.strip() == "nmpnn-design design: interrupted" and not out.exists() and not any(tmp_path.iterdir())
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler      # the previous handler is back
+    assert signal.getsignal(signal.SIGINT) is previous                        # the previous handler is back

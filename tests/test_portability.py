@@ -22,9 +22,15 @@ def outcomes(report: dict) -> list:
 
 
 def test_every_committed_certificate_is_covered():
+    """What the verifications cover is every certificate docs/regenerate.py writes: the paper's two, one per library
+    example, one per committed tuned spec (docs/tuned/*.toml)."""
+    from nmpnn_design.model.examples import EXAMPLES
+
     names = {str(p.relative_to(ROOT / "certificates")) for p in COMMITTED_CERTIFICATES}
-    assert {"paper.json", "paper_repaired.json", "library/van_de_vusse.json", "tuned/van_de_vusse.json"} <= names
-    assert len(names) >= 20
+    paper = ("paper", "paper_affine", "paper_repaired")
+    expected = ({"paper.json", "paper_repaired.json"} | {f"library/{n}.json" for n in EXAMPLES if n not in paper}
+                | {f"tuned/{p.stem}.json" for p in (ROOT / "docs" / "tuned").glob("*.toml")})
+    assert names == expected and "tuned/van_de_vusse.json" in names
 
 
 @pytest.mark.slow
