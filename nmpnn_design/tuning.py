@@ -705,10 +705,9 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
             cand = Candidate(feasible=False, score=1.0 + len(failing) / (len(claims) + 1), reason=reason, **common)
         else:
             basins = _basin(design, settings, points)
-            converged = int(np.sum(basins.outcome[TUNED_LAW] == "converged"))
-            grid = int(basins.outcome[TUNED_LAW].size)
-            cand = Candidate(feasible=True, score=_score(converged, grid, spr, tol, box_scale), converged=converged,
-                             grid=grid, box_scale=box_scale, area=converged / grid * _box_area(basins), **common)
+            swept = _basin_numbers(basins)
+            cand = Candidate(feasible=True, score=_score(swept["converged"], swept["grid"], spr, tol, box_scale),
+                             box_scale=box_scale, **swept, **common)
     except NmpnnError as exc:
         cand = Candidate(values=values, raw=raw, feasible=False, score=2.0, reason=str(exc), error=str(exc))
     except Exception as exc:  # a bug in one candidate must not end the search: recorded, counted, reported
@@ -718,10 +717,15 @@ def evaluate_candidate(base_raw: Mapping, values: Mapping, settings: _Settings, 
     return (cand, design, basins) if with_design else cand
 
 
-def _box_area(basins) -> float:
-    """The area of the box a basin sweep covers (the product of its axes' widths; the units of z1 × η1)."""
+def _basin_numbers(basins) -> dict:
+    """``{"converged", "grid", "area"}`` of a sweep of :data:`TUNED_LAW`: the converging grid points, the grid's size and
+    the converged area (the converged fraction × the area of the box swept, the product of its axes' widths; the
+    units of z1 × η1)."""
+    outcome = basins.outcome[TUNED_LAW]
+    converged, grid = int(np.sum(outcome == "converged")), int(outcome.size)
     columns = [basins.state_names.index(name) for name in basins.axes]
-    return math.prod(float(np.ptp(basins.initial_conditions[:, j])) for j in columns)
+    area = math.prod(float(np.ptp(basins.initial_conditions[:, j])) for j in columns)
+    return {"converged": converged, "grid": grid, "area": converged / grid * area}
 
 
 def _evaluate_task(task):
@@ -1515,8 +1519,7 @@ def _evaluated_and_swept(raw: Mapping, final: _Settings, points: int) -> tuple:
     cand, design, basins = evaluate_candidate(raw, {}, final, points, with_design=True)
     if basins is None and design is not None and design.internal_failure is None:
         basins = _basin(design, final, points)
-        converged, grid = int(np.sum(basins.outcome[TUNED_LAW] == "converged")), int(basins.outcome[TUNED_LAW].size)
-        cand = replace(cand, converged=converged, grid=grid, area=converged / grid * _box_area(basins))
+        cand = replace(cand, **_basin_numbers(basins))
     return cand, design, basins
 
 
