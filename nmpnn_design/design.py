@@ -6,8 +6,8 @@
 (True, 'exact')
 >>> d.report["theorem1.isps"].verdict_word    # every claim of the registry, in order
 'holds'
->>> d.certificate()["schema_version"]         # the certificate (schema v6) as a dict
-6
+>>> d.certificate()["schema_version"]         # the certificate (schema v7) as a dict
+7
 >>> d.controller().mode                       # the controller in the spec's feedthrough mode
 'delayed'
 
@@ -142,16 +142,16 @@ class Design:
         if not isinstance(spec, DesignSpec):
             raise InputError(f"must be a DesignSpec, a spec dict (as TOML reads it), an example name or a spec path, "
                              f"got {type(spec).__name__}", "spec")
-        from .claims.theorem3 import CLOSED_LOOP_RUNS
+        from .claims.theorem3 import closed_loop_runs
         from .controller.limits import check_size
         from .core.validate import positive_integer
         from .proofs.prover import PROOF_BOXES
 
         #: The size estimate of the design (:func:`~nmpnn_design.controller.limits.check_size`): building the controller and
-        #: the closed-loop claims' runs (the evidence runs, each integrated twice, and the local-stability
-        #: analysis, over the spec's t_final at its Td); a spec above the limits is refused here, before anything
-        #: is built, unless ``allow_large``.
-        self.size = check_size(spec, simulations=CLOSED_LOOP_RUNS, override=allow_large)
+        #: the closed-loop claims' runs (:func:`~nmpnn_design.claims.theorem3.closed_loop_runs`: every evidence run
+        #: over the longest horizon, and the local-stability analysis); a spec above the limits is refused here,
+        #: before anything is built, unless ``allow_large``.
+        self.size = check_size(spec, simulations=closed_loop_runs(spec), override=allow_large)
         self.allow_large = allow_large
         self.spec = spec
         self.proof_boxes = PROOF_BOXES if proof_boxes is None else positive_integer(proof_boxes, "proof_boxes")
@@ -260,24 +260,16 @@ class Design:
 
     # -- the toolbox's own verdicts on the closed loop ------------------------------------------
     @cached_property
-    def evidence(self):
-        """Simulation evidence: the paper's controller from initial states in the certified region
-        (:func:`~nmpnn_design.claims.theorem3.evidence_of`)."""
-        from .claims.theorem3 import EVIDENCE_OPTIONS, equilibrium_state, evidence_of
-
-        return evidence_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS), equilibrium_state(self.local_stability),
-                           progress=self._progress.part("closed loop: "))
-
-    @cached_property
     def long_runs(self):
-        """Long runs classified by rate, and where the converged ones settle
+        """The simulation evidence: runs from the origin, x0, every corner and face centre of the certified region and
+        interior points, classified by rate, and where the analysed converged ones settle
         (:func:`~nmpnn_design.claims.theorem3.long_runs_of`)."""
-        from .claims.theorem3 import EVIDENCE_OPTIONS, STABILITY_OPTIONS, long_runs_of
+        from .claims.theorem3 import STABILITY_OPTIONS, evidence_options, long_runs_of
 
         along = self.local_stability.along
         radius = [float("nan") if p.transverse_spectral_radius is None else p.transverse_spectral_radius
                   for p in along] if along else None
-        return long_runs_of(self.spec, self.simulator(options=EVIDENCE_OPTIONS),
+        return long_runs_of(self.spec, self.simulator(options=evidence_options(self.spec)),
                             self.simulator(options=STABILITY_OPTIONS), self.controller(), radius,
                             progress=self._progress.part("closed loop: "))
 
@@ -421,7 +413,7 @@ class Design:
     def basins(self, points: int = 20, *, t_final: Optional[float] = None, mode: Optional[str] = None,
                options: Optional[SimulationOptions] = None, executor: Optional[Executor] = None,
                progress: Progress = None, laws: Optional[Sequence[str]] = None,
-               ranges: Optional[Mapping] = None, rates: bool = False) -> BasinResult:
+               ranges: Optional[Mapping] = None, rates: bool = True) -> BasinResult:
         """Sweep the basins of attraction of the three laws (or ``laws``) over the (z1, η1) operating box
         (:func:`~nmpnn_design.closed_loop.basins.sweep`).
 
@@ -444,8 +436,11 @@ class Design:
             The grid's axes instead of the spec's z1 and η1 ranges (e.g. another design's operating box, to compare
             two designs on the same box: ``tune`` sweeps every candidate on the user's original box).
         rates : bool
-            Also classify every run by rate with the long runs' classes (``sweep(..., rates=True)``:
-            ``BasinResult.behaviour``: converged with its rate, slowly converging, bounded, drifting, diverged).
+            Classify every run by rate with the classes of the evidence runs (default; ``sweep(..., rates=True)``:
+            ``BasinResult.behaviour``: converged with its rate, slowly converging, bounded, drifting, failed,
+            diverged — the plant beyond 100 times the certified region; ``plot_basins`` then colors the converged
+            points by rate).  False: the fixed window of ``BasinCriteria`` only (what ``tune``'s objective and the
+            main job's 20 s figure count).
         """
         from .closed_loop.basins import grid_initial_conditions, operating_ranges, sweep
 
@@ -456,8 +451,10 @@ class Design:
         self._stage(f"basins ({len(ics)} initial conditions)")
         if progress is None:
             progress = True if self._progress.bars else self._progress.callback
+        from .claims.theorem3 import certified_region
+
         return sweep(self.simulator(mode, options), ics, laws=LAWS if laws is None else laws, t_final=t_final,
-                     executor=executor, progress=progress, rates=rates)
+                     executor=executor, progress=progress, rates=rates, region=certified_region(self.spec))
 
     @property
     def certification(self):

@@ -154,9 +154,10 @@ def run_main_job(design: Design, out: PathLike, *, basin_points: int = 20, t_fin
     fig2 = design.fig2(t_final=t_final, path=fig2_path, options=options)
 
     stage(f"basins ({basin_points}x{basin_points} initial conditions, 3 laws)")
-    basins = design.basins(basin_points, t_final=t_final, options=options, progress=progress)
+    basins = design.basins(basin_points, t_final=t_final, options=options, progress=progress, rates=False)
     basins_png, basins_json = out / f"{name}_basins.png", out / f"{name}_basins.json"
-    plot_basins(basins, title=f"{design.spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s").savefig(
+    plot_basins(basins, title=f"{design.spec.name}: basins of attraction, t ∈ [0, {t_final:g}] s (fixed window; by rate: "
+                                    "Design.basins())").savefig(
         basins_png, dpi=110)
     write_text(basins_json, json.dumps(basins.to_dict(), indent=1) + "\n")
 

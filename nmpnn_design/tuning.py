@@ -28,7 +28,8 @@ s(x) = x/(1 + |x|) ∈ (0, 1) for positive x: one more converging grid point out
 candidate scores ``1 + (failing claims)/(required claims + 1)`` (worse than every feasible one, better the fewer
 claims fail, so that the population is drawn towards feasibility); a candidate that could not be
 built (a spec error, Section 3 impossible) scores 2.  The order of an evaluation: the paper's claims (a failing one
-ends it), the closed-loop claims (≈ 4–8 s: local stability along φ, 12 evidence runs, 3 long runs), the basin.
+ends it), the closed-loop claims (≈ 5–30 s: local stability along φ, the runs from the certified
+region's corners, face centres and interior), the basin.
 
 The family (:data:`PARAMETERS`)
 -------------------------------
@@ -591,23 +592,21 @@ def beyond_paper_claims(design) -> frozenset:
     return frozenset() if RobustAdaptation(design.spec.nn).is_paper else resting_on_the_paper_law()
 
 
-#: The run classes a candidate may not show, in any run whose bands allow them: the evidence's (basins.OUTCOMES) and
-#: the long runs' (long_run.LONG_RUN_CLASSES).  A run that failed to integrate is as unknown as a diverged one.
-REFUSED_EVIDENCE = ("diverged", "failed")
-REFUSED_LONG_RUN = ("diverged", "failed", "drifting")
+#: The run classes a candidate may not show, in any run whose bands allow them (long_run.LONG_RUN_CLASSES): a run
+#: that failed to integrate is as unknown as a diverged one, and a drifting one has not settled.
+REFUSED_RUN_CLASSES = ("diverged", "failed", "drifting")
 
 
 def closed_loop_acceptance(claims: Mapping, beyond_paper: bool) -> tuple:
     """``(accepted, reason)``: whether the toolbox's own closed-loop claims (:func:`closed_loop_claims`) let a candidate
     be feasible (issue 23 item 6).
 
-    ``closed_loop.verdict`` holds; or, for the paper's law, it is undecided and no run of the evidence or the long
-    runs may have diverged, failed or drifted (the classes of :data:`REFUSED_EVIDENCE` and :data:`REFUSED_LONG_RUN`
-    are not among any run's possible classes): the verdict is then undecided on a documented threshold only (a
-    converged run settles within the band of ρ_t = 1, :data:`~nmpnn_design.closed_loop.manifold.POINT_BAND`).  A law
-    beyond the paper has no theorem behind it: the verdict must hold.
+    ``closed_loop.verdict`` holds; or, for the paper's law, it is undecided and no run from the certified region may
+    have diverged, failed or drifted (the classes of :data:`REFUSED_RUN_CLASSES` are not among any run's possible
+    classes): the verdict is then undecided on a documented threshold only (a converged run settles within the band
+    of ρ_t = 1, :data:`~nmpnn_design.closed_loop.manifold.POINT_BAND`).  A law beyond the paper has no theorem
+    behind it: the verdict must hold.
     """
-    from .closed_loop.basins import mask_fates
     from .closed_loop.long_run import mask_classes
 
     verdict = claims["closed_loop.verdict"]
@@ -616,13 +615,10 @@ def closed_loop_acceptance(claims: Mapping, beyond_paper: bool) -> tuple:
     refusal = f"closed_loop.verdict {verdict.verdict_word}: {verdict.reason}"
     if verdict.holds is False or beyond_paper:
         return False, refusal + (" (a law beyond the paper needs it to hold)" if verdict.holds is None else "")
-    runs = [("evidence run", claims["closed_loop.simulations"], mask_fates, REFUSED_EVIDENCE),
-            ("long run", claims["closed_loop.long_runs"], mask_classes, REFUSED_LONG_RUN)]
-    for what, claim, classes, refused in runs:
-        for i, mask in enumerate(np.atleast_1d(claim.numbers.get("fates", []))):
-            found = set(classes(int(mask))) & set(refused)
-            if found:
-                return False, f"{refusal} ({what} {i} may have {', '.join(sorted(found))})"
+    for i, mask in enumerate(np.atleast_1d(claims["closed_loop.long_runs"].numbers.get("fates", []))):
+        found = set(mask_classes(int(mask))) & set(REFUSED_RUN_CLASSES)
+        if found:
+            return False, f"{refusal} (run {i + 1} may have {', '.join(sorted(found))})"
     return True, ""
 
 
@@ -653,7 +649,7 @@ def _basin(design, settings: _Settings, points: int):
     options = SimulationOptions(threads=settings.threads)
     try:
         return design.basins(points, t_final=settings.t_final, options=options, progress=False, laws=(TUNED_LAW,),
-                         ranges=settings.box)
+                         ranges=settings.box, rates=False)
     finally:
         stepper = design.simulator(options=options).stepper
         if stepper is not None and stepper.compiled and not settings.keep_steppers:

@@ -226,72 +226,21 @@ def test_progress_switches(stable_sim, capsys):
     assert capsys.readouterr().err == "[Section 3]\n"
 
 
-# -- evidence runs: two integrations per run, a band around every threshold (issue 21) ---------------------------
-def fake_run(tail: float, status: str = "ok", t_final: float = 10.0):
+# -- a stop on |u| or the controller is not a plant divergence (issue 29 item 2) --------------------------------
+def fake_run(tail: float, status: str = "ok", t_final: float = 10.0, bound: float = 1e4):
     """A SimulationResult whose plant state sits at ``tail`` over the whole run (one state)."""
     from nmpnn_design.closed_loop.result import SimulationResult
 
     t = np.arange(0.0, t_final + 1e-9, 1.0)
     return SimulationResult(t=t, x=np.full((t.size, 1), tail), state_names=("z1",), u=np.zeros(t.size), signals={},
                             status=status, reason="", t_stop=t_final if status == "ok" else 3.0, t_final=t_final,
-                            mode="delayed", law="L", law_vector=(0.0, 0.0), Td=0.01, x0=np.zeros(1))
+                            mode="delayed", law="L", law_vector=(0.0, 0.0), Td=0.01, x0=np.zeros(1),
+                            options={"bound": bound})
 
 
-def fates(primary, check):
-    from nmpnn_design.closed_loop.basins import mask_fates, run_fates
-
-    return mask_fates(run_fates(primary, check))
-
-
-def test_a_run_is_decided_when_both_integrations_agree_away_from_the_thresholds():
-    assert fates(fake_run(0.01), fake_run(0.0100001)) == ("converged",)
-    assert fates(fake_run(1.0), fake_run(1.001)) == ("bounded",)
-    assert fates(fake_run(np.nan, "diverged"), fake_run(np.nan, "diverged")) == ("diverged",)
-    assert fates(fake_run(np.nan, "solver_error"), fake_run(np.nan, "solver_error")) == ("failed",)
-
-
-def test_a_run_is_sensitive_when_the_integrations_disagree_or_sit_on_a_threshold():
-    from nmpnn_design.closed_loop.basins import SENSITIVE, mask_label, run_fates
-
-    assert fates(fake_run(1.0), fake_run(np.nan, "diverged")) == ("bounded", "diverged")
-    # 0.0499 and 0.0501 straddle converged_tol = 0.05: the band (10 x their difference) covers both sides
-    assert fates(fake_run(0.0499), fake_run(0.0501)) == ("converged", "bounded")
-    # within the band of the threshold although both are classified alike
-    assert fates(fake_run(0.04999), fake_run(0.049995)) == ("converged", "bounded")
-    assert fates(fake_run(99.9), fake_run(99.95)) == ("bounded", "diverged")            # escape_tol = 100
-    assert mask_label(run_fates(fake_run(0.0499), fake_run(0.0501))) == SENSITIVE
-    # a run out of wall-clock time decides nothing
-    assert fates(fake_run(0.01, "timeout"), fake_run(0.01)) == ("converged", "bounded", "diverged", "failed")
-
-
-def test_a_clearly_decided_run_keeps_one_class_with_the_bands_widened_ten_times():
-    """``SimulationEvidence.clear_fates``: the band factor widens both threshold bands; a run decided under it is
-    decided clearly (what verify holds a certificate to), a run near a threshold is not."""
-    from nmpnn_design.closed_loop.basins import CLEAR_BAND_FACTOR, mask_fates, run_fates
-
-    assert CLEAR_BAND_FACTOR == 10.0
-    # 0.045 and 0.0451: the band 10 x 1e-4 = 1e-3 reaches 0.05 only when widened (1e-2)
-    assert fates(fake_run(0.045), fake_run(0.0451)) == ("converged",)
-    assert mask_fates(run_fates(fake_run(0.045), fake_run(0.0451), band_factor=CLEAR_BAND_FACTOR)) == \
-        ("converged", "bounded")
-    assert mask_fates(run_fates(fake_run(0.01), fake_run(0.0100001), band_factor=CLEAR_BAND_FACTOR)) == ("converged",)
-    assert mask_fates(run_fates(fake_run(np.nan, "diverged"), fake_run(np.nan, "diverged"),
-                                band_factor=CLEAR_BAND_FACTOR)) == ("diverged",)
-    # the review's honest author: their integrations (0.045, 0.046) straddle the band, this machine's agree closely
-    # (0.045, 0.04501); at 0.005 from the threshold 0.05 the run is not *clearly* converged (a tenth of 0.05)
-    from nmpnn_design.closed_loop.basins import CLEAR_RELATIVE_BAND
-
-    assert fates(fake_run(0.045), fake_run(0.046)) == ("converged", "bounded")
-    assert mask_fates(run_fates(fake_run(0.045), fake_run(0.04501), band_factor=CLEAR_BAND_FACTOR,
-                                relative_band=CLEAR_RELATIVE_BAND)) == ("converged", "bounded")
-    assert mask_fates(run_fates(fake_run(0.01), fake_run(0.01001), band_factor=CLEAR_BAND_FACTOR,
-                                relative_band=CLEAR_RELATIVE_BAND)) == ("converged",)
-
-
-def test_the_evidence_verdict_follows_from_the_labels_alone():
-    from nmpnn_design.closed_loop.basins import evidence_verdict
-
-    assert evidence_verdict(["converged", "bounded"]) == (True, None)
-    assert evidence_verdict(["converged", "sensitive", "diverged", "diverged"]) == (False, 2)
-    assert evidence_verdict(["converged", "sensitive"]) == (None, None)
-    assert evidence_verdict(["failed", "bounded"]) == (None, None)
+def test_a_run_stopped_on_u_or_the_controller_has_failed_and_one_stopped_on_the_plant_diverged():
+    assert classify(fake_run(2e4, "diverged")) == "diverged"            # the plant beyond the bound 1e4
+    assert classify(fake_run(np.nan, "diverged")) == "diverged"         # non-finite plant
+    assert classify(fake_run(0.3, "diverged")) == "failed"              # stopped on |u|: the plant at 0.3
+    assert classify(fake_run(0.01)) == "converged" and classify(fake_run(1.0)) == "bounded"
+    assert classify(fake_run(150.0)) == "diverged"                       # a tail beyond escape_tol

@@ -122,20 +122,18 @@ def test_the_repaired_design_holds_everywhere_and_the_paper_fails_where_the_erra
                                                                                         paper_design):
     # every hypothesis and conclusion of the paper holds on the repaired design ...
     assert all(c.holds for c in repaired_design.claims if c.kind in ("hypothesis", "conclusion"))
-    # ... but the toolbox finds its equilibrium nearest the initial weights (φ = φ0⁺) unstable, no run diverges, and
-    # the long runs drift (φ ~ t^0.7): the verdict is undecided, not a contradiction of Theorem 3, which concludes
-    # only ultimate boundedness when c0 > 0
+    # ... but the toolbox finds its equilibrium nearest the initial weights (φ = φ0⁺) unstable, the runs drift
+    # (φ ~ t^0.7), and from a corner of the certified region the plant escapes (issue 29): Theorem 3 is contradicted
     report = repaired_design.report
     assert report["closed_loop.local_stability"].holds is False
-    assert report["closed_loop.simulations"].holds is True
-    assert report["closed_loop.long_runs"].holds is None and "drifting" in report["closed_loop.long_runs"].reason
+    runs = report["closed_loop.long_runs"]
+    assert runs.holds is False and "drifting" in runs.reason and "(corner) diverged" in runs.reason
     verdict = report["closed_loop.verdict"]
-    assert verdict.holds is None and verdict.numbers["paper_contradicted"] == 0
-    assert "drift" in verdict.reason
+    assert verdict.holds is False and verdict.numbers["paper_contradicted"] == 1
     failing = {c.key for c in paper_design.claims if c.holds is False}
     assert failing == {"assumption3.contraction", "theorem1.kc", "theorem1.isps", "section42.spr",
                        "section42.kyp", "theorem2.tracking", "theorem3.small_gain", "closed_loop.local_stability",
-                       "closed_loop.simulations", "closed_loop.long_runs", "closed_loop.verdict"}
+                       "closed_loop.long_runs", "closed_loop.verdict"}
     assert paper_design.report["closed_loop.verdict"].numbers["paper_contradicted"] == 0   # Theorem 3 fails
 
 

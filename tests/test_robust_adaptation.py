@@ -155,7 +155,11 @@ def test_the_certificate_says_the_law_is_beyond_the_paper():
     local = report["closed_loop.local_stability"]
     assert local.holds is True and local.numbers["manifold_dimension"] == 0
     assert 0.03 < local.numbers["x_star"][0] < 0.1 and "phi_grid" not in local.numbers
-    assert report["closed_loop.verdict"].holds is True
+    # the leakage removes the drift, not the finite escape from the corner (−0.5, 2, 0.25) (issue 29): the runs
+    # decide the verdict, and a law beyond the paper contradicts nothing
+    runs = report["closed_loop.long_runs"]
+    assert runs.holds is False and [runs.witness[k] for k in ("z1", "z2", "eta")] == [-0.5, 2.0, 0.25]
+    assert report["closed_loop.verdict"].holds is False
     assert nd.verify_certificate(d.certificate()).passed
     assert nd.Design("paper_repaired").report["section43.adaptive_law"].holds is True
 

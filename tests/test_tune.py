@@ -148,36 +148,35 @@ def _claim(holds, fates=(), numbers=None):
 def test_the_closed_loop_acceptance_rule():
     """Issue 23 item 6: feasible only when the toolbox's verdict holds, or is undecided with no run that may have
     diverged, failed or drifted; a law beyond the paper needs it to hold."""
-    from nmpnn_design.closed_loop.basins import fate_mask
     from nmpnn_design.closed_loop.long_run import LONG_RUN_CLASSES
 
     def long(*classes):
         return sum(1 << LONG_RUN_CLASSES.index(c) for c in classes)
 
-    def claims(verdict, evidence=(fate_mask(["bounded"]),), long_runs=(long("converged"),)):
-        return {"closed_loop.verdict": _claim(verdict), "closed_loop.simulations": _claim(None, evidence),
-                "closed_loop.long_runs": _claim(None, long_runs)}
+    def claims(verdict, runs=(long("converged"),)):
+        return {"closed_loop.verdict": _claim(verdict), "closed_loop.long_runs": _claim(None, runs)}
     assert closed_loop_acceptance(claims(True), False) == (True, "")
     assert closed_loop_acceptance(claims(True), True) == (True, "")
     ok, why = closed_loop_acceptance(claims(False), False)
     assert not ok and why.startswith("closed_loop.verdict fails")
     # undecided on a threshold only (a run converged or bounded): documented, accepted for the paper's law
-    assert closed_loop_acceptance(claims(None, long_runs=(long("converged"), long("converged", "bounded"))), False)[0]
+    assert closed_loop_acceptance(claims(None, runs=(long("converged"), long("converged", "bounded"))), False)[0]
     ok, why = closed_loop_acceptance(claims(None), True)
     assert not ok and "beyond the paper" in why
-    ok, why = closed_loop_acceptance(claims(None, long_runs=(long("converged"), long("drifting", "converged"))), False)
-    assert not ok and "long run 1 may have drifting" in why
-    ok, why = closed_loop_acceptance(claims(None, evidence=(fate_mask(["bounded", "diverged"]),)), False)
-    assert not ok and "evidence run 0 may have diverged" in why
-    ok, why = closed_loop_acceptance(claims(None, long_runs=(long("failed"),)), False)
+    ok, why = closed_loop_acceptance(claims(None, runs=(long("converged"), long("drifting", "converged"))), False)
+    assert not ok and "run 2 may have drifting" in why
+    ok, why = closed_loop_acceptance(claims(None, runs=(long("bounded", "diverged"),)), False)
+    assert not ok and "run 1 may have diverged" in why
+    ok, why = closed_loop_acceptance(claims(None, runs=(long("failed"),)), False)
     assert not ok and "failed" in why
 
 
 @pytest.mark.slow
-def test_drift_makes_a_candidate_infeasible_and_a_leakage_removes_it():
-    """paper_repaired: every paper claim holds, yet its long runs drift (docs/local-stability.md): infeasible, not
-    swept, with the toolbox's reason.  The σ-modification (σ = 5, docs/robust-adaptation.md) is feasible beyond the
-    paper: (47) and the theorems resting on it fail and are not required, every closed-loop claim holds."""
+def test_a_diverging_corner_makes_a_candidate_infeasible_and_a_leakage_does_not_remove_it():
+    """paper_repaired: every paper claim holds, yet the run from its corner (−0.5, 2, 0.25) diverges and the others
+    drift (issue 29, docs/local-stability.md): infeasible, not swept, with the toolbox's reason.  The σ-modification
+    (σ = 5, docs/robust-adaptation.md) removes the drift, not the corner's escape: beyond the paper ((47) and the
+    theorems resting on it fail and are not required), and refused by the closed-loop claims too."""
     raw = load_example("paper_repaired").raw
     box = operating_ranges(load_example("paper_repaired"))
     r = tune("paper_repaired", parameters=[], points=3, final_points=3, workers=1, progress=False)
@@ -185,7 +184,7 @@ def test_drift_makes_a_candidate_infeasible_and_a_leakage_removes_it():
     drift = r.history[0]
     assert all(drift.verdicts[d.key] == "holds" for d in REGISTRY if d.kind in CERTIFYING_KINDS)
     assert drift.failing == ("closed_loop.verdict",) and not drift.feasible and drift.grid == 0
-    assert drift.closed_loop["closed_loop.long_runs"] == "undecided" and "drifting" in drift.reason
+    assert drift.closed_loop["closed_loop.long_runs"] == "fails" and "run 6 diverged" in drift.reason
     assert 1.0 < drift.score < 2.0 and not drift.beyond_paper
     # the closest candidate met every paper claim: its basin on the spec's box is still measured (not certified)
     assert r.refused.raw == raw and r.refused.failing == ("closed_loop.verdict",) and r.refused.grid == 9
@@ -193,10 +192,10 @@ def test_drift_makes_a_candidate_infeasible_and_a_leakage_removes_it():
     assert "closest, refused by the closed-loop claims" in r.summary()
     leak = evaluate_candidate(raw, {"robust_law": 0.5, "robust_constant": 5.0}, settings(box=box))
     assert leak.raw["nn"]["robust"] == "sigma" and leak.raw["nn"]["sigma"] == 5.0
-    assert leak.feasible and leak.beyond_paper and leak.grid == 9
-    assert {k for k, w in leak.verdicts.items() if w != "holds"} <= resting_on_the_paper_law()
-    assert leak.verdicts["section43.adaptive_law"] == "fails"
-    assert set(leak.closed_loop.values()) == {"holds"}
+    assert not leak.feasible and leak.beyond_paper and leak.grid == 0
+    assert {k for k, w in leak.verdicts.items() if w != "holds"} <= resting_on_the_paper_law() | {"closed_loop.verdict"}
+    assert leak.verdicts["section43.adaptive_law"] == "fails" and leak.closed_loop["closed_loop.local_stability"] == "holds"
+    assert leak.closed_loop["closed_loop.long_runs"] == "fails" and "run 6 diverged" in leak.reason
 
 
 def test_the_basin_is_swept_on_the_original_box_when_the_box_is_shrunk():

@@ -531,19 +531,20 @@ def test_an_honest_undecided_claim_stores_the_work_done_and_it_is_checked():
     assert "search_boxes" in rejected(cert, "assumption1.sector")
 
 
-def test_diverged_runs_cannot_be_hidden_as_sensitive():
-    """Item 3 (the review's hole 1): on cart_pendulum_linear every evidence run diverges and Theorem 3 is
-    contradicted; every run stored "bounded or diverged" (sensitive, so the evidence undecided and nothing
-    contradicted) overlapped the recomputed fates and was accepted.  A run clearly diverged here must be stored so."""
-    cert = built("cart_pendulum_linear")
-    runs = claim(cert, "closed_loop.simulations")
+def test_diverged_runs_cannot_be_hidden_as_failed_or_sensitive():
+    """Item 3 (the review's hole 1), issue 29: on input_sign_changes most runs' plants diverge (far beyond 100 times
+    the certified region); every such run stored "diverged or failed" (sensitive, so the evidence undecided and no
+    witness) overlaps the recomputed classes, but a run clearly diverged here must be stored so."""
+    cert = built("input_sign_changes")
+    runs = claim(cert, "closed_loop.long_runs")
     n = decode(runs["numbers"])
-    assert runs["holds"] is False and set(n["fates"]) == {4}
-    n["fates"] = [2 | 4] * n["n_runs"]
-    n["sensitive"], n["diverged"] = n["n_runs"], 0
+    diverged = [i for i, m in enumerate(n["fates"]) if int(m) == 1]
+    assert runs["holds"] is False and len(diverged) >= 10 and "t_stop" in decode(runs["witness"])
+    for i in diverged:
+        n["fates"][i] = 1 | 2
     runs.update(holds=None, witness=None, numbers=encode(n))
-    message = rejected(cert, "closed_loop.simulations")
-    assert "stored bounded/diverged, but here it is clearly diverged" in message, message
+    message = rejected(cert, "closed_loop.long_runs")
+    assert "stored diverged/failed, but here it is clearly diverged" in message, message
 
 
 @pytest.mark.parametrize("delta", [1, -1])

@@ -1,11 +1,11 @@
 """Certificates: the versioned JSON record of one design, claim by claim.
 
-Schema ``nmpnn-design-certificate`` version 6 (documented in ``docs/certificate.md``; its JSON
+Schema ``nmpnn-design-certificate`` version 7 (documented in ``docs/certificate.md``; its JSON
 Schema, generated from the claims registry by :func:`certificate_schema`, is
 ``docs/certificate.schema.json``)::
 
     {
-      "schema": "nmpnn-design-certificate", "schema_version": 6,
+      "schema": "nmpnn-design-certificate", "schema_version": 7,
       "created": ISO time, "toolbox_version": str, "versions": {package: version},
       "spec": {... the spec as a TOML-equivalent dict ...},
       "plant_hash": sha256 of the plant's symbolic expressions,
@@ -57,7 +57,7 @@ __all__ = ["SCHEMA", "SCHEMA_VERSION", "REQUIRED_FIELDS", "CLAIM_FIELDS", "OLD_V
            "certificate_schema"]
 
 SCHEMA = "nmpnn-design-certificate"
-SCHEMA_VERSION = 6
+SCHEMA_VERSION = 7
 
 #: Top-level fields every certificate has besides its identification and provenance.
 REQUIRED_FIELDS = ("spec", "plant_hash", "graph", "claims", "conclusion")

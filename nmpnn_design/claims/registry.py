@@ -20,7 +20,7 @@ from .assumptions import Contraction, InputSign, ModelFinite, Stabilizability
 from .base import KINDS, Claim, ClaimDef, Mismatch, Number, conclude
 from .theorem1 import ISPS, KcAdmissible, Lyapunov, Sector
 from .theorem2 import KYP, SPR, AdaptiveLaw, ErrorDynamicsStructure, Theorem2
-from .theorem3 import ClosedLoopVerdict, LocalStabilityClaim, LongRuns, SimulationRuns, SmallGain
+from .theorem3 import ClosedLoopVerdict, LocalStabilityClaim, LongRuns, SmallGain
 
 __all__ = ["CERTIFYING_KINDS", "CONCLUSION_PARTS", "KINDS", "REGISTRY", "Certification", "Claim", "ClaimDef",
            "Mismatch", "Number", "by_key", "certification", "claims_table", "compute_claims", "conclude", "conclusion",
@@ -29,7 +29,7 @@ __all__ = ["CERTIFYING_KINDS", "CONCLUSION_PARTS", "KINDS", "REGISTRY", "Certifi
 #: Every claim, in dependency order.
 REGISTRY: tuple = (ModelFinite(), Stabilizability(), InputSign(), Contraction(), Sector(), Lyapunov(), KcAdmissible(),
                    ISPS(), ErrorDynamicsStructure(), SPR(), KYP(), AdaptiveLaw(), Theorem2(), SmallGain(),
-                   LocalStabilityClaim(), SimulationRuns(), LongRuns(), ClosedLoopVerdict())
+                   LocalStabilityClaim(), LongRuns(), ClosedLoopVerdict())
 
 
 def by_key() -> dict:

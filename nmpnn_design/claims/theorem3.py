@@ -4,10 +4,11 @@
   the error dynamics, from the ISPS constants (12) and the KYP bound (49);
 * :class:`LocalStabilityClaim` — the toolbox's own verdict (kind ``established``): the sampled-data loop
   linearised at its equilibrium (docs/local-stability.md);
-* :class:`SimulationRuns` — simulation evidence (kind ``evidence``): the paper's controller run from
-  initial states in the certified region, counted per outcome;
+* :class:`LongRuns` — simulation evidence (kind ``evidence``): the paper's controller run from the origin, x0,
+  every corner and face centre of the certified region and seeded interior points, each over five time constants
+  of the slowest transverse mode, classified by rate (issue 29);
 * :class:`ClosedLoopVerdict` — the two together, set against Theorem 3: "the paper's theorem is
-  contradicted on this plant" when Theorem 3 holds and the closed loop is not stable.
+  contradicted on this plant" when Theorem 3 holds and a run's plant diverges.
 """
 
 from __future__ import annotations
@@ -17,62 +18,48 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..closed_loop.basins import (
-    CLEAR_BAND_FACTOR,
-    CLEAR_RELATIVE_BAND,
-    EVIDENCE_LABELS,
-    OUTCOMES,
-    evidence_initial_conditions,
-    evidence_reason,
-    evidence_verdict,
-    mask_fates,
-    mask_label,
-    simulation_evidence,
-)
 from ..closed_loop.local_stability import DECIDING_NUMBERS, INVARIANCE_LIMIT, MISMATCH_LIMIT, RESIDUAL_LIMIT, decide
-from ..closed_loop.long_run import CLEAR_BAND_FACTOR as LONG_CLEAR_FACTOR
 from ..closed_loop.long_run import (
+    CLEAR_BAND_FACTOR,
+    EVENTS,
+    EVIDENCE_INTERIOR,
     LONG_HORIZON_MAX,
     LONG_RUN_CLASSES,
+    evidence_guard,
+    evidence_points,
     long_horizon,
     long_run_evidence,
     long_run_reason,
     long_run_verdict,
     mask_classes,
 )
+from ..closed_loop.long_run import INPUT_SPIKE as INPUT_SPIKE_LIMIT
 from ..closed_loop.manifold import POINT_BAND
 from ..closed_loop.options import SimulationOptions
 from ..closed_loop.smallgain import error_dynamics_bound, small_gain_condition
-from ..core import format as _format
 from ..core.jsonable import to_jsonable
-from .base import ClaimDef, Mismatch, Number, same_array, same_witness, weakest_method
+from .base import ClaimDef, Mismatch, Number, same_array, same_witness
 from .theorem1 import ISPS, KcAdmissible
 from .theorem2 import KYP, ErrorDynamicsStructure, Theorem2
 
-__all__ = ["CLOSED_LOOP_RUNS", "EVIDENCE_HORIZON", "EVIDENCE_RUNS", "LONG_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "LongRuns", "SimulationRuns", "SmallGain",
-           "EVIDENCE_OPTIONS", "STABILITY_OPTIONS", "certified_region", "equilibrium_state", "evidence_of", "rebuilt_controller",
-           "long_runs_of", "rebuilt_simulator", "stability_of"]
+__all__ = ["ANALYSED_RUNS", "PAPER_LAW", "ClosedLoopVerdict", "LocalStabilityClaim", "LongRuns", "SmallGain",
+           "STABILITY_OPTIONS", "certified_region", "closed_loop_runs", "equilibrium_state", "evidence_options",
+           "evidence_runs", "rebuilt_controller", "long_runs_of", "rebuilt_simulator", "stability_of"]
 
 #: The control law of the paper's Theorem 3 (linear + adaptive NN + robustifying term).
 PAPER_LAW = "L+ad-R"
-#: Options of the simulation evidence: the simulator's defaults without a wall-clock budget (a run's fate must not
-#: depend on the machine's speed, or ``verify`` could not re-derive it; the size estimate bounds the work instead).
-EVIDENCE_OPTIONS = SimulationOptions(wall_time=None)
 #: Integrator tolerances of the local-stability analysis: sensitivities sharper than a simulation's (no wall clock
 #: either).
 STABILITY_OPTIONS = SimulationOptions(rtol=1e-10, atol=1e-12, wall_time=None)
-#: Number of closed-loop runs of the simulation evidence, and the seed of their initial states.
-EVIDENCE_RUNS = 12
+#: The seed of the evidence's interior points.
 EVIDENCE_SEED = 0
-#: Shortest horizon of an evidence run (s); the spec's t_final when longer.
-EVIDENCE_HORIZON = 20.0
-#: Runs of the long-horizon evidence (:class:`LongRuns`): the evidence's initial states after the origin.  Few:
-#: each is up to LONG_HORIZON_MAX = 400 s, 20 evidence runs' worth (3 s with CVODES on a machine without a compiler).
-LONG_RUNS = 3
-#: Closed-loop runs the claims of a design make, in runs of EVIDENCE_HORIZON (each evidence run integrated twice, the
-#: local-stability analysis and the long runs): what :class:`~nmpnn_design.design.Design` and ``verify`` price before any work (:mod:`~nmpnn_design.controller.limits`).
-CLOSED_LOOP_RUNS = 2 * EVIDENCE_RUNS + 1 + int(LONG_RUNS * LONG_HORIZON_MAX / EVIDENCE_HORIZON)
+#: Runs whose settling point is analysed when they converge (Newton on the manifold and its transverse spectrum,
+#: 0.3–1 s each): x0 and the first interior points, this many in all.
+ANALYSED_RUNS = 3
+#: The shortest horizon the size estimate prices a closed-loop run in (s): runs of this length per run of the claims.
+_PRICED_HORIZON = 20.0
 
+#: The constants of (54)–(56), in the order of :class:`~nmpnn_design.closed_loop.smallgain.SmallGainResult`.
 #: The constants of (54)–(56), in the order of :class:`~nmpnn_design.closed_loop.smallgain.SmallGainResult`.
 _CONSTANTS = ("k11", "gamma11", "gamma12", "k21", "gamma21", "ratio", "eps1", "eps2", "lhs")
 
@@ -133,12 +120,26 @@ def _x0_vector(spec) -> np.ndarray:
     return np.array([float(spec.simulation.x0.get(name, 0.0)) for name in spec.plant.state_names])
 
 
-def evidence_of(spec, simulator, target=None, progress=None):
-    """The simulation evidence of :class:`SimulationRuns` for ``simulator`` (one definition of its runs);
-    ``target``: the plant part of the closed loop's equilibrium, which converged runs settle at."""
-    return simulation_evidence(simulator, certified_region(spec), n=EVIDENCE_RUNS, x0=_x0_vector(spec),
-                               law=PAPER_LAW, t_final=max(EVIDENCE_HORIZON, spec.simulation.t_final), seed=EVIDENCE_SEED,
-                               target=target, progress=progress)
+def evidence_runs(spec) -> tuple:
+    """``(points, kinds)`` of the evidence runs of :class:`LongRuns`
+    (:func:`~nmpnn_design.closed_loop.long_run.evidence_points` of the certified region with the spec's x0)."""
+    return evidence_points(certified_region(spec), x0=_x0_vector(spec), interior=EVIDENCE_INTERIOR,
+                           seed=EVIDENCE_SEED)
+
+
+def evidence_options(spec) -> SimulationOptions:
+    """The options of the evidence runs: the simulator's defaults without a wall-clock budget (a run's fate must not
+    depend on the machine's speed, or ``verify`` could not re-derive it; the size estimate bounds the work instead)
+    and the numeric guard :func:`~nmpnn_design.closed_loop.long_run.evidence_guard` of the certified region."""
+    return SimulationOptions(wall_time=None, bound=evidence_guard(certified_region(spec)))
+
+
+def closed_loop_runs(spec) -> int:
+    """Closed-loop runs the claims of a design make, in runs of 20 s (every evidence run over the longest horizon,
+    and the local-stability analysis): what :class:`~nmpnn_design.design.Design` and ``verify`` price before any work
+    (:mod:`~nmpnn_design.controller.limits`)."""
+    points, _ = evidence_runs(spec)
+    return 1 + int(len(points) * LONG_HORIZON_MAX / _PRICED_HORIZON)
 
 
 def stability_of(spec, simulator, controller, progress=None):
@@ -406,118 +407,58 @@ def _stored_masks(numbers, evidence, classes) -> list:
     return masks
 
 
-class SimulationRuns(_OfTheClosedLoop):
-    """Simulation evidence (not proof): the paper's controller from initial states in the certified region.
-
-    Portable: every run is integrated twice and labelled with the classes it may have
-    (:func:`~nmpnn_design.closed_loop.basins.run_fates`: one class when decided, several when sensitive); the verdict is
-    :func:`~nmpnn_design.closed_loop.basins.evidence_verdict` of the stored labels.  ``verify`` re-runs every run on this
-    machine (with whatever integrator it has) and accepts a run when the classes recorded and the classes found
-    here overlap: a decided run must be found decided alike or sensitive with its class among the fates here;
-    a sensitive run must be found with one of its fates.  No run found *clearly* decided here (one class with
-    the bands widened :data:`~nmpnn_design.closed_loop.basins.CLEAR_BAND_FACTOR` times and to at least
-    :data:`~nmpnn_design.closed_loop.basins.CLEAR_RELATIVE_BAND` of each threshold, so that an honest author's
-    integrator disagreeing with itself more than this machine's does not make its certificate wrong) may be stored
-    otherwise: a diverged run cannot be hidden as sensitive, nor a bounded one stored converged/bounded."""
-
-    key = "closed_loop.simulations"
-    title = "Closed loop: simulation evidence"
-    kind = "evidence"
-    numbers = (Number("n_runs", integer=True, nonnegative=True, description="runs from the certified region (z-box × η-box)"),
-               *(Number(o, integer=True, nonnegative=True, description=f"runs labelled {o!r} (basins.run_fates)") for o in EVIDENCE_LABELS),
-               Number("fates", "(n_runs,)", integer=True,
-                      description="per run, the bit mask of the classes it may have (1 converged, 2 bounded, "
-                                  "4 diverged, 8 failed; one bit: decided, several: sensitive)"),
-               Number("t_final", unit="s", nonnegative=True, description="horizon of each run"))
-    witness = "the initial state of the first run decided diverged (state names) and its stop time t_stop"
-    reads = (KcAdmissible.key, LocalStabilityClaim.key)
-    method = (f"sampled: {EVIDENCE_RUNS} runs of {PAPER_LAW} over max({EVIDENCE_HORIZON:g} s, t_final) (the origin, "
-              "the spec's x0, seeded uniform points of the z-box × η-box), each integrated twice; verify re-runs them")
-    decided_by = "sampled"
-    #: Agreement of a witness run's stop time: relative, plus two sample periods (the time of an escape
-    #: depends on the integrator's accuracy, its occurrence does not).
-    T_STOP_RTOL = 0.05
-
-    def result(self, design):
-        return design.evidence
-
-    def recompute(self, spec, gain, earlier, memo):
-        target = earlier[LocalStabilityClaim.key].numbers.get("x_star")
-        key = None if target is None else np.asarray(target, float).tobytes()
-        return memo(("evidence", _spec_key(spec), gain.tobytes(), key),
-                    lambda: evidence_of(spec, rebuilt_simulator(spec, gain, memo, EVIDENCE_OPTIONS), target))
-
-    def from_result(self, evidence):
-        witness = None
-        if evidence.witness is not None:
-            witness = dict(evidence.witness["x0"], t_stop=evidence.witness["t_stop"])
-        return self.make(holds=evidence.holds, method="sampled", reason=evidence.reason,
-                         numbers={"n_runs": len(evidence.outcomes), **evidence.counts,
-                                  "fates": np.array(evidence.fates), "t_final": evidence.t_final},
-                         witness=witness, details={"evidence": evidence})
-
-    def check(self, claim, fresh, evidence):
-        n = claim.numbers
-        masks = _stored_masks(n, evidence, OUTCOMES)
-        labels = [mask_label(m) for m in masks]
-        for label in EVIDENCE_LABELS:
-            same_array(label, n[label], labels.count(label), rtol=0)
-        names = evidence.state_names
-        for i, (stored, here, clear) in enumerate(zip(masks, evidence.fates, evidence.clear_fates)):
-            x0 = _format.point(dict(zip(names, evidence.initial_conditions[i])), 5)
-            if not stored & here:
-                raise Mismatch(f"run {i + 1} from {x0}: stored {'/'.join(mask_fates(stored))}, but here "
-                               f"{'/'.join(mask_fates(here))}")
-            if len(mask_fates(clear)) == 1 and stored != clear:
-                raise Mismatch(f"run {i + 1} from {x0}: stored {'/'.join(mask_fates(stored))}, but here it is clearly "
-                               f"{mask_fates(clear)[0]} (one class with the bands widened {CLEAR_BAND_FACTOR:g} times "
-                               f"and to at least {CLEAR_RELATIVE_BAND:g} of each threshold)")
-        holds, first = evidence_verdict(labels)
-        witness = None
-        if first is not None:                 # the run decided diverged in the certificate diverges here too
-            if claim.witness is None or "t_stop" not in claim.witness:
-                raise Mismatch(f"run {first + 1} is decided diverged, but no witness with its t_stop is stored")
-            witness = dict(zip(names, map(float, evidence.initial_conditions[first])), t_stop=claim.witness["t_stop"])
-            _within("witness.t_stop", witness["t_stop"], float(evidence.t_stop[first]),
-                    self.T_STOP_RTOL * witness["t_stop"] + 2 * evidence.Td)
-        same_witness(claim.witness, witness)
-        note = [i + 1 for i, (stored, here) in enumerate(zip(masks, evidence.fates)) if stored != here]
-        reason = evidence_reason({label: labels.count(label) for label in EVIDENCE_LABELS}, len(labels),
-                                 evidence.law, evidence.t_final, witness)
-        return holds, "sampled", reason + (f" (re-run here: runs {note} found with other but overlapping fates)"
-                                           if note else " (re-run here: every run alike)")
-
-
 def long_runs_of(spec, simulator, stability_simulator, controller, phi_radius, progress=None):
-    """The long-horizon evidence of :class:`LongRuns` (one definition of its runs): :data:`LONG_RUNS` of the
-    evidence's initial states after the origin, over :func:`~nmpnn_design.closed_loop.long_run.long_horizon` of the
-    ρ_t along φ (``phi_radius``, the local-stability claim's), the converged runs' end points analysed with
-    ``stability_simulator``'s equations."""
-    ics = evidence_initial_conditions(certified_region(spec).select(spec.plant.state_names), EVIDENCE_RUNS,
-                                      x0=_x0_vector(spec), seed=EVIDENCE_SEED)[1:1 + LONG_RUNS]
+    """The evidence of :class:`LongRuns` (one definition of its runs): :func:`evidence_runs` over
+    :func:`~nmpnn_design.closed_loop.long_run.long_horizon` of the ρ_t along φ (``phi_radius``, the local-stability
+    claim's), "diverged" against the certified region's multiple, the end points of the converged runs among
+    :func:`analysed_runs` analysed with ``stability_simulator``'s equations; ``simulator`` built with
+    :func:`evidence_options`."""
+    points, kinds = evidence_runs(spec)
     horizon = long_horizon(() if phi_radius is None else np.atleast_1d(phi_radius), simulator.closed_loop.Td)
-    return long_run_evidence(simulator, stability_simulator, ics, law=PAPER_LAW, t_final=horizon,
+    return long_run_evidence(simulator, stability_simulator, points, law=PAPER_LAW, t_final=horizon, kinds=kinds,
+                             region=certified_region(spec), analysed=analysed_runs(kinds),
                              state_layout=controller.state_layout, progress=progress)
 
 
+def analysed_runs(kinds) -> tuple:
+    """The indices of the runs whose settling point is analysed: x0's and the first interior points,
+    :data:`ANALYSED_RUNS` in all (the long runs before issue 29)."""
+    return tuple(i for i, kind in enumerate(kinds) if kind in ("x0", "interior"))[:ANALYSED_RUNS]
+
+
+def _event_mask(events) -> int:
+    return sum(1 << EVENTS.index(e) for e in events)
+
+
+def _mask_events(mask: int) -> tuple:
+    return tuple(e for i, e in enumerate(EVENTS) if int(mask) >> i & 1)
+
+
 class LongRuns(_OfTheClosedLoop):
-    """Long-horizon evidence (not proof): a few runs of the paper's controller long enough to be classified by rate
-    (:mod:`nmpnn_design.closed_loop.long_run`): converged (exponential, with its rate), slowly converging
-    (algebraic), bounded, drifting (an adaptive parameter not settling), diverged; and where each converged run
-    settles on the manifold of equilibria, with the transverse spectral radius there.
+    """Simulation evidence (not proof): the paper's controller from the origin, x0, every corner and face centre of
+    the certified region and seeded interior points (:func:`evidence_runs`: 1 + [1] + 2ⁿ + 2n + 4 runs for n plant
+    states), each long enough to be classified by rate (:mod:`nmpnn_design.closed_loop.long_run`): converged
+    (exponential, with its rate), slowly converging (algebraic), bounded, drifting (an adaptive parameter not
+    settling), failed, diverged (the plant left the certified region scaled 100 times, or became non-finite); large
+    inputs and controller states are events, reported with their peaks, never a divergence; and where the converged
+    runs among x0's and the first interior ones settle on the manifold of equilibria, with the transverse spectral
+    radius there.
 
     The horizon is :func:`~nmpnn_design.closed_loop.long_run.long_horizon` of the stored ρ_t along φ (five time
-    constants of the slowest stable point, 100–400 s).  Portable like :class:`SimulationRuns`: each run is stored
-    with the classes the thresholds' bands allow (:func:`~nmpnn_design.closed_loop.long_run.long_run_fates`), the
-    verdict is :func:`~nmpnn_design.closed_loop.long_run.long_run_verdict` of the stored numbers, and ``verify``
-    re-runs every run: the classes must overlap, a run clearly decided here (bands ×
-    :data:`~nmpnn_design.closed_loop.long_run.CLEAR_BAND_FACTOR`) must be stored with that class, and a converged
-    run's rate and reached ρ_t must agree."""
+    constants of the slowest stable point, 100–400 s).  Portable: each run is stored with the classes the thresholds'
+    bands allow (:func:`~nmpnn_design.closed_loop.long_run.long_run_fates`), the verdict is
+    :func:`~nmpnn_design.closed_loop.long_run.long_run_verdict` of the stored numbers, and ``verify`` re-runs every
+    run: the classes must overlap, a run clearly decided here (bands ×
+    :data:`~nmpnn_design.closed_loop.long_run.CLEAR_BAND_FACTOR`) must be stored with that class, a diverged run's
+    time must agree, the rate, exponent, excursion and peak |u| of a run decided alike that completed without events
+    must agree, and an analysed converged run's reached ρ_t; those of the other completed runs must be finite alike
+    (a run on a threshold, that spikes or that stopped is integrator-sensitive: its numbers are informative)."""
 
     key = "closed_loop.long_runs"
-    title = "Closed loop: long runs (rates, drift, where runs settle)"
+    title = "Closed loop: runs from the certified region (corners, face centres, interior; classes by rate)"
     kind = "evidence"
-    numbers = (Number("n_runs", integer=True, nonnegative=True, description="long runs"),
+    numbers = (Number("n_runs", integer=True, nonnegative=True,
+                      description="runs: the origin, x0, 2^n corners, 2n face centres, interior points"),
                Number("t_final", unit="s", nonnegative=True, description="their horizon (long_run.long_horizon)"),
                Number("fates", "(n_runs,)", integer=True,
                       description="per run, the bit mask of the classes it may have (1 diverged, 2 failed, 4 drifting, "
@@ -526,17 +467,27 @@ class LongRuns(_OfTheClosedLoop):
                       description="per run, the decay rate of |e|'s envelope over the last half (1/s; NaN if it stopped)"),
                Number("exponent", "(n_runs,)", nonfinite=True,
                       description="per run, the algebraic exponent of that envelope (|e| ~ t^exponent)"),
+               Number("excursion", "(n_runs,)", nonfinite=True, nonnegative=True,
+                      description="per run, the plant's largest distance from the box's centre in half-widths "
+                                  "(diverged beyond long_run.DIVERGENCE_FACTOR)"),
+               Number("peak_u", "(n_runs,)", nonfinite=True, nonnegative=True, description="per run, max |u|"),
+               Number("events", "(n_runs,)", integer=True, nonnegative=True,
+                      description="per run, the bit mask of its events (1 input spike: |u| > long_run.INPUT_SPIKE, "
+                                  "2 controller bound: stopped at the numeric guard with the plant inside its multiple)"),
+               Number("t_diverged", "(n_runs,)", nonfinite=True,
+                      description="per run, when the plant left the box's multiple (NaN when it did not)"),
                Number("reached_phi", "(n_runs,)", nonfinite=True,
-                      description="φ of the equilibrium a converged run settles at (NaN for the others)"),
+                      description="φ of the equilibrium an analysed converged run settles at (NaN for the others)"),
                Number("reached_radius", "(n_runs,)", nonfinite=True,
                       description="ρ_t there (manifold.point_verdict with the band POINT_BAND)"),
                Number("reached_distance", "(n_runs,)", nonfinite=True,
                       description="‖S(t_final) − S*‖∞/(1 + ‖S*‖∞) of the run's end from that equilibrium"))
-    witness = "the first run that diverged or settles at a transversally unstable point: its index and initial state"
+    witness = ("the first run decided diverged (else the first analysed run settling at a transversally unstable "
+               "point): its number, initial state and, when diverged, t_stop (when the plant left its box's multiple)")
     reads = (KcAdmissible.key, LocalStabilityClaim.key)
-    method = (f"sampled: {LONG_RUNS} runs of {PAPER_LAW} (the spec's x0 and seeded points of the certified region) over "
-              "five time constants of the slowest stable point of the manifold (100–400 s), classified by rate; verify "
-              "re-runs them")
+    method = (f"sampled: runs of {PAPER_LAW} from the origin, x0, every corner and face centre of the certified region "
+              f"and {EVIDENCE_INTERIOR} seeded interior points over five time constants of the slowest stable point of "
+              "the manifold (100–400 s), classified by rate; verify re-runs them")
     decided_by = "sampled"
     #: Agreement of a run's decay rate and algebraic exponent: relative, plus RATE_ATOL (measured between the compiled
     #: stepper and CVODES: 7e-5 relative on tuned paper_repaired's rates, 1.2e-2 on an exponent of −2.85; four times
@@ -546,6 +497,12 @@ class LongRuns(_OfTheClosedLoop):
     #: amount the integrator sets (measured between the compiled stepper and CVODES: up to 5e-3 at φ = 1.25 and
     #: 4e-3 at φ = 2.2, i.e. 1.6e-3 of 1 + |φ|); its distance from the run's end agrees within half its value + 1e-4.
     PHI_RTOL = 1e-2
+    #: Agreement of a converged run's excursion and peak |u| (relative): maxima over the samples of a smooth run, set
+    #: by the transient, which the integrators resolve alike to their tolerance.
+    PEAK_RTOL = 1e-2
+    #: Agreement of a diverged run's time: relative, plus two sample periods (the time of an escape depends on the
+    #: integrator's accuracy, its occurrence does not).
+    T_STOP_RTOL = 0.05
 
     def result(self, design):
         return design.long_runs
@@ -559,18 +516,22 @@ class LongRuns(_OfTheClosedLoop):
         radius = earlier[LocalStabilityClaim.key].numbers.get("phi_radius")
         key = None if radius is None else np.asarray(radius, float).tobytes()      # the horizon follows from it
         return memo(("long runs", _spec_key(spec), gain.tobytes(), key),
-                    lambda: long_runs_of(spec, rebuilt_simulator(spec, gain, memo, EVIDENCE_OPTIONS),
+                    lambda: long_runs_of(spec, rebuilt_simulator(spec, gain, memo, evidence_options(spec)),
                                          rebuilt_simulator(spec, gain, memo, STABILITY_OPTIONS),
                                          rebuilt_controller(spec, gain, memo), radius))
 
     def from_result(self, evidence):
         witness = None
         if evidence.holds is False:
-            witness = _long_witness(evidence, long_run_verdict(evidence.fates,
-                                                               _reached(evidence, "transverse_spectral_radius"))[1])
+            first = long_run_verdict(evidence.fates, _reached(evidence, "transverse_spectral_radius"))[1]
+            witness = _long_witness(evidence, first, evidence.behaviours[first].t_diverged
+                                    if mask_classes(evidence.fates[first]) == ("diverged",) else None)
+        b = evidence.behaviours
         numbers = {"n_runs": len(evidence.fates), "t_final": evidence.t_final, "fates": np.array(evidence.fates),
-                   "rate": np.array([_nan(b.rate) for b in evidence.behaviours]),
-                   "exponent": np.array([_nan(b.exponent) for b in evidence.behaviours]),
+                   "rate": np.array([_nan(x.rate) for x in b]), "exponent": np.array([_nan(x.exponent) for x in b]),
+                   "excursion": np.array([_nan(x.excursion) for x in b]), "peak_u": np.array([x.peak_u for x in b]),
+                   "events": np.array([_event_mask(x.events) for x in b]),
+                   "t_diverged": np.array([_nan(x.t_diverged) for x in b]),
                    "reached_phi": np.array(_reached(evidence, "phi")),
                    "reached_radius": np.array(_reached(evidence, "transverse_spectral_radius")),
                    "reached_distance": np.array(_reached(evidence, "distance"))}
@@ -582,42 +543,84 @@ class LongRuns(_OfTheClosedLoop):
         masks = _stored_masks(n, evidence, LONG_RUN_CLASSES)
         for i, (stored, here, clear) in enumerate(zip(masks, evidence.fates, evidence.clear_fates)):
             if not stored & here:
-                raise Mismatch(f"long run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here "
+                raise Mismatch(f"run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here "
                                f"{'/'.join(mask_classes(here))}")
             if len(mask_classes(clear)) == 1 and stored != clear:
-                raise Mismatch(f"long run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here it is clearly "
-                               f"{mask_classes(clear)[0]} (one class with the bands widened {LONG_CLEAR_FACTOR:g} times)")
-        radius = np.atleast_1d(np.asarray(n["reached_radius"], float))
-        stored_points = {name: np.atleast_1d(np.asarray(n[name], float))
-                         for name in ("reached_phi", "reached_radius", "reached_distance")}
+                raise Mismatch(f"run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here it is clearly "
+                               f"{mask_classes(clear)[0]} (one class with the bands widened {CLEAR_BAND_FACTOR:g} times)")
+        per_run = {name: np.atleast_1d(np.asarray(n[name], float)) for name in
+                   ("rate", "exponent", "excursion", "peak_u", "events", "t_diverged", "reached_phi", "reached_radius",
+                    "reached_distance")}
+        if any(v.size != len(masks) for v in per_run.values()):
+            raise Mismatch(f"every per-run number must have {len(masks)} entries")
+        events = [_mask_events(m) for m in per_run["events"]]
         here = {name: np.array(_reached(evidence, attribute)) for name, attribute in
                 (("reached_phi", "phi"), ("reached_radius", "transverse_spectral_radius"),
                  ("reached_distance", "distance"))}
+        analysed = set(analysed_runs(evidence.kinds))
         for i, stored in enumerate(masks):
-            for name, value in (("rate", evidence.behaviours[i].rate), ("exponent", evidence.behaviours[i].exponent)):
-                mine = float(np.atleast_1d(n[name])[i])
-                _within(f"{name}[{i}]", mine, _nan(value), self.rate_agreement(mine))
-            if mask_classes(stored) != ("converged",):
-                if not all(np.isnan(values[i]) for values in stored_points.values()):
-                    raise Mismatch(f"long run {i + 1} is not stored decided converged, yet a point where it settles is")
+            classes, behaviour = mask_classes(stored), evidence.behaviours[i]
+            if not (0 <= per_run["events"][i] < 1 << len(EVENTS)) or \
+                    ("input spike" in events[i]) != bool(per_run["peak_u"][i] > INPUT_SPIKE_LIMIT):
+                raise Mismatch(f"run {i + 1}: events {events[i]} do not follow from its peak |u| {per_run['peak_u'][i]!r}")
+            if (classes == ("diverged",) and not np.isfinite(per_run["t_diverged"][i])) or \
+                    ("diverged" not in classes and not np.isnan(per_run["t_diverged"][i])):
+                raise Mismatch(f"run {i + 1}: a time of divergence is stored exactly when the run may have diverged "
+                               f"({'/'.join(classes)}, t_diverged {per_run['t_diverged'][i]!r})")
+            if classes == ("diverged",) and evidence.fates[i] == stored:
+                _within(f"t_diverged[{i}]", per_run["t_diverged"][i], _nan(behaviour.t_diverged),
+                        self.T_STOP_RTOL * per_run["t_diverged"][i] + 2 * evidence.Td)
+            measured = (("rate", behaviour.rate), ("exponent", behaviour.exponent),
+                        ("excursion", behaviour.excursion), ("peak_u", behaviour.peak_u))
+            if not {"diverged", "failed"} & (set(classes) | set(mask_classes(evidence.fates[i]))):
+                for name, value in measured:                 # a run that completed: its numbers are finite alike
+                    if np.isfinite(per_run[name][i]) != np.isfinite(_nan(value)):
+                        raise Mismatch(f"run {i + 1}: stored {name} {per_run[name][i]!r}, here {_nan(value)!r}")
+            if len(classes) == 1 and evidence.fates[i] == stored and classes[0] not in ("diverged", "failed") \
+                    and not events[i] and not behaviour.events:
+                for name, value in measured:                 # decided alike, completed without events: they agree
+                    mine = float(per_run[name][i])
+                    tolerance = self.rate_agreement(mine) if name in ("rate", "exponent") else \
+                        self.PEAK_RTOL * abs(mine) + 1e-12
+                    _within(f"{name}[{i}]", mine, _nan(value), tolerance)
+            if classes != ("converged",) or i not in analysed:
+                if not all(np.isnan(per_run[name][i]) for name in here):
+                    raise Mismatch(f"run {i + 1} is not an analysed run stored decided converged, yet a point where it "
+                                   "settles is")
             elif evidence.fates[i] == stored:
-                _within(f"reached_radius[{i}]", radius[i], here["reached_radius"][i], POINT_BAND)
-                phi = stored_points["reached_phi"][i]
+                _within(f"reached_radius[{i}]", per_run["reached_radius"][i], here["reached_radius"][i], POINT_BAND)
+                phi = per_run["reached_phi"][i]
                 _within(f"reached_phi[{i}]", phi, here["reached_phi"][i], self.PHI_RTOL * (1.0 + abs(phi)))
-                distance = stored_points["reached_distance"][i]
+                distance = per_run["reached_distance"][i]
                 _within(f"reached_distance[{i}]", distance, here["reached_distance"][i], 0.5 * distance + 1e-4)
-        holds, first = long_run_verdict(masks, [None if np.isnan(r) else float(r) for r in radius])
+        radius = [None if np.isnan(r) else float(r) for r in per_run["reached_radius"]]
+        holds, first = long_run_verdict(masks, radius)
         if (claim.witness is None) != (holds is not False):
             raise Mismatch("a witness is stored exactly when the stored numbers decide 'fails'")
         if claim.witness is not None:
-            same_witness(claim.witness, _long_witness(evidence, first))
-        return holds, "sampled", long_run_reason(masks, [None if np.isnan(r) else float(r) for r in radius],
-                                                 n["t_final"], first) + " (re-run here)"
+            same_witness(claim.witness, _long_witness(evidence, first, per_run["t_diverged"][first]
+                                                      if mask_classes(masks[first]) == ("diverged",) else None))
+        return holds, "sampled", _stored_reason(n, evidence.kinds, first) + " (re-run here)"
 
 
-def _long_witness(evidence, run: int) -> dict:
-    """The witness of :class:`LongRuns`: the failing run's number (1-based) and its initial state by name."""
-    return {"run": float(run + 1), **dict(zip(evidence.state_names, map(float, evidence.initial_conditions[run])))}
+def _stored_reason(n, kinds, first) -> str:
+    """The reason of :class:`LongRuns` from its stored numbers (and the points' kinds, which follow from the spec)."""
+    masks = [int(m) for m in np.atleast_1d(np.asarray(n["fates"], float))]
+    radius = [None if np.isnan(r) else float(r) for r in np.atleast_1d(np.asarray(n["reached_radius"], float))]
+    t_diverged = np.atleast_1d(np.asarray(n["t_diverged"], float))
+    return long_run_reason(masks, radius, n["t_final"], first, kinds=kinds,
+                           peak_u=list(np.atleast_1d(np.asarray(n["peak_u"], float))),
+                           events=[_mask_events(m) for m in np.atleast_1d(n["events"])],
+                           t_diverged=None if first is None or np.isnan(t_diverged[first]) else float(t_diverged[first]))
+
+
+def _long_witness(evidence, run: int, t_stop=None) -> dict:
+    """The witness of :class:`LongRuns`: the failing run's number (1-based), its initial state by name and, when it
+    diverged, ``t_stop`` (when the plant left its box's multiple)."""
+    witness = {"run": float(run + 1), **dict(zip(evidence.state_names, map(float, evidence.initial_conditions[run])))}
+    if t_stop is not None:
+        witness["t_stop"] = float(t_stop)
+    return witness
 
 
 def _nan(value) -> float:
@@ -625,7 +628,7 @@ def _nan(value) -> float:
 
 
 def _reached(evidence, name: str) -> list:
-    """Per long run, the attribute ``name`` of the point it settles at (NaN without one)."""
+    """Per run, the attribute ``name`` of the point it settles at (NaN without one)."""
     return [float("nan") if p is None or getattr(p, name) is None else float(getattr(p, name))
             for p in evidence.reached]
 
@@ -633,19 +636,20 @@ def _reached(evidence, name: str) -> list:
 class ClosedLoopVerdict(ClaimDef):
     """The toolbox's verdict on the closed loop, set against Theorem 3.
 
-    The closed loop is stable when every run from the certified region stayed bounded and the long runs settle
-    (:class:`LongRuns`: converged, slowly converging or bounded, no adaptive parameter drifting), each converged one
-    at a transversally stable point of the manifold of equilibria.  The local stability at S*(φ0), the point of
-    the manifold nearest the initial weights, is reported but does not decide: no trajectory need go there (the
-    weights and φ move along the manifold as a run settles; docs/local-stability.md).  The paper's Theorem 3 is *contradicted on this plant* (by simulation evidence) when Theorem 3
-    holds — all its hypotheses as the toolbox checks them, and (56) — and a run from inside the certified
-    region diverges: the Remark after Theorem 3 concludes uniform ultimate boundedness, which that run
-    refutes.  A locally unstable equilibrium whose runs stay bounded does not refute it (the equilibrium set
-    is a manifold, and the runs can settle elsewhere on it): the verdict then fails without calling the
-    theorem contradicted.  (The Remark's asymptotic stability for c0 = 0 is not tested: the sector bound is
-    proved with an inflated c0 > 0.)  The reason is built from the verdict words, numbers and witnesses of
-    the claims it reads, so ``verify`` derives the same reason (it is part of the conclusion's statement, which
-    verify compares verbatim).
+    The closed loop is stable when the runs from the certified region (:class:`LongRuns`: the origin, x0, every corner
+    and face centre, interior points) settle — converged, slowly converging or bounded, no adaptive parameter
+    drifting — each analysed converged one at a transversally stable point of the manifold of equilibria.  The local
+    stability at S*(φ0), the point of the manifold nearest the initial weights, is reported but does not decide: no
+    trajectory need go there (the weights and φ move along the manifold as a run settles; docs/local-stability.md).
+    The paper's Theorem 3 is *contradicted on this plant* (by simulation evidence) when Theorem 3 holds — all its
+    hypotheses as the toolbox checks them, and (56) — and a run from inside the certified region is decided
+    diverged (its plant left 100 times the region or became non-finite): the Remark after Theorem 3 concludes uniform
+    ultimate boundedness, which that run refutes.  Input spikes and controller bounds are events, not divergence:
+    they never contradict the theorem.  A run settling at a transversally unstable point does not refute it either
+    (the verdict then fails without calling the theorem contradicted).  (The Remark's asymptotic stability for
+    c0 = 0 is not tested: the sector bound is proved with an inflated c0 > 0.)  The reason is built from the verdict
+    words, numbers and witnesses of the claims it reads, so ``verify`` derives the same reason (it is part of the
+    conclusion's statement, which verify compares verbatim).
     """
 
     key = "closed_loop.verdict"
@@ -653,9 +657,9 @@ class ClosedLoopVerdict(ClaimDef):
     kind = "established"
     numbers = (Number("paper_contradicted", integer=True,
                       description="1 when Theorem 3 holds but a run from the certified region diverged"),)
-    witness = "the witness of the failing part (the diverged run's initial state, or the unstable eigenvalue)"
-    reads = (SmallGain.key, LocalStabilityClaim.key, SimulationRuns.key, LongRuns.key)
-    method = "the weakest of its parts (sampled evidence, long runs), from the claims above"
+    witness = "the witness of the runs (the diverged run, or the run settling at an unstable point)"
+    reads = (SmallGain.key, LocalStabilityClaim.key, LongRuns.key)
+    method = "the runs' (sampled evidence), from the claims above"
 
     def evaluate(self, design, earlier):
         return self._from(earlier)
@@ -668,40 +672,35 @@ class ClosedLoopVerdict(ClaimDef):
         return fresh.holds, fresh.method, fresh.reason
 
     def _from(self, earlier):
-        local, runs, long, theorem = (earlier[k] for k in (LocalStabilityClaim.key, SimulationRuns.key, LongRuns.key,
-                                                             SmallGain.key))
-        failing = [c for c in (runs, long) if c.holds is False]
-        holds = False if failing else (True if runs.holds is True and long.holds is True else None)
-        contradicted = bool(theorem.holds is True and runs.holds is False)
-        parts = (f"simulation evidence {_runs_text(runs)}; long runs {_long_text(long)}; local stability at the "
-                 f"equilibrium nearest the initial weights {_local_text(local)}")
+        local, runs, theorem = (earlier[k] for k in (LocalStabilityClaim.key, LongRuns.key, SmallGain.key))
+        diverged = runs.holds is False and runs.witness is not None and "t_stop" in runs.witness
+        contradicted = bool(theorem.holds is True and diverged)
+        parts = f"runs {_long_text(runs)}; local stability at the equilibrium nearest the initial weights {_local_text(local)}"
         if contradicted:
             reason = ("THE PAPER'S THEOREM 3 IS CONTRADICTED ON THIS PLANT (simulation evidence): it holds — its "
-                      "hypotheses as checked here and (56) — so it concludes uniform ultimate boundedness, yet a run "
-                      "from inside the certified region diverged; " + parts)
-        elif holds is False:
-            reason = "the closed loop is not stable: a run diverged or settles at an unstable point; " + parts
-        elif holds:
-            reason = ("every run from the certified region stayed bounded and the long runs settle, at transversally "
-                      "stable points when they converge; " + parts)
+                      "hypotheses as checked here and (56) — so it concludes uniform ultimate boundedness, yet the plant "
+                      "of a run from inside the certified region diverged; " + parts)
+        elif runs.holds is False:
+            reason = ("the closed loop is not stable: a run's plant diverged or a run settles at an unstable point; "
+                      + parts)
+        elif runs.holds:
+            reason = ("every run from the certified region settles, at transversally stable points when analysed; "
+                      + parts)
         else:
-            reason = "the closed loop's stability is undecided (a long run drifts, failed or sits on a threshold); " + parts
-        method = weakest_method(runs.method, long.method)
-        witness = (([runs] if contradicted else []) + failing + [None])[0]
-        return self.make(holds=holds, method=method, reason=reason,
-                         numbers={"paper_contradicted": int(contradicted)},
-                         witness=None if witness is None else witness.witness)
+            reason = "the closed loop's stability is undecided (a run drifts, failed or sits on a threshold); " + parts
+        return self.make(holds=runs.holds, method=runs.method, reason=reason,
+                         numbers={"paper_contradicted": int(contradicted)}, witness=runs.witness)
 
 
 def _long_text(claim) -> str:
-    """The long-run claim in words and stored numbers only."""
+    """The runs' claim in words and stored numbers only."""
     n = claim.numbers
     if not n:
         return claim.verdict_word + " (no runs)"
-    masks = [int(m) for m in np.atleast_1d(n["fates"])]
-    radius = np.atleast_1d(np.asarray(n["reached_radius"], float))
-    return f"{claim.verdict_word}: " + long_run_reason(masks, [None if np.isnan(r) else float(r) for r in radius],
-                                                      n["t_final"], None)
+    first = None
+    if claim.witness is not None:
+        first = int(claim.witness["run"]) - 1
+    return f"{claim.verdict_word}: " + _stored_reason(n, (), first)
 
 
 def _local_text(claim) -> str:
@@ -712,17 +711,4 @@ def _local_text(claim) -> str:
         text += f": unstable eigenvalue |λ| = {w['modulus']:.8g} per Td (rate {w['rate']:.4g} /s)"
     elif "transverse_spectral_radius" in n:
         text += f": transverse spectral radius {n['transverse_spectral_radius']:.8g}"
-    return text
-
-
-def _runs_text(claim) -> str:
-    """The evidence claim in words and stored numbers only."""
-    n, w = claim.numbers, claim.witness
-    if not n:
-        return claim.verdict_word + " (no runs)"
-    counts = ", ".join(f"{n[o]} {o}" for o in EVIDENCE_LABELS if n[o])
-    text = f"{claim.verdict_word} ({counts} of {n['n_runs']} runs over {n['t_final']:g} s)"
-    if w:
-        x0 = {k: v for k, v in w.items() if k != "t_stop"}
-        text += f", the run from {_format.point(x0, 5)} diverged at t = {w['t_stop']:.4g} s"
     return text

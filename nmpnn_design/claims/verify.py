@@ -40,7 +40,7 @@ from .certificate import (
     plant_hash,
 )
 from .registry import REGISTRY, Claim, Mismatch, conclude, conclusion, graph
-from .theorem3 import CLOSED_LOOP_RUNS
+from .theorem3 import closed_loop_runs
 
 __all__ = ["OUTCOMES", "ClaimCheck", "VerificationReport", "check_verification_size",
            "verify_certificate"]
@@ -196,7 +196,7 @@ def check_verification_size(spec, cert: dict, *, allow_large: bool = False):
         Above a limit without ``allow_large``; the parameter is the spec entry (or ``proofs``) to blame and the
         message carries the estimate.
     """
-    size = estimate(spec, simulations=CLOSED_LOOP_RUNS)
+    size = estimate(spec, simulations=closed_loop_runs(spec))
     if not size.holds and not allow_large:
         raise CertificateError(f"verifying it needs {size.reason}; pass {OVERRIDE_FLAG} (allow_large=True) to "
                                "verify it anyway", size.parameter)

@@ -15,12 +15,17 @@ Outcome of one run (:class:`BasinCriteria`)
     Completed, not converged, and max |x_i| ≤ ``escape_tol`` over that tail
     (oscillating, or settled away from the origin).
 ``diverged``
-    The state left the simulator's divergence bound (status ``"diverged"``), or the
-    run completed with a tail beyond ``escape_tol``.
+    The plant state left the simulator's divergence bound or became non-finite (status ``"diverged"`` on the
+    plant), or the run completed with a tail beyond ``escape_tol``.
 ``failed``
     The integration failed (``"solver_error"``: too much work, non-finite RHS, loss
-    of contraction) or ran out of wall-clock budget (``"timeout"``).  Kept apart: a
-    failure is not evidence of divergence.
+    of contraction), ran out of wall-clock budget (``"timeout"``), or stopped at the simulator's bound on |u|, the
+    controller state or the delay line with the plant inside it (an input spike is not a plant divergence, issue 29).
+    Kept apart: a failure is not evidence of divergence.
+
+With ``sweep(..., rates=True)`` every run is also classified by rate with the classes of the long runs
+(:mod:`~nmpnn_design.closed_loop.long_run`), "diverged" then meaning that the plant left ``region`` (the operating box)
+scaled :data:`~nmpnn_design.closed_loop.long_run.DIVERGENCE_FACTOR` times.
 
 Parallelism
 -----------
@@ -58,18 +63,17 @@ import threading
 import time
 import uuid
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Mapping, Optional, Sequence
 
 import numpy as np
 
-from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict, to_jsonable
 from ..core.progress import Progress, Reporter
 from ..core.sets import Box
 from ..core.validate import positive_integer
-from ..core.verdict import Brief, Verdict, exceeds
+from ..core.verdict import Brief
 from ..model.spec import LAWS
 from .loop import ClosedLoop
 from .options import SimulationOptions
@@ -80,9 +84,7 @@ if TYPE_CHECKING:
     from ..core.types import ArrayLike
 
 __all__ = ["OUTCOMES", "BasinCriteria", "tail_max", "classify", "grid_initial_conditions", "operating_ranges",
-           "random_initial_conditions", "BasinResult", "sweep", "evidence_initial_conditions",
-           "CHECK_TOLERANCE_FACTOR", "CLEAR_BAND_FACTOR", "CLEAR_RELATIVE_BAND", "EVIDENCE_LABELS", "SENSITIVE", "SimulationEvidence", "evidence_reason",
-           "evidence_verdict", "fate_mask", "mask_fates", "mask_label", "run_fates", "simulation_evidence"]
+           "random_initial_conditions", "BasinResult", "sweep"]
 
 OUTCOMES = ("converged", "bounded", "diverged", "failed")
 
@@ -119,8 +121,10 @@ def tail_max(result: SimulationResult, tail_fraction: float, target=None) -> flo
 def classify(result: SimulationResult, criteria: BasinCriteria = BasinCriteria(), target=None) -> str:
     """``"converged"``, ``"bounded"``, ``"diverged"`` or ``"failed"`` (module docstring); converged
     means to ``target`` (a plant state, e.g. the closed loop's equilibrium; default the origin)."""
+    from .long_run import plant_diverged
+
     if result.status == "diverged":
-        return "diverged"
+        return "diverged" if plant_diverged(result) else "failed"
     if result.status != "ok":
         return "failed"
     tail = tail_max(result, criteria.tail_fraction, target)
@@ -298,7 +302,7 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
           t_final: float = 20.0, criteria: BasinCriteria = BasinCriteria(),
           executor: Optional[Executor] = None, max_workers: Optional[int] = None,
           batch_size: Optional[int] = None,
-          progress: Progress = True, rates: bool = False) -> BasinResult:
+          progress: Progress = True, rates: bool = False, region: Optional[Box] = None) -> BasinResult:
     """Simulate every initial condition with every law and classify the runs.
 
     Parameters
@@ -331,6 +335,9 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
         ``exponent``); the runs then record their signals (the error and the adaptive parameters), which a worker
         reads and drops.  Give a horizon long enough for rates (:func:`~nmpnn_design.closed_loop.long_run.long_horizon`;
         :meth:`Design.basins <nmpnn_design.design.Design.basins>` uses the design's long-run horizon).
+    region : Box, optional
+        With ``rates``: the operating box over the plant's states whose multiple is "diverged"
+        (:func:`~nmpnn_design.closed_loop.long_run.long_run_behaviour`); default none (the simulator's bound).
     """
     if not isinstance(simulator, Simulator):
         raise InputError("must be a nmpnn_design.closed_loop.simulate.Simulator", "simulator")
@@ -379,11 +386,11 @@ def sweep(simulator: Simulator, initial_conditions: ArrayLike, *, laws: Sequence
     try:
         if inline:  # the compiled stepper's threads do the parallel work in this process
             for law, rows in batches:
-                store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria, rates,
+                store(law, rows, _run_batch(*payload, law, ics[rows], float(t_final), criteria, rates, region,
                                             simulator=simulator,
                                             progress=lambda _, done, __: bar("basins", finished[0] + done, total)))
         else:
-            futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria, rates):
+            futures = {executor.submit(_run_batch, *payload, law, ics[rows], float(t_final), criteria, rates, region):
                        (law, rows) for law, rows in batches}
             for fut in as_completed(futures):
                 store(*futures[fut], fut.result())
@@ -427,8 +434,8 @@ def _release_worker_cache():
     _CACHE.__dict__.pop("sims", None)
 
 
-def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, rates=False, simulator=None,
-               progress=None) -> list:
+def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria, rates=False, region=None,
+               simulator=None, progress=None) -> list:
     """``(outcome, t_stop, tail max, reason, by rate)`` of each run; by rate: ``(long-run class, rate, exponent)``
     with ``rates``, else None."""
     from .long_run import long_run_behaviour
@@ -438,215 +445,7 @@ def _run_batch(token, closed_loop, options, stepper, law, ics, t_final, criteria
     for res in sim.run_many(ics, law, t_final, signals=rates, progress=progress):
         by_rate = None
         if rates:
-            b = long_run_behaviour(res)
+            b = long_run_behaviour(res, region=region)
             by_rate = (b.label, np.nan if b.rate is None else b.rate, np.nan if b.exponent is None else b.exponent)
         out.append((classify(res, criteria), res.t_stop, tail_max(res, criteria.tail_fraction), res.reason, by_rate))
     return out
-
-
-# ---------------------------------------------------------------------------------------
-# simulation evidence over the certified region (a claim of the certificate, labelled evidence)
-# ---------------------------------------------------------------------------------------
-def evidence_initial_conditions(box: Box, n: int, *, x0=None, seed: int = 0) -> np.ndarray:
-    """``n`` plant states from the certified region ``box`` (axes = the plant's states, in order):
-    the origin, then ``x0`` when it lies in the box, then uniform random points (seeded)."""
-    n = positive_integer(n, "n")
-    rows = [np.zeros(box.dim)]
-    if x0 is not None and bool(box.contains(np.asarray(x0, float)[None, :])[0]):
-        rows.append(np.asarray(x0, float))
-    if n > len(rows):
-        rows.extend(box.sample(n - len(rows), seed))
-    return np.array(rows[:n], dtype=float)
-
-
-#: Factor on the integrator's tolerances of the check integration of every evidence run (:func:`run_fates`).
-CHECK_TOLERANCE_FACTOR = 10.0
-#: Factor on the undecided bands of :func:`run_fates` under which a run still has one class: such a run is decided
-#: beyond what another machine's integrator may change (``SimulationEvidence.clear_fates``), so a certificate
-#: must store it with that class (``verify`` refuses it stored as sensitive).
-CLEAR_BAND_FACTOR = 10.0
-#: Least half-width of a widened band, relative to its threshold: another machine's integrator may disagree with
-#: itself more than this one does, so a run is clearly decided only at least a tenth of the threshold away from it.
-CLEAR_RELATIVE_BAND = 0.1
-#: Label of an evidence run whose class the two integrations do not decide (:func:`run_fates`).
-SENSITIVE = "sensitive"
-#: Labels of evidence runs: a class of :data:`OUTCOMES` when decided, else :data:`SENSITIVE`.
-EVIDENCE_LABELS = OUTCOMES + (SENSITIVE,)
-
-
-def fate_mask(fates) -> int:
-    """The classes ``fates`` (names of :data:`OUTCOMES`) as a bit mask: bit i for ``OUTCOMES[i]``."""
-    return sum(1 << OUTCOMES.index(f) for f in set(fates))
-
-
-def mask_fates(mask: int) -> tuple:
-    """The classes of a bit mask of :func:`fate_mask`, in :data:`OUTCOMES` order."""
-    return tuple(o for i, o in enumerate(OUTCOMES) if mask >> i & 1)
-
-
-def mask_label(mask: int) -> str:
-    """The label of a run with the classes ``mask``: its class when there is one, else :data:`SENSITIVE`."""
-    fates = mask_fates(mask)
-    return fates[0] if len(fates) == 1 else SENSITIVE
-
-
-def run_fates(primary: SimulationResult, check: SimulationResult, criteria: BasinCriteria = BasinCriteria(),
-              target=None, band_factor: float = 1.0, relative_band: float = 0.0) -> int:
-    """The classes one run may have, from two integrations of it (a bit mask of :func:`fate_mask`).
-
-    ``primary`` at the simulator's tolerances, ``check`` at :data:`CHECK_TOLERANCE_FACTOR` times them.  The
-    run's fate is decided when both integrations are classified alike (:func:`classify`) *and* neither tail
-    lies within the undecided band of a threshold of :class:`BasinCriteria` (``converged_tol``,
-    ``escape_tol``): band = 10·|tail_primary − tail_check| (the integrations' disagreement estimates their
-    error) + 1e-9·threshold.  Otherwise the run may have every class either integration or band allows
-    (:data:`SENSITIVE`: its fate depends on the step sequence or sits on a threshold).  A run that ran out of
-    wall-clock time decides nothing: every class.  ``band_factor`` widens both bands and ``relative_band`` sets
-    their least half-width relative to the threshold (:data:`CLEAR_BAND_FACTOR`, :data:`CLEAR_RELATIVE_BAND`: a run
-    decided under both is decided clearly).
-    """
-    if "timeout" in (primary.status, check.status):
-        return fate_mask(OUTCOMES)
-    tails = [tail_max(r, criteria.tail_fraction, target) for r in (primary, check)]
-    fates = {classify(primary, criteria, target), classify(check, criteria, target)}
-    spread = abs(tails[0] - tails[1]) if all(np.isfinite(tails)) else 0.0
-    for threshold, below, above in ((criteria.converged_tol, "converged", "bounded"),
-                                    (criteria.escape_tol, "bounded", "diverged")):
-        band = max(band_factor * (10.0 * spread + 1e-9 * threshold), relative_band * threshold)
-        if any(np.isfinite(t) and exceeds(t, threshold, band) is None for t in tails):
-            fates |= {below, above}
-    return fate_mask(fates)
-
-
-@dataclass(frozen=True, eq=False, kw_only=True, repr=False)
-class SimulationEvidence(Verdict):
-    """Closed-loop runs from initial states sampled in the certified region: evidence, not proof.
-
-    Every run is integrated twice (:func:`run_fates`): its label is its class when the two integrations
-    decide it, :data:`SENSITIVE` otherwise.  Verdict (``method`` "sampled"), on what the paper's Theorem 3
-    concludes (the loop is uniformly ultimately bounded): ``holds`` True when every run is decided converged
-    or bounded, False when one is decided diverged (``witness``: the first such run's initial state and stop
-    time), None otherwise (a sensitive run, or a failed integration, and none decided diverged).  The
-    verdict is a function of the labels only (:func:`evidence_verdict`), so a certificate's stored labels
-    decide it on any machine.
-
-    Attributes
-    ----------
-    law : str
-    t_final : float
-    state_names : tuple
-        The plant's states, the columns of ``initial_conditions``.
-    initial_conditions : ndarray (M, n)
-    fates : tuple of int
-        Per run, the bit mask of the classes it may have (:func:`fate_mask`, :func:`run_fates`).
-    clear_fates : tuple of int
-        The same with the bands widened by :data:`CLEAR_BAND_FACTOR` and at least :data:`CLEAR_RELATIVE_BAND` of
-        their threshold: a run with one class here is *clearly* decided (``verify`` requires a certificate to store
-        it so).
-    outcomes : tuple of str
-        Per run, its label (:data:`EVIDENCE_LABELS`).
-    t_stop : ndarray (M,)
-        Time reached by the primary integration of each run.
-    counts : dict
-        ``{label: number of runs}`` over :data:`EVIDENCE_LABELS`.
-    region : dict
-        The box the initial states were drawn from.
-    criteria : BasinCriteria
-        The thresholds of :func:`classify`.
-    target : ndarray or None
-        The plant state "converged" refers to (None: the origin).
-    Td : float
-        The loop's sample period.
-    """
-
-    law: str
-    t_final: float
-    state_names: tuple
-    initial_conditions: np.ndarray
-    fates: tuple
-    clear_fates: tuple
-    outcomes: tuple
-    t_stop: np.ndarray
-    counts: dict
-    region: dict
-    criteria: BasinCriteria
-    target: Optional[np.ndarray]
-    Td: float
-    holds: Optional[bool]
-    reason: str
-    witness: Optional[dict]
-
-    _key_numbers = ("law", "t_final")
-
-    @property
-    def method(self) -> str:
-        return "sampled"
-
-
-def evidence_verdict(labels) -> tuple:
-    """(holds, index of the witness run or None) of evidence runs with these labels (:class:`SimulationEvidence`)."""
-    labels = list(labels)
-    if "diverged" in labels:
-        return False, labels.index("diverged")
-    return (True if all(label in ("converged", "bounded") for label in labels) else None), None
-
-
-def evidence_reason(counts: dict, n: int, law: str, t_final: float, witness: Optional[dict]) -> str:
-    """The reason of evidence runs with these label ``counts`` (one text for the design and for ``verify``)."""
-    tally = ", ".join(f"{v} {k}" for k, v in counts.items() if v)
-    text = f"evidence: {tally} of {n} runs of {law} over {t_final:g} s from the certified region"
-    if witness is not None:
-        x0 = {k: v for k, v in witness.items() if k != "t_stop"}
-        return text + f"; the run from {_format.value(x0)} diverged at t = {witness['t_stop']:.4g} s"
-    if counts.get(SENSITIVE) or counts.get("failed"):
-        return text + (": none decided diverged, but the fate of some runs is not decided (sensitive: the two "
-                       "integrations disagree or sit on a threshold; failed: the integrator failed)")
-    return text + ": none diverged"
-
-
-def simulation_evidence(simulator: Simulator, box: Box, *, n: int = 12, x0=None, law: str = "L+ad-R",
-                        t_final: float = 20.0, seed: int = 0, criteria: BasinCriteria = BasinCriteria(),
-                        target=None, progress: Progress = None) -> SimulationEvidence:
-    """Run ``law`` from :func:`evidence_initial_conditions` twice (the simulator's tolerances and
-    :data:`CHECK_TOLERANCE_FACTOR` times them) and label each run (:func:`run_fates`).
-
-    Parameters
-    ----------
-    simulator : Simulator
-    box : Box
-        The certified region, with the plant's state names as axes.
-    n, x0, seed
-        See :func:`evidence_initial_conditions`.
-    target : array_like, optional
-        The plant state a converged run settles at (the closed loop's equilibrium; default the origin).
-    progress : None, bool or callable, optional
-        Told ``progress("evidence: run i/n (law)", i − 1, n)`` before each run and ``(…, n, n)`` after the last
-        (:mod:`nmpnn_design.core.progress`).
-    """
-    names = simulator.closed_loop.state_names
-    box = box.select(names)
-    ics = evidence_initial_conditions(box, n, x0=x0, seed=seed)
-    checker = Simulator(closed_loop=simulator.closed_loop, stepper=simulator.stepper, options=replace(
-        simulator.options, rtol=CHECK_TOLERANCE_FACTOR * simulator.rtol, atol=CHECK_TOLERANCE_FACTOR * simulator.atol))
-    fates, clear_fates, t_stop = [], [], []
-    report = Reporter(progress, unit="run")
-    for i, row in enumerate(ics):
-        report(f"evidence: run {i + 1}/{len(ics)} ({law})", i, len(ics))
-        runs = simulator.run(row, law, t_final), checker.run(row, law, t_final)
-        fates.append(run_fates(*runs, criteria, target))
-        clear_fates.append(run_fates(*runs, criteria, target, band_factor=CLEAR_BAND_FACTOR,
-                                     relative_band=CLEAR_RELATIVE_BAND))
-        t_stop.append(runs[0].t_stop)
-    report(f"evidence: {len(ics)} runs done ({law})", len(ics), len(ics))
-    labels = tuple(mask_label(m) for m in fates)
-    counts = {label: labels.count(label) for label in EVIDENCE_LABELS}
-    holds, first = evidence_verdict(labels)
-    witness = None if first is None else {"x0": dict(zip(names, map(float, ics[first]))), "law": law,
-                                          "t_stop": float(t_stop[first])}
-    reason = evidence_reason(counts, len(ics), law, t_final,
-                             None if witness is None else dict(witness["x0"], t_stop=witness["t_stop"]))
-    return SimulationEvidence(law=law, t_final=float(t_final), state_names=tuple(names), initial_conditions=ics,
-                              fates=tuple(fates), clear_fates=tuple(clear_fates), outcomes=labels,
-                              t_stop=np.array(t_stop), counts=counts,
-                              region=box.to_dict(), criteria=criteria,
-                              target=None if target is None else np.asarray(target, float),
-                              Td=float(simulator.closed_loop.Td), holds=holds, reason=reason, witness=witness)

@@ -287,16 +287,30 @@ def _behaviour_labels(basins) -> dict:
             "slowly converging": "slowly converging: algebraic decay of |e|",
             "bounded": "bounded: neither decays nor grows",
             "drifting": "drifting: an adaptive parameter does not settle",
-            "diverged": "diverged: left the bound", "failed": "failed: integrator error or timeout"}
+            "diverged": "diverged: the plant left 100 × its box (or the bound)",
+            "failed": "failed: integrator error, timeout, or the guard on u / controller"}
+
+
+def _rate_scale(basins):
+    """The color scale of the converged runs' rates (a ScalarMappable), or None when no converged run has one."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    rate = np.concatenate([basins.rate[law][basins.behaviour[law] == "converged"] for law in basins.laws])
+    rate = rate[np.isfinite(rate)]
+    if not rate.size:
+        return None
+    low, high = float(np.min(rate)), float(np.max(rate))
+    return ScalarMappable(norm=Normalize(low, high if high > low else low + max(abs(low), 1e-9)), cmap="viridis")
 
 
 def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional[FigureBase] = None, axes_names: Optional[tuple] = None,
-                title: Optional[str] = None, by: str = "outcome") -> Plot:
+                title: Optional[str] = None, by: Optional[str] = None) -> Plot:
     """One panel per law: each initial condition colored by its outcome
     (:func:`~nmpnn_design.closed_loop.basins.classify`), or with ``by="rate"`` by its long-run class
-    (a sweep with ``rates=True``: :func:`~nmpnn_design.closed_loop.long_run.long_run_behaviour`, the legend giving the
-    converged runs' rates); the legend defines all the classes and gives their counts, "tail" being the last
-    ``criteria.tail_fraction`` of the horizon and x the plant state [z; η].
+    (a sweep with ``rates=True``: :func:`~nmpnn_design.closed_loop.long_run.long_run_behaviour`), the converged
+    points by their measured decay rate (a color scale, 1/s); the legend defines all the classes and gives their
+    counts, "tail" being the last ``criteria.tail_fraction`` of the horizon and x the plant state [z; η].
 
     Parameters
     ----------
@@ -308,8 +322,11 @@ def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional
     axes_names : tuple of two state names, optional
         The plotted states (default: the first two that vary).
     title : str, optional
-    by : {"outcome", "rate"}
+    by : {"outcome", "rate"}, optional
+        Default: ``"rate"`` when the sweep classified by rate, else ``"outcome"``.
     """
+    if by is None:
+        by = "rate" if basins.behaviour else "outcome"
     if by not in ("outcome", "rate"):
         raise InputError(f"must be 'outcome' or 'rate', got {by!r}", "by")
     if by == "rate" and not basins.behaviour:
@@ -332,13 +349,18 @@ def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional
     fixed = [k for k in range(ics.shape[1]) if k not in (i, j)]
     slice_text = ", ".join(f"{_state_label(basins.state_names[k])} = {_slice_value(ics[:, k])}" for k in fixed)
     points = []
+    scale = _rate_scale(basins) if by == "rate" else None
     for panel, law in zip(panels, laws):
         outcome = classes[law]
         counts = []
         for name, color in colors.items():
             sel = outcome == name
-            points.append(panel.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", color=color,
-                                        label=labels[name], edgecolors="none"))
+            if scale is not None and name == "converged":       # each point by its measured rate
+                points.append(panel.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", c=basins.rate[law][sel],
+                                            cmap=scale.cmap, norm=scale.norm, label=labels[name], edgecolors="none"))
+            else:
+                points.append(panel.scatter(ics[sel, i], ics[sel, j], s=size, marker="s", color=color,
+                                            label=labels[name], edgecolors="none"))
             if by == "outcome" or sel.any():         # by rate: the classes present (six do not fit a title)
                 counts.append(f"{int(sel.sum())} {name}")
         panel.set_title(f"{_style(law)['label']}\n{', '.join(counts)}", fontsize=9)
@@ -349,6 +371,8 @@ def plot_basins(basins: BasinResult, *, ax: Optional[Axes] = None, fig: Optional
     legend = host.legend(handles=handles, loc="outside lower center", ncol=2 if len(laws) > 1 else 1, fontsize=7,
                          title=tail,
                          title_fontsize=7)
+    if scale is not None:
+        host.colorbar(scale, ax=list(panels), label="decay rate of |e| of the converged runs (1/s)", shrink=0.8)
     notes = (f"slice of the state space: {slice_text}",) if fixed else ()
     heading = title or f"basins of attraction over t ∈ [0, {basins.t_final:g}] s ({basins.mode} mode)"
     host.suptitle(heading + (f"\nslice: {slice_text}" if fixed else ""), fontsize=10)

@@ -1,7 +1,7 @@
 """One progress protocol for every long computation of the toolbox (issue 22, item 4).
 
 Every ``progress`` argument (``Design``, ``design_internal``, ``certify_isps``, ``local_stability``,
-``Simulator.run_many``, ``sweep``, ``simulation_evidence``, ``tune``, ``run_main_job``) takes the same values:
+``Simulator.run_many``, ``sweep``, ``long_run_evidence``, ``tune``, ``run_main_job``) takes the same values:
 
 * ``None`` or ``False``: silent;
 * ``True``: ``tqdm.auto`` bars on stderr (a widget in a notebook), one per part of the work (a part reported done
