@@ -24,7 +24,6 @@ from pathlib import Path
 
 from nmpnn_design.claims.certificate import certificate_schema
 from nmpnn_design.claims.registry import claims_table
-from nmpnn_design.closed_loop.basins import EVIDENCE_LABELS
 
 DOCS = Path(__file__).resolve().parent
 SCHEMA_FILE = DOCS / "certificate.schema.json"
@@ -65,8 +64,8 @@ def library_table() -> str:
 
     summaries = {s.name: s for s in example_summaries()}
     rows = ["| plant | r | dim η | affine | (a) hypotheses | (b) Theorem 1 / 2 / 3 | (c) local stability at S*(φ0) | "
-            "(c) simulations (evidence) | (c) long runs (evidence) | (c) closed-loop verdict | paper contradicted |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "(c) runs from the certified region (evidence) | (c) closed-loop verdict | paper contradicted |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for name in library_names():
         path = LIBRARY_CERTIFICATES / f"{name}.json"
         if not path.exists():
@@ -79,12 +78,9 @@ def library_table() -> str:
             f"; {word}: " + ", ".join(f"`{k}`" for k in hyp[word]) for word in ("fails", "undecided") if hyp[word])
         theorems = " / ".join(_word(c["paper_conclusions"], k) for k in
                               ("theorem1.isps", "theorem2.tracking", "theorem3.small_gain"))
-        runs = next(cl for cl in cert["claims"] if cl["key"] == "closed_loop.simulations")["numbers"]
-        tally = ", ".join(f"{runs[o]} {o}" for o in EVIDENCE_LABELS if runs.get(o)) or "not run"
         s = summaries[name]
         rows.append(f"| `{name}` | {s.r} | {s.n_eta} | {'yes' if s.affine else 'no'} | {hyp_text} | {theorems} | "
                     f"{_word(c['established'], 'closed_loop.local_stability')} | "
-                    f"{_word(c['evidence'], 'closed_loop.simulations')} ({tally}) | "
                     f"{_word(c['evidence'], 'closed_loop.long_runs')} ({_long_tally(cert)}) | "
                     f"{_word(c['established'], 'closed_loop.verdict')} | "
                     f"{'**yes**' if c['paper_contradicted'] else 'no'} |")
@@ -92,16 +88,21 @@ def library_table() -> str:
 
 
 def _long_tally(cert) -> str:
-    """The long runs' classes in a few words, from a certificate's stored fates."""
+    """The runs' classes and events in a few words, from a certificate's stored fates and events."""
     from nmpnn_design.claims.certificate import decode
-    from nmpnn_design.closed_loop.long_run import LONG_RUN_CLASSES, SENSITIVE, mask_classes
+    from nmpnn_design.closed_loop.long_run import EVENTS, LONG_RUN_CLASSES, SENSITIVE, mask_classes
 
     numbers = decode(next(cl for cl in cert["claims"] if cl["key"] == "closed_loop.long_runs")["numbers"])
     if not numbers:
         return "not run"
     labels = [c[0] if len(c) == 1 else SENSITIVE for c in (mask_classes(int(m)) for m in numbers["fates"])]
-    return ", ".join(f"{labels.count(c)} {c}" for c in LONG_RUN_CLASSES + (SENSITIVE,) if labels.count(c)) + \
-        f" over {numbers['t_final']:g} s"
+    text = ", ".join(f"{labels.count(c)} {c}" for c in LONG_RUN_CLASSES + (SENSITIVE,) if labels.count(c)) + \
+        f" of {len(labels)} over {numbers['t_final']:g} s"
+    for bit, event in enumerate(EVENTS):
+        count = sum(1 for m in numbers["events"] if int(m) >> bit & 1)
+        if count:
+            text += f"; {count} {event}{'s' if count > 1 else ''}"
+    return text
 
 
 #: The paper's certificates committed at the top of certificates/ (written by the notebooks paper_example.ipynb
@@ -173,7 +174,7 @@ def tuned_table() -> str:
 
     rows = ["| spec | box searched | before: claims failing | before: L+ad−R converges (spec's box) | after: L+ad−R "
             "converges (spec's box) "
-            "| SPR margin | tolerable \\|e\\| | evaluations (s) | result | (c) local stability / evidence / long runs / verdict | paper contradicted |",
+            "| SPR margin | tolerable \\|e\\| | evaluations (s) | result | (c) local stability / runs (evidence) / verdict | paper contradicted |",
             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name in EXAMPLES:
         path = TUNED / f"{name}.tune.json"
@@ -200,7 +201,6 @@ def tuned_table() -> str:
         if best is not None:
             c = json.loads(cert_path.read_text(encoding="utf-8"))["conclusion"]
             closed = (f"{_word(c['established'], 'closed_loop.local_stability')} / "
-                      f"{_word(c['evidence'], 'closed_loop.simulations')} / "
                       f"{_word(c['evidence'], 'closed_loop.long_runs')} / "
                       f"{_word(c['established'], 'closed_loop.verdict')}")
             contradicted = "**yes**" if c["paper_contradicted"] else "no"
