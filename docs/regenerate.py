@@ -6,7 +6,8 @@
                                               # the paper's two (as the notebooks write them) and the tuned
                                               # specs' (from docs/tuned/<name>.toml, without re-running tune)
     python docs/regenerate.py --tuned [NAME ...]   # first re-run `tune` on every (or the named) example (slow)
-    python docs/regenerate.py --figures            # first redraw docs/figures/manifold_paper_repaired.png
+    python docs/regenerate.py --figures            # first redraw docs/figures/manifold_paper_repaired.png and
+                                                   # docs/figures/basins_by_rate_paper_repaired.png
 
 The verdict table of ``docs/plant-library.md`` is derived from the committed certificates in
 ``certificates/library/`` (one per plant of the library, re-verified by the test suite), so checking it
@@ -254,11 +255,29 @@ def write_manifold_figure():
     fig.savefig(DOCS / "figures" / "manifold_paper_repaired.png", dpi=110)
 
 
+def write_rate_basin_figure():
+    """docs/figures/basins_by_rate_paper_repaired.png: u_L + u_ad − u_R on a 12 × 12 grid of (z1, η), each run classified
+    by rate over the long-run horizon (issue 29 item 3) and each converged point coloured by its measured decay rate:
+    paper_repaired (its runs drift) and its tuned design (docs/tuned/paper_repaired.toml: they converge)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    import nmpnn_design as nd
+
+    fig = Figure(figsize=(11.0, 4.4), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    for sub, spec in zip(fig.subfigures(1, 2), ("paper_repaired", str(DOCS / "tuned" / "paper_repaired.toml"))):
+        design = nd.Design(spec)
+        nd.plot_basins(design.basins(12, laws=["L+ad-R"]), fig=sub, title=design.spec.name)
+    fig.savefig(DOCS / "figures" / "basins_by_rate_paper_repaired.png", dpi=110)
+
+
 def main(argv) -> int:
     if "--certificates" in argv:
         write_certificates()
     if "--figures" in argv:
         write_manifold_figure()
+        write_rate_basin_figure()
     if "--tuned" in argv:
         write_tuned([a for a in argv if not a.startswith("--")])
     stale = [path for path, text in expected().items()
