@@ -367,16 +367,12 @@ def agreement(key, name, value=None) -> float:
     a recomputed one (0 where it demands equality): the closed-loop claims declare their own
     (:class:`LocalStabilityClaim`, :class:`LongRuns`)."""
     from nmpnn_design.claims.theorem3 import LocalStabilityClaim, LongRuns
-    from nmpnn_design.closed_loop.manifold import POINT_BAND
 
     if key == LocalStabilityClaim.key:
         declared = dict(LocalStabilityClaim.ERROR_AGREEMENT, manifold_order=LocalStabilityClaim.ORDER_AGREEMENT,
                         phi_radius=LocalStabilityClaim.ALONG_AGREEMENT,
                         transverse_singular_value=LocalStabilityClaim.singular_value_agreement(value or 0.0))
         return declared.get(name, 0.0)
-    if key == LongRuns.key and value is not None and np.isfinite(value):      # (a NaN entry cannot be moved)
-        value = float(value)
-        return {"rate": LongRuns.rate_agreement(value), "exponent": LongRuns.rate_agreement(value),
-                "reached_radius": POINT_BAND, "reached_phi": LongRuns.PHI_RTOL * (1.0 + abs(value)),
-                "reached_distance": 0.5 * abs(value) + 1e-4}.get(name, 0.0)
+    if key == LongRuns.key and value is not None:       # (the library's Td: 10 ms)
+        return LongRuns.agreement(name, float(value), Td=0.01)
     return 0.0

@@ -497,20 +497,31 @@ class LongRuns(_OfTheClosedLoop):
     #: amount the integrator sets (measured between the compiled stepper and CVODES: up to 5e-3 at φ = 1.25 and
     #: 4e-3 at φ = 2.2, i.e. 1.6e-3 of 1 + |φ|); its distance from the run's end agrees within half its value + 1e-4.
     PHI_RTOL = 1e-2
-    #: Agreement of a converged run's excursion and peak |u| (relative): maxima over the samples of a smooth run, set
-    #: by the transient, which the integrators resolve alike to their tolerance.
+    #: Agreement of a completed run's excursion (relative): the plant's largest distance from the box's centre, set by
+    #: the transient, which the integrators resolve alike to their tolerance.
     PEAK_RTOL = 1e-2
+    #: Agreement of a completed run's peak |u| (relative): a sharp transient of u is integrator-sensitive even when the
+    #: plant's is not (measured between the compiled stepper and CVODES: 8108 against 6735, 17 %, on pvtol_lateral's
+    #: run 22, whose excursion agreed to 1e-3); wide enough for that, narrow enough to catch a spike made up or hidden.
+    PEAK_U_RTOL = 0.5
     #: Agreement of a diverged run's time: relative, plus two sample periods (the time of an escape depends on the
     #: integrator's accuracy, its occurrence does not).
     T_STOP_RTOL = 0.05
 
+    @classmethod
+    def agreement(cls, name: str, value: float, Td: float) -> float:
+        """How far a recomputed per-run number ``name`` may be from the stored ``value`` (sample period ``Td``; 0:
+        equal, as for a non-finite value)."""
+        if not np.isfinite(value):
+            return 0.0
+        value = abs(float(value))
+        return {"rate": cls.RATE_RTOL * value + cls.RATE_ATOL, "exponent": cls.RATE_RTOL * value + cls.RATE_ATOL,
+                "excursion": cls.PEAK_RTOL * value + 1e-12, "peak_u": cls.PEAK_U_RTOL * value + 1e-12,
+                "t_diverged": cls.T_STOP_RTOL * value + 2 * Td, "reached_radius": POINT_BAND,
+                "reached_phi": cls.PHI_RTOL * (1.0 + value), "reached_distance": 0.5 * value + 1e-4}.get(name, 0.0)
+
     def result(self, design):
         return design.long_runs
-
-    @classmethod
-    def rate_agreement(cls, value: float) -> float:
-        """How far a recomputed rate or exponent may be from the stored ``value``."""
-        return cls.RATE_RTOL * abs(value) + cls.RATE_ATOL if np.isfinite(value) else 0.0
 
     def recompute(self, spec, gain, earlier, memo):
         radius = earlier[LocalStabilityClaim.key].numbers.get("phi_radius")
@@ -569,7 +580,7 @@ class LongRuns(_OfTheClosedLoop):
                                f"({'/'.join(classes)}, t_diverged {per_run['t_diverged'][i]!r})")
             if classes == ("diverged",) and evidence.fates[i] == stored:
                 _within(f"t_diverged[{i}]", per_run["t_diverged"][i], _nan(behaviour.t_diverged),
-                        self.T_STOP_RTOL * per_run["t_diverged"][i] + 2 * evidence.Td)
+                        self.agreement("t_diverged", per_run["t_diverged"][i], evidence.Td))
             measured = (("rate", behaviour.rate), ("exponent", behaviour.exponent),
                         ("excursion", behaviour.excursion), ("peak_u", behaviour.peak_u))
             if not {"diverged", "failed"} & (set(classes) | set(mask_classes(evidence.fates[i]))):
@@ -580,19 +591,15 @@ class LongRuns(_OfTheClosedLoop):
                     and not events[i] and not behaviour.events:
                 for name, value in measured:                 # decided alike, completed without events: they agree
                     mine = float(per_run[name][i])
-                    tolerance = self.rate_agreement(mine) if name in ("rate", "exponent") else \
-                        self.PEAK_RTOL * abs(mine) + 1e-12
-                    _within(f"{name}[{i}]", mine, _nan(value), tolerance)
+                    _within(f"{name}[{i}]", mine, _nan(value), self.agreement(name, mine, evidence.Td))
             if classes != ("converged",) or i not in analysed:
                 if not all(np.isnan(per_run[name][i]) for name in here):
                     raise Mismatch(f"run {i + 1} is not an analysed run stored decided converged, yet a point where it "
                                    "settles is")
             elif evidence.fates[i] == stored:
-                _within(f"reached_radius[{i}]", per_run["reached_radius"][i], here["reached_radius"][i], POINT_BAND)
-                phi = per_run["reached_phi"][i]
-                _within(f"reached_phi[{i}]", phi, here["reached_phi"][i], self.PHI_RTOL * (1.0 + abs(phi)))
-                distance = per_run["reached_distance"][i]
-                _within(f"reached_distance[{i}]", distance, here["reached_distance"][i], 0.5 * distance + 1e-4)
+                for name in here:
+                    _within(f"{name}[{i}]", per_run[name][i], here[name][i],
+                            self.agreement(name, per_run[name][i], evidence.Td))
         radius = [None if np.isnan(r) else float(r) for r in per_run["reached_radius"]]
         holds, first = long_run_verdict(masks, radius)
         if (claim.witness is None) != (holds is not False):

@@ -44,6 +44,7 @@ import numpy as np
 from ..core import format as _format
 from ..core.errors import InputError
 from ..core.jsonable import dataclass_to_dict
+from ..core.sets import Box
 from ..core.verdict import Brief
 from .result import SimulationResult
 
@@ -208,7 +209,7 @@ class _Thresholds(NamedTuple):
     fraction: float = CONVERGED_FRACTION  # converged when the envelope ends below this·max|e|
 
 
-def excursion(result: SimulationResult, region) -> float:
+def excursion(result: SimulationResult, region: Box) -> float:
     """The plant's largest distance from the centre of ``region`` (a :class:`~nmpnn_design.core.sets.Box` over the
     plant's states, e.g. the certified region) over the samples of ``result``, in half-widths of the box: max over
     t_k and i of |x_i(t_k) − c_i| / h_i (inf when a state is non-finite; an axis of zero width is measured in the
@@ -221,7 +222,7 @@ def excursion(result: SimulationResult, region) -> float:
     return float(np.max(np.where(np.isfinite(ratio), ratio, np.inf)))
 
 
-def _centre_half(result, region) -> tuple:
+def _centre_half(result: SimulationResult, region: Box) -> tuple:
     box = region.select(result.state_names)
     half = 0.5 * (box.upper - box.lower)
     widest = float(np.max(half, initial=0.0))
@@ -285,14 +286,14 @@ def _plant_end(result, region) -> _Stop:
     return _Stop(plant_stop, stopped, size, peak_u, events, t_diverged)
 
 
-def plant_diverged(result: SimulationResult, region=None) -> bool:
+def plant_diverged(result: SimulationResult, region: Optional[Box] = None) -> bool:
     """Whether the plant of ``result`` diverged: it left ``region`` scaled :data:`DIVERGENCE_FACTOR` times, became
     non-finite, or the simulator stopped it on the plant state (module docstring); not when the run stopped on |u|,
     the controller state or the delay line."""
     return _plant_end(result, region).diverged(DIVERGENCE_FACTOR)
 
 
-def long_run_behaviour(result: SimulationResult, *, region=None, tail_fraction: float = 0.5, windows: int = 16,
+def long_run_behaviour(result: SimulationResult, *, region: Optional[Box] = None, tail_fraction: float = 0.5, windows: int = 16,
                        parameters: Sequence[str] = PARAMETERS, floor: float = 1e-12) -> LongRunBehaviour:
     """Classify the tail of a run by rate (module docstring).
 
@@ -321,7 +322,7 @@ def long_run_behaviour(result: SimulationResult, *, region=None, tail_fraction: 
     return _classify(_statistics(result, tail_fraction, windows, parameters, floor, end), _Thresholds())
 
 
-def long_run_fates(result: SimulationResult, *, region=None, band_factor: float = 1.0, **options) -> int:
+def long_run_fates(result: SimulationResult, *, region: Optional[Box] = None, band_factor: float = 1.0, **options) -> int:
     """The classes a run may have when every threshold is moved within its band (× ``band_factor``):
     :data:`SETTLING_BAND` around :data:`SETTLING_RATIO`, :data:`R2_BAND` around :data:`FIT_R2` and around the
     comparison of the two fits, :data:`SLOPE_BAND` around a zero slope, a factor :data:`FACTOR_BAND` around
@@ -579,7 +580,7 @@ def long_run_verdict(fates: Sequence[int], reached_radii: Sequence[Optional[floa
 
 
 def long_run_evidence(simulator, stability_simulator, initial_conditions, *, law: str = "L+ad-R", t_final: float,
-                      kinds: Sequence[str] = (), region=None, analysed: Optional[Sequence[int]] = None,
+                      kinds: Sequence[str] = (), region: Optional[Box] = None, analysed: Optional[Sequence[int]] = None,
                       state_layout: Optional[dict] = None, progress=None) -> LongRunEvidence:
     """Run ``law`` from each of ``initial_conditions`` over ``t_final`` (one batch of ``simulator``), classify each
     run (:func:`long_run_fates`, :func:`long_run_behaviour`, ``region``: the box whose multiple is "diverged") and
