@@ -214,19 +214,19 @@ def excursion(result: SimulationResult, region: Box) -> float:
     plant's states, e.g. the certified region) over the samples of ``result``, in half-widths of the box: max over
     t_k and i of |x_i(t_k) − c_i| / h_i (inf when a state is non-finite; an axis of zero width is measured in the
     largest half-width, or 1)."""
-    centre, half = _centre_half(result, region)
+    return float(np.max(_excursions(result, region), initial=0.0))
+
+
+def _excursions(result: SimulationResult, region: Box) -> np.ndarray:
+    """Per sample of ``result``, the plant's distance from the centre of ``region`` in half-widths (:func:`excursion`)."""
     x = np.asarray(result.x, float)
     if x.size == 0:
-        return 0.0
-    ratio = np.abs(x - centre) / half
-    return float(np.max(np.where(np.isfinite(ratio), ratio, np.inf)))
-
-
-def _centre_half(result: SimulationResult, region: Box) -> tuple:
+        return np.zeros(0)
     box = region.select(result.state_names)
     half = 0.5 * (box.upper - box.lower)
     widest = float(np.max(half, initial=0.0))
-    return 0.5 * (box.lower + box.upper), np.where(half > 0, half, widest if widest > 0 else 1.0)
+    half = np.where(half > 0, half, widest if widest > 0 else 1.0)
+    return np.max(np.where(np.isfinite(x), np.abs(x - 0.5 * (box.lower + box.upper)) / half, np.inf), axis=1)
 
 
 class _Stop(NamedTuple):
@@ -275,8 +275,7 @@ def _plant_end(result, region) -> _Stop:
                                    ("controller bound", result.status == "diverged" and not plant_stop)) if on)
     size, t_diverged = None, None
     if region is not None and x.size:
-        centre, half = _centre_half(result, region)
-        ratio = np.max(np.where(np.isfinite(x), np.abs(x - centre) / half, np.inf), axis=1)
+        ratio = _excursions(result, region)
         size = float(np.max(ratio))
         beyond = np.flatnonzero(ratio > DIVERGENCE_FACTOR)
         if beyond.size:
