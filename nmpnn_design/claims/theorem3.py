@@ -23,8 +23,10 @@ from ..closed_loop.long_run import (
     CLEAR_BAND_FACTOR,
     EVENTS,
     EVIDENCE_INTERIOR,
+    INPUT_SPIKE,
     LONG_HORIZON_MAX,
     LONG_RUN_CLASSES,
+    events_mask,
     evidence_guard,
     evidence_points,
     long_horizon,
@@ -32,8 +34,8 @@ from ..closed_loop.long_run import (
     long_run_reason,
     long_run_verdict,
     mask_classes,
+    mask_events,
 )
-from ..closed_loop.long_run import INPUT_SPIKE as INPUT_SPIKE_LIMIT
 from ..closed_loop.manifold import POINT_BAND
 from ..closed_loop.options import SimulationOptions
 from ..closed_loop.smallgain import error_dynamics_bound, small_gain_condition
@@ -426,14 +428,6 @@ def analysed_runs(kinds) -> tuple:
     return tuple(i for i, kind in enumerate(kinds) if kind in ("x0", "interior"))[:ANALYSED_RUNS]
 
 
-def _event_mask(events) -> int:
-    return sum(1 << EVENTS.index(e) for e in events)
-
-
-def _mask_events(mask: int) -> tuple:
-    return tuple(e for i, e in enumerate(EVENTS) if int(mask) >> i & 1)
-
-
 class LongRuns(_OfTheClosedLoop):
     """Simulation evidence (not proof): the paper's controller from the origin, x0, every corner and face centre of
     the certified region and seeded interior points (:func:`evidence_runs`: 1 + [1] + 2ⁿ + 2n + 4 runs for n plant
@@ -541,7 +535,7 @@ class LongRuns(_OfTheClosedLoop):
         numbers = {"n_runs": len(evidence.fates), "t_final": evidence.t_final, "fates": np.array(evidence.fates),
                    "rate": np.array([_nan(x.rate) for x in b]), "exponent": np.array([_nan(x.exponent) for x in b]),
                    "excursion": np.array([_nan(x.excursion) for x in b]), "peak_u": np.array([x.peak_u for x in b]),
-                   "events": np.array([_event_mask(x.events) for x in b]),
+                   "events": np.array([events_mask(x.events) for x in b]),
                    "t_diverged": np.array([_nan(x.t_diverged) for x in b]),
                    "reached_phi": np.array(_reached(evidence, "phi")),
                    "reached_radius": np.array(_reached(evidence, "transverse_spectral_radius")),
@@ -559,12 +553,11 @@ class LongRuns(_OfTheClosedLoop):
             if len(mask_classes(clear)) == 1 and stored != clear:
                 raise Mismatch(f"run {i + 1}: stored {'/'.join(mask_classes(stored))}, but here it is clearly "
                                f"{mask_classes(clear)[0]} (one class with the bands widened {CLEAR_BAND_FACTOR:g} times)")
-        per_run = {name: np.atleast_1d(np.asarray(n[name], float)) for name in
-                   ("rate", "exponent", "excursion", "peak_u", "events", "t_diverged", "reached_phi", "reached_radius",
-                    "reached_distance")}
+        per_run = {number.name: np.atleast_1d(np.asarray(n[number.name], float)) for number in self.numbers
+                   if number.shape == "(n_runs,)" and number.name != "fates"}
         if any(v.size != len(masks) for v in per_run.values()):
             raise Mismatch(f"every per-run number must have {len(masks)} entries")
-        events = [_mask_events(m) for m in per_run["events"]]
+        events = [mask_events(m) for m in per_run["events"]]
         here = {name: np.array(_reached(evidence, attribute)) for name, attribute in
                 (("reached_phi", "phi"), ("reached_radius", "transverse_spectral_radius"),
                  ("reached_distance", "distance"))}
@@ -572,7 +565,7 @@ class LongRuns(_OfTheClosedLoop):
         for i, stored in enumerate(masks):
             classes, behaviour = mask_classes(stored), evidence.behaviours[i]
             if not (0 <= per_run["events"][i] < 1 << len(EVENTS)) or \
-                    ("input spike" in events[i]) != bool(per_run["peak_u"][i] > INPUT_SPIKE_LIMIT):
+                    ("input spike" in events[i]) != bool(per_run["peak_u"][i] > INPUT_SPIKE):
                 raise Mismatch(f"run {i + 1}: events {events[i]} do not follow from its peak |u| {per_run['peak_u'][i]!r}")
             if (classes == ("diverged",) and not np.isfinite(per_run["t_diverged"][i])) or \
                     ("diverged" not in classes and not np.isnan(per_run["t_diverged"][i])):
@@ -617,7 +610,7 @@ def _stored_reason(n, kinds, first) -> str:
     t_diverged = np.atleast_1d(np.asarray(n["t_diverged"], float))
     return long_run_reason(masks, radius, n["t_final"], first, kinds=kinds,
                            peak_u=list(np.atleast_1d(np.asarray(n["peak_u"], float))),
-                           events=[_mask_events(m) for m in np.atleast_1d(n["events"])],
+                           events=[mask_events(m) for m in np.atleast_1d(n["events"])],
                            t_diverged=None if first is None or np.isnan(t_diverged[first]) else float(t_diverged[first]))
 
 

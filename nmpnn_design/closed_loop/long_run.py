@@ -50,8 +50,8 @@ from .result import SimulationResult
 
 __all__ = ["DIVERGENCE_FACTOR", "EVENTS", "EVIDENCE_GUARD", "EVIDENCE_INTERIOR", "FIT_R2", "INPUT_SPIKE",
            "LONG_RUN_CLASSES", "R2_BAND", "SENSITIVE", "SETTLING_BAND", "SETTLING_RATIO", "SLOPE_BAND",
-           "LongRunBehaviour", "evidence_points", "excursion", "long_run_behaviour", "long_run_fates",
-           "mask_classes", "plant_diverged"]
+           "LongRunBehaviour", "events_mask", "evidence_points", "excursion", "long_run_behaviour", "long_run_fates",
+           "mask_classes", "mask_events", "plant_diverged"]
 
 #: The classes of :func:`long_run_behaviour`, in the order they are tested.
 LONG_RUN_CLASSES = ("diverged", "failed", "drifting", "converged", "slowly converging", "bounded")
@@ -350,6 +350,16 @@ def long_run_fates(result: SimulationResult, *, region: Optional[Box] = None, ba
 def mask_classes(mask: int) -> tuple:
     """The classes of a :func:`long_run_fates` mask, in :data:`LONG_RUN_CLASSES` order."""
     return tuple(c for i, c in enumerate(LONG_RUN_CLASSES) if mask >> i & 1)
+
+
+def events_mask(events: Sequence[str]) -> int:
+    """The bit mask of a run's :data:`EVENTS` (bit i for event i), as a certificate stores it."""
+    return sum(1 << EVENTS.index(e) for e in events)
+
+
+def mask_events(mask: int) -> tuple:
+    """The events of an :func:`events_mask`, in :data:`EVENTS` order."""
+    return tuple(e for i, e in enumerate(EVENTS) if int(mask) >> i & 1)
 
 
 def _check(result, tail_fraction, windows) -> None:
